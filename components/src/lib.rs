@@ -1,1 +1,81 @@
+//! The roles of twip's balancing loop and the runtime harness they share.
+//!
+//! Each role lives in its own folder: the trait that every implementation of the role
+//! satisfies, the real and the mock implementation side by side (pure code, unit-tested without
+//! shared memory), and `node.rs`, the thin glue that runs it as a process over [`runtime`].
+//!
+//! | role | real | mock |
+//! |---|---|---|
+//! | [`sensor`] | (needs hardware drivers: a later issue) | [`sensor::SimulatedImuEncoder`] |
+//! | [`estimator`] | [`estimator::TiltKalmanFilter`] | [`estimator::TruthPassthrough`] |
+//! | [`controller`] | [`controller::LqrLaw`] | [`controller::ScriptedTorque`] |
+//! | [`motor`] | (needs hardware drivers: a later issue) | [`motor::SimulatedMotorDriver`] |
+//! | [`plant`] | — (the robot itself) | [`plant::PlantSimulator`] |
+
+pub mod controller;
+pub mod estimator;
 pub mod latency;
+pub mod motor;
+pub mod plan;
+pub mod plant;
+pub mod runtime;
+pub mod sensor;
+
+use std::fmt;
+use std::path::Path;
+use twip_interfaces::Role;
+
+/// The one error type of the components crate.
+#[derive(Debug)]
+pub enum Error {
+    Io { path: String, message: String },
+    /// A launch file or plan problem, already phrased for the user.
+    Config(String),
+    Model(twip_model::ModelError),
+    /// iceoryx2 refused something (service, port, node).
+    Ipc(String),
+    /// The role failed while running.
+    Runtime(String),
+}
+
+impl Error {
+    pub fn io(path: &Path, e: std::io::Error) -> Error {
+        Error::Io {
+            path: path.display().to_string(),
+            message: e.to_string(),
+        }
+    }
+}
+
+impl fmt::Display for Error {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Error::Io { path, message } => write!(f, "{path}: {message}"),
+            Error::Config(m) | Error::Ipc(m) | Error::Runtime(m) => write!(f, "{m}"),
+            Error::Model(e) => write!(f, "{e}"),
+        }
+    }
+}
+
+impl std::error::Error for Error {}
+
+impl From<twip_model::ModelError> for Error {
+    fn from(e: twip_model::ModelError) -> Self {
+        Error::Model(e)
+    }
+}
+
+pub type Result<T> = std::result::Result<T, Error>;
+
+/// Entry point of a built-in component process (`twip component ROLE --plan FILE`).
+pub fn run_component(role: Role, plan: plan::Plan) -> Result<()> {
+    runtime::init_logging();
+    let ctx = runtime::Context::new(plan, role)?;
+    match role {
+        Role::Sensor => sensor::node::run(ctx),
+        Role::Estimator => estimator::node::run(ctx),
+        Role::Controller => controller::node::run(ctx),
+        Role::Motor => motor::node::run(ctx),
+        Role::Plant => plant::node::run(ctx),
+    }
+}

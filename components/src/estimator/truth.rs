@@ -1,0 +1,35 @@
+use super::StateEstimator;
+use twip_interfaces::{PlantState, SensorReading, StateEstimate};
+
+/// The perfect estimator of desktop runs: the simulator's true state.
+#[derive(Debug, Default, Clone)]
+pub struct TruthPassthrough;
+
+impl StateEstimator for TruthPassthrough {
+    fn needs_truth(&self) -> bool {
+        true
+    }
+
+    fn estimate(
+        &mut self,
+        _reading: &SensorReading,
+        _applied_torque: f64,
+        truth: Option<&PlantState>,
+        out: &mut StateEstimate,
+    ) -> bool {
+        match truth {
+            Some(t) => {
+                out.x = [
+                    t.theta1_rad,
+                    t.theta1_rate_rad_s,
+                    t.theta2_rad,
+                    t.theta2_rate_rad_s,
+                ];
+                out.variance = [0.0; 4];
+                out.measured_tilt_rad = t.theta2_rad;
+                out.x.iter().all(|v| v.is_finite())
+            }
+            None => false,
+        }
+    }
+}

@@ -1,0 +1,693 @@
+//! Launch files: the typed configuration of a run, per role, and its validation.
+//!
+//! A launch file is TOML. Every table and field is known (`deny_unknown_fields`): a misspelt
+//! role or field is an error naming the file, the line and the allowed values, and nothing
+//! starts. The launcher resolves a launch file into a [`Plan`] (parameters loaded, CLI
+//! overrides applied, per-launch iceoryx2 prefix chosen) and hands the plan to every component
+//! process as a JSON file.
+
+use crate::{Error, Result};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use twip_interfaces::Role;
+use twip_model::Params;
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LaunchFile {
+    pub run: RunConfig,
+    #[serde(default)]
+    pub sensor: SensorConfig,
+    #[serde(default)]
+    pub estimator: EstimatorConfig,
+    #[serde(default)]
+    pub controller: ControllerConfig,
+    #[serde(default)]
+    pub motor: MotorConfig,
+    #[serde(default)]
+    pub plant: PlantConfig,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Clock {
+    /// The simulator paces the loop at `rate_hz` against absolute deadlines.
+    Realtime,
+    /// The simulator advances step k only after motor command k arrived: as fast as the
+    /// pipeline allows, bit-for-bit repeatable.
+    Lockstep,
+}
+
+impl Clock {
+    pub fn name(self) -> &'static str {
+        match self {
+            Clock::Realtime => "realtime",
+            Clock::Lockstep => "lockstep",
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunConfig {
+    pub clock: Clock,
+    /// Control rate, Hz: the plant steps, and every stage runs, once per period.
+    #[serde(default = "default_rate")]
+    pub rate_hz: f64,
+    /// Simulated seconds to run; none = until Ctrl-C.
+    #[serde(default)]
+    pub duration_s: Option<f64>,
+    /// Parameter file, relative to the launch file; none = the built-in Appendix A file.
+    #[serde(default)]
+    pub params: Option<PathBuf>,
+    /// Seed of every random number (sensor noise); same seed, same run in lockstep.
+    #[serde(default = "default_seed")]
+    pub seed: u64,
+}
+
+fn default_rate() -> f64 {
+    1000.0
+}
+fn default_seed() -> u64 {
+    1
+}
+
+/// How a role is provided.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Implementation {
+    /// The implementation for the robot (for the estimator: the Kalman filter; for the
+    /// controller: the control law).
+    Real,
+    /// The desktop stand-in.
+    Mock,
+}
+
+impl Implementation {
+    pub fn name(self) -> &'static str {
+        match self {
+            Implementation::Real => "real",
+            Implementation::Mock => "mock",
+        }
+    }
+}
+
+/// What every role section has: which implementation, or an external executable that speaks
+/// the same services.
+pub trait RoleSection {
+    fn implementation(&self) -> Implementation;
+    fn executable(&self) -> Option<&Path>;
+    fn args(&self) -> &[String];
+}
+
+macro_rules! role_section {
+    ($t:ty) => {
+        impl RoleSection for $t {
+            fn implementation(&self) -> Implementation {
+                self.implementation
+            }
+            fn executable(&self) -> Option<&Path> {
+                self.executable.as_deref()
+            }
+            fn args(&self) -> &[String] {
+                &self.args
+            }
+        }
+    };
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SensorConfig {
+    #[serde(default = "mock")]
+    pub implementation: Implementation,
+    #[serde(default)]
+    pub executable: Option<PathBuf>,
+    #[serde(default)]
+    pub args: Vec<String>,
+    /// Multiplies the parameter file's sensor noise (0 = noiseless readings).
+    #[serde(default = "one")]
+    pub noise_scale: f64,
+}
+
+impl Default for SensorConfig {
+    fn default() -> Self {
+        SensorConfig {
+            implementation: Implementation::Mock,
+            executable: None,
+            args: vec![],
+            noise_scale: 1.0,
+        }
+    }
+}
+role_section!(SensorConfig);
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EstimatorConfig {
+    #[serde(default = "real")]
+    pub implementation: Implementation,
+    #[serde(default)]
+    pub executable: Option<PathBuf>,
+    #[serde(default)]
+    pub args: Vec<String>,
+    /// Process noise of the Kalman filter: 1σ of unmodelled torque on each body, N·m.
+    #[serde(default = "default_process_noise")]
+    pub process_noise_torque_nm: f64,
+    /// 1σ of the accelerometer tilt, rad: sensor noise plus the wheel acceleration the
+    /// accelerometer cannot tell from gravity.
+    #[serde(default = "default_accel_tilt_std")]
+    pub accel_tilt_std_rad: f64,
+}
+
+fn default_process_noise() -> f64 {
+    0.2
+}
+fn default_accel_tilt_std() -> f64 {
+    0.02
+}
+
+impl Default for EstimatorConfig {
+    fn default() -> Self {
+        EstimatorConfig {
+            implementation: Implementation::Real,
+            executable: None,
+            args: vec![],
+            process_noise_torque_nm: default_process_noise(),
+            accel_tilt_std_rad: default_accel_tilt_std(),
+        }
+    }
+}
+role_section!(EstimatorConfig);
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ControlLaw {
+    Lqr,
+}
+
+/// Which linear model the LQR is designed on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DesignModel {
+    /// As the thesis designed: torque input, bearing loss b only (no back-EMF).
+    Thesis,
+    /// Including the motors' back-EMF damping under voltage drive.
+    WithMotors,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LqrConfig {
+    /// Bryson's rule: the largest acceptable [θ1 (rad), θ1' (rad/s), θ2 (rad), θ2' (rad/s)];
+    /// Q = diag(1/max²).
+    #[serde(default = "default_max_state")]
+    pub max_state: [f64; 4],
+    /// Bryson's rule for the input: R = 1/max_torque², N·m.
+    #[serde(default = "default_torque_limit")]
+    pub max_torque_nm: f64,
+    #[serde(default = "default_design_model")]
+    pub design_model: DesignModel,
+}
+
+fn default_max_state() -> [f64; 4] {
+    [1.0, 5.0, 0.05, 0.5]
+}
+fn default_design_model() -> DesignModel {
+    DesignModel::Thesis
+}
+
+impl Default for LqrConfig {
+    fn default() -> Self {
+        LqrConfig {
+            max_state: default_max_state(),
+            max_torque_nm: default_torque_limit(),
+            design_model: default_design_model(),
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ScriptKind {
+    Zero,
+    Step,
+    Chirp,
+    Csv,
+}
+
+/// The mock control law: a scripted torque, ignoring the state.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScriptConfig {
+    #[serde(default = "default_script")]
+    pub kind: ScriptKind,
+    /// Step height or chirp amplitude, N·m.
+    #[serde(default)]
+    pub amplitude_nm: f64,
+    /// Step time, or chirp start, s.
+    #[serde(default)]
+    pub start_s: f64,
+    /// Chirp start and end frequency, Hz, swept linearly over `sweep_s`.
+    #[serde(default = "default_f0")]
+    pub f0_hz: f64,
+    #[serde(default = "default_f1")]
+    pub f1_hz: f64,
+    #[serde(default = "default_sweep")]
+    pub sweep_s: f64,
+    /// CSV profile with a header `t,torque_nm` (s, N·m), held piecewise constant; relative to
+    /// the launch file.
+    #[serde(default)]
+    pub file: Option<PathBuf>,
+}
+
+fn default_script() -> ScriptKind {
+    ScriptKind::Zero
+}
+fn default_f0() -> f64 {
+    0.5
+}
+fn default_f1() -> f64 {
+    20.0
+}
+fn default_sweep() -> f64 {
+    10.0
+}
+
+impl Default for ScriptConfig {
+    fn default() -> Self {
+        ScriptConfig {
+            kind: ScriptKind::Zero,
+            amplitude_nm: 0.0,
+            start_s: 0.0,
+            f0_hz: default_f0(),
+            f1_hz: default_f1(),
+            sweep_s: default_sweep(),
+            file: None,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControllerConfig {
+    #[serde(default = "real")]
+    pub implementation: Implementation,
+    #[serde(default)]
+    pub executable: Option<PathBuf>,
+    #[serde(default)]
+    pub args: Vec<String>,
+    #[serde(default = "default_law")]
+    pub law: ControlLaw,
+    /// |τ| limit, N·m (the thesis: ±2.5 N·m, "the corresponding ±6 V").
+    #[serde(default = "default_torque_limit")]
+    pub torque_limit_nm: f64,
+    /// |θ2| beyond which the robot has fallen: zero torque, disarmed, rad.
+    #[serde(default = "default_fall_cutoff")]
+    pub fall_cutoff_rad: f64,
+    /// Re-arm once |θ2| is back below this, rad (hysteresis).
+    #[serde(default = "default_rearm")]
+    pub rearm_below_rad: f64,
+    #[serde(default)]
+    pub lqr: LqrConfig,
+    #[serde(default)]
+    pub script: ScriptConfig,
+}
+
+fn default_law() -> ControlLaw {
+    ControlLaw::Lqr
+}
+fn default_torque_limit() -> f64 {
+    2.5
+}
+fn default_fall_cutoff() -> f64 {
+    0.6
+}
+fn default_rearm() -> f64 {
+    0.05
+}
+
+impl Default for ControllerConfig {
+    fn default() -> Self {
+        ControllerConfig {
+            implementation: Implementation::Real,
+            executable: None,
+            args: vec![],
+            law: ControlLaw::Lqr,
+            torque_limit_nm: default_torque_limit(),
+            fall_cutoff_rad: default_fall_cutoff(),
+            rearm_below_rad: default_rearm(),
+            lqr: LqrConfig::default(),
+            script: ScriptConfig::default(),
+        }
+    }
+}
+role_section!(ControllerConfig);
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MotorConfig {
+    #[serde(default = "mock")]
+    pub implementation: Implementation,
+    #[serde(default)]
+    pub executable: Option<PathBuf>,
+    #[serde(default)]
+    pub args: Vec<String>,
+    /// 0 V when no fresh command arrived within this many control periods.
+    #[serde(default = "default_watchdog")]
+    pub watchdog_periods: u32,
+}
+
+fn default_watchdog() -> u32 {
+    3
+}
+
+impl Default for MotorConfig {
+    fn default() -> Self {
+        MotorConfig {
+            implementation: Implementation::Mock,
+            executable: None,
+            args: vec![],
+            watchdog_periods: default_watchdog(),
+        }
+    }
+}
+role_section!(MotorConfig);
+
+/// A push: a torque pulse on the body.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Disturbance {
+    /// Start, s of simulated time.
+    pub at_s: f64,
+    pub duration_s: f64,
+    /// Torque on the body, N·m (positive pushes it forward).
+    pub torque_nm: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlantConfig {
+    /// Only `mock` exists: the plant simulator is the desktop stand-in for the robot itself.
+    #[serde(default = "mock")]
+    pub implementation: Implementation,
+    #[serde(default)]
+    pub executable: Option<PathBuf>,
+    #[serde(default)]
+    pub args: Vec<String>,
+    /// Initial [θ1, θ1', θ2, θ2'] (rad, rad/s, rad, rad/s).
+    #[serde(default = "default_initial_state")]
+    pub initial_state: [f64; 4],
+    /// Model the motors' back-EMF (the robot as built). false = the thesis's design model.
+    #[serde(default = "yes")]
+    pub back_emf: bool,
+    /// RK4 substeps per control period.
+    #[serde(default = "one_u32")]
+    pub substeps: u32,
+    /// |θ2| below which the robot counts as settled after a push, rad.
+    #[serde(default = "default_settle")]
+    pub settle_band_rad: f64,
+    #[serde(default)]
+    pub disturbance: Vec<Disturbance>,
+}
+
+fn default_initial_state() -> [f64; 4] {
+    [0.0, 0.0, 0.02, 0.0]
+}
+fn default_settle() -> f64 {
+    0.01
+}
+
+impl Default for PlantConfig {
+    fn default() -> Self {
+        PlantConfig {
+            implementation: Implementation::Mock,
+            executable: None,
+            args: vec![],
+            initial_state: default_initial_state(),
+            back_emf: true,
+            substeps: 1,
+            settle_band_rad: default_settle(),
+            disturbance: vec![],
+        }
+    }
+}
+role_section!(PlantConfig);
+
+fn mock() -> Implementation {
+    Implementation::Mock
+}
+fn real() -> Implementation {
+    Implementation::Real
+}
+fn one() -> f64 {
+    1.0
+}
+fn one_u32() -> u32 {
+    1
+}
+fn yes() -> bool {
+    true
+}
+
+/// A fully resolved run, as every component process receives it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Plan {
+    /// The launch file this plan came from (for messages).
+    pub launch_file: String,
+    /// Directory relative paths in the launch file are resolved against.
+    pub base_dir: PathBuf,
+    /// iceoryx2 resource prefix of this launch: no other launch sees its services.
+    pub prefix: String,
+    pub launch: LaunchFile,
+    pub params: Params,
+}
+
+impl Plan {
+    pub fn period_s(&self) -> f64 {
+        1.0 / self.launch.run.rate_hz
+    }
+    pub fn period_ns(&self) -> u64 {
+        (1e9 / self.launch.run.rate_hz).round() as u64
+    }
+    pub fn clock(&self) -> Clock {
+        self.launch.run.clock
+    }
+
+    pub fn section(&self, role: Role) -> &dyn RoleSection {
+        match role {
+            Role::Sensor => &self.launch.sensor,
+            Role::Estimator => &self.launch.estimator,
+            Role::Controller => &self.launch.controller,
+            Role::Motor => &self.launch.motor,
+            Role::Plant => &self.launch.plant,
+        }
+    }
+
+    pub fn resolve_path(&self, p: &Path) -> PathBuf {
+        if p.is_absolute() {
+            p.to_path_buf()
+        } else {
+            self.base_dir.join(p)
+        }
+    }
+
+    pub fn write(&self, path: &Path) -> Result<()> {
+        let json = serde_json::to_string_pretty(self).expect("a plan always serialises");
+        std::fs::write(path, json).map_err(|e| Error::io(path, e))
+    }
+
+    pub fn read(path: &Path) -> Result<Plan> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        serde_json::from_str(&text).map_err(|e| Error::Config(format!("{}: {e}", path.display())))
+    }
+}
+
+impl LaunchFile {
+    /// Parses and validates launch-file text; `file` names it in errors.
+    pub fn parse(text: &str, file: &str) -> Result<LaunchFile> {
+        let lf: LaunchFile = toml::from_str(text)
+            .map_err(|e| Error::Model(twip_model::toml_error(file, text, &e)))?;
+        lf.validate().map_err(|(path, message)| {
+            Error::Model(twip_model::ModelError::Invalid {
+                file: file.to_string(),
+                line: twip_model::toml_line_of(text, &path),
+                field: path.join("."),
+                message,
+            })
+        })?;
+        Ok(lf)
+    }
+
+    /// Physically impossible or unsupported settings, as (field path, reason).
+    pub fn validate(&self) -> std::result::Result<(), (Vec<&'static str>, String)> {
+        let r = &self.run;
+        if !(r.rate_hz.is_finite() && r.rate_hz > 0.0 && r.rate_hz <= 100_000.0) {
+            return Err((
+                vec!["run", "rate_hz"],
+                format!("must be in (0, 100000] Hz, got {}", r.rate_hz),
+            ));
+        }
+        if let Some(d) = r.duration_s
+            && !(d.is_finite() && d > 0.0)
+        {
+            return Err((
+                vec!["run", "duration_s"],
+                format!("must be a positive number of seconds, got {d}"),
+            ));
+        }
+        // Roles whose `real` implementation needs hardware drivers twip does not have yet.
+        let hardware = [
+            (
+                self.sensor.implementation,
+                self.sensor.executable.is_some(),
+                "sensor",
+                "sensor acquisition from the robot's IMU and encoders",
+            ),
+            (
+                self.motor.implementation,
+                self.motor.executable.is_some(),
+                "motor",
+                "motor output to the robot's H-bridges",
+            ),
+        ];
+        for (imp, external, role, what) in hardware {
+            if imp == Implementation::Real && !external {
+                return Err((
+                    vec![role, "implementation"],
+                    format!(
+                        "`real` {what} needs Linux hardware drivers that twip does not have yet; \
+                         allowed here: \"mock\" (the desktop stand-in), or `executable = \"PATH\"` \
+                         for a program of your own that speaks the same services"
+                    ),
+                ));
+            }
+        }
+        if self.plant.implementation == Implementation::Real {
+            return Err((
+                vec!["plant", "implementation"],
+                "the plant simulator exists only as \"mock\" (on the robot there is no plant \
+                 process: the robot is the plant)"
+                    .into(),
+            ));
+        }
+        if self.sensor.noise_scale < 0.0 || !self.sensor.noise_scale.is_finite() {
+            return Err((vec!["sensor", "noise_scale"], "must be ≥ 0".into()));
+        }
+        let e = &self.estimator;
+        for (f, v) in [
+            ("process_noise_torque_nm", e.process_noise_torque_nm),
+            ("accel_tilt_std_rad", e.accel_tilt_std_rad),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err((vec!["estimator", f], format!("must be > 0, got {v}")));
+            }
+        }
+        let c = &self.controller;
+        for (f, v) in [
+            ("torque_limit_nm", c.torque_limit_nm),
+            ("fall_cutoff_rad", c.fall_cutoff_rad),
+            ("rearm_below_rad", c.rearm_below_rad),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err((vec!["controller", f], format!("must be > 0, got {v}")));
+            }
+        }
+        if c.rearm_below_rad >= c.fall_cutoff_rad {
+            return Err((
+                vec!["controller", "rearm_below_rad"],
+                format!(
+                    "must be below fall_cutoff_rad ({}) for the hysteresis to work, got {}",
+                    c.fall_cutoff_rad, c.rearm_below_rad
+                ),
+            ));
+        }
+        if c.lqr.max_state.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
+            return Err((
+                vec!["controller", "lqr", "max_state"],
+                "every entry must be > 0 (Bryson's rule divides by it)".into(),
+            ));
+        }
+        if !(c.lqr.max_torque_nm.is_finite() && c.lqr.max_torque_nm > 0.0) {
+            return Err((vec!["controller", "lqr", "max_torque_nm"], "must be > 0".into()));
+        }
+        if c.implementation == Implementation::Mock && c.script.kind == ScriptKind::Csv {
+            if c.script.file.is_none() {
+                return Err((
+                    vec!["controller", "script", "file"],
+                    "kind = \"csv\" needs file = \"PATH\" (header t,torque_nm)".into(),
+                ));
+            }
+        }
+        if self.motor.watchdog_periods == 0 {
+            return Err((vec!["motor", "watchdog_periods"], "must be at least 1".into()));
+        }
+        let p = &self.plant;
+        if p.initial_state.iter().any(|v| !v.is_finite()) {
+            return Err((vec!["plant", "initial_state"], "must be finite".into()));
+        }
+        if p.substeps == 0 {
+            return Err((vec!["plant", "substeps"], "must be at least 1".into()));
+        }
+        for d in &p.disturbance {
+            if !(d.at_s.is_finite() && d.at_s >= 0.0)
+                || !(d.duration_s.is_finite() && d.duration_s > 0.0)
+                || !d.torque_nm.is_finite()
+            {
+                return Err((
+                    vec!["plant", "disturbance", "duration_s"],
+                    format!(
+                        "a disturbance needs at_s ≥ 0, duration_s > 0 and a finite torque_nm, got {d:?}"
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MINIMAL: &str = "[run]\nclock = \"lockstep\"\n";
+
+    #[test]
+    fn minimal_launch_file_gets_desktop_defaults() {
+        let lf = LaunchFile::parse(MINIMAL, "x.toml").unwrap();
+        assert_eq!(lf.run.rate_hz, 1000.0);
+        assert_eq!(lf.sensor.implementation, Implementation::Mock);
+        assert_eq!(lf.estimator.implementation, Implementation::Real);
+        assert_eq!(lf.motor.watchdog_periods, 3);
+    }
+
+    #[test]
+    fn unknown_role_names_file_line_and_allowed_values() {
+        let text = format!("{MINIMAL}\n[sensr]\nimplementation = \"mock\"\n");
+        let msg = LaunchFile::parse(&text, "x.toml").unwrap_err().to_string();
+        assert!(msg.contains("x.toml, line 4"), "{msg}");
+        assert!(msg.contains("sensr") && msg.contains("estimator"), "{msg}");
+    }
+
+    #[test]
+    fn unknown_implementation_lists_the_allowed_ones() {
+        let text = format!("{MINIMAL}[controller]\nimplementation = \"fancy\"\n");
+        let msg = LaunchFile::parse(&text, "x.toml").unwrap_err().to_string();
+        assert!(msg.contains("line 4") && msg.contains("`real`") && msg.contains("`mock`"), "{msg}");
+    }
+
+    #[test]
+    fn real_sensor_is_a_clear_error_not_a_fallback() {
+        let text = format!("{MINIMAL}[sensor]\nimplementation = \"real\"\n");
+        let msg = LaunchFile::parse(&text, "x.toml").unwrap_err().to_string();
+        assert!(msg.contains("line 4") && msg.contains("sensor.implementation"), "{msg}");
+        assert!(msg.contains("hardware drivers"), "{msg}");
+    }
+
+    #[test]
+    fn zero_rate_names_the_parameter() {
+        let text = "[run]\nclock = \"realtime\"\nrate_hz = 0\n";
+        let msg = LaunchFile::parse(text, "x.toml").unwrap_err().to_string();
+        assert!(msg.contains("line 3") && msg.contains("run.rate_hz"), "{msg}");
+    }
+}

@@ -1,0 +1,243 @@
+//! The plant simulator (desktop only): integrates the nonlinear model with the DC motors
+//! under voltage drive, applies the launch file's pushes, and is the clock of the loop.
+
+pub mod node;
+
+use crate::plan::{Disturbance, PlantConfig};
+use crate::runtime::PlantReport;
+use twip_interfaces::PlantState;
+use twip_model::dynamics::{Inputs, PlantModel, State};
+use twip_model::params::Params;
+
+/// Pure simulation: one call per control period, no clock, no I/O.
+#[derive(Debug, Clone)]
+pub struct PlantSimulator {
+    model: PlantModel,
+    x: State,
+    step: u64,
+    dt: f64,
+    substeps: u32,
+    disturbances: Vec<Disturbance>,
+    settle_band: f64,
+    last_inputs: Inputs,
+    stats: Stats,
+}
+
+#[derive(Debug, Clone, Default)]
+struct Stats {
+    max_abs_tilt: f64,
+    sum_sq_tilt: f64,
+    max_abs_torque: f64,
+    samples: u64,
+    digest: u64,
+    /// Last time |θ2| was outside the settle band after the last push ended.
+    last_outside_after_push: Option<f64>,
+    max_tilt_after_push: f64,
+}
+
+const FNV_OFFSET: u64 = 0xcbf2_9ce4_8422_2325;
+const FNV_PRIME: u64 = 0x0000_0100_0000_01b3;
+
+impl PlantSimulator {
+    pub fn new(params: &Params, cfg: &PlantConfig, dt: f64) -> Self {
+        let model = if cfg.back_emf {
+            PlantModel::with_motors(params)
+        } else {
+            // Voltage drive without back-EMF: zero Ke.
+            let mut m = PlantModel::with_motors(params);
+            if let Some(d) = m.motor.as_mut() {
+                d.ke = 0.0;
+            }
+            m
+        };
+        let mut sim = PlantSimulator {
+            model,
+            x: State::from(cfg.initial_state),
+            step: 0,
+            dt,
+            substeps: cfg.substeps.max(1),
+            disturbances: cfg.disturbance.clone(),
+            settle_band: cfg.settle_band_rad,
+            last_inputs: Inputs::default(),
+            stats: Stats {
+                digest: FNV_OFFSET,
+                ..Default::default()
+            },
+        };
+        sim.observe();
+        sim
+    }
+
+    pub fn step_index(&self) -> u64 {
+        self.step
+    }
+
+    pub fn time_s(&self) -> f64 {
+        self.step as f64 * self.dt
+    }
+
+    pub fn state(&self) -> &State {
+        &self.x
+    }
+
+    /// External torque on the body at time t, N·m (sum of active pushes).
+    pub fn disturbance_at(&self, t: f64) -> f64 {
+        self.disturbances
+            .iter()
+            .filter(|d| t >= d.at_s && t < d.at_s + d.duration_s)
+            .map(|d| d.torque_nm)
+            .sum()
+    }
+
+    /// Advances one control period with the motor voltages held (non-finite voltages are
+    /// treated as 0 V: an H-bridge cannot output NaN).
+    pub fn step(&mut self, voltage_v: [f64; 2]) {
+        let v = voltage_v.map(|v| if v.is_finite() { v } else { 0.0 });
+        let h = self.dt / self.substeps as f64;
+        let t0 = self.time_s();
+        for i in 0..self.substeps {
+            let u = Inputs {
+                voltage_v: v,
+                wheel_torque_nm: 0.0,
+                disturbance_nm: self.disturbance_at(t0 + i as f64 * h),
+            };
+            self.x = self.model.rk4_step(&self.x, &u, h);
+            self.last_inputs = u;
+        }
+        self.step += 1;
+        self.observe();
+    }
+
+    fn observe(&mut self) {
+        let push = self.last_push();
+        let tau = self.model.wheel_torque(&self.x, &self.last_inputs);
+        let s = &mut self.stats;
+        let tilt = self.x[2];
+        s.max_abs_tilt = s.max_abs_tilt.max(tilt.abs());
+        s.sum_sq_tilt += tilt * tilt;
+        s.samples += 1;
+        s.max_abs_torque = s.max_abs_torque.max(tau.abs());
+        for v in self.x.iter() {
+            for b in v.to_bits().to_le_bytes() {
+                s.digest = (s.digest ^ b as u64).wrapping_mul(FNV_PRIME);
+            }
+        }
+        let t = self.step as f64 * self.dt;
+        if let Some((start, end)) = push {
+            if t >= start {
+                s.max_tilt_after_push = s.max_tilt_after_push.max(tilt.abs());
+            }
+            if t >= end && tilt.abs() >= self.settle_band {
+                s.last_outside_after_push = Some(t);
+            }
+        }
+    }
+
+    /// (start, end) of the last push.
+    fn last_push(&self) -> Option<(f64, f64)> {
+        self.disturbances
+            .iter()
+            .map(|d| (d.at_s, d.at_s + d.duration_s))
+            .max_by(|a, b| a.1.total_cmp(&b.1))
+    }
+
+    /// Fills the wire sample of the current state (header left to the harness).
+    pub fn fill(&self, out: &mut PlantState) {
+        let (q1, q2) = self.model.accelerations(&self.x, &self.last_inputs);
+        out.sim_time_ns = (self.time_s() * 1e9).round() as u64;
+        out.theta1_rad = self.x[0];
+        out.theta1_rate_rad_s = self.x[1];
+        out.theta2_rad = self.x[2];
+        out.theta2_rate_rad_s = self.x[3];
+        out.theta1_accel_rad_s2 = q1;
+        out.theta2_accel_rad_s2 = q2;
+        out.applied_voltage_v = self.last_inputs.voltage_v;
+        out.motor_torque_nm = self.model.wheel_torque(&self.x, &self.last_inputs);
+        out.disturbance_torque_nm = self.last_inputs.disturbance_nm;
+    }
+
+    pub fn report(&self) -> PlantReport {
+        let s = &self.stats;
+        let t_end = self.time_s();
+        let push = self.last_push();
+        let settle_time_s = push.and_then(|(_, end)| {
+            if t_end < end {
+                return None;
+            }
+            match s.last_outside_after_push {
+                // Still outside at the very end: never settled.
+                Some(t) if t >= t_end => None,
+                Some(t) => Some(t + self.dt - end),
+                None => Some(0.0),
+            }
+        });
+        PlantReport {
+            steps: self.step,
+            sim_time_s: t_end,
+            max_abs_tilt_rad: s.max_abs_tilt,
+            rms_tilt_rad: (s.sum_sq_tilt / s.samples.max(1) as f64).sqrt(),
+            max_abs_motor_torque_nm: s.max_abs_torque,
+            late_commands: 0,
+            overruns: 0,
+            settle_time_s,
+            max_abs_tilt_after_push_rad: push.map(|_| s.max_tilt_after_push),
+            trajectory_digest: format!("{:016x}", s.digest),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cfg_with_push() -> PlantConfig {
+        PlantConfig {
+            initial_state: [0.0; 4],
+            disturbance: vec![Disturbance {
+                at_s: 0.1,
+                duration_s: 0.05,
+                torque_nm: 1.0,
+            }],
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn push_tilts_the_body_forward_and_digest_tracks_the_trajectory() {
+        let p = Params::thesis();
+        let mut a = PlantSimulator::new(&p, &cfg_with_push(), 1e-3);
+        let mut b = PlantSimulator::new(&p, &cfg_with_push(), 1e-3);
+        for _ in 0..200 {
+            a.step([0.0, 0.0]);
+            b.step([0.0, 0.0]);
+        }
+        assert!(a.state()[2] > 0.001, "pushed forward: {}", a.state()[2]);
+        assert_eq!(a.report().trajectory_digest, b.report().trajectory_digest);
+        b.step([0.1, 0.1]);
+        a.step([0.0, 0.0]);
+        assert_ne!(a.report().trajectory_digest, b.report().trajectory_digest);
+        // Falling: never settles.
+        assert_eq!(a.report().settle_time_s, None);
+    }
+
+    #[test]
+    fn nan_voltage_is_applied_as_zero() {
+        let p = Params::thesis();
+        let mut a = PlantSimulator::new(&p, &PlantConfig::default(), 1e-3);
+        a.step([f64::NAN, f64::INFINITY]);
+        assert!(a.state().iter().all(|v| v.is_finite()));
+    }
+
+    #[test]
+    fn upright_robot_with_no_push_reports_no_settle_time() {
+        let p = Params::thesis();
+        let cfg = PlantConfig {
+            initial_state: [0.0; 4],
+            ..Default::default()
+        };
+        let mut a = PlantSimulator::new(&p, &cfg, 1e-3);
+        a.step([0.0, 0.0]);
+        let r = a.report();
+        assert_eq!((r.steps, r.settle_time_s, r.max_abs_tilt_rad), (1, None, 0.0));
+    }
+}

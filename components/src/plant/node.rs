@@ -1,0 +1,212 @@
+//! Plant-simulator process: the clock of the desktop loop.
+//!
+//! realtime: steps every period against absolute deadlines (no drift), applying the newest
+//! motor voltage; a command that is not the current cycle's counts as late.
+//! lockstep: publishes state k, waits for the motor voltage of cycle k, steps; as fast as the
+//! pipeline allows and repeatable bit for bit.
+
+use super::PlantSimulator;
+use crate::plan::Clock;
+use crate::runtime::{
+    Context, FinalReport, Input, LOCKSTEP_STALL, Output, Receiver, STATUS_PERIOD, clear_wakeups,
+    monotonic_ns,
+    print_final,
+};
+use crate::{Error, Result};
+use iceoryx2::prelude::*;
+use iceoryx2::waitset::WaitSetRunResult;
+use std::time::Duration;
+use twip_interfaces::{ComponentStatus, MotorVoltage, PlantState, topics};
+
+/// A lockstep run that has waited this long for one motor command gives up.
+const LOCKSTEP_GIVE_UP: Duration = Duration::from_secs(30);
+
+struct Loop {
+    sim: PlantSimulator,
+    state_out: Output<PlantState>,
+    volt_in: Receiver<MotorVoltage>,
+    voltage: [f64; 2],
+    voltage_cycle: Option<u64>,
+    late: u64,
+    overruns: u64,
+    next_status_ns: u64,
+}
+
+impl Loop {
+    fn publish_state(&mut self) {
+        let mut s = PlantState::default();
+        self.sim.fill(&mut s);
+        s.header.cycle = self.sim.step_index();
+        self.state_out.publish(&mut s);
+    }
+
+    /// Takes every queued voltage; returns true if the one of `cycle` is among them.
+    fn take_voltages(&mut self, cycle: u64) -> bool {
+        let mut got = false;
+        let (voltage, voltage_cycle) = (&mut self.voltage, &mut self.voltage_cycle);
+        self.volt_in.drain(|v| {
+            *voltage = v.voltage_v;
+            *voltage_cycle = Some(v.header.cycle);
+            got |= v.header.cycle == cycle;
+        });
+        got
+    }
+
+    fn step(&mut self) {
+        self.sim.step(self.voltage);
+        self.publish_state();
+    }
+
+    fn status(&mut self, ctx: &mut Context) {
+        let now = monotonic_ns();
+        if now < self.next_status_ns {
+            return;
+        }
+        self.next_status_ns = now + STATUS_PERIOD.as_nanos() as u64;
+        let mut s = PlantState::default();
+        self.sim.fill(&mut s);
+        let mut st = ComponentStatus {
+            cycles: self.sim.step_index(),
+            missed_deadlines: self.late + self.overruns,
+            seq_gaps: self.volt_in.seq_gaps(),
+            sim_time_s: self.sim.time_s(),
+            tilt_rad: s.theta2_rad,
+            torque_nm: s.motor_torque_nm,
+            latency_p50_ns: 0,
+            ..Default::default()
+        };
+        ctx.publish_status(&mut st);
+    }
+}
+
+pub fn run(mut ctx: Context) -> Result<()> {
+    let plan = ctx.plan.clone();
+    let period_ns = plan.period_ns();
+    let steps = plan
+        .launch
+        .run
+        .duration_s
+        .map(|d| (d * plan.launch.run.rate_hz).round() as u64);
+    let Input {
+        listener: volt_listener,
+        rx: volt_in,
+    } = ctx.subscriber(topics::MOTOR_VOLTAGE)?;
+    let mut lp = Loop {
+        sim: PlantSimulator::new(&plan.params, &plan.launch.plant, plan.period_s()),
+        state_out: ctx.publisher(topics::PLANT_STATE)?,
+        volt_in,
+        voltage: [0.0, 0.0],
+        voltage_cycle: None,
+        late: 0,
+        overruns: 0,
+        next_status_ns: 0,
+    };
+    let waitset = ctx.waitset()?;
+    let guard = waitset
+        .attach_notification(&volt_listener)
+        .map_err(|e| Error::Ipc(format!("attaching motor voltage: {e:?}")))?;
+    ctx.ready()?;
+
+    let done = |lp: &Loop| steps.is_some_and(|n| lp.sim.step_index() >= n);
+    let mut stop_signal = false;
+    lp.publish_state();
+    match plan.clock() {
+        Clock::Realtime => {
+            let mut deadline = monotonic_ns() + period_ns;
+            while !done(&lp) && !stop_signal {
+                // Sleep until the absolute deadline; voltages that arrive meanwhile are taken.
+                loop {
+                    let now = monotonic_ns();
+                    if now >= deadline {
+                        break;
+                    }
+                    let r = waitset
+                        .wait_and_process_once_with_timeout(
+                            |_| CallbackProgression::Continue,
+                            Duration::from_nanos(deadline - now),
+                        )
+                        .map_err(|e| Error::Ipc(format!("waiting: {e:?}")))?;
+                    if matches!(
+                        r,
+                        WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
+                    ) {
+                        stop_signal = true;
+                        break;
+                    }
+                    clear_wakeups(&volt_listener);
+                    lp.take_voltages(lp.sim.step_index());
+                }
+                let k = lp.sim.step_index();
+                if !lp.take_voltages(k) && lp.voltage_cycle != Some(k) {
+                    lp.late += 1;
+                }
+                lp.step();
+                let now = monotonic_ns();
+                deadline += period_ns;
+                if now > deadline {
+                    // More than a whole period behind: count it and re-anchor instead of
+                    // bursting steps to catch up.
+                    lp.overruns += 1;
+                    deadline = now + period_ns;
+                }
+                lp.status(&mut ctx);
+            }
+        }
+        Clock::Lockstep => {
+            let mut waited = Duration::ZERO;
+            while !done(&lp) && !stop_signal {
+                let k = lp.sim.step_index();
+                if lp.take_voltages(k) || lp.voltage_cycle == Some(k) {
+                    waited = Duration::ZERO;
+                    lp.step();
+                    lp.status(&mut ctx);
+                    continue;
+                }
+                let mut woke = false;
+                let r = waitset
+                    .wait_and_process_once_with_timeout(
+                        |id| {
+                            woke |= id.has_event_from(&guard);
+                            CallbackProgression::Continue
+                        },
+                        LOCKSTEP_STALL,
+                    )
+                    .map_err(|e| Error::Ipc(format!("waiting: {e:?}")))?;
+                clear_wakeups(&volt_listener);
+                match r {
+                    WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt => {
+                        stop_signal = true
+                    }
+                    _ => {
+                        if !woke {
+                            waited += LOCKSTEP_STALL;
+                            tracing::warn!(
+                                "plant: waiting {waited:?} for the motor command of cycle {k}"
+                            );
+                            if waited >= LOCKSTEP_GIVE_UP {
+                                return Err(Error::Runtime(format!(
+                                    "lockstep stalled: no motor command for cycle {k} in {waited:?}"
+                                )));
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+    drop(guard);
+    let mut plant = lp.sim.report();
+    plant.late_commands = lp.late;
+    plant.overruns = lp.overruns;
+    print_final(&FinalReport {
+        role: ctx.role.name().into(),
+        pid: std::process::id(),
+        cycles: lp.sim.step_index(),
+        missed_deadlines: lp.late + lp.overruns,
+        seq_gaps: lp.volt_in.seq_gaps(),
+        plant: Some(plant),
+        ..Default::default()
+    });
+    Ok(())
+}
+
