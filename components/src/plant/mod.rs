@@ -216,7 +216,11 @@ mod tests {
         b.step([0.1, 0.1]);
         a.step([0.0, 0.0]);
         assert_ne!(a.report().trajectory_digest, b.report().trajectory_digest);
-        // Falling: never settles.
+        // Unactuated it falls: never settles.
+        for _ in 0..800 {
+            a.step([0.0, 0.0]);
+        }
+        assert!(a.state()[2] > 0.05);
         assert_eq!(a.report().settle_time_s, None);
     }
 
