@@ -44,6 +44,7 @@ pub fn init_logging() {
     let filter = tracing_subscriber_filter();
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .with_writer(std::io::stderr)
         .with_target(false)
         .try_init();
@@ -461,13 +462,24 @@ pub struct PlantReport {
     pub late_commands: u64,
     /// Realtime steps that started more than a period late.
     pub overruns: u64,
-    /// Time after the end of the last push until |θ2| stayed inside the settle band, s;
-    /// none if it never settled (or there was no push).
+    /// The slowest recovery: time after the end of a push until |θ2| stayed inside the settle
+    /// band, s; none if a push never settled (or there was no push).
     pub settle_time_s: Option<f64>,
-    /// Largest |θ2| after the last push began, rad.
+    /// Largest |θ2| after any push began, rad.
     pub max_abs_tilt_after_push_rad: Option<f64>,
+    /// Every push that has ended, in time order.
+    pub pushes: Vec<PushRecovery>,
     /// FNV-1a over the bits of every state: equal digests, identical trajectories.
     pub trajectory_digest: String,
+}
+
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct PushRecovery {
+    pub at_s: f64,
+    /// Largest |θ2| from the push's start until the next push, rad.
+    pub max_abs_tilt_rad: f64,
+    /// Time after the push ended until |θ2| stayed inside the settle band, s.
+    pub settle_time_s: Option<f64>,
 }
 
 pub const FINAL_PREFIX: &str = "TWIP_FINAL ";

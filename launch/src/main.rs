@@ -1,1 +1,144 @@
-fn main() {}
+//! `twip`: the launcher of the two-wheeled balancing robot stack, and the entry point of each
+//! built-in component process.
+
+mod launcher;
+mod stale;
+mod summary;
+
+use clap::{Parser, Subcommand, ValueEnum};
+use std::path::PathBuf;
+use std::process::ExitCode;
+use twip_components::plan::{Clock, Plan};
+use twip_interfaces::Role;
+
+#[derive(Parser)]
+#[command(
+    name = "twip",
+    version,
+    about = "Two-wheeled balancing robot over iceoryx2 shared memory",
+    long_about = "Runs the balancing loop of Bageant's MIT thesis as independent processes \
+(sensor acquisition, Kalman filter, control law, motor output, and on a desktop a plant \
+simulator) that exchange fixed-size samples over iceoryx2 shared memory.\n\n\
+Start here:  twip launch            (the desktop robot, launch/desktop.toml, until Ctrl-C)\n\
+             twip launch --duration 10 --clock lockstep"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum ClockArg {
+    Realtime,
+    Lockstep,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Start every component of a launch file, show a live status line, print a summary.
+    ///
+    /// Components start downstream first (motor, controller, estimator, sensor) and the plant
+    /// simulator last; each must report ready before the next starts. Ctrl-C or SIGTERM stops
+    /// them in order, motor output first (0 V). A component that dies stops the run.
+    Launch {
+        /// Launch file (TOML).
+        #[arg(default_value = "launch/desktop.toml")]
+        file: PathBuf,
+        /// Stop after this many seconds of simulated time (overrides run.duration_s).
+        #[arg(long, value_name = "SECONDS")]
+        duration: Option<f64>,
+        /// Override run.clock.
+        #[arg(long, value_enum)]
+        clock: Option<ClockArg>,
+        /// Also write the summary as JSON to this file.
+        #[arg(long, value_name = "PATH")]
+        summary_json: Option<PathBuf>,
+        /// No live status line.
+        #[arg(long, short)]
+        quiet: bool,
+    },
+    /// Validate a launch file (and its parameter file and control-law design) without starting
+    /// anything; prints the resolved plan as JSON.
+    Check {
+        #[arg(default_value = "launch/desktop.toml")]
+        file: PathBuf,
+    },
+    /// Run one built-in component in this process (the launcher starts these; also useful to
+    /// start a component by hand against a running launch's plan file).
+    Component {
+        /// sensor, estimator, controller, motor or plant.
+        role: String,
+        /// The plan file the launcher wrote (its path is printed with RUST_LOG=twip=debug).
+        #[arg(long, value_name = "FILE")]
+        plan: PathBuf,
+    },
+    /// Remove iceoryx2 resources left behind by twip launches whose launcher has died.
+    Clean,
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Launch {
+            file,
+            duration,
+            clock,
+            summary_json,
+            quiet,
+        } => {
+            twip_components::runtime::init_logging();
+            let clock = clock.map(|c| match c {
+                ClockArg::Realtime => Clock::Realtime,
+                ClockArg::Lockstep => Clock::Lockstep,
+            });
+            let opts = launcher::Options {
+                duration,
+                clock,
+                summary_json,
+                quiet,
+            };
+            match launcher::launch(&file, &opts) {
+                Ok(code) => code,
+                Err(e) => {
+                    eprintln!("twip launch: {e}");
+                    ExitCode::from(2)
+                }
+            }
+        }
+        Command::Check { file } => match launcher::resolve(&file, None, None, "twipcheck_") {
+            Ok(plan) => {
+                println!(
+                    "{}",
+                    serde_json::to_string_pretty(&plan).expect("plans serialise")
+                );
+                ExitCode::SUCCESS
+            }
+            Err(e) => {
+                eprintln!("twip check: {e}");
+                ExitCode::from(2)
+            }
+        },
+        Command::Component { role, plan } => {
+            let Some(role) = Role::from_name(&role) else {
+                eprintln!(
+                    "twip component: unknown role `{role}`; allowed: sensor, estimator, controller, motor, plant"
+                );
+                return ExitCode::from(2);
+            };
+            let result = Plan::read(&plan).and_then(|p| twip_components::run_component(role, p));
+            match result {
+                Ok(()) => ExitCode::SUCCESS,
+                Err(e) => {
+                    eprintln!("twip component {}: {e}", role.name());
+                    ExitCode::FAILURE
+                }
+            }
+        }
+        Command::Clean => {
+            twip_components::runtime::init_logging();
+            let n = stale::clean_dead_launches();
+            println!("removed the resources of {n} dead twip launch(es)");
+            ExitCode::SUCCESS
+        }
+    }
+}

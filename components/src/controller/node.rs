@@ -81,3 +81,20 @@ pub fn run(ctx: Context) -> Result<()> {
     };
     run_stage(ctx, topics::STATE_ESTIMATE, topics::TORQUE_COMMAND, stage)
 }
+
+/// Builds the control law of a plan without running it, so the launcher can refuse a plan
+/// whose law cannot be designed (uncontrollable model, bad CSV profile) before anything starts.
+pub fn preflight(plan: &crate::plan::Plan) -> Result<()> {
+    let cfg = &plan.launch.controller;
+    match cfg.implementation {
+        Implementation::Real => {
+            LqrLaw::design(&plan.params, &cfg.lqr, plan.period_s())?;
+        }
+        Implementation::Mock => {
+            let path = cfg.script.file.as_deref().map(|p| plan.resolve_path(p));
+            ScriptedTorque::new(&cfg.script, path.as_deref())
+                .map_err(|e| Error::Config(format!("{}: [controller.script]: {e}", plan.launch_file)))?;
+        }
+    }
+    Ok(())
+}

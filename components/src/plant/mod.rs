@@ -4,7 +4,7 @@
 pub mod node;
 
 use crate::plan::{Disturbance, PlantConfig};
-use crate::runtime::PlantReport;
+use crate::runtime::{PlantReport, PushRecovery};
 use twip_interfaces::PlantState;
 use twip_model::dynamics::{Inputs, PlantModel, State};
 use twip_model::params::Params;
@@ -30,9 +30,20 @@ struct Stats {
     max_abs_torque: f64,
     samples: u64,
     digest: u64,
-    /// Last time |θ2| was outside the settle band after the last push ended.
-    last_outside_after_push: Option<f64>,
-    max_tilt_after_push: f64,
+    /// One entry per push, in time order.
+    pushes: Vec<PushTrack>,
+}
+
+/// Recovery from one push: tracked from its start until the next push starts.
+#[derive(Debug, Clone, Default)]
+struct PushTrack {
+    start: f64,
+    end: f64,
+    /// Start of the next push (or infinity).
+    until: f64,
+    max_abs_tilt: f64,
+    /// Last time |θ2| was outside the settle band after this push ended.
+    last_outside: Option<f64>,
 }
 
 const FNV_OFFSET: u64 = 0xcbf2_9ce4_8422_2325;
@@ -50,6 +61,20 @@ impl PlantSimulator {
             }
             m
         };
+        let mut windows: Vec<(f64, f64)> = cfg
+            .disturbance
+            .iter()
+            .map(|d| (d.at_s, d.at_s + d.duration_s))
+            .collect();
+        windows.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let pushes = (0..windows.len())
+            .map(|i| PushTrack {
+                start: windows[i].0,
+                end: windows[i].1,
+                until: windows.get(i + 1).map(|w| w.0).unwrap_or(f64::INFINITY),
+                ..Default::default()
+            })
+            .collect();
         let mut sim = PlantSimulator {
             model,
             x: State::from(cfg.initial_state),
@@ -61,6 +86,7 @@ impl PlantSimulator {
             last_inputs: Inputs::default(),
             stats: Stats {
                 digest: FNV_OFFSET,
+                pushes,
                 ..Default::default()
             },
         };
@@ -109,7 +135,7 @@ impl PlantSimulator {
     }
 
     fn observe(&mut self) {
-        let push = self.last_push();
+        let band = self.settle_band;
         let tau = self.model.wheel_torque(&self.x, &self.last_inputs);
         let s = &mut self.stats;
         let tilt = self.x[2];
@@ -123,22 +149,12 @@ impl PlantSimulator {
             }
         }
         let t = self.step as f64 * self.dt;
-        if let Some((start, end)) = push {
-            if t >= start {
-                s.max_tilt_after_push = s.max_tilt_after_push.max(tilt.abs());
-            }
-            if t >= end && tilt.abs() >= self.settle_band {
-                s.last_outside_after_push = Some(t);
+        for p in s.pushes.iter_mut().filter(|p| t >= p.start && t < p.until) {
+            p.max_abs_tilt = p.max_abs_tilt.max(tilt.abs());
+            if t >= p.end && tilt.abs() >= band {
+                p.last_outside = Some(t);
             }
         }
-    }
-
-    /// (start, end) of the last push.
-    fn last_push(&self) -> Option<(f64, f64)> {
-        self.disturbances
-            .iter()
-            .map(|d| (d.at_s, d.at_s + d.duration_s))
-            .max_by(|a, b| a.1.total_cmp(&b.1))
     }
 
     /// Fills the wire sample of the current state (header left to the harness).
@@ -159,18 +175,34 @@ impl PlantSimulator {
     pub fn report(&self) -> PlantReport {
         let s = &self.stats;
         let t_end = self.time_s();
-        let push = self.last_push();
-        let settle_time_s = push.and_then(|(_, end)| {
-            if t_end < end {
-                return None;
-            }
-            match s.last_outside_after_push {
-                // Still outside at the very end: never settled.
-                Some(t) if t >= t_end => None,
-                Some(t) => Some(t + self.dt - end),
-                None => Some(0.0),
-            }
-        });
+        let pushes: Vec<PushRecovery> = s
+            .pushes
+            .iter()
+            .filter(|p| t_end >= p.end)
+            .map(|p| {
+                // Settled if it was inside the band for the rest of the push's window.
+                let window_end = p.until.min(t_end);
+                let settle_time_s = match p.last_outside {
+                    Some(t) if t + self.dt >= window_end => None,
+                    Some(t) => Some(t + self.dt - p.end),
+                    None => Some(0.0),
+                };
+                PushRecovery {
+                    at_s: p.start,
+                    max_abs_tilt_rad: p.max_abs_tilt,
+                    settle_time_s,
+                }
+            })
+            .collect();
+        // The slowest recovery; none if any push did not settle.
+        let settle_time_s = if pushes.is_empty() {
+            None
+        } else {
+            pushes
+                .iter()
+                .map(|p| p.settle_time_s)
+                .try_fold(0.0f64, |acc, s| s.map(|s| acc.max(s)))
+        };
         PlantReport {
             steps: self.step,
             sim_time_s: t_end,
@@ -180,7 +212,11 @@ impl PlantSimulator {
             late_commands: 0,
             overruns: 0,
             settle_time_s,
-            max_abs_tilt_after_push_rad: push.map(|_| s.max_tilt_after_push),
+            max_abs_tilt_after_push_rad: pushes
+                .iter()
+                .map(|p| p.max_abs_tilt_rad)
+                .reduce(f64::max),
+            pushes,
             trajectory_digest: format!("{:016x}", s.digest),
         }
     }

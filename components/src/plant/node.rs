@@ -114,28 +114,19 @@ pub fn run(mut ctx: Context) -> Result<()> {
         Clock::Realtime => {
             let mut deadline = monotonic_ns() + period_ns;
             while !done(&lp) && !stop_signal {
-                // Sleep until the absolute deadline; voltages that arrive meanwhile are taken.
-                loop {
-                    let now = monotonic_ns();
-                    if now >= deadline {
-                        break;
-                    }
-                    let r = waitset
-                        .wait_and_process_once_with_timeout(
-                            |_| CallbackProgression::Continue,
-                            Duration::from_nanos(deadline - now),
-                        )
-                        .map_err(|e| Error::Ipc(format!("waiting: {e:?}")))?;
-                    if matches!(
-                        r,
-                        WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
-                    ) {
-                        stop_signal = true;
-                        break;
-                    }
-                    clear_wakeups(&volt_listener);
-                    lp.take_voltages(lp.sim.step_index());
-                }
+                sleep_until(deadline);
+                // Signals and queued wake-ups, without blocking.
+                let r = waitset
+                    .wait_and_process_once_with_timeout(
+                        |_| CallbackProgression::Continue,
+                        Duration::ZERO,
+                    )
+                    .map_err(|e| Error::Ipc(format!("waiting: {e:?}")))?;
+                stop_signal = matches!(
+                    r,
+                    WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
+                );
+                clear_wakeups(&volt_listener);
                 let k = lp.sim.step_index();
                 if !lp.take_voltages(k) && lp.voltage_cycle != Some(k) {
                     lp.late += 1;
@@ -210,3 +201,22 @@ pub fn run(mut ctx: Context) -> Result<()> {
     Ok(())
 }
 
+
+/// Sleeps until the absolute CLOCK_MONOTONIC time `deadline_ns` (no drift: the schedule is
+/// absolute, so a late wake-up does not delay the following ones).
+fn sleep_until(deadline_ns: u64) {
+    let ts = libc::timespec {
+        tv_sec: (deadline_ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (deadline_ns % 1_000_000_000) as libc::c_long,
+    };
+    // SAFETY: clock_nanosleep reads the timespec we own; EINTR (a signal) just returns early,
+    // and the caller checks for termination right after.
+    unsafe {
+        libc::clock_nanosleep(
+            libc::CLOCK_MONOTONIC,
+            libc::TIMER_ABSTIME,
+            &ts,
+            core::ptr::null_mut(),
+        )
+    };
+}
