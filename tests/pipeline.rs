@@ -1,0 +1,186 @@
+//! The full five-process pipeline over iceoryx2, as `twip launch` runs it.
+
+mod common;
+
+use common::*;
+use std::path::Path;
+
+fn f(v: &serde_json::Value, key: &str) -> f64 {
+    v[key]
+        .as_f64()
+        .unwrap_or_else(|| panic!("`{key}` missing in {v:#}"))
+}
+
+#[test]
+fn lockstep_balances_through_a_push_and_repeats_bit_for_bit() {
+    let dir = scratch("lockstep");
+    let file = Path::new("launch/lockstep.toml");
+    let (out, a) = launch(file, &[], &dir, "a");
+    assert!(out.status.success(), "{}", text(&out));
+    assert_eq!(a["outcome"]["kind"], "completed", "{a:#}");
+    assert_eq!(a["cycles"], 10_000, "10 s at 1 kHz");
+    assert!(f(&a, "sim_time_s") >= 10.0 - 1e-9);
+
+    // Stays upright and settles within 3 s after the push.
+    assert!(f(&a, "max_abs_tilt_rad") < 0.2, "{a:#}");
+    let push = &a["pushes"][0];
+    assert_eq!(push["at_s"], 3.0);
+    assert!(f(push, "max_abs_tilt_rad") < 0.2, "{a:#}");
+    let settle = f(push, "settle_time_s");
+    assert!(settle < 3.0, "settled {settle} s after the push");
+    // The push really moved it (not a no-op run): the controller worked for it.
+    assert!(f(&a, "max_abs_torque_nm") > 0.5, "{a:#}");
+    assert_eq!(a["late_commands"], 0);
+    assert_eq!(a["seq_gaps"], 0, "lockstep must not lose a sample");
+    assert_eq!(a["faults"], 0);
+
+    // Same launch file, same seed: identical trajectory and numbers.
+    let (out, b) = launch(file, &[], &dir, "b");
+    assert!(out.status.success(), "{}", text(&out));
+    for key in [
+        "trajectory_digest",
+        "max_abs_tilt_rad",
+        "rms_tilt_rad",
+        "max_abs_torque_nm",
+        "max_abs_motor_torque_nm",
+        "cycles",
+        "settle_time_s",
+    ] {
+        assert_eq!(a[key], b[key], "`{key}` differs between two lockstep runs");
+    }
+    assert_ne!(a["trajectory_digest"], "");
+}
+
+#[test]
+fn realtime_runs_at_the_control_rate_and_reports_latency() {
+    let dir = scratch("realtime");
+    let (out, s) = launch(
+        Path::new("launch/desktop.toml"),
+        &["--duration", "2"],
+        &dir,
+        "rt",
+    );
+    assert!(out.status.success(), "{}", text(&out));
+    assert_eq!(s["outcome"]["kind"], "completed", "{s:#}");
+    assert_eq!(s["clock"], "realtime");
+    assert_eq!(s["cycles"], 2000);
+    // Wall time follows simulated time (paced, not free-running); the bound is loose on
+    // purpose: this is a behaviour check, the timing figures belong to the benchmark.
+    assert!(f(&s, "wall_time_s") > 1.9, "{s:#}");
+    let lat = &s["latency_sensor_to_motor"];
+    assert!(lat["count"].as_u64().unwrap() > 1000, "{s:#}");
+    let p50 = lat["p50_ns"].as_u64().unwrap();
+    let p99 = lat["p99_ns"].as_u64().unwrap();
+    assert!(p50 > 0 && p99 >= p50, "{lat:#}");
+    assert!(f(&s, "max_abs_tilt_rad") < 0.2, "{s:#}");
+    // Every component produced its final report and exited cleanly.
+    for c in s["components"].as_array().unwrap() {
+        assert_eq!(c["exit"], "exit status: 0", "{c:#}");
+    }
+    let out = String::from_utf8_lossy(&out.stdout);
+    assert!(out.contains("sensor→motor p50"), "{out}");
+}
+
+#[test]
+fn mock_estimator_and_scripted_controller_run_the_same_pipeline() {
+    // Truth passthrough + a scripted zero torque: nothing balances the robot, so it falls and
+    // the fall cutoff must disarm; the run itself must still complete cleanly.
+    let dir = scratch("mocks");
+    let file = dir.join("mocks.toml");
+    std::fs::write(
+        &file,
+        "[run]\nclock = \"lockstep\"\nduration_s = 3.0\n\
+         [estimator]\nimplementation = \"mock\"\n\
+         [controller]\nimplementation = \"mock\"\n[controller.script]\nkind = \"step\"\namplitude_nm = 0.3\nstart_s = 0.5\n\
+         [plant]\ninitial_state = [0.0, 0.0, 0.05, 0.0]\n",
+    )
+    .unwrap();
+    let (out, s) = launch(&file, &[], &dir, "m");
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(f(&s, "max_abs_tilt_rad") > 0.6, "it must fall: {s:#}");
+    assert!(s["disarm_events"].as_u64().unwrap() >= 1, "{s:#}");
+    // The step was commanded, then cut to zero when the robot fell.
+    assert!((f(&s, "max_abs_torque_nm") - 0.3).abs() < 1e-12, "{s:#}");
+}
+
+#[test]
+fn leftover_shared_memory_of_a_dead_launch_is_removed() {
+    // A resource named like the leftovers of a launcher that died: PID above Linux's
+    // maximum, so it can never be alive.
+    let fake = Path::new("/dev/shm/twip4194399_leftover_from_a_crash");
+    std::fs::write(fake, b"x").unwrap();
+    let dir = scratch("stale");
+    let file = dir.join("short.toml");
+    std::fs::write(&file, "[run]\nclock = \"lockstep\"\nduration_s = 0.2\n").unwrap();
+    let (out, s) = launch(&file, &[], &dir, "s");
+    assert!(out.status.success(), "{}", text(&out));
+    assert_eq!(s["cycles"], 200);
+    assert!(!fake.exists(), "the dead launch's file must be gone");
+}
+
+#[test]
+fn a_crashed_component_stops_the_run_motor_first_and_is_named() {
+    let dir = scratch("crash");
+    let file = dir.join("long.toml");
+    std::fs::write(&file, "[run]\nclock = \"realtime\"\nduration_s = 60.0\n").unwrap();
+    let json = dir.join("crash.json");
+    let child = twip()
+        .arg("launch")
+        .arg(&file)
+        .arg("--quiet")
+        .arg("--summary-json")
+        .arg(&json)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Find the controller process among the launcher's children once the loop runs.
+    let launcher = child.id();
+    let mut controller = None;
+    for _ in 0..400 {
+        std::thread::sleep(std::time::Duration::from_millis(25));
+        let kids = std::fs::read_to_string(format!("/proc/{launcher}/task/{launcher}/children"))
+            .unwrap_or_default();
+        let pids: Vec<u32> = kids
+            .split_whitespace()
+            .filter_map(|p| p.parse().ok())
+            .collect();
+        let is = |pid: &u32, role: &str| {
+            std::fs::read(format!("/proc/{pid}/cmdline"))
+                .map(|c| {
+                    let args: Vec<String> = c
+                        .split(|b| *b == 0)
+                        .map(|a| String::from_utf8_lossy(a).into_owned())
+                        .collect();
+                    args.iter().any(|a| a == role)
+                })
+                .unwrap_or(false)
+        };
+        // The plant starts last: once it exists, everything is running.
+        if pids.iter().any(|p| is(p, "plant")) {
+            controller = pids.into_iter().find(|p| is(p, "controller"));
+            break;
+        }
+    }
+    let controller = controller.expect("the pipeline did not start");
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    // SAFETY: kill(2) on a process of this test's launch.
+    unsafe { libc::kill(controller as i32, libc::SIGKILL) };
+    let out = child.wait_with_output().unwrap();
+    assert!(!out.status.success(), "{}", text(&out));
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(s["outcome"]["kind"], "failed", "{s:#}");
+    let reason = s["outcome"]["reason"].as_str().unwrap();
+    assert!(reason.contains("controller"), "{reason}");
+    // The motor output stopped cleanly (it sent 0 V on the way out) and reported.
+    let motor = s["components"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|c| c["role"] == "motor")
+        .unwrap()
+        .clone();
+    assert_eq!(motor["exit"], "exit status: 0", "{motor:#}");
+    assert!(motor["cycles"].as_u64().unwrap() > 0);
+}

@@ -125,8 +125,11 @@ mod tests {
         }
         let s = h.summary();
         assert_eq!(s.count, 100_000);
-        for (got, want) in [(s.p50_ns, 500_000.0), (s.p99_ns, 990_000.0), (s.p999_ns, 999_000.0)]
-        {
+        for (got, want) in [
+            (s.p50_ns, 500_000.0),
+            (s.p99_ns, 990_000.0),
+            (s.p999_ns, 999_000.0),
+        ] {
             let err = (got as f64 - want).abs() / want;
             assert!(err < 0.02, "{got} vs {want}");
         }
@@ -137,7 +140,19 @@ mod tests {
     #[test]
     fn buckets_are_monotonic() {
         let mut last = 0;
-        for v in [0u64, 1, 63, 64, 65, 127, 128, 1000, 1 << 20, 1 << 40, u64::MAX / 2] {
+        for v in [
+            0u64,
+            1,
+            63,
+            64,
+            65,
+            127,
+            128,
+            1000,
+            1 << 20,
+            1 << 40,
+            u64::MAX / 2,
+        ] {
             let b = bucket_of(v);
             assert!(b >= last);
             assert!(bucket_upper(b) >= v.min(bucket_upper(BUCKETS - 1)));

@@ -28,7 +28,10 @@ use twip_interfaces::Role;
 /// The one error type of the components crate.
 #[derive(Debug)]
 pub enum Error {
-    Io { path: String, message: String },
+    Io {
+        path: String,
+        message: String,
+    },
     /// A launch file or plan problem, already phrased for the user.
     Config(String),
     Model(twip_model::ModelError),

@@ -609,18 +609,25 @@ impl LaunchFile {
             ));
         }
         if !(c.lqr.max_torque_nm.is_finite() && c.lqr.max_torque_nm > 0.0) {
-            return Err((vec!["controller", "lqr", "max_torque_nm"], "must be > 0".into()));
+            return Err((
+                vec!["controller", "lqr", "max_torque_nm"],
+                "must be > 0".into(),
+            ));
         }
-        if c.implementation == Implementation::Mock && c.script.kind == ScriptKind::Csv {
-            if c.script.file.is_none() {
-                return Err((
-                    vec!["controller", "script", "file"],
-                    "kind = \"csv\" needs file = \"PATH\" (header t,torque_nm)".into(),
-                ));
-            }
+        if c.implementation == Implementation::Mock
+            && c.script.kind == ScriptKind::Csv
+            && c.script.file.is_none()
+        {
+            return Err((
+                vec!["controller", "script", "file"],
+                "kind = \"csv\" needs file = \"PATH\" (header t,torque_nm)".into(),
+            ));
         }
         if self.motor.watchdog_periods == 0 {
-            return Err((vec!["motor", "watchdog_periods"], "must be at least 1".into()));
+            return Err((
+                vec!["motor", "watchdog_periods"],
+                "must be at least 1".into(),
+            ));
         }
         let p = &self.plant;
         if p.initial_state.iter().any(|v| !v.is_finite()) {
@@ -630,10 +637,12 @@ impl LaunchFile {
             return Err((vec!["plant", "substeps"], "must be at least 1".into()));
         }
         for d in &p.disturbance {
-            if !(d.at_s.is_finite() && d.at_s >= 0.0)
-                || !(d.duration_s.is_finite() && d.duration_s > 0.0)
-                || !d.torque_nm.is_finite()
-            {
+            let ok = d.at_s.is_finite()
+                && d.at_s >= 0.0
+                && d.duration_s.is_finite()
+                && d.duration_s > 0.0
+                && d.torque_nm.is_finite();
+            if !ok {
                 return Err((
                     vec!["plant", "disturbance", "duration_s"],
                     format!(
@@ -673,14 +682,20 @@ mod tests {
     fn unknown_implementation_lists_the_allowed_ones() {
         let text = format!("{MINIMAL}[controller]\nimplementation = \"fancy\"\n");
         let msg = LaunchFile::parse(&text, "x.toml").unwrap_err().to_string();
-        assert!(msg.contains("line 4") && msg.contains("`real`") && msg.contains("`mock`"), "{msg}");
+        assert!(
+            msg.contains("line 4") && msg.contains("`real`") && msg.contains("`mock`"),
+            "{msg}"
+        );
     }
 
     #[test]
     fn real_sensor_is_a_clear_error_not_a_fallback() {
         let text = format!("{MINIMAL}[sensor]\nimplementation = \"real\"\n");
         let msg = LaunchFile::parse(&text, "x.toml").unwrap_err().to_string();
-        assert!(msg.contains("line 4") && msg.contains("sensor.implementation"), "{msg}");
+        assert!(
+            msg.contains("line 4") && msg.contains("sensor.implementation"),
+            "{msg}"
+        );
         assert!(msg.contains("hardware drivers"), "{msg}");
     }
 
@@ -688,6 +703,9 @@ mod tests {
     fn zero_rate_names_the_parameter() {
         let text = "[run]\nclock = \"realtime\"\nrate_hz = 0\n";
         let msg = LaunchFile::parse(text, "x.toml").unwrap_err().to_string();
-        assert!(msg.contains("line 3") && msg.contains("run.rate_hz"), "{msg}");
+        assert!(
+            msg.contains("line 3") && msg.contains("run.rate_hz"),
+            "{msg}"
+        );
     }
 }

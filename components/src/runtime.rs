@@ -149,7 +149,7 @@ impl<T: WireSample> Receiver<T> {
     }
 
     /// Next queued sample, copied out of shared memory (samples are small and fixed-size).
-    pub fn next(&mut self) -> Option<T> {
+    pub fn try_next(&mut self) -> Option<T> {
         match self.subscriber.receive() {
             Ok(Some(sample)) => {
                 let s: T = *sample;
@@ -170,7 +170,7 @@ impl<T: WireSample> Receiver<T> {
     /// Hands every queued sample, in order, to `f`.
     pub fn drain(&mut self, mut f: impl FnMut(&T)) -> usize {
         let mut n = 0;
-        while let Some(s) = self.next() {
+        while let Some(s) = self.try_next() {
             n += 1;
             f(&s);
         }
@@ -203,7 +203,7 @@ pub struct Latest<T: WireSample> {
 impl<T: WireSample> Latest<T> {
     /// Drains the queue and returns the newest sample.
     pub fn update(&mut self) -> Option<&T> {
-        while let Some(s) = self.rx.next() {
+        while let Some(s) = self.rx.try_next() {
             self.value = Some(s);
         }
         self.value.as_ref()
@@ -214,7 +214,7 @@ impl<T: WireSample> Latest<T> {
     pub fn for_cycle(&mut self, cycle: u64) -> Option<&T> {
         let reached = |v: &Option<T>| v.as_ref().is_some_and(|v| v.header().cycle >= cycle);
         while !reached(&self.value) {
-            match self.rx.next() {
+            match self.rx.try_next() {
                 Some(s) => self.value = Some(s),
                 None => break,
             }

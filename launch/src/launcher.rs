@@ -48,7 +48,9 @@ pub fn resolve(
     let mut launch = LaunchFile::parse(&text, &shown).map_err(|e| e.to_string())?;
     if let Some(d) = duration {
         if !(d.is_finite() && d > 0.0) {
-            return Err(format!("--duration must be a positive number of seconds, got {d}"));
+            return Err(format!(
+                "--duration must be a positive number of seconds, got {d}"
+            ));
         }
         launch.run.duration_s = Some(d);
     }
@@ -57,7 +59,13 @@ pub fn resolve(
     }
     let base_dir = file
         .parent()
-        .map(|p| if p.as_os_str().is_empty() { Path::new(".") } else { p })
+        .map(|p| {
+            if p.as_os_str().is_empty() {
+                Path::new(".")
+            } else {
+                p
+            }
+        })
         .unwrap_or(Path::new("."))
         .canonicalize()
         .map_err(|e| format!("{shown}: {e}"))?;
@@ -142,9 +150,13 @@ fn spawn(
             c
         }
         None => {
-            let exe = std::env::current_exe().map_err(|e| format!("finding the twip binary: {e}"))?;
+            let exe =
+                std::env::current_exe().map_err(|e| format!("finding the twip binary: {e}"))?;
             let mut c = std::process::Command::new(exe);
-            c.arg("component").arg(role.name()).arg("--plan").arg(plan_path);
+            c.arg("component")
+                .arg(role.name())
+                .arg("--plan")
+                .arg(plan_path);
             c
         }
     };
@@ -340,6 +352,10 @@ pub fn launch(file: &Path, opts: &Options) -> Result<ExitCode, String> {
     };
     let exits: Vec<(Role, Option<ExitStatus>)> =
         components.iter().map(|c| (c.role, c.exit)).collect();
+    drop(monitor);
+    if components.iter_mut().all(|c| c.poll_exit().is_some()) {
+        stale::remove_prefix(&prefix);
+    }
     let summary = Summary::build(&plan, outcome, run_wall, &finals, &exits);
     summary.print();
     if let Some(path) = &opts.summary_json {

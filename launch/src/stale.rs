@@ -65,8 +65,15 @@ pub fn clean_dead_launches() -> usize {
         }
     }
     for &pid in &dead {
-        let prefix = prefix_for(pid);
-        if let Ok(cfg) = iceoryx_config(&prefix) {
+        remove_prefix(&prefix_for(pid));
+    }
+    dead.len()
+}
+
+/// Removes every iceoryx2 resource of one launch's prefix (its processes must be gone).
+pub fn remove_prefix(prefix: &str) {
+    {
+        if let Ok(cfg) = iceoryx_config(prefix) {
             let _ = Node::<ipc::Service>::list(&cfg, |state| {
                 if let NodeState::Dead(view) = state {
                     let _ = view.try_remove_stale_resources();
@@ -76,7 +83,7 @@ pub fn clean_dead_launches() -> usize {
         }
         for dir in resource_dirs() {
             for (name, path) in entries(&dir) {
-                if name.starts_with(&prefix) {
+                if name.starts_with(prefix) {
                     let _ = if path.is_dir() {
                         std::fs::remove_dir_all(&path)
                     } else {
@@ -86,7 +93,6 @@ pub fn clean_dead_launches() -> usize {
             }
         }
     }
-    dead.len()
 }
 
 #[cfg(test)]

@@ -92,7 +92,12 @@ impl LiveStatus {
                 fmt_ns(m.latency_p99_ns)
             ));
         }
-        let missed: u64 = self.latest.iter().flatten().map(|s| s.missed_deadlines).sum();
+        let missed: u64 = self
+            .latest
+            .iter()
+            .flatten()
+            .map(|s| s.missed_deadlines)
+            .sum();
         parts.push(format!("missed {missed}"));
         parts.join(" | ")
     }
@@ -185,7 +190,9 @@ impl Summary {
         exits: &[(Role, Option<ExitStatus>)],
     ) -> Summary {
         let get = |r: Role| finals.iter().find(|(role, _)| *role == r).map(|(_, f)| f);
-        let plant = get(Role::Plant).and_then(|f| f.plant.clone()).unwrap_or_default();
+        let plant = get(Role::Plant)
+            .and_then(|f| f.plant.clone())
+            .unwrap_or_default();
         let mut outcome = outcome;
         let mut components = vec![];
         for role in Role::START_ORDER {
@@ -201,7 +208,10 @@ impl Summary {
                 && get(role).is_none()
                 && plan.section(role).executable().is_none()
             {
-                outcome = Outcome::Failed(format!("{} ended without its final report ({exit})", role.name()));
+                outcome = Outcome::Failed(format!(
+                    "{} ended without its final report ({exit})",
+                    role.name()
+                ));
             }
             components.push(ComponentSummary {
                 role: role.name().into(),
@@ -223,7 +233,11 @@ impl Summary {
             cycles: plant.steps,
             sim_time_s: plant.sim_time_s,
             wall_time_s: wall_s,
-            real_time_factor: if wall_s > 0.0 { plant.sim_time_s / wall_s } else { 0.0 },
+            real_time_factor: if wall_s > 0.0 {
+                plant.sim_time_s / wall_s
+            } else {
+                0.0
+            },
             max_abs_tilt_rad: plant.max_abs_tilt_rad,
             rms_tilt_rad: plant.rms_tilt_rad,
             max_abs_tilt_after_push_rad: plant.max_abs_tilt_after_push_rad,
@@ -238,7 +252,9 @@ impl Summary {
             seq_gaps: sum(|r| r.seq_gaps),
             faults: sum(|r| r.faults),
             watchdog_trips: get(Role::Motor).and_then(|f| f.watchdog_trips).unwrap_or(0),
-            disarm_events: get(Role::Controller).and_then(|f| f.disarm_events).unwrap_or(0),
+            disarm_events: get(Role::Controller)
+                .and_then(|f| f.disarm_events)
+                .unwrap_or(0),
             latency_sensor_to_motor: get(Role::Motor).map(|f| f.latency).unwrap_or_default(),
             trajectory_digest: plant.trajectory_digest,
             pushes: plant.pushes,

@@ -168,7 +168,11 @@ mod tests {
             x = m.rk4_step(&x, &u, 1e-3);
         }
         let e1 = m.energy(&x);
-        assert!(x[2].abs() > 0.5, "the body should have fallen: θ2 = {}", x[2]);
+        assert!(
+            x[2].abs() > 0.5,
+            "the body should have fallen: θ2 = {}",
+            x[2]
+        );
         assert!((e1 - e0).abs() < 1e-6 * e0.abs(), "E0 {e0} E1 {e1}");
     }
 

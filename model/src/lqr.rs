@@ -16,7 +16,11 @@ pub struct LqrSolution {
 
 /// Bryson's rule: Q = diag(1/x_max²), R = 1/u_max².
 pub fn bryson(x_max: [f64; 4], u_max: f64) -> Result<(Matrix4<f64>, f64), ModelError> {
-    if x_max.iter().chain([u_max].iter()).any(|v| !(v.is_finite() && *v > 0.0)) {
+    if x_max
+        .iter()
+        .chain([u_max].iter())
+        .any(|v| !(v.is_finite() && *v > 0.0))
+    {
         return Err(ModelError::Numerical(format!(
             "Bryson's rule needs finite maxima > 0, got state {x_max:?} and input {u_max}"
         )));
@@ -34,8 +38,7 @@ pub fn dlqr(model: &DiscreteModel, q: &Matrix4<f64>, r: f64) -> Result<LqrSoluti
         )));
     }
     let qs = (q + q.transpose()) * 0.5;
-    if qs.symmetric_eigenvalues().iter().any(|&e| e < -1e-12) || !q.iter().all(|v| v.is_finite())
-    {
+    if qs.symmetric_eigenvalues().iter().any(|&e| e < -1e-12) || !q.iter().all(|v| v.is_finite()) {
         return Err(ModelError::Numerical(
             "LQR state weight Q must be symmetric positive semi-definite".into(),
         ));
@@ -54,9 +57,9 @@ pub fn dlqr(model: &DiscreteModel, q: &Matrix4<f64>, r: f64) -> Result<LqrSoluti
     let i = Matrix4::identity();
     for _ in 0..100 {
         let w = i + gk * hk;
-        let winv = w.try_inverse().ok_or_else(|| {
-            ModelError::Numerical("Riccati iteration became singular".into())
-        })?;
+        let winv = w
+            .try_inverse()
+            .ok_or_else(|| ModelError::Numerical("Riccati iteration became singular".into()))?;
         let a_next = ak * winv * ak;
         let g_next = gk + ak * winv * gk * ak.transpose();
         let h_next = hk + ak.transpose() * hk * winv * ak;
@@ -101,9 +104,9 @@ pub fn closed_loop_spectral_radius(model: &DiscreteModel, k: &RowVector4<f64>) -
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::Params;
     use crate::dynamics::{Inputs, PlantModel, State};
     use crate::linear::LinearModel;
-    use crate::Params;
 
     fn default_lqr() -> (DiscreteModel, LqrSolution) {
         let p = Params::thesis();

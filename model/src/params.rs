@@ -86,13 +86,16 @@ impl Params {
 
     /// Parses and validates; `origin` names the file in error messages.
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Params, ModelError> {
-        let params: Params = toml::from_str(text).map_err(|e| crate::toml_error(origin, text, &e))?;
-        params.validate().map_err(|(field, why)| ModelError::Invalid {
-            file: origin.to_string(),
-            line: crate::toml_line_of(text, &field),
-            field: field.join("."),
-            message: why,
-        })?;
+        let params: Params =
+            toml::from_str(text).map_err(|e| crate::toml_error(origin, text, &e))?;
+        params
+            .validate()
+            .map_err(|(field, why)| ModelError::Invalid {
+                file: origin.to_string(),
+                line: crate::toml_line_of(text, &field),
+                field: field.join("."),
+                message: why,
+            })?;
         Ok(params)
     }
 
@@ -107,7 +110,11 @@ impl Params {
             ("body", "com_distance_m", b.com_distance_m),
             ("body", "wheel_radius_m", b.wheel_radius_m),
             ("body", "gravity_m_s2", b.gravity_m_s2),
-            ("motor", "torque_constant_nm_a", self.motor.torque_constant_nm_a),
+            (
+                "motor",
+                "torque_constant_nm_a",
+                self.motor.torque_constant_nm_a,
+            ),
             ("motor", "resistance_ohm", self.motor.resistance_ohm),
             ("motor", "supply_voltage_v", self.motor.supply_voltage_v),
             (
@@ -131,7 +138,11 @@ impl Params {
         }
         let non_negative = [
             ("body", "bearing_damping_nms", b.bearing_damping_nms),
-            ("motor", "back_emf_constant_vs", self.motor.back_emf_constant_vs),
+            (
+                "motor",
+                "back_emf_constant_vs",
+                self.motor.back_emf_constant_vs,
+            ),
             ("sensors", "gyro_noise_v", self.sensors.gyro_noise_v),
             ("sensors", "accel_noise_v", self.sensors.accel_noise_v),
             ("sensors", "adc_resolution_v", self.sensors.adc_resolution_v),

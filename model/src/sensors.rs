@@ -97,7 +97,10 @@ mod tests {
         let s = &p.sensors;
         let f = specific_force_g(s, 9.81, 0.061, 0.0, 0.0, 0.0, 0.0);
         let (vx, vy) = accel_volts(s, f);
-        assert!((vx - 2.5).abs() < 1e-12 && (vy - 3.5).abs() < 1e-12, "{vx} {vy}");
+        assert!(
+            (vx - 2.5).abs() < 1e-12 && (vy - 3.5).abs() < 1e-12,
+            "{vx} {vy}"
+        );
         assert!((gyro_volts(s, 0.0) - 2.5).abs() < 1e-12);
     }
 

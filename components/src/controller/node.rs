@@ -73,7 +73,11 @@ pub fn run(ctx: Context) -> Result<()> {
     };
     let stage = ControllerStage {
         law,
-        envelope: SafetyEnvelope::new(cfg.torque_limit_nm, cfg.fall_cutoff_rad, cfg.rearm_below_rad),
+        envelope: SafetyEnvelope::new(
+            cfg.torque_limit_nm,
+            cfg.fall_cutoff_rad,
+            cfg.rearm_below_rad,
+        ),
         period_s: ctx.plan.period_s(),
         faults: 0,
         max_abs_torque: 0.0,
@@ -92,8 +96,9 @@ pub fn preflight(plan: &crate::plan::Plan) -> Result<()> {
         }
         Implementation::Mock => {
             let path = cfg.script.file.as_deref().map(|p| plan.resolve_path(p));
-            ScriptedTorque::new(&cfg.script, path.as_deref())
-                .map_err(|e| Error::Config(format!("{}: [controller.script]: {e}", plan.launch_file)))?;
+            ScriptedTorque::new(&cfg.script, path.as_deref()).map_err(|e| {
+                Error::Config(format!("{}: [controller.script]: {e}", plan.launch_file))
+            })?;
         }
     }
     Ok(())

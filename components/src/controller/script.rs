@@ -20,7 +20,8 @@ impl ScriptedTorque {
     pub fn new(cfg: &ScriptConfig, csv_path: Option<&Path>) -> Result<Self, String> {
         let profile = match (cfg.kind, csv_path) {
             (ScriptKind::Csv, Some(p)) => {
-                let text = std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()))?;
+                let text =
+                    std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()))?;
                 parse_profile(&text).map_err(|e| format!("{}: {e}", p.display()))?
             }
             (ScriptKind::Csv, None) => return Err("a csv script needs `file`".into()),
@@ -43,7 +44,9 @@ pub fn parse_profile(text: &str) -> Result<Vec<(f64, f64)>, String> {
     let mut lines = text.lines().enumerate();
     let header = lines.next().map(|(_, l)| l.trim()).unwrap_or("");
     if header.replace(' ', "") != "t,torque_nm" {
-        return Err(format!("line 1: header must be `t,torque_nm`, got `{header}`"));
+        return Err(format!(
+            "line 1: header must be `t,torque_nm`, got `{header}`"
+        ));
     }
     let mut rows: Vec<(f64, f64)> = vec![];
     for (i, line) in lines {
@@ -53,19 +56,28 @@ pub fn parse_profile(text: &str) -> Result<Vec<(f64, f64)>, String> {
         }
         let mut cells = line.split(',');
         let mut cell = |col: &str| -> Result<f64, String> {
-            let c = cells.next().ok_or(format!("line {}: missing column `{col}`", i + 1))?;
+            let c = cells
+                .next()
+                .ok_or(format!("line {}: missing column `{col}`", i + 1))?;
             c.trim()
                 .parse::<f64>()
                 .ok()
                 .filter(|v| v.is_finite())
-                .ok_or(format!("line {}, column `{col}`: `{}` is not a finite number", i + 1, c.trim()))
+                .ok_or(format!(
+                    "line {}, column `{col}`: `{}` is not a finite number",
+                    i + 1,
+                    c.trim()
+                ))
         };
         let t = cell("t")?;
         let tau = cell("torque_nm")?;
         if let Some(&(prev, _)) = rows.last()
             && t <= prev
         {
-            return Err(format!("line {}, column `t`: time {t} is not after {prev}", i + 1));
+            return Err(format!(
+                "line {}, column `t`: time {t} is not after {prev}",
+                i + 1
+            ));
         }
         rows.push((t, tau));
     }

@@ -123,7 +123,12 @@ impl StateEstimator for TiltKalmanFilter {
             }
         }
         out.x = [self.x[0], self.x[1], self.x[2], self.x[3]];
-        out.variance = [self.p[(0, 0)], self.p[(1, 1)], self.p[(2, 2)], self.p[(3, 3)]];
+        out.variance = [
+            self.p[(0, 0)],
+            self.p[(1, 1)],
+            self.p[(2, 2)],
+            self.p[(3, 3)],
+        ];
         out.measured_tilt_rad = z[0];
         usable
     }

@@ -25,7 +25,10 @@ impl Stage for EstimatorStage {
         // stepped to this reading's cycle.
         let tau = self.torque.update().map(|c| c.torque_nm).unwrap_or(0.0);
         let cycle = reading.header.cycle;
-        let truth = self.truth.as_mut().and_then(|t| t.for_cycle(cycle).copied());
+        let truth = self
+            .truth
+            .as_mut()
+            .and_then(|t| t.for_cycle(cycle).copied());
         let ok = self.estimator.estimate(reading, tau, truth.as_ref(), out);
         if !ok {
             self.faults += 1;

@@ -212,10 +212,7 @@ impl PlantSimulator {
             late_commands: 0,
             overruns: 0,
             settle_time_s,
-            max_abs_tilt_after_push_rad: pushes
-                .iter()
-                .map(|p| p.max_abs_tilt_rad)
-                .reduce(f64::max),
+            max_abs_tilt_after_push_rad: pushes.iter().map(|p| p.max_abs_tilt_rad).reduce(f64::max),
             pushes,
             trajectory_digest: format!("{:016x}", s.digest),
         }
@@ -278,6 +275,9 @@ mod tests {
         let mut a = PlantSimulator::new(&p, &cfg, 1e-3);
         a.step([0.0, 0.0]);
         let r = a.report();
-        assert_eq!((r.steps, r.settle_time_s, r.max_abs_tilt_rad), (1, None, 0.0));
+        assert_eq!(
+            (r.steps, r.settle_time_s, r.max_abs_tilt_rad),
+            (1, None, 0.0)
+        );
     }
 }

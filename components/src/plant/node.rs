@@ -9,8 +9,7 @@ use super::PlantSimulator;
 use crate::plan::Clock;
 use crate::runtime::{
     Context, FinalReport, Input, LOCKSTEP_STALL, Output, Receiver, STATUS_PERIOD, clear_wakeups,
-    monotonic_ns,
-    print_final,
+    monotonic_ns, print_final,
 };
 use crate::{Error, Result};
 use iceoryx2::prelude::*;
@@ -200,7 +199,6 @@ pub fn run(mut ctx: Context) -> Result<()> {
     });
     Ok(())
 }
-
 
 /// Sleeps until the absolute CLOCK_MONOTONIC time `deadline_ns` (no drift: the schedule is
 /// absolute, so a late wake-up does not delay the following ones).

@@ -1,9 +1,9 @@
 //! Sensor acquisition process: wakes on the plant's true state, publishes raw readings.
 
 use super::{SensorAcquisition, SimulatedImuEncoder};
-use crate::{Error, Result};
 use crate::plan::Implementation;
 use crate::runtime::{Context, Emit, Stage, run_stage};
+use crate::{Error, Result};
 use twip_interfaces::{PlantState, SensorReading, topics};
 
 struct SensorStage<S: SensorAcquisition>(S);
