@@ -328,7 +328,9 @@ pub const LOCKSTEP_STALL: Duration = Duration::from_secs(2);
 /// Period of the status reports to the launcher.
 pub const STATUS_PERIOD: Duration = Duration::from_millis(100);
 
-fn open_pubsub<T: WireSample>(
+/// Opens (or creates) a topic's publish-subscribe service with the limits every process
+/// agrees on.
+pub fn open_pubsub<T: WireSample>(
     node: &Node<ipc::Service>,
     topic: Topic<T>,
 ) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>> {
@@ -344,7 +346,8 @@ fn open_pubsub<T: WireSample>(
         .map_err(ipc("opening service", topic.name))
 }
 
-fn open_event(
+/// Opens (or creates) an event service with the limits every process agrees on.
+pub fn open_event(
     node: &Node<ipc::Service>,
     name: &'static str,
 ) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>> {
@@ -528,6 +531,7 @@ pub fn run_stage<S: Stage>(
     let mut cycles = 0u64;
     let mut missed = 0u64;
     let mut stalled = false;
+    let mut last_cycle = 0u64;
     let role = ctx.role;
 
     let emit = |out: &mut S::Out,
@@ -548,6 +552,7 @@ pub fn run_stage<S: Stage>(
             clear_wakeups(&listener);
             rx.drain(|sample| {
                 cycles += 1;
+                last_cycle = sample.header().cycle;
                 let mut out = S::Out::default();
                 {
                     let (h_in, h_out) = (sample.header(), out.header_mut());
@@ -568,7 +573,9 @@ pub fn run_stage<S: Stage>(
                     if cycles > 0 {
                         missed += 1;
                     }
+                    // Belongs to the last cycle seen; no sensor reading behind it (origin 0).
                     let mut out = S::Out::default();
+                    out.header_mut().cycle = last_cycle;
                     if stage.on_deadline(&mut out) == Emit::Publish {
                         emit(&mut out, &mut output, &mut total, &mut window);
                     }

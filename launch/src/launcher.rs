@@ -13,8 +13,10 @@ use std::sync::mpsc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 use twip_components::plan::{Clock, LaunchFile, Plan};
-use twip_components::runtime::{FINAL_PREFIX, FinalReport, iceoryx_config};
-use twip_interfaces::{ComponentStatus, Role, WireSample, limits, topics};
+use twip_components::runtime::{
+    FINAL_PREFIX, FinalReport, iceoryx_config, open_event, open_pubsub,
+};
+use twip_interfaces::{ComponentStatus, Role, WireSample, topics};
 use twip_model::Params;
 
 pub struct Options {
@@ -232,32 +234,17 @@ impl Monitor {
             .config(&cfg)
             .create::<ipc::Service>()
             .map_err(ipc_err("creating the launcher's iceoryx2 node"))?;
-        let sname = |n: &str| ServiceName::new(n).map_err(ipc_err("service name"));
-        let status_svc = node
-            .service_builder(&sname(topics::STATUS.name)?)
-            .publish_subscribe::<ComponentStatus>()
-            .max_publishers(limits::MAX_PUBLISHERS)
-            .max_subscribers(limits::MAX_SUBSCRIBERS)
-            .max_nodes(limits::MAX_NODES)
-            .subscriber_max_buffer_size(limits::SUBSCRIBER_BUFFER)
-            .history_size(0)
-            .open_or_create()
-            .map_err(ipc_err("opening the status service"))?;
-        let event = |name: &str| {
-            node.service_builder(&sname(name)?)
-                .event()
-                .max_notifiers(limits::MAX_NOTIFIERS)
-                .max_listeners(limits::MAX_LISTENERS)
-                .max_nodes(limits::MAX_NODES)
-                .open_or_create()
-                .map_err(ipc_err("opening an event service"))?
+        let listener = |name: &'static str| -> Result<Listener<ipc::Service>, String> {
+            open_event(&node, name)
+                .map_err(|e| e.to_string())?
                 .listener_builder()
                 .create()
                 .map_err(ipc_err("creating a listener"))
         };
-        let status_listener = event(topics::STATUS.name)?;
-        let lifecycle = event(topics::LIFECYCLE_EVENT)?;
-        let status = status_svc
+        let status_listener = listener(topics::STATUS.name)?;
+        let lifecycle = listener(topics::LIFECYCLE_EVENT)?;
+        let status = open_pubsub(&node, topics::STATUS)
+            .map_err(|e| e.to_string())?
             .subscriber_builder()
             .create()
             .map_err(ipc_err("creating the status subscriber"))?;

@@ -1,6 +1,7 @@
 //! `twip`: the launcher of the two-wheeled balancing robot stack, and the entry point of each
 //! built-in component process.
 
+mod bench;
 mod launcher;
 mod stale;
 mod summary;
@@ -72,6 +73,25 @@ enum Command {
         #[arg(long, value_name = "FILE")]
         plan: PathBuf,
     },
+    /// Measure the pipeline on this machine: sensor→motor latency percentiles in realtime,
+    /// and lockstep speed as a multiple of real time.
+    Bench {
+        /// Launch file of the realtime measurement.
+        #[arg(long, default_value = "launch/desktop.toml")]
+        realtime_file: PathBuf,
+        /// Launch file of the lockstep measurement (its duration is used).
+        #[arg(long, default_value = "launch/lockstep.toml")]
+        lockstep_file: PathBuf,
+        /// Seconds of the realtime run.
+        #[arg(long, default_value_t = 30.0)]
+        seconds: f64,
+        /// Number of lockstep runs.
+        #[arg(long, default_value_t = 5)]
+        runs: usize,
+        /// Also write the figures as JSON.
+        #[arg(long, value_name = "PATH")]
+        json: Option<PathBuf>,
+    },
     /// Remove iceoryx2 resources left behind by twip launches whose launcher has died.
     Clean,
 }
@@ -134,6 +154,19 @@ fn main() -> ExitCode {
                 }
             }
         }
+        Command::Bench {
+            realtime_file,
+            lockstep_file,
+            seconds,
+            runs,
+            json,
+        } => match bench::bench(&realtime_file, &lockstep_file, seconds, runs, json.as_ref()) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("twip bench: {e}");
+                ExitCode::FAILURE
+            }
+        },
         Command::Clean => {
             twip_components::runtime::init_logging();
             let n = stale::clean_dead_launches();

@@ -1,0 +1,155 @@
+//! `twip bench`: the latency and speed figures of the pipeline on this machine.
+//!
+//! Each measurement is a real launch (a child `twip launch` with its own iceoryx2 prefix), so
+//! the figures are those a user gets. Latencies are percentiles over every control cycle;
+//! the lockstep speed is simulated seconds per wall-clock second over several runs.
+
+use crate::summary::fmt_ns;
+use serde::Serialize;
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+#[derive(Debug, Serialize)]
+struct Figures {
+    realtime_seconds: f64,
+    realtime_sensor_to_motor: Value,
+    realtime_per_stage: Vec<Value>,
+    realtime_overruns: u64,
+    realtime_late_commands: u64,
+    lockstep_runs: usize,
+    lockstep_real_time_factor: Vec<f64>,
+    lockstep_cycles_per_s_median: f64,
+}
+
+fn run_launch(file: &Path, extra: &[&str], json: &Path) -> Result<Value, String> {
+    let exe = std::env::current_exe().map_err(|e| e.to_string())?;
+    let out = Command::new(exe)
+        .arg("launch")
+        .arg(file)
+        .args(["--quiet", "--summary-json"])
+        .arg(json)
+        .args(extra)
+        .output()
+        .map_err(|e| format!("starting twip launch: {e}"))?;
+    if !out.status.success() {
+        return Err(format!(
+            "twip launch {} failed:\n{}{}",
+            file.display(),
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        ));
+    }
+    let text = std::fs::read_to_string(json).map_err(|e| format!("{}: {e}", json.display()))?;
+    serde_json::from_str(&text).map_err(|e| format!("{}: {e}", json.display()))
+}
+
+pub fn bench(
+    realtime_file: &Path,
+    lockstep_file: &Path,
+    seconds: f64,
+    runs: usize,
+    json: Option<&PathBuf>,
+) -> Result<(), String> {
+    let dir = std::env::temp_dir().join(format!("twip-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    let secs = format!("{seconds}");
+    eprintln!("realtime: {seconds} s of {} …", realtime_file.display());
+    let rt = run_launch(
+        realtime_file,
+        &["--duration", &secs, "--clock", "realtime"],
+        &dir.join("rt.json"),
+    )?;
+    let mut factors = vec![];
+    let mut cps = vec![];
+    for i in 0..runs {
+        eprintln!(
+            "lockstep: run {}/{runs} of {} …",
+            i + 1,
+            lockstep_file.display()
+        );
+        let s = run_launch(
+            lockstep_file,
+            &["--clock", "lockstep"],
+            &dir.join(format!("ls{i}.json")),
+        )?;
+        let f = s["real_time_factor"].as_f64().unwrap_or(0.0);
+        factors.push(f);
+        let wall = s["wall_time_s"].as_f64().unwrap_or(f64::NAN);
+        cps.push(s["cycles"].as_f64().unwrap_or(0.0) / wall);
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    factors.sort_by(f64::total_cmp);
+    cps.sort_by(f64::total_cmp);
+    let median = |v: &[f64]| {
+        if v.is_empty() {
+            f64::NAN
+        } else {
+            v[v.len() / 2]
+        }
+    };
+
+    let lat = rt["latency_sensor_to_motor"].clone();
+    let ns = |v: &Value, k: &str| v[k].as_u64().unwrap_or(0);
+    println!(
+        "twip bench ({} cores)",
+        std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(0)
+    );
+    println!(
+        "  realtime {seconds} s at {} Hz: sensor→motor p50 {}  p99 {}  p99.9 {}  max {}  (n = {})",
+        rt["rate_hz"],
+        fmt_ns(ns(&lat, "p50_ns")),
+        fmt_ns(ns(&lat, "p99_ns")),
+        fmt_ns(ns(&lat, "p999_ns")),
+        fmt_ns(ns(&lat, "max_ns")),
+        ns(&lat, "count")
+    );
+    let stages: Vec<Value> = rt["components"]
+        .as_array()
+        .map(|a| {
+            a.iter()
+                .rev()
+                .filter(|c| ns(&c["latency"], "count") > 0)
+                .cloned()
+                .collect()
+        })
+        .unwrap_or_default();
+    for c in &stages {
+        let l = &c["latency"];
+        println!(
+            "    since the reading, at {:<10} p50 {}  p99 {}  p99.9 {}",
+            c["role"].as_str().unwrap_or("?"),
+            fmt_ns(ns(l, "p50_ns")),
+            fmt_ns(ns(l, "p99_ns")),
+            fmt_ns(ns(l, "p999_ns"))
+        );
+    }
+    println!(
+        "    overruns {}  late commands {}  missed deadlines {}",
+        rt["overruns"], rt["late_commands"], rt["missed_deadlines"]
+    );
+    println!(
+        "  lockstep × real time over {runs} runs: min {:.1}  median {:.1}  max {:.1}  ({:.0} cycles/s median)",
+        factors.first().copied().unwrap_or(f64::NAN),
+        median(&factors),
+        factors.last().copied().unwrap_or(f64::NAN),
+        median(&cps)
+    );
+    if let Some(path) = json {
+        let figures = Figures {
+            realtime_seconds: seconds,
+            realtime_sensor_to_motor: lat,
+            realtime_per_stage: stages,
+            realtime_overruns: rt["overruns"].as_u64().unwrap_or(0),
+            realtime_late_commands: rt["late_commands"].as_u64().unwrap_or(0),
+            lockstep_runs: runs,
+            lockstep_real_time_factor: factors,
+            lockstep_cycles_per_s_median: median(&cps),
+        };
+        let text = serde_json::to_string_pretty(&figures).expect("figures serialise");
+        std::fs::write(path, text + "\n").map_err(|e| format!("{}: {e}", path.display()))?;
+    }
+    Ok(())
+}
