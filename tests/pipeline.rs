@@ -184,3 +184,47 @@ fn a_crashed_component_stops_the_run_motor_first_and_is_named() {
     assert_eq!(motor["exit"], "exit status: 0", "{motor:#}");
     assert!(motor["cycles"].as_u64().unwrap() > 0);
 }
+
+#[test]
+fn a_role_can_be_an_external_executable() {
+    // A program of the user's own that speaks the same services: here a shell script that
+    // runs the built-in control law, started by the launcher with TWIP_PLAN in its env.
+    let dir = scratch("external");
+    let script = dir.join("my_controller.sh");
+    std::fs::write(
+        &script,
+        format!(
+            "#!/bin/sh\necho \"external controller for $TWIP_ROLE in $TWIP_PREFIX\" >&2\nexec '{}' component controller --plan \"$TWIP_PLAN\"\n",
+            env!("CARGO_BIN_EXE_twip")
+        ),
+    )
+    .unwrap();
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::set_permissions(&script, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let file = dir.join("ext.toml");
+    std::fs::write(
+        &file,
+        "[run]\nclock = \"lockstep\"\nduration_s = 1.0\n[controller]\nexecutable = \"my_controller.sh\"\n",
+    )
+    .unwrap();
+    let (out, s) = launch(&file, &[], &dir, "ext");
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("external controller for controller in twip")
+    );
+    assert_eq!(s["cycles"], 1000);
+    assert!(f(&s, "max_abs_tilt_rad") < 0.2, "{s:#}");
+    let missing = dir.join("missing.toml");
+    std::fs::write(
+        &missing,
+        "[run]\nclock = \"lockstep\"\n[controller]\nexecutable = \"nope.sh\"\n",
+    )
+    .unwrap();
+    let out = twip().arg("launch").arg(&missing).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("nope.sh"),
+        "{}",
+        text(&out)
+    );
+}
