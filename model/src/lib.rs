@@ -9,8 +9,10 @@ pub mod dynamics;
 pub mod linear;
 pub mod lqr;
 pub mod params;
+pub mod poly;
 pub mod rng;
 pub mod sensors;
+pub mod tf;
 
 pub use dynamics::{PlantModel, State};
 pub use params::Params;
