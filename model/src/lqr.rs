@@ -1,9 +1,9 @@
-//! Discrete-time LQR: the discrete algebraic Riccati equation solved by the structure-preserving
-//! doubling algorithm (quadratic convergence, no eigen-decomposition needed).
+//! Discrete-time LQR on the full state x = [θ1, θ1', θ2, θ2'] (Bryson's rule, residual check,
+//! closed-loop stability); the Riccati solver is [`crate::feedback::dlqr`].
 
 use crate::ModelError;
-use crate::linear::{DiscreteModel, is_controllable};
-use nalgebra::{Matrix4, RowVector4, Vector4};
+use crate::linear::DiscreteModel;
+use nalgebra::{DMatrix, DVector, Matrix4, RowVector4, Vector4};
 
 /// State-feedback gain τ = −K·x and the Riccati solution P.
 #[derive(Debug, Clone, PartialEq)]
@@ -29,58 +29,20 @@ pub fn bryson(x_max: [f64; 4], u_max: f64) -> Result<(Matrix4<f64>, f64), ModelE
     Ok((q, 1.0 / (u_max * u_max)))
 }
 
-/// Solves the DARE for (Ad, Bd, Q, R) and returns the optimal gain.
+/// Solves the DARE for (Ad, Bd, Q, R) on the full state and returns the optimal gain (the
+/// solver itself is [`crate::feedback::dlqr`], for any state dimension).
 pub fn dlqr(model: &DiscreteModel, q: &Matrix4<f64>, r: f64) -> Result<LqrSolution, ModelError> {
-    let (a, b) = (model.ad, model.bd);
-    if !(r.is_finite() && r > 0.0) {
-        return Err(ModelError::Numerical(format!(
-            "LQR input weight R must be positive definite, got {r}"
-        )));
-    }
-    let qs = (q + q.transpose()) * 0.5;
-    if qs.symmetric_eigenvalues().iter().any(|&e| e < -1e-12) || !q.iter().all(|v| v.is_finite()) {
-        return Err(ModelError::Numerical(
-            "LQR state weight Q must be symmetric positive semi-definite".into(),
-        ));
-    }
-    if !is_controllable(&a, &b) {
-        return Err(ModelError::Numerical(
-            "the model (A, B) is not controllable: no state feedback can place all its poles"
-                .into(),
-        ));
-    }
-    // SDA: A0 = A, G0 = B R⁻¹ Bᵀ, H0 = Q; W = I + G·H;
-    // A ← A W⁻¹ A, G ← G + A W⁻¹ G Aᵀ, H ← H + Aᵀ H W⁻¹ A; H → P.
-    let mut ak = a;
-    let mut gk = b * b.transpose() / r;
-    let mut hk = qs;
-    let i = Matrix4::identity();
-    for _ in 0..100 {
-        let w = i + gk * hk;
-        let winv = w
-            .try_inverse()
-            .ok_or_else(|| ModelError::Numerical("Riccati iteration became singular".into()))?;
-        let a_next = ak * winv * ak;
-        let g_next = gk + ak * winv * gk * ak.transpose();
-        let h_next = hk + ak.transpose() * hk * winv * ak;
-        let change = (h_next - hk).abs().max() / h_next.abs().max().max(1.0);
-        ak = a_next;
-        gk = (g_next + g_next.transpose()) * 0.5;
-        hk = (h_next + h_next.transpose()) * 0.5;
-        if change < 1e-15 {
-            break;
-        }
-    }
-    let p = hk;
-    let s = r + (b.transpose() * p * b)[(0, 0)];
-    let k = (b.transpose() * p * a) / s;
-    let residual = dare_residual(model, q, r, &p);
-    if !residual.is_finite() || residual > 1e-8 {
-        return Err(ModelError::Numerical(format!(
-            "Riccati equation did not converge (relative residual {residual:.2e})"
-        )));
-    }
-    Ok(LqrSolution { k, p, residual })
+    let m = crate::feedback::Model {
+        a: DMatrix::from_fn(4, 4, |i, j| model.ad[(i, j)]),
+        b: DVector::from_fn(4, |i, _| model.bd[i]),
+    };
+    let qd = DMatrix::from_fn(4, 4, |i, j| q[(i, j)]);
+    let (k, p, residual) = crate::feedback::dlqr(&m, &qd, r)?;
+    Ok(LqrSolution {
+        k: RowVector4::from_fn(|_, j| k[j]),
+        p: Matrix4::from_fn(|i, j| p[(i, j)]),
+        residual,
+    })
 }
 
 /// Relative residual of the DARE at P.

@@ -222,8 +222,14 @@ mod tests {
         assert_eq!(a.mul(&b), Poly::desc(&[1.0, 0.0, -4.0]));
         assert_eq!(a.add(&b), Poly::desc(&[2.0, 0.0]));
         assert_eq!(a.mul(&b).display("s"), "s^2 - 4");
-        assert_eq!(Poly::desc(&[0.1856, 0.0, -4.676]).display("s"), "0.1856 s^2 - 4.676");
-        assert_eq!(Poly::desc(&[3.0, 1.0, 0.0]).derivative(), Poly::desc(&[6.0, 1.0]));
+        assert_eq!(
+            Poly::desc(&[0.1856, 0.0, -4.676]).display("s"),
+            "0.1856 s^2 - 4.676"
+        );
+        assert_eq!(
+            Poly::desc(&[3.0, 1.0, 0.0]).derivative(),
+            Poly::desc(&[6.0, 1.0])
+        );
         assert_eq!(format_sig(17000.0), "17000");
     }
 }

@@ -347,7 +347,11 @@ mod tests {
             let m = nalgebra::Matrix4::<Complex<f64>>::identity() * s - a;
             let x = m.try_inverse().unwrap() * lin.b.map(|v| Complex::new(v, 0.0));
             let h = tf.eval(s);
-            assert!((x[2] - h).norm() < 1e-9 * h.norm().max(1.0), "ω {w}: {} vs {h}", x[2]);
+            assert!(
+                (x[2] - h).norm() < 1e-9 * h.norm().max(1.0),
+                "ω {w}: {} vs {h}",
+                x[2]
+            );
         }
         // Poles: +5.0182, −5.0210, −0.0029373; one zero at the origin (NOTES.md).
         let poles = tf.poles();
@@ -391,12 +395,18 @@ mod tests {
         let m = l.margins();
         assert_eq!(m.gain_crossovers.len(), 1);
         let (w, pm) = m.gain_crossovers[0];
-        assert!((w - 0.786).abs() < 1e-3 && (pm - 51.8).abs() < 0.1, "{w} {pm}");
+        assert!(
+            (w - 0.786).abs() < 1e-3 && (pm - 51.8).abs() < 0.1,
+            "{w} {pm}"
+        );
         assert!(m.phase_crossovers.is_empty());
         // L = 1/(s + 1)³: phase −180° at ω = √3, |L| = 1/8 → gain margin 18.06 dB.
         let l = TransferFunction::new(&[1.0], &[1.0, 3.0, 3.0, 1.0]).unwrap();
         let m = l.margins();
         let (w, gm) = m.phase_crossovers[0];
-        assert!((w - 3f64.sqrt()).abs() < 1e-2 && (gm - 18.06).abs() < 0.05, "{w} {gm}");
+        assert!(
+            (w - 3f64.sqrt()).abs() < 1e-2 && (gm - 18.06).abs() < 0.05,
+            "{w} {gm}"
+        );
     }
 }
