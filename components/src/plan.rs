@@ -158,6 +158,14 @@ pub struct EstimatorConfig {
     /// accelerometer cannot tell from gravity.
     #[serde(default = "default_accel_tilt_std")]
     pub accel_tilt_std_rad: f64,
+    /// The model the filter predicts with. Default `with_motors`: the estimator should know
+    /// the robot as built (back-EMF); the controller may still be designed as the thesis did.
+    #[serde(default = "with_motors")]
+    pub design_model: DesignModel,
+}
+
+fn with_motors() -> DesignModel {
+    DesignModel::WithMotors
 }
 
 fn default_process_noise() -> f64 {
@@ -175,18 +183,52 @@ impl Default for EstimatorConfig {
             args: vec![],
             process_noise_torque_nm: default_process_noise(),
             accel_tilt_std_rad: default_accel_tilt_std(),
+            design_model: DesignModel::WithMotors,
         }
     }
 }
 role_section!(EstimatorConfig);
 
+/// The control law of the real controller. Sign convention (tested): state feedback is
+/// τ = −K·x; a transfer-function law is τ = C(s)·θ2 (a forward lean drives the wheels forward).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum ControlLaw {
     Lqr,
+    PolePlacement,
+    Pid,
+    LeadLag,
+    Manual,
+    TransferFunction,
 }
 
-/// Which linear model the LQR is designed on.
+impl ControlLaw {
+    pub const ALL: [ControlLaw; 6] = [
+        ControlLaw::Lqr,
+        ControlLaw::PolePlacement,
+        ControlLaw::Pid,
+        ControlLaw::LeadLag,
+        ControlLaw::Manual,
+        ControlLaw::TransferFunction,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            ControlLaw::Lqr => "lqr",
+            ControlLaw::PolePlacement => "pole_placement",
+            ControlLaw::Pid => "pid",
+            ControlLaw::LeadLag => "lead_lag",
+            ControlLaw::Manual => "manual",
+            ControlLaw::TransferFunction => "transfer_function",
+        }
+    }
+
+    pub fn from_name(n: &str) -> Option<ControlLaw> {
+        Self::ALL.into_iter().find(|l| l.name() == n)
+    }
+}
+
+/// Which linear model a state-feedback law is designed on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum DesignModel {
@@ -196,20 +238,59 @@ pub enum DesignModel {
     WithMotors,
 }
 
+/// The state a state-feedback law measures.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FeedbackState {
+    /// [θ1, θ1', θ2, θ2'].
+    Full,
+    /// [θ1', θ2, θ2']: balancing only, the wheel position is free (the thesis's §5 design).
+    Balance,
+}
+
+impl FeedbackState {
+    pub fn set(self) -> twip_model::feedback::StateSet {
+        match self {
+            FeedbackState::Full => twip_model::feedback::StateSet::Full,
+            FeedbackState::Balance => twip_model::feedback::StateSet::Balance,
+        }
+    }
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct LqrConfig {
-    /// Bryson's rule: the largest acceptable [θ1 (rad), θ1' (rad/s), θ2 (rad), θ2' (rad/s)];
-    /// Q = diag(1/max²).
+    #[serde(default = "full")]
+    pub state: FeedbackState,
+    /// Bryson's rule (the default weights): the largest acceptable
+    /// [θ1 (rad), θ1' (rad/s), θ2 (rad), θ2' (rad/s)]; Q = diag(1/max²) on the chosen state.
     #[serde(default = "default_max_state")]
     pub max_state: [f64; 4],
     /// Bryson's rule for the input: R = 1/max_torque², N·m.
     #[serde(default = "default_torque_limit")]
     pub max_torque_nm: f64,
+    /// Explicit Q (n×n for the chosen state), replacing Bryson's rule.
+    #[serde(default)]
+    pub q: Option<Vec<Vec<f64>>>,
+    /// Explicit R (> 0), replacing Bryson's rule.
+    #[serde(default)]
+    pub r: Option<f64>,
     #[serde(default = "default_design_model")]
     pub design_model: DesignModel,
+    /// A continuous model entered directly (n×n and n for the chosen state), as the thesis's
+    /// LabVIEW front end allowed; replaces the design model.
+    #[serde(default)]
+    pub a: Option<Vec<Vec<f64>>>,
+    #[serde(default)]
+    pub b: Option<Vec<f64>>,
 }
 
+fn full() -> FeedbackState {
+    FeedbackState::Full
+}
+fn balance() -> FeedbackState {
+    FeedbackState::Balance
+}
 fn default_max_state() -> [f64; 4] {
     [1.0, 5.0, 0.05, 0.5]
 }
@@ -220,11 +301,150 @@ fn default_design_model() -> DesignModel {
 impl Default for LqrConfig {
     fn default() -> Self {
         LqrConfig {
+            state: FeedbackState::Full,
             max_state: default_max_state(),
             max_torque_nm: default_torque_limit(),
+            q: None,
+            r: None,
+            design_model: default_design_model(),
+            a: None,
+            b: None,
+        }
+    }
+}
+
+/// Pole placement (Ackermann, on the discretised model: continuous poles p map to e^{p·dt}).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PolePlacementConfig {
+    #[serde(default = "balance")]
+    pub state: FeedbackState,
+    /// Continuous closed-loop poles as [re, im] pairs, 1/s; complex ones in conjugate pairs.
+    /// Default, the thesis's §5.2 design: the unstable pole (+5.02) to −100, the slow one
+    /// (−0.0029, a 340 s time constant) to −10, the stable −5.02 left where it is.
+    #[serde(default = "default_poles")]
+    pub poles: Vec<[f64; 2]>,
+    #[serde(default = "default_design_model")]
+    pub design_model: DesignModel,
+}
+
+fn default_poles() -> Vec<[f64; 2]> {
+    vec![[-100.0, 0.0], [-10.0, 0.0], [-5.021, 0.0]]
+}
+
+impl Default for PolePlacementConfig {
+    fn default() -> Self {
+        PolePlacementConfig {
+            state: FeedbackState::Balance,
+            poles: default_poles(),
             design_model: default_design_model(),
         }
     }
+}
+
+/// PID on θ2: C(s) = kp + ki/s + kd·s/(1 + s/ωf), ωf = 2π·derivative_cutoff_hz. Defaults:
+/// the thesis's 17 000 (s² + 16 s + 128)/s (§4.4), i.e. kd = 17 000, kp = 272 000,
+/// ki = 2 176 000.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PidConfig {
+    #[serde(default = "default_kp")]
+    pub kp: f64,
+    #[serde(default = "default_ki")]
+    pub ki: f64,
+    #[serde(default = "default_kd")]
+    pub kd: f64,
+    /// Cutoff of the derivative's low-pass, Hz (the ideal derivative is not realisable).
+    #[serde(default = "default_d_cutoff")]
+    pub derivative_cutoff_hz: f64,
+}
+
+fn default_kp() -> f64 {
+    17_000.0 * 16.0
+}
+fn default_ki() -> f64 {
+    17_000.0 * 128.0
+}
+fn default_kd() -> f64 {
+    17_000.0
+}
+fn default_d_cutoff() -> f64 {
+    100.0
+}
+
+impl Default for PidConfig {
+    fn default() -> Self {
+        PidConfig {
+            kp: default_kp(),
+            ki: default_ki(),
+            kd: default_kd(),
+            derivative_cutoff_hz: default_d_cutoff(),
+        }
+    }
+}
+
+/// Lead-lag on θ2: C(s) = gain·(1 + lead_zero_s·s)(1 + lag_zero_s·s) / (s·(1 + lead_pole_s·s)).
+/// Defaults: the thesis's 3300 (1 + 0.062 s)(1 + 370 s)/(s (1 + 0.02 s)) (§4.3).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LeadLagConfig {
+    #[serde(default = "default_ll_gain")]
+    pub gain: f64,
+    #[serde(default = "default_lead_zero")]
+    pub lead_zero_s: f64,
+    #[serde(default = "default_lag_zero")]
+    pub lag_zero_s: f64,
+    #[serde(default = "default_lead_pole")]
+    pub lead_pole_s: f64,
+}
+
+fn default_ll_gain() -> f64 {
+    3300.0
+}
+fn default_lead_zero() -> f64 {
+    0.062
+}
+fn default_lag_zero() -> f64 {
+    370.0
+}
+fn default_lead_pole() -> f64 {
+    0.02
+}
+
+impl Default for LeadLagConfig {
+    fn default() -> Self {
+        LeadLagConfig {
+            gain: default_ll_gain(),
+            lead_zero_s: default_lead_zero(),
+            lag_zero_s: default_lag_zero(),
+            lead_pole_s: default_lead_pole(),
+        }
+    }
+}
+
+/// User-entered state-feedback gains τ = −K·x on [θ1, θ1', θ2, θ2'] (the thesis's "user
+/// input" mode).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ManualConfig {
+    pub gains: [f64; 4],
+}
+
+impl Default for ManualConfig {
+    fn default() -> Self {
+        // The default LQR's gains, rounded: a sensible starting point to edit.
+        ManualConfig {
+            gains: [-2.47, -3.36, -82.8, -14.8],
+        }
+    }
+}
+
+/// A continuous transfer function on θ2, τ = C(s)·θ2; coefficients in descending powers of s.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct TransferFunctionConfig {
+    pub num: Vec<f64>,
+    pub den: Vec<f64>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -311,6 +531,16 @@ pub struct ControllerConfig {
     #[serde(default)]
     pub lqr: LqrConfig,
     #[serde(default)]
+    pub pole_placement: PolePlacementConfig,
+    #[serde(default)]
+    pub pid: PidConfig,
+    #[serde(default)]
+    pub lead_lag: LeadLagConfig,
+    #[serde(default)]
+    pub manual: ManualConfig,
+    #[serde(default)]
+    pub transfer_function: TransferFunctionConfig,
+    #[serde(default)]
     pub script: ScriptConfig,
 }
 
@@ -338,6 +568,11 @@ impl Default for ControllerConfig {
             fall_cutoff_rad: default_fall_cutoff(),
             rearm_below_rad: default_rearm(),
             lqr: LqrConfig::default(),
+            pole_placement: PolePlacementConfig::default(),
+            pid: PidConfig::default(),
+            lead_lag: LeadLagConfig::default(),
+            manual: ManualConfig::default(),
+            transfer_function: TransferFunctionConfig::default(),
             script: ScriptConfig::default(),
         }
     }

@@ -532,6 +532,9 @@ pub fn run_stage<S: Stage>(
     let mut missed = 0u64;
     let mut stalled = false;
     let mut last_cycle = 0u64;
+    // Set once an input carried FLAG_FINAL: the run is over upstream, so a missing input is
+    // no longer a missed deadline.
+    let mut upstream_done = false;
     let role = ctx.role;
 
     let emit = |out: &mut S::Out,
@@ -557,6 +560,8 @@ pub fn run_stage<S: Stage>(
                 {
                     let (h_in, h_out) = (sample.header(), out.header_mut());
                     h_out.cycle = h_in.cycle;
+                    h_out.flags |= h_in.flags & FLAG_FINAL;
+                    upstream_done |= h_in.flags & FLAG_FINAL != 0;
                     h_out.origin_ns = if S::ORIGINATES {
                         monotonic_ns()
                     } else {
@@ -567,7 +572,7 @@ pub fn run_stage<S: Stage>(
                     emit(&mut out, &mut output, &mut total, &mut window);
                 }
             });
-        } else if id.has_missed_deadline(&input_guard) {
+        } else if id.has_missed_deadline(&input_guard) && !upstream_done {
             match clock {
                 Clock::Realtime => {
                     if cycles > 0 {

@@ -119,8 +119,10 @@ impl Component {
         if self.poll_exit().is_some() {
             return;
         }
-        // SAFETY: kill(2) on a child we spawned and have not reaped yet.
-        unsafe { libc::kill(self.child.id() as i32, libc::SIGTERM) };
+        // The whole process group (the child leads it), so a wrapper script's own children
+        // stop too. SAFETY: kill(2) on a child we spawned and have not reaped yet.
+        let group = -(self.child.id() as i32);
+        unsafe { libc::kill(group, libc::SIGTERM) };
         let until = Instant::now() + STOP_TIMEOUT;
         while Instant::now() < until {
             if self.poll_exit().is_some() {
@@ -133,7 +135,8 @@ impl Component {
             self.role.name(),
             STOP_TIMEOUT
         );
-        let _ = self.child.kill();
+        // SAFETY: as above.
+        unsafe { libc::kill(group, libc::SIGKILL) };
         self.exit = self.child.wait().ok();
     }
 }
@@ -171,11 +174,17 @@ fn spawn(
         // Own process group: Ctrl-C reaches only the launcher, which stops the components in
         // order (motor output first) instead of all at once.
         .process_group(0);
-    // SAFETY: prctl is async-signal-safe; it only asks the kernel to send SIGTERM to the child
-    // if the launcher dies, so no component outlives it.
+    // SAFETY: prctl and getppid are async-signal-safe. PR_SET_PDEATHSIG asks the kernel to
+    // send SIGTERM to the child if the launcher dies, so no component outlives it; if the
+    // launcher died before that request took effect, the child's parent has already changed
+    // and it exits at once.
+    let launcher = std::process::id() as libc::pid_t;
     unsafe {
-        cmd.pre_exec(|| {
+        cmd.pre_exec(move || {
             libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+            if libc::getppid() != launcher {
+                libc::_exit(1);
+            }
             Ok(())
         });
     }
@@ -347,7 +356,13 @@ pub fn launch(file: &Path, opts: &Options) -> Result<ExitCode, String> {
     summary.print();
     if let Some(path) = &opts.summary_json {
         let json = serde_json::to_string_pretty(&summary).expect("summaries serialise");
-        std::fs::write(path, json + "\n").map_err(|e| format!("{}: {e}", path.display()))?;
+        if let Err(e) = std::fs::write(path, json + "\n") {
+            eprintln!(
+                "twip launch: writing the summary to {}: {e}",
+                path.display()
+            );
+            return Ok(ExitCode::FAILURE);
+        }
     }
     Ok(if summary.ok() {
         ExitCode::SUCCESS

@@ -2,9 +2,12 @@
 //!
 //! Every launch puts its iceoryx2 resources under its own prefix `twip<PID>_` (PID of the
 //! launcher), so two launches never cross-talk and a crashed one cannot block the next. A
-//! launch whose launcher is gone is dead: first iceoryx2's own dead-node cleanup runs inside
-//! its prefix, then whatever is left with that prefix (the management segment that iceoryx2
-//! keeps even after clean exits, files of nodes killed mid-creation) is removed.
+//! launch is dead when its launcher PID is not a running `twip` *and* iceoryx2 reports no
+//! live node in its prefix (the launcher's own node lives for the whole run, so a renamed
+//! binary, another PID namespace or a reused PID cannot make a live launch look dead). Then
+//! iceoryx2's own dead-node cleanup runs inside the prefix, and whatever is left with that
+//! prefix (the management segment iceoryx2 keeps even after clean exits, files of nodes
+//! killed mid-creation) is removed.
 
 use iceoryx2::prelude::*;
 use std::collections::BTreeSet;
@@ -34,6 +37,19 @@ fn launcher_alive(pid: u32) -> bool {
         .unwrap_or(false)
 }
 
+/// Whether iceoryx2 sees a node of this prefix whose process is alive.
+fn has_live_node(prefix: &str) -> bool {
+    let Ok(cfg) = iceoryx_config(prefix) else {
+        return true;
+    };
+    let mut alive = false;
+    let _ = Node::<ipc::Service>::list(&cfg, |state| {
+        alive |= matches!(state, NodeState::Alive(_) | NodeState::Inaccessible(_));
+        CallbackProgression::Continue
+    });
+    alive
+}
+
 fn entries(dir: &Path) -> Vec<(String, std::path::PathBuf)> {
     let Ok(rd) = std::fs::read_dir(dir) else {
         return vec![];
@@ -53,17 +69,20 @@ fn resource_dirs() -> [std::path::PathBuf; 3] {
 
 /// Removes the resources of every dead launch; returns how many launches were cleaned.
 pub fn clean_dead_launches() -> usize {
-    let mut dead = BTreeSet::new();
+    let mut candidates = BTreeSet::new();
     for dir in resource_dirs() {
         for (name, _) in entries(&dir) {
             if let Some(pid) = pid_of(&name)
                 && pid != std::process::id()
-                && !launcher_alive(pid)
             {
-                dead.insert(pid);
+                candidates.insert(pid);
             }
         }
     }
+    let dead: BTreeSet<u32> = candidates
+        .into_iter()
+        .filter(|&pid| !launcher_alive(pid) && !has_live_node(&prefix_for(pid)))
+        .collect();
     for &pid in &dead {
         remove_prefix(&prefix_for(pid));
     }

@@ -1,26 +1,37 @@
 //! The control law: state estimate → torque command.
 //!
-//! Real: [`LqrLaw`], discrete LQR on x = [θ1, θ1', θ2, θ2']. Mock: [`ScriptedTorque`], a
-//! scripted command (zero, step, chirp or a CSV profile) that ignores the state. Every law runs
+//! Real: the law named in the launch file — [`StateFeedbackLaw`] (LQR, pole placement,
+//! manual gains) or [`TransferFunctionLaw`] (PID, lead-lag, any proper C(s) on θ2), all
+//! discretised for the control rate. Mock: [`ScriptedTorque`], a scripted command (zero, step,
+//! chirp or a CSV profile) that ignores the state. Every law runs
 //! inside the same [`SafetyEnvelope`]: torque limit, fall cutoff with hysteresis, zero torque
 //! on a faulty or non-finite estimate.
 //!
 //! Sign convention: τ > 0 drives the wheels forward; the body feels −τ. A forward lean
-//! (θ2 > 0) is caught by driving the wheels forward under it, so the LQR gain on θ2 is
-//! negative in τ = −K·x (K[2] < 0) — see the test `leaning_forward_drives_forward`.
+//! (θ2 > 0) is caught by driving the wheels forward under it. State feedback is τ = −K·x, so
+//! the gain on θ2 is negative (K[2] < 0; test `leaning_forward_drives_forward`). A
+//! transfer-function law is τ = +C(s)·θ2: the loop is 1 − C(s)·G2(s) = 0 with the thesis's
+//! G2 = θ2/τ = −(H1 + H3)s/(…), i.e. ordinary negative feedback around −G2. With the other
+//! sign the thesis's PID and lead-lag close an unstable loop (test in `design`).
 
-mod lqr;
 pub mod node;
 mod safety;
 mod script;
+mod state_feedback;
+mod tf_law;
 
-pub use lqr::LqrLaw;
 pub use safety::{SafetyEnvelope, SafetyOutcome};
 pub use script::ScriptedTorque;
+pub use state_feedback::{FeedbackDesign, StateFeedbackLaw, design_model};
+pub use tf_law::{TransferFunctionLaw, lead_lag_tf, pid_tf};
 
 pub trait ControlLaw {
     /// Torque on the wheels, N·m, for state x at time t_s (s since the start of the run).
     fn torque(&mut self, t_s: f64, x: &[f64; 4]) -> f64;
     /// The envelope re-armed after a fall: forget any internal state.
     fn reset(&mut self) {}
+    /// One line for the log: the gains or the transfer function.
+    fn describe(&self) -> String {
+        String::new()
+    }
 }

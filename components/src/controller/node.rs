@@ -1,6 +1,6 @@
 //! Control-law process: wakes on each state estimate, publishes the torque command.
 
-use super::{ControlLaw, LqrLaw, SafetyEnvelope, ScriptedTorque};
+use super::{ControlLaw, SafetyEnvelope, ScriptedTorque, StateFeedbackLaw, TransferFunctionLaw};
 use crate::plan::{ControlLaw as LawKind, Implementation};
 use crate::runtime::{Context, Emit, FinalReport, Stage, run_stage};
 use crate::{Error, Result};
@@ -58,19 +58,44 @@ impl Stage for ControllerStage {
     }
 }
 
-pub fn run(ctx: Context) -> Result<()> {
-    let cfg = &ctx.plan.launch.controller;
+/// Builds the control law a plan asks for.
+pub fn build_law(plan: &crate::plan::Plan) -> Result<Box<dyn ControlLaw>> {
+    let cfg = &plan.launch.controller;
+    let (p, dt, limit) = (&plan.params, plan.period_s(), cfg.torque_limit_nm);
     let law: Box<dyn ControlLaw> = match (cfg.implementation, cfg.law) {
-        (Implementation::Real, LawKind::Lqr) => {
-            let lqr = LqrLaw::design(&ctx.plan.params, &cfg.lqr, ctx.plan.period_s())?;
-            tracing::info!("LQR gain K = {:.4?}", lqr.k.as_slice());
-            Box::new(lqr)
+        (Implementation::Real, LawKind::Lqr) => Box::new(StateFeedbackLaw::lqr(p, &cfg.lqr, dt)?),
+        (Implementation::Real, LawKind::PolePlacement) => Box::new(
+            StateFeedbackLaw::pole_placement(p, &cfg.pole_placement, dt)?,
+        ),
+        (Implementation::Real, LawKind::Manual) => Box::new(StateFeedbackLaw::manual(&cfg.manual)?),
+        (Implementation::Real, LawKind::Pid) => {
+            Box::new(TransferFunctionLaw::pid(&cfg.pid, dt, limit)?)
         }
+        (Implementation::Real, LawKind::LeadLag) => {
+            Box::new(TransferFunctionLaw::lead_lag(&cfg.lead_lag, dt, limit)?)
+        }
+        (Implementation::Real, LawKind::TransferFunction) => Box::new(
+            TransferFunctionLaw::generic(&cfg.transfer_function, dt, limit)?,
+        ),
         (Implementation::Mock, _) => {
-            let path = cfg.script.file.as_deref().map(|p| ctx.plan.resolve_path(p));
-            Box::new(ScriptedTorque::new(&cfg.script, path.as_deref()).map_err(Error::Config)?)
+            let path = cfg.script.file.as_deref().map(|f| plan.resolve_path(f));
+            Box::new(
+                ScriptedTorque::new(&cfg.script, path.as_deref()).map_err(|e| {
+                    Error::Config(format!("{}: [controller.script]: {e}", plan.launch_file))
+                })?,
+            )
         }
     };
+    Ok(law)
+}
+
+pub fn run(ctx: Context) -> Result<()> {
+    let cfg = &ctx.plan.launch.controller;
+    let law = build_law(&ctx.plan)?;
+    let what = law.describe();
+    if !what.is_empty() {
+        tracing::info!("{}: {what}", cfg.law.name());
+    }
     let stage = ControllerStage {
         law,
         envelope: SafetyEnvelope::new(
@@ -87,19 +112,15 @@ pub fn run(ctx: Context) -> Result<()> {
 }
 
 /// Builds the control law of a plan without running it, so the launcher can refuse a plan
-/// whose law cannot be designed (uncontrollable model, bad CSV profile) before anything starts.
+/// whose law cannot be designed (uncontrollable model, bad poles, bad CSV profile) before
+/// anything starts. Errors name the launch file and the law's section.
 pub fn preflight(plan: &crate::plan::Plan) -> Result<()> {
-    let cfg = &plan.launch.controller;
-    match cfg.implementation {
-        Implementation::Real => {
-            LqrLaw::design(&plan.params, &cfg.lqr, plan.period_s())?;
-        }
-        Implementation::Mock => {
-            let path = cfg.script.file.as_deref().map(|p| plan.resolve_path(p));
-            ScriptedTorque::new(&cfg.script, path.as_deref()).map_err(|e| {
-                Error::Config(format!("{}: [controller.script]: {e}", plan.launch_file))
-            })?;
-        }
-    }
-    Ok(())
+    build_law(plan).map(|_| ()).map_err(|e| match e {
+        Error::Model(m) => Error::Config(format!(
+            "{}: [controller.{}]: {m}",
+            plan.launch_file,
+            plan.launch.controller.law.name()
+        )),
+        other => other,
+    })
 }

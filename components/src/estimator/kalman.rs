@@ -27,8 +27,19 @@ pub struct TiltKalmanFilter {
 impl TiltKalmanFilter {
     /// `process_noise_nm`: 1σ of unmodelled torque; `accel_tilt_std`: 1σ of the accelerometer
     /// tilt, rad (noise plus wheel acceleration it mistakes for gravity).
-    pub fn new(params: &Params, dt: f64, process_noise_nm: f64, accel_tilt_std: f64) -> Self {
-        let plant = PlantModel::design(params);
+    /// `with_back_emf`: predict with the motors' back-EMF damping (the robot as built).
+    pub fn new(
+        params: &Params,
+        dt: f64,
+        process_noise_nm: f64,
+        accel_tilt_std: f64,
+        with_back_emf: bool,
+    ) -> Self {
+        let plant = if with_back_emf {
+            PlantModel::with_motors(params)
+        } else {
+            PlantModel::design(params)
+        };
         let lin = LinearModel::upright(&plant);
         let model = lin.discretize(dt);
         // Disturbance torque on the body enters like −τ on the body only: M0⁻¹·[0, 1].
@@ -122,6 +133,12 @@ impl StateEstimator for TiltKalmanFilter {
                 }
             }
         }
+        if !(self.x.iter().all(|v| v.is_finite()) && self.p.iter().all(|v| v.is_finite())) {
+            // Never carry a non-finite estimate forward: start over from the next reading.
+            self.initialised = false;
+            out.x = [f64::NAN; 4];
+            return false;
+        }
         out.x = [self.x[0], self.x[1], self.x[2], self.x[3]];
         out.variance = [
             self.p[(0, 0)],
@@ -146,7 +163,7 @@ mod tests {
         let dt = 1e-3;
         let plant = PlantModel::with_motors(&p);
         let mut sensor = SimulatedImuEncoder::new(p.clone(), 3, noise);
-        let mut kf = TiltKalmanFilter::new(&p, dt, 0.2, 0.02);
+        let mut kf = TiltKalmanFilter::new(&p, dt, 0.2, 0.02, true);
         let mut x = State::new(0.0, 0.0, 0.01, 0.0);
         let (mut err_tilt, mut err_rate) = (0.0f64, 0.0f64);
         let mut tau = 0.0;
@@ -202,7 +219,7 @@ mod tests {
     #[test]
     fn non_finite_reading_is_reported_and_keeps_the_prediction() {
         let p = Params::thesis();
-        let mut kf = TiltKalmanFilter::new(&p, 1e-3, 0.2, 0.02);
+        let mut kf = TiltKalmanFilter::new(&p, 1e-3, 0.2, 0.02, false);
         let good = SensorReading {
             accel_x_v: 2.5,
             accel_y_v: 3.5,

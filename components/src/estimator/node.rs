@@ -59,6 +59,7 @@ pub fn run(ctx: Context) -> Result<()> {
             ctx.plan.period_s(),
             cfg.process_noise_torque_nm,
             cfg.accel_tilt_std_rad,
+            cfg.design_model == crate::plan::DesignModel::WithMotors,
         )),
         Implementation::Mock => Box::new(TruthPassthrough),
     };

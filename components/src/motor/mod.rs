@@ -34,19 +34,23 @@ impl MotorDriver for SimulatedMotorDriver {
     }
 }
 
-/// Torque → per-motor voltage, clamped at the supply.
+/// Torque → per-motor voltage, clamped at the torque limit and the supply. The torque limit
+/// is enforced here too, not only in the controller's envelope, so that a controller of the
+/// user's own (an external executable) cannot exceed it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TorqueToVoltage {
     volts_per_nm: f64,
     supply_v: f64,
+    torque_limit_nm: f64,
 }
 
 impl TorqueToVoltage {
-    pub fn new(p: &Params) -> Self {
+    pub fn new(p: &Params, torque_limit_nm: f64) -> Self {
         let m = &p.motor;
         TorqueToVoltage {
             volts_per_nm: m.resistance_ohm / (m.torque_constant_nm_a * m.count as f64),
             supply_v: m.supply_voltage_v,
+            torque_limit_nm,
         }
     }
 
@@ -55,9 +59,10 @@ impl TorqueToVoltage {
         if !torque_nm.is_finite() {
             return (0.0, false, true);
         }
-        let v = torque_nm * self.volts_per_nm;
+        let limited = torque_nm.clamp(-self.torque_limit_nm, self.torque_limit_nm);
+        let v = limited * self.volts_per_nm;
         let c = v.clamp(-self.supply_v, self.supply_v);
-        (c, c != v, false)
+        (c, c != v || limited != torque_nm, false)
     }
 }
 
@@ -98,12 +103,16 @@ mod tests {
 
     #[test]
     fn torque_splits_over_the_motors_and_clamps_at_the_supply() {
-        let c = TorqueToVoltage::new(&Params::thesis());
+        let c = TorqueToVoltage::new(&Params::thesis(), 100.0);
         let (v, clamped, fault) = c.convert(1.0);
         assert!((v - 4.7 / (1.483 * 2.0)).abs() < 1e-12 && !clamped && !fault);
         let (v, clamped, _) = c.convert(100.0);
         assert_eq!((v, clamped), (12.0, true));
         assert_eq!(c.convert(-100.0).0, -12.0);
+        // The torque limit applies whoever computed the command.
+        let c = TorqueToVoltage::new(&Params::thesis(), 2.5);
+        let (v, clamped, _) = c.convert(7.0);
+        assert!((v - 2.5 * 4.7 / (1.483 * 2.0)).abs() < 1e-12 && clamped);
         assert_eq!(c.convert(f64::NAN), (0.0, false, true));
         assert_eq!(c.convert(f64::INFINITY), (0.0, false, true));
     }

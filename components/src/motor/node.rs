@@ -29,7 +29,8 @@ impl<D: MotorDriver> Stage for MotorStage<D> {
     fn process(&mut self, cmd: &TorqueCommand, out: &mut MotorVoltage) -> Emit {
         self.watchdog.feed();
         let (v, clamped, bad) = self.convert.convert(cmd.torque_nm);
-        if bad || cmd.header.flags & FLAG_FAULT != 0 {
+        // A disarmed controller (fallen robot) means 0 V, whatever torque it sent.
+        if bad || cmd.header.flags & FLAG_FAULT != 0 || cmd.armed == 0 {
             if bad {
                 self.faults += 1;
             }
@@ -77,7 +78,7 @@ pub fn run(ctx: Context) -> Result<()> {
     }
     let stage = MotorStage {
         driver: SimulatedMotorDriver::default(),
-        convert: TorqueToVoltage::new(&ctx.plan.params),
+        convert: TorqueToVoltage::new(&ctx.plan.params, ctx.plan.launch.controller.torque_limit_nm),
         watchdog: MotorWatchdog::default(),
         watchdog_periods: cfg.watchdog_periods,
         faults: 0,

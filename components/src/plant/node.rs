@@ -15,7 +15,7 @@ use crate::{Error, Result};
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
 use std::time::Duration;
-use twip_interfaces::{ComponentStatus, MotorVoltage, PlantState, topics};
+use twip_interfaces::{ComponentStatus, FLAG_FINAL, MotorVoltage, PlantState, topics};
 
 /// A lockstep run that has waited this long for one motor command gives up.
 const LOCKSTEP_GIVE_UP: Duration = Duration::from_secs(30);
@@ -29,6 +29,11 @@ struct Loop {
     late: u64,
     overruns: u64,
     next_status_ns: u64,
+    final_step: Option<u64>,
+    /// Realtime: apply 0 V when the newest voltage is more than this many cycles old — the
+    /// simulated H-bridge's own loss-of-command cut-off, so a motor-output process that dies
+    /// (or whose last 0 V sample is lost as it exits) cannot leave a voltage applied.
+    actuator_timeout_cycles: u64,
 }
 
 impl Loop {
@@ -36,6 +41,10 @@ impl Loop {
         let mut s = PlantState::default();
         self.sim.fill(&mut s);
         s.header.cycle = self.sim.step_index();
+        if self.final_step == Some(self.sim.step_index()) {
+            // The last state of the run: downstream stops expecting input after it.
+            s.header.flags |= FLAG_FINAL;
+        }
         self.state_out.publish(&mut s);
     }
 
@@ -99,6 +108,8 @@ pub fn run(mut ctx: Context) -> Result<()> {
         late: 0,
         overruns: 0,
         next_status_ns: 0,
+        final_step: steps,
+        actuator_timeout_cycles: plan.launch.motor.watchdog_periods as u64,
     };
     let waitset = ctx.waitset()?;
     let guard = waitset
@@ -129,6 +140,12 @@ pub fn run(mut ctx: Context) -> Result<()> {
                 let k = lp.sim.step_index();
                 if !lp.take_voltages(k) && lp.voltage_cycle != Some(k) {
                     lp.late += 1;
+                }
+                if lp
+                    .voltage_cycle
+                    .is_some_and(|c| c + lp.actuator_timeout_cycles < k)
+                {
+                    lp.voltage = [0.0, 0.0];
                 }
                 lp.step();
                 let now = monotonic_ns();
