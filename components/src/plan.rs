@@ -292,7 +292,7 @@ fn balance() -> FeedbackState {
     FeedbackState::Balance
 }
 fn default_max_state() -> [f64; 4] {
-    [1.0, 5.0, 0.05, 0.5]
+    [1.0, 1.0, 0.05, 0.5]
 }
 fn default_design_model() -> DesignModel {
     DesignModel::Thesis
@@ -434,7 +434,7 @@ impl Default for ManualConfig {
     fn default() -> Self {
         // The default LQR's gains, rounded: a sensible starting point to edit.
         ManualConfig {
-            gains: [-2.47, -3.36, -82.8, -14.8],
+            gains: [-2.47, -4.32, -92.9, -17.4],
         }
     }
 }
