@@ -2,6 +2,7 @@
 //! built-in component process.
 
 mod bench;
+mod design;
 mod launcher;
 mod stale;
 mod summary;
@@ -63,6 +64,21 @@ enum Command {
     Check {
         #[arg(default_value = "launch/desktop.toml")]
         file: PathBuf,
+    },
+    /// Print the plant's constants (H1, H2, H3, a, D), its transfer functions with poles and
+    /// zeros, controllability, and for a control law its gains or C(s), closed-loop poles
+    /// (design model, discretised at the control rate, with back-EMF) and margins.
+    Design {
+        /// Launch file whose parameters and [controller] settings to use; without one, the
+        /// built-in Appendix A parameters and the default controller settings at 1 kHz.
+        file: Option<PathBuf>,
+        /// Which law to analyse (default: the launch file's `law`): lqr, pole_placement, pid,
+        /// lead_lag, manual, transfer_function, or all.
+        #[arg(long)]
+        law: Option<String>,
+        /// Machine-readable output.
+        #[arg(long)]
+        json: bool,
     },
     /// Run one built-in component in this process (the launcher starts these; also useful to
     /// start a component by hand against a running launch's plan file).
@@ -151,6 +167,15 @@ fn main() -> ExitCode {
                 Err(e) => {
                     eprintln!("twip component {}: {e}", role.name());
                     ExitCode::FAILURE
+                }
+            }
+        }
+        Command::Design { file, law, json } => {
+            match design::design(file.as_deref(), law.as_deref(), json) {
+                Ok(()) => ExitCode::SUCCESS,
+                Err(e) => {
+                    eprintln!("twip design: {e}");
+                    ExitCode::from(2)
                 }
             }
         }

@@ -179,32 +179,51 @@ impl TransferFunction {
             .collect()
     }
 
-    /// Gain and phase margins of this open loop (negative feedback), from a log sweep
-    /// 1e-3…1e5 rad/s refined by bisection.
+    /// Gain and phase margins of this open loop (negative feedback).
     pub fn margins(&self) -> Margins {
-        let omegas = log_space(1e-3, 1e5, 4000);
-        let b = self.bode(&omegas);
-        let mut m = Margins::default();
-        for w in b.windows(2) {
-            let ((w0, g0, p0), (w1, g1, p1)) = (w[0], w[1]);
-            if (g0 - 1.0) * (g1 - 1.0) <= 0.0 && g0 != g1 {
-                let wc = bisect(w0, w1, |x| self.eval(Complex::new(0.0, x)).norm() - 1.0);
-                let ph = p0 + (p1 - p0) * ((wc - w0) / (w1 - w0));
-                m.gain_crossovers.push((wc, wrap180(ph + 180.0)));
+        margins_of(|w| self.eval(Complex::new(0.0, w)))
+    }
+}
+
+/// Gain and phase margins of an open loop given by its frequency response L(jω), from a log
+/// sweep 1e-3…1e5 rad/s refined by bisection.
+pub fn margins_of(l: impl Fn(f64) -> Complex<f64>) -> Margins {
+    let omegas = log_space(1e-3, 1e5, 4000);
+    let mut pts = Vec::with_capacity(omegas.len());
+    let mut prev: Option<f64> = None;
+    for &w in &omegas {
+        let h = l(w);
+        let mut ph = h.arg().to_degrees();
+        if let Some(p) = prev {
+            while ph - p > 180.0 {
+                ph -= 360.0;
             }
-            // Phase crossing −180° (mod 360).
-            let k0 = ((p0 + 180.0) / 360.0).floor();
-            let k1 = ((p1 + 180.0) / 360.0).floor();
-            if k0 != k1 {
-                let target = -180.0 + 360.0 * k0.max(k1);
-                let t = (target - p0) / (p1 - p0);
-                let wp = w0 + t * (w1 - w0);
-                let g = self.eval(Complex::new(0.0, wp)).norm();
-                m.phase_crossovers.push((wp, -20.0 * g.log10()));
+            while ph - p < -180.0 {
+                ph += 360.0;
             }
         }
-        m
+        prev = Some(ph);
+        pts.push((w, h.norm(), ph));
     }
+    let mut m = Margins::default();
+    for w in pts.windows(2) {
+        let ((w0, g0, p0), (w1, g1, p1)) = (w[0], w[1]);
+        if (g0 - 1.0) * (g1 - 1.0) <= 0.0 && g0 != g1 {
+            let wc = bisect(w0, w1, |x| l(x).norm() - 1.0);
+            let ph = p0 + (p1 - p0) * ((wc - w0) / (w1 - w0));
+            m.gain_crossovers.push((wc, wrap180(ph + 180.0)));
+        }
+        // Phase crossing −180° (mod 360).
+        let k0 = ((p0 + 180.0) / 360.0).floor();
+        let k1 = ((p1 + 180.0) / 360.0).floor();
+        if k0 != k1 {
+            let target = -180.0 + 360.0 * k0.max(k1);
+            let t = (target - p0) / (p1 - p0);
+            let wp = w0 + t * (w1 - w0);
+            m.phase_crossovers.push((wp, -20.0 * l(wp).norm().log10()));
+        }
+    }
+    m
 }
 
 /// Crossovers of an open loop: (ω rad/s, phase margin °) where |L| = 1 and (ω, gain margin dB)
