@@ -115,3 +115,71 @@ fn check_prints_the_resolved_plan() {
     assert_eq!(plan["launch"]["run"]["rate_hz"], 1000.0);
     assert_eq!(plan["params"]["motor"]["resistance_ohm"], 4.7);
 }
+
+#[test]
+fn reproduce_json_has_every_claim_computed() {
+    let out = twip().args(["reproduce", "--json"]).output().unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+    let claims: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let claims = claims.as_array().unwrap();
+    assert!(claims.len() >= 15);
+    for c in claims {
+        for key in ["id", "claim", "thesis", "ours", "evidence"] {
+            let v = c[key]
+                .as_str()
+                .unwrap_or_else(|| panic!("{key} missing: {c:#}"));
+            assert!(!v.is_empty(), "{key} empty: {c:#}");
+        }
+        assert!(c["agrees"].is_boolean(), "{c:#}");
+    }
+}
+
+#[test]
+fn design_reports_the_thesis_constants_and_every_law() {
+    let out = twip()
+        .args(["design", "--law", "all", "--json"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+    let d: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!((d["d_kg2m4"].as_f64().unwrap() - 0.185581).abs() < 1e-5);
+    let laws: Vec<&str> = d["controllers"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c["law"].as_str().unwrap())
+        .collect();
+    for law in ["lqr", "pole_placement", "pid", "lead_lag", "manual"] {
+        assert!(laws.contains(&law), "{laws:?}");
+    }
+    let bad = twip().args(["design", "--law", "fuzzy"]).output().unwrap();
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("pole_placement"));
+}
+
+#[test]
+fn a_bad_controller_design_is_refused_before_anything_starts() {
+    let err = run_bad(
+        "poles",
+        "[run]\nclock = \"lockstep\"\n[controller]\nlaw = \"pole_placement\"\n[controller.pole_placement]\npoles = [[-1.0, 2.0], [-3.0, 0.0], [-4.0, 0.0]]\n",
+    );
+    assert!(
+        err.contains("conjugate") && err.contains("pole_placement"),
+        "{err}"
+    );
+    let err = run_bad(
+        "tf",
+        "[run]\nclock = \"lockstep\"\n[controller]\nlaw = \"transfer_function\"\n[controller.transfer_function]\nnum = [1.0, 0.0, 0.0]\nden = [1.0, 0.0]\n",
+    );
+    assert!(err.contains("not proper"), "{err}");
+    let err = run_bad(
+        "q",
+        "[run]\nclock = \"lockstep\"\n[controller.lqr]\nq = [[1.0, 0.0, 0.0, 0.0], [0.0, -1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]]\n",
+    );
+    assert!(err.contains("semi-definite"), "{err}");
+    let err = run_bad(
+        "r",
+        "[run]\nclock = \"lockstep\"\n[controller.lqr]\nr = 0.0\n",
+    );
+    assert!(err.contains("positive definite"), "{err}");
+}

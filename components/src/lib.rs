@@ -18,6 +18,7 @@ pub mod latency;
 pub mod motor;
 pub mod plan;
 pub mod plant;
+pub mod reproduce;
 pub mod runtime;
 pub mod sensor;
 

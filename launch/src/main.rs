@@ -4,6 +4,8 @@
 mod bench;
 mod design;
 mod launcher;
+mod plots;
+mod reproduce;
 mod stale;
 mod summary;
 
@@ -79,6 +81,20 @@ enum Command {
         /// Machine-readable output.
         #[arg(long)]
         json: bool,
+    },
+    /// Recompute the analysis of chapters 2–5 of the thesis as a table of claims (the
+    /// thesis's value, ours, whether they agree, the evidence), and with --out write the
+    /// figures (root loci, Bode plots, pulse responses) as SVG.
+    Reproduce {
+        /// Parameter file (default: the built-in Appendix A file).
+        #[arg(long)]
+        params: Option<PathBuf>,
+        /// Machine-readable output: a list of {id, claim, thesis, ours, agrees, evidence}.
+        #[arg(long)]
+        json: bool,
+        /// Folder for the SVG figures.
+        #[arg(long, value_name = "DIR")]
+        out: Option<PathBuf>,
     },
     /// Run one built-in component in this process (the launcher starts these; also useful to
     /// start a component by hand against a running launch's plan file).
@@ -175,6 +191,15 @@ fn main() -> ExitCode {
                 Ok(()) => ExitCode::SUCCESS,
                 Err(e) => {
                     eprintln!("twip design: {e}");
+                    ExitCode::from(2)
+                }
+            }
+        }
+        Command::Reproduce { params, json, out } => {
+            match reproduce::reproduce(params.as_deref(), json, out.as_deref()) {
+                Ok(_) => ExitCode::SUCCESS,
+                Err(e) => {
+                    eprintln!("twip reproduce: {e}");
                     ExitCode::from(2)
                 }
             }

@@ -58,26 +58,37 @@ impl Stage for ControllerStage {
     }
 }
 
+/// The real control law a controller section names, discretised at period dt.
+pub fn real_law(
+    p: &twip_model::Params,
+    cfg: &crate::plan::ControllerConfig,
+    dt: f64,
+) -> std::result::Result<Box<dyn ControlLaw>, twip_model::ModelError> {
+    let limit = cfg.torque_limit_nm;
+    Ok(match cfg.law {
+        LawKind::Lqr => Box::new(StateFeedbackLaw::lqr(p, &cfg.lqr, dt)?),
+        LawKind::PolePlacement => Box::new(StateFeedbackLaw::pole_placement(
+            p,
+            &cfg.pole_placement,
+            dt,
+        )?),
+        LawKind::Manual => Box::new(StateFeedbackLaw::manual(&cfg.manual)?),
+        LawKind::Pid => Box::new(TransferFunctionLaw::pid(&cfg.pid, dt, limit)?),
+        LawKind::LeadLag => Box::new(TransferFunctionLaw::lead_lag(&cfg.lead_lag, dt, limit)?),
+        LawKind::TransferFunction => Box::new(TransferFunctionLaw::generic(
+            &cfg.transfer_function,
+            dt,
+            limit,
+        )?),
+    })
+}
+
 /// Builds the control law a plan asks for.
 pub fn build_law(plan: &crate::plan::Plan) -> Result<Box<dyn ControlLaw>> {
     let cfg = &plan.launch.controller;
-    let (p, dt, limit) = (&plan.params, plan.period_s(), cfg.torque_limit_nm);
-    let law: Box<dyn ControlLaw> = match (cfg.implementation, cfg.law) {
-        (Implementation::Real, LawKind::Lqr) => Box::new(StateFeedbackLaw::lqr(p, &cfg.lqr, dt)?),
-        (Implementation::Real, LawKind::PolePlacement) => Box::new(
-            StateFeedbackLaw::pole_placement(p, &cfg.pole_placement, dt)?,
-        ),
-        (Implementation::Real, LawKind::Manual) => Box::new(StateFeedbackLaw::manual(&cfg.manual)?),
-        (Implementation::Real, LawKind::Pid) => {
-            Box::new(TransferFunctionLaw::pid(&cfg.pid, dt, limit)?)
-        }
-        (Implementation::Real, LawKind::LeadLag) => {
-            Box::new(TransferFunctionLaw::lead_lag(&cfg.lead_lag, dt, limit)?)
-        }
-        (Implementation::Real, LawKind::TransferFunction) => Box::new(
-            TransferFunctionLaw::generic(&cfg.transfer_function, dt, limit)?,
-        ),
-        (Implementation::Mock, _) => {
+    let law: Box<dyn ControlLaw> = match cfg.implementation {
+        Implementation::Real => real_law(&plan.params, cfg, plan.period_s())?,
+        Implementation::Mock => {
             let path = cfg.script.file.as_deref().map(|f| plan.resolve_path(f));
             Box::new(
                 ScriptedTorque::new(&cfg.script, path.as_deref()).map_err(|e| {
