@@ -183,3 +183,31 @@ fn a_bad_controller_design_is_refused_before_anything_starts() {
     );
     assert!(err.contains("positive definite"), "{err}");
 }
+
+#[test]
+fn reproduce_writes_every_figure_as_svg() {
+    let dir = scratch("figures");
+    let out = twip()
+        .args(["reproduce", "--out"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+    for fig in [
+        "fig2-2", "fig2-3", "fig3-2", "fig4-1", "fig4-2", "fig4-3", "fig4-4", "fig4-5", "fig4-6",
+        "fig4-7", "fig4-8", "fig4-9", "fig5-2", "fig5-3",
+    ] {
+        let file = std::fs::read_dir(&dir)
+            .unwrap()
+            .flatten()
+            .find(|e| e.file_name().to_string_lossy().starts_with(fig))
+            .unwrap_or_else(|| panic!("{fig} missing"));
+        let svg = std::fs::read_to_string(file.path()).unwrap();
+        assert!(svg.starts_with("<svg") && svg.contains("</svg>"), "{fig}");
+        // Axes are labelled with units.
+        assert!(
+            svg.contains("(s)") || svg.contains("(rad/s)") || svg.contains("(1/s)"),
+            "{fig}"
+        );
+    }
+}

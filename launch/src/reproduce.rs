@@ -12,9 +12,10 @@ pub fn reproduce(params: Option<&Path>, json: bool, out: Option<&Path>) -> Resul
     };
     let dt = 1e-3;
     let list = claims(&p, dt).map_err(|e| e.to_string())?;
-    if let Some(dir) = out {
-        crate::plots::write_all(&p, dt, dir)?;
-    }
+    let figures = match out {
+        Some(dir) => crate::plots::write_all(&p, dt, dir)?,
+        None => vec![],
+    };
     if json {
         println!(
             "{}",
@@ -43,7 +44,7 @@ pub fn reproduce(params: Option<&Path>, json: bool, out: Option<&Path>) -> Resul
         }
         if let Some(dir) = out {
             println!();
-            println!("figures written to {}", dir.display());
+            println!("{} figures written to {}", figures.len(), dir.display());
         }
     }
     Ok(true)
