@@ -6,6 +6,7 @@
 //! wheels (+τ) and, as reaction, on the body (−τ).
 
 pub mod dynamics;
+pub mod effects;
 pub mod feedback;
 pub mod linear;
 pub mod lqr;
