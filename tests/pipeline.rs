@@ -227,3 +227,84 @@ fn a_role_can_be_an_external_executable() {
         text(&out)
     );
 }
+
+#[test]
+fn the_recorded_pipeline_and_the_headless_simulation_write_the_same_log() {
+    // `twip launch --record` (five processes + recorder over shared memory) and
+    // `twip simulate` (the same roles in one process) must agree to the last digit: the
+    // headless simulation is the pipeline, not a model of it.
+    let dir = scratch("record");
+    let file = dir.join("short.toml");
+    std::fs::write(
+        &file,
+        "[run]\nclock = \"lockstep\"\nduration_s = 2.0\n\
+         [controller.excitation]\nkind = \"prbs\"\namplitude_nm = 0.1\n\
+         [[plant.disturbance]]\nat_s = 1.0\nduration_s = 0.1\ntorque_nm = 1.0\n",
+    )
+    .unwrap();
+    let rec = dir.join("recorded.csv");
+    let (out, s) = launch(&file, &["--record", rec.to_str().unwrap()], &dir, "rec");
+    assert!(out.status.success(), "{}", text(&out));
+    assert_eq!(s["cycles"], 2000);
+    let sim = dir.join("simulated.csv");
+    let out = twip()
+        .args(["simulate"])
+        .arg(&file)
+        .arg("--out")
+        .arg(&sim)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+    let a = std::fs::read_to_string(&rec).unwrap();
+    let b = std::fs::read_to_string(&sim).unwrap();
+    assert_eq!(a.lines().count(), 2001, "header + one row per cycle");
+    assert_eq!(a, b, "recorded and simulated logs differ");
+    let log = twip_model::runlog::RunLog::parse(&a, 100).unwrap();
+    assert!(log.dropped.is_empty());
+    // The excitation is in the commands.
+    assert!(log.rows.iter().any(|r| r.torque_cmd.unwrap() != 0.0));
+}
+
+#[test]
+fn effects_change_the_simulated_robot() {
+    let dir = scratch("effects");
+    let fx = dir.join("fx.toml");
+    std::fs::write(
+        &fx,
+        "[input_delay]\ndelay = 0.01\n[backlash]\nwidth = 0.03\n",
+    )
+    .unwrap();
+    let run = |extra: &[&str], name: &str| {
+        let out_file = dir.join(name);
+        let out = twip()
+            .args([
+                "simulate",
+                "launch/lockstep.toml",
+                "--duration",
+                "4",
+                "--out",
+            ])
+            .arg(&out_file)
+            .args(extra)
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{}", text(&out));
+        std::fs::read_to_string(out_file).unwrap()
+    };
+    let nominal = run(&[], "nominal.csv");
+    let with = run(&["--effects", fx.to_str().unwrap()], "with.csv");
+    assert_ne!(nominal, with);
+    // A bad effects file is refused naming file, line and field.
+    std::fs::write(&fx, "[input_delay]\ndelay = -1\n").unwrap();
+    let out = twip()
+        .args(["simulate", "launch/lockstep.toml", "--effects"])
+        .arg(&fx)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("line 2") && err.contains("input_delay.delay"),
+        "{err}"
+    );
+}

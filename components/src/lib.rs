@@ -18,9 +18,11 @@ pub mod latency;
 pub mod motor;
 pub mod plan;
 pub mod plant;
+pub mod recorder;
 pub mod reproduce;
 pub mod runtime;
 pub mod sensor;
+pub mod simulate;
 
 use std::fmt;
 use std::path::Path;
@@ -81,5 +83,6 @@ pub fn run_component(role: Role, plan: plan::Plan) -> Result<()> {
         Role::Controller => controller::node::run(ctx),
         Role::Motor => motor::node::run(ctx),
         Role::Plant => plant::node::run(ctx),
+        Role::Recorder => recorder::run(ctx),
     }
 }

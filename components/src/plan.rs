@@ -26,6 +26,35 @@ pub struct LaunchFile {
     pub motor: MotorConfig,
     #[serde(default)]
     pub plant: PlantConfig,
+    #[serde(default)]
+    pub recorder: RecorderConfig,
+}
+
+/// Writes every control cycle to a run log (see `twip_model::runlog` for the format).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RecorderConfig {
+    /// Only `real` exists.
+    #[serde(default = "real")]
+    pub implementation: Implementation,
+    #[serde(default)]
+    pub executable: Option<PathBuf>,
+    #[serde(default)]
+    pub args: Vec<String>,
+    /// The CSV file to write, relative to the launch file; none = no recorder.
+    #[serde(default)]
+    pub file: Option<PathBuf>,
+}
+
+impl Default for RecorderConfig {
+    fn default() -> Self {
+        RecorderConfig {
+            implementation: Implementation::Real,
+            executable: None,
+            args: vec![],
+            file: None,
+        }
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -542,6 +571,57 @@ pub struct ControllerConfig {
     pub transfer_function: TransferFunctionConfig,
     #[serde(default)]
     pub script: ScriptConfig,
+    /// An identification signal added to the command of any law (none by default).
+    #[serde(default)]
+    pub excitation: Option<ExcitationConfig>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum ExcitationKind {
+    #[default]
+    Prbs,
+    Chirp,
+}
+
+/// A small PRBS or chirp torque added to the control command, for identification.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExcitationConfig {
+    #[serde(default)]
+    pub kind: ExcitationKind,
+    /// ±amplitude of the PRBS, amplitude of the chirp, N·m.
+    pub amplitude_nm: f64,
+    /// PRBS: shortest constant interval, s.
+    #[serde(default = "default_bit")]
+    pub bit_s: f64,
+    /// Chirp: start and end frequency, Hz, swept linearly over `sweep_s` and repeated.
+    #[serde(default = "default_f0")]
+    pub f0_hz: f64,
+    #[serde(default = "default_f1")]
+    pub f1_hz: f64,
+    #[serde(default = "default_sweep")]
+    pub sweep_s: f64,
+    #[serde(default)]
+    pub start_s: f64,
+}
+
+fn default_bit() -> f64 {
+    0.02
+}
+
+impl Default for ExcitationConfig {
+    fn default() -> Self {
+        ExcitationConfig {
+            kind: ExcitationKind::Prbs,
+            amplitude_nm: 0.0,
+            bit_s: default_bit(),
+            f0_hz: default_f0(),
+            f1_hz: default_f1(),
+            sweep_s: default_sweep(),
+            start_s: 0.0,
+        }
+    }
 }
 
 fn default_law() -> ControlLaw {
@@ -574,6 +654,7 @@ impl Default for ControllerConfig {
             manual: ManualConfig::default(),
             transfer_function: TransferFunctionConfig::default(),
             script: ScriptConfig::default(),
+            excitation: None,
         }
     }
 }
@@ -668,6 +749,7 @@ impl Default for PlantConfig {
     }
 }
 role_section!(PlantConfig);
+role_section!(RecorderConfig);
 
 fn mock() -> Implementation {
     Implementation::Mock
@@ -696,6 +778,9 @@ pub struct Plan {
     pub prefix: String,
     pub launch: LaunchFile,
     pub params: Params,
+    /// Unmodelled effects the plant and sensor simulate (`--effects FILE`; none by default).
+    #[serde(default)]
+    pub effects: twip_model::effects::Effects,
 }
 
 impl Plan {
@@ -716,7 +801,13 @@ impl Plan {
             Role::Controller => &self.launch.controller,
             Role::Motor => &self.launch.motor,
             Role::Plant => &self.launch.plant,
+            Role::Recorder => &self.launch.recorder,
         }
+    }
+
+    /// Whether the launch runs this role (the recorder only when it has a file).
+    pub fn has_role(&self, role: Role) -> bool {
+        role != Role::Recorder || self.launch.recorder.file.is_some()
     }
 
     pub fn resolve_path(&self, p: &Path) -> PathBuf {
@@ -798,6 +889,12 @@ impl LaunchFile {
                 ));
             }
         }
+        if self.recorder.implementation != Implementation::Real {
+            return Err((
+                vec!["recorder", "implementation"],
+                "the recorder exists only as \"real\"".into(),
+            ));
+        }
         if self.plant.implementation == Implementation::Real {
             return Err((
                 vec!["plant", "implementation"],
@@ -857,6 +954,20 @@ impl LaunchFile {
                 vec!["controller", "script", "file"],
                 "kind = \"csv\" needs file = \"PATH\" (header t,torque_nm)".into(),
             ));
+        }
+        if let Some(x) = &c.excitation {
+            for (f, v) in [
+                ("amplitude_nm", x.amplitude_nm),
+                ("bit_s", x.bit_s),
+                ("sweep_s", x.sweep_s),
+            ] {
+                if !(v.is_finite() && v > 0.0) {
+                    return Err((
+                        vec!["controller", "excitation", f],
+                        format!("must be > 0, got {v}"),
+                    ));
+                }
+            }
         }
         if self.motor.watchdog_periods == 0 {
             return Err((

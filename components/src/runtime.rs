@@ -269,6 +269,7 @@ impl Context {
     pub fn subscriber<T: WireSample>(&self, topic: Topic<T>) -> Result<Input<T>> {
         let subscriber = open_pubsub(&self.node, topic)?
             .subscriber_builder()
+            .buffer_size(limits::SUBSCRIBER_BUFFER)
             .create()
             .map_err(ipc("creating subscriber", topic.name))?;
         let listener = open_event(&self.node, topic.name)?
@@ -282,8 +283,23 @@ impl Context {
     }
 
     pub fn latest<T: WireSample>(&self, topic: Topic<T>) -> Result<Latest<T>> {
+        self.latest_with_buffer(topic, limits::SUBSCRIBER_BUFFER)
+    }
+
+    /// A side input with the deepest buffer the services allow, for a consumer (the
+    /// recorder) that may fall behind the loop for a while without losing a cycle.
+    pub fn latest_deep<T: WireSample>(&self, topic: Topic<T>) -> Result<Latest<T>> {
+        self.latest_with_buffer(topic, limits::SUBSCRIBER_MAX_BUFFER)
+    }
+
+    fn latest_with_buffer<T: WireSample>(
+        &self,
+        topic: Topic<T>,
+        depth: usize,
+    ) -> Result<Latest<T>> {
         let subscriber = open_pubsub(&self.node, topic)?
             .subscriber_builder()
+            .buffer_size(depth)
             .create()
             .map_err(ipc("creating subscriber", topic.name))?;
         Ok(Latest {
@@ -340,7 +356,7 @@ pub fn open_pubsub<T: WireSample>(
         .max_publishers(limits::MAX_PUBLISHERS)
         .max_subscribers(limits::MAX_SUBSCRIBERS)
         .max_nodes(limits::MAX_NODES)
-        .subscriber_max_buffer_size(limits::SUBSCRIBER_BUFFER)
+        .subscriber_max_buffer_size(limits::SUBSCRIBER_MAX_BUFFER)
         .history_size(0)
         .open_or_create()
         .map_err(ipc("opening service", topic.name))
@@ -451,6 +467,8 @@ pub struct FinalReport {
     pub disarm_events: Option<u64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub watchdog_trips: Option<u64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub recorded_rows: Option<u64>,
 }
 
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -510,11 +528,12 @@ fn status_template(role: Role) -> ComponentStatus {
 pub fn run_stage<S: Stage>(
     mut ctx: Context,
     input_topic: Topic<S::In>,
-    output_topic: Topic<S::Out>,
+    output_topic: Option<Topic<S::Out>>,
     mut stage: S,
 ) -> Result<()> {
     let Input { listener, mut rx } = ctx.subscriber(input_topic)?;
-    let mut output = ctx.publisher(output_topic)?;
+    // A sink (the recorder) publishes nothing.
+    let mut output = output_topic.map(|t| ctx.publisher(t)).transpose()?;
     let clock = ctx.plan.clock();
     let deadline = ctx.input_deadline(stage.deadline_periods());
     let waitset = ctx.waitset()?;
@@ -538,9 +557,12 @@ pub fn run_stage<S: Stage>(
     let role = ctx.role;
 
     let emit = |out: &mut S::Out,
-                output: &mut Output<S::Out>,
+                output: &mut Option<Output<S::Out>>,
                 total: &mut LatencyHistogram,
                 window: &mut LatencyHistogram| {
+        let Some(output) = output.as_mut() else {
+            return;
+        };
         let stamp = output.publish(out);
         let origin = out.header().origin_ns;
         if origin != 0 && stamp >= origin {
@@ -619,7 +641,9 @@ pub fn run_stage<S: Stage>(
     }
 
     let mut out = S::Out::default();
-    if stage.on_stop(&mut out) == Emit::Publish {
+    if stage.on_stop(&mut out) == Emit::Publish
+        && let Some(output) = output.as_mut()
+    {
         out.header_mut().flags |= FLAG_FINAL;
         output.publish(&mut out);
     }

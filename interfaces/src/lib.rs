@@ -179,7 +179,7 @@ pub struct ComponentStatus {
 }
 wire_sample!(ComponentStatus);
 
-/// The five roles of the balancing loop, in the order the launcher starts them.
+/// The five roles of the balancing loop, and the optional recorder.
 #[repr(u32)]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Role {
@@ -188,25 +188,31 @@ pub enum Role {
     Estimator = 3,
     Sensor = 4,
     Plant = 5,
+    /// Writes every control cycle to a run log (present only when asked for).
+    Recorder = 6,
 }
 
 impl Role {
     /// Start order: downstream first, so every subscriber exists before its publisher's first
     /// sample; the plant (the clock of the loop) last.
-    pub const START_ORDER: [Role; 5] = [
+    /// The recorder first, so it sees every cycle.
+    pub const START_ORDER: [Role; 6] = [
+        Role::Recorder,
         Role::Motor,
         Role::Controller,
         Role::Estimator,
         Role::Sensor,
         Role::Plant,
     ];
-    /// Stop order: motor output first, so the motors are at 0 V before anything else stops.
-    pub const STOP_ORDER: [Role; 5] = [
+    /// Stop order: motor output first, so the motors are at 0 V before anything else stops;
+    /// the recorder last, so it writes everything.
+    pub const STOP_ORDER: [Role; 6] = [
         Role::Motor,
         Role::Controller,
         Role::Estimator,
         Role::Sensor,
         Role::Plant,
+        Role::Recorder,
     ];
 
     pub fn name(self) -> &'static str {
@@ -216,6 +222,7 @@ impl Role {
             Role::Estimator => "estimator",
             Role::Sensor => "sensor",
             Role::Plant => "plant",
+            Role::Recorder => "recorder",
         }
     }
 
@@ -288,6 +295,8 @@ pub mod limits {
     pub const MAX_NODES: usize = 16;
     /// Deep enough that no sample is overwritten during a scheduling stall of a few cycles.
     pub const SUBSCRIBER_BUFFER: usize = 32;
+    /// The deepest a subscriber may ask for (the recorder: ≈ 40 ms of lag in lockstep).
+    pub const SUBSCRIBER_MAX_BUFFER: usize = 256;
     pub const MAX_NOTIFIERS: usize = 16;
     pub const MAX_LISTENERS: usize = 16;
 }
@@ -304,7 +313,7 @@ mod tests {
         }
         let ids: std::collections::HashSet<u32> =
             Role::START_ORDER.iter().map(|r| r.source_id(0)).collect();
-        assert_eq!(ids.len(), 5);
+        assert_eq!(ids.len(), 6);
         assert_eq!(Role::START_ORDER.last(), Some(&Role::Plant));
         assert_eq!(Role::STOP_ORDER[0], Role::Motor);
     }

@@ -21,6 +21,10 @@ use twip_model::Params;
 
 pub struct Options {
     pub duration: Option<f64>,
+    /// Unmodelled effects for the plant and sensor simulators.
+    pub effects: Option<PathBuf>,
+    /// Record every cycle to this CSV run log.
+    pub record: Option<PathBuf>,
     pub clock: Option<Clock>,
     pub summary_json: Option<PathBuf>,
     pub quiet: bool,
@@ -81,8 +85,12 @@ pub fn resolve(
         prefix: prefix.to_string(),
         launch,
         params,
+        effects: Default::default(),
     };
     for role in Role::START_ORDER {
+        if !plan.has_role(role) {
+            continue;
+        }
         if let Some(exe) = plan.section(role).executable() {
             let path = plan.resolve_path(exe);
             if !path.is_file() {
@@ -311,7 +319,16 @@ pub fn launch(file: &Path, opts: &Options) -> Result<ExitCode, String> {
     }
     let pid = std::process::id();
     let prefix = stale::prefix_for(pid);
-    let plan = resolve(file, opts.duration, opts.clock, &prefix)?;
+    let mut plan = resolve(file, opts.duration, opts.clock, &prefix)?;
+    if let Some(fx) = &opts.effects {
+        plan.effects = twip_model::effects::Effects::load(fx).map_err(|e| e.to_string())?;
+    }
+    if let Some(rec) = &opts.record {
+        let abs = std::env::current_dir()
+            .map(|d| d.join(rec))
+            .map_err(|e| e.to_string())?;
+        plan.launch.recorder.file = Some(abs);
+    }
     let run_dir = RunDir(std::env::temp_dir().join(format!("twip-{pid}")));
     std::fs::create_dir_all(&run_dir.0).map_err(|e| format!("{}: {e}", run_dir.0.display()))?;
     let plan_path = run_dir.0.join("plan.json");
@@ -380,6 +397,9 @@ fn start_all(
 ) -> Result<(), String> {
     let mut ready = vec![];
     for role in Role::START_ORDER {
+        if !plan.has_role(role) {
+            continue;
+        }
         components.push(spawn(plan, plan_path, role, tx.clone())?);
         let since = Instant::now();
         loop {

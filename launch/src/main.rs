@@ -57,9 +57,32 @@ enum Command {
         /// Also write the summary as JSON to this file.
         #[arg(long, value_name = "PATH")]
         summary_json: Option<PathBuf>,
+        /// Simulate unmodelled effects (backlash, friction, delay, …) from this TOML file in the
+        /// plant and sensor (see README, "Effects files").
+        #[arg(long, value_name = "FILE")]
+        effects: Option<PathBuf>,
+        /// Record every control cycle to this CSV run log (adds the recorder role).
+        #[arg(long, value_name = "PATH")]
+        record: Option<PathBuf>,
         /// No live status line.
         #[arg(long, short)]
         quiet: bool,
+    },
+    /// Run a launch headless in lockstep, in one process, with unmodelled effects from an
+    /// effects file, and write the run log (CSV). The same role implementations as
+    /// `twip launch`, in the pipeline's order; a 60 s log takes well under a second.
+    Simulate {
+        /// Launch file (needs run.duration_s or --duration).
+        file: PathBuf,
+        /// Effects the simulated robot has (TOML; see README, "Effects files").
+        #[arg(long, value_name = "FILE")]
+        effects: Option<PathBuf>,
+        /// Simulated seconds (overrides run.duration_s).
+        #[arg(long, value_name = "SECONDS")]
+        duration: Option<f64>,
+        /// The run log to write.
+        #[arg(long, value_name = "PATH", default_value = "run.csv")]
+        out: PathBuf,
     },
     /// Validate a launch file (and its parameter file and control-law design) without starting
     /// anything; prints the resolved plan as JSON.
@@ -136,6 +159,8 @@ fn main() -> ExitCode {
             duration,
             clock,
             summary_json,
+            effects,
+            record,
             quiet,
         } => {
             twip_components::runtime::init_logging();
@@ -145,6 +170,8 @@ fn main() -> ExitCode {
             });
             let opts = launcher::Options {
                 duration,
+                effects,
+                record,
                 clock,
                 summary_json,
                 quiet,
@@ -157,6 +184,18 @@ fn main() -> ExitCode {
                 }
             }
         }
+        Command::Simulate {
+            file,
+            effects,
+            duration,
+            out,
+        } => match simulate(&file, effects.as_deref(), duration, &out) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("twip simulate: {e}");
+                ExitCode::from(2)
+            }
+        },
         Command::Check { file } => match launcher::resolve(&file, None, None, "twipcheck_") {
             Ok(plan) => {
                 println!(
@@ -224,4 +263,40 @@ fn main() -> ExitCode {
             ExitCode::SUCCESS
         }
     }
+}
+
+fn simulate(
+    file: &std::path::Path,
+    effects: Option<&std::path::Path>,
+    duration: Option<f64>,
+    out: &std::path::Path,
+) -> Result<(), String> {
+    let mut plan = launcher::resolve(file, duration, Some(Clock::Lockstep), "twipsim_")?;
+    if let Some(fx) = effects {
+        plan.effects = twip_model::effects::Effects::load(fx).map_err(|e| e.to_string())?;
+    }
+    let started = std::time::Instant::now();
+    let rows = twip_components::simulate::simulate(&plan).map_err(|e| e.to_string())?;
+    let mut text = String::with_capacity(rows.len() * 96 + 64);
+    text.push_str(twip_model::runlog::header());
+    for r in &rows {
+        twip_model::runlog::write_row(&mut text, r);
+    }
+    std::fs::write(out, text).map_err(|e| format!("{}: {e}", out.display()))?;
+    let max_tilt = rows.iter().fold(0.0f64, |m, r| m.max(r.tilt.abs()));
+    let names = plan.effects.names();
+    println!(
+        "twip simulate: {} cycles ({:.3} s simulated in {:.2} s) with {} → {} (max |measured tilt| {:.4} rad)",
+        rows.len(),
+        rows.len() as f64 * plan.period_s(),
+        started.elapsed().as_secs_f64(),
+        if names.is_empty() {
+            "no effects".to_string()
+        } else {
+            names.join(", ")
+        },
+        out.display(),
+        max_tilt
+    );
+    Ok(())
 }

@@ -30,7 +30,7 @@ pub fn fmt_ns(ns: u64) -> String {
 
 /// Latest status per role, rendered as one line (≈10 Hz on a terminal, every 2 s otherwise).
 pub struct LiveStatus {
-    latest: [Option<ComponentStatus>; 6],
+    latest: [Option<ComponentStatus>; 7],
     enabled: bool,
     tty: bool,
     last_render: Option<Instant>,
@@ -42,7 +42,7 @@ pub struct LiveStatus {
 impl LiveStatus {
     pub fn new(_plan: &Plan, enabled: bool) -> Self {
         LiveStatus {
-            latest: [None; 6],
+            latest: [None; 7],
             enabled,
             tty: std::io::stderr().is_terminal(),
             last_render: None,
@@ -196,6 +196,9 @@ impl Summary {
         let mut outcome = outcome;
         let mut components = vec![];
         for role in Role::START_ORDER {
+            if !plan.has_role(role) {
+                continue;
+            }
             let exit = exits
                 .iter()
                 .find(|(r, _)| *r == role)

@@ -118,12 +118,13 @@ pub struct VoltageGain {
 impl Effects {
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Effects, ModelError> {
         let e: Effects = toml::from_str(text).map_err(|e| crate::toml_error(origin, text, &e))?;
-        e.validate().map_err(|(path, message)| ModelError::Invalid {
-            file: origin.to_string(),
-            line: crate::toml_line_of(text, &path),
-            field: path.join("."),
-            message,
-        })?;
+        e.validate()
+            .map_err(|(path, message)| ModelError::Invalid {
+                file: origin.to_string(),
+                line: crate::toml_line_of(text, &path),
+                field: path.join("."),
+                message,
+            })?;
         Ok(e)
     }
 
@@ -165,7 +166,10 @@ impl Effects {
             if v.is_finite() && v >= 0.0 {
                 Ok(())
             } else {
-                Err((vec![sec, field], format!("must be a finite number ≥ 0, got {v}")))
+                Err((
+                    vec![sec, field],
+                    format!("must be a finite number ≥ 0, got {v}"),
+                ))
             }
         };
         if let Some(d) = self.back_emf {
@@ -218,7 +222,10 @@ impl Effects {
         if let Some(t) = self.tilt_offset
             && !(t.angle.is_finite() && t.angle.abs() < 0.5)
         {
-            return Err((vec!["tilt_offset", "angle"], "must be within ±0.5 rad".into()));
+            return Err((
+                vec!["tilt_offset", "angle"],
+                "must be within ±0.5 rad".into(),
+            ));
         }
         if let Some(g) = self.voltage_gain
             && !(g.gain.is_finite() && g.gain > 0.0)
@@ -276,8 +283,8 @@ impl ActuatorChain {
         if self.lag_tau > 0.0 {
             // Exact discretisation of τ·v' = u − v over dt.
             let a = (-dt / self.lag_tau).exp();
-            for i in 0..2 {
-                self.lagged[i] = a * self.lagged[i] + (1.0 - a) * shaped[i];
+            for (l, s) in self.lagged.iter_mut().zip(shaped) {
+                *l = a * *l + (1.0 - a) * s;
             }
             self.lagged
         } else {
@@ -329,7 +336,10 @@ impl TruePlant {
     fn motor_torque(&self, v: [f64; 2], speed: f64) -> f64 {
         let m = self.base.motor.expect("voltage drive");
         let n = (m.count as usize).clamp(1, 2);
-        let volts: f64 = v[..n].iter().map(|v| v.clamp(-m.supply_v, m.supply_v)).sum();
+        let volts: f64 = v[..n]
+            .iter()
+            .map(|v| v.clamp(-m.supply_v, m.supply_v))
+            .sum();
         self.drive_gain() * volts - self.back_emf * speed
     }
 
@@ -340,7 +350,10 @@ impl TruePlant {
         let det = p.h1 * p.h2 - (p.h3 * c).powi(2);
         let r1 = tau + p.h3 * s * x[3] * x[3];
         let r2 = -tau + p.a * s + dist;
-        ((p.h2 * r1 - p.h3 * c * r2) / det, (-p.h3 * c * r1 + p.h1 * r2) / det)
+        (
+            (p.h2 * r1 - p.h3 * c * r2) / det,
+            (-p.h3 * c * r1 + p.h1 * r2) / det,
+        )
     }
 
     /// Relative acceleration per unit wheel torque, d(θ1'' − θ2'')/dτ > 0.
@@ -385,7 +398,11 @@ impl TruePlant {
                 // Stuck: the friction that would hold the relative acceleration at zero, up to
                 // the breakaway torque; beyond it, sliding friction against the tendency.
                 let need = -(f1 - f2) / self.rel_gain(x);
-                tau += if need.abs() <= ts { need } else { tc * need.signum() };
+                tau += if need.abs() <= ts {
+                    need
+                } else {
+                    tc * need.signum()
+                };
             }
         }
         let (q1, q2) = self.bodies(x, tau, u.disturbance_nm);
@@ -486,7 +503,9 @@ mod tests {
         let v = c.apply([2.0, -2.0], dt);
         assert!((v[0] - 1.2).abs() < 1e-12 && (v[1] + 1.2).abs() < 1e-12);
         let e = Effects {
-            actuator_lag: Some(ActuatorLag { time_constant: 0.01 }),
+            actuator_lag: Some(ActuatorLag {
+                time_constant: 0.01,
+            }),
             ..Default::default()
         };
         let mut c = ActuatorChain::new(&e, dt);
@@ -516,7 +535,11 @@ mod tests {
         let x = [0.0; 6];
         // 0.2 N·m of drive at rest (upright, no gravity torque): stuck.
         let d = t.derivatives(&x, &drive(0.2));
-        assert!((d[1] - d[3]).abs() < 1e-9, "relative acceleration {}", d[1] - d[3]);
+        assert!(
+            (d[1] - d[3]).abs() < 1e-9,
+            "relative acceleration {}",
+            d[1] - d[3]
+        );
         // 1 N·m: breaks away.
         let d = t.derivatives(&x, &drive(1.0));
         assert!(d[1] - d[3] > 0.1);
@@ -553,7 +576,10 @@ mod tests {
         let msg = Effects::from_toml_str("[deadzone]\nwidth = -1\n", "fx.toml")
             .unwrap_err()
             .to_string();
-        assert!(msg.contains("fx.toml, line 2") && msg.contains("deadzone.width"), "{msg}");
+        assert!(
+            msg.contains("fx.toml, line 2") && msg.contains("deadzone.width"),
+            "{msg}"
+        );
         let msg = Effects::from_toml_str("[backlsh]\nwidth = 0.01\n", "fx.toml")
             .unwrap_err()
             .to_string();

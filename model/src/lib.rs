@@ -13,6 +13,7 @@ pub mod lqr;
 pub mod params;
 pub mod poly;
 pub mod rng;
+pub mod runlog;
 pub mod sensors;
 pub mod tf;
 

@@ -15,12 +15,14 @@
 //! sign the thesis's PID and lead-lag close an unstable loop (test in `design`).
 
 pub mod analysis;
+mod excitation;
 pub mod node;
 mod safety;
 mod script;
 mod state_feedback;
 mod tf_law;
 
+pub use excitation::Excitation;
 pub use safety::{SafetyEnvelope, SafetyOutcome};
 pub use script::ScriptedTorque;
 pub use state_feedback::{FeedbackDesign, StateFeedbackLaw, design_model};

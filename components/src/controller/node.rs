@@ -8,6 +8,7 @@ use twip_interfaces::{ComponentStatus, FLAG_FAULT, StateEstimate, TorqueCommand,
 
 struct ControllerStage {
     law: Box<dyn ControlLaw>,
+    excitation: Option<super::Excitation>,
     envelope: SafetyEnvelope,
     period_s: f64,
     faults: u64,
@@ -23,9 +24,10 @@ impl Stage for ControllerStage {
         let t = est.header.cycle as f64 * self.period_s;
         let faulty = est.header.flags & FLAG_FAULT != 0;
         let law = &mut self.law;
+        let exc = self.excitation.as_ref().map(|e| e.at(t)).unwrap_or(0.0);
         let mut raw = 0.0;
         let (o, rearmed) = self.envelope.apply(&est.x, faulty, || {
-            raw = law.torque(t, &est.x);
+            raw = law.torque(t, &est.x) + exc;
             raw
         });
         if rearmed {
@@ -109,6 +111,10 @@ pub fn run(ctx: Context) -> Result<()> {
     }
     let stage = ControllerStage {
         law,
+        excitation: cfg
+            .excitation
+            .as_ref()
+            .map(|x| super::Excitation::new(x, ctx.plan.launch.run.seed)),
         envelope: SafetyEnvelope::new(
             cfg.torque_limit_nm,
             cfg.fall_cutoff_rad,
@@ -119,7 +125,12 @@ pub fn run(ctx: Context) -> Result<()> {
         max_abs_torque: 0.0,
         last_torque: f64::NAN,
     };
-    run_stage(ctx, topics::STATE_ESTIMATE, topics::TORQUE_COMMAND, stage)
+    run_stage(
+        ctx,
+        topics::STATE_ESTIMATE,
+        Some(topics::TORQUE_COMMAND),
+        stage,
+    )
 }
 
 /// Builds the control law of a plan without running it, so the launcher can refuse a plan

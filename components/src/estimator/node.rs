@@ -51,18 +51,23 @@ impl Stage for EstimatorStage {
     }
 }
 
-pub fn run(ctx: Context) -> Result<()> {
-    let cfg = &ctx.plan.launch.estimator;
-    let estimator: Box<dyn StateEstimator> = match cfg.implementation {
+/// The estimator a plan asks for.
+pub fn build_estimator(plan: &crate::plan::Plan) -> Box<dyn StateEstimator> {
+    let cfg = &plan.launch.estimator;
+    match cfg.implementation {
         Implementation::Real => Box::new(TiltKalmanFilter::new(
-            &ctx.plan.params,
-            ctx.plan.period_s(),
+            &plan.params,
+            plan.period_s(),
             cfg.process_noise_torque_nm,
             cfg.accel_tilt_std_rad,
             cfg.design_model == crate::plan::DesignModel::WithMotors,
         )),
         Implementation::Mock => Box::new(TruthPassthrough),
-    };
+    }
+}
+
+pub fn run(ctx: Context) -> Result<()> {
+    let estimator = build_estimator(&ctx.plan);
     let truth = if estimator.needs_truth() {
         Some(ctx.latest(topics::PLANT_STATE)?)
     } else {
@@ -75,5 +80,10 @@ pub fn run(ctx: Context) -> Result<()> {
         faults: 0,
         last_tilt: f64::NAN,
     };
-    run_stage(ctx, topics::SENSOR_READING, topics::STATE_ESTIMATE, stage)
+    run_stage(
+        ctx,
+        topics::SENSOR_READING,
+        Some(topics::STATE_ESTIMATE),
+        stage,
+    )
 }

@@ -83,5 +83,10 @@ pub fn run(ctx: Context) -> Result<()> {
         watchdog_periods: cfg.watchdog_periods,
         faults: 0,
     };
-    run_stage(ctx, topics::TORQUE_COMMAND, topics::MOTOR_VOLTAGE, stage)
+    run_stage(
+        ctx,
+        topics::TORQUE_COMMAND,
+        Some(topics::MOTOR_VOLTAGE),
+        stage,
+    )
 }

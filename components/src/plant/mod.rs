@@ -7,6 +7,7 @@ use crate::plan::{Disturbance, PlantConfig};
 use crate::runtime::{PlantReport, PushRecovery};
 use twip_interfaces::PlantState;
 use twip_model::dynamics::{Inputs, PlantModel, State};
+use twip_model::effects::{ActuatorChain, Effects, TruePlant};
 use twip_model::params::Params;
 
 /// Pure simulation: one call per control period, no clock, no I/O.
@@ -21,6 +22,16 @@ pub struct PlantSimulator {
     settle_band: f64,
     last_inputs: Inputs,
     stats: Stats,
+    /// The robot's unmodelled effects, when a truth simulation asks for them.
+    truth: Option<Truth>,
+}
+
+/// The plant with effects: its own model, actuator chain and rotor state (backlash).
+#[derive(Debug, Clone)]
+struct Truth {
+    plant: TruePlant,
+    chain: ActuatorChain,
+    rotor: [f64; 2],
 }
 
 #[derive(Debug, Clone, Default)]
@@ -51,6 +62,11 @@ const FNV_PRIME: u64 = 0x0000_0100_0000_01b3;
 
 impl PlantSimulator {
     pub fn new(params: &Params, cfg: &PlantConfig, dt: f64) -> Self {
+        Self::with_effects(params, cfg, dt, &Effects::default())
+    }
+
+    /// A simulator of the robot with unmodelled effects (none: the nominal robot).
+    pub fn with_effects(params: &Params, cfg: &PlantConfig, dt: f64, effects: &Effects) -> Self {
         let model = if cfg.back_emf {
             PlantModel::with_motors(params)
         } else {
@@ -89,7 +105,20 @@ impl PlantSimulator {
                 pushes,
                 ..Default::default()
             },
+            truth: None,
         };
+        if !effects.is_empty() {
+            let plant = TruePlant::new(sim.model.clone(), effects);
+            sim.substeps = sim.substeps.max(plant.substeps_needed(dt));
+            sim.truth = Some(Truth {
+                plant,
+                chain: ActuatorChain::new(effects, dt),
+                rotor: [
+                    cfg.initial_state[0] - cfg.initial_state[2],
+                    cfg.initial_state[1] - cfg.initial_state[3],
+                ],
+            });
+        }
         sim.observe();
         sim
     }
@@ -118,25 +147,53 @@ impl PlantSimulator {
     /// Advances one control period with the motor voltages held (non-finite voltages are
     /// treated as 0 V: an H-bridge cannot output NaN).
     pub fn step(&mut self, voltage_v: [f64; 2]) {
-        let v = voltage_v.map(|v| if v.is_finite() { v } else { 0.0 });
+        let mut v = voltage_v.map(|v| if v.is_finite() { v } else { 0.0 });
         let h = self.dt / self.substeps as f64;
         let t0 = self.time_s();
+        if let Some(t) = self.truth.as_mut() {
+            v = t.chain.apply(v, self.dt);
+        }
         for i in 0..self.substeps {
             let u = Inputs {
                 voltage_v: v,
                 wheel_torque_nm: 0.0,
                 disturbance_nm: self.disturbance_at(t0 + i as f64 * h),
             };
-            self.x = self.model.rk4_step(&self.x, &u, h);
+            match self.truth.as_mut() {
+                None => self.x = self.model.rk4_step(&self.x, &u, h),
+                Some(t) => {
+                    let x = self.x;
+                    let x6 = [x[0], x[1], x[2], x[3], t.rotor[0], t.rotor[1]];
+                    let n = t.plant.rk4_step(&x6, &u, h);
+                    self.x = State::new(n[0], n[1], n[2], n[3]);
+                    t.rotor = [n[4], n[5]];
+                }
+            }
             self.last_inputs = u;
         }
         self.step += 1;
         self.observe();
     }
 
+    /// (θ1'', θ2'') and the torque on the wheels in the current state.
+    fn accelerations_and_torque(&self) -> (f64, f64, f64) {
+        match &self.truth {
+            None => {
+                let (q1, q2) = self.model.accelerations(&self.x, &self.last_inputs);
+                (q1, q2, self.model.wheel_torque(&self.x, &self.last_inputs))
+            }
+            Some(t) => {
+                let x = self.x;
+                let x6 = [x[0], x[1], x[2], x[3], t.rotor[0], t.rotor[1]];
+                let d = t.plant.derivatives(&x6, &self.last_inputs);
+                (d[1], d[3], t.plant.wheel_torque(&x6, &self.last_inputs))
+            }
+        }
+    }
+
     fn observe(&mut self) {
         let band = self.settle_band;
-        let tau = self.model.wheel_torque(&self.x, &self.last_inputs);
+        let (_, _, tau) = self.accelerations_and_torque();
         let s = &mut self.stats;
         let tilt = self.x[2];
         s.max_abs_tilt = s.max_abs_tilt.max(tilt.abs());
@@ -159,7 +216,7 @@ impl PlantSimulator {
 
     /// Fills the wire sample of the current state (header left to the harness).
     pub fn fill(&self, out: &mut PlantState) {
-        let (q1, q2) = self.model.accelerations(&self.x, &self.last_inputs);
+        let (q1, q2, tau) = self.accelerations_and_torque();
         out.sim_time_ns = (self.time_s() * 1e9).round() as u64;
         out.theta1_rad = self.x[0];
         out.theta1_rate_rad_s = self.x[1];
@@ -168,7 +225,7 @@ impl PlantSimulator {
         out.theta1_accel_rad_s2 = q1;
         out.theta2_accel_rad_s2 = q2;
         out.applied_voltage_v = self.last_inputs.voltage_v;
-        out.motor_torque_nm = self.model.wheel_torque(&self.x, &self.last_inputs);
+        out.motor_torque_nm = tau;
         out.disturbance_torque_nm = self.last_inputs.disturbance_nm;
     }
 

@@ -100,7 +100,12 @@ pub fn run(mut ctx: Context) -> Result<()> {
         rx: volt_in,
     } = ctx.subscriber(topics::MOTOR_VOLTAGE)?;
     let mut lp = Loop {
-        sim: PlantSimulator::new(&plan.params, &plan.launch.plant, plan.period_s()),
+        sim: PlantSimulator::with_effects(
+            &plan.params,
+            &plan.launch.plant,
+            plan.period_s(),
+            &plan.effects,
+        ),
         state_out: ctx.publisher(topics::PLANT_STATE)?,
         volt_in,
         voltage: [0.0, 0.0],

@@ -12,6 +12,7 @@ pub struct SimulatedImuEncoder {
     params: Params,
     rng: Rng,
     noise_scale: f64,
+    gyro_bias: f64,
 }
 
 impl SimulatedImuEncoder {
@@ -20,7 +21,14 @@ impl SimulatedImuEncoder {
             params,
             rng: Rng::new(seed ^ 0x5E45_0000),
             noise_scale,
+            gyro_bias: 0.0,
         }
+    }
+
+    /// A gyro that reads `bias` rad/s when at rest (an unmodelled effect).
+    pub fn with_gyro_bias(mut self, bias: f64) -> Self {
+        self.gyro_bias = bias;
+        self
     }
 }
 
@@ -40,7 +48,7 @@ impl SensorAcquisition for SimulatedImuEncoder {
         let k = self.noise_scale;
         out.accel_x_v = sensors::quantize(s, vx + k * s.accel_noise_v * self.rng.gaussian());
         out.accel_y_v = sensors::quantize(s, vy + k * s.accel_noise_v * self.rng.gaussian());
-        let g = sensors::gyro_volts(s, t.theta2_rate_rad_s);
+        let g = sensors::gyro_volts(s, t.theta2_rate_rad_s + self.gyro_bias);
         out.gyro_v = sensors::quantize(s, g + k * s.gyro_noise_v * self.rng.gaussian());
         let counts = sensors::encoder_counts(s, t.theta1_rad - t.theta2_rad);
         out.encoder_counts = [counts, counts];

@@ -30,11 +30,12 @@ pub fn run(ctx: Context) -> Result<()> {
         ctx.plan.params.clone(),
         ctx.plan.launch.run.seed,
         cfg.noise_scale,
-    );
+    )
+    .with_gyro_bias(ctx.plan.effects.gyro_bias.map(|g| g.bias).unwrap_or(0.0));
     run_stage(
         ctx,
         topics::PLANT_STATE,
-        topics::SENSOR_READING,
+        Some(topics::SENSOR_READING),
         SensorStage(sensor),
     )
 }

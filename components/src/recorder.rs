@@ -1,0 +1,111 @@
+//! The recorder: writes every control cycle of a running launch to a run log (CSV, the
+//! format of `twip_model::runlog`), from what the robot itself sees — the sensor reading
+//! converted with the thesis's formulas, the torque command and the motor voltage — never from
+//! the simulator's truth, so a recorded desktop run and a converted real-robot log look alike.
+
+use crate::plan::Plan;
+use crate::runtime::{Context, Emit, FinalReport, Latest, Stage, run_stage};
+use crate::{Error, Result};
+use std::io::Write;
+use twip_interfaces::{FLAG_FINAL, MotorVoltage, SensorReading, TorqueCommand, topics};
+use twip_model::runlog::{self, LogRow};
+use twip_model::sensors;
+
+struct RecorderStage {
+    out: std::io::BufWriter<std::fs::File>,
+    line: String,
+    readings: Latest<SensorReading>,
+    torques: Latest<TorqueCommand>,
+    plan: Plan,
+    rows: u64,
+    missing: u64,
+    write_error: Option<String>,
+}
+
+impl Stage for RecorderStage {
+    type In = MotorVoltage;
+    /// A sink: nothing is published (the type only completes the trait).
+    type Out = MotorVoltage;
+    // The recorder never acts on a missing input.
+    const DEADLINE_PERIODS: u32 = 1000;
+
+    fn process(&mut self, v: &MotorVoltage, _out: &mut MotorVoltage) -> Emit {
+        // Watchdog and shutdown samples belong to no new cycle, and the command answering the
+        // plant's final state (FLAG_FINAL) is never applied: the run ended before it.
+        if v.watchdog != 0 || v.header.origin_ns == 0 || v.header.flags & FLAG_FINAL != 0 {
+            return Emit::Skip;
+        }
+        let k = v.header.cycle;
+        let (Some(r), Some(c)) = (
+            self.readings.for_cycle(k).copied(),
+            self.torques.for_cycle(k).copied(),
+        ) else {
+            self.missing += 1;
+            return Emit::Skip;
+        };
+        let s = &self.plan.params.sensors;
+        let row = LogRow {
+            t: k as f64 * self.plan.period_s(),
+            voltage: v.voltage_v[0],
+            tilt: sensors::tilt_from_accel(s, r.accel_x_v, r.accel_y_v),
+            tilt_rate: sensors::rate_from_gyro(s, r.gyro_v),
+            encoder_angle: 0.5
+                * (sensors::angle_from_counts(s, r.encoder_counts[0])
+                    + sensors::angle_from_counts(s, r.encoder_counts[1])),
+            torque_cmd: Some(c.torque_nm),
+            battery_voltage: None,
+        };
+        self.line.clear();
+        runlog::write_row(&mut self.line, &row);
+        if let Err(e) = self.out.write_all(self.line.as_bytes())
+            && self.write_error.is_none()
+        {
+            tracing::error!("recorder: writing the log failed: {e}");
+            self.write_error = Some(e.to_string());
+        }
+        self.rows += 1;
+        Emit::Skip
+    }
+
+    fn on_stop(&mut self, _out: &mut MotorVoltage) -> Emit {
+        if let Err(e) = self.out.flush() {
+            tracing::error!("recorder: flushing the log failed: {e}");
+        }
+        Emit::Skip
+    }
+
+    fn report(&self, r: &mut FinalReport) {
+        r.recorded_rows = Some(self.rows);
+        r.faults = self.missing;
+    }
+
+    fn faults(&self) -> u64 {
+        self.missing
+    }
+}
+
+pub fn run(ctx: Context) -> Result<()> {
+    let file = ctx
+        .plan
+        .launch
+        .recorder
+        .file
+        .as_deref()
+        .map(|f| ctx.plan.resolve_path(f))
+        .ok_or_else(|| Error::Config("the recorder needs [recorder] file".into()))?;
+    let f = std::fs::File::create(&file).map_err(|e| Error::io(&file, e))?;
+    let mut out = std::io::BufWriter::with_capacity(1 << 20, f);
+    out.write_all(runlog::header().as_bytes())
+        .map_err(|e| Error::io(&file, e))?;
+    let stage = RecorderStage {
+        out,
+        line: String::with_capacity(256),
+        readings: ctx.latest_deep(topics::SENSOR_READING)?,
+        torques: ctx.latest_deep(topics::TORQUE_COMMAND)?,
+        plan: ctx.plan.clone(),
+        rows: 0,
+        missing: 0,
+        write_error: None,
+    };
+    run_stage(ctx, topics::MOTOR_VOLTAGE, None, stage)
+}

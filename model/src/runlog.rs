@@ -1,0 +1,282 @@
+//! The run-log format: one CSV row per control cycle, a header row, SI units. A real robot's
+//! logs can be converted to it.
+//!
+//! | column | unit | required | meaning |
+//! |---|---|---|---|
+//! | `t` | s | yes | time of the cycle, strictly increasing |
+//! | `voltage` | V | yes | voltage commanded to each motor |
+//! | `tilt` | rad | yes | θ2 as measured from the accelerometer |
+//! | `tilt_rate` | rad/s | yes | θ2' from the gyro |
+//! | `encoder_angle` | rad | yes | wheel relative to body, θ1 − θ2, from the encoders |
+//! | `torque_cmd` | N·m | no | torque the controller commanded |
+//! | `battery_voltage` | V | no | supply voltage |
+//!
+//! Other columns are ignored. A reader keeps what it can: a row with a missing, non-numeric or
+//! non-finite cell in a used column, a time that does not increase, or a truncated last line
+//! is dropped and reported with its line and column; a missing required column or too few
+//! usable rows is an error.
+
+use std::fmt::Write as _;
+
+pub const REQUIRED: [&str; 5] = ["t", "voltage", "tilt", "tilt_rate", "encoder_angle"];
+pub const OPTIONAL: [&str; 2] = ["torque_cmd", "battery_voltage"];
+
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct LogRow {
+    pub t: f64,
+    pub voltage: f64,
+    pub tilt: f64,
+    pub tilt_rate: f64,
+    pub encoder_angle: f64,
+    pub torque_cmd: Option<f64>,
+    pub battery_voltage: Option<f64>,
+}
+
+/// A row the reader dropped, and why.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Dropped {
+    /// 1-based line in the file.
+    pub line: usize,
+    pub column: String,
+    pub reason: String,
+}
+
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct RunLog {
+    pub rows: Vec<LogRow>,
+    pub dropped: Vec<Dropped>,
+    pub has_torque_cmd: bool,
+    pub has_battery_voltage: bool,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub enum LogError {
+    Empty,
+    MissingColumn {
+        column: &'static str,
+        found: Vec<String>,
+    },
+    TooShort {
+        usable: usize,
+        needed: usize,
+        dropped: usize,
+    },
+}
+
+impl std::fmt::Display for LogError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            LogError::Empty => write!(f, "line 1: the log is empty (a header row is required)"),
+            LogError::MissingColumn { column, found } => write!(
+                f,
+                "line 1: required column `{column}` is missing (required: {}; found: {})",
+                REQUIRED.join(", "),
+                found.join(", ")
+            ),
+            LogError::TooShort {
+                usable,
+                needed,
+                dropped,
+            } => write!(
+                f,
+                "only {usable} usable rows ({dropped} dropped); at least {needed} are needed"
+            ),
+        }
+    }
+}
+
+impl RunLog {
+    /// Parses log text; `min_rows` usable rows are required.
+    pub fn parse(text: &str, min_rows: usize) -> Result<RunLog, LogError> {
+        let mut lines = text.split('\n').enumerate().peekable();
+        let header = loop {
+            match lines.next() {
+                Some((_, l)) if l.trim().is_empty() => continue,
+                Some((_, l)) => break l,
+                None => return Err(LogError::Empty),
+            }
+        };
+        let names: Vec<String> = header
+            .trim()
+            .split(',')
+            .map(|c| c.trim().to_string())
+            .collect();
+        let col = |n: &str| names.iter().position(|c| c == n);
+        let mut req = [0usize; 5];
+        for (i, name) in REQUIRED.iter().enumerate() {
+            req[i] = col(name).ok_or_else(|| LogError::MissingColumn {
+                column: name,
+                found: names.clone(),
+            })?;
+        }
+        let opt = [col(OPTIONAL[0]), col(OPTIONAL[1])];
+        let ends_with_newline = text.ends_with('\n');
+        let mut log = RunLog {
+            has_torque_cmd: opt[0].is_some(),
+            has_battery_voltage: opt[1].is_some(),
+            ..Default::default()
+        };
+        let mut last_t = f64::NEG_INFINITY;
+        while let Some((i, raw)) = lines.next() {
+            let line_no = i + 1;
+            let l = raw.trim();
+            if l.is_empty() {
+                continue;
+            }
+            let is_last = lines.peek().is_none_or(|(_, rest)| rest.trim().is_empty());
+            let cells: Vec<&str> = l.split(',').map(str::trim).collect();
+            if cells.len() < names.len() {
+                let reason = if is_last && !ends_with_newline {
+                    "truncated last line"
+                } else {
+                    "fewer cells than the header"
+                };
+                log.dropped.push(Dropped {
+                    line: line_no,
+                    column: names.get(cells.len()).cloned().unwrap_or_default(),
+                    reason: reason.into(),
+                });
+                continue;
+            }
+            let mut bad = None;
+            let mut num = |idx: usize| -> f64 {
+                match cells[idx].parse::<f64>() {
+                    Ok(v) if v.is_finite() => v,
+                    _ => {
+                        if bad.is_none() {
+                            bad = Some((
+                                names[idx].clone(),
+                                format!("`{}` is not a finite number", cells[idx]),
+                            ));
+                        }
+                        f64::NAN
+                    }
+                }
+            };
+            let row = LogRow {
+                t: num(req[0]),
+                voltage: num(req[1]),
+                tilt: num(req[2]),
+                tilt_rate: num(req[3]),
+                encoder_angle: num(req[4]),
+                torque_cmd: opt[0].map(&mut num),
+                battery_voltage: opt[1].map(&mut num),
+            };
+            if let Some((column, reason)) = bad {
+                log.dropped.push(Dropped {
+                    line: line_no,
+                    column,
+                    reason,
+                });
+                continue;
+            }
+            if row.t <= last_t {
+                log.dropped.push(Dropped {
+                    line: line_no,
+                    column: "t".into(),
+                    reason: if row.t == last_t {
+                        format!("duplicated time {}", row.t)
+                    } else {
+                        format!("time {} goes back (previous {last_t})", row.t)
+                    },
+                });
+                continue;
+            }
+            last_t = row.t;
+            log.rows.push(row);
+        }
+        if log.rows.len() < min_rows {
+            return Err(LogError::TooShort {
+                usable: log.rows.len(),
+                needed: min_rows,
+                dropped: log.dropped.len(),
+            });
+        }
+        Ok(log)
+    }
+}
+
+/// The header row the writers produce.
+pub fn header() -> &'static str {
+    "t,voltage,tilt,tilt_rate,encoder_angle,torque_cmd\n"
+}
+
+/// Appends one row (full precision, so a log re-read gives the same numbers).
+pub fn write_row(out: &mut String, r: &LogRow) {
+    let _ = writeln!(
+        out,
+        "{},{},{},{},{},{}",
+        r.t,
+        r.voltage,
+        r.tilt,
+        r.tilt_rate,
+        r.encoder_angle,
+        r.torque_cmd.unwrap_or(f64::NAN)
+    );
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn good(n: usize) -> String {
+        let mut s = String::from(header());
+        for k in 0..n {
+            write_row(
+                &mut s,
+                &LogRow {
+                    t: k as f64 * 1e-3,
+                    voltage: 0.1,
+                    tilt: 0.01,
+                    tilt_rate: -0.2,
+                    encoder_angle: 1.5,
+                    torque_cmd: Some(0.05),
+                    battery_voltage: None,
+                },
+            );
+        }
+        s
+    }
+
+    #[test]
+    fn written_logs_read_back_exactly() {
+        let log = RunLog::parse(&good(10), 5).unwrap();
+        assert_eq!(log.rows.len(), 10);
+        assert!(log.dropped.is_empty() && log.has_torque_cmd && !log.has_battery_voltage);
+        assert_eq!(log.rows[3].t, 0.003);
+        assert_eq!(log.rows[3].torque_cmd, Some(0.05));
+    }
+
+    #[test]
+    fn missing_column_is_an_error_naming_it() {
+        let e = RunLog::parse("t,voltage,tilt,encoder_angle\n0,0,0,0\n", 1).unwrap_err();
+        assert!(e.to_string().contains("`tilt_rate`") && e.to_string().contains("line 1"));
+    }
+
+    #[test]
+    fn bad_rows_are_dropped_with_line_and_column_and_the_rest_kept() {
+        let mut s = good(6);
+        s.push_str("0.006,0.1,nan,0,0,0\n"); // line 8: NaN tilt
+        s.push_str("0.005,0.1,0,0,0,0\n"); // line 9: time goes back
+        s.push_str("0.007,0.1,0,0,0,0\n"); // kept
+        s.push_str("0.007,0.1,0,0,0,0\n"); // line 11: duplicated time
+        s.push_str("0.008,0.1,0"); // line 12: truncated
+        let log = RunLog::parse(&s, 3).unwrap();
+        assert_eq!(log.rows.len(), 7);
+        let d: Vec<(usize, &str)> = log
+            .dropped
+            .iter()
+            .map(|d| (d.line, d.column.as_str()))
+            .collect();
+        assert_eq!(d, vec![(8, "tilt"), (9, "t"), (11, "t"), (12, "tilt_rate")]);
+        assert_eq!(log.dropped[3].reason, "truncated last line");
+        assert!(log.dropped[2].reason.contains("duplicated"));
+    }
+
+    #[test]
+    fn too_short_logs_are_refused() {
+        let e = RunLog::parse(&good(3), 100).unwrap_err();
+        assert!(e.to_string().contains("only 3 usable rows"));
+        assert_eq!(RunLog::parse("", 1).unwrap_err(), LogError::Empty);
+    }
+}
