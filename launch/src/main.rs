@@ -119,6 +119,21 @@ enum Command {
         #[arg(long, value_name = "DIR")]
         out: Option<PathBuf>,
     },
+    /// Diagnose the sim-to-real gap of a run log: the nominal model's held-out prediction
+    /// error per signal, where it lies (regimes, bands, worst windows), which unmodelled
+    /// effect of the library explains it (fitted, ranked, accepted when significant), and how
+    /// far the gap shrinks. Markdown on stdout; a progress bar on stderr while fitting.
+    Diagnose {
+        /// Run log (CSV; see README, "Run logs").
+        log: PathBuf,
+        /// The nominal model's parameter file (default: the project's, as the thesis designed
+        /// it: no back-EMF).
+        #[arg(long, value_name = "PARAMS")]
+        model: Option<PathBuf>,
+        /// Also write the report as JSON.
+        #[arg(long, value_name = "PATH")]
+        json: Option<PathBuf>,
+    },
     /// Run one built-in component in this process (the launcher starts these; also useful to
     /// start a component by hand against a running launch's plan file).
     Component {
@@ -234,6 +249,15 @@ fn main() -> ExitCode {
                 }
             }
         }
+        Command::Diagnose { log, model, json } => {
+            match diagnose(&log, model.as_deref(), json.as_deref()) {
+                Ok(()) => ExitCode::SUCCESS,
+                Err(e) => {
+                    eprintln!("twip diagnose: {e}");
+                    ExitCode::from(2)
+                }
+            }
+        }
         Command::Reproduce { params, json, out } => {
             match reproduce::reproduce(params.as_deref(), json, out.as_deref()) {
                 Ok(_) => ExitCode::SUCCESS,
@@ -298,5 +322,57 @@ fn simulate(
         out.display(),
         max_tilt
     );
+    Ok(())
+}
+
+fn diagnose(
+    log: &std::path::Path,
+    model: Option<&std::path::Path>,
+    json: Option<&std::path::Path>,
+) -> Result<(), String> {
+    use std::io::{IsTerminal, Write};
+    let text = std::fs::read_to_string(log).map_err(|e| format!("{}: {e}", log.display()))?;
+    let parsed = twip_model::runlog::RunLog::parse(&text, 100)
+        .map_err(|e| format!("{}: {e}", log.display()))?;
+    let params = match model {
+        Some(p) => twip_model::Params::load(p).map_err(|e| e.to_string())?,
+        None => twip_model::Params::thesis(),
+    };
+    let tty = std::io::stderr().is_terminal();
+    let started = std::time::Instant::now();
+    let mut progress = |done: usize, total: usize, what: &str| {
+        let width = 30;
+        let filled = (done * width)
+            .checked_div(total)
+            .unwrap_or(width)
+            .min(width);
+        let line = format!(
+            "fitting [{}{}] {done}/{total} {what}",
+            "#".repeat(filled),
+            " ".repeat(width - filled)
+        );
+        let mut err = std::io::stderr().lock();
+        if tty {
+            let _ = write!(err, "\r\x1b[2K{line}");
+        } else if done == total {
+            let _ = writeln!(err, "{line}");
+        }
+        let _ = err.flush();
+    };
+    let report = twip_diagnosis::diagnose(
+        &parsed,
+        &params,
+        &twip_diagnosis::Options::default(),
+        &mut progress,
+    )?;
+    if tty {
+        eprintln!();
+    }
+    print!("{}", twip_diagnosis::markdown(&report));
+    println!("\n_diagnosed in {:.2} s_", started.elapsed().as_secs_f64());
+    if let Some(path) = json {
+        let text = serde_json::to_string_pretty(&report).expect("reports serialise");
+        std::fs::write(path, text + "\n").map_err(|e| format!("{}: {e}", path.display()))?;
+    }
     Ok(())
 }

@@ -1,0 +1,802 @@
+//! Sim-to-real gap diagnosis of a run log: how big the nominal model's gap is, where it lies,
+//! which unmodelled effect causes it, and how far it shrinks once that effect is added —
+//! judged on held-out parts of the log. Pure library code: a log and parameters in, a report
+//! out.
+//!
+//! Method.
+//! - Gap: the nominal model's k-step-ahead prediction error (multiple shooting, horizon
+//!   [`Options::horizon_s`]) as NRMSE per signal — RMS error over the signal's standard
+//!   deviation — and their mean as the total.
+//! - Split by time: alternating blocks of [`Options::block_s`]; even blocks identify, odd blocks
+//!   are held out. Every window lies inside one block.
+//! - Candidates: each effect of the library is fitted alone (bounded, physical parameter; grid
+//!   then golden-section search on the identification windows), on top of the effects
+//!   accepted so far; ranked by how much of the held-out gap it removes; the best is accepted
+//!   if its held-out gain is significant (paired across held-out blocks, 99 %), then the
+//!   remaining candidates are tried again, until none is.
+//! - Back-EMF and viscous friction are the same regressor (damping on θ1' − θ2'); they are
+//!   told apart by physical bounds: a motor's back-EMF under voltage drive is
+//!   [`BACK_EMF_MIN`]…10 N·m·s/rad, bearing-type viscous friction at most
+//!   [`VISCOUS_MAX`].
+
+pub mod predict;
+
+use predict::{
+    EffectParams, ErrorSums, Nominal, Prepared, predict_window, predict_windows, window_starts,
+};
+use serde::Serialize;
+use std::collections::BTreeMap;
+use twip_model::Params;
+use twip_model::runlog::RunLog;
+
+/// Smallest damping accepted as back-EMF, N·m·s/rad.
+pub const BACK_EMF_MIN: f64 = 0.05;
+/// Largest damping accepted as viscous (bearing) friction, N·m·s/rad.
+pub const VISCOUS_MAX: f64 = 0.05;
+
+#[derive(Debug, Clone)]
+pub struct Options {
+    /// Prediction horizon, s.
+    pub horizon_s: f64,
+    /// Length of the alternating identification / held-out blocks, s.
+    pub block_s: f64,
+    /// Window starts every this many samples while fitting.
+    pub stride: usize,
+    /// Stop after accepting this many effects.
+    pub max_effects: usize,
+}
+
+impl Default for Options {
+    fn default() -> Self {
+        Options {
+            horizon_s: 0.25,
+            block_s: 1.0,
+            stride: 50,
+            max_effects: 3,
+        }
+    }
+}
+
+/// One candidate of the library: a named effect with one bounded physical parameter.
+#[derive(Clone, Copy)]
+pub struct Candidate {
+    pub name: &'static str,
+    pub parameter: &'static str,
+    pub unit: &'static str,
+    pub lo: f64,
+    pub hi: f64,
+    set: fn(&mut EffectParams, f64),
+    get: fn(&EffectParams) -> f64,
+}
+
+pub fn library() -> Vec<Candidate> {
+    vec![
+        Candidate {
+            name: "back_emf",
+            parameter: "damping",
+            unit: "N·m·s/rad",
+            lo: BACK_EMF_MIN,
+            hi: 10.0,
+            set: |e, v| e.back_emf = v,
+            get: |e| e.back_emf,
+        },
+        Candidate {
+            name: "viscous_friction",
+            parameter: "damping",
+            unit: "N·m·s/rad",
+            lo: 0.0,
+            hi: VISCOUS_MAX,
+            set: |e, v| e.viscous = v,
+            get: |e| e.viscous,
+        },
+        Candidate {
+            name: "coulomb_friction",
+            parameter: "torque",
+            unit: "N·m",
+            lo: 0.0,
+            hi: 1.0,
+            set: |e, v| e.coulomb = v,
+            get: |e| e.coulomb,
+        },
+        Candidate {
+            name: "deadzone",
+            parameter: "width",
+            unit: "V",
+            lo: 0.0,
+            hi: 3.0,
+            set: |e, v| e.deadzone = v,
+            get: |e| e.deadzone,
+        },
+        Candidate {
+            name: "input_delay",
+            parameter: "delay",
+            unit: "s",
+            lo: 0.0,
+            hi: 0.05,
+            set: |e, v| e.delay = v,
+            get: |e| e.delay,
+        },
+        Candidate {
+            name: "actuator_lag",
+            parameter: "time_constant",
+            unit: "s",
+            lo: 0.0,
+            hi: 0.05,
+            set: |e, v| e.lag = v,
+            get: |e| e.lag,
+        },
+        Candidate {
+            name: "backlash",
+            parameter: "width",
+            unit: "rad",
+            lo: 0.0,
+            hi: 0.1,
+            set: |e, v| e.backlash = v,
+            get: |e| e.backlash,
+        },
+        Candidate {
+            name: "gyro_bias",
+            parameter: "bias",
+            unit: "rad/s",
+            lo: -0.2,
+            hi: 0.2,
+            set: |e, v| e.gyro_bias = v,
+            get: |e| e.gyro_bias,
+        },
+        Candidate {
+            name: "tilt_offset",
+            parameter: "angle",
+            unit: "rad",
+            lo: -0.1,
+            hi: 0.1,
+            set: |e, v| e.tilt_offset = v,
+            get: |e| e.tilt_offset,
+        },
+        Candidate {
+            name: "voltage_gain",
+            parameter: "gain",
+            unit: "",
+            lo: 0.5,
+            hi: 1.5,
+            set: |e, v| e.voltage_gain = v,
+            get: |e| e.voltage_gain,
+        },
+    ]
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Gap {
+    pub tilt: f64,
+    pub tilt_rate: f64,
+    pub encoder_angle: f64,
+    pub total: f64,
+}
+
+impl Gap {
+    fn of(s: &ErrorSums, std: &[f64; 3]) -> Gap {
+        let n = s.nrmse(std);
+        Gap {
+            tilt: n[0],
+            tilt_rate: n[1],
+            encoder_angle: n[2],
+            total: s.total(std),
+        }
+    }
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct EffectResult {
+    pub name: String,
+    pub accepted: bool,
+    /// Rank by held-out gain in the round it was last tried (1 = best).
+    pub rank: usize,
+    pub parameters: BTreeMap<String, f64>,
+    pub units: BTreeMap<String, String>,
+    pub ci95: BTreeMap<String, [f64; 2]>,
+    /// Held-out total NRMSE removed by adding this effect (to those accepted before it).
+    pub heldout_gain: f64,
+    /// Whether that gain is significant across held-out blocks (99 %).
+    pub significant: bool,
+    /// The parameter sits on a bound of its physical range: the effect would need a value the
+    /// library does not allow (e.g. damping too large for viscous friction).
+    pub at_bound: bool,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Regime {
+    pub regime: String,
+    pub windows: usize,
+    pub nrmse_total: f64,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Window {
+    pub start_s: f64,
+    pub end_s: f64,
+    pub nrmse_total: f64,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Band {
+    pub band_hz: [f64; 2],
+    /// Share of the nominal tilt-rate residual's power in this band.
+    pub power_share: f64,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Report {
+    pub rows_used: usize,
+    pub rows_dropped: usize,
+    pub dropped: Vec<String>,
+    pub dt_s: f64,
+    pub horizon_s: f64,
+    pub split: String,
+    pub gap_before: Gap,
+    pub gap_after: Gap,
+    /// A substantial gap remains that no candidate explains.
+    pub unexplained: bool,
+    pub unexplained_reason: String,
+    /// Noise floor of the NRMSE: the error at the first prediction step, where the model has
+    /// had no time to be wrong.
+    pub noise_floor_total: f64,
+    pub effects: Vec<EffectResult>,
+    pub accepted: Vec<String>,
+    pub regimes: Vec<Regime>,
+    pub worst_windows: Vec<Window>,
+    pub bands: Vec<Band>,
+    pub notes: Vec<String>,
+}
+
+struct Split {
+    id: Vec<usize>,
+    heldout_blocks: Vec<Vec<usize>>,
+}
+
+fn split(d: &Prepared, o: &Options, horizon: usize, stride: usize) -> Split {
+    let block_len =
+        ((o.block_s / d.dt).round() as usize).max(horizon + 2 * predict::INIT_HALF_WIDTH + 1);
+    let mut id = vec![];
+    let mut held = vec![];
+    let mut b = 0;
+    let mut from = 0;
+    while from < d.len() {
+        let to = (from + block_len).min(d.len());
+        let starts = window_starts(d, from, to, stride, horizon);
+        if b % 2 == 0 {
+            id.extend(starts);
+        } else if !starts.is_empty() {
+            held.push(starts);
+        }
+        b += 1;
+        from = to;
+    }
+    // Windows beyond these counts add little information (they overlap) and only cost time:
+    // keep the fit's cost independent of the log's length.
+    Split {
+        id: thin(id, MAX_ID_WINDOWS),
+        heldout_blocks: held
+            .into_iter()
+            .map(|b| thin(b, MAX_BLOCK_WINDOWS))
+            .collect(),
+    }
+}
+
+const MAX_ID_WINDOWS: usize = 250;
+const MAX_BLOCK_WINDOWS: usize = 15;
+
+/// Every k-th element so that at most `max` remain.
+fn thin(v: Vec<usize>, max: usize) -> Vec<usize> {
+    if v.len() <= max {
+        return v;
+    }
+    let step = v.len().div_ceil(max);
+    v.into_iter().step_by(step).collect()
+}
+
+fn heldout_sums(
+    d: &Prepared,
+    m: &Nominal,
+    e: &EffectParams,
+    s: &Split,
+    h: usize,
+) -> (ErrorSums, Vec<f64>) {
+    let mut total = ErrorSums::default();
+    let mut per_block = vec![];
+    for b in &s.heldout_blocks {
+        let sums = predict_windows(d, m, e, b, h);
+        per_block.push(sums.total(&d.std));
+        total.add(&sums);
+    }
+    (total, per_block)
+}
+
+/// Identification cost: squared errors weighted by each signal's noise variance (the
+/// one-step error), so a noisy signal does not drown an informative one.
+fn cost(
+    d: &Prepared,
+    m: &Nominal,
+    e: &EffectParams,
+    starts: &[usize],
+    h: usize,
+    w: &[f64; 3],
+) -> f64 {
+    let s = predict_windows(d, m, e, starts, h);
+    let n = s.n.max(1) as f64;
+    (0..3).map(|i| s.sq[i] / n * w[i]).sum()
+}
+
+/// Bounded 1-D minimisation: a grid, then golden section around the best grid point.
+fn minimise(f: &mut dyn FnMut(f64) -> f64, lo: f64, hi: f64) -> (f64, f64) {
+    let n = 12;
+    let grid: Vec<f64> = (0..=n)
+        .map(|i| lo + (hi - lo) * i as f64 / n as f64)
+        .collect();
+    let vals: Vec<f64> = grid.iter().map(|&x| f(x)).collect();
+    let best = (0..=n)
+        .min_by(|&a, &b| vals[a].total_cmp(&vals[b]))
+        .unwrap_or(0);
+    let (mut a, mut b) = (grid[best.saturating_sub(1)], grid[(best + 1).min(n)]);
+    let g = 0.618_033_988_75;
+    let mut c = b - g * (b - a);
+    let mut dd = a + g * (b - a);
+    let (mut fc, mut fd) = (f(c), f(dd));
+    for _ in 0..16 {
+        if fc < fd {
+            b = dd;
+            dd = c;
+            fd = fc;
+            c = b - g * (b - a);
+            fc = f(c);
+        } else {
+            a = c;
+            c = dd;
+            fc = fd;
+            dd = a + g * (b - a);
+            fd = f(dd);
+        }
+    }
+    let (x, fx) = if fc < fd { (c, fc) } else { (dd, fd) };
+    if vals[best] < fx {
+        (grid[best], vals[best])
+    } else {
+        (x, fx)
+    }
+}
+
+/// Diagnoses a log against the nominal model of `params`. `progress(done, total, what)` is
+/// called while fitting.
+pub fn diagnose(
+    log: &RunLog,
+    params: &Params,
+    o: &Options,
+    progress: &mut dyn FnMut(usize, usize, &str),
+) -> Result<Report, String> {
+    let d = Prepared::new(log, params);
+    let m = Nominal::new(params);
+    let horizon = ((o.horizon_s / d.dt).round() as usize).max(2);
+    let sp = split(&d, o, horizon, o.stride);
+    if sp.id.len() < 20 || sp.heldout_blocks.len() < 3 {
+        return Err(format!(
+            "the log is too short to diagnose: {} usable rows at {:.1} ms make {} identification windows and {} held-out blocks; at least {:.0} s of log are needed",
+            d.len(),
+            d.dt * 1e3,
+            sp.id.len(),
+            sp.heldout_blocks.len(),
+            6.0 * o.block_s
+        ));
+    }
+    let excitation = (0..3).map(|i| d.std[i]).fold(f64::INFINITY, f64::min);
+    let v_std = {
+        let mean = d.v.iter().sum::<f64>() / d.len() as f64;
+        (d.v.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / d.len() as f64).sqrt()
+    };
+    if v_std < 1e-6 || excitation < 1e-9 {
+        return Err("the log has no excitation: the voltage (or every measured signal) is constant, so no effect can be identified".into());
+    }
+    let nominal = EffectParams::default();
+    let (before_sums, before_blocks) = heldout_sums(&d, &m, &nominal, &sp, horizon);
+    let gap_before = Gap::of(&before_sums, &d.std);
+
+    // Noise floor: error after one step.
+    let (floor, weights) = {
+        let mut s = ErrorSums::default();
+        for b in &sp.heldout_blocks {
+            s.add(&predict_windows(&d, &m, &nominal, b, 1));
+        }
+        let n = s.n.max(1) as f64;
+        let w = [0, 1, 2].map(|i| 1.0 / (s.sq[i] / n).max(1e-18));
+        (s.total(&d.std), w)
+    };
+
+    let lib = library();
+    let mut accepted = EffectParams::default();
+    let mut accepted_names: Vec<&str> = vec![];
+    let mut current_total = gap_before.total;
+    let mut current_blocks = before_blocks.clone();
+    let mut results: BTreeMap<&str, EffectResult> = BTreeMap::new();
+    let total_fits = lib.len() * o.max_effects;
+    let mut fits_done = 0;
+    for _round in 0..o.max_effects {
+        let mut tried: Vec<(usize, EffectParams, f64, Vec<f64>, f64)> = vec![];
+        for (ci, c) in lib.iter().enumerate() {
+            if accepted_names.contains(&c.name) {
+                continue;
+            }
+            // Same regressor: once one damping is accepted, the other is not tried.
+            if (c.name == "viscous_friction" && accepted_names.contains(&"back_emf"))
+                || (c.name == "back_emf" && accepted_names.contains(&"viscous_friction"))
+            {
+                continue;
+            }
+            progress(fits_done, total_fits, c.name);
+            fits_done += 1;
+            let mut f = |x: f64| {
+                let mut e = accepted;
+                (c.set)(&mut e, x);
+                cost(&d, &m, &e, &sp.id, horizon, &weights)
+            };
+            let (x, _) = minimise(&mut f, c.lo, c.hi);
+            let mut e = accepted;
+            (c.set)(&mut e, x);
+            let (held, blocks) = heldout_sums(&d, &m, &e, &sp, horizon);
+            let total = held.total(&d.std);
+            tried.push((ci, e, current_total - total, blocks, x));
+        }
+        if tried.is_empty() {
+            break;
+        }
+        tried.sort_by(|a, b| b.2.total_cmp(&a.2));
+        let mut accepted_now = false;
+        for (rank, (ci, e, gain, blocks, x)) in tried.iter().enumerate() {
+            let c = &lib[*ci];
+            let diffs: Vec<f64> = current_blocks
+                .iter()
+                .zip(blocks)
+                .map(|(a, b)| a - b)
+                .collect();
+            let n = diffs.len() as f64;
+            let mean = diffs.iter().sum::<f64>() / n;
+            let sd =
+                (diffs.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0)).sqrt();
+            let se = sd / n.sqrt();
+            // 99 %: one-sided, t ≈ 2.6 for the block counts of typical logs; plus a floor of
+            // 2 % of the remaining excess over the noise floor so that fitting noise is not
+            // taken for an effect.
+            let significant = mean > 2.6 * se && *gain > 0.02 * (current_total - floor).max(1e-6);
+            let span = c.hi - c.lo;
+            let at_bound = (*x - c.lo).abs() < 1e-3 * span || (c.hi - *x).abs() < 1e-3 * span;
+            let ci95 = confidence(&d, &m, &sp.id, horizon, c, e);
+            let accept = rank == 0 && significant && !at_bound && !accepted_now;
+            results.insert(
+                c.name,
+                EffectResult {
+                    name: c.name.into(),
+                    accepted: accept,
+                    rank: rank + 1,
+                    parameters: BTreeMap::from([(c.parameter.to_string(), *x)]),
+                    units: BTreeMap::from([(c.parameter.to_string(), c.unit.to_string())]),
+                    ci95: BTreeMap::from([(c.parameter.to_string(), ci95)]),
+                    heldout_gain: *gain,
+                    significant,
+                    at_bound,
+                },
+            );
+            if accept {
+                accepted_now = true;
+                accepted = *e;
+                accepted_names.push(c.name);
+                current_total -= gain;
+                current_blocks = blocks.clone();
+            }
+        }
+        if !accepted_now {
+            break;
+        }
+    }
+    progress(total_fits, total_fits, "done");
+    let (after_sums, _) = heldout_sums(&d, &m, &accepted, &sp, horizon);
+    let gap_after = Gap::of(&after_sums, &d.std);
+    let excess = gap_after.total - floor;
+    let unexplained =
+        excess > 0.5 * floor.max(0.02) && excess > 0.2 * (gap_before.total - floor).max(0.0);
+    let unexplained_reason = if unexplained {
+        format!(
+            "held-out NRMSE {:.4} remains {:.1}× the noise floor {:.4} after the accepted effects ({}); no candidate of the library removes it significantly",
+            gap_after.total,
+            gap_after.total / floor.max(1e-12),
+            floor,
+            if accepted_names.is_empty() {
+                "none".to_string()
+            } else {
+                accepted_names.join(", ")
+            }
+        )
+    } else {
+        format!(
+            "held-out NRMSE {:.4} is within reach of the noise floor {:.4}",
+            gap_after.total, floor
+        )
+    };
+    let mut effects: Vec<EffectResult> = results.into_values().collect();
+    effects.sort_by(|a, b| {
+        b.accepted
+            .cmp(&a.accepted)
+            .then(b.heldout_gain.total_cmp(&a.heldout_gain))
+    });
+    let (regimes, worst, bands) = where_it_lies(&d, &m, &nominal, horizon);
+    Ok(Report {
+        rows_used: d.len(),
+        rows_dropped: log.dropped.len(),
+        dropped: log
+            .dropped
+            .iter()
+            .take(20)
+            .map(|x| format!("line {}, column `{}`: {}", x.line, x.column, x.reason))
+            .collect(),
+        dt_s: d.dt,
+        horizon_s: horizon as f64 * d.dt,
+        split: format!(
+            "alternating {:.1} s blocks: even blocks identify ({} windows), odd blocks are held out ({} blocks)",
+            o.block_s,
+            sp.id.len(),
+            sp.heldout_blocks.len()
+        ),
+        gap_before,
+        gap_after,
+        unexplained,
+        unexplained_reason,
+        noise_floor_total: floor,
+        effects,
+        accepted: accepted_names.iter().map(|s| s.to_string()).collect(),
+        regimes,
+        worst_windows: worst,
+        bands,
+        notes: vec![
+            format!(
+                "back_emf and viscous_friction are the same regressor (damping on θ1' − θ2'); they are told apart by physical bounds: back-EMF ≥ {BACK_EMF_MIN}, viscous friction ≤ {VISCOUS_MAX} N·m·s/rad"
+            ),
+            "95 % intervals from the curvature of the identification cost, widened for the correlation of errors within a window".into(),
+        ],
+    })
+}
+
+/// 95 % interval of a fitted parameter from the cost's curvature.
+fn confidence(
+    d: &Prepared,
+    m: &Nominal,
+    starts: &[usize],
+    h: usize,
+    c: &Candidate,
+    e: &EffectParams,
+) -> [f64; 2] {
+    let x = (c.get)(e);
+    let step = ((c.hi - c.lo) * 1e-3).max(1e-9);
+    let at = |v: f64| {
+        let mut ee = *e;
+        (c.set)(&mut ee, v);
+        let s = predict_windows(d, m, &ee, starts, h);
+        (
+            s,
+            (0..3).map(|i| s.sq[i] / (d.std[i] * d.std[i])).sum::<f64>(),
+        )
+    };
+    let (s0, j0) = at(x);
+    let (_, jp) = at(x + step);
+    let (_, jm) = at(x - step);
+    let curv = (jp - 2.0 * j0 + jm) / (step * step);
+    let n = s0.n.max(2) as f64;
+    let sigma2 = j0 / (n - 1.0);
+    // The errors of one window are correlated: count a window as one observation.
+    let inflate = h as f64;
+    let se = if curv > 0.0 {
+        (2.0 * sigma2 * inflate / curv).sqrt()
+    } else {
+        f64::INFINITY
+    };
+    [x - 1.96 * se, x + 1.96 * se]
+}
+
+fn where_it_lies(
+    d: &Prepared,
+    m: &Nominal,
+    e: &EffectParams,
+    h: usize,
+) -> (Vec<Regime>, Vec<Window>, Vec<Band>) {
+    let stride = (d.len() / 3000).max(10);
+    let starts = window_starts(d, 0, d.len(), stride, h);
+    let mut per: Vec<(usize, f64)> = vec![];
+    let mut series: Vec<f64> = vec![];
+    let mut buf = Vec::with_capacity(h);
+    for &i in &starts {
+        buf.clear();
+        let s = predict_window(d, m, e, i, h, Some(&mut buf));
+        per.push((i, s.total(&d.std)));
+        series.push(buf.get(h / 2).map(|r| r[1]).unwrap_or(0.0));
+    }
+    // Regimes.
+    let rel = |i: usize| (d.x0[i][1] - d.x0[i][3]).abs();
+    let mut speeds: Vec<f64> = starts.iter().map(|&i| rel(i)).collect();
+    speeds.sort_by(f64::total_cmp);
+    let q = |p: f64| {
+        speeds
+            .get(((speeds.len() as f64 - 1.0) * p) as usize)
+            .copied()
+            .unwrap_or(0.0)
+    };
+    let (q1, q3) = (q(0.25), q(0.75));
+    let mut regimes = vec![];
+    let mut add = |name: String, pick: &dyn Fn(usize) -> bool| {
+        let v: Vec<f64> = per
+            .iter()
+            .filter(|(i, _)| pick(*i))
+            .map(|(_, e)| *e)
+            .collect();
+        if !v.is_empty() {
+            regimes.push(Regime {
+                regime: name,
+                windows: v.len(),
+                nrmse_total: v.iter().sum::<f64>() / v.len() as f64,
+            });
+        }
+    };
+    add(
+        format!("wheel-relative speed |θ1'−θ2'| < {q1:.3} rad/s (slowest quarter)"),
+        &|i| rel(i) < q1,
+    );
+    add(
+        format!("wheel-relative speed |θ1'−θ2'| > {q3:.3} rad/s (fastest quarter)"),
+        &|i| rel(i) > q3,
+    );
+    let vq = d.v_max * 0.25;
+    add(format!("|voltage| < {vq:.2} V"), &|i| d.v[i].abs() < vq);
+    add(format!("|voltage| ≥ {vq:.2} V"), &|i| d.v[i].abs() >= vq);
+    let reversal = |i: usize| {
+        let s0 = (d.x0[i][1] - d.x0[i][3]).signum();
+        (i..(i + h).min(d.len())).any(|k| (d.x0[k][1] - d.x0[k][3]).signum() != s0)
+    };
+    add("a velocity reversal inside the window".into(), &|i| {
+        reversal(i)
+    });
+    add("no velocity reversal".into(), &|i| !reversal(i));
+    add("voltage at its largest (saturation)".into(), &|i| {
+        d.v[i].abs() >= 0.98 * d.v_max && d.v_max > 0.0
+    });
+    // Worst windows (non-overlapping).
+    let mut sorted = per.clone();
+    sorted.sort_by(|a, b| b.1.total_cmp(&a.1));
+    let mut worst: Vec<Window> = vec![];
+    for (i, err) in sorted {
+        if worst.len() >= 5 {
+            break;
+        }
+        let (s, e_) = (d.t[i], d.t[(i + h).min(d.len() - 1)]);
+        if worst.iter().all(|w| e_ <= w.start_s || s >= w.end_s) {
+            worst.push(Window {
+                start_s: s,
+                end_s: e_,
+                nrmse_total: err,
+            });
+        }
+    }
+    // Bands of the tilt-rate residual (sampled every `stride` samples).
+    let fs = 1.0 / (d.dt * stride as f64);
+    let edges = [0.0, 0.5, 2.0, 5.0, 20.0, fs / 2.0];
+    let n = series.len();
+    let mean = series.iter().sum::<f64>() / n.max(1) as f64;
+    let mut power = vec![0.0; edges.len() - 1];
+    // Direct DFT on up to 4096 points (enough resolution for these bands).
+    let m_pts = n.min(4096);
+    let xs = &series[..m_pts];
+    for k in 1..m_pts / 2 {
+        let f = k as f64 * fs / m_pts as f64;
+        let (mut re, mut im) = (0.0, 0.0);
+        for (j, x) in xs.iter().enumerate() {
+            let ph = -2.0 * std::f64::consts::PI * (k * j) as f64 / m_pts as f64;
+            re += (x - mean) * ph.cos();
+            im += (x - mean) * ph.sin();
+        }
+        if let Some(b) = (0..edges.len() - 1).find(|&b| f >= edges[b] && f < edges[b + 1]) {
+            power[b] += re * re + im * im;
+        }
+    }
+    let total: f64 = power.iter().sum::<f64>().max(1e-300);
+    let bands = (0..edges.len() - 1)
+        .map(|b| Band {
+            band_hz: [edges[b], edges[b + 1]],
+            power_share: power[b] / total,
+        })
+        .collect();
+    (regimes, worst, bands)
+}
+
+/// A Markdown summary of a report.
+pub fn markdown(r: &Report) -> String {
+    let mut s = String::new();
+    s.push_str("# twip diagnose\n\n");
+    s.push_str(&format!(
+        "{} rows at {:.1} ms ({} dropped); horizon {:.0} ms; {}.\n\n",
+        r.rows_used,
+        r.dt_s * 1e3,
+        r.rows_dropped,
+        r.horizon_s * 1e3,
+        r.split
+    ));
+    s.push_str(
+        "| held-out NRMSE | tilt | tilt_rate | encoder_angle | total |\n|---|---|---|---|---|\n",
+    );
+    for (name, g) in [
+        ("nominal model", &r.gap_before),
+        ("with accepted effects", &r.gap_after),
+    ] {
+        s.push_str(&format!(
+            "| {name} | {:.4} | {:.4} | {:.4} | {:.4} |\n",
+            g.tilt, g.tilt_rate, g.encoder_angle, g.total
+        ));
+    }
+    s.push_str(&format!(
+        "\nnoise floor (one-step error): {:.4}\n\n",
+        r.noise_floor_total
+    ));
+    s.push_str("| rank | effect | accepted | parameter | 95 % interval | held-out gain | significant |\n|---|---|---|---|---|---|---|\n");
+    for e in &r.effects {
+        let (p, v) = e
+            .parameters
+            .iter()
+            .next()
+            .map(|(k, v)| (k.clone(), *v))
+            .unwrap_or_default();
+        let ci = e.ci95.get(&p).copied().unwrap_or([f64::NAN; 2]);
+        let unit = e.units.get(&p).cloned().unwrap_or_default();
+        s.push_str(&format!(
+            "| {} | {} | {} | {p} = {v:.5} {unit} | [{:.5}, {:.5}] | {:+.4} | {}{} |\n",
+            e.rank,
+            e.name,
+            if e.accepted { "**yes**" } else { "no" },
+            ci[0],
+            ci[1],
+            e.heldout_gain,
+            if e.significant { "yes" } else { "no" },
+            if e.at_bound { " (at its bound)" } else { "" }
+        ));
+    }
+    s.push_str(&format!(
+        "\n**{}**: {}\n",
+        if r.unexplained {
+            "Unexplained gap"
+        } else {
+            "Explained"
+        },
+        r.unexplained_reason
+    ));
+    s.push_str("\nWhere the nominal gap lies:\n\n");
+    for g in &r.regimes {
+        s.push_str(&format!(
+            "- {}: NRMSE {:.4} ({} windows)\n",
+            g.regime, g.nrmse_total, g.windows
+        ));
+    }
+    for b in &r.bands {
+        s.push_str(&format!(
+            "- tilt-rate residual {:.1}–{:.1} Hz: {:.1} % of its power\n",
+            b.band_hz[0],
+            b.band_hz[1],
+            100.0 * b.power_share
+        ));
+    }
+    for w in &r.worst_windows {
+        s.push_str(&format!(
+            "- worst window {:.3}–{:.3} s: NRMSE {:.4}\n",
+            w.start_s, w.end_s, w.nrmse_total
+        ));
+    }
+    if !r.dropped.is_empty() {
+        s.push_str("\nDropped rows:\n\n");
+        for d in &r.dropped {
+            s.push_str(&format!("- {d}\n"));
+        }
+    }
+    for n in &r.notes {
+        s.push_str(&format!("\n_{n}_\n"));
+    }
+    s
+}

@@ -1,0 +1,431 @@
+//! Multiple-shooting prediction of a run log by the nominal model plus candidate effects.
+//!
+//! The robot is open-loop unstable (pole near +5/s), so a free-run simulation of a whole log
+//! diverges whatever the model. Instead the model predicts a short horizon from many starts:
+//! at each start the state is re-initialised from the measurements (local regressions over
+//! ±10 ms, model-free), the logged voltages drive the model for `horizon` steps, and the
+//! predicted measurements are compared with the logged ones.
+
+use twip_model::Params;
+use twip_model::runlog::RunLog;
+
+/// Half-width of the local regressions that initialise each window, samples.
+pub const INIT_HALF_WIDTH: usize = 40;
+
+/// A log prepared for prediction.
+#[derive(Debug, Clone)]
+pub struct Prepared {
+    pub dt: f64,
+    pub t: Vec<f64>,
+    pub v: Vec<f64>,
+    /// Measurements [θ2, θ2', θ1 − θ2] per sample.
+    pub y: Vec<[f64; 3]>,
+    /// Index of the first sample of the contiguous segment each sample belongs to.
+    pub seg_start: Vec<usize>,
+    /// One past the last sample of that segment.
+    pub seg_end: Vec<usize>,
+    /// Initial-state estimates [θ1, θ1', θ2, θ2'] (θ2' is the raw gyro).
+    pub x0: Vec<[f64; 4]>,
+    /// Standard deviation of each measured signal, for NRMSE.
+    pub std: [f64; 3],
+    /// Largest |voltage| seen (saturation regime).
+    pub v_max: f64,
+    /// Sensor geometry for the accelerometer's measurement model.
+    pub sensors: twip_model::params::SensorParams,
+    pub gravity: f64,
+    pub wheel_radius: f64,
+}
+
+fn local_fit(ts: &[f64], ys: &[f64], c: f64) -> (f64, f64) {
+    // y ≈ a + b·(t − c) by least squares.
+    let n = ts.len() as f64;
+    let (mut st, mut sy, mut stt, mut sty) = (0.0, 0.0, 0.0, 0.0);
+    for (t, y) in ts.iter().zip(ys) {
+        let d = t - c;
+        st += d;
+        sy += y;
+        stt += d * d;
+        sty += d * y;
+    }
+    let den = n * stt - st * st;
+    if den.abs() < 1e-18 {
+        return (sy / n, 0.0);
+    }
+    let b = (n * sty - st * sy) / den;
+    let a = (sy - b * st) / n;
+    (a, b)
+}
+
+/// Time constant of the complementary filter that estimates θ2 for the initial states, s:
+/// the gyro's integral above 1/(2π·τ), the accelerometer's tilt below, so the accelerometer's
+/// own wheel-acceleration error (zero-mean) is filtered out. Model-free.
+pub const TILT_FILTER_S: f64 = 0.5;
+
+impl Prepared {
+    pub fn new(log: &RunLog, params: &Params) -> Prepared {
+        let n = log.rows.len();
+        let t: Vec<f64> = log.rows.iter().map(|r| r.t).collect();
+        let mut diffs: Vec<f64> = t.windows(2).map(|w| w[1] - w[0]).collect();
+        diffs.sort_by(f64::total_cmp);
+        let dt = diffs.get(diffs.len() / 2).copied().unwrap_or(1e-3);
+        // Segments: a time step over 1.5 dt (dropped rows) breaks the log.
+        let mut seg_start = vec![0; n];
+        let mut start = 0;
+        for k in 1..n {
+            if t[k] - t[k - 1] > 1.5 * dt {
+                start = k;
+            }
+            seg_start[k] = start;
+        }
+        let mut seg_end = vec![n; n];
+        let mut end = n;
+        for k in (0..n).rev() {
+            seg_end[k] = end;
+            if k > 0 && seg_start[k] == k {
+                end = k;
+            }
+        }
+        let y: Vec<[f64; 3]> = log
+            .rows
+            .iter()
+            .map(|r| [r.tilt, r.tilt_rate, r.encoder_angle])
+            .collect();
+        let v: Vec<f64> = log.rows.iter().map(|r| r.voltage).collect();
+        // θ2 estimate: complementary filter, run forward and backward (zero phase).
+        let alpha = TILT_FILTER_S / (TILT_FILTER_S + dt);
+        let mut fwd = vec![0.0; n];
+        for k in 0..n {
+            fwd[k] = if k == seg_start[k] {
+                y[k][0]
+            } else {
+                alpha * (fwd[k - 1] + 0.5 * (y[k][1] + y[k - 1][1]) * dt) + (1.0 - alpha) * y[k][0]
+            };
+        }
+        let mut bwd = vec![0.0; n];
+        for k in (0..n).rev() {
+            bwd[k] = if k + 1 == seg_end[k] {
+                y[k][0]
+            } else {
+                alpha * (bwd[k + 1] - 0.5 * (y[k][1] + y[k + 1][1]) * dt) + (1.0 - alpha) * y[k][0]
+            };
+        }
+        let theta2: Vec<f64> = fwd.iter().zip(&bwd).map(|(a, b)| 0.5 * (a + b)).collect();
+        let phi1: Vec<f64> = log
+            .rows
+            .iter()
+            .zip(&theta2)
+            .map(|(r, th)| r.encoder_angle + th)
+            .collect();
+        let mut x0 = vec![[0.0; 4]; n];
+        for k in 0..n {
+            let lo = k.saturating_sub(INIT_HALF_WIDTH).max(seg_start[k]);
+            let hi = (k + INIT_HALF_WIDTH + 1).min(seg_end[k]);
+            let (p1, w1) = local_fit(&t[lo..hi], &phi1[lo..hi], t[k]);
+            x0[k] = [p1, w1, theta2[k], y[k][1]];
+        }
+        let mut std = [0.0; 3];
+        for (i, s) in std.iter_mut().enumerate() {
+            let mean = y.iter().map(|r| r[i]).sum::<f64>() / n.max(1) as f64;
+            *s = (y.iter().map(|r| (r[i] - mean).powi(2)).sum::<f64>() / n.max(1) as f64)
+                .sqrt()
+                .max(1e-9);
+        }
+        let v_max = v.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+        Prepared {
+            dt,
+            t,
+            v,
+            y,
+            seg_start,
+            seg_end,
+            x0,
+            std,
+            v_max,
+            sensors: params.sensors.clone(),
+            gravity: params.body.gravity_m_s2,
+            wheel_radius: params.body.wheel_radius_m,
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.t.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.t.is_empty()
+    }
+}
+
+/// Parameters of the candidate effects in the predictor's own (simplified) forms. Zero (gain:
+/// one) means absent.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EffectParams {
+    /// Damping on θ1' − θ2' from the motors' back-EMF, N·m·s/rad.
+    pub back_emf: f64,
+    /// Extra viscous friction on θ1' − θ2', N·m·s/rad.
+    pub viscous: f64,
+    /// Coulomb friction, N·m (smoothed sign).
+    pub coulomb: f64,
+    /// Deadzone half-width, V.
+    pub deadzone: f64,
+    /// Input delay, s.
+    pub delay: f64,
+    /// Actuator lag time constant, s.
+    pub lag: f64,
+    /// Gyro bias, rad/s.
+    pub gyro_bias: f64,
+    /// Centre-of-mass offset, rad.
+    pub tilt_offset: f64,
+    /// Actual over assumed supply.
+    pub voltage_gain: f64,
+    /// Backlash, rad (simplified: a dead band in the drive torque until the wheel has
+    /// turned through the gap after a reversal of the command).
+    pub backlash: f64,
+}
+
+impl Default for EffectParams {
+    fn default() -> Self {
+        EffectParams {
+            back_emf: 0.0,
+            viscous: 0.0,
+            coulomb: 0.0,
+            deadzone: 0.0,
+            delay: 0.0,
+            lag: 0.0,
+            gyro_bias: 0.0,
+            tilt_offset: 0.0,
+            voltage_gain: 1.0,
+            backlash: 0.0,
+        }
+    }
+}
+
+/// The nominal model as the thesis designed it: rigid bodies, bearing loss b, τ = count·Kt/R·V
+/// (the motor conversion the thesis's software inverts), no back-EMF.
+#[derive(Debug, Clone, Copy)]
+pub struct Nominal {
+    h1: f64,
+    h2: f64,
+    h3: f64,
+    a: f64,
+    b: f64,
+    drive: f64,
+}
+
+impl Nominal {
+    pub fn new(p: &Params) -> Self {
+        Nominal {
+            h1: p.h1(),
+            h2: p.h2(),
+            h3: p.h3(),
+            a: p.a(),
+            b: p.body.bearing_damping_nms,
+            drive: p.motor.count as f64 * p.motor.torque_constant_nm_a / p.motor.resistance_ohm,
+        }
+    }
+}
+
+/// Squared prediction errors per signal, and their count.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct ErrorSums {
+    pub sq: [f64; 3],
+    pub n: usize,
+}
+
+impl ErrorSums {
+    pub fn add(&mut self, o: &ErrorSums) {
+        for (a, b) in self.sq.iter_mut().zip(o.sq) {
+            *a += b;
+        }
+        self.n += o.n;
+    }
+
+    /// NRMSE per signal (RMS error over the signal's standard deviation).
+    pub fn nrmse(&self, std: &[f64; 3]) -> [f64; 3] {
+        let n = self.n.max(1) as f64;
+        [0, 1, 2].map(|i| (self.sq[i] / n).sqrt() / std[i])
+    }
+
+    /// The mean of the three NRMSEs.
+    pub fn total(&self, std: &[f64; 3]) -> f64 {
+        self.nrmse(std).iter().sum::<f64>() / 3.0
+    }
+}
+
+fn dz(v: f64, w: f64) -> f64 {
+    if v.abs() <= w {
+        0.0
+    } else {
+        v - w * v.signum()
+    }
+}
+
+/// Predicts one window from sample `i` over `horizon` steps; returns its error sums and the
+/// tilt-rate residual at each step (into `resid` if given).
+pub fn predict_window(
+    d: &Prepared,
+    m: &Nominal,
+    e: &EffectParams,
+    i: usize,
+    horizon: usize,
+    mut resid: Option<&mut Vec<[f64; 3]>>,
+) -> ErrorSums {
+    let dt = d.dt;
+    let seg0 = d.seg_start[i];
+    let end = (i + horizon).min(d.seg_end[i] - 1);
+    let delay_steps = e.delay / dt;
+    let v_at = |k: f64| -> f64 {
+        // Voltage commanded at (fractional) sample k, held before the segment start.
+        let k = k.max(seg0 as f64);
+        let k0 = k.floor() as usize;
+        let f = k - k0 as f64;
+        let a = d.v[k0.min(d.v.len() - 1)];
+        let b = d.v[(k0 + 1).min(d.v.len() - 1)];
+        if f == 0.0 { a } else { a + f * (b - a) }
+    };
+    let shape = |v: f64| e.voltage_gain * dz(v, e.deadzone);
+    // Lag filter state, warmed up over the 5 time constants before the window.
+    let alpha = if e.lag > 0.0 {
+        1.0 - (-dt / e.lag).exp()
+    } else {
+        1.0
+    };
+    let mut u_f = 0.0;
+    if e.lag > 0.0 {
+        let warm = ((5.0 * e.lag / dt).ceil() as usize).min(i - seg0);
+        u_f = shape(v_at(i as f64 - warm as f64 - delay_steps));
+        for k in (i - warm)..i {
+            u_f += alpha * (shape(v_at(k as f64 - delay_steps)) - u_f);
+        }
+    }
+    let x0 = d.x0[i];
+    let mut x = [x0[0], x0[1], x0[2], x0[3] - e.gyro_bias];
+    let damping = m.b + e.back_emf + e.viscous;
+    // Backlash (simplified): torque is lost while the drive reverses until the relative angle
+    // has moved through the gap since the reversal.
+    let mut gap_travel = f64::INFINITY;
+    let mut last_sign = 0.0f64;
+    let mut last_rel = x[0] - x[2];
+    let mut sums = ErrorSums::default();
+    let acc = |x: &[f64; 4], tau: f64| -> (f64, f64) {
+        let (s, c) = (x[2] + e.tilt_offset).sin_cos();
+        let det = m.h1 * m.h2 - (m.h3 * c).powi(2);
+        let r1 = tau + m.h3 * s * x[3] * x[3];
+        let r2 = -tau + m.a * s;
+        (
+            (m.h2 * r1 - m.h3 * c * r2) / det,
+            (-m.h3 * c * r1 + m.h1 * r2) / det,
+        )
+    };
+    for k in i..end {
+        let mut u = shape(v_at(k as f64 - delay_steps));
+        if e.lag > 0.0 {
+            u_f += alpha * (u - u_f);
+            u = u_f;
+        }
+        let drive = m.drive * u;
+        if e.backlash > 0.0 {
+            let sgn = drive.signum();
+            if sgn != 0.0 && sgn != last_sign {
+                if last_sign != 0.0 {
+                    gap_travel = 0.0;
+                }
+                last_sign = sgn;
+            }
+            let rel = x[0] - x[2];
+            gap_travel += (rel - last_rel).abs();
+            last_rel = rel;
+        }
+        let transmitted = if gap_travel < e.backlash { 0.0 } else { drive };
+        let tau_of = |x: &[f64; 4]| {
+            let w = x[1] - x[3];
+            transmitted - damping * w - e.coulomb * (w / 0.02).tanh()
+        };
+        // Midpoint (RK2) step.
+        let (q1, q2) = acc(&x, tau_of(&x));
+        let xm = [
+            x[0] + 0.5 * dt * x[1],
+            x[1] + 0.5 * dt * q1,
+            x[2] + 0.5 * dt * x[3],
+            x[3] + 0.5 * dt * q2,
+        ];
+        let (m1, m2) = acc(&xm, tau_of(&xm));
+        x = [
+            x[0] + dt * xm[1],
+            x[1] + dt * m1,
+            x[2] + dt * xm[3],
+            x[3] + dt * m2,
+        ];
+        let y = d.y[k + 1];
+        // The log's tilt is the accelerometer's: gravity plus the sensor point's own
+        // acceleration (the wheel's r·θ1'' above all), so predict that reading.
+        let (a1, a2) = acc(&x, tau_of(&x));
+        let f = twip_model::sensors::specific_force_g(
+            &d.sensors,
+            d.gravity,
+            d.wheel_radius,
+            a1,
+            x[2],
+            x[3],
+            a2,
+        );
+        let pred = [f.0.atan2(f.1), x[3] + e.gyro_bias, x[0] - x[2]];
+        let r = [y[0] - pred[0], y[1] - pred[1], y[2] - pred[2]];
+        for (sq, rj) in sums.sq.iter_mut().zip(r) {
+            *sq += rj * rj;
+        }
+        sums.n += 1;
+        if let Some(buf) = resid.as_deref_mut() {
+            buf.push(r);
+        }
+        if !x.iter().all(|v| v.is_finite()) {
+            break;
+        }
+    }
+    sums
+}
+
+/// Window starts inside [from, to) every `stride` samples, each with a full horizon inside
+/// its segment and past the initialisation margin.
+pub fn window_starts(
+    d: &Prepared,
+    from: usize,
+    to: usize,
+    stride: usize,
+    horizon: usize,
+) -> Vec<usize> {
+    (from..to.min(d.len()))
+        .step_by(stride.max(1))
+        .filter(|&i| {
+            i >= d.seg_start[i] + INIT_HALF_WIDTH && i + horizon < d.seg_end[i] && i + horizon <= to
+        })
+        .collect()
+}
+
+/// Error sums over a set of windows (split over two threads: this machine's cores).
+pub fn predict_windows(
+    d: &Prepared,
+    m: &Nominal,
+    e: &EffectParams,
+    starts: &[usize],
+    horizon: usize,
+) -> ErrorSums {
+    let run = |part: &[usize]| {
+        let mut s = ErrorSums::default();
+        for &i in part {
+            s.add(&predict_window(d, m, e, i, horizon, None));
+        }
+        s
+    };
+    if starts.len() < 64 {
+        return run(starts);
+    }
+    let (a, b) = starts.split_at(starts.len() / 2);
+    let (mut sa, sb) = std::thread::scope(|sc| {
+        let h = sc.spawn(|| run(b));
+        let sa = run(a);
+        (sa, h.join().expect("prediction thread"))
+    });
+    sa.add(&sb);
+    sa
+}

@@ -1,0 +1,135 @@
+//! `twip diagnose` on truth logs from `twip simulate` whose effect is withheld from it.
+
+mod common;
+
+use common::*;
+use std::path::Path;
+
+fn simulate(dir: &Path, name: &str, effects: Option<&str>) -> std::path::PathBuf {
+    let log = dir.join(format!("{name}.csv"));
+    let mut cmd = twip();
+    cmd.args(["simulate", "tests/data/identification.toml", "--out"])
+        .arg(&log);
+    if let Some(fx) = effects {
+        let f = dir.join(format!("{name}.toml"));
+        std::fs::write(&f, fx).unwrap();
+        cmd.arg("--effects").arg(f);
+    }
+    let out = cmd.output().unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+    log
+}
+
+fn diagnose(dir: &Path, log: &Path) -> serde_json::Value {
+    let json = dir.join(format!(
+        "{}.json",
+        log.file_stem().unwrap().to_string_lossy()
+    ));
+    let out = twip()
+        .arg("diagnose")
+        .arg(log)
+        .arg("--json")
+        .arg(&json)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+    let md = String::from_utf8_lossy(&out.stdout);
+    assert!(md.contains("held-out NRMSE"), "{md}");
+    serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap()
+}
+
+#[test]
+fn back_emf_at_the_real_motors_size_is_found_and_closes_the_gap() {
+    let dir = scratch("diag_emf");
+    let null = diagnose(&dir, &simulate(&dir, "null", None));
+    // The nominal model is the truth: nothing to accept, nothing unexplained.
+    assert_eq!(null["accepted"].as_array().unwrap().len(), 0, "{null:#}");
+    assert_eq!(null["unexplained"], false, "{null:#}");
+
+    // ≈ 0.94 N·m·s/rad for two motors (Kt·Ke/R each): what the thesis neglected.
+    let emf = diagnose(
+        &dir,
+        &simulate(&dir, "emf", Some("[back_emf]\ndamping = 0.94\n")),
+    );
+    let first = &emf["effects"][0];
+    assert_eq!(first["name"], "back_emf", "{emf:#}");
+    assert_eq!(first["accepted"], true);
+    let damping = first["parameters"]["damping"].as_f64().unwrap();
+    assert!(
+        (damping - 0.94).abs() <= 0.1 * 0.94,
+        "damping {damping} not within ±10 % of 0.94"
+    );
+    let ci = first["ci95"]["damping"].as_array().unwrap();
+    assert!(ci[0].as_f64().unwrap() < damping && damping < ci[1].as_f64().unwrap());
+    // The held-out gap in excess of the null case's shrinks by at least 80 %.
+    let floor = null["gap_before"]["total"].as_f64().unwrap();
+    let before = emf["gap_before"]["total"].as_f64().unwrap() - floor;
+    let after = emf["gap_after"]["total"].as_f64().unwrap() - floor;
+    assert!(before > 0.1, "the effect must open a gap: {before}");
+    assert!(after <= 0.2 * before, "excess gap {before} → {after}");
+    assert_eq!(emf["unexplained"], false);
+    for key in ["heldout_gain", "ci95", "parameters", "accepted", "name"] {
+        assert!(!emf["effects"][3][key].is_null(), "{key}");
+    }
+}
+
+#[test]
+fn bad_logs_are_named_by_row_and_column_and_usable_rows_kept() {
+    let dir = scratch("diag_bad");
+    let log = simulate(&dir, "base", None);
+    let text_in = std::fs::read_to_string(&log).unwrap();
+    // A missing required column: an error naming it.
+    let cut: String = text_in
+        .lines()
+        .map(|l| {
+            l.rsplit_once(',')
+                .unwrap()
+                .0
+                .rsplit_once(',')
+                .unwrap()
+                .0
+                .to_string()
+                + "\n"
+        })
+        .collect();
+    let f = dir.join("nocol.csv");
+    std::fs::write(&f, cut).unwrap();
+    let out = twip().arg("diagnose").arg(&f).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("`encoder_angle`") && err.contains("nocol.csv"),
+        "{err}"
+    );
+    // NaN cells and a truncated last line: dropped, reported, the rest diagnosed.
+    let mut lines: Vec<String> = text_in.lines().map(str::to_string).collect();
+    let parts: Vec<&str> = lines[500].split(',').collect();
+    lines[500] = format!("{},{},nan,{}", parts[0], parts[1], parts[3..].join(","));
+    let mut damaged = lines.join("\n");
+    damaged.push_str("\n19.999,0.1,0.0");
+    let f = dir.join("damaged.csv");
+    std::fs::write(&f, damaged).unwrap();
+    let r = diagnose(&dir, &f);
+    assert_eq!(r["rows_dropped"], 2, "{:#}", r["dropped"]);
+    let dropped = r["dropped"].to_string();
+    assert!(
+        dropped.contains("line 501") && dropped.contains("`tilt`"),
+        "{dropped}"
+    );
+    assert!(dropped.contains("truncated last line"), "{dropped}");
+    // Too short to identify anything.
+    let short: String = text_in
+        .lines()
+        .take(300)
+        .map(|l| format!("{l}\n"))
+        .collect();
+    let f = dir.join("short.csv");
+    std::fs::write(&f, short).unwrap();
+    let out = twip().arg("diagnose").arg(&f).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("too short"),
+        "{}",
+        text(&out)
+    );
+}
