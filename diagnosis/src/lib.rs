@@ -11,7 +11,10 @@
 //!   are held out. Every window lies inside one block.
 //! - Candidates: each effect of the library is fitted alone (bounded, physical parameter; grid
 //!   then golden-section search on the identification windows), on top of the effects
-//!   accepted so far; ranked by how much of the held-out gap it removes; the best is accepted
+//!   accepted so far. The fit's cost weights each signal by its noise (the one-step error)
+//!   and projects out the part of each window's error that a better initial state would
+//!   remove ([`predict::InitProjection`]): without it, the noise of the re-initialised states
+//!   of an unstable model biases every fit towards extra damping, lag and delay; ranked by how much of the held-out gap it removes; the best is accepted
 //!   if its held-out gain is significant (paired across held-out blocks, 99 %), then the
 //!   remaining candidates are tried again, until none is.
 //! - Back-EMF and viscous friction are the same regressor (damping on θ1' − θ2'); they are
@@ -28,6 +31,10 @@ use serde::Serialize;
 use std::collections::BTreeMap;
 use twip_model::Params;
 use twip_model::runlog::RunLog;
+
+/// 1σ of the initial-state estimates [θ1, θ1', θ2, θ2'] (rad, rad/s): the prior of the
+/// initial-state correction in the fit's cost.
+pub const X0_STD: [f64; 4] = [0.003, 0.05, 0.003, 0.01];
 
 /// Smallest damping accepted as back-EMF, N·m·s/rad.
 pub const BACK_EMF_MIN: f64 = 0.05;
@@ -310,21 +317,6 @@ fn heldout_sums(
     (total, per_block)
 }
 
-/// Identification cost: squared errors weighted by each signal's noise variance (the
-/// one-step error), so a noisy signal does not drown an informative one.
-fn cost(
-    d: &Prepared,
-    m: &Nominal,
-    e: &EffectParams,
-    starts: &[usize],
-    h: usize,
-    w: &[f64; 3],
-) -> f64 {
-    let s = predict_windows(d, m, e, starts, h);
-    let n = s.n.max(1) as f64;
-    (0..3).map(|i| s.sq[i] / n * w[i]).sum()
-}
-
 /// Bounded 1-D minimisation: a grid, then golden section around the best grid point.
 fn minimise(f: &mut dyn FnMut(f64) -> f64, lo: f64, hi: f64) -> (f64, f64) {
     let n = 12;
@@ -408,6 +400,7 @@ pub fn diagnose(
         (s.total(&d.std), w)
     };
 
+    let projection = predict::InitProjection::new(params, &d, horizon, weights, X0_STD);
     let lib = library();
     let mut accepted = EffectParams::default();
     let mut accepted_names: Vec<&str> = vec![];
@@ -433,7 +426,7 @@ pub fn diagnose(
             let mut f = |x: f64| {
                 let mut e = accepted;
                 (c.set)(&mut e, x);
-                cost(&d, &m, &e, &sp.id, horizon, &weights)
+                projection.cost(&d, &m, &e, &sp.id)
             };
             let (x, _) = minimise(&mut f, c.lo, c.hi);
             let mut e = accepted;

@@ -429,3 +429,101 @@ pub fn predict_windows(
     sa.add(&sb);
     sa
 }
+
+/// Sensitivity of the predicted measurements to the initial state, from the nominal model
+/// linearised at upright: S_j = C·Ad^j for every step j of the horizon. Used to take the
+/// part of each window's error that a better initial state would remove out of the fit's
+/// cost (variable projection with a prior): noisy initial states of an unstable model
+/// otherwise bias the fit towards anything that slows the growth of their errors (extra
+/// damping, lag, delay).
+#[derive(Debug, Clone)]
+pub struct InitProjection {
+    s: Vec<nalgebra::SMatrix<f64, 3, 4>>,
+    /// (Σ Sᵀ W S + P)⁻¹.
+    m_inv: nalgebra::Matrix4<f64>,
+    w: [f64; 3],
+}
+
+impl InitProjection {
+    /// `w`: weight of each signal's squared error; `x0_std`: 1σ of the initial-state
+    /// estimates [θ1, θ1', θ2, θ2'] (the prior).
+    pub fn new(
+        params: &Params,
+        d: &Prepared,
+        horizon: usize,
+        w: [f64; 3],
+        x0_std: [f64; 4],
+    ) -> Self {
+        use nalgebra::{Matrix4, SMatrix};
+        use twip_model::dynamics::PlantModel;
+        use twip_model::linear::LinearModel;
+        let lin = LinearModel::upright(&PlantModel::design(params));
+        let dm = lin.discretize(d.dt);
+        let (r, h, g) = (d.wheel_radius, d.sensors.accel_mount_height_m, d.gravity);
+        // tilt reading ≈ θ2 − (r·θ1'' + h·θ2'')/g; the accelerations are rows 1 and 3 of A.
+        let mut c = SMatrix::<f64, 3, 4>::zeros();
+        for j in 0..4 {
+            c[(0, j)] = -(r * lin.a[(1, j)] + h * lin.a[(3, j)]) / g;
+        }
+        c[(0, 2)] += 1.0;
+        c[(1, 3)] = 1.0;
+        c[(2, 0)] = 1.0;
+        c[(2, 2)] = -1.0;
+        let wm = SMatrix::<f64, 3, 3>::from_diagonal(&nalgebra::Vector3::new(w[0], w[1], w[2]));
+        let mut s = Vec::with_capacity(horizon);
+        let mut ak = Matrix4::<f64>::identity();
+        let mut gram = Matrix4::<f64>::zeros();
+        for _ in 0..horizon {
+            ak = dm.ad * ak;
+            let sj = c * ak;
+            gram += sj.transpose() * wm * sj;
+            s.push(sj);
+        }
+        let prior = Matrix4::from_diagonal(&nalgebra::Vector4::from(x0_std.map(|v| 1.0 / (v * v))));
+        let m_inv = (gram + prior).try_inverse().unwrap_or_else(Matrix4::zeros);
+        InitProjection { s, m_inv, w }
+    }
+
+    /// Weighted squared error of one window after the best correction of its initial state.
+    pub fn window_cost(
+        &self,
+        d: &Prepared,
+        m: &Nominal,
+        e: &EffectParams,
+        i: usize,
+    ) -> (f64, usize) {
+        let mut buf = Vec::with_capacity(self.s.len());
+        predict_window(d, m, e, i, self.s.len(), Some(&mut buf));
+        let mut b = nalgebra::Vector4::<f64>::zeros();
+        let mut c = 0.0;
+        for (j, r) in buf.iter().enumerate() {
+            let wr = nalgebra::Vector3::new(self.w[0] * r[0], self.w[1] * r[1], self.w[2] * r[2]);
+            b += self.s[j].transpose() * wr;
+            c += r[0] * wr[0] + r[1] * wr[1] + r[2] * wr[2];
+        }
+        (
+            (c - (b.transpose() * self.m_inv * b)[(0, 0)]).max(0.0),
+            buf.len(),
+        )
+    }
+
+    /// Mean projected cost over windows (two threads).
+    pub fn cost(&self, d: &Prepared, m: &Nominal, e: &EffectParams, starts: &[usize]) -> f64 {
+        let run = |part: &[usize]| {
+            part.iter().fold((0.0, 0usize), |(c, n), &i| {
+                let (ci, ni) = self.window_cost(d, m, e, i);
+                (c + ci, n + ni)
+            })
+        };
+        let ((ca, na), (cb, nb)) = if starts.len() < 64 {
+            (run(starts), (0.0, 0))
+        } else {
+            let (a, b) = starts.split_at(starts.len() / 2);
+            std::thread::scope(|sc| {
+                let h = sc.spawn(|| run(b));
+                (run(a), h.join().expect("projection thread"))
+            })
+        };
+        (ca + cb) / (na + nb).max(1) as f64
+    }
+}
