@@ -485,6 +485,42 @@ pub fn diagnose(
         if !accepted_now {
             break;
         }
+        // Re-fit every accepted parameter on top of the others (coordinate descent): an
+        // effect accepted early absorbs part of one found later, and would keep it otherwise.
+        if accepted_names.len() > 1 {
+            for _pass in 0..2 {
+                for name in &accepted_names {
+                    let c = lib
+                        .iter()
+                        .find(|c| c.name == *name)
+                        .expect("accepted from the library");
+                    let mut f = |x: f64| {
+                        let mut e = accepted;
+                        (c.set)(&mut e, x);
+                        projection.cost(&d, &m, &e, &sp.id)
+                    };
+                    let (x, _) = minimise(&mut f, c.lo, c.hi);
+                    (c.set)(&mut accepted, x);
+                }
+            }
+            let (held, blocks) = heldout_sums(&d, &m, &accepted, &sp, horizon);
+            current_total = held.total(&d.std);
+            current_blocks = blocks;
+            for name in &accepted_names {
+                let c = lib
+                    .iter()
+                    .find(|c| c.name == *name)
+                    .expect("accepted from the library");
+                if let Some(r) = results.get_mut(name) {
+                    let x = (c.get)(&accepted);
+                    r.parameters.insert(c.parameter.to_string(), x);
+                    r.ci95.insert(
+                        c.parameter.to_string(),
+                        confidence(&d, &m, &sp.id, horizon, c, &accepted),
+                    );
+                }
+            }
+        }
     }
     progress(total_fits, total_fits, "done");
     let (after_sums, _) = heldout_sums(&d, &m, &accepted, &sp, horizon);

@@ -6,6 +6,7 @@ mod design;
 mod launcher;
 mod plots;
 mod reproduce;
+mod selfcheck;
 mod stale;
 mod summary;
 
@@ -124,8 +125,24 @@ enum Command {
     /// effect of the library explains it (fitted, ranked, accepted when significant), and how
     /// far the gap shrinks. Markdown on stdout; a progress bar on stderr while fitting.
     Diagnose {
-        /// Run log (CSV; see README, "Run logs").
-        log: PathBuf,
+        /// Run log (CSV; see README, "Run logs"). Not needed with --self-check.
+        #[arg(required_unless_present = "self_check")]
+        log: Option<PathBuf>,
+        /// Check the diagnosis itself: truth logs with each effect of the library at a random
+        /// realistic size (seeded), two at once, none, and one outside the library, each
+        /// diagnosed without its effects file; prints a pass/fail table. Exit code 1 if any
+        /// case fails.
+        #[arg(long)]
+        self_check: bool,
+        /// Self-check: seed of the effect sizes.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Self-check: seconds of each truth log.
+        #[arg(long, default_value_t = 20.0)]
+        duration: f64,
+        /// Self-check: run only this case (null, back_emf, input_delay, …).
+        #[arg(long)]
+        case: Option<String>,
         /// The nominal model's parameter file (default: the project's, as the thesis designed
         /// it: no back-EMF).
         #[arg(long, value_name = "PARAMS")]
@@ -249,7 +266,49 @@ fn main() -> ExitCode {
                 }
             }
         }
-        Command::Diagnose { log, model, json } => {
+        Command::Diagnose {
+            log,
+            self_check,
+            seed,
+            duration,
+            case,
+            model,
+            json,
+        } => {
+            if self_check {
+                if let Some(c) = &case
+                    && !selfcheck::CASES.contains(&c.as_str())
+                {
+                    eprintln!(
+                        "twip diagnose: unknown self-check case `{c}`; allowed: {}",
+                        selfcheck::CASES.join(", ")
+                    );
+                    return ExitCode::from(2);
+                }
+                return match selfcheck::self_check(seed, duration, case.as_deref(), true) {
+                    Ok(results) => {
+                        print!("{}", selfcheck::table(&results, seed, duration));
+                        if let Some(path) = json {
+                            let text =
+                                serde_json::to_string_pretty(&results).expect("results serialise");
+                            if let Err(e) = std::fs::write(&path, text + "\n") {
+                                eprintln!("twip diagnose: {}: {e}", path.display());
+                                return ExitCode::FAILURE;
+                            }
+                        }
+                        if results.iter().all(|r| r.pass) {
+                            ExitCode::SUCCESS
+                        } else {
+                            ExitCode::FAILURE
+                        }
+                    }
+                    Err(e) => {
+                        eprintln!("twip diagnose --self-check: {e}");
+                        ExitCode::from(2)
+                    }
+                };
+            }
+            let log = log.expect("clap requires LOG without --self-check");
             match diagnose(&log, model.as_deref(), json.as_deref()) {
                 Ok(()) => ExitCode::SUCCESS,
                 Err(e) => {

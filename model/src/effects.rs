@@ -29,6 +29,17 @@ pub struct Effects {
     pub gyro_bias: Option<GyroBias>,
     pub tilt_offset: Option<TiltOffset>,
     pub voltage_gain: Option<VoltageGain>,
+    /// Motor cogging: a torque ripple with the wheel-to-body angle. Not in the diagnosis
+    /// library on purpose: the self-check's out-of-library case.
+    pub cogging: Option<Cogging>,
+}
+
+/// τ += amplitude·sin(2π·(θ1 − θ2)/period).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Cogging {
+    pub amplitude: f64,
+    pub period: f64,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -158,6 +169,7 @@ impl Effects {
         add(self.gyro_bias.is_some(), "gyro_bias");
         add(self.tilt_offset.is_some(), "tilt_offset");
         add(self.voltage_gain.is_some(), "voltage_gain");
+        add(self.cogging.is_some(), "cogging");
         v
     }
 
@@ -232,6 +244,12 @@ impl Effects {
         {
             return Err((vec!["voltage_gain", "gain"], "must be > 0".into()));
         }
+        if let Some(c) = self.cogging {
+            nonneg("cogging", "amplitude", c.amplitude)?;
+            if !(c.period.is_finite() && c.period > 0.0) {
+                return Err((vec!["cogging", "period"], "must be > 0".into()));
+            }
+        }
         Ok(())
     }
 }
@@ -305,6 +323,7 @@ pub struct TruePlant {
     coulomb: Option<(f64, f64)>,
     com_offset: f64,
     backlash: Option<Backlash>,
+    cogging: Option<Cogging>,
 }
 
 /// |θ1' − θ2'| below which the wheel counts as stuck to the body (Karnopp's band), rad/s.
@@ -323,6 +342,7 @@ impl TruePlant {
                 .map(|c| (c.torque, c.stiction_torque.unwrap_or(1.3 * c.torque))),
             com_offset: e.tilt_offset.map(|t| t.angle).unwrap_or(0.0),
             backlash: e.backlash,
+            cogging: e.cogging,
             base,
         }
     }
@@ -390,6 +410,9 @@ impl TruePlant {
             }
         };
         let mut tau = drive + bearing;
+        if let Some(c) = self.cogging {
+            tau += c.amplitude * (core::f64::consts::TAU * (x[0] - x[2]) / c.period).sin();
+        }
         if let Some((tc, ts)) = self.coulomb {
             let (f1, f2) = self.bodies(x, tau, u.disturbance_nm);
             if rel.abs() > STICK_BAND {

@@ -1,0 +1,325 @@
+//! `twip diagnose --self-check`: the user's check of the diagnosis on data whose effect is
+//! withheld. Truth logs come from the headless simulation (`launch/identification.toml`)
+//! with one effect of the library at a random realistic size (seeded), two effects at once,
+//! none (the null case: the nominal model is the truth), and one outside the library (motor
+//! cogging); each is diagnosed without its effects file.
+
+use serde::Serialize;
+use twip_components::plan::{LaunchFile, Plan};
+use twip_diagnosis::{Options, Report, diagnose};
+use twip_model::Params;
+use twip_model::effects::{self, Effects};
+use twip_model::rng::Rng;
+use twip_model::runlog::RunLog;
+
+const LAUNCH: &str = include_str!("../identification.toml");
+
+#[derive(Debug, Clone, Serialize)]
+pub struct CaseResult {
+    pub case: String,
+    /// Withheld effects and their sizes, e.g. "input_delay.delay = 0.0081".
+    pub truth: Vec<(String, String, f64)>,
+    pub accepted: Vec<String>,
+    /// (effect, identified value, relative error) for each withheld effect in the library.
+    pub identified: Vec<(String, f64, f64)>,
+    pub gap_before: f64,
+    pub gap_after: f64,
+    /// Share of the gap above the null case's that the accepted effects removed.
+    pub excess_shrink: f64,
+    pub unexplained: bool,
+    pub pass: bool,
+    pub why: String,
+}
+
+fn case_effects(name: &str, rng: &mut Rng) -> (Effects, Vec<(String, String, f64)>) {
+    let mut e = Effects::default();
+    let mut u = |lo: f64, hi: f64| lo + (hi - lo) * rng.uniform();
+    let (param, v) = match name {
+        "back_emf_real_motor" => {
+            e.back_emf = Some(effects::Damping { damping: 0.94 });
+            ("damping", 0.94)
+        }
+        "back_emf" => {
+            let v = u(0.5, 1.5);
+            e.back_emf = Some(effects::Damping { damping: v });
+            ("damping", v)
+        }
+        "viscous_friction" => {
+            let v = u(0.02, 0.05);
+            e.viscous_friction = Some(effects::Damping { damping: v });
+            ("damping", v)
+        }
+        "coulomb_friction" => {
+            let v = u(0.05, 0.2);
+            e.coulomb_friction = Some(effects::CoulombFriction {
+                torque: v,
+                stiction_torque: None,
+            });
+            ("torque", v)
+        }
+        "deadzone" => {
+            let v = u(0.3, 1.0);
+            e.deadzone = Some(effects::Deadzone { width: v });
+            ("width", v)
+        }
+        "input_delay" => {
+            let v = (u(0.004, 0.015) * 1000.0).round() / 1000.0;
+            e.input_delay = Some(effects::InputDelay { delay: v });
+            ("delay", v)
+        }
+        "actuator_lag" => {
+            let v = u(0.005, 0.02);
+            e.actuator_lag = Some(effects::ActuatorLag { time_constant: v });
+            ("time_constant", v)
+        }
+        "backlash" => {
+            let v = u(0.01, 0.04);
+            e.backlash = Some(effects::Backlash {
+                width: v,
+                rotor_inertia_kgm2: 0.02,
+                contact_stiffness_nm_rad: 2000.0,
+                contact_damping_nms: 5.0,
+            });
+            ("width", v)
+        }
+        "gyro_bias" => {
+            let v = u(0.01, 0.04) * if u(0.0, 1.0) < 0.5 { -1.0 } else { 1.0 };
+            e.gyro_bias = Some(effects::GyroBias { bias: v });
+            ("bias", v)
+        }
+        "tilt_offset" => {
+            let v = u(0.005, 0.02) * if u(0.0, 1.0) < 0.5 { -1.0 } else { 1.0 };
+            e.tilt_offset = Some(effects::TiltOffset { angle: v });
+            ("angle", v)
+        }
+        "voltage_gain" => {
+            let v = u(0.8, 0.92);
+            e.voltage_gain = Some(effects::VoltageGain { gain: v });
+            ("gain", v)
+        }
+        "back_emf+input_delay" => {
+            let (a, b) = (u(0.6, 1.2), (u(0.005, 0.012) * 1000.0).round() / 1000.0);
+            e.back_emf = Some(effects::Damping { damping: a });
+            e.input_delay = Some(effects::InputDelay { delay: b });
+            return (
+                e,
+                vec![
+                    ("back_emf".into(), "damping".into(), a),
+                    ("input_delay".into(), "delay".into(), b),
+                ],
+            );
+        }
+        "out_of_library:cogging" => {
+            let a = u(0.15, 0.3);
+            e.cogging = Some(effects::Cogging {
+                amplitude: a,
+                period: 0.1,
+            });
+            return (e, vec![("cogging".into(), "amplitude".into(), a)]);
+        }
+        _ => return (e, vec![]),
+    };
+    let effect = if name == "back_emf_real_motor" {
+        "back_emf"
+    } else {
+        name
+    };
+    (e, vec![(effect.into(), param.into(), v)])
+}
+
+fn run_case(launch: &LaunchFile, fx: Effects) -> Result<(Report, usize), String> {
+    let plan = Plan {
+        launch_file: "launch/identification.toml (built in)".into(),
+        base_dir: ".".into(),
+        prefix: "twipselfcheck_".into(),
+        launch: launch.clone(),
+        params: Params::thesis(),
+        effects: fx,
+    };
+    let rows = twip_components::simulate::simulate(&plan).map_err(|e| e.to_string())?;
+    let n = rows.len();
+    let log = RunLog {
+        rows,
+        dropped: vec![],
+        has_torque_cmd: true,
+        has_battery_voltage: false,
+    };
+    let r = diagnose(&log, &plan.params, &Options::default(), &mut |_, _, _| {})?;
+    Ok((r, n))
+}
+
+pub const CASES: [&str; 14] = [
+    "null",
+    "back_emf_real_motor",
+    "back_emf",
+    "viscous_friction",
+    "coulomb_friction",
+    "deadzone",
+    "input_delay",
+    "actuator_lag",
+    "backlash",
+    "gyro_bias",
+    "tilt_offset",
+    "voltage_gain",
+    "back_emf+input_delay",
+    "out_of_library:cogging",
+];
+
+/// Runs every case; returns the results (pass/fail each).
+pub fn self_check(
+    seed: u64,
+    duration: f64,
+    only: Option<&str>,
+    progress: bool,
+) -> Result<Vec<CaseResult>, String> {
+    let mut launch =
+        LaunchFile::parse(LAUNCH, "launch/identification.toml").map_err(|e| e.to_string())?;
+    launch.run.duration_s = Some(duration);
+    let mut rng = Rng::new(seed);
+    let (null, _) = run_case(&launch, Effects::default())?;
+    let floor = null.gap_before.total;
+    let mut out = vec![];
+    for (k, &case) in CASES.iter().enumerate() {
+        // Every case draws its sizes in order, whether or not it is run, so a case's sizes
+        // do not depend on which others were selected.
+        let (fx, truth) = case_effects(case, &mut rng);
+        if only.is_some_and(|o| o != case) {
+            continue;
+        }
+        if progress {
+            eprintln!("self-check {}/{}: {case}", k + 1, CASES.len());
+        }
+        let r = if case == "null" {
+            null.clone()
+        } else {
+            run_case(&launch, fx)?.0
+        };
+        let mut identified = vec![];
+        let mut why = vec![];
+        let mut pass = true;
+        for (effect, param, v) in &truth {
+            match r.effects.iter().find(|e| &e.name == effect) {
+                Some(e) if case != "out_of_library:cogging" => {
+                    let got = e.parameters.get(param).copied().unwrap_or(f64::NAN);
+                    let err = (got - v) / v.abs();
+                    identified.push((effect.clone(), got, err));
+                    if !e.accepted {
+                        pass = false;
+                        why.push(format!("{effect} not accepted"));
+                    }
+                    if err.abs() > 0.10 {
+                        pass = false;
+                        why.push(format!("{effect}.{param} off by {:+.0} %", 100.0 * err));
+                    }
+                }
+                _ => {}
+            }
+        }
+        let excess_before = r.gap_before.total - floor;
+        let excess_after = r.gap_after.total - floor;
+        let shrink = if excess_before > 0.0 {
+            1.0 - excess_after / excess_before
+        } else {
+            f64::NAN
+        };
+        match case {
+            "null" => {
+                if !r.accepted.is_empty() {
+                    pass = false;
+                    why.push(format!("accepted {:?} on the nominal truth", r.accepted));
+                }
+            }
+            "out_of_library:cogging" => {
+                if !r.unexplained {
+                    pass = false;
+                    why.push("did not report the gap as unexplained".into());
+                }
+            }
+            _ => {
+                let n = truth.len();
+                let firsts: Vec<&str> = r.effects.iter().take(n).map(|e| e.name.as_str()).collect();
+                for (effect, _, _) in &truth {
+                    if !firsts.contains(&effect.as_str()) {
+                        pass = false;
+                        why.push(format!("{effect} not ranked first"));
+                    }
+                }
+                if !(shrink >= 0.8) {
+                    pass = false;
+                    why.push(format!(
+                        "excess gap shrank by {:.0} % (< 80 %)",
+                        100.0 * shrink
+                    ));
+                }
+            }
+        }
+        out.push(CaseResult {
+            case: case.into(),
+            truth: truth.clone(),
+            accepted: r.accepted.clone(),
+            identified,
+            gap_before: r.gap_before.total,
+            gap_after: r.gap_after.total,
+            excess_shrink: shrink,
+            unexplained: r.unexplained,
+            pass,
+            why: why.join("; "),
+        });
+    }
+    Ok(out)
+}
+
+pub fn table(results: &[CaseResult], seed: u64, duration: f64) -> String {
+    let mut s = format!(
+        "# twip diagnose --self-check (seed {seed}, {duration} s logs of launch/identification.toml)\n\n| case | truth | accepted | identified (error) | held-out gap before → after | excess shrink | result |\n|---|---|---|---|---|---|---|\n"
+    );
+    for r in results {
+        let truth: Vec<String> = r
+            .truth
+            .iter()
+            .map(|(e, p, v)| format!("{e}.{p} = {v:.4}"))
+            .collect();
+        let ident: Vec<String> = r
+            .identified
+            .iter()
+            .map(|(e, v, err)| format!("{e} {v:.4} ({:+.1} %)", 100.0 * err))
+            .collect();
+        s.push_str(&format!(
+            "| {} | {} | {} | {} | {:.3} → {:.3} | {} | {} |\n",
+            r.case,
+            if truth.is_empty() {
+                "none".into()
+            } else {
+                truth.join(", ")
+            },
+            if r.accepted.is_empty() {
+                "none".into()
+            } else {
+                r.accepted.join(", ")
+            },
+            if ident.is_empty() {
+                "—".into()
+            } else {
+                ident.join(", ")
+            },
+            r.gap_before,
+            r.gap_after,
+            if r.excess_shrink.is_finite() {
+                format!("{:.0} %", 100.0 * r.excess_shrink)
+            } else {
+                "—".into()
+            },
+            if r.pass {
+                "pass".to_string()
+            } else {
+                format!("**FAIL**: {}", r.why)
+            }
+        ));
+    }
+    let passed = results.iter().filter(|r| r.pass).count();
+    s.push_str(&format!(
+        "\n{passed} passed, {} failed\n",
+        results.len() - passed
+    ));
+    s
+}
