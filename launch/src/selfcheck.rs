@@ -244,7 +244,8 @@ pub fn self_check(
                         why.push(format!("{effect} not ranked first"));
                     }
                 }
-                if !(shrink >= 0.8) {
+                // NaN (no excess gap to shrink) fails too.
+                if shrink.is_nan() || shrink < 0.8 {
                     pass = false;
                     why.push(format!(
                         "excess gap shrank by {:.0} % (< 80 %)",
