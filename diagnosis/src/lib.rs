@@ -251,7 +251,68 @@ pub struct Report {
     pub regimes: Vec<Regime>,
     pub worst_windows: Vec<Window>,
     pub bands: Vec<Band>,
+    /// Residual tests of the final model.
+    pub residuals: ResidualTests,
     pub notes: Vec<String>,
+}
+
+/// Is what remains noise? Residual: the tilt-rate prediction error halfway through the
+/// horizon, one per window, windows a horizon apart (disjoint). White and uncorrelated with
+/// the input if the model has captured the dynamics.
+#[derive(Debug, Clone, Serialize)]
+pub struct ResidualTests {
+    pub samples: usize,
+    /// ±2.58/√n: the 99 % bound of a white sequence's correlation.
+    pub bound_99: f64,
+    /// Autocorrelation at lags 1…10 windows.
+    pub autocorrelation: Vec<f64>,
+    /// Cross-correlation with the voltage at the window start, lags 0…10.
+    pub input_crosscorrelation: Vec<f64>,
+    /// At most one lag of ten outside the bound (what chance allows).
+    pub white: bool,
+    pub independent_of_input: bool,
+}
+
+fn residual_tests(d: &Prepared, m: &Nominal, e: &EffectParams, h: usize) -> ResidualTests {
+    let starts = window_starts(d, 0, d.len(), h, h);
+    let mut buf = Vec::with_capacity(h);
+    let mut r = vec![];
+    let mut u = vec![];
+    for &i in &starts {
+        buf.clear();
+        predict_window(d, m, e, i, h, Some(&mut buf));
+        if let Some(x) = buf.get(h / 2) {
+            r.push(x[1]);
+            u.push(d.v[i]);
+        }
+    }
+    let n = r.len();
+    let norm = |v: &[f64]| {
+        let mean = v.iter().sum::<f64>() / v.len().max(1) as f64;
+        let sd = (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / v.len().max(1) as f64)
+            .sqrt()
+            .max(1e-300);
+        v.iter().map(|x| (x - mean) / sd).collect::<Vec<f64>>()
+    };
+    let (rn, un) = (norm(&r), norm(&u));
+    let corr = |a: &[f64], b: &[f64], lag: usize| {
+        if lag >= a.len() {
+            return 0.0;
+        }
+        a[lag..].iter().zip(b).map(|(x, y)| x * y).sum::<f64>() / a.len() as f64
+    };
+    let auto: Vec<f64> = (1..=10).map(|l| corr(&rn, &rn, l)).collect();
+    let cross: Vec<f64> = (0..=10).map(|l| corr(&rn, &un, l)).collect();
+    let bound = 2.58 / (n.max(1) as f64).sqrt();
+    let outside = |v: &[f64]| v.iter().filter(|c| c.abs() > bound).count();
+    ResidualTests {
+        samples: n,
+        bound_99: bound,
+        white: outside(&auto) <= 1,
+        independent_of_input: outside(&cross) <= 1,
+        autocorrelation: auto,
+        input_crosscorrelation: cross,
+    }
 }
 
 struct Split {
@@ -553,6 +614,7 @@ pub fn diagnose(
             .then(b.heldout_gain.total_cmp(&a.heldout_gain))
     });
     let (regimes, worst, bands) = where_it_lies(&d, &m, &nominal, horizon);
+    let residuals = residual_tests(&d, &m, &accepted, horizon);
     Ok(Report {
         rows_used: d.len(),
         rows_dropped: log.dropped.len(),
@@ -580,6 +642,7 @@ pub fn diagnose(
         regimes,
         worst_windows: worst,
         bands,
+        residuals,
         notes: vec![
             format!(
                 "back_emf and viscous_friction are the same regressor (damping on θ1' − θ2'); they are told apart by physical bounds: back-EMF ≥ {BACK_EMF_MIN}, viscous friction ≤ {VISCOUS_MAX} N·m·s/rad"
@@ -796,6 +859,22 @@ pub fn markdown(r: &Report) -> String {
             "Explained"
         },
         r.unexplained_reason
+    ));
+    let t = &r.residuals;
+    s.push_str(&format!(
+        "\nResiduals of the final model ({} samples, 99 % bound ±{:.3}): {}, {}.\n",
+        t.samples,
+        t.bound_99,
+        if t.white {
+            "white"
+        } else {
+            "NOT white (structure remains)"
+        },
+        if t.independent_of_input {
+            "uncorrelated with the input"
+        } else {
+            "CORRELATED with the input"
+        }
     ));
     s.push_str("\nWhere the nominal gap lies:\n\n");
     for g in &r.regimes {
