@@ -908,3 +908,113 @@ pub fn markdown(r: &Report) -> String {
     }
     s
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use twip_model::runlog::LogRow;
+
+    /// A noise-free log of the nominal model itself under a PD balance and a square-wave
+    /// excitation, measured the way the predictor measures.
+    fn nominal_log(seconds: f64) -> RunLog {
+        let p = Params::thesis();
+        let dt = 1e-3;
+        let mut x = [0.0f64, 0.0, 0.01, 0.0];
+        let mut rows = vec![];
+        for k in 0..(seconds / dt) as usize {
+            let t = k as f64 * dt;
+            let exc = if (t * 5.0) as i64 % 2 == 0 { 0.5 } else { -0.5 };
+            let tau = (60.0 * x[2] + 10.0 * x[3] + 0.5 * x[1] + exc).clamp(-2.5, 2.5);
+            let v = tau / (2.0 * 1.483 / 4.7);
+            // Integrated here (RK2, as the predictor does), independently of the predictor.
+            let acc = |x: &[f64; 4]| {
+                let (s, c) = x[2].sin_cos();
+                let h3c = p.h3() * c;
+                let det = p.h1() * p.h2() - h3c * h3c;
+                let tq = m_drive(&p) * v - p.body.bearing_damping_nms * (x[1] - x[3]);
+                let r1 = tq + p.h3() * s * x[3] * x[3];
+                let r2 = -tq + p.a() * s;
+                (
+                    (p.h2() * r1 - h3c * r2) / det,
+                    (-h3c * r1 + p.h1() * r2) / det,
+                )
+            };
+            let (a1, a2) = acc(&x);
+            let f =
+                twip_model::sensors::specific_force_g(&p.sensors, 9.81, 0.061, a1, x[2], x[3], a2);
+            rows.push(LogRow {
+                t,
+                voltage: v,
+                tilt: f.0.atan2(f.1),
+                tilt_rate: x[3],
+                encoder_angle: x[0] - x[2],
+                torque_cmd: Some(tau),
+                battery_voltage: None,
+            });
+            let xm = [
+                x[0] + 0.5 * dt * x[1],
+                x[1] + 0.5 * dt * a1,
+                x[2] + 0.5 * dt * x[3],
+                x[3] + 0.5 * dt * a2,
+            ];
+            let (m1, m2) = acc(&xm);
+            x = [
+                x[0] + dt * xm[1],
+                x[1] + dt * m1,
+                x[2] + dt * xm[3],
+                x[3] + dt * m2,
+            ];
+        }
+        RunLog {
+            rows,
+            dropped: vec![],
+            has_torque_cmd: true,
+            has_battery_voltage: false,
+        }
+    }
+
+    fn m_drive(p: &Params) -> f64 {
+        p.motor.count as f64 * p.motor.torque_constant_nm_a / p.motor.resistance_ohm
+    }
+
+    #[test]
+    fn the_true_model_predicts_its_own_log_and_a_wrong_one_does_not() {
+        let p = Params::thesis();
+        let log = nominal_log(6.0);
+        let d = Prepared::new(&log, &p);
+        let m = Nominal::new(&p);
+        let starts = window_starts(&d, 0, d.len(), 50, 250);
+        let right = predict_windows(&d, &m, &EffectParams::default(), &starts, 250).total(&d.std);
+        let wrong = EffectParams {
+            back_emf: 0.9,
+            ..Default::default()
+        };
+        let bad = predict_windows(&d, &m, &wrong, &starts, 250).total(&d.std);
+        // Noise-free, the remaining error is that of the model-free re-initialisation (θ2 from
+        // the complementary filter, θ1' from local regressions), which the fit projects out.
+        assert!(
+            right < 0.4,
+            "nominal NRMSE on its own noise-free log: {right}"
+        );
+        assert!(
+            bad > 1.5 * right,
+            "a missing back-EMF must show: {bad} vs {right}"
+        );
+        // The projected cost (what the fit minimises) sees the truth as clearly better.
+        let w = [1.0 / 1e-6, 1.0 / 1e-4, 1.0 / 1e-6];
+        let proj = predict::InitProjection::new(&p, &d, 250, w, X0_STD);
+        let c_right = proj.cost(&d, &m, &EffectParams::default(), &starts);
+        let c_bad = proj.cost(&d, &m, &wrong, &starts);
+        assert!(c_bad > 2.0 * c_right, "projected cost {c_bad} vs {c_right}");
+    }
+
+    #[test]
+    fn bounded_minimisation_and_thinning() {
+        let (x, _) = minimise(&mut |x| (x - 0.3).powi(2), 0.0, 1.0);
+        assert!((x - 0.3).abs() < 1e-3, "{x}");
+        let (x, _) = minimise(&mut |x| x, 0.0, 1.0);
+        assert_eq!(x, 0.0, "minimum on the bound");
+        assert_eq!(thin((0..10).collect(), 3), vec![0, 4, 8]);
+        assert_eq!(thin(vec![1, 2], 5), vec![1, 2]);
+    }
+}
