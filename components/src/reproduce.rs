@@ -112,13 +112,7 @@ pub fn simulate_linear(
     };
     let lin = LinearModel::upright(&plant);
     let dm = lin.discretize(dt);
-    let d = params.d();
-    let body = LinearModel {
-        a: lin.a,
-        b: Vector4::new(0.0, -params.h3() / d, 0.0, params.h1() / d),
-    }
-    .discretize(dt)
-    .bd;
+    let body = lin.body_disturbance(&plant).discretize(dt).bd;
     let steps = (PULSE_RUN_S / dt).round() as usize;
     let every = ((1e-3 / dt).round() as usize).max(1);
     let mut x = Vector4::zeros();

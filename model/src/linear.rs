@@ -49,6 +49,16 @@ impl LinearModel {
         }
     }
 
+    /// The same dynamics with a torque on the body (a push) as the input: it enters the body's
+    /// equation only, so B = M0⁻¹·[0, 1] = [0, −H3/D, 0, H1/D].
+    pub fn body_disturbance(&self, model: &PlantModel) -> LinearModel {
+        let d = model.h1 * model.h2 - model.h3 * model.h3;
+        LinearModel {
+            a: self.a,
+            b: Vector4::new(0.0, -model.h3 / d, 0.0, model.h1 / d),
+        }
+    }
+
     /// Exact zero-order-hold discretisation: exp([[A, B], [0, 0]]·dt) = [[Ad, Bd], [0, 1]].
     pub fn discretize(&self, dt: f64) -> DiscreteModel {
         let mut m = SMatrix::<f64, 5, 5>::zeros();

@@ -159,24 +159,7 @@ impl TransferFunction {
 
     /// Magnitude (absolute) and phase (degrees, unwrapped from ω_min up) at each frequency.
     pub fn bode(&self, omegas: &[f64]) -> Vec<(f64, f64, f64)> {
-        let mut prev: Option<f64> = None;
-        omegas
-            .iter()
-            .map(|&w| {
-                let h = self.eval(Complex::new(0.0, w));
-                let mut ph = h.arg().to_degrees();
-                if let Some(p) = prev {
-                    while ph - p > 180.0 {
-                        ph -= 360.0;
-                    }
-                    while ph - p < -180.0 {
-                        ph += 360.0;
-                    }
-                }
-                prev = Some(ph);
-                (w, h.norm(), ph)
-            })
-            .collect()
+        unwrapped(|w| self.eval(Complex::new(0.0, w)), omegas)
     }
 
     /// Gain and phase margins of this open loop (negative feedback).
@@ -188,23 +171,7 @@ impl TransferFunction {
 /// Gain and phase margins of an open loop given by its frequency response L(jω), from a log
 /// sweep 1e-3…1e5 rad/s refined by bisection.
 pub fn margins_of(l: impl Fn(f64) -> Complex<f64>) -> Margins {
-    let omegas = log_space(1e-3, 1e5, 4000);
-    let mut pts = Vec::with_capacity(omegas.len());
-    let mut prev: Option<f64> = None;
-    for &w in &omegas {
-        let h = l(w);
-        let mut ph = h.arg().to_degrees();
-        if let Some(p) = prev {
-            while ph - p > 180.0 {
-                ph -= 360.0;
-            }
-            while ph - p < -180.0 {
-                ph += 360.0;
-            }
-        }
-        prev = Some(ph);
-        pts.push((w, h.norm(), ph));
-    }
+    let pts = unwrapped(&l, &log_space(1e-3, 1e5, 4000));
     let mut m = Margins::default();
     for w in pts.windows(2) {
         let ((w0, g0, p0), (w1, g1, p1)) = (w[0], w[1]);
@@ -233,6 +200,28 @@ pub fn margins_of(l: impl Fn(f64) -> Complex<f64>) -> Margins {
 pub struct Margins {
     pub gain_crossovers: Vec<(f64, f64)>,
     pub phase_crossovers: Vec<(f64, f64)>,
+}
+
+/// (ω, |H|, phase in degrees unwrapped along ω) of a frequency response.
+fn unwrapped(h: impl Fn(f64) -> Complex<f64>, omegas: &[f64]) -> Vec<(f64, f64, f64)> {
+    let mut prev: Option<f64> = None;
+    omegas
+        .iter()
+        .map(|&w| {
+            let v = h(w);
+            let mut ph = v.arg().to_degrees();
+            if let Some(p) = prev {
+                while ph - p > 180.0 {
+                    ph -= 360.0;
+                }
+                while ph - p < -180.0 {
+                    ph += 360.0;
+                }
+            }
+            prev = Some(ph);
+            (w, v.norm(), ph)
+        })
+        .collect()
 }
 
 fn wrap180(x: f64) -> f64 {

@@ -42,14 +42,7 @@ impl TiltKalmanFilter {
         };
         let lin = LinearModel::upright(&plant);
         let model = lin.discretize(dt);
-        // Disturbance torque on the body enters like −τ on the body only: M0⁻¹·[0, 1].
-        let d = params.d();
-        let body = LinearModel {
-            a: lin.a,
-            b: Vector4::new(0.0, -params.h3() / d, 0.0, params.h1() / d),
-        }
-        .discretize(dt)
-        .bd;
+        let body = lin.body_disturbance(&plant).discretize(dt).bd;
         let s2 = process_noise_nm * process_noise_nm;
         let q = (model.bd * model.bd.transpose() + body * body.transpose()) * s2
             + Matrix4::identity() * 1e-12;
