@@ -7,7 +7,9 @@ use crate::plan::Plan;
 use crate::runtime::{Context, Emit, FinalReport, Latest, Stage, run_stage};
 use crate::{Error, Result};
 use std::io::Write;
-use twip_interfaces::{FLAG_FINAL, MotorVoltage, SensorReading, TorqueCommand, topics};
+use twip_interfaces::{
+    FLAG_FINAL, MotorVoltage, RecordAck, SensorReading, TorqueCommand, limits, topics,
+};
 use twip_model::runlog::{self, LogRow};
 use twip_model::sensors;
 
@@ -24,12 +26,14 @@ struct RecorderStage {
 
 impl Stage for RecorderStage {
     type In = MotorVoltage;
-    /// A sink: nothing is published (the type only completes the trait).
-    type Out = MotorVoltage;
+    /// The acknowledgement of each written row (the harness copies the cycle).
+    type Out = RecordAck;
     // The recorder never acts on a missing input.
     const DEADLINE_PERIODS: u32 = 1000;
+    // Realtime gives no back-pressure: a deep queue rides out scheduling stalls.
+    const INPUT_BUFFER: usize = limits::SUBSCRIBER_MAX_BUFFER;
 
-    fn process(&mut self, v: &MotorVoltage, _out: &mut MotorVoltage) -> Emit {
+    fn process(&mut self, v: &MotorVoltage, _out: &mut RecordAck) -> Emit {
         // Watchdog and shutdown samples belong to no new cycle, and the command answering the
         // plant's final state (FLAG_FINAL) is never applied: the run ended before it.
         if v.watchdog != 0 || v.header.origin_ns == 0 || v.header.flags & FLAG_FINAL != 0 {
@@ -41,7 +45,9 @@ impl Stage for RecorderStage {
             self.torques.for_cycle(k).copied(),
         ) else {
             self.missing += 1;
-            return Emit::Skip;
+            // Acknowledged anyway, so a lockstep plant never waits for a row that cannot be
+            // written; the loss is counted and reported.
+            return Emit::Publish;
         };
         let s = &self.plan.params.sensors;
         let row = LogRow {
@@ -64,10 +70,10 @@ impl Stage for RecorderStage {
             self.write_error = Some(e.to_string());
         }
         self.rows += 1;
-        Emit::Skip
+        Emit::Publish
     }
 
-    fn on_stop(&mut self, _out: &mut MotorVoltage) -> Emit {
+    fn on_stop(&mut self, _out: &mut RecordAck) -> Emit {
         if let Err(e) = self.out.flush() {
             tracing::error!("recorder: flushing the log failed: {e}");
         }
@@ -107,5 +113,5 @@ pub fn run(ctx: Context) -> Result<()> {
         missing: 0,
         write_error: None,
     };
-    run_stage(ctx, topics::MOTOR_VOLTAGE, None, stage)
+    run_stage(ctx, topics::MOTOR_VOLTAGE, Some(topics::RECORD_ACK), stage)
 }

@@ -267,9 +267,17 @@ impl Context {
     }
 
     pub fn subscriber<T: WireSample>(&self, topic: Topic<T>) -> Result<Input<T>> {
+        self.subscriber_with_buffer(topic, limits::SUBSCRIBER_BUFFER)
+    }
+
+    pub fn subscriber_with_buffer<T: WireSample>(
+        &self,
+        topic: Topic<T>,
+        depth: usize,
+    ) -> Result<Input<T>> {
         let subscriber = open_pubsub(&self.node, topic)?
             .subscriber_builder()
-            .buffer_size(limits::SUBSCRIBER_BUFFER)
+            .buffer_size(depth)
             .create()
             .map_err(ipc("creating subscriber", topic.name))?;
         let listener = open_event(&self.node, topic.name)?
@@ -418,6 +426,8 @@ pub trait Stage {
     /// Input deadline in control periods (realtime): a missing input is counted, and
     /// `on_deadline` runs.
     const DEADLINE_PERIODS: u32 = 2;
+    /// Depth of the triggering input's queue.
+    const INPUT_BUFFER: usize = limits::SUBSCRIBER_BUFFER;
 
     fn process(&mut self, input: &Self::In, out: &mut Self::Out) -> Emit;
     /// The input missed its deadline (realtime only; in lockstep time stands still).
@@ -531,7 +541,7 @@ pub fn run_stage<S: Stage>(
     output_topic: Option<Topic<S::Out>>,
     mut stage: S,
 ) -> Result<()> {
-    let Input { listener, mut rx } = ctx.subscriber(input_topic)?;
+    let Input { listener, mut rx } = ctx.subscriber_with_buffer(input_topic, S::INPUT_BUFFER)?;
     // A sink (the recorder) publishes nothing.
     let mut output = output_topic.map(|t| ctx.publisher(t)).transpose()?;
     let clock = ctx.plan.clock();

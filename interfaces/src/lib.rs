@@ -146,6 +146,16 @@ pub struct MotorVoltage {
 }
 wire_sample!(MotorVoltage);
 
+/// The recorder has written the row of `header.cycle`. In lockstep the plant waits for it, so
+/// a recorded lockstep run loses no cycle however loaded the machine is.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("twip::RecordAck")]
+pub struct RecordAck {
+    pub header: Header,
+}
+wire_sample!(RecordAck);
+
 /// Periodic (≈10 Hz) health of one component, for the launcher's live status line.
 /// Fields that do not apply to a role are NaN.
 #[repr(C)]
@@ -281,6 +291,8 @@ pub mod topics {
     pub const MOTOR_VOLTAGE: Topic<MotorVoltage> = Topic::new("twip/motor/voltage");
     /// Every component → launcher.
     pub const STATUS: Topic<ComponentStatus> = Topic::new("twip/status");
+    /// Recorder → plant simulator (lockstep pacing).
+    pub const RECORD_ACK: Topic<RecordAck> = Topic::new("twip/recorder/ack");
     /// Event-only service: a component notifies `EventId(role as usize)` once all its ports are
     /// open, so the launcher knows when to start the next one.
     pub const LIFECYCLE_EVENT: &str = "twip/lifecycle";

@@ -15,7 +15,7 @@ use crate::{Error, Result};
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
 use std::time::Duration;
-use twip_interfaces::{ComponentStatus, FLAG_FINAL, MotorVoltage, PlantState, topics};
+use twip_interfaces::{ComponentStatus, FLAG_FINAL, MotorVoltage, PlantState, Role, topics};
 
 /// A lockstep run that has waited this long for one motor command gives up.
 const LOCKSTEP_GIVE_UP: Duration = Duration::from_secs(30);
@@ -116,10 +116,27 @@ pub fn run(mut ctx: Context) -> Result<()> {
         final_step: steps,
         actuator_timeout_cycles: plan.launch.motor.watchdog_periods as u64,
     };
+    // With a recorder in lockstep, step k also waits for the row of cycle k to be written.
+    let (ack_listener, mut ack_rx) =
+        if plan.has_role(Role::Recorder) && plan.clock() == Clock::Lockstep {
+            let Input { listener, rx } = ctx.subscriber(topics::RECORD_ACK)?;
+            (Some(listener), Some(rx))
+        } else {
+            (None, None)
+        };
+    let mut acked: Option<u64> = None;
     let waitset = ctx.waitset()?;
     let guard = waitset
         .attach_notification(&volt_listener)
         .map_err(|e| Error::Ipc(format!("attaching motor voltage: {e:?}")))?;
+    let ack_guard = match &ack_listener {
+        Some(l) => Some(
+            waitset
+                .attach_notification(l)
+                .map_err(|e| Error::Ipc(format!("attaching recorder acks: {e:?}")))?,
+        ),
+        None => None,
+    };
     ctx.ready()?;
 
     let done = |lp: &Loop| steps.is_some_and(|n| lp.sim.step_index() >= n);
@@ -168,7 +185,13 @@ pub fn run(mut ctx: Context) -> Result<()> {
             let mut waited = Duration::ZERO;
             while !done(&lp) && !stop_signal {
                 let k = lp.sim.step_index();
-                if lp.take_voltages(k) || lp.voltage_cycle == Some(k) {
+                if let (Some(l), Some(rx)) = (&ack_listener, ack_rx.as_mut()) {
+                    clear_wakeups(l);
+                    rx.drain(|s| acked = Some(s.header.cycle));
+                }
+                let recorded = ack_rx.is_none() || acked.is_some_and(|c| c >= k);
+                let commanded = lp.take_voltages(k) || lp.voltage_cycle == Some(k);
+                if commanded && recorded {
                     waited = Duration::ZERO;
                     lp.step();
                     lp.status(&mut ctx);
@@ -178,7 +201,8 @@ pub fn run(mut ctx: Context) -> Result<()> {
                 let r = waitset
                     .wait_and_process_once_with_timeout(
                         |id| {
-                            woke |= id.has_event_from(&guard);
+                            woke |= id.has_event_from(&guard)
+                                || ack_guard.as_ref().is_some_and(|g| id.has_event_from(g));
                             CallbackProgression::Continue
                         },
                         LOCKSTEP_STALL,
@@ -206,6 +230,7 @@ pub fn run(mut ctx: Context) -> Result<()> {
             }
         }
     }
+    drop(ack_guard);
     drop(guard);
     let mut plant = lp.sim.report();
     plant.late_commands = lp.late;
