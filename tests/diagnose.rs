@@ -68,6 +68,7 @@ fn back_emf_at_the_real_motors_size_is_found_and_closes_the_gap() {
     assert!(before > 0.1, "the effect must open a gap: {before}");
     assert!(after <= 0.2 * before, "excess gap {before} → {after}");
     assert_eq!(emf["unexplained"], false);
+    assert_eq!(first["rank"], 1);
     for key in ["heldout_gain", "ci95", "parameters", "accepted", "name"] {
         assert!(!emf["effects"][3][key].is_null(), "{key}");
     }
@@ -166,4 +167,40 @@ fn self_check_cases_pass_on_withheld_effects() {
         }
         assert_eq!(r["pass"], true, "{case}: {}", r["why"]);
     }
+}
+
+#[test]
+fn html_report_is_one_self_contained_file_with_figures() {
+    let dir = scratch("diag_html");
+    let log = simulate(&dir, "emf", Some("[back_emf]\ndamping = 0.94\n"));
+    let html = dir.join("report.html");
+    let out = twip()
+        .arg("diagnose")
+        .arg(&log)
+        .arg("--html")
+        .arg(&html)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+    let page = std::fs::read_to_string(&html).unwrap();
+    assert!(page.starts_with("<!DOCTYPE html>"));
+    // Ranking, worst windows (3), residual over time, spectrum, residual vs speed.
+    assert!(
+        page.matches("<svg").count() >= 7,
+        "{} figures",
+        page.matches("<svg").count()
+    );
+    for part in [
+        "Ranking",
+        "Worst windows",
+        "Residual over time",
+        "spectrum",
+        "wheel-relative speed",
+        "back_emf",
+    ] {
+        assert!(page.contains(part), "missing {part}");
+    }
+    assert!(
+        !page.contains("<script") && !page.contains("src=\"http") && !page.contains("href=\"http")
+    );
 }

@@ -195,7 +195,7 @@ impl Gap {
 pub struct EffectResult {
     pub name: String,
     pub accepted: bool,
-    /// Rank by held-out gain in the round it was last tried (1 = best).
+    /// Position in the ranking: accepted effects first, then by held-out gain (1 = best).
     pub rank: usize,
     pub parameters: BTreeMap<String, f64>,
     pub units: BTreeMap<String, String>,
@@ -1017,4 +1017,81 @@ mod tests {
         assert_eq!(thin((0..10).collect(), 3), vec![0, 4, 8]);
         assert_eq!(thin(vec![1, 2], 5), vec![1, 2]);
     }
+}
+
+/// Series behind the report's figures.
+#[derive(Debug, Clone, Default)]
+pub struct PlotData {
+    /// Worst windows of the nominal model: (t, measured tilt rate, predicted before, after).
+    pub windows: Vec<Vec<(f64, f64, f64, f64)>>,
+    /// (t, tilt-rate residual halfway through the horizon) before and after.
+    pub residual_before: Vec<(f64, f64)>,
+    pub residual_after: Vec<(f64, f64)>,
+    /// (|θ1' − θ2'| at the window start, window NRMSE) before and after.
+    pub speed_before: Vec<(f64, f64)>,
+    pub speed_after: Vec<(f64, f64)>,
+}
+
+/// The accepted effects of a report as predictor parameters.
+pub fn accepted_params(r: &Report) -> EffectParams {
+    let mut e = EffectParams::default();
+    for c in library() {
+        if let Some(res) = r.effects.iter().find(|x| x.name == c.name && x.accepted)
+            && let Some(v) = res.parameters.get(c.parameter)
+        {
+            (c.set)(&mut e, *v);
+        }
+    }
+    e
+}
+
+/// Recomputes the series of the figures for a diagnosed log.
+pub fn plot_data(log: &RunLog, params: &Params, o: &Options, r: &Report) -> PlotData {
+    let d = Prepared::new(log, params);
+    let m = Nominal::new(params);
+    let h = ((o.horizon_s / d.dt).round() as usize).max(2);
+    let after = accepted_params(r);
+    let nominal = EffectParams::default();
+    let mut p = PlotData::default();
+    let stride = (d.len() / 2000).max(h / 5).max(1);
+    let mut buf_b = Vec::with_capacity(h);
+    let mut buf_a = Vec::with_capacity(h);
+    for i in window_starts(&d, 0, d.len(), stride, h) {
+        buf_b.clear();
+        buf_a.clear();
+        let sb = predict_window(&d, &m, &nominal, i, h, Some(&mut buf_b));
+        let sa = predict_window(&d, &m, &after, i, h, Some(&mut buf_a));
+        let k = (h / 2)
+            .min(buf_b.len().saturating_sub(1))
+            .min(buf_a.len().saturating_sub(1));
+        if buf_b.is_empty() || buf_a.is_empty() {
+            continue;
+        }
+        p.residual_before.push((d.t[i + k + 1], buf_b[k][1]));
+        p.residual_after.push((d.t[i + k + 1], buf_a[k][1]));
+        let rel = (d.x0[i][1] - d.x0[i][3]).abs();
+        p.speed_before.push((rel, sb.total(&d.std)));
+        p.speed_after.push((rel, sa.total(&d.std)));
+    }
+    for w in r.worst_windows.iter().take(3) {
+        let i = d.t.partition_point(|&t| t < w.start_s);
+        if i + 1 >= d.len() {
+            continue;
+        }
+        buf_b.clear();
+        buf_a.clear();
+        predict_window(&d, &m, &nominal, i, h, Some(&mut buf_b));
+        predict_window(&d, &m, &after, i, h, Some(&mut buf_a));
+        let series = buf_b
+            .iter()
+            .zip(&buf_a)
+            .enumerate()
+            .map(|(j, (b, a))| {
+                let y = d.y[i + j + 1][1];
+                (d.t[i + j + 1], y, y - b[1], y - a[1])
+            })
+            .collect();
+        p.windows.push(series);
+    }
+    p
 }

@@ -3,6 +3,7 @@
 
 mod bench;
 mod design;
+mod html;
 mod launcher;
 mod plots;
 mod reproduce;
@@ -150,6 +151,9 @@ enum Command {
         /// Also write the report as JSON.
         #[arg(long, value_name = "PATH")]
         json: Option<PathBuf>,
+        /// Also write a self-contained HTML report with SVG figures.
+        #[arg(long, value_name = "PATH")]
+        html: Option<PathBuf>,
     },
     /// Run one built-in component in this process (the launcher starts these; also useful to
     /// start a component by hand against a running launch's plan file).
@@ -274,6 +278,7 @@ fn main() -> ExitCode {
             case,
             model,
             json,
+            html,
         } => {
             if self_check {
                 if let Some(c) = &case
@@ -309,7 +314,7 @@ fn main() -> ExitCode {
                 };
             }
             let log = log.expect("clap requires LOG without --self-check");
-            match diagnose(&log, model.as_deref(), json.as_deref()) {
+            match diagnose(&log, model.as_deref(), json.as_deref(), html.as_deref()) {
                 Ok(()) => ExitCode::SUCCESS,
                 Err(e) => {
                     eprintln!("twip diagnose: {e}");
@@ -388,6 +393,7 @@ fn diagnose(
     log: &std::path::Path,
     model: Option<&std::path::Path>,
     json: Option<&std::path::Path>,
+    html_out: Option<&std::path::Path>,
 ) -> Result<(), String> {
     use std::io::{IsTerminal, Write};
     let text = std::fs::read_to_string(log).map_err(|e| format!("{}: {e}", log.display()))?;
@@ -418,12 +424,8 @@ fn diagnose(
         }
         let _ = err.flush();
     };
-    let report = twip_diagnosis::diagnose(
-        &parsed,
-        &params,
-        &twip_diagnosis::Options::default(),
-        &mut progress,
-    )?;
+    let options = twip_diagnosis::Options::default();
+    let report = twip_diagnosis::diagnose(&parsed, &params, &options, &mut progress)?;
     if tty {
         eprintln!();
     }
@@ -432,6 +434,11 @@ fn diagnose(
     if let Some(path) = json {
         let text = serde_json::to_string_pretty(&report).expect("reports serialise");
         std::fs::write(path, text + "\n").map_err(|e| format!("{}: {e}", path.display()))?;
+    }
+    if let Some(path) = html_out {
+        let data = twip_diagnosis::plot_data(&parsed, &params, &options, &report);
+        let page = html::report(&report, &data, &log.display().to_string())?;
+        std::fs::write(path, page).map_err(|e| format!("{}: {e}", path.display()))?;
     }
     Ok(())
 }

@@ -1,0 +1,285 @@
+//! The self-contained HTML report of `twip diagnose --html`: the Markdown summary's tables and
+//! inline SVG figures (no external file, script or font).
+
+use plotters::prelude::*;
+use twip_diagnosis::{PlotData, Report};
+
+type Res = Result<String, String>;
+/// A named, coloured series of points.
+type Series<'a> = (&'a str, RGBColor, Vec<(f64, f64)>);
+type Points<'a> = (&'a str, RGBColor, &'a [(f64, f64)]);
+
+fn e<E: std::fmt::Display>(x: E) -> String {
+    x.to_string()
+}
+
+fn range(vals: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (lo, hi) = vals.fold((f64::MAX, f64::MIN), |(a, b), v| (a.min(v), b.max(v)));
+    if !(lo.is_finite() && hi.is_finite()) || lo >= hi {
+        return (lo.min(0.0) - 1.0, hi.max(0.0) + 1.0);
+    }
+    let pad = 0.05 * (hi - lo);
+    (lo - pad, hi + pad)
+}
+
+/// Lines (name, colour, points) on one chart.
+fn lines(title: &str, x: &str, y: &str, series: &[Series]) -> Res {
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (760, 320)).into_drawing_area();
+        root.fill(&WHITE).map_err(e)?;
+        let (x0, x1) = range(series.iter().flat_map(|s| s.2.iter().map(|p| p.0)));
+        let (y0, y1) = range(series.iter().flat_map(|s| s.2.iter().map(|p| p.1)));
+        let mut c = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 16))
+            .margin(10)
+            .x_label_area_size(35)
+            .y_label_area_size(60)
+            .build_cartesian_2d(x0..x1, y0..y1)
+            .map_err(e)?;
+        c.configure_mesh().x_desc(x).y_desc(y).draw().map_err(e)?;
+        for (name, col, pts) in series {
+            let col = *col;
+            c.draw_series(LineSeries::new(pts.iter().copied(), col.stroke_width(2)))
+                .map_err(e)?
+                .label(*name)
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2))
+                });
+        }
+        c.configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(e)?;
+        root.present().map_err(e)?;
+    }
+    Ok(svg)
+}
+
+fn scatter(title: &str, x: &str, y: &str, series: &[Points]) -> Res {
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (760, 320)).into_drawing_area();
+        root.fill(&WHITE).map_err(e)?;
+        let (x0, x1) = range(series.iter().flat_map(|s| s.2.iter().map(|p| p.0)));
+        let (y0, y1) = range(series.iter().flat_map(|s| s.2.iter().map(|p| p.1)));
+        let mut c = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 16))
+            .margin(10)
+            .x_label_area_size(35)
+            .y_label_area_size(60)
+            .build_cartesian_2d(x0..x1, y0..y1)
+            .map_err(e)?;
+        c.configure_mesh().x_desc(x).y_desc(y).draw().map_err(e)?;
+        for (name, col, pts) in series {
+            let col = *col;
+            c.draw_series(
+                pts.iter()
+                    .map(|&p| Circle::new(p, 2, col.mix(0.6).filled())),
+            )
+            .map_err(e)?
+            .label(*name)
+            .legend(move |(x, y)| Circle::new((x + 10, y), 3, col.filled()));
+        }
+        c.configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(e)?;
+        root.present().map_err(e)?;
+    }
+    Ok(svg)
+}
+
+/// Horizontal bars (label, value).
+fn bars(title: &str, x: &str, items: &[(String, f64)]) -> Res {
+    let mut svg = String::new();
+    {
+        let h = 60 + 26 * items.len().max(1) as u32;
+        let root = SVGBackend::with_string(&mut svg, (760, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(e)?;
+        let (lo, hi) = range(items.iter().map(|i| i.1).chain([0.0]));
+        let n = items.len().max(1);
+        let mut c = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 16))
+            .margin(10)
+            .x_label_area_size(35)
+            .y_label_area_size(150)
+            .build_cartesian_2d(lo..hi, 0.0..n as f64)
+            .map_err(e)?;
+        c.configure_mesh()
+            .x_desc(x)
+            .y_label_formatter(&|_| String::new())
+            .disable_y_mesh()
+            .draw()
+            .map_err(e)?;
+        // Category names beside their bars, in the left margin.
+        let area = c.plotting_area().clone();
+        let origin = area.get_base_pixel();
+        let height = area.dim_in_pixel().1 as f64;
+        for (k, (label, _)) in items.iter().enumerate() {
+            let y = origin.1 + ((k as f64 + 0.5) / n as f64 * height) as i32 - 6;
+            root.draw(&Text::new(
+                label.clone(),
+                (origin.0 - 145, y),
+                ("sans-serif", 12),
+            ))
+            .map_err(e)?;
+        }
+        c.draw_series(items.iter().enumerate().map(|(k, (_, v))| {
+            let row = (n - 1 - k) as f64;
+            let col = if *v >= 0.0 { BLUE } else { RED };
+            Rectangle::new([(0.0, row + 0.15), (*v, row + 0.85)], col.mix(0.7).filled())
+        }))
+        .map_err(e)?;
+        root.present().map_err(e)?;
+    }
+    Ok(svg)
+}
+
+fn esc(s: &str) -> String {
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+}
+
+pub fn report(r: &Report, p: &PlotData, log_name: &str) -> Res {
+    let blue = RGBColor(30, 90, 200);
+    let red = RGBColor(200, 40, 40);
+    let green = RGBColor(20, 140, 60);
+    let mut body = String::new();
+    body.push_str(&format!("<h1>twip diagnose — {}</h1>", esc(log_name)));
+    body.push_str(&format!(
+        "<p><b>{}</b>: {}</p>",
+        if r.unexplained {
+            "Unexplained gap"
+        } else {
+            "Explained"
+        },
+        esc(&r.unexplained_reason)
+    ));
+    body.push_str("<table><tr><th>held-out NRMSE</th><th>tilt</th><th>tilt_rate</th><th>encoder_angle</th><th>total</th></tr>");
+    for (name, g) in [
+        ("nominal model", &r.gap_before),
+        ("with accepted effects", &r.gap_after),
+    ] {
+        body.push_str(&format!(
+            "<tr><td>{name}</td><td>{:.4}</td><td>{:.4}</td><td>{:.4}</td><td>{:.4}</td></tr>",
+            g.tilt, g.tilt_rate, g.encoder_angle, g.total
+        ));
+    }
+    body.push_str(&format!(
+        "</table><p>{} · horizon {:.0} ms · noise floor {:.4}</p>",
+        esc(&r.split),
+        r.horizon_s * 1e3,
+        r.noise_floor_total
+    ));
+    body.push_str("<h2>Ranking</h2><table><tr><th>rank</th><th>effect</th><th>accepted</th><th>parameter</th><th>95 % interval</th><th>held-out gain</th></tr>");
+    for x in &r.effects {
+        let (k, v) = x
+            .parameters
+            .iter()
+            .next()
+            .map(|(k, v)| (k.clone(), *v))
+            .unwrap_or_default();
+        let ci = x.ci95.get(&k).copied().unwrap_or([f64::NAN; 2]);
+        body.push_str(&format!(
+            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{k} = {v:.5} {}</td><td>[{:.5}, {:.5}]</td><td>{:+.4}{}</td></tr>",
+            x.rank,
+            x.name,
+            if x.accepted { "<b>yes</b>" } else { "no" },
+            esc(x.units.get(&k).map(String::as_str).unwrap_or("")),
+            ci[0],
+            ci[1],
+            x.heldout_gain,
+            if x.at_bound { " (at its bound)" } else { "" }
+        ));
+    }
+    body.push_str("</table>");
+    let ranking: Vec<(String, f64)> = r
+        .effects
+        .iter()
+        .map(|x| (x.name.clone(), x.heldout_gain))
+        .collect();
+    body.push_str(&bars(
+        "Held-out NRMSE removed by each candidate",
+        "held-out gain (NRMSE)",
+        &ranking,
+    )?);
+    body.push_str("<h2>Worst windows of the nominal model</h2>");
+    for (k, w) in p.windows.iter().enumerate() {
+        let meas: Vec<(f64, f64)> = w.iter().map(|x| (x.0, x.1)).collect();
+        let before: Vec<(f64, f64)> = w.iter().map(|x| (x.0, x.2)).collect();
+        let after: Vec<(f64, f64)> = w.iter().map(|x| (x.0, x.3)).collect();
+        body.push_str(&lines(
+            &format!("Window {}: measured vs predicted tilt rate", k + 1),
+            "time (s)",
+            "θ2' (rad/s)",
+            &[
+                ("measured", RGBColor(0, 0, 0), meas),
+                ("nominal model", red, before),
+                ("with accepted effects", blue, after),
+            ],
+        )?);
+    }
+    body.push_str("<h2>Residual over time</h2>");
+    body.push_str(&lines(
+        "Tilt-rate prediction error halfway through the horizon",
+        "time (s)",
+        "residual (rad/s)",
+        &[
+            ("nominal model", red, p.residual_before.clone()),
+            ("with accepted effects", blue, p.residual_after.clone()),
+        ],
+    )?);
+    body.push_str("<h2>Residual spectrum per band (nominal model)</h2>");
+    let bands: Vec<(String, f64)> = r
+        .bands
+        .iter()
+        .map(|b| {
+            (
+                format!("{:.1}–{:.1} Hz", b.band_hz[0], b.band_hz[1]),
+                100.0 * b.power_share,
+            )
+        })
+        .collect();
+    body.push_str(&bars(
+        "Share of the tilt-rate residual's power",
+        "share of power (%)",
+        &bands,
+    )?);
+    body.push_str("<h2>Residual vs wheel-relative speed</h2>");
+    body.push_str(&scatter(
+        "Window NRMSE against |θ1' − θ2'| at the window start",
+        "|θ1' − θ2'| (rad/s)",
+        "window NRMSE",
+        &[
+            ("nominal model", red, &p.speed_before),
+            ("with accepted effects", green, &p.speed_after),
+        ],
+    )?);
+    body.push_str("<h2>Regimes</h2><ul>");
+    for g in &r.regimes {
+        body.push_str(&format!(
+            "<li>{}: NRMSE {:.4} ({} windows)</li>",
+            esc(&g.regime),
+            g.nrmse_total,
+            g.windows
+        ));
+    }
+    body.push_str("</ul>");
+    if !r.dropped.is_empty() {
+        body.push_str("<h2>Dropped rows</h2><ul>");
+        for d in &r.dropped {
+            body.push_str(&format!("<li>{}</li>", esc(d)));
+        }
+        body.push_str("</ul>");
+    }
+    for n in &r.notes {
+        body.push_str(&format!("<p><i>{}</i></p>", esc(n)));
+    }
+    Ok(format!(
+        "<!DOCTYPE html><html><head><meta charset=\"utf-8\"><title>twip diagnose</title><style>body{{font-family:sans-serif;max-width:800px;margin:auto}}table{{border-collapse:collapse}}td,th{{border:1px solid #999;padding:3px 6px}}</style></head><body>{body}</body></html>\n"
+    ))
+}
