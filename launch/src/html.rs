@@ -6,7 +6,6 @@ use twip_diagnosis::{PlotData, Report};
 
 type Res = Result<String, String>;
 /// A named, coloured series of points.
-type Series<'a> = (&'a str, RGBColor, Vec<(f64, f64)>);
 type Points<'a> = (&'a str, RGBColor, &'a [(f64, f64)]);
 
 fn e<E: std::fmt::Display>(x: E) -> String {
@@ -22,42 +21,15 @@ fn range(vals: impl Iterator<Item = f64>) -> (f64, f64) {
     (lo - pad, hi + pad)
 }
 
-/// Lines (name, colour, points) on one chart.
-fn lines(title: &str, x: &str, y: &str, series: &[Series]) -> Res {
-    let mut svg = String::new();
-    {
-        let root = SVGBackend::with_string(&mut svg, (760, 320)).into_drawing_area();
-        root.fill(&WHITE).map_err(e)?;
-        let (x0, x1) = range(series.iter().flat_map(|s| s.2.iter().map(|p| p.0)));
-        let (y0, y1) = range(series.iter().flat_map(|s| s.2.iter().map(|p| p.1)));
-        let mut c = ChartBuilder::on(&root)
-            .caption(title, ("sans-serif", 16))
-            .margin(10)
-            .x_label_area_size(35)
-            .y_label_area_size(60)
-            .build_cartesian_2d(x0..x1, y0..y1)
-            .map_err(e)?;
-        c.configure_mesh().x_desc(x).y_desc(y).draw().map_err(e)?;
-        for (name, col, pts) in series {
-            let col = *col;
-            c.draw_series(LineSeries::new(pts.iter().copied(), col.stroke_width(2)))
-                .map_err(e)?
-                .label(*name)
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2))
-                });
-        }
-        c.configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()
-            .map_err(e)?;
-        root.present().map_err(e)?;
-    }
-    Ok(svg)
+/// How a series is drawn.
+#[derive(Clone, Copy, PartialEq)]
+enum Style {
+    Lines,
+    Points,
 }
 
-fn scatter(title: &str, x: &str, y: &str, series: &[Points]) -> Res {
+/// Named, coloured series on one x–y chart, as lines or as points.
+fn xy(title: &str, x: &str, y: &str, series: &[Points], style: Style) -> Res {
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (760, 320)).into_drawing_area();
@@ -72,15 +44,24 @@ fn scatter(title: &str, x: &str, y: &str, series: &[Points]) -> Res {
             .build_cartesian_2d(x0..x1, y0..y1)
             .map_err(e)?;
         c.configure_mesh().x_desc(x).y_desc(y).draw().map_err(e)?;
-        for (name, col, pts) in series {
-            let col = *col;
-            c.draw_series(
-                pts.iter()
-                    .map(|&p| Circle::new(p, 2, col.mix(0.6).filled())),
-            )
-            .map_err(e)?
-            .label(*name)
-            .legend(move |(x, y)| Circle::new((x + 10, y), 3, col.filled()));
+        for &(name, col, pts) in series {
+            match style {
+                Style::Lines => c
+                    .draw_series(LineSeries::new(pts.iter().copied(), col.stroke_width(2)))
+                    .map_err(e)?
+                    .label(name)
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2))
+                    }),
+                Style::Points => c
+                    .draw_series(
+                        pts.iter()
+                            .map(|&p| Circle::new(p, 2, col.mix(0.6).filled())),
+                    )
+                    .map_err(e)?
+                    .label(name)
+                    .legend(move |(x, y)| Circle::new((x + 10, y), 3, col.filled())),
+            };
         }
         c.configure_series_labels()
             .background_style(WHITE.mix(0.8))
@@ -212,26 +193,28 @@ pub fn report(r: &Report, p: &PlotData, log_name: &str) -> Res {
         let meas: Vec<(f64, f64)> = w.iter().map(|x| (x.0, x.1)).collect();
         let before: Vec<(f64, f64)> = w.iter().map(|x| (x.0, x.2)).collect();
         let after: Vec<(f64, f64)> = w.iter().map(|x| (x.0, x.3)).collect();
-        body.push_str(&lines(
+        body.push_str(&xy(
             &format!("Window {}: measured vs predicted tilt rate", k + 1),
             "time (s)",
             "θ2' (rad/s)",
             &[
-                ("measured", RGBColor(0, 0, 0), meas),
-                ("nominal model", red, before),
-                ("with accepted effects", blue, after),
+                ("measured", RGBColor(0, 0, 0), &meas),
+                ("nominal model", red, &before),
+                ("with accepted effects", blue, &after),
             ],
+            Style::Lines,
         )?);
     }
     body.push_str("<h2>Residual over time</h2>");
-    body.push_str(&lines(
+    body.push_str(&xy(
         "Tilt-rate prediction error halfway through the horizon",
         "time (s)",
         "residual (rad/s)",
         &[
-            ("nominal model", red, p.residual_before.clone()),
-            ("with accepted effects", blue, p.residual_after.clone()),
+            ("nominal model", red, &p.residual_before),
+            ("with accepted effects", blue, &p.residual_after),
         ],
+        Style::Lines,
     )?);
     body.push_str("<h2>Residual spectrum per band (nominal model)</h2>");
     let bands: Vec<(String, f64)> = r
@@ -250,7 +233,7 @@ pub fn report(r: &Report, p: &PlotData, log_name: &str) -> Res {
         &bands,
     )?);
     body.push_str("<h2>Residual vs wheel-relative speed</h2>");
-    body.push_str(&scatter(
+    body.push_str(&xy(
         "Window NRMSE against |θ1' − θ2'| at the window start",
         "|θ1' − θ2'| (rad/s)",
         "window NRMSE",
@@ -258,6 +241,7 @@ pub fn report(r: &Report, p: &PlotData, log_name: &str) -> Res {
             ("nominal model", red, &p.speed_before),
             ("with accepted effects", green, &p.speed_after),
         ],
+        Style::Points,
     )?);
     body.push_str("<h2>Regimes</h2><ul>");
     for g in &r.regimes {
