@@ -143,6 +143,16 @@ fn discrete_tf_loop(plant: &Model, c: &DiscreteTf, dt: f64) -> Vec<Complex<f64>>
     )
 }
 
+/// Closed-loop poles of u = −K·x around the ZOH-discretised model, as s = ln(z)/dt.
+fn sampled_loop_poles(model: &Model, k: &DVector<f64>, dt: f64) -> Vec<Complex<f64>> {
+    model
+        .discretize(dt)
+        .closed_loop_eigenvalues(k)
+        .iter()
+        .map(|z| z.ln() / dt)
+        .collect()
+}
+
 /// Analyses the law named in `cfg` (for any `implementation`), at control period dt.
 pub fn analyse(
     params: &Params,
@@ -176,22 +186,8 @@ pub fn analyse(
             };
             let built = design_model(params, DesignModel::WithMotors, state_name, (None, None))?;
             let cl = poles(&model.closed_loop_eigenvalues(&k));
-            let cld = poles(
-                &model
-                    .discretize(dt)
-                    .closed_loop_eigenvalues(&k)
-                    .iter()
-                    .map(|z| z.ln() / dt)
-                    .collect::<Vec<_>>(),
-            );
-            let clb = poles(
-                &built
-                    .discretize(dt)
-                    .closed_loop_eigenvalues(&k)
-                    .iter()
-                    .map(|z| z.ln() / dt)
-                    .collect::<Vec<_>>(),
-            );
+            let cld = poles(&sampled_loop_poles(&model, &k, dt));
+            let clb = poles(&sampled_loop_poles(&built, &k, dt));
             let unstable = model
                 .a
                 .complex_eigenvalues()
