@@ -18,9 +18,7 @@
 //!   if its held-out gain is significant (paired across held-out blocks, 99 %), then the
 //!   remaining candidates are tried again, until none is.
 //! - Back-EMF and viscous friction are the same regressor (damping on θ1' − θ2'); they are
-//!   told apart by physical bounds: a motor's back-EMF under voltage drive is
-//!   [`BACK_EMF_MIN`]…10 N·m·s/rad, bearing-type viscous friction at most
-//!   [`VISCOUS_MAX`].
+//!   told apart by physical bounds: see [`BACK_EMF_RANGE`].
 
 pub mod predict;
 
@@ -36,10 +34,19 @@ use twip_model::runlog::RunLog;
 /// initial-state correction in the fit's cost.
 pub const X0_STD: [f64; 4] = [0.003, 0.05, 0.003, 0.01];
 
-/// Smallest damping accepted as back-EMF, N·m·s/rad.
-pub const BACK_EMF_MIN: f64 = 0.05;
-/// Largest damping accepted as viscous (bearing) friction, N·m·s/rad.
-pub const VISCOUS_MAX: f64 = 0.05;
+/// How back-EMF and viscous friction, the same regressor (damping on θ1' − θ2'), are told
+/// apart: a DC motor's back-EMF constant is its torque constant (Ke = Kt in SI), so under
+/// voltage drive its damping is count·Kt·Ke/R of the parameter file, known to within the
+/// spread of Kt and R; a damping far below that is not the motors' back-EMF but friction.
+/// Back-EMF is fitted within [`BACK_EMF_RANGE`] times the parameter file's value, viscous
+/// friction up to the lower end of that range.
+pub const BACK_EMF_RANGE: [f64; 2] = [0.25, 4.0];
+
+/// The motors' back-EMF damping of a parameter file, N·m·s/rad.
+pub fn motor_back_emf(p: &Params) -> f64 {
+    p.motor.count as f64 * p.motor.torque_constant_nm_a * p.motor.back_emf_constant_vs
+        / p.motor.resistance_ohm
+}
 
 #[derive(Debug, Clone)]
 pub struct Options {
@@ -76,14 +83,25 @@ pub struct Candidate {
     get: fn(&EffectParams) -> f64,
 }
 
-pub fn library() -> Vec<Candidate> {
+impl Candidate {
+    /// The value sits on a bound of the physical range (within 0.1 % of the span).
+    pub fn at_bound(&self, x: f64) -> bool {
+        let span = self.hi - self.lo;
+        (x - self.lo).abs() < 1e-3 * span || (self.hi - x).abs() < 1e-3 * span
+    }
+}
+
+/// The candidate effects, with the damping bounds of parameter file `p`.
+pub fn library(p: &Params) -> Vec<Candidate> {
+    let back_emf = motor_back_emf(p);
+    let (bemf_lo, bemf_hi) = (BACK_EMF_RANGE[0] * back_emf, BACK_EMF_RANGE[1] * back_emf);
     vec![
         Candidate {
             name: "back_emf",
             parameter: "damping",
             unit: "N·m·s/rad",
-            lo: BACK_EMF_MIN,
-            hi: 10.0,
+            lo: bemf_lo,
+            hi: bemf_hi,
             set: |e, v| e.back_emf = v,
             get: |e| e.back_emf,
         },
@@ -92,7 +110,7 @@ pub fn library() -> Vec<Candidate> {
             parameter: "damping",
             unit: "N·m·s/rad",
             lo: 0.0,
-            hi: VISCOUS_MAX,
+            hi: bemf_lo,
             set: |e, v| e.viscous = v,
             get: |e| e.viscous,
         },
@@ -447,8 +465,6 @@ pub fn diagnose(
         return Err("the log has no excitation: the voltage (or every measured signal) is constant, so no effect can be identified".into());
     }
     let nominal = EffectParams::default();
-    let (before_sums, before_blocks) = heldout_sums(&d, &m, &nominal, &sp, horizon);
-    let gap_before = Gap::of(&before_sums, &d.std);
 
     // Noise floor: error after one step.
     let (floor, weights) = {
@@ -462,7 +478,9 @@ pub fn diagnose(
     };
 
     let projection = predict::InitProjection::new(params, &d, horizon, weights, X0_STD);
-    let lib = library();
+    let (before_sums, before_blocks) = heldout_sums(&d, &m, &nominal, &sp, horizon);
+    let gap_before = Gap::of(&before_sums, &d.std);
+    let lib = library(params);
     let mut accepted = EffectParams::default();
     let mut accepted_names: Vec<&str> = vec![];
     let mut current_total = gap_before.total;
@@ -499,7 +517,15 @@ pub fn diagnose(
         if tried.is_empty() {
             break;
         }
-        tried.sort_by(|a, b| b.2.total_cmp(&a.2));
+        // Ranked by held-out gain, but a fit that ends on a bound of its physical range
+        // after every candidate that does not: the data asks for a value the effect cannot
+        // have (e.g. damping too small for back-EMF), so it is no explanation.
+        tried.sort_by(|a, b| {
+            let (ca, cb) = (&lib[a.0], &lib[b.0]);
+            ca.at_bound(a.4)
+                .cmp(&cb.at_bound(b.4))
+                .then(b.2.total_cmp(&a.2))
+        });
         let mut accepted_now = false;
         for (rank, (ci, e, gain, blocks, x)) in tried.iter().enumerate() {
             let c = &lib[*ci];
@@ -517,8 +543,7 @@ pub fn diagnose(
             // 2 % of the remaining excess over the noise floor so that fitting noise is not
             // taken for an effect.
             let significant = mean > 2.6 * se && *gain > 0.02 * (current_total - floor).max(1e-6);
-            let span = c.hi - c.lo;
-            let at_bound = (*x - c.lo).abs() < 1e-3 * span || (c.hi - *x).abs() < 1e-3 * span;
+            let at_bound = c.at_bound(*x);
             let ci95 = confidence(&d, &m, &sp.id, horizon, c, e);
             let accept = rank == 0 && significant && !at_bound && !accepted_now;
             results.insert(
@@ -645,7 +670,13 @@ pub fn diagnose(
         residuals,
         notes: vec![
             format!(
-                "back_emf and viscous_friction are the same regressor (damping on θ1' − θ2'); they are told apart by physical bounds: back-EMF ≥ {BACK_EMF_MIN}, viscous friction ≤ {VISCOUS_MAX} N·m·s/rad"
+                "back_emf and viscous_friction are the same regressor (damping on θ1' − θ2'); they are told apart by physical bounds: the motors' back-EMF count·Kt·Ke/R = {:.3} N·m·s/rad of the parameter file within ×{}…×{} ({:.3}…{:.3}), viscous friction up to {:.3} N·m·s/rad",
+                motor_back_emf(params),
+                BACK_EMF_RANGE[0],
+                BACK_EMF_RANGE[1],
+                BACK_EMF_RANGE[0] * motor_back_emf(params),
+                BACK_EMF_RANGE[1] * motor_back_emf(params),
+                BACK_EMF_RANGE[0] * motor_back_emf(params),
             ),
             "95 % intervals from the curvature of the identification cost, widened for the correlation of errors within a window".into(),
         ],
@@ -1033,9 +1064,9 @@ pub struct PlotData {
 }
 
 /// The accepted effects of a report as predictor parameters.
-pub fn accepted_params(r: &Report) -> EffectParams {
+pub fn accepted_params(r: &Report, p: &Params) -> EffectParams {
     let mut e = EffectParams::default();
-    for c in library() {
+    for c in library(p) {
         if let Some(res) = r.effects.iter().find(|x| x.name == c.name && x.accepted)
             && let Some(v) = res.parameters.get(c.parameter)
         {
@@ -1050,7 +1081,7 @@ pub fn plot_data(log: &RunLog, params: &Params, o: &Options, r: &Report) -> Plot
     let d = Prepared::new(log, params);
     let m = Nominal::new(params);
     let h = ((o.horizon_s / d.dt).round() as usize).max(2);
-    let after = accepted_params(r);
+    let after = accepted_params(r, params);
     let nominal = EffectParams::default();
     let mut p = PlotData::default();
     let stride = (d.len() / 2000).max(h / 5).max(1);

@@ -430,18 +430,29 @@ pub fn predict_windows(
     sa
 }
 
-/// Sensitivity of the predicted measurements to the initial state, from the nominal model
-/// linearised at upright: S_j = C·Ad^j for every step j of the horizon. Used to take the
-/// part of each window's error that a better initial state would remove out of the fit's
-/// cost (variable projection with a prior): noisy initial states of an unstable model
-/// otherwise bias the fit towards anything that slows the growth of their errors (extra
-/// damping, lag, delay).
+/// Sensitivity of the predicted measurements to the initial state, from the model linearised
+/// at upright: S_j = C·Ad^j for every step j of the horizon. Used to take the part of each
+/// window's error that a better initial state would remove out of the fit's cost (variable
+/// projection with a prior): noisy initial states of an unstable model otherwise bias the fit
+/// towards anything that slows the growth of their errors (extra damping, lag, delay). The
+/// sensitivity follows the candidate's damping (back-EMF changes the open-loop poles a lot);
+/// the other effects act on the input path or the sensors and leave it as it is.
 #[derive(Debug, Clone)]
 pub struct InitProjection {
+    params: Params,
+    dt: f64,
+    horizon: usize,
+    w: [f64; 3],
+    x0_std: [f64; 4],
+    /// The matrices for the nominal damping.
+    nominal: Sensitivity,
+}
+
+#[derive(Debug, Clone)]
+struct Sensitivity {
     s: Vec<nalgebra::SMatrix<f64, 3, 4>>,
     /// (Σ Sᵀ W S + P)⁻¹.
     m_inv: nalgebra::Matrix4<f64>,
-    w: [f64; 3],
 }
 
 impl InitProjection {
@@ -454,12 +465,36 @@ impl InitProjection {
         w: [f64; 3],
         x0_std: [f64; 4],
     ) -> Self {
+        let mut p = InitProjection {
+            params: params.clone(),
+            dt: d.dt,
+            horizon,
+            w,
+            x0_std,
+            nominal: Sensitivity {
+                s: vec![],
+                m_inv: nalgebra::Matrix4::zeros(),
+            },
+        };
+        p.nominal = p.sensitivity(0.0);
+        p
+    }
+
+    /// The matrices for `extra_damping` on θ1' − θ2' over the nominal bearing loss.
+    fn sensitivity(&self, extra_damping: f64) -> Sensitivity {
         use nalgebra::{Matrix4, SMatrix};
         use twip_model::dynamics::PlantModel;
         use twip_model::linear::LinearModel;
-        let lin = LinearModel::upright(&PlantModel::design(params));
-        let dm = lin.discretize(d.dt);
-        let (r, h, g) = (d.wheel_radius, d.sensors.accel_mount_height_m, d.gravity);
+        let mut plant = PlantModel::design(&self.params);
+        plant.bearing_damping += extra_damping;
+        let lin = LinearModel::upright(&plant);
+        let dm = lin.discretize(self.dt);
+        let b = &self.params.body;
+        let (r, h, g) = (
+            b.wheel_radius_m,
+            self.params.sensors.accel_mount_height_m,
+            b.gravity_m_s2,
+        );
         // tilt reading ≈ θ2 − (r·θ1'' + h·θ2'')/g; the accelerations are rows 1 and 3 of A.
         let mut c = SMatrix::<f64, 3, 4>::zeros();
         for j in 0..4 {
@@ -469,54 +504,84 @@ impl InitProjection {
         c[(1, 3)] = 1.0;
         c[(2, 0)] = 1.0;
         c[(2, 2)] = -1.0;
+        let w = self.w;
         let wm = SMatrix::<f64, 3, 3>::from_diagonal(&nalgebra::Vector3::new(w[0], w[1], w[2]));
-        let mut s = Vec::with_capacity(horizon);
+        let mut s = Vec::with_capacity(self.horizon);
         let mut ak = Matrix4::<f64>::identity();
         let mut gram = Matrix4::<f64>::zeros();
-        for _ in 0..horizon {
+        for _ in 0..self.horizon {
             ak = dm.ad * ak;
             let sj = c * ak;
             gram += sj.transpose() * wm * sj;
             s.push(sj);
         }
-        let prior = Matrix4::from_diagonal(&nalgebra::Vector4::from(x0_std.map(|v| 1.0 / (v * v))));
+        let prior = Matrix4::from_diagonal(&nalgebra::Vector4::from(
+            self.x0_std.map(|v| 1.0 / (v * v)),
+        ));
         let m_inv = (gram + prior).try_inverse().unwrap_or_else(Matrix4::zeros);
-        InitProjection { s, m_inv, w }
+        Sensitivity { s, m_inv }
     }
 
-    /// Weighted squared error of one window after the best correction of its initial state.
-    pub fn window_cost(
+    /// Weighted squared error of one window after the best correction of its initial state,
+    /// and the corrected residuals' squares per signal (unweighted).
+    fn window_cost(
         &self,
+        sens: &Sensitivity,
         d: &Prepared,
         m: &Nominal,
         e: &EffectParams,
         i: usize,
-    ) -> (f64, usize) {
-        let mut buf = Vec::with_capacity(self.s.len());
-        predict_window(d, m, e, i, self.s.len(), Some(&mut buf));
+        buf: &mut Vec<[f64; 3]>,
+    ) -> (f64, ErrorSums) {
+        buf.clear();
+        predict_window(d, m, e, i, sens.s.len(), Some(buf));
         let mut b = nalgebra::Vector4::<f64>::zeros();
         let mut c = 0.0;
         for (j, r) in buf.iter().enumerate() {
             let wr = nalgebra::Vector3::new(self.w[0] * r[0], self.w[1] * r[1], self.w[2] * r[2]);
-            b += self.s[j].transpose() * wr;
+            b += sens.s[j].transpose() * wr;
             c += r[0] * wr[0] + r[1] * wr[1] + r[2] * wr[2];
         }
-        (
-            (c - (b.transpose() * self.m_inv * b)[(0, 0)]).max(0.0),
-            buf.len(),
-        )
+        let dx = sens.m_inv * b;
+        let mut sums = ErrorSums::default();
+        for (j, r) in buf.iter().enumerate() {
+            let fit = sens.s[j] * dx;
+            for k in 0..3 {
+                sums.sq[k] += (r[k] - fit[k]).powi(2);
+            }
+        }
+        sums.n = buf.len();
+        ((c - b.dot(&dx)).max(0.0), sums)
     }
 
-    /// Mean projected cost over windows (two threads).
-    pub fn cost(&self, d: &Prepared, m: &Nominal, e: &EffectParams, starts: &[usize]) -> f64 {
+    fn sens_for(&self, e: &EffectParams) -> std::borrow::Cow<'_, Sensitivity> {
+        let extra = e.back_emf + e.viscous;
+        if extra == 0.0 {
+            std::borrow::Cow::Borrowed(&self.nominal)
+        } else {
+            std::borrow::Cow::Owned(self.sensitivity(extra))
+        }
+    }
+
+    /// Mean projected cost over windows (two threads), and the corrected error sums.
+    pub fn cost_and_sums(
+        &self,
+        d: &Prepared,
+        m: &Nominal,
+        e: &EffectParams,
+        starts: &[usize],
+    ) -> (f64, ErrorSums) {
+        let sens = self.sens_for(e);
         let run = |part: &[usize]| {
-            part.iter().fold((0.0, 0usize), |(c, n), &i| {
-                let (ci, ni) = self.window_cost(d, m, e, i);
-                (c + ci, n + ni)
+            let mut buf = Vec::with_capacity(self.horizon);
+            part.iter().fold((0.0, ErrorSums::default()), |(c, mut s), &i| {
+                let (ci, si) = self.window_cost(&sens, d, m, e, i, &mut buf);
+                s.add(&si);
+                (c + ci, s)
             })
         };
-        let ((ca, na), (cb, nb)) = if starts.len() < 64 {
-            (run(starts), (0.0, 0))
+        let ((ca, mut sa), (cb, sb)) = if starts.len() < 64 {
+            (run(starts), (0.0, ErrorSums::default()))
         } else {
             let (a, b) = starts.split_at(starts.len() / 2);
             std::thread::scope(|sc| {
@@ -524,6 +589,12 @@ impl InitProjection {
                 (run(a), h.join().expect("projection thread"))
             })
         };
-        (ca + cb) / (na + nb).max(1) as f64
+        sa.add(&sb);
+        ((ca + cb) / sa.n.max(1) as f64, sa)
+    }
+
+    /// Mean projected cost over windows.
+    pub fn cost(&self, d: &Prepared, m: &Nominal, e: &EffectParams, starts: &[usize]) -> f64 {
+        self.cost_and_sums(d, m, e, starts).0
     }
 }

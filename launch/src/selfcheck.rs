@@ -45,7 +45,7 @@ fn case_effects(name: &str, rng: &mut Rng) -> (Effects, Vec<(String, String, f64
             ("damping", v)
         }
         "viscous_friction" => {
-            let v = u(0.02, 0.05);
+            let v = u(0.05, 0.2);
             e.viscous_friction = Some(effects::Damping { damping: v });
             ("damping", v)
         }
