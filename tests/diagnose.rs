@@ -156,13 +156,16 @@ fn self_check_cases_pass_on_withheld_effects() {
         serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap();
     let results = results.as_array().unwrap();
     assert_eq!(results.len(), 14);
-    // Two cases are known not to pass yet and are therefore not asserted here: viscous
-    // friction at 0.02–0.05 N·m·s/rad is below what 20 s of this excitation resolves, and
-    // the library's simplified backlash does not capture the physical gear gap.
-    let open = ["viscous_friction", "backlash"];
+    // Backlash is known not to pass in full: it is ranked first and accepted with its width
+    // within 10 %, but the rigid-contact predictor removes only about a quarter of its excess
+    // gap (the truth's contact rings at 50 Hz, and where the rotor sits in the gear gap at a
+    // window's start is not measured). Its identification is asserted; its shrink is not.
     for r in results {
         let case = r["case"].as_str().unwrap();
-        if open.contains(&case) {
+        if case == "backlash" {
+            assert_eq!(r["accepted"][0], "backlash", "{r}");
+            let err = r["identified"][0][2].as_f64().unwrap();
+            assert!(err.abs() <= 0.10, "backlash width off by {err}");
             continue;
         }
         assert_eq!(r["pass"], true, "{case}: {}", r["why"]);

@@ -12,6 +12,17 @@ use twip_model::runlog::RunLog;
 /// Half-width of the local regressions that initialise each window, samples.
 pub const INIT_HALF_WIDTH: usize = 40;
 
+/// Half-width of the encoder regression for the wheel-relative speed, samples.
+const REL_HALF_WIDTH: usize = 8;
+
+/// Reflected rotor inertia (both motors, at the wheel) the backlash candidate assumes,
+/// kg·m²: inside the gap the motor torque accelerates only this. A motor datasheet value in
+/// practice (rotor inertia × gear ratio²); the simulator's default.
+pub const BACKLASH_ROTOR_INERTIA: f64 = 0.02;
+
+/// Samples of the backlash rotor's warm-up before a window.
+const BACKLASH_WARMUP: usize = 150;
+
 /// A log prepared for prediction.
 #[derive(Debug, Clone)]
 pub struct Prepared {
@@ -26,6 +37,9 @@ pub struct Prepared {
     pub seg_end: Vec<usize>,
     /// Initial-state estimates [θ1, θ1', θ2, θ2'] (θ2' is the raw gyro).
     pub x0: Vec<[f64; 4]>,
+    /// Wheel-relative angle and speed [θ1 − θ2, θ1' − θ2'] from a short local regression of
+    /// the encoder (for the backlash rotor's warm-up).
+    pub rel_fit: Vec<[f64; 2]>,
     /// Standard deviation of each measured signal, for NRMSE.
     pub std: [f64; 3],
     /// Largest |voltage| seen (saturation regime).
@@ -123,6 +137,15 @@ impl Prepared {
             let (p1, w1) = local_fit(&t[lo..hi], &phi1[lo..hi], t[k]);
             x0[k] = [p1, w1, theta2[k], y[k][1]];
         }
+        let rel: Vec<f64> = y.iter().map(|r| r[2]).collect();
+        let rel_fit: Vec<[f64; 2]> = (0..n)
+            .map(|k| {
+                let lo = k.saturating_sub(REL_HALF_WIDTH).max(seg_start[k]);
+                let hi = (k + REL_HALF_WIDTH + 1).min(seg_end[k]);
+                let (a, b) = local_fit(&t[lo..hi], &rel[lo..hi], t[k]);
+                [a, b]
+            })
+            .collect();
         let mut std = [0.0; 3];
         for (i, s) in std.iter_mut().enumerate() {
             let mean = y.iter().map(|r| r[i]).sum::<f64>() / n.max(1) as f64;
@@ -139,6 +162,7 @@ impl Prepared {
             seg_start,
             seg_end,
             x0,
+            rel_fit,
             std,
             v_max,
             sensors: params.sensors.clone(),
@@ -178,8 +202,9 @@ pub struct EffectParams {
     pub tilt_offset: f64,
     /// Actual over assumed supply.
     pub voltage_gain: f64,
-    /// Backlash, rad (simplified: a dead band in the drive torque until the wheel has
-    /// turned through the gap after a reversal of the command).
+    /// Backlash, rad (total play between the motor rotor and the wheel). The predictor's
+    /// form: a rotor of [`BACKLASH_ROTOR_INERTIA`] that moves freely inside the gap, locks
+    /// rigidly to the wheel at either end while it pushes, and hits it plastically.
     pub backlash: f64,
 }
 
@@ -284,62 +309,109 @@ pub fn predict_window(
         if f == 0.0 { a } else { a + f * (b - a) }
     };
     let shape = |v: f64| e.voltage_gain * dz(v, e.deadzone);
-    // Lag filter state, warmed up over the 5 time constants before the window.
+    // The input chain runs sequentially from a warm-up start before the window: the lag
+    // filter over 5 time constants, the backlash rotor over BACKLASH_WARMUP samples.
     let alpha = if e.lag > 0.0 {
         1.0 - (-dt / e.lag).exp()
     } else {
         1.0
     };
-    let mut u_f = 0.0;
-    if e.lag > 0.0 {
-        let warm = ((5.0 * e.lag / dt).ceil() as usize).min(i - seg0);
-        u_f = shape(v_at(i as f64 - warm as f64 - delay_steps));
-        for k in (i - warm)..i {
-            u_f += alpha * (shape(v_at(k as f64 - delay_steps)) - u_f);
+    let lag_warm = if e.lag > 0.0 {
+        (5.0 * e.lag / dt).ceil() as usize
+    } else {
+        0
+    };
+    let backlash = e.backlash > 0.0;
+    let rotor_warm = if backlash { BACKLASH_WARMUP } else { 0 };
+    let k0 = i - lag_warm.max(rotor_warm).min(i - seg0);
+    let mut u_f = shape(v_at(k0 as f64 - delay_steps));
+    let mut input = |k: usize| -> f64 {
+        let u = shape(v_at(k as f64 - delay_steps));
+        if e.lag > 0.0 {
+            u_f += alpha * (u - u_f);
+            u_f
+        } else {
+            u
+        }
+    };
+    let half = 0.5 * e.backlash;
+    let jr = BACKLASH_ROTOR_INERTIA;
+    // Motor torque at a rotor speed relative to the body (back-EMF acts on the rotor).
+    let motor = |u: f64, speed: f64| m.drive * u - e.back_emf * speed;
+    // Backlash rotor: angle relative to the body as seen at the wheel (φ, same coordinate as
+    // θ1 − θ2) and its speed. Warm-up: the wheel moves as measured, the rotor flies freely
+    // inside the gap and is carried along at either end.
+    let (mut phi, mut phi_rate) = (0.0, 0.0);
+    for k in k0..i {
+        let u = input(k);
+        if !backlash || k + rotor_warm < i {
+            continue;
+        }
+        let [rho, rho_rate] = d.rel_fit[k];
+        if k + rotor_warm == i || k == k0 {
+            phi = rho + half * u.signum();
+            phi_rate = rho_rate;
+        }
+        phi_rate += dt * motor(u, phi_rate) / jr;
+        phi += dt * phi_rate;
+        let [rho1, rho1_rate] = d.rel_fit[k + 1];
+        if (phi - rho1).abs() > half {
+            phi = rho1 + half * (phi - rho1).signum();
+            phi_rate = rho1_rate;
         }
     }
     let x0 = d.x0[i];
     let mut x = [x0[0], x0[1], x0[2], x0[3] - e.gyro_bias];
-    let damping = m.b + e.back_emf + e.viscous;
-    // Backlash (simplified): torque is lost while the drive reverses until the relative angle
-    // has moved through the gap since the reversal.
-    let mut gap_travel = f64::INFINITY;
-    let mut last_sign = 0.0f64;
-    let mut last_rel = x[0] - x[2];
+    if backlash {
+        let [rho, _] = d.rel_fit[i];
+        phi = x[0] - x[2] + (phi - rho).clamp(-half, half);
+    }
+    let wheel_damping = m.b + e.viscous + if backlash { 0.0 } else { e.back_emf };
     let mut sums = ErrorSums::default();
-    let acc = |x: &[f64; 4], tau: f64| -> (f64, f64) {
+    // Mass matrix terms at the current tilt.
+    let mass = |x: &[f64; 4]| {
         let (s, c) = (x[2] + e.tilt_offset).sin_cos();
-        let det = m.h1 * m.h2 - (m.h3 * c).powi(2);
+        let h3c = m.h3 * c;
+        (s, h3c, m.h1 * m.h2 - h3c * h3c)
+    };
+    let acc = |x: &[f64; 4], tau: f64| -> (f64, f64) {
+        let (s, h3c, det) = mass(x);
         let r1 = tau + m.h3 * s * x[3] * x[3];
         let r2 = -tau + m.a * s;
-        (
-            (m.h2 * r1 - m.h3 * c * r2) / det,
-            (-m.h3 * c * r1 + m.h1 * r2) / det,
-        )
+        ((m.h2 * r1 - h3c * r2) / det, (-h3c * r1 + m.h1 * r2) / det)
+    };
+    // d(θ1'' − θ2'')/dτ for a torque τ on the wheel (−τ on the body).
+    let rel_gain = |x: &[f64; 4]| {
+        let (_, h3c, det) = mass(x);
+        (m.h1 + m.h2 + 2.0 * h3c) / det
+    };
+    let losses = |x: &[f64; 4]| {
+        let w = x[1] - x[3];
+        -wheel_damping * w - e.coulomb * (w / 0.02).tanh()
     };
     for k in i..end {
-        let mut u = shape(v_at(k as f64 - delay_steps));
-        if e.lag > 0.0 {
-            u_f += alpha * (u - u_f);
-            u = u_f;
-        }
-        let drive = m.drive * u;
-        if e.backlash > 0.0 {
-            let sgn = drive.signum();
-            if sgn != 0.0 && sgn != last_sign {
-                if last_sign != 0.0 {
-                    gap_travel = 0.0;
-                }
-                last_sign = sgn;
-            }
-            let rel = x[0] - x[2];
-            gap_travel += (rel - last_rel).abs();
-            last_rel = rel;
-        }
-        let transmitted = if gap_travel < e.backlash { 0.0 } else { drive };
-        let tau_of = |x: &[f64; 4]| {
+        let u = input(k);
+        // Torque on the wheel as a function of the state, for this step's contact mode.
+        let contact = backlash && {
+            let g = phi - (x[0] - x[2]);
+            g.abs() >= half * (1.0 - 1e-9)
+        };
+        let side = (phi - (x[0] - x[2])).signum();
+        // Rotor locked to the wheel: J_r·ρ'' = motor − τc and ρ'' = A0 + G·τc.
+        let locked = |x: &[f64; 4]| {
+            let (a1, a2) = acc(x, losses(x));
             let w = x[1] - x[3];
-            transmitted - damping * w - e.coulomb * (w / 0.02).tanh()
+            (motor(u, w) - jr * (a1 - a2)) / (1.0 + jr * rel_gain(x))
+        };
+        let in_contact = contact && locked(&x) * side > 0.0;
+        let tau_of = |x: &[f64; 4]| {
+            if !backlash {
+                motor(u, 0.0) + losses(x)
+            } else if in_contact {
+                locked(x) + losses(x)
+            } else {
+                losses(x)
+            }
         };
         // Midpoint (RK2) step.
         let (q1, q2) = acc(&x, tau_of(&x));
@@ -356,6 +428,29 @@ pub fn predict_window(
             x[2] + dt * xm[3],
             x[3] + dt * m2,
         ];
+        if backlash {
+            let (rho, rho_rate) = (x[0] - x[2], x[1] - x[3]);
+            if in_contact {
+                phi = rho + half * side;
+                phi_rate = rho_rate;
+            } else {
+                phi_rate += dt * motor(u, phi_rate) / jr;
+                phi += dt * phi_rate;
+                let g = phi - rho;
+                if g.abs() >= half && (phi_rate - rho_rate) * g > 0.0 {
+                    // Plastic impact: one impulse P on the wheel (−P on the body, and on the
+                    // rotor) leaves rotor and wheel at the same relative speed.
+                    let p = (phi_rate - rho_rate) / (rel_gain(&x) + 1.0 / jr);
+                    let (_, h3c, det) = mass(&x);
+                    phi_rate -= p / jr;
+                    x[1] += (m.h2 + h3c) * p / det;
+                    x[3] -= (h3c + m.h1) * p / det;
+                    phi = rho + half * g.signum();
+                } else if g.abs() > half {
+                    phi = rho + half * g.signum();
+                }
+            }
+        }
         let y = d.y[k + 1];
         // The log's tilt is the accelerometer's: gravity plus the sensor point's own
         // acceleration (the wheel's r·θ1'' above all), so predict that reading.
