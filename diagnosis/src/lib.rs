@@ -261,8 +261,9 @@ pub struct Report {
     /// A substantial gap remains that no candidate explains.
     pub unexplained: bool,
     pub unexplained_reason: String,
-    /// Noise floor of the NRMSE: the error at the first prediction step, where the model has
-    /// had no time to be wrong.
+    /// Noise floor of the NRMSE: each signal's measurement noise (model-free, from second
+    /// differences of the log) over its standard deviation, averaged like the total: what a
+    /// perfect model with perfect initial states would leave.
     pub noise_floor_total: f64,
     pub effects: Vec<EffectResult>,
     pub accepted: Vec<String>,
@@ -336,6 +337,8 @@ fn residual_tests(d: &Prepared, m: &Nominal, e: &EffectParams, h: usize) -> Resi
 struct Split {
     id: Vec<usize>,
     heldout_blocks: Vec<Vec<usize>>,
+    /// Samples per block (the block of window start i is i / block_len).
+    block_len: usize,
 }
 
 fn split(d: &Prepared, o: &Options, horizon: usize, stride: usize) -> Split {
@@ -364,6 +367,7 @@ fn split(d: &Prepared, o: &Options, horizon: usize, stride: usize) -> Split {
             .into_iter()
             .map(|b| thin(b, MAX_BLOCK_WINDOWS))
             .collect(),
+        block_len,
     }
 }
 
@@ -398,7 +402,7 @@ fn heldout_sums(
 
 /// Bounded 1-D minimisation: a grid, then golden section around the best grid point.
 fn minimise(f: &mut dyn FnMut(f64) -> f64, lo: f64, hi: f64) -> (f64, f64) {
-    let n = 12;
+    let n = 10;
     let grid: Vec<f64> = (0..=n)
         .map(|i| lo + (hi - lo) * i as f64 / n as f64)
         .collect();
@@ -411,7 +415,7 @@ fn minimise(f: &mut dyn FnMut(f64) -> f64, lo: f64, hi: f64) -> (f64, f64) {
     let mut c = b - g * (b - a);
     let mut dd = a + g * (b - a);
     let (mut fc, mut fd) = (f(c), f(dd));
-    for _ in 0..16 {
+    for _ in 0..12 {
         if fc < fd {
             b = dd;
             dd = c;
@@ -426,7 +430,25 @@ fn minimise(f: &mut dyn FnMut(f64) -> f64, lo: f64, hi: f64) -> (f64, f64) {
             fd = f(dd);
         }
     }
-    let (x, fx) = if fc < fd { (c, fc) } else { (dd, fd) };
+    let (mut x, mut fx) = if fc < fd { (c, fc) } else { (dd, fd) };
+    // One parabolic step through the two inner golden-section points and the bracket's
+    // midpoint refines a smooth minimum (kept only if it is lower).
+    let mid = 0.5 * (a + b);
+    let fm = f(mid);
+    let pts = [(c, fc), (mid, fm), (dd, fd)];
+    let (x0, f0, x1, f1, x2, f2) = (pts[0].0, pts[0].1, pts[1].0, pts[1].1, pts[2].0, pts[2].1);
+    let num = (x1 - x0).powi(2) * (f1 - f2) - (x1 - x2).powi(2) * (f1 - f0);
+    let den = (x1 - x0) * (f1 - f2) - (x1 - x2) * (f1 - f0);
+    if fm < fx {
+        (x, fx) = (mid, fm);
+    }
+    if den.abs() > 1e-300 {
+        let xp = (x1 - 0.5 * num / den).clamp(a, b);
+        let fp = f(xp);
+        if fp < fx {
+            (x, fx) = (xp, fp);
+        }
+    }
     if vals[best] < fx {
         (grid[best], vals[best])
     } else {
@@ -466,53 +488,128 @@ pub fn diagnose(
     }
     let nominal = EffectParams::default();
 
-    // Noise floor: error after one step.
-    let (floor, weights) = {
-        let mut s = ErrorSums::default();
-        for b in &sp.heldout_blocks {
-            s.add(&predict_windows(&d, &m, &nominal, b, 1));
-        }
-        let n = s.n.max(1) as f64;
-        let w = [0, 1, 2].map(|i| 1.0 / (s.sq[i] / n).max(1e-18));
-        (s.total(&d.std), w)
-    };
+    // Noise floor: each signal's measurement noise, model-free (second differences), as
+    // NRMSE. The weights of the fit's cost are its inverse variances.
+    let floor = (0..3).map(|i| d.noise[i] / d.std[i]).sum::<f64>() / 3.0;
+    let weights = [0, 1, 2].map(|i| 1.0 / d.noise[i].powi(2).max(1e-18));
 
     let projection = predict::InitProjection::new(params, &d, horizon, weights, X0_STD);
     let (before_sums, before_blocks) = heldout_sums(&d, &m, &nominal, &sp, horizon);
     let gap_before = Gap::of(&before_sums, &d.std);
     let lib = library(params);
-    let mut accepted = EffectParams::default();
-    let mut accepted_names: Vec<&str> = vec![];
-    let mut current_total = gap_before.total;
-    let mut current_blocks = before_blocks.clone();
-    let mut results: BTreeMap<&str, EffectResult> = BTreeMap::new();
-    let total_fits = lib.len() * o.max_effects;
-    let mut fits_done = 0;
-    for _round in 0..o.max_effects {
-        let mut tried: Vec<(usize, EffectParams, f64, Vec<f64>, f64)> = vec![];
-        for (ci, c) in lib.iter().enumerate() {
-            if accepted_names.contains(&c.name) {
-                continue;
+    let by_name = |name: &str| {
+        lib.iter()
+            .find(|c| c.name == name)
+            .expect("accepted from the library")
+    };
+    // Fits one candidate's parameter on top of `base` (the projected identification cost).
+    let fit = |c: &Candidate, base: &EffectParams| -> EffectParams {
+        let mut f = |x: f64| {
+            let mut e = *base;
+            (c.set)(&mut e, x);
+            projection.cost(&d, &m, &e, &sp.id)
+        };
+        let (x, _) = minimise(&mut f, c.lo, c.hi);
+        let mut e = *base;
+        (c.set)(&mut e, x);
+        e
+    };
+    let held = |e: &EffectParams| {
+        let (s, blocks) = heldout_sums(&d, &m, e, &sp, horizon);
+        (s.total(&d.std), blocks)
+    };
+    // Is going from `cur` to `new` a significant held-out gain? Paired across held-out
+    // blocks, one-sided 99 % (t ≈ 2.6 for the block counts of typical logs), plus a floor of
+    // 2 % of the remaining excess over the noise floor so that fitting noise is not taken
+    // for an effect.
+    let significant = |cur: &(f64, Vec<f64>), new: &(f64, Vec<f64>)| {
+        let diffs: Vec<f64> = cur.1.iter().zip(&new.1).map(|(a, b)| a - b).collect();
+        let n = diffs.len() as f64;
+        let mean = diffs.iter().sum::<f64>() / n;
+        let sd =
+            (diffs.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0)).sqrt();
+        mean > 2.6 * sd / n.sqrt() && cur.0 - new.0 > 0.02 * (cur.0 - floor).max(1e-6)
+    };
+    let is_damping = |name: &str| name == "back_emf" || name == "viscous_friction";
+    let unset = |c: &Candidate, e: &mut EffectParams| (c.set)(e, (c.get)(&EffectParams::default()));
+    // Re-fits every accepted parameter on top of the others (coordinate descent): an effect
+    // accepted early absorbs part of one found later, and would keep it otherwise. The
+    // damping (back-EMF or viscous friction: one regressor) is re-fitted over both ranges
+    // and named by where it lands.
+    let refit = |names: &mut Vec<&'static str>, e: &mut EffectParams, passes: usize| {
+        for _ in 0..passes {
+            for k in 0..names.len() {
+                if is_damping(names[k]) {
+                    let (bemf, visc) = (by_name("back_emf"), by_name("viscous_friction"));
+                    let mut base = *e;
+                    unset(bemf, &mut base);
+                    unset(visc, &mut base);
+                    let both = Candidate {
+                        lo: visc.lo,
+                        hi: bemf.hi,
+                        ..*visc
+                    };
+                    let x = (visc.get)(&fit(&both, &base));
+                    *e = base;
+                    if x >= bemf.lo {
+                        (bemf.set)(e, x);
+                        names[k] = bemf.name;
+                    } else {
+                        (visc.set)(e, x);
+                        names[k] = visc.name;
+                    }
+                } else {
+                    *e = fit(by_name(names[k]), e);
+                }
             }
+        }
+    };
+    let mut accepted = EffectParams::default();
+    let mut accepted_names: Vec<&'static str> = vec![];
+    let mut current = (gap_before.total, before_blocks.clone());
+    let mut results: BTreeMap<&str, (EffectResult, EffectParams)> = BTreeMap::new();
+    let total_fits = lib.len() * (o.max_effects + 1);
+    let mut fits_done = 0;
+    // Candidates with a significant gain in some round: the only ones worth a swap.
+    let mut ever_significant: std::collections::BTreeSet<&str> = Default::default();
+    let mut dead: std::collections::BTreeSet<&str> = Default::default();
+    let result = |c: &Candidate, e: &EffectParams, gain: f64, sig: bool, accept: bool| {
+        let x = (c.get)(e);
+        EffectResult {
+            name: c.name.into(),
+            accepted: accept,
+            rank: 0,
+            parameters: BTreeMap::from([(c.parameter.to_string(), x)]),
+            units: BTreeMap::from([(c.parameter.to_string(), c.unit.to_string())]),
+            // Filled in at the end, for the model each result was last fitted with.
+            ci95: BTreeMap::new(),
+            heldout_gain: gain,
+            significant: sig,
+            at_bound: c.at_bound(x),
+        }
+    };
+    // Forward selection: each round fits every candidate not yet accepted on top of those
+    // that are and accepts the best if its held-out gain is significant.
+    for _round in 0..o.max_effects {
+        let mut tried: Vec<(&Candidate, EffectParams, (f64, Vec<f64>))> = vec![];
+        for c in &lib {
             // Same regressor: once one damping is accepted, the other is not tried.
-            if (c.name == "viscous_friction" && accepted_names.contains(&"back_emf"))
-                || (c.name == "back_emf" && accepted_names.contains(&"viscous_friction"))
+            if accepted_names.contains(&c.name)
+                || (is_damping(c.name) && accepted_names.iter().any(|n| is_damping(n)))
             {
                 continue;
             }
-            progress(fits_done, total_fits, c.name);
+            // A candidate whose last fit was the no-effect value with no gain is not fitted
+            // again: the effects accepted since do not make room for it (this halves the
+            // later rounds).
+            if dead.contains(c.name) {
+                continue;
+            }
+            progress(fits_done.min(total_fits), total_fits, c.name);
             fits_done += 1;
-            let mut f = |x: f64| {
-                let mut e = accepted;
-                (c.set)(&mut e, x);
-                projection.cost(&d, &m, &e, &sp.id)
-            };
-            let (x, _) = minimise(&mut f, c.lo, c.hi);
-            let mut e = accepted;
-            (c.set)(&mut e, x);
-            let (held, blocks) = heldout_sums(&d, &m, &e, &sp, horizon);
-            let total = held.total(&d.std);
-            tried.push((ci, e, current_total - total, blocks, x));
+            let e = fit(c, &accepted);
+            let h = held(&e);
+            tried.push((c, e, h));
         }
         if tried.is_empty() {
             break;
@@ -521,92 +618,119 @@ pub fn diagnose(
         // after every candidate that does not: the data asks for a value the effect cannot
         // have (e.g. damping too small for back-EMF), so it is no explanation.
         tried.sort_by(|a, b| {
-            let (ca, cb) = (&lib[a.0], &lib[b.0]);
-            ca.at_bound(a.4)
-                .cmp(&cb.at_bound(b.4))
-                .then(b.2.total_cmp(&a.2))
+            a.0.at_bound((a.0.get)(&a.1))
+                .cmp(&b.0.at_bound((b.0.get)(&b.1)))
+                .then(a.2.0.total_cmp(&b.2.0))
         });
-        let mut accepted_now = false;
-        for (rank, (ci, e, gain, blocks, x)) in tried.iter().enumerate() {
-            let c = &lib[*ci];
-            let diffs: Vec<f64> = current_blocks
-                .iter()
-                .zip(blocks)
-                .map(|(a, b)| a - b)
-                .collect();
-            let n = diffs.len() as f64;
-            let mean = diffs.iter().sum::<f64>() / n;
-            let sd =
-                (diffs.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0)).sqrt();
-            let se = sd / n.sqrt();
-            // 99 %: one-sided, t ≈ 2.6 for the block counts of typical logs; plus a floor of
-            // 2 % of the remaining excess over the noise floor so that fitting noise is not
-            // taken for an effect.
-            let significant = mean > 2.6 * se && *gain > 0.02 * (current_total - floor).max(1e-6);
-            let at_bound = c.at_bound(*x);
-            let ci95 = confidence(&d, &m, &sp.id, horizon, c, e);
-            let accept = rank == 0 && significant && !at_bound && !accepted_now;
+        let (c0, e0, h0) = &tried[0];
+        let accept = significant(&current, h0) && !c0.at_bound((c0.get)(e0));
+        for (k, (c, e, h)) in tried.iter().enumerate() {
+            let sig = significant(&current, h);
+            if sig {
+                ever_significant.insert(c.name);
+            }
+            let none = (c.get)(&EffectParams::default());
+            if ((c.get)(e) - none).abs() < 1e-3 * (c.hi - c.lo) && current.0 - h.0 <= 0.0 {
+                dead.insert(c.name);
+            }
             results.insert(
                 c.name,
-                EffectResult {
-                    name: c.name.into(),
-                    accepted: accept,
-                    rank: rank + 1,
-                    parameters: BTreeMap::from([(c.parameter.to_string(), *x)]),
-                    units: BTreeMap::from([(c.parameter.to_string(), c.unit.to_string())]),
-                    ci95: BTreeMap::from([(c.parameter.to_string(), ci95)]),
-                    heldout_gain: *gain,
-                    significant,
-                    at_bound,
-                },
+                (result(c, e, current.0 - h.0, sig, accept && k == 0), *e),
             );
-            if accept {
-                accepted_now = true;
-                accepted = *e;
-                accepted_names.push(c.name);
-                current_total -= gain;
-                current_blocks = blocks.clone();
-            }
         }
-        if !accepted_now {
+        if !accept {
             break;
         }
-        // Re-fit every accepted parameter on top of the others (coordinate descent): an
-        // effect accepted early absorbs part of one found later, and would keep it otherwise.
+        accepted = *e0;
+        accepted_names.push(c0.name);
+        current = h0.clone();
         if accepted_names.len() > 1 {
-            for _pass in 0..2 {
-                for name in &accepted_names {
-                    let c = lib
-                        .iter()
-                        .find(|c| c.name == *name)
-                        .expect("accepted from the library");
-                    let mut f = |x: f64| {
-                        let mut e = accepted;
-                        (c.set)(&mut e, x);
-                        projection.cost(&d, &m, &e, &sp.id)
-                    };
-                    let (x, _) = minimise(&mut f, c.lo, c.hi);
-                    (c.set)(&mut accepted, x);
-                }
-            }
-            let (held, blocks) = heldout_sums(&d, &m, &accepted, &sp, horizon);
-            current_total = held.total(&d.std);
-            current_blocks = blocks;
-            for name in &accepted_names {
-                let c = lib
-                    .iter()
-                    .find(|c| c.name == *name)
-                    .expect("accepted from the library");
-                if let Some(r) = results.get_mut(name) {
-                    let x = (c.get)(&accepted);
-                    r.parameters.insert(c.parameter.to_string(), x);
-                    r.ci95.insert(
-                        c.parameter.to_string(),
-                        confidence(&d, &m, &sp.id, horizon, c, &accepted),
-                    );
-                }
-            }
+            refit(&mut accepted_names, &mut accepted, 2);
+            current = held(&accepted);
         }
+    }
+    // Swaps: an effect accepted early may stand in for one found later (backlash's rotor for
+    // an input delay, say). Each accepted effect is replaced by each other candidate, fitted
+    // on top of the rest; a replacement is kept if it is a significant held-out gain.
+    if !accepted_names.is_empty() {
+        progress(fits_done.min(total_fits), total_fits, "swaps");
+        let mut k = 0;
+        while k < accepted_names.len() {
+            let out = by_name(accepted_names[k]);
+            let mut rest = accepted;
+            unset(out, &mut rest);
+            let others: Vec<&str> = accepted_names
+                .iter()
+                .copied()
+                .filter(|n| *n != out.name)
+                .collect();
+            let mut best: Option<(&Candidate, EffectParams, (f64, Vec<f64>))> = None;
+            for c in &lib {
+                if c.name == out.name
+                    || !ever_significant.contains(c.name)
+                    || others.contains(&c.name)
+                    || (is_damping(c.name) && others.iter().any(|n| is_damping(n)))
+                    || (is_damping(c.name) && is_damping(out.name))
+                {
+                    continue;
+                }
+                let e = fit(c, &rest);
+                if c.at_bound((c.get)(&e)) {
+                    continue;
+                }
+                let h = held(&e);
+                if significant(&current, &h) && best.as_ref().is_none_or(|b| h.0 < b.2.0) {
+                    best = Some((c, e, h));
+                }
+            }
+            if let Some((c, e, _)) = best {
+                accepted_names[k] = c.name;
+                accepted = e;
+                refit(&mut accepted_names, &mut accepted, 2);
+                current = held(&accepted);
+                if let Some(r) = results.get_mut(out.name) {
+                    r.0.accepted = false;
+                }
+            }
+            k += 1;
+        }
+    }
+    // Backward elimination: an accepted effect whose removal (the others re-fitted) is no
+    // significant held-out loss is dropped.
+    let mut k = 0;
+    while accepted_names.len() > 1 && k < accepted_names.len() {
+        let out = by_name(accepted_names[k]);
+        let mut names: Vec<&'static str> = accepted_names
+            .iter()
+            .copied()
+            .filter(|n| *n != out.name)
+            .collect();
+        let mut e = accepted;
+        unset(out, &mut e);
+        refit(&mut names, &mut e, 1);
+        let h = held(&e);
+        if !significant(&h, &current) {
+            accepted_names = names;
+            accepted = e;
+            current = h;
+            if let Some(r) = results.get_mut(out.name) {
+                r.0.accepted = false;
+            }
+        } else {
+            k += 1;
+        }
+    }
+    // The final model: each accepted effect's parameter, interval and marginal held-out gain
+    // (what the final model loses without it, the others kept).
+    for (r, _) in results.values_mut() {
+        r.accepted = accepted_names.contains(&r.name.as_str());
+    }
+    for name in accepted_names.clone() {
+        let c = by_name(name);
+        let mut without = accepted;
+        unset(c, &mut without);
+        let gain = held(&without).0 - current.0;
+        results.insert(c.name, (result(c, &accepted, gain, true, true), accepted));
     }
     progress(total_fits, total_fits, "done");
     let (after_sums, _) = heldout_sums(&d, &m, &accepted, &sp, horizon);
@@ -632,12 +756,26 @@ pub fn diagnose(
             gap_after.total, floor
         )
     };
-    let mut effects: Vec<EffectResult> = results.into_values().collect();
+    let mut effects: Vec<EffectResult> = results
+        .into_values()
+        .map(|(mut r, e)| {
+            let c = by_name(&r.name);
+            r.ci95.insert(
+                c.parameter.to_string(),
+                confidence(&projection, &d, &m, &sp, c, &e),
+            );
+            r
+        })
+        .collect();
     effects.sort_by(|a, b| {
         b.accepted
             .cmp(&a.accepted)
+            .then(a.at_bound.cmp(&b.at_bound))
             .then(b.heldout_gain.total_cmp(&a.heldout_gain))
     });
+    for (k, e) in effects.iter_mut().enumerate() {
+        e.rank = k + 1;
+    }
     let (regimes, worst, bands) = where_it_lies(&d, &m, &nominal, horizon);
     let residuals = residual_tests(&d, &m, &accepted, horizon);
     Ok(Report {
@@ -678,45 +816,67 @@ pub fn diagnose(
                 BACK_EMF_RANGE[1] * motor_back_emf(params),
                 BACK_EMF_RANGE[0] * motor_back_emf(params),
             ),
-            "95 % intervals from the curvature of the identification cost, widened for the correlation of errors within a window".into(),
+            "95 % intervals: sandwich estimate on the projected identification cost, one cluster per identification block (Student's t)".into(),
         ],
     })
 }
 
-/// 95 % interval of a fitted parameter from the cost's curvature.
+/// 95 % interval of a fitted parameter: the sandwich (cluster-robust) estimate on the
+/// projected identification cost the fit minimised, with each identification block as one
+/// cluster. The windows of a block overlap and their errors are correlated; blocks are
+/// nearly independent. var(x̂) ≈ Σ_b g_b² / H², with g_b the cost's slope summed over block
+/// b's windows and H the total curvature; Student's t with (blocks − 1) degrees of freedom.
 fn confidence(
+    proj: &predict::InitProjection,
     d: &Prepared,
     m: &Nominal,
-    starts: &[usize],
-    h: usize,
+    sp: &Split,
     c: &Candidate,
     e: &EffectParams,
 ) -> [f64; 2] {
     let x = (c.get)(e);
-    let step = ((c.hi - c.lo) * 1e-3).max(1e-9);
-    let at = |v: f64| {
+    // A step of 2 % of the value (at least 0.1 % of the range) averages the curvature over
+    // the small steps that event-driven effects (backlash contacts, deadzone crossings) put
+    // into the cost.
+    let step = ((c.hi - c.lo) * 1e-3).max(0.02 * x.abs());
+    // Central differences, shifted inside the physical range at a bound.
+    let centre = x.clamp(c.lo + step, c.hi - step);
+    let costs = |v: f64| {
         let mut ee = *e;
         (c.set)(&mut ee, v);
-        let s = predict_windows(d, m, &ee, starts, h);
-        (
-            s,
-            (0..3).map(|i| s.sq[i] / (d.std[i] * d.std[i])).sum::<f64>(),
-        )
+        proj.window_costs(d, m, &ee, &sp.id)
     };
-    let (s0, j0) = at(x);
-    let (_, jp) = at(x + step);
-    let (_, jm) = at(x - step);
-    let curv = (jp - 2.0 * j0 + jm) / (step * step);
-    let n = s0.n.max(2) as f64;
-    let sigma2 = j0 / (n - 1.0);
-    // The errors of one window are correlated: count a window as one observation.
-    let inflate = h as f64;
-    let se = if curv > 0.0 {
-        (2.0 * sigma2 * inflate / curv).sqrt()
-    } else {
-        f64::INFINITY
-    };
-    [x - 1.96 * se, x + 1.96 * se]
+    let (lo, mid, hi) = (costs(centre - step), costs(centre), costs(centre + step));
+    let curvature: f64 = (0..sp.id.len())
+        .map(|k| (hi[k] - 2.0 * mid[k] + lo[k]) / (step * step))
+        .sum();
+    let mut slopes: BTreeMap<usize, f64> = BTreeMap::new();
+    for (k, &i) in sp.id.iter().enumerate() {
+        *slopes.entry(i / sp.block_len).or_default() += (hi[k] - lo[k]) / (2.0 * step);
+    }
+    let nb = slopes.len();
+    if curvature <= 0.0 || nb < 2 {
+        return [f64::NEG_INFINITY, f64::INFINITY];
+    }
+    let mean = slopes.values().sum::<f64>() / nb as f64;
+    // Centred: at the exact optimum the slopes sum to zero.
+    let spread: f64 =
+        slopes.values().map(|g| (g - mean).powi(2)).sum::<f64>() * nb as f64 / (nb as f64 - 1.0);
+    let se = spread.sqrt() / curvature;
+    let t = student_t_975(nb - 1);
+    [x - t * se, x + t * se]
+}
+
+/// Two-sided 95 % quantile of Student's t with `dof` degrees of freedom.
+fn student_t_975(dof: usize) -> f64 {
+    const T: [f64; 10] = [
+        12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228,
+    ];
+    match dof {
+        0 => f64::INFINITY,
+        1..=10 => T[dof - 1],
+        _ => 1.96 + 2.5 / dof as f64,
+    }
 }
 
 fn where_it_lies(
@@ -857,7 +1017,7 @@ pub fn markdown(r: &Report) -> String {
         ));
     }
     s.push_str(&format!(
-        "\nnoise floor (one-step error): {:.4}\n\n",
+        "\nnoise floor (measurement noise, from second differences): {:.4}\n\n",
         r.noise_floor_total
     ));
     s.push_str("| rank | effect | accepted | parameter | 95 % interval | held-out gain | significant |\n|---|---|---|---|---|---|---|\n");

@@ -42,6 +42,10 @@ pub struct Prepared {
     pub rel_fit: Vec<[f64; 2]>,
     /// Standard deviation of each measured signal, for NRMSE.
     pub std: [f64; 3],
+    /// Measurement noise of each signal (1σ), model-free: the RMS second difference inside
+    /// segments over √6 (white noise e gives var(e[k+1] − 2e[k] + e[k−1]) = 6σ²; a smooth
+    /// signal adds only its third derivative·dt², nothing at 1 kHz). At least 1e-6 of `std`.
+    pub noise: [f64; 3],
     /// Largest |voltage| seen (saturation regime).
     pub v_max: f64,
     /// Sensor geometry for the accelerometer's measurement model.
@@ -153,6 +157,17 @@ impl Prepared {
                 .sqrt()
                 .max(1e-9);
         }
+        let mut noise = [0.0; 3];
+        for (i, sn) in noise.iter_mut().enumerate() {
+            let (mut sq, mut cnt) = (0.0, 0usize);
+            for k in 1..n.saturating_sub(1) {
+                if seg_start[k] < k && k + 1 < seg_end[k] {
+                    sq += (y[k + 1][i] - 2.0 * y[k][i] + y[k - 1][i]).powi(2);
+                    cnt += 1;
+                }
+            }
+            *sn = (sq / (6.0 * cnt.max(1) as f64)).sqrt().max(1e-6 * std[i]);
+        }
         let v_max = v.iter().fold(0.0f64, |m, x| m.max(x.abs()));
         Prepared {
             dt,
@@ -164,6 +179,7 @@ impl Prepared {
             x0,
             rel_fit,
             std,
+            noise,
             v_max,
             sensors: params.sensors.clone(),
             gravity: params.body.gravity_m_s2,
@@ -285,6 +301,41 @@ fn dz(v: f64, w: f64) -> f64 {
     }
 }
 
+/// sin and cos: a Taylor series for the small tilts of a balancing robot (error below
+/// 1e-13 for |x| < 0.3 rad), the library's otherwise. The predictor's hottest call.
+fn sin_cos(x: f64) -> (f64, f64) {
+    if x.abs() >= 0.3 {
+        return x.sin_cos();
+    }
+    let x2 = x * x;
+    let s = x
+        * (1.0
+            - x2 / 6.0
+                * (1.0 - x2 / 20.0 * (1.0 - x2 / 42.0 * (1.0 - x2 / 72.0 * (1.0 - x2 / 110.0)))));
+    let c = 1.0
+        - x2 / 2.0
+            * (1.0
+                - x2 / 12.0
+                    * (1.0
+                        - x2 / 30.0 * (1.0 - x2 / 56.0 * (1.0 - x2 / 90.0 * (1.0 - x2 / 132.0)))));
+    (s, c)
+}
+
+/// atan2(y, x) for x > 0 and |y/x| < 0.3 by its series (error below 1e-12), the library's
+/// otherwise: the accelerometer's tilt, y along the body, is such a case.
+fn atan2(y: f64, x: f64) -> f64 {
+    if x <= 0.0 || y.abs() >= 0.3 * x {
+        return y.atan2(x);
+    }
+    let z = y / x;
+    let z2 = z * z;
+    let mut t = 0.0;
+    for k in (0..12).rev() {
+        t = 1.0 / (2 * k + 1) as f64 - z2 * t;
+    }
+    z * t
+}
+
 /// Predicts one window from sample `i` over `horizon` steps; returns its error sums and the
 /// tilt-rate residual at each step (into `resid` if given).
 pub fn predict_window(
@@ -368,11 +419,19 @@ pub fn predict_window(
     }
     let wheel_damping = m.b + e.viscous + if backlash { 0.0 } else { e.back_emf };
     let mut sums = ErrorSums::default();
-    // Mass matrix terms at the current tilt.
+    // Mass matrix terms at the current tilt, for the last tilt asked (a step asks for the
+    // same state up to four times; sin_cos dominated the predictor's time).
+    let last = std::cell::Cell::new((f64::NAN, 0.0, 0.0, 0.0));
     let mass = |x: &[f64; 4]| {
-        let (s, c) = (x[2] + e.tilt_offset).sin_cos();
+        let (tilt, s, h3c, det) = last.get();
+        if tilt == x[2] {
+            return (s, h3c, det);
+        }
+        let (s, c) = sin_cos(x[2] + e.tilt_offset);
         let h3c = m.h3 * c;
-        (s, h3c, m.h1 * m.h2 - h3c * h3c)
+        let det = m.h1 * m.h2 - h3c * h3c;
+        last.set((x[2], s, h3c, det));
+        (s, h3c, det)
     };
     let acc = |x: &[f64; 4], tau: f64| -> (f64, f64) {
         let (s, h3c, det) = mass(x);
@@ -387,7 +446,12 @@ pub fn predict_window(
     };
     let losses = |x: &[f64; 4]| {
         let w = x[1] - x[3];
-        -wheel_damping * w - e.coulomb * (w / 0.02).tanh()
+        let coulomb = if e.coulomb > 0.0 {
+            e.coulomb * (w / 0.02).tanh()
+        } else {
+            0.0
+        };
+        -wheel_damping * w - coulomb
     };
     for k in i..end {
         let u = input(k);
@@ -455,16 +519,22 @@ pub fn predict_window(
         // The log's tilt is the accelerometer's: gravity plus the sensor point's own
         // acceleration (the wheel's r·θ1'' above all), so predict that reading.
         let (a1, a2) = acc(&x, tau_of(&x));
-        let f = twip_model::sensors::specific_force_g(
+        let sc = if e.tilt_offset == 0.0 {
+            let (s, h3c, _) = mass(&x);
+            (s, h3c / m.h3)
+        } else {
+            sin_cos(x[2])
+        };
+        let f = twip_model::sensors::specific_force_g_at(
             &d.sensors,
             d.gravity,
             d.wheel_radius,
             a1,
-            x[2],
+            sc,
             x[3],
             a2,
         );
-        let pred = [f.0.atan2(f.1), x[3] + e.gyro_bias, x[0] - x[2]];
+        let pred = [atan2(f.0, f.1), x[3] + e.gyro_bias, x[0] - x[2]];
         let r = [y[0] - pred[0], y[1] - pred[1], y[2] - pred[2]];
         for (sq, rj) in sums.sq.iter_mut().zip(r) {
             *sq += rj * rj;
@@ -610,9 +680,8 @@ impl InitProjection {
             gram += sj.transpose() * wm * sj;
             s.push(sj);
         }
-        let prior = Matrix4::from_diagonal(&nalgebra::Vector4::from(
-            self.x0_std.map(|v| 1.0 / (v * v)),
-        ));
+        let prior =
+            Matrix4::from_diagonal(&nalgebra::Vector4::from(self.x0_std.map(|v| 1.0 / (v * v))));
         let m_inv = (gram + prior).try_inverse().unwrap_or_else(Matrix4::zeros);
         Sensitivity { s, m_inv }
     }
@@ -669,11 +738,12 @@ impl InitProjection {
         let sens = self.sens_for(e);
         let run = |part: &[usize]| {
             let mut buf = Vec::with_capacity(self.horizon);
-            part.iter().fold((0.0, ErrorSums::default()), |(c, mut s), &i| {
-                let (ci, si) = self.window_cost(&sens, d, m, e, i, &mut buf);
-                s.add(&si);
-                (c + ci, s)
-            })
+            part.iter()
+                .fold((0.0, ErrorSums::default()), |(c, mut s), &i| {
+                    let (ci, si) = self.window_cost(&sens, d, m, e, i, &mut buf);
+                    s.add(&si);
+                    (c + ci, s)
+                })
         };
         let ((ca, mut sa), (cb, sb)) = if starts.len() < 64 {
             (run(starts), (0.0, ErrorSums::default()))
@@ -688,8 +758,42 @@ impl InitProjection {
         ((ca + cb) / sa.n.max(1) as f64, sa)
     }
 
+    /// Projected cost of each window (the weighted squared error after the initial-state
+    /// correction, summed over the window).
+    pub fn window_costs(
+        &self,
+        d: &Prepared,
+        m: &Nominal,
+        e: &EffectParams,
+        starts: &[usize],
+    ) -> Vec<f64> {
+        let sens = self.sens_for(e);
+        let mut buf = Vec::with_capacity(self.horizon);
+        starts
+            .iter()
+            .map(|&i| self.window_cost(&sens, d, m, e, i, &mut buf).0)
+            .collect()
+    }
+
     /// Mean projected cost over windows.
     pub fn cost(&self, d: &Prepared, m: &Nominal, e: &EffectParams, starts: &[usize]) -> f64 {
         self.cost_and_sums(d, m, e, starts).0
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn series_sin_cos_and_atan2_match_the_library() {
+        for k in -400..=400 {
+            let x = k as f64 * 1e-3;
+            let (s, c) = super::sin_cos(x);
+            assert!((s - x.sin()).abs() < 1e-13 && (c - x.cos()).abs() < 1e-13, "{x}");
+            for fy in [0.5, 1.0, 1.3] {
+                let y = x * fy;
+                assert!((super::atan2(y, fy) - y.atan2(fy)).abs() < 1e-12, "{y} {fy}");
+            }
+        }
+        assert_eq!(super::atan2(1.0, -1.0), 1.0f64.atan2(-1.0));
     }
 }

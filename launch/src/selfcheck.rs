@@ -22,6 +22,8 @@ pub struct CaseResult {
     pub accepted: Vec<String>,
     /// (effect, identified value, relative error) for each withheld effect in the library.
     pub identified: Vec<(String, f64, f64)>,
+    /// For each identified effect: whether the truth lies inside its 95 % interval.
+    pub truth_in_ci95: Vec<bool>,
     pub gap_before: f64,
     pub gap_after: f64,
     /// Share of the gap above the null case's that the accepted effects removed.
@@ -195,6 +197,7 @@ pub fn self_check(
             run_case(&launch, fx)?.0
         };
         let mut identified = vec![];
+        let mut in_ci = vec![];
         let mut why = vec![];
         let mut pass = true;
         for (effect, param, v) in &truth {
@@ -203,6 +206,8 @@ pub fn self_check(
                     let got = e.parameters.get(param).copied().unwrap_or(f64::NAN);
                     let err = (got - v) / v.abs();
                     identified.push((effect.clone(), got, err));
+                    let ci = e.ci95.get(param).copied().unwrap_or([f64::NAN; 2]);
+                    in_ci.push(ci[0] <= *v && *v <= ci[1]);
                     if !e.accepted {
                         pass = false;
                         why.push(format!("{effect} not accepted"));
@@ -259,6 +264,7 @@ pub fn self_check(
             truth: truth.clone(),
             accepted: r.accepted.clone(),
             identified,
+            truth_in_ci95: in_ci,
             gap_before: r.gap_before.total,
             gap_after: r.gap_after.total,
             excess_shrink: shrink,
@@ -283,7 +289,14 @@ pub fn table(results: &[CaseResult], seed: u64, duration: f64) -> String {
         let ident: Vec<String> = r
             .identified
             .iter()
-            .map(|(e, v, err)| format!("{e} {v:.4} ({:+.1} %)", 100.0 * err))
+            .zip(&r.truth_in_ci95)
+            .map(|((e, v, err), inside)| {
+                format!(
+                    "{e} {v:.4} ({:+.1} %{})",
+                    100.0 * err,
+                    if *inside { ", truth in 95 % CI" } else { "" }
+                )
+            })
             .collect();
         s.push_str(&format!(
             "| {} | {} | {} | {} | {:.3} → {:.3} | {} | {} |\n",

@@ -25,8 +25,29 @@ pub fn specific_force_g(
     theta2_rate: f64,
     theta2_accel: f64,
 ) -> (f64, f64) {
-    let h = s.accel_mount_height_m;
     let (sn, cs) = theta2.sin_cos();
+    specific_force_g_at(
+        s,
+        gravity,
+        wheel_radius,
+        theta1_accel,
+        (sn, cs),
+        theta2_rate,
+        theta2_accel,
+    )
+}
+
+/// [`specific_force_g`] with (sin θ2, cos θ2) given (for callers that have them already).
+pub fn specific_force_g_at(
+    s: &SensorParams,
+    gravity: f64,
+    wheel_radius: f64,
+    theta1_accel: f64,
+    (sn, cs): (f64, f64),
+    theta2_rate: f64,
+    theta2_accel: f64,
+) -> (f64, f64) {
+    let h = s.accel_mount_height_m;
     // Acceleration of the sensor point: axle acceleration r·θ1'' plus the rotation of the
     // body about the axle at height h. World frame: x forward, z up.
     let ax = wheel_radius * theta1_accel + h * (cs * theta2_accel - sn * theta2_rate.powi(2));
