@@ -270,36 +270,66 @@ pub struct Report {
     pub regimes: Vec<Regime>,
     pub worst_windows: Vec<Window>,
     pub bands: Vec<Band>,
-    /// Residual tests of the final model.
+    /// Residual tests of the final model, and of the nominal model (for comparison: what
+    /// the tests see of the gap before).
     pub residuals: ResidualTests,
+    pub residuals_nominal: ResidualTests,
     pub notes: Vec<String>,
 }
 
 /// Is what remains noise? Residual: the tilt-rate prediction error halfway through the
-/// horizon, one per window, windows a horizon apart (disjoint). White and uncorrelated with
-/// the input if the model has captured the dynamics.
+/// horizon after the window's initial-state correction, one per window, a window every
+/// fifth of a horizon. A model that has captured the dynamics leaves measurement noise:
+/// uncorrelated from one residual to the next, and with the voltage at the window start.
 #[derive(Debug, Clone, Serialize)]
 pub struct ResidualTests {
     pub samples: usize,
+    /// Spacing of the residuals, s.
+    pub spacing_s: f64,
     /// ±2.58/√n: the 99 % bound of a white sequence's correlation.
     pub bound_99: f64,
-    /// Autocorrelation at lags 1…10 windows.
+    /// Autocorrelation at lags 1…`RESIDUAL_LAGS` spacings.
     pub autocorrelation: Vec<f64>,
-    /// Cross-correlation with the voltage at the window start, lags 0…10.
+    /// Ljung–Box statistic of those lags, and its 99 % quantile (χ² with as many degrees of
+    /// freedom as lags).
+    pub ljung_box: f64,
+    pub ljung_box_99: f64,
+    /// Cross-correlation with the voltage at the window start, lags 0…`RESIDUAL_LAGS`.
     pub input_crosscorrelation: Vec<f64>,
-    /// At most one lag of ten outside the bound (what chance allows).
+    /// n·Σ cross-correlation² (χ² with lags + 1 degrees of freedom if independent) and its
+    /// 99 % quantile.
+    pub input_statistic: f64,
+    pub input_statistic_99: f64,
+    /// The Ljung–Box statistic is below its 99 % quantile.
     pub white: bool,
+    /// The input statistic is below its 99 % quantile.
     pub independent_of_input: bool,
 }
 
-fn residual_tests(d: &Prepared, m: &Nominal, e: &EffectParams, h: usize) -> ResidualTests {
-    let starts = window_starts(d, 0, d.len(), h, h);
+/// Lags of the residual tests (in residual spacings).
+const RESIDUAL_LAGS: usize = 10;
+
+/// 99 % quantile of χ² with `k` degrees of freedom (Wilson–Hilferty).
+fn chi2_99(k: usize) -> f64 {
+    let k = k as f64;
+    let z = 2.326_348;
+    k * (1.0 - 2.0 / (9.0 * k) + z * (2.0 / (9.0 * k)).sqrt()).powi(3)
+}
+
+fn residual_tests(
+    proj: &predict::InitProjection,
+    d: &Prepared,
+    m: &Nominal,
+    e: &EffectParams,
+    h: usize,
+) -> ResidualTests {
+    let spacing = (h / 5).max(1);
+    let starts = window_starts(d, 0, d.len(), spacing, h);
     let mut buf = Vec::with_capacity(h);
     let mut r = vec![];
     let mut u = vec![];
     for &i in &starts {
-        buf.clear();
-        predict_window(d, m, e, i, h, Some(&mut buf));
+        proj.corrected_residuals(d, m, e, i, &mut buf);
         if let Some(x) = buf.get(h / 2) {
             r.push(x[1]);
             u.push(d.v[i]);
@@ -320,17 +350,34 @@ fn residual_tests(d: &Prepared, m: &Nominal, e: &EffectParams, h: usize) -> Resi
         }
         a[lag..].iter().zip(b).map(|(x, y)| x * y).sum::<f64>() / a.len() as f64
     };
-    let auto: Vec<f64> = (1..=10).map(|l| corr(&rn, &rn, l)).collect();
-    let cross: Vec<f64> = (0..=10).map(|l| corr(&rn, &un, l)).collect();
-    let bound = 2.58 / (n.max(1) as f64).sqrt();
-    let outside = |v: &[f64]| v.iter().filter(|c| c.abs() > bound).count();
+    // The residuals are corrected for each window's initial state, so what remains of a
+    // right model is measurement noise, independent from one sample to the next even where
+    // windows overlap; a missing effect leaves a smooth error, correlated at short lags.
+    let lags: Vec<usize> = (1..=RESIDUAL_LAGS).collect();
+    let auto: Vec<f64> = lags.iter().map(|&l| corr(&rn, &rn, l)).collect();
+    let cross: Vec<f64> = (0..=RESIDUAL_LAGS).map(|l| corr(&rn, &un, l)).collect();
+    let nf = n.max(1) as f64;
+    let ljung_box = nf
+        * (nf + 2.0)
+        * lags
+            .iter()
+            .zip(&auto)
+            .map(|(&l, c)| c * c / (nf - l as f64).max(1.0))
+            .sum::<f64>();
+    let input_statistic = nf * cross.iter().map(|c| c * c).sum::<f64>();
+    let (lb99, in99) = (chi2_99(lags.len()), chi2_99(cross.len()));
     ResidualTests {
         samples: n,
-        bound_99: bound,
-        white: outside(&auto) <= 1,
-        independent_of_input: outside(&cross) <= 1,
+        spacing_s: spacing as f64 * d.dt,
+        bound_99: 2.58 / nf.sqrt(),
+        white: ljung_box < lb99,
+        independent_of_input: input_statistic < in99,
         autocorrelation: auto,
+        ljung_box,
+        ljung_box_99: lb99,
         input_crosscorrelation: cross,
+        input_statistic,
+        input_statistic_99: in99,
     }
 }
 
@@ -399,6 +446,11 @@ fn heldout_sums(
     }
     (total, per_block)
 }
+
+/// Held-out total NRMSE and its value per held-out block.
+type Held = (f64, Vec<f64>);
+/// A candidate, the effects with it fitted, and their held-out error.
+type Fitted<'a> = (&'a Candidate, EffectParams, Held);
 
 /// Bounded 1-D minimisation: a grid, then golden section around the best grid point.
 fn minimise(f: &mut dyn FnMut(f64) -> f64, lo: f64, hi: f64) -> (f64, f64) {
@@ -538,8 +590,8 @@ pub fn diagnose(
     // and named by where it lands.
     let refit = |names: &mut Vec<&'static str>, e: &mut EffectParams, passes: usize| {
         for _ in 0..passes {
-            for k in 0..names.len() {
-                if is_damping(names[k]) {
+            for name in names.iter_mut() {
+                if is_damping(name) {
                     let (bemf, visc) = (by_name("back_emf"), by_name("viscous_friction"));
                     let mut base = *e;
                     unset(bemf, &mut base);
@@ -553,13 +605,13 @@ pub fn diagnose(
                     *e = base;
                     if x >= bemf.lo {
                         (bemf.set)(e, x);
-                        names[k] = bemf.name;
+                        *name = bemf.name;
                     } else {
                         (visc.set)(e, x);
-                        names[k] = visc.name;
+                        *name = visc.name;
                     }
                 } else {
-                    *e = fit(by_name(names[k]), e);
+                    *e = fit(by_name(name), e);
                 }
             }
         }
@@ -591,7 +643,7 @@ pub fn diagnose(
     // Forward selection: each round fits every candidate not yet accepted on top of those
     // that are and accepts the best if its held-out gain is significant.
     for _round in 0..o.max_effects {
-        let mut tried: Vec<(&Candidate, EffectParams, (f64, Vec<f64>))> = vec![];
+        let mut tried: Vec<Fitted> = vec![];
         for c in &lib {
             // Same regressor: once one damping is accepted, the other is not tried.
             if accepted_names.contains(&c.name)
@@ -664,7 +716,7 @@ pub fn diagnose(
                 .copied()
                 .filter(|n| *n != out.name)
                 .collect();
-            let mut best: Option<(&Candidate, EffectParams, (f64, Vec<f64>))> = None;
+            let mut best: Option<Fitted> = None;
             for c in &lib {
                 if c.name == out.name
                     || !ever_significant.contains(c.name)
@@ -777,7 +829,8 @@ pub fn diagnose(
         e.rank = k + 1;
     }
     let (regimes, worst, bands) = where_it_lies(&d, &m, &nominal, horizon);
-    let residuals = residual_tests(&d, &m, &accepted, horizon);
+    let residuals = residual_tests(&projection, &d, &m, &accepted, horizon);
+    let residuals_nominal = residual_tests(&projection, &d, &m, &nominal, horizon);
     Ok(Report {
         rows_used: d.len(),
         rows_dropped: log.dropped.len(),
@@ -806,6 +859,7 @@ pub fn diagnose(
         worst_windows: worst,
         bands,
         residuals,
+        residuals_nominal,
         notes: vec![
             format!(
                 "back_emf and viscous_friction are the same regressor (damping on θ1' − θ2'); they are told apart by physical bounds: the motors' back-EMF count·Kt·Ke/R = {:.3} N·m·s/rad of the parameter file within ×{}…×{} ({:.3}…{:.3}), viscous friction up to {:.3} N·m·s/rad",
@@ -1051,22 +1105,32 @@ pub fn markdown(r: &Report) -> String {
         },
         r.unexplained_reason
     ));
-    let t = &r.residuals;
-    s.push_str(&format!(
-        "\nResiduals of the final model ({} samples, 99 % bound ±{:.3}): {}, {}.\n",
+    for (which, t) in [
+        ("the nominal model", &r.residuals_nominal),
+        ("the final model", &r.residuals),
+    ] {
+        s.push_str(&format!(
+        "\nResiduals of {which} (tilt rate halfway through the horizon, initial state corrected, {} samples {:.0} ms apart): {} (Ljung–Box {:.1} vs {:.1} at 99 %, lags 1–{}), {} (n·Σr² {:.1} vs {:.1} at 99 %, lags 0–{}).\n",
         t.samples,
-        t.bound_99,
+        t.spacing_s * 1e3,
         if t.white {
             "white"
         } else {
             "NOT white (structure remains)"
         },
+        t.ljung_box,
+        t.ljung_box_99,
+        RESIDUAL_LAGS,
         if t.independent_of_input {
             "uncorrelated with the input"
         } else {
             "CORRELATED with the input"
-        }
+        },
+        t.input_statistic,
+        t.input_statistic_99,
+        RESIDUAL_LAGS,
     ));
+    }
     s.push_str("\nWhere the nominal gap lies:\n\n");
     for g in &r.regimes {
         s.push_str(&format!(

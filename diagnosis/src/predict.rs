@@ -44,7 +44,8 @@ pub struct Prepared {
     pub std: [f64; 3],
     /// Measurement noise of each signal (1σ), model-free: the RMS second difference inside
     /// segments over √6 (white noise e gives var(e[k+1] − 2e[k] + e[k−1]) = 6σ²; a smooth
-    /// signal adds only its third derivative·dt², nothing at 1 kHz). At least 1e-6 of `std`.
+    /// signal adds only its third derivative·dt², nothing at 1 kHz), and at least the
+    /// quantisation noise LSB/√12 and 1e-6 of `std`.
     pub noise: [f64; 3],
     /// Largest |voltage| seen (saturation regime).
     pub v_max: f64,
@@ -166,7 +167,22 @@ impl Prepared {
                     cnt += 1;
                 }
             }
-            *sn = (sq / (6.0 * cnt.max(1) as f64)).sqrt().max(1e-6 * std[i]);
+            // A quantised signal (the encoder) has mostly zero second differences: its noise
+            // is at least the quantisation's, LSB/√12, the LSB being the smallest step seen.
+            let lsb = y
+                .windows(2)
+                .map(|w| (w[1][i] - w[0][i]).abs())
+                .filter(|v| *v > 1e-12)
+                .fold(f64::INFINITY, f64::min);
+            let quantisation = if lsb.is_finite() {
+                lsb / 12f64.sqrt()
+            } else {
+                0.0
+            };
+            *sn = (sq / (6.0 * cnt.max(1) as f64))
+                .sqrt()
+                .max(quantisation)
+                .max(1e-6 * std[i]);
         }
         let v_max = v.iter().fold(0.0f64, |m, x| m.max(x.abs()));
         Prepared {
@@ -758,6 +774,32 @@ impl InitProjection {
         ((ca + cb) / sa.n.max(1) as f64, sa)
     }
 
+    /// The residuals of window `i` after the best correction of its initial state.
+    pub fn corrected_residuals(
+        &self,
+        d: &Prepared,
+        m: &Nominal,
+        e: &EffectParams,
+        i: usize,
+        out: &mut Vec<[f64; 3]>,
+    ) {
+        let sens = self.sens_for(e);
+        out.clear();
+        predict_window(d, m, e, i, sens.s.len(), Some(out));
+        let mut b = nalgebra::Vector4::<f64>::zeros();
+        for (j, r) in out.iter().enumerate() {
+            let wr = nalgebra::Vector3::new(self.w[0] * r[0], self.w[1] * r[1], self.w[2] * r[2]);
+            b += sens.s[j].transpose() * wr;
+        }
+        let dx = sens.m_inv * b;
+        for (j, r) in out.iter_mut().enumerate() {
+            let fit = sens.s[j] * dx;
+            for k in 0..3 {
+                r[k] -= fit[k];
+            }
+        }
+    }
+
     /// Projected cost of each window (the weighted squared error after the initial-state
     /// correction, summed over the window).
     pub fn window_costs(
@@ -788,10 +830,16 @@ mod tests {
         for k in -400..=400 {
             let x = k as f64 * 1e-3;
             let (s, c) = super::sin_cos(x);
-            assert!((s - x.sin()).abs() < 1e-13 && (c - x.cos()).abs() < 1e-13, "{x}");
+            assert!(
+                (s - x.sin()).abs() < 1e-13 && (c - x.cos()).abs() < 1e-13,
+                "{x}"
+            );
             for fy in [0.5, 1.0, 1.3] {
                 let y = x * fy;
-                assert!((super::atan2(y, fy) - y.atan2(fy)).abs() < 1e-12, "{y} {fy}");
+                assert!(
+                    (super::atan2(y, fy) - y.atan2(fy)).abs() < 1e-12,
+                    "{y} {fy}"
+                );
             }
         }
         assert_eq!(super::atan2(1.0, -1.0), 1.0f64.atan2(-1.0));
