@@ -60,7 +60,15 @@ fn back_emf_at_the_real_motors_size_is_found_and_closes_the_gap() {
         "damping {damping} not within ±10 % of 0.94"
     );
     let ci = first["ci95"]["damping"].as_array().unwrap();
-    assert!(ci[0].as_f64().unwrap() < damping && damping < ci[1].as_f64().unwrap());
+    let (lo, hi) = (ci[0].as_f64().unwrap(), ci[1].as_f64().unwrap());
+    assert!(lo < damping && damping < hi);
+    // The interval is a real one: it holds the truth and is narrower than ±10 %.
+    assert!(lo <= 0.94 && 0.94 <= hi, "truth outside [{lo}, {hi}]");
+    assert!(hi - lo < 0.2 * 0.94, "interval [{lo}, {hi}]");
+    // The residual tests see the missing back-EMF in the nominal model and nothing after.
+    assert_eq!(emf["residuals_nominal"]["white"], false, "{emf:#}");
+    assert_eq!(emf["residuals"]["white"], true, "{emf:#}");
+    assert_eq!(emf["residuals"]["independent_of_input"], true, "{emf:#}");
     // The held-out gap in excess of the null case's shrinks by at least 80 %.
     let floor = null["gap_before"]["total"].as_f64().unwrap();
     let before = emf["gap_before"]["total"].as_f64().unwrap() - floor;
@@ -200,6 +208,8 @@ fn html_report_is_one_self_contained_file_with_figures() {
         "spectrum",
         "wheel-relative speed",
         "back_emf",
+        "Is what remains noise?",
+        "Ljung–Box",
     ] {
         assert!(page.contains(part), "missing {part}");
     }

@@ -178,6 +178,23 @@ pub fn report(r: &Report, p: &PlotData, log_name: &str) -> Res {
         ));
     }
     body.push_str("</table>");
+    body.push_str("<h2>Is what remains noise?</h2><p>Tilt-rate residual halfway through the horizon, initial state corrected, one per window; 99 % tests.</p><table><tr><th>model</th><th>samples</th><th>Ljung–Box (lags 1–10)</th><th>white</th><th>input cross-correlation n·Σr² (lags 0–10)</th><th>independent of the input</th></tr>");
+    for (name, t) in [
+        ("nominal", &r.residuals_nominal),
+        ("with accepted effects", &r.residuals),
+    ] {
+        body.push_str(&format!(
+            "<tr><td>{name}</td><td>{}</td><td>{:.1} (99 %: {:.1})</td><td>{}</td><td>{:.1} (99 %: {:.1})</td><td>{}</td></tr>",
+            t.samples,
+            t.ljung_box,
+            t.ljung_box_99,
+            if t.white { "yes" } else { "<b>no</b>" },
+            t.input_statistic,
+            t.input_statistic_99,
+            if t.independent_of_input { "yes" } else { "<b>no</b>" },
+        ));
+    }
+    body.push_str("</table>");
     let ranking: Vec<(String, f64)> = r
         .effects
         .iter()
