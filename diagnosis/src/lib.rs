@@ -418,7 +418,7 @@ fn split(d: &Prepared, o: &Options, horizon: usize, stride: usize) -> Split {
     }
 }
 
-const MAX_ID_WINDOWS: usize = 250;
+const MAX_ID_WINDOWS: usize = 200;
 const MAX_BLOCK_WINDOWS: usize = 15;
 
 /// Every k-th element so that at most `max` remain.
@@ -588,8 +588,16 @@ pub fn diagnose(
     // accepted early absorbs part of one found later, and would keep it otherwise. The
     // damping (back-EMF or viscous friction: one regressor) is re-fitted over both ranges
     // and named by where it lands.
+    let value = |name: &str, e: &EffectParams| {
+        if is_damping(name) {
+            e.back_emf + e.viscous
+        } else {
+            (by_name(name).get)(e)
+        }
+    };
     let refit = |names: &mut Vec<&'static str>, e: &mut EffectParams, passes: usize| {
         for _ in 0..passes {
+            let start = *e;
             for name in names.iter_mut() {
                 if is_damping(name) {
                     let (bemf, visc) = (by_name("back_emf"), by_name("viscous_friction"));
@@ -612,6 +620,31 @@ pub fn diagnose(
                     }
                 } else {
                     *e = fit(by_name(name), e);
+                }
+            }
+            // Pattern move (Hooke–Jeeves): correlated parameters (a delay and a damping, say)
+            // make coordinate descent creep along the cost's valley; a line search along the
+            // pass's own step follows it.
+            if names.len() >= 2 {
+                let from: Vec<f64> = names.iter().map(|n| value(n, &start)).collect();
+                let to: Vec<f64> = names.iter().map(|n| value(n, e)).collect();
+                let base = *e;
+                let at = |t: f64| {
+                    let mut x = base;
+                    for (k, n) in names.iter().enumerate() {
+                        let c = by_name(n);
+                        (c.set)(&mut x, (from[k] + t * (to[k] - from[k])).clamp(c.lo, c.hi));
+                    }
+                    x
+                };
+                let here = projection.cost(&d, &m, e, &sp.id);
+                let (t, cost) = minimise(
+                    &mut |t| projection.cost(&d, &m, &at(t), &sp.id),
+                    0.0,
+                    4.0,
+                );
+                if cost < here {
+                    *e = at(t);
                 }
             }
         }
@@ -791,8 +824,9 @@ pub fn diagnose(
     let unexplained =
         excess > 0.5 * floor.max(0.02) && excess > 0.2 * (gap_before.total - floor).max(0.0);
     let unexplained_reason = if unexplained {
+        let removed = (gap_before.total - gap_after.total) / (gap_before.total - floor).max(1e-12);
         format!(
-            "held-out NRMSE {:.4} remains {:.1}× the noise floor {:.4} after the accepted effects ({}); no candidate of the library removes it significantly",
+            "held-out NRMSE {:.4} remains {:.1}× the noise floor {:.4} after the accepted effects ({}); no candidate of the library removes it significantly{}",
             gap_after.total,
             gap_after.total / floor.max(1e-12),
             floor,
@@ -800,6 +834,14 @@ pub fn diagnose(
                 "none".to_string()
             } else {
                 accepted_names.join(", ")
+            },
+            if accepted_names.is_empty() {
+                String::new()
+            } else {
+                format!(
+                    ". The accepted effects remove only {:.0} % of the gap above the noise floor: they may stand in for what is missing rather than be on the robot",
+                    100.0 * removed
+                )
             }
         )
     } else {
