@@ -638,11 +638,8 @@ pub fn diagnose(
                     x
                 };
                 let here = projection.cost(&d, &m, e, &sp.id);
-                let (t, cost) = minimise(
-                    &mut |t| projection.cost(&d, &m, &at(t), &sp.id),
-                    0.0,
-                    4.0,
-                );
+                let (t, cost) =
+                    minimise(&mut |t| projection.cost(&d, &m, &at(t), &sp.id), 0.0, 4.0);
                 if cost < here {
                     *e = at(t);
                 }
