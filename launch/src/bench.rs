@@ -153,3 +153,101 @@ pub fn bench(
     }
     Ok(())
 }
+
+#[derive(Debug, Serialize)]
+struct DiagnosisFigure {
+    case: String,
+    log_seconds: f64,
+    runs: usize,
+    /// Wall time of `diagnose` (the library call, log in memory), s: min, median, max.
+    wall_s: [f64; 3],
+    accepted: Vec<String>,
+    /// (effect, parameter, identified value) of the accepted effects.
+    identified: Vec<(String, String, f64)>,
+}
+
+/// `twip bench --diagnosis`: the time to diagnose logs of the built-in identification launch
+/// (null, back-EMF at the real motors' size, back-EMF and an input delay together).
+pub fn bench_diagnosis(seconds: f64, runs: usize, json: Option<&PathBuf>) -> Result<(), String> {
+    use twip_model::effects::{self, Effects};
+    let cases = [
+        ("null", Effects::default()),
+        (
+            "back_emf 0.94",
+            Effects {
+                back_emf: Some(effects::Damping { damping: 0.94 }),
+                ..Default::default()
+            },
+        ),
+        (
+            "back_emf 0.8 + input_delay 8 ms",
+            Effects {
+                back_emf: Some(effects::Damping { damping: 0.8 }),
+                input_delay: Some(effects::InputDelay { delay: 0.008 }),
+                ..Default::default()
+            },
+        ),
+    ];
+    let params = twip_model::Params::thesis();
+    let options = twip_diagnosis::Options::default();
+    let mut figures = vec![];
+    println!(
+        "twip bench --diagnosis ({} cores, {seconds} s logs at 1 kHz, {runs} runs each)",
+        std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(0)
+    );
+    for (name, fx) in cases {
+        eprintln!("diagnosis: {name} …");
+        let log = crate::selfcheck::truth_log(seconds, fx)?;
+        let mut times = vec![];
+        let mut report = None;
+        for _ in 0..runs.max(1) {
+            let t = std::time::Instant::now();
+            let r = twip_diagnosis::diagnose(&log, &params, &options, &mut |_, _, _| {})?;
+            times.push(t.elapsed().as_secs_f64());
+            report = Some(r);
+        }
+        times.sort_by(f64::total_cmp);
+        let r = report.expect("at least one run");
+        let identified: Vec<(String, String, f64)> = r
+            .effects
+            .iter()
+            .filter(|e| e.accepted)
+            .flat_map(|e| {
+                e.parameters
+                    .iter()
+                    .map(|(k, v)| (e.name.clone(), k.clone(), *v))
+            })
+            .collect();
+        let wall = [times[0], times[times.len() / 2], times[times.len() - 1]];
+        println!(
+            "  {name:<32} min {:.2} s  median {:.2} s  max {:.2} s   accepted: {}",
+            wall[0],
+            wall[1],
+            wall[2],
+            if identified.is_empty() {
+                "none".to_string()
+            } else {
+                identified
+                    .iter()
+                    .map(|(e, k, v)| format!("{e}.{k} = {v:.4}"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            }
+        );
+        figures.push(DiagnosisFigure {
+            case: name.into(),
+            log_seconds: seconds,
+            runs: times.len(),
+            wall_s: wall,
+            accepted: r.accepted.clone(),
+            identified,
+        });
+    }
+    if let Some(path) = json {
+        let text = serde_json::to_string_pretty(&figures).expect("figures serialise");
+        std::fs::write(path, text + "\n").map_err(|e| format!("{}: {e}", path.display()))?;
+    }
+    Ok(())
+}

@@ -173,12 +173,16 @@ enum Command {
         /// Launch file of the lockstep measurement (its duration is used).
         #[arg(long, default_value = "launch/lockstep.toml")]
         lockstep_file: PathBuf,
-        /// Seconds of the realtime run.
-        #[arg(long, default_value_t = 30.0)]
-        seconds: f64,
-        /// Number of lockstep runs.
-        #[arg(long, default_value_t = 5)]
-        runs: usize,
+        /// Seconds of the realtime run [default: 30]; with --diagnosis, of each log [default: 60].
+        #[arg(long)]
+        seconds: Option<f64>,
+        /// Number of lockstep runs [default: 5]; with --diagnosis, runs per log [default: 3].
+        #[arg(long)]
+        runs: Option<usize>,
+        /// Benchmark the diagnosis instead: the time `twip diagnose` takes on identification
+        /// logs (a null log, back-EMF, back-EMF with an input delay).
+        #[arg(long)]
+        diagnosis: bool,
         /// Also write the figures as JSON.
         #[arg(long, value_name = "PATH")]
         json: Option<PathBuf>,
@@ -332,12 +336,35 @@ fn main() -> ExitCode {
             }
         }
         Command::Bench {
+            diagnosis: true,
+            seconds,
+            runs,
+            json,
+            ..
+        } => {
+            match bench::bench_diagnosis(seconds.unwrap_or(60.0), runs.unwrap_or(3), json.as_ref())
+            {
+                Ok(()) => ExitCode::SUCCESS,
+                Err(e) => {
+                    eprintln!("twip bench --diagnosis: {e}");
+                    ExitCode::FAILURE
+                }
+            }
+        }
+        Command::Bench {
             realtime_file,
             lockstep_file,
             seconds,
             runs,
             json,
-        } => match bench::bench(&realtime_file, &lockstep_file, seconds, runs, json.as_ref()) {
+            ..
+        } => match bench::bench(
+            &realtime_file,
+            &lockstep_file,
+            seconds.unwrap_or(30.0),
+            runs.unwrap_or(5),
+            json.as_ref(),
+        ) {
             Ok(()) => ExitCode::SUCCESS,
             Err(e) => {
                 eprintln!("twip bench: {e}");

@@ -129,7 +129,15 @@ fn case_effects(name: &str, rng: &mut Rng) -> (Effects, Vec<(String, String, f64
     (e, vec![(effect.into(), param.into(), v)])
 }
 
-fn run_case(launch: &LaunchFile, fx: Effects) -> Result<(Report, usize), String> {
+/// A truth log of the built-in identification launch, `duration` s long, with effects `fx`.
+pub fn truth_log(duration: f64, fx: Effects) -> Result<RunLog, String> {
+    let mut launch =
+        LaunchFile::parse(LAUNCH, "launch/identification.toml").map_err(|e| e.to_string())?;
+    launch.run.duration_s = Some(duration);
+    simulate_log(&launch, fx)
+}
+
+fn simulate_log(launch: &LaunchFile, fx: Effects) -> Result<RunLog, String> {
     let plan = Plan {
         launch_file: "launch/identification.toml (built in)".into(),
         base_dir: ".".into(),
@@ -139,15 +147,23 @@ fn run_case(launch: &LaunchFile, fx: Effects) -> Result<(Report, usize), String>
         effects: fx,
     };
     let rows = twip_components::simulate::simulate(&plan).map_err(|e| e.to_string())?;
-    let n = rows.len();
-    let log = RunLog {
+    Ok(RunLog {
         rows,
         dropped: vec![],
         has_torque_cmd: true,
         has_battery_voltage: false,
-    };
-    let r = diagnose(&log, &plan.params, &Options::default(), &mut |_, _, _| {})?;
-    Ok((r, n))
+    })
+}
+
+fn run_case(launch: &LaunchFile, fx: Effects) -> Result<(Report, usize), String> {
+    let log = simulate_log(launch, fx)?;
+    let r = diagnose(
+        &log,
+        &Params::thesis(),
+        &Options::default(),
+        &mut |_, _, _| {},
+    )?;
+    Ok((r, log.rows.len()))
 }
 
 pub const CASES: [&str; 14] = [
