@@ -42,11 +42,23 @@ pub const X0_STD: [f64; 4] = [0.003, 0.05, 0.003, 0.01];
 /// friction up to the lower end of that range.
 pub const BACK_EMF_RANGE: [f64; 2] = [0.25, 4.0];
 
-/// The motors' back-EMF damping of a parameter file, N·m·s/rad.
+/// The motors' back-EMF damping of a parameter file, N·m·s/rad: count·Kt·Ke/R; with Ke
+/// written as 0 ("no back-EMF" in the design model) Ke = Kt, which a DC motor has in SI units.
 pub fn motor_back_emf(p: &Params) -> f64 {
-    p.motor.count as f64 * p.motor.torque_constant_nm_a * p.motor.back_emf_constant_vs
-        / p.motor.resistance_ohm
+    let m = &p.motor;
+    let ke = if m.back_emf_constant_vs > 0.0 {
+        m.back_emf_constant_vs
+    } else {
+        m.torque_constant_nm_a
+    };
+    m.count as f64 * m.torque_constant_nm_a * ke / m.resistance_ohm
 }
+
+/// A gap is unexplained when the corrected held-out NRMSE exceeds the noise floor by more
+/// than this share of it; or by more than [`UNEXPLAINED_EXCESS_STRUCTURED`] with residuals
+/// that are not noise.
+pub const UNEXPLAINED_EXCESS: f64 = 0.2;
+pub const UNEXPLAINED_EXCESS_STRUCTURED: f64 = 0.05;
 
 #[derive(Debug, Clone)]
 pub struct Options {
@@ -258,6 +270,11 @@ pub struct Report {
     pub split: String,
     pub gap_before: Gap,
     pub gap_after: Gap,
+    /// The same with each held-out window's initial state corrected by least squares on the
+    /// window (multiple shooting): the model's own error plus measurement noise, without the
+    /// re-initialisation's. The verdict compares this with the noise floor.
+    pub gap_before_corrected: Gap,
+    pub gap_after_corrected: Gap,
     /// A substantial gap remains that no candidate explains.
     pub unexplained: bool,
     pub unexplained_reason: String,
@@ -286,15 +303,14 @@ pub struct ResidualTests {
     pub samples: usize,
     /// Spacing of the residuals, s.
     pub spacing_s: f64,
-    /// ±2.58/√n: the 99 % bound of a white sequence's correlation.
-    pub bound_99: f64,
     /// Autocorrelation at lags 1…`RESIDUAL_LAGS` spacings.
     pub autocorrelation: Vec<f64>,
     /// Ljung–Box statistic of those lags, and its 99 % quantile (χ² with as many degrees of
     /// freedom as lags).
     pub ljung_box: f64,
     pub ljung_box_99: f64,
-    /// Cross-correlation with the voltage at the window start, lags 0…`RESIDUAL_LAGS`.
+    /// Cross-correlation with the voltage at the window start, lags 0…`RESIDUAL_LAGS`, both
+    /// prewhitened by the voltage's AR(2) filter.
     pub input_crosscorrelation: Vec<f64>,
     /// n·Σ cross-correlation² (χ² with lags + 1 degrees of freedom if independent) and its
     /// 99 % quantile.
@@ -344,6 +360,31 @@ fn residual_tests(
         v.iter().map(|x| (x - mean) / sd).collect::<Vec<f64>>()
     };
     let (rn, un) = (norm(&r), norm(&u));
+    // The cross-correlation's χ² holds for a white input: both series go through the AR(2)
+    // filter that whitens the voltage (Yule–Walker), as in prewhitened transfer-function
+    // identification.
+    let ac = |v: &[f64], lag: usize| {
+        v[lag.min(v.len())..]
+            .iter()
+            .zip(v)
+            .map(|(a, b)| a * b)
+            .sum::<f64>()
+            / v.len().max(1) as f64
+    };
+    let (c1, c2) = (ac(&un, 1), ac(&un, 2));
+    let den = 1.0 - c1 * c1;
+    let (p1, p2) = if den.abs() > 1e-9 {
+        ((c1 - c1 * c2) / den, (c2 - c1 * c1) / den)
+    } else {
+        (0.0, 0.0)
+    };
+    let whiten = |v: &[f64]| {
+        let w: Vec<f64> = (2..v.len())
+            .map(|k| v[k] - p1 * v[k - 1] - p2 * v[k - 2])
+            .collect();
+        norm(&w)
+    };
+    let (rw, uw) = (whiten(&rn), whiten(&un));
     let corr = |a: &[f64], b: &[f64], lag: usize| {
         if lag >= a.len() {
             return 0.0;
@@ -355,7 +396,7 @@ fn residual_tests(
     // windows overlap; a missing effect leaves a smooth error, correlated at short lags.
     let lags: Vec<usize> = (1..=RESIDUAL_LAGS).collect();
     let auto: Vec<f64> = lags.iter().map(|&l| corr(&rn, &rn, l)).collect();
-    let cross: Vec<f64> = (0..=RESIDUAL_LAGS).map(|l| corr(&rn, &un, l)).collect();
+    let cross: Vec<f64> = (0..=RESIDUAL_LAGS).map(|l| corr(&rw, &uw, l)).collect();
     let nf = n.max(1) as f64;
     let ljung_box = nf
         * (nf + 2.0)
@@ -369,7 +410,6 @@ fn residual_tests(
     ResidualTests {
         samples: n,
         spacing_s: spacing as f64 * d.dt,
-        bound_99: 2.58 / nf.sqrt(),
         white: ljung_box < lb99,
         independent_of_input: input_statistic < in99,
         autocorrelation: auto,
@@ -530,13 +570,19 @@ pub fn diagnose(
             6.0 * o.block_s
         ));
     }
-    let excitation = (0..3).map(|i| d.std[i]).fold(f64::INFINITY, f64::min);
     let v_std = {
         let mean = d.v.iter().sum::<f64>() / d.len() as f64;
         (d.v.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / d.len() as f64).sqrt()
     };
-    if v_std < 1e-6 || excitation < 1e-9 {
-        return Err("the log has no excitation: the voltage (or every measured signal) is constant, so no effect can be identified".into());
+    if v_std < 1e-6 {
+        return Err("the log has no excitation: the voltage is constant, so no effect can be identified (add an identification signal: [controller.excitation])".into());
+    }
+    for (name, sd) in ["tilt", "tilt_rate", "encoder_angle"].iter().zip(d.raw_std) {
+        if sd < 1e-9 {
+            return Err(format!(
+                "column `{name}` is constant over the whole log (a stuck or disconnected sensor?): nothing can be compared with the model"
+            ));
+        }
     }
     let nominal = EffectParams::default();
 
@@ -571,8 +617,8 @@ pub fn diagnose(
         (s.total(&d.std), blocks)
     };
     // Is going from `cur` to `new` a significant held-out gain? Paired across held-out
-    // blocks, one-sided 99 % (t ≈ 2.6 for the block counts of typical logs), plus a floor of
-    // 2 % of the remaining excess over the noise floor so that fitting noise is not taken
+    // blocks, one-sided 99 % (Student's t with blocks − 1 degrees of freedom), plus a floor
+    // of 2 % of the remaining excess over the noise floor so that fitting noise is not taken
     // for an effect.
     let significant = |cur: &(f64, Vec<f64>), new: &(f64, Vec<f64>)| {
         let diffs: Vec<f64> = cur.1.iter().zip(&new.1).map(|(a, b)| a - b).collect();
@@ -580,14 +626,15 @@ pub fn diagnose(
         let mean = diffs.iter().sum::<f64>() / n;
         let sd =
             (diffs.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0)).sqrt();
-        mean > 2.6 * sd / n.sqrt() && cur.0 - new.0 > 0.02 * (cur.0 - floor).max(1e-6)
+        mean > student_t_99_one_sided(diffs.len().saturating_sub(1)) * sd / n.sqrt()
+            && cur.0 - new.0 > 0.02 * (cur.0 - floor).max(1e-6)
     };
     let is_damping = |name: &str| name == "back_emf" || name == "viscous_friction";
     let unset = |c: &Candidate, e: &mut EffectParams| (c.set)(e, (c.get)(&EffectParams::default()));
     // Re-fits every accepted parameter on top of the others (coordinate descent): an effect
     // accepted early absorbs part of one found later, and would keep it otherwise. The
-    // damping (back-EMF or viscous friction: one regressor) is re-fitted over both ranges
-    // and named by where it lands.
+    // damping (back-EMF or viscous friction: one regressor) is re-fitted under both labels
+    // and the better kept.
     let value = |name: &str, e: &EffectParams| {
         if is_damping(name) {
             e.back_emf + e.viscous
@@ -604,18 +651,18 @@ pub fn diagnose(
                     let mut base = *e;
                     unset(bemf, &mut base);
                     unset(visc, &mut base);
-                    let both = Candidate {
-                        lo: visc.lo,
-                        hi: bemf.hi,
-                        ..*visc
-                    };
-                    let x = (visc.get)(&fit(&both, &base));
-                    *e = base;
-                    if x >= bemf.lo {
-                        (bemf.set)(e, x);
+                    // Each label within its own bounds (with a gear gap they act on different
+                    // speeds: back-EMF on the rotor's, friction on the wheel's); the better kept.
+                    let (eb, ev) = (fit(bemf, &base), fit(visc, &base));
+                    let (cb, cv) = (
+                        projection.cost(&d, &m, &eb, &sp.id),
+                        projection.cost(&d, &m, &ev, &sp.id),
+                    );
+                    if cb <= cv {
+                        *e = eb;
                         *name = bemf.name;
                     } else {
-                        (visc.set)(e, x);
+                        *e = ev;
                         *name = visc.name;
                     }
                 } else {
@@ -811,26 +858,48 @@ pub fn diagnose(
         let c = by_name(name);
         let mut without = accepted;
         unset(c, &mut without);
-        let gain = held(&without).0 - current.0;
-        results.insert(c.name, (result(c, &accepted, gain, true, true), accepted));
+        let h = held(&without);
+        let sig = significant(&h, &current);
+        results.insert(
+            c.name,
+            (result(c, &accepted, h.0 - current.0, sig, true), accepted),
+        );
     }
     progress(total_fits, total_fits, "done");
     let (after_sums, _) = heldout_sums(&d, &m, &accepted, &sp, horizon);
     let gap_after = Gap::of(&after_sums, &d.std);
-    let excess = gap_after.total - floor;
-    let unexplained =
-        excess > 0.5 * floor.max(0.02) && excess > 0.2 * (gap_before.total - floor).max(0.0);
+    // The verdict compares like with like: the held-out error with each window's initial
+    // state corrected (what a right model leaves is then measurement noise) against the
+    // measurement-noise floor. The raw k-step error also carries the re-initialisation's
+    // error, which grows with gaps in the log and says nothing about the model.
+    let all_heldout: Vec<usize> = sp.heldout_blocks.iter().flatten().copied().collect();
+    let corrected =
+        |e: &EffectParams| Gap::of(&projection.cost_and_sums(&d, &m, e, &all_heldout).1, &d.std);
+    let gap_before_corrected = corrected(&nominal);
+    let gap_after_corrected = corrected(&accepted);
+    let residuals = residual_tests(&projection, &d, &m, &accepted, horizon);
+    let residuals_nominal = residual_tests(&projection, &d, &m, &nominal, horizon);
+    let excess = gap_after_corrected.total - floor;
+    let unexplained = excess > UNEXPLAINED_EXCESS * floor
+        || (excess > UNEXPLAINED_EXCESS_STRUCTURED * floor
+            && !(residuals.white && residuals.independent_of_input));
     let unexplained_reason = if unexplained {
-        let removed = (gap_before.total - gap_after.total) / (gap_before.total - floor).max(1e-12);
+        let removed = (gap_before_corrected.total - gap_after_corrected.total)
+            / (gap_before_corrected.total - floor).max(1e-12);
         format!(
-            "held-out NRMSE {:.4} remains {:.1}× the noise floor {:.4} after the accepted effects ({}); no candidate of the library removes it significantly{}",
-            gap_after.total,
-            gap_after.total / floor.max(1e-12),
+            "held-out NRMSE with the initial states corrected {:.4} remains {:.2}× the noise floor {:.4} after the accepted effects ({}){}; no candidate of the library removes it significantly{}",
+            gap_after_corrected.total,
+            gap_after_corrected.total / floor.max(1e-12),
             floor,
             if accepted_names.is_empty() {
                 "none".to_string()
             } else {
                 accepted_names.join(", ")
+            },
+            if residuals.white && residuals.independent_of_input {
+                ""
+            } else {
+                ", and the residuals are not noise"
             },
             if accepted_names.is_empty() {
                 String::new()
@@ -843,8 +912,15 @@ pub fn diagnose(
         )
     } else {
         format!(
-            "held-out NRMSE {:.4} is within reach of the noise floor {:.4}",
-            gap_after.total, floor
+            "held-out NRMSE with the initial states corrected {:.4} is within {:.0} % of the noise floor {:.4}{}",
+            gap_after_corrected.total,
+            100.0 * UNEXPLAINED_EXCESS,
+            floor,
+            if residuals.white && residuals.independent_of_input {
+                ", and the residuals are noise"
+            } else {
+                " (the residual tests still see some structure, too little to matter)"
+            }
         )
     };
     let mut effects: Vec<EffectResult> = results
@@ -868,8 +944,6 @@ pub fn diagnose(
         e.rank = k + 1;
     }
     let (regimes, worst, bands) = where_it_lies(&d, &m, &nominal, horizon);
-    let residuals = residual_tests(&projection, &d, &m, &accepted, horizon);
-    let residuals_nominal = residual_tests(&projection, &d, &m, &nominal, horizon);
     Ok(Report {
         rows_used: d.len(),
         rows_dropped: log.dropped.len(),
@@ -889,6 +963,8 @@ pub fn diagnose(
         ),
         gap_before,
         gap_after,
+        gap_before_corrected,
+        gap_after_corrected,
         unexplained,
         unexplained_reason,
         noise_floor_total: floor,
@@ -948,16 +1024,44 @@ fn confidence(
         *slopes.entry(i / sp.block_len).or_default() += (hi[k] - lo[k]) / (2.0 * step);
     }
     let nb = slopes.len();
+    // A flat or one-sided cost (a fit on its bound, an effect the data do not see) gives no
+    // interval: the whole physical range is reported.
+    let whole = [c.lo, c.hi];
     if curvature <= 0.0 || nb < 2 {
-        return [f64::NEG_INFINITY, f64::INFINITY];
+        return whole;
     }
     let mean = slopes.values().sum::<f64>() / nb as f64;
     // Centred: at the exact optimum the slopes sum to zero.
     let spread: f64 =
         slopes.values().map(|g| (g - mean).powi(2)).sum::<f64>() * nb as f64 / (nb as f64 - 1.0);
     let se = spread.sqrt() / curvature;
+    if !(se.is_finite() && se > 0.0) {
+        return whole;
+    }
     let t = student_t_975(nb - 1);
-    [x - t * se, x + t * se]
+    // Clipped to the physical range; a fit on a bound keeps that bound as its end.
+    let (mut lo, mut hi) = ((x - t * se).max(c.lo), (x + t * se).min(c.hi));
+    if c.at_bound(x) {
+        if (x - c.lo).abs() < (c.hi - x).abs() {
+            lo = c.lo;
+        } else {
+            hi = c.hi;
+        }
+    }
+    [lo, hi]
+}
+
+/// One-sided 99 % quantile of Student's t with `dof` degrees of freedom.
+fn student_t_99_one_sided(dof: usize) -> f64 {
+    const T: [f64; 10] = [
+        31.821, 6.965, 4.541, 3.747, 3.365, 3.143, 2.998, 2.896, 2.821, 2.764,
+    ];
+    match dof {
+        0 => f64::INFINITY,
+        1..=10 => T[dof - 1],
+        // Within 0.5 % of the table beyond 10 (2.602 at 15, 2.457 at 30, 2.326 at ∞).
+        _ => 2.326 + 4.4 / dof as f64,
+    }
 }
 
 /// Two-sided 95 % quantile of Student's t with `dof` degrees of freedom.
@@ -1103,6 +1207,8 @@ pub fn markdown(r: &Report) -> String {
     for (name, g) in [
         ("nominal model", &r.gap_before),
         ("with accepted effects", &r.gap_after),
+        ("nominal, initial states corrected", &r.gap_before_corrected),
+        ("accepted, initial states corrected", &r.gap_after_corrected),
     ] {
         s.push_str(&format!(
             "| {name} | {:.4} | {:.4} | {:.4} | {:.4} |\n",
@@ -1300,6 +1406,43 @@ mod tests {
         let c_right = proj.cost(&d, &m, &EffectParams::default(), &starts);
         let c_bad = proj.cost(&d, &m, &wrong, &starts);
         assert!(c_bad > 2.0 * c_right, "projected cost {c_bad} vs {c_right}");
+    }
+
+    #[test]
+    fn a_zero_width_gear_gap_is_the_nominal_model() {
+        let p = Params::thesis();
+        let log = nominal_log(6.0);
+        let d = Prepared::new(&log, &p);
+        let m = Nominal::new(&p);
+        let starts = window_starts(&d, 0, d.len(), 50, 250);
+        let err = |w: f64| {
+            let e = EffectParams {
+                backlash: w,
+                ..Default::default()
+            };
+            predict_windows(&d, &m, &e, &starts, 250).total(&d.std)
+        };
+        let (none, tiny, wide) = (err(0.0), err(1e-9), err(0.03));
+        assert!((tiny - none).abs() < 1e-3 * none, "{none} vs {tiny}");
+        assert!(
+            wide > 1.2 * none,
+            "a 0.03 rad gap must show: {wide} vs {none}"
+        );
+    }
+
+    #[test]
+    fn quantiles_match_their_tables() {
+        // χ² 99 %: 6.635 (1), 23.209 (10), 24.725 (11), 50.892 (30).
+        for (k, q) in [(1, 6.635), (10, 23.209), (11, 24.725), (30, 50.892)] {
+            assert!((chi2_99(k) - q).abs() < 0.01 * q, "χ²({k}) {}", chi2_99(k));
+        }
+        // t one-sided 99 %: 2.821 (9), 2.602 (15), 2.457 (30); two-sided 95 %: 2.262 (9).
+        for (k, q) in [(9, 2.821), (15, 2.602), (30, 2.457)] {
+            let t = student_t_99_one_sided(k);
+            assert!((t - q).abs() < 0.01 * q, "t({k}) {t}");
+        }
+        assert!((student_t_975(9) - 2.262).abs() < 1e-3);
+        assert!((student_t_975(40) - 2.021).abs() < 0.01);
     }
 
     #[test]

@@ -40,11 +40,13 @@ pub struct Prepared {
     /// Wheel-relative angle and speed [θ1 − θ2, θ1' − θ2'] from a short local regression of
     /// the encoder (for the backlash rotor's warm-up).
     pub rel_fit: Vec<[f64; 2]>,
-    /// Standard deviation of each measured signal, for NRMSE.
+    /// Standard deviation of each measured signal, for NRMSE (at least 1e-9).
     pub std: [f64; 3],
+    /// The same, unclamped (0 for a constant signal).
+    pub raw_std: [f64; 3],
     /// Measurement noise of each signal (1σ), model-free: the RMS second difference inside
     /// segments over √6 (white noise e gives var(e[k+1] − 2e[k] + e[k−1]) = 6σ²; a smooth
-    /// signal adds only its third derivative·dt², nothing at 1 kHz), and at least the
+    /// signal adds only its second derivative·dt², nothing at 1 kHz), and at least the
     /// quantisation noise LSB/√12 and 1e-6 of `std`.
     pub noise: [f64; 3],
     /// Largest |voltage| seen (saturation regime).
@@ -151,13 +153,12 @@ impl Prepared {
                 [a, b]
             })
             .collect();
-        let mut std = [0.0; 3];
-        for (i, s) in std.iter_mut().enumerate() {
+        let mut raw_std = [0.0; 3];
+        for (i, s) in raw_std.iter_mut().enumerate() {
             let mean = y.iter().map(|r| r[i]).sum::<f64>() / n.max(1) as f64;
-            *s = (y.iter().map(|r| (r[i] - mean).powi(2)).sum::<f64>() / n.max(1) as f64)
-                .sqrt()
-                .max(1e-9);
+            *s = (y.iter().map(|r| (r[i] - mean).powi(2)).sum::<f64>() / n.max(1) as f64).sqrt();
         }
+        let std = raw_std.map(|s| s.max(1e-9));
         let mut noise = [0.0; 3];
         for (i, sn) in noise.iter_mut().enumerate() {
             let (mut sq, mut cnt) = (0.0, 0usize);
@@ -168,14 +169,17 @@ impl Prepared {
                 }
             }
             // A quantised signal (the encoder) has mostly zero second differences: its noise
-            // is at least the quantisation's, LSB/√12, the LSB being the smallest step seen.
-            let lsb = y
+            // is at least the quantisation's, LSB/√12. The LSB: the median of the smallest
+            // tenth of the steps, when the signal steps at least 50 times (one jump of a stuck
+            // sensor is no quantisation).
+            let mut steps: Vec<f64> = y
                 .windows(2)
                 .map(|w| (w[1][i] - w[0][i]).abs())
                 .filter(|v| *v > 1e-12)
-                .fold(f64::INFINITY, f64::min);
-            let quantisation = if lsb.is_finite() {
-                lsb / 12f64.sqrt()
+                .collect();
+            steps.sort_by(f64::total_cmp);
+            let quantisation = if steps.len() >= 50 {
+                steps[steps.len() / 20] / 12f64.sqrt()
             } else {
                 0.0
             };
@@ -195,6 +199,7 @@ impl Prepared {
             x0,
             rel_fit,
             std,
+            raw_std,
             noise,
             v_max,
             sensors: params.sensors.clone(),
@@ -434,6 +439,11 @@ pub fn predict_window(
         phi = x[0] - x[2] + (phi - rho).clamp(-half, half);
     }
     let wheel_damping = m.b + e.viscous + if backlash { 0.0 } else { e.back_emf };
+    // With a gap the rotor, which turns with θ1 − θ2, is split off the nominal mass matrix
+    // (which lumps it): the bodies alone have M − J·[[1, −1], [−1, 1]], and locked to its
+    // rotor a zero-width gap is the nominal model again.
+    let j = if backlash { jr } else { 0.0 };
+    let (h1, h2) = (m.h1 - j, m.h2 - j);
     let mut sums = ErrorSums::default();
     // Mass matrix terms at the current tilt, for the last tilt asked (a step asks for the
     // same state up to four times; sin_cos dominated the predictor's time).
@@ -444,8 +454,8 @@ pub fn predict_window(
             return (s, h3c, det);
         }
         let (s, c) = sin_cos(x[2] + e.tilt_offset);
-        let h3c = m.h3 * c;
-        let det = m.h1 * m.h2 - h3c * h3c;
+        let h3c = m.h3 * c + j;
+        let det = h1 * h2 - h3c * h3c;
         last.set((x[2], s, h3c, det));
         (s, h3c, det)
     };
@@ -453,12 +463,12 @@ pub fn predict_window(
         let (s, h3c, det) = mass(x);
         let r1 = tau + m.h3 * s * x[3] * x[3];
         let r2 = -tau + m.a * s;
-        ((m.h2 * r1 - h3c * r2) / det, (-h3c * r1 + m.h1 * r2) / det)
+        ((h2 * r1 - h3c * r2) / det, (-h3c * r1 + h1 * r2) / det)
     };
     // d(θ1'' − θ2'')/dτ for a torque τ on the wheel (−τ on the body).
     let rel_gain = |x: &[f64; 4]| {
         let (_, h3c, det) = mass(x);
-        (m.h1 + m.h2 + 2.0 * h3c) / det
+        (h1 + h2 + 2.0 * h3c) / det
     };
     let losses = |x: &[f64; 4]| {
         let w = x[1] - x[3];
@@ -523,8 +533,8 @@ pub fn predict_window(
                     let p = (phi_rate - rho_rate) / (rel_gain(&x) + 1.0 / jr);
                     let (_, h3c, det) = mass(&x);
                     phi_rate -= p / jr;
-                    x[1] += (m.h2 + h3c) * p / det;
-                    x[3] -= (h3c + m.h1) * p / det;
+                    x[1] += (h2 + h3c) * p / det;
+                    x[3] -= (h3c + h1) * p / det;
                     phi = rho + half * g.signum();
                 } else if g.abs() > half {
                     phi = rho + half * g.signum();
@@ -537,7 +547,7 @@ pub fn predict_window(
         let (a1, a2) = acc(&x, tau_of(&x));
         let sc = if e.tilt_offset == 0.0 {
             let (s, h3c, _) = mass(&x);
-            (s, h3c / m.h3)
+            (s, (h3c - j) / m.h3)
         } else {
             sin_cos(x[2])
         };
@@ -825,6 +835,46 @@ impl InitProjection {
 
 #[cfg(test)]
 mod tests {
+    use twip_model::runlog::{LogRow, RunLog};
+
+    #[test]
+    fn the_noise_floor_is_the_measurement_noise_with_quantisation() {
+        let mut rng = twip_model::rng::Rng::new(7);
+        let lsb = 2.0 * std::f64::consts::PI / 1000.0;
+        let rows: Vec<LogRow> = (0..20_000)
+            .map(|k| {
+                let t = k as f64 * 1e-3;
+                let smooth = 0.05 * (3.0 * t).sin();
+                LogRow {
+                    t,
+                    voltage: (t * 5.0).sin(),
+                    tilt: smooth + 0.004 * rng.gaussian(),
+                    tilt_rate: 0.1 * (2.0 * t).cos() + 0.006 * rng.gaussian(),
+                    encoder_angle: (0.5 * (0.7 * t).sin() / lsb).round() * lsb,
+                    torque_cmd: None,
+                    battery_voltage: None,
+                }
+            })
+            .collect();
+        let mut log = RunLog {
+            rows,
+            dropped: vec![],
+            has_torque_cmd: false,
+            has_battery_voltage: false,
+        };
+        let d = super::Prepared::new(&log, &twip_model::Params::thesis());
+        for (got, want) in d.noise.iter().zip([0.004, 0.006, lsb / 12f64.sqrt()]) {
+            assert!((got / want - 1.0).abs() < 0.05, "noise {got} vs {want}");
+        }
+        // A stuck encoder that jumps once is no quantisation of 0.3 rad (LSB/√12 = 0.087):
+        // only the jump's own second differences remain.
+        for (k, r) in log.rows.iter_mut().enumerate() {
+            r.encoder_angle = if k < 10_000 { 0.0 } else { 0.3 };
+        }
+        let d = super::Prepared::new(&log, &twip_model::Params::thesis());
+        assert!(d.noise[2] < 0.002, "{}", d.noise[2]);
+    }
+
     #[test]
     fn series_sin_cos_and_atan2_match_the_library() {
         for k in -400..=400 {

@@ -322,6 +322,8 @@ pub fn launch(file: &Path, opts: &Options) -> Result<ExitCode, String> {
     let mut plan = resolve(file, opts.duration, opts.clock, &prefix)?;
     if let Some(fx) = &opts.effects {
         plan.effects = twip_model::effects::Effects::load(fx).map_err(|e| e.to_string())?;
+        plan.effects
+            .check_against(&plan.params, &fx.display().to_string())?;
     }
     if let Some(rec) = &opts.record {
         let abs = std::env::current_dir()

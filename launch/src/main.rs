@@ -389,6 +389,8 @@ fn simulate(
     let mut plan = launcher::resolve(file, duration, Some(Clock::Lockstep), "twipsim_")?;
     if let Some(fx) = effects {
         plan.effects = twip_model::effects::Effects::load(fx).map_err(|e| e.to_string())?;
+        plan.effects
+            .check_against(&plan.params, &fx.display().to_string())?;
     }
     let started = std::time::Instant::now();
     let rows = twip_components::simulate::simulate(&plan).map_err(|e| e.to_string())?;

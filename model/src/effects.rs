@@ -80,8 +80,8 @@ pub struct ActuatorLag {
 }
 
 /// Gear gap between motor rotor and wheel, rad (total play). The rotor has its own inertia
-/// (reflected to the wheel) and drives the wheel only through a stiff contact once the gap is
-/// closed.
+/// (reflected to the wheel; the nominal inertias include it) and drives the wheel only
+/// through a stiff contact once the gap is closed.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Backlash {
@@ -145,6 +145,22 @@ impl Effects {
             message: e.to_string(),
         })?;
         Self::from_toml_str(&text, &path.display().to_string())
+    }
+
+    /// Checks what depends on the robot's parameters: a backlash rotor's inertia is part of
+    /// the nominal inertias (see `TruePlant`), so it must be well below them.
+    pub fn check_against(&self, p: &crate::Params, file: &str) -> Result<(), String> {
+        if let Some(b) = self.backlash
+            && b.rotor_inertia_kgm2 >= 0.5 * p.h1().min(p.h2())
+        {
+            return Err(format!(
+                "{file}: backlash.rotor_inertia_kgm2 = {} must be below half of H1 = {:.4} and H2 = {:.4} kg·m² of the parameter file: the nominal inertias include the rotor",
+                b.rotor_inertia_kgm2,
+                p.h1(),
+                p.h2()
+            ));
+        }
+        Ok(())
     }
 
     pub fn is_empty(&self) -> bool {
@@ -323,6 +339,11 @@ pub struct TruePlant {
     coulomb: Option<(f64, f64)>,
     com_offset: f64,
     backlash: Option<Backlash>,
+    /// The rotor's reflected inertia J, split off the nominal mass matrix with a gear gap:
+    /// the nominal inertias lump the rotor, which turns with θ1 − θ2 (its kinetic energy is
+    /// ½·J·(θ1' − θ2')²), so the bodies alone have M − J·[[1, −1], [−1, 1]] and a gap of
+    /// zero width is the nominal robot again.
+    rotor_split: f64,
     cogging: Option<Cogging>,
 }
 
@@ -342,6 +363,7 @@ impl TruePlant {
                 .map(|c| (c.torque, c.stiction_torque.unwrap_or(1.3 * c.torque))),
             com_offset: e.tilt_offset.map(|t| t.angle).unwrap_or(0.0),
             backlash: e.backlash,
+            rotor_split: e.backlash.map(|b| b.rotor_inertia_kgm2).unwrap_or(0.0),
             cogging: e.cogging,
             base,
         }
@@ -367,13 +389,17 @@ impl TruePlant {
     fn bodies(&self, x: &[f64; 6], tau: f64, dist: f64) -> (f64, f64) {
         let p = &self.base;
         let (s, c) = (x[2] + self.com_offset).sin_cos();
-        let det = p.h1 * p.h2 - (p.h3 * c).powi(2);
+        let (m11, m12, m22) = self.mass(c);
+        let det = m11 * m22 - m12 * m12;
         let r1 = tau + p.h3 * s * x[3] * x[3];
         let r2 = -tau + p.a * s + dist;
-        (
-            (p.h2 * r1 - p.h3 * c * r2) / det,
-            (-p.h3 * c * r1 + p.h1 * r2) / det,
-        )
+        ((m22 * r1 - m12 * r2) / det, (-m12 * r1 + m11 * r2) / det)
+    }
+
+    /// The bodies' mass matrix at cos θ2 (without a gap's rotor).
+    fn mass(&self, c: f64) -> (f64, f64, f64) {
+        let (p, j) = (&self.base, self.rotor_split);
+        (p.h1 - j, p.h3 * c + j, p.h2 - j)
     }
 
     /// Relative acceleration per unit wheel torque, d(θ1'' − θ2'')/dτ > 0.
@@ -457,8 +483,8 @@ impl TruePlant {
         let (q1, _) = (d[1], d[3]);
         // Recover τ from the wheel equation H1·θ1'' + H3·cos·θ2'' − H3·sin·θ2'² = τ.
         let (s, c) = (x[2] + self.com_offset).sin_cos();
-        let p = &self.base;
-        p.h1 * q1 + p.h3 * c * d[3] - p.h3 * s * x[3] * x[3]
+        let (m11, m12, _) = self.mass(c);
+        m11 * q1 + m12 * d[3] - self.base.h3 * s * x[3] * x[3]
     }
 
     pub fn has_backlash(&self) -> bool {
