@@ -633,8 +633,8 @@ pub fn diagnose(
     let unset = |c: &Candidate, e: &mut EffectParams| (c.set)(e, (c.get)(&EffectParams::default()));
     // Re-fits every accepted parameter on top of the others (coordinate descent): an effect
     // accepted early absorbs part of one found later, and would keep it otherwise. The
-    // damping (back-EMF or viscous friction: one regressor) is re-fitted under both labels
-    // and the better kept.
+    // damping (back-EMF or viscous friction: one regressor) moves to the other label when it
+    // ends on its own label's bound and the other fits better.
     let value = |name: &str, e: &EffectParams| {
         if is_damping(name) {
             e.back_emf + e.viscous
@@ -651,20 +651,26 @@ pub fn diagnose(
                     let mut base = *e;
                     unset(bemf, &mut base);
                     unset(visc, &mut base);
-                    // Each label within its own bounds (with a gear gap they act on different
-                    // speeds: back-EMF on the rotor's, friction on the wheel's); the better kept.
-                    let (eb, ev) = (fit(bemf, &base), fit(visc, &base));
-                    let (cb, cv) = (
-                        projection.cost(&d, &m, &eb, &sp.id),
-                        projection.cost(&d, &m, &ev, &sp.id),
-                    );
-                    if cb <= cv {
-                        *e = eb;
-                        *name = bemf.name;
+                    // Re-fitted under its label; if that ends on the label's bound, under the
+                    // other label too (each within its own bounds: with a gear gap they act
+                    // on different speeds, back-EMF on the rotor's, friction on the
+                    // wheel's), and the better kept.
+                    let (this, other) = if *name == bemf.name {
+                        (bemf, visc)
                     } else {
-                        *e = ev;
-                        *name = visc.name;
+                        (visc, bemf)
+                    };
+                    let mut best = (fit(this, &base), this.name);
+                    if this.at_bound((this.get)(&best.0)) {
+                        let alt = fit(other, &base);
+                        if projection.cost(&d, &m, &alt, &sp.id)
+                            < projection.cost(&d, &m, &best.0, &sp.id)
+                        {
+                            best = (alt, other.name);
+                        }
                     }
+                    *e = best.0;
+                    *name = best.1;
                 } else {
                     *e = fit(by_name(name), e);
                 }
@@ -702,6 +708,9 @@ pub fn diagnose(
     // Candidates with a significant gain in some round: the only ones worth a swap.
     let mut ever_significant: std::collections::BTreeSet<&str> = Default::default();
     let mut dead: std::collections::BTreeSet<&str> = Default::default();
+    // Each candidate's value when last fitted: a swap is only fitted when the candidate at
+    // that value already does better than the effect it would replace.
+    let mut last_value: BTreeMap<&str, f64> = BTreeMap::new();
     let result = |c: &Candidate, e: &EffectParams, gain: f64, sig: bool, accept: bool| {
         let x = (c.get)(e);
         EffectResult {
@@ -737,6 +746,7 @@ pub fn diagnose(
             progress(fits_done.min(total_fits), total_fits, c.name);
             fits_done += 1;
             let e = fit(c, &accepted);
+            last_value.insert(c.name, (c.get)(&e));
             let h = held(&e);
             tried.push((c, e, h));
         }
@@ -788,6 +798,7 @@ pub fn diagnose(
             let out = by_name(accepted_names[k]);
             let mut rest = accepted;
             unset(out, &mut rest);
+            let current_cost = projection.cost(&d, &m, &accepted, &sp.id);
             let others: Vec<&str> = accepted_names
                 .iter()
                 .copied()
@@ -801,6 +812,11 @@ pub fn diagnose(
                     || (is_damping(c.name) && others.iter().any(|n| is_damping(n)))
                     || (is_damping(c.name) && is_damping(out.name))
                 {
+                    continue;
+                }
+                let mut guess = rest;
+                (c.set)(&mut guess, last_value.get(c.name).copied().unwrap_or(0.0));
+                if projection.cost(&d, &m, &guess, &sp.id) >= current_cost {
                     continue;
                 }
                 let e = fit(c, &rest);
