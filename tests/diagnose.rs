@@ -272,6 +272,23 @@ fn gaps_in_a_log_are_no_gap_in_the_model_and_ke_zero_still_bounds_the_back_emf()
         r["accepted"]
     );
 
+    // The encoder stuck, with one jump halfway: a gap in one signal that the average over
+    // the three (dominated by the accelerometer's noise) would hide.
+    let rows: Vec<&str> = text.lines().collect();
+    let mut stuck = format!("{}\n", rows[0]);
+    for (k, l) in rows[1..].iter().enumerate() {
+        let mut cells: Vec<String> = l.split(',').map(String::from).collect();
+        cells[4] = if k < rows.len() / 2 { "0.0" } else { "0.3" }.into();
+        stuck.push_str(&cells.join(","));
+        stuck.push('\n');
+    }
+    let stuck_log = dir.join("stuck.csv");
+    std::fs::write(&stuck_log, stuck).unwrap();
+    let r = diagnose(&dir, &stuck_log);
+    assert_eq!(r["unexplained"], true, "{:#}", r["unexplained_reason"]);
+    let why = r["unexplained_reason"].as_str().unwrap();
+    assert!(why.contains("encoder_angle"), "{why}");
+
     // A parameter file that writes "no back-EMF" as Ke = 0: the back-EMF candidate is still
     // bounded by the motors' Kt (Ke = Kt in SI) and found.
     let params = std::fs::read_to_string("launch/params/thesis.toml").unwrap();

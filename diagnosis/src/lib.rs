@@ -103,8 +103,17 @@ impl Candidate {
     }
 }
 
-/// The candidate effects, with the damping bounds of parameter file `p`.
+/// The candidate effects, with the damping bounds of parameter file `p`. Backlash is left out
+/// when its assumed rotor inertia cannot be split off `p`'s mass matrix (a light wheel).
 pub fn library(p: &Params) -> Vec<Candidate> {
+    let mut lib = library_all(p);
+    if predict::BACKLASH_ROTOR_INERTIA >= twip_model::effects::max_rotor_inertia(p) {
+        lib.retain(|c| c.name != "backlash");
+    }
+    lib
+}
+
+fn library_all(p: &Params) -> Vec<Candidate> {
     let back_emf = motor_back_emf(p);
     let (bemf_lo, bemf_hi) = (BACK_EMF_RANGE[0] * back_emf, BACK_EMF_RANGE[1] * back_emf);
     vec![
@@ -708,9 +717,10 @@ pub fn diagnose(
     // Candidates with a significant gain in some round: the only ones worth a swap.
     let mut ever_significant: std::collections::BTreeSet<&str> = Default::default();
     let mut dead: std::collections::BTreeSet<&str> = Default::default();
-    // Each candidate's value when last fitted: a swap is only fitted when the candidate at
-    // that value already does better than the effect it would replace.
-    let mut last_value: BTreeMap<&str, f64> = BTreeMap::new();
+    // Each candidate's value when it was first significant: a swap is only fitted when the
+    // candidate at that value already does better than the effect it would replace (its
+    // later fits, on top of the effect standing in for it, have collapsed).
+    let mut significant_value: BTreeMap<&str, f64> = BTreeMap::new();
     let result = |c: &Candidate, e: &EffectParams, gain: f64, sig: bool, accept: bool| {
         let x = (c.get)(e);
         EffectResult {
@@ -746,7 +756,6 @@ pub fn diagnose(
             progress(fits_done.min(total_fits), total_fits, c.name);
             fits_done += 1;
             let e = fit(c, &accepted);
-            last_value.insert(c.name, (c.get)(&e));
             let h = held(&e);
             tried.push((c, e, h));
         }
@@ -767,6 +776,7 @@ pub fn diagnose(
             let sig = significant(&current, h);
             if sig {
                 ever_significant.insert(c.name);
+                significant_value.entry(c.name).or_insert((c.get)(e));
             }
             let none = (c.get)(&EffectParams::default());
             if ((c.get)(e) - none).abs() < 1e-3 * (c.hi - c.lo) && current.0 - h.0 <= 0.0 {
@@ -815,7 +825,10 @@ pub fn diagnose(
                     continue;
                 }
                 let mut guess = rest;
-                (c.set)(&mut guess, last_value.get(c.name).copied().unwrap_or(0.0));
+                (c.set)(
+                    &mut guess,
+                    significant_value.get(c.name).copied().unwrap_or(0.0),
+                );
                 if projection.cost(&d, &m, &guess, &sp.id) >= current_cost {
                     continue;
                 }
@@ -896,7 +909,23 @@ pub fn diagnose(
     let residuals = residual_tests(&projection, &d, &m, &accepted, horizon);
     let residuals_nominal = residual_tests(&projection, &d, &m, &nominal, horizon);
     let excess = gap_after_corrected.total - floor;
+    // Per signal too: the average hides one signal's gap under another's noise (a stuck
+    // encoder under the accelerometer's). At least 0.01 of the signal's spread, so that a
+    // nearly noise-free signal does not flag what no one would call a gap.
+    let floors: [f64; 3] = [0, 1, 2].map(|i| d.noise[i] / d.std[i]);
+    let after_c = [
+        gap_after_corrected.tilt,
+        gap_after_corrected.tilt_rate,
+        gap_after_corrected.encoder_angle,
+    ];
+    let signal_gap: Vec<&str> = ["tilt", "tilt_rate", "encoder_angle"]
+        .iter()
+        .zip(after_c.iter().zip(floors))
+        .filter(|(_, (a, f))| **a - f > (UNEXPLAINED_EXCESS * f).max(0.01))
+        .map(|(n, _)| *n)
+        .collect();
     let unexplained = excess > UNEXPLAINED_EXCESS * floor
+        || !signal_gap.is_empty()
         || (excess > UNEXPLAINED_EXCESS_STRUCTURED * floor
             && !(residuals.white && residuals.independent_of_input));
     let unexplained_reason = if unexplained {
@@ -913,9 +942,13 @@ pub fn diagnose(
                 accepted_names.join(", ")
             },
             if residuals.white && residuals.independent_of_input {
-                ""
+                String::new()
             } else {
-                ", and the residuals are not noise"
+                ", and the residuals are not noise".to_string()
+            } + &if signal_gap.is_empty() {
+                String::new()
+            } else {
+                format!("; above their own noise floors: {}", signal_gap.join(", "))
             },
             if accepted_names.is_empty() {
                 String::new()
@@ -993,7 +1026,7 @@ pub fn diagnose(
         residuals_nominal,
         notes: vec![
             format!(
-                "back_emf and viscous_friction are the same regressor (damping on θ1' − θ2'); they are told apart by physical bounds: the motors' back-EMF count·Kt·Ke/R = {:.3} N·m·s/rad of the parameter file within ×{}…×{} ({:.3}…{:.3}), viscous friction up to {:.3} N·m·s/rad",
+                "back_emf and viscous_friction are the same regressor (damping on θ1' − θ2'); they are told apart by physical bounds: the motors' back-EMF count·Kt·Ke/R (Kt for a Ke of 0) = {:.3} N·m·s/rad of the parameter file within ×{}…×{} ({:.3}…{:.3}), viscous friction up to {:.3} N·m·s/rad",
                 motor_back_emf(params),
                 BACK_EMF_RANGE[0],
                 BACK_EMF_RANGE[1],
@@ -1002,6 +1035,15 @@ pub fn diagnose(
                 BACK_EMF_RANGE[0] * motor_back_emf(params),
             ),
             "95 % intervals: sandwich estimate on the projected identification cost, one cluster per identification block (Student's t)".into(),
+            if lib.iter().any(|c| c.name == "backlash") {
+                String::new()
+            } else {
+                format!(
+                    "backlash was not tried: its assumed rotor inertia {} kg·m² cannot be split off this parameter file's mass matrix (at most {:.4})",
+                    predict::BACKLASH_ROTOR_INERTIA,
+                    twip_model::effects::max_rotor_inertia(params)
+                )
+            },
         ],
     })
 }
@@ -1075,7 +1117,7 @@ fn student_t_99_one_sided(dof: usize) -> f64 {
     match dof {
         0 => f64::INFINITY,
         1..=10 => T[dof - 1],
-        // Within 0.5 % of the table beyond 10 (2.602 at 15, 2.457 at 30, 2.326 at ∞).
+        // Within 0.7 % of the table beyond 10, on the safe side (2.602 at 15, 2.457 at 30).
         _ => 2.326 + 4.4 / dof as f64,
     }
 }
@@ -1319,7 +1361,7 @@ pub fn markdown(r: &Report) -> String {
             s.push_str(&format!("- {d}\n"));
         }
     }
-    for n in &r.notes {
+    for n in r.notes.iter().filter(|n| !n.is_empty()) {
         s.push_str(&format!("\n_{n}_\n"));
     }
     s

@@ -44,8 +44,9 @@ pub struct Prepared {
     pub std: [f64; 3],
     /// The same, unclamped (0 for a constant signal).
     pub raw_std: [f64; 3],
-    /// Measurement noise of each signal (1σ), model-free: the RMS second difference inside
-    /// segments over √6 (white noise e gives var(e[k+1] − 2e[k] + e[k−1]) = 6σ²; a smooth
+    /// Measurement noise of each signal (1σ), model-free: the robust (median) spread of the
+    /// second difference inside segments over √6 (white noise e gives var(e[k+1] − 2e[k] +
+    /// e[k−1]) = 6σ²; a smooth
     /// signal adds only its second derivative·dt², nothing at 1 kHz), and at least the
     /// quantisation noise LSB/√12 and 1e-6 of `std`.
     pub noise: [f64; 3],
@@ -161,13 +162,15 @@ impl Prepared {
         let std = raw_std.map(|s| s.max(1e-9));
         let mut noise = [0.0; 3];
         for (i, sn) in noise.iter_mut().enumerate() {
-            let (mut sq, mut cnt) = (0.0, 0usize);
-            for k in 1..n.saturating_sub(1) {
-                if seg_start[k] < k && k + 1 < seg_end[k] {
-                    sq += (y[k + 1][i] - 2.0 * y[k][i] + y[k - 1][i]).powi(2);
-                    cnt += 1;
-                }
-            }
+            // Robust to the signal's own sparse steps (torque steps move the accelerometer's
+            // reading at once): the median absolute second difference, 1.4826·MAD being σ
+            // for Gaussian noise.
+            let mut d2: Vec<f64> = (1..n.saturating_sub(1))
+                .filter(|&k| seg_start[k] < k && k + 1 < seg_end[k])
+                .map(|k| (y[k + 1][i] - 2.0 * y[k][i] + y[k - 1][i]).abs())
+                .collect();
+            d2.sort_by(f64::total_cmp);
+            let mad = d2.get(d2.len() / 2).copied().unwrap_or(0.0);
             // A quantised signal (the encoder) has mostly zero second differences: its noise
             // is at least the quantisation's, LSB/√12. The LSB: the median of the smallest
             // tenth of the steps, when the signal steps at least 50 times (one jump of a stuck
@@ -183,8 +186,7 @@ impl Prepared {
             } else {
                 0.0
             };
-            *sn = (sq / (6.0 * cnt.max(1) as f64))
-                .sqrt()
+            *sn = (1.4826 * mad / 6f64.sqrt())
                 .max(quantisation)
                 .max(1e-6 * std[i]);
         }
@@ -866,13 +868,13 @@ mod tests {
         for (got, want) in d.noise.iter().zip([0.004, 0.006, lsb / 12f64.sqrt()]) {
             assert!((got / want - 1.0).abs() < 0.05, "noise {got} vs {want}");
         }
-        // A stuck encoder that jumps once is no quantisation of 0.3 rad (LSB/√12 = 0.087):
-        // only the jump's own second differences remain.
+        // A stuck encoder that jumps once is no quantisation of 0.3 rad (LSB/√12 = 0.087),
+        // nor is the jump noise.
         for (k, r) in log.rows.iter_mut().enumerate() {
             r.encoder_angle = if k < 10_000 { 0.0 } else { 0.3 };
         }
         let d = super::Prepared::new(&log, &twip_model::Params::thesis());
-        assert!(d.noise[2] < 0.002, "{}", d.noise[2]);
+        assert!(d.noise[2] < 1e-6, "{}", d.noise[2]);
     }
 
     #[test]

@@ -277,7 +277,7 @@ pub fn report(r: &Report, p: &PlotData, log_name: &str) -> Res {
         }
         body.push_str("</ul>");
     }
-    for n in &r.notes {
+    for n in r.notes.iter().filter(|n| !n.is_empty()) {
         body.push_str(&format!("<p><i>{}</i></p>", esc(n)));
     }
     Ok(format!(

@@ -79,6 +79,14 @@ pub struct ActuatorLag {
     pub time_constant: f64,
 }
 
+/// Largest rotor inertia that can be split off the nominal mass matrix M of `p` (half of the
+/// limit): M − J·[[1, −1], [−1, 1]] stays positive definite at every tilt while
+/// J < (H1·H2 − H3²)/(H1 + H2 + 2·H3), the worst case of det/(H1 + H2 + 2·H3·cos θ2).
+pub fn max_rotor_inertia(p: &crate::Params) -> f64 {
+    let (h1, h2, h3) = (p.h1(), p.h2(), p.h3());
+    0.5 * (h1 * h2 - h3 * h3) / (h1 + h2 + 2.0 * h3)
+}
+
 /// Gear gap between motor rotor and wheel, rad (total play). The rotor has its own inertia
 /// (reflected to the wheel; the nominal inertias include it) and drives the wheel only
 /// through a stiff contact once the gap is closed.
@@ -151,13 +159,12 @@ impl Effects {
     /// the nominal inertias (see `TruePlant`), so it must be well below them.
     pub fn check_against(&self, p: &crate::Params, file: &str) -> Result<(), String> {
         if let Some(b) = self.backlash
-            && b.rotor_inertia_kgm2 >= 0.5 * p.h1().min(p.h2())
+            && b.rotor_inertia_kgm2 >= max_rotor_inertia(p)
         {
             return Err(format!(
-                "{file}: backlash.rotor_inertia_kgm2 = {} must be below half of H1 = {:.4} and H2 = {:.4} kg·m² of the parameter file: the nominal inertias include the rotor",
+                "{file}: backlash.rotor_inertia_kgm2 = {} is too large for the parameter file: the nominal inertias include the rotor, and what remains of them without it must stay a mass matrix; at most {:.4} kg·m² here",
                 b.rotor_inertia_kgm2,
-                p.h1(),
-                p.h2()
+                max_rotor_inertia(p)
             ));
         }
         Ok(())
@@ -592,6 +599,35 @@ mod tests {
         // 1 N·m: breaks away.
         let d = t.derivatives(&x, &drive(1.0));
         assert!(d[1] - d[3] > 0.1);
+    }
+
+    #[test]
+    fn a_rotor_split_off_the_mass_matrix_leaves_a_mass_matrix() {
+        let mut p = crate::Params::thesis();
+        let fx = Effects {
+            backlash: Some(Backlash {
+                width: 0.02,
+                rotor_inertia_kgm2: 0.02,
+                contact_stiffness_nm_rad: 2000.0,
+                contact_damping_nms: 5.0,
+            }),
+            ..Default::default()
+        };
+        assert!(fx.check_against(&p, "fx.toml").is_ok());
+        // A light wheel (a solid 2 kg disc): 0.02 kg·m² is more than the bodies can give up.
+        p.body.wheel_inertia_kgm2 = 0.004;
+        let err = fx.check_against(&p, "fx.toml").unwrap_err();
+        assert!(
+            err.contains("fx.toml") && err.contains("rotor_inertia_kgm2"),
+            "{err}"
+        );
+        // Just below the limit (twice `max_rotor_inertia`) the rest stays positive definite
+        // at every tilt.
+        let j = 2.0 * max_rotor_inertia(&p) * 0.999;
+        for c in [-1.0, -0.5, 0.0, 0.5, 1.0] {
+            let (m11, m12, m22) = (p.h1() - j, p.h3() * c + j, p.h2() - j);
+            assert!(m11 > 0.0 && m11 * m22 - m12 * m12 > 0.0, "cos {c}");
+        }
     }
 
     #[test]
