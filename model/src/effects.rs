@@ -503,7 +503,12 @@ impl TruePlant {
     pub fn substeps_needed(&self, dt: f64) -> u32 {
         match &self.backlash {
             Some(b) => {
-                let w = (b.contact_stiffness_nm_rad / b.rotor_inertia_kgm2).sqrt();
+                // The contact spring sits between the rotor and the bodies, so its frequency
+                // is √(k·(1/J + G)), G the bodies' relative acceleration per unit torque
+                // (largest upright, cos θ2 = 1).
+                let (m11, m12, m22) = self.mass(1.0);
+                let g = (m11 + m22 + 2.0 * m12) / (m11 * m22 - m12 * m12);
+                let w = (b.contact_stiffness_nm_rad * (1.0 / b.rotor_inertia_kgm2 + g)).sqrt();
                 ((w * dt / 0.2).ceil() as u32).max(10)
             }
             None if self.coulomb.is_some() => 10,
