@@ -714,9 +714,10 @@ impl InitProjection {
         Sensitivity { s, m_inv }
     }
 
-    /// Weighted squared error of one window after the best correction of its initial state,
-    /// and the corrected residuals' squares per signal (unweighted).
-    fn window_cost(
+    /// Predicts window `i` into `buf` and corrects its residuals in place for the best
+    /// initial state; returns the window's projected cost (weighted squared error after the
+    /// correction, with the prior's share taken off).
+    fn predict_corrected(
         &self,
         sens: &Sensitivity,
         d: &Prepared,
@@ -724,7 +725,7 @@ impl InitProjection {
         e: &EffectParams,
         i: usize,
         buf: &mut Vec<[f64; 3]>,
-    ) -> (f64, ErrorSums) {
+    ) -> f64 {
         buf.clear();
         predict_window(d, m, e, i, sens.s.len(), Some(buf));
         let mut b = nalgebra::Vector4::<f64>::zeros();
@@ -735,15 +736,35 @@ impl InitProjection {
             c += r[0] * wr[0] + r[1] * wr[1] + r[2] * wr[2];
         }
         let dx = sens.m_inv * b;
-        let mut sums = ErrorSums::default();
-        for (j, r) in buf.iter().enumerate() {
+        for (j, r) in buf.iter_mut().enumerate() {
             let fit = sens.s[j] * dx;
             for k in 0..3 {
-                sums.sq[k] += (r[k] - fit[k]).powi(2);
+                r[k] -= fit[k];
+            }
+        }
+        (c - b.dot(&dx)).max(0.0)
+    }
+
+    /// The projected cost of one window and its corrected residuals' squares per signal
+    /// (unweighted).
+    fn window_cost(
+        &self,
+        sens: &Sensitivity,
+        d: &Prepared,
+        m: &Nominal,
+        e: &EffectParams,
+        i: usize,
+        buf: &mut Vec<[f64; 3]>,
+    ) -> (f64, ErrorSums) {
+        let cost = self.predict_corrected(sens, d, m, e, i, buf);
+        let mut sums = ErrorSums::default();
+        for r in buf.iter() {
+            for (sq, rk) in sums.sq.iter_mut().zip(r) {
+                *sq += rk * rk;
             }
         }
         sums.n = buf.len();
-        ((c - b.dot(&dx)).max(0.0), sums)
+        (cost, sums)
     }
 
     fn sens_for(&self, e: &EffectParams) -> std::borrow::Cow<'_, Sensitivity> {
@@ -795,21 +816,7 @@ impl InitProjection {
         i: usize,
         out: &mut Vec<[f64; 3]>,
     ) {
-        let sens = self.sens_for(e);
-        out.clear();
-        predict_window(d, m, e, i, sens.s.len(), Some(out));
-        let mut b = nalgebra::Vector4::<f64>::zeros();
-        for (j, r) in out.iter().enumerate() {
-            let wr = nalgebra::Vector3::new(self.w[0] * r[0], self.w[1] * r[1], self.w[2] * r[2]);
-            b += sens.s[j].transpose() * wr;
-        }
-        let dx = sens.m_inv * b;
-        for (j, r) in out.iter_mut().enumerate() {
-            let fit = sens.s[j] * dx;
-            for k in 0..3 {
-                r[k] -= fit[k];
-            }
-        }
+        self.predict_corrected(&self.sens_for(e), d, m, e, i, out);
     }
 
     /// Projected cost of each window (the weighted squared error after the initial-state
