@@ -177,7 +177,8 @@ fn self_check_cases_pass_on_withheld_effects() {
         .arg(&json)
         .output()
         .unwrap();
-    // Exit 1 while any case fails; the table and the JSON are written either way.
+    // Exit 1 if any case fails; the table and the JSON are written either way, so a
+    // failure below names the case.
     assert!(
         matches!(out.status.code(), Some(0) | Some(1)),
         "{}",
@@ -189,22 +190,11 @@ fn self_check_cases_pass_on_withheld_effects() {
         serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap();
     let results = results.as_array().unwrap();
     assert_eq!(results.len(), 14);
-    // Backlash is known not to pass in full: it is ranked first and accepted with its width
-    // within 20 %, but the rigid-contact predictor removes only about a quarter of its excess
-    // gap (the truth's contact rings at 50 Hz, and where the rotor sits in the gear gap at a
-    // window's start is not measured). Its identification is asserted; its shrink is not.
     for r in results {
         let case = r["case"].as_str().unwrap();
-        if case == "backlash" {
-            assert_eq!(r["accepted"][0], "backlash", "{r}");
-            let err = r["identified"][0][2].as_f64().unwrap();
-            assert!(err.abs() <= 0.20, "backlash width off by {err}");
-            // And the report does not claim to have explained it.
-            assert_eq!(r["unexplained"], true, "{r}");
-            continue;
-        }
         assert_eq!(r["pass"], true, "{case}: {}", r["why"]);
     }
+    assert_eq!(out.status.code(), Some(0), "{}", text(&out));
 }
 
 #[test]

@@ -20,6 +20,7 @@
 //! - Back-EMF and viscous friction are the same regressor (damping on θ1' − θ2'); they are
 //!   told apart by physical bounds: see [`BACK_EMF_RANGE`].
 
+pub mod gear;
 pub mod predict;
 
 use predict::{
@@ -83,7 +84,9 @@ impl Default for Options {
     }
 }
 
-/// One candidate of the library: a named effect with one bounded physical parameter.
+/// One candidate of the library: a named effect with one bounded physical parameter (its
+/// size: what selection and the self-check judge), and the parameters of its form that are
+/// fitted along with it (`shape`: the gear contact of backlash).
 #[derive(Clone, Copy)]
 pub struct Candidate {
     pub name: &'static str,
@@ -93,7 +96,49 @@ pub struct Candidate {
     pub hi: f64,
     set: fn(&mut EffectParams, f64),
     get: fn(&EffectParams) -> f64,
+    pub shape: &'static [Shape],
 }
+
+/// A parameter of a candidate's form, fitted with its size, searched on a log scale when
+/// `log` (a stiffness spans decades).
+#[derive(Clone, Copy)]
+pub struct Shape {
+    pub parameter: &'static str,
+    pub unit: &'static str,
+    pub lo: f64,
+    pub hi: f64,
+    pub log: bool,
+    /// Intervals of the first, whole-range search grid.
+    pub grid: usize,
+    set: fn(&mut EffectParams, f64),
+    get: fn(&EffectParams) -> f64,
+}
+
+/// The gear contact of the backlash candidate (see [`gear`]).
+/// Its damping ratio first: the bounces after an impact change with it so much that its
+/// valley is narrow (±15 %) and nearly the same at any stiffness.
+const GEAR_SHAPE: [Shape; 2] = [
+    Shape {
+        parameter: "damping_ratio",
+        unit: "",
+        lo: gear::DAMPING_RATIO_RANGE[0],
+        hi: gear::DAMPING_RATIO_RANGE[1],
+        log: true,
+        grid: 16,
+        set: |e, v| e.backlash_damping_ratio = v,
+        get: |e| e.backlash_damping_ratio,
+    },
+    Shape {
+        parameter: "stiffness",
+        unit: "N·m/rad",
+        lo: gear::STIFFNESS_RANGE[0],
+        hi: gear::STIFFNESS_RANGE[1],
+        log: true,
+        grid: 12,
+        set: |e, v| e.backlash_stiffness = v,
+        get: |e| e.backlash_stiffness,
+    },
+];
 
 impl Candidate {
     /// The value sits on a bound of the physical range (within 0.1 % of the span).
@@ -125,6 +170,7 @@ fn library_all(p: &Params) -> Vec<Candidate> {
             hi: bemf_hi,
             set: |e, v| e.back_emf = v,
             get: |e| e.back_emf,
+            shape: &[],
         },
         Candidate {
             name: "viscous_friction",
@@ -134,6 +180,7 @@ fn library_all(p: &Params) -> Vec<Candidate> {
             hi: bemf_lo,
             set: |e, v| e.viscous = v,
             get: |e| e.viscous,
+            shape: &[],
         },
         Candidate {
             name: "coulomb_friction",
@@ -143,6 +190,7 @@ fn library_all(p: &Params) -> Vec<Candidate> {
             hi: 1.0,
             set: |e, v| e.coulomb = v,
             get: |e| e.coulomb,
+            shape: &[],
         },
         Candidate {
             name: "deadzone",
@@ -152,6 +200,7 @@ fn library_all(p: &Params) -> Vec<Candidate> {
             hi: 3.0,
             set: |e, v| e.deadzone = v,
             get: |e| e.deadzone,
+            shape: &[],
         },
         Candidate {
             name: "input_delay",
@@ -161,6 +210,7 @@ fn library_all(p: &Params) -> Vec<Candidate> {
             hi: 0.05,
             set: |e, v| e.delay = v,
             get: |e| e.delay,
+            shape: &[],
         },
         Candidate {
             name: "actuator_lag",
@@ -170,6 +220,7 @@ fn library_all(p: &Params) -> Vec<Candidate> {
             hi: 0.05,
             set: |e, v| e.lag = v,
             get: |e| e.lag,
+            shape: &[],
         },
         Candidate {
             name: "backlash",
@@ -179,6 +230,7 @@ fn library_all(p: &Params) -> Vec<Candidate> {
             hi: 0.1,
             set: |e, v| e.backlash = v,
             get: |e| e.backlash,
+            shape: &GEAR_SHAPE,
         },
         Candidate {
             name: "gyro_bias",
@@ -188,6 +240,7 @@ fn library_all(p: &Params) -> Vec<Candidate> {
             hi: 0.2,
             set: |e, v| e.gyro_bias = v,
             get: |e| e.gyro_bias,
+            shape: &[],
         },
         Candidate {
             name: "tilt_offset",
@@ -197,6 +250,7 @@ fn library_all(p: &Params) -> Vec<Candidate> {
             hi: 0.1,
             set: |e, v| e.tilt_offset = v,
             get: |e| e.tilt_offset,
+            shape: &[],
         },
         Candidate {
             name: "voltage_gain",
@@ -206,6 +260,7 @@ fn library_all(p: &Params) -> Vec<Candidate> {
             hi: 1.5,
             set: |e, v| e.voltage_gain = v,
             get: |e| e.voltage_gain,
+            shape: &[],
         },
     ]
 }
@@ -236,6 +291,8 @@ pub struct EffectResult {
     pub accepted: bool,
     /// Position in the ranking: accepted effects first, then by held-out gain (1 = best).
     pub rank: usize,
+    /// The parameter that sizes the effect (the others, if any, are its form's).
+    pub parameter: String,
     pub parameters: BTreeMap<String, f64>,
     pub units: BTreeMap<String, String>,
     pub ci95: BTreeMap<String, [f64; 2]>,
@@ -246,6 +303,32 @@ pub struct EffectResult {
     /// The parameter sits on a bound of its physical range: the effect would need a value the
     /// library does not allow (e.g. damping too large for viscous friction).
     pub at_bound: bool,
+}
+
+impl EffectResult {
+    /// The sizing parameter's name, value, unit and 95 % interval.
+    pub fn main(&self) -> (&str, f64, &str, [f64; 2]) {
+        let p = self.parameter.as_str();
+        (
+            p,
+            self.parameters.get(p).copied().unwrap_or(f64::NAN),
+            self.units.get(p).map(String::as_str).unwrap_or(""),
+            self.ci95.get(p).copied().unwrap_or([f64::NAN; 2]),
+        )
+    }
+
+    /// The form's parameters, "name = value unit, …" (empty without any).
+    pub fn shape_text(&self) -> String {
+        self.parameters
+            .iter()
+            .filter(|(k, _)| **k != self.parameter)
+            .map(|(k, v)| {
+                let unit = self.units.get(k).map(String::as_str).unwrap_or("");
+                format!("{k} = {v:.4} {unit}").trim_end().to_string()
+            })
+            .collect::<Vec<_>>()
+            .join(", ")
+    }
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -468,6 +551,11 @@ fn split(d: &Prepared, o: &Options, horizon: usize, stride: usize) -> Split {
 }
 
 const MAX_ID_WINDOWS: usize = 200;
+/// Passes over a candidate's form and size after its first fit.
+const SHAPE_PASSES: usize = 2;
+/// The relative cost reduction the size must find, with the form's starting values, for the
+/// form to be searched.
+const SHAPE_GAIN: f64 = 0.05;
 const MAX_BLOCK_WINDOWS: usize = 15;
 
 /// Every k-th element so that at most `max` remain.
@@ -503,7 +591,17 @@ type Fitted<'a> = (&'a Candidate, EffectParams, Held);
 
 /// Bounded 1-D minimisation: a grid, then golden section around the best grid point.
 fn minimise(f: &mut dyn FnMut(f64) -> f64, lo: f64, hi: f64) -> (f64, f64) {
-    let n = 10;
+    minimise_with(f, lo, hi, 10, 12)
+}
+
+/// [`minimise`] with a grid of `n` intervals and `steps` golden-section steps.
+fn minimise_with(
+    f: &mut dyn FnMut(f64) -> f64,
+    lo: f64,
+    hi: f64,
+    n: usize,
+    steps: usize,
+) -> (f64, f64) {
     let grid: Vec<f64> = (0..=n)
         .map(|i| lo + (hi - lo) * i as f64 / n as f64)
         .collect();
@@ -516,7 +614,7 @@ fn minimise(f: &mut dyn FnMut(f64) -> f64, lo: f64, hi: f64) -> (f64, f64) {
     let mut c = b - g * (b - a);
     let mut dd = a + g * (b - a);
     let (mut fc, mut fd) = (f(c), f(dd));
-    for _ in 0..12 {
+    for _ in 0..steps {
         if fc < fd {
             b = dd;
             dd = c;
@@ -609,16 +707,70 @@ pub fn diagnose(
             .find(|c| c.name == name)
             .expect("accepted from the library")
     };
-    // Fits one candidate's parameter on top of `base` (the projected identification cost).
+    // Fits one candidate's parameter on top of `base` (the projected identification cost);
+    // a candidate with a form to fit (backlash's contact) then fits that and its size again,
+    // in turn, each around its current value — unless its size found nothing.
     let fit = |c: &Candidate, base: &EffectParams| -> EffectParams {
-        let mut f = |x: f64| {
-            let mut e = *base;
-            (c.set)(&mut e, x);
-            projection.cost(&d, &m, &e, &sp.id)
-        };
-        let (x, _) = minimise(&mut f, c.lo, c.hi);
+        let cost = |e: &EffectParams| projection.cost(&d, &m, e, &sp.id);
+        let _observer =
+            (c.shape.is_empty() && base.backlash > 0.0).then(|| d.gap_tracks.pin(&d, &m, base));
         let mut e = *base;
+        let (x, fx) = minimise(
+            &mut |x| {
+                let mut t = e;
+                (c.set)(&mut t, x);
+                cost(&t)
+            },
+            c.lo,
+            c.hi,
+        );
         (c.set)(&mut e, x);
+        // The form only matters, and is only searched, when the size found a clear gain
+        // with the form's starting values.
+        if c.shape.is_empty() || fx >= cost(base) * (1.0 - SHAPE_GAIN) {
+            return e;
+        }
+        for pass in 0..SHAPE_PASSES {
+            for s in c.shape {
+                let map = |t: f64| if s.log { t.exp() } else { t };
+                let unmap = |v: f64| if s.log { v.ln() } else { v };
+                // First over the whole range (a contact's damping has a narrow valley), then
+                // around the value found.
+                let (lo, hi, n, steps) = if pass == 0 {
+                    (unmap(s.lo), unmap(s.hi), s.grid, 6)
+                } else {
+                    let v = unmap((s.get)(&e));
+                    let r = 1.5 * (unmap(s.hi) - unmap(s.lo)) / s.grid as f64;
+                    ((v - r).max(unmap(s.lo)), (v + r).min(unmap(s.hi)), 4, 7)
+                };
+                let (t, _) = minimise_with(
+                    &mut |t| {
+                        let mut q = e;
+                        (s.set)(&mut q, map(t));
+                        cost(&q)
+                    },
+                    lo,
+                    hi,
+                    n,
+                    steps,
+                );
+                (s.set)(&mut e, map(t));
+            }
+            let v = (c.get)(&e);
+            let r = 0.25 * v;
+            let (x, _) = minimise_with(
+                &mut |x| {
+                    let mut t = e;
+                    (c.set)(&mut t, x);
+                    cost(&t)
+                },
+                (v - r).max(c.lo),
+                (v + r).min(c.hi),
+                4,
+                7,
+            );
+            (c.set)(&mut e, x);
+        }
         e
     };
     let held = |e: &EffectParams| {
@@ -727,8 +879,21 @@ pub fn diagnose(
             name: c.name.into(),
             accepted: accept,
             rank: 0,
-            parameters: BTreeMap::from([(c.parameter.to_string(), x)]),
-            units: BTreeMap::from([(c.parameter.to_string(), c.unit.to_string())]),
+            parameter: c.parameter.to_string(),
+            parameters: std::iter::once((c.parameter.to_string(), x))
+                .chain(
+                    c.shape
+                        .iter()
+                        .map(|s| (s.parameter.to_string(), (s.get)(e))),
+                )
+                .collect(),
+            units: std::iter::once((c.parameter.to_string(), c.unit.to_string()))
+                .chain(
+                    c.shape
+                        .iter()
+                        .map(|s| (s.parameter.to_string(), s.unit.to_string())),
+                )
+                .collect(),
             // Filled in at the end, for the model each result was last fitted with.
             ci95: BTreeMap::new(),
             heldout_gain: gain,
@@ -1279,19 +1444,18 @@ pub fn markdown(r: &Report) -> String {
     ));
     s.push_str("| rank | effect | accepted | parameter | 95 % interval | held-out gain | significant |\n|---|---|---|---|---|---|---|\n");
     for e in &r.effects {
-        let (p, v) = e
-            .parameters
-            .iter()
-            .next()
-            .map(|(k, v)| (k.clone(), *v))
-            .unwrap_or_default();
-        let ci = e.ci95.get(&p).copied().unwrap_or([f64::NAN; 2]);
-        let unit = e.units.get(&p).cloned().unwrap_or_default();
+        let (p, v, unit, ci) = e.main();
+        let shape = e.shape_text();
         s.push_str(&format!(
-            "| {} | {} | {} | {p} = {v:.5} {unit} | [{:.5}, {:.5}] | {:+.4} | {}{} |\n",
+            "| {} | {} | {} | {p} = {v:.5} {unit}{} | [{:.5}, {:.5}] | {:+.4} | {}{} |\n",
             e.rank,
             e.name,
             if e.accepted { "**yes**" } else { "no" },
+            if shape.is_empty() {
+                String::new()
+            } else {
+                format!(" ({shape})")
+            },
             ci[0],
             ci[1],
             e.heldout_gain,
@@ -1467,24 +1631,36 @@ mod tests {
     }
 
     #[test]
-    fn a_zero_width_gear_gap_is_the_nominal_model() {
+    fn a_zero_width_gear_gap_tends_to_the_nominal_model_as_its_contact_stiffens() {
+        // The gap's rotor drives the wheel through a spring: with no play it is the nominal
+        // model's rigid drive plus that spring's resonance, which fades as the spring
+        // stiffens; a real gap shows well above either.
         let p = Params::thesis();
         let log = nominal_log(6.0);
         let d = Prepared::new(&log, &p);
         let m = Nominal::new(&p);
         let starts = window_starts(&d, 0, d.len(), 50, 250);
-        let err = |w: f64| {
+        let err = |w: f64, k: f64| {
             let e = EffectParams {
                 backlash: w,
+                backlash_stiffness: k,
                 ..Default::default()
             };
             predict_windows(&d, &m, &e, &starts, 250).total(&d.std)
         };
-        let (none, tiny, wide) = (err(0.0), err(1e-9), err(0.03));
-        assert!((tiny - none).abs() < 1e-3 * none, "{none} vs {tiny}");
+        let none = err(0.0, 0.0);
+        let soft = err(1e-9, 2000.0);
+        let stiff = err(1e-9, 16000.0);
+        let stiffer = err(1e-9, 64000.0);
         assert!(
-            wide > 1.2 * none,
-            "a 0.03 rad gap must show: {wide} vs {none}"
+            soft > stiff && stiff > stiffer && stiffer > none,
+            "{soft} > {stiff} > {stiffer} > {none}"
+        );
+        assert!(stiffer < 1.05 * none, "{stiffer} vs {none}");
+        let wide = err(0.03, 2000.0);
+        assert!(
+            wide > 2.0 * soft,
+            "a 0.03 rad gap must show: {wide} vs {soft}"
         );
     }
 
@@ -1535,6 +1711,11 @@ pub fn accepted_params(r: &Report, p: &Params) -> EffectParams {
             && let Some(v) = res.parameters.get(c.parameter)
         {
             (c.set)(&mut e, *v);
+            for s in c.shape {
+                if let Some(v) = res.parameters.get(s.parameter) {
+                    (s.set)(&mut e, *v);
+                }
+            }
         }
     }
     e

@@ -12,16 +12,7 @@ use twip_model::runlog::RunLog;
 /// Half-width of the local regressions that initialise each window, samples.
 pub const INIT_HALF_WIDTH: usize = 40;
 
-/// Half-width of the encoder regression for the wheel-relative speed, samples.
-const REL_HALF_WIDTH: usize = 8;
-
-/// Reflected rotor inertia (both motors, at the wheel) the backlash candidate assumes,
-/// kg·m²: inside the gap the motor torque accelerates only this. A motor datasheet value in
-/// practice (rotor inertia × gear ratio²); the simulator's default.
-pub const BACKLASH_ROTOR_INERTIA: f64 = 0.02;
-
-/// Samples of the backlash rotor's warm-up before a window.
-const BACKLASH_WARMUP: usize = 150;
+pub use crate::gear::BACKLASH_ROTOR_INERTIA;
 
 /// A log prepared for prediction.
 #[derive(Debug, Clone)]
@@ -37,9 +28,6 @@ pub struct Prepared {
     pub seg_end: Vec<usize>,
     /// Initial-state estimates [θ1, θ1', θ2, θ2'] (θ2' is the raw gyro).
     pub x0: Vec<[f64; 4]>,
-    /// Wheel-relative angle and speed [θ1 − θ2, θ1' − θ2'] from a short local regression of
-    /// the encoder (for the backlash rotor's warm-up).
-    pub rel_fit: Vec<[f64; 2]>,
     /// Standard deviation of each measured signal, for NRMSE (at least 1e-9).
     pub std: [f64; 3],
     /// The same, unclamped (0 for a constant signal).
@@ -56,6 +44,8 @@ pub struct Prepared {
     pub sensors: twip_model::params::SensorParams,
     pub gravity: f64,
     pub wheel_radius: f64,
+    /// The backlash observer's estimates, per effect parameters (see [`crate::gear`]).
+    pub(crate) gap_tracks: crate::gear::TrackCache,
 }
 
 fn local_fit(ts: &[f64], ys: &[f64], c: f64) -> (f64, f64) {
@@ -145,15 +135,6 @@ impl Prepared {
             let (p1, w1) = local_fit(&t[lo..hi], &phi1[lo..hi], t[k]);
             x0[k] = [p1, w1, theta2[k], y[k][1]];
         }
-        let rel: Vec<f64> = y.iter().map(|r| r[2]).collect();
-        let rel_fit: Vec<[f64; 2]> = (0..n)
-            .map(|k| {
-                let lo = k.saturating_sub(REL_HALF_WIDTH).max(seg_start[k]);
-                let hi = (k + REL_HALF_WIDTH + 1).min(seg_end[k]);
-                let (a, b) = local_fit(&t[lo..hi], &rel[lo..hi], t[k]);
-                [a, b]
-            })
-            .collect();
         let mut raw_std = [0.0; 3];
         for (i, s) in raw_std.iter_mut().enumerate() {
             let mean = y.iter().map(|r| r[i]).sum::<f64>() / n.max(1) as f64;
@@ -199,7 +180,6 @@ impl Prepared {
             seg_start,
             seg_end,
             x0,
-            rel_fit,
             std,
             raw_std,
             noise,
@@ -207,6 +187,7 @@ impl Prepared {
             sensors: params.sensors.clone(),
             gravity: params.body.gravity_m_s2,
             wheel_radius: params.body.wheel_radius_m,
+            gap_tracks: crate::gear::TrackCache::default(),
         }
     }
 
@@ -242,9 +223,14 @@ pub struct EffectParams {
     /// Actual over assumed supply.
     pub voltage_gain: f64,
     /// Backlash, rad (total play between the motor rotor and the wheel). The predictor's
-    /// form: a rotor of [`BACKLASH_ROTOR_INERTIA`] that moves freely inside the gap, locks
-    /// rigidly to the wheel at either end while it pushes, and hits it plastically.
+    /// form ([`crate::gear`]): a rotor of [`BACKLASH_ROTOR_INERTIA`] that moves freely inside
+    /// the gap and drives the wheel through a spring–damper contact at either end.
     pub backlash: f64,
+    /// The gear contact's stiffness, N·m/rad (with a gap only).
+    pub backlash_stiffness: f64,
+    /// The gear contact's damping ratio, against the rotor's reflected inertia in series
+    /// with the bodies' (with a gap only).
+    pub backlash_damping_ratio: f64,
 }
 
 impl Default for EffectParams {
@@ -260,6 +246,8 @@ impl Default for EffectParams {
             tilt_offset: 0.0,
             voltage_gain: 1.0,
             backlash: 0.0,
+            backlash_stiffness: crate::gear::STIFFNESS_START,
+            backlash_damping_ratio: crate::gear::DAMPING_RATIO_START,
         }
     }
 }
@@ -268,12 +256,12 @@ impl Default for EffectParams {
 /// (the motor conversion the thesis's software inverts), no back-EMF.
 #[derive(Debug, Clone, Copy)]
 pub struct Nominal {
-    h1: f64,
-    h2: f64,
-    h3: f64,
-    a: f64,
-    b: f64,
-    drive: f64,
+    pub(crate) h1: f64,
+    pub(crate) h2: f64,
+    pub(crate) h3: f64,
+    pub(crate) a: f64,
+    pub(crate) b: f64,
+    pub(crate) drive: f64,
 }
 
 impl Nominal {
@@ -316,7 +304,7 @@ impl ErrorSums {
     }
 }
 
-fn dz(v: f64, w: f64) -> f64 {
+pub(crate) fn dz(v: f64, w: f64) -> f64 {
     if v.abs() <= w {
         0.0
     } else {
@@ -326,7 +314,7 @@ fn dz(v: f64, w: f64) -> f64 {
 
 /// sin and cos: a Taylor series for the small tilts of a balancing robot (error below
 /// 1e-13 for |x| < 0.3 rad), the library's otherwise. The predictor's hottest call.
-fn sin_cos(x: f64) -> (f64, f64) {
+pub(crate) fn sin_cos(x: f64) -> (f64, f64) {
     if x.abs() >= 0.3 {
         return x.sin_cos();
     }
@@ -346,7 +334,7 @@ fn sin_cos(x: f64) -> (f64, f64) {
 
 /// atan2(y, x) for x > 0 and |y/x| < 0.3 by its series (error below 1e-12), the library's
 /// otherwise: the accelerometer's tilt, y along the body, is such a case.
-fn atan2(y: f64, x: f64) -> f64 {
+pub(crate) fn atan2(y: f64, x: f64) -> f64 {
     if x <= 0.0 || y.abs() >= 0.3 * x {
         return y.atan2(x);
     }
@@ -359,8 +347,184 @@ fn atan2(y: f64, x: f64) -> f64 {
     z * t
 }
 
+/// The logged voltage through the candidate input path: delay (interpolated between
+/// samples, held before the segment's start), deadzone, supply gain, then the first-order
+/// lag, which runs sequentially from a warm-up start.
+pub(crate) struct InputChain<'a> {
+    v: &'a [f64],
+    seg0: usize,
+    delay_steps: f64,
+    gain: f64,
+    deadzone: f64,
+    /// Lag filter coefficient per sample (None: no lag).
+    alpha: Option<f64>,
+    filtered: f64,
+}
+
+impl<'a> InputChain<'a> {
+    /// The chain of the segment holding sample `i`, and the sample to start it at so that
+    /// the lag has settled by `i` (5 time constants, no further back than the segment).
+    pub(crate) fn before(d: &'a Prepared, e: &EffectParams, i: usize) -> (Self, usize) {
+        let seg0 = d.seg_start[i];
+        let warm = if e.lag > 0.0 {
+            (5.0 * e.lag / d.dt).ceil() as usize
+        } else {
+            0
+        };
+        let k0 = i - warm.min(i - seg0);
+        (Self::at(d, e, seg0, k0), k0)
+    }
+
+    /// The chain of the segment starting at `seg0`, started at sample `k0`.
+    pub(crate) fn at(d: &'a Prepared, e: &EffectParams, seg0: usize, k0: usize) -> Self {
+        let mut c = InputChain {
+            v: &d.v,
+            seg0,
+            delay_steps: e.delay / d.dt,
+            gain: e.voltage_gain,
+            deadzone: e.deadzone,
+            alpha: (e.lag > 0.0).then(|| 1.0 - (-d.dt / e.lag).exp()),
+            filtered: 0.0,
+        };
+        c.filtered = c.shaped(k0);
+        c
+    }
+
+    /// Delayed and shaped voltage at sample `k` (before the lag).
+    fn shaped(&self, k: usize) -> f64 {
+        let k = (k as f64 - self.delay_steps).max(self.seg0 as f64);
+        let k0 = k.floor() as usize;
+        let f = k - k0 as f64;
+        let last = self.v.len() - 1;
+        let a = self.v[k0.min(last)];
+        let v = if f == 0.0 {
+            a
+        } else {
+            a + f * (self.v[(k0 + 1).min(last)] - a)
+        };
+        self.gain * dz(v, self.deadzone)
+    }
+
+    /// The input applied from sample `k` to `k + 1`; called for consecutive `k`.
+    pub(crate) fn next(&mut self, k: usize) -> f64 {
+        let u = self.shaped(k);
+        match self.alpha {
+            Some(a) => {
+                self.filtered += a * (u - self.filtered);
+                self.filtered
+            }
+            None => u,
+        }
+    }
+}
+
+/// The two bodies' dynamics for a torque τ on the wheel (−τ on the body), with a gap's rotor
+/// inertia `j` split off the nominal mass matrix (which lumps it: the rotor turns with
+/// θ1 − θ2, so the bodies alone have M − j·[[1, −1], [−1, 1]]).
+pub(crate) struct Bodies<'a> {
+    m: &'a Nominal,
+    h1: f64,
+    h2: f64,
+    j: f64,
+    tilt_offset: f64,
+    /// The mass terms at the last tilt asked for (a step asks for the same state up to four
+    /// times; sin_cos dominated the predictor's time): (tilt, sin, H3·cos + j, det).
+    last: std::cell::Cell<(f64, f64, f64, f64)>,
+}
+
+impl<'a> Bodies<'a> {
+    pub(crate) fn new(m: &'a Nominal, j: f64, tilt_offset: f64) -> Self {
+        Bodies {
+            m,
+            h1: m.h1 - j,
+            h2: m.h2 - j,
+            j,
+            tilt_offset,
+            last: std::cell::Cell::new((f64::NAN, 0.0, 0.0, 0.0)),
+        }
+    }
+
+    fn mass(&self, tilt: f64) -> (f64, f64, f64) {
+        let (t, s, h3c, det) = self.last.get();
+        if t == tilt {
+            return (s, h3c, det);
+        }
+        let (s, c) = sin_cos(tilt + self.tilt_offset);
+        let h3c = self.m.h3 * c + self.j;
+        let det = self.h1 * self.h2 - h3c * h3c;
+        self.last.set((tilt, s, h3c, det));
+        (s, h3c, det)
+    }
+
+    /// (θ1'', θ2'') in state `x` ([θ1, θ1', θ2, θ2', …]) for wheel torque `tau`.
+    pub(crate) fn acc(&self, x: &[f64], tau: f64) -> (f64, f64) {
+        let (s, h3c, det) = self.mass(x[2]);
+        let r1 = tau + self.m.h3 * s * x[3] * x[3];
+        let r2 = -tau + self.m.a * s;
+        (
+            (self.h2 * r1 - h3c * r2) / det,
+            (-h3c * r1 + self.h1 * r2) / det,
+        )
+    }
+
+    /// The wheel's bearing, friction and (without a gap) back-EMF torque at θ1' − θ2' = `w`.
+    pub(crate) fn losses(e: &EffectParams, m: &Nominal, w: f64, back_emf: f64) -> f64 {
+        let coulomb = if e.coulomb > 0.0 {
+            e.coulomb * (w / 0.02).tanh()
+        } else {
+            0.0
+        };
+        -(m.b + e.viscous + back_emf) * w - coulomb
+    }
+
+    /// The predicted measurements [tilt, tilt rate, encoder] in state `x` with accelerations
+    /// (a1, a2). The log's tilt is the accelerometer's: gravity plus the sensor point's own
+    /// acceleration (the wheel's r·θ1'' above all), so that reading is predicted.
+    pub(crate) fn measure(
+        &self,
+        d: &Prepared,
+        e: &EffectParams,
+        x: &[f64],
+        a: (f64, f64),
+    ) -> [f64; 3] {
+        let sc = if self.tilt_offset == 0.0 {
+            let (s, h3c, _) = self.mass(x[2]);
+            (s, (h3c - self.j) / self.m.h3)
+        } else {
+            sin_cos(x[2])
+        };
+        let f = twip_model::sensors::specific_force_g_at(
+            &d.sensors,
+            d.gravity,
+            d.wheel_radius,
+            a.0,
+            sc,
+            x[3],
+            a.1,
+        );
+        [atan2(f.0, f.1), x[3] + e.gyro_bias, x[0] - x[2]]
+    }
+}
+
+/// Adds the residuals of measurement `y` against `pred` to `sums` (and to `resid`).
+pub(crate) fn record(
+    sums: &mut ErrorSums,
+    resid: &mut Option<&mut Vec<[f64; 3]>>,
+    y: [f64; 3],
+    pred: [f64; 3],
+) {
+    let r = [y[0] - pred[0], y[1] - pred[1], y[2] - pred[2]];
+    for (sq, rj) in sums.sq.iter_mut().zip(r) {
+        *sq += rj * rj;
+    }
+    sums.n += 1;
+    if let Some(buf) = resid.as_deref_mut() {
+        buf.push(r);
+    }
+}
+
 /// Predicts one window from sample `i` over `horizon` steps; returns its error sums and the
-/// tilt-rate residual at each step (into `resid` if given).
+/// residuals at each step (into `resid` if given).
 pub fn predict_window(
     d: &Prepared,
     m: &Nominal,
@@ -369,208 +533,39 @@ pub fn predict_window(
     horizon: usize,
     mut resid: Option<&mut Vec<[f64; 3]>>,
 ) -> ErrorSums {
+    if e.backlash > 0.0 {
+        return crate::gear::predict_window(d, m, e, i, horizon, resid);
+    }
     let dt = d.dt;
-    let seg0 = d.seg_start[i];
     let end = (i + horizon).min(d.seg_end[i] - 1);
-    let delay_steps = e.delay / dt;
-    let v_at = |k: f64| -> f64 {
-        // Voltage commanded at (fractional) sample k, held before the segment start.
-        let k = k.max(seg0 as f64);
-        let k0 = k.floor() as usize;
-        let f = k - k0 as f64;
-        let a = d.v[k0.min(d.v.len() - 1)];
-        let b = d.v[(k0 + 1).min(d.v.len() - 1)];
-        if f == 0.0 { a } else { a + f * (b - a) }
-    };
-    let shape = |v: f64| e.voltage_gain * dz(v, e.deadzone);
-    // The input chain runs sequentially from a warm-up start before the window: the lag
-    // filter over 5 time constants, the backlash rotor over BACKLASH_WARMUP samples.
-    let alpha = if e.lag > 0.0 {
-        1.0 - (-dt / e.lag).exp()
-    } else {
-        1.0
-    };
-    let lag_warm = if e.lag > 0.0 {
-        (5.0 * e.lag / dt).ceil() as usize
-    } else {
-        0
-    };
-    let backlash = e.backlash > 0.0;
-    let rotor_warm = if backlash { BACKLASH_WARMUP } else { 0 };
-    let k0 = i - lag_warm.max(rotor_warm).min(i - seg0);
-    let mut u_f = shape(v_at(k0 as f64 - delay_steps));
-    let mut input = |k: usize| -> f64 {
-        let u = shape(v_at(k as f64 - delay_steps));
-        if e.lag > 0.0 {
-            u_f += alpha * (u - u_f);
-            u_f
-        } else {
-            u
-        }
-    };
-    let half = 0.5 * e.backlash;
-    let jr = BACKLASH_ROTOR_INERTIA;
-    // Motor torque at a rotor speed relative to the body (back-EMF acts on the rotor).
-    let motor = |u: f64, speed: f64| m.drive * u - e.back_emf * speed;
-    // Backlash rotor: angle relative to the body as seen at the wheel (φ, same coordinate as
-    // θ1 − θ2) and its speed. Warm-up: the wheel moves as measured, the rotor flies freely
-    // inside the gap and is carried along at either end.
-    let (mut phi, mut phi_rate) = (0.0, 0.0);
+    let (mut input, k0) = InputChain::before(d, e, i);
     for k in k0..i {
-        let u = input(k);
-        if !backlash || k + rotor_warm < i {
-            continue;
-        }
-        let [rho, rho_rate] = d.rel_fit[k];
-        if k + rotor_warm == i || k == k0 {
-            phi = rho + half * u.signum();
-            phi_rate = rho_rate;
-        }
-        phi_rate += dt * motor(u, phi_rate) / jr;
-        phi += dt * phi_rate;
-        let [rho1, rho1_rate] = d.rel_fit[k + 1];
-        if (phi - rho1).abs() > half {
-            phi = rho1 + half * (phi - rho1).signum();
-            phi_rate = rho1_rate;
-        }
+        input.next(k);
     }
     let x0 = d.x0[i];
     let mut x = [x0[0], x0[1], x0[2], x0[3] - e.gyro_bias];
-    if backlash {
-        let [rho, _] = d.rel_fit[i];
-        phi = x[0] - x[2] + (phi - rho).clamp(-half, half);
-    }
-    let wheel_damping = m.b + e.viscous + if backlash { 0.0 } else { e.back_emf };
-    // With a gap the rotor, which turns with θ1 − θ2, is split off the nominal mass matrix
-    // (which lumps it): the bodies alone have M − J·[[1, −1], [−1, 1]], and locked to its
-    // rotor a zero-width gap is the nominal model again.
-    let j = if backlash { jr } else { 0.0 };
-    let (h1, h2) = (m.h1 - j, m.h2 - j);
+    let body = Bodies::new(m, 0.0, e.tilt_offset);
     let mut sums = ErrorSums::default();
-    // Mass matrix terms at the current tilt, for the last tilt asked (a step asks for the
-    // same state up to four times; sin_cos dominated the predictor's time).
-    let last = std::cell::Cell::new((f64::NAN, 0.0, 0.0, 0.0));
-    let mass = |x: &[f64; 4]| {
-        let (tilt, s, h3c, det) = last.get();
-        if tilt == x[2] {
-            return (s, h3c, det);
-        }
-        let (s, c) = sin_cos(x[2] + e.tilt_offset);
-        let h3c = m.h3 * c + j;
-        let det = h1 * h2 - h3c * h3c;
-        last.set((x[2], s, h3c, det));
-        (s, h3c, det)
-    };
-    let acc = |x: &[f64; 4], tau: f64| -> (f64, f64) {
-        let (s, h3c, det) = mass(x);
-        let r1 = tau + m.h3 * s * x[3] * x[3];
-        let r2 = -tau + m.a * s;
-        ((h2 * r1 - h3c * r2) / det, (-h3c * r1 + h1 * r2) / det)
-    };
-    // d(θ1'' − θ2'')/dτ for a torque τ on the wheel (−τ on the body).
-    let rel_gain = |x: &[f64; 4]| {
-        let (_, h3c, det) = mass(x);
-        (h1 + h2 + 2.0 * h3c) / det
-    };
-    let losses = |x: &[f64; 4]| {
-        let w = x[1] - x[3];
-        let coulomb = if e.coulomb > 0.0 {
-            e.coulomb * (w / 0.02).tanh()
-        } else {
-            0.0
-        };
-        -wheel_damping * w - coulomb
-    };
     for k in i..end {
-        let u = input(k);
-        // Torque on the wheel as a function of the state, for this step's contact mode.
-        let contact = backlash && {
-            let g = phi - (x[0] - x[2]);
-            g.abs() >= half * (1.0 - 1e-9)
-        };
-        let side = (phi - (x[0] - x[2])).signum();
-        // Rotor locked to the wheel: J_r·ρ'' = motor − τc and ρ'' = A0 + G·τc.
-        let locked = |x: &[f64; 4]| {
-            let (a1, a2) = acc(x, losses(x));
-            let w = x[1] - x[3];
-            (motor(u, w) - jr * (a1 - a2)) / (1.0 + jr * rel_gain(x))
-        };
-        let in_contact = contact && locked(&x) * side > 0.0;
-        let tau_of = |x: &[f64; 4]| {
-            if !backlash {
-                motor(u, 0.0) + losses(x)
-            } else if in_contact {
-                locked(x) + losses(x)
-            } else {
-                losses(x)
-            }
-        };
+        let u = input.next(k);
+        let tau_of = |x: &[f64; 4]| m.drive * u + Bodies::losses(e, m, x[1] - x[3], e.back_emf);
         // Midpoint (RK2) step.
-        let (q1, q2) = acc(&x, tau_of(&x));
+        let (q1, q2) = body.acc(&x, tau_of(&x));
         let xm = [
             x[0] + 0.5 * dt * x[1],
             x[1] + 0.5 * dt * q1,
             x[2] + 0.5 * dt * x[3],
             x[3] + 0.5 * dt * q2,
         ];
-        let (m1, m2) = acc(&xm, tau_of(&xm));
+        let (m1, m2) = body.acc(&xm, tau_of(&xm));
         x = [
             x[0] + dt * xm[1],
             x[1] + dt * m1,
             x[2] + dt * xm[3],
             x[3] + dt * m2,
         ];
-        if backlash {
-            let (rho, rho_rate) = (x[0] - x[2], x[1] - x[3]);
-            if in_contact {
-                phi = rho + half * side;
-                phi_rate = rho_rate;
-            } else {
-                phi_rate += dt * motor(u, phi_rate) / jr;
-                phi += dt * phi_rate;
-                let g = phi - rho;
-                if g.abs() >= half && (phi_rate - rho_rate) * g > 0.0 {
-                    // Plastic impact: one impulse P on the wheel (−P on the body, and on the
-                    // rotor) leaves rotor and wheel at the same relative speed.
-                    let p = (phi_rate - rho_rate) / (rel_gain(&x) + 1.0 / jr);
-                    let (_, h3c, det) = mass(&x);
-                    phi_rate -= p / jr;
-                    x[1] += (h2 + h3c) * p / det;
-                    x[3] -= (h3c + h1) * p / det;
-                    phi = rho + half * g.signum();
-                } else if g.abs() > half {
-                    phi = rho + half * g.signum();
-                }
-            }
-        }
-        let y = d.y[k + 1];
-        // The log's tilt is the accelerometer's: gravity plus the sensor point's own
-        // acceleration (the wheel's r·θ1'' above all), so predict that reading.
-        let (a1, a2) = acc(&x, tau_of(&x));
-        let sc = if e.tilt_offset == 0.0 {
-            let (s, h3c, _) = mass(&x);
-            (s, (h3c - j) / m.h3)
-        } else {
-            sin_cos(x[2])
-        };
-        let f = twip_model::sensors::specific_force_g_at(
-            &d.sensors,
-            d.gravity,
-            d.wheel_radius,
-            a1,
-            sc,
-            x[3],
-            a2,
-        );
-        let pred = [atan2(f.0, f.1), x[3] + e.gyro_bias, x[0] - x[2]];
-        let r = [y[0] - pred[0], y[1] - pred[1], y[2] - pred[2]];
-        for (sq, rj) in sums.sq.iter_mut().zip(r) {
-            *sq += rj * rj;
-        }
-        sums.n += 1;
-        if let Some(buf) = resid.as_deref_mut() {
-            buf.push(r);
-        }
+        let pred = body.measure(d, e, &x, body.acc(&x, tau_of(&x)));
+        record(&mut sums, &mut resid, d.y[k + 1], pred);
         if !x.iter().all(|v| v.is_finite()) {
             break;
         }

@@ -158,19 +158,19 @@ pub fn report(r: &Report, p: &PlotData, log_name: &str) -> Res {
     ));
     body.push_str("<h2>Ranking</h2><table><tr><th>rank</th><th>effect</th><th>accepted</th><th>parameter</th><th>95 % interval</th><th>held-out gain</th></tr>");
     for x in &r.effects {
-        let (k, v) = x
-            .parameters
-            .iter()
-            .next()
-            .map(|(k, v)| (k.clone(), *v))
-            .unwrap_or_default();
-        let ci = x.ci95.get(&k).copied().unwrap_or([f64::NAN; 2]);
+        let (k, v, unit, ci) = x.main();
+        let shape = x.shape_text();
         body.push_str(&format!(
-            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{k} = {v:.5} {}</td><td>[{:.5}, {:.5}]</td><td>{:+.4}{}</td></tr>",
+            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{k} = {v:.5} {}{}</td><td>[{:.5}, {:.5}]</td><td>{:+.4}{}</td></tr>",
             x.rank,
             x.name,
             if x.accepted { "<b>yes</b>" } else { "no" },
-            esc(x.units.get(&k).map(String::as_str).unwrap_or("")),
+            esc(unit),
+            if shape.is_empty() {
+                String::new()
+            } else {
+                format!(" ({})", esc(&shape))
+            },
             ci[0],
             ci[1],
             x.heldout_gain,

@@ -76,11 +76,26 @@ fn case_effects(name: &str, rng: &mut Rng) -> (Effects, Vec<(String, String, f64
         }
         "backlash" => {
             let v = u(0.01, 0.04);
+            // The gear contact is drawn too (the diagnosis fits it, from a typical gear's
+            // values): stiffness log-uniform over ×0.5…×2 of 2000 N·m/rad, damping ratio
+            // 0.25–0.6. Its own draws, seeded by the width, leave the other cases' sizes as
+            // they were.
+            let mut contact = Rng::new(v.to_bits());
+            let stiffness = 2000.0 * 4f64.powf(contact.uniform() - 0.5);
+            let ratio = 0.25 + 0.35 * contact.uniform();
+            let damping = twip_diagnosis::gear::contact_damping(
+                &twip_diagnosis::predict::Nominal::new(&Params::thesis()),
+                &twip_diagnosis::predict::EffectParams {
+                    backlash_stiffness: stiffness,
+                    backlash_damping_ratio: ratio,
+                    ..Default::default()
+                },
+            );
             e.backlash = Some(effects::Backlash {
                 width: v,
-                rotor_inertia_kgm2: 0.02,
-                contact_stiffness_nm_rad: 2000.0,
-                contact_damping_nms: 5.0,
+                rotor_inertia_kgm2: twip_diagnosis::gear::BACKLASH_ROTOR_INERTIA,
+                contact_stiffness_nm_rad: stiffness,
+                contact_damping_nms: damping,
             });
             ("width", v)
         }

@@ -1,0 +1,533 @@
+//! The backlash candidate in its physical form, and the observer it needs.
+//!
+//! A gear gap between the motor rotor and the wheel: the rotor (reflected inertia
+//! [`BACKLASH_ROTOR_INERTIA`]) has its own state, flies freely inside the gap under the motor
+//! torque, and drives the wheel through a spring–damper contact at either end. The contact
+//! is compliant because a real gear mesh is: after each impact the rotor rings against the
+//! bodies (tens of Hz), and that ringing is much of what an accelerometer sees of a gap. A
+//! rigid lock with plastic impacts left three quarters of a gap's prediction error in place.
+//!
+//! No sensor measures where in the gap the rotor is, and a window's prediction depends on
+//! it: a rotor about to hit and one just leaving the face give opposite torques. So the gap
+//! state at each window's start is estimated by [`gap_track`], a particle filter over the log
+//! up to that sample (the past only). Its evidence is the accelerometer: under voltage drive
+//! its reading is linear in the torque reaching the wheel (the wheel's r·θ1'' moves the
+//! measured tilt by about 0.025 rad per N·m on the thesis's robot), so it measures the
+//! contact torque to a fraction of a newton-metre per sample. In flight the rotor's motion
+//! is deterministic and the filter carries it; each contact it sees pulls the particles to
+//! the face and speed the torque implies.
+
+use crate::predict::{Bodies, EffectParams, ErrorSums, InputChain, Nominal, Prepared, record};
+use std::sync::{Arc, Mutex};
+
+/// Reflected rotor inertia (both motors, at the wheel) the backlash candidate assumes,
+/// kg·m²: inside the gap the motor torque accelerates only this. A motor datasheet value in
+/// practice (rotor inertia × gear ratio²); the simulator's default.
+pub const BACKLASH_ROTOR_INERTIA: f64 = 0.02;
+
+/// The contact stiffness the fit starts from, N·m/rad (a small gear mesh), and its range.
+pub const STIFFNESS_START: f64 = 2000.0;
+pub const STIFFNESS_RANGE: [f64; 2] = [250.0, 16000.0];
+/// The contact damping ratio the fit starts from, and its range.
+pub const DAMPING_RATIO_START: f64 = 0.4;
+pub const DAMPING_RATIO_RANGE: [f64; 2] = [0.05, 1.0];
+
+/// Integration substeps per sample, in the predictor and the observer: the contact rings
+/// at a few hundred rad/s, a third of a radian per millisecond.
+const PREDICT_SUBSTEPS: usize = 4;
+const OBSERVER_SUBSTEPS: usize = 2;
+/// Particles of the observer.
+const PARTICLES: usize = 64;
+/// The observer's model error, N·m: added to the accelerometer's noise (as a torque), it
+/// keeps the filter from trusting the nominal model's torque balance to the last digit.
+const TORQUE_MODEL_STD: f64 = 0.1;
+/// Random walk of each particle per sample: gap rate (rad/s) and gap (rad).
+const WALK_RATE: f64 = 0.02;
+const WALK_GAP: f64 = 0.0002;
+/// A reading further than this (χ², one degree of freedom) from every particle, with a
+/// contact torque clearly measured, resets half of the particles onto the face that torque
+/// implies (sensor resetting: the filter recovers from a contact it did not foresee).
+const RESET_CHI2: f64 = 9.0;
+
+/// The gap's contact: half-width, stiffness and damping.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct GearContact {
+    half: f64,
+    k: f64,
+    c: f64,
+}
+
+impl GearContact {
+    pub(crate) fn new(m: &Nominal, e: &EffectParams) -> Self {
+        // Damping from the ratio against the rotor in series with the bodies at upright.
+        let j = BACKLASH_ROTOR_INERTIA;
+        let (h1, h2, h3) = (m.h1 - j, m.h2 - j, m.h3 + j);
+        let g = (h1 + h2 + 2.0 * h3) / (h1 * h2 - h3 * h3);
+        let inertia = 1.0 / (1.0 / j + g);
+        let k = e.backlash_stiffness;
+        GearContact {
+            half: 0.5 * e.backlash,
+            k,
+            c: 2.0 * e.backlash_damping_ratio * (k * inertia).sqrt(),
+        }
+    }
+
+    /// Damping of the contact, N·m·s/rad.
+    pub fn damping(&self) -> f64 {
+        self.c
+    }
+
+    /// Torque on the wheel for the rotor's offset from the wheel `gap` (rad, 0 in the middle
+    /// of the gap) and its rate.
+    #[inline]
+    pub(crate) fn torque(&self, gap: f64, rate: f64) -> f64 {
+        // Branch-free (the observer runs it over its particles in lockstep).
+        let pen = (gap - self.half).max(0.0) + (gap + self.half).min(0.0);
+        let damping = if pen != 0.0 { self.c * rate } else { 0.0 };
+        self.k * pen + damping
+    }
+}
+
+/// The contact damping, N·m·s/rad, of effect parameters `e` on the robot `m`.
+pub fn contact_damping(m: &Nominal, e: &EffectParams) -> f64 {
+    GearContact::new(m, e).damping()
+}
+
+/// Accelerations of the extended state [θ1, θ1', θ2, θ2', gap, gap'] (gap: rotor − wheel,
+/// relative to the body): the bodies get the contact torque, the rotor the motor torque
+/// (with back-EMF on its own speed) less the contact's.
+fn derivatives(
+    body: &Bodies,
+    gear: &GearContact,
+    m: &Nominal,
+    e: &EffectParams,
+    x: &[f64; 6],
+    u: f64,
+) -> ([f64; 6], (f64, f64)) {
+    let w = x[1] - x[3];
+    let tc = gear.torque(x[4], x[5]);
+    let a = body.acc(x, tc + Bodies::losses(e, m, w, 0.0));
+    let rotor = (m.drive * u - e.back_emf * (x[5] + w) - tc) / BACKLASH_ROTOR_INERTIA;
+    ([x[1], a.0, x[3], a.1, x[5], rotor - (a.0 - a.1)], a)
+}
+
+/// [`crate::predict::predict_window`] with a gear gap: the bodies from the window's initial
+/// state, the rotor from the observer's estimate at its start.
+pub(crate) fn predict_window(
+    d: &Prepared,
+    m: &Nominal,
+    e: &EffectParams,
+    i: usize,
+    horizon: usize,
+    mut resid: Option<&mut Vec<[f64; 3]>>,
+) -> ErrorSums {
+    let track = d.gap_tracks.get(d, m, e);
+    let end = (i + horizon).min(d.seg_end[i] - 1);
+    let (mut input, k0) = InputChain::before(d, e, i);
+    for k in k0..i {
+        input.next(k);
+    }
+    let x0 = d.x0[i];
+    let [g, gr] = track[i];
+    let mut x = [x0[0], x0[1], x0[2], x0[3] - e.gyro_bias, g, gr];
+    let body = Bodies::new(m, BACKLASH_ROTOR_INERTIA, e.tilt_offset);
+    let gear = GearContact::new(m, e);
+    let h = d.dt / PREDICT_SUBSTEPS as f64;
+    let mut sums = ErrorSums::default();
+    for k in i..end {
+        let u = input.next(k);
+        for _ in 0..PREDICT_SUBSTEPS {
+            // Midpoint (RK2).
+            let (k1, _) = derivatives(&body, &gear, m, e, &x, u);
+            let mut xm = x;
+            for (a, b) in xm.iter_mut().zip(k1) {
+                *a += 0.5 * h * b;
+            }
+            let (k2, _) = derivatives(&body, &gear, m, e, &xm, u);
+            for (a, b) in x.iter_mut().zip(k2) {
+                *a += h * b;
+            }
+        }
+        let (_, a) = derivatives(&body, &gear, m, e, &x, u);
+        record(&mut sums, &mut resid, d.y[k + 1], body.measure(d, e, &x, a));
+        if !x.iter().all(|v| v.is_finite()) {
+            break;
+        }
+    }
+    sums
+}
+
+/// The observer's estimates for recent effect parameters (a fit asks for the same ones for
+/// its identification and held-out windows, from two threads).
+#[derive(Default)]
+pub struct TrackCache(Mutex<Tracks>);
+
+#[derive(Default)]
+struct Tracks {
+    tracks: Vec<(TrackKey, Track)>,
+    /// The bodies' response for (tilt offset, viscous, Coulomb friction).
+    response: Option<([u64; 3], Arc<Response>)>,
+    /// A track that stands for every parameter set with its gap (see [`TrackCache::pin`]).
+    pinned: Option<([u64; 3], Track)>,
+}
+
+fn gap_key(e: &EffectParams) -> [u64; 3] {
+    [e.backlash, e.backlash_stiffness, e.backlash_damping_ratio].map(f64::to_bits)
+}
+
+/// Unpins on drop.
+pub(crate) struct Pin<'a>(&'a TrackCache);
+
+impl Drop for Pin<'_> {
+    fn drop(&mut self) {
+        self.0.lock().pinned = None;
+    }
+}
+
+type TrackKey = [u64; 12];
+
+/// (gap, gap rate) at every sample.
+type Track = Arc<Vec<[f64; 2]>>;
+
+const CACHED_TRACKS: usize = 4;
+
+impl Clone for TrackCache {
+    fn clone(&self) -> Self {
+        TrackCache::default()
+    }
+}
+
+impl std::fmt::Debug for TrackCache {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("TrackCache")
+    }
+}
+
+impl TrackCache {
+    fn lock(&self) -> std::sync::MutexGuard<'_, Tracks> {
+        self.0.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// While the returned guard lives, every parameter set with the gap of `e` gets the
+    /// observer's track for `e`. Fitting another effect on top of a gap, the observer then
+    /// runs once per fit rather than once per trial value: it sees that effect only through
+    /// the rotor's flight between contacts, and the held-out evaluation after the fit runs it
+    /// exactly again.
+    pub(crate) fn pin(&self, d: &Prepared, m: &Nominal, e: &EffectParams) -> Pin<'_> {
+        let track = self.get(d, m, e);
+        self.lock().pinned = Some((gap_key(e), track));
+        Pin(self)
+    }
+
+    /// The observer's estimate (gap, gap rate) at every sample for effect parameters `e`.
+    pub(crate) fn get(&self, d: &Prepared, m: &Nominal, e: &EffectParams) -> Arc<Vec<[f64; 2]>> {
+        let key = [
+            e.back_emf,
+            e.viscous,
+            e.coulomb,
+            e.deadzone,
+            e.delay,
+            e.lag,
+            e.gyro_bias,
+            e.tilt_offset,
+            e.voltage_gain,
+            e.backlash,
+            e.backlash_stiffness,
+            e.backlash_damping_ratio,
+        ]
+        .map(f64::to_bits);
+        // Held while computing: the other thread wants the same track and waits for it.
+        let mut cache = self.lock();
+        if let Some((k, t)) = &cache.pinned
+            && *k == gap_key(e)
+        {
+            return t.clone();
+        }
+        if let Some(pos) = cache.tracks.iter().position(|(k, _)| *k == key) {
+            let hit = cache.tracks.remove(pos);
+            let track = hit.1.clone();
+            cache.tracks.push(hit);
+            return track;
+        }
+        let body_key = [e.tilt_offset, e.viscous, e.coulomb].map(f64::to_bits);
+        let resp = match &cache.response {
+            Some((k, r)) if *k == body_key => r.clone(),
+            _ => {
+                let r = Arc::new(Response::new(d, m, e));
+                cache.response = Some((body_key, r.clone()));
+                r
+            }
+        };
+        let track = Arc::new(gap_track_with(d, m, e, &resp));
+        if cache.tracks.len() >= CACHED_TRACKS {
+            cache.tracks.remove(0);
+        }
+        cache.tracks.push((key, track.clone()));
+        track
+    }
+}
+
+/// Standard normal samples for the particle filter, drawn once (deterministic).
+fn normal_table() -> &'static [f64; 1024] {
+    static TABLE: std::sync::OnceLock<[f64; 1024]> = std::sync::OnceLock::new();
+    TABLE.get_or_init(|| {
+        let mut rng = twip_model::rng::Rng::new(0x9a9);
+        std::array::from_fn(|_| rng.gaussian())
+    })
+}
+
+/// A cheap deterministic stream of uniform and normal numbers (xorshift into the table).
+struct Noise {
+    s: u64,
+    table: &'static [f64; 1024],
+}
+
+impl Noise {
+    fn new(seed: u64) -> Self {
+        Noise {
+            s: seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1,
+            table: normal_table(),
+        }
+    }
+    fn bits(&mut self) -> u64 {
+        self.s ^= self.s << 13;
+        self.s ^= self.s >> 7;
+        self.s ^= self.s << 17;
+        self.s
+    }
+    fn uniform(&mut self) -> f64 {
+        (self.bits() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+    }
+    fn normal(&mut self) -> f64 {
+        self.table[(self.bits() >> 54) as usize]
+    }
+}
+
+/// The bodies' response at each sample to the torque on the wheel, from the initial-state
+/// estimates: θ1'' − θ2'' and the accelerometer's reading, at zero contact torque and per
+/// N·m of it. Only the body-side effects enter (not the gap's), so one serves a whole fit.
+pub(crate) struct Response {
+    rel: Vec<[f64; 2]>,
+    reading: Vec<[f64; 2]>,
+}
+
+impl Response {
+    fn new(d: &Prepared, m: &Nominal, e: &EffectParams) -> Self {
+        let body = Bodies::new(m, BACKLASH_ROTOR_INERTIA, e.tilt_offset);
+        let (rel, reading) =
+            d.x0.iter()
+                .map(|x| {
+                    let loss = Bodies::losses(e, m, x[1] - x[3], 0.0);
+                    let a0 = body.acc(x, loss);
+                    let a1 = body.acc(x, loss + 1.0);
+                    let r0 = body.measure(d, e, x, a0)[0];
+                    let r1 = body.measure(d, e, x, a1)[0];
+                    let g0 = a0.0 - a0.1;
+                    ([g0, (a1.0 - a1.1) - g0], [r0, r1 - r0])
+                })
+                .unzip();
+        Response { rel, reading }
+    }
+}
+
+/// Samples a filter runs before the first estimate it reports when it starts inside a
+/// segment (the log split over two threads): a few contacts, for the particles to find the
+/// rotor.
+const FILTER_WARMUP_S: f64 = 1.0;
+
+/// The rotor's offset from the wheel and its rate, (gap, gap'), at every sample of the log:
+/// the weighted mean of a particle filter run forward through each segment (each estimate
+/// uses only the samples up to its own). Deterministic: the same log and parameters give the
+/// same estimates. Two threads, each over half of the log (the second warms up before it).
+pub fn gap_track(d: &Prepared, m: &Nominal, e: &EffectParams) -> Vec<[f64; 2]> {
+    gap_track_with(d, m, e, &Response::new(d, m, e))
+}
+
+pub(crate) fn gap_track_with(
+    d: &Prepared,
+    m: &Nominal,
+    e: &EffectParams,
+    resp: &Response,
+) -> Vec<[f64; 2]> {
+    let n = d.len();
+    let warm = (FILTER_WARMUP_S / d.dt).round() as usize;
+    if n < 4 * warm {
+        return filter(d, m, e, resp, 0, 0, n);
+    }
+    let mid = n / 2;
+    let (mut a, b) = std::thread::scope(|sc| {
+        let second = sc.spawn(|| {
+            filter(
+                d,
+                m,
+                e,
+                resp,
+                mid.saturating_sub(warm).max(d.seg_start[mid]),
+                mid,
+                n,
+            )
+        });
+        (
+            filter(d, m, e, resp, 0, 0, mid),
+            second.join().expect("observer thread"),
+        )
+    });
+    a.extend(b);
+    a
+}
+
+/// The filter from sample `from` to `to`, restarted at each segment start; the estimates
+/// for samples `report..to`.
+fn filter(
+    d: &Prepared,
+    m: &Nominal,
+    e: &EffectParams,
+    resp: &Response,
+    from: usize,
+    report: usize,
+    to: usize,
+) -> Vec<[f64; 2]> {
+    let mut out = vec![[0.0; 2]; to - report];
+    let gear = GearContact::new(m, e);
+    let h = d.dt / OBSERVER_SUBSTEPS as f64;
+    let jr = BACKLASH_ROTOR_INERTIA;
+    let mut noise = Noise::new((d.len() + from) as u64);
+    let mut gap = [0.0; PARTICLES];
+    let mut rate = [0.0; PARTICLES];
+    let mut w = [1.0; PARTICLES];
+    let mut lik = [0.0; PARTICLES];
+    let mut k = from;
+    while k < to {
+        let seg_end = d.seg_end[k].min(to);
+        // A segment starts with the rotor anywhere in the gap, at any speed near the wheel's.
+        for p in 0..PARTICLES {
+            gap[p] = (noise.uniform() - 0.5) * 2.0 * gear.half;
+            rate[p] = noise.normal();
+            w[p] = 1.0;
+        }
+        let mut input = InputChain::at(d, e, d.seg_start[k], k);
+        loop {
+            if k >= report {
+                let total: f64 = w.iter().sum();
+                let (mut g, mut r) = (0.0, 0.0);
+                for p in 0..PARTICLES {
+                    g += w[p] * gap[p];
+                    r += w[p] * rate[p];
+                }
+                out[k - report] = [g / total, r / total];
+            }
+            if k + 1 >= seg_end {
+                k += 1;
+                break;
+            }
+            // Propagate to k + 1: the rotor against the bodies' response at k.
+            let u = input.next(k);
+            let wheel = d.x0[k][1] - d.x0[k][3];
+            let [rel0, rel_gain] = resp.rel[k];
+            let drive = (m.drive * u - e.back_emf * wheel) / jr - rel0;
+            let (bemf, gain) = (e.back_emf / jr, 1.0 / jr + rel_gain);
+            for _ in 0..OBSERVER_SUBSTEPS {
+                for p in 0..PARTICLES {
+                    let tc = gear.torque(gap[p], rate[p]);
+                    rate[p] += h * (drive - bemf * rate[p] - gain * tc);
+                    gap[p] += h * rate[p];
+                }
+            }
+            let salt = (k as u32).wrapping_mul(0x9E37_79B1) ^ noise.bits() as u32;
+            for p in 0..PARTICLES {
+                let i = salt.wrapping_add((p as u32).wrapping_mul(0x85EB_CA77));
+                rate[p] += WALK_RATE * noise.table[(i >> 22) as usize];
+                gap[p] += WALK_GAP * noise.table[((i >> 12) & 1023) as usize];
+            }
+            k += 1;
+            // Weigh by the accelerometer at k: reading = base + slope·(contact torque).
+            let [base, slope] = resp.reading[k];
+            let var = d.noise[0].powi(2) + (slope * TORQUE_MODEL_STD).powi(2);
+            let y = d.y[k][0];
+            let inv_var = 1.0 / var;
+            let mut touching = 0.0;
+            for p in 0..PARTICLES {
+                let tc = gear.torque(gap[p], rate[p]);
+                touching += tc * tc;
+                let res = y - base - slope * tc;
+                lik[p] = res * res * inv_var;
+            }
+            let best = lik.iter().fold(f64::INFINITY, |a, &b| a.min(b));
+            let touching = touching > 0.0;
+            // With every particle in flight the reading tells them nothing apart.
+            if touching {
+                for p in 0..PARTICLES {
+                    w[p] *= exp_neg(0.5 * (lik[p] - best));
+                }
+            }
+            let measured = (y - base) / slope;
+            let sd = var.sqrt() / slope.abs();
+            if best > RESET_CHI2 && measured.abs() > 3.0 * sd {
+                let keep = w.iter().cloned().fold(0.0, f64::max);
+                for p in (0..PARTICLES).step_by(2) {
+                    let pen = ((measured.abs() + sd * noise.normal()) / gear.k).max(0.0);
+                    gap[p] = measured.signum() * (gear.half + pen);
+                    rate[p] = 0.3 * noise.normal();
+                    w[p] = keep;
+                }
+            }
+            resample(&mut gap, &mut rate, &mut w, &mut noise);
+        }
+    }
+    out
+}
+
+/// e^−z for z ≥ 0 to about 1e-7 relative, 0 beyond z = 40 (particle weights: the
+/// library's exp dominated the observer's time).
+#[inline]
+fn exp_neg(z: f64) -> f64 {
+    if z >= 40.0 {
+        return 0.0;
+    }
+    // e^−z = 2^−(z·log2 e) = 2^−n · 2^−f, f in [0, 1): 2^−f by its series in f·ln 2.
+    let t = z * std::f64::consts::LOG2_E;
+    // Truncation is the floor here (t ≥ 0), and no library call.
+    let n = t as i64 as f64;
+    let x = -(t - n) * std::f64::consts::LN_2;
+    let p = 1.0
+        + x * (1.0
+            + x * (0.5
+                + x * (1.0 / 6.0
+                    + x * (1.0 / 24.0 + x * (1.0 / 120.0 + x * (1.0 / 720.0 + x / 5040.0))))));
+    p * f64::from_bits(((1023 - n as i64) as u64) << 52)
+}
+
+/// Systematic resampling when the effective sample size falls below half; the weights are
+/// renormalised either way.
+fn resample(
+    gap: &mut [f64; PARTICLES],
+    rate: &mut [f64; PARTICLES],
+    w: &mut [f64; PARTICLES],
+    noise: &mut Noise,
+) {
+    let total: f64 = w.iter().sum();
+    if !(total > 0.0 && total.is_finite()) {
+        w.fill(1.0);
+        return;
+    }
+    let sq: f64 = w.iter().map(|v| v * v).sum();
+    if total * total / sq >= 0.5 * PARTICLES as f64 {
+        let s = 1.0 / total;
+        w.iter_mut().for_each(|v| *v *= s);
+        return;
+    }
+    let step = total / PARTICLES as f64;
+    let mut pos = noise.uniform() * step;
+    let (mut acc, mut src) = (w[0], 0);
+    let (old_gap, old_rate) = (*gap, *rate);
+    for p in 0..PARTICLES {
+        while pos > acc && src + 1 < PARTICLES {
+            src += 1;
+            acc += w[src];
+        }
+        gap[p] = old_gap[src];
+        rate[p] = old_rate[src];
+        pos += step;
+    }
+    w.fill(1.0);
+}
