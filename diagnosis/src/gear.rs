@@ -477,7 +477,7 @@ fn filter(
     out
 }
 
-/// e^−z for z ≥ 0 to about 1e-7 relative, 0 beyond z = 40 (particle weights: the
+/// e^−z for z ≥ 0 to 1e-8 relative, 0 beyond z = 40 (particle weights: the
 /// library's exp dominated the observer's time).
 #[inline]
 fn exp_neg(z: f64) -> f64 {
@@ -493,7 +493,10 @@ fn exp_neg(z: f64) -> f64 {
         + x * (1.0
             + x * (0.5
                 + x * (1.0 / 6.0
-                    + x * (1.0 / 24.0 + x * (1.0 / 120.0 + x * (1.0 / 720.0 + x / 5040.0))))));
+                    + x * (1.0 / 24.0
+                        + x * (1.0 / 120.0
+                            + x * (1.0 / 720.0
+                                + x * (1.0 / 5040.0 + x * (1.0 / 40320.0 + x / 362880.0))))))));
     p * f64::from_bits(((1023 - n as i64) as u64) << 52)
 }
 
@@ -530,4 +533,158 @@ fn resample(
         pos += step;
     }
     w.fill(1.0);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use twip_model::Params;
+    use twip_model::dynamics::{Inputs, PlantModel};
+    use twip_model::effects::{Backlash, Effects, TruePlant};
+    use twip_model::runlog::{LogRow, RunLog};
+
+    /// A noise-free log of the thesis's robot with a gear gap, balanced by a state feedback
+    /// with a square-wave excitation, and the true (gap, gap rate) at every sample.
+    fn gapped_log(width: f64, k: f64, ratio: f64) -> (RunLog, Vec<[f64; 2]>) {
+        let p = Params::thesis();
+        let mut base = PlantModel::with_motors(&p);
+        base.motor.as_mut().unwrap().ke = 0.0;
+        let c = contact_damping(
+            &Nominal::new(&p),
+            &EffectParams {
+                backlash_stiffness: k,
+                backlash_damping_ratio: ratio,
+                ..Default::default()
+            },
+        );
+        let fx = Effects {
+            backlash: Some(Backlash {
+                width,
+                rotor_inertia_kgm2: BACKLASH_ROTOR_INERTIA,
+                contact_stiffness_nm_rad: k,
+                contact_damping_nms: c,
+            }),
+            ..Default::default()
+        };
+        let plant = TruePlant::new(base, &fx);
+        let dt = 1e-3;
+        let sub = plant.substeps_needed(dt);
+        let mut x: [f64; 6] = [0.0, 0.0, 0.01, 0.0, 0.0, 0.0];
+        let (mut rows, mut truth) = (vec![], vec![]);
+        for step in 0..8000 {
+            let t = step as f64 * dt;
+            let exc = if (t * 7.0) as i64 % 2 == 0 { 0.8 } else { -0.8 };
+            let tau = (60.0 * x[2] + 10.0 * x[3] + 0.5 * x[1] + exc).clamp(-5.0, 5.0);
+            let v = tau / (2.0 * 1.483 / 4.7);
+            let u = Inputs {
+                voltage_v: [v, v],
+                ..Default::default()
+            };
+            let dx = plant.derivatives(&x, &u);
+            let f = twip_model::sensors::specific_force_g(
+                &p.sensors,
+                p.body.gravity_m_s2,
+                p.body.wheel_radius_m,
+                dx[1],
+                x[2],
+                x[3],
+                dx[3],
+            );
+            rows.push(LogRow {
+                t,
+                voltage: v,
+                tilt: f.0.atan2(f.1),
+                tilt_rate: x[3],
+                encoder_angle: x[0] - x[2],
+                torque_cmd: None,
+                battery_voltage: None,
+            });
+            truth.push([x[4] - (x[0] - x[2]), x[5] - (x[1] - x[3])]);
+            for _ in 0..sub {
+                x = plant.rk4_step(&x, &u, dt / sub as f64);
+            }
+        }
+        let log = RunLog {
+            rows,
+            dropped: vec![],
+            has_torque_cmd: false,
+            has_battery_voltage: false,
+        };
+        (log, truth)
+    }
+
+    #[test]
+    fn the_observer_finds_the_rotor_in_the_gap() {
+        let (width, k, ratio) = (0.03, 1500.0, 0.3);
+        let (log, truth) = gapped_log(width, k, ratio);
+        let p = Params::thesis();
+        let d = Prepared::new(&log, &p);
+        let m = Nominal::new(&p);
+        let e = EffectParams {
+            backlash: width,
+            backlash_stiffness: k,
+            backlash_damping_ratio: ratio,
+            ..Default::default()
+        };
+        let track = gap_track(&d, &m, &e);
+        // After a second of warm-up (the filter starts knowing nothing), against the truth
+        // and against the best guess without the filter (the middle of the gap).
+        let errs = |f: &dyn Fn(usize) -> f64| {
+            let mut v: Vec<f64> = (1000..truth.len())
+                .map(|i| (f(i) - truth[i][0]).abs())
+                .collect();
+            v.sort_by(f64::total_cmp);
+            (v[v.len() / 2], v[v.len() * 9 / 10])
+        };
+        let (median, p90) = errs(&|i| track[i][0]);
+        let (blind, _) = errs(&|_| 0.0);
+        assert!(
+            median < 0.1 * blind && median < 1e-3,
+            "median {median} (blind {blind})"
+        );
+        assert!(p90 < 0.2 * width, "90th percentile {p90}");
+        // The gap rate too, where the rotor is pressed against a face.
+        let mut rate: Vec<f64> = (1000..truth.len())
+            .filter(|&i| truth[i][0].abs() > 0.5 * width)
+            .map(|i| (track[i][1] - truth[i][1]).abs())
+            .collect();
+        rate.sort_by(f64::total_cmp);
+        assert!(
+            rate[rate.len() / 2] < 0.05,
+            "rate error {}",
+            rate[rate.len() / 2]
+        );
+        // Deterministic: the same log and parameters give the same track.
+        assert_eq!(track, gap_track(&d, &m, &e));
+    }
+
+    #[test]
+    fn the_contact_pushes_only_outside_the_gap() {
+        let p = Params::thesis();
+        let e = EffectParams {
+            backlash: 0.02,
+            backlash_stiffness: 2000.0,
+            backlash_damping_ratio: 0.4,
+            ..Default::default()
+        };
+        let g = GearContact::new(&Nominal::new(&p), &e);
+        assert_eq!(g.torque(0.0, 5.0), 0.0);
+        assert_eq!(g.torque(0.0099, -5.0), 0.0);
+        let c = g.damping();
+        assert!((g.torque(0.011, 0.0) - 2.0).abs() < 1e-9);
+        assert!((g.torque(-0.011, -1.0) - (-2.0 - c)).abs() < 1e-9);
+        // ζ = 0.4 against the rotor in series with the bodies: c = 2ζ√(k·J_eff), J_eff just
+        // under the rotor's own 0.02 kg·m².
+        assert!(c > 2.0 * 0.4 * (2000.0f64 * 0.016).sqrt() && c < 2.0 * 0.4 * 40f64.sqrt());
+    }
+
+    #[test]
+    fn the_fast_exponential_matches_the_library() {
+        for z in [0.0, 1e-6, 0.3, 1.0, 2.5, 7.0, 19.9, 39.9] {
+            let (a, b) = (exp_neg(z), (-z).exp());
+            assert!((a - b).abs() <= 1e-8 * b, "e^-{z}: {a} vs {b}");
+        }
+        assert_eq!(exp_neg(40.0), 0.0);
+        assert_eq!(exp_neg(1e300), 0.0);
+    }
 }
