@@ -34,10 +34,10 @@ pub const DAMPING_RATIO_RANGE: [f64; 2] = [0.05, 1.0];
 
 /// Integration substeps per sample, in the predictor and the observer: the contact rings
 /// at a few hundred rad/s, a third of a radian per millisecond.
-const PREDICT_SUBSTEPS: usize = 4;
+const PREDICT_SUBSTEPS: usize = 3;
 const OBSERVER_SUBSTEPS: usize = 2;
 /// Particles of the observer.
-const PARTICLES: usize = 64;
+const PARTICLES: usize = 48;
 /// The observer's model error, N·m: added to the accelerometer's noise (as a torque), it
 /// keeps the filter from trusting the nominal model's torque balance to the last digit.
 const TORQUE_MODEL_STD: f64 = 0.1;
@@ -121,7 +121,7 @@ pub(crate) fn predict_window(
     horizon: usize,
     mut resid: Option<&mut Vec<[f64; 3]>>,
 ) -> ErrorSums {
-    let track = d.gap_tracks.get(d, m, e);
+    let track = d.gap_tracks.get(d, m, e, &[i]);
     let end = (i + horizon).min(d.seg_end[i] - 1);
     let (mut input, k0) = InputChain::before(d, e, i);
     for k in k0..i {
@@ -158,21 +158,53 @@ pub(crate) fn predict_window(
 }
 
 /// The observer's estimates for recent effect parameters (a fit asks for the same ones for
-/// its identification and held-out windows, from two threads).
+/// its identification and held-out windows, from two threads). The observer runs per block
+/// of the log (the split's blocks, see [`TrackCache::set_blocks`]), each from
+/// [`FILTER_WARMUP_S`] before the block's start to its last window start, and only for the
+/// blocks whose windows are asked for: a fit's windows lie in half of the blocks.
 #[derive(Default)]
 pub struct TrackCache(Mutex<Tracks>);
 
 #[derive(Default)]
 struct Tracks {
-    tracks: Vec<(TrackKey, Track)>,
+    /// Samples per block, and the last window start in a block (0: one block, the log).
+    block: usize,
+    last_start: usize,
+    tracks: Vec<Entry>,
     /// The bodies' response for (tilt offset, viscous, Coulomb friction).
     response: Option<([u64; 3], Arc<Response>)>,
-    /// A track that stands for every parameter set with its gap (see [`TrackCache::pin`]).
-    pinned: Option<([u64; 3], Track)>,
+    /// The parameters whose track stands for every set with their gap (see
+    /// [`TrackCache::pin`]).
+    pinned: Option<EffectParams>,
+}
+
+struct Entry {
+    key: TrackKey,
+    track: Track,
+    /// How far into each block the estimates are computed (samples past its start).
+    done: Vec<usize>,
 }
 
 fn gap_key(e: &EffectParams) -> [u64; 3] {
     [e.backlash, e.backlash_stiffness, e.backlash_damping_ratio].map(f64::to_bits)
+}
+
+fn track_key(e: &EffectParams) -> TrackKey {
+    [
+        e.back_emf,
+        e.viscous,
+        e.coulomb,
+        e.deadzone,
+        e.delay,
+        e.lag,
+        e.gyro_bias,
+        e.tilt_offset,
+        e.voltage_gain,
+        e.backlash,
+        e.backlash_stiffness,
+        e.backlash_damping_ratio,
+    ]
+    .map(f64::to_bits)
 }
 
 /// Unpins on drop.
@@ -186,8 +218,8 @@ impl Drop for Pin<'_> {
 
 type TrackKey = [u64; 12];
 
-/// (gap, gap rate) at every sample.
-type Track = Arc<Vec<[f64; 2]>>;
+/// (gap, gap rate) at every sample (where computed).
+pub(crate) type Track = Arc<Vec<[f64; 2]>>;
 
 const CACHED_TRACKS: usize = 4;
 
@@ -208,62 +240,128 @@ impl TrackCache {
         self.0.lock().unwrap_or_else(|p| p.into_inner())
     }
 
+    /// Runs the observer per block of `block` samples, up to `last_start` into each (the
+    /// split's blocks and their last window start), instead of over the whole log.
+    pub(crate) fn set_blocks(&self, block: usize, last_start: usize) {
+        let mut c = self.lock();
+        c.block = block;
+        c.last_start = last_start.min(block.saturating_sub(1));
+        c.tracks.clear();
+    }
+
     /// While the returned guard lives, every parameter set with the gap of `e` gets the
     /// observer's track for `e`. Fitting another effect on top of a gap, the observer then
     /// runs once per fit rather than once per trial value: it sees that effect only through
     /// the rotor's flight between contacts, and the held-out evaluation after the fit runs it
     /// exactly again.
-    pub(crate) fn pin(&self, d: &Prepared, m: &Nominal, e: &EffectParams) -> Pin<'_> {
-        let track = self.get(d, m, e);
-        self.lock().pinned = Some((gap_key(e), track));
+    pub(crate) fn pin(&self, e: &EffectParams) -> Pin<'_> {
+        self.lock().pinned = Some(*e);
         Pin(self)
     }
 
-    /// The observer's estimate (gap, gap rate) at every sample for effect parameters `e`.
-    pub(crate) fn get(&self, d: &Prepared, m: &Nominal, e: &EffectParams) -> Arc<Vec<[f64; 2]>> {
-        let key = [
-            e.back_emf,
-            e.viscous,
-            e.coulomb,
-            e.deadzone,
-            e.delay,
-            e.lag,
-            e.gyro_bias,
-            e.tilt_offset,
-            e.voltage_gain,
-            e.backlash,
-            e.backlash_stiffness,
-            e.backlash_damping_ratio,
-        ]
-        .map(f64::to_bits);
+    /// The observer's estimate (gap, gap rate) for effect parameters `e`, computed at least
+    /// at the samples `starts`.
+    pub(crate) fn get(
+        &self,
+        d: &Prepared,
+        m: &Nominal,
+        e: &EffectParams,
+        starts: &[usize],
+    ) -> Track {
         // Held while computing: the other thread wants the same track and waits for it.
         let mut cache = self.lock();
-        if let Some((k, t)) = &cache.pinned
-            && *k == gap_key(e)
-        {
-            return t.clone();
-        }
-        if let Some(pos) = cache.tracks.iter().position(|(k, _)| *k == key) {
-            let hit = cache.tracks.remove(pos);
-            let track = hit.1.clone();
-            cache.tracks.push(hit);
-            return track;
-        }
-        let body_key = [e.tilt_offset, e.viscous, e.coulomb].map(f64::to_bits);
-        let resp = match &cache.response {
-            Some((k, r)) if *k == body_key => r.clone(),
-            _ => {
-                let r = Arc::new(Response::new(d, m, e));
-                cache.response = Some((body_key, r.clone()));
-                r
+        let e = match cache.pinned {
+            Some(p) if gap_key(&p) == gap_key(e) => p,
+            _ => *e,
+        };
+        let key = track_key(&e);
+        let n = d.len();
+        let (block, last_start) = match cache.block {
+            0 => (n.max(1), n),
+            b => (b, cache.last_start),
+        };
+        let blocks = n.div_ceil(block);
+        let pos = match cache.tracks.iter().position(|t| t.key == key) {
+            Some(p) => p,
+            None => {
+                if cache.tracks.len() >= CACHED_TRACKS {
+                    cache.tracks.remove(0);
+                }
+                cache.tracks.push(Entry {
+                    key,
+                    track: Arc::new(vec![[f64::NAN; 2]; n]),
+                    done: vec![0; blocks],
+                });
+                cache.tracks.len() - 1
             }
         };
-        let track = Arc::new(gap_track_with(d, m, e, &resp));
-        if cache.tracks.len() >= CACHED_TRACKS {
-            cache.tracks.remove(0);
+        let entry = cache.tracks.remove(pos);
+        // Blocks to compute, and how far: to the last window start, or further if asked
+        // (the filter is causal, so running on changes none of the earlier estimates).
+        let mut need: Vec<(usize, usize)> = vec![];
+        for &i in starts {
+            let (b, off) = (i / block, i % block);
+            if off >= entry.done[b] {
+                need.push((b, off.max(last_start) + 1));
+            }
         }
-        cache.tracks.push((key, track.clone()));
+        need.sort_unstable();
+        let mut missing: Vec<(usize, usize)> = vec![];
+        for (b, to) in need {
+            match missing.last_mut() {
+                Some(last) if last.0 == b => last.1 = last.1.max(to),
+                _ => missing.push((b, to)),
+            }
+        }
+        let mut entry = entry;
+        if !missing.is_empty() {
+            let body_key = [e.tilt_offset, e.viscous, e.coulomb].map(f64::to_bits);
+            let resp = match &cache.response {
+                Some((k, r)) if *k == body_key => r.clone(),
+                _ => {
+                    let r = Arc::new(Response::new(d, m, &e));
+                    cache.response = Some((body_key, r.clone()));
+                    r
+                }
+            };
+            let warm = (FILTER_WARMUP_S / d.dt).round() as usize;
+            // Each block from its warm-up start (not before its segment's start) to its last
+            // window start: the same estimates whichever blocks are asked for together.
+            let run = |&(b, len): &(usize, usize)| {
+                let start = b * block;
+                let from = start.saturating_sub(warm).max(d.seg_start[start]);
+                (
+                    start,
+                    filter(d, m, &e, &resp, from, start, (start + len).min(n)),
+                )
+            };
+            let (ours, theirs): (Vec<_>, Vec<_>) =
+                missing.iter().enumerate().partition(|(k, _)| k % 2 == 0);
+            let results: Vec<(usize, Vec<[f64; 2]>)> = std::thread::scope(|sc| {
+                let other = sc.spawn(|| theirs.iter().map(|(_, b)| run(b)).collect::<Vec<_>>());
+                let mut r: Vec<_> = ours.iter().map(|(_, b)| run(b)).collect();
+                r.extend(other.join().expect("observer thread"));
+                r
+            });
+            let track = Arc::make_mut(&mut entry.track);
+            for (start, est) in results {
+                track[start..start + est.len()].copy_from_slice(&est);
+            }
+            for (b, len) in missing {
+                entry.done[b] = entry.done[b].max(len);
+            }
+        }
+        let track = entry.track.clone();
+        cache.tracks.push(entry);
         track
+    }
+}
+
+/// Computes the observer's estimates at all of `starts` at once (over both threads) before
+/// a loop predicts their windows one by one.
+pub(crate) fn prefetch(d: &Prepared, m: &Nominal, e: &EffectParams, starts: &[usize]) {
+    if e.backlash > 0.0 {
+        d.gap_tracks.get(d, m, e, starts);
     }
 }
 
@@ -276,30 +374,38 @@ fn normal_table() -> &'static [f64; 1024] {
     })
 }
 
-/// A cheap deterministic stream of uniform and normal numbers (xorshift into the table).
+/// The observer's random numbers, each a hash of (sample, particle, use) rather than a
+/// stream: two parameter sets see the same numbers (common random numbers), so the
+/// difference of their costs is the parameters' and not the draw's — the fit's line searches
+/// and the significance tests compare such differences.
+#[derive(Clone, Copy)]
 struct Noise {
-    s: u64,
     table: &'static [f64; 1024],
 }
 
 impl Noise {
-    fn new(seed: u64) -> Self {
+    fn new() -> Self {
         Noise {
-            s: seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1,
             table: normal_table(),
         }
     }
-    fn bits(&mut self) -> u64 {
-        self.s ^= self.s << 13;
-        self.s ^= self.s >> 7;
-        self.s ^= self.s << 17;
-        self.s
+    #[inline]
+    fn bits(k: usize, p: usize, tag: u64) -> u64 {
+        // SplitMix64's finaliser over the three.
+        let mut x = (k as u64)
+            .wrapping_mul(0x9E37_79B9_7F4A_7C15)
+            .wrapping_add((p as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F))
+            .wrapping_add(tag.wrapping_mul(0x1656_67B1_9E37_79F9));
+        x = (x ^ (x >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        x = (x ^ (x >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        x ^ (x >> 31)
     }
-    fn uniform(&mut self) -> f64 {
-        (self.bits() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+    fn uniform(&self, k: usize, p: usize, tag: u64) -> f64 {
+        (Self::bits(k, p, tag) >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
     }
-    fn normal(&mut self) -> f64 {
-        self.table[(self.bits() >> 54) as usize]
+    #[inline]
+    fn normal(&self, k: usize, p: usize, tag: u64) -> f64 {
+        self.table[(Self::bits(k, p, tag) >> 54) as usize]
     }
 }
 
@@ -330,50 +436,16 @@ impl Response {
     }
 }
 
-/// Samples a filter runs before the first estimate it reports when it starts inside a
-/// segment (the log split over two threads): a few contacts, for the particles to find the
-/// rotor.
-const FILTER_WARMUP_S: f64 = 1.0;
+/// Seconds the observer runs before a block's first sample (from nothing known: the
+/// particles spread over the gap): enough for a few contacts to place the rotor.
+pub const FILTER_WARMUP_S: f64 = 0.3;
 
 /// The rotor's offset from the wheel and its rate, (gap, gap'), at every sample of the log:
 /// the weighted mean of a particle filter run forward through each segment (each estimate
 /// uses only the samples up to its own). Deterministic: the same log and parameters give the
-/// same estimates. Two threads, each over half of the log (the second warms up before it).
+/// same estimates.
 pub fn gap_track(d: &Prepared, m: &Nominal, e: &EffectParams) -> Vec<[f64; 2]> {
-    gap_track_with(d, m, e, &Response::new(d, m, e))
-}
-
-pub(crate) fn gap_track_with(
-    d: &Prepared,
-    m: &Nominal,
-    e: &EffectParams,
-    resp: &Response,
-) -> Vec<[f64; 2]> {
-    let n = d.len();
-    let warm = (FILTER_WARMUP_S / d.dt).round() as usize;
-    if n < 4 * warm {
-        return filter(d, m, e, resp, 0, 0, n);
-    }
-    let mid = n / 2;
-    let (mut a, b) = std::thread::scope(|sc| {
-        let second = sc.spawn(|| {
-            filter(
-                d,
-                m,
-                e,
-                resp,
-                mid.saturating_sub(warm).max(d.seg_start[mid]),
-                mid,
-                n,
-            )
-        });
-        (
-            filter(d, m, e, resp, 0, 0, mid),
-            second.join().expect("observer thread"),
-        )
-    });
-    a.extend(b);
-    a
+    filter(d, m, e, &Response::new(d, m, e), 0, 0, d.len())
 }
 
 /// The filter from sample `from` to `to`, restarted at each segment start; the estimates
@@ -391,18 +463,19 @@ fn filter(
     let gear = GearContact::new(m, e);
     let h = d.dt / OBSERVER_SUBSTEPS as f64;
     let jr = BACKLASH_ROTOR_INERTIA;
-    let mut noise = Noise::new((d.len() + from) as u64);
+    let noise = Noise::new();
     let mut gap = [0.0; PARTICLES];
     let mut rate = [0.0; PARTICLES];
     let mut w = [1.0; PARTICLES];
     let mut lik = [0.0; PARTICLES];
+    let mut tc_of = [0.0; PARTICLES];
     let mut k = from;
     while k < to {
         let seg_end = d.seg_end[k].min(to);
         // A segment starts with the rotor anywhere in the gap, at any speed near the wheel's.
         for p in 0..PARTICLES {
-            gap[p] = (noise.uniform() - 0.5) * 2.0 * gear.half;
-            rate[p] = noise.normal();
+            gap[p] = (noise.uniform(k, p, 1) - 0.5) * 2.0 * gear.half;
+            rate[p] = noise.normal(k, p, 2);
             w[p] = 1.0;
         }
         let mut input = InputChain::at(d, e, d.seg_start[k], k);
@@ -433,52 +506,56 @@ fn filter(
                     gap[p] += h * rate[p];
                 }
             }
-            let salt = (k as u32).wrapping_mul(0x9E37_79B1) ^ noise.bits() as u32;
-            for p in 0..PARTICLES {
-                let i = salt.wrapping_add((p as u32).wrapping_mul(0x85EB_CA77));
-                rate[p] += WALK_RATE * noise.table[(i >> 22) as usize];
-                gap[p] += WALK_GAP * noise.table[((i >> 12) & 1023) as usize];
-            }
             k += 1;
-            // Weigh by the accelerometer at k: reading = base + slope·(contact torque).
+            // The random walk, then the weight by the accelerometer at k: its reading is
+            // base + slope·(contact torque).
             let [base, slope] = resp.reading[k];
             let var = d.noise[0].powi(2) + (slope * TORQUE_MODEL_STD).powi(2);
-            let y = d.y[k][0];
-            let inv_var = 1.0 / var;
+            let (y, inv_var) = (d.y[k][0] - base, 1.0 / var);
             let mut touching = 0.0;
             for p in 0..PARTICLES {
+                let i = Noise::bits(k, p, 3);
+                rate[p] += WALK_RATE * noise.table[(i >> 54) as usize];
+                gap[p] += WALK_GAP * noise.table[((i >> 44) & 1023) as usize];
                 let tc = gear.torque(gap[p], rate[p]);
+                tc_of[p] = tc;
                 touching += tc * tc;
-                let res = y - base - slope * tc;
+                let res = y - slope * tc;
                 lik[p] = res * res * inv_var;
             }
             let best = lik.iter().fold(f64::INFINITY, |a, &b| a.min(b));
             let touching = touching > 0.0;
-            // With every particle in flight the reading tells them nothing apart.
+            // With every particle in flight the reading tells them nothing apart; those in
+            // flight share one likelihood.
             if touching {
+                let free = exp_neg(0.5 * (y * y * inv_var - best));
                 for p in 0..PARTICLES {
-                    w[p] *= exp_neg(0.5 * (lik[p] - best));
+                    w[p] *= if tc_of[p] == 0.0 {
+                        free
+                    } else {
+                        exp_neg(0.5 * (lik[p] - best))
+                    };
                 }
             }
-            let measured = (y - base) / slope;
+            let measured = y / slope;
             let sd = var.sqrt() / slope.abs();
             if best > RESET_CHI2 && measured.abs() > 3.0 * sd {
                 let keep = w.iter().cloned().fold(0.0, f64::max);
                 for p in (0..PARTICLES).step_by(2) {
-                    let pen = ((measured.abs() + sd * noise.normal()) / gear.k).max(0.0);
+                    let pen = ((measured.abs() + sd * noise.normal(k, p, 4)) / gear.k).max(0.0);
                     gap[p] = measured.signum() * (gear.half + pen);
-                    rate[p] = 0.3 * noise.normal();
+                    rate[p] = 0.3 * noise.normal(k, p, 5);
                     w[p] = keep;
                 }
             }
-            resample(&mut gap, &mut rate, &mut w, &mut noise);
+            resample(&mut gap, &mut rate, &mut w, noise.uniform(k, 0, 6));
         }
     }
     out
 }
 
-/// e^−z for z ≥ 0 to 1e-8 relative, 0 beyond z = 40 (particle weights: the
-/// library's exp dominated the observer's time).
+/// e^−z for z ≥ 0 to 2e-5 relative (particle weights need no more), 0 beyond z = 40: the
+/// library's exp dominated the observer's time.
 #[inline]
 fn exp_neg(z: f64) -> f64 {
     if z >= 40.0 {
@@ -491,12 +568,7 @@ fn exp_neg(z: f64) -> f64 {
     let x = -(t - n) * std::f64::consts::LN_2;
     let p = 1.0
         + x * (1.0
-            + x * (0.5
-                + x * (1.0 / 6.0
-                    + x * (1.0 / 24.0
-                        + x * (1.0 / 120.0
-                            + x * (1.0 / 720.0
-                                + x * (1.0 / 5040.0 + x * (1.0 / 40320.0 + x / 362880.0))))))));
+            + x * (0.5 + x * (1.0 / 6.0 + x * (1.0 / 24.0 + x * (1.0 / 120.0 + x / 720.0)))));
     p * f64::from_bits(((1023 - n as i64) as u64) << 52)
 }
 
@@ -506,7 +578,7 @@ fn resample(
     gap: &mut [f64; PARTICLES],
     rate: &mut [f64; PARTICLES],
     w: &mut [f64; PARTICLES],
-    noise: &mut Noise,
+    offset: f64,
 ) {
     let total: f64 = w.iter().sum();
     if !(total > 0.0 && total.is_finite()) {
@@ -520,7 +592,7 @@ fn resample(
         return;
     }
     let step = total / PARTICLES as f64;
-    let mut pos = noise.uniform() * step;
+    let mut pos = offset * step;
     let (mut acc, mut src) = (w[0], 0);
     let (old_gap, old_rate) = (*gap, *rate);
     for p in 0..PARTICLES {
@@ -682,7 +754,7 @@ mod tests {
     fn the_fast_exponential_matches_the_library() {
         for z in [0.0, 1e-6, 0.3, 1.0, 2.5, 7.0, 19.9, 39.9] {
             let (a, b) = (exp_neg(z), (-z).exp());
-            assert!((a - b).abs() <= 1e-8 * b, "e^-{z}: {a} vs {b}");
+            assert!((a - b).abs() <= 2e-5 * b, "e^-{z}: {a} vs {b}");
         }
         assert_eq!(exp_neg(40.0), 0.0);
         assert_eq!(exp_neg(1e300), 0.0);

@@ -124,7 +124,7 @@ const GEAR_SHAPE: [Shape; 2] = [
         lo: gear::DAMPING_RATIO_RANGE[0],
         hi: gear::DAMPING_RATIO_RANGE[1],
         log: true,
-        grid: 16,
+        grid: 12,
         set: |e, v| e.backlash_damping_ratio = v,
         get: |e| e.backlash_damping_ratio,
     },
@@ -134,7 +134,7 @@ const GEAR_SHAPE: [Shape; 2] = [
         lo: gear::STIFFNESS_RANGE[0],
         hi: gear::STIFFNESS_RANGE[1],
         log: true,
-        grid: 12,
+        grid: 8,
         set: |e, v| e.backlash_stiffness = v,
         get: |e| e.backlash_stiffness,
     },
@@ -433,6 +433,7 @@ fn residual_tests(
 ) -> ResidualTests {
     let spacing = (h / 5).max(1);
     let starts = window_starts(d, 0, d.len(), spacing, h);
+    gear::prefetch(d, m, e, &starts);
     let mut buf = Vec::with_capacity(h);
     let mut r = vec![];
     let mut u = vec![];
@@ -551,8 +552,8 @@ fn split(d: &Prepared, o: &Options, horizon: usize, stride: usize) -> Split {
 }
 
 const MAX_ID_WINDOWS: usize = 200;
-/// Passes over a candidate's form and size after its first fit.
-const SHAPE_PASSES: usize = 2;
+/// Passes over a candidate's form and size after its first fit, at most.
+const SHAPE_PASSES: usize = 4;
 /// The relative cost reduction the size must find, with the form's starting values, for the
 /// form to be searched.
 const SHAPE_GAIN: f64 = 0.05;
@@ -667,6 +668,8 @@ pub fn diagnose(
     let m = Nominal::new(params);
     let horizon = ((o.horizon_s / d.dt).round() as usize).max(2);
     let sp = split(&d, o, horizon, o.stride);
+    d.gap_tracks
+        .set_blocks(sp.block_len, sp.block_len.saturating_sub(horizon));
     if sp.id.len() < 20 || sp.heldout_blocks.len() < 3 {
         return Err(format!(
             "the log is too short to diagnose: {} usable rows at {:.1} ms make {} identification windows and {} held-out blocks; at least {:.0} s of log are needed",
@@ -712,10 +715,11 @@ pub fn diagnose(
     // in turn, each around its current value — unless its size found nothing.
     let fit = |c: &Candidate, base: &EffectParams| -> EffectParams {
         let cost = |e: &EffectParams| projection.cost(&d, &m, e, &sp.id);
-        let _observer =
-            (c.shape.is_empty() && base.backlash > 0.0).then(|| d.gap_tracks.pin(&d, &m, base));
+        let _observer = (c.shape.is_empty() && base.backlash > 0.0).then(|| d.gap_tracks.pin(base));
         let mut e = *base;
-        let (x, fx) = minimise(
+        // A candidate with a form costs more per trial (backlash's observer): fewer steps.
+        let steps = if c.shape.is_empty() { 12 } else { 8 };
+        let (x, fx) = minimise_with(
             &mut |x| {
                 let mut t = e;
                 (c.set)(&mut t, x);
@@ -723,6 +727,8 @@ pub fn diagnose(
             },
             c.lo,
             c.hi,
+            10,
+            steps,
         );
         (c.set)(&mut e, x);
         // The form only matters, and is only searched, when the size found a clear gain
@@ -730,18 +736,38 @@ pub fn diagnose(
         if c.shape.is_empty() || fx >= cost(base) * (1.0 - SHAPE_GAIN) {
             return e;
         }
+        // In the size and the form's (log) parameters, which pattern moves interpolate.
+        let coords = |e: &EffectParams| -> Vec<f64> {
+            std::iter::once((c.get)(e))
+                .chain(c.shape.iter().map(|s| {
+                    let v = (s.get)(e);
+                    if s.log { v.ln() } else { v }
+                }))
+                .collect()
+        };
+        let at = |base: &EffectParams, x: &[f64]| {
+            let mut q = *base;
+            (c.set)(&mut q, x[0].clamp(c.lo, c.hi));
+            for (s, v) in c.shape.iter().zip(&x[1..]) {
+                let v = if s.log { v.exp() } else { *v };
+                (s.set)(&mut q, v.clamp(s.lo, s.hi));
+            }
+            q
+        };
+        let mut last = f64::INFINITY;
         for pass in 0..SHAPE_PASSES {
+            let start = coords(&e);
             for s in c.shape {
                 let map = |t: f64| if s.log { t.exp() } else { t };
                 let unmap = |v: f64| if s.log { v.ln() } else { v };
                 // First over the whole range (a contact's damping has a narrow valley), then
                 // around the value found.
                 let (lo, hi, n, steps) = if pass == 0 {
-                    (unmap(s.lo), unmap(s.hi), s.grid, 6)
+                    (unmap(s.lo), unmap(s.hi), s.grid, 5)
                 } else {
                     let v = unmap((s.get)(&e));
-                    let r = 1.5 * (unmap(s.hi) - unmap(s.lo)) / s.grid as f64;
-                    ((v - r).max(unmap(s.lo)), (v + r).min(unmap(s.hi)), 4, 7)
+                    let r = (unmap(s.hi) - unmap(s.lo)) / s.grid as f64;
+                    ((v - r).max(unmap(s.lo)), (v + r).min(unmap(s.hi)), 2, 4)
                 };
                 let (t, _) = minimise_with(
                     &mut |t| {
@@ -766,10 +792,35 @@ pub fn diagnose(
                 },
                 (v - r).max(c.lo),
                 (v + r).min(c.hi),
+                2,
                 4,
-                7,
             );
             (c.set)(&mut e, x);
+            // Pattern move (Hooke–Jeeves): the size and the contact trade off along a curved
+            // valley (a wider gap with a softer, more damped contact), which coordinate steps
+            // only creep along.
+            let (from, to) = (start, coords(&e));
+            let here = cost(&e);
+            let (t, ct) = minimise_with(
+                &mut |t| {
+                    let x: Vec<f64> = from.iter().zip(&to).map(|(a, b)| a + t * (b - a)).collect();
+                    cost(&at(&e, &x))
+                },
+                1.0,
+                3.0,
+                2,
+                3,
+            );
+            if ct < here {
+                let x: Vec<f64> = from.iter().zip(&to).map(|(a, b)| a + t * (b - a)).collect();
+                e = at(&e, &x);
+            }
+            let now = ct.min(here);
+            // Passes until one gains less than 2 %.
+            if now > last * (1.0 - 0.02) {
+                break;
+            }
+            last = now;
         }
         e
     };

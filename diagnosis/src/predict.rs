@@ -598,6 +598,7 @@ pub fn predict_windows(
     starts: &[usize],
     horizon: usize,
 ) -> ErrorSums {
+    crate::gear::prefetch(d, m, e, starts);
     let run = |part: &[usize]| {
         let mut s = ErrorSums::default();
         for &i in part {
@@ -779,6 +780,7 @@ impl InitProjection {
         e: &EffectParams,
         starts: &[usize],
     ) -> (f64, ErrorSums) {
+        crate::gear::prefetch(d, m, e, starts);
         let sens = self.sens_for(e);
         let run = |part: &[usize]| {
             let mut buf = Vec::with_capacity(self.horizon);
@@ -823,6 +825,7 @@ impl InitProjection {
         e: &EffectParams,
         starts: &[usize],
     ) -> Vec<f64> {
+        crate::gear::prefetch(d, m, e, starts);
         let sens = self.sens_for(e);
         let mut buf = Vec::with_capacity(self.horizon);
         starts

@@ -167,7 +167,8 @@ struct DiagnosisFigure {
 }
 
 /// `twip bench --diagnosis`: the time to diagnose logs of the built-in identification launch
-/// (null, back-EMF at the real motors' size, back-EMF and an input delay together).
+/// (null, back-EMF at the real motors' size, back-EMF and an input delay together, a gear
+/// gap: the slowest candidate, whose observer runs over the log for every trial value).
 pub fn bench_diagnosis(seconds: f64, runs: usize, json: Option<&PathBuf>) -> Result<(), String> {
     use twip_model::effects::{self, Effects};
     let cases = [
@@ -184,6 +185,18 @@ pub fn bench_diagnosis(seconds: f64, runs: usize, json: Option<&PathBuf>) -> Res
             Effects {
                 back_emf: Some(effects::Damping { damping: 0.8 }),
                 input_delay: Some(effects::InputDelay { delay: 0.008 }),
+                ..Default::default()
+            },
+        ),
+        (
+            "backlash 0.03 rad",
+            Effects {
+                backlash: Some(effects::Backlash {
+                    width: 0.03,
+                    rotor_inertia_kgm2: twip_diagnosis::gear::BACKLASH_ROTOR_INERTIA,
+                    contact_stiffness_nm_rad: 1500.0,
+                    contact_damping_nms: 3.0,
+                }),
                 ..Default::default()
             },
         ),
