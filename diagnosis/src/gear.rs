@@ -16,6 +16,14 @@
 //! contact torque to a fraction of a newton-metre per sample. In flight the rotor's motion
 //! is deterministic and the filter carries it; each contact it sees pulls the particles to
 //! the face and speed the torque implies.
+//!
+//! The contact's stiffness and damping ratio are not in a parameter file; they are fitted
+//! with the width (the candidate's "form", see `Candidate::shape`). The damping ratio sets
+//! how the rotor bounces after an impact and has a narrow valley (±15 %), so it is searched
+//! over its whole range first. The observer runs once per trial value, per block of the log
+//! that the fit's windows need, from [`FILTER_WARMUP_S`] before the block; its random numbers
+//! are hashes of (sample, particle), the same for every trial value, so that comparing two
+//! values compares their physics and not two draws.
 
 use crate::predict::{Bodies, EffectParams, ErrorSums, InputChain, Nominal, Prepared, record};
 use std::sync::{Arc, Mutex};

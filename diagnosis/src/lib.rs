@@ -19,6 +19,9 @@
 //!   remaining candidates are tried again, until none is.
 //! - Back-EMF and viscous friction are the same regressor (damping on θ1' − θ2'); they are
 //!   told apart by physical bounds: see [`BACK_EMF_RANGE`].
+//! - Backlash is a gear gap with its own rotor state and a compliant contact whose stiffness
+//!   and damping ratio are fitted with the width; an observer estimates the rotor's place in
+//!   the gap at each window start: see [`gear`].
 
 pub mod gear;
 pub mod predict;
@@ -1170,8 +1173,13 @@ pub fn diagnose(
                 String::new()
             } else {
                 format!(
-                    ". The accepted effects remove only {:.0} % of the gap above the noise floor: they may stand in for what is missing rather than be on the robot",
-                    100.0 * removed
+                    ". The accepted effects remove only {:.0} % of the gap above the noise floor: they may stand in for what is missing rather than be on the robot{}",
+                    100.0 * removed,
+                    if accepted_names.contains(&"backlash") {
+                        " — or, with backlash, part of the rest is its observer's: where the rotor sits in the gap is estimated from the accelerometer, not measured, and a window that starts with it misplaced mispredicts the next impacts"
+                    } else {
+                        ""
+                    }
                 )
             }
         )
