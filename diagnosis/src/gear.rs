@@ -171,7 +171,7 @@ pub(crate) fn predict_window(
 /// [`FILTER_WARMUP_S`] before the block's start to its last window start, and only for the
 /// blocks whose windows are asked for: a fit's windows lie in half of the blocks.
 #[derive(Default)]
-pub struct TrackCache(Mutex<Tracks>);
+pub(crate) struct TrackCache(Mutex<Tracks>);
 
 #[derive(Default)]
 struct Tracks {

@@ -33,10 +33,10 @@ pub struct Prepared {
     /// The same, unclamped (0 for a constant signal).
     pub raw_std: [f64; 3],
     /// Measurement noise of each signal (1σ), model-free: the robust (median) spread of the
-    /// second difference inside segments over √6 (white noise e gives var(e[k+1] − 2e[k] +
-    /// e[k−1]) = 6σ²; a smooth
-    /// signal adds only its second derivative·dt², nothing at 1 kHz), and at least the
-    /// quantisation noise LSB/√12 and 1e-6 of `std`.
+    /// second difference inside segments over √6 (white noise e gives
+    /// `var(e[k+1] − 2e[k] + e[k−1]) = 6σ²`; a smooth signal adds only its second
+    /// derivative·dt², nothing at 1 kHz), and at least the quantisation noise LSB/√12 and
+    /// 1e-6 of `std`.
     pub noise: [f64; 3],
     /// Largest |voltage| seen (saturation regime).
     pub v_max: f64,
