@@ -10,7 +10,9 @@
 //! No sensor measures where in the gap the rotor is, and a window's prediction depends on
 //! it: a rotor about to hit and one just leaving the face give opposite torques. So the gap
 //! state at each window's start is estimated by [`gap_track`], a particle filter over the log
-//! up to that sample (the past only). Its evidence is the accelerometer: under voltage drive
+//! up to that sample (weighted by the readings up to it; the body states it uses are the
+//! log's model-free initial-state estimates, which look ±40 ms around each sample). Its
+//! evidence is the accelerometer: under voltage drive
 //! its reading is linear in the torque reaching the wheel (the wheel's r·θ1'' moves the
 //! measured tilt by about 0.025 rad per N·m on the thesis's robot), so it measures the
 //! contact torque to a fraction of a newton-metre per sample. In flight the rotor's motion
@@ -23,7 +25,10 @@
 //! over its whole range first. The observer runs once per trial value, per block of the log
 //! that the fit's windows need, from [`FILTER_WARMUP_S`] before the block; its random numbers
 //! are hashes of (sample, particle), the same for every trial value, so that comparing two
-//! values compares their physics and not two draws.
+//! values compares their physics and not two draws between far-apart values. Near each
+//! other, the resampling's discrete picks still make the cost jitter (by up to about 2 %
+//! for a relative change of 1e-6): the line searches' grids see the valley, their last
+//! golden-section steps partly the jitter.
 
 use crate::predict::{Bodies, EffectParams, ErrorSums, InputChain, Nominal, Prepared, record};
 use std::sync::{Arc, Mutex};
@@ -41,7 +46,7 @@ pub const DAMPING_RATIO_START: f64 = 0.4;
 pub const DAMPING_RATIO_RANGE: [f64; 2] = [0.05, 1.0];
 
 /// Integration substeps per sample, in the predictor and the observer: the contact rings
-/// at a few hundred rad/s, a third of a radian per millisecond.
+/// at 300–1000 rad/s over the stiffness range, up to one radian per millisecond.
 const PREDICT_SUBSTEPS: usize = 3;
 const OBSERVER_SUBSTEPS: usize = 2;
 /// Particles of the observer.
@@ -89,7 +94,8 @@ impl GearContact {
     /// of the gap) and its rate.
     #[inline]
     pub(crate) fn torque(&self, gap: f64, rate: f64) -> f64 {
-        // Branch-free (the observer runs it over its particles in lockstep).
+        // No early return (the observer runs it over its particles in lockstep; the select
+        // below compiles to a mask).
         let pen = (gap - self.half).max(0.0) + (gap + self.half).min(0.0);
         let damping = if pen != 0.0 { self.c * rate } else { 0.0 };
         self.k * pen + damping
@@ -179,8 +185,8 @@ struct Tracks {
     block: usize,
     last_start: usize,
     tracks: Vec<Entry>,
-    /// The bodies' response for (tilt offset, viscous, Coulomb friction).
-    response: Option<([u64; 3], Arc<Response>)>,
+    /// The bodies' response for (tilt offset, viscous, Coulomb friction, gyro bias).
+    response: Option<([u64; 4], Arc<Response>)>,
     /// The parameters whose track stands for every set with their gap (see
     /// [`TrackCache::pin`]).
     pinned: Option<EffectParams>,
@@ -215,12 +221,12 @@ fn track_key(e: &EffectParams) -> TrackKey {
     .map(f64::to_bits)
 }
 
-/// Unpins on drop.
-pub(crate) struct Pin<'a>(&'a TrackCache);
+/// Puts back the pin it replaced on drop.
+pub(crate) struct Pin<'a>(&'a TrackCache, Option<EffectParams>);
 
 impl Drop for Pin<'_> {
     fn drop(&mut self) {
-        self.0.lock().pinned = None;
+        self.0.lock().pinned = self.1.take();
     }
 }
 
@@ -263,8 +269,8 @@ impl TrackCache {
     /// the rotor's flight between contacts, and the held-out evaluation after the fit runs it
     /// exactly again.
     pub(crate) fn pin(&self, e: &EffectParams) -> Pin<'_> {
-        self.lock().pinned = Some(*e);
-        Pin(self)
+        let previous = self.lock().pinned.replace(*e);
+        Pin(self, previous)
     }
 
     /// The observer's estimate (gap, gap rate) for effect parameters `e`, computed at least
@@ -323,7 +329,7 @@ impl TrackCache {
         }
         let mut entry = entry;
         if !missing.is_empty() {
-            let body_key = [e.tilt_offset, e.viscous, e.coulomb].map(f64::to_bits);
+            let body_key = [e.tilt_offset, e.viscous, e.coulomb, e.gyro_bias].map(f64::to_bits);
             let resp = match &cache.response {
                 Some((k, r)) if *k == body_key => r.clone(),
                 _ => {
@@ -430,7 +436,8 @@ impl Response {
         let body = Bodies::new(m, BACKLASH_ROTOR_INERTIA, e.tilt_offset);
         let (rel, reading) =
             d.x0.iter()
-                .map(|x| {
+                .map(|x0| {
+                    let x = &[x0[0], x0[1], x0[2], x0[3] - e.gyro_bias];
                     let loss = Bodies::losses(e, m, x[1] - x[3], 0.0);
                     let a0 = body.acc(x, loss);
                     let a1 = body.acc(x, loss + 1.0);
@@ -450,8 +457,8 @@ pub const FILTER_WARMUP_S: f64 = 0.3;
 
 /// The rotor's offset from the wheel and its rate, (gap, gap'), at every sample of the log:
 /// the weighted mean of a particle filter run forward through each segment (each estimate
-/// uses only the samples up to its own). Deterministic: the same log and parameters give the
-/// same estimates.
+/// weighs the readings up to its own sample). Deterministic: the same log and parameters
+/// give the same estimates.
 pub fn gap_track(d: &Prepared, m: &Nominal, e: &EffectParams) -> Vec<[f64; 2]> {
     filter(d, m, e, &Response::new(d, m, e), 0, 0, d.len())
 }
@@ -503,7 +510,7 @@ fn filter(
             }
             // Propagate to k + 1: the rotor against the bodies' response at k.
             let u = input.next(k);
-            let wheel = d.x0[k][1] - d.x0[k][3];
+            let wheel = d.x0[k][1] - (d.x0[k][3] - e.gyro_bias);
             let [rel0, rel_gain] = resp.rel[k];
             let drive = (m.drive * u - e.back_emf * wheel) / jr - rel0;
             let (bemf, gain) = (e.back_emf / jr, 1.0 / jr + rel_gain);
@@ -562,7 +569,7 @@ fn filter(
     out
 }
 
-/// e^−z for z ≥ 0 to 2e-5 relative (particle weights need no more), 0 beyond z = 40: the
+/// e^−z for z ≥ 0 to 3e-6 relative (particle weights need no more), 0 beyond z = 40: the
 /// library's exp dominated the observer's time.
 #[inline]
 fn exp_neg(z: f64) -> f64 {
@@ -576,7 +583,9 @@ fn exp_neg(z: f64) -> f64 {
     let x = -(t - n) * std::f64::consts::LN_2;
     let p = 1.0
         + x * (1.0
-            + x * (0.5 + x * (1.0 / 6.0 + x * (1.0 / 24.0 + x * (1.0 / 120.0 + x / 720.0)))));
+            + x * (0.5
+                + x * (1.0 / 6.0
+                    + x * (1.0 / 24.0 + x * (1.0 / 120.0 + x * (1.0 / 720.0 + x / 5040.0))))));
     p * f64::from_bits(((1023 - n as i64) as u64) << 52)
 }
 
@@ -734,8 +743,55 @@ mod tests {
             "rate error {}",
             rate[rate.len() / 2]
         );
-        // Deterministic: the same log and parameters give the same track.
-        assert_eq!(track, gap_track(&d, &m, &e));
+    }
+
+    #[test]
+    fn the_observers_estimates_do_not_depend_on_what_was_asked_before() {
+        // The cache runs the filter per block, for the blocks asked for, from a fixed
+        // warm-up start: an estimate must be the same whichever starts came with it, in
+        // whichever order, and whatever was computed before.
+        let (log, _) = gapped_log(0.03, 1500.0, 0.3);
+        let p = Params::thesis();
+        let m = Nominal::new(&p);
+        let e = EffectParams {
+            backlash: 0.03,
+            backlash_stiffness: 1500.0,
+            backlash_damping_ratio: 0.3,
+            ..Default::default()
+        };
+        let d1 = Prepared::new(&log, &p);
+        let d2 = d1.clone();
+        d1.gap_tracks.set_blocks(1000, 750);
+        d2.gap_tracks.set_blocks(1000, 750);
+        let all: Vec<usize> = (40..7900).step_by(50).collect();
+        let a = d1.gap_tracks.get(&d1, &m, &e, &all);
+        for &s in &all {
+            assert!(a[s][0].is_finite() && a[s][1].is_finite(), "start {s}");
+        }
+        for s in [5000, 1500, 7140, 1940, 3340, 1990] {
+            let b = d2.gap_tracks.get(&d2, &m, &e, &[s]);
+            assert_eq!(a[s], b[s], "start {s}");
+        }
+        // Enough other parameters in between to drop the first ones from the cache, then
+        // the first ones again: the same estimates, computed afresh.
+        let other = EffectParams {
+            backlash: 0.02,
+            ..e
+        };
+        for k in 0..CACHED_TRACKS {
+            let w = EffectParams {
+                backlash: 0.021 + 0.001 * k as f64,
+                ..e
+            };
+            d2.gap_tracks.get(&d2, &m, &w, &all[..20]);
+        }
+        let again = d2.gap_tracks.get(&d2, &m, &e, &all);
+        for &s in &all {
+            assert_eq!(a[s], again[s], "start {s}");
+        }
+        // A different gap gives a different track (the cache is keyed by it).
+        let b = d2.gap_tracks.get(&d2, &m, &other, &[1500]);
+        assert_ne!(a[1500], b[1500]);
     }
 
     #[test]
@@ -760,9 +816,11 @@ mod tests {
 
     #[test]
     fn the_fast_exponential_matches_the_library() {
-        for z in [0.0, 1e-6, 0.3, 1.0, 2.5, 7.0, 19.9, 39.9] {
+        // A sweep: the worst case is a fraction of a power of two near 1.
+        for i in 0..40_000 {
+            let z = i as f64 * 1e-3;
             let (a, b) = (exp_neg(z), (-z).exp());
-            assert!((a - b).abs() <= 2e-5 * b, "e^-{z}: {a} vs {b}");
+            assert!((a - b).abs() <= 3e-6 * b, "e^-{z}: {a} vs {b}");
         }
         assert_eq!(exp_neg(40.0), 0.0);
         assert_eq!(exp_neg(1e300), 0.0);

@@ -716,8 +716,17 @@ pub fn diagnose(
     // Fits one candidate's parameter on top of `base` (the projected identification cost);
     // a candidate with a form to fit (backlash's contact) then fits that and its size again,
     // in turn, each around its current value — unless its size found nothing.
+    // The forms that a search produced (a form never searched keeps its starting values,
+    // which the report then leaves out).
+    let searched_forms: std::cell::RefCell<std::collections::BTreeSet<Vec<u64>>> =
+        Default::default();
+    let form_key = |c: &Candidate, e: &EffectParams| -> Vec<u64> {
+        c.shape.iter().map(|s| (s.get)(e).to_bits()).collect()
+    };
     let fit = |c: &Candidate, base: &EffectParams| -> EffectParams {
         let cost = |e: &EffectParams| projection.cost(&d, &m, e, &sp.id);
+        // On top of a gap, the observer is held at `base`'s estimates while this effect is
+        // fitted (see `TrackCache::pin`).
         let _observer = (c.shape.is_empty() && base.backlash > 0.0).then(|| d.gap_tracks.pin(base));
         let mut e = *base;
         // A candidate with a form costs more per trial (backlash's observer): fewer steps.
@@ -734,11 +743,36 @@ pub fn diagnose(
             steps,
         );
         (c.set)(&mut e, x);
-        // The form only matters, and is only searched, when the size found a clear gain
-        // with the form's starting values.
-        if c.shape.is_empty() || fx >= cost(base) * (1.0 - SHAPE_GAIN) {
+        if c.shape.is_empty() {
+            // Held at `base`, the observer lacked this effect; one it sees (back-EMF damps the
+            // rotor's flight, an input delay shifts it) is fitted again with the observer at
+            // the value found.
+            let none = (c.get)(&EffectParams::default());
+            if base.backlash > 0.0 && (x - none).abs() > 1e-3 * (c.hi - c.lo) {
+                let _again = d.gap_tracks.pin(&e);
+                let (x, _) = minimise_with(
+                    &mut |x| {
+                        let mut t = e;
+                        (c.set)(&mut t, x);
+                        cost(&t)
+                    },
+                    c.lo,
+                    c.hi,
+                    10,
+                    steps,
+                );
+                (c.set)(&mut e, x);
+            }
             return e;
         }
+        // The form only matters, and is only searched, when the size found a clear gain
+        // with the form's starting values. (A later joint re-fit, on top of the gap itself,
+        // re-fits the size only.)
+        if fx >= cost(base) * (1.0 - SHAPE_GAIN) {
+            return e;
+        }
+        // Every step keeps its result only if it lowers the cost.
+        let mut here = fx;
         // In the size and the form's (log) parameters, which pattern moves interpolate.
         let coords = |e: &EffectParams| -> Vec<f64> {
             std::iter::once((c.get)(e))
@@ -772,7 +806,7 @@ pub fn diagnose(
                     let r = (unmap(s.hi) - unmap(s.lo)) / s.grid as f64;
                     ((v - r).max(unmap(s.lo)), (v + r).min(unmap(s.hi)), 2, 4)
                 };
-                let (t, _) = minimise_with(
+                let (t, ft) = minimise_with(
                     &mut |t| {
                         let mut q = e;
                         (s.set)(&mut q, map(t));
@@ -783,11 +817,14 @@ pub fn diagnose(
                     n,
                     steps,
                 );
-                (s.set)(&mut e, map(t));
+                if ft < here {
+                    (s.set)(&mut e, map(t));
+                    here = ft;
+                }
             }
             let v = (c.get)(&e);
             let r = 0.25 * v;
-            let (x, _) = minimise_with(
+            let (x, fx) = minimise_with(
                 &mut |x| {
                     let mut t = e;
                     (c.set)(&mut t, x);
@@ -798,12 +835,14 @@ pub fn diagnose(
                 2,
                 4,
             );
-            (c.set)(&mut e, x);
+            if fx < here {
+                (c.set)(&mut e, x);
+                here = fx;
+            }
             // Pattern move (Hooke–Jeeves): the size and the contact trade off along a curved
             // valley (a wider gap with a softer, more damped contact), which coordinate steps
             // only creep along.
             let (from, to) = (start, coords(&e));
-            let here = cost(&e);
             let (t, ct) = minimise_with(
                 &mut |t| {
                     let x: Vec<f64> = from.iter().zip(&to).map(|(a, b)| a + t * (b - a)).collect();
@@ -817,14 +856,15 @@ pub fn diagnose(
             if ct < here {
                 let x: Vec<f64> = from.iter().zip(&to).map(|(a, b)| a + t * (b - a)).collect();
                 e = at(&e, &x);
+                here = ct;
             }
-            let now = ct.min(here);
             // Passes until one gains less than 2 %.
-            if now > last * (1.0 - 0.02) {
+            if here > last * (1.0 - 0.02) {
                 break;
             }
-            last = now;
+            last = here;
         }
+        searched_forms.borrow_mut().insert(form_key(c, &e));
         e
     };
     let held = |e: &EffectParams| {
@@ -929,21 +969,22 @@ pub fn diagnose(
     let mut significant_value: BTreeMap<&str, f64> = BTreeMap::new();
     let result = |c: &Candidate, e: &EffectParams, gain: f64, sig: bool, accept: bool| {
         let x = (c.get)(e);
+        let shape: &[Shape] = if searched_forms.borrow().contains(&form_key(c, e)) {
+            c.shape
+        } else {
+            &[]
+        };
         EffectResult {
             name: c.name.into(),
             accepted: accept,
             rank: 0,
             parameter: c.parameter.to_string(),
             parameters: std::iter::once((c.parameter.to_string(), x))
-                .chain(
-                    c.shape
-                        .iter()
-                        .map(|s| (s.parameter.to_string(), (s.get)(e))),
-                )
+                .chain(shape.iter().map(|s| (s.parameter.to_string(), (s.get)(e))))
                 .collect(),
             units: std::iter::once((c.parameter.to_string(), c.unit.to_string()))
                 .chain(
-                    c.shape
+                    shape
                         .iter()
                         .map(|s| (s.parameter.to_string(), s.unit.to_string())),
                 )

@@ -76,24 +76,19 @@ fn case_effects(name: &str, rng: &mut Rng) -> (Effects, Vec<(String, String, f64
         }
         "backlash" => {
             let v = u(0.01, 0.04);
-            // The gear contact is drawn too (the diagnosis fits it, from a typical gear's
-            // values): stiffness log-uniform over ×0.5…×2 of 2000 N·m/rad, damping ratio
-            // 0.25–0.6. Its own draws, seeded by the width, leave the other cases' sizes as
-            // they were.
-            let mut contact = Rng::new(v.to_bits());
-            let stiffness = 2000.0 * 4f64.powf(contact.uniform() - 0.5);
-            let ratio = 0.25 + 0.35 * contact.uniform();
-            let damping = twip_diagnosis::gear::contact_damping(
-                &twip_diagnosis::predict::Nominal::new(&Params::thesis()),
-                &twip_diagnosis::predict::EffectParams {
-                    backlash_stiffness: stiffness,
-                    backlash_damping_ratio: ratio,
-                    ..Default::default()
-                },
-            );
+            // The gear contact is drawn too, in the simulator's own terms: stiffness
+            // log-uniform over 1000–4000 N·m/rad, damping 2.5–6.5 N·m·s/rad (damping ratios
+            // of about 0.15–0.8 against the rotor; the diagnosis fits both, from
+            // 2000 N·m/rad and a ratio of 0.4). The rotor's inertia is the datasheet value
+            // the diagnosis assumes. The draws, seeded by the width, leave the other cases'
+            // sizes as they were.
+            let mut gear = Rng::new(v.to_bits());
+            let stiffness = 1000.0 * 4f64.powf(gear.uniform());
+            let damping = 2.5 + 4.0 * gear.uniform();
+            let inertia = twip_diagnosis::gear::BACKLASH_ROTOR_INERTIA;
             e.backlash = Some(effects::Backlash {
                 width: v,
-                rotor_inertia_kgm2: twip_diagnosis::gear::BACKLASH_ROTOR_INERTIA,
+                rotor_inertia_kgm2: inertia,
                 contact_stiffness_nm_rad: stiffness,
                 contact_damping_nms: damping,
             });
