@@ -100,6 +100,9 @@ pub struct Candidate {
     set: fn(&mut EffectParams, f64),
     get: fn(&EffectParams) -> f64,
     pub shape: &'static [Shape],
+    /// It acts on the motor's torque or its input (back-EMF, delay, lag, deadzone, supply),
+    /// so on the backlash rotor's flight: the gap's observer sees it.
+    pub drives_rotor: bool,
 }
 
 /// A parameter of a candidate's form, fitted with its size, searched on a log scale when
@@ -174,6 +177,7 @@ fn library_all(p: &Params) -> Vec<Candidate> {
             set: |e, v| e.back_emf = v,
             get: |e| e.back_emf,
             shape: &[],
+            drives_rotor: true,
         },
         Candidate {
             name: "viscous_friction",
@@ -184,6 +188,7 @@ fn library_all(p: &Params) -> Vec<Candidate> {
             set: |e, v| e.viscous = v,
             get: |e| e.viscous,
             shape: &[],
+            drives_rotor: false,
         },
         Candidate {
             name: "coulomb_friction",
@@ -194,6 +199,7 @@ fn library_all(p: &Params) -> Vec<Candidate> {
             set: |e, v| e.coulomb = v,
             get: |e| e.coulomb,
             shape: &[],
+            drives_rotor: false,
         },
         Candidate {
             name: "deadzone",
@@ -204,6 +210,7 @@ fn library_all(p: &Params) -> Vec<Candidate> {
             set: |e, v| e.deadzone = v,
             get: |e| e.deadzone,
             shape: &[],
+            drives_rotor: true,
         },
         Candidate {
             name: "input_delay",
@@ -214,6 +221,7 @@ fn library_all(p: &Params) -> Vec<Candidate> {
             set: |e, v| e.delay = v,
             get: |e| e.delay,
             shape: &[],
+            drives_rotor: true,
         },
         Candidate {
             name: "actuator_lag",
@@ -224,6 +232,7 @@ fn library_all(p: &Params) -> Vec<Candidate> {
             set: |e, v| e.lag = v,
             get: |e| e.lag,
             shape: &[],
+            drives_rotor: true,
         },
         Candidate {
             name: "backlash",
@@ -234,6 +243,7 @@ fn library_all(p: &Params) -> Vec<Candidate> {
             set: |e, v| e.backlash = v,
             get: |e| e.backlash,
             shape: &GEAR_SHAPE,
+            drives_rotor: false,
         },
         Candidate {
             name: "gyro_bias",
@@ -244,6 +254,7 @@ fn library_all(p: &Params) -> Vec<Candidate> {
             set: |e, v| e.gyro_bias = v,
             get: |e| e.gyro_bias,
             shape: &[],
+            drives_rotor: false,
         },
         Candidate {
             name: "tilt_offset",
@@ -254,6 +265,7 @@ fn library_all(p: &Params) -> Vec<Candidate> {
             set: |e, v| e.tilt_offset = v,
             get: |e| e.tilt_offset,
             shape: &[],
+            drives_rotor: false,
         },
         Candidate {
             name: "voltage_gain",
@@ -264,6 +276,7 @@ fn library_all(p: &Params) -> Vec<Candidate> {
             set: |e, v| e.voltage_gain = v,
             get: |e| e.voltage_gain,
             shape: &[],
+            drives_rotor: true,
         },
     ]
 }
@@ -745,23 +758,32 @@ pub fn diagnose(
         (c.set)(&mut e, x);
         if c.shape.is_empty() {
             // Held at `base`, the observer lacked this effect; one it sees (back-EMF damps the
-            // rotor's flight, an input delay shifts it) is fitted again with the observer at
-            // the value found.
+            // rotor's flight, an input delay shifts it) and that explains something (1 % of
+            // the cost) is fitted again around its value with the observer at that value.
             let none = (c.get)(&EffectParams::default());
-            if base.backlash > 0.0 && (x - none).abs() > 1e-3 * (c.hi - c.lo) {
+            if base.backlash > 0.0
+                && c.drives_rotor
+                && (x - none).abs() > 1e-3 * (c.hi - c.lo)
+                && fx < 0.99 * cost(base)
+            {
                 let _again = d.gap_tracks.pin(&e);
-                let (x, _) = minimise_with(
+                let r = 0.5 * (x - none).abs();
+                let (x, fx2) = minimise_with(
                     &mut |x| {
                         let mut t = e;
                         (c.set)(&mut t, x);
                         cost(&t)
                     },
-                    c.lo,
-                    c.hi,
-                    10,
-                    steps,
+                    (x - r).max(c.lo),
+                    (x + r).min(c.hi),
+                    4,
+                    6,
                 );
-                (c.set)(&mut e, x);
+                let mut t = e;
+                (c.set)(&mut t, x);
+                if fx2 < cost(&e) {
+                    e = t;
+                }
             }
             return e;
         }
