@@ -259,8 +259,8 @@ pub struct Nominal {
     pub(crate) h1: f64,
     pub(crate) h2: f64,
     pub(crate) h3: f64,
-    pub(crate) a: f64,
-    pub(crate) b: f64,
+    a: f64,
+    b: f64,
     pub(crate) drive: f64,
 }
 
@@ -304,7 +304,7 @@ impl ErrorSums {
     }
 }
 
-pub(crate) fn dz(v: f64, w: f64) -> f64 {
+fn dz(v: f64, w: f64) -> f64 {
     if v.abs() <= w {
         0.0
     } else {
@@ -314,7 +314,7 @@ pub(crate) fn dz(v: f64, w: f64) -> f64 {
 
 /// sin and cos: a Taylor series for the small tilts of a balancing robot (error below
 /// 1e-13 for |x| < 0.3 rad), the library's otherwise. The predictor's hottest call.
-pub(crate) fn sin_cos(x: f64) -> (f64, f64) {
+fn sin_cos(x: f64) -> (f64, f64) {
     if x.abs() >= 0.3 {
         return x.sin_cos();
     }
@@ -334,7 +334,7 @@ pub(crate) fn sin_cos(x: f64) -> (f64, f64) {
 
 /// atan2(y, x) for x > 0 and |y/x| < 0.3 by its series (error below 1e-12), the library's
 /// otherwise: the accelerometer's tilt, y along the body, is such a case.
-pub(crate) fn atan2(y: f64, x: f64) -> f64 {
+fn atan2(y: f64, x: f64) -> f64 {
     if x <= 0.0 || y.abs() >= 0.3 * x {
         return y.atan2(x);
     }
