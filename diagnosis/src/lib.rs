@@ -736,65 +736,12 @@ pub fn diagnose(
     let form_key = |c: &Candidate, e: &EffectParams| -> Vec<u64> {
         c.shape.iter().map(|s| (s.get)(e).to_bits()).collect()
     };
-    let fit = |c: &Candidate, base: &EffectParams| -> EffectParams {
+    // Searches a candidate's form and its size in passes from `e` (whose cost is `here`):
+    // each pass fits the form's parameters in turn, then the size, then a pattern move, and
+    // every step keeps its result only if it lowers the cost. With `global`, the first pass
+    // searches each form parameter over its whole range; otherwise around its value.
+    let form = |c: &Candidate, mut e: EffectParams, mut here: f64, global: bool| -> EffectParams {
         let cost = |e: &EffectParams| projection.cost(&d, &m, e, &sp.id);
-        // On top of a gap, the observer is held at `base`'s estimates while this effect is
-        // fitted (see `TrackCache::pin`).
-        let _observer = (c.shape.is_empty() && base.backlash > 0.0).then(|| d.gap_tracks.pin(base));
-        let mut e = *base;
-        // A candidate with a form costs more per trial (backlash's observer): fewer steps.
-        let steps = if c.shape.is_empty() { 12 } else { 8 };
-        let (x, fx) = minimise_with(
-            &mut |x| {
-                let mut t = e;
-                (c.set)(&mut t, x);
-                cost(&t)
-            },
-            c.lo,
-            c.hi,
-            10,
-            steps,
-        );
-        (c.set)(&mut e, x);
-        if c.shape.is_empty() {
-            // Held at `base`, the observer lacked this effect; one it sees (back-EMF damps the
-            // rotor's flight, an input delay shifts it) and that explains something (1 % of
-            // the cost) is fitted again around its value with the observer at that value.
-            let none = (c.get)(&EffectParams::default());
-            if base.backlash > 0.0
-                && c.drives_rotor
-                && (x - none).abs() > 1e-3 * (c.hi - c.lo)
-                && fx < 0.99 * cost(base)
-            {
-                let _again = d.gap_tracks.pin(&e);
-                let r = 0.5 * (x - none).abs();
-                let (x, fx2) = minimise_with(
-                    &mut |x| {
-                        let mut t = e;
-                        (c.set)(&mut t, x);
-                        cost(&t)
-                    },
-                    (x - r).max(c.lo),
-                    (x + r).min(c.hi),
-                    4,
-                    6,
-                );
-                let mut t = e;
-                (c.set)(&mut t, x);
-                if fx2 < cost(&e) {
-                    e = t;
-                }
-            }
-            return e;
-        }
-        // The form only matters, and is only searched, when the size found a clear gain
-        // with the form's starting values. (A later joint re-fit, on top of the gap itself,
-        // re-fits the size only.)
-        if fx >= cost(base) * (1.0 - SHAPE_GAIN) {
-            return e;
-        }
-        // Every step keeps its result only if it lowers the cost.
-        let mut here = fx;
         // In the size and the form's (log) parameters, which pattern moves interpolate.
         let coords = |e: &EffectParams| -> Vec<f64> {
             std::iter::once((c.get)(e))
@@ -821,7 +768,7 @@ pub fn diagnose(
                 let unmap = |v: f64| if s.log { v.ln() } else { v };
                 // First over the whole range (a contact's damping has a narrow valley), then
                 // around the value found.
-                let (lo, hi, n, steps) = if pass == 0 {
+                let (lo, hi, n, steps) = if pass == 0 && global {
                     (unmap(s.lo), unmap(s.hi), s.grid, 5)
                 } else {
                     let v = unmap((s.get)(&e));
@@ -889,6 +836,65 @@ pub fn diagnose(
         searched_forms.borrow_mut().insert(form_key(c, &e));
         e
     };
+    let fit = |c: &Candidate, base: &EffectParams| -> EffectParams {
+        let cost = |e: &EffectParams| projection.cost(&d, &m, e, &sp.id);
+        // On top of a gap, the observer is held at `base`'s estimates while this effect is
+        // fitted (see `TrackCache::pin`).
+        let _observer = (c.shape.is_empty() && base.backlash > 0.0).then(|| d.gap_tracks.pin(base));
+        let mut e = *base;
+        // A candidate with a form costs more per trial (backlash's observer): fewer steps.
+        let steps = if c.shape.is_empty() { 12 } else { 8 };
+        let (x, fx) = minimise_with(
+            &mut |x| {
+                let mut t = e;
+                (c.set)(&mut t, x);
+                cost(&t)
+            },
+            c.lo,
+            c.hi,
+            10,
+            steps,
+        );
+        (c.set)(&mut e, x);
+        if c.shape.is_empty() {
+            // Held at `base`, the observer lacked this effect; one it sees (back-EMF damps the
+            // rotor's flight, an input delay shifts it) and that explains something (1 % of
+            // the cost) is fitted again around its value with the observer at that value.
+            let none = (c.get)(&EffectParams::default());
+            if base.backlash > 0.0
+                && c.drives_rotor
+                && (x - none).abs() > 1e-3 * (c.hi - c.lo)
+                && fx < 0.99 * cost(base)
+            {
+                let _again = d.gap_tracks.pin(&e);
+                let r = 0.5 * (x - none).abs();
+                let (x, fx2) = minimise_with(
+                    &mut |x| {
+                        let mut t = e;
+                        (c.set)(&mut t, x);
+                        cost(&t)
+                    },
+                    (x - r).max(c.lo),
+                    (x + r).min(c.hi),
+                    4,
+                    6,
+                );
+                let mut t = e;
+                (c.set)(&mut t, x);
+                if fx2 < cost(&e) {
+                    e = t;
+                }
+            }
+            return e;
+        }
+        // The form only matters, and is only searched, when the size found a clear gain
+        // with the form's starting values. (A later joint re-fit, on top of the gap itself,
+        // searches it around its values.)
+        if fx >= cost(base) * (1.0 - SHAPE_GAIN) {
+            return e;
+        }
+        form(c, e, fx, true)
+    };
     let held = |e: &EffectParams| {
         let (s, blocks) = heldout_sums(&d, &m, e, &sp, horizon);
         (s.total(&d.std), blocks)
@@ -949,7 +955,13 @@ pub fn diagnose(
                     *e = best.0;
                     *name = best.1;
                 } else {
-                    *e = fit(by_name(name), e);
+                    let c = by_name(name);
+                    let mut x = fit(c, e);
+                    if !c.shape.is_empty() && (c.get)(&x) > 0.0 {
+                        let here = projection.cost(&d, &m, &x, &sp.id);
+                        x = form(c, x, here, false);
+                    }
+                    *e = x;
                 }
             }
             // Pattern move (Hooke–Jeeves): correlated parameters (a delay and a damping, say)
@@ -976,19 +988,8 @@ pub fn diagnose(
             }
         }
     };
-    let mut accepted = EffectParams::default();
-    let mut accepted_names: Vec<&'static str> = vec![];
-    let mut current = (gap_before.total, before_blocks.clone());
-    let mut results: BTreeMap<&str, (EffectResult, EffectParams)> = BTreeMap::new();
     let total_fits = lib.len() * (o.max_effects + 1);
     let mut fits_done = 0;
-    // Candidates with a significant gain in some round: the only ones worth a swap.
-    let mut ever_significant: std::collections::BTreeSet<&str> = Default::default();
-    let mut dead: std::collections::BTreeSet<&str> = Default::default();
-    // Each candidate's value when it was first significant: a swap is only fitted when the
-    // candidate at that value already does better than the effect it would replace (its
-    // later fits, on top of the effect standing in for it, have collapsed).
-    let mut significant_value: BTreeMap<&str, f64> = BTreeMap::new();
     let result = |c: &Candidate, e: &EffectParams, gain: f64, sig: bool, accept: bool| {
         let x = (c.get)(e);
         let shape: &[Shape] = if searched_forms.borrow().contains(&form_key(c, e)) {
@@ -1018,146 +1019,199 @@ pub fn diagnose(
             at_bound: c.at_bound(x),
         }
     };
-    // Forward selection: each round fits every candidate not yet accepted on top of those
-    // that are and accepts the best if its held-out gain is significant.
-    for _round in 0..o.max_effects {
-        let mut tried: Vec<Fitted> = vec![];
-        for c in &lib {
-            // Same regressor: once one damping is accepted, the other is not tried.
-            if accepted_names.contains(&c.name)
-                || (is_damping(c.name) && accepted_names.iter().any(|n| is_damping(n)))
-            {
-                continue;
+    // One stepwise selection (forward rounds, swaps, backward elimination) from `start`, with
+    // `start_names` already accepted: the model, its names, its held-out error and the
+    // results of every candidate tried.
+    type Selection<'a> = (
+        EffectParams,
+        Vec<&'static str>,
+        (f64, Vec<f64>),
+        BTreeMap<&'a str, (EffectResult, EffectParams)>,
+    );
+    let select = |start: EffectParams,
+                  start_names: Vec<&'static str>,
+                  fits_done: &mut usize,
+                  progress: &mut dyn FnMut(usize, usize, &str)|
+     -> Selection<'_> {
+        let mut accepted = start;
+        let mut accepted_names: Vec<&'static str> = start_names;
+        let mut current = if accepted_names.is_empty() {
+            (gap_before.total, before_blocks.clone())
+        } else {
+            held(&accepted)
+        };
+        let mut results: BTreeMap<&str, (EffectResult, EffectParams)> = BTreeMap::new();
+        // Candidates with a significant gain in some round: the only ones worth a swap.
+        let mut ever_significant: std::collections::BTreeSet<&str> = Default::default();
+        let mut dead: std::collections::BTreeSet<&str> = Default::default();
+        // Each candidate's value when it was first significant: a swap is only fitted when the
+        // candidate at that value already does better than the effect it would replace (its
+        // later fits, on top of the effect standing in for it, have collapsed).
+        let mut significant_value: BTreeMap<&str, f64> = BTreeMap::new();
+        // Forward selection: each round fits every candidate not yet accepted on top of those
+        // that are and accepts the best if its held-out gain is significant.
+        for _round in 0..o.max_effects {
+            let mut tried: Vec<Fitted> = vec![];
+            for c in &lib {
+                // Same regressor: once one damping is accepted, the other is not tried.
+                if accepted_names.contains(&c.name)
+                    || (is_damping(c.name) && accepted_names.iter().any(|n| is_damping(n)))
+                {
+                    continue;
+                }
+                // A candidate whose last fit was the no-effect value with no gain is not fitted
+                // again: the effects accepted since do not make room for it (this halves the
+                // later rounds).
+                if dead.contains(c.name) {
+                    continue;
+                }
+                progress((*fits_done).min(total_fits), total_fits, c.name);
+                *fits_done += 1;
+                let e = fit(c, &accepted);
+                let h = held(&e);
+                tried.push((c, e, h));
             }
-            // A candidate whose last fit was the no-effect value with no gain is not fitted
-            // again: the effects accepted since do not make room for it (this halves the
-            // later rounds).
-            if dead.contains(c.name) {
-                continue;
+            if tried.is_empty() {
+                break;
             }
-            progress(fits_done.min(total_fits), total_fits, c.name);
-            fits_done += 1;
-            let e = fit(c, &accepted);
-            let h = held(&e);
-            tried.push((c, e, h));
-        }
-        if tried.is_empty() {
-            break;
-        }
-        // Ranked by held-out gain, but a fit that ends on a bound of its physical range
-        // after every candidate that does not: the data asks for a value the effect cannot
-        // have (e.g. damping too small for back-EMF), so it is no explanation.
-        tried.sort_by(|a, b| {
-            a.0.at_bound((a.0.get)(&a.1))
-                .cmp(&b.0.at_bound((b.0.get)(&b.1)))
-                .then(a.2.0.total_cmp(&b.2.0))
-        });
-        let (c0, e0, h0) = &tried[0];
-        let accept = significant(&current, h0) && !c0.at_bound((c0.get)(e0));
-        for (k, (c, e, h)) in tried.iter().enumerate() {
-            let sig = significant(&current, h);
-            if sig {
-                ever_significant.insert(c.name);
-                significant_value.entry(c.name).or_insert((c.get)(e));
+            // Ranked by held-out gain, but a fit that ends on a bound of its physical range
+            // after every candidate that does not: the data asks for a value the effect cannot
+            // have (e.g. damping too small for back-EMF), so it is no explanation.
+            tried.sort_by(|a, b| {
+                a.0.at_bound((a.0.get)(&a.1))
+                    .cmp(&b.0.at_bound((b.0.get)(&b.1)))
+                    .then(a.2.0.total_cmp(&b.2.0))
+            });
+            let (c0, e0, h0) = &tried[0];
+            let accept = significant(&current, h0) && !c0.at_bound((c0.get)(e0));
+            for (k, (c, e, h)) in tried.iter().enumerate() {
+                let sig = significant(&current, h);
+                if sig {
+                    ever_significant.insert(c.name);
+                    significant_value.entry(c.name).or_insert((c.get)(e));
+                }
+                let none = (c.get)(&EffectParams::default());
+                if ((c.get)(e) - none).abs() < 1e-3 * (c.hi - c.lo) && current.0 - h.0 <= 0.0 {
+                    dead.insert(c.name);
+                }
+                results.insert(
+                    c.name,
+                    (result(c, e, current.0 - h.0, sig, accept && k == 0), *e),
+                );
             }
-            let none = (c.get)(&EffectParams::default());
-            if ((c.get)(e) - none).abs() < 1e-3 * (c.hi - c.lo) && current.0 - h.0 <= 0.0 {
-                dead.insert(c.name);
+            if !accept {
+                break;
             }
-            results.insert(
-                c.name,
-                (result(c, e, current.0 - h.0, sig, accept && k == 0), *e),
-            );
+            accepted = *e0;
+            accepted_names.push(c0.name);
+            current = h0.clone();
+            if accepted_names.len() > 1 {
+                refit(&mut accepted_names, &mut accepted, 2);
+                current = held(&accepted);
+            }
         }
-        if !accept {
-            break;
+        // Swaps: an effect accepted early may stand in for one found later (backlash's rotor for
+        // an input delay, say). Each accepted effect is replaced by each other candidate, fitted
+        // on top of the rest; a replacement is kept if it is a significant held-out gain.
+        if !accepted_names.is_empty() {
+            progress((*fits_done).min(total_fits), total_fits, "swaps");
+            let mut k = 0;
+            while k < accepted_names.len() {
+                let out = by_name(accepted_names[k]);
+                let mut rest = accepted;
+                unset(out, &mut rest);
+                let current_cost = projection.cost(&d, &m, &accepted, &sp.id);
+                let others: Vec<&str> = accepted_names
+                    .iter()
+                    .copied()
+                    .filter(|n| *n != out.name)
+                    .collect();
+                let mut best: Option<Fitted> = None;
+                for c in &lib {
+                    if c.name == out.name
+                        || !ever_significant.contains(c.name)
+                        || others.contains(&c.name)
+                        || (is_damping(c.name) && others.iter().any(|n| is_damping(n)))
+                        || (is_damping(c.name) && is_damping(out.name))
+                    {
+                        continue;
+                    }
+                    let mut guess = rest;
+                    (c.set)(
+                        &mut guess,
+                        significant_value.get(c.name).copied().unwrap_or(0.0),
+                    );
+                    if projection.cost(&d, &m, &guess, &sp.id) >= current_cost {
+                        continue;
+                    }
+                    let e = fit(c, &rest);
+                    if c.at_bound((c.get)(&e)) {
+                        continue;
+                    }
+                    let h = held(&e);
+                    if significant(&current, &h) && best.as_ref().is_none_or(|b| h.0 < b.2.0) {
+                        best = Some((c, e, h));
+                    }
+                }
+                if let Some((c, e, _)) = best {
+                    accepted_names[k] = c.name;
+                    accepted = e;
+                    refit(&mut accepted_names, &mut accepted, 2);
+                    current = held(&accepted);
+                    if let Some(r) = results.get_mut(out.name) {
+                        r.0.accepted = false;
+                    }
+                }
+                k += 1;
+            }
         }
-        accepted = *e0;
-        accepted_names.push(c0.name);
-        current = h0.clone();
-        if accepted_names.len() > 1 {
-            refit(&mut accepted_names, &mut accepted, 2);
-            current = held(&accepted);
-        }
-    }
-    // Swaps: an effect accepted early may stand in for one found later (backlash's rotor for
-    // an input delay, say). Each accepted effect is replaced by each other candidate, fitted
-    // on top of the rest; a replacement is kept if it is a significant held-out gain.
-    if !accepted_names.is_empty() {
-        progress(fits_done.min(total_fits), total_fits, "swaps");
+        // Backward elimination: an accepted effect whose removal (the others re-fitted) is no
+        // significant held-out loss is dropped.
         let mut k = 0;
-        while k < accepted_names.len() {
+        while accepted_names.len() > 1 && k < accepted_names.len() {
             let out = by_name(accepted_names[k]);
-            let mut rest = accepted;
-            unset(out, &mut rest);
-            let current_cost = projection.cost(&d, &m, &accepted, &sp.id);
-            let others: Vec<&str> = accepted_names
+            let mut names: Vec<&'static str> = accepted_names
                 .iter()
                 .copied()
                 .filter(|n| *n != out.name)
                 .collect();
-            let mut best: Option<Fitted> = None;
-            for c in &lib {
-                if c.name == out.name
-                    || !ever_significant.contains(c.name)
-                    || others.contains(&c.name)
-                    || (is_damping(c.name) && others.iter().any(|n| is_damping(n)))
-                    || (is_damping(c.name) && is_damping(out.name))
-                {
-                    continue;
-                }
-                let mut guess = rest;
-                (c.set)(
-                    &mut guess,
-                    significant_value.get(c.name).copied().unwrap_or(0.0),
-                );
-                if projection.cost(&d, &m, &guess, &sp.id) >= current_cost {
-                    continue;
-                }
-                let e = fit(c, &rest);
-                if c.at_bound((c.get)(&e)) {
-                    continue;
-                }
-                let h = held(&e);
-                if significant(&current, &h) && best.as_ref().is_none_or(|b| h.0 < b.2.0) {
-                    best = Some((c, e, h));
-                }
-            }
-            if let Some((c, e, _)) = best {
-                accepted_names[k] = c.name;
+            let mut e = accepted;
+            unset(out, &mut e);
+            refit(&mut names, &mut e, 1);
+            let h = held(&e);
+            if !significant(&h, &current) {
+                accepted_names = names;
                 accepted = e;
-                refit(&mut accepted_names, &mut accepted, 2);
-                current = held(&accepted);
+                current = h;
                 if let Some(r) = results.get_mut(out.name) {
                     r.0.accepted = false;
                 }
+            } else {
+                k += 1;
             }
-            k += 1;
         }
-    }
-    // Backward elimination: an accepted effect whose removal (the others re-fitted) is no
-    // significant held-out loss is dropped.
-    let mut k = 0;
-    while accepted_names.len() > 1 && k < accepted_names.len() {
-        let out = by_name(accepted_names[k]);
-        let mut names: Vec<&'static str> = accepted_names
-            .iter()
-            .copied()
-            .filter(|n| *n != out.name)
-            .collect();
-        let mut e = accepted;
-        unset(out, &mut e);
-        refit(&mut names, &mut e, 1);
-        let h = held(&e);
-        if !significant(&h, &current) {
-            accepted_names = names;
-            accepted = e;
-            current = h;
-            if let Some(r) = results.get_mut(out.name) {
-                r.0.accepted = false;
+        (accepted, accepted_names, current, results)
+    };
+    let (mut accepted, mut accepted_names, mut current, mut results) =
+        select(EffectParams::default(), vec![], &mut fits_done, progress);
+    // Effects that only show together: a gear gap's rotor flies damped by the motors'
+    // back-EMF (J/b ≈ 20 ms on the thesis's robot), so on a robot with both neither alone
+    // explains the log, and back-EMF alone ends on its bound. When back-EMF was not accepted
+    // and the accepted effects removed less than half of the held-out gap above the noise
+    // floor, the selection is run again from the motors' own back-EMF (count·Kt·Ke/R of the
+    // parameter file) and kept if it is a significant held-out gain.
+    let removed = (gap_before.total - current.0) / (gap_before.total - floor).max(1e-12);
+    if removed < 0.5 && !accepted_names.contains(&"back_emf") {
+        let bemf = by_name("back_emf");
+        let mut start = EffectParams::default();
+        (bemf.set)(&mut start, motor_back_emf(params).clamp(bemf.lo, bemf.hi));
+        let again = select(start, vec![bemf.name], &mut fits_done, progress);
+        if significant(&current, &again.2) {
+            let first = std::mem::take(&mut results);
+            (accepted, accepted_names, current, results) = again;
+            for (k, v) in first {
+                results.entry(k).or_insert(v);
             }
-        } else {
-            k += 1;
         }
     }
     // The final model: each accepted effect's parameter, interval and marginal held-out gain

@@ -287,10 +287,12 @@ fn main() -> ExitCode {
             if self_check {
                 if let Some(c) = &case
                     && !selfcheck::CASES.contains(&c.as_str())
+                    && !selfcheck::EXTRA_CASES.contains(&c.as_str())
                 {
                     eprintln!(
-                        "twip diagnose: unknown self-check case `{c}`; allowed: {}",
-                        selfcheck::CASES.join(", ")
+                        "twip diagnose: unknown self-check case `{c}`; allowed: {} (and, by name only, {})",
+                        selfcheck::CASES.join(", "),
+                        selfcheck::EXTRA_CASES.join(", ")
                     );
                     return ExitCode::from(2);
                 }

@@ -33,6 +33,23 @@ pub struct CaseResult {
     pub why: String,
 }
 
+/// A gear gap of width `v` with its contact drawn too, in the simulator's own terms:
+/// stiffness log-uniform over 1000–4000 N·m/rad, damping 2.5–6.5 N·m·s/rad (damping ratios of
+/// about 0.15–0.8 against the rotor; the diagnosis fits both, from 2000 N·m/rad and a ratio of
+/// 0.4). The rotor's inertia is the datasheet value the diagnosis assumes. The draws, seeded
+/// by the width, leave the other cases' sizes as they were.
+fn gear_gap(v: f64) -> effects::Backlash {
+    let mut gear = Rng::new(v.to_bits());
+    let stiffness = 1000.0 * 4f64.powf(gear.uniform());
+    let damping = 2.5 + 4.0 * gear.uniform();
+    effects::Backlash {
+        width: v,
+        rotor_inertia_kgm2: twip_diagnosis::gear::BACKLASH_ROTOR_INERTIA,
+        contact_stiffness_nm_rad: stiffness,
+        contact_damping_nms: damping,
+    }
+}
+
 fn case_effects(name: &str, rng: &mut Rng) -> (Effects, Vec<(String, String, f64)>) {
     let mut e = Effects::default();
     let mut u = |lo: f64, hi: f64| lo + (hi - lo) * rng.uniform();
@@ -76,22 +93,7 @@ fn case_effects(name: &str, rng: &mut Rng) -> (Effects, Vec<(String, String, f64
         }
         "backlash" => {
             let v = u(0.01, 0.04);
-            // The gear contact is drawn too, in the simulator's own terms: stiffness
-            // log-uniform over 1000–4000 N·m/rad, damping 2.5–6.5 N·m·s/rad (damping ratios
-            // of about 0.15–0.8 against the rotor; the diagnosis fits both, from
-            // 2000 N·m/rad and a ratio of 0.4). The rotor's inertia is the datasheet value
-            // the diagnosis assumes. The draws, seeded by the width, leave the other cases'
-            // sizes as they were.
-            let mut gear = Rng::new(v.to_bits());
-            let stiffness = 1000.0 * 4f64.powf(gear.uniform());
-            let damping = 2.5 + 4.0 * gear.uniform();
-            let inertia = twip_diagnosis::gear::BACKLASH_ROTOR_INERTIA;
-            e.backlash = Some(effects::Backlash {
-                width: v,
-                rotor_inertia_kgm2: inertia,
-                contact_stiffness_nm_rad: stiffness,
-                contact_damping_nms: damping,
-            });
+            e.backlash = Some(gear_gap(v));
             ("width", v)
         }
         "gyro_bias" => {
@@ -118,6 +120,19 @@ fn case_effects(name: &str, rng: &mut Rng) -> (Effects, Vec<(String, String, f64
                 vec![
                     ("back_emf".into(), "damping".into(), a),
                     ("input_delay".into(), "delay".into(), b),
+                ],
+            );
+        }
+        "back_emf+backlash" => {
+            // Effects that only show together: the gap's rotor flies damped by back-EMF.
+            let (a, b) = (u(0.6, 1.2), u(0.015, 0.04));
+            e.back_emf = Some(effects::Damping { damping: a });
+            e.backlash = Some(gear_gap(b));
+            return (
+                e,
+                vec![
+                    ("back_emf".into(), "damping".into(), a),
+                    ("backlash".into(), "width".into(), b),
                 ],
             );
         }
@@ -176,6 +191,10 @@ fn run_case(launch: &LaunchFile, fx: Effects) -> Result<(Report, usize), String>
     Ok((r, log.rows.len()))
 }
 
+/// Cases run only when asked for by name (`--case`): not yet passing on every seed.
+/// `back_emf+backlash` passes on seeds 2 and 3, not on 1 (see README).
+pub const EXTRA_CASES: [&str; 1] = ["back_emf+backlash"];
+
 pub const CASES: [&str; 14] = [
     "null",
     "back_emf_real_motor",
@@ -207,15 +226,19 @@ pub fn self_check(
     let (null, _) = run_case(&launch, Effects::default())?;
     let floor = null.gap_before.total;
     let mut out = vec![];
-    for (k, &case) in CASES.iter().enumerate() {
+    for (k, &case) in CASES.iter().chain(&EXTRA_CASES).enumerate() {
         // Every case draws its sizes in order, whether or not it is run, so a case's sizes
         // do not depend on which others were selected.
         let (fx, truth) = case_effects(case, &mut rng);
-        if only.is_some_and(|o| o != case) {
+        if only.is_some_and(|o| o != case) || (only.is_none() && EXTRA_CASES.contains(&case)) {
             continue;
         }
         if progress {
-            eprintln!("self-check {}/{}: {case}", k + 1, CASES.len());
+            eprintln!(
+                "self-check {}/{}: {case}",
+                k + 1,
+                CASES.len() + EXTRA_CASES.len()
+            );
         }
         let r = if case == "null" {
             null.clone()
