@@ -740,7 +740,12 @@ pub fn diagnose(
     // each pass fits the form's parameters in turn, then the size, then a pattern move, and
     // every step keeps its result only if it lowers the cost. With `global`, the first pass
     // searches each form parameter over its whole range; otherwise around its value.
-    let form = |c: &Candidate, mut e: EffectParams, mut here: f64, global: bool| -> EffectParams {
+    let form = |c: &Candidate,
+                mut e: EffectParams,
+                mut here: f64,
+                global: bool,
+                passes: usize|
+     -> EffectParams {
         let cost = |e: &EffectParams| projection.cost(&d, &m, e, &sp.id);
         // In the size and the form's (log) parameters, which pattern moves interpolate.
         let coords = |e: &EffectParams| -> Vec<f64> {
@@ -761,7 +766,7 @@ pub fn diagnose(
             q
         };
         let mut last = f64::INFINITY;
-        for pass in 0..SHAPE_PASSES {
+        for pass in 0..passes {
             let start = coords(&e);
             for s in c.shape {
                 let map = |t: f64| if s.log { t.exp() } else { t };
@@ -893,7 +898,7 @@ pub fn diagnose(
         if fx >= cost(base) * (1.0 - SHAPE_GAIN) {
             return e;
         }
-        form(c, e, fx, true)
+        form(c, e, fx, true, SHAPE_PASSES)
     };
     let held = |e: &EffectParams| {
         let (s, blocks) = heldout_sums(&d, &m, e, &sp, horizon);
@@ -959,7 +964,7 @@ pub fn diagnose(
                     let mut x = fit(c, e);
                     if !c.shape.is_empty() && (c.get)(&x) > 0.0 {
                         let here = projection.cost(&d, &m, &x, &sp.id);
-                        x = form(c, x, here, false);
+                        x = form(c, x, here, false, 1);
                     }
                     *e = x;
                 }
@@ -1197,11 +1202,12 @@ pub fn diagnose(
     // Effects that only show together: a gear gap's rotor flies damped by the motors'
     // back-EMF (J/b ≈ 20 ms on the thesis's robot), so on a robot with both neither alone
     // explains the log, and back-EMF alone ends on its bound. When back-EMF was not accepted
-    // and the accepted effects removed less than half of the held-out gap above the noise
-    // floor, the selection is run again from the motors' own back-EMF (count·Kt·Ke/R of the
+    // and the accepted effects removed less than half of a clear held-out gap above the noise
+    // floor (more than half the floor again), the selection is run again from the motors' own back-EMF (count·Kt·Ke/R of the
     // parameter file) and kept if it is a significant held-out gain.
-    let removed = (gap_before.total - current.0) / (gap_before.total - floor).max(1e-12);
-    if removed < 0.5 && !accepted_names.contains(&"back_emf") {
+    let excess = gap_before.total - floor;
+    let removed = (gap_before.total - current.0) / excess.max(1e-12);
+    if excess > 0.5 * floor && removed < 0.5 && !accepted_names.contains(&"back_emf") {
         let bemf = by_name("back_emf");
         let mut start = EffectParams::default();
         (bemf.set)(&mut start, motor_back_emf(params).clamp(bemf.lo, bemf.hi));
