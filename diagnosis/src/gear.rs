@@ -30,7 +30,9 @@
 //! for a relative change of 1e-6): the line searches' grids see the valley, their last
 //! golden-section steps partly the jitter.
 
-use crate::predict::{Bodies, EffectParams, ErrorSums, InputChain, Nominal, Prepared, record};
+use crate::predict::{
+    Bodies, EffectParams, ErrorSums, InputChain, Nominal, Prepared, record, window_end,
+};
 use std::sync::{Arc, Mutex};
 
 /// Reflected rotor inertia (both motors, at the wheel) the backlash candidate assumes,
@@ -136,11 +138,8 @@ pub(crate) fn predict_window(
     mut resid: Option<&mut Vec<[f64; 3]>>,
 ) -> ErrorSums {
     let track = d.gap_tracks.get(d, m, e, &[i]);
-    let end = (i + horizon).min(d.seg_end[i] - 1);
-    let (mut input, k0) = InputChain::before(d, e, i);
-    for k in k0..i {
-        input.next(k);
-    }
+    let end = window_end(d, i, horizon);
+    let mut input = InputChain::warmed_to(d, e, i);
     let x0 = d.x0[i];
     let [g, gr] = track[i];
     let mut x = [x0[0], x0[1], x0[2], x0[3] - e.gyro_bias, g, gr];

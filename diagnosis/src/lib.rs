@@ -740,13 +740,37 @@ pub fn diagnose(
     // each pass fits the form's parameters in turn, then the size, then a pattern move, and
     // every step keeps its result only if it lowers the cost. With `global`, the first pass
     // searches each form parameter over its whole range; otherwise around its value.
+    let cost = |e: &EffectParams| projection.cost(&d, &m, e, &sp.id);
+    // The best value over [lo, hi] (in `map`'s coordinate) of the parameter that `set`
+    // writes, the rest of `e` held, and its cost: a grid of `n` intervals, then `steps`
+    // golden-section steps.
+    let search = |set: fn(&mut EffectParams, f64),
+                  map: &dyn Fn(f64) -> f64,
+                  e: &EffectParams,
+                  (lo, hi): (f64, f64),
+                  n: usize,
+                  steps: usize|
+     -> (f64, f64) {
+        let (t, ft) = minimise_with(
+            &mut |t| {
+                let mut q = *e;
+                set(&mut q, map(t));
+                cost(&q)
+            },
+            lo,
+            hi,
+            n,
+            steps,
+        );
+        (map(t), ft)
+    };
+    let linear = |t: f64| t;
     let form = |c: &Candidate,
                 mut e: EffectParams,
                 mut here: f64,
                 global: bool,
                 passes: usize|
      -> EffectParams {
-        let cost = |e: &EffectParams| projection.cost(&d, &m, e, &sp.id);
         // In the size and the form's (log) parameters, which pattern moves interpolate.
         let coords = |e: &EffectParams| -> Vec<f64> {
             std::iter::once((c.get)(e))
@@ -780,32 +804,19 @@ pub fn diagnose(
                     let r = (unmap(s.hi) - unmap(s.lo)) / s.grid as f64;
                     ((v - r).max(unmap(s.lo)), (v + r).min(unmap(s.hi)), 2, 4)
                 };
-                let (t, ft) = minimise_with(
-                    &mut |t| {
-                        let mut q = e;
-                        (s.set)(&mut q, map(t));
-                        cost(&q)
-                    },
-                    lo,
-                    hi,
-                    n,
-                    steps,
-                );
-                if ft < here {
-                    (s.set)(&mut e, map(t));
-                    here = ft;
+                let (v, fv) = search(s.set, &map, &e, (lo, hi), n, steps);
+                if fv < here {
+                    (s.set)(&mut e, v);
+                    here = fv;
                 }
             }
             let v = (c.get)(&e);
             let r = 0.25 * v;
-            let (x, fx) = minimise_with(
-                &mut |x| {
-                    let mut t = e;
-                    (c.set)(&mut t, x);
-                    cost(&t)
-                },
-                (v - r).max(c.lo),
-                (v + r).min(c.hi),
+            let (x, fx) = search(
+                c.set,
+                &linear,
+                &e,
+                ((v - r).max(c.lo), (v + r).min(c.hi)),
                 2,
                 4,
             );
@@ -817,19 +828,12 @@ pub fn diagnose(
             // valley (a wider gap with a softer, more damped contact), which coordinate steps
             // only creep along.
             let (from, to) = (start, coords(&e));
-            let (t, ct) = minimise_with(
-                &mut |t| {
-                    let x: Vec<f64> = from.iter().zip(&to).map(|(a, b)| a + t * (b - a)).collect();
-                    cost(&at(&e, &x))
-                },
-                1.0,
-                3.0,
-                2,
-                3,
-            );
+            let along = |t: f64| -> Vec<f64> {
+                from.iter().zip(&to).map(|(a, b)| a + t * (b - a)).collect()
+            };
+            let (t, ct) = minimise_with(&mut |t| cost(&at(&e, &along(t))), 1.0, 3.0, 2, 3);
             if ct < here {
-                let x: Vec<f64> = from.iter().zip(&to).map(|(a, b)| a + t * (b - a)).collect();
-                e = at(&e, &x);
+                e = at(&e, &along(t));
                 here = ct;
             }
             // Passes until one gains less than 2 %.
@@ -842,24 +846,13 @@ pub fn diagnose(
         e
     };
     let fit = |c: &Candidate, base: &EffectParams| -> EffectParams {
-        let cost = |e: &EffectParams| projection.cost(&d, &m, e, &sp.id);
         // On top of a gap, the observer is held at `base`'s estimates while this effect is
         // fitted (see `TrackCache::pin`).
         let _observer = (c.shape.is_empty() && base.backlash > 0.0).then(|| d.gap_tracks.pin(base));
         let mut e = *base;
         // A candidate with a form costs more per trial (backlash's observer): fewer steps.
         let steps = if c.shape.is_empty() { 12 } else { 8 };
-        let (x, fx) = minimise_with(
-            &mut |x| {
-                let mut t = e;
-                (c.set)(&mut t, x);
-                cost(&t)
-            },
-            c.lo,
-            c.hi,
-            10,
-            steps,
-        );
+        let (x, fx) = search(c.set, &linear, &e, (c.lo, c.hi), 10, steps);
         (c.set)(&mut e, x);
         if c.shape.is_empty() {
             // Held at `base`, the observer lacked this effect; one it sees (back-EMF damps the
@@ -873,14 +866,11 @@ pub fn diagnose(
             {
                 let _again = d.gap_tracks.pin(&e);
                 let r = 0.5 * (x - none).abs();
-                let (x, fx2) = minimise_with(
-                    &mut |x| {
-                        let mut t = e;
-                        (c.set)(&mut t, x);
-                        cost(&t)
-                    },
-                    (x - r).max(c.lo),
-                    (x + r).min(c.hi),
+                let (x, fx2) = search(
+                    c.set,
+                    &linear,
+                    &e,
+                    ((x - r).max(c.lo), (x + r).min(c.hi)),
                     4,
                     6,
                 );
@@ -1777,17 +1767,22 @@ mod tests {
         }
     }
 
+    /// The thesis's robot, a 6 s noise-free nominal log of it, and its windows.
+    fn nominal_windows() -> (Params, Prepared, Nominal, Vec<usize>) {
+        let p = Params::thesis();
+        let d = Prepared::new(&nominal_log(6.0), &p);
+        let m = Nominal::new(&p);
+        let starts = window_starts(&d, 0, d.len(), 50, 250);
+        (p, d, m, starts)
+    }
+
     fn m_drive(p: &Params) -> f64 {
         p.motor.count as f64 * p.motor.torque_constant_nm_a / p.motor.resistance_ohm
     }
 
     #[test]
     fn the_true_model_predicts_its_own_log_and_a_wrong_one_does_not() {
-        let p = Params::thesis();
-        let log = nominal_log(6.0);
-        let d = Prepared::new(&log, &p);
-        let m = Nominal::new(&p);
-        let starts = window_starts(&d, 0, d.len(), 50, 250);
+        let (p, d, m, starts) = nominal_windows();
         let right = predict_windows(&d, &m, &EffectParams::default(), &starts, 250).total(&d.std);
         let wrong = EffectParams {
             back_emf: 0.9,
@@ -1817,11 +1812,7 @@ mod tests {
         // The gap's rotor drives the wheel through a spring: with no play it is the nominal
         // model's rigid drive plus that spring's resonance, which fades as the spring
         // stiffens; a real gap shows well above either.
-        let p = Params::thesis();
-        let log = nominal_log(6.0);
-        let d = Prepared::new(&log, &p);
-        let m = Nominal::new(&p);
-        let starts = window_starts(&d, 0, d.len(), 50, 250);
+        let (p, d, m, starts) = nominal_windows();
         let err = |w: f64, k: f64| {
             let e = EffectParams {
                 backlash: w,

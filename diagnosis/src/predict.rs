@@ -362,9 +362,10 @@ pub(crate) struct InputChain<'a> {
 }
 
 impl<'a> InputChain<'a> {
-    /// The chain of the segment holding sample `i`, and the sample to start it at so that
-    /// the lag has settled by `i` (5 time constants, no further back than the segment).
-    pub(crate) fn before(d: &'a Prepared, e: &EffectParams, i: usize) -> (Self, usize) {
+    /// The chain of the segment holding sample `i`, run up to `i` from far enough back that
+    /// the lag has settled (5 time constants, no further back than the segment): the next
+    /// call of [`Self::next`] is for `i`.
+    pub(crate) fn warmed_to(d: &'a Prepared, e: &EffectParams, i: usize) -> Self {
         let seg0 = d.seg_start[i];
         let warm = if e.lag > 0.0 {
             (5.0 * e.lag / d.dt).ceil() as usize
@@ -372,7 +373,11 @@ impl<'a> InputChain<'a> {
             0
         };
         let k0 = i - warm.min(i - seg0);
-        (Self::at(d, e, seg0, k0), k0)
+        let mut chain = Self::at(d, e, seg0, k0);
+        for k in k0..i {
+            chain.next(k);
+        }
+        chain
     }
 
     /// The chain of the segment starting at `seg0`, started at sample `k0`.
@@ -523,6 +528,11 @@ pub(crate) fn record(
     }
 }
 
+/// One past the last step of the window from sample `i` (its horizon, or its segment's end).
+pub(crate) fn window_end(d: &Prepared, i: usize, horizon: usize) -> usize {
+    (i + horizon).min(d.seg_end[i] - 1)
+}
+
 /// Predicts one window from sample `i` over `horizon` steps; returns its error sums and the
 /// residuals at each step (into `resid` if given).
 pub fn predict_window(
@@ -537,11 +547,8 @@ pub fn predict_window(
         return crate::gear::predict_window(d, m, e, i, horizon, resid);
     }
     let dt = d.dt;
-    let end = (i + horizon).min(d.seg_end[i] - 1);
-    let (mut input, k0) = InputChain::before(d, e, i);
-    for k in k0..i {
-        input.next(k);
-    }
+    let end = window_end(d, i, horizon);
+    let mut input = InputChain::warmed_to(d, e, i);
     let x0 = d.x0[i];
     let mut x = [x0[0], x0[1], x0[2], x0[3] - e.gyro_bias];
     let body = Bodies::new(m, 0.0, e.tilt_offset);
