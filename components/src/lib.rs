@@ -2,13 +2,16 @@
 //!
 //! Each role lives in its own folder: the trait that every implementation of the role
 //! satisfies, the real and the mock implementation side by side (pure code, unit-tested without
-//! shared memory), and `node.rs`, the thin glue that runs it as a process over [`runtime`].
+//! shared memory), the role's stage (`ControllerStage`, `EstimatorStage`, `SensorStage`,
+//! `MotorStage`: how the role is put together from its config, the one type every executor
+//! runs — the process, `twip simulate`, the reproduction), and `node.rs`, the thin glue that
+//! runs it as a process over [`runtime`].
 //!
 //! | role | real | mock |
 //! |---|---|---|
 //! | [`sensor`] | (needs hardware drivers: a later issue) | [`sensor::SimulatedImuEncoder`] |
 //! | [`estimator`] | [`estimator::TiltKalmanFilter`] | [`estimator::TruthPassthrough`] |
-//! | [`controller`] | [`controller::LqrLaw`] | [`controller::ScriptedTorque`] |
+//! | [`controller`] | [`controller::StateFeedbackLaw`], [`controller::TransferFunctionLaw`] | [`controller::ScriptedTorque`] |
 //! | [`motor`] | (needs hardware drivers: a later issue) | [`motor::SimulatedMotorDriver`] |
 //! | [`plant`] | — (the robot itself) | [`plant::PlantSimulator`] |
 
@@ -73,16 +76,19 @@ impl From<twip_model::ModelError> for Error {
 
 pub type Result<T> = std::result::Result<T, Error>;
 
-/// Entry point of a built-in component process (`twip component ROLE --plan FILE`).
-pub fn run_component(role: Role, plan: plan::Plan) -> Result<()> {
+/// Entry point of a built-in component process (`twip component ROLE --plan FILE`): runs
+/// the role as instance `instance` of the plan's launch and prints its final report.
+pub fn run_component(role: Role, instance: u32, plan: plan::Plan) -> Result<()> {
     runtime::init_logging();
-    let ctx = runtime::Context::new(plan, role)?;
-    match role {
+    let ctx = runtime::Context::<iceoryx2::prelude::ipc::Service>::new(plan, role, instance)?;
+    let report = match role {
         Role::Sensor => sensor::node::run(ctx),
         Role::Estimator => estimator::node::run(ctx),
         Role::Controller => controller::node::run(ctx),
         Role::Motor => motor::node::run(ctx),
         Role::Plant => plant::node::run(ctx),
         Role::Recorder => recorder::run(ctx),
-    }
+    }?;
+    runtime::print_final(&report);
+    Ok(())
 }

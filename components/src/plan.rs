@@ -557,6 +557,11 @@ pub struct ControllerConfig {
     /// Re-arm once |θ2| is back below this, rad (hysteresis).
     #[serde(default = "default_rearm")]
     pub rearm_below_rad: f64,
+    /// Bumpless transfer when this controller takes over from another (a swap): its first
+    /// command continues the previous one, and the difference decays with this time
+    /// constant, s.
+    #[serde(default = "default_takeover")]
+    pub takeover_s: f64,
     #[serde(default)]
     pub lqr: LqrConfig,
     #[serde(default)]
@@ -636,6 +641,9 @@ fn default_fall_cutoff() -> f64 {
 fn default_rearm() -> f64 {
     0.05
 }
+fn default_takeover() -> f64 {
+    0.05
+}
 
 impl Default for ControllerConfig {
     fn default() -> Self {
@@ -647,6 +655,7 @@ impl Default for ControllerConfig {
             torque_limit_nm: default_torque_limit(),
             fall_cutoff_rad: default_fall_cutoff(),
             rearm_below_rad: default_rearm(),
+            takeover_s: default_takeover(),
             lqr: LqrConfig::default(),
             pole_placement: PolePlacementConfig::default(),
             pid: PidConfig::default(),
@@ -920,6 +929,7 @@ impl LaunchFile {
             ("torque_limit_nm", c.torque_limit_nm),
             ("fall_cutoff_rad", c.fall_cutoff_rad),
             ("rearm_below_rad", c.rearm_below_rad),
+            ("takeover_s", c.takeover_s),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err((vec!["controller", f], format!("must be > 0, got {v}")));

@@ -3,28 +3,56 @@
 //! converted with the thesis's formulas, the torque command and the motor voltage — never from
 //! the simulator's truth, so a recorded desktop run and a converted real-robot log look alike.
 
-use crate::plan::Plan;
-use crate::runtime::{Context, Emit, FinalReport, Latest, Stage, run_stage};
+use crate::runtime::{Context, Emit, FinalReport, InputStats, Latest, Stage, run_stage};
 use crate::{Error, Result};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::prelude::SynchronousMultiplexing;
+use iceoryx2::service::Service;
 use std::io::Write;
 use twip_interfaces::{
     FLAG_FINAL, MotorVoltage, RecordAck, SensorReading, TorqueCommand, limits, topics,
 };
+use twip_model::params::Params;
 use twip_model::runlog::{self, LogRow};
 use twip_model::sensors;
 
-struct RecorderStage {
+/// One run-log row from what the robot sees in cycle k: the reading, the torque commanded
+/// and the voltage applied. The one conversion every executor uses (the recorder process and
+/// `twip simulate`), so their logs are byte-identical.
+pub fn log_row(
+    params: &Params,
+    t: f64,
+    reading: &SensorReading,
+    torque_nm: f64,
+    voltage_v: f64,
+) -> LogRow {
+    let s = &params.sensors;
+    LogRow {
+        t,
+        voltage: voltage_v,
+        tilt: sensors::tilt_from_accel(s, reading.accel_x_v, reading.accel_y_v),
+        tilt_rate: sensors::rate_from_gyro(s, reading.gyro_v),
+        encoder_angle: 0.5
+            * (sensors::angle_from_counts(s, reading.encoder_counts[0])
+                + sensors::angle_from_counts(s, reading.encoder_counts[1])),
+        torque_cmd: Some(torque_nm),
+        battery_voltage: None,
+    }
+}
+
+struct RecorderNode<S: Service> {
     out: std::io::BufWriter<std::fs::File>,
     line: String,
-    readings: Latest<SensorReading>,
-    torques: Latest<TorqueCommand>,
-    plan: Plan,
+    readings: Latest<S, SensorReading>,
+    torques: Latest<S, TorqueCommand>,
+    params: Params,
+    period_s: f64,
     rows: u64,
     missing: u64,
     write_error: Option<String>,
 }
 
-impl Stage for RecorderStage {
+impl<S: Service> Stage for RecorderNode<S> {
     type In = MotorVoltage;
     /// The acknowledgement of each written row (the harness copies the cycle).
     type Out = RecordAck;
@@ -49,18 +77,13 @@ impl Stage for RecorderStage {
             // written; the loss is counted and reported.
             return Emit::Publish;
         };
-        let s = &self.plan.params.sensors;
-        let row = LogRow {
-            t: k as f64 * self.plan.period_s(),
-            voltage: v.voltage_v[0],
-            tilt: sensors::tilt_from_accel(s, r.accel_x_v, r.accel_y_v),
-            tilt_rate: sensors::rate_from_gyro(s, r.gyro_v),
-            encoder_angle: 0.5
-                * (sensors::angle_from_counts(s, r.encoder_counts[0])
-                    + sensors::angle_from_counts(s, r.encoder_counts[1])),
-            torque_cmd: Some(c.torque_nm),
-            battery_voltage: None,
-        };
+        let row = log_row(
+            &self.params,
+            k as f64 * self.period_s,
+            &r,
+            c.torque_nm,
+            v.voltage_v[0],
+        );
         self.line.clear();
         runlog::write_row(&mut self.line, &row);
         if let Err(e) = self.out.write_all(self.line.as_bytes())
@@ -88,9 +111,18 @@ impl Stage for RecorderStage {
     fn faults(&self) -> u64 {
         self.missing
     }
+
+    fn side_inputs(&self) -> InputStats {
+        let mut s = self.readings.stats();
+        s.merge(&self.torques.stats());
+        s
+    }
 }
 
-pub fn run(ctx: Context) -> Result<()> {
+pub fn run<S: Service>(ctx: Context<S>) -> Result<FinalReport>
+where
+    Listener<S>: SynchronousMultiplexing,
+{
     let file = ctx
         .plan
         .launch
@@ -103,15 +135,16 @@ pub fn run(ctx: Context) -> Result<()> {
     let mut out = std::io::BufWriter::with_capacity(1 << 20, f);
     out.write_all(runlog::header().as_bytes())
         .map_err(|e| Error::io(&file, e))?;
-    let stage = RecorderStage {
+    let node = RecorderNode {
         out,
         line: String::with_capacity(256),
         readings: ctx.latest_deep(topics::SENSOR_READING)?,
         torques: ctx.latest_deep(topics::TORQUE_COMMAND)?,
-        plan: ctx.plan.clone(),
+        params: ctx.plan.params.clone(),
+        period_s: ctx.plan.period_s(),
         rows: 0,
         missing: 0,
         write_error: None,
     };
-    run_stage(ctx, topics::MOTOR_VOLTAGE, Some(topics::RECORD_ACK), stage)
+    run_stage(ctx, topics::MOTOR_VOLTAGE, Some(topics::RECORD_ACK), node)
 }

@@ -10,15 +10,16 @@
 //! controller: the magnitude as printed, in the unit a push has.
 
 use crate::controller::{
-    ControlLaw, SafetyEnvelope, StateFeedbackLaw, TransferFunctionLaw, lead_lag_tf, pid_tf,
+    ControlLaw, ControllerStage, StateFeedbackLaw, TransferFunctionLaw, lead_lag_tf, pid_tf,
 };
-use crate::motor::TorqueToVoltage;
+use crate::motor::{MotorStage, SimulatedMotorDriver, TorqueToVoltage};
 use crate::plan::{
     ControllerConfig, Disturbance, LeadLagConfig, PidConfig, PlantConfig, PolePlacementConfig,
 };
 use crate::plant::PlantSimulator;
 use nalgebra::{Complex, DMatrix, DVector, Vector4};
 use serde::Serialize;
+use twip_interfaces::{MotorVoltage, StateEstimate, TorqueCommand};
 use twip_model::ModelError;
 use twip_model::dynamics::PlantModel;
 use twip_model::feedback::{self, Model};
@@ -157,27 +158,29 @@ pub fn simulate_nonlinear(
         ..Default::default()
     };
     let mut sim = PlantSimulator::new(params, &plant_cfg, dt);
-    let mut envelope = SafetyEnvelope::new(
-        cfg.torque_limit_nm,
-        cfg.fall_cutoff_rad,
-        cfg.rearm_below_rad,
+    let mut controller = ControllerStage::new(law, cfg, None, dt);
+    let mut motor = MotorStage::new(
+        SimulatedMotorDriver::default(),
+        TorqueToVoltage::new(params, cfg.torque_limit_nm),
+        3,
     );
-    let convert = TorqueToVoltage::new(params, cfg.torque_limit_nm);
     let steps = (PULSE_RUN_S / dt).round() as usize;
     let mut s = Series::default();
     for _ in 0..steps {
-        let t = sim.time_s();
         let x = *sim.state();
-        let xa = [x[0], x[1], x[2], x[3]];
-        let (o, rearmed) = envelope.apply(&xa, false, || law.torque(t, &xa));
-        if rearmed {
-            law.reset();
-        }
-        let (v, _, _) = convert.convert(o.torque_nm);
-        s.t.push(t);
+        let mut est = StateEstimate {
+            x: [x[0], x[1], x[2], x[3]],
+            ..Default::default()
+        };
+        est.header.cycle = sim.step_index();
+        let mut cmd = TorqueCommand::default();
+        controller.command(&est, &mut cmd);
+        let mut volt = MotorVoltage::default();
+        motor.command(&cmd, &mut volt);
+        s.t.push(sim.time_s());
         s.tilt.push(x[2]);
-        s.torque.push(o.torque_nm);
-        sim.step([v, v]);
+        s.torque.push(cmd.torque_nm);
+        sim.step(volt.voltage_v);
     }
     s
 }

@@ -1,10 +1,19 @@
-//! The runtime harness every component process shares: iceoryx2 node in the launch's prefix,
-//! typed ports (each publish-subscribe service paired with an event service), the event-driven
-//! stage loop with input deadlines, status reports, shutdown on SIGINT/SIGTERM, tracing.
+//! The runtime harness every component shares: iceoryx2 node in the launch's prefix, typed
+//! ports (each publish-subscribe service paired with an event service), arbitration of every
+//! consumed topic, the event-driven stage loop with input deadlines, status reports, shutdown
+//! on SIGINT/SIGTERM or a stop event, tracing.
 //!
 //! A role's node file holds only what that role does: it implements [`Stage`] (one triggering
-//! input, one output) and calls [`run_stage`]. The transport stays behind [`Input`], [`Latest`]
-//! and [`Output`], so a later issue can put sockets behind the same interface for comparison.
+//! input, one output) and calls [`run_stage`]. The harness is generic over the iceoryx2 service
+//! type: processes use `ipc::Service`; the unit tests below run whole stages in one process
+//! over `local::Service`.
+//!
+//! Arbitration: the launcher writes, per topic, which source consumers act on
+//! ([`ActiveSource`] on the blackboard [`topics::ARBITRATION`]). Every receiver here judges each
+//! sample by its header's `source` and `cycle`: the active source's samples are taken; those of
+//! the other party of a swap (the replaced instance, or its replacement warming up) are
+//! dropped; anything else is an intruder, dropped and counted by source, so that a component
+//! started by hand can never co-drive the motors.
 
 use crate::latency::{LatencyHistogram, LatencySummary};
 use crate::plan::{Clock, Plan};
@@ -12,11 +21,19 @@ use crate::{Error, Result};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::reader::{EntryHandle, Reader};
 use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::writer::{EntryHandleMut, Writer};
 use iceoryx2::prelude::*;
+use iceoryx2::service::Service as IoxService;
+use iceoryx2::waitset::WaitSetRunResult;
 use serde::{Deserialize, Serialize};
 use std::time::Duration;
-use twip_interfaces::{ComponentStatus, FLAG_FINAL, Role, Topic, WireSample, limits, topics};
+use twip_interfaces::{
+    ARBITRATED_TOPICS, ActiveSource, ComponentStatus, EVENT_ID_MAX, FLAG_FINAL, FLAG_STANDBY,
+    GATE_KEY, Header, Role, Topic, Verdict, WireSample, limits, output_topic_id, source_name,
+    topics,
+};
 
 /// CLOCK_MONOTONIC now, ns (the clock of every `stamp_ns` and `origin_ns`; vDSO, no syscall).
 pub fn monotonic_ns() -> u64 {
@@ -61,9 +78,9 @@ fn ipc<E: std::fmt::Debug>(what: &str, name: &str) -> impl FnOnce(E) -> Error {
 }
 
 /// A typed publisher plus the notifier of its paired event service.
-pub struct Output<T: WireSample> {
-    publisher: Publisher<ipc::Service, T, ()>,
-    notifier: Notifier<ipc::Service>,
+pub struct Output<S: IoxService, T: WireSample> {
+    publisher: Publisher<S, T, ()>,
+    notifier: Notifier<S>,
     seq: u64,
     source: u32,
     name: &'static str,
@@ -71,7 +88,7 @@ pub struct Output<T: WireSample> {
     pub send_errors: u64,
 }
 
-impl<T: WireSample> Output<T> {
+impl<S: IoxService, T: WireSample> Output<S, T> {
     /// Stamps (`seq`, `stamp_ns`, `source`), sends and notifies. Returns the stamp.
     pub fn publish(&mut self, sample: &mut T) -> u64 {
         self.seq += 1;
@@ -104,11 +121,13 @@ impl<T: WireSample> Output<T> {
     }
 }
 
-/// Counts lost samples from the `seq` of up to 8 sources, without allocating.
+/// Counts lost samples from the `seq` of up to 8 sources at a time (the oldest is forgotten
+/// when a ninth appears, as after many restarts), without allocating.
 #[derive(Debug, Default, Clone)]
 struct SeqTracker {
     last: [(u32, u64); 8],
     used: usize,
+    next_evict: usize,
     gaps: u64,
 }
 
@@ -126,48 +145,147 @@ impl SeqTracker {
         if self.used < self.last.len() {
             self.last[self.used] = (source, seq);
             self.used += 1;
+        } else {
+            self.last[self.next_evict] = (source, seq);
+            self.next_evict = (self.next_evict + 1) % self.last.len();
         }
     }
 }
 
-/// The receiving half of a subscription: drains samples in order and counts `seq` gaps.
-pub struct Receiver<T: WireSample> {
-    subscriber: Subscriber<ipc::Service, T, ()>,
+/// How one input fared: lost samples, and what arbitration dropped.
+#[derive(Debug, Default, Clone, Copy, PartialEq)]
+pub struct InputStats {
+    pub seq_gaps: u64,
+    /// Samples of the other party of a swap (the replaced instance after the switch, its
+    /// replacement before it): dropped silently.
+    pub superseded: u64,
+    /// Samples of sources nobody made active.
+    pub intruder_samples: u64,
+    /// Up to 4 intruding sources and their sample counts.
+    pub intruders: [(u32, u64); 4],
+    pub last_intruder: u32,
+}
+
+impl InputStats {
+    fn add_intruder(&mut self, source: u32) {
+        self.add_intruders(source, 1);
+    }
+
+    fn add_intruders(&mut self, source: u32, n: u64) {
+        self.intruder_samples += n;
+        self.last_intruder = source;
+        // Past four distinct intruders only the total grows.
+        if let Some(slot) = self
+            .intruders
+            .iter_mut()
+            .find(|s| s.0 == source || s.1 == 0)
+        {
+            *slot = (source, slot.1 + n);
+        }
+    }
+
+    /// Adds another input's figures to these.
+    pub fn merge(&mut self, other: &InputStats) {
+        self.seq_gaps += other.seq_gaps;
+        self.superseded += other.superseded;
+        let last = self.last_intruder;
+        for &(source, n) in other.intruders.iter().filter(|s| s.1 > 0) {
+            self.add_intruders(source, n);
+        }
+        self.last_intruder = if other.last_intruder != 0 {
+            other.last_intruder
+        } else {
+            last
+        };
+    }
+}
+
+/// The consumer's side of one topic's arbitration.
+pub struct Arbiter<S: IoxService> {
+    entry: Option<EntryHandle<S, u32, ActiveSource>>,
+}
+
+impl<S: IoxService> Arbiter<S> {
+    /// Every source counts (the status topic).
+    pub fn open() -> Self {
+        Arbiter { entry: None }
+    }
+
+    pub fn judge(&self, h: &Header) -> Verdict {
+        match &self.entry {
+            Some(e) => e.get().judge(h.source, h.cycle),
+            None => Verdict::Accept,
+        }
+    }
+
+    pub fn current(&self) -> Option<ActiveSource> {
+        self.entry.as_ref().map(|e| *e.get())
+    }
+}
+
+/// The receiving half of a subscription: hands out the samples of the active source in order,
+/// counts `seq` gaps and what arbitration dropped.
+pub struct Receiver<S: IoxService, T: WireSample> {
+    subscriber: Subscriber<S, T, ()>,
+    arbiter: Arbiter<S>,
     seq: SeqTracker,
+    stats: InputStats,
     name: &'static str,
     pub receive_errors: u64,
 }
 
-impl<T: WireSample> Receiver<T> {
-    fn new(subscriber: Subscriber<ipc::Service, T, ()>, name: &'static str) -> Self {
+impl<S: IoxService, T: WireSample> Receiver<S, T> {
+    fn new(subscriber: Subscriber<S, T, ()>, arbiter: Arbiter<S>, name: &'static str) -> Self {
         Receiver {
             subscriber,
+            arbiter,
             seq: SeqTracker::default(),
+            stats: InputStats::default(),
             name,
             receive_errors: 0,
         }
     }
 
-    /// Next queued sample, copied out of shared memory (samples are small and fixed-size).
+    /// Next queued sample of the active source, copied out of shared memory (samples are small
+    /// and fixed-size); other sources' samples on the way are dropped and counted.
     pub fn try_next(&mut self) -> Option<T> {
-        match self.subscriber.receive() {
-            Ok(Some(sample)) => {
-                let s: T = *sample;
-                self.seq.observe(s.header().source, s.header().seq);
-                Some(s)
-            }
-            Ok(None) => None,
-            Err(e) => {
-                self.receive_errors += 1;
-                if self.receive_errors == 1 {
-                    tracing::warn!("receiving on `{}` failed: {e:?}", self.name);
+        loop {
+            let s: T = match self.subscriber.receive() {
+                Ok(Some(sample)) => *sample,
+                Ok(None) => return None,
+                Err(e) => {
+                    self.receive_errors += 1;
+                    if self.receive_errors == 1 {
+                        tracing::warn!("receiving on `{}` failed: {e:?}", self.name);
+                    }
+                    return None;
                 }
-                None
+            };
+            let h = *s.header();
+            match self.arbiter.judge(&h) {
+                Verdict::Accept => {
+                    self.seq.observe(h.source, h.seq);
+                    return Some(s);
+                }
+                Verdict::Superseded => {
+                    self.seq.observe(h.source, h.seq);
+                    self.stats.superseded += 1;
+                }
+                Verdict::Intruder => {
+                    if self.stats.intruder_samples == 0 {
+                        tracing::warn!(
+                            "`{}`: ignoring samples of {} (nobody made it active: started by hand?)",
+                            self.name,
+                            source_name(h.source)
+                        );
+                    }
+                    self.stats.add_intruder(h.source);
+                }
             }
         }
     }
 
-    /// Hands every queued sample, in order, to `f`.
+    /// Hands every queued sample of the active source, in order, to `f`.
     pub fn drain(&mut self, mut f: impl FnMut(&T)) -> usize {
         let mut n = 0;
         while let Some(s) = self.try_next() {
@@ -177,6 +295,13 @@ impl<T: WireSample> Receiver<T> {
         n
     }
 
+    pub fn stats(&self) -> InputStats {
+        InputStats {
+            seq_gaps: self.seq.gaps,
+            ..self.stats
+        }
+    }
+
     pub fn seq_gaps(&self) -> u64 {
         self.seq.gaps
     }
@@ -184,24 +309,24 @@ impl<T: WireSample> Receiver<T> {
 
 /// A subscription plus the listener of its paired event service, which can be attached to a
 /// WaitSet (iceoryx2 subscribers cannot be waited on directly).
-pub struct Input<T: WireSample> {
-    pub listener: Listener<ipc::Service>,
-    pub rx: Receiver<T>,
+pub struct Input<S: IoxService, T: WireSample> {
+    pub listener: Listener<S>,
+    pub rx: Receiver<S, T>,
 }
 
 /// Clears the listener's pending wake-ups (they only say "something arrived").
-pub fn clear_wakeups(listener: &Listener<ipc::Service>) {
+pub fn clear_wakeups<S: IoxService>(listener: &Listener<S>) {
     let _ = listener.try_wait(|_| {});
 }
 
 /// A subscriber read for its newest value only, without waking on it (a side input).
-pub struct Latest<T: WireSample> {
-    rx: Receiver<T>,
+pub struct Latest<S: IoxService, T: WireSample> {
+    rx: Receiver<S, T>,
     value: Option<T>,
 }
 
-impl<T: WireSample> Latest<T> {
-    /// Drains the queue and returns the newest sample.
+impl<S: IoxService, T: WireSample> Latest<S, T> {
+    /// Drains the queue and returns the newest sample of the active source.
     pub fn update(&mut self) -> Option<&T> {
         while let Some(s) = self.rx.try_next() {
             self.value = Some(s);
@@ -222,51 +347,106 @@ impl<T: WireSample> Latest<T> {
         self.value.as_ref().filter(|v| v.header().cycle == cycle)
     }
 
-    pub fn seq_gaps(&self) -> u64 {
-        self.rx.seq_gaps()
+    pub fn stats(&self) -> InputStats {
+        self.rx.stats()
     }
 }
 
-/// One component process: its node inside the launch's prefix, its plan and its status port.
-pub struct Context {
+/// One component instance: its node inside the launch's prefix, its plan, its identity and
+/// its status, lifecycle and stop ports.
+pub struct Context<S: IoxService = ipc::Service> {
     pub plan: Plan,
     pub role: Role,
-    pub node: Node<ipc::Service>,
+    pub instance: u32,
+    /// `role.source_id(instance)`: stamped on every sample this instance publishes.
     pub source: u32,
-    status: Output<ComponentStatus>,
-    lifecycle: Notifier<ipc::Service>,
+    pub node: Node<S>,
+    status: Output<S, ComponentStatus>,
+    lifecycle: Notifier<S>,
+    board: Reader<S, u32>,
+    stop: Option<StopPort<S>>,
 }
 
-impl Context {
-    pub fn new(plan: Plan, role: Role) -> Result<Context> {
+/// The listener of stop requests (`topics::STOP_EVENT`, `EventId(source id)`), to attach to a
+/// WaitSet.
+pub struct StopPort<S: IoxService> {
+    pub listener: Listener<S>,
+    source: u32,
+}
+
+impl<S: IoxService> StopPort<S> {
+    /// Drains the listener: true if this instance was asked to stop.
+    pub fn requested(&self) -> bool {
+        let mut me = false;
+        let _ = self
+            .listener
+            .try_wait(|a| me |= a.id.as_value() == self.source as usize);
+        me
+    }
+}
+
+impl<S: IoxService> Context<S> {
+    /// Opens the node `twip-ROLE-INSTANCE` in the plan's prefix and the launch's arbitration
+    /// board (the launcher creates it before it starts anything).
+    pub fn new(plan: Plan, role: Role, instance: u32) -> Result<Self> {
+        if instance > twip_interfaces::MAX_INSTANCE {
+            return Err(Error::Config(format!(
+                "instance {instance} of {} is out of range (0…{})",
+                role.name(),
+                twip_interfaces::MAX_INSTANCE
+            )));
+        }
         let cfg = iceoryx_config(&plan.prefix)?;
-        let node_name = format!("twip-{}", role.name());
+        let node_name = node_name(role, instance);
         let node = NodeBuilder::new()
             .name(&NodeName::new(&node_name).map_err(ipc("node name", &node_name))?)
             .config(&cfg)
-            .create::<ipc::Service>()
+            .create::<S>()
             .map_err(ipc("creating node", &node_name))?;
-        let source = role.source_id(0);
+        let source = role.source_id(instance);
         let status = make_output(&node, topics::STATUS, source)?;
         let lifecycle = open_event(&node, topics::LIFECYCLE_EVENT)?
             .notifier_builder()
             .create()
             .map_err(ipc("creating notifier", topics::LIFECYCLE_EVENT))?;
+        let stop = open_event(&node, topics::STOP_EVENT)?
+            .listener_builder()
+            .create()
+            .map_err(ipc("creating listener", topics::STOP_EVENT))?;
+        let board = open_board_reader(&node, &plan.prefix)?;
         Ok(Context {
             plan,
             role,
-            node,
+            instance,
             source,
+            node,
             status,
             lifecycle,
+            board,
+            stop: Some(StopPort {
+                listener: stop,
+                source,
+            }),
         })
     }
 
-    pub fn publisher<T: WireSample>(&self, topic: Topic<T>) -> Result<Output<T>> {
+    pub fn publisher<T: WireSample>(&self, topic: Topic<T>) -> Result<Output<S, T>> {
         make_output(&self.node, topic, self.source)
     }
 
-    pub fn subscriber<T: WireSample>(&self, topic: Topic<T>) -> Result<Input<T>> {
+    /// The consumer's view of a topic's arbitration (topic id 0: every source counts).
+    pub fn arbiter(&self, topic_id: u32) -> Result<Arbiter<S>> {
+        if topic_id == 0 {
+            return Ok(Arbiter::open());
+        }
+        let entry = self.board.entry::<ActiveSource>(&topic_id).map_err(ipc(
+            "reading the arbitration of topic",
+            &topic_id.to_string(),
+        ))?;
+        Ok(Arbiter { entry: Some(entry) })
+    }
+
+    pub fn subscriber<T: WireSample>(&self, topic: Topic<T>) -> Result<Input<S, T>> {
         self.subscriber_with_buffer(topic, limits::SUBSCRIBER_BUFFER)
     }
 
@@ -274,29 +454,35 @@ impl Context {
         &self,
         topic: Topic<T>,
         depth: usize,
-    ) -> Result<Input<T>> {
+    ) -> Result<Input<S, T>> {
+        let rx = self.receiver(topic, depth)?;
+        let listener = open_event(&self.node, topic.name)?
+            .listener_builder()
+            .create()
+            .map_err(ipc("creating listener", topic.name))?;
+        Ok(Input { listener, rx })
+    }
+
+    fn receiver<T: WireSample>(&self, topic: Topic<T>, depth: usize) -> Result<Receiver<S, T>> {
         let subscriber = open_pubsub(&self.node, topic)?
             .subscriber_builder()
             .buffer_size(depth)
             .create()
             .map_err(ipc("creating subscriber", topic.name))?;
-        let listener = open_event(&self.node, topic.name)?
-            .listener_builder()
-            .create()
-            .map_err(ipc("creating listener", topic.name))?;
-        Ok(Input {
-            listener,
-            rx: Receiver::new(subscriber, topic.name),
-        })
+        Ok(Receiver::new(
+            subscriber,
+            self.arbiter(topic.id)?,
+            topic.name,
+        ))
     }
 
-    pub fn latest<T: WireSample>(&self, topic: Topic<T>) -> Result<Latest<T>> {
+    pub fn latest<T: WireSample>(&self, topic: Topic<T>) -> Result<Latest<S, T>> {
         self.latest_with_buffer(topic, limits::SUBSCRIBER_BUFFER)
     }
 
     /// A side input with the deepest buffer the services allow, for a consumer (the
     /// recorder) that may fall behind the loop for a while without losing a cycle.
-    pub fn latest_deep<T: WireSample>(&self, topic: Topic<T>) -> Result<Latest<T>> {
+    pub fn latest_deep<T: WireSample>(&self, topic: Topic<T>) -> Result<Latest<S, T>> {
         self.latest_with_buffer(topic, limits::SUBSCRIBER_MAX_BUFFER)
     }
 
@@ -304,47 +490,81 @@ impl Context {
         &self,
         topic: Topic<T>,
         depth: usize,
-    ) -> Result<Latest<T>> {
-        let subscriber = open_pubsub(&self.node, topic)?
-            .subscriber_builder()
-            .buffer_size(depth)
-            .create()
-            .map_err(ipc("creating subscriber", topic.name))?;
+    ) -> Result<Latest<S, T>> {
         Ok(Latest {
-            rx: Receiver::new(subscriber, topic.name),
+            rx: self.receiver(topic, depth)?,
             value: None,
         })
     }
 
-    /// Tells the launcher that every port of this component is open.
+    /// Tells the launcher that every port of this instance is open: `EventId(source id)`.
     pub fn ready(&self) -> Result<()> {
         self.lifecycle
-            .notify_with_custom_event_id(EventId::new(self.role as usize))
+            .notify_with_custom_event_id(EventId::new(self.source as usize))
+            .map_err(ipc("notifying", topics::LIFECYCLE_EVENT))?;
+        Ok(())
+    }
+
+    /// Notifies the lifecycle service with another event id (the lockstep gate).
+    pub fn notify_lifecycle(&self, id: usize) -> Result<()> {
+        self.lifecycle
+            .notify_with_custom_event_id(EventId::new(id))
             .map_err(ipc("notifying", topics::LIFECYCLE_EVENT))?;
         Ok(())
     }
 
     pub fn publish_status(&mut self, status: &mut ComponentStatus) {
         status.role = self.role as u32;
+        status.instance = self.instance;
         status.pid = std::process::id();
         self.status.publish(status);
+    }
+
+    /// The stop port of this instance (once: the loop that waits owns it).
+    pub fn take_stop_port(&mut self) -> Result<StopPort<S>> {
+        self.stop
+            .take()
+            .ok_or_else(|| Error::Runtime("the stop port was taken twice".into()))
+    }
+
+    /// The arbitration board's value under a key (a topic id or [`GATE_KEY`]).
+    pub fn board_value(&self, key: u32) -> Result<ActiveSource> {
+        let entry = self
+            .board
+            .entry::<ActiveSource>(&key)
+            .map_err(ipc("reading the arbitration board key", &key.to_string()))?;
+        Ok(*entry.get())
+    }
+
+    /// A handle on the board's value under a key, read without a syscall.
+    pub fn board_entry(&self, key: u32) -> Result<EntryHandle<S, u32, ActiveSource>> {
+        self.board
+            .entry::<ActiveSource>(&key)
+            .map_err(ipc("reading the arbitration board key", &key.to_string()))
     }
 
     /// How long an input may be missing before it counts as a missed deadline. In lockstep
     /// simulated time stands still while an input is missing, so the deadline only detects a
     /// stalled pipeline (and is logged, not acted on).
-    pub fn input_deadline(&self, periods: u32) -> Duration {
+    pub fn input_deadline(&self, periods: f64) -> Duration {
         match self.plan.clock() {
-            Clock::Realtime => Duration::from_nanos(self.plan.period_ns() * periods as u64),
+            Clock::Realtime => {
+                Duration::from_nanos((self.plan.period_ns() as f64 * periods).round() as u64)
+            }
             Clock::Lockstep => LOCKSTEP_STALL,
         }
     }
 
-    pub fn waitset(&self) -> Result<WaitSet<ipc::Service>> {
+    pub fn waitset(&self) -> Result<WaitSet<S>> {
         WaitSetBuilder::new()
-            .create::<ipc::Service>()
+            .create::<S>()
             .map_err(|e| Error::Ipc(format!("creating waitset: {e:?}")))
     }
+}
+
+/// The iceoryx2 node name of an instance: `twip-ROLE-INSTANCE`.
+pub fn node_name(role: Role, instance: u32) -> String {
+    format!("twip-{}-{instance}", role.name())
 }
 
 /// In lockstep, an input missing for this long means the pipeline has stalled.
@@ -354,10 +574,10 @@ pub const STATUS_PERIOD: Duration = Duration::from_millis(100);
 
 /// Opens (or creates) a topic's publish-subscribe service with the limits every process
 /// agrees on.
-pub fn open_pubsub<T: WireSample>(
-    node: &Node<ipc::Service>,
+pub fn open_pubsub<S: IoxService, T: WireSample>(
+    node: &Node<S>,
     topic: Topic<T>,
-) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>> {
+) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<S, T, ()>> {
     let name = ServiceName::new(topic.name).map_err(ipc("service name", topic.name))?;
     node.service_builder(&name)
         .publish_subscribe::<T>()
@@ -371,25 +591,33 @@ pub fn open_pubsub<T: WireSample>(
 }
 
 /// Opens (or creates) an event service with the limits every process agrees on.
-pub fn open_event(
-    node: &Node<ipc::Service>,
+pub fn open_event<S: IoxService>(
+    node: &Node<S>,
     name: &'static str,
-) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>> {
+) -> Result<iceoryx2::service::port_factory::event::PortFactory<S>> {
     let sname = ServiceName::new(name).map_err(ipc("service name", name))?;
+    // Only the lifecycle and stop services carry source ids as event ids; a larger maximum
+    // costs every listener of the service memory and drain time.
+    let id_max = if name == topics::LIFECYCLE_EVENT || name == topics::STOP_EVENT {
+        EVENT_ID_MAX
+    } else {
+        255
+    };
     node.service_builder(&sname)
         .event()
         .max_notifiers(limits::MAX_NOTIFIERS)
         .max_listeners(limits::MAX_LISTENERS)
         .max_nodes(limits::MAX_NODES)
+        .event_id_max_value(id_max)
         .open_or_create()
         .map_err(ipc("opening event service", name))
 }
 
-fn make_output<T: WireSample>(
-    node: &Node<ipc::Service>,
+fn make_output<S: IoxService, T: WireSample>(
+    node: &Node<S>,
     topic: Topic<T>,
     source: u32,
-) -> Result<Output<T>> {
+) -> Result<Output<S, T>> {
     let publisher = open_pubsub(node, topic)?
         .publisher_builder()
         .create()
@@ -406,6 +634,114 @@ fn make_output<T: WireSample>(
         name: topic.name,
         send_errors: 0,
     })
+}
+
+fn board_name() -> Result<ServiceName> {
+    ServiceName::new(topics::ARBITRATION).map_err(ipc("service name", topics::ARBITRATION))
+}
+
+fn open_board_reader<S: IoxService>(node: &Node<S>, prefix: &str) -> Result<Reader<S, u32>> {
+    let board = node
+        .service_builder(&board_name()?)
+        .blackboard_opener::<u32>()
+        .max_readers(limits::MAX_BOARD_READERS)
+        .max_nodes(limits::MAX_NODES)
+        .open()
+        .map_err(|e| {
+            Error::Ipc(format!(
+                "no arbitration board `{}` in the launch prefix `{prefix}` ({e:?}): is its \
+                 launcher running? Components join a running launch; start one with `twip launch`",
+                topics::ARBITRATION
+            ))
+        })?;
+    board
+        .reader_builder()
+        .create()
+        .map_err(ipc("creating a reader of", topics::ARBITRATION))
+}
+
+/// The writing side of the arbitration board: only the launcher (and tests) hold one.
+pub struct BoardWriter<S: IoxService> {
+    _writer: Writer<S, u32>,
+    entries: Vec<(u32, EntryHandleMut<S, u32, ActiveSource>)>,
+    values: Vec<(u32, ActiveSource)>,
+    notifier: Notifier<S>,
+    _factory: iceoryx2::service::port_factory::blackboard::PortFactory<S, u32>,
+}
+
+impl<S: IoxService> BoardWriter<S> {
+    /// Creates the board with every arbitrated topic's initial source (`initial(topic id)`) and
+    /// the lockstep gate open through `gate`.
+    pub fn create(
+        node: &Node<S>,
+        initial: impl Fn(u32) -> ActiveSource,
+        gate: u64,
+    ) -> Result<Self> {
+        let mut creator = node
+            .service_builder(&board_name()?)
+            .blackboard_creator::<u32>()
+            .max_readers(limits::MAX_BOARD_READERS)
+            .max_nodes(limits::MAX_NODES);
+        let mut values = vec![];
+        for id in ARBITRATED_TOPICS {
+            let v = initial(id);
+            creator = creator.add::<ActiveSource>(id, v);
+            values.push((id, v));
+        }
+        let g = ActiveSource {
+            switch_cycle: gate,
+            ..Default::default()
+        };
+        creator = creator.add::<ActiveSource>(GATE_KEY, g);
+        values.push((GATE_KEY, g));
+        let factory = creator
+            .create()
+            .map_err(ipc("creating the arbitration board", topics::ARBITRATION))?;
+        let writer = factory
+            .writer_builder()
+            .create()
+            .map_err(ipc("creating the writer of", topics::ARBITRATION))?;
+        let mut entries = vec![];
+        for (id, _) in &values {
+            entries.push((
+                *id,
+                writer
+                    .entry::<ActiveSource>(id)
+                    .map_err(ipc("opening the board entry", &id.to_string()))?,
+            ));
+        }
+        let notifier = open_event(node, topics::ARBITRATION)?
+            .notifier_builder()
+            .create()
+            .map_err(ipc("creating notifier", topics::ARBITRATION))?;
+        Ok(BoardWriter {
+            _writer: writer,
+            entries,
+            values,
+            notifier,
+            _factory: factory,
+        })
+    }
+
+    /// Writes a key's value (its generation is counted here) and notifies the board's event.
+    pub fn set(&mut self, key: u32, mut value: ActiveSource) {
+        let Some(i) = self.values.iter().position(|(k, _)| *k == key) else {
+            tracing::error!("arbitration board has no key {key}");
+            return;
+        };
+        value.generation = self.values[i].1.generation + 1;
+        self.values[i].1 = value;
+        self.entries[i].1.update_with_copy(value);
+        let _ = self.notifier.notify();
+    }
+
+    pub fn get(&self, key: u32) -> ActiveSource {
+        self.values
+            .iter()
+            .find(|(k, _)| *k == key)
+            .map(|(_, v)| *v)
+            .unwrap_or_default()
+    }
 }
 
 /// What a stage wants done with the output sample it filled.
@@ -428,6 +764,9 @@ pub trait Stage {
     const DEADLINE_PERIODS: u32 = 2;
     /// Depth of the triggering input's queue.
     const INPUT_BUFFER: usize = limits::SUBSCRIBER_BUFFER;
+    /// The stage continues the work of the instance it replaces (`on_activate` gets that
+    /// instance's last output): the controller (bumpless transfer) and the estimator.
+    const TAKES_OVER: bool = false;
 
     fn process(&mut self, input: &Self::In, out: &mut Self::Out) -> Emit;
     /// The input missed its deadline (realtime only; in lockstep time stands still).
@@ -438,6 +777,10 @@ pub trait Stage {
     fn on_stop(&mut self, _out: &mut Self::Out) -> Emit {
         Emit::Skip
     }
+    /// This instance has just become the active source of its output, from `cycle` on;
+    /// `previous` is the newest output of the source it replaces (when `TAKES_OVER`). Called
+    /// before the input of `cycle` is processed.
+    fn on_activate(&mut self, _cycle: u64, _previous: Option<&Self::Out>) {}
     /// Role-specific fields of the periodic status.
     fn status(&self, _s: &mut ComponentStatus) {}
     /// Role-specific fields of the final report.
@@ -446,13 +789,13 @@ pub trait Stage {
     fn faults(&self) -> u64 {
         0
     }
-    /// Input gaps of side inputs (added to the trigger input's).
-    fn side_gaps(&self) -> u64 {
-        0
+    /// Figures of the side inputs (added to the trigger input's).
+    fn side_inputs(&self) -> InputStats {
+        InputStats::default()
     }
-    /// Deadline override (e.g. the motor watchdog's configurable period count).
-    fn deadline_periods(&self) -> u32 {
-        Self::DEADLINE_PERIODS
+    /// Deadline override, in control periods (e.g. the motor watchdog's).
+    fn deadline_periods(&self) -> f64 {
+        Self::DEADLINE_PERIODS as f64
     }
 }
 
@@ -462,11 +805,20 @@ pub trait Stage {
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct FinalReport {
     pub role: String,
+    #[serde(default)]
+    pub instance: u32,
     pub pid: u32,
     pub cycles: u64,
     pub missed_deadlines: u64,
     pub seq_gaps: u64,
     pub faults: u64,
+    /// Input samples of sources nobody made active, ignored.
+    #[serde(default)]
+    pub intruders: Vec<IntruderReport>,
+    /// Cycles at which this instance became the active source of its output (none for the
+    /// instance a launch starts with).
+    #[serde(default)]
+    pub activations: Vec<u64>,
     /// Latency of this component's outputs since the sensor reading.
     pub latency: LatencySummary,
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -475,10 +827,40 @@ pub struct FinalReport {
     pub max_abs_torque_nm: Option<f64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub disarm_events: Option<u64>,
+    /// Controller: the bumpless-transfer offset its takeover started with, N·m.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub takeover_offset_nm: Option<f64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub watchdog_trips: Option<u64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub recorded_rows: Option<u64>,
+    /// Motor output: every change of the torque command's source it acted on.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub source_changes: Vec<SourceChange>,
+    /// Motor output: the longest time between the last command and 0 V at the motors when
+    /// commands stopped, in control periods (watchdog).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_watchdog_periods: Option<f64>,
+}
+
+/// An ignored source and how many of its samples were ignored.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct IntruderReport {
+    pub source: String,
+    pub source_id: u32,
+    pub samples: u64,
+}
+
+/// A change of the source of the commands the motor output acted on.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct SourceChange {
+    pub cycle: u64,
+    pub from: String,
+    pub to: String,
+    /// |τ(k) − τ(k−1)| across the change, N·m.
+    pub torque_step_nm: f64,
+    /// Cycles between the previous source's last command and the new source's first.
+    pub gap_cycles: u64,
 }
 
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -493,6 +875,9 @@ pub struct PlantReport {
     pub late_commands: u64,
     /// Realtime steps that started more than a period late.
     pub overruns: u64,
+    /// The first cycles whose command was late (at most [`MAX_LATE_CYCLES`]).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub late_cycles: Vec<u64>,
     /// The slowest recovery: time after the end of a push until |θ2| stayed inside the settle
     /// band, s; none if a push never settled (or there was no push).
     pub settle_time_s: Option<f64>,
@@ -503,6 +888,9 @@ pub struct PlantReport {
     /// FNV-1a over the bits of every state: equal digests, identical trajectories.
     pub trajectory_digest: String,
 }
+
+/// How many late cycles a plant report lists.
+pub const MAX_LATE_CYCLES: usize = 4096;
 
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct PushRecovery {
@@ -523,7 +911,8 @@ pub fn print_final(report: &FinalReport) {
     let _ = out.flush();
 }
 
-fn status_template(role: Role) -> ComponentStatus {
+/// A status sample with the fields that do not apply set to NaN.
+pub fn status_template(role: Role) -> ComponentStatus {
     ComponentStatus {
         role: role as u32,
         sim_time_s: f64::NAN,
@@ -533,26 +922,59 @@ fn status_template(role: Role) -> ComponentStatus {
     }
 }
 
-/// Runs a stage until SIGINT/SIGTERM: wake on input (or its deadline, or the status tick),
-/// process every received sample, publish, report.
-pub fn run_stage<S: Stage>(
-    mut ctx: Context,
-    input_topic: Topic<S::In>,
-    output_topic: Option<Topic<S::Out>>,
-    mut stage: S,
-) -> Result<()> {
-    let Input { listener, mut rx } = ctx.subscriber_with_buffer(input_topic, S::INPUT_BUFFER)?;
+fn intruder_reports(stats: &InputStats) -> Vec<IntruderReport> {
+    stats
+        .intruders
+        .iter()
+        .filter(|s| s.1 > 0)
+        .map(|&(source, samples)| IntruderReport {
+            source: source_name(source),
+            source_id: source,
+            samples,
+        })
+        .collect()
+}
+
+/// Runs a stage until SIGINT/SIGTERM or a stop event for this instance: wake on input (or
+/// its deadline, or the status tick), process every sample of the active source, publish,
+/// report. Returns the final report (a process prints it with [`print_final`]).
+///
+/// The input deadline is kept here, from the last *accepted* sample, not by the WaitSet:
+/// samples of a standby instance or an intruder wake this stage too, and must not feed the
+/// watchdog.
+pub fn run_stage<S: IoxService, St: Stage>(
+    mut ctx: Context<S>,
+    input_topic: Topic<St::In>,
+    output_topic: Option<Topic<St::Out>>,
+    mut stage: St,
+) -> Result<FinalReport>
+where
+    Listener<S>: SynchronousMultiplexing,
+{
+    let Input { listener, mut rx } = ctx.subscriber_with_buffer(input_topic, St::INPUT_BUFFER)?;
     // A sink (the recorder) publishes nothing.
     let mut output = output_topic.map(|t| ctx.publisher(t)).transpose()?;
+    // Whether this instance is the active source of its output, cycle by cycle.
+    let own = match output_topic_id(ctx.role) {
+        Some(id) => Some(ctx.board_entry(id)?),
+        None => None,
+    };
+    // The output topic read back, for the replaced instance's last output at a takeover.
+    let mut previous = match output_topic {
+        Some(t) if St::TAKES_OVER => Some(ctx.latest(t)?),
+        _ => None,
+    };
     let clock = ctx.plan.clock();
-    let deadline = ctx.input_deadline(stage.deadline_periods());
+    let deadline = ctx.input_deadline(stage.deadline_periods()).as_nanos() as u64;
+    let status_period = STATUS_PERIOD.as_nanos() as u64;
     let waitset = ctx.waitset()?;
     let input_guard = waitset
-        .attach_deadline(&listener, deadline)
+        .attach_notification(&listener)
         .map_err(|e| Error::Ipc(format!("attaching {}: {e:?}", input_topic.name)))?;
-    let tick = waitset
-        .attach_interval(STATUS_PERIOD)
-        .map_err(|e| Error::Ipc(format!("attaching status interval: {e:?}")))?;
+    let stop_port = ctx.take_stop_port()?;
+    let stop_guard = waitset
+        .attach_notification(&stop_port.listener)
+        .map_err(|e| Error::Ipc(format!("attaching the stop listener: {e:?}")))?;
     ctx.ready()?;
 
     let mut total = LatencyHistogram::new();
@@ -561,13 +983,19 @@ pub fn run_stage<S: Stage>(
     let mut missed = 0u64;
     let mut stalled = false;
     let mut last_cycle = 0u64;
+    let mut was_active: Option<bool> = None;
+    let mut activations = vec![];
     // Set once an input carried FLAG_FINAL: the run is over upstream, so a missing input is
     // no longer a missed deadline.
     let mut upstream_done = false;
     let role = ctx.role;
+    let me = ctx.source;
+    let now = monotonic_ns();
+    let mut deadline_at = now + deadline;
+    let mut next_status = now + status_period;
 
-    let emit = |out: &mut S::Out,
-                output: &mut Option<Output<S::Out>>,
+    let emit = |out: &mut St::Out,
+                output: &mut Option<Output<S, St::Out>>,
                 total: &mut LatencyHistogram,
                 window: &mut LatencyHistogram| {
         let Some(output) = output.as_mut() else {
@@ -580,101 +1008,163 @@ pub fn run_stage<S: Stage>(
             window.record(stamp - origin);
         }
     };
+    let is_active = |cycle: u64| own.as_ref().is_none_or(|e| e.get().active_for(cycle) == me);
 
-    let result = waitset.wait_and_process(|id| {
-        if id.has_event_from(&input_guard) {
+    loop {
+        let now = monotonic_ns();
+        let wake_at = deadline_at.min(next_status);
+        let mut stop = false;
+        let r = waitset.wait_and_process_once_with_timeout(
+            |id| {
+                stop |= id.has_event_from(&stop_guard);
+                CallbackProgression::Continue
+            },
+            Duration::from_nanos(wake_at.saturating_sub(now)),
+        );
+        match r {
+            Ok(WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) => break,
+            Err(e) => {
+                tracing::error!("{}: waiting for input failed: {e:?}", role.name());
+                break;
+            }
+            _ => {}
+        }
+        if stop && stop_port.requested() {
+            break;
+        }
+        let _ = &input_guard;
+        clear_wakeups(&listener);
+        let mut got = false;
+        rx.drain(|sample| {
+            got = true;
+            cycles += 1;
+            let h_in = *sample.header();
+            last_cycle = h_in.cycle;
+            let active = is_active(h_in.cycle);
+            if active && was_active == Some(false) {
+                activations.push(h_in.cycle);
+                let prev = previous.as_mut().and_then(|p| p.update().copied());
+                stage.on_activate(h_in.cycle, prev.as_ref());
+            }
+            was_active = Some(active);
+            let mut out = St::Out::default();
+            {
+                let h_out = out.header_mut();
+                h_out.cycle = h_in.cycle;
+                h_out.flags |= h_in.flags & FLAG_FINAL;
+                if !active {
+                    h_out.flags |= FLAG_STANDBY;
+                }
+                upstream_done |= h_in.flags & FLAG_FINAL != 0;
+                h_out.origin_ns = if St::ORIGINATES {
+                    monotonic_ns()
+                } else {
+                    h_in.origin_ns
+                };
+            }
+            if stage.process(sample, &mut out) == Emit::Publish {
+                emit(&mut out, &mut output, &mut total, &mut window);
+            }
+        });
+        let now = monotonic_ns();
+        if got {
             stalled = false;
-            clear_wakeups(&listener);
-            rx.drain(|sample| {
-                cycles += 1;
-                last_cycle = sample.header().cycle;
-                let mut out = S::Out::default();
-                {
-                    let (h_in, h_out) = (sample.header(), out.header_mut());
-                    h_out.cycle = h_in.cycle;
-                    h_out.flags |= h_in.flags & FLAG_FINAL;
-                    upstream_done |= h_in.flags & FLAG_FINAL != 0;
-                    h_out.origin_ns = if S::ORIGINATES {
-                        monotonic_ns()
-                    } else {
-                        h_in.origin_ns
-                    };
-                }
-                if stage.process(sample, &mut out) == Emit::Publish {
-                    emit(&mut out, &mut output, &mut total, &mut window);
-                }
-            });
-        } else if id.has_missed_deadline(&input_guard) && !upstream_done {
-            match clock {
-                Clock::Realtime => {
-                    if cycles > 0 {
-                        missed += 1;
+            deadline_at = now + deadline;
+        } else if now >= deadline_at {
+            deadline_at = now + deadline;
+            if !upstream_done {
+                match clock {
+                    Clock::Realtime => {
+                        if cycles > 0 {
+                            missed += 1;
+                        }
+                        // Belongs to the last cycle seen; no sensor reading behind it (origin 0).
+                        let mut out = St::Out::default();
+                        out.header_mut().cycle = last_cycle;
+                        if !is_active(last_cycle) {
+                            out.header_mut().flags |= FLAG_STANDBY;
+                        }
+                        if stage.on_deadline(&mut out) == Emit::Publish {
+                            emit(&mut out, &mut output, &mut total, &mut window);
+                        }
                     }
-                    // Belongs to the last cycle seen; no sensor reading behind it (origin 0).
-                    let mut out = S::Out::default();
-                    out.header_mut().cycle = last_cycle;
-                    if stage.on_deadline(&mut out) == Emit::Publish {
-                        emit(&mut out, &mut output, &mut total, &mut window);
-                    }
-                }
-                Clock::Lockstep => {
-                    if cycles > 0 && !stalled {
-                        stalled = true;
-                        tracing::warn!(
-                            "{}: no `{}` for {:?}: is the pipeline stalled?",
-                            role.name(),
-                            input_topic.name,
-                            deadline
-                        );
+                    Clock::Lockstep => {
+                        if cycles > 0 && !stalled {
+                            stalled = true;
+                            tracing::warn!(
+                                "{}: no `{}` for {:?}: is the pipeline stalled?",
+                                source_name(me),
+                                input_topic.name,
+                                Duration::from_nanos(deadline)
+                            );
+                        }
                     }
                 }
             }
-        } else if id.has_event_from(&tick) {
+        }
+        if now >= next_status {
+            next_status = now + status_period;
+            let inputs = merged(&rx.stats(), &stage.side_inputs());
             let mut s = status_template(role);
             s.cycles = cycles;
             s.missed_deadlines = missed;
-            s.seq_gaps = rx.seq_gaps() + stage.side_gaps();
+            s.seq_gaps = inputs.seq_gaps;
             s.faults = stage.faults();
             s.latency_p50_ns = window.quantile(0.5);
             s.latency_p99_ns = window.quantile(0.99);
             s.latency_max_ns = window.quantile(1.0);
+            s.active = is_active(last_cycle) as u32;
+            s.intruder_samples = inputs.intruder_samples;
+            s.intruder_source = inputs.last_intruder;
+            s.last_cycle = last_cycle;
             window.clear();
             stage.status(&mut s);
             ctx.publish_status(&mut s);
         }
-        CallbackProgression::Continue
-    });
-    drop(input_guard);
-    drop(tick);
-    if let Err(e) = result {
-        tracing::error!("{}: waiting for input failed: {e:?}", role.name());
     }
+    drop(input_guard);
+    drop(stop_guard);
 
-    let mut out = S::Out::default();
+    let mut out = St::Out::default();
     if stage.on_stop(&mut out) == Emit::Publish
         && let Some(output) = output.as_mut()
     {
         out.header_mut().flags |= FLAG_FINAL;
+        if !is_active(last_cycle) {
+            out.header_mut().flags |= FLAG_STANDBY;
+        }
+        out.header_mut().cycle = last_cycle;
         output.publish(&mut out);
     }
+    let inputs = merged(&rx.stats(), &stage.side_inputs());
     let mut report = FinalReport {
         role: role.name().to_string(),
+        instance: ctx.instance,
         pid: std::process::id(),
         cycles,
         missed_deadlines: missed,
-        seq_gaps: rx.seq_gaps() + stage.side_gaps(),
+        seq_gaps: inputs.seq_gaps,
         faults: stage.faults(),
+        intruders: intruder_reports(&inputs),
+        activations,
         latency: total.summary(),
         ..Default::default()
     };
     stage.report(&mut report);
-    print_final(&report);
-    Ok(())
+    Ok(report)
+}
+
+fn merged(a: &InputStats, b: &InputStats) -> InputStats {
+    let mut m = *a;
+    m.merge(b);
+    m
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use iceoryx2::service::local;
+    use twip_interfaces::{FLAG_FAULT, MotorVoltage, TorqueCommand};
 
     #[test]
     fn seq_tracker_counts_gaps_per_source() {
@@ -686,6 +1176,11 @@ mod tests {
         t.observe(8, 1);
         t.observe(8, 2);
         assert_eq!(t.gaps, 4);
+        // More sources than slots: the oldest is forgotten, nothing breaks.
+        for src in 100..120 {
+            t.observe(src, 1);
+        }
+        assert_eq!(t.gaps, 4);
     }
 
     #[test]
@@ -693,5 +1188,283 @@ mod tests {
         let cfg = iceoryx_config("twip_123_").unwrap();
         assert_eq!(cfg.global.prefix.as_bytes(), b"twip_123_");
         assert!(iceoryx_config("bad/prefix").is_err());
+    }
+
+    #[test]
+    fn intruder_statistics_merge() {
+        let mut a = InputStats::default();
+        a.add_intruder(10);
+        a.add_intruder(10);
+        let mut b = InputStats::default();
+        b.add_intruder(10);
+        b.add_intruder(18);
+        b.add_intruder(18);
+        b.add_intruder(18);
+        a.merge(&b);
+        assert_eq!(a.intruder_samples, 6);
+        assert_eq!(a.intruders[0], (10, 3));
+        assert_eq!(a.intruders[1], (18, 3));
+    }
+
+    // ---- the harness in one process, over the local service ----
+
+    /// A unique prefix per test (tests run in parallel, in threads and processes).
+    fn test_plan(tag: &str, clock: &str) -> Plan {
+        use std::sync::atomic::{AtomicU32, Ordering};
+        static N: AtomicU32 = AtomicU32::new(0);
+        let n = N.fetch_add(1, Ordering::Relaxed);
+        let text = format!("[run]\nclock = \"{clock}\"\n");
+        Plan {
+            launch_file: format!("{tag}.toml"),
+            base_dir: ".".into(),
+            prefix: format!("twipunit{}x{n}_", std::process::id()),
+            launch: crate::plan::LaunchFile::parse(&text, "unit.toml").unwrap(),
+            params: twip_model::Params::thesis(),
+            effects: Default::default(),
+        }
+    }
+
+    /// What the tests play: the launcher's board and the motor output's neighbours.
+    struct Harness {
+        node: Node<local::Service>,
+        board: BoardWriter<local::Service>,
+        plan: Plan,
+    }
+
+    impl Harness {
+        fn new(tag: &str, clock: &str) -> Harness {
+            let plan = test_plan(tag, clock);
+            let node = NodeBuilder::new()
+                .config(&iceoryx_config(&plan.prefix).unwrap())
+                .create::<local::Service>()
+                .unwrap();
+            let board = BoardWriter::create(
+                &node,
+                |id| {
+                    let role = [
+                        Role::Plant,
+                        Role::Sensor,
+                        Role::Estimator,
+                        Role::Controller,
+                        Role::Motor,
+                        Role::Recorder,
+                    ][id as usize - 1];
+                    ActiveSource::only(role.source_id(0))
+                },
+                u64::MAX,
+            )
+            .unwrap();
+            Harness { node, board, plan }
+        }
+
+        /// Runs the real motor stage in a thread of this process.
+        fn spawn_motor(&self) -> std::thread::JoinHandle<FinalReport> {
+            let plan = self.plan.clone();
+            std::thread::spawn(move || {
+                let ctx = Context::<local::Service>::new(plan.clone(), Role::Motor, 0).unwrap();
+                let stage = crate::motor::MotorStage::from_plan(&plan).unwrap();
+                run_stage(
+                    ctx,
+                    topics::TORQUE_COMMAND,
+                    Some(topics::MOTOR_VOLTAGE),
+                    crate::motor::node::MotorNode::new(stage, plan.period_ns()),
+                )
+                .unwrap()
+            })
+        }
+
+        fn lifecycle(&self) -> Listener<local::Service> {
+            open_event(&self.node, topics::LIFECYCLE_EVENT)
+                .unwrap()
+                .listener_builder()
+                .create()
+                .unwrap()
+        }
+
+        fn wait_ready(&self, l: &Listener<local::Service>, source: u32) {
+            let mut ready = false;
+            while !ready {
+                let _ = l.timed_wait(
+                    |a| ready |= a.id.as_value() == source as usize,
+                    Duration::from_secs(5),
+                );
+            }
+        }
+
+        fn stop(&self, source: u32) {
+            open_event(&self.node, topics::STOP_EVENT)
+                .unwrap()
+                .notifier_builder()
+                .create()
+                .unwrap()
+                .notify_with_custom_event_id(EventId::new(source as usize))
+                .unwrap();
+        }
+    }
+
+    /// A hand-made publisher of torque commands under any source id.
+    fn torque_publisher(h: &Harness, source: u32) -> Output<local::Service, TorqueCommand> {
+        make_output(&h.node, topics::TORQUE_COMMAND, source).unwrap()
+    }
+
+    fn command(cycle: u64, torque: f64) -> TorqueCommand {
+        let mut c = TorqueCommand {
+            torque_nm: torque,
+            armed: 1,
+            ..Default::default()
+        };
+        c.header.cycle = cycle;
+        c.header.origin_ns = monotonic_ns();
+        c
+    }
+
+    fn voltages(rx: &mut Receiver<local::Service, MotorVoltage>, n: usize) -> Vec<MotorVoltage> {
+        let mut got = vec![];
+        let until = std::time::Instant::now() + Duration::from_secs(10);
+        while got.len() < n && std::time::Instant::now() < until {
+            while let Some(v) = rx.try_next() {
+                got.push(v);
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        got
+    }
+
+    fn voltage_receiver(h: &Harness) -> Receiver<local::Service, MotorVoltage> {
+        let sub = open_pubsub(&h.node, topics::MOTOR_VOLTAGE)
+            .unwrap()
+            .subscriber_builder()
+            .buffer_size(64)
+            .create()
+            .unwrap();
+        Receiver::new(sub, Arbiter::open(), "test")
+    }
+
+    #[test]
+    fn the_motor_acts_only_on_the_active_source_and_names_the_intruder() {
+        let h = Harness::new("arbitration", "lockstep");
+        let lifecycle = h.lifecycle();
+        let mut volts = voltage_receiver(&h);
+        let motor = h.spawn_motor();
+        let motor_src = Role::Motor.source_id(0);
+        h.wait_ready(&lifecycle, motor_src);
+        let mut active = torque_publisher(&h, Role::Controller.source_id(0));
+        let intruder_src = Role::Controller.source_id(200);
+        let mut intruder = torque_publisher(&h, intruder_src);
+        for k in 0..5 {
+            intruder.publish(&mut command(k, -2.0));
+            active.publish(&mut command(k, 1.0));
+        }
+        let got = voltages(&mut volts, 5);
+        assert_eq!(got.len(), 5, "{got:?}");
+        for (k, v) in got.iter().enumerate() {
+            assert_eq!(v.header.cycle, k as u64);
+            assert!(
+                v.voltage_v[0] > 0.0,
+                "only the active +1 N·m command: {v:?}"
+            );
+            assert_eq!(v.header.source, motor_src);
+        }
+        h.stop(motor_src);
+        let report = motor.join().unwrap();
+        assert_eq!(report.cycles, 5);
+        assert_eq!(report.intruders.len(), 1, "{report:?}");
+        assert_eq!(report.intruders[0].source, "controller#200");
+        assert_eq!(report.intruders[0].samples, 5);
+    }
+
+    #[test]
+    fn a_swap_switches_every_consumer_at_the_same_cycle() {
+        let mut h = Harness::new("swap", "lockstep");
+        let lifecycle = h.lifecycle();
+        let mut volts = voltage_receiver(&h);
+        let motor = h.spawn_motor();
+        h.wait_ready(&lifecycle, Role::Motor.source_id(0));
+        let (old, new) = (Role::Controller.source_id(0), Role::Controller.source_id(1));
+        let mut a = torque_publisher(&h, old);
+        let mut b = torque_publisher(&h, new);
+        h.board.set(
+            topics::TORQUE_COMMAND.id,
+            ActiveSource {
+                switch_cycle: 3,
+                before: old,
+                after: new,
+                generation: 0,
+            },
+        );
+        // Both publish every cycle; the motor must take the old one before cycle 3 and the
+        // new one from it on, whatever order they arrive in.
+        for k in 0..6 {
+            b.publish(&mut command(k, -1.0));
+            a.publish(&mut command(k, 1.0));
+        }
+        let got = voltages(&mut volts, 6);
+        let signs: Vec<f64> = got.iter().map(|v| v.voltage_v[0].signum()).collect();
+        assert_eq!(signs, vec![1.0, 1.0, 1.0, -1.0, -1.0, -1.0], "{got:?}");
+        h.stop(Role::Motor.source_id(0));
+        let r = motor.join().unwrap();
+        assert!(r.intruders.is_empty(), "a swap's parties are not intruders");
+        assert_eq!(r.source_changes.len(), 1, "{r:?}");
+        assert_eq!(r.source_changes[0].cycle, 3);
+        assert_eq!(r.source_changes[0].to, "controller#1");
+        assert!((r.source_changes[0].torque_step_nm - 2.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_watchdog_counts_from_the_last_accepted_command_not_from_any_wakeup() {
+        // Realtime: an intruder that keeps publishing must not keep the motors driven once
+        // the active controller has gone quiet.
+        let h = Harness::new("watchdog", "realtime");
+        let lifecycle = h.lifecycle();
+        let mut volts = voltage_receiver(&h);
+        let motor = h.spawn_motor();
+        h.wait_ready(&lifecycle, Role::Motor.source_id(0));
+        let mut active = torque_publisher(&h, Role::Controller.source_id(0));
+        let mut intruder = torque_publisher(&h, Role::Controller.source_id(130));
+        active.publish(&mut command(0, 1.0));
+        // 30 periods of intruder traffic only.
+        for k in 1..30 {
+            intruder.publish(&mut command(k, 2.0));
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        let got = voltages(&mut volts, 2);
+        h.stop(Role::Motor.source_id(0));
+        let r = motor.join().unwrap();
+        assert!(got[0].voltage_v[0] > 0.0 && got[0].watchdog == 0, "{got:?}");
+        let tripped = got.iter().skip(1).find(|v| v.watchdog == 1);
+        let tripped = tripped.unwrap_or_else(|| panic!("no watchdog 0 V: {got:?}"));
+        assert_eq!(tripped.voltage_v, [0.0, 0.0]);
+        assert!(
+            got.iter().skip(1).all(|v| v.voltage_v == [0.0, 0.0]),
+            "after the active command only 0 V: {got:?}"
+        );
+        assert_eq!(r.watchdog_trips, Some(1));
+        assert!(r.intruders[0].samples >= 1);
+        // Stopping always ends with 0 V.
+        let _ = FLAG_FAULT;
+    }
+
+    #[test]
+    fn a_stop_event_ends_the_stage_with_zero_volts_and_a_report() {
+        let h = Harness::new("stop", "lockstep");
+        let lifecycle = h.lifecycle();
+        let mut volts = voltage_receiver(&h);
+        let motor = h.spawn_motor();
+        h.wait_ready(&lifecycle, Role::Motor.source_id(0));
+        let mut active = torque_publisher(&h, Role::Controller.source_id(0));
+        active.publish(&mut command(0, 1.0));
+        let _ = voltages(&mut volts, 1);
+        // A stop for another instance is not for this one.
+        h.stop(Role::Motor.source_id(1));
+        active.publish(&mut command(1, 1.0));
+        let second = voltages(&mut volts, 1);
+        assert_eq!(second.len(), 1, "still running after someone else's stop");
+        h.stop(Role::Motor.source_id(0));
+        let r = motor.join().unwrap();
+        assert_eq!(r.cycles, 2);
+        let last = voltages(&mut volts, 1);
+        assert_eq!(last.len(), 1);
+        assert_eq!(last[0].voltage_v, [0.0, 0.0]);
+        assert_ne!(last[0].header.flags & FLAG_FINAL, 0);
     }
 }

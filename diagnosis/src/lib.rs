@@ -1812,7 +1812,7 @@ mod tests {
         // The gap's rotor drives the wheel through a spring: with no play it is the nominal
         // model's rigid drive plus that spring's resonance, which fades as the spring
         // stiffens; a real gap shows well above either.
-        let (p, d, m, starts) = nominal_windows();
+        let (_p, d, m, starts) = nominal_windows();
         let err = |w: f64, k: f64| {
             let e = EffectParams {
                 backlash: w,

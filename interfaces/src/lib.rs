@@ -12,10 +12,11 @@
 
 use core::marker::PhantomData;
 use iceoryx2::prelude::ZeroCopySend;
+use serde::Serialize;
 
 /// Common prefix of every sample.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend, Serialize)]
 pub struct Header {
     /// Sequence number of this publisher's samples, starting at 1; a gap means lost samples.
     pub seq: u64,
@@ -25,8 +26,8 @@ pub struct Header {
     pub stamp_ns: u64,
     /// CLOCK_MONOTONIC time of the sensor reading this sample descends from, in ns.
     pub origin_ns: u64,
-    /// Identifier of the publishing component instance (see [`Role::source_id`]), so that a
-    /// consumer can tell which source is active when several publish on one service.
+    /// Identifier of the publishing component instance (see [`Role::source_id`]): consumers act
+    /// only on the samples of the source the launcher made active (see [`ActiveSource`]).
     pub source: u32,
     /// Bit set of `FLAG_*` values.
     pub flags: u32,
@@ -36,9 +37,15 @@ pub struct Header {
 pub const FLAG_FAULT: u32 = 1 << 0;
 /// The last sample of a stopping component.
 pub const FLAG_FINAL: u32 = 1 << 1;
+/// Published by an instance that is not (yet, or no longer) the active source of its topic:
+/// warming up before a swap, or replaced by one. Informational only; consumers decide by the
+/// arbitration board, never by this flag.
+pub const FLAG_STANDBY: u32 = 1 << 2;
 
 /// Access to the header of any wire sample.
-pub trait WireSample: ZeroCopySend + Copy + Default + core::fmt::Debug + 'static {
+pub trait WireSample:
+    ZeroCopySend + Copy + Default + core::fmt::Debug + Serialize + 'static
+{
     fn header(&self) -> &Header;
     fn header_mut(&mut self) -> &mut Header;
 }
@@ -60,7 +67,7 @@ macro_rules! wire_sample {
 /// State convention (see `../shared/thesis/NOTES.md`): θ1 absolute wheel angle (positive rolling
 /// forward), θ2 body tilt from vertical (positive leaning forward).
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize)]
 #[type_name("twip::PlantState")]
 pub struct PlantState {
     pub header: Header,
@@ -85,7 +92,7 @@ wire_sample!(PlantState);
 /// Raw readings as the thesis hardware produces them (Appendix A.3): analog voltages of the
 /// two-axis accelerometer and the gyro, and the two motor encoders' counts.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize)]
 #[type_name("twip::SensorReading")]
 pub struct SensorReading {
     pub header: Header,
@@ -102,7 +109,7 @@ wire_sample!(SensorReading);
 
 /// Estimated state x = [θ1, θ1', θ2, θ2'] (rad, rad/s, rad, rad/s).
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize)]
 #[type_name("twip::StateEstimate")]
 pub struct StateEstimate {
     pub header: Header,
@@ -117,7 +124,7 @@ wire_sample!(StateEstimate);
 /// Torque command of the control law, total over both wheels, N·m (positive drives the wheels
 /// forward and, as reaction, the body backward).
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize)]
 #[type_name("twip::TorqueCommand")]
 pub struct TorqueCommand {
     pub header: Header,
@@ -133,7 +140,7 @@ wire_sample!(TorqueCommand);
 
 /// Voltage the motor output role drives each motor with, V.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize)]
 #[type_name("twip::MotorVoltage")]
 pub struct MotorVoltage {
     pub header: Header,
@@ -149,17 +156,17 @@ wire_sample!(MotorVoltage);
 /// The recorder has written the row of `header.cycle`. In lockstep the plant waits for it, so
 /// a recorded lockstep run loses no cycle however loaded the machine is.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize)]
 #[type_name("twip::RecordAck")]
 pub struct RecordAck {
     pub header: Header,
 }
 wire_sample!(RecordAck);
 
-/// Periodic (≈10 Hz) health of one component, for the launcher's live status line.
-/// Fields that do not apply to a role are NaN.
+/// Periodic (≈10 Hz) health of one component instance, for the launcher's live status line
+/// and `twip ps`. Fields that do not apply to a role are NaN.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize)]
 #[type_name("twip::ComponentStatus")]
 pub struct ComponentStatus {
     pub header: Header,
@@ -186,12 +193,26 @@ pub struct ComponentStatus {
     pub tilt_rad: f64,
     /// Latest torque, N·m (controller: commanded; plant: applied by the motors).
     pub torque_nm: f64,
+    /// Instance number of this component (see [`Role::source_id`]).
+    pub instance: u32,
+    /// 1 while this instance is the active source of its output; 0 while it is on standby
+    /// (warming up before a swap, or replaced).
+    pub active: u32,
+    /// Input samples ignored because their source was not a party of the topic's arbitration
+    /// (an intruder: a component nobody made active).
+    pub intruder_samples: u64,
+    /// Source id of the last intruder seen (0: none).
+    pub intruder_source: u32,
+    /// Newest control cycle this instance processed.
+    pub last_cycle: u64,
+    pub _reserved: u32,
 }
 wire_sample!(ComponentStatus);
 
-/// The five roles of the balancing loop, and the optional recorder.
+/// The roles of the balancing loop, and the optional recorder.
 #[repr(u32)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize)]
+#[serde(rename_all = "lowercase")]
 pub enum Role {
     Motor = 1,
     Controller = 2,
@@ -244,9 +265,39 @@ impl Role {
         Self::START_ORDER.into_iter().find(|r| *r as u32 == v)
     }
 
-    /// Source id of the default (first) instance of this role: role × 256 + instance.
+    /// Source id of an instance of this role: `role + 8 × instance`, instance < 256
+    /// ([`MAX_INSTANCE`]). Instance 0 (the one a launch starts first) has the role's own
+    /// number. Every sample's header carries its publisher's source id, and a component's ready
+    /// notification carries it as its EventId (iceoryx2 event ids are small: the lifecycle
+    /// and stop services allow up to [`EVENT_ID_MAX`]).
     pub fn source_id(self, instance: u32) -> u32 {
-        (self as u32) << 8 | (instance & 0xff)
+        debug_assert!(instance <= MAX_INSTANCE);
+        self as u32 | ((instance & MAX_INSTANCE) << 3)
+    }
+}
+
+/// The highest instance number.
+pub const MAX_INSTANCE: u32 = 255;
+/// Instances started by hand (`twip component` without `--instance`) take a number from here
+/// up (from their PID), so that they are never mistaken for an instance the launcher started;
+/// the launcher numbers its own instances of a role 0, 1, 2, … below it.
+pub const UNMANAGED_INSTANCE_BASE: u32 = 128;
+/// Largest EventId on the lifecycle and stop services (every source id fits).
+pub const EVENT_ID_MAX: usize = 2047;
+
+/// The role and instance of a source id (see [`Role::source_id`]); None for an id no role has.
+pub fn split_source(source: u32) -> Option<(Role, u32)> {
+    if source >> 3 > MAX_INSTANCE {
+        return None;
+    }
+    Role::from_u32(source & 7).map(|r| (r, source >> 3))
+}
+
+/// `role#instance`, e.g. `controller#2`, for messages and `twip ps`.
+pub fn source_name(source: u32) -> String {
+    match split_source(source) {
+        Some((r, i)) => format!("{}#{i}", r.name()),
+        None => format!("unknown source {source:#x}"),
     }
 }
 
@@ -256,6 +307,10 @@ impl Role {
 #[derive(Debug)]
 pub struct Topic<T> {
     pub name: &'static str,
+    /// Key of this topic on the arbitration board (0: not arbitrated, every source counts).
+    pub id: u32,
+    /// Who publishes it and who reads it.
+    pub about: &'static str,
     _payload: PhantomData<T>,
 }
 
@@ -267,50 +322,213 @@ impl<T> Clone for Topic<T> {
 impl<T> Copy for Topic<T> {}
 
 impl<T> Topic<T> {
-    pub const fn new(name: &'static str) -> Self {
+    pub const fn new(name: &'static str, id: u32, about: &'static str) -> Self {
         Self {
             name,
+            id,
+            about,
             _payload: PhantomData,
         }
     }
 }
 
-/// Service names. All live inside the per-launch iceoryx2 prefix, so two launches never see
-/// each other's services.
-pub mod topics {
-    use super::*;
-    /// Plant simulator → mock sensor, mock estimator, launcher.
-    pub const PLANT_STATE: Topic<PlantState> = Topic::new("twip/plant/state");
+/// Something that can be done with every topic of the registry, whatever its payload type
+/// (`twip topics`, `twip echo`, `twip hz` use it to subscribe with the right type).
+pub trait TopicVisitor {
+    fn visit<T: WireSample>(&mut self, topic: Topic<T>);
+}
+
+/// Defines the topic constants and the registry in one list, so no second list can drift.
+macro_rules! topic_registry {
+    ($( $(#[$doc:meta])* $konst:ident : $ty:ty = ($name:literal, $id:literal, $about:literal); )*) => {
+        /// Service names. All live inside the per-launch iceoryx2 prefix, so two launches never
+        /// see each other's services.
+        pub mod topics {
+            use super::*;
+            $( $(#[$doc])* pub const $konst: Topic<$ty> = Topic::new($name, $id, $about); )*
+            /// Event-only service: a component notifies `EventId(source id)` once all its ports
+            /// are open, so the launcher knows when to start the next one; the lockstep plant
+            /// notifies [`GATE_HOLD_EVENT`] when it waits at the gate.
+            pub const LIFECYCLE_EVENT: &str = "twip/lifecycle";
+            /// Event-only service: `EventId(source id)` asks that component instance to stop
+            /// (as SIGTERM does, for executors without signals).
+            pub const STOP_EVENT: &str = "twip/stop";
+            /// Blackboard (key u32 = [`Topic::id`], value [`ActiveSource`]) written by the
+            /// launcher only, plus an event service of the same name notified after each write.
+            pub const ARBITRATION: &str = "twip/arbitration";
+            /// Request-response service of the launcher ([`ControlMessage`] both ways, JSON
+            /// inside), plus an event service of the same name: `twip swap`, `twip ps`.
+            pub const CONTROL: &str = "twip/launcher/control";
+            /// Every topic, in pipeline order.
+            pub const NAMES: &[&str] = &[$($name),*];
+        }
+        /// Calls `v.visit(topic)` for every topic of the registry.
+        pub fn for_each_topic(v: &mut impl TopicVisitor) {
+            $( v.visit(topics::$konst); )*
+        }
+        /// Calls `v.visit(topic)` for the topic of this name; false if there is none.
+        pub fn with_topic(name: &str, v: &mut impl TopicVisitor) -> bool {
+            $( if name == $name { v.visit(topics::$konst); return true; } )*
+            false
+        }
+    };
+}
+
+topic_registry! {
+    /// Plant simulator → mock sensor, mock estimator.
+    PLANT_STATE: PlantState = ("twip/plant/state", 1, "plant → sensor (mock), estimator (mock)");
     /// Sensor acquisition → estimator.
-    pub const SENSOR_READING: Topic<SensorReading> = Topic::new("twip/sensor/reading");
+    SENSOR_READING: SensorReading = ("twip/sensor/reading", 2, "sensor → estimator, recorder");
     /// Estimator → control law.
-    pub const STATE_ESTIMATE: Topic<StateEstimate> = Topic::new("twip/estimator/state");
+    STATE_ESTIMATE: StateEstimate = ("twip/estimator/state", 3, "estimator → controller");
     /// Control law → motor output (and the estimator, as the input of its prediction).
-    pub const TORQUE_COMMAND: Topic<TorqueCommand> = Topic::new("twip/control/torque");
+    TORQUE_COMMAND: TorqueCommand = ("twip/control/torque", 4, "controller → motor, estimator, recorder");
     /// Motor output → plant simulator (on the robot: to the H-bridges).
-    pub const MOTOR_VOLTAGE: Topic<MotorVoltage> = Topic::new("twip/motor/voltage");
-    /// Every component → launcher.
-    pub const STATUS: Topic<ComponentStatus> = Topic::new("twip/status");
+    MOTOR_VOLTAGE: MotorVoltage = ("twip/motor/voltage", 5, "motor → plant, recorder");
     /// Recorder → plant simulator (lockstep pacing).
-    pub const RECORD_ACK: Topic<RecordAck> = Topic::new("twip/recorder/ack");
-    /// Event-only service: a component notifies `EventId(role as usize)` once all its ports are
-    /// open, so the launcher knows when to start the next one.
-    pub const LIFECYCLE_EVENT: &str = "twip/lifecycle";
+    RECORD_ACK: RecordAck = ("twip/recorder/ack", 6, "recorder → plant (lockstep)");
+    /// Every component → launcher (not arbitrated: the launcher hears everyone).
+    STATUS: ComponentStatus = ("twip/status", 0, "every component → launcher, twip ps");
+}
+
+/// The topic whose publisher a role is, if it publishes one of the loop's topics.
+pub fn output_topic_id(role: Role) -> Option<u32> {
+    Some(match role {
+        Role::Plant => topics::PLANT_STATE.id,
+        Role::Sensor => topics::SENSOR_READING.id,
+        Role::Estimator => topics::STATE_ESTIMATE.id,
+        Role::Controller => topics::TORQUE_COMMAND.id,
+        Role::Motor => topics::MOTOR_VOLTAGE.id,
+        Role::Recorder => topics::RECORD_ACK.id,
+    })
+}
+
+/// The ids of every arbitrated topic (the arbitration board's keys).
+pub const ARBITRATED_TOPICS: [u32; 6] = [1, 2, 3, 4, 5, 6];
+
+/// Which publisher of a topic consumers act on: `before` for samples of cycles below
+/// `switch_cycle`, `after` from it on. A swap sets `before` to the running instance and
+/// `after` to its replacement at a cycle boundary in the future, so every consumer of the
+/// topic switches at the same cycle, whatever moment it reads the board. A sample of any other
+/// source is an intruder: ignored and counted.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend, Serialize)]
+#[type_name("twip::ActiveSource")]
+pub struct ActiveSource {
+    pub switch_cycle: u64,
+    pub before: u32,
+    pub after: u32,
+    /// Incremented by every write (for `twip ps` and logs).
+    pub generation: u64,
+}
+
+/// What a consumer does with a sample, by its source and cycle.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Verdict {
+    /// The active source of this cycle: act on it.
+    Accept,
+    /// A party of the arbitration, but not for this cycle (the replaced instance after the
+    /// switch, or its replacement warming up before it): ignore silently.
+    Superseded,
+    /// Nobody made this source active: ignore and report it.
+    Intruder,
+}
+
+impl ActiveSource {
+    /// One source for every cycle.
+    pub const fn only(source: u32) -> Self {
+        ActiveSource {
+            switch_cycle: 0,
+            before: source,
+            after: source,
+            generation: 0,
+        }
+    }
+
+    pub fn active_for(&self, cycle: u64) -> u32 {
+        if cycle >= self.switch_cycle {
+            self.after
+        } else {
+            self.before
+        }
+    }
+
+    pub fn judge(&self, source: u32, cycle: u64) -> Verdict {
+        if source == self.active_for(cycle) {
+            Verdict::Accept
+        } else if source == self.before || source == self.after {
+            Verdict::Superseded
+        } else {
+            Verdict::Intruder
+        }
+    }
+}
+
+/// Key of the lockstep gate on the arbitration board (not a topic id); its value's
+/// `switch_cycle` is the last cycle the lockstep plant may publish before it waits for the
+/// launcher (a scheduled swap's new instance must be ready before its warm-up starts).
+pub const GATE_KEY: u32 = 1000;
+/// EventId the lockstep plant notifies on the lifecycle service when it waits at the gate.
+pub const GATE_HOLD_EVENT: usize = 2040;
+
+/// A request to the launcher or its reply: UTF-8 JSON in a fixed-size buffer (the control
+/// plane is rare and small; the data plane stays binary).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("twip::ControlMessage")]
+pub struct ControlMessage {
+    pub len: u32,
+    pub _pad: u32,
+    pub bytes: [u8; CONTROL_MESSAGE_BYTES],
+}
+
+pub const CONTROL_MESSAGE_BYTES: usize = 16 * 1024 - 8;
+
+impl Default for ControlMessage {
+    fn default() -> Self {
+        ControlMessage {
+            len: 0,
+            _pad: 0,
+            bytes: [0; CONTROL_MESSAGE_BYTES],
+        }
+    }
+}
+
+impl ControlMessage {
+    /// None if the text does not fit.
+    pub fn from_text(text: &str) -> Option<Self> {
+        let b = text.as_bytes();
+        if b.len() > CONTROL_MESSAGE_BYTES {
+            return None;
+        }
+        let mut m = ControlMessage::default();
+        m.bytes[..b.len()].copy_from_slice(b);
+        m.len = b.len() as u32;
+        Some(m)
+    }
+
+    pub fn text(&self) -> Result<&str, core::str::Utf8Error> {
+        let n = (self.len as usize).min(CONTROL_MESSAGE_BYTES);
+        core::str::from_utf8(&self.bytes[..n])
+    }
 }
 
 /// Service limits every process must agree on (iceoryx2 refuses to open a service with
-/// incompatible settings). Sized for later issues: several publishers per service for runtime
-/// swaps, one launcher and a recorder as extra subscribers.
+/// incompatible settings). Several publishers per service for runtime swaps (the replaced
+/// instance, its replacement, and room for an intruder to be seen), the launcher and a recorder
+/// as extra subscribers.
 pub mod limits {
     pub const MAX_PUBLISHERS: usize = 8;
-    pub const MAX_SUBSCRIBERS: usize = 8;
-    pub const MAX_NODES: usize = 16;
+    pub const MAX_SUBSCRIBERS: usize = 12;
+    pub const MAX_NODES: usize = 24;
     /// Deep enough that no sample is overwritten during a scheduling stall of a few cycles.
     pub const SUBSCRIBER_BUFFER: usize = 32;
     /// The deepest a subscriber may ask for (the recorder: ≈ 40 ms of lag in lockstep).
     pub const SUBSCRIBER_MAX_BUFFER: usize = 256;
-    pub const MAX_NOTIFIERS: usize = 16;
-    pub const MAX_LISTENERS: usize = 16;
+    pub const MAX_NOTIFIERS: usize = 24;
+    pub const MAX_LISTENERS: usize = 24;
+    /// Readers of the arbitration board (one per component instance, the launcher, tools).
+    pub const MAX_BOARD_READERS: usize = 24;
 }
 
 #[cfg(test)]
@@ -322,12 +540,73 @@ mod tests {
         for r in Role::START_ORDER {
             assert_eq!(Role::from_name(r.name()), Some(r));
             assert_eq!(Role::from_u32(r as u32), Some(r));
+            for i in [0, 1, 7, UNMANAGED_INSTANCE_BASE + 5, MAX_INSTANCE] {
+                assert_eq!(split_source(r.source_id(i)), Some((r, i)));
+            }
         }
-        let ids: std::collections::HashSet<u32> =
-            Role::START_ORDER.iter().map(|r| r.source_id(0)).collect();
-        assert_eq!(ids.len(), 6);
+        let ids: std::collections::HashSet<u32> = Role::START_ORDER
+            .iter()
+            .flat_map(|r| [r.source_id(0), r.source_id(1)])
+            .collect();
+        assert_eq!(ids.len(), 12);
+        // Instance 0 is the role number (the ready EventId external executables send).
+        assert_eq!(Role::Controller.source_id(0), 2);
+        assert_eq!(source_name(Role::Controller.source_id(3)), "controller#3");
+        assert!(split_source(0).is_none());
+        assert!(split_source(GATE_HOLD_EVENT as u32).is_none());
+        assert!(Role::Recorder.source_id(MAX_INSTANCE) as usize <= EVENT_ID_MAX);
         assert_eq!(Role::START_ORDER.last(), Some(&Role::Plant));
         assert_eq!(Role::STOP_ORDER[0], Role::Motor);
+    }
+
+    #[test]
+    fn arbitration_switches_at_the_cycle_boundary() {
+        let (old, new) = (Role::Controller.source_id(0), Role::Controller.source_id(1));
+        let a = ActiveSource {
+            switch_cycle: 100,
+            before: old,
+            after: new,
+            generation: 1,
+        };
+        assert_eq!(a.judge(old, 99), Verdict::Accept);
+        assert_eq!(a.judge(new, 99), Verdict::Superseded);
+        assert_eq!(a.judge(old, 100), Verdict::Superseded);
+        assert_eq!(a.judge(new, 100), Verdict::Accept);
+        assert_eq!(
+            a.judge(Role::Controller.source_id(9), 100),
+            Verdict::Intruder
+        );
+        assert_eq!(ActiveSource::only(4).judge(4, 0), Verdict::Accept);
+        assert_eq!(ActiveSource::only(4).judge(5, 0), Verdict::Intruder);
+    }
+
+    #[test]
+    fn the_registry_lists_every_topic_once_with_distinct_ids() {
+        struct Ids(Vec<(u32, &'static str)>);
+        impl TopicVisitor for Ids {
+            fn visit<T: WireSample>(&mut self, t: Topic<T>) {
+                self.0.push((t.id, t.name));
+            }
+        }
+        let mut ids = Ids(vec![]);
+        for_each_topic(&mut ids);
+        assert_eq!(ids.0.len(), topics::NAMES.len());
+        let arbitrated: Vec<u32> = ids.0.iter().map(|t| t.0).filter(|&i| i != 0).collect();
+        assert_eq!(arbitrated, ARBITRATED_TOPICS);
+        for r in Role::START_ORDER {
+            assert!(ARBITRATED_TOPICS.contains(&output_topic_id(r).unwrap()));
+        }
+        let mut one = Ids(vec![]);
+        assert!(with_topic("twip/control/torque", &mut one));
+        assert_eq!(one.0, vec![(4, "twip/control/torque")]);
+        assert!(!with_topic("twip/nope", &mut one));
+    }
+
+    #[test]
+    fn control_messages_carry_text_and_refuse_what_does_not_fit() {
+        let m = ControlMessage::from_text("{\"ps\":true}").unwrap();
+        assert_eq!(m.text().unwrap(), "{\"ps\":true}");
+        assert!(ControlMessage::from_text(&"x".repeat(CONTROL_MESSAGE_BYTES + 1)).is_none());
     }
 
     #[test]
@@ -336,5 +615,6 @@ mod tests {
         assert_eq!(core::mem::size_of::<Header>(), 40);
         assert_eq!(core::mem::size_of::<TorqueCommand>(), 40 + 16 + 8);
         assert_eq!(core::mem::align_of::<PlantState>(), 8);
+        assert_eq!(core::mem::size_of::<ActiveSource>(), 24);
     }
 }

@@ -14,9 +14,9 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 use twip_components::plan::{Clock, LaunchFile, Plan};
 use twip_components::runtime::{
-    FINAL_PREFIX, FinalReport, iceoryx_config, open_event, open_pubsub,
+    BoardWriter, FINAL_PREFIX, FinalReport, iceoryx_config, open_event, open_pubsub,
 };
-use twip_interfaces::{ComponentStatus, Role, WireSample, topics};
+use twip_interfaces::{ActiveSource, ComponentStatus, Role, WireSample, topics};
 use twip_model::Params;
 
 pub struct Options {
@@ -102,7 +102,7 @@ pub fn resolve(
             }
         }
     }
-    twip_components::controller::node::preflight(&plan).map_err(|e| e.to_string())?;
+    twip_components::controller::preflight(&plan).map_err(|e| e.to_string())?;
     Ok(plan)
 }
 
@@ -169,11 +169,15 @@ fn spawn(
             c.arg("component")
                 .arg(role.name())
                 .arg("--plan")
-                .arg(plan_path);
+                .arg(plan_path)
+                .arg("--instance")
+                .arg("0");
             c
         }
     };
     cmd.env("TWIP_PLAN", plan_path)
+        .env("TWIP_INSTANCE", "0")
+        .env("TWIP_SOURCE", role.source_id(0).to_string())
         .env("TWIP_ROLE", role.name())
         .env("TWIP_PREFIX", &plan.prefix)
         .stdin(Stdio::null())
@@ -241,6 +245,7 @@ struct Monitor {
     status_listener: Listener<ipc::Service>,
     lifecycle: Listener<ipc::Service>,
     waitset: WaitSet<ipc::Service>,
+    _board: BoardWriter<ipc::Service>,
 }
 
 impl Monitor {
@@ -268,7 +273,20 @@ impl Monitor {
         let waitset = WaitSetBuilder::new()
             .create::<ipc::Service>()
             .map_err(ipc_err("creating the launcher's waitset"))?;
+        let board = BoardWriter::create(
+            &node,
+            |id| {
+                let role = Role::START_ORDER
+                    .into_iter()
+                    .find(|r| twip_interfaces::output_topic_id(*r) == Some(id))
+                    .expect("every arbitrated topic has a publishing role");
+                ActiveSource::only(role.source_id(0))
+            },
+            u64::MAX,
+        )
+        .map_err(|e| e.to_string())?;
         Ok(Monitor {
+            _board: board,
             _node: node,
             status,
             status_listener,
@@ -292,12 +310,10 @@ impl Monitor {
         )
     }
 
-    fn ready_roles(&self, ready: &mut Vec<Role>) {
-        let _ = self.lifecycle.try_wait(|a| {
-            if let Some(r) = Role::from_u32(a.id.as_value() as u32) {
-                ready.push(r);
-            }
-        });
+    fn ready_sources(&self, ready: &mut Vec<u32>) {
+        let _ = self
+            .lifecycle
+            .try_wait(|a| ready.push(a.id.as_value() as u32));
     }
 
     fn drain_status(&self, live: &mut LiveStatus) {
@@ -343,7 +359,7 @@ pub fn launch(file: &Path, opts: &Options) -> Result<ExitCode, String> {
     let mut live = LiveStatus::new(&plan, !opts.quiet);
     let started = Instant::now();
 
-    let outcome = start_all(&plan, &plan_path, &monitor, &tx, &mut components)
+    let outcome = start_all(&plan, &plan_path, &monitor, &mut live, &tx, &mut components)
         .and_then(|()| supervise(&plan, &monitor, &mut components, &mut live));
     let run_wall = started.elapsed();
     live.finish_line();
@@ -394,6 +410,7 @@ fn start_all(
     plan: &Plan,
     plan_path: &Path,
     monitor: &Monitor,
+    live: &mut LiveStatus,
     tx: &mpsc::Sender<(Role, FinalReport)>,
     components: &mut Vec<Component>,
 ) -> Result<(), String> {
@@ -405,8 +422,8 @@ fn start_all(
         components.push(spawn(plan, plan_path, role, tx.clone())?);
         let since = Instant::now();
         loop {
-            monitor.ready_roles(&mut ready);
-            if ready.contains(&role) {
+            monitor.ready_sources(&mut ready);
+            if ready.contains(&role.source_id(0)) {
                 break;
             }
             let c = components.last_mut().expect("just pushed");
@@ -428,6 +445,8 @@ fn start_all(
             if !monitor.wait(Duration::from_millis(20)) {
                 return Err("interrupted during start-up".into());
             }
+            // A status sample wakes the wait too; taking it keeps the next wait blocking.
+            monitor.drain_status(live);
         }
     }
     Ok(())

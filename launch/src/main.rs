@@ -155,14 +155,22 @@ enum Command {
         #[arg(long, value_name = "PATH")]
         html: Option<PathBuf>,
     },
-    /// Run one built-in component in this process (the launcher starts these; also useful to
-    /// start a component by hand against a running launch's plan file).
+    /// Run one built-in component in this process (the launcher starts these).
+    ///
+    /// Started by hand against a running launch's plan file, a component joins the launch as
+    /// an unmanaged instance: it runs on the live inputs, but nothing acts on its outputs (the
+    /// consumers take only the sources the launcher made active, and report the others as
+    /// intruders). To replace a running component, use `twip swap`.
     Component {
-        /// sensor, estimator, controller, motor or plant.
+        /// sensor, estimator, controller, motor, plant or recorder.
         role: String,
         /// The plan file the launcher wrote (its path is printed with RUST_LOG=twip=debug).
         #[arg(long, value_name = "FILE")]
         plan: PathBuf,
+        /// Instance number (the launcher numbers its own 0, 1, …); default: $TWIP_INSTANCE, or
+        /// an unmanaged number from 128 up.
+        #[arg(long)]
+        instance: Option<u32>,
     },
     /// Measure the pipeline on this machine: sensor→motor latency percentiles in realtime,
     /// and lockstep speed as a multiple of real time.
@@ -249,14 +257,32 @@ fn main() -> ExitCode {
                 ExitCode::from(2)
             }
         },
-        Command::Component { role, plan } => {
+        Command::Component {
+            role,
+            plan,
+            instance,
+        } => {
             let Some(role) = Role::from_name(&role) else {
                 eprintln!(
-                    "twip component: unknown role `{role}`; allowed: sensor, estimator, controller, motor, plant"
+                    "twip component: unknown role `{role}`; allowed: sensor, estimator, controller, motor, plant, recorder"
                 );
                 return ExitCode::from(2);
             };
-            let result = Plan::read(&plan).and_then(|p| twip_components::run_component(role, p));
+            let instance = instance
+                .or_else(|| std::env::var("TWIP_INSTANCE").ok()?.parse().ok())
+                .unwrap_or(
+                    twip_interfaces::UNMANAGED_INSTANCE_BASE
+                        + std::process::id() % twip_interfaces::UNMANAGED_INSTANCE_BASE,
+                );
+            if instance > twip_interfaces::MAX_INSTANCE {
+                eprintln!(
+                    "twip component: --instance must be 0…{}, got {instance}",
+                    twip_interfaces::MAX_INSTANCE
+                );
+                return ExitCode::from(2);
+            }
+            let result =
+                Plan::read(&plan).and_then(|p| twip_components::run_component(role, instance, p));
             match result {
                 Ok(()) => ExitCode::SUCCESS,
                 Err(e) => {

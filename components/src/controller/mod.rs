@@ -19,14 +19,18 @@ mod excitation;
 pub mod node;
 mod safety;
 mod script;
+mod stage;
 mod state_feedback;
 mod tf_law;
 
 pub use excitation::Excitation;
 pub use safety::{SafetyEnvelope, SafetyOutcome};
 pub use script::ScriptedTorque;
+pub use stage::{ControllerStage, build_law};
 pub use state_feedback::{FeedbackDesign, StateFeedbackLaw, design_model};
 pub use tf_law::{TransferFunctionLaw, lead_lag_tf, pid_tf};
+
+use crate::plan::{ControlLaw as LawKind, ControllerConfig};
 
 pub trait ControlLaw {
     /// Torque on the wheels, N·m, for state x at time t_s (s since the start of the run).
@@ -37,4 +41,73 @@ pub trait ControlLaw {
     fn describe(&self) -> String {
         String::new()
     }
+}
+
+impl<L: ControlLaw + ?Sized> ControlLaw for Box<L> {
+    fn torque(&mut self, t_s: f64, x: &[f64; 4]) -> f64 {
+        (**self).torque(t_s, x)
+    }
+    fn reset(&mut self) {
+        (**self).reset()
+    }
+    fn describe(&self) -> String {
+        (**self).describe()
+    }
+}
+
+impl<L: ControlLaw + ?Sized> ControlLaw for &mut L {
+    fn torque(&mut self, t_s: f64, x: &[f64; 4]) -> f64 {
+        (**self).torque(t_s, x)
+    }
+    fn reset(&mut self) {
+        (**self).reset()
+    }
+    fn describe(&self) -> String {
+        (**self).describe()
+    }
+}
+
+impl core::fmt::Debug for dyn ControlLaw {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        write!(f, "ControlLaw({})", self.describe())
+    }
+}
+
+/// The real control law a controller section names, discretised at period dt.
+pub fn real_law(
+    p: &twip_model::Params,
+    cfg: &ControllerConfig,
+    dt: f64,
+) -> std::result::Result<Box<dyn ControlLaw>, twip_model::ModelError> {
+    let limit = cfg.torque_limit_nm;
+    Ok(match cfg.law {
+        LawKind::Lqr => Box::new(StateFeedbackLaw::lqr(p, &cfg.lqr, dt)?),
+        LawKind::PolePlacement => Box::new(StateFeedbackLaw::pole_placement(
+            p,
+            &cfg.pole_placement,
+            dt,
+        )?),
+        LawKind::Manual => Box::new(StateFeedbackLaw::manual(&cfg.manual)?),
+        LawKind::Pid => Box::new(TransferFunctionLaw::pid(&cfg.pid, dt, limit)?),
+        LawKind::LeadLag => Box::new(TransferFunctionLaw::lead_lag(&cfg.lead_lag, dt, limit)?),
+        LawKind::TransferFunction => Box::new(TransferFunctionLaw::generic(
+            &cfg.transfer_function,
+            dt,
+            limit,
+        )?),
+    })
+}
+
+/// Builds the control law of a plan without running it, so the launcher can refuse a plan
+/// whose law cannot be designed (uncontrollable model, bad poles, bad CSV profile) before
+/// anything starts. Errors name the launch file and the law's section.
+pub fn preflight(plan: &crate::plan::Plan) -> crate::Result<()> {
+    build_law(plan).map(|_| ()).map_err(|e| match e {
+        crate::Error::Model(m) => crate::Error::Config(format!(
+            "{}: [controller.{}]: {m}",
+            plan.launch_file,
+            plan.launch.controller.law.name()
+        )),
+        other => other,
+    })
 }

@@ -142,6 +142,20 @@ impl StateEstimator for TiltKalmanFilter {
         out.measured_tilt_rad = z[0];
         usable
     }
+
+    fn take_over(&mut self, previous: &StateEstimate) {
+        self.x = Vector4::from(previous.x);
+        if !self.initialised {
+            // No covariance of its own yet: the previous filter's, or this filter's start.
+            let v = previous.variance;
+            self.p = if v.iter().all(|v| v.is_finite() && *v > 0.0) {
+                Matrix4::from_diagonal(&Vector4::from(v))
+            } else {
+                Matrix4::from_diagonal(&Vector4::new(1e-4, 1e-2, self.r[(0, 0)], 1e-2))
+            };
+            self.initialised = true;
+        }
+    }
 }
 
 #[cfg(test)]
@@ -207,6 +221,36 @@ mod tests {
         // a few mrad of the truth.
         assert!(tilt < 0.01, "max tilt error {tilt}");
         assert!(rate < 0.05, "max rate error {rate}");
+    }
+
+    #[test]
+    fn a_takeover_continues_from_the_previous_estimate() {
+        let p = Params::thesis();
+        let mut kf = TiltKalmanFilter::new(&p, 1e-3, 0.2, 0.02, true);
+        // Upright, the wheels 0.3 rad on from where the encoders started.
+        let c = sensors::encoder_counts(&p.sensors, 0.3);
+        let upright = SensorReading {
+            accel_x_v: 2.5,
+            accel_y_v: 3.5,
+            gyro_v: 2.5,
+            encoder_counts: [c, c],
+            ..Default::default()
+        };
+        let prev = StateEstimate {
+            x: [0.3, 0.1, 0.0, 0.0],
+            variance: [1e-6; 4],
+            ..Default::default()
+        };
+        kf.take_over(&prev);
+        let mut est = StateEstimate::default();
+        assert!(kf.estimate(&upright, 0.0, None, &mut est));
+        // The wheel speed is not measured directly: it comes from the previous estimate,
+        // not from the filter's own zero start.
+        assert!((est.x[1] - 0.1).abs() < 0.02, "{:?}", est.x);
+        assert!((est.x[0] - 0.3).abs() < 0.01, "{:?}", est.x);
+        let mut fresh = TiltKalmanFilter::new(&p, 1e-3, 0.2, 0.02, true);
+        fresh.estimate(&upright, 0.0, None, &mut est);
+        assert_eq!(est.x[1], 0.0, "a fresh filter starts at rest");
     }
 
     #[test]

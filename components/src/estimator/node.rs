@@ -1,24 +1,26 @@
-//! Estimator process: wakes on each sensor reading, publishes the state estimate.
+//! Estimator process: wakes on each sensor reading of the active sensor, publishes the state
+//! estimate.
 
-use super::{StateEstimator, TiltKalmanFilter, TruthPassthrough};
+use super::EstimatorStage;
 use crate::Result;
-use crate::plan::Implementation;
-use crate::runtime::{Context, Emit, Latest, Stage, run_stage};
+use crate::runtime::{Context, Emit, FinalReport, InputStats, Latest, Stage, run_stage};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::prelude::SynchronousMultiplexing;
+use iceoryx2::service::Service;
 use twip_interfaces::{
-    FLAG_FAULT, PlantState, SensorReading, StateEstimate, TorqueCommand, topics,
+    ComponentStatus, PlantState, SensorReading, StateEstimate, TorqueCommand, topics,
 };
 
-struct EstimatorStage {
-    estimator: Box<dyn StateEstimator>,
-    torque: Latest<TorqueCommand>,
-    truth: Option<Latest<PlantState>>,
-    faults: u64,
-    last_tilt: f64,
+struct EstimatorNode<S: Service> {
+    stage: EstimatorStage,
+    torque: Latest<S, TorqueCommand>,
+    truth: Option<Latest<S, PlantState>>,
 }
 
-impl Stage for EstimatorStage {
+impl<S: Service> Stage for EstimatorNode<S> {
     type In = SensorReading;
     type Out = StateEstimate;
+    const TAKES_OVER: bool = true;
 
     fn process(&mut self, reading: &SensorReading, out: &mut StateEstimate) -> Emit {
         // The command of the previous cycle is the newest one: it was sent before the plant
@@ -29,61 +31,52 @@ impl Stage for EstimatorStage {
             .truth
             .as_mut()
             .and_then(|t| t.for_cycle(cycle).copied());
-        let ok = self.estimator.estimate(reading, tau, truth.as_ref(), out);
-        if !ok {
-            self.faults += 1;
-            out.header.flags |= FLAG_FAULT;
-        }
-        self.last_tilt = out.x[2];
+        self.stage.estimate(reading, tau, truth.as_ref(), out);
         Emit::Publish
     }
 
-    fn status(&self, s: &mut twip_interfaces::ComponentStatus) {
-        s.tilt_rad = self.last_tilt;
+    fn on_activate(&mut self, cycle: u64, previous: Option<&StateEstimate>) {
+        if let Some(p) = previous {
+            self.stage.take_over(cycle, p);
+        }
+    }
+
+    fn status(&self, s: &mut ComponentStatus) {
+        s.tilt_rad = self.stage.last_tilt;
     }
 
     fn faults(&self) -> u64 {
-        self.faults
+        self.stage.faults
     }
 
-    fn side_gaps(&self) -> u64 {
-        self.torque.seq_gaps()
-    }
-}
-
-/// The estimator a plan asks for.
-pub fn build_estimator(plan: &crate::plan::Plan) -> Box<dyn StateEstimator> {
-    let cfg = &plan.launch.estimator;
-    match cfg.implementation {
-        Implementation::Real => Box::new(TiltKalmanFilter::new(
-            &plan.params,
-            plan.period_s(),
-            cfg.process_noise_torque_nm,
-            cfg.accel_tilt_std_rad,
-            cfg.design_model == crate::plan::DesignModel::WithMotors,
-        )),
-        Implementation::Mock => Box::new(TruthPassthrough),
+    fn side_inputs(&self) -> InputStats {
+        let mut s = self.torque.stats();
+        if let Some(t) = &self.truth {
+            s.merge(&t.stats());
+        }
+        s
     }
 }
 
-pub fn run(ctx: Context) -> Result<()> {
-    let estimator = build_estimator(&ctx.plan);
-    let truth = if estimator.needs_truth() {
+pub fn run<S: Service>(ctx: Context<S>) -> Result<FinalReport>
+where
+    Listener<S>: SynchronousMultiplexing,
+{
+    let stage = EstimatorStage::from_plan(&ctx.plan);
+    let truth = if stage.needs_truth() {
         Some(ctx.latest(topics::PLANT_STATE)?)
     } else {
         None
     };
-    let stage = EstimatorStage {
-        estimator,
+    let node = EstimatorNode {
+        stage,
         torque: ctx.latest(topics::TORQUE_COMMAND)?,
         truth,
-        faults: 0,
-        last_tilt: f64::NAN,
     };
     run_stage(
         ctx,
         topics::SENSOR_READING,
         Some(topics::STATE_ESTIMATE),
-        stage,
+        node,
     )
 }

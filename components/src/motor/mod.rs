@@ -9,6 +9,10 @@
 
 pub mod node;
 
+use crate::plan::{Implementation, Plan};
+use crate::runtime::SourceChange;
+use crate::{Error, Result};
+use twip_interfaces::{FLAG_FAULT, MotorVoltage, TorqueCommand, source_name};
 use twip_model::params::Params;
 
 /// Where the voltages go.
@@ -97,6 +101,103 @@ impl MotorWatchdog {
     }
 }
 
+/// The motor output role, as every executor runs it (the process node, `twip simulate`, the
+/// reproduction): torque command → voltages with the fault/disarm rule, the watchdog, and
+/// 0 V when stopping. Pure: no clock, no I/O beyond its driver.
+#[derive(Debug, Clone)]
+pub struct MotorStage<D: MotorDriver = SimulatedMotorDriver> {
+    driver: D,
+    convert: TorqueToVoltage,
+    pub watchdog: MotorWatchdog,
+    /// Periods without a command before 0 V.
+    pub watchdog_periods: u32,
+    pub faults: u64,
+    last: Option<(u32, u64, f64)>,
+    /// Every change of the commands' source (a swap, a restart).
+    pub source_changes: Vec<SourceChange>,
+}
+
+impl MotorStage<SimulatedMotorDriver> {
+    /// The motor output a plan asks for. The real one needs hardware drivers (a later issue):
+    /// refused here, once, for every executor.
+    pub fn from_plan(plan: &Plan) -> Result<Self> {
+        let cfg = &plan.launch.motor;
+        if cfg.implementation != Implementation::Mock {
+            return Err(Error::Config(
+                "the real motor output needs hardware drivers twip does not have yet".into(),
+            ));
+        }
+        Ok(MotorStage::new(
+            SimulatedMotorDriver::default(),
+            TorqueToVoltage::new(&plan.params, plan.launch.controller.torque_limit_nm),
+            cfg.watchdog_periods,
+        ))
+    }
+}
+
+impl<D: MotorDriver> MotorStage<D> {
+    pub fn new(driver: D, convert: TorqueToVoltage, watchdog_periods: u32) -> Self {
+        MotorStage {
+            driver,
+            convert,
+            watchdog: MotorWatchdog::default(),
+            watchdog_periods,
+            faults: 0,
+            last: None,
+            source_changes: Vec::with_capacity(64),
+        }
+    }
+
+    fn zero(&mut self, out: &mut MotorVoltage) {
+        self.driver.disable();
+        out.voltage_v = [0.0, 0.0];
+    }
+
+    /// One command: the voltages, or 0 V (flagged) for a non-finite torque, a faulty command
+    /// or a disarmed controller (fallen robot).
+    pub fn command(&mut self, cmd: &TorqueCommand, out: &mut MotorVoltage) {
+        self.watchdog.feed();
+        let h = &cmd.header;
+        if let Some((source, cycle, torque)) = self.last
+            && source != h.source
+            && self.source_changes.len() < self.source_changes.capacity()
+        {
+            self.source_changes.push(SourceChange {
+                cycle: h.cycle,
+                from: source_name(source),
+                to: source_name(h.source),
+                torque_step_nm: (cmd.torque_nm - torque).abs(),
+                gap_cycles: h.cycle.saturating_sub(cycle),
+            });
+        }
+        self.last = Some((h.source, h.cycle, cmd.torque_nm));
+        let (v, clamped, bad) = self.convert.convert(cmd.torque_nm);
+        if bad || h.flags & FLAG_FAULT != 0 || cmd.armed == 0 {
+            if bad {
+                self.faults += 1;
+            }
+            out.header.flags |= FLAG_FAULT;
+            self.zero(out);
+        } else {
+            self.driver.apply([v, v]);
+            out.voltage_v = [v, v];
+            out.clamped = clamped as u32;
+        }
+    }
+
+    /// No fresh command in time: 0 V.
+    pub fn watchdog_expired(&mut self, out: &mut MotorVoltage) {
+        self.watchdog.expire();
+        out.watchdog = 1;
+        self.zero(out);
+    }
+
+    /// Stopping: 0 V.
+    pub fn stop(&mut self, out: &mut MotorVoltage) {
+        self.zero(out);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -130,5 +231,47 @@ mod tests {
         w.feed();
         w.expire();
         assert_eq!(w.trips, 2);
+    }
+
+    #[test]
+    fn disarmed_or_faulty_commands_give_zero_volts_and_source_changes_are_recorded() {
+        let p = Params::thesis();
+        let mut m = MotorStage::new(
+            SimulatedMotorDriver::default(),
+            TorqueToVoltage::new(&p, 2.5),
+            3,
+        );
+        let mut cmd = TorqueCommand {
+            torque_nm: 1.0,
+            armed: 1,
+            ..Default::default()
+        };
+        cmd.header.source = 2;
+        let mut out = MotorVoltage::default();
+        m.command(&cmd, &mut out);
+        assert!(out.voltage_v[0] > 0.0);
+        cmd.armed = 0;
+        let mut out = MotorVoltage::default();
+        m.command(&cmd, &mut out);
+        assert_eq!(out.voltage_v, [0.0, 0.0]);
+        assert_ne!(out.header.flags & FLAG_FAULT, 0);
+        cmd.armed = 1;
+        cmd.header.flags = FLAG_FAULT;
+        let mut out = MotorVoltage::default();
+        m.command(&cmd, &mut out);
+        assert_eq!(out.voltage_v, [0.0, 0.0]);
+        // A new source at cycle 7 with a 0.25 N·m step.
+        let mut next = TorqueCommand {
+            torque_nm: 1.25,
+            armed: 1,
+            ..Default::default()
+        };
+        next.header.source = 2 | 1 << 3;
+        next.header.cycle = 7;
+        m.command(&next, &mut MotorVoltage::default());
+        assert_eq!(m.source_changes.len(), 1);
+        let c = &m.source_changes[0];
+        assert_eq!((c.cycle, c.to.as_str()), (7, "controller#1"));
+        assert!((c.torque_step_nm - 0.25).abs() < 1e-12);
     }
 }

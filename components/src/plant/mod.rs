@@ -267,6 +267,7 @@ impl PlantSimulator {
             rms_tilt_rad: (s.sum_sq_tilt / s.samples.max(1) as f64).sqrt(),
             max_abs_motor_torque_nm: s.max_abs_torque,
             late_commands: 0,
+            late_cycles: vec![],
             overruns: 0,
             settle_time_s,
             max_abs_tilt_after_push_rad: pushes.iter().map(|p| p.max_abs_tilt_rad).reduce(f64::max),

@@ -1,32 +1,40 @@
 //! Plant-simulator process: the clock of the desktop loop.
 //!
 //! realtime: steps every period against absolute deadlines (no drift), applying the newest
-//! motor voltage; a command that is not the current cycle's counts as late.
+//! motor voltage of the active motor output; a command that is not the current cycle's counts
+//! as late.
 //! lockstep: publishes state k, waits for the motor voltage of cycle k, steps; as fast as the
-//! pipeline allows and repeatable bit for bit.
+//! pipeline allows and repeatable bit for bit. Before a scheduled swap it holds at the gate
+//! (see `twip_interfaces::GATE_KEY`) until the launcher has the new instance ready.
 
 use super::PlantSimulator;
 use crate::plan::Clock;
 use crate::runtime::{
-    Context, FinalReport, Input, LOCKSTEP_STALL, Output, Receiver, STATUS_PERIOD, clear_wakeups,
-    monotonic_ns, print_final,
+    Context, FinalReport, Input, LOCKSTEP_STALL, MAX_LATE_CYCLES, Output, Receiver, STATUS_PERIOD,
+    clear_wakeups, monotonic_ns, status_template,
 };
 use crate::{Error, Result};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::reader::EntryHandle;
 use iceoryx2::prelude::*;
+use iceoryx2::service::Service;
 use iceoryx2::waitset::WaitSetRunResult;
 use std::time::Duration;
-use twip_interfaces::{ComponentStatus, FLAG_FINAL, MotorVoltage, PlantState, Role, topics};
+use twip_interfaces::{
+    ActiveSource, FLAG_FINAL, GATE_HOLD_EVENT, GATE_KEY, MotorVoltage, PlantState, Role, topics,
+};
 
 /// A lockstep run that has waited this long for one motor command gives up.
 const LOCKSTEP_GIVE_UP: Duration = Duration::from_secs(30);
 
-struct Loop {
+struct Loop<S: Service> {
     sim: PlantSimulator,
-    state_out: Output<PlantState>,
-    volt_in: Receiver<MotorVoltage>,
+    state_out: Output<S, PlantState>,
+    volt_in: Receiver<S, MotorVoltage>,
     voltage: [f64; 2],
     voltage_cycle: Option<u64>,
     late: u64,
+    late_cycles: Vec<u64>,
     overruns: u64,
     next_status_ns: u64,
     final_step: Option<u64>,
@@ -36,7 +44,7 @@ struct Loop {
     actuator_timeout_cycles: u64,
 }
 
-impl Loop {
+impl<S: Service> Loop<S> {
     fn publish_state(&mut self) {
         let mut s = PlantState::default();
         self.sim.fill(&mut s);
@@ -48,7 +56,8 @@ impl Loop {
         self.state_out.publish(&mut s);
     }
 
-    /// Takes every queued voltage; returns true if the one of `cycle` is among them.
+    /// Takes every queued voltage of the active motor output; returns true if the one of
+    /// `cycle` is among them.
     fn take_voltages(&mut self, cycle: u64) -> bool {
         let mut got = false;
         let (voltage, voltage_cycle) = (&mut self.voltage, &mut self.voltage_cycle);
@@ -60,12 +69,18 @@ impl Loop {
         got
     }
 
-    fn step(&mut self) {
-        self.sim.step(self.voltage);
-        self.publish_state();
+    fn late(&mut self, cycle: u64) {
+        self.late += 1;
+        if self.late_cycles.len() < MAX_LATE_CYCLES {
+            self.late_cycles.push(cycle);
+        }
     }
 
-    fn status(&mut self, ctx: &mut Context) {
+    fn step(&mut self) {
+        self.sim.step(self.voltage);
+    }
+
+    fn status(&mut self, ctx: &mut Context<S>) {
         let now = monotonic_ns();
         if now < self.next_status_ns {
             return;
@@ -73,21 +88,38 @@ impl Loop {
         self.next_status_ns = now + STATUS_PERIOD.as_nanos() as u64;
         let mut s = PlantState::default();
         self.sim.fill(&mut s);
-        let mut st = ComponentStatus {
-            cycles: self.sim.step_index(),
-            missed_deadlines: self.late + self.overruns,
-            seq_gaps: self.volt_in.seq_gaps(),
-            sim_time_s: self.sim.time_s(),
-            tilt_rad: s.theta2_rad,
-            torque_nm: s.motor_torque_nm,
-            latency_p50_ns: 0,
-            ..Default::default()
-        };
+        let inputs = self.volt_in.stats();
+        let mut st = status_template(Role::Plant);
+        st.cycles = self.sim.step_index();
+        st.last_cycle = self.sim.step_index();
+        st.missed_deadlines = self.late + self.overruns;
+        st.seq_gaps = inputs.seq_gaps;
+        st.intruder_samples = inputs.intruder_samples;
+        st.intruder_source = inputs.last_intruder;
+        st.sim_time_s = self.sim.time_s();
+        st.tilt_rad = s.theta2_rad;
+        st.torque_nm = s.motor_torque_nm;
+        st.active = 1;
         ctx.publish_status(&mut st);
     }
 }
 
-pub fn run(mut ctx: Context) -> Result<()> {
+/// The lockstep gate: state k may be published only while k ≤ the gate's cycle.
+struct Gate<S: Service> {
+    entry: EntryHandle<S, u32, ActiveSource>,
+    listener: Listener<S>,
+}
+
+impl<S: Service> Gate<S> {
+    fn open_for(&self, cycle: u64) -> bool {
+        cycle <= self.entry.get().switch_cycle
+    }
+}
+
+pub fn run<S: Service>(mut ctx: Context<S>) -> Result<FinalReport>
+where
+    Listener<S>: SynchronousMultiplexing,
+{
     let plan = ctx.plan.clone();
     let period_ns = plan.period_ns();
     let steps = plan
@@ -111,6 +143,7 @@ pub fn run(mut ctx: Context) -> Result<()> {
         voltage: [0.0, 0.0],
         voltage_cycle: None,
         late: 0,
+        late_cycles: Vec::with_capacity(MAX_LATE_CYCLES),
         overruns: 0,
         next_status_ns: 0,
         final_step: steps,
@@ -124,6 +157,16 @@ pub fn run(mut ctx: Context) -> Result<()> {
         } else {
             (None, None)
         };
+    let gate = match plan.clock() {
+        Clock::Lockstep => Some(Gate {
+            entry: ctx.board_entry(GATE_KEY)?,
+            listener: crate::runtime::open_event(&ctx.node, topics::ARBITRATION)?
+                .listener_builder()
+                .create()
+                .map_err(|e| Error::Ipc(format!("listening to the arbitration board: {e:?}")))?,
+        }),
+        Clock::Realtime => None,
+    };
     let mut acked: Option<u64> = None;
     let waitset = ctx.waitset()?;
     let guard = waitset
@@ -137,31 +180,47 @@ pub fn run(mut ctx: Context) -> Result<()> {
         ),
         None => None,
     };
+    let gate_guard = match &gate {
+        Some(g) => Some(
+            waitset
+                .attach_notification(&g.listener)
+                .map_err(|e| Error::Ipc(format!("attaching the gate: {e:?}")))?,
+        ),
+        None => None,
+    };
+    let stop_port = ctx.take_stop_port()?;
+    let stop_guard = waitset
+        .attach_notification(&stop_port.listener)
+        .map_err(|e| Error::Ipc(format!("attaching the stop listener: {e:?}")))?;
     ctx.ready()?;
 
-    let done = |lp: &Loop| steps.is_some_and(|n| lp.sim.step_index() >= n);
+    let done = |lp: &Loop<S>| steps.is_some_and(|n| lp.sim.step_index() >= n);
     let mut stop_signal = false;
-    lp.publish_state();
     match plan.clock() {
         Clock::Realtime => {
+            lp.publish_state();
             let mut deadline = monotonic_ns() + period_ns;
             while !done(&lp) && !stop_signal {
                 sleep_until(deadline);
                 // Signals and queued wake-ups, without blocking.
+                let mut stop = false;
                 let r = waitset
                     .wait_and_process_once_with_timeout(
-                        |_| CallbackProgression::Continue,
+                        |id| {
+                            stop |= id.has_event_from(&stop_guard);
+                            CallbackProgression::Continue
+                        },
                         Duration::ZERO,
                     )
                     .map_err(|e| Error::Ipc(format!("waiting: {e:?}")))?;
                 stop_signal = matches!(
                     r,
                     WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
-                );
+                ) || (stop && stop_port.requested());
                 clear_wakeups(&volt_listener);
                 let k = lp.sim.step_index();
                 if !lp.take_voltages(k) && lp.voltage_cycle != Some(k) {
-                    lp.late += 1;
+                    lp.late(k);
                 }
                 if lp
                     .voltage_cycle
@@ -170,6 +229,7 @@ pub fn run(mut ctx: Context) -> Result<()> {
                     lp.voltage = [0.0, 0.0];
                 }
                 lp.step();
+                lp.publish_state();
                 let now = monotonic_ns();
                 deadline += period_ns;
                 if now > deadline {
@@ -183,38 +243,61 @@ pub fn run(mut ctx: Context) -> Result<()> {
         }
         Clock::Lockstep => {
             let mut waited = Duration::ZERO;
+            let mut published = false;
+            let mut holding = false;
             while !done(&lp) && !stop_signal {
                 let k = lp.sim.step_index();
+                let gate_open = gate.as_ref().is_none_or(|g| g.open_for(k));
+                if !published && gate_open {
+                    lp.publish_state();
+                    published = true;
+                    holding = false;
+                }
+                if !published && !holding {
+                    // The launcher starts a swap's new instance now, with the pipeline quiet,
+                    // so it sees every input from this cycle on: the same on every run.
+                    holding = true;
+                    ctx.notify_lifecycle(GATE_HOLD_EVENT)?;
+                    lp.status(&mut ctx);
+                }
                 if let (Some(l), Some(rx)) = (&ack_listener, ack_rx.as_mut()) {
                     clear_wakeups(l);
                     rx.drain(|s| acked = Some(s.header.cycle));
                 }
                 let recorded = ack_rx.is_none() || acked.is_some_and(|c| c >= k);
-                let commanded = lp.take_voltages(k) || lp.voltage_cycle == Some(k);
+                let commanded = published && (lp.take_voltages(k) || lp.voltage_cycle == Some(k));
                 if commanded && recorded {
                     waited = Duration::ZERO;
                     lp.step();
+                    published = false;
                     lp.status(&mut ctx);
                     continue;
                 }
                 let mut woke = false;
+                let mut stop = false;
                 let r = waitset
                     .wait_and_process_once_with_timeout(
                         |id| {
                             woke |= id.has_event_from(&guard)
-                                || ack_guard.as_ref().is_some_and(|g| id.has_event_from(g));
+                                || ack_guard.as_ref().is_some_and(|g| id.has_event_from(g))
+                                || gate_guard.as_ref().is_some_and(|g| id.has_event_from(g));
+                            stop |= id.has_event_from(&stop_guard);
                             CallbackProgression::Continue
                         },
                         LOCKSTEP_STALL,
                     )
                     .map_err(|e| Error::Ipc(format!("waiting: {e:?}")))?;
                 clear_wakeups(&volt_listener);
+                if let Some(g) = &gate {
+                    clear_wakeups(&g.listener);
+                }
                 match r {
                     WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt => {
                         stop_signal = true
                     }
+                    _ if stop && stop_port.requested() => stop_signal = true,
                     _ => {
-                        if !woke {
+                        if !woke && !holding {
                             waited += LOCKSTEP_STALL;
                             tracing::warn!(
                                 "plant: waiting {waited:?} for the motor command of cycle {k}"
@@ -228,23 +311,41 @@ pub fn run(mut ctx: Context) -> Result<()> {
                     }
                 }
             }
+            if done(&lp) && !published {
+                // The last state of the run (FLAG_FINAL), past any gate.
+                lp.publish_state();
+            }
         }
     }
     drop(ack_guard);
+    drop(gate_guard);
+    drop(stop_guard);
     drop(guard);
+    let inputs = lp.volt_in.stats();
     let mut plant = lp.sim.report();
     plant.late_commands = lp.late;
+    plant.late_cycles = lp.late_cycles;
     plant.overruns = lp.overruns;
-    print_final(&FinalReport {
+    Ok(FinalReport {
         role: ctx.role.name().into(),
+        instance: ctx.instance,
         pid: std::process::id(),
         cycles: lp.sim.step_index(),
         missed_deadlines: lp.late + lp.overruns,
-        seq_gaps: lp.volt_in.seq_gaps(),
+        seq_gaps: inputs.seq_gaps,
+        intruders: inputs
+            .intruders
+            .iter()
+            .filter(|s| s.1 > 0)
+            .map(|&(source, samples)| crate::runtime::IntruderReport {
+                source: twip_interfaces::source_name(source),
+                source_id: source,
+                samples,
+            })
+            .collect(),
         plant: Some(plant),
         ..Default::default()
-    });
-    Ok(())
+    })
 }
 
 /// Sleeps until the absolute CLOCK_MONOTONIC time `deadline_ns` (no drift: the schedule is

@@ -8,6 +8,8 @@
 mod mock;
 pub mod node;
 
+use crate::plan::{Implementation, Plan};
+use crate::{Error, Result};
 pub use mock::SimulatedImuEncoder;
 use twip_interfaces::{PlantState, SensorReading};
 
@@ -15,4 +17,31 @@ pub trait SensorAcquisition {
     /// Fills `out` with the readings of one cycle. `truth` is the simulator's state the mock
     /// reads; a hardware driver ignores it.
     fn acquire(&mut self, truth: &PlantState, out: &mut SensorReading);
+}
+
+/// The sensor role, as every executor runs it: the acquisition the plan names. Pure.
+#[derive(Debug, Clone)]
+pub struct SensorStage<A: SensorAcquisition = SimulatedImuEncoder>(pub A);
+
+impl SensorStage {
+    /// The sensor a plan asks for (the mock, with the plan's gyro bias if it has one); the
+    /// real one needs hardware drivers and is refused here, once, for every executor.
+    pub fn from_plan(plan: &Plan) -> Result<Self> {
+        let cfg = &plan.launch.sensor;
+        if cfg.implementation != Implementation::Mock {
+            return Err(Error::Config(
+                "the real sensor acquisition needs hardware drivers twip does not have yet".into(),
+            ));
+        }
+        Ok(SensorStage(
+            SimulatedImuEncoder::new(plan.params.clone(), plan.launch.run.seed, cfg.noise_scale)
+                .with_gyro_bias(plan.effects.gyro_bias.map(|g| g.bias).unwrap_or(0.0)),
+        ))
+    }
+}
+
+impl<A: SensorAcquisition> SensorStage<A> {
+    pub fn acquire(&mut self, truth: &PlantState, out: &mut SensorReading) {
+        self.0.acquire(truth, out);
+    }
 }

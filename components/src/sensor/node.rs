@@ -1,14 +1,16 @@
 //! Sensor acquisition process: wakes on the plant's true state, publishes raw readings.
 
-use super::{SensorAcquisition, SimulatedImuEncoder};
-use crate::plan::Implementation;
-use crate::runtime::{Context, Emit, Stage, run_stage};
-use crate::{Error, Result};
+use super::SensorStage;
+use crate::Result;
+use crate::runtime::{Context, Emit, FinalReport, Stage, run_stage};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::prelude::SynchronousMultiplexing;
+use iceoryx2::service::Service;
 use twip_interfaces::{PlantState, SensorReading, topics};
 
-struct SensorStage<S: SensorAcquisition>(S);
+struct SensorNode(SensorStage);
 
-impl<S: SensorAcquisition> Stage for SensorStage<S> {
+impl Stage for SensorNode {
     type In = PlantState;
     type Out = SensorReading;
     const ORIGINATES: bool = true;
@@ -19,23 +21,15 @@ impl<S: SensorAcquisition> Stage for SensorStage<S> {
     }
 }
 
-pub fn run(ctx: Context) -> Result<()> {
-    let cfg = &ctx.plan.launch.sensor;
-    if cfg.implementation != Implementation::Mock {
-        return Err(Error::Config(
-            "the real sensor acquisition needs hardware drivers twip does not have yet".into(),
-        ));
-    }
-    let sensor = SimulatedImuEncoder::new(
-        ctx.plan.params.clone(),
-        ctx.plan.launch.run.seed,
-        cfg.noise_scale,
-    )
-    .with_gyro_bias(ctx.plan.effects.gyro_bias.map(|g| g.bias).unwrap_or(0.0));
+pub fn run<S: Service>(ctx: Context<S>) -> Result<FinalReport>
+where
+    Listener<S>: SynchronousMultiplexing,
+{
+    let stage = SensorStage::from_plan(&ctx.plan)?;
     run_stage(
         ctx,
         topics::PLANT_STATE,
         Some(topics::SENSOR_READING),
-        SensorStage(sensor),
+        SensorNode(stage),
     )
 }

@@ -1,0 +1,220 @@
+use super::{ControlLaw, Excitation, SafetyEnvelope, ScriptedTorque, real_law};
+use crate::plan::{ControllerConfig, Implementation, Plan};
+use crate::{Error, Result};
+use twip_interfaces::{FLAG_FAULT, StateEstimate, TorqueCommand};
+
+/// The control-law role, as every executor runs it (the process node, `twip simulate`, the
+/// reproduction): the law of the launch file plus its excitation, inside the safety envelope,
+/// with bumpless transfer when it takes over from another controller. Pure: no clock, no I/O.
+#[derive(Debug)]
+pub struct ControllerStage<L: ControlLaw = Box<dyn ControlLaw>> {
+    law: L,
+    excitation: Option<Excitation>,
+    envelope: SafetyEnvelope,
+    period_s: f64,
+    pub faults: u64,
+    pub max_abs_torque: f64,
+    pub last_torque: f64,
+    /// Bumpless transfer: added to the law's output, shrinking by `decay` every cycle.
+    offset: f64,
+    decay: f64,
+    /// The replaced controller's last torque, to be matched by the next command.
+    pending_takeover: Option<f64>,
+    /// The offset a takeover started with, N·m (for the report).
+    pub takeover_offset_nm: Option<f64>,
+}
+
+impl ControllerStage {
+    /// The controller a plan asks for: the real law, or the scripted mock.
+    pub fn from_plan(plan: &Plan) -> Result<Self> {
+        let cfg = &plan.launch.controller;
+        let law = build_law(plan)?;
+        let excitation = cfg
+            .excitation
+            .as_ref()
+            .map(|x| Excitation::new(x, plan.launch.run.seed));
+        Ok(ControllerStage::new(law, cfg, excitation, plan.period_s()))
+    }
+}
+
+impl<L: ControlLaw> ControllerStage<L> {
+    pub fn new(
+        law: L,
+        cfg: &ControllerConfig,
+        excitation: Option<Excitation>,
+        period_s: f64,
+    ) -> Self {
+        ControllerStage {
+            law,
+            excitation,
+            envelope: SafetyEnvelope::new(
+                cfg.torque_limit_nm,
+                cfg.fall_cutoff_rad,
+                cfg.rearm_below_rad,
+            ),
+            period_s,
+            faults: 0,
+            max_abs_torque: 0.0,
+            last_torque: f64::NAN,
+            offset: 0.0,
+            decay: (-period_s / cfg.takeover_s).exp(),
+            pending_takeover: None,
+            takeover_offset_nm: None,
+        }
+    }
+
+    pub fn law(&self) -> &L {
+        &self.law
+    }
+
+    pub fn disarm_events(&self) -> u64 {
+        self.envelope.disarm_events
+    }
+
+    /// One cycle: the estimate of cycle k → the torque command of cycle k.
+    pub fn command(&mut self, est: &StateEstimate, out: &mut TorqueCommand) {
+        let t = est.header.cycle as f64 * self.period_s;
+        let faulty = est.header.flags & FLAG_FAULT != 0;
+        let law = &mut self.law;
+        let exc = self.excitation.as_ref().map(|e| e.at(t)).unwrap_or(0.0);
+        let (offset, pending) = (&mut self.offset, self.pending_takeover.take());
+        let mut raw = 0.0;
+        let (o, rearmed) = self.envelope.apply(&est.x, faulty, || {
+            raw = law.torque(t, &est.x) + exc;
+            if let Some(previous) = pending {
+                *offset = previous - raw;
+            }
+            // Added only when non-zero, so a run without a takeover is bit for bit the law.
+            if *offset != 0.0 {
+                raw += *offset;
+            }
+            raw
+        });
+        if pending.is_some() && o.armed && !o.fault {
+            self.takeover_offset_nm = Some(self.offset);
+        }
+        self.offset *= self.decay;
+        if self.offset.abs() < 1e-9 {
+            self.offset = 0.0;
+        }
+        if rearmed {
+            self.law.reset();
+            self.offset = 0.0;
+        }
+        if o.fault {
+            self.faults += 1;
+            out.header.flags |= FLAG_FAULT;
+        }
+        out.torque_nm = o.torque_nm;
+        out.unlimited_torque_nm = raw;
+        out.armed = o.armed as u32;
+        out.saturated = o.saturated as u32;
+        self.max_abs_torque = self.max_abs_torque.max(o.torque_nm.abs());
+        self.last_torque = o.torque_nm;
+    }
+
+    /// Bumpless transfer: this controller replaces one whose last command was `previous`
+    /// (of the cycle just before `cycle`). Its next command equals that torque, and the
+    /// difference to its own law decays with the time constant `takeover_s`: the swap adds no
+    /// step to the torque, whatever the two laws disagree on.
+    pub fn take_over(&mut self, cycle: u64, previous: &TorqueCommand) {
+        let continuous = previous.header.cycle + 1 == cycle;
+        let usable = previous.armed == 1
+            && previous.header.flags & FLAG_FAULT == 0
+            && previous.torque_nm.is_finite();
+        if continuous && usable {
+            self.pending_takeover = Some(previous.torque_nm);
+        }
+    }
+}
+
+/// The control law a plan asks for.
+pub fn build_law(plan: &Plan) -> Result<Box<dyn ControlLaw>> {
+    let cfg = &plan.launch.controller;
+    let law: Box<dyn ControlLaw> = match cfg.implementation {
+        Implementation::Real => real_law(&plan.params, cfg, plan.period_s())?,
+        Implementation::Mock => {
+            let path = cfg.script.file.as_deref().map(|f| plan.resolve_path(f));
+            Box::new(
+                ScriptedTorque::new(&cfg.script, path.as_deref()).map_err(|e| {
+                    Error::Config(format!("{}: [controller.script]: {e}", plan.launch_file))
+                })?,
+            )
+        }
+    };
+    Ok(law)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    struct Constant(f64);
+    impl ControlLaw for Constant {
+        fn torque(&mut self, _t: f64, _x: &[f64; 4]) -> f64 {
+            self.0
+        }
+    }
+
+    fn estimate(cycle: u64) -> StateEstimate {
+        let mut e = StateEstimate::default();
+        e.header.cycle = cycle;
+        e
+    }
+
+    #[test]
+    fn a_takeover_continues_the_previous_torque_and_hands_over_smoothly() {
+        let cfg = ControllerConfig::default();
+        let mut c = ControllerStage::new(Constant(1.0), &cfg, None, 1e-3);
+        let mut prev = TorqueCommand {
+            torque_nm: 0.4,
+            armed: 1,
+            ..Default::default()
+        };
+        prev.header.cycle = 99;
+        c.take_over(100, &prev);
+        let mut torques = vec![];
+        for k in 100..400 {
+            let mut out = TorqueCommand::default();
+            c.command(&estimate(k), &mut out);
+            torques.push(out.torque_nm);
+        }
+        assert!((torques[0] - 0.4).abs() < 1e-12, "no step at the swap");
+        assert!((c.takeover_offset_nm.unwrap() + 0.6).abs() < 1e-12);
+        // Monotone towards the law's 1 N·m, never a step larger than the first one.
+        let steps: Vec<f64> = torques.windows(2).map(|w| w[1] - w[0]).collect();
+        assert!(
+            steps
+                .iter()
+                .all(|s| *s >= 0.0 && *s <= 0.6 * (1.0 - c.decay) + 1e-12)
+        );
+        // After 6 time constants (300 ms at 50 ms) within e^−6 ≈ 0.25 % of the offset.
+        assert!((torques[299] - 1.0).abs() < 0.6 * 0.003, "{}", torques[299]);
+        assert!(
+            (torques[299] - 1.0).abs() > 0.6 * 0.002,
+            "decays, not jumps"
+        );
+    }
+
+    #[test]
+    fn no_takeover_from_a_stale_or_disarmed_command() {
+        let cfg = ControllerConfig::default();
+        let mut c = ControllerStage::new(Constant(1.0), &cfg, None, 1e-3);
+        let mut stale = TorqueCommand {
+            torque_nm: 0.4,
+            armed: 1,
+            ..Default::default()
+        };
+        stale.header.cycle = 50;
+        c.take_over(100, &stale);
+        let mut out = TorqueCommand::default();
+        c.command(&estimate(100), &mut out);
+        assert_eq!(out.torque_nm, 1.0, "after an outage the law acts at once");
+        let mut disarmed = TorqueCommand::default();
+        disarmed.header.cycle = 100;
+        c.take_over(101, &disarmed);
+        c.command(&estimate(101), &mut out);
+        assert_eq!(out.torque_nm, 1.0);
+        assert!(c.takeover_offset_nm.is_none());
+    }
+}
