@@ -28,6 +28,123 @@ pub struct LaunchFile {
     pub plant: PlantConfig,
     #[serde(default)]
     pub recorder: RecorderConfig,
+    /// Swaps at fixed simulated times (`[[swap]]`), in time order.
+    #[serde(default)]
+    pub swap: Vec<SwapConfig>,
+}
+
+/// A component swap: a new instance of `role` with its section changed as given replaces the
+/// running one, make before break (it starts, warms up on the live inputs for `warmup_s`, then
+/// the consumers switch to it at the cycle of `at_s`, and the old instance exits). The same
+/// fields as `twip swap` takes on the command line.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SwapConfig {
+    /// Simulated time of the switch, s (scheduled swaps only; `twip swap` switches as soon as
+    /// the new instance is warm).
+    #[serde(default)]
+    pub at_s: f64,
+    /// sensor, estimator or controller.
+    pub role: Role,
+    #[serde(default)]
+    pub implementation: Option<Implementation>,
+    /// The controller's law (controller only).
+    #[serde(default)]
+    pub law: Option<ControlLaw>,
+    /// An external program for the role instead of a built-in.
+    #[serde(default)]
+    pub executable: Option<PathBuf>,
+    #[serde(default)]
+    pub args: Vec<String>,
+    /// Fields of the role's section to change, as in the launch file (dotted keys for its
+    /// sub-tables: `"lqr.max_torque_nm" = 2.0`).
+    #[serde(default)]
+    pub set: toml::Table,
+    /// How long the new instance runs on the live inputs before the switch, s.
+    #[serde(default = "default_warmup")]
+    pub warmup_s: f64,
+}
+
+fn default_warmup() -> f64 {
+    0.1
+}
+
+/// The roles a swap can replace while the loop runs.
+pub const SWAPPABLE: [Role; 3] = [Role::Sensor, Role::Estimator, Role::Controller];
+
+/// Why a role cannot be swapped, for the refusal.
+pub fn not_swappable_reason(role: Role) -> Option<&'static str> {
+    match role {
+        Role::Motor => Some(
+            "the motor output is the safety end of the loop (the one process that drives the H-bridges, and the one that puts 0 V on them): it is not swapped while running; stop the launch to change it",
+        ),
+        Role::Plant => Some(
+            "the plant simulator is the robot and the clock of the loop: replacing it would lose the robot's state",
+        ),
+        Role::Recorder => Some("the recorder writes one log per launch; it is not swapped"),
+        _ => None,
+    }
+}
+
+/// What the launcher does when a component exits unexpectedly.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum FailurePolicy {
+    /// Stop the whole launch (motor output first) and report the failure.
+    #[default]
+    StopAll,
+    /// Start a new instance (up to `max_restarts`, waiting `backoff_s`, doubled each time).
+    Restart,
+    /// Carry on without it.
+    Ignore,
+}
+
+impl FailurePolicy {
+    pub fn name(self) -> &'static str {
+        match self {
+            FailurePolicy::StopAll => "stop_all",
+            FailurePolicy::Restart => "restart",
+            FailurePolicy::Ignore => "ignore",
+        }
+    }
+}
+
+/// Supervision of one role (`[ROLE.supervision]`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SupervisionConfig {
+    #[serde(default)]
+    pub on_failure: FailurePolicy,
+    /// Restarts allowed over the whole launch before the policy becomes `stop_all`.
+    #[serde(default = "default_max_restarts")]
+    pub max_restarts: u32,
+    /// Wait before the first restart, s; doubled for each further one.
+    #[serde(default = "default_backoff")]
+    pub backoff_s: f64,
+    /// How long a new instance may take to report ready, s.
+    #[serde(default = "default_ready_timeout")]
+    pub ready_timeout_s: f64,
+}
+
+fn default_max_restarts() -> u32 {
+    3
+}
+fn default_backoff() -> f64 {
+    0.05
+}
+fn default_ready_timeout() -> f64 {
+    15.0
+}
+
+impl Default for SupervisionConfig {
+    fn default() -> Self {
+        SupervisionConfig {
+            on_failure: FailurePolicy::StopAll,
+            max_restarts: default_max_restarts(),
+            backoff_s: default_backoff(),
+            ready_timeout_s: default_ready_timeout(),
+        }
+    }
 }
 
 /// Writes every control cycle to a run log (see `twip_model::runlog` for the format).
@@ -41,6 +158,9 @@ pub struct RecorderConfig {
     pub executable: Option<PathBuf>,
     #[serde(default)]
     pub args: Vec<String>,
+    /// What happens when this component exits unexpectedly.
+    #[serde(default)]
+    pub supervision: SupervisionConfig,
     /// The CSV file to write, relative to the launch file; none = no recorder.
     #[serde(default)]
     pub file: Option<PathBuf>,
@@ -52,6 +172,7 @@ impl Default for RecorderConfig {
             implementation: Implementation::Real,
             executable: None,
             args: vec![],
+            supervision: SupervisionConfig::default(),
             file: None,
         }
     }
@@ -127,6 +248,7 @@ pub trait RoleSection {
     fn implementation(&self) -> Implementation;
     fn executable(&self) -> Option<&Path>;
     fn args(&self) -> &[String];
+    fn supervision(&self) -> &SupervisionConfig;
 }
 
 macro_rules! role_section {
@@ -141,6 +263,9 @@ macro_rules! role_section {
             fn args(&self) -> &[String] {
                 &self.args
             }
+            fn supervision(&self) -> &SupervisionConfig {
+                &self.supervision
+            }
         }
     };
 }
@@ -154,6 +279,9 @@ pub struct SensorConfig {
     pub executable: Option<PathBuf>,
     #[serde(default)]
     pub args: Vec<String>,
+    /// What happens when this component exits unexpectedly.
+    #[serde(default)]
+    pub supervision: SupervisionConfig,
     /// Multiplies the parameter file's sensor noise (0 = noiseless readings).
     #[serde(default = "one")]
     pub noise_scale: f64,
@@ -165,6 +293,7 @@ impl Default for SensorConfig {
             implementation: Implementation::Mock,
             executable: None,
             args: vec![],
+            supervision: SupervisionConfig::default(),
             noise_scale: 1.0,
         }
     }
@@ -180,6 +309,9 @@ pub struct EstimatorConfig {
     pub executable: Option<PathBuf>,
     #[serde(default)]
     pub args: Vec<String>,
+    /// What happens when this component exits unexpectedly.
+    #[serde(default)]
+    pub supervision: SupervisionConfig,
     /// Process noise of the Kalman filter: 1σ of unmodelled torque on each body, N·m.
     #[serde(default = "default_process_noise")]
     pub process_noise_torque_nm: f64,
@@ -210,6 +342,7 @@ impl Default for EstimatorConfig {
             implementation: Implementation::Real,
             executable: None,
             args: vec![],
+            supervision: SupervisionConfig::default(),
             process_noise_torque_nm: default_process_noise(),
             accel_tilt_std_rad: default_accel_tilt_std(),
             design_model: DesignModel::WithMotors,
@@ -546,6 +679,9 @@ pub struct ControllerConfig {
     pub executable: Option<PathBuf>,
     #[serde(default)]
     pub args: Vec<String>,
+    /// What happens when this component exits unexpectedly.
+    #[serde(default)]
+    pub supervision: SupervisionConfig,
     #[serde(default = "default_law")]
     pub law: ControlLaw,
     /// |τ| limit, N·m (the thesis: ±2.5 N·m, "the corresponding ±6 V").
@@ -651,6 +787,7 @@ impl Default for ControllerConfig {
             implementation: Implementation::Real,
             executable: None,
             args: vec![],
+            supervision: SupervisionConfig::default(),
             law: ControlLaw::Lqr,
             torque_limit_nm: default_torque_limit(),
             fall_cutoff_rad: default_fall_cutoff(),
@@ -678,6 +815,9 @@ pub struct MotorConfig {
     pub executable: Option<PathBuf>,
     #[serde(default)]
     pub args: Vec<String>,
+    /// What happens when this component exits unexpectedly.
+    #[serde(default)]
+    pub supervision: SupervisionConfig,
     /// 0 V when no fresh command arrived within this many control periods.
     #[serde(default = "default_watchdog")]
     pub watchdog_periods: u32,
@@ -693,6 +833,7 @@ impl Default for MotorConfig {
             implementation: Implementation::Mock,
             executable: None,
             args: vec![],
+            supervision: SupervisionConfig::default(),
             watchdog_periods: default_watchdog(),
         }
     }
@@ -720,6 +861,9 @@ pub struct PlantConfig {
     pub executable: Option<PathBuf>,
     #[serde(default)]
     pub args: Vec<String>,
+    /// What happens when this component exits unexpectedly.
+    #[serde(default)]
+    pub supervision: SupervisionConfig,
     /// Initial [θ1, θ1', θ2, θ2'] (rad, rad/s, rad, rad/s).
     #[serde(default = "default_initial_state")]
     pub initial_state: [f64; 4],
@@ -749,6 +893,7 @@ impl Default for PlantConfig {
             implementation: Implementation::Mock,
             executable: None,
             args: vec![],
+            supervision: SupervisionConfig::default(),
             initial_state: default_initial_state(),
             back_emf: true,
             substeps: 1,
@@ -835,6 +980,167 @@ impl Plan {
     pub fn read(path: &Path) -> Result<Plan> {
         let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
         serde_json::from_str(&text).map_err(|e| Error::Config(format!("{}: {e}", path.display())))
+    }
+}
+
+/// Merges `set` into `into`: sub-tables recursively, anything else replaced; a key with dots
+/// (`"lqr.max_torque_nm"`) is a path into sub-tables.
+fn merge_table(into: &mut toml::Table, set: &toml::Table) {
+    for (k, v) in set {
+        let mut path: Vec<&str> = k.split('.').map(str::trim).collect();
+        let last = path.pop().unwrap_or_default();
+        let mut t = &mut *into;
+        for p in path {
+            let e = t
+                .entry(p.to_string())
+                .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+            if !e.is_table() {
+                *e = toml::Value::Table(toml::Table::new());
+            }
+            t = e.as_table_mut().expect("just made a table");
+        }
+        match (t.get_mut(last), v) {
+            (Some(toml::Value::Table(a)), toml::Value::Table(b)) => merge_table(a, b),
+            _ => {
+                t.insert(last.to_string(), v.clone());
+            }
+        }
+    }
+}
+
+/// Parses `KEY=VALUE` as the launch file would read `KEY = VALUE` (a bare word that is not
+/// TOML is taken as a string: `law=pid`).
+pub fn parse_set(arg: &str) -> std::result::Result<toml::Table, String> {
+    let (k, v) = arg
+        .split_once('=')
+        .ok_or_else(|| format!("`{arg}`: expected KEY=VALUE (e.g. lqr.max_torque_nm=2.0)"))?;
+    let (k, v) = (k.trim(), v.trim());
+    if k.is_empty() {
+        return Err(format!("`{arg}`: the key is empty"));
+    }
+    let value: toml::Value = match toml::from_str::<toml::Table>(&format!("x = {v}")) {
+        Ok(mut t) => t.remove("x").expect("parsed one key"),
+        Err(_) => toml::Value::String(v.to_string()),
+    };
+    let mut t = toml::Table::new();
+    t.insert(k.to_string(), value);
+    Ok(t)
+}
+
+fn section_table<T: Serialize>(section: &T) -> toml::Table {
+    toml::Table::try_from(section).expect("a role section always serialises")
+}
+
+fn from_table<T: serde::de::DeserializeOwned>(
+    role: Role,
+    t: toml::Table,
+) -> std::result::Result<T, String> {
+    T::deserialize(toml::Value::Table(t)).map_err(|e| {
+        format!(
+            "[{}]: {}",
+            role.name(),
+            e.to_string().trim().replace('\n', " ")
+        )
+    })
+}
+
+impl Plan {
+    /// The plan a swap's new instance runs: this plan with the role's section changed as the
+    /// swap says, validated like a launch file (and, for a controller, its law designed), so a
+    /// bad swap is refused before anything starts.
+    pub fn with_swap(&self, sw: &SwapConfig) -> std::result::Result<Plan, String> {
+        if let Some(why) = not_swappable_reason(sw.role) {
+            return Err(format!(
+                "{} cannot be swapped: {why}; swappable: sensor, estimator, controller",
+                sw.role.name()
+            ));
+        }
+        let mut t = match sw.role {
+            Role::Sensor => section_table(&self.launch.sensor),
+            Role::Estimator => section_table(&self.launch.estimator),
+            _ => section_table(&self.launch.controller),
+        };
+        if let Some(i) = sw.implementation {
+            t.insert("implementation".into(), i.name().into());
+        }
+        if let Some(l) = sw.law {
+            if sw.role != Role::Controller {
+                return Err(format!(
+                    "--law is the controller's; {} has no law",
+                    sw.role.name()
+                ));
+            }
+            t.insert("law".into(), l.name().into());
+            // A law names the real controller.
+            if sw.implementation.is_none() {
+                t.insert("implementation".into(), "real".into());
+            }
+        }
+        match &sw.executable {
+            Some(exe) => {
+                t.insert("executable".into(), exe.display().to_string().into());
+                t.insert(
+                    "args".into(),
+                    toml::Value::Array(sw.args.iter().map(|a| a.as_str().into()).collect()),
+                );
+            }
+            None if sw.implementation.is_some() || sw.law.is_some() => {
+                // A built-in replaces an external program.
+                t.remove("executable");
+                t.insert("args".into(), toml::Value::Array(vec![]));
+            }
+            None => {}
+        }
+        merge_table(&mut t, &sw.set);
+        let mut plan = self.clone();
+        match sw.role {
+            Role::Sensor => plan.launch.sensor = from_table(sw.role, t)?,
+            Role::Estimator => plan.launch.estimator = from_table(sw.role, t)?,
+            _ => plan.launch.controller = from_table(sw.role, t)?,
+        }
+        plan.launch
+            .validate()
+            .map_err(|(path, m)| format!("{}: {m}", path.join(".")))?;
+        if let Some(exe) = plan.section(sw.role).executable() {
+            let path = plan.resolve_path(exe);
+            if !path.is_file() {
+                return Err(format!("executable `{}` does not exist", path.display()));
+            }
+        }
+        if sw.role == Role::Controller && plan.launch.controller.executable.is_none() {
+            crate::controller::build_law(&plan).map_err(|e| match e {
+                Error::Model(m) => {
+                    format!("[controller.{}]: {m}", plan.launch.controller.law.name())
+                }
+                other => other.to_string(),
+            })?;
+        }
+        Ok(plan)
+    }
+
+    /// One line on what provides a role in this plan: `real (lqr)`, `mock`, `exe PATH`.
+    pub fn describe_role(&self, role: Role) -> String {
+        let sec = self.section(role);
+        if let Some(exe) = sec.executable() {
+            return format!("exe {}", exe.display());
+        }
+        match (role, sec.implementation()) {
+            (Role::Controller, Implementation::Real) => {
+                format!("real ({})", self.launch.controller.law.name())
+            }
+            (Role::Estimator, Implementation::Real) => "real (kalman)".into(),
+            (_, i) => i.name().into(),
+        }
+    }
+
+    /// Cycle k of simulated time t.
+    pub fn cycle_at(&self, t_s: f64) -> u64 {
+        (t_s * self.launch.run.rate_hz).round().max(0.0) as u64
+    }
+
+    /// Cycles of a duration, at least 1.
+    pub fn cycles_of(&self, d_s: f64) -> u64 {
+        ((d_s * self.launch.run.rate_hz).round() as u64).max(1)
     }
 }
 
@@ -1007,6 +1313,121 @@ impl LaunchFile {
                 ));
             }
         }
+        for role in Role::START_ORDER {
+            let sup = match role {
+                Role::Sensor => &self.sensor.supervision,
+                Role::Estimator => &self.estimator.supervision,
+                Role::Controller => &self.controller.supervision,
+                Role::Motor => &self.motor.supervision,
+                Role::Plant => &self.plant.supervision,
+                Role::Recorder => &self.recorder.supervision,
+            };
+            let field = |f: &'static str| vec![role.name(), "supervision", f];
+            if !(sup.backoff_s.is_finite() && sup.backoff_s >= 0.0) {
+                return Err((
+                    field("backoff_s"),
+                    format!("must be ≥ 0 s, got {}", sup.backoff_s),
+                ));
+            }
+            if !(sup.ready_timeout_s.is_finite() && sup.ready_timeout_s > 0.0) {
+                return Err((
+                    field("ready_timeout_s"),
+                    format!("must be > 0 s, got {}", sup.ready_timeout_s),
+                ));
+            }
+            let allowed: &[FailurePolicy] = match role {
+                // The motor output is the safety end: without it nothing may run. The plant is
+                // the robot itself.
+                Role::Motor | Role::Plant => &[FailurePolicy::StopAll],
+                Role::Recorder => &[FailurePolicy::StopAll, FailurePolicy::Ignore],
+                _ => &[
+                    FailurePolicy::StopAll,
+                    FailurePolicy::Restart,
+                    FailurePolicy::Ignore,
+                ],
+            };
+            if !allowed.contains(&sup.on_failure) {
+                let names: Vec<&str> = allowed.iter().map(|p| p.name()).collect();
+                let why = match role {
+                    Role::Motor => {
+                        "the motor output dying always stops the run: it is the safety end"
+                    }
+                    Role::Plant => "the plant is the robot and the clock of the loop",
+                    _ => "a lost log cannot be restarted into the same file",
+                };
+                return Err((
+                    field("on_failure"),
+                    format!(
+                        "`{}` is not allowed for the {} ({why}); allowed: {}",
+                        sup.on_failure.name(),
+                        role.name(),
+                        names.join(", ")
+                    ),
+                ));
+            }
+        }
+        let mut previous_switch: Option<u64> = None;
+        for sw in &self.swap {
+            if let Some(why) = not_swappable_reason(sw.role) {
+                return Err((
+                    vec!["swap", "role"],
+                    format!(
+                        "{} cannot be swapped: {why}; swappable: sensor, estimator, controller",
+                        sw.role.name()
+                    ),
+                ));
+            }
+            if sw.law.is_some() && sw.role != Role::Controller {
+                return Err((vec!["swap", "law"], "only a controller has a law".into()));
+            }
+            if !(sw.warmup_s.is_finite() && sw.warmup_s > 0.0) {
+                return Err((
+                    vec!["swap", "warmup_s"],
+                    format!("must be > 0 s, got {}", sw.warmup_s),
+                ));
+            }
+            if !(sw.at_s.is_finite() && sw.at_s >= 0.0) {
+                return Err((
+                    vec!["swap", "at_s"],
+                    format!("must be ≥ 0 s, got {}", sw.at_s),
+                ));
+            }
+            let k = (sw.at_s * r.rate_hz).round() as u64;
+            let w = ((sw.warmup_s * r.rate_hz).round() as u64).max(1);
+            if k < w + 1 {
+                return Err((
+                    vec!["swap", "at_s"],
+                    format!(
+                        "a swap at {} s leaves no room for its {} s warm-up after the start; \
+                         the earliest is {} s",
+                        sw.at_s,
+                        sw.warmup_s,
+                        (w + 1) as f64 / r.rate_hz
+                    ),
+                ));
+            }
+            if let Some(p) = previous_switch
+                && k - w <= p
+            {
+                return Err((
+                    vec!["swap", "at_s"],
+                    format!(
+                        "swaps must be in time order, each warm-up ({} s) starting after the \
+                         previous switch: the swap at {} s overlaps the one before it",
+                        sw.warmup_s, sw.at_s
+                    ),
+                ));
+            }
+            if let Some(d) = r.duration_s
+                && sw.at_s >= d
+            {
+                return Err((
+                    vec!["swap", "at_s"],
+                    format!("{} s is not before the end of the run ({d} s)", sw.at_s),
+                ));
+            }
+            previous_switch = Some(k);
+        }
         Ok(())
     }
 }
@@ -1053,6 +1474,110 @@ mod tests {
             "{msg}"
         );
         assert!(msg.contains("hardware drivers"), "{msg}");
+    }
+
+    fn plan_of(text: &str) -> Plan {
+        Plan {
+            launch_file: "x.toml".into(),
+            base_dir: ".".into(),
+            prefix: "twiptest_".into(),
+            launch: LaunchFile::parse(text, "x.toml").unwrap(),
+            params: Params::thesis(),
+            effects: Default::default(),
+        }
+    }
+
+    fn swap(role: Role) -> SwapConfig {
+        SwapConfig {
+            at_s: 0.0,
+            role,
+            implementation: None,
+            law: None,
+            executable: None,
+            args: vec![],
+            set: toml::Table::new(),
+            warmup_s: 0.1,
+        }
+    }
+
+    #[test]
+    fn a_swap_changes_only_what_it_names_and_refuses_what_cannot_be() {
+        let plan = plan_of(MINIMAL);
+        let mut sw = swap(Role::Controller);
+        sw.law = Some(ControlLaw::PolePlacement);
+        sw.set = parse_set("torque_limit_nm=2.0").unwrap();
+        merge_table(
+            &mut sw.set,
+            &parse_set("pole_placement.poles=[[-50.0, 0.0], [-10.0, 0.0], [-5.021, 0.0]]").unwrap(),
+        );
+        let p = plan.with_swap(&sw).unwrap();
+        assert_eq!(p.launch.controller.law, ControlLaw::PolePlacement);
+        assert_eq!(p.launch.controller.torque_limit_nm, 2.0);
+        assert_eq!(p.launch.controller.pole_placement.poles[0], [-50.0, 0.0]);
+        assert_eq!(
+            p.launch.estimator, plan.launch.estimator,
+            "other roles untouched"
+        );
+        assert_eq!(p.describe_role(Role::Controller), "real (pole_placement)");
+        // An unknown key names itself and the allowed ones.
+        let mut bad = swap(Role::Controller);
+        bad.set = parse_set("lqr.max_torq=2").unwrap();
+        let e = plan.with_swap(&bad).unwrap_err();
+        assert!(e.contains("max_torq") && e.contains("max_torque_nm"), "{e}");
+        // A value the launch file would refuse is refused the same way.
+        let mut bad = swap(Role::Controller);
+        bad.set = parse_set("torque_limit_nm=-1").unwrap();
+        let e = plan.with_swap(&bad).unwrap_err();
+        assert!(e.contains("controller.torque_limit_nm"), "{e}");
+        // A law that cannot be designed.
+        let mut bad = swap(Role::Controller);
+        bad.law = Some(ControlLaw::PolePlacement);
+        bad.set = parse_set("pole_placement.poles=[[1.0, 0.0]]").unwrap();
+        assert!(plan.with_swap(&bad).unwrap_err().contains("pole_placement"));
+        // Roles that are not swapped while running.
+        for r in [Role::Motor, Role::Plant, Role::Recorder] {
+            let e = plan.with_swap(&swap(r)).unwrap_err();
+            assert!(e.contains("cannot be swapped"), "{e}");
+        }
+        let mut bad = swap(Role::Estimator);
+        bad.law = Some(ControlLaw::Pid);
+        assert!(plan.with_swap(&bad).unwrap_err().contains("no law"));
+        // A bare word is a string.
+        assert_eq!(parse_set("law=pid").unwrap()["law"].as_str(), Some("pid"));
+        assert!(parse_set("nokey").is_err());
+    }
+
+    #[test]
+    fn scheduled_swaps_are_checked_for_order_and_room() {
+        let ok = format!(
+            "{MINIMAL}duration_s = 5.0\n[[swap]]\nat_s = 1.0\nrole = \"controller\"\nlaw = \"pole_placement\"\n[[swap]]\nat_s = 2.0\nrole = \"estimator\"\nimplementation = \"mock\"\n"
+        );
+        let lf = LaunchFile::parse(&ok, "x.toml").unwrap();
+        assert_eq!(lf.swap.len(), 2);
+        let early = format!("{MINIMAL}[[swap]]\nat_s = 0.05\nrole = \"controller\"\n");
+        let msg = LaunchFile::parse(&early, "x.toml").unwrap_err().to_string();
+        assert!(
+            msg.contains("swap.at_s") && msg.contains("warm-up"),
+            "{msg}"
+        );
+        let out_of_order = format!(
+            "{MINIMAL}[[swap]]\nat_s = 2.0\nrole = \"controller\"\n[[swap]]\nat_s = 1.0\nrole = \"controller\"\n"
+        );
+        let msg = LaunchFile::parse(&out_of_order, "x.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(msg.contains("time order"), "{msg}");
+        let motor = format!("{MINIMAL}[[swap]]\nat_s = 1.0\nrole = \"motor\"\n");
+        let msg = LaunchFile::parse(&motor, "x.toml").unwrap_err().to_string();
+        assert!(msg.contains("safety end"), "{msg}");
+        let restart_motor = format!("{MINIMAL}[motor.supervision]\non_failure = \"restart\"\n");
+        let msg = LaunchFile::parse(&restart_motor, "x.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            msg.contains("motor.supervision.on_failure") && msg.contains("stop_all"),
+            "{msg}"
+        );
     }
 
     #[test]

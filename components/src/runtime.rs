@@ -567,6 +567,74 @@ pub fn node_name(role: Role, instance: u32) -> String {
     format!("twip-{}-{instance}", role.name())
 }
 
+/// An absolute CLOCK_MONOTONIC timer the WaitSet can wait on (timerfd): the WaitSet's own
+/// timeout is rounded up to whole milliseconds (epoll), too coarse for a 3-period watchdog at
+/// 1 kHz. Arming it is one syscall, made once per accepted input.
+#[derive(Debug)]
+pub struct DeadlineTimer(FileDescriptor);
+
+impl DeadlineTimer {
+    pub fn new() -> Result<Self> {
+        // SAFETY: timerfd_create takes a clock id and flags and returns a new fd or -1.
+        let fd = unsafe {
+            libc::timerfd_create(
+                libc::CLOCK_MONOTONIC,
+                libc::TFD_NONBLOCK | libc::TFD_CLOEXEC,
+            )
+        };
+        FileDescriptor::new(fd).map(DeadlineTimer).ok_or_else(|| {
+            Error::Ipc(format!(
+                "timerfd_create failed: {}",
+                std::io::Error::last_os_error()
+            ))
+        })
+    }
+
+    /// Fires once at the absolute time `at_ns` (0 disarms).
+    pub fn arm_at(&self, at_ns: u64) {
+        let spec = libc::itimerspec {
+            it_interval: libc::timespec {
+                tv_sec: 0,
+                tv_nsec: 0,
+            },
+            it_value: libc::timespec {
+                tv_sec: (at_ns / 1_000_000_000) as libc::time_t,
+                tv_nsec: (at_ns % 1_000_000_000) as libc::c_long,
+            },
+        };
+        // SAFETY: a timerfd we own and an itimerspec on the stack.
+        unsafe {
+            libc::timerfd_settime(
+                self.0.native_handle(),
+                libc::TFD_TIMER_ABSTIME,
+                &spec,
+                core::ptr::null_mut(),
+            )
+        };
+    }
+
+    /// Consumes an expiry (the fd stays readable until read).
+    pub fn clear(&self) {
+        let mut n = 0u64;
+        // SAFETY: reads 8 bytes into a u64 we own from a non-blocking timerfd.
+        unsafe {
+            libc::read(
+                self.0.native_handle(),
+                (&mut n as *mut u64).cast(),
+                core::mem::size_of::<u64>(),
+            )
+        };
+    }
+}
+
+impl FileDescriptorBased for DeadlineTimer {
+    fn file_descriptor(&self) -> &FileDescriptor {
+        &self.0
+    }
+}
+
+impl SynchronousMultiplexing for DeadlineTimer {}
+
 /// In lockstep, an input missing for this long means the pipeline has stalled.
 pub const LOCKSTEP_STALL: Duration = Duration::from_secs(2);
 /// Period of the status reports to the launcher.
@@ -837,10 +905,25 @@ pub struct FinalReport {
     /// Motor output: every change of the torque command's source it acted on.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub source_changes: Vec<SourceChange>,
-    /// Motor output: the longest time between the last command and 0 V at the motors when
-    /// commands stopped, in control periods (watchdog).
+    /// Motor output: the torque across every switch of an upstream source.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub switch_steps: Vec<crate::motor::SwitchStep>,
+    /// Motor output: |Δτ| per cycle outside switches, N·m: p50, p99, max.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub max_watchdog_periods: Option<f64>,
+    pub torque_steps_nm: Option<[f64; 3]>,
+    /// Motor output: per outage of commands, the time from the last command to the
+    /// watchdog's 0 V sample, in control periods (its own record).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub watchdog_trip_periods: Vec<WatchdogTrip>,
+}
+
+/// One watchdog trip of the motor output.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct WatchdogTrip {
+    /// The cycle of the last command before the outage.
+    pub last_cycle: u64,
+    /// Last command → 0 V published, control periods.
+    pub periods: f64,
 }
 
 /// An ignored source and how many of its samples were ignored.
@@ -975,6 +1058,20 @@ where
     let stop_guard = waitset
         .attach_notification(&stop_port.listener)
         .map_err(|e| Error::Ipc(format!("attaching the stop listener: {e:?}")))?;
+    // Realtime: the input deadline on a timer of its own (sub-millisecond); lockstep: only a
+    // stall warning, the WaitSet's timeout is enough.
+    let timer = match clock {
+        Clock::Realtime => Some(DeadlineTimer::new()?),
+        Clock::Lockstep => None,
+    };
+    let timer_guard = match &timer {
+        Some(t) => Some(
+            waitset
+                .attach_notification(t)
+                .map_err(|e| Error::Ipc(format!("attaching the deadline timer: {e:?}")))?,
+        ),
+        None => None,
+    };
     ctx.ready()?;
 
     let mut total = LatencyHistogram::new();
@@ -993,6 +1090,9 @@ where
     let now = monotonic_ns();
     let mut deadline_at = now + deadline;
     let mut next_status = now + status_period;
+    if let Some(t) = &timer {
+        t.arm_at(deadline_at);
+    }
 
     let emit = |out: &mut St::Out,
                 output: &mut Option<Output<S, St::Out>>,
@@ -1012,15 +1112,23 @@ where
 
     loop {
         let now = monotonic_ns();
-        let wake_at = deadline_at.min(next_status);
+        let wake_at = match timer {
+            Some(_) => next_status,
+            None => deadline_at.min(next_status),
+        };
         let mut stop = false;
+        let mut timer_fired = false;
         let r = waitset.wait_and_process_once_with_timeout(
             |id| {
                 stop |= id.has_event_from(&stop_guard);
+                timer_fired |= timer_guard.as_ref().is_some_and(|g| id.has_event_from(g));
                 CallbackProgression::Continue
             },
             Duration::from_nanos(wake_at.saturating_sub(now)),
         );
+        if timer_fired && let Some(t) = &timer {
+            t.clear();
+        }
         match r {
             Ok(WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) => break,
             Err(e) => {
@@ -1070,8 +1178,14 @@ where
         if got {
             stalled = false;
             deadline_at = now + deadline;
+            if let Some(t) = &timer {
+                t.arm_at(deadline_at);
+            }
         } else if now >= deadline_at {
             deadline_at = now + deadline;
+            if let Some(t) = &timer {
+                t.arm_at(deadline_at);
+            }
             if !upstream_done {
                 match clock {
                     Clock::Realtime => {
@@ -1124,6 +1238,7 @@ where
     }
     drop(input_guard);
     drop(stop_guard);
+    drop(timer_guard);
 
     let mut out = St::Out::default();
     if stage.on_stop(&mut out) == Emit::Publish
@@ -1164,7 +1279,7 @@ fn merged(a: &InputStats, b: &InputStats) -> InputStats {
 mod tests {
     use super::*;
     use iceoryx2::service::local;
-    use twip_interfaces::{FLAG_FAULT, MotorVoltage, TorqueCommand};
+    use twip_interfaces::{MotorVoltage, TorqueCommand};
 
     #[test]
     fn seq_tracker_counts_gaps_per_source() {
@@ -1267,7 +1382,11 @@ mod tests {
                     ctx,
                     topics::TORQUE_COMMAND,
                     Some(topics::MOTOR_VOLTAGE),
-                    crate::motor::node::MotorNode::new(stage, plan.period_ns()),
+                    crate::motor::node::MotorNode::<local::Service>::new(
+                        stage,
+                        plan.period_ns(),
+                        vec![],
+                    ),
                 )
                 .unwrap()
             })
@@ -1427,21 +1546,26 @@ mod tests {
             intruder.publish(&mut command(k, 2.0));
             std::thread::sleep(Duration::from_millis(1));
         }
-        let got = voltages(&mut volts, 2);
+        let got = voltages(&mut volts, 6);
         h.stop(Role::Motor.source_id(0));
         let r = motor.join().unwrap();
-        assert!(got[0].voltage_v[0] > 0.0 && got[0].watchdog == 0, "{got:?}");
-        let tripped = got.iter().skip(1).find(|v| v.watchdog == 1);
-        let tripped = tripped.unwrap_or_else(|| panic!("no watchdog 0 V: {got:?}"));
-        assert_eq!(tripped.voltage_v, [0.0, 0.0]);
+        // Before the first command the watchdog already holds 0 V (the resting state).
+        let first = got
+            .iter()
+            .position(|v| v.watchdog == 0)
+            .unwrap_or_else(|| panic!("the command never drove the motors: {got:?}"));
+        assert!(got[first].voltage_v[0] > 0.0, "{got:?}");
+        let after = &got[first + 1..];
         assert!(
-            got.iter().skip(1).all(|v| v.voltage_v == [0.0, 0.0]),
-            "after the active command only 0 V: {got:?}"
+            after.iter().any(|v| v.watchdog == 1),
+            "no watchdog 0 V: {got:?}"
+        );
+        assert!(
+            after.iter().all(|v| v.voltage_v == [0.0, 0.0]),
+            "after the active command only 0 V, whatever the intruder sends: {got:?}"
         );
         assert_eq!(r.watchdog_trips, Some(1));
         assert!(r.intruders[0].samples >= 1);
-        // Stopping always ends with 0 V.
-        let _ = FLAG_FAULT;
     }
 
     #[test]

@@ -12,7 +12,7 @@
 
 use core::marker::PhantomData;
 use iceoryx2::prelude::ZeroCopySend;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// Common prefix of every sample.
 #[repr(C)]
@@ -211,7 +211,7 @@ wire_sample!(ComponentStatus);
 
 /// The roles of the balancing loop, and the optional recorder.
 #[repr(u32)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Role {
     Motor = 1,

@@ -4,6 +4,7 @@
 mod bench;
 mod design;
 mod html;
+mod introspect;
 mod launcher;
 mod plots;
 mod reproduce;
@@ -45,7 +46,11 @@ enum Command {
     ///
     /// Components start downstream first (motor, controller, estimator, sensor) and the plant
     /// simulator last; each must report ready before the next starts. Ctrl-C or SIGTERM stops
-    /// them in order, motor output first (0 V). A component that dies stops the run.
+    /// them in order, motor output first (0 V). A component that dies is handled by its
+    /// role's `[ROLE.supervision] on_failure`: `stop_all` (the default: the run stops),
+    /// `restart` (a new instance, after `backoff_s`, up to `max_restarts`) or `ignore`; the
+    /// motor output dying always stops the run. `[[swap]]` entries replace components at fixed
+    /// simulated times; `twip swap` replaces one while it runs.
     Launch {
         /// Launch file (TOML).
         #[arg(default_value = "launch/desktop.toml")]
@@ -195,7 +200,90 @@ enum Command {
         #[arg(long, value_name = "PATH")]
         json: Option<PathBuf>,
     },
-    /// Remove iceoryx2 resources left behind by twip launches whose launcher has died.
+    /// Replace a component of a running launch, make before break.
+    ///
+    /// The new instance starts, warms up on the live inputs (a controller continues the last
+    /// command and hands over smoothly: bumpless transfer; an estimator continues from the
+    /// current estimate), the consumers switch to it at a cycle boundary, and the old instance
+    /// exits. A swap that cannot be done (unknown role, implementation, law or key; a law that
+    /// cannot be designed; a new instance that does not become ready in time) is refused and
+    /// changes nothing. Exit code 0 swapped, 1 refused, 2 bad arguments or no launch.
+    ///
+    /// Examples:  twip swap controller --law pole_placement
+    ///            twip swap controller --set torque_limit_nm=2.0 --set lqr.max_state=[1,1,0.1,0.5]
+    ///            twip swap estimator --impl mock
+    Swap {
+        /// sensor, estimator or controller.
+        role: String,
+        /// `mock`, `real`, or the path of an executable of your own for the role.
+        #[arg(long = "impl", value_name = "mock|real|PATH")]
+        implementation: Option<String>,
+        /// The controller's law (lqr, pole_placement, pid, lead_lag, manual, transfer_function).
+        #[arg(long)]
+        law: Option<String>,
+        /// A field of the role's launch-file section, dotted for sub-tables (repeatable).
+        #[arg(long, value_name = "KEY=VALUE")]
+        set: Vec<String>,
+        /// How long the new instance runs on the live inputs before the switch, s.
+        #[arg(long, value_name = "SECONDS", default_value_t = 0.1)]
+        warmup: f64,
+        /// The launch (its launcher's PID, see `twip ps`); default: the only one running.
+        #[arg(long, value_name = "PID")]
+        launch: Option<u32>,
+        /// Print the launcher's reply as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// List running launches and their components: role, instance, implementation, PID,
+    /// state, active or standby, rate, missed deadlines, restarts, intruders.
+    Ps {
+        #[arg(long, value_name = "PID")]
+        launch: Option<u32>,
+        #[arg(long)]
+        json: bool,
+    },
+    /// List the topics of a running launch: service, payload type and size, publishers,
+    /// subscribers, rate (measured over --window).
+    Topics {
+        #[arg(long, value_name = "PID")]
+        launch: Option<u32>,
+        /// Seconds over which rates are counted.
+        #[arg(long, value_name = "SECONDS", default_value_t = 1.0)]
+        window: f64,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Print the samples of a topic, decoded in physical units (the units are in the field
+    /// names), until Ctrl-C or --count. Every publisher's samples are shown, with their source.
+    Echo {
+        /// A topic name, e.g. twip/control/torque (see `twip topics`).
+        topic: String,
+        #[arg(long, value_name = "PID")]
+        launch: Option<u32>,
+        /// Stop after this many samples.
+        #[arg(long, short = 'n')]
+        count: Option<u64>,
+        /// One JSON object per sample.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Measure a topic's rate and period jitter per publisher, from the samples' publish
+    /// stamps, every --window seconds until Ctrl-C or --reports.
+    Hz {
+        /// A topic name, e.g. twip/plant/state.
+        topic: String,
+        #[arg(long, value_name = "PID")]
+        launch: Option<u32>,
+        #[arg(long, value_name = "SECONDS", default_value_t = 1.0)]
+        window: f64,
+        /// Stop after this many reports.
+        #[arg(long)]
+        reports: Option<u64>,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Remove iceoryx2 resources and run directories left behind by twip launches whose
+    /// launcher has died.
     Clean,
 }
 
@@ -399,11 +487,85 @@ fn main() -> ExitCode {
                 ExitCode::FAILURE
             }
         },
+        Command::Swap {
+            role,
+            implementation,
+            law,
+            set,
+            warmup,
+            launch,
+            json,
+        } => {
+            quiet_iceoryx();
+            let args = introspect::SwapArgs {
+                role,
+                implementation,
+                law,
+                set,
+                warmup_s: warmup,
+                launch,
+                json,
+            };
+            match introspect::swap(&args) {
+                Ok(true) => ExitCode::SUCCESS,
+                Ok(false) => ExitCode::FAILURE,
+                Err(e) => {
+                    eprintln!("twip swap: {e}");
+                    ExitCode::from(2)
+                }
+            }
+        }
+        Command::Ps { launch, json } => {
+            quiet_iceoryx();
+            cli_result("ps", introspect::ps(launch, json))
+        }
+        Command::Topics {
+            launch,
+            window,
+            json,
+        } => {
+            quiet_iceoryx();
+            cli_result("topics", introspect::topics_cmd(launch, window, json))
+        }
+        Command::Echo {
+            topic,
+            launch,
+            count,
+            json,
+        } => {
+            quiet_iceoryx();
+            cli_result("echo", introspect::echo(&topic, launch, count, json))
+        }
+        Command::Hz {
+            topic,
+            launch,
+            window,
+            reports,
+            json,
+        } => {
+            quiet_iceoryx();
+            cli_result("hz", introspect::hz(&topic, launch, window, reports, json))
+        }
         Command::Clean => {
             twip_components::runtime::init_logging();
             let n = stale::clean_dead_launches();
-            println!("removed the resources of {n} dead twip launch(es)");
+            println!("removed the leftovers of {n} dead twip launch(es)");
             ExitCode::SUCCESS
+        }
+    }
+}
+
+/// iceoryx2 logs only errors, as in the components.
+fn quiet_iceoryx() {
+    twip_components::runtime::init_logging();
+}
+
+fn cli_result(cmd: &str, r: Result<(), String>) -> ExitCode {
+    match r {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("twip {cmd}: {e}");
+            ExitCode::from(2)
         }
     }
 }

@@ -22,6 +22,70 @@ pub fn prefix_for(pid: u32) -> String {
     format!("twip{pid}_")
 }
 
+/// The run directory of a launch (its plans and `launch.json`).
+pub fn run_dir_for(pid: u32) -> std::path::PathBuf {
+    std::env::temp_dir().join(format!("twip-{pid}"))
+}
+
+/// What `twip ps` reads of a launch before asking its launcher.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct LaunchInfo {
+    pub pid: u32,
+    pub prefix: String,
+    pub launch_file: String,
+    pub clock: String,
+    pub rate_hz: f64,
+}
+
+pub fn write_launch_info(dir: &Path, plan: &twip_components::plan::Plan) -> std::io::Result<()> {
+    let info = LaunchInfo {
+        pid: std::process::id(),
+        prefix: plan.prefix.clone(),
+        launch_file: plan.launch_file.clone(),
+        clock: plan.clock().name().into(),
+        rate_hz: plan.launch.run.rate_hz,
+    };
+    std::fs::write(
+        dir.join("launch.json"),
+        serde_json::to_string_pretty(&info).expect("launch info serialises"),
+    )
+}
+
+/// Every launch whose launcher is running, oldest first.
+pub fn live_launches() -> Vec<LaunchInfo> {
+    let mut found: Vec<LaunchInfo> = entries(&std::env::temp_dir())
+        .into_iter()
+        .filter_map(|(name, path)| {
+            let pid: u32 = name.strip_prefix("twip-")?.parse().ok()?;
+            if !launcher_alive(pid) {
+                return None;
+            }
+            let text = std::fs::read_to_string(path.join("launch.json")).ok()?;
+            serde_json::from_str(&text).ok()
+        })
+        .collect();
+    found.sort_by_key(|l| l.pid);
+    found
+}
+
+/// Removes the iceoryx2 resources of the dead nodes of one launch (a killed component's
+/// ports, which would otherwise hold their place in every service it used).
+pub fn remove_dead_nodes(prefix: &str) -> usize {
+    let Ok(cfg) = iceoryx_config(prefix) else {
+        return 0;
+    };
+    let mut removed = 0;
+    let _ = Node::<ipc::Service>::list(&cfg, |state| {
+        if let NodeState::Dead(view) = state
+            && view.try_remove_stale_resources().is_ok()
+        {
+            removed += 1;
+        }
+        CallbackProgression::Continue
+    });
+    removed
+}
+
 /// The launcher PID of a resource name `twip<PID>_…`.
 fn pid_of(name: &str) -> Option<u32> {
     let rest = name.strip_prefix("twip")?;
@@ -86,7 +150,22 @@ pub fn clean_dead_launches() -> usize {
     for &pid in &dead {
         remove_prefix(&prefix_for(pid));
     }
-    dead.len()
+    // Run directories of launchers that died without removing them (SIGKILL).
+    let mut dirs = 0;
+    for (name, path) in entries(&std::env::temp_dir()) {
+        if let Some(pid) = name
+            .strip_prefix("twip-")
+            .and_then(|p| p.parse::<u32>().ok())
+            && pid != std::process::id()
+            && !launcher_alive(pid)
+            && (path.join("launch.json").exists() || path.join("plan.json").exists())
+            && std::fs::remove_dir_all(&path).is_ok()
+            && !dead.contains(&pid)
+        {
+            dirs += 1;
+        }
+    }
+    dead.len() + dirs
 }
 
 /// Removes every iceoryx2 resource of one launch's prefix (its processes must be gone).

@@ -5,7 +5,7 @@ use std::io::{IsTerminal, Write};
 use std::process::ExitStatus;
 use std::time::{Duration, Instant};
 use twip_components::latency::LatencySummary;
-use twip_components::plan::Plan;
+use twip_components::plan::{Clock, Plan};
 use twip_components::runtime::FinalReport;
 use twip_interfaces::{ComponentStatus, Role};
 
@@ -134,50 +134,126 @@ impl LiveStatus {
     }
 }
 
+/// One swap the launch did or refused.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct SwapRecord {
+    pub role: String,
+    /// `controller#0 real (lqr)`.
+    pub from: String,
+    pub to: String,
+    /// The launch file's `at_s`, for a scheduled swap.
+    pub scheduled_at_s: Option<f64>,
+    /// Simulated time when it was asked for (scheduled: when the launcher began it).
+    pub requested_at_s: f64,
+    /// The first cycle of the new instance.
+    pub switch_cycle: Option<u64>,
+    /// Request → the new instance ready, ms (wall clock).
+    pub ready_ms: Option<f64>,
+    /// Request → the switch cycle, ms (realtime; in lockstep `ready_ms` is how long the loop
+    /// stood still at the gate, and simulated time has no wall-clock switch moment).
+    pub switch_ms: Option<f64>,
+    /// |τ(k) − τ(k−1)| the motor output acted on at the switch cycle k, N·m.
+    pub torque_step_nm: Option<f64>,
+    /// The largest |Δτ| over the 20 cycles from k, N·m.
+    pub max_torque_step_after_nm: Option<f64>,
+    /// Whether the switch cycle's command reached the plant late (realtime).
+    pub switch_cycle_late: Option<bool>,
+    /// Why it was refused (nothing was changed).
+    pub refused: Option<String>,
+}
+
+/// A component the launcher restarted.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct RestartRecord {
+    pub role: String,
+    pub dead: String,
+    /// How the dead one exited.
+    pub exit: String,
+    pub new: String,
+    /// Simulated time the death was noticed, s.
+    pub at_s: f64,
+    /// From noticing the death to the new instance being active, ms.
+    pub downtime_ms: f64,
+    /// Last command → 0 V at the motors when it died, control periods (the motor output's
+    /// watchdog record; none when commands did not stop, as for a sensor the estimator
+    /// bridged).
+    #[serde(default)]
+    pub zero_volts_after_periods: Option<f64>,
+}
+
+/// A source nobody made active whose samples consumers ignored.
+#[derive(Debug, Clone, Serialize)]
+pub struct IntruderSummary {
+    pub source: String,
+    pub samples: u64,
+    pub seen_by: Vec<String>,
+}
+
 #[derive(Debug, Clone, Serialize)]
 pub struct ComponentSummary {
     pub role: String,
+    pub instance: u32,
+    pub source: String,
+    pub implementation: String,
     /// Exit status, e.g. "exit status: 0".
     pub exit: String,
+    /// Whether its final report arrived (the figures below are zero without it).
+    pub reported: bool,
     pub cycles: u64,
     pub missed_deadlines: u64,
     pub seq_gaps: u64,
     pub faults: u64,
     /// Latency of this component's outputs since the sensor reading.
     pub latency: LatencySummary,
+    /// Cycles at which it became the active source (after a swap or restart).
+    pub activations: Vec<u64>,
 }
 
-/// The end-of-run summary (also written as JSON with `--summary-json`).
+/// The end-of-run summary (also written as JSON with `--summary-json`). A figure whose source
+/// report is missing (a component killed) is null, and `missing` says why.
 #[derive(Debug, Clone, Serialize)]
 pub struct Summary {
     pub launch_file: String,
     pub outcome: Outcome,
     pub clock: String,
     pub rate_hz: f64,
-    pub cycles: u64,
-    pub sim_time_s: f64,
+    pub cycles: Option<u64>,
+    pub sim_time_s: Option<f64>,
     pub wall_time_s: f64,
     /// Simulated seconds per wall-clock second.
-    pub real_time_factor: f64,
-    pub max_abs_tilt_rad: f64,
-    pub rms_tilt_rad: f64,
+    pub real_time_factor: Option<f64>,
+    pub max_abs_tilt_rad: Option<f64>,
+    pub rms_tilt_rad: Option<f64>,
     pub max_abs_tilt_after_push_rad: Option<f64>,
     pub settle_time_s: Option<f64>,
-    /// Largest commanded |τ|, N·m.
-    pub max_abs_torque_nm: f64,
-    pub max_abs_motor_torque_nm: f64,
+    /// Largest commanded |τ| over every controller instance, N·m.
+    pub max_abs_torque_nm: Option<f64>,
+    pub max_abs_motor_torque_nm: Option<f64>,
     pub missed_deadlines: u64,
-    pub late_commands: u64,
-    pub overruns: u64,
+    pub late_commands: Option<u64>,
+    pub overruns: Option<u64>,
     pub seq_gaps: u64,
     pub faults: u64,
-    pub watchdog_trips: u64,
-    pub disarm_events: u64,
+    pub watchdog_trips: Option<u64>,
+    /// How long the motors stayed driven after the last command before the watchdog's 0 V, in
+    /// control periods (the motor output's own record, one per outage): p50 and max.
+    pub watchdog_periods_p50: Option<f64>,
+    pub watchdog_periods_max: Option<f64>,
+    pub disarm_events: Option<u64>,
     /// Sensor reading → motor voltage published.
-    pub latency_sensor_to_motor: LatencySummary,
-    pub trajectory_digest: String,
+    pub latency_sensor_to_motor: Option<LatencySummary>,
+    /// |Δτ| per cycle the motor output acted on, outside swaps and restarts, N·m: p50, p99,
+    /// max (what a swap's torque step compares with).
+    pub torque_steps_nm: Option<[f64; 3]>,
+    pub trajectory_digest: Option<String>,
     /// Recovery from every push that has ended.
     pub pushes: Vec<twip_components::runtime::PushRecovery>,
+    /// Samples of sources nobody made active (a component started by hand), ignored.
+    pub intruders: Vec<IntruderSummary>,
+    pub swaps: Vec<SwapRecord>,
+    pub restarts: Vec<RestartRecord>,
+    /// Figures that could not be reported, and why.
+    pub missing: Vec<String>,
     pub components: Vec<ComponentSummary>,
 }
 
@@ -186,81 +262,184 @@ impl Summary {
         plan: &Plan,
         outcome: Outcome,
         wall: Duration,
-        finals: &[(Role, FinalReport)],
-        exits: &[(Role, Option<ExitStatus>)],
+        finals: &[(Role, u32, FinalReport)],
+        instances: &[(Role, u32, String, Option<ExitStatus>)],
+        mut swaps: Vec<SwapRecord>,
+        restarts: Vec<RestartRecord>,
     ) -> Summary {
-        let get = |r: Role| finals.iter().find(|(role, _)| *role == r).map(|(_, f)| f);
-        let plant = get(Role::Plant)
-            .and_then(|f| f.plant.clone())
-            .unwrap_or_default();
+        let quantile = |v: &[f64], q: f64| -> Option<f64> {
+            (!v.is_empty()).then(|| v[((v.len() - 1) as f64 * q).round() as usize])
+        };
+        let of_role = |r: Role| finals.iter().filter(move |f| f.0 == r).map(|f| &f.2);
+        let exit_of = |r: Role, i: u32| {
+            instances
+                .iter()
+                .find(|x| x.0 == r && x.1 == i)
+                .and_then(|x| x.3)
+                .map(|e| e.to_string())
+                .unwrap_or_else(|| "not started".into())
+        };
+        let mut missing = vec![];
         let mut outcome = outcome;
         let mut components = vec![];
-        for role in Role::START_ORDER {
-            if !plan.has_role(role) {
-                continue;
-            }
-            let exit = exits
+        for &(role, instance, ref describe, exit) in instances {
+            let report = finals
                 .iter()
-                .find(|(r, _)| *r == role)
-                .and_then(|(_, e)| *e)
+                .find(|f| f.0 == role && f.1 == instance)
+                .map(|f| &f.2);
+            let exit_s = exit
                 .map(|e| e.to_string())
                 .unwrap_or_else(|| "not started".into());
-            let f = get(role).cloned().unwrap_or_default();
-            if matches!(outcome, Outcome::Completed | Outcome::Interrupted)
-                && exit != "not started"
-                && get(role).is_none()
-                && plan.section(role).executable().is_none()
-            {
-                outcome = Outcome::Failed(format!(
-                    "{} ended without its final report ({exit})",
-                    role.name()
+            if report.is_none() && exit.is_some() && plan.section(role).executable().is_none() {
+                missing.push(format!(
+                    "{}: no final report ({exit_s})",
+                    twip_interfaces::source_name(role.source_id(instance))
                 ));
             }
+            let f = report.cloned().unwrap_or_default();
             components.push(ComponentSummary {
                 role: role.name().into(),
-                exit,
+                instance,
+                source: twip_interfaces::source_name(role.source_id(instance)),
+                implementation: describe.clone(),
+                exit: exit_s,
+                reported: report.is_some(),
                 cycles: f.cycles,
                 missed_deadlines: f.missed_deadlines,
                 seq_gaps: f.seq_gaps,
                 faults: f.faults,
                 latency: f.latency,
+                activations: f.activations,
             });
         }
-        let sum = |f: fn(&FinalReport) -> u64| finals.iter().map(|(_, r)| f(r)).sum::<u64>();
+        // A run that ended normally but lost a built-in component's report failed: its
+        // figures would be silently missing.
+        if matches!(outcome, Outcome::Completed | Outcome::Interrupted)
+            && let Some(m) = missing.first()
+            && instances
+                .iter()
+                .all(|i| i.3.is_some_and(|e| e.success()) || i.3.is_none())
+        {
+            outcome = Outcome::Failed(m.to_string());
+        }
+        let plant_report = of_role(Role::Plant).find_map(|f| f.plant.clone());
+        if plan.has_role(Role::Plant) && plant_report.is_none() {
+            missing.push(format!(
+                "trajectory figures: the plant's report is missing ({})",
+                exit_of(Role::Plant, 0)
+            ));
+        }
+        let motor = of_role(Role::Motor).next();
+        if motor.is_none() {
+            missing.push(format!(
+                "latency, watchdog trips and source changes: the motor output's report is missing ({})",
+                exit_of(Role::Motor, 0)
+            ));
+        }
+        let controllers: Vec<&FinalReport> = of_role(Role::Controller).collect();
+        let max_torque = controllers
+            .iter()
+            .filter_map(|f| f.max_abs_torque_nm)
+            .reduce(f64::max);
+        if max_torque.is_none() && plan.section(Role::Controller).executable().is_none() {
+            missing.push("commanded torque: no controller report".into());
+        }
+        let mut intruders: Vec<IntruderSummary> = vec![];
+        for (role, instance, f) in finals {
+            for i in &f.intruders {
+                let by = twip_interfaces::source_name(role.source_id(*instance));
+                match intruders.iter_mut().find(|x| x.source == i.source) {
+                    Some(x) => {
+                        x.samples += i.samples;
+                        x.seen_by.push(by);
+                    }
+                    None => intruders.push(IntruderSummary {
+                        source: i.source.clone(),
+                        samples: i.samples,
+                        seen_by: vec![by],
+                    }),
+                }
+            }
+        }
+        // What the motor output and the plant saw at each switch.
+        for sw in swaps.iter_mut() {
+            let Some(k) = sw.switch_cycle else { continue };
+            let topic = Role::from_name(&sw.role)
+                .and_then(twip_interfaces::output_topic_id)
+                .and_then(|id| {
+                    let mut name = None;
+                    twip_interfaces::for_each_topic(&mut TopicName(id, &mut name));
+                    name
+                });
+            if let Some(c) = motor.and_then(|m| {
+                m.switch_steps
+                    .iter()
+                    .find(|c| Some(c.topic.as_str()) == topic && c.cycle == k)
+            }) {
+                sw.torque_step_nm = Some(c.step_nm).filter(|v| v.is_finite());
+                sw.max_torque_step_after_nm = Some(c.max_step_nm);
+            }
+            if let Some(p) = &plant_report
+                && plan.clock() == Clock::Realtime
+            {
+                sw.switch_cycle_late = Some(p.late_cycles.contains(&k));
+            }
+        }
+        let mut trips: Vec<f64> = motor
+            .map(|m| m.watchdog_trip_periods.iter().map(|t| t.periods).collect())
+            .unwrap_or_default();
+        trips.sort_by(f64::total_cmp);
+        let mut restarts = restarts;
+        if let Some(m) = motor {
+            let period = plan.period_s();
+            for r in restarts.iter_mut() {
+                // The outage the death caused: the last trip before the restart.
+                let k = (r.at_s / period).round() as u64;
+                r.zero_volts_after_periods = m
+                    .watchdog_trip_periods
+                    .iter()
+                    .rfind(|t| t.last_cycle <= k && k - t.last_cycle < (2.0 / period) as u64)
+                    .map(|t| t.periods);
+            }
+        }
+        let sum = |f: fn(&FinalReport) -> u64| finals.iter().map(|(_, _, r)| f(r)).sum::<u64>();
         let wall_s = wall.as_secs_f64();
+        let p = plant_report.as_ref();
         Summary {
             launch_file: plan.launch_file.clone(),
             outcome,
             clock: plan.clock().name().into(),
             rate_hz: plan.launch.run.rate_hz,
-            cycles: plant.steps,
-            sim_time_s: plant.sim_time_s,
+            cycles: p.map(|p| p.steps),
+            sim_time_s: p.map(|p| p.sim_time_s),
             wall_time_s: wall_s,
-            real_time_factor: if wall_s > 0.0 {
-                plant.sim_time_s / wall_s
-            } else {
-                0.0
-            },
-            max_abs_tilt_rad: plant.max_abs_tilt_rad,
-            rms_tilt_rad: plant.rms_tilt_rad,
-            max_abs_tilt_after_push_rad: plant.max_abs_tilt_after_push_rad,
-            settle_time_s: plant.settle_time_s,
-            max_abs_torque_nm: get(Role::Controller)
-                .and_then(|f| f.max_abs_torque_nm)
-                .unwrap_or(0.0),
-            max_abs_motor_torque_nm: plant.max_abs_motor_torque_nm,
+            real_time_factor: p.filter(|_| wall_s > 0.0).map(|p| p.sim_time_s / wall_s),
+            max_abs_tilt_rad: p.map(|p| p.max_abs_tilt_rad),
+            rms_tilt_rad: p.map(|p| p.rms_tilt_rad),
+            max_abs_tilt_after_push_rad: p.and_then(|p| p.max_abs_tilt_after_push_rad),
+            settle_time_s: p.and_then(|p| p.settle_time_s),
+            max_abs_torque_nm: max_torque,
+            max_abs_motor_torque_nm: p.map(|p| p.max_abs_motor_torque_nm),
             missed_deadlines: sum(|r| r.missed_deadlines),
-            late_commands: plant.late_commands,
-            overruns: plant.overruns,
+            late_commands: p.map(|p| p.late_commands),
+            overruns: p.map(|p| p.overruns),
             seq_gaps: sum(|r| r.seq_gaps),
             faults: sum(|r| r.faults),
-            watchdog_trips: get(Role::Motor).and_then(|f| f.watchdog_trips).unwrap_or(0),
-            disarm_events: get(Role::Controller)
-                .and_then(|f| f.disarm_events)
-                .unwrap_or(0),
-            latency_sensor_to_motor: get(Role::Motor).map(|f| f.latency).unwrap_or_default(),
-            trajectory_digest: plant.trajectory_digest,
-            pushes: plant.pushes,
+            watchdog_trips: motor.and_then(|f| f.watchdog_trips),
+            watchdog_periods_p50: quantile(&trips, 0.5),
+            watchdog_periods_max: quantile(&trips, 1.0),
+            disarm_events: controllers
+                .iter()
+                .filter_map(|f| f.disarm_events)
+                .reduce(|a, b| a + b),
+            latency_sensor_to_motor: motor.map(|f| f.latency),
+            torque_steps_nm: motor.and_then(|f| f.torque_steps_nm),
+            trajectory_digest: p.map(|p| p.trajectory_digest.clone()),
+            pushes: p.map(|p| p.pushes.clone()).unwrap_or_default(),
+            intruders,
+            swaps,
+            restarts,
+            missing,
             components,
         }
     }
@@ -275,14 +454,22 @@ impl Summary {
             Outcome::Interrupted => "stopped".to_string(),
             Outcome::Failed(why) => format!("FAILED: {why}"),
         };
+        let na = || "n/a".to_string();
         println!(
-            "twip: {how}: {:.3} s simulated in {:.2} s wall ({:.1}× real time), {} clock at {} Hz",
-            self.sim_time_s, self.wall_time_s, self.real_time_factor, self.clock, self.rate_hz
+            "twip: {how}: {} simulated in {:.2} s wall ({}), {} clock at {} Hz",
+            self.sim_time_s
+                .map(|t| format!("{t:.3} s"))
+                .unwrap_or_else(na),
+            self.wall_time_s,
+            self.real_time_factor
+                .map(|f| format!("{f:.1}× real time"))
+                .unwrap_or_else(na),
+            self.clock,
+            self.rate_hz
         );
-        println!(
-            "  tilt      max |θ2| {:.4} rad   RMS {:.4} rad",
-            self.max_abs_tilt_rad, self.rms_tilt_rad
-        );
+        if let (Some(max), Some(rms)) = (self.max_abs_tilt_rad, self.rms_tilt_rad) {
+            println!("  tilt      max |θ2| {max:.4} rad   RMS {rms:.4} rad");
+        }
         for p in &self.pushes {
             let settle = match p.settle_time_s {
                 Some(s) => format!("settled in {s:.2} s"),
@@ -293,47 +480,122 @@ impl Summary {
                 p.at_s, p.max_abs_tilt_rad
             );
         }
+        let opt = |v: Option<f64>, d: usize| v.map(|v| format!("{v:.d$}")).unwrap_or_else(na);
         println!(
-            "  torque    max |τ| commanded {:.3} N·m   at the wheels {:.3} N·m   fall cut-offs {}",
-            self.max_abs_torque_nm, self.max_abs_motor_torque_nm, self.disarm_events
+            "  torque    max |τ| commanded {} N·m   at the wheels {} N·m   fall cut-offs {}",
+            opt(self.max_abs_torque_nm, 3),
+            opt(self.max_abs_motor_torque_nm, 3),
+            self.disarm_events.map(|d| d.to_string()).unwrap_or_else(na)
         );
+        let optu = |v: Option<u64>| v.map(|v| v.to_string()).unwrap_or_else(na);
         println!(
             "  cycles    {}   missed deadlines {}   late commands {}   overruns {}   seq gaps {}   faults {}   watchdog trips {}",
-            self.cycles,
+            optu(self.cycles),
             self.missed_deadlines,
-            self.late_commands,
-            self.overruns,
+            optu(self.late_commands),
+            optu(self.overruns),
             self.seq_gaps,
             self.faults,
-            self.watchdog_trips
+            optu(self.watchdog_trips)
         );
-        let l = &self.latency_sensor_to_motor;
-        println!(
-            "  latency   sensor→motor p50 {}  p99 {}  p99.9 {}  max {}  (n = {})",
-            fmt_ns(l.p50_ns),
-            fmt_ns(l.p99_ns),
-            fmt_ns(l.p999_ns),
-            fmt_ns(l.max_ns),
-            l.count
-        );
-        // Pipeline order: sensor → estimator → controller → motor.
-        let stages: Vec<String> = self
-            .components
-            .iter()
-            .rev()
-            .filter(|c| c.latency.count > 0)
-            .map(|c| format!("{} {}", c.role, fmt_ns(c.latency.p50_ns)))
-            .collect();
+        if let Some(l) = &self.latency_sensor_to_motor {
+            println!(
+                "  latency   sensor→motor p50 {}  p99 {}  p99.9 {}  max {}  (n = {})",
+                fmt_ns(l.p50_ns),
+                fmt_ns(l.p99_ns),
+                fmt_ns(l.p999_ns),
+                fmt_ns(l.max_ns),
+                l.count
+            );
+        }
+        // Pipeline order: sensor → estimator → controller → motor (per role the instance that
+        // ran longest).
+        let mut stages: Vec<String> = vec![];
+        for role in ["sensor", "estimator", "controller", "motor"] {
+            if let Some(c) = self
+                .components
+                .iter()
+                .filter(|c| c.role == role && c.latency.count > 0)
+                .max_by_key(|c| c.latency.count)
+            {
+                stages.push(format!("{} {}", c.role, fmt_ns(c.latency.p50_ns)));
+            }
+        }
         if !stages.is_empty() {
             println!("  p50 since the reading, per stage: {}", stages.join(" → "));
         }
-        for c in &self.components {
-            if !c.exit.ends_with("exit status: 0") && c.exit != "exit status: 0" {
-                println!("  {} ended with {}", c.role, c.exit);
+        for sw in &self.swaps {
+            match &sw.refused {
+                Some(why) => println!("  swap      {} REFUSED: {why}", sw.role),
+                None => println!(
+                    "  swap      {} → {} at cycle {}: ready {} ms, {}, torque step {} N·m (max {} over 20 cycles){}",
+                    sw.from,
+                    sw.to,
+                    optu(sw.switch_cycle),
+                    opt(sw.ready_ms, 0),
+                    match sw.switch_ms {
+                        Some(ms) => format!("switched {ms:.0} ms after the request"),
+                        None => "the loop held meanwhile".into(),
+                    },
+                    opt(sw.torque_step_nm, 4),
+                    opt(sw.max_torque_step_after_nm, 4),
+                    match sw.switch_cycle_late {
+                        Some(true) => ", switch cycle LATE",
+                        Some(false) => ", switch cycle on time",
+                        None => "",
+                    }
+                ),
             }
         }
-        if !self.trajectory_digest.is_empty() {
-            println!("  trajectory digest {}", self.trajectory_digest);
+        if !self.swaps.is_empty()
+            && let Some([p50, p99, max]) = self.torque_steps_nm
+        {
+            println!(
+                "  steps     |Δτ| per cycle otherwise: p50 {p50:.4}  p99 {p99:.4}  max {max:.4} N·m"
+            );
+        }
+        for r in &self.restarts {
+            println!(
+                "  restart   {} ({}) → {} at {:.2} s, {:.0} ms without it{}",
+                r.dead,
+                r.exit,
+                r.new,
+                r.at_s,
+                r.downtime_ms,
+                r.zero_volts_after_periods
+                    .map(|p| format!(", 0 V {p:.2} periods after its last command"))
+                    .unwrap_or_default()
+            );
+        }
+        for i in &self.intruders {
+            println!(
+                "  INTRUDER  {}: {} samples ignored by {} (nobody made it active: started by hand?)",
+                i.source,
+                i.samples,
+                i.seen_by.join(", ")
+            );
+        }
+        for c in &self.components {
+            if c.exit != "exit status: 0" {
+                println!("  {} ended with {}", c.source, c.exit);
+            }
+        }
+        for m in &self.missing {
+            println!("  missing   {m}");
+        }
+        if let Some(d) = self.trajectory_digest.as_ref().filter(|d| !d.is_empty()) {
+            println!("  trajectory digest {d}");
+        }
+    }
+}
+
+/// Finds the service name of a topic id in the registry.
+struct TopicName<'a>(u32, &'a mut Option<&'static str>);
+
+impl twip_interfaces::TopicVisitor for TopicName<'_> {
+    fn visit<T: twip_interfaces::WireSample>(&mut self, t: twip_interfaces::Topic<T>) {
+        if t.id == self.0 {
+            *self.1 = Some(t.name);
         }
     }
 }

@@ -22,6 +22,9 @@ pub struct ControllerStage<L: ControlLaw = Box<dyn ControlLaw>> {
     pending_takeover: Option<f64>,
     /// The offset a takeover started with, N·m (for the report).
     pub takeover_offset_nm: Option<f64>,
+    /// The source of the last estimate and this stage's last command (cycle, torque, usable).
+    last_input_source: Option<u32>,
+    last_command: Option<(u64, f64, bool)>,
 }
 
 impl ControllerStage {
@@ -60,6 +63,8 @@ impl<L: ControlLaw> ControllerStage<L> {
             decay: (-period_s / cfg.takeover_s).exp(),
             pending_takeover: None,
             takeover_offset_nm: None,
+            last_input_source: None,
+            last_command: None,
         }
     }
 
@@ -73,7 +78,20 @@ impl<L: ControlLaw> ControllerStage<L> {
 
     /// One cycle: the estimate of cycle k → the torque command of cycle k.
     pub fn command(&mut self, est: &StateEstimate, out: &mut TorqueCommand) {
-        let t = est.header.cycle as f64 * self.period_s;
+        let cycle = est.header.cycle;
+        // A new estimator (a swap) sees the state differently, by its estimation error times
+        // the gains: continue the last command and let the difference decay, as at a
+        // controller takeover.
+        let source = est.header.source;
+        if self.last_input_source.is_some_and(|s| s != source)
+            && let Some((c, torque, usable)) = self.last_command
+            && c + 1 == cycle
+            && usable
+        {
+            self.pending_takeover = Some(torque);
+        }
+        self.last_input_source = Some(source);
+        let t = cycle as f64 * self.period_s;
         let faulty = est.header.flags & FLAG_FAULT != 0;
         let law = &mut self.law;
         let exc = self.excitation.as_ref().map(|e| e.at(t)).unwrap_or(0.0);
@@ -105,6 +123,7 @@ impl<L: ControlLaw> ControllerStage<L> {
             self.faults += 1;
             out.header.flags |= FLAG_FAULT;
         }
+        self.last_command = Some((cycle, o.torque_nm, o.armed && !o.fault));
         out.torque_nm = o.torque_nm;
         out.unlimited_torque_nm = raw;
         out.armed = o.armed as u32;
@@ -193,6 +212,38 @@ mod tests {
         assert!(
             (torques[299] - 1.0).abs() > 0.6 * 0.002,
             "decays, not jumps"
+        );
+    }
+
+    #[test]
+    fn a_new_estimator_adds_no_step_to_the_torque() {
+        struct Gain;
+        impl ControlLaw for Gain {
+            fn torque(&mut self, _t: f64, x: &[f64; 4]) -> f64 {
+                -100.0 * x[2]
+            }
+        }
+        let cfg = ControllerConfig::default();
+        let mut c = ControllerStage::new(Gain, &cfg, None, 1e-3);
+        let mut out = TorqueCommand::default();
+        let mut e = estimate(10);
+        e.header.source = 3;
+        e.x[2] = 0.001;
+        c.command(&e, &mut out);
+        assert!((out.torque_nm + 0.1).abs() < 1e-12);
+        // The replacement sees 3 mrad more tilt: without bumpless transfer a 0.3 N·m step.
+        let mut e = estimate(11);
+        e.header.source = 3 | 1 << 3;
+        e.x[2] = 0.004;
+        c.command(&e, &mut out);
+        assert!((out.torque_nm + 0.1).abs() < 1e-12, "{}", out.torque_nm);
+        let mut e = estimate(12);
+        e.header.source = 3 | 1 << 3;
+        e.x[2] = 0.004;
+        c.command(&e, &mut out);
+        assert!(
+            out.torque_nm < -0.1 && out.torque_nm > -0.4,
+            "decays towards −0.4"
         );
     }
 

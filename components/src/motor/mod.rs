@@ -9,6 +9,7 @@
 
 pub mod node;
 
+use crate::latency::LatencyHistogram;
 use crate::plan::{Implementation, Plan};
 use crate::runtime::SourceChange;
 use crate::{Error, Result};
@@ -98,6 +99,96 @@ impl MotorWatchdog {
 
     pub fn tripped(&self) -> bool {
         self.tripped
+    }
+}
+
+/// Cycles after a switch over which the torque's steps are watched.
+pub const SWITCH_WINDOW_CYCLES: u64 = 20;
+
+/// The torque's cycle-to-cycle steps: their spread in normal running, and at every switch of
+/// an upstream source (a swap or restart of the sensor, estimator or controller), the step at
+/// the switch cycle and the largest in the window after it. Pure; fixed memory.
+#[derive(Debug, Clone, Default)]
+pub struct TorqueSteps {
+    last: Option<(u64, f64)>,
+    /// |Δτ| per cycle outside switch windows, in µN·m.
+    normal: LatencyHistogram,
+    pub switches: Vec<SwitchStep>,
+    active: usize,
+}
+
+/// The torque across one switch.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SwitchStep {
+    /// The switched topic's service name.
+    pub topic: String,
+    pub cycle: u64,
+    /// |τ(k) − τ(k−1)| at the switch cycle k, N·m.
+    pub step_nm: f64,
+    /// The largest |Δτ| from k over [`SWITCH_WINDOW_CYCLES`] cycles, N·m.
+    pub max_step_nm: f64,
+    #[serde(skip)]
+    remaining: u64,
+}
+
+impl TorqueSteps {
+    pub fn new() -> Self {
+        TorqueSteps {
+            switches: Vec::with_capacity(64),
+            ..Default::default()
+        }
+    }
+
+    /// A topic switches source at `cycle` (called before that cycle's command).
+    pub fn switch_at(&mut self, topic: &str, cycle: u64) {
+        if self
+            .switches
+            .iter()
+            .any(|s| s.cycle == cycle && s.topic == topic)
+            || self.switches.len() == self.switches.capacity()
+        {
+            return;
+        }
+        self.switches.push(SwitchStep {
+            topic: topic.to_string(),
+            cycle,
+            step_nm: f64::NAN,
+            max_step_nm: 0.0,
+            remaining: SWITCH_WINDOW_CYCLES,
+        });
+        self.active += 1;
+    }
+
+    pub fn observe(&mut self, cycle: u64, torque_nm: f64) {
+        let prev = self.last.replace((cycle, torque_nm));
+        let Some((c, t)) = prev.filter(|p| p.0 + 1 == cycle) else {
+            return;
+        };
+        let d = (torque_nm - t).abs();
+        if !d.is_finite() {
+            return;
+        }
+        if self.active == 0 {
+            self.normal.record((d * 1e6).round() as u64);
+            return;
+        }
+        let _ = c;
+        for s in self.switches.iter_mut().filter(|s| s.remaining > 0) {
+            if s.step_nm.is_nan() {
+                s.step_nm = if s.cycle == cycle { d } else { f64::NAN };
+            }
+            s.max_step_nm = s.max_step_nm.max(d);
+            s.remaining -= 1;
+            if s.remaining == 0 {
+                self.active -= 1;
+            }
+        }
+    }
+
+    /// Percentiles of the normal steps, N·m: (p50, p99, max).
+    pub fn normal(&self) -> (f64, f64, f64) {
+        let q = |p| self.normal.quantile(p) as f64 * 1e-6;
+        (q(0.5), q(0.99), q(1.0))
     }
 }
 
@@ -273,5 +364,24 @@ mod tests {
         let c = &m.source_changes[0];
         assert_eq!((c.cycle, c.to.as_str()), (7, "controller#1"));
         assert!((c.torque_step_nm - 0.25).abs() < 1e-12);
+    }
+
+    #[test]
+    fn torque_steps_are_watched_after_a_switch_and_kept_apart_from_normal_ones() {
+        let mut t = TorqueSteps::new();
+        for k in 0..100 {
+            t.observe(k, 0.01 * (k % 2) as f64);
+        }
+        t.switch_at("twip/control/torque", 100);
+        t.observe(100, 0.5);
+        for k in 101..130 {
+            t.observe(k, 0.5 + 0.002 * (k - 100) as f64);
+        }
+        let s = &t.switches[0];
+        assert!((s.step_nm - 0.49).abs() < 1e-12, "{s:?}");
+        assert!((s.max_step_nm - 0.49).abs() < 1e-12);
+        let (p50, _, max) = t.normal();
+        // Normal steps: 0.01 before the switch, 0.002 after its window.
+        assert!((max - 0.01).abs() < 1e-6 && p50 > 0.0, "{max}");
     }
 }

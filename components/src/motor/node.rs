@@ -1,43 +1,67 @@
 //! Motor-output process: wakes on each torque command of the active controller, publishes the
 //! motor voltages; 0 V when commands stop (watchdog) and when it is told to stop.
 
-use super::MotorStage;
+use super::{MotorStage, TorqueSteps};
 use crate::Result;
-use crate::runtime::{Context, Emit, FinalReport, Stage, monotonic_ns, run_stage};
+use crate::runtime::{Context, Emit, FinalReport, Stage, WatchdogTrip, monotonic_ns, run_stage};
 use iceoryx2::port::listener::Listener;
+use iceoryx2::port::reader::EntryHandle;
 use iceoryx2::prelude::SynchronousMultiplexing;
 use iceoryx2::service::Service;
+use twip_interfaces::ActiveSource;
 use twip_interfaces::{MotorVoltage, TorqueCommand, topics};
 
 /// The watchdog fires this fraction of a period before its nominal time, so that the 0 V
 /// sample is out within `watchdog_periods` despite the wake-up's own delay.
 const WATCHDOG_EARLY_PERIODS: f64 = 0.25;
 
-pub struct MotorNode {
+/// The arbitration entries the motor output watches for switches upstream.
+type Watched<S> = Vec<(&'static str, EntryHandle<S, u32, ActiveSource>)>;
+
+pub struct MotorNode<S: Service> {
     stage: MotorStage,
+    steps: TorqueSteps,
+    watched: Watched<S>,
     period_ns: f64,
     last_command_ns: u64,
-    /// The longest time, in periods, from a last command to the watchdog's 0 V.
-    max_watchdog_periods: f64,
+    last_cycle: u64,
+    /// Per outage (the first trip), the time from the last command to the watchdog's 0 V.
+    trips: Vec<WatchdogTrip>,
 }
 
-impl MotorNode {
-    pub fn new(stage: MotorStage, period_ns: u64) -> Self {
+/// Capacity of the trip record (allocated once).
+const MAX_TRIPS: usize = 1024;
+
+impl<S: Service> MotorNode<S> {
+    /// `watched`: the topics whose switches to watch the torque across (none in unit tests).
+    pub fn new(stage: MotorStage, period_ns: u64, watched: Watched<S>) -> Self {
         MotorNode {
             stage,
+            steps: TorqueSteps::new(),
+            watched,
             period_ns: period_ns as f64,
             last_command_ns: 0,
-            max_watchdog_periods: 0.0,
+            last_cycle: 0,
+            trips: Vec::with_capacity(MAX_TRIPS),
         }
     }
 }
 
-impl Stage for MotorNode {
+impl<S: Service> Stage for MotorNode<S> {
     type In = TorqueCommand;
     type Out = MotorVoltage;
 
     fn process(&mut self, cmd: &TorqueCommand, out: &mut MotorVoltage) -> Emit {
         self.last_command_ns = monotonic_ns();
+        let k = cmd.header.cycle;
+        self.last_cycle = k;
+        for (topic, e) in &self.watched {
+            let a = e.get();
+            if a.switch_cycle == k && a.before != a.after {
+                self.steps.switch_at(topic, k);
+            }
+        }
+        self.steps.observe(k, cmd.torque_nm);
         self.stage.command(cmd, out);
         Emit::Publish
     }
@@ -45,9 +69,13 @@ impl Stage for MotorNode {
     fn on_deadline(&mut self, out: &mut MotorVoltage) -> Emit {
         let first_trip = !self.stage.watchdog.tripped();
         self.stage.watchdog_expired(out);
-        if first_trip && self.last_command_ns != 0 {
+        if first_trip && self.last_command_ns != 0 && self.trips.len() < MAX_TRIPS {
+            // Stamped just before the 0 V sample goes out.
             let periods = (monotonic_ns() - self.last_command_ns) as f64 / self.period_ns;
-            self.max_watchdog_periods = self.max_watchdog_periods.max(periods);
+            self.trips.push(WatchdogTrip {
+                last_cycle: self.last_cycle,
+                periods,
+            });
         }
         Emit::Publish
     }
@@ -60,9 +88,10 @@ impl Stage for MotorNode {
     fn report(&self, r: &mut FinalReport) {
         r.watchdog_trips = Some(self.stage.watchdog.trips);
         r.source_changes = self.stage.source_changes.clone();
-        if self.max_watchdog_periods > 0.0 {
-            r.max_watchdog_periods = Some(self.max_watchdog_periods);
-        }
+        r.switch_steps = self.steps.switches.clone();
+        let (p50, p99, max) = self.steps.normal();
+        r.torque_steps_nm = Some([p50, p99, max]);
+        r.watchdog_trip_periods = self.trips.clone();
     }
 
     fn faults(&self) -> u64 {
@@ -78,7 +107,19 @@ pub fn run<S: Service>(ctx: Context<S>) -> Result<FinalReport>
 where
     Listener<S>: SynchronousMultiplexing,
 {
-    let node = MotorNode::new(MotorStage::from_plan(&ctx.plan)?, ctx.plan.period_ns());
+    let watched = [
+        (topics::SENSOR_READING.name, topics::SENSOR_READING.id),
+        (topics::STATE_ESTIMATE.name, topics::STATE_ESTIMATE.id),
+        (topics::TORQUE_COMMAND.name, topics::TORQUE_COMMAND.id),
+    ]
+    .into_iter()
+    .map(|(name, id)| Ok((name, ctx.board_entry(id)?)))
+    .collect::<Result<Watched<S>>>()?;
+    let node = MotorNode::new(
+        MotorStage::from_plan(&ctx.plan)?,
+        ctx.plan.period_ns(),
+        watched,
+    );
     run_stage(
         ctx,
         topics::TORQUE_COMMAND,

@@ -26,6 +26,9 @@ use twip_interfaces::{
 
 /// A lockstep run that has waited this long for one motor command gives up.
 const LOCKSTEP_GIVE_UP: Duration = Duration::from_secs(30);
+/// A lockstep cycle takes well under a millisecond; a wait this long for a command means a
+/// component died mid-cycle.
+const REPUBLISH_AFTER: Duration = Duration::from_millis(100);
 
 struct Loop<S: Service> {
     sim: PlantSimulator,
@@ -245,6 +248,7 @@ where
             let mut waited = Duration::ZERO;
             let mut published = false;
             let mut holding = false;
+            let mut waiting_since: Option<u64> = None;
             while !done(&lp) && !stop_signal {
                 let k = lp.sim.step_index();
                 let gate_open = gate.as_ref().is_none_or(|g| g.open_for(k));
@@ -255,10 +259,12 @@ where
                 }
                 if !published && !holding {
                     // The launcher starts a swap's new instance now, with the pipeline quiet,
-                    // so it sees every input from this cycle on: the same on every run.
+                    // so it sees every input from this cycle on: the same on every run. The
+                    // status first: it tells the launcher the cycle of the hold.
                     holding = true;
-                    ctx.notify_lifecycle(GATE_HOLD_EVENT)?;
+                    lp.next_status_ns = 0;
                     lp.status(&mut ctx);
+                    ctx.notify_lifecycle(GATE_HOLD_EVENT)?;
                 }
                 if let (Some(l), Some(rx)) = (&ack_listener, ack_rx.as_mut()) {
                     clear_wakeups(l);
@@ -268,6 +274,7 @@ where
                 let commanded = published && (lp.take_voltages(k) || lp.voltage_cycle == Some(k));
                 if commanded && recorded {
                     waited = Duration::ZERO;
+                    waiting_since = None;
                     lp.step();
                     published = false;
                     lp.status(&mut ctx);
@@ -275,18 +282,35 @@ where
                 }
                 let mut woke = false;
                 let mut stop = false;
+                let mut board_changed = false;
+                let waiting = *waiting_since.get_or_insert_with(monotonic_ns);
                 let r = waitset
                     .wait_and_process_once_with_timeout(
                         |id| {
                             woke |= id.has_event_from(&guard)
-                                || ack_guard.as_ref().is_some_and(|g| id.has_event_from(g))
-                                || gate_guard.as_ref().is_some_and(|g| id.has_event_from(g));
+                                || ack_guard.as_ref().is_some_and(|g| id.has_event_from(g));
+                            board_changed |=
+                                gate_guard.as_ref().is_some_and(|g| id.has_event_from(g));
                             stop |= id.has_event_from(&stop_guard);
                             CallbackProgression::Continue
                         },
                         LOCKSTEP_STALL,
                     )
                     .map_err(|e| Error::Ipc(format!("waiting: {e:?}")))?;
+                woke |= board_changed;
+                if board_changed
+                    && published
+                    && !holding
+                    && monotonic_ns() - waiting > REPUBLISH_AFTER.as_nanos() as u64
+                {
+                    // A component was restarted while the loop stood still: the state it
+                    // waits for was published before it existed. Publish it again.
+                    tracing::info!(
+                        "plant: publishing the state of cycle {k} again for a restarted component"
+                    );
+                    lp.publish_state();
+                    waiting_since = None;
+                }
                 clear_wakeups(&volt_listener);
                 if let Some(g) = &gate {
                     clear_wakeups(&g.listener);
