@@ -46,3 +46,123 @@ pub fn launch(file: &Path, args: &[&str], dir: &Path, tag: &str) -> (Output, ser
         .unwrap_or_else(|e| panic!("no summary ({e}):\n{}", text(&out)));
     (out, summary)
 }
+
+/// A launch running in the background, as a user starts one in another terminal.
+pub struct Running {
+    pub child: std::process::Child,
+    pub json: PathBuf,
+}
+
+impl Running {
+    pub fn start(file: &Path, args: &[&str], dir: &Path, tag: &str) -> Running {
+        let json = dir.join(format!("{tag}.json"));
+        let child = twip()
+            .arg("launch")
+            .arg(file)
+            .arg("--quiet")
+            .arg("--summary-json")
+            .arg(&json)
+            .args(args)
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        Running { child, json }
+    }
+
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
+    /// `twip ps --json` of this launch (None until its launcher answers).
+    pub fn ps(&self) -> Option<serde_json::Value> {
+        let out = twip()
+            .args(["ps", "--json", "--launch", &self.pid().to_string()])
+            .output()
+            .unwrap();
+        if !out.status.success() {
+            return None;
+        }
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).ok()?;
+        let l = v.as_array()?.first()?.clone();
+        l.get("components").is_some().then_some(l)
+    }
+
+    /// Waits until every role has a running, active instance; returns `twip ps`.
+    pub fn wait_running(&self, roles: usize) -> serde_json::Value {
+        for _ in 0..600 {
+            if let Some(ps) = self.ps() {
+                let active = ps["components"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .filter(|c| c["active"] == true && c["state"] == "running")
+                    .count();
+                if active >= roles {
+                    return ps;
+                }
+            }
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+        panic!("the launch did not start");
+    }
+
+    /// The PID of the active instance of a role.
+    pub fn active_pid(&self, role: &str) -> u32 {
+        let ps = self.ps().expect("the launcher answers");
+        ps["components"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|c| c["role"] == role && c["active"] == true)
+            .unwrap_or_else(|| panic!("no active {role}: {ps:#}"))["pid"]
+            .as_u64()
+            .unwrap() as u32
+    }
+
+    /// Waits for the launch to end; returns its output and summary.
+    pub fn finish(self) -> (Output, serde_json::Value) {
+        let out = self.child.wait_with_output().unwrap();
+        let summary = std::fs::read_to_string(&self.json)
+            .map(|t| serde_json::from_str(&t).unwrap())
+            .unwrap_or_else(|e| panic!("no summary ({e}):\n{}", text(&out)));
+        (out, summary)
+    }
+}
+
+/// Runs `twip ARGS` against a launch and returns the output.
+pub fn twip_on(launch: u32, args: &[&str]) -> Output {
+    twip()
+        .args(args)
+        .arg("--launch")
+        .arg(launch.to_string())
+        .output()
+        .unwrap()
+}
+
+/// SIGKILL, as a crash.
+pub fn kill9(pid: u32) {
+    // SAFETY: kill(2) on a process of this test's launch.
+    unsafe { libc::kill(pid as i32, libc::SIGKILL) };
+}
+
+/// Files of a launch prefix left in iceoryx2's directories and the run directory.
+pub fn leftovers(launcher: u32) -> Vec<String> {
+    let prefix = format!("twip{launcher}_");
+    let mut found = vec![];
+    for dir in ["/dev/shm", "/tmp/iceoryx2/nodes", "/tmp/iceoryx2/services"] {
+        if let Ok(rd) = std::fs::read_dir(dir) {
+            for e in rd.flatten() {
+                let n = e.file_name().to_string_lossy().into_owned();
+                if n.starts_with(&prefix) {
+                    found.push(format!("{dir}/{n}"));
+                }
+            }
+        }
+    }
+    let run = std::env::temp_dir().join(format!("twip-{launcher}"));
+    if run.exists() {
+        found.push(run.display().to_string());
+    }
+    found
+}

@@ -182,6 +182,28 @@ fn a_crashed_component_stops_the_run_is_named_and_the_others_stop_cleanly() {
         .clone();
     assert_eq!(motor["exit"], "exit status: 0", "{motor:#}");
     assert!(motor["cycles"].as_u64().unwrap() > 0);
+    // What the killed one would have reported is said to be missing, not printed as zeros;
+    // the figures that do not depend on it are there.
+    let missing: Vec<&str> = s["missing"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|m| m.as_str().unwrap())
+        .collect();
+    assert!(
+        missing
+            .iter()
+            .any(|m| m.contains("controller#0") && m.contains("SIGKILL")),
+        "{missing:?}"
+    );
+    assert!(s["max_abs_torque_nm"].is_null(), "{s:#}");
+    assert!(
+        s["cycles"].as_u64().unwrap() > 0,
+        "the plant's report is there"
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("max |τ| commanded n/a"), "{stdout}");
+    assert!(stdout.contains("missing   controller#0"), "{stdout}");
 }
 
 #[test]

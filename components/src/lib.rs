@@ -23,6 +23,7 @@ pub mod plan;
 pub mod plant;
 pub mod recorder;
 pub mod reproduce;
+pub mod resources;
 pub mod runtime;
 pub mod sensor;
 pub mod simulate;
@@ -78,8 +79,11 @@ pub type Result<T> = std::result::Result<T, Error>;
 
 /// Entry point of a built-in component process (`twip component ROLE --plan FILE`): runs
 /// the role as instance `instance` of the plan's launch and prints its final report.
-pub fn run_component(role: Role, instance: u32, plan: plan::Plan) -> Result<()> {
+pub fn run_component(role: Role, instance: u32, plan: plan::Plan, plan_path: &Path) -> Result<()> {
     runtime::init_logging();
+    // SAFETY: getppid cannot fail.
+    let parent = unsafe { libc::getppid() };
+    let prefix = plan.prefix.clone();
     let ctx = runtime::Context::<iceoryx2::prelude::ipc::Service>::new(plan, role, instance)?;
     let report = match role {
         Role::Sensor => sensor::node::run(ctx),
@@ -90,5 +94,10 @@ pub fn run_component(role: Role, instance: u32, plan: plan::Plan) -> Result<()> 
         Role::Recorder => recorder::run(ctx),
     }?;
     runtime::print_final(&report);
+    // SAFETY: as above. A different parent: the launcher died (this process got SIGTERM
+    // from PR_SET_PDEATHSIG and was re-parented).
+    if unsafe { libc::getppid() } != parent {
+        resources::orphaned_exit(&prefix, plan_path.parent());
+    }
     Ok(())
 }

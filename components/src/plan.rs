@@ -115,10 +115,11 @@ impl FailurePolicy {
 pub struct SupervisionConfig {
     #[serde(default)]
     pub on_failure: FailurePolicy,
-    /// Restarts allowed over the whole launch before the policy becomes `stop_all`.
+    /// Restarts allowed over the whole launch; one more death stops the run.
     #[serde(default = "default_max_restarts")]
     pub max_restarts: u32,
-    /// Wait before the first restart, s; doubled for each further one.
+    /// Wait before a restart, s; doubled for each restarted instance in a row that dies
+    /// before it becomes ready (a crash loop, up to 64×), back to this once one is ready.
     #[serde(default = "default_backoff")]
     pub backoff_s: f64,
     /// How long a new instance may take to report ready, s.

@@ -3,12 +3,15 @@
 //! converted with the thesis's formulas, the torque command and the motor voltage — never from
 //! the simulator's truth, so a recorded desktop run and a converted real-robot log look alike.
 
-use crate::runtime::{Context, Emit, FinalReport, InputStats, Latest, Stage, run_stage};
+use crate::runtime::{
+    Context, Emit, FinalReport, InputStats, LOCKSTEP_SIDE_WAIT, Latest, Stage, run_stage,
+};
 use crate::{Error, Result};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::SynchronousMultiplexing;
 use iceoryx2::service::Service;
 use std::io::Write;
+use std::time::Duration;
 use twip_interfaces::{
     FLAG_FINAL, MotorVoltage, RecordAck, SensorReading, TorqueCommand, limits, topics,
 };
@@ -50,6 +53,7 @@ struct RecorderNode<S: Service> {
     rows: u64,
     missing: u64,
     write_error: Option<String>,
+    lockstep: bool,
 }
 
 impl<S: Service> Stage for RecorderNode<S> {
@@ -68,9 +72,16 @@ impl<S: Service> Stage for RecorderNode<S> {
             return Emit::Skip;
         }
         let k = v.header.cycle;
+        // Lockstep waits (briefly) for the reading and command of this cycle; see
+        // `Latest::for_cycle_waiting`. Realtime takes what has arrived.
+        let wait = if self.lockstep {
+            LOCKSTEP_SIDE_WAIT
+        } else {
+            Duration::ZERO
+        };
         let (Some(r), Some(c)) = (
-            self.readings.for_cycle(k).copied(),
-            self.torques.for_cycle(k).copied(),
+            self.readings.for_cycle_waiting(k, wait).copied(),
+            self.torques.for_cycle_waiting(k, wait).copied(),
         ) else {
             self.missing += 1;
             // Acknowledged anyway, so a lockstep plant never waits for a row that cannot be
@@ -145,6 +156,7 @@ where
         rows: 0,
         missing: 0,
         write_error: None,
+        lockstep: ctx.plan.clock() == crate::plan::Clock::Lockstep,
     };
     run_stage(ctx, topics::MOTOR_VOLTAGE, Some(topics::RECORD_ACK), node)
 }

@@ -323,6 +323,8 @@ pub fn clear_wakeups<S: IoxService>(listener: &Listener<S>) {
 pub struct Latest<S: IoxService, T: WireSample> {
     rx: Receiver<S, T>,
     value: Option<T>,
+    /// Lockstep: the listener of its event, to wait for the sample of a given cycle.
+    listener: Option<Listener<S>>,
 }
 
 impl<S: IoxService, T: WireSample> Latest<S, T> {
@@ -347,10 +349,39 @@ impl<S: IoxService, T: WireSample> Latest<S, T> {
         self.value.as_ref().filter(|v| v.header().cycle == cycle)
     }
 
+    /// Lockstep: the sample of `cycle`, waiting up to `timeout` for it. The sample a stage
+    /// needs was published before the stage's own input, but delivery to several subscribers
+    /// is one after the other: a publisher preempted between two deliveries would leave this
+    /// queue behind the trigger, and "the newest" would be the previous cycle's, a different
+    /// trajectory on a loaded machine. None if it does not come (its publisher died).
+    pub fn for_cycle_waiting(&mut self, cycle: u64, timeout: Duration) -> Option<&T> {
+        let until = std::time::Instant::now() + timeout;
+        loop {
+            if self.for_cycle(cycle).is_some()
+                || self
+                    .value
+                    .as_ref()
+                    .is_some_and(|v| v.header().cycle > cycle)
+            {
+                break;
+            }
+            let Some(l) = &self.listener else { break };
+            let left = until.saturating_duration_since(std::time::Instant::now());
+            if left.is_zero() {
+                break;
+            }
+            let _ = l.timed_wait(|_| {}, left);
+        }
+        self.value.as_ref().filter(|v| v.header().cycle == cycle)
+    }
+
     pub fn stats(&self) -> InputStats {
         self.rx.stats()
     }
 }
+
+/// How long a lockstep stage waits for a side input's sample of the cycle it needs.
+pub const LOCKSTEP_SIDE_WAIT: Duration = Duration::from_millis(200);
 
 /// One component instance: its node inside the launch's prefix, its plan, its identity and
 /// its status, lifecycle and stop ports.
@@ -491,9 +522,21 @@ impl<S: IoxService> Context<S> {
         topic: Topic<T>,
         depth: usize,
     ) -> Result<Latest<S, T>> {
+        // Lockstep waits for a side input's sample of the cycle it needs; realtime takes the
+        // newest and never waits (and a listener costs every notify of the topic a syscall).
+        let listener = match self.plan.clock() {
+            Clock::Lockstep => Some(
+                open_event(&self.node, topic.name)?
+                    .listener_builder()
+                    .create()
+                    .map_err(ipc("creating listener", topic.name))?,
+            ),
+            Clock::Realtime => None,
+        };
         Ok(Latest {
             rx: self.receiver(topic, depth)?,
             value: None,
+            listener,
         })
     }
 
@@ -1151,7 +1194,16 @@ where
             let active = is_active(h_in.cycle);
             if active && was_active == Some(false) {
                 activations.push(h_in.cycle);
-                let prev = previous.as_mut().and_then(|p| p.update().copied());
+                // The replaced instance's output of the cycle before (lockstep: waited for, so
+                // that a swap repeats bit for bit), else its newest.
+                let prev = previous.as_mut().and_then(|p| {
+                    let k = h_in.cycle.checked_sub(1)?;
+                    match clock {
+                        Clock::Lockstep => p.for_cycle_waiting(k, LOCKSTEP_SIDE_WAIT).copied(),
+                        Clock::Realtime => None,
+                    }
+                    .or_else(|| p.update().copied())
+                });
                 stage.on_activate(h_in.cycle, prev.as_ref());
             }
             was_active = Some(active);

@@ -369,8 +369,8 @@ fn main() -> ExitCode {
                 );
                 return ExitCode::from(2);
             }
-            let result =
-                Plan::read(&plan).and_then(|p| twip_components::run_component(role, instance, p));
+            let result = Plan::read(&plan)
+                .and_then(|p| twip_components::run_component(role, instance, p, &plan));
             match result {
                 Ok(()) => ExitCode::SUCCESS,
                 Err(e) => {

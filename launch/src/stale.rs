@@ -9,14 +9,10 @@
 //! prefix (the management segment iceoryx2 keeps even after clean exits, files of nodes
 //! killed mid-creation) is removed.
 
-use iceoryx2::prelude::*;
 use std::collections::BTreeSet;
 use std::path::Path;
-use twip_components::runtime::iceoryx_config;
-
-const SHM_DIR: &str = "/dev/shm";
-/// iceoryx2's default root path (node and service directories).
-const ROOT_DIR: &str = "/tmp/iceoryx2";
+use twip_components::resources::{entries, has_live_node, resource_dirs};
+pub use twip_components::resources::{remove_dead_nodes, remove_prefix};
 
 pub fn prefix_for(pid: u32) -> String {
     format!("twip{pid}_")
@@ -68,24 +64,6 @@ pub fn live_launches() -> Vec<LaunchInfo> {
     found
 }
 
-/// Removes the iceoryx2 resources of the dead nodes of one launch (a killed component's
-/// ports, which would otherwise hold their place in every service it used).
-pub fn remove_dead_nodes(prefix: &str) -> usize {
-    let Ok(cfg) = iceoryx_config(prefix) else {
-        return 0;
-    };
-    let mut removed = 0;
-    let _ = Node::<ipc::Service>::list(&cfg, |state| {
-        if let NodeState::Dead(view) = state
-            && view.try_remove_stale_resources().is_ok()
-        {
-            removed += 1;
-        }
-        CallbackProgression::Continue
-    });
-    removed
-}
-
 /// The launcher PID of a resource name `twip<PID>_…`.
 fn pid_of(name: &str) -> Option<u32> {
     let rest = name.strip_prefix("twip")?;
@@ -99,36 +77,6 @@ fn launcher_alive(pid: u32) -> bool {
     std::fs::read_to_string(format!("/proc/{pid}/comm"))
         .map(|c| c.trim() == "twip")
         .unwrap_or(false)
-}
-
-/// Whether iceoryx2 sees a node of this prefix whose process is alive.
-fn has_live_node(prefix: &str) -> bool {
-    let Ok(cfg) = iceoryx_config(prefix) else {
-        return true;
-    };
-    let mut alive = false;
-    let _ = Node::<ipc::Service>::list(&cfg, |state| {
-        alive |= matches!(state, NodeState::Alive(_) | NodeState::Inaccessible(_));
-        CallbackProgression::Continue
-    });
-    alive
-}
-
-fn entries(dir: &Path) -> Vec<(String, std::path::PathBuf)> {
-    let Ok(rd) = std::fs::read_dir(dir) else {
-        return vec![];
-    };
-    rd.flatten()
-        .map(|e| (e.file_name().to_string_lossy().into_owned(), e.path()))
-        .collect()
-}
-
-fn resource_dirs() -> [std::path::PathBuf; 3] {
-    [
-        Path::new(SHM_DIR).to_path_buf(),
-        Path::new(ROOT_DIR).join("nodes"),
-        Path::new(ROOT_DIR).join("services"),
-    ]
 }
 
 /// Removes the resources of every dead launch; returns how many launches were cleaned.
@@ -166,31 +114,6 @@ pub fn clean_dead_launches() -> usize {
         }
     }
     dead.len() + dirs
-}
-
-/// Removes every iceoryx2 resource of one launch's prefix (its processes must be gone).
-pub fn remove_prefix(prefix: &str) {
-    {
-        if let Ok(cfg) = iceoryx_config(prefix) {
-            let _ = Node::<ipc::Service>::list(&cfg, |state| {
-                if let NodeState::Dead(view) = state {
-                    let _ = view.try_remove_stale_resources();
-                }
-                CallbackProgression::Continue
-            });
-        }
-        for dir in resource_dirs() {
-            for (name, path) in entries(&dir) {
-                if name.starts_with(prefix) {
-                    let _ = if path.is_dir() {
-                        std::fs::remove_dir_all(&path)
-                    } else {
-                        std::fs::remove_file(&path)
-                    };
-                }
-            }
-        }
-    }
 }
 
 #[cfg(test)]

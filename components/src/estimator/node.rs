@@ -3,7 +3,10 @@
 
 use super::EstimatorStage;
 use crate::Result;
-use crate::runtime::{Context, Emit, FinalReport, InputStats, Latest, Stage, run_stage};
+use crate::plan::Clock;
+use crate::runtime::{
+    Context, Emit, FinalReport, InputStats, LOCKSTEP_SIDE_WAIT, Latest, Stage, run_stage,
+};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::SynchronousMultiplexing;
 use iceoryx2::service::Service;
@@ -15,6 +18,7 @@ struct EstimatorNode<S: Service> {
     stage: EstimatorStage,
     torque: Latest<S, TorqueCommand>,
     truth: Option<Latest<S, PlantState>>,
+    lockstep: bool,
 }
 
 impl<S: Service> Stage for EstimatorNode<S> {
@@ -23,14 +27,28 @@ impl<S: Service> Stage for EstimatorNode<S> {
     const TAKES_OVER: bool = true;
 
     fn process(&mut self, reading: &SensorReading, out: &mut StateEstimate) -> Emit {
-        // The command of the previous cycle is the newest one: it was sent before the plant
-        // stepped to this reading's cycle.
-        let tau = self.torque.update().map(|c| c.torque_nm).unwrap_or(0.0);
+        // The command of the previous cycle: it was sent before the plant stepped to this
+        // reading's cycle. Realtime takes the newest; lockstep waits for that very one, so a
+        // run repeats bit for bit however loaded the machine is.
         let cycle = reading.header.cycle;
-        let truth = self
-            .truth
-            .as_mut()
-            .and_then(|t| t.for_cycle(cycle).copied());
+        let tau = match (self.lockstep, cycle) {
+            (true, 0) => None,
+            (true, k) => self
+                .torque
+                .for_cycle_waiting(k - 1, LOCKSTEP_SIDE_WAIT)
+                .map(|c| c.torque_nm)
+                .or_else(|| self.torque.update().map(|c| c.torque_nm)),
+            (false, _) => self.torque.update().map(|c| c.torque_nm),
+        }
+        .unwrap_or(0.0);
+        let lockstep = self.lockstep;
+        let truth = self.truth.as_mut().and_then(|t| {
+            if lockstep {
+                t.for_cycle_waiting(cycle, LOCKSTEP_SIDE_WAIT).copied()
+            } else {
+                t.for_cycle(cycle).copied()
+            }
+        });
         self.stage.estimate(reading, tau, truth.as_ref(), out);
         Emit::Publish
     }
@@ -72,6 +90,7 @@ where
         stage,
         torque: ctx.latest(topics::TORQUE_COMMAND)?,
         truth,
+        lockstep: ctx.plan.clock() == Clock::Lockstep,
     };
     run_stage(
         ctx,

@@ -256,6 +256,7 @@ where
                     lp.publish_state();
                     published = true;
                     holding = false;
+                    waiting_since = Some(monotonic_ns());
                 }
                 if !published && !holding {
                     // The launcher starts a swap's new instance now, with the pipeline quiet,
@@ -283,7 +284,7 @@ where
                 let mut woke = false;
                 let mut stop = false;
                 let mut board_changed = false;
-                let waiting = *waiting_since.get_or_insert_with(monotonic_ns);
+
                 let r = waitset
                     .wait_and_process_once_with_timeout(
                         |id| {
@@ -300,8 +301,8 @@ where
                 woke |= board_changed;
                 if board_changed
                     && published
-                    && !holding
-                    && monotonic_ns() - waiting > REPUBLISH_AFTER.as_nanos() as u64
+                    && waiting_since
+                        .is_some_and(|w| monotonic_ns() - w > REPUBLISH_AFTER.as_nanos() as u64)
                 {
                     // A component was restarted while the loop stood still: the state it
                     // waits for was published before it existed. Publish it again.
@@ -309,7 +310,7 @@ where
                         "plant: publishing the state of cycle {k} again for a restarted component"
                     );
                     lp.publish_state();
-                    waiting_since = None;
+                    waiting_since = Some(monotonic_ns());
                 }
                 clear_wakeups(&volt_listener);
                 if let Some(g) = &gate {

@@ -199,6 +199,9 @@ struct Slot {
     active: Option<usize>,
     next_instance: u32,
     restarts: u32,
+    /// Restarted instances in a row that died before they became ready (a crash loop):
+    /// each doubles the backoff.
+    failed_starts: u32,
     restart_at: Option<Instant>,
     /// The instance a pending restart replaces: its source, when it died (wall and simulated
     /// time) and how.
@@ -409,6 +412,7 @@ impl Launch {
                         active: None,
                         next_instance: 0,
                         restarts: 0,
+                        failed_starts: 0,
                         restart_at: None,
                         dead: None,
                     },
@@ -740,6 +744,9 @@ impl Launch {
                 self.swap_failed(format!("{name} exited during start-up ({status})"));
                 return;
             }
+            if purpose == Purpose::Restart {
+                self.slots.get_mut(&role).expect("slot").failed_starts += 1;
+            }
         }
         let slot = self.slots.get(&role).expect("slot");
         if slot.active != Some(idx) && slot.dead.is_none() {
@@ -773,7 +780,7 @@ impl Launch {
                     )));
                     return;
                 }
-                let backoff = sup.backoff_s * 2f64.powi(slot.restarts as i32);
+                let backoff = sup.backoff_s * 2f64.powi(slot.failed_starts.min(6) as i32);
                 tracing::warn!(
                     "{name} exited unexpectedly ({status}); restarting it in {:.0} ms ({} of {})",
                     backoff * 1e3,
@@ -834,6 +841,7 @@ impl Launch {
         });
         let dead = d.source;
         slot.active = Some(idx);
+        slot.failed_starts = 0;
         if let Some(topic) = output_topic_id(role) {
             self.board.set(
                 topic,

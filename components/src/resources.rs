@@ -1,0 +1,103 @@
+//! The iceoryx2 resources of a launch (everything under its prefix `twip<launcher PID>_`):
+//! removing those of dead nodes, or all of them once a launch is over. Used by the launcher,
+//! `twip clean`, and the last component of a launch whose launcher was killed.
+
+use crate::runtime::iceoryx_config;
+use iceoryx2::prelude::*;
+use std::path::{Path, PathBuf};
+
+const SHM_DIR: &str = "/dev/shm";
+/// iceoryx2's default root path (node and service directories).
+const ROOT_DIR: &str = "/tmp/iceoryx2";
+
+/// Removes the iceoryx2 resources of the dead nodes of one launch (a killed component's
+/// ports, which would otherwise hold their place in every service it used).
+pub fn remove_dead_nodes(prefix: &str) -> usize {
+    let Ok(cfg) = iceoryx_config(prefix) else {
+        return 0;
+    };
+    let mut removed = 0;
+    let _ = Node::<ipc::Service>::list(&cfg, |state| {
+        if let NodeState::Dead(view) = state
+            && view.try_remove_stale_resources().is_ok()
+        {
+            removed += 1;
+        }
+        CallbackProgression::Continue
+    });
+    removed
+}
+
+/// Whether iceoryx2 sees a node of this prefix whose process is alive.
+pub fn has_live_node(prefix: &str) -> bool {
+    let Ok(cfg) = iceoryx_config(prefix) else {
+        return true;
+    };
+    let mut alive = false;
+    let _ = Node::<ipc::Service>::list(&cfg, |state| {
+        alive |= matches!(state, NodeState::Alive(_) | NodeState::Inaccessible(_));
+        CallbackProgression::Continue
+    });
+    alive
+}
+
+pub fn entries(dir: &Path) -> Vec<(String, PathBuf)> {
+    let Ok(rd) = std::fs::read_dir(dir) else {
+        return vec![];
+    };
+    rd.flatten()
+        .map(|e| (e.file_name().to_string_lossy().into_owned(), e.path()))
+        .collect()
+}
+
+pub fn resource_dirs() -> [PathBuf; 3] {
+    [
+        Path::new(SHM_DIR).to_path_buf(),
+        Path::new(ROOT_DIR).join("nodes"),
+        Path::new(ROOT_DIR).join("services"),
+    ]
+}
+
+/// Removes every iceoryx2 resource of one launch's prefix (its processes must be gone).
+pub fn remove_prefix(prefix: &str) {
+    {
+        if let Ok(cfg) = iceoryx_config(prefix) {
+            let _ = Node::<ipc::Service>::list(&cfg, |state| {
+                if let NodeState::Dead(view) = state {
+                    let _ = view.try_remove_stale_resources();
+                }
+                CallbackProgression::Continue
+            });
+        }
+        for dir in resource_dirs() {
+            for (name, path) in entries(&dir) {
+                if name.starts_with(prefix) {
+                    let _ = if path.is_dir() {
+                        std::fs::remove_dir_all(&path)
+                    } else {
+                        std::fs::remove_file(&path)
+                    };
+                }
+            }
+        }
+    }
+}
+
+/// A component's exit when its launcher is gone (killed): the last one out removes the
+/// launch's leftovers (the launcher's dead node, the arbitration board, the run directory
+/// with its plans), so a killed launch litters nothing. Components exit at about the same
+/// moment on the launcher's death; each waits briefly for the others' nodes to go.
+pub fn orphaned_exit(prefix: &str, run_dir: Option<&Path>) {
+    for _ in 0..40 {
+        if !has_live_node(prefix) {
+            remove_prefix(prefix);
+            if let Some(dir) = run_dir
+                && dir.join("launch.json").exists()
+            {
+                let _ = std::fs::remove_dir_all(dir);
+            }
+            return;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+}

@@ -1,0 +1,513 @@
+//! Runtime swaps, arbitration and supervision, through the real binary: scheduled swaps in
+//! lockstep, an intruding controller, refused swaps, kills under `restart`, a killed
+//! launcher, and the introspection commands.
+
+mod common;
+
+use common::*;
+use std::path::Path;
+use std::time::Duration;
+
+fn f(v: &serde_json::Value, key: &str) -> f64 {
+    v[key]
+        .as_f64()
+        .unwrap_or_else(|| panic!("`{key}` missing in {v:#}"))
+}
+
+const SWAPS: &str = "[run]\nclock = \"lockstep\"\nduration_s = 10.0\n\
+[[plant.disturbance]]\nat_s = 1.0\nduration_s = 0.1\ntorque_nm = 1.0\n\
+[[swap]]\nat_s = 2.0\nrole = \"controller\"\nlaw = \"pole_placement\"\n\
+[[swap]]\nat_s = 4.0\nrole = \"estimator\"\nimplementation = \"mock\"\n\
+[[swap]]\nat_s = 6.0\nrole = \"controller\"\nlaw = \"lqr\"\n\
+[[swap]]\nat_s = 8.0\nrole = \"estimator\"\nimplementation = \"real\"\n";
+
+#[test]
+fn scheduled_swaps_keep_the_robot_upright_add_no_torque_step_and_repeat_bit_for_bit() {
+    let dir = scratch("swaps");
+    let file = dir.join("swaps.toml");
+    std::fs::write(&file, SWAPS).unwrap();
+    let run = |tag: &str| {
+        let log = dir.join(format!("{tag}.csv"));
+        let (out, s) = launch(&file, &["--record", log.to_str().unwrap()], &dir, tag);
+        assert!(out.status.success(), "{}", text(&out));
+        (s, std::fs::read_to_string(log).unwrap())
+    };
+    let (a, log_a) = run("a");
+    assert_eq!(a["outcome"]["kind"], "completed", "{a:#}");
+    assert_eq!(a["cycles"], 10_000);
+    // Upright throughout.
+    assert!(f(&a, "max_abs_tilt_rad") < 0.1, "{a:#}");
+    // Every cycle had its command: no watchdog, no late command, a row per cycle.
+    assert_eq!(a["watchdog_trips"], 0, "{a:#}");
+    assert_eq!(a["late_commands"], 0);
+    assert_eq!(log_a.lines().count(), 10_001);
+    assert!(a["intruders"].as_array().unwrap().is_empty(), "{a:#}");
+    // The four swaps happened at their cycles, each to the instance named.
+    let swaps = a["swaps"].as_array().unwrap();
+    assert_eq!(swaps.len(), 4, "{a:#}");
+    let expect = [
+        (2000, "controller#1 real (pole_placement)"),
+        (4000, "estimator#1 mock"),
+        (6000, "controller#2 real (lqr)"),
+        (8000, "estimator#2 real (kalman)"),
+    ];
+    let (_, _, normal_max) = {
+        let s = a["torque_steps_nm"].as_array().unwrap();
+        (
+            s[0].as_f64().unwrap(),
+            s[1].as_f64().unwrap(),
+            s[2].as_f64().unwrap(),
+        )
+    };
+    for (sw, (cycle, to)) in swaps.iter().zip(expect) {
+        assert!(sw["refused"].is_null(), "{sw:#}");
+        assert_eq!(sw["switch_cycle"], cycle, "{sw:#}");
+        assert_eq!(sw["to"], to);
+        // The bound: at the switch cycle the command continues the previous one (bumpless
+        // transfer, to rounding), and over the 20 cycles after it no step is larger than the
+        // largest the loop takes by itself outside swaps. A swap then adds no transient the
+        // motors and gears do not already see in normal running; without bumpless transfer
+        // the kalman → mock swap alone stepped 0.53 N·m at the switch.
+        let step = f(sw, "torque_step_nm");
+        assert!(step < 1e-9, "torque step {step} N·m at {sw:#}");
+        let after = f(sw, "max_torque_step_after_nm");
+        assert!(after <= normal_max, "{after} > {normal_max} after {sw:#}");
+    }
+    // The command log agrees: the torque column has no step at the switch rows.
+    let torque: Vec<f64> = log_a
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(5).unwrap().parse().unwrap())
+        .collect();
+    for (cycle, _) in expect {
+        let d = (torque[cycle] - torque[cycle - 1]).abs();
+        assert!(d < 1e-9, "logged step {d} at cycle {cycle}");
+    }
+    // Same launch file, same everything.
+    let (b, log_b) = run("b");
+    assert_eq!(a["trajectory_digest"], b["trajectory_digest"]);
+    assert_eq!(log_a, log_b, "the recorded logs differ");
+    // A swap is not a no-op: without the swaps the trajectory differs.
+    let plain = dir.join("plain.toml");
+    std::fs::write(&plain, SWAPS.split("[[swap]]").next().unwrap()).unwrap();
+    let (_, p) = launch(&plain, &[], &dir, "plain");
+    assert_ne!(p["trajectory_digest"], a["trajectory_digest"]);
+}
+
+/// A plan for a hand-started controller that would push hard if anyone listened.
+fn intruder_plan(launcher: u32, dir: &Path) -> std::path::PathBuf {
+    let plan = std::env::temp_dir().join(format!("twip-{launcher}/plan.json"));
+    let mut p: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(plan).unwrap()).unwrap();
+    p["launch"]["controller"]["implementation"] = "mock".into();
+    p["launch"]["controller"]["script"]["kind"] = "step".into();
+    p["launch"]["controller"]["script"]["amplitude_nm"] = 2.0.into();
+    let path = dir.join("intruder-plan.json");
+    std::fs::write(&path, p.to_string()).unwrap();
+    path
+}
+
+#[test]
+fn a_hand_started_controller_is_ignored_and_named() {
+    let dir = scratch("intruder");
+    let file = dir.join("long.toml");
+    std::fs::write(
+        &file,
+        "[run]\nclock = \"lockstep\"\nduration_s = 30.0\n\
+         [[plant.disturbance]]\nat_s = 3.0\nduration_s = 0.1\ntorque_nm = 1.5\n",
+    )
+    .unwrap();
+    let (_, plain) = launch(&file, &[], &dir, "plain");
+    let run = Running::start(&file, &[], &dir, "intruded");
+    run.wait_running(5);
+    // As `component --help` shows it: a second controller against the running launch.
+    let mut intruder = twip()
+        .args(["component", "controller", "--plan"])
+        .arg(intruder_plan(run.pid(), &dir))
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut seen = false;
+    for _ in 0..200 {
+        let Some(ps) = run.ps() else { break };
+        let motor = ps["components"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|c| c["role"] == "motor")
+            .cloned()
+            .unwrap();
+        // `twip ps` names it, on the motor output and as an instance of its own (from its
+        // first status sample on).
+        let listed = ps["components"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|c| c["managed"] == false && c["role"] == "controller");
+        if motor["intruder_samples"].as_u64().unwrap_or(0) > 0 && listed {
+            assert!(
+                motor["intruder"]
+                    .as_str()
+                    .unwrap()
+                    .starts_with("controller#")
+            );
+            seen = true;
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let (out, s) = run.finish();
+    let _ = intruder.kill();
+    let _ = intruder.wait();
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(seen, "the motor output never reported the intruder");
+    // It drove nothing: the trajectory is the one without it.
+    assert_eq!(s["trajectory_digest"], plain["trajectory_digest"], "{s:#}");
+    let intruders = s["intruders"].as_array().unwrap();
+    assert_eq!(intruders.len(), 1, "{s:#}");
+    let i = &intruders[0];
+    assert!(i["source"].as_str().unwrap().starts_with("controller#"));
+    assert!(i["samples"].as_u64().unwrap() > 0);
+    let by: Vec<&str> = i["seen_by"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_str().unwrap())
+        .collect();
+    assert!(by.contains(&"motor#0"), "{by:?}");
+    assert!(String::from_utf8_lossy(&out.stdout).contains("INTRUDER"));
+}
+
+#[test]
+fn refused_swaps_change_nothing() {
+    let dir = scratch("refused");
+    let never = dir.join("never_ready.sh");
+    std::fs::write(&never, "#!/bin/sh\nexec sleep 30\n").unwrap();
+    let quits = dir.join("quits.sh");
+    std::fs::write(&quits, "#!/bin/sh\necho bad controller >&2\nexit 3\n").unwrap();
+    use std::os::unix::fs::PermissionsExt;
+    for s in [&never, &quits] {
+        std::fs::set_permissions(s, std::fs::Permissions::from_mode(0o755)).unwrap();
+    }
+    let file = dir.join("long.toml");
+    std::fs::write(
+        &file,
+        "[run]\nclock = \"lockstep\"\nduration_s = 30.0\n\
+         [[plant.disturbance]]\nat_s = 3.0\nduration_s = 0.1\ntorque_nm = 1.5\n",
+    )
+    .unwrap();
+    let (_, plain) = launch(&file, &[], &dir, "plain");
+    let run = Running::start(&file, &[], &dir, "refused");
+    run.wait_running(5);
+    let pid = run.pid();
+    let refused: [(&[&str], i32, &str); 7] = [
+        (&["swap", "motor"], 1, "safety end"),
+        (&["swap", "plant"], 1, "cannot be swapped"),
+        (&["swap", "wheel"], 2, "unknown role"),
+        (&["swap", "controller", "--law", "fuzzy"], 2, "unknown law"),
+        (
+            &["swap", "controller", "--set", "lqr.max_torq=2"],
+            1,
+            "max_torque_nm",
+        ),
+        (
+            &[
+                "swap",
+                "controller",
+                "--impl",
+                never.to_str().unwrap(),
+                "--set",
+                "supervision.ready_timeout_s=0.5",
+            ],
+            1,
+            "did not report ready",
+        ),
+        (
+            &["swap", "controller", "--impl", quits.to_str().unwrap()],
+            1,
+            "exited during start-up",
+        ),
+    ];
+    for (args, code, why) in refused {
+        let out = twip_on(pid, args);
+        assert_eq!(out.status.code(), Some(code), "{args:?}: {}", text(&out));
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(why), "{args:?}: {err}");
+    }
+    // Still the instances it started with.
+    let ps = run.ps().expect("still running");
+    let sources: Vec<&str> = ps["components"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|c| c["active"] == true)
+        .map(|c| c["source"].as_str().unwrap())
+        .collect();
+    assert!(sources.contains(&"controller#0"), "{ps:#}");
+    let (out, s) = run.finish();
+    assert!(out.status.success(), "{}", text(&out));
+    assert_eq!(s["trajectory_digest"], plain["trajectory_digest"], "{s:#}");
+    let recorded = s["swaps"].as_array().unwrap();
+    assert!(recorded.iter().all(|sw| !sw["refused"].is_null()), "{s:#}");
+    assert!(s["intruders"].as_array().unwrap().is_empty(), "{s:#}");
+}
+
+#[test]
+fn killed_components_restart_drive_zero_volts_and_the_robot_balances_again() {
+    let dir = scratch("restart");
+    let file = dir.join("restart.toml");
+    std::fs::write(
+        &file,
+        "[run]\nclock = \"realtime\"\nduration_s = 60.0\n\
+         [sensor.supervision]\non_failure = \"restart\"\n\
+         [estimator.supervision]\non_failure = \"restart\"\n\
+         [controller.supervision]\non_failure = \"restart\"\nmax_restarts = 25\n",
+    )
+    .unwrap();
+    let run = Running::start(&file, &[], &dir, "kills");
+    run.wait_running(5);
+    // Each role in turn, then the controller again and again: 22 kills and relaunches.
+    let mut victims = vec!["controller", "estimator", "sensor"];
+    victims.extend(std::iter::repeat_n("controller", 19));
+    for (n, role) in victims.iter().enumerate() {
+        let pid = run.active_pid(role);
+        kill9(pid);
+        // Until a new instance of the role is active and publishing.
+        let mut back = false;
+        for _ in 0..500 {
+            std::thread::sleep(Duration::from_millis(10));
+            if let Some(ps) = run.ps()
+                && ps["components"].as_array().unwrap().iter().any(|c| {
+                    c["role"] == *role
+                        && c["active"] == true
+                        && c["pid"].as_u64() != Some(pid as u64)
+                        && c["cycles"].as_u64().unwrap_or(0) > 20
+                })
+            {
+                back = true;
+                break;
+            }
+        }
+        assert!(back, "kill {n} ({role}): no new instance took over");
+    }
+    // Let the last one balance a while, then stop the launch as a user would.
+    std::thread::sleep(Duration::from_millis(500));
+    let ps = run.ps().unwrap();
+    // SAFETY: SIGINT to the launcher of this test.
+    unsafe { libc::kill(run.pid() as i32, libc::SIGINT) };
+    let launcher = run.pid();
+    let (out, s) = run.finish();
+    assert!(out.status.success(), "{}", text(&out));
+    assert_eq!(s["outcome"]["kind"], "interrupted", "{s:#}");
+    let restarts = s["restarts"].as_array().unwrap();
+    assert_eq!(restarts.len(), victims.len(), "{s:#}");
+    // Every kill cut the motors to 0 V by the watchdog (the motor output's own record).
+    // How fast is a figure for the benchmark and the notes (2.8 periods here): a test on a
+    // loaded 2-core machine checks that it happened, and after the killed role's last
+    // command rather than never.
+    for r in restarts {
+        assert!(r["new"].as_str().unwrap() != r["dead"].as_str().unwrap());
+        if r["role"] != "sensor" {
+            let p = r["zero_volts_after_periods"]
+                .as_f64()
+                .unwrap_or_else(|| panic!("no 0 V after {r:#}"));
+            assert!(p > 2.0, "{r:#}");
+        }
+    }
+    // The robot balanced again after each (upright at the end, and never fell).
+    assert_eq!(s["disarm_events"], 0, "{s:#}");
+    assert!(f(&s, "max_abs_tilt_rad") < 0.2, "{s:#}");
+    // 22 dead instances, none left in iceoryx2: a dead node's ports were removed before its
+    // replacement started (or the 9th controller could not have opened its publisher).
+    let nodes = std::fs::read_dir("/tmp/iceoryx2/nodes")
+        .map(|d| {
+            d.flatten()
+                .filter(|e| {
+                    e.file_name()
+                        .to_string_lossy()
+                        .starts_with(&format!("twip{launcher}_"))
+                })
+                .count()
+        })
+        .unwrap_or(0);
+    assert_eq!(nodes, 0, "iceoryx2 node files of the launch remain");
+    assert!(leftovers(launcher).is_empty(), "{:?}", leftovers(launcher));
+    let _ = ps;
+}
+
+#[test]
+fn a_killed_launcher_leaves_no_children_and_nothing_behind() {
+    let dir = scratch("launcher_kill");
+    for n in 0..5 {
+        let run = Running::start(
+            Path::new("launch/desktop.toml"),
+            &[],
+            &dir,
+            &format!("k{n}"),
+        );
+        let ps = run.wait_running(5);
+        let pids: Vec<u32> = ps["components"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|c| c["pid"].as_u64().unwrap() as u32)
+            .collect();
+        let launcher = run.pid();
+        kill9(launcher);
+        let mut child = run.child;
+        let _ = child.wait();
+        // Every component stops (SIGTERM from its parent's death), the motors at 0 V first
+        // thing, and the last one out removes the launch's leftovers.
+        let mut gone = false;
+        for _ in 0..300 {
+            let alive = pids
+                .iter()
+                .filter(|p| Path::new(&format!("/proc/{p}")).exists())
+                .filter(|p| {
+                    std::fs::read_to_string(format!("/proc/{p}/stat"))
+                        .map(|s| !s.contains(") Z "))
+                        .unwrap_or(false)
+                })
+                .count();
+            if alive == 0 && leftovers(launcher).is_empty() {
+                gone = true;
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        assert!(
+            gone,
+            "after killing launcher {launcher}: leftovers {:?}",
+            leftovers(launcher)
+        );
+    }
+    // And the next launch starts cleanly.
+    let short = dir.join("short.toml");
+    std::fs::write(&short, "[run]\nclock = \"lockstep\"\nduration_s = 0.5\n").unwrap();
+    let (out, s) = launch(&short, &[], &dir, "next");
+    assert!(out.status.success(), "{}", text(&out));
+    assert_eq!(s["cycles"], 500);
+}
+
+#[test]
+fn a_swap_by_hand_and_the_introspection_commands_on_a_realtime_launch() {
+    let dir = scratch("introspect");
+    let run = Running::start(
+        Path::new("launch/desktop.toml"),
+        &["--duration", "30"],
+        &dir,
+        "rt",
+    );
+    let ps = run.wait_running(5);
+    let pid = run.pid();
+    let comps = ps["components"].as_array().unwrap();
+    assert_eq!(comps.len(), 5, "{ps:#}");
+    for role in ["motor", "controller", "estimator", "sensor", "plant"] {
+        let c = comps.iter().find(|c| c["role"] == role).unwrap();
+        assert_eq!(c["instance"], 0);
+        assert_eq!(c["active"], true);
+        assert!(c["pid"].as_u64().unwrap() > 0);
+    }
+    assert_eq!(ps["clock"], "realtime");
+
+    // topics: every topic of the registry, with its type and ports.
+    let out = twip_on(pid, &["topics", "--json", "--window", "0.3"]);
+    assert!(out.status.success(), "{}", text(&out));
+    let topics: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let t = topics
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|t| t["topic"] == "twip/control/torque")
+        .unwrap();
+    assert_eq!(t["type"], "twip::TorqueCommand");
+    assert_eq!(t["bytes"], 64);
+    assert!(t["publishers"].as_u64().unwrap() >= 1);
+    assert!(t["rate_hz"].as_f64().unwrap() > 0.0, "{t:#}");
+
+    // echo: decoded samples with their source and cycle.
+    let out = twip_on(pid, &["echo", "twip/estimator/state", "-n", "3", "--json"]);
+    assert!(out.status.success(), "{}", text(&out));
+    let samples: Vec<serde_json::Value> = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(samples.len(), 3);
+    assert!(samples[1]["header"]["cycle"].as_u64() > samples[0]["header"]["cycle"].as_u64());
+    assert_eq!(samples[0]["header"]["source"], 3, "estimator#0");
+    assert!(samples[0]["x"].as_array().unwrap().len() == 4);
+
+    // hz: the plant's rate and jitter from its stamps.
+    let out = twip_on(
+        pid,
+        &[
+            "hz",
+            "twip/plant/state",
+            "--window",
+            "0.5",
+            "--reports",
+            "1",
+            "--json",
+        ],
+    );
+    assert!(out.status.success(), "{}", text(&out));
+    let hz: serde_json::Value = serde_json::from_slice(
+        String::from_utf8_lossy(&out.stdout)
+            .lines()
+            .next()
+            .unwrap()
+            .as_bytes(),
+    )
+    .unwrap();
+    assert_eq!(hz["source"], "plant#0");
+    assert!(hz["samples"].as_u64().unwrap() > 10, "{hz:#}");
+    assert!(hz["period_ms"]["p50"].as_f64().unwrap() > 0.0);
+
+    // A swap by hand, while it runs.
+    let out = twip_on(
+        pid,
+        &["swap", "controller", "--law", "pole_placement", "--json"],
+    );
+    assert!(out.status.success(), "{}", text(&out));
+    let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(r["ok"], true, "{r:#}");
+    let switch = r["swap"]["switch_cycle"].as_u64().unwrap();
+    assert_eq!(r["swap"]["to"], "controller#1 real (pole_placement)");
+    // The old instance is gone, the new one is active.
+    let mut switched = false;
+    for _ in 0..200 {
+        let ps = run.ps().unwrap();
+        let c: Vec<&serde_json::Value> = ps["components"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|c| c["role"] == "controller")
+            .collect();
+        if c.len() == 1 && c[0]["instance"] == 1 && c[0]["active"] == true {
+            switched = true;
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert!(switched);
+    // SAFETY: SIGINT to the launcher of this test.
+    unsafe { libc::kill(pid as i32, libc::SIGINT) };
+    let (out, s) = run.finish();
+    assert!(out.status.success(), "{}", text(&out));
+    let sw = &s["swaps"][0];
+    assert_eq!(sw["switch_cycle"].as_u64(), Some(switch));
+    // Bumpless at the switch, as in lockstep (realtime can lose the previous command; then
+    // the step is the two laws' difference, which the summary reports).
+    assert!(sw["torque_step_nm"].as_f64().is_some(), "{sw:#}");
+    let c1 = s["components"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|c| c["source"] == "controller#1")
+        .unwrap();
+    assert_eq!(c1["activations"][0].as_u64(), Some(switch), "{c1:#}");
+    // Nothing to ask once it is over.
+    let out = twip_on(pid, &["ps"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("no running twip launch"));
+}
