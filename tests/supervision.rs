@@ -496,9 +496,10 @@ fn a_swap_by_hand_and_the_introspection_commands_on_a_realtime_launch() {
     assert!(out.status.success(), "{}", text(&out));
     let sw = &s["swaps"][0];
     assert_eq!(sw["switch_cycle"].as_u64(), Some(switch));
-    // Bumpless at the switch, as in lockstep (realtime can lose the previous command; then
-    // the step is the two laws' difference, which the summary reports).
-    assert!(sw["torque_step_nm"].as_f64().is_some(), "{sw:#}");
+    // (The torque step at a realtime switch is a figure, not an assertion: when the previous
+    // cycle's command was late there is nothing to continue, and the step is the two laws'
+    // difference; the lockstep test holds the bound.)
+    assert!(sw["refused"].is_null(), "{sw:#}");
     let c1 = s["components"]
         .as_array()
         .unwrap()
@@ -510,4 +511,48 @@ fn a_swap_by_hand_and_the_introspection_commands_on_a_realtime_launch() {
     let out = twip_on(pid, &["ps"]);
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("no running twip launch"));
+}
+
+#[test]
+fn a_hung_component_is_killed_and_restarted() {
+    // SIGSTOP: the process lives, its pidfd says nothing, only its silence tells.
+    let dir = scratch("hung");
+    let file = dir.join("hung.toml");
+    std::fs::write(
+        &file,
+        "[run]\nclock = \"realtime\"\nduration_s = 60.0\n\
+         [controller.supervision]\non_failure = \"restart\"\n",
+    )
+    .unwrap();
+    let run = Running::start(&file, &[], &dir, "hung");
+    run.wait_running(5);
+    let pid = run.active_pid("controller");
+    // SAFETY: kill(2) on a process of this test's launch.
+    unsafe { libc::kill(pid as i32, libc::SIGSTOP) };
+    let mut replaced = false;
+    for _ in 0..1500 {
+        std::thread::sleep(Duration::from_millis(10));
+        if let Some(ps) = run.ps()
+            && ps["components"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .any(|c| c["role"] == "controller" && c["instance"] == 1 && c["active"] == true)
+        {
+            replaced = true;
+            break;
+        }
+    }
+    // SAFETY: SIGINT to the launcher of this test.
+    unsafe { libc::kill(run.pid() as i32, libc::SIGINT) };
+    let (out, s) = run.finish();
+    assert!(
+        replaced,
+        "the hung controller was not replaced: {}",
+        text(&out)
+    );
+    let r = &s["restarts"][0];
+    assert_eq!(r["dead"], "controller#0", "{s:#}");
+    assert!(r["exit"].as_str().unwrap().contains("SIGKILL"), "{r:#}");
+    assert!(String::from_utf8_lossy(&out.stderr).contains("hung"));
 }

@@ -3,6 +3,7 @@
 //! `twip clean`, and the last component of a launch whose launcher was killed.
 
 use crate::runtime::iceoryx_config;
+use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
 use std::path::{Path, PathBuf};
 
@@ -26,6 +27,24 @@ pub fn remove_dead_nodes(prefix: &str) -> usize {
         CallbackProgression::Continue
     });
     removed
+}
+
+/// The names of the nodes of this prefix whose process is gone (iceoryx2's dead-node
+/// detection: the node's owner process no longer holds its lock).
+pub fn dead_node_names(prefix: &str) -> Vec<String> {
+    let Ok(cfg) = iceoryx_config(prefix) else {
+        return vec![];
+    };
+    let mut names = vec![];
+    let _ = Node::<ipc::Service>::list(&cfg, |state| {
+        if let NodeState::Dead(view) = state
+            && let Some(d) = view.details()
+        {
+            names.push(d.name().as_str().to_string());
+        }
+        CallbackProgression::Continue
+    });
+    names
 }
 
 /// Whether iceoryx2 sees a node of this prefix whose process is alive.

@@ -1085,9 +1085,14 @@ where
         Some(id) => Some(ctx.board_entry(id)?),
         None => None,
     };
-    // The output topic read back, for the replaced instance's last output at a takeover.
+    // The output topic read back, for the replaced instance's last output at a takeover;
+    // only for an instance that starts on standby (a swap's or restart's), since every sample
+    // to one more subscriber costs the publisher a queue push.
+    let starts_standby = own
+        .as_ref()
+        .is_some_and(|e| e.get().active_for(0) != ctx.source);
     let mut previous = match output_topic {
-        Some(t) if St::TAKES_OVER => Some(ctx.latest(t)?),
+        Some(t) if St::TAKES_OVER && starts_standby => Some(ctx.latest(t)?),
         _ => None,
     };
     let clock = ctx.plan.clock();

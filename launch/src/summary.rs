@@ -376,7 +376,7 @@ impl Summary {
                     .iter()
                     .find(|c| Some(c.topic.as_str()) == topic && c.cycle == k)
             }) {
-                sw.torque_step_nm = Some(c.step_nm).filter(|v| v.is_finite());
+                sw.torque_step_nm = c.step_nm;
                 sw.max_torque_step_after_nm = Some(c.max_step_nm);
             }
             if let Some(p) = &plant_report

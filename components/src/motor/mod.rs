@@ -123,8 +123,8 @@ pub struct SwitchStep {
     /// The switched topic's service name.
     pub topic: String,
     pub cycle: u64,
-    /// |τ(k) − τ(k−1)| at the switch cycle k, N·m.
-    pub step_nm: f64,
+    /// |τ(k) − τ(k−1)| at the switch cycle k, N·m (none when either command did not arrive).
+    pub step_nm: Option<f64>,
     /// The largest |Δτ| from k over [`SWITCH_WINDOW_CYCLES`] cycles, N·m.
     pub max_step_nm: f64,
     #[serde(skip)]
@@ -152,7 +152,7 @@ impl TorqueSteps {
         self.switches.push(SwitchStep {
             topic: topic.to_string(),
             cycle,
-            step_nm: f64::NAN,
+            step_nm: None,
             max_step_nm: 0.0,
             remaining: SWITCH_WINDOW_CYCLES,
         });
@@ -174,8 +174,8 @@ impl TorqueSteps {
         }
         let _ = c;
         for s in self.switches.iter_mut().filter(|s| s.remaining > 0) {
-            if s.step_nm.is_nan() {
-                s.step_nm = if s.cycle == cycle { d } else { f64::NAN };
+            if s.cycle == cycle {
+                s.step_nm = Some(d);
             }
             s.max_step_nm = s.max_step_nm.max(d);
             s.remaining -= 1;
@@ -378,7 +378,7 @@ mod tests {
             t.observe(k, 0.5 + 0.002 * (k - 100) as f64);
         }
         let s = &t.switches[0];
-        assert!((s.step_nm - 0.49).abs() < 1e-12, "{s:?}");
+        assert!((s.step_nm.unwrap() - 0.49).abs() < 1e-12, "{s:?}");
         assert!((s.max_step_nm - 0.49).abs() < 1e-12);
         let (p50, _, max) = t.normal();
         // Normal steps: 0.01 before the switch, 0.002 after its window.

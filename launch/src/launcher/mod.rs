@@ -56,6 +56,11 @@ pub struct Options {
 const SWITCH_MARGIN_S: f64 = 0.02;
 /// A realtime scheduled swap starts its new instance this long before its warm-up begins.
 const SCHEDULED_LEAD_S: f64 = 0.3;
+/// A running built-in component publishes its status every 100 ms, waiting for input or not;
+/// none for this long and it is hung: killed, and its policy applies.
+const HEARTBEAT_TIMEOUT: Duration = Duration::from_secs(5);
+/// How often the launcher asks iceoryx2 which of the launch's nodes are dead.
+const LIVENESS_PERIOD: Duration = Duration::from_millis(500);
 
 /// Reads, validates and resolves a launch file into a plan; nothing is started. Scheduled
 /// swaps are applied one after the other here too, so a swap the launch file cannot do is
@@ -275,6 +280,7 @@ struct Launch {
     plant_holding: bool,
     outcome: Option<Outcome>,
     started: Instant,
+    next_liveness: Instant,
 }
 
 /// Runs a launch file to the end; the exit code says how it ended.
@@ -443,6 +449,7 @@ impl Launch {
             plant_holding: false,
             outcome: None,
             started: Instant::now(),
+            next_liveness: Instant::now() + LIVENESS_PERIOD,
         })
     }
 
@@ -586,6 +593,7 @@ impl Launch {
                 at = at.min(t + child::STOP_TIMEOUT);
             }
         }
+        at = at.min(self.next_liveness);
         if self.swap.is_some() || self.next_scheduled < self.plan.launch.swap.len() {
             // Swap progress is read from status samples (10 Hz); this is only a backstop.
             at = at.min(now + Duration::from_millis(100));
@@ -747,6 +755,15 @@ impl Launch {
             if purpose == Purpose::Restart {
                 self.slots.get_mut(&role).expect("slot").failed_starts += 1;
             }
+        }
+        if self
+            .swap
+            .as_ref()
+            .is_some_and(|j| j.old == idx && !matches!(j.phase, Phase::Switching { .. }))
+        {
+            self.swap_failed(format!(
+                "the instance to be replaced, {name}, exited ({status})"
+            ));
         }
         let slot = self.slots.get(&role).expect("slot");
         if slot.active != Some(idx) && slot.dead.is_none() {
@@ -1176,6 +1193,16 @@ impl Launch {
         reply: Option<Pending>,
         why: String,
     ) {
+        if self.plan.clock() == Clock::Lockstep && scheduled.is_some() {
+            // The plant waits at this swap's gate: let it go on to the next one.
+            let next = self
+                .plan
+                .launch
+                .swap
+                .get(self.next_scheduled)
+                .map(|sw| gate_before(&self.plan, sw));
+            self.set_gate(next.unwrap_or(u64::MAX));
+        }
         // The run goes on as it was; the summary lists the refusal.
         match scheduled {
             Some(i) => tracing::warn!(
@@ -1324,7 +1351,39 @@ impl Launch {
         self.pending_ready.retain(|p| p.0 != idx);
     }
 
+    /// Liveness beyond process exit: a built-in whose status stopped (hung), or whose
+    /// iceoryx2 node is dead while its process lives (the program behind a wrapper script
+    /// died), is killed; its death then takes the usual way (the pidfd, the policy).
+    fn liveness(&mut self) {
+        if Instant::now() < self.next_liveness {
+            return;
+        }
+        self.next_liveness = Instant::now() + LIVENESS_PERIOD;
+        let dead = twip_components::resources::dead_node_names(&self.plan.prefix);
+        let holding = self.plant_holding;
+        for i in self
+            .instances
+            .iter_mut()
+            .filter(|i| i.state == State::Running)
+        {
+            let node = twip_components::runtime::node_name(i.role, i.instance);
+            let hung = i.status.is_some_and(|(_, at)| at.elapsed() > HEARTBEAT_TIMEOUT)
+                // A lockstep plant holding at the gate waits without a status.
+                && !(holding && i.role == Role::Plant);
+            let why = if dead.contains(&node) {
+                "its iceoryx2 node is dead"
+            } else if hung {
+                "no status for 5 s: hung"
+            } else {
+                continue;
+            };
+            tracing::warn!("{}: {why}; killing it", i.name());
+            i.proc.signal(libc::SIGKILL);
+        }
+    }
+
     fn progress(&mut self) {
+        self.liveness();
         self.restart_due();
         self.swap_progress();
         for i in &mut self.instances {
@@ -1358,6 +1417,14 @@ impl Launch {
 
     /// Stops everything in order: every motor output first (0 V), the recorder last.
     fn stop_all(&mut self) {
+        if let Some(mut job) = self.swap.take()
+            && let Some(reply) = job.reply.take()
+        {
+            self.control.respond(
+                reply,
+                &Response::refused("the launch ended before the swap was done"),
+            );
+        }
         for role in Role::STOP_ORDER {
             for i in self.instances.iter_mut().filter(|i| i.role == role) {
                 i.expected_exit = true;
