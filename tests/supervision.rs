@@ -556,3 +556,154 @@ fn a_hung_component_is_killed_and_restarted() {
     assert!(r["exit"].as_str().unwrap().contains("SIGKILL"), "{r:#}");
     assert!(String::from_utf8_lossy(&out.stderr).contains("hung"));
 }
+
+#[test]
+fn lockstep_recovers_from_a_killed_controller_and_estimator() {
+    // Time stands still while a component is gone; the restarted one gets the state of the
+    // cycle the loop stopped at, published again, and the run completes.
+    let dir = scratch("lockstep_restart");
+    let file = dir.join("ls.toml");
+    std::fs::write(
+        &file,
+        "[run]\nclock = \"lockstep\"\nduration_s = 60.0\n\
+         [controller.supervision]\non_failure = \"restart\"\n\
+         [estimator.supervision]\non_failure = \"restart\"\n",
+    )
+    .unwrap();
+    let run = Running::start(&file, &[], &dir, "ls");
+    run.wait_running(5);
+    for role in ["controller", "estimator"] {
+        let pid = run.active_pid(role);
+        kill9(pid);
+        let mut back = false;
+        for _ in 0..500 {
+            std::thread::sleep(Duration::from_millis(10));
+            if let Some(ps) = run.ps()
+                && ps["components"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .any(|c| c["role"] == role && c["active"] == true && c["instance"] == 1)
+            {
+                back = true;
+                break;
+            }
+        }
+        assert!(back, "no new {role}");
+    }
+    let (out, s) = run.finish();
+    assert!(out.status.success(), "{}", text(&out));
+    assert_eq!(s["outcome"]["kind"], "completed", "{s:#}");
+    assert_eq!(s["cycles"], 60_000);
+    assert_eq!(s["restarts"].as_array().unwrap().len(), 2);
+    assert!(f(&s, "max_abs_tilt_rad") < 0.1, "{s:#}");
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("publishing the state of cycle"),
+        "{}",
+        text(&out)
+    );
+}
+
+#[test]
+fn a_death_during_a_swap_and_a_second_instance_zero_are_handled() {
+    let dir = scratch("swap_deaths");
+    let run = Running::start(
+        Path::new("launch/desktop.toml"),
+        &["--duration", "60"],
+        &dir,
+        "deaths",
+    );
+    run.wait_running(5);
+    let pid = run.pid();
+    let swap = |warmup: &str| {
+        twip()
+            .args([
+                "swap",
+                "controller",
+                "--law",
+                "pole_placement",
+                "--warmup",
+                warmup,
+                "--launch",
+            ])
+            .arg(pid.to_string())
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let wait_for = |what: &dyn Fn(&serde_json::Value) -> bool| {
+        for _ in 0..500 {
+            if let Some(ps) = run.ps()
+                && what(&ps)
+            {
+                return ps;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        panic!("timed out");
+    };
+    let controllers = |ps: &serde_json::Value| -> Vec<serde_json::Value> {
+        ps["components"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|c| c["role"] == "controller" && c["managed"] == true)
+            .cloned()
+            .collect()
+    };
+    // 1. The replacement dies while it warms up: the swap is refused, the old one drives on.
+    let client = swap("3");
+    let ps = wait_for(&|ps| controllers(ps).len() == 2);
+    let new = controllers(&ps)
+        .into_iter()
+        .find(|c| c["instance"] == 1)
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(300));
+    kill9(new["pid"].as_u64().unwrap() as u32);
+    let out = client.wait_with_output().unwrap();
+    assert_eq!(out.status.code(), Some(1), "{}", text(&out));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("before the switch"));
+    let ps = run.ps().unwrap();
+    let c = controllers(&ps);
+    assert_eq!(c.len(), 1, "{ps:#}");
+    assert_eq!(c[0]["source"], "controller#0");
+    // 2. The one being replaced dies while its replacement warms up: the replacement takes
+    // over at once (the swap completes), the motors are driven on.
+    let client = swap("3");
+    let ps = wait_for(&|ps| controllers(ps).len() == 2);
+    let old = controllers(&ps)
+        .into_iter()
+        .find(|c| c["instance"] == 0)
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(300));
+    kill9(old["pid"].as_u64().unwrap() as u32);
+    let out = client.wait_with_output().unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+    // 3. A second process claiming the active identity is refused.
+    let plan = std::env::temp_dir().join(format!("twip-{pid}/plan.json"));
+    let active = controllers(&run.ps().unwrap())[0]["instance"].to_string();
+    let out = twip()
+        .args(["component", "controller", "--plan"])
+        .arg(&plan)
+        .args(["--instance", &active])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("already runs in this launch"),
+        "{}",
+        text(&out)
+    );
+    // SAFETY: SIGINT to the launcher of this test.
+    unsafe { libc::kill(pid as i32, libc::SIGINT) };
+    let (out, s) = run.finish();
+    assert!(out.status.success(), "{}", text(&out));
+    // Nobody was an intruder, and the robot never fell.
+    assert!(s["intruders"].as_array().unwrap().is_empty(), "{s:#}");
+    assert_eq!(s["disarm_events"], 0, "{s:#}");
+    assert!(f(&s, "max_abs_tilt_rad") < 0.2, "{s:#}");
+    let swaps = s["swaps"].as_array().unwrap();
+    assert!(!swaps[0]["refused"].is_null(), "{s:#}");
+    assert!(swaps[1]["refused"].is_null(), "{s:#}");
+}

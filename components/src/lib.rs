@@ -81,9 +81,15 @@ pub type Result<T> = std::result::Result<T, Error>;
 /// the role as instance `instance` of the plan's launch and prints its final report.
 pub fn run_component(role: Role, instance: u32, plan: plan::Plan, plan_path: &Path) -> Result<()> {
     runtime::init_logging();
-    // SAFETY: getppid cannot fail.
-    let parent = unsafe { libc::getppid() };
     let prefix = plan.prefix.clone();
+    if instance >= twip_interfaces::UNMANAGED_INSTANCE_BASE {
+        tracing::warn!(
+            "{} joins the launch as an unmanaged instance: it runs on the live inputs, but \
+             nothing acts on its outputs (the consumers report it as an intruder); to replace \
+             a running component use `twip swap`",
+            twip_interfaces::source_name(role.source_id(instance))
+        );
+    }
     let ctx = runtime::Context::<iceoryx2::prelude::ipc::Service>::new(plan, role, instance)?;
     let report = match role {
         Role::Sensor => sensor::node::run(ctx),
@@ -94,9 +100,9 @@ pub fn run_component(role: Role, instance: u32, plan: plan::Plan, plan_path: &Pa
         Role::Recorder => recorder::run(ctx),
     }?;
     runtime::print_final(&report);
-    // SAFETY: as above. A different parent: the launcher died (this process got SIGTERM
-    // from PR_SET_PDEATHSIG and was re-parented).
-    if unsafe { libc::getppid() } != parent {
+    // The launcher gone (killed: this process got SIGTERM from PR_SET_PDEATHSIG, or saw its
+    // pidfd), the last component out removes the launch's leftovers.
+    if runtime::launcher_of(&prefix).is_some_and(|pid| !resources::launcher_alive(pid)) {
         resources::orphaned_exit(&prefix, plan_path.parent());
     }
     Ok(())

@@ -127,6 +127,9 @@ pub struct SupervisionConfig {
     pub ready_timeout_s: f64,
 }
 
+/// The longest wait a launch file may ask for (a backoff, a ready timeout, a warm-up), s.
+pub const MAX_WAIT_S: f64 = 3600.0;
+
 fn default_max_restarts() -> u32 {
     3
 }
@@ -1324,16 +1327,22 @@ impl LaunchFile {
                 Role::Recorder => &self.recorder.supervision,
             };
             let field = |f: &'static str| vec![role.name(), "supervision", f];
-            if !(sup.backoff_s.is_finite() && sup.backoff_s >= 0.0) {
+            if !(sup.backoff_s.is_finite() && (0.0..=MAX_WAIT_S).contains(&sup.backoff_s)) {
                 return Err((
                     field("backoff_s"),
-                    format!("must be ≥ 0 s, got {}", sup.backoff_s),
+                    format!("must be 0…{MAX_WAIT_S} s, got {}", sup.backoff_s),
                 ));
             }
-            if !(sup.ready_timeout_s.is_finite() && sup.ready_timeout_s > 0.0) {
+            if !(sup.ready_timeout_s.is_finite()
+                && sup.ready_timeout_s > 0.0
+                && sup.ready_timeout_s <= MAX_WAIT_S)
+            {
                 return Err((
                     field("ready_timeout_s"),
-                    format!("must be > 0 s, got {}", sup.ready_timeout_s),
+                    format!(
+                        "must be in (0, {MAX_WAIT_S}] s, got {}",
+                        sup.ready_timeout_s
+                    ),
                 ));
             }
             let allowed: &[FailurePolicy] = match role {
@@ -1381,10 +1390,10 @@ impl LaunchFile {
             if sw.law.is_some() && sw.role != Role::Controller {
                 return Err((vec!["swap", "law"], "only a controller has a law".into()));
             }
-            if !(sw.warmup_s.is_finite() && sw.warmup_s > 0.0) {
+            if !(sw.warmup_s.is_finite() && sw.warmup_s > 0.0 && sw.warmup_s <= MAX_WAIT_S) {
                 return Err((
                     vec!["swap", "warmup_s"],
-                    format!("must be > 0 s, got {}", sw.warmup_s),
+                    format!("must be in (0, {MAX_WAIT_S}] s, got {}", sw.warmup_s),
                 ));
             }
             if !(sw.at_s.is_finite() && sw.at_s >= 0.0) {

@@ -47,6 +47,23 @@ pub fn dead_node_names(prefix: &str) -> Vec<String> {
     names
 }
 
+/// The names of the nodes of this prefix whose process is alive.
+pub fn live_node_names(prefix: &str) -> Vec<String> {
+    let Ok(cfg) = iceoryx_config(prefix) else {
+        return vec![];
+    };
+    let mut names = vec![];
+    let _ = Node::<ipc::Service>::list(&cfg, |state| {
+        if let NodeState::Alive(view) = state
+            && let Some(d) = view.details()
+        {
+            names.push(d.name().as_str().to_string());
+        }
+        CallbackProgression::Continue
+    });
+    names
+}
+
 /// Whether iceoryx2 sees a node of this prefix whose process is alive.
 pub fn has_live_node(prefix: &str) -> bool {
     let Ok(cfg) = iceoryx_config(prefix) else {
@@ -100,6 +117,14 @@ pub fn remove_prefix(prefix: &str) {
             }
         }
     }
+}
+
+/// Whether a twip launcher with this PID is running (a reused PID of another program counts
+/// as dead).
+pub fn launcher_alive(pid: u32) -> bool {
+    std::fs::read_to_string(format!("/proc/{pid}/comm"))
+        .map(|c| c.trim() == "twip")
+        .unwrap_or(false)
 }
 
 /// A component's exit when its launcher is gone (killed): the last one out removes the

@@ -18,6 +18,7 @@
 use crate::latency::{LatencyHistogram, LatencySummary};
 use crate::plan::{Clock, Plan};
 use crate::{Error, Result};
+use iceoryx2::node::NodeView;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
@@ -396,6 +397,9 @@ pub struct Context<S: IoxService = ipc::Service> {
     lifecycle: Notifier<S>,
     board: Reader<S, u32>,
     stop: Option<StopPort<S>>,
+    /// The launcher's process: every component ends with its launch, even one whose parent
+    /// is not the launcher (behind a wrapper script, or started by hand).
+    launcher: Option<PidFd>,
 }
 
 /// The listener of stop requests (`topics::STOP_EVENT`, `EventId(source id)`), to attach to a
@@ -429,6 +433,25 @@ impl<S: IoxService> Context<S> {
         }
         let cfg = iceoryx_config(&plan.prefix)?;
         let node_name = node_name(role, instance);
+        // Two processes with one identity would both be accepted as the active source.
+        let mut twin = None;
+        let _ = Node::<S>::list(&cfg, |state| {
+            if let NodeState::Alive(view) = &state
+                && let Some(d) = view.details()
+                && d.name().as_str() == node_name
+            {
+                twin = Some(d.process_id());
+            }
+            CallbackProgression::Continue
+        });
+        if let Some(pid) = twin {
+            return Err(Error::Config(format!(
+                "{} already runs in this launch (PID {pid:?}); a component started by hand \
+                 takes an unmanaged number (leave out --instance), and `twip swap` replaces a \
+                 running one",
+                source_name(role.source_id(instance))
+            )));
+        }
         let node = NodeBuilder::new()
             .name(&NodeName::new(&node_name).map_err(ipc("node name", &node_name))?)
             .config(&cfg)
@@ -445,6 +468,7 @@ impl<S: IoxService> Context<S> {
             .create()
             .map_err(ipc("creating listener", topics::STOP_EVENT))?;
         let board = open_board_reader(&node, &plan.prefix)?;
+        let launcher = launcher_of(&plan.prefix).and_then(PidFd::open);
         Ok(Context {
             plan,
             role,
@@ -458,6 +482,7 @@ impl<S: IoxService> Context<S> {
                 listener: stop,
                 source,
             }),
+            launcher,
         })
     }
 
@@ -561,6 +586,11 @@ impl<S: IoxService> Context<S> {
         status.instance = self.instance;
         status.pid = std::process::id();
         self.status.publish(status);
+    }
+
+    /// The pidfd of the launch's launcher, to attach to a WaitSet (once).
+    pub fn take_launcher_watch(&mut self) -> Option<PidFd> {
+        self.launcher.take()
     }
 
     /// The stop port of this instance (once: the loop that waits owns it).
@@ -677,6 +707,47 @@ impl FileDescriptorBased for DeadlineTimer {
 }
 
 impl SynchronousMultiplexing for DeadlineTimer {}
+
+/// A process file descriptor (pidfd_open(2)): readable once the process has exited, so a
+/// WaitSet wakes on a process's death instead of polling for it.
+#[derive(Debug)]
+pub struct PidFd(FileDescriptor);
+
+impl PidFd {
+    pub fn open(pid: u32) -> Option<PidFd> {
+        // SAFETY: pidfd_open takes a pid and flags and returns a new descriptor or -1.
+        let fd = unsafe { libc::syscall(libc::SYS_pidfd_open, pid as libc::pid_t, 0) };
+        if fd < 0 {
+            return None;
+        }
+        FileDescriptor::new(fd as i32).map(PidFd)
+    }
+
+    /// poll(2): whether the process has exited, waiting at most `timeout`.
+    pub fn wait_exited(&self, timeout: Duration) -> bool {
+        let mut p = libc::pollfd {
+            // SAFETY: the descriptor we own.
+            fd: unsafe { self.0.native_handle() },
+            events: libc::POLLIN,
+            revents: 0,
+        };
+        // SAFETY: one pollfd we own.
+        unsafe { libc::poll(&mut p, 1, timeout.as_millis().min(i32::MAX as u128) as i32) > 0 }
+    }
+}
+
+impl FileDescriptorBased for PidFd {
+    fn file_descriptor(&self) -> &FileDescriptor {
+        &self.0
+    }
+}
+
+impl SynchronousMultiplexing for PidFd {}
+
+/// The launcher's PID of a launch prefix `twip<PID>_` (none for other prefixes).
+pub fn launcher_of(prefix: &str) -> Option<u32> {
+    prefix.strip_prefix("twip")?.split_once('_')?.0.parse().ok()
+}
 
 /// In lockstep, an input missing for this long means the pipeline has stalled.
 pub const LOCKSTEP_STALL: Duration = Duration::from_secs(2);
@@ -835,12 +906,22 @@ impl<S: IoxService> BoardWriter<S> {
     }
 
     /// Writes a key's value (its generation is counted here) and notifies the board's event.
+    /// A topic's party that the new value drops becomes its `retired` one, so that its
+    /// samples still on the way are not taken for an intruder's.
     pub fn set(&mut self, key: u32, mut value: ActiveSource) {
         let Some(i) = self.values.iter().position(|(k, _)| *k == key) else {
             tracing::error!("arbitration board has no key {key}");
             return;
         };
-        value.generation = self.values[i].1.generation + 1;
+        let old = self.values[i].1;
+        if key != GATE_KEY && value.retired == 0 {
+            let parties = [value.before, value.after];
+            value.retired = [old.before, old.after, old.retired]
+                .into_iter()
+                .find(|s| *s != 0 && !parties.contains(s))
+                .unwrap_or(0);
+        }
+        value.generation = old.generation + 1;
         self.values[i].1 = value;
         self.entries[i].1.update_with_copy(value);
         let _ = self.notifier.notify();
@@ -1112,6 +1193,15 @@ where
         Clock::Realtime => Some(DeadlineTimer::new()?),
         Clock::Lockstep => None,
     };
+    let launcher = ctx.take_launcher_watch();
+    let launcher_guard = match &launcher {
+        Some(l) => Some(
+            waitset
+                .attach_notification(l)
+                .map_err(|e| Error::Ipc(format!("attaching the launcher's pidfd: {e:?}")))?,
+        ),
+        None => None,
+    };
     let timer_guard = match &timer {
         Some(t) => Some(
             waitset
@@ -1166,9 +1256,13 @@ where
         };
         let mut stop = false;
         let mut timer_fired = false;
+        let mut orphaned = false;
         let r = waitset.wait_and_process_once_with_timeout(
             |id| {
                 stop |= id.has_event_from(&stop_guard);
+                orphaned |= launcher_guard
+                    .as_ref()
+                    .is_some_and(|g| id.has_event_from(g));
                 timer_fired |= timer_guard.as_ref().is_some_and(|g| id.has_event_from(g));
                 CallbackProgression::Continue
             },
@@ -1185,18 +1279,28 @@ where
             }
             _ => {}
         }
-        if stop && stop_port.requested() {
+        if (stop && stop_port.requested()) || orphaned {
+            if orphaned {
+                tracing::warn!("{}: the launcher is gone; stopping", source_name(me));
+            }
             break;
         }
         let _ = &input_guard;
         clear_wakeups(&listener);
         let mut got = false;
-        rx.drain(|sample| {
+        let mut retired = false;
+        while !retired && let Some(sample) = rx.try_next() {
+            let sample = &sample;
             got = true;
             cycles += 1;
             let h_in = *sample.header();
             last_cycle = h_in.cycle;
             let active = is_active(h_in.cycle);
+            if !active && was_active == Some(true) {
+                // Replaced (a swap's switch cycle has come): this instance's work is done.
+                retired = true;
+                continue;
+            }
             if active && was_active == Some(false) {
                 activations.push(h_in.cycle);
                 // The replaced instance's output of the cycle before (lockstep: waited for, so
@@ -1205,11 +1309,15 @@ where
                     let k = h_in.cycle.checked_sub(1)?;
                     match clock {
                         Clock::Lockstep => p.for_cycle_waiting(k, LOCKSTEP_SIDE_WAIT).copied(),
-                        Clock::Realtime => None,
+                        // Not the newest: the replaced instance may already have answered
+                        // this very cycle.
+                        Clock::Realtime => p.for_cycle(k).copied(),
                     }
                     .or_else(|| p.update().copied())
                 });
                 stage.on_activate(h_in.cycle, prev.as_ref());
+                // Read once; every sample to it costs its publisher a queue push.
+                previous = None;
             }
             was_active = Some(active);
             let mut out = St::Out::default();
@@ -1230,7 +1338,10 @@ where
             if stage.process(sample, &mut out) == Emit::Publish {
                 emit(&mut out, &mut output, &mut total, &mut window);
             }
-        });
+        }
+        if retired {
+            break;
+        }
         let now = monotonic_ns();
         if got {
             stalled = false;
@@ -1296,6 +1407,7 @@ where
     drop(input_guard);
     drop(stop_guard);
     drop(timer_guard);
+    drop(launcher_guard);
 
     let mut out = St::Out::default();
     if stage.on_stop(&mut out) == Emit::Publish
@@ -1561,12 +1673,7 @@ mod tests {
         let mut b = torque_publisher(&h, new);
         h.board.set(
             topics::TORQUE_COMMAND.id,
-            ActiveSource {
-                switch_cycle: 3,
-                before: old,
-                after: new,
-                generation: 0,
-            },
+            ActiveSource::switching(old, new, 3),
         );
         // Both publish every cycle; the motor must take the old one before cycle 3 and the
         // new one from it on, whatever order they arrive in.
@@ -1577,6 +1684,17 @@ mod tests {
         let got = voltages(&mut volts, 6);
         let signs: Vec<f64> = got.iter().map(|v| v.voltage_v[0].signum()).collect();
         assert_eq!(signs, vec![1.0, 1.0, 1.0, -1.0, -1.0, -1.0], "{got:?}");
+        // The next swap names a third instance; the retired one's late samples are not an
+        // intruder's.
+        let third = Role::Controller.source_id(2);
+        h.board.set(
+            topics::TORQUE_COMMAND.id,
+            ActiveSource::switching(new, third, u64::MAX),
+        );
+        assert_eq!(h.board.get(topics::TORQUE_COMMAND.id).retired, old);
+        a.publish(&mut command(6, 1.0));
+        b.publish(&mut command(6, -1.0));
+        assert_eq!(voltages(&mut volts, 1).len(), 1);
         h.stop(Role::Motor.source_id(0));
         let r = motor.join().unwrap();
         assert!(r.intruders.is_empty(), "a swap's parties are not intruders");

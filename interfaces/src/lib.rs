@@ -420,6 +420,10 @@ pub struct ActiveSource {
     pub after: u32,
     /// Incremented by every write (for `twip ps` and logs).
     pub generation: u64,
+    /// The party of the previous swap of this topic, retiring: its samples still in flight
+    /// are dropped silently, not reported as an intruder's (0: none).
+    pub retired: u32,
+    pub _pad: u32,
 }
 
 /// What a consumer does with a sample, by its source and cycle.
@@ -437,11 +441,18 @@ pub enum Verdict {
 impl ActiveSource {
     /// One source for every cycle.
     pub const fn only(source: u32) -> Self {
+        ActiveSource::switching(source, source, 0)
+    }
+
+    /// `before` until `switch_cycle`, `after` from it on.
+    pub const fn switching(before: u32, after: u32, switch_cycle: u64) -> Self {
         ActiveSource {
-            switch_cycle: 0,
-            before: source,
-            after: source,
+            switch_cycle,
+            before,
+            after,
             generation: 0,
+            retired: 0,
+            _pad: 0,
         }
     }
 
@@ -456,7 +467,10 @@ impl ActiveSource {
     pub fn judge(&self, source: u32, cycle: u64) -> Verdict {
         if source == self.active_for(cycle) {
             Verdict::Accept
-        } else if source == self.before || source == self.after {
+        } else if source == self.before
+            || source == self.after
+            || (self.retired != 0 && source == self.retired)
+        {
             Verdict::Superseded
         } else {
             Verdict::Intruder
@@ -466,7 +480,9 @@ impl ActiveSource {
 
 /// Key of the lockstep gate on the arbitration board (not a topic id); its value's
 /// `switch_cycle` is the last cycle the lockstep plant may publish before it waits for the
-/// launcher (a scheduled swap's new instance must be ready before its warm-up starts).
+/// launcher (a scheduled swap's new instance must be ready before its warm-up starts), and its
+/// `before` counts the launcher's requests to publish the current state again (a restarted
+/// component missed it).
 pub const GATE_KEY: u32 = 1000;
 /// EventId the lockstep plant notifies on the lifecycle service when it waits at the gate.
 pub const GATE_HOLD_EVENT: usize = 2040;
@@ -562,12 +578,7 @@ mod tests {
     #[test]
     fn arbitration_switches_at_the_cycle_boundary() {
         let (old, new) = (Role::Controller.source_id(0), Role::Controller.source_id(1));
-        let a = ActiveSource {
-            switch_cycle: 100,
-            before: old,
-            after: new,
-            generation: 1,
-        };
+        let a = ActiveSource::switching(old, new, 100);
         assert_eq!(a.judge(old, 99), Verdict::Accept);
         assert_eq!(a.judge(new, 99), Verdict::Superseded);
         assert_eq!(a.judge(old, 100), Verdict::Superseded);
@@ -615,6 +626,6 @@ mod tests {
         assert_eq!(core::mem::size_of::<Header>(), 40);
         assert_eq!(core::mem::size_of::<TorqueCommand>(), 40 + 16 + 8);
         assert_eq!(core::mem::align_of::<PlantState>(), 8);
-        assert_eq!(core::mem::size_of::<ActiveSource>(), 24);
+        assert_eq!(core::mem::size_of::<ActiveSource>(), 32);
     }
 }

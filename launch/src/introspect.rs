@@ -6,12 +6,13 @@
 
 use crate::launcher::control::{self, Request};
 use crate::stale::{self, LaunchInfo};
+use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
 use serde_json::Value;
 use std::time::{Duration, Instant};
 use twip_components::plan::{ControlLaw, Implementation, SwapConfig, parse_set};
-use twip_components::runtime::{iceoryx_config, monotonic_ns, open_event, open_pubsub};
+use twip_components::runtime::{PidFd, iceoryx_config, monotonic_ns, open_event, open_pubsub};
 use twip_interfaces::{Role, Topic, TopicVisitor, WireSample, source_name, topics};
 
 /// The launch a command acts on: the one named, or the only one running.
@@ -148,11 +149,18 @@ pub fn ps(launch: Option<u32>, json: bool) -> Result<(), String> {
         None => stale::live_launches(),
     };
     let mut all = vec![];
+    let mut unanswered = 0;
     for l in &launches {
         let body = match control::ask(&l.prefix, &Request::Ps, Duration::from_secs(5)) {
             Ok(r) if r.ok => r.body,
-            Ok(r) => serde_json::json!({ "pid": l.pid, "error": r.error }),
-            Err(e) => serde_json::json!({ "pid": l.pid, "launch_file": l.launch_file, "error": e }),
+            Ok(r) => {
+                unanswered += 1;
+                serde_json::json!({ "pid": l.pid, "launch_file": l.launch_file, "error": r.error })
+            }
+            Err(e) => {
+                unanswered += 1;
+                serde_json::json!({ "pid": l.pid, "launch_file": l.launch_file, "error": e })
+            }
         };
         all.push(body);
     }
@@ -161,7 +169,7 @@ pub fn ps(launch: Option<u32>, json: bool) -> Result<(), String> {
             "{}",
             serde_json::to_string_pretty(&all).expect("values serialise")
         );
-        return Ok(());
+        return answered(unanswered);
     }
     if all.is_empty() {
         println!("no twip launch is running");
@@ -183,7 +191,7 @@ pub fn ps(launch: Option<u32>, json: bool) -> Result<(), String> {
         }
         println!(
             "  {:<14} {:<24} {:>8} {:<9} {:<8} {:>9} {:>8} {:>8}  NOTES",
-            "SOURCE", "IMPLEMENTATION", "PID", "STATE", "ROLE", "RATE Hz", "MISSED", "RESTARTS",
+            "SOURCE", "IMPLEMENTATION", "PID", "STATE", "ACTIVE", "RATE Hz", "MISSED", "RESTARTS",
         );
         for c in b["components"].as_array().into_iter().flatten() {
             let active = c["active"].as_bool().unwrap_or(false);
@@ -201,7 +209,7 @@ pub fn ps(launch: Option<u32>, json: bool) -> Result<(), String> {
                 "  {:<14} {:<24} {:>8} {:<9} {:<8} {:>9} {:>8} {:>8}  {}",
                 c["source"].as_str().unwrap_or("?"),
                 c["implementation"].as_str().unwrap_or("?"),
-                c["pid"],
+                c["pid"].to_string(),
                 c["state"].as_str().unwrap_or("?"),
                 if active { "active" } else { "standby" },
                 c["rate_hz"]
@@ -224,7 +232,14 @@ pub fn ps(launch: Option<u32>, json: bool) -> Result<(), String> {
             );
         }
     }
-    Ok(())
+    answered(unanswered)
+}
+
+fn answered(unanswered: usize) -> Result<(), String> {
+    match unanswered {
+        0 => Ok(()),
+        n => Err(format!("{n} launcher(s) did not answer")),
+    }
 }
 
 // ---- subscriptions by topic name ----
@@ -287,6 +302,7 @@ fn human(v: &Value) -> String {
 
 struct Echo<'a> {
     node: &'a Node<ipc::Service>,
+    launcher: u32,
     count: Option<u64>,
     json: bool,
     result: Result<(), String>,
@@ -294,20 +310,24 @@ struct Echo<'a> {
 
 impl TopicVisitor for Echo<'_> {
     fn visit<T: WireSample>(&mut self, topic: Topic<T>) {
-        self.result = echo_topic(self.node, topic, self.count, self.json);
+        self.result = echo_topic(self.node, self.launcher, topic, self.count, self.json);
     }
 }
 
-fn echo_topic<T: WireSample>(
+/// Subscribes to a topic and calls `on_wake` with the subscriber after every wake-up (a
+/// sample's notification, or `timeout`), until it returns false or Ctrl-C.
+fn tap<T: WireSample>(
     node: &Node<ipc::Service>,
+    launcher: u32,
     topic: Topic<T>,
-    count: Option<u64>,
-    json: bool,
+    depth: usize,
+    mut timeout: impl FnMut() -> Duration,
+    mut on_wake: impl FnMut(&Subscriber<ipc::Service, T, ()>) -> bool,
 ) -> Result<(), String> {
     let sub = open_pubsub(node, topic)
         .map_err(|e| e.to_string())?
         .subscriber_builder()
-        .buffer_size(64)
+        .buffer_size(depth)
         .create()
         .map_err(|e| format!("subscribing to {}: {e:?}", topic.name))?;
     let listener = open_event(node, topic.name)
@@ -321,13 +341,19 @@ fn echo_topic<T: WireSample>(
     let _g = waitset
         .attach_notification(&listener)
         .map_err(|e| format!("{e:?}"))?;
-    let mut n = 0u64;
+    // Ends with the launch.
+    let gone = PidFd::open(launcher);
+    let _g2 = match &gone {
+        Some(fd) => Some(
+            waitset
+                .attach_notification(fd)
+                .map_err(|e| format!("{e:?}"))?,
+        ),
+        None => None,
+    };
     loop {
         let r = waitset
-            .wait_and_process_once_with_timeout(
-                |_| CallbackProgression::Continue,
-                Duration::from_secs(1),
-            )
+            .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, timeout())
             .map_err(|e| format!("{e:?}"))?;
         if matches!(
             r,
@@ -335,20 +361,50 @@ fn echo_topic<T: WireSample>(
         ) {
             return Ok(());
         }
+        if gone
+            .as_ref()
+            .is_none_or(|fd| fd.wait_exited(Duration::ZERO))
+        {
+            eprintln!("the launch {launcher} has ended");
+            return Ok(());
+        }
         let _ = listener.try_wait(|_| {});
-        while let Ok(Some(s)) = sub.receive() {
-            let v = decode(&*s);
-            if json {
-                println!("{v}");
-            } else {
-                println!("{}", human(&v));
-            }
-            n += 1;
-            if count.is_some_and(|c| n >= c) {
-                return Ok(());
-            }
+        if !on_wake(&sub) {
+            return Ok(());
         }
     }
+}
+
+fn echo_topic<T: WireSample>(
+    node: &Node<ipc::Service>,
+    launcher: u32,
+    topic: Topic<T>,
+    count: Option<u64>,
+    json: bool,
+) -> Result<(), String> {
+    let mut n = 0u64;
+    tap(
+        node,
+        launcher,
+        topic,
+        64,
+        || Duration::from_secs(1),
+        |sub| {
+            while let Ok(Some(s)) = sub.receive() {
+                let v = decode(&*s);
+                if json {
+                    println!("{v}");
+                } else {
+                    println!("{}", human(&v));
+                }
+                n += 1;
+                if count.is_some_and(|c| n >= c) {
+                    return false;
+                }
+            }
+            true
+        },
+    )
 }
 
 pub fn echo(
@@ -364,6 +420,7 @@ pub fn echo(
     let node = node_in(&l)?;
     let mut e = Echo {
         node: &node,
+        launcher: l.pid,
         count,
         json,
         result: Ok(()),
@@ -382,6 +439,7 @@ struct Periods {
 
 struct Hz<'a> {
     node: &'a Node<ipc::Service>,
+    launcher: u32,
     window: Duration,
     reports: Option<u64>,
     json: bool,
@@ -390,52 +448,30 @@ struct Hz<'a> {
 
 impl TopicVisitor for Hz<'_> {
     fn visit<T: WireSample>(&mut self, topic: Topic<T>) {
-        self.result = hz_topic(self.node, topic, self.window, self.reports, self.json);
+        self.result = hz_topic(
+            self.node,
+            self.launcher,
+            topic,
+            self.window,
+            self.reports,
+            self.json,
+        );
     }
 }
 
 fn hz_topic<T: WireSample>(
     node: &Node<ipc::Service>,
+    launcher: u32,
     topic: Topic<T>,
     window: Duration,
     reports: Option<u64>,
     json: bool,
 ) -> Result<(), String> {
-    let sub = open_pubsub(node, topic)
-        .map_err(|e| e.to_string())?
-        .subscriber_builder()
-        .buffer_size(256)
-        .create()
-        .map_err(|e| format!("subscribing to {}: {e:?}", topic.name))?;
-    let listener = open_event(node, topic.name)
-        .map_err(|e| e.to_string())?
-        .listener_builder()
-        .create()
-        .map_err(|e| format!("listening to {}: {e:?}", topic.name))?;
-    let waitset = WaitSetBuilder::new()
-        .create::<ipc::Service>()
-        .map_err(|e| format!("{e:?}"))?;
-    let _g = waitset
-        .attach_notification(&listener)
-        .map_err(|e| format!("{e:?}"))?;
     let mut per_source: std::collections::BTreeMap<u32, Periods> = Default::default();
-    let mut window_end = monotonic_ns() + window.as_nanos() as u64;
+    let window_end = std::cell::Cell::new(monotonic_ns() + window.as_nanos() as u64);
     let mut printed = 0u64;
-    loop {
-        let left = window_end.saturating_sub(monotonic_ns());
-        let r = waitset
-            .wait_and_process_once_with_timeout(
-                |_| CallbackProgression::Continue,
-                Duration::from_nanos(left),
-            )
-            .map_err(|e| format!("{e:?}"))?;
-        if matches!(
-            r,
-            WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
-        ) {
-            return Ok(());
-        }
-        let _ = listener.try_wait(|_| {});
+    let left = || Duration::from_nanos(window_end.get().saturating_sub(monotonic_ns()));
+    tap(node, launcher, topic, 256, left, |sub| {
         while let Ok(Some(s)) = sub.receive() {
             let h = *WireSample::header(&*s);
             let p = per_source.entry(h.source).or_default();
@@ -446,61 +482,66 @@ fn hz_topic<T: WireSample>(
             }
             p.last_stamp = Some(h.stamp_ns);
         }
-        if monotonic_ns() < window_end {
+        if monotonic_ns() < window_end.get() {
+            return true;
+        }
+        window_end.set(monotonic_ns() + window.as_nanos() as u64);
+        print_periods(topic.name, window, &mut per_source, json);
+        printed += 1;
+        reports.is_none_or(|r| printed < r)
+    })
+}
+
+/// One report of `twip hz`: per source, rate and period percentiles over the window.
+fn print_periods(
+    topic: &str,
+    window: Duration,
+    per_source: &mut std::collections::BTreeMap<u32, Periods>,
+    json: bool,
+) {
+    let mut rows = vec![];
+    for (src, p) in per_source.iter_mut() {
+        let mut v = std::mem::take(&mut p.periods_ns);
+        if v.is_empty() {
             continue;
         }
-        window_end = monotonic_ns() + window.as_nanos() as u64;
-        let mut rows = vec![];
-        for (src, p) in per_source.iter_mut() {
-            let mut v = std::mem::take(&mut p.periods_ns);
-            if v.is_empty() {
-                continue;
-            }
-            v.sort_unstable();
-            let n = v.len() as f64;
-            let mean = v.iter().sum::<u64>() as f64 / n;
-            let sd = (v.iter().map(|x| (*x as f64 - mean).powi(2)).sum::<f64>() / n).sqrt();
-            let q = |f: f64| v[((n - 1.0) * f).round() as usize] as f64 * 1e-6;
-            rows.push(serde_json::json!({
-                "topic": topic.name,
-                "source": source_name(*src),
-                "rate_hz": 1e9 / mean,
-                "samples": v.len(),
-                "period_ms": { "mean": mean * 1e-6, "sd": sd * 1e-6, "min": q(0.0), "p50": q(0.5), "p99": q(0.99), "max": q(1.0) },
-            }));
-        }
-        if rows.is_empty() && !json {
-            {
-                println!(
-                    "{}: no samples in the last {:.1} s",
-                    topic.name,
-                    window.as_secs_f64()
-                );
-            }
-        }
-        for r in &rows {
-            if json {
-                println!("{r}");
-            } else {
-                let p = &r["period_ms"];
-                println!(
-                    "{} from {}: {:.1} Hz over {} samples; period mean {:.3} ms sd {:.3} ms, min {:.3} p50 {:.3} p99 {:.3} max {:.3} ms",
-                    topic.name,
-                    r["source"].as_str().unwrap_or("?"),
-                    r["rate_hz"].as_f64().unwrap_or(0.0),
-                    r["samples"],
-                    p["mean"].as_f64().unwrap_or(0.0),
-                    p["sd"].as_f64().unwrap_or(0.0),
-                    p["min"].as_f64().unwrap_or(0.0),
-                    p["p50"].as_f64().unwrap_or(0.0),
-                    p["p99"].as_f64().unwrap_or(0.0),
-                    p["max"].as_f64().unwrap_or(0.0),
-                );
-            }
-        }
-        printed += 1;
-        if reports.is_some_and(|r| printed >= r) {
-            return Ok(());
+        v.sort_unstable();
+        let n = v.len() as f64;
+        let mean = v.iter().sum::<u64>() as f64 / n;
+        let sd = (v.iter().map(|x| (*x as f64 - mean).powi(2)).sum::<f64>() / n).sqrt();
+        let q = |f: f64| v[((n - 1.0) * f).round() as usize] as f64 * 1e-6;
+        rows.push(serde_json::json!({
+            "topic": topic,
+            "source": source_name(*src),
+            "rate_hz": 1e9 / mean,
+            "samples": v.len(),
+            "period_ms": { "mean": mean * 1e-6, "sd": sd * 1e-6, "min": q(0.0), "p50": q(0.5), "p99": q(0.99), "max": q(1.0) },
+        }));
+    }
+    if rows.is_empty() && !json {
+        println!(
+            "{topic}: no samples in the last {:.1} s",
+            window.as_secs_f64()
+        );
+    }
+    for r in &rows {
+        if json {
+            println!("{r}");
+        } else {
+            let p = &r["period_ms"];
+            println!(
+                "{} from {}: {:.1} Hz over {} samples; period mean {:.3} ms sd {:.3} ms, min {:.3} p50 {:.3} p99 {:.3} max {:.3} ms",
+                topic,
+                r["source"].as_str().unwrap_or("?"),
+                r["rate_hz"].as_f64().unwrap_or(0.0),
+                r["samples"],
+                p["mean"].as_f64().unwrap_or(0.0),
+                p["sd"].as_f64().unwrap_or(0.0),
+                p["min"].as_f64().unwrap_or(0.0),
+                p["p50"].as_f64().unwrap_or(0.0),
+                p["p99"].as_f64().unwrap_or(0.0),
+                p["max"].as_f64().unwrap_or(0.0),
+            );
         }
     }
 }
@@ -522,7 +563,8 @@ pub fn hz(
     let node = node_in(&l)?;
     let mut h = Hz {
         node: &node,
-        window: Duration::from_secs_f64(window_s),
+        launcher: l.pid,
+        window: secs(window_s),
         reports,
         json,
         result: Ok(()),
@@ -609,7 +651,7 @@ pub fn topics_cmd(launch: Option<u32>, window_s: f64, json: bool) -> Result<(), 
         counters: vec![],
     };
     twip_interfaces::for_each_topic(&mut r);
-    let until = Instant::now() + Duration::from_secs_f64(window_s);
+    let until = Instant::now() + secs(window_s);
     let mut counts: Vec<(u64, u32)> = vec![(0, 0); r.counters.len()];
     while Instant::now() < until {
         std::thread::sleep(Duration::from_millis(20).min(until - Instant::now()));
@@ -646,15 +688,21 @@ pub fn topics_cmd(launch: Option<u32>, window_s: f64, json: bool) -> Result<(), 
             "  {:<22} {:<22} {:>6} {:>5} {:>5} {:>9.1}  {}",
             row["topic"].as_str().unwrap_or("?"),
             row["type"].as_str().unwrap_or("?"),
-            row["bytes"],
-            row["publishers"],
-            row["subscribers"],
+            row["bytes"].to_string(),
+            row["publishers"].to_string(),
+            row["subscribers"].to_string(),
             row["rate_hz"].as_f64().unwrap_or(0.0),
             row["about"].as_str().unwrap_or("")
         );
     }
     println!(
-        "  (rates over {window_s:.1} s, every publisher counted; the subscriber counts include this tool's)"
+        "  (rates over {window_s:.1} s, every publisher counted; port counts before this tool subscribed)"
     );
     Ok(())
+}
+
+/// Seconds as a Duration, saturating (a value validated upstream never needs it, and a panic
+/// in the launcher would leave a launch without its summary).
+fn secs(s: f64) -> Duration {
+    Duration::try_from_secs_f64(s.max(0.0)).unwrap_or(Duration::from_secs(u32::MAX as u64))
 }

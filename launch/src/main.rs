@@ -101,7 +101,7 @@ enum Command {
     /// zeros, controllability, and for a control law its gains or C(s), closed-loop poles
     /// (design model, discretised at the control rate, with back-EMF) and margins.
     Design {
-        /// Launch file whose parameters and [controller] settings to use; without one, the
+        /// Launch file whose parameters and `[controller]` settings to use; without one, the
         /// built-in Appendix A parameters and the default controller settings at 1 kHz.
         file: Option<PathBuf>,
         /// Which law to analyse (default: the launch file's `law`): lqr, pole_placement, pid,
@@ -209,9 +209,13 @@ enum Command {
     /// cannot be designed; a new instance that does not become ready in time) is refused and
     /// changes nothing. Exit code 0 swapped, 1 refused, 2 bad arguments or no launch.
     ///
-    /// Examples:  twip swap controller --law pole_placement
-    ///            twip swap controller --set torque_limit_nm=2.0 --set lqr.max_state=[1,1,0.1,0.5]
-    ///            twip swap estimator --impl mock
+    /// Examples:
+    ///
+    ///   twip swap controller --law pole_placement
+    ///
+    ///   twip swap controller --set torque_limit_nm=2.0 --set lqr.max_state=[1,1,0.1,0.5]
+    ///
+    ///   twip swap estimator --impl mock
     Swap {
         /// sensor, estimator or controller.
         role: String,

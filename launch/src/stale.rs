@@ -11,7 +11,7 @@
 
 use std::collections::BTreeSet;
 use std::path::Path;
-use twip_components::resources::{entries, has_live_node, resource_dirs};
+use twip_components::resources::{entries, has_live_node, launcher_alive, resource_dirs};
 pub use twip_components::resources::{remove_dead_nodes, remove_prefix};
 
 pub fn prefix_for(pid: u32) -> String {
@@ -69,14 +69,6 @@ fn pid_of(name: &str) -> Option<u32> {
     let rest = name.strip_prefix("twip")?;
     let (digits, _) = rest.split_once('_')?;
     digits.parse().ok()
-}
-
-/// Whether a twip launcher with this PID is running (a reused PID of another program counts
-/// as dead).
-fn launcher_alive(pid: u32) -> bool {
-    std::fs::read_to_string(format!("/proc/{pid}/comm"))
-        .map(|c| c.trim() == "twip")
-        .unwrap_or(false)
 }
 
 /// Removes the resources of every dead launch; returns how many launches were cleaned.

@@ -239,6 +239,9 @@ pub struct Summary {
     /// control periods (the motor output's own record, one per outage): p50 and max.
     pub watchdog_periods_p50: Option<f64>,
     pub watchdog_periods_max: Option<f64>,
+    /// Trips whose 0 V came later than `watchdog_periods` after the last command (the motor
+    /// output itself was held up, as by the hypervisor on a loaded VM).
+    pub watchdog_trips_late: Option<u64>,
     pub disarm_events: Option<u64>,
     /// Sensor reading → motor voltage published.
     pub latency_sensor_to_motor: Option<LatencySummary>,
@@ -428,6 +431,10 @@ impl Summary {
             watchdog_trips: motor.and_then(|f| f.watchdog_trips),
             watchdog_periods_p50: quantile(&trips, 0.5),
             watchdog_periods_max: quantile(&trips, 1.0),
+            watchdog_trips_late: motor.map(|_| {
+                let limit = plan.launch.motor.watchdog_periods as f64;
+                trips.iter().filter(|p| **p > limit).count() as u64
+            }),
             disarm_events: controllers
                 .iter()
                 .filter_map(|f| f.disarm_events)
@@ -546,6 +553,12 @@ impl Summary {
                     }
                 ),
             }
+        }
+        if let Some(late) = self.watchdog_trips_late.filter(|n| *n > 0) {
+            println!(
+                "  watchdog  {late} of its trips put 0 V later than the watchdog's periods after the last command (max {:.2} periods): the motor output was held up",
+                self.watchdog_periods_max.unwrap_or(f64::NAN)
+            );
         }
         if !self.swaps.is_empty()
             && let Some([p50, p99, max]) = self.torque_steps_nm

@@ -11,7 +11,7 @@ pub struct LinearModel {
     pub b: Vector4<f64>,
 }
 
-/// Discrete model x[k+1] = Ad·x[k] + Bd·τ[k] (τ held over the period).
+/// Discrete model `x[k+1] = Ad·x[k] + Bd·τ[k]` (τ held over the period).
 #[derive(Debug, Clone, PartialEq)]
 pub struct DiscreteModel {
     pub ad: Matrix4<f64>,

@@ -1,4 +1,4 @@
-//! Real polynomials in s (or z), coefficients in ascending powers: c[0] + c[1]·s + c[2]·s² + …
+//! Real polynomials in s (or z), coefficients in ascending powers: `c[0] + c[1]·s + c[2]·s² + …`
 
 use nalgebra::{Complex, DMatrix};
 

@@ -252,7 +252,7 @@ pub fn log_space(lo: f64, hi: f64, n: usize) -> Vec<f64> {
         .collect()
 }
 
-/// Discrete transfer function in z⁻¹: (b0 + b1 z⁻¹ + …)/(1 + a1 z⁻¹ + …), a[0] = 1.
+/// Discrete transfer function in z⁻¹: (b0 + b1 z⁻¹ + …)/(1 + a1 z⁻¹ + …), `a[0] = 1`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DiscreteTf {
     pub b: Vec<f64>,

@@ -9,7 +9,7 @@
 //!
 //! Sign convention: τ > 0 drives the wheels forward; the body feels −τ. A forward lean
 //! (θ2 > 0) is caught by driving the wheels forward under it. State feedback is τ = −K·x, so
-//! the gain on θ2 is negative (K[2] < 0; test `leaning_forward_drives_forward`). A
+//! the gain on θ2 is negative (`K[2] < 0`; test `leaning_forward_drives_forward`). A
 //! transfer-function law is τ = +C(s)·θ2: the loop is 1 − C(s)·G2(s) = 0 with the thesis's
 //! G2 = θ2/τ = −(H1 + H3)s/(…), i.e. ordinary negative feedback around −G2. With the other
 //! sign the thesis's PID and lead-lag close an unstable loop (test in `design`).

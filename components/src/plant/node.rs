@@ -26,10 +26,6 @@ use twip_interfaces::{
 
 /// A lockstep run that has waited this long for one motor command gives up.
 const LOCKSTEP_GIVE_UP: Duration = Duration::from_secs(30);
-/// A lockstep cycle takes well under a millisecond; a wait this long for a command means a
-/// component died mid-cycle.
-const REPUBLISH_AFTER: Duration = Duration::from_millis(100);
-
 struct Loop<S: Service> {
     sim: PlantSimulator,
     state_out: Output<S, PlantState>,
@@ -117,6 +113,11 @@ impl<S: Service> Gate<S> {
     fn open_for(&self, cycle: u64) -> bool {
         cycle <= self.entry.get().switch_cycle
     }
+
+    /// The launcher's count of requests to publish the current state again.
+    fn resync(&self) -> u32 {
+        self.entry.get().before
+    }
 }
 
 pub fn run<S: Service>(mut ctx: Context<S>) -> Result<FinalReport>
@@ -191,6 +192,15 @@ where
         ),
         None => None,
     };
+    let launcher = ctx.take_launcher_watch();
+    let launcher_guard = match &launcher {
+        Some(l) => Some(
+            waitset
+                .attach_notification(l)
+                .map_err(|e| Error::Ipc(format!("attaching the launcher's pidfd: {e:?}")))?,
+        ),
+        None => None,
+    };
     let stop_port = ctx.take_stop_port()?;
     let stop_guard = waitset
         .attach_notification(&stop_port.listener)
@@ -210,7 +220,10 @@ where
                 let r = waitset
                     .wait_and_process_once_with_timeout(
                         |id| {
-                            stop |= id.has_event_from(&stop_guard);
+                            stop |= id.has_event_from(&stop_guard)
+                                || launcher_guard
+                                    .as_ref()
+                                    .is_some_and(|g| id.has_event_from(g));
                             CallbackProgression::Continue
                         },
                         Duration::ZERO,
@@ -219,7 +232,11 @@ where
                 stop_signal = matches!(
                     r,
                     WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
-                ) || (stop && stop_port.requested());
+                ) || (stop
+                    && (stop_port.requested()
+                        || launcher
+                            .as_ref()
+                            .is_some_and(|l| l.wait_exited(Duration::ZERO))));
                 clear_wakeups(&volt_listener);
                 let k = lp.sim.step_index();
                 if !lp.take_voltages(k) && lp.voltage_cycle != Some(k) {
@@ -248,7 +265,7 @@ where
             let mut waited = Duration::ZERO;
             let mut published = false;
             let mut holding = false;
-            let mut waiting_since: Option<u64> = None;
+            let mut resync_seen = gate.as_ref().map(|g| g.resync()).unwrap_or(0);
             while !done(&lp) && !stop_signal {
                 let k = lp.sim.step_index();
                 let gate_open = gate.as_ref().is_none_or(|g| g.open_for(k));
@@ -256,7 +273,6 @@ where
                     lp.publish_state();
                     published = true;
                     holding = false;
-                    waiting_since = Some(monotonic_ns());
                 }
                 if !published && !holding {
                     // The launcher starts a swap's new instance now, with the pipeline quiet,
@@ -275,7 +291,6 @@ where
                 let commanded = published && (lp.take_voltages(k) || lp.voltage_cycle == Some(k));
                 if commanded && recorded {
                     waited = Duration::ZERO;
-                    waiting_since = None;
                     lp.step();
                     published = false;
                     lp.status(&mut ctx);
@@ -292,25 +307,29 @@ where
                                 || ack_guard.as_ref().is_some_and(|g| id.has_event_from(g));
                             board_changed |=
                                 gate_guard.as_ref().is_some_and(|g| id.has_event_from(g));
-                            stop |= id.has_event_from(&stop_guard);
+                            stop |= id.has_event_from(&stop_guard)
+                                || launcher_guard
+                                    .as_ref()
+                                    .is_some_and(|g| id.has_event_from(g));
                             CallbackProgression::Continue
                         },
-                        LOCKSTEP_STALL,
+                        // Wakes for the status too: the launcher takes a silent plant for hung.
+                        STATUS_PERIOD,
                     )
                     .map_err(|e| Error::Ipc(format!("waiting: {e:?}")))?;
+                lp.status(&mut ctx);
                 woke |= board_changed;
-                if board_changed
-                    && published
-                    && waiting_since
-                        .is_some_and(|w| monotonic_ns() - w > REPUBLISH_AFTER.as_nanos() as u64)
-                {
-                    // A component was restarted while the loop stood still: the state it
-                    // waits for was published before it existed. Publish it again.
-                    tracing::info!(
-                        "plant: publishing the state of cycle {k} again for a restarted component"
-                    );
-                    lp.publish_state();
-                    waiting_since = Some(monotonic_ns());
+                let resync = gate.as_ref().map(|g| g.resync()).unwrap_or(resync_seen);
+                if board_changed && resync != resync_seen {
+                    resync_seen = resync;
+                    if published {
+                        // A restarted component became active while the loop stood still: the
+                        // state it needs was published before it existed. Publish it again.
+                        tracing::info!(
+                            "plant: publishing the state of cycle {k} again for a restarted component"
+                        );
+                        lp.publish_state();
+                    }
                 }
                 clear_wakeups(&volt_listener);
                 if let Some(g) = &gate {
@@ -320,13 +339,25 @@ where
                     WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt => {
                         stop_signal = true
                     }
-                    _ if stop && stop_port.requested() => stop_signal = true,
+                    _ if stop
+                        && (stop_port.requested()
+                            || launcher
+                                .as_ref()
+                                .is_some_and(|l| l.wait_exited(Duration::ZERO))) =>
+                    {
+                        stop_signal = true
+                    }
                     _ => {
                         if !woke && !holding {
-                            waited += LOCKSTEP_STALL;
-                            tracing::warn!(
-                                "plant: waiting {waited:?} for the motor command of cycle {k}"
-                            );
+                            let before = waited;
+                            waited += STATUS_PERIOD;
+                            if waited.as_millis() / LOCKSTEP_STALL.as_millis()
+                                > before.as_millis() / LOCKSTEP_STALL.as_millis()
+                            {
+                                tracing::warn!(
+                                    "plant: waiting {waited:?} for the motor command of cycle {k}"
+                                );
+                            }
                             if waited >= LOCKSTEP_GIVE_UP {
                                 return Err(Error::Runtime(format!(
                                     "lockstep stalled: no motor command for cycle {k} in {waited:?}"
@@ -345,6 +376,7 @@ where
     drop(ack_guard);
     drop(gate_guard);
     drop(stop_guard);
+    drop(launcher_guard);
     drop(guard);
     let inputs = lp.volt_in.stats();
     let mut plant = lp.sim.report();

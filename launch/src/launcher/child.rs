@@ -1,7 +1,6 @@
 //! One component process: spawning it as an instance of a role, its final report from its
 //! stdout, its exit as an event (a pidfd the WaitSet can wait on), stopping it.
 
-use iceoryx2::prelude::*;
 use std::io::{BufRead, BufReader};
 use std::os::unix::process::CommandExt;
 use std::path::Path;
@@ -10,32 +9,8 @@ use std::sync::mpsc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 use twip_components::plan::Plan;
-use twip_components::runtime::{FINAL_PREFIX, FinalReport};
+use twip_components::runtime::{FINAL_PREFIX, FinalReport, PidFd};
 use twip_interfaces::Role;
-
-/// A process file descriptor (pidfd_open(2)): readable once the process has exited, so a
-/// WaitSet wakes on a child's death instead of polling for it.
-#[derive(Debug)]
-pub struct PidFd(FileDescriptor);
-
-impl PidFd {
-    pub fn open(pid: u32) -> Option<PidFd> {
-        // SAFETY: pidfd_open takes a pid and flags and returns a new descriptor or -1.
-        let fd = unsafe { libc::syscall(libc::SYS_pidfd_open, pid as libc::pid_t, 0) };
-        if fd < 0 {
-            return None;
-        }
-        FileDescriptor::new(fd as i32).map(PidFd)
-    }
-}
-
-impl FileDescriptorBased for PidFd {
-    fn file_descriptor(&self) -> &FileDescriptor {
-        &self.0
-    }
-}
-
-impl SynchronousMultiplexing for PidFd {}
 
 /// A final report with the instance it came from.
 pub type Final = (Role, u32, FinalReport);
@@ -105,17 +80,11 @@ impl Proc {
     }
 }
 
-/// poll(2) on a pidfd (sleeps without one).
+/// Waits for a process's pidfd (sleeps without one).
 fn wait_readable(fd: Option<&PidFd>, timeout: Duration) {
     match fd {
         Some(fd) => {
-            let mut p = libc::pollfd {
-                fd: unsafe { fd.0.native_handle() },
-                events: libc::POLLIN,
-                revents: 0,
-            };
-            // SAFETY: one pollfd we own.
-            unsafe { libc::poll(&mut p, 1, timeout.as_millis() as i32) };
+            fd.wait_exited(timeout);
         }
         None => std::thread::sleep(timeout),
     }

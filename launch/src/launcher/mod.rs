@@ -333,7 +333,11 @@ pub fn launch(file: &Path, opts: &Options) -> Result<ExitCode, String> {
     );
     drop(l);
     let finals: Vec<Final> = rx.try_iter().collect();
-    if instances.iter().all(|i| i.3.is_some()) {
+    // With a hand-started component still running, its files stay: it removes them itself
+    // when it sees the launcher gone.
+    if instances.iter().all(|i| i.3.is_some())
+        && !twip_components::resources::has_live_node(&prefix)
+    {
         stale::remove_prefix(&prefix);
     }
     drop(run_dir);
@@ -464,10 +468,18 @@ impl Launch {
         plan: Option<&Plan>,
         purpose: Purpose,
     ) -> Result<usize, String> {
+        // A number a hand-started component took (`--instance N`) is skipped.
+        let live = twip_components::resources::live_node_names(&self.plan.prefix);
         let slot = self
             .slots
             .get_mut(&role)
             .expect("a slot per role of the launch");
+        while live.contains(&twip_components::runtime::node_name(
+            role,
+            slot.next_instance,
+        )) {
+            slot.next_instance += 1;
+        }
         let instance = slot.next_instance;
         if instance >= twip_interfaces::UNMANAGED_INSTANCE_BASE {
             return Err(format!(
@@ -488,7 +500,7 @@ impl Launch {
             p
         };
         let proc = child::spawn(&plan, &plan_path, role, instance, self.finals_tx.clone())?;
-        let timeout = Duration::from_secs_f64(plan.section(role).supervision().ready_timeout_s);
+        let timeout = secs(plan.section(role).supervision().ready_timeout_s);
         self.instances.push(Instance {
             role,
             instance,
@@ -638,9 +650,11 @@ impl Launch {
                 continue;
             };
             let source = role.source_id(s.instance);
+            // By source alone: no two live processes have one identity (a component refuses
+            // to start as an instance that runs), and the process may be a wrapper's child.
             match self
                 .find(source)
-                .filter(|&i| self.instances[i].proc.pid() == s.pid)
+                .filter(|&i| self.instances[i].state != State::Exited)
             {
                 Some(i) => {
                     let inst = &mut self.instances[i];
@@ -756,14 +770,38 @@ impl Launch {
                 self.slots.get_mut(&role).expect("slot").failed_starts += 1;
             }
         }
-        if self
-            .swap
-            .as_ref()
-            .is_some_and(|j| j.old == idx && !matches!(j.phase, Phase::Switching { .. }))
-        {
-            self.swap_failed(format!(
-                "the instance to be replaced, {name}, exited ({status})"
-            ));
+        match self.swap.as_ref().map(|j| (j.old, &j.phase)) {
+            // The replacement died before the switch: the swap fails, the old one drives on.
+            Some((_, Phase::Switching { new, .. })) if *new == idx => {
+                self.swap_failed(format!("{name} exited before the switch ({status})"));
+                return;
+            }
+            // The replaced one left at the switch (it retires itself), or died just before:
+            // either way its replacement is warm and takes over at once.
+            Some((old, Phase::Switching { new, .. })) if old == idx => {
+                let new = *new;
+                if !status.success() {
+                    tracing::warn!(
+                        "{name} exited ({status}) before the switch; {} takes over at once",
+                        self.instances[new].name()
+                    );
+                    if let Some(topic) = output_topic_id(role) {
+                        let src = (self.instances[old].source, self.instances[new].source);
+                        self.board
+                            .set(topic, ActiveSource::switching(src.0, src.1, 0));
+                    }
+                }
+                self.instances[idx].expected_exit = true;
+                self.swap_done();
+                return;
+            }
+            // Nothing to replace any more.
+            Some((old, _)) if old == idx => {
+                self.swap_failed(format!(
+                    "the instance to be replaced, {name}, exited ({status})"
+                ));
+            }
+            _ => {}
         }
         let slot = self.slots.get(&role).expect("slot");
         if slot.active != Some(idx) && slot.dead.is_none() {
@@ -812,7 +850,7 @@ impl Launch {
                     exit: status.to_string(),
                 });
                 slot.dead = Some(first);
-                slot.restart_at = Some(Instant::now() + Duration::from_secs_f64(backoff));
+                slot.restart_at = Some(Instant::now() + secs(backoff));
                 slot.restarts += 1;
                 let sim = self.sim_time_s();
                 if let Some(d) = self.slots.get_mut(&role).and_then(|s| s.dead.as_mut())
@@ -860,16 +898,10 @@ impl Launch {
         slot.active = Some(idx);
         slot.failed_starts = 0;
         if let Some(topic) = output_topic_id(role) {
-            self.board.set(
-                topic,
-                ActiveSource {
-                    switch_cycle: 0,
-                    before: dead,
-                    after: source,
-                    generation: 0,
-                },
-            );
+            self.board
+                .set(topic, ActiveSource::switching(dead, source, 0));
         }
+        self.resync();
         let rec = RestartRecord {
             role: role.name().into(),
             dead: source_name(dead),
@@ -999,33 +1031,19 @@ impl Launch {
         if !lockstep {
             // The loop reaches the switch cycle this long after now.
             let ahead = switch_cycle.saturating_sub(now_cycle) as f64 * self.plan.period_s();
-            job.switch_after = Some(job.requested.elapsed() + Duration::from_secs_f64(ahead));
+            job.switch_after = Some(job.requested.elapsed() + secs(ahead));
         }
         let role = job.spec.role;
-        // From here on the new instance is the one the role depends on (if it dies, its
-        // policy applies); the old one only finishes the cycles before the switch.
-        let slot = self.slots.get_mut(&role).expect("slot");
-        slot.plan = job.plan.clone();
-        slot.active = Some(new);
+        // The old instance stays the active one (its death is a death) until the loop
+        // reaches the switch; then it retires by itself and the new one takes the slot.
         if let Some(topic) = output_topic_id(role) {
             self.board.set(
                 topic,
-                ActiveSource {
-                    switch_cycle,
-                    before: old_src,
-                    after: new_src,
-                    generation: 0,
-                },
+                ActiveSource::switching(old_src, new_src, switch_cycle),
             );
         }
         if lockstep {
-            let next = self
-                .plan
-                .launch
-                .swap
-                .get(self.next_scheduled)
-                .map(|sw| gate_before(&self.plan, sw));
-            self.set_gate(next.unwrap_or(u64::MAX));
+            self.reopen_gate();
         }
     }
 
@@ -1034,27 +1052,47 @@ impl Launch {
     fn announce(&mut self, role: Role, current: u32) {
         let next = role.source_id(self.slots.get(&role).map(|s| s.next_instance).unwrap_or(0));
         if let Some(topic) = output_topic_id(role) {
-            self.board.set(
-                topic,
-                ActiveSource {
-                    switch_cycle: u64::MAX,
-                    before: current,
-                    after: next,
-                    generation: 0,
-                },
-            );
+            self.board
+                .set(topic, ActiveSource::switching(current, next, u64::MAX));
         }
+    }
+
+    /// Lockstep: the plant may run on to the next scheduled swap's gate (or to the end).
+    fn reopen_gate(&mut self) {
+        let next = self
+            .plan
+            .launch
+            .swap
+            .get(self.next_scheduled)
+            .map(|sw| gate_before(&self.plan, sw));
+        self.set_gate(next.unwrap_or(u64::MAX));
     }
 
     fn set_gate(&mut self, through: u64) {
         self.plant_holding = false;
+        let gate = self.board.get(GATE_KEY);
         self.board.set(
             GATE_KEY,
             ActiveSource {
                 switch_cycle: through,
-                ..Default::default()
+                ..gate
             },
         );
+    }
+
+    /// Lockstep: asks the plant to publish its current state again (its `before` field is a
+    /// counter): a restarted component has just become active and missed it.
+    fn resync(&mut self) {
+        if self.plan.clock() == Clock::Lockstep {
+            let gate = self.board.get(GATE_KEY);
+            self.board.set(
+                GATE_KEY,
+                ActiveSource {
+                    before: gate.before.wrapping_add(1),
+                    ..gate
+                },
+            );
+        }
     }
 
     fn swap_progress(&mut self) {
@@ -1123,6 +1161,10 @@ impl Launch {
         };
         let role = job.spec.role;
         let old = job.old;
+        let slot = self.slots.get_mut(&role).expect("slot");
+        slot.plan = job.plan.clone();
+        slot.active = Some(new);
+        // A built-in has retired already; an external program is stopped.
         self.stop_instance(old);
         let rec = SwapRecord {
             role: role.name().into(),
@@ -1162,9 +1204,8 @@ impl Launch {
         let Some(mut job) = self.swap.take() else {
             return;
         };
-        if let Phase::Starting { new } = job.phase {
+        if let Phase::Starting { new } | Phase::Switching { new, .. } = job.phase {
             self.stop_instance(new);
-            stale::remove_dead_nodes(&self.plan.prefix);
         }
         // The old instance alone again, as before the swap was asked for.
         if let Some(topic) = output_topic_id(job.spec.role) {
@@ -1173,13 +1214,7 @@ impl Launch {
         }
         if self.plan.clock() == Clock::Lockstep {
             // Let the plant go on as if nothing had been asked.
-            let next = self
-                .plan
-                .launch
-                .swap
-                .get(self.next_scheduled)
-                .map(|sw| gate_before(&self.plan, sw));
-            self.set_gate(next.unwrap_or(u64::MAX));
+            self.reopen_gate();
         }
         let reply = job.reply.take();
         let (spec, scheduled) = (job.spec.clone(), job.scheduled);
@@ -1195,13 +1230,7 @@ impl Launch {
     ) {
         if self.plan.clock() == Clock::Lockstep && scheduled.is_some() {
             // The plant waits at this swap's gate: let it go on to the next one.
-            let next = self
-                .plan
-                .launch
-                .swap
-                .get(self.next_scheduled)
-                .map(|sw| gate_before(&self.plan, sw));
-            self.set_gate(next.unwrap_or(u64::MAX));
+            self.reopen_gate();
         }
         // The run goes on as it was; the summary lists the refusal.
         match scheduled {
@@ -1277,7 +1306,8 @@ impl Launch {
                     "instance": i.instance,
                     "source": i.name(),
                     "implementation": i.describe,
-                    "pid": i.proc.pid(),
+                    // The component's own PID (a wrapper script's child has another).
+                    "pid": s.map(|s| s.pid).unwrap_or(i.proc.pid()),
                     "state": i.state,
                     "active": slot.and_then(|s| s.active) == Some(idx)
                         && s.is_none_or(|s| s.active == 1),
@@ -1331,8 +1361,11 @@ impl Launch {
             "sim_time_s": self.sim_time_s(),
             "components": comps,
             "swap_in_progress": swap,
-            "swaps": self.swaps,
-            "restarts": self.restarts,
+            // The newest ten of each (a reply is one fixed-size message).
+            "swaps_total": self.swaps.len(),
+            "swaps": &self.swaps[self.swaps.len().saturating_sub(10)..],
+            "restarts_total": self.restarts.len(),
+            "restarts": &self.restarts[self.restarts.len().saturating_sub(10)..],
         })
     }
 
@@ -1448,4 +1481,10 @@ fn gate_before(plan: &Plan, sw: &SwapConfig) -> u64 {
 
 fn pid_alive(pid: u32) -> bool {
     Path::new(&format!("/proc/{pid}")).exists()
+}
+
+/// Seconds as a Duration, saturating (a value validated upstream never needs it, and a panic
+/// in the launcher would leave a launch without its summary).
+fn secs(s: f64) -> Duration {
+    Duration::try_from_secs_f64(s.max(0.0)).unwrap_or(Duration::from_secs(u32::MAX as u64))
 }
