@@ -192,7 +192,7 @@ fn refused_swaps_change_nothing() {
     let file = dir.join("long.toml");
     std::fs::write(
         &file,
-        "[run]\nclock = \"lockstep\"\nduration_s = 30.0\n\
+        "[run]\nclock = \"lockstep\"\nduration_s = 60.0\n\
          [[plant.disturbance]]\nat_s = 3.0\nduration_s = 0.1\ntorque_nm = 1.5\n",
     )
     .unwrap();
@@ -706,4 +706,26 @@ fn a_death_during_a_swap_and_a_second_instance_zero_are_handled() {
     let swaps = s["swaps"].as_array().unwrap();
     assert!(!swaps[0]["refused"].is_null(), "{s:#}");
     assert!(swaps[1]["refused"].is_null(), "{s:#}");
+}
+
+#[test]
+fn a_swap_to_a_stateful_law_repeats_bit_for_bit() {
+    // A PID's integrator and derivative filter carry the warm-up's history into the switch:
+    // the lockstep loop waits for the standby during its warm-up, so that it sees every input.
+    let dir = scratch("pid_swap");
+    let file = dir.join("pid.toml");
+    std::fs::write(
+        &file,
+        "[run]\nclock = \"lockstep\"\nduration_s = 3.0\n\
+         [[swap]]\nat_s = 1.0\nrole = \"controller\"\nlaw = \"pid\"\nwarmup_s = 0.3\n\
+         [[swap]]\nat_s = 2.0\nrole = \"controller\"\nlaw = \"lqr\"\n",
+    )
+    .unwrap();
+    let (_, a) = launch(&file, &[], &dir, "a");
+    let (_, b) = launch(&file, &[], &dir, "b");
+    assert_eq!(a["outcome"]["kind"], "completed", "{a:#}");
+    assert_eq!(a["trajectory_digest"], b["trajectory_digest"]);
+    assert_eq!(a["seq_gaps"], 0, "{a:#}");
+    assert_eq!(a["swaps"].as_array().unwrap().len(), 2);
+    assert!(f(&a, "max_abs_tilt_rad") < 0.1, "{a:#}");
 }

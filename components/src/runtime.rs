@@ -269,7 +269,8 @@ impl<S: IoxService, T: WireSample> Receiver<S, T> {
                     return Some(s);
                 }
                 Verdict::Superseded => {
-                    self.seq.observe(h.source, h.seq);
+                    // Not a loss to count: a standby or retiring instance is waited for by
+                    // nobody and may fall behind and burst (its queue then overflows).
                     self.stats.superseded += 1;
                 }
                 Verdict::Intruder => {
@@ -749,6 +750,9 @@ pub fn launcher_of(prefix: &str) -> Option<u32> {
     prefix.strip_prefix("twip")?.split_once('_')?.0.parse().ok()
 }
 
+/// A replaced instance leaves this many cycles after its switch.
+pub const RETIRE_AFTER_CYCLES: u64 = 50;
+
 /// In lockstep, an input missing for this long means the pipeline has stalled.
 pub const LOCKSTEP_STALL: Duration = Duration::from_secs(2);
 /// Period of the status reports to the launcher.
@@ -1219,6 +1223,9 @@ where
     let mut stalled = false;
     let mut last_cycle = 0u64;
     let mut was_active: Option<bool> = None;
+    // Inputs seen since this instance was replaced.
+    let mut retiring = 0u64;
+    let mut input_stats_at_retirement: Option<InputStats> = None;
     let mut activations = vec![];
     // Set once an input carried FLAG_FINAL: the run is over upstream, so a missing input is
     // no longer a missed deadline.
@@ -1298,10 +1305,23 @@ where
             let active = is_active(h_in.cycle);
             if !active && was_active == Some(true) {
                 // Replaced (a swap's switch cycle has come): this instance's work is done.
-                retired = true;
-                continue;
+                // It leaves a little after the switch, at the lowest priority, so that its
+                // teardown (ports, shared memory) does not compete with the loop's cycle at
+                // the switch itself (measured: 10 of 20 realtime switch cycles were late when
+                // it left at once).
+                if retiring == 0 {
+                    // What it lost after this is no loss to the loop: nobody waits for it.
+                    input_stats_at_retirement = Some(merged(&rx.stats(), &stage.side_inputs()));
+                }
+                retiring += 1;
+                if retiring >= RETIRE_AFTER_CYCLES {
+                    // SAFETY: setpriority on this process only.
+                    unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, 19) };
+                    retired = true;
+                    continue;
+                }
             }
-            if active && was_active == Some(false) {
+            if active && was_active == Some(false) && retiring == 0 {
                 activations.push(h_in.cycle);
                 // The replaced instance's output of the cycle before (lockstep: waited for, so
                 // that a swap repeats bit for bit), else its newest.
@@ -1319,7 +1339,9 @@ where
                 // Read once; every sample to it costs its publisher a queue push.
                 previous = None;
             }
-            was_active = Some(active);
+            if retiring == 0 {
+                was_active = Some(active);
+            }
             let mut out = St::Out::default();
             {
                 let h_out = out.header_mut();
@@ -1420,7 +1442,8 @@ where
         out.header_mut().cycle = last_cycle;
         output.publish(&mut out);
     }
-    let inputs = merged(&rx.stats(), &stage.side_inputs());
+    let inputs =
+        input_stats_at_retirement.unwrap_or_else(|| merged(&rx.stats(), &stage.side_inputs()));
     let mut report = FinalReport {
         role: role.name().to_string(),
         instance: ctx.instance,

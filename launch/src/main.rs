@@ -559,9 +559,12 @@ fn main() -> ExitCode {
     }
 }
 
-/// iceoryx2 logs only errors, as in the components.
+/// iceoryx2 logs only errors, as in the components; and a tool that looks at or changes a
+/// running launch runs at a low priority, so that it does not compete with the loop.
 fn quiet_iceoryx() {
     twip_components::runtime::init_logging();
+    // SAFETY: setpriority on this process only.
+    unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, 10) };
 }
 
 fn cli_result(cmd: &str, r: Result<(), String>) -> ExitCode {

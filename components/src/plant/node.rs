@@ -10,8 +10,8 @@
 use super::PlantSimulator;
 use crate::plan::Clock;
 use crate::runtime::{
-    Context, FinalReport, Input, LOCKSTEP_STALL, MAX_LATE_CYCLES, Output, Receiver, STATUS_PERIOD,
-    clear_wakeups, monotonic_ns, status_template,
+    Context, FinalReport, Input, LOCKSTEP_SIDE_WAIT, LOCKSTEP_STALL, MAX_LATE_CYCLES, Output,
+    Receiver, STATUS_PERIOD, clear_wakeups, monotonic_ns, status_template,
 };
 use crate::{Error, Result};
 use iceoryx2::port::listener::Listener;
@@ -21,7 +21,8 @@ use iceoryx2::service::Service;
 use iceoryx2::waitset::WaitSetRunResult;
 use std::time::Duration;
 use twip_interfaces::{
-    ActiveSource, FLAG_FINAL, GATE_HOLD_EVENT, GATE_KEY, MotorVoltage, PlantState, Role, topics,
+    ActiveSource, FLAG_FINAL, GATE_HOLD_EVENT, GATE_KEY, MotorVoltage, PlantState, Role,
+    WireSample, topics,
 };
 
 /// A lockstep run that has waited this long for one motor command gives up.
@@ -120,7 +121,149 @@ impl<S: Service> Gate<S> {
     }
 }
 
-pub fn run<S: Service>(mut ctx: Context<S>) -> Result<FinalReport>
+/// One topic whose swap's new instance the lockstep loop waits for during its warm-up.
+trait Watch {
+    /// The newest cycle the source published, after draining what arrived.
+    fn newest(&mut self, source: u32) -> Option<u64>;
+    /// Sleeps until the topic's next sample (or the timeout).
+    fn wait(&self, timeout: Duration);
+}
+
+struct TopicWatch<S: Service, T: WireSample> {
+    sub: iceoryx2::port::subscriber::Subscriber<S, T, ()>,
+    listener: Listener<S>,
+    newest: Vec<(u32, u64)>,
+}
+
+impl<S: Service + 'static, T: WireSample> Watch for TopicWatch<S, T> {
+    fn newest(&mut self, source: u32) -> Option<u64> {
+        while let Ok(Some(s)) = self.sub.receive() {
+            let h = *WireSample::header(&*s);
+            match self.newest.iter_mut().find(|(src, _)| *src == h.source) {
+                Some(e) => e.1 = e.1.max(h.cycle),
+                None => self.newest.push((h.source, h.cycle)),
+            }
+        }
+        self.newest.iter().find(|(s, _)| *s == source).map(|e| e.1)
+    }
+
+    fn wait(&self, timeout: Duration) {
+        let _ = self.listener.timed_wait(|_| {}, timeout);
+    }
+}
+
+/// Lockstep: while a swap's new instance warms up on the live inputs, the loop steps only once
+/// that instance has answered the cycle too. Nobody else waits for it, and a standby that fell
+/// behind would drop inputs: a stateful law's warm-up (a PID's integrator) would then differ
+/// from run to run. Watches exist only during a warm-up: a subscriber costs every publish of
+/// its topic a queue push.
+struct WarmupBarrier<S: Service> {
+    /// Per swappable topic: its id, its arbitration, and its watch while a warm-up runs.
+    topics: Vec<WatchedTopic<S>>,
+    late_logged: bool,
+}
+
+type WatchedTopic<S> = (
+    u32,
+    EntryHandle<S, u32, ActiveSource>,
+    Option<Box<dyn Watch>>,
+);
+
+impl<S: Service + 'static> WarmupBarrier<S>
+where
+    Listener<S>: SynchronousMultiplexing,
+{
+    fn new(ctx: &Context<S>) -> Result<Self> {
+        let mut topics = vec![];
+        for id in [
+            topics::SENSOR_READING.id,
+            topics::STATE_ESTIMATE.id,
+            topics::TORQUE_COMMAND.id,
+        ] {
+            topics.push((id, ctx.board_entry(id)?, None));
+        }
+        Ok(WarmupBarrier {
+            topics,
+            late_logged: false,
+        })
+    }
+
+    /// The standby of a topic warming up at cycle k, if any.
+    fn warming(a: &ActiveSource, k: u64) -> Option<u32> {
+        (a.before != a.after && a.switch_cycle != u64::MAX && k < a.switch_cycle).then_some(a.after)
+    }
+
+    /// Opens a watch where a warm-up has begun, drops it where none is going on; called
+    /// before state k is published, so a watch sees the standby's answer to it.
+    fn update(&mut self, ctx: &Context<S>, k: u64) -> Result<()> {
+        for (id, entry, watch) in &mut self.topics {
+            let warming = Self::warming(&entry.get(), k).is_some();
+            match (warming, watch.is_some()) {
+                (true, false) => *watch = Some(open_watch(ctx, *id)?),
+                (false, true) => *watch = None,
+                _ => {}
+            }
+        }
+        Ok(())
+    }
+
+    /// Waits (at most `timeout` in all) until every warming standby has answered cycle k.
+    fn wait_for(&mut self, k: u64, timeout: Duration) {
+        let until = std::time::Instant::now() + timeout;
+        for (_, entry, watch) in &mut self.topics {
+            let (Some(standby), Some(w)) = (Self::warming(&entry.get(), k), watch.as_mut()) else {
+                continue;
+            };
+            while w.newest(standby).is_none_or(|c| c < k) {
+                let left = until.saturating_duration_since(std::time::Instant::now());
+                if left.is_zero() {
+                    if !self.late_logged {
+                        self.late_logged = true;
+                        tracing::warn!(
+                            "plant: {} did not answer cycle {k} of its warm-up in {timeout:?}; \
+                             going on without it",
+                            twip_interfaces::source_name(standby)
+                        );
+                    }
+                    break;
+                }
+                w.wait(left);
+            }
+        }
+    }
+}
+
+fn open_watch<S: Service + 'static>(ctx: &Context<S>, id: u32) -> Result<Box<dyn Watch>>
+where
+    Listener<S>: SynchronousMultiplexing,
+{
+    fn make<S: Service + 'static, T: WireSample>(
+        ctx: &Context<S>,
+        topic: twip_interfaces::Topic<T>,
+    ) -> Result<Box<dyn Watch>> {
+        let sub = crate::runtime::open_pubsub(&ctx.node, topic)?
+            .subscriber_builder()
+            .buffer_size(twip_interfaces::limits::SUBSCRIBER_MAX_BUFFER)
+            .create()
+            .map_err(|e| Error::Ipc(format!("watching {}: {e:?}", topic.name)))?;
+        let listener = crate::runtime::open_event(&ctx.node, topic.name)?
+            .listener_builder()
+            .create()
+            .map_err(|e| Error::Ipc(format!("watching {}: {e:?}", topic.name)))?;
+        Ok(Box::new(TopicWatch {
+            sub,
+            listener,
+            newest: Vec::with_capacity(4),
+        }))
+    }
+    match id {
+        x if x == topics::SENSOR_READING.id => make(ctx, topics::SENSOR_READING),
+        x if x == topics::STATE_ESTIMATE.id => make(ctx, topics::STATE_ESTIMATE),
+        _ => make(ctx, topics::TORQUE_COMMAND),
+    }
+}
+
+pub fn run<S: Service + 'static>(mut ctx: Context<S>) -> Result<FinalReport>
 where
     Listener<S>: SynchronousMultiplexing,
 {
@@ -169,6 +312,10 @@ where
                 .create()
                 .map_err(|e| Error::Ipc(format!("listening to the arbitration board: {e:?}")))?,
         }),
+        Clock::Realtime => None,
+    };
+    let mut barrier = match plan.clock() {
+        Clock::Lockstep => Some(WarmupBarrier::new(&ctx)?),
         Clock::Realtime => None,
     };
     let mut acked: Option<u64> = None;
@@ -270,6 +417,9 @@ where
                 let k = lp.sim.step_index();
                 let gate_open = gate.as_ref().is_none_or(|g| g.open_for(k));
                 if !published && gate_open {
+                    if let Some(b) = barrier.as_mut() {
+                        b.update(&ctx, k)?;
+                    }
                     lp.publish_state();
                     published = true;
                     holding = false;
@@ -291,6 +441,9 @@ where
                 let commanded = published && (lp.take_voltages(k) || lp.voltage_cycle == Some(k));
                 if commanded && recorded {
                     waited = Duration::ZERO;
+                    if let Some(b) = barrier.as_mut() {
+                        b.wait_for(k, LOCKSTEP_SIDE_WAIT);
+                    }
                     lp.step();
                     published = false;
                     lp.status(&mut ctx);
