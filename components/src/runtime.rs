@@ -1176,6 +1176,7 @@ where
     let starts_standby = own
         .as_ref()
         .is_some_and(|e| e.get().active_for(0) != ctx.source);
+    let mut drop_previous = false;
     let mut previous = match output_topic {
         Some(t) if St::TAKES_OVER && starts_standby => Some(ctx.latest(t)?),
         _ => None,
@@ -1336,8 +1337,9 @@ where
                     .or_else(|| p.update().copied())
                 });
                 stage.on_activate(h_in.cycle, prev.as_ref());
-                // Read once; every sample to it costs its publisher a queue push.
-                previous = None;
+                // Read once; every sample to it costs its publisher a queue push. Dropped at
+                // the next status tick, not in the switch cycle (a port's removal is work).
+                drop_previous = true;
             }
             if retiring == 0 {
                 was_active = Some(active);
@@ -1408,6 +1410,10 @@ where
         }
         if now >= next_status {
             next_status = now + status_period;
+            if drop_previous {
+                previous = None;
+                drop_previous = false;
+            }
             let inputs = merged(&rx.stats(), &stage.side_inputs());
             let mut s = status_template(role);
             s.cycles = cycles;
