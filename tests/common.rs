@@ -107,6 +107,32 @@ impl Running {
         panic!("the launch did not start");
     }
 
+    /// Polls `twip ps` until `what` holds (at most ~10 s); returns that `ps`, or None.
+    pub fn wait_until(
+        &self,
+        what: impl Fn(&serde_json::Value) -> bool,
+    ) -> Option<serde_json::Value> {
+        for _ in 0..1000 {
+            if let Some(ps) = self.ps()
+                && what(&ps)
+            {
+                return Some(ps);
+            }
+            std::thread::sleep(std::time::Duration::from_millis(10));
+        }
+        None
+    }
+
+    /// Whether `ps` shows an active instance of `role` other than `pid` that has run `cycles`.
+    pub fn replaced(ps: &serde_json::Value, role: &str, pid: u32, cycles: u64) -> bool {
+        ps["components"].as_array().unwrap().iter().any(|c| {
+            c["role"] == role
+                && c["active"] == true
+                && c["pid"].as_u64() != Some(pid as u64)
+                && c["cycles"].as_u64().unwrap_or(0) >= cycles
+        })
+    }
+
     /// The PID of the active instance of a role.
     pub fn active_pid(&self, role: &str) -> u32 {
         let ps = self.ps().expect("the launcher answers");

@@ -273,22 +273,11 @@ fn killed_components_restart_drive_zero_volts_and_the_robot_balances_again() {
         let pid = run.active_pid(role);
         kill9(pid);
         // Until a new instance of the role is active and publishing.
-        let mut back = false;
-        for _ in 0..500 {
-            std::thread::sleep(Duration::from_millis(10));
-            if let Some(ps) = run.ps()
-                && ps["components"].as_array().unwrap().iter().any(|c| {
-                    c["role"] == *role
-                        && c["active"] == true
-                        && c["pid"].as_u64() != Some(pid as u64)
-                        && c["cycles"].as_u64().unwrap_or(0) > 20
-                })
-            {
-                back = true;
-                break;
-            }
-        }
-        assert!(back, "kill {n} ({role}): no new instance took over");
+        let back = run.wait_until(|ps| Running::replaced(ps, role, pid, 20));
+        assert!(
+            back.is_some(),
+            "kill {n} ({role}): no new instance took over"
+        );
     }
     // Let the last one balance a while, then stop the launch as a user would.
     std::thread::sleep(Duration::from_millis(500));
@@ -529,20 +518,9 @@ fn a_hung_component_is_killed_and_restarted() {
     let pid = run.active_pid("controller");
     // SAFETY: kill(2) on a process of this test's launch.
     unsafe { libc::kill(pid as i32, libc::SIGSTOP) };
-    let mut replaced = false;
-    for _ in 0..1500 {
-        std::thread::sleep(Duration::from_millis(10));
-        if let Some(ps) = run.ps()
-            && ps["components"]
-                .as_array()
-                .unwrap()
-                .iter()
-                .any(|c| c["role"] == "controller" && c["instance"] == 1 && c["active"] == true)
-        {
-            replaced = true;
-            break;
-        }
-    }
+    let replaced = run
+        .wait_until(|ps| Running::replaced(ps, "controller", pid, 0))
+        .is_some();
     // SAFETY: SIGINT to the launcher of this test.
     unsafe { libc::kill(run.pid() as i32, libc::SIGINT) };
     let (out, s) = run.finish();
@@ -575,21 +553,8 @@ fn lockstep_recovers_from_a_killed_controller_and_estimator() {
     for role in ["controller", "estimator"] {
         let pid = run.active_pid(role);
         kill9(pid);
-        let mut back = false;
-        for _ in 0..500 {
-            std::thread::sleep(Duration::from_millis(10));
-            if let Some(ps) = run.ps()
-                && ps["components"]
-                    .as_array()
-                    .unwrap()
-                    .iter()
-                    .any(|c| c["role"] == role && c["active"] == true && c["instance"] == 1)
-            {
-                back = true;
-                break;
-            }
-        }
-        assert!(back, "no new {role}");
+        let back = run.wait_until(|ps| Running::replaced(ps, role, pid, 0));
+        assert!(back.is_some(), "no new {role}");
     }
     let (out, s) = run.finish();
     assert!(out.status.success(), "{}", text(&out));
@@ -632,17 +597,8 @@ fn a_death_during_a_swap_and_a_second_instance_zero_are_handled() {
             .spawn()
             .unwrap()
     };
-    let wait_for = |what: &dyn Fn(&serde_json::Value) -> bool| {
-        for _ in 0..500 {
-            if let Some(ps) = run.ps()
-                && what(&ps)
-            {
-                return ps;
-            }
-            std::thread::sleep(Duration::from_millis(10));
-        }
-        panic!("timed out");
-    };
+    let wait_for =
+        |what: &dyn Fn(&serde_json::Value) -> bool| run.wait_until(what).expect("timed out");
     let controllers = |ps: &serde_json::Value| -> Vec<serde_json::Value> {
         ps["components"]
             .as_array()

@@ -32,31 +32,26 @@ pub fn remove_dead_nodes(prefix: &str) -> usize {
 /// The names of the nodes of this prefix whose process is gone (iceoryx2's dead-node
 /// detection: the node's owner process no longer holds its lock).
 pub fn dead_node_names(prefix: &str) -> Vec<String> {
-    let Ok(cfg) = iceoryx_config(prefix) else {
-        return vec![];
-    };
-    let mut names = vec![];
-    let _ = Node::<ipc::Service>::list(&cfg, |state| {
-        if let NodeState::Dead(view) = state
-            && let Some(d) = view.details()
-        {
-            names.push(d.name().as_str().to_string());
-        }
-        CallbackProgression::Continue
-    });
-    names
+    node_names(prefix, false)
 }
 
 /// The names of the nodes of this prefix whose process is alive.
 pub fn live_node_names(prefix: &str) -> Vec<String> {
+    node_names(prefix, true)
+}
+
+fn node_names(prefix: &str, alive: bool) -> Vec<String> {
     let Ok(cfg) = iceoryx_config(prefix) else {
         return vec![];
     };
     let mut names = vec![];
     let _ = Node::<ipc::Service>::list(&cfg, |state| {
-        if let NodeState::Alive(view) = state
-            && let Some(d) = view.details()
-        {
+        let details = match &state {
+            NodeState::Alive(v) if alive => v.details().clone(),
+            NodeState::Dead(v) if !alive => v.details().clone(),
+            _ => None,
+        };
+        if let Some(d) = details {
             names.push(d.name().as_str().to_string());
         }
         CallbackProgression::Continue

@@ -750,6 +750,20 @@ pub fn launcher_of(prefix: &str) -> Option<u32> {
     prefix.strip_prefix("twip")?.split_once('_')?.0.parse().ok()
 }
 
+/// Attaches what there is to a WaitSet (a realtime-only timer, a launcher that may not exist).
+pub fn attach_optional<'w, 'a, S: IoxService, T: SynchronousMultiplexing + std::fmt::Debug>(
+    waitset: &'w WaitSet<S>,
+    what: Option<&'a T>,
+    name: &str,
+) -> Result<Option<WaitSetGuard<'w, 'a, S>>> {
+    what.map(|t| {
+        waitset
+            .attach_notification(t)
+            .map_err(|e| Error::Ipc(format!("attaching {name}: {e:?}")))
+    })
+    .transpose()
+}
+
 /// A replaced instance leaves this many cycles after its switch.
 pub const RETIRE_AFTER_CYCLES: u64 = 50;
 
@@ -1199,22 +1213,8 @@ where
         Clock::Lockstep => None,
     };
     let launcher = ctx.take_launcher_watch();
-    let launcher_guard = match &launcher {
-        Some(l) => Some(
-            waitset
-                .attach_notification(l)
-                .map_err(|e| Error::Ipc(format!("attaching the launcher's pidfd: {e:?}")))?,
-        ),
-        None => None,
-    };
-    let timer_guard = match &timer {
-        Some(t) => Some(
-            waitset
-                .attach_notification(t)
-                .map_err(|e| Error::Ipc(format!("attaching the deadline timer: {e:?}")))?,
-        ),
-        None => None,
-    };
+    let launcher_guard = attach_optional(&waitset, launcher.as_ref(), "the launcher's pidfd")?;
+    let timer_guard = attach_optional(&waitset, timer.as_ref(), "the deadline timer")?;
     ctx.ready()?;
 
     let mut total = LatencyHistogram::new();

@@ -11,7 +11,7 @@ use super::PlantSimulator;
 use crate::plan::Clock;
 use crate::runtime::{
     Context, FinalReport, Input, LOCKSTEP_SIDE_WAIT, LOCKSTEP_STALL, MAX_LATE_CYCLES, Output,
-    Receiver, STATUS_PERIOD, clear_wakeups, monotonic_ns, status_template,
+    Receiver, STATUS_PERIOD, attach_optional, clear_wakeups, monotonic_ns, status_template,
 };
 use crate::{Error, Result};
 use iceoryx2::port::listener::Listener;
@@ -323,31 +323,10 @@ where
     let guard = waitset
         .attach_notification(&volt_listener)
         .map_err(|e| Error::Ipc(format!("attaching motor voltage: {e:?}")))?;
-    let ack_guard = match &ack_listener {
-        Some(l) => Some(
-            waitset
-                .attach_notification(l)
-                .map_err(|e| Error::Ipc(format!("attaching recorder acks: {e:?}")))?,
-        ),
-        None => None,
-    };
-    let gate_guard = match &gate {
-        Some(g) => Some(
-            waitset
-                .attach_notification(&g.listener)
-                .map_err(|e| Error::Ipc(format!("attaching the gate: {e:?}")))?,
-        ),
-        None => None,
-    };
+    let ack_guard = attach_optional(&waitset, ack_listener.as_ref(), "recorder acks")?;
+    let gate_guard = attach_optional(&waitset, gate.as_ref().map(|g| &g.listener), "the gate")?;
     let launcher = ctx.take_launcher_watch();
-    let launcher_guard = match &launcher {
-        Some(l) => Some(
-            waitset
-                .attach_notification(l)
-                .map_err(|e| Error::Ipc(format!("attaching the launcher's pidfd: {e:?}")))?,
-        ),
-        None => None,
-    };
+    let launcher_guard = attach_optional(&waitset, launcher.as_ref(), "the launcher's pidfd")?;
     let stop_port = ctx.take_stop_port()?;
     let stop_guard = waitset
         .attach_notification(&stop_port.listener)
