@@ -682,6 +682,6 @@ fn a_swap_to_a_stateful_law_repeats_bit_for_bit() {
     assert_eq!(a["outcome"]["kind"], "completed", "{a:#}");
     assert_eq!(a["trajectory_digest"], b["trajectory_digest"]);
     assert_eq!(a["seq_gaps"], 0, "{a:#}");
-    assert_eq!(a["swaps"].as_array().unwrap().len(), 2);
+    assert_eq!(a["swaps"].as_array().unwrap().len(), 2, "{a:#}");
     assert!(f(&a, "max_abs_tilt_rad") < 0.1, "{a:#}");
 }

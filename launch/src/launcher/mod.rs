@@ -278,6 +278,8 @@ struct Launch {
     /// Instances seen on the status topic that this launcher did not start (by hand).
     unmanaged: BTreeMap<u32, (ComponentStatus, Instant)>,
     plant_holding: bool,
+    /// The plant ran to the end of the run's duration.
+    plant_completed: bool,
     outcome: Option<Outcome>,
     started: Instant,
     next_liveness: Instant,
@@ -451,6 +453,7 @@ impl Launch {
             next_scheduled: 0,
             unmanaged: BTreeMap::new(),
             plant_holding: false,
+            plant_completed: false,
             outcome: None,
             started: Instant::now(),
             next_liveness: Instant::now() + LIVENESS_PERIOD,
@@ -757,6 +760,7 @@ impl Launch {
         let (role, name) = (self.instances[idx].role, self.instances[idx].name());
         // The plant ends the run when its duration is up.
         if role == Role::Plant && status.success() && self.plan.launch.run.duration_s.is_some() {
+            self.plant_completed = true;
             self.outcome.get_or_insert(Outcome::Completed);
             return;
         }
@@ -1450,12 +1454,26 @@ impl Launch {
 
     /// Stops everything in order: every motor output first (0 V), the recorder last.
     fn stop_all(&mut self) {
-        if let Some(mut job) = self.swap.take()
-            && let Some(reply) = job.reply.take()
+        // A swap whose switch was set up has happened (or will have, in the loop's last
+        // cycles): record it; one that was not is refused.
+        let mut now = self.current_cycle();
+        if let Some(d) = self.plan.launch.run.duration_s
+            && self.plant_completed
         {
-            self.control.respond(
+            now = now.max(self.plan.cycle_at(d));
+        }
+        if let Some(Phase::Switching { switch_cycle, .. }) = self.swap.as_ref().map(|j| &j.phase)
+            && now >= *switch_cycle
+        {
+            self.swap_done();
+        }
+        if let Some(job) = self.swap.take() {
+            let (spec, scheduled, reply) = (job.spec.clone(), job.scheduled, job.reply);
+            self.refuse_swap(
+                &spec,
+                scheduled,
                 reply,
-                &Response::refused("the launch ended before the swap was done"),
+                "the launch ended before the swap was done".into(),
             );
         }
         for role in Role::STOP_ORDER {
