@@ -1054,19 +1054,38 @@ pub struct FinalReport {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub torque_steps_nm: Option<[f64; 3]>,
     /// Motor output: per outage of commands, the time from the last command to the
-    /// watchdog's 0 V sample, in control periods (its own record).
+    /// watchdog's 0 V sample, in control periods (its own record): p50, max, and how many
+    /// were later than `watchdog_periods`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub watchdog_periods: Option<WatchdogFigures>,
+    /// Motor output: every outage of at least [`LONG_OUTAGE_PERIODS`] (a death upstream, a
+    /// restart), with the time to its 0 V.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub watchdog_trip_periods: Vec<WatchdogTrip>,
+    pub long_outages: Vec<Outage>,
 }
 
-/// One watchdog trip of the motor output.
+/// The motor output's watchdog, over a run.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
-pub struct WatchdogTrip {
-    /// The cycle of the last command before the outage.
+pub struct WatchdogFigures {
+    pub p50: f64,
+    pub max: f64,
+    /// Trips whose 0 V came later than `watchdog_periods` after the last command.
+    pub late: u64,
+}
+
+/// An outage of commands at the motor output.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Outage {
+    /// The cycle of the last command before it.
     pub last_cycle: u64,
     /// Last command → 0 V published, control periods.
-    pub periods: f64,
+    pub zero_volts_after_periods: f64,
+    /// Last command → the next command, control periods.
+    pub length_periods: f64,
 }
+
+/// An outage this long is a component gone, not a hiccup, control periods.
+pub const LONG_OUTAGE_PERIODS: f64 = 20.0;
 
 /// An ignored source and how many of its samples were ignored.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]

@@ -270,9 +270,6 @@ impl Summary {
         mut swaps: Vec<SwapRecord>,
         restarts: Vec<RestartRecord>,
     ) -> Summary {
-        let quantile = |v: &[f64], q: f64| -> Option<f64> {
-            (!v.is_empty()).then(|| v[((v.len() - 1) as f64 * q).round() as usize])
-        };
         let of_role = |r: Role| finals.iter().filter(move |f| f.0 == r).map(|f| &f.2);
         let exit_of = |r: Role, i: u32| {
             instances
@@ -388,21 +385,19 @@ impl Summary {
                 sw.switch_cycle_late = Some(p.late_cycles.contains(&k));
             }
         }
-        let mut trips: Vec<f64> = motor
-            .map(|m| m.watchdog_trip_periods.iter().map(|t| t.periods).collect())
-            .unwrap_or_default();
-        trips.sort_by(f64::total_cmp);
         let mut restarts = restarts;
         if let Some(m) = motor {
             let period = plan.period_s();
             for r in restarts.iter_mut() {
-                // The outage the death caused: the last trip before the restart.
-                let k = (r.at_s / period).round() as u64;
+                // The outage the death caused: the long one nearest the death (its cycle is
+                // the launcher's estimate, from 10 Hz status samples).
+                let k = (r.at_s / period).round() as i64;
                 r.zero_volts_after_periods = m
-                    .watchdog_trip_periods
+                    .long_outages
                     .iter()
-                    .rfind(|t| t.last_cycle <= k && k - t.last_cycle < (2.0 / period) as u64)
-                    .map(|t| t.periods);
+                    .min_by_key(|o| (o.last_cycle as i64 - k).abs())
+                    .filter(|o| (o.last_cycle as i64 - k).abs() <= (1.0 / period) as i64)
+                    .map(|o| o.zero_volts_after_periods);
             }
         }
         let sum = |f: fn(&FinalReport) -> u64| finals.iter().map(|(_, _, r)| f(r)).sum::<u64>();
@@ -429,12 +424,9 @@ impl Summary {
             seq_gaps: sum(|r| r.seq_gaps),
             faults: sum(|r| r.faults),
             watchdog_trips: motor.and_then(|f| f.watchdog_trips),
-            watchdog_periods_p50: quantile(&trips, 0.5),
-            watchdog_periods_max: quantile(&trips, 1.0),
-            watchdog_trips_late: motor.map(|_| {
-                let limit = plan.launch.motor.watchdog_periods as f64;
-                trips.iter().filter(|p| **p > limit).count() as u64
-            }),
+            watchdog_periods_p50: motor.and_then(|m| m.watchdog_periods).map(|w| w.p50),
+            watchdog_periods_max: motor.and_then(|m| m.watchdog_periods).map(|w| w.max),
+            watchdog_trips_late: motor.map(|m| m.watchdog_periods.map(|w| w.late).unwrap_or(0)),
             disarm_events: controllers
                 .iter()
                 .filter_map(|f| f.disarm_events)

@@ -3,7 +3,11 @@
 
 use super::{MotorStage, TorqueSteps};
 use crate::Result;
-use crate::runtime::{Context, Emit, FinalReport, Stage, WatchdogTrip, monotonic_ns, run_stage};
+use crate::latency::LatencyHistogram;
+use crate::runtime::{
+    Context, Emit, FinalReport, LONG_OUTAGE_PERIODS, Outage, Stage, WatchdogFigures, monotonic_ns,
+    run_stage,
+};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::reader::EntryHandle;
 use iceoryx2::prelude::SynchronousMultiplexing;
@@ -25,12 +29,16 @@ pub struct MotorNode<S: Service> {
     period_ns: f64,
     last_command_ns: u64,
     last_cycle: u64,
-    /// Per outage (the first trip), the time from the last command to the watchdog's 0 V.
-    trips: Vec<WatchdogTrip>,
+    /// Per outage (its first trip), last command → the watchdog's 0 V, ns.
+    trips: LatencyHistogram,
+    late_trips: u64,
+    /// The trip of the outage going on: (last cycle, periods to 0 V).
+    outage: Option<(u64, f64)>,
+    long_outages: Vec<Outage>,
 }
 
-/// Capacity of the trip record (allocated once).
-const MAX_TRIPS: usize = 1024;
+/// Capacity of the long-outage record (allocated once).
+const MAX_OUTAGES: usize = 256;
 
 impl<S: Service> MotorNode<S> {
     /// `watched`: the topics whose switches to watch the torque across (none in unit tests).
@@ -42,7 +50,10 @@ impl<S: Service> MotorNode<S> {
             period_ns: period_ns as f64,
             last_command_ns: 0,
             last_cycle: 0,
-            trips: Vec::with_capacity(MAX_TRIPS),
+            trips: LatencyHistogram::new(),
+            late_trips: 0,
+            outage: None,
+            long_outages: Vec::with_capacity(MAX_OUTAGES),
         }
     }
 }
@@ -52,7 +63,18 @@ impl<S: Service> Stage for MotorNode<S> {
     type Out = MotorVoltage;
 
     fn process(&mut self, cmd: &TorqueCommand, out: &mut MotorVoltage) -> Emit {
-        self.last_command_ns = monotonic_ns();
+        let now = monotonic_ns();
+        if let Some((last_cycle, zero)) = self.outage.take() {
+            let length = (now - self.last_command_ns) as f64 / self.period_ns;
+            if length >= LONG_OUTAGE_PERIODS && self.long_outages.len() < MAX_OUTAGES {
+                self.long_outages.push(Outage {
+                    last_cycle,
+                    zero_volts_after_periods: zero,
+                    length_periods: length,
+                });
+            }
+        }
+        self.last_command_ns = now;
         let k = cmd.header.cycle;
         self.last_cycle = k;
         for (topic, e) in &self.watched {
@@ -69,13 +91,15 @@ impl<S: Service> Stage for MotorNode<S> {
     fn on_deadline(&mut self, out: &mut MotorVoltage) -> Emit {
         let first_trip = !self.stage.watchdog.tripped();
         self.stage.watchdog_expired(out);
-        if first_trip && self.last_command_ns != 0 && self.trips.len() < MAX_TRIPS {
+        if first_trip && self.last_command_ns != 0 {
             // Stamped just before the 0 V sample goes out.
-            let periods = (monotonic_ns() - self.last_command_ns) as f64 / self.period_ns;
-            self.trips.push(WatchdogTrip {
-                last_cycle: self.last_cycle,
-                periods,
-            });
+            let ns = monotonic_ns() - self.last_command_ns;
+            let periods = ns as f64 / self.period_ns;
+            self.trips.record(ns);
+            if periods > self.stage.watchdog_periods as f64 {
+                self.late_trips += 1;
+            }
+            self.outage = Some((self.last_cycle, periods));
         }
         Emit::Publish
     }
@@ -91,7 +115,23 @@ impl<S: Service> Stage for MotorNode<S> {
         r.switch_steps = self.steps.switches.clone();
         let (p50, p99, max) = self.steps.normal();
         r.torque_steps_nm = Some([p50, p99, max]);
-        r.watchdog_trip_periods = self.trips.clone();
+        if self.stage.watchdog.trips > 0 {
+            r.watchdog_periods = Some(WatchdogFigures {
+                p50: self.trips.quantile(0.5) as f64 / self.period_ns,
+                max: self.trips.quantile(1.0) as f64 / self.period_ns,
+                late: self.late_trips,
+            });
+        }
+        let mut outages = self.long_outages.clone();
+        // One still going on at the end (the run stopped while a component was gone).
+        if let Some((last_cycle, zero)) = self.outage {
+            outages.push(Outage {
+                last_cycle,
+                zero_volts_after_periods: zero,
+                length_periods: (monotonic_ns() - self.last_command_ns) as f64 / self.period_ns,
+            });
+        }
+        r.long_outages = outages;
     }
 
     fn faults(&self) -> u64 {
