@@ -29,21 +29,30 @@ pub fn text(o: &Output) -> String {
     )
 }
 
-/// Runs `twip launch FILE --summary-json ... ARGS` and returns (output, summary).
-pub fn launch(file: &Path, args: &[&str], dir: &Path, tag: &str) -> (Output, serde_json::Value) {
+/// `twip launch FILE --quiet --summary-json DIR/TAG.json ARGS`, and that JSON's path.
+fn launch_command(file: &Path, args: &[&str], dir: &Path, tag: &str) -> (Command, PathBuf) {
     let json = dir.join(format!("{tag}.json"));
-    let out = twip()
-        .arg("launch")
+    let mut c = twip();
+    c.arg("launch")
         .arg(file)
         .arg("--quiet")
         .arg("--summary-json")
         .arg(&json)
-        .args(args)
-        .output()
-        .unwrap();
-    let summary = std::fs::read_to_string(&json)
+        .args(args);
+    (c, json)
+}
+
+fn read_summary(json: &Path, out: &Output) -> serde_json::Value {
+    std::fs::read_to_string(json)
         .map(|t| serde_json::from_str(&t).unwrap())
-        .unwrap_or_else(|e| panic!("no summary ({e}):\n{}", text(&out)));
+        .unwrap_or_else(|e| panic!("no summary ({e}):\n{}", text(out)))
+}
+
+/// Runs `twip launch FILE --summary-json ... ARGS` and returns (output, summary).
+pub fn launch(file: &Path, args: &[&str], dir: &Path, tag: &str) -> (Output, serde_json::Value) {
+    let (mut c, json) = launch_command(file, args, dir, tag);
+    let out = c.output().unwrap();
+    let summary = read_summary(&json, &out);
     (out, summary)
 }
 
@@ -55,14 +64,8 @@ pub struct Running {
 
 impl Running {
     pub fn start(file: &Path, args: &[&str], dir: &Path, tag: &str) -> Running {
-        let json = dir.join(format!("{tag}.json"));
-        let child = twip()
-            .arg("launch")
-            .arg(file)
-            .arg("--quiet")
-            .arg("--summary-json")
-            .arg(&json)
-            .args(args)
+        let (mut c, json) = launch_command(file, args, dir, tag);
+        let child = c
             .stdout(std::process::Stdio::piped())
             .stderr(std::process::Stdio::piped())
             .spawn()
@@ -149,9 +152,7 @@ impl Running {
     /// Waits for the launch to end; returns its output and summary.
     pub fn finish(self) -> (Output, serde_json::Value) {
         let out = self.child.wait_with_output().unwrap();
-        let summary = std::fs::read_to_string(&self.json)
-            .map(|t| serde_json::from_str(&t).unwrap())
-            .unwrap_or_else(|e| panic!("no summary ({e}):\n{}", text(&out)));
+        let summary = read_summary(&self.json, &out);
         (out, summary)
     }
 }
