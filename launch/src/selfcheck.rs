@@ -386,3 +386,36 @@ pub fn table(results: &[CaseResult], seed: u64, duration: f64) -> String {
     ));
     s
 }
+
+/// `twip diagnose --self-check`: runs the cases, prints the table, writes the JSON; exit code
+/// 1 when any case fails.
+pub fn run(
+    seed: u64,
+    duration: f64,
+    case: Option<&str>,
+    json: Option<&std::path::Path>,
+) -> Result<std::process::ExitCode, crate::Failure> {
+    use crate::Failure;
+    if let Some(c) = case
+        && !CASES.contains(&c)
+        && !EXTRA_CASES.contains(&c)
+    {
+        return Err(Failure::bad_input(format!(
+            "unknown self-check case `{c}`; allowed: {} (and, by name only, {})",
+            CASES.join(", "),
+            EXTRA_CASES.join(", ")
+        )));
+    }
+    let results = self_check(seed, duration, case, true).map_err(Failure::bad_input)?;
+    print!("{}", table(&results, seed, duration));
+    if let Some(path) = json {
+        let text = serde_json::to_string_pretty(&results).expect("results serialise");
+        std::fs::write(path, text + "\n")
+            .map_err(|e| Failure::failed(format!("{}: {e}", path.display())))?;
+    }
+    Ok(if results.iter().all(|r| r.pass) {
+        std::process::ExitCode::SUCCESS
+    } else {
+        std::process::ExitCode::FAILURE
+    })
+}

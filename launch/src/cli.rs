@@ -1,0 +1,308 @@
+//! The `twip` command line: every command, its options and their help text.
+
+use clap::{Parser, Subcommand, ValueEnum};
+use std::path::PathBuf;
+
+#[derive(Parser)]
+#[command(
+    name = "twip",
+    version,
+    about = "Two-wheeled balancing robot over iceoryx2 shared memory",
+    long_about = "Runs the balancing loop of Bageant's MIT thesis as independent processes \
+(sensor acquisition, Kalman filter, control law, motor output, and on a desktop a plant \
+simulator) that exchange fixed-size samples over iceoryx2 shared memory.\n\n\
+Start here:  twip launch            (the desktop robot, launch/desktop.toml, until Ctrl-C)\n\
+             twip launch --duration 10 --clock lockstep"
+)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+pub enum ClockArg {
+    Realtime,
+    Lockstep,
+}
+
+#[derive(Subcommand)]
+pub enum Command {
+    /// Start every component of a launch file, show a live status line, print a summary.
+    ///
+    /// Components start downstream first (motor, controller, estimator, sensor) and the plant
+    /// simulator last; each must report ready before the next starts. Ctrl-C or SIGTERM stops
+    /// them in order, motor output first (0 V). A component that dies is handled by its
+    /// role's `[ROLE.supervision] on_failure`: `stop_all` (the default: the run stops),
+    /// `restart` (a new instance, after `backoff_s`, up to `max_restarts`) or `ignore`; the
+    /// motor output dying always stops the run. `[[swap]]` entries replace components at fixed
+    /// simulated times; `twip swap` replaces one while it runs.
+    Launch {
+        /// Launch file (TOML).
+        #[arg(default_value = "launch/desktop.toml")]
+        file: PathBuf,
+        /// Stop after this many seconds of simulated time (overrides run.duration_s).
+        #[arg(long, value_name = "SECONDS")]
+        duration: Option<f64>,
+        /// Override run.clock.
+        #[arg(long, value_enum)]
+        clock: Option<ClockArg>,
+        /// Also write the summary as JSON to this file.
+        #[arg(long, value_name = "PATH")]
+        summary_json: Option<PathBuf>,
+        /// Simulate unmodelled effects (backlash, friction, delay, …) from this TOML file in the
+        /// plant and sensor (see README, "Effects files").
+        #[arg(long, value_name = "FILE")]
+        effects: Option<PathBuf>,
+        /// Record every control cycle to this CSV run log (adds the recorder role).
+        #[arg(long, value_name = "PATH")]
+        record: Option<PathBuf>,
+        /// No live status line.
+        #[arg(long, short)]
+        quiet: bool,
+    },
+    /// Run a launch headless in lockstep, in one process, with unmodelled effects from an
+    /// effects file, and write the run log (CSV). The same role implementations as
+    /// `twip launch`, in the pipeline's order; a 60 s log takes well under a second.
+    Simulate {
+        /// Launch file (needs run.duration_s or --duration).
+        file: PathBuf,
+        /// Effects the simulated robot has (TOML; see README, "Effects files").
+        #[arg(long, value_name = "FILE")]
+        effects: Option<PathBuf>,
+        /// Simulated seconds (overrides run.duration_s).
+        #[arg(long, value_name = "SECONDS")]
+        duration: Option<f64>,
+        /// The run log to write.
+        #[arg(long, value_name = "PATH", default_value = "run.csv")]
+        out: PathBuf,
+    },
+    /// Validate a launch file (and its parameter file and control-law design) without starting
+    /// anything; prints the resolved plan as JSON.
+    Check {
+        #[arg(default_value = "launch/desktop.toml")]
+        file: PathBuf,
+    },
+    /// Print the plant's constants (H1, H2, H3, a, D), its transfer functions with poles and
+    /// zeros, controllability, and for a control law its gains or C(s), closed-loop poles
+    /// (design model, discretised at the control rate, with back-EMF) and margins.
+    Design {
+        /// Launch file whose parameters and `[controller]` settings to use; without one, the
+        /// built-in Appendix A parameters and the default controller settings at 1 kHz.
+        file: Option<PathBuf>,
+        /// Which law to analyse (default: the launch file's `law`): lqr, pole_placement, pid,
+        /// lead_lag, manual, transfer_function, or all.
+        #[arg(long)]
+        law: Option<String>,
+        /// Machine-readable output.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Recompute the analysis of chapters 2–5 of the thesis as a table of claims (the
+    /// thesis's value, ours, whether they agree, the evidence), and with --out write the
+    /// figures (root loci, Bode plots, pulse responses) as SVG.
+    Reproduce {
+        /// Parameter file (default: the built-in Appendix A file).
+        #[arg(long)]
+        params: Option<PathBuf>,
+        /// Machine-readable output: a list of {id, claim, thesis, ours, agrees, evidence}.
+        #[arg(long)]
+        json: bool,
+        /// Folder for the SVG figures.
+        #[arg(long, value_name = "DIR")]
+        out: Option<PathBuf>,
+    },
+    /// Diagnose the sim-to-real gap of a run log: the nominal model's held-out prediction
+    /// error per signal, where it lies (regimes, bands, worst windows), which unmodelled
+    /// effect of the library explains it (fitted, ranked, accepted when significant), and how
+    /// far the gap shrinks. Markdown on stdout; a progress bar on stderr while fitting.
+    Diagnose {
+        /// Run log (CSV; see README, "Run logs"). Not needed with --self-check.
+        #[arg(required_unless_present = "self_check")]
+        log: Option<PathBuf>,
+        /// Check the diagnosis itself: truth logs with each effect of the library at a random
+        /// realistic size (seeded), two at once, none, and one outside the library, each
+        /// diagnosed without its effects file; prints a pass/fail table. Exit code 1 if any
+        /// case fails.
+        #[arg(long)]
+        self_check: bool,
+        /// Self-check: seed of the effect sizes.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Self-check: seconds of each truth log.
+        #[arg(long, default_value_t = 20.0)]
+        duration: f64,
+        /// Self-check: run only this case (null, back_emf, input_delay, …).
+        #[arg(long)]
+        case: Option<String>,
+        /// The nominal model's parameter file (default: the project's, as the thesis designed
+        /// it: no back-EMF).
+        #[arg(long, value_name = "PARAMS")]
+        model: Option<PathBuf>,
+        /// Also write the report as JSON.
+        #[arg(long, value_name = "PATH")]
+        json: Option<PathBuf>,
+        /// Also write a self-contained HTML report with SVG figures.
+        #[arg(long, value_name = "PATH")]
+        html: Option<PathBuf>,
+    },
+    /// Run one built-in component in this process (the launcher starts these).
+    ///
+    /// Started by hand against a running launch's plan file, a component joins the launch as
+    /// an unmanaged instance: it runs on the live inputs, but nothing acts on its outputs (the
+    /// consumers take only the sources the launcher made active, and report the others as
+    /// intruders). To replace a running component, use `twip swap`.
+    Component {
+        /// sensor, estimator, controller, motor, plant or recorder.
+        role: String,
+        /// The plan file the launcher wrote (its path is printed with RUST_LOG=twip=debug).
+        #[arg(long, value_name = "FILE")]
+        plan: PathBuf,
+        /// Instance number (the launcher numbers its own 0, 1, …); default: $TWIP_INSTANCE, or
+        /// an unmanaged number from 128 up.
+        #[arg(long)]
+        instance: Option<u32>,
+    },
+    /// Measure the pipeline on this machine: sensor→motor latency percentiles in realtime,
+    /// and lockstep speed as a multiple of real time.
+    Bench {
+        /// Launch file of the realtime measurement.
+        #[arg(long, default_value = "launch/desktop.toml")]
+        realtime_file: PathBuf,
+        /// Launch file of the lockstep measurement (its duration is used).
+        #[arg(long, default_value = "launch/lockstep.toml")]
+        lockstep_file: PathBuf,
+        /// Seconds of the realtime run [default: 30]; with --diagnosis, of each log [default: 60].
+        #[arg(long)]
+        seconds: Option<f64>,
+        /// Number of lockstep runs [default: 5]; with --diagnosis, runs per log [default: 3].
+        #[arg(long)]
+        runs: Option<usize>,
+        /// Benchmark the diagnosis instead: the time `twip diagnose` takes on identification
+        /// logs (a null log, back-EMF, back-EMF with an input delay).
+        #[arg(long)]
+        diagnosis: bool,
+        /// Also write the figures as JSON.
+        #[arg(long, value_name = "PATH")]
+        json: Option<PathBuf>,
+    },
+    /// Replace a component of a running launch, make before break.
+    ///
+    /// The new instance starts, warms up on the live inputs (a controller continues the last
+    /// command and hands over smoothly: bumpless transfer; an estimator continues from the
+    /// current estimate), the consumers switch to it at a cycle boundary, and the old instance
+    /// exits. A swap that cannot be done (unknown role, implementation, law or key; a law that
+    /// cannot be designed; a new instance that does not become ready in time) is refused and
+    /// changes nothing. Exit code 0 swapped, 1 refused, 2 bad arguments or no launch.
+    ///
+    /// Examples:
+    ///
+    ///   twip swap controller --law pole_placement
+    ///
+    ///   twip swap controller --set torque_limit_nm=2.0 --set lqr.max_state=[1,1,0.1,0.5]
+    ///
+    ///   twip swap estimator --impl mock
+    Swap {
+        /// sensor, estimator or controller.
+        role: String,
+        /// `mock`, `real`, or the path of an executable of your own for the role.
+        #[arg(long = "impl", value_name = "mock|real|PATH")]
+        implementation: Option<String>,
+        /// The controller's law (lqr, pole_placement, pid, lead_lag, manual, transfer_function).
+        #[arg(long)]
+        law: Option<String>,
+        /// A field of the role's launch-file section, dotted for sub-tables (repeatable).
+        #[arg(long, value_name = "KEY=VALUE")]
+        set: Vec<String>,
+        /// How long the new instance runs on the live inputs before the switch, s.
+        #[arg(long, value_name = "SECONDS", default_value_t = 0.1)]
+        warmup: f64,
+        /// The launch (its launcher's PID, see `twip ps`); default: the only one running.
+        #[arg(long, value_name = "PID")]
+        launch: Option<u32>,
+        /// Print the launcher's reply as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// List running launches and their components: role, instance, implementation, PID,
+    /// state, active or standby, rate, missed deadlines, restarts, intruders.
+    Ps {
+        #[arg(long, value_name = "PID")]
+        launch: Option<u32>,
+        #[arg(long)]
+        json: bool,
+    },
+    /// List the topics of a running launch: service, payload type and size, publishers,
+    /// subscribers, rate (measured over --window).
+    Topics {
+        #[arg(long, value_name = "PID")]
+        launch: Option<u32>,
+        /// Seconds over which rates are counted.
+        #[arg(long, value_name = "SECONDS", default_value_t = 1.0)]
+        window: f64,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Print the samples of a topic, decoded in physical units (the units are in the field
+    /// names), until Ctrl-C or --count. Every publisher's samples are shown, with their source.
+    Echo {
+        /// A topic name, e.g. twip/control/torque (see `twip topics`).
+        topic: String,
+        #[arg(long, value_name = "PID")]
+        launch: Option<u32>,
+        /// Stop after this many samples.
+        #[arg(long, short = 'n')]
+        count: Option<u64>,
+        /// One JSON object per sample.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Measure a topic's rate and period jitter per publisher, from the samples' publish
+    /// stamps, every --window seconds until Ctrl-C or --reports.
+    Hz {
+        /// A topic name, e.g. twip/plant/state.
+        topic: String,
+        #[arg(long, value_name = "PID")]
+        launch: Option<u32>,
+        #[arg(long, value_name = "SECONDS", default_value_t = 1.0)]
+        window: f64,
+        /// Stop after this many reports.
+        #[arg(long)]
+        reports: Option<u64>,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Remove iceoryx2 resources and run directories left behind by twip launches whose
+    /// launcher has died.
+    Clean,
+}
+
+impl Command {
+    /// How error messages name the command: `twip NAME: …`.
+    pub fn name(&self) -> String {
+        match self {
+            Command::Launch { .. } => "launch".into(),
+            Command::Simulate { .. } => "simulate".into(),
+            Command::Check { .. } => "check".into(),
+            Command::Design { .. } => "design".into(),
+            Command::Reproduce { .. } => "reproduce".into(),
+            Command::Diagnose {
+                self_check: true, ..
+            } => "diagnose --self-check".into(),
+            Command::Diagnose { .. } => "diagnose".into(),
+            Command::Component { role, .. } => match twip_interfaces::Role::from_name(role) {
+                Some(r) => format!("component {}", r.name()),
+                None => "component".into(),
+            },
+            Command::Bench {
+                diagnosis: true, ..
+            } => "bench --diagnosis".into(),
+            Command::Bench { .. } => "bench".into(),
+            Command::Swap { .. } => "swap".into(),
+            Command::Ps { .. } => "ps".into(),
+            Command::Topics { .. } => "topics".into(),
+            Command::Echo { .. } => "echo".into(),
+            Command::Hz { .. } => "hz".into(),
+            Command::Clean => "clean".into(),
+        }
+    }
+}

@@ -1,0 +1,58 @@
+//! `twip diagnose LOG`: the sim-to-real gap of a run log, as Markdown on stdout, and as JSON
+//! and HTML on request. (`--self-check` is `selfcheck.rs`.)
+
+use std::path::Path;
+
+pub fn diagnose(
+    log: &Path,
+    model: Option<&Path>,
+    json: Option<&Path>,
+    html_out: Option<&Path>,
+) -> Result<(), String> {
+    use std::io::{IsTerminal, Write};
+    let text = std::fs::read_to_string(log).map_err(|e| format!("{}: {e}", log.display()))?;
+    let parsed = twip_model::runlog::RunLog::parse(&text, 100)
+        .map_err(|e| format!("{}: {e}", log.display()))?;
+    let params = match model {
+        Some(p) => twip_model::Params::load(p).map_err(|e| e.to_string())?,
+        None => twip_model::Params::thesis(),
+    };
+    let tty = std::io::stderr().is_terminal();
+    let started = std::time::Instant::now();
+    let mut progress = |done: usize, total: usize, what: &str| {
+        let width = 30;
+        let filled = (done * width)
+            .checked_div(total)
+            .unwrap_or(width)
+            .min(width);
+        let line = format!(
+            "fitting [{}{}] {done}/{total} {what}",
+            "#".repeat(filled),
+            " ".repeat(width - filled)
+        );
+        let mut err = std::io::stderr().lock();
+        if tty {
+            let _ = write!(err, "\r\x1b[2K{line}");
+        } else if done == total {
+            let _ = writeln!(err, "{line}");
+        }
+        let _ = err.flush();
+    };
+    let options = twip_diagnosis::Options::default();
+    let report = twip_diagnosis::diagnose(&parsed, &params, &options, &mut progress)?;
+    if tty {
+        eprintln!();
+    }
+    print!("{}", twip_diagnosis::markdown(&report));
+    println!("\n_diagnosed in {:.2} s_", started.elapsed().as_secs_f64());
+    if let Some(path) = json {
+        let text = serde_json::to_string_pretty(&report).expect("reports serialise");
+        std::fs::write(path, text + "\n").map_err(|e| format!("{}: {e}", path.display()))?;
+    }
+    if let Some(path) = html_out {
+        let data = twip_diagnosis::plot_data(&parsed, &params, &options, &report);
+        let page = crate::html::report(&report, &data, &log.display().to_string())?;
+        std::fs::write(path, page).map_err(|e| format!("{}: {e}", path.display()))?;
+    }
+    Ok(())
+}
