@@ -12,12 +12,44 @@ pub fn twip() -> Command {
     c
 }
 
-/// A scratch directory unique to this test process and name.
-pub fn scratch(name: &str) -> PathBuf {
+/// A scratch directory unique to this test process and name, removed when the test passes
+/// (kept after a failure, for a look at what the test wrote).
+pub fn scratch(name: &str) -> Scratch {
     let dir = std::env::temp_dir().join(format!("twip-test-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
-    dir
+    Scratch(dir)
+}
+
+pub struct Scratch(PathBuf);
+
+impl std::ops::Deref for Scratch {
+    type Target = Path;
+    fn deref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl AsRef<Path> for Scratch {
+    fn as_ref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl AsRef<std::ffi::OsStr> for Scratch {
+    fn as_ref(&self) -> &std::ffi::OsStr {
+        self.0.as_os_str()
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        if std::thread::panicking() {
+            eprintln!("kept {} for a look", self.0.display());
+        } else {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
 }
 
 pub fn text(o: &Output) -> String {

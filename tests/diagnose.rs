@@ -146,6 +146,23 @@ fn bad_logs_are_named_by_row_and_column_and_usable_rows_kept() {
         "{}",
         text(&out)
     );
+    // Long enough, but a row missing every 0.2 s: no prediction window fits between two
+    // gaps. The error says so rather than calling a 20 s log short.
+    let holey: String = text_in
+        .lines()
+        .enumerate()
+        .filter(|(k, _)| *k == 0 || k % 200 != 0)
+        .map(|(_, l)| format!("{l}\n"))
+        .collect();
+    let f = dir.join("holey.csv");
+    std::fs::write(&f, holey).unwrap();
+    let out = twip().arg("diagnose").arg(&f).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("gaps in time") && !err.contains("too short"),
+        "{err}"
+    );
     // A stuck encoder: every row's encoder_angle the same. Named, not diagnosed.
     let stuck: String = text_in
         .lines()

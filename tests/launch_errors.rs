@@ -211,3 +211,77 @@ fn reproduce_writes_every_figure_as_svg() {
         );
     }
 }
+
+#[test]
+fn every_command_and_help_help_explain_themselves() {
+    let out = twip().args(["help", "--help"]).output().unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+    let out = twip().args(["help", "launch"]).output().unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(
+        String::from_utf8_lossy(&out.stdout).contains("Usage: twip launch"),
+        "{}",
+        text(&out)
+    );
+    let out = twip().args(["help", "lunch"]).output().unwrap();
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("launch, simulate"));
+}
+
+#[test]
+fn options_that_would_be_ignored_are_refused() {
+    for args in [
+        &["diagnose", "run.csv", "--seed", "3"][..],
+        &["diagnose", "run.csv", "--case", "null"],
+        &["diagnose", "run.csv", "--self-check"],
+        &["diagnose", "--self-check", "--html", "x.html"],
+    ] {
+        let out = twip().args(args).output().unwrap();
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {}", text(&out));
+    }
+    // A missing file is bad input for bench as for every other command.
+    let out = twip()
+        .args(["bench", "--realtime-file", "no/such.toml"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("no/such.toml"));
+}
+
+#[test]
+fn simulate_without_out_never_replaces_a_log() {
+    let dir = scratch("simulate_default_out");
+    let file = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("launch/identification.toml");
+    let run = || {
+        twip()
+            .current_dir(&dir)
+            .arg("simulate")
+            .arg(&file)
+            .args(["--duration", "0.5"])
+            .output()
+            .unwrap()
+    };
+    let out = run();
+    assert!(out.status.success(), "{}", text(&out));
+    std::fs::write(dir.join("run.csv"), "mine\n").unwrap();
+    let out = run();
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--out"));
+    assert_eq!(
+        std::fs::read_to_string(dir.join("run.csv")).unwrap(),
+        "mine\n"
+    );
+}
+
+#[test]
+fn quiet_launch_prints_no_info_lines() {
+    let out = twip()
+        .args(["launch", "launch/lockstep.toml", "--duration", "0.2", "-q"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!err.contains("INFO"), "{err}");
+    // The summary is still printed.
+    assert!(String::from_utf8_lossy(&out.stdout).contains("completed"));
+}

@@ -115,11 +115,16 @@ pub fn remove_prefix(prefix: &str) {
 }
 
 /// Whether a twip launcher with this PID is running (a reused PID of another program counts
-/// as dead).
+/// as dead, and so does a killed launcher its parent has not reaped yet: a zombie).
 pub fn launcher_alive(pid: u32) -> bool {
-    std::fs::read_to_string(format!("/proc/{pid}/comm"))
-        .map(|c| c.trim() == "twip")
-        .unwrap_or(false)
+    // /proc/PID/stat is "PID (COMM) STATE …"; COMM may itself contain parentheses.
+    std::fs::read_to_string(format!("/proc/{pid}/stat")).is_ok_and(|stat| {
+        let (Some(open), Some(close)) = (stat.find('('), stat.rfind(')')) else {
+            return false;
+        };
+        let state = stat[close + 1..].trim_start().chars().next();
+        &stat[open + 1..close] == "twip" && !matches!(state, Some('Z' | 'X'))
+    })
 }
 
 /// A component's exit when its launcher is gone (killed): the last one out removes the
@@ -138,5 +143,34 @@ pub fn orphaned_exit(prefix: &str, run_dir: Option<&Path>) {
             return;
         }
         std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A process named `twip` is a live launcher until it is killed, also before its parent
+    /// reaps it (a zombie still has a /proc entry and its name).
+    #[test]
+    fn a_killed_unreaped_launcher_is_dead() {
+        let dir = std::env::temp_dir().join(format!("twip-unit-alive-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let exe = dir.join("twip");
+        std::fs::copy("/bin/sleep", &exe).unwrap();
+        let mut child = std::process::Command::new(&exe).arg("30").spawn().unwrap();
+        let pid = child.id();
+        assert!(launcher_alive(pid));
+        // SAFETY: a signal to our own child.
+        unsafe { libc::kill(pid as i32, libc::SIGKILL) };
+        let zombie = (0..200).any(|_| {
+            std::thread::sleep(std::time::Duration::from_millis(5));
+            std::fs::read_to_string(format!("/proc/{pid}/stat")).is_ok_and(|s| s.contains(") Z"))
+        });
+        assert!(zombie, "the killed child should linger unreaped");
+        assert!(!launcher_alive(pid));
+        child.wait().unwrap();
+        assert!(!launcher_alive(pid));
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

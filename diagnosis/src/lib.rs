@@ -672,6 +672,46 @@ fn minimise_with(
     }
 }
 
+/// The shortest log the diagnosis accepts, s: three identification and three held-out blocks.
+pub fn min_log_s(o: &Options) -> f64 {
+    6.0 * o.block_s
+}
+
+/// Why a log has too few windows: too short overall, or cut into pieces too short for a
+/// prediction window by gaps in time (dropped rows).
+fn too_short(d: &Prepared, o: &Options, sp: &Split) -> String {
+    let n = d.len();
+    let pieces: Vec<usize> = (0..n)
+        .filter(|&k| d.seg_start[k] == k)
+        .map(|k| d.seg_end[k] - k)
+        .collect();
+    let span_s = match (d.t.first(), d.t.last()) {
+        (Some(a), Some(b)) => b - a,
+        _ => 0.0,
+    };
+    let counts = format!(
+        "{} identification windows and {} held-out blocks (at least 20 and 3 are needed)",
+        sp.id.len(),
+        sp.heldout_blocks.len()
+    );
+    if pieces.len() > 1 && span_s >= min_log_s(o) {
+        let longest = pieces.iter().max().copied().unwrap_or(0) as f64 * d.dt;
+        format!(
+            "the log has {} gaps in time (rows missing or dropped): its {span_s:.1} s are cut into              {} contiguous pieces, the longest {longest:.2} s, which make only {counts}. A              prediction window needs {:.2} s of contiguous rows; at least {:.0} s of such log              are needed",
+            pieces.len() - 1,
+            pieces.len(),
+            o.horizon_s + 2.0 * predict::INIT_HALF_WIDTH as f64 * d.dt,
+            min_log_s(o)
+        )
+    } else {
+        format!(
+            "the log is too short to diagnose: {n} usable rows at {:.1} ms ({span_s:.1} s) make              {counts}; at least {:.0} s of log are needed",
+            d.dt * 1e3,
+            min_log_s(o)
+        )
+    }
+}
+
 /// Diagnoses a log against the nominal model of `params`. `progress(done, total, what)` is
 /// called while fitting.
 pub fn diagnose(
@@ -687,14 +727,7 @@ pub fn diagnose(
     d.gap_tracks
         .set_blocks(sp.block_len, sp.block_len.saturating_sub(horizon));
     if sp.id.len() < 20 || sp.heldout_blocks.len() < 3 {
-        return Err(format!(
-            "the log is too short to diagnose: {} usable rows at {:.1} ms make {} identification windows and {} held-out blocks; at least {:.0} s of log are needed",
-            d.len(),
-            d.dt * 1e3,
-            sp.id.len(),
-            sp.heldout_blocks.len(),
-            6.0 * o.block_s
-        ));
+        return Err(too_short(&d, o, &sp));
     }
     let v_std = {
         let mean = d.v.iter().sum::<f64>() / d.len() as f64;

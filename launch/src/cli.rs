@@ -7,6 +7,8 @@ use std::path::PathBuf;
 #[command(
     name = "twip",
     version,
+    // Our own `help` command, so that `twip help --help` works like every other command's.
+    disable_help_subcommand = true,
     about = "Two-wheeled balancing robot over iceoryx2 shared memory",
     long_about = "Runs the balancing loop of Bageant's MIT thesis as independent processes \
 (sensor acquisition, Kalman filter, control law, motor output, and on a desktop a plant \
@@ -72,9 +74,10 @@ pub enum Command {
         /// Simulated seconds (overrides run.duration_s).
         #[arg(long, value_name = "SECONDS")]
         duration: Option<f64>,
-        /// The run log to write.
-        #[arg(long, value_name = "PATH", default_value = "run.csv")]
-        out: PathBuf,
+        /// The run log to write (replaced if it exists). Without --out: `run.csv`, which must
+        /// not exist yet.
+        #[arg(long, value_name = "PATH")]
+        out: Option<PathBuf>,
     },
     /// Validate a launch file (and its parameter file and control-law design) without starting
     /// anything; prints the resolved plan as JSON.
@@ -116,8 +119,8 @@ pub enum Command {
     /// effect of the library explains it (fitted, ranked, accepted when significant), and how
     /// far the gap shrinks. Markdown on stdout; a progress bar on stderr while fitting.
     Diagnose {
-        /// Run log (CSV; see README, "Run logs"). Not needed with --self-check.
-        #[arg(required_unless_present = "self_check")]
+        /// Run log (CSV; see README, "Run logs"). Not with --self-check.
+        #[arg(required_unless_present = "self_check", conflicts_with = "self_check")]
         log: Option<PathBuf>,
         /// Check the diagnosis itself: truth logs with each effect of the library at a random
         /// realistic size (seeded), two at once, none, and one outside the library, each
@@ -125,24 +128,24 @@ pub enum Command {
         /// case fails.
         #[arg(long)]
         self_check: bool,
-        /// Self-check: seed of the effect sizes.
-        #[arg(long, default_value_t = 1)]
-        seed: u64,
-        /// Self-check: seconds of each truth log.
-        #[arg(long, default_value_t = 20.0)]
-        duration: f64,
+        /// Self-check: seed of the effect sizes [default: 1].
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Self-check: seconds of each truth log [default: 20].
+        #[arg(long, value_name = "SECONDS")]
+        duration: Option<f64>,
         /// Self-check: run only this case (null, back_emf, input_delay, …).
         #[arg(long)]
         case: Option<String>,
         /// The nominal model's parameter file (default: the project's, as the thesis designed
-        /// it: no back-EMF).
-        #[arg(long, value_name = "PARAMS")]
+        /// it: no back-EMF). Not with --self-check.
+        #[arg(long, value_name = "PARAMS", conflicts_with = "self_check")]
         model: Option<PathBuf>,
         /// Also write the report as JSON.
         #[arg(long, value_name = "PATH")]
         json: Option<PathBuf>,
-        /// Also write a self-contained HTML report with SVG figures.
-        #[arg(long, value_name = "PATH")]
+        /// Also write a self-contained HTML report with SVG figures. Not with --self-check.
+        #[arg(long, value_name = "PATH", conflicts_with = "self_check")]
         html: Option<PathBuf>,
     },
     /// Run one built-in component in this process (the launcher starts these).
@@ -177,8 +180,9 @@ pub enum Command {
         /// Number of lockstep runs [default: 5]; with --diagnosis, runs per log [default: 3].
         #[arg(long)]
         runs: Option<usize>,
-        /// Benchmark the diagnosis instead: the time `twip diagnose` takes on identification
-        /// logs (a null log, back-EMF, back-EMF with an input delay).
+        /// Benchmark the diagnosis instead: the time `twip diagnose` takes on four
+        /// identification logs (a null log, back-EMF, back-EMF with an input delay, backlash)
+        /// and what it identified.
         #[arg(long)]
         diagnosis: bool,
         /// Also write the figures as JSON.
@@ -274,6 +278,11 @@ pub enum Command {
     /// Remove iceoryx2 resources and run directories left behind by twip launches whose
     /// launcher has died.
     Clean,
+    /// Print the help of twip, or of one command (the same as `twip COMMAND --help`).
+    Help {
+        /// The command, e.g. launch.
+        command: Option<String>,
+    },
 }
 
 impl Command {
@@ -303,6 +312,7 @@ impl Command {
             Command::Echo { .. } => "echo".into(),
             Command::Hz { .. } => "hz".into(),
             Command::Clean => "clean".into(),
+            Command::Help { .. } => "help".into(),
         }
     }
 }

@@ -11,7 +11,7 @@ pub fn diagnose(
 ) -> Result<(), String> {
     use std::io::{IsTerminal, Write};
     let text = std::fs::read_to_string(log).map_err(|e| format!("{}: {e}", log.display()))?;
-    let parsed = twip_model::runlog::RunLog::parse(&text, 100)
+    let parsed = twip_model::runlog::RunLog::parse(&text, 2)
         .map_err(|e| format!("{}: {e}", log.display()))?;
     let params = match model {
         Some(p) => twip_model::Params::load(p).map_err(|e| e.to_string())?,

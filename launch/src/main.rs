@@ -75,6 +75,12 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             record,
             quiet,
         } => {
+            if quiet && std::env::var_os("RUST_LOG").is_none() {
+                // Quiet means warnings and errors only, from the launcher and (inherited) from
+                // every component it starts.
+                // SAFETY: no other thread runs yet; nothing reads the environment concurrently.
+                unsafe { std::env::set_var("RUST_LOG", "warn") };
+            }
             twip_components::runtime::init_logging();
             let clock = clock.map(|c| match c {
                 ClockArg::Realtime => Clock::Realtime,
@@ -99,7 +105,7 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             &file,
             effects.as_deref(),
             duration,
-            &out,
+            out.as_deref(),
         )),
         Command::Check { file } => {
             let plan =
@@ -128,8 +134,30 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             json,
             html,
         } => {
-            if self_check {
-                return selfcheck::run(seed, duration, case.as_deref(), json.as_deref());
+            if !self_check {
+                let stray: Vec<&str> = [
+                    ("--seed", seed.is_some()),
+                    ("--duration", duration.is_some()),
+                    ("--case", case.is_some()),
+                ]
+                .iter()
+                .filter(|(_, given)| *given)
+                .map(|(flag, _)| *flag)
+                .collect();
+                if !stray.is_empty() {
+                    return Err(Failure::bad_input(format!(
+                        "{}: only with --self-check (a log's diagnosis has no seed or case, and its \
+                         length is the log's)",
+                        stray.join(", ")
+                    )));
+                }
+            } else {
+                return selfcheck::run(
+                    seed.unwrap_or(1),
+                    duration.unwrap_or(20.0),
+                    case.as_deref(),
+                    json.as_deref(),
+                );
             }
             let log = log.expect("clap requires LOG without --self-check");
             bad_input(diagnose::diagnose(
@@ -158,15 +186,25 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             runs,
             json,
             ..
-        } => bench::bench(
-            &realtime_file,
-            &lockstep_file,
-            seconds.unwrap_or(30.0),
-            runs.unwrap_or(5),
-            json.as_ref(),
-        )
-        .map(|()| ExitCode::SUCCESS)
-        .map_err(Failure::failed),
+        } => {
+            for f in [&realtime_file, &lockstep_file] {
+                if !f.is_file() {
+                    return Err(Failure::bad_input(format!(
+                        "{}: no such launch file",
+                        f.display()
+                    )));
+                }
+            }
+            bench::bench(
+                &realtime_file,
+                &lockstep_file,
+                seconds.unwrap_or(30.0),
+                runs.unwrap_or(5),
+                json.as_ref(),
+            )
+            .map(|()| ExitCode::SUCCESS)
+            .map_err(Failure::failed)
+        }
         Command::Swap {
             role,
             implementation,
@@ -228,7 +266,32 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             println!("removed the leftovers of {n} dead twip launch(es)");
             Ok(ExitCode::SUCCESS)
         }
+        Command::Help { command } => help(command.as_deref()),
     }
+}
+
+/// `twip help [COMMAND]`.
+fn help(command: Option<&str>) -> Result<ExitCode, Failure> {
+    use clap::CommandFactory;
+    let mut cli = Cli::command();
+    cli.build();
+    let names: Vec<String> = cli
+        .get_subcommands()
+        .map(|c| c.get_name().to_string())
+        .collect();
+    let target = match command {
+        None => &mut cli,
+        Some(name) => cli.find_subcommand_mut(name).ok_or_else(|| {
+            Failure::bad_input(format!(
+                "unknown command `{name}`; the commands are {}",
+                names.join(", ")
+            ))
+        })?,
+    };
+    target
+        .print_long_help()
+        .map_err(|e| Failure::failed(e.to_string()))?;
+    Ok(ExitCode::SUCCESS)
 }
 
 /// iceoryx2 logs only errors, as in the components; and a tool that looks at or changes a

@@ -226,19 +226,26 @@ pub fn self_check(
     let (null, _) = run_case(&launch, Effects::default())?;
     let floor = null.gap_before.total;
     let mut out = vec![];
-    for (k, &case) in CASES.iter().chain(&EXTRA_CASES).enumerate() {
+    let selected = |case: &str| match only {
+        Some(o) => o == case,
+        None => !EXTRA_CASES.contains(&case),
+    };
+    let total = CASES
+        .iter()
+        .chain(&EXTRA_CASES)
+        .filter(|c| selected(c))
+        .count();
+    let mut done = 0;
+    for &case in CASES.iter().chain(&EXTRA_CASES) {
         // Every case draws its sizes in order, whether or not it is run, so a case's sizes
         // do not depend on which others were selected.
         let (fx, truth) = case_effects(case, &mut rng);
-        if only.is_some_and(|o| o != case) || (only.is_none() && EXTRA_CASES.contains(&case)) {
+        if !selected(case) {
             continue;
         }
+        done += 1;
         if progress {
-            eprintln!(
-                "self-check {}/{}: {case}",
-                k + 1,
-                CASES.len() + EXTRA_CASES.len()
-            );
+            eprintln!("self-check {done}/{total}: {case}");
         }
         let r = if case == "null" {
             null.clone()

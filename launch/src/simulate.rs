@@ -4,12 +4,26 @@
 use std::path::Path;
 use twip_components::plan::Clock;
 
+/// The run log written without --out.
+const DEFAULT_OUT: &str = "run.csv";
+
 pub fn simulate(
     file: &Path,
     effects: Option<&Path>,
     duration: Option<f64>,
-    out: &Path,
+    out: Option<&Path>,
 ) -> Result<(), String> {
+    // An explicit --out replaces its file; the default name never replaces an earlier run.
+    let out = match out {
+        Some(p) => p,
+        None if Path::new(DEFAULT_OUT).exists() => {
+            return Err(format!(
+                "{DEFAULT_OUT} exists (an earlier run log?); pass --out PATH to name the log to \
+                 write (an explicit --out replaces its file)"
+            ));
+        }
+        None => Path::new(DEFAULT_OUT),
+    };
     let mut plan = crate::launcher::resolve(file, duration, Some(Clock::Lockstep), "twipsim_")?;
     if let Some(fx) = effects {
         plan.effects = twip_model::effects::Effects::load(fx).map_err(|e| e.to_string())?;
