@@ -285,3 +285,45 @@ fn quiet_launch_prints_no_info_lines() {
     // The summary is still printed.
     assert!(String::from_utf8_lossy(&out.stdout).contains("completed"));
 }
+
+#[test]
+fn every_allowed_rate_designs_or_names_the_rate_as_the_cause() {
+    let dir = scratch("rates");
+    let desktop = std::fs::read_to_string(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("launch/desktop.toml"),
+    )
+    .unwrap();
+    let at = |hz: &str, law: &str| {
+        let text: String = desktop
+            .lines()
+            .map(|l| {
+                if l.starts_with("rate_hz =") {
+                    format!("rate_hz = {hz}\n")
+                } else if l.starts_with("law =") {
+                    format!("law = \"{law}\"\n")
+                } else if l.starts_with("params =") {
+                    // The copy lives elsewhere: the built-in Appendix A parameters.
+                    String::new()
+                } else {
+                    format!("{l}\n")
+                }
+            })
+            .collect();
+        let file = dir.join(format!("r{hz}_{law}.toml"));
+        std::fs::write(&file, text).unwrap();
+        twip().arg("check").arg(&file).output().unwrap()
+    };
+    for law in ["lqr", "pole_placement", "pid"] {
+        for hz in ["3000.0", "20000.0", "100000.0"] {
+            let out = at(hz, law);
+            assert!(out.status.success(), "{law} at {hz} Hz: {}", text(&out));
+        }
+    }
+    let out = at("1.0", "lqr");
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("control rate is the cause") && err.contains("designs from"),
+        "{err}"
+    );
+}

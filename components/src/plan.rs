@@ -1113,9 +1113,11 @@ impl Plan {
         }
         if sw.role == Role::Controller && plan.launch.controller.executable.is_none() {
             crate::controller::build_law(&plan).map_err(|e| match e {
-                Error::Model(m) => {
-                    format!("[controller.{}]: {m}", plan.launch.controller.law.name())
-                }
+                Error::Model(m) => format!(
+                    "[controller.{}]: {m}{}",
+                    plan.launch.controller.law.name(),
+                    crate::controller::rate_note(&plan).unwrap_or_default()
+                ),
                 other => other.to_string(),
             })?;
         }

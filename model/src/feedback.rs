@@ -84,10 +84,42 @@ impl Model {
         c
     }
 
+    ///
+    /// Scale-aware: the test runs on the model shifted and scaled to unit size (see
+    /// [`Model::normalised`]), whose Krylov columns are as well separated at a 100 kHz ZOH
+    /// model (A ≈ I + A_c·dt, B ≈ B_c·dt) as for the continuous one. On the raw discrete
+    /// model the columns B, A·B, … differ only in terms of order dt, dt², dt³, and above
+    /// ≈ 3 kHz a rank test took them for dependent.
     pub fn is_controllable(&self) -> bool {
-        let c = self.controllability();
-        let scale = c.abs().max().max(1e-300);
-        c.rank(1e-10 * scale) == self.dim()
+        let (m, _, _) = self.normalised();
+        let mut c = m.controllability();
+        for mut col in c.column_iter_mut() {
+            let norm = col.norm();
+            if norm > 0.0 {
+                col /= norm;
+            }
+        }
+        c.rank(1e-10) == self.dim()
+    }
+
+    /// (Ã, B̃, σ, h) with A = σ·I + h·Ã, B = h·B̃ and ‖Ã‖ = 1 (σ the mean eigenvalue,
+    /// trace/n): the same Krylov spaces and, for feedback u = −K·x, eig(A − B·K) = σ + h·
+    /// eig(Ã − B̃·K). A discrete model at a high rate is I plus a small matrix; this takes
+    /// the I out and scales the rest up, so its numerics do not depend on the rate.
+    pub fn normalised(&self) -> (Model, f64, f64) {
+        let n = self.dim();
+        let sigma = self.a.trace() / n as f64;
+        let shifted = &self.a - DMatrix::<f64>::identity(n, n) * sigma;
+        let h = shifted.norm();
+        let h = if h > 0.0 && h.is_finite() { h } else { 1.0 };
+        (
+            Model {
+                a: shifted / h,
+                b: &self.b / h,
+            },
+            sigma,
+            h,
+        )
     }
 
     /// Eigenvalues of A − B·K, sorted by real part (descending).
@@ -233,15 +265,19 @@ pub fn place(m: &Model, poles: &[Complex<f64>]) -> Result<DVector<f64>, ModelErr
             "(A, B) is not controllable: these poles cannot be placed".into(),
         ));
     }
-    let phi = crate::poly::Poly::from_roots(poles);
-    // φ(A) = Σ c_i A^i.
+    // Ackermann on the normalised model (the same K: A − B·K = σ·I + h·(Ã − B̃·K)), whose
+    // controllability matrix is as well conditioned at any control rate.
+    let (norm, sigma, h) = m.normalised();
+    let shifted: Vec<Complex<f64>> = poles.iter().map(|p| (p - sigma) / h).collect();
+    let phi = crate::poly::Poly::from_roots(&shifted);
+    // φ(Ã) = Σ c_i Ã^i.
     let mut pa = DMatrix::<f64>::zeros(n, n);
     let mut ai = DMatrix::<f64>::identity(n, n);
     for i in 0..=n {
         pa += &ai * phi.coef(i);
-        ai = &ai * &m.a;
+        ai = &ai * &norm.a;
     }
-    let cinv = m
+    let cinv = norm
         .controllability()
         .try_inverse()
         .ok_or_else(|| ModelError::Numerical("controllability matrix is singular".into()))?;
@@ -316,6 +352,58 @@ mod tests {
                 .iter()
                 .all(|z| z.norm() < 1.0)
         );
+    }
+
+    /// The ZOH model's input matrix shrinks with dt and A tends to I: at 3 kHz and above a
+    /// raw rank test called the robot uncontrollable. Controllability, placement and LQR
+    /// must hold at every rate a launch file allows, and an uncontrollable model must still
+    /// be refused at those rates.
+    #[test]
+    fn design_is_rate_independent_up_to_100_khz() {
+        let full = Model::from_linear(
+            &LinearModel::upright(&PlantModel::design(&Params::thesis())),
+            StateSet::Full,
+        );
+        let poles = [
+            Complex::new(-100.0, 0.0),
+            Complex::new(-10.0, 0.0),
+            Complex::new(-5.021, 0.0),
+        ];
+        for hz in [100.0, 1e3, 3e3, 1e4, 3e4, 1e5] {
+            let dt = 1.0 / hz;
+            let d = balance().discretize(dt);
+            assert!(d.is_controllable(), "{hz} Hz");
+            let kd = place(&d, &to_discrete_poles(&poles, dt)).unwrap();
+            let mut got: Vec<f64> = d
+                .closed_loop_eigenvalues(&kd)
+                .iter()
+                .map(|z| z.ln().re / dt)
+                .collect();
+            got.sort_by(f64::total_cmp);
+            for (g, w) in got.iter().zip([-100.0, -10.0, -5.021]) {
+                assert!((g - w).abs() < 1e-3 * w.abs(), "{hz} Hz: {got:?}");
+            }
+            let fd = full.discretize(dt);
+            assert!(fd.is_controllable(), "{hz} Hz");
+            let q = DMatrix::from_diagonal(&DVector::from_vec(vec![1.0, 1.0, 400.0, 4.0]));
+            let (k, _, _) = dlqr(&fd, &q, 0.16).unwrap();
+            assert!(
+                fd.closed_loop_eigenvalues(&k)
+                    .iter()
+                    .all(|z| z.norm() < 1.0),
+                "{hz} Hz"
+            );
+            // The wheel angle does not feed the tilt; with the input cut off from it (B's
+            // wheel-acceleration row zero and nothing coupling back) the model loses rank.
+            let mut cut = fd.clone();
+            cut.a
+                .set_row(0, &nalgebra::RowDVector::from_vec(vec![1.0, 0.0, 0.0, 0.0]));
+            cut.a[(1, 0)] = 0.0;
+            cut.a[(2, 0)] = 0.0;
+            cut.a[(3, 0)] = 0.0;
+            cut.b[0] = 0.0;
+            assert!(!cut.is_controllable(), "{hz} Hz: θ1 unreachable");
+        }
     }
 
     #[test]

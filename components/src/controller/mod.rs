@@ -104,10 +104,61 @@ pub fn real_law(
 pub fn preflight(plan: &crate::plan::Plan) -> crate::Result<()> {
     build_law(plan).map(|_| ()).map_err(|e| match e {
         crate::Error::Model(m) => crate::Error::Config(format!(
-            "{}: [controller.{}]: {m}",
+            "{}: [controller.{}]: {m}{}",
             plan.launch_file,
-            plan.launch.controller.law.name()
+            plan.launch.controller.law.name(),
+            rate_note(plan).unwrap_or_default()
         )),
         other => other,
     })
+}
+
+/// The control rate the thesis's loop runs at, where every built-in law designs.
+const REFERENCE_RATE_HZ: f64 = 1000.0;
+
+/// When a law that designs at 1 kHz does not design at the plan's rate, the rate is the
+/// cause: says so, and from or up to which rate it designs (bisected on a log scale; each
+/// design takes microseconds). None when the law fails at 1 kHz too.
+pub fn rate_note(plan: &crate::plan::Plan) -> Option<String> {
+    let rate = plan.launch.run.rate_hz;
+    let at = |hz: f64| {
+        let mut p = plan.clone();
+        p.launch.run.rate_hz = hz;
+        build_law(&p).is_ok()
+    };
+    if rate == REFERENCE_RATE_HZ || !at(REFERENCE_RATE_HZ) {
+        return None;
+    }
+    let (mut bad, mut good) = (rate.ln(), REFERENCE_RATE_HZ.ln());
+    for _ in 0..40 {
+        let mid = 0.5 * (bad + good);
+        if at(mid.exp()) {
+            good = mid;
+        } else {
+            bad = mid;
+        }
+    }
+    let edge = good.exp();
+    let edge = if rate < REFERENCE_RATE_HZ {
+        // Round up: the printed rate must design.
+        let e = format_sig_up(edge);
+        format!("it designs from {e} Hz up")
+    } else {
+        format!("it designs up to {} Hz", format_sig_down(edge))
+    };
+    Some(format!(
+        "; the control rate is the cause: this law designs at {REFERENCE_RATE_HZ} Hz but not at \
+         run.rate_hz = {rate} Hz; {edge}"
+    ))
+}
+
+/// Three significant digits, rounded away from the edge (up / down).
+fn format_sig_up(x: f64) -> String {
+    let scale = 10f64.powf(x.log10().floor() - 2.0);
+    format!("{}", (x / scale).ceil() * scale)
+}
+
+fn format_sig_down(x: f64) -> String {
+    let scale = 10f64.powf(x.log10().floor() - 2.0);
+    format!("{}", (x / scale).floor() * scale)
 }
