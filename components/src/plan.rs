@@ -1459,6 +1459,67 @@ mod tests {
         assert_eq!(lf.motor.watchdog_periods, 3);
     }
 
+    /// `launch/reference.toml` is the documentation of every field: loading it gives exactly
+    /// the defaults, and every field of the defaults is written in it (commented out where it
+    /// has no value by default), in its table.
+    #[test]
+    fn reference_launch_file_shows_every_field_with_its_default() {
+        let text = include_str!("../../launch/reference.toml");
+        let reference = LaunchFile::parse(text, "reference.toml").unwrap();
+        let defaults = LaunchFile::parse("[run]\nclock = \"realtime\"\n", "x.toml").unwrap();
+        assert_eq!(reference, defaults);
+        // (table, key) of every `key =` line, commented or not, and every `[[table]]` header.
+        let mut table = String::new();
+        let mut written = std::collections::BTreeSet::new();
+        for line in text.lines() {
+            let l = line.trim_start_matches('#').trim();
+            if let Some(h) = l.strip_prefix("[[").and_then(|h| h.split_once("]]")) {
+                written.insert(h.0.to_string());
+                if !line.starts_with('#') {
+                    table = h.0.to_string();
+                }
+            } else if let Some(h) = l.strip_prefix('[').and_then(|h| h.split_once(']'))
+                && !line.starts_with('#')
+            {
+                table = h.0.to_string();
+            } else if let Some((key, _)) = l.split_once('=')
+                && key
+                    .trim()
+                    .chars()
+                    .all(|c| c.is_ascii_alphanumeric() || c == '_')
+            {
+                written.insert(format!("{table}.{}", key.trim()));
+            }
+        }
+        fn paths(v: &serde_json::Value, at: String, out: &mut Vec<String>) {
+            match v {
+                serde_json::Value::Object(m) => {
+                    for (k, x) in m {
+                        let p = if at.is_empty() {
+                            k.clone()
+                        } else {
+                            format!("{at}.{k}")
+                        };
+                        paths(x, p, out);
+                    }
+                }
+                _ => out.push(at),
+            }
+        }
+        let mut all = vec![];
+        paths(
+            &serde_json::to_value(&defaults).unwrap(),
+            String::new(),
+            &mut all,
+        );
+        let missing: Vec<&String> = all.iter().filter(|p| !written.contains(*p)).collect();
+        assert!(
+            missing.is_empty(),
+            "not in launch/reference.toml: {missing:?}"
+        );
+        assert!(all.len() > 90, "{}", all.len());
+    }
+
     #[test]
     fn unknown_role_names_file_line_and_allowed_values() {
         let text = format!("{MINIMAL}\n[sensr]\nimplementation = \"mock\"\n");

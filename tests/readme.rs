@@ -1,0 +1,214 @@
+//! Every indented command of the README runs as written, against the `twip` binary, in a
+//! scratch folder (with `launch/` linked in), and succeeds. A command that runs until Ctrl-C
+//! gets a SIGINT after a while and must then exit 0. The live-launch commands (`twip ps`,
+//! `swap`, `topics`, `echo`, `hz`) run against the README's own `twip launch`.
+//!
+//! The scratch folder is also this test's TMPDIR: a launch's run directory, by which `twip ps`
+//! and `twip swap` find launches, lives there, so the commands see only this test's launch
+//! although other tests launch at the same time.
+
+mod common;
+
+use common::*;
+use std::path::Path;
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+/// Lines that are not commands to run, and why.
+const NOT_RUN: &[(&str, &str)] = &[(
+    "cargo nextest run --workspace",
+    "the test command itself: .ci/run runs it",
+)];
+
+/// (README line number, the line, twip's arguments) of every indented command.
+fn readme_commands() -> Vec<(usize, String, Vec<String>)> {
+    let text =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("README.md")).unwrap();
+    let mut out = vec![];
+    for (i, line) in text.lines().enumerate() {
+        let Some(cmd) = line.strip_prefix("    ") else {
+            continue;
+        };
+        // A trailing comment starts after two spaces.
+        let cmd = cmd.split("  #").next().unwrap().trim();
+        let args = if let Some(rest) = cmd.strip_prefix("cargo run --release -- ") {
+            rest
+        } else if cmd == "cargo run --release --" {
+            ""
+        } else if let Some(rest) = cmd.strip_prefix("twip ") {
+            rest
+        } else if cmd.starts_with("cargo ") {
+            assert!(
+                NOT_RUN.iter().any(|(c, _)| *c == cmd),
+                "README line {}: `{cmd}` is neither run by this test nor listed in NOT_RUN",
+                i + 1
+            );
+            continue;
+        } else {
+            continue;
+        };
+        assert!(
+            !args.contains('"') && !args.contains('\''),
+            "README line {}: quoting is not supported here",
+            i + 1
+        );
+        out.push((
+            i + 1,
+            cmd.to_string(),
+            args.split_whitespace().map(str::to_string).collect(),
+        ));
+    }
+    out
+}
+
+/// A synopsis shows optional parts in brackets: `[--seed N]`.
+fn is_synopsis(args: &[String]) -> bool {
+    args.iter().any(|a| a.starts_with("[-"))
+}
+
+fn command(dir: &Path, args: &[String]) -> Command {
+    let mut c = twip();
+    c.current_dir(dir).env("TMPDIR", dir).args(args);
+    c
+}
+
+fn interrupt_after(mut child: Child, after: Duration) -> Output {
+    std::thread::sleep(after);
+    assert!(
+        child.try_wait().unwrap().is_none(),
+        "it should still run before Ctrl-C"
+    );
+    // SAFETY: a signal to our own child.
+    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+    child.wait_with_output().unwrap()
+}
+
+fn spawn(dir: &Path, args: &[String]) -> Child {
+    command(dir, args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+/// Ctrl-C to a running launch: it stops its components and exits 0 with its summary.
+fn stop(launch: Child) {
+    let out = interrupt_after(launch, Duration::from_millis(500));
+    assert!(out.status.success(), "the README's launch: {}", text(&out));
+    assert!(
+        String::from_utf8_lossy(&out.stdout).contains("twip: stopped"),
+        "{}",
+        text(&out)
+    );
+}
+
+/// Waits until `twip ps` (in this TMPDIR) shows every role of the desktop launch running.
+fn wait_running(dir: &Path) {
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while Instant::now() < deadline {
+        let out = command(dir, &["ps".into(), "--json".into()])
+            .output()
+            .unwrap();
+        if out.status.success() {
+            let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap_or_default();
+            let running = v[0]["components"].as_array().map_or(0, |c| {
+                c.iter()
+                    .filter(|c| c["state"] == "running" && c["active"] == true)
+                    .count()
+            });
+            if running >= 5 {
+                return;
+            }
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    panic!("the README's `twip launch` did not start");
+}
+
+#[test]
+fn every_readme_command_runs_as_written() {
+    let dir = scratch("readme");
+    std::os::unix::fs::symlink(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("launch"),
+        dir.join("launch"),
+    )
+    .unwrap();
+    let commands = readme_commands();
+    assert!(commands.len() >= 15, "{commands:?}");
+    let live = ["ps", "swap", "topics", "echo", "hz"];
+    let mut launch: Option<Child> = None;
+    let mut desktop: Option<Vec<String>> = None;
+    let mut ran = 0;
+    for (line, cmd, args) in &commands {
+        if is_synopsis(args) {
+            continue;
+        }
+        let first = args.first().map(String::as_str).unwrap_or("");
+        let until_ctrl_c = (first == "launch" && args.len() == 1) || first == "hz";
+        if !live.contains(&first)
+            && let Some(l) = launch.take()
+        {
+            stop(l);
+        }
+        if first == "launch" && until_ctrl_c {
+            launch = Some(spawn(&dir, args));
+            wait_running(&dir);
+            desktop = Some(args.clone());
+            ran += 1;
+            continue;
+        }
+        if live.contains(&first) && launch.is_none() {
+            // "While the robot balances": the README's first command, running again.
+            let Some(desktop) = &desktop else {
+                panic!("README line {line}: `{cmd}` needs a running launch, and none came before");
+            };
+            launch = Some(spawn(&dir, desktop));
+            wait_running(&dir);
+        }
+        let out = if until_ctrl_c {
+            interrupt_after(spawn(&dir, args), Duration::from_millis(2500))
+        } else {
+            command(&dir, args).output().unwrap()
+        };
+        assert!(
+            out.status.success(),
+            "README line {line}: `{cmd}`: {}",
+            text(&out)
+        );
+        ran += 1;
+    }
+    if let Some(l) = launch.take() {
+        stop(l);
+    }
+    assert!(ran >= 15, "{ran}");
+    // What the commands promise to write.
+    for f in ["run.json", "run.csv", "report.json", "figures"] {
+        assert!(dir.join(f).exists(), "{f} was not written");
+    }
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap();
+    assert_eq!(
+        report["accepted"][0], "back_emf",
+        "the walkthrough's log has back-EMF: {:#}",
+        report["accepted"]
+    );
+}
+
+/// The README's effects block is `launch/effects/every_effect.toml` (after its two comment
+/// lines), so the documentation and the shipped example cannot drift apart.
+#[test]
+fn readme_effects_block_is_the_shipped_example() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let readme = std::fs::read_to_string(root.join("README.md")).unwrap();
+    let file = std::fs::read_to_string(root.join("launch/effects/every_effect.toml")).unwrap();
+    let body: String = file.lines().skip(2).map(|l| format!("{l}\n")).collect();
+    assert!(
+        readme.contains(&format!("```toml\n{body}```")),
+        "README's effects block differs from launch/effects/every_effect.toml"
+    );
+    for entry in std::fs::read_dir(root.join("launch/effects")).unwrap() {
+        let path = entry.unwrap().path();
+        twip_model::effects::Effects::load(&path)
+            .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    }
+}
