@@ -74,14 +74,20 @@ fn launch_command(file: &Path, args: &[&str], dir: &Path, tag: &str) -> (Command
     (c, json)
 }
 
-fn read_summary(json: &Path, out: &Output) -> serde_json::Value {
+#[allow(unused_imports)]
+pub use twip::summary::{Outcome, Summary};
+
+fn read_summary(json: &Path, out: &Output) -> Summary {
     std::fs::read_to_string(json)
-        .map(|t| serde_json::from_str(&t).unwrap())
+        .map(|t| {
+            serde_json::from_str(&t)
+                .unwrap_or_else(|e| panic!("{}: not a summary: {e}\n{t}", json.display()))
+        })
         .unwrap_or_else(|e| panic!("no summary ({e}):\n{}", text(out)))
 }
 
 /// Runs `twip launch FILE --summary-json ... ARGS` and returns (output, summary).
-pub fn launch(file: &Path, args: &[&str], dir: &Path, tag: &str) -> (Output, serde_json::Value) {
+pub fn launch(file: &Path, args: &[&str], dir: &Path, tag: &str) -> (Output, Summary) {
     let (mut c, json) = launch_command(file, args, dir, tag);
     let out = c.output().unwrap();
     let summary = read_summary(&json, &out);
@@ -96,7 +102,17 @@ pub struct Running {
 
 impl Running {
     pub fn start(file: &Path, args: &[&str], dir: &Path, tag: &str) -> Running {
+        Running::spawn(launch_command(file, args, dir, tag))
+    }
+
+    /// The same with twip's INFO lines on stderr (`--quiet` hides them otherwise).
+    pub fn start_logged(file: &Path, args: &[&str], dir: &Path, tag: &str) -> Running {
         let (mut c, json) = launch_command(file, args, dir, tag);
+        c.env("RUST_LOG", "warn,twip=info");
+        Running::spawn((c, json))
+    }
+
+    fn spawn((mut c, json): (Command, PathBuf)) -> Running {
         let child = c
             .stdout(std::process::Stdio::piped())
             .stderr(std::process::Stdio::piped())
@@ -182,7 +198,7 @@ impl Running {
     }
 
     /// Waits for the launch to end; returns its output and summary.
-    pub fn finish(self) -> (Output, serde_json::Value) {
+    pub fn finish(self) -> (Output, Summary) {
         let out = self.child.wait_with_output().unwrap();
         let summary = read_summary(&self.json, &out);
         (out, summary)

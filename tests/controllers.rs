@@ -5,7 +5,7 @@ mod common;
 
 use common::*;
 
-fn balance_with(law_section: &str, tag: &str) -> serde_json::Value {
+fn balance_with(law_section: &str, tag: &str) -> Summary {
     let dir = scratch(tag);
     let file = dir.join("law.toml");
     std::fs::write(
@@ -20,16 +20,16 @@ fn balance_with(law_section: &str, tag: &str) -> serde_json::Value {
     .unwrap();
     let (out, s) = launch(&file, &[], &dir, tag);
     assert!(out.status.success(), "{tag}: {}", text(&out));
-    assert_eq!(s["outcome"]["kind"], "completed", "{tag}: {s:#}");
-    let max = s["max_abs_tilt_rad"].as_f64().unwrap();
+    assert_eq!(s.outcome, Outcome::Completed, "{tag}: {s:#?}");
+    let max = s.max_abs_tilt_rad.unwrap();
     assert!(max < 0.2, "{tag}: fell over, max |θ2| {max}");
-    let push = &s["pushes"][0];
-    let settle = push["settle_time_s"].as_f64();
+    let push = &s.pushes[0];
+    let settle = push.settle_time_s;
     assert!(
         settle.is_some_and(|t| t < 3.0),
-        "{tag}: not settled within 3 s of the push: {push:#}"
+        "{tag}: not settled within 3 s of the push: {push:#?}"
     );
-    assert_eq!(s["disarm_events"], 0, "{tag}");
+    assert_eq!(s.disarm_events, Some(0), "{tag}");
     s
 }
 
@@ -65,7 +65,8 @@ fn thesis_lead_lag_and_the_same_as_a_generic_transfer_function() {
          num = [75702.0, 1221204.6, 3300.0]\nden = [0.02, 1.0, 0.0]",
         "tf",
     );
-    assert_eq!(a["trajectory_digest"], b["trajectory_digest"]);
+    assert_eq!(a.trajectory_digest, b.trajectory_digest);
+    assert!(a.trajectory_digest.is_some());
 }
 
 #[test]

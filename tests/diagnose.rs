@@ -4,6 +4,8 @@ mod common;
 
 use common::*;
 use std::path::Path;
+use twip::selfcheck::CaseResult;
+use twip_diagnosis::Report;
 
 fn simulate(dir: &Path, name: &str, effects: Option<&str>) -> std::path::PathBuf {
     let log = dir.join(format!("{name}.csv"));
@@ -20,11 +22,11 @@ fn simulate(dir: &Path, name: &str, effects: Option<&str>) -> std::path::PathBuf
     log
 }
 
-fn diagnose(dir: &Path, log: &Path) -> serde_json::Value {
+fn diagnose(dir: &Path, log: &Path) -> Report {
     diagnose_with(dir, log, &[])
 }
 
-fn diagnose_with(dir: &Path, log: &Path, extra: &[&str]) -> serde_json::Value {
+fn diagnose_with(dir: &Path, log: &Path, extra: &[&str]) -> Report {
     let json = dir.join(format!(
         "{}.json",
         log.file_stem().unwrap().to_string_lossy()
@@ -40,7 +42,8 @@ fn diagnose_with(dir: &Path, log: &Path, extra: &[&str]) -> serde_json::Value {
     assert!(out.status.success(), "{}", text(&out));
     let md = String::from_utf8_lossy(&out.stdout);
     assert!(md.contains("held-out NRMSE"), "{md}");
-    serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap()
+    let text = std::fs::read_to_string(&json).unwrap();
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("not a report: {e}\n{text}"))
 }
 
 #[test]
@@ -48,42 +51,74 @@ fn back_emf_at_the_real_motors_size_is_found_and_closes_the_gap() {
     let dir = scratch("diag_emf");
     let null = diagnose(&dir, &simulate(&dir, "null", None));
     // The nominal model is the truth: nothing to accept, nothing unexplained.
-    assert_eq!(null["accepted"].as_array().unwrap().len(), 0, "{null:#}");
-    assert_eq!(null["unexplained"], false, "{null:#}");
+    assert!(null.accepted.is_empty(), "{null:#?}");
+    assert!(!null.unexplained, "{null:#?}");
 
     // ≈ 0.94 N·m·s/rad for two motors (Kt·Ke/R each): what the thesis neglected.
     let emf = diagnose(
         &dir,
         &simulate(&dir, "emf", Some("[back_emf]\ndamping = 0.94\n")),
     );
-    let first = &emf["effects"][0];
-    assert_eq!(first["name"], "back_emf", "{emf:#}");
-    assert_eq!(first["accepted"], true);
-    let damping = first["parameters"]["damping"].as_f64().unwrap();
+    let first = &emf.effects[0];
+    assert_eq!(first.name, "back_emf", "{emf:#?}");
+    assert!(first.accepted);
+    assert_eq!(emf.accepted, ["back_emf"]);
+    let damping = first.parameters["damping"];
     assert!(
         (damping - 0.94).abs() <= 0.1 * 0.94,
         "damping {damping} not within ±10 % of 0.94"
     );
-    let ci = first["ci95"]["damping"].as_array().unwrap();
-    let (lo, hi) = (ci[0].as_f64().unwrap(), ci[1].as_f64().unwrap());
+    let [lo, hi] = first.ci95["damping"];
     assert!(lo < damping && damping < hi);
     // The interval is a real one: it holds the truth and is narrower than ±10 %.
     assert!(lo <= 0.94 && 0.94 <= hi, "truth outside [{lo}, {hi}]");
     assert!(hi - lo < 0.2 * 0.94, "interval [{lo}, {hi}]");
     // The residual tests see the missing back-EMF in the nominal model and nothing after.
-    assert_eq!(emf["residuals_nominal"]["white"], false, "{emf:#}");
-    assert_eq!(emf["residuals"]["white"], true, "{emf:#}");
-    assert_eq!(emf["residuals"]["independent_of_input"], true, "{emf:#}");
+    assert!(!emf.residuals_nominal.white, "{emf:#?}");
+    assert!(emf.residuals.white, "{emf:#?}");
+    assert!(emf.residuals.independent_of_input, "{emf:#?}");
+    assert!(emf.residuals.ljung_box < emf.residuals.ljung_box_99);
+    assert!(emf.residuals_nominal.ljung_box > emf.residuals_nominal.ljung_box_99);
     // The held-out gap in excess of the null case's shrinks by at least 80 %.
-    let floor = null["gap_before"]["total"].as_f64().unwrap();
-    let before = emf["gap_before"]["total"].as_f64().unwrap() - floor;
-    let after = emf["gap_after"]["total"].as_f64().unwrap() - floor;
+    let floor = null.gap_before.total;
+    let before = emf.gap_before.total - floor;
+    let after = emf.gap_after.total - floor;
     assert!(before > 0.1, "the effect must open a gap: {before}");
     assert!(after <= 0.2 * before, "excess gap {before} → {after}");
-    assert_eq!(emf["unexplained"], false);
-    assert_eq!(first["rank"], 1);
-    for key in ["heldout_gain", "ci95", "parameters", "accepted", "name"] {
-        assert!(!emf["effects"][3][key].is_null(), "{key}");
+    assert!(!emf.unexplained);
+    assert_eq!(first.rank, 1);
+    // Every candidate of the library was fitted and ranked once, and each result is whole:
+    // a fitted value inside its interval, a finite gain; only back-EMF significant enough
+    // to be accepted.
+    let mut names: Vec<&str> = emf.effects.iter().map(|e| e.name.as_str()).collect();
+    names.sort();
+    assert_eq!(
+        names,
+        [
+            "actuator_lag",
+            "back_emf",
+            "backlash",
+            "coulomb_friction",
+            "deadzone",
+            "gyro_bias",
+            "input_delay",
+            "tilt_offset",
+            "viscous_friction",
+            "voltage_gain"
+        ]
+    );
+    let mut ranks: Vec<usize> = emf.effects.iter().map(|e| e.rank).collect();
+    ranks.sort();
+    assert_eq!(ranks, (1..=emf.effects.len()).collect::<Vec<_>>());
+    for e in &emf.effects {
+        let (p, v, _, [lo, hi]) = e.main();
+        assert!(
+            v.is_finite() && lo <= v && v <= hi,
+            "{}: {p} {v} [{lo}, {hi}]",
+            e.name
+        );
+        assert!(e.heldout_gain.is_finite(), "{e:#?}");
+        assert_eq!(e.accepted, e.name == "back_emf", "{e:#?}");
     }
 }
 
@@ -124,8 +159,8 @@ fn bad_logs_are_named_by_row_and_column_and_usable_rows_kept() {
     let f = dir.join("damaged.csv");
     std::fs::write(&f, damaged).unwrap();
     let r = diagnose(&dir, &f);
-    assert_eq!(r["rows_dropped"], 2, "{:#}", r["dropped"]);
-    let dropped = r["dropped"].to_string();
+    assert_eq!(r.rows_dropped, 2, "{:#?}", r.dropped);
+    let dropped = r.dropped.join("\n");
     assert!(
         dropped.contains("line 501") && dropped.contains("`tilt`"),
         "{dropped}"
@@ -203,13 +238,12 @@ fn self_check_cases_pass_on_withheld_effects() {
     );
     let table = String::from_utf8_lossy(&out.stdout);
     assert!(table.contains("| case | truth |"), "{table}");
-    let results: serde_json::Value =
+    let results: Vec<CaseResult> =
         serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap();
-    let results = results.as_array().unwrap();
-    assert_eq!(results.len(), 14);
-    for r in results {
-        let case = r["case"].as_str().unwrap();
-        assert_eq!(r["pass"], true, "{case}: {}", r["why"]);
+    let cases: Vec<&str> = results.iter().map(|r| r.case.as_str()).collect();
+    assert_eq!(cases, twip::selfcheck::CASES);
+    for r in &results {
+        assert!(r.pass, "{}: {}", r.case, r.why);
     }
     assert_eq!(out.status.code(), Some(0), "{}", text(&out));
 }
@@ -271,13 +305,8 @@ fn gaps_in_a_log_are_no_gap_in_the_model_and_ke_zero_still_bounds_the_back_emf()
     let gapped_log = dir.join("gapped.csv");
     std::fs::write(&gapped_log, gapped).unwrap();
     let r = diagnose(&dir, &gapped_log);
-    assert_eq!(r["unexplained"], false, "{:#}", r["unexplained_reason"]);
-    assert_eq!(
-        r["accepted"].as_array().unwrap().len(),
-        0,
-        "{:#}",
-        r["accepted"]
-    );
+    assert!(!r.unexplained, "{}", r.unexplained_reason);
+    assert!(r.accepted.is_empty(), "{:?}", r.accepted);
 
     // The encoder stuck, with one jump halfway: a gap in one signal that the average over
     // the three (dominated by the accelerometer's noise) would hide.
@@ -292,8 +321,8 @@ fn gaps_in_a_log_are_no_gap_in_the_model_and_ke_zero_still_bounds_the_back_emf()
     let stuck_log = dir.join("stuck.csv");
     std::fs::write(&stuck_log, stuck).unwrap();
     let r = diagnose(&dir, &stuck_log);
-    assert_eq!(r["unexplained"], true, "{:#}", r["unexplained_reason"]);
-    let why = r["unexplained_reason"].as_str().unwrap();
+    assert!(r.unexplained, "{}", r.unexplained_reason);
+    let why = &r.unexplained_reason;
     assert!(why.contains("encoder_angle"), "{why}");
 
     // A parameter file that writes "no back-EMF" as Ke = 0: the back-EMF candidate is still
@@ -305,7 +334,7 @@ fn gaps_in_a_log_are_no_gap_in_the_model_and_ke_zero_still_bounds_the_back_emf()
     std::fs::write(&model, no_ke).unwrap();
     let emf = simulate(&dir, "emf", Some("[back_emf]\ndamping = 0.94\n"));
     let r = diagnose_with(&dir, &emf, &["--model", model.to_str().unwrap()]);
-    assert_eq!(r["accepted"][0], "back_emf", "{:#}", r["accepted"]);
-    let d = r["effects"][0]["parameters"]["damping"].as_f64().unwrap();
+    assert_eq!(r.accepted, ["back_emf"], "{:?}", r.accepted);
+    let d = r.effects[0].parameters["damping"];
     assert!((d - 0.94).abs() < 0.094, "{d}");
 }

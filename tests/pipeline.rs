@@ -5,49 +5,39 @@ mod common;
 use common::*;
 use std::path::Path;
 
-fn f(v: &serde_json::Value, key: &str) -> f64 {
-    v[key]
-        .as_f64()
-        .unwrap_or_else(|| panic!("`{key}` missing in {v:#}"))
-}
-
 #[test]
 fn lockstep_balances_through_a_push_and_repeats_bit_for_bit() {
     let dir = scratch("lockstep");
     let file = Path::new("launch/lockstep.toml");
     let (out, a) = launch(file, &[], &dir, "a");
     assert!(out.status.success(), "{}", text(&out));
-    assert_eq!(a["outcome"]["kind"], "completed", "{a:#}");
-    assert_eq!(a["cycles"], 10_000, "10 s at 1 kHz");
-    assert!(f(&a, "sim_time_s") >= 10.0 - 1e-9);
+    assert_eq!(a.outcome, Outcome::Completed, "{a:#?}");
+    assert_eq!(a.cycles, Some(10_000), "10 s at 1 kHz");
+    assert!(a.sim_time_s.unwrap() >= 10.0 - 1e-9);
 
     // Stays upright and settles within 3 s after the push.
-    assert!(f(&a, "max_abs_tilt_rad") < 0.2, "{a:#}");
-    let push = &a["pushes"][0];
-    assert_eq!(push["at_s"], 3.0);
-    assert!(f(push, "max_abs_tilt_rad") < 0.2, "{a:#}");
-    let settle = f(push, "settle_time_s");
+    assert!(a.max_abs_tilt_rad.unwrap() < 0.2, "{a:#?}");
+    let push = &a.pushes[0];
+    assert_eq!(push.at_s, 3.0);
+    assert!(push.max_abs_tilt_rad < 0.2, "{a:#?}");
+    let settle = push.settle_time_s.expect("it settled");
     assert!(settle < 3.0, "settled {settle} s after the push");
     // The push really moved it (not a no-op run): the controller worked for it.
-    assert!(f(&a, "max_abs_torque_nm") > 0.5, "{a:#}");
-    assert_eq!(a["seq_gaps"], 0, "lockstep must not lose a sample");
-    assert_eq!(a["faults"], 0);
+    assert!(a.max_abs_torque_nm.unwrap() > 0.5, "{a:#?}");
+    assert_eq!(a.seq_gaps, 0, "lockstep must not lose a sample");
+    assert_eq!(a.faults, 0);
 
     // Same launch file, same seed: identical trajectory and numbers.
     let (out, b) = launch(file, &[], &dir, "b");
     assert!(out.status.success(), "{}", text(&out));
-    for key in [
-        "trajectory_digest",
-        "max_abs_tilt_rad",
-        "rms_tilt_rad",
-        "max_abs_torque_nm",
-        "max_abs_motor_torque_nm",
-        "cycles",
-        "settle_time_s",
-    ] {
-        assert_eq!(a[key], b[key], "`{key}` differs between two lockstep runs");
-    }
-    assert_ne!(a["trajectory_digest"], "");
+    assert!(a.trajectory_digest.is_some());
+    assert_eq!(a.trajectory_digest, b.trajectory_digest);
+    assert_eq!(a.max_abs_tilt_rad, b.max_abs_tilt_rad);
+    assert_eq!(a.rms_tilt_rad, b.rms_tilt_rad);
+    assert_eq!(a.max_abs_torque_nm, b.max_abs_torque_nm);
+    assert_eq!(a.max_abs_motor_torque_nm, b.max_abs_motor_torque_nm);
+    assert_eq!(a.cycles, b.cycles);
+    assert_eq!(a.settle_time_s, b.settle_time_s);
 }
 
 #[test]
@@ -60,20 +50,20 @@ fn realtime_runs_at_the_control_rate_and_reports_latency() {
         "rt",
     );
     assert!(out.status.success(), "{}", text(&out));
-    assert_eq!(s["outcome"]["kind"], "completed", "{s:#}");
-    assert_eq!(s["clock"], "realtime");
-    assert_eq!(s["cycles"], 2000);
+    assert_eq!(s.outcome, Outcome::Completed, "{s:#?}");
+    assert_eq!(s.clock, "realtime");
+    assert_eq!(s.cycles, Some(2000));
     // Wall time follows simulated time (paced, not free-running); the bound is loose on
     // purpose: this is a behaviour check, the timing figures belong to the benchmark.
-    assert!(f(&s, "wall_time_s") > 1.9, "{s:#}");
-    let lat = &s["latency_sensor_to_motor"];
-    assert!(lat["count"].as_u64().unwrap() > 0, "{s:#}");
-    let p50 = lat["p50_ns"].as_u64().unwrap();
-    let p99 = lat["p99_ns"].as_u64().unwrap();
-    assert!(p50 > 0 && p99 >= p50, "{lat:#}");
+    assert!(s.wall_time_s > 1.9, "{s:#?}");
+    let lat = s.latency_sensor_to_motor.expect("the motor reported");
+    assert!(lat.count > 0, "{s:#?}");
+    let p50 = lat.p50_ns;
+    let p99 = lat.p99_ns;
+    assert!(p50 > 0 && p99 >= p50, "{lat:#?}");
     // Every component produced its final report and exited cleanly.
-    for c in s["components"].as_array().unwrap() {
-        assert_eq!(c["exit"], "exit status: 0", "{c:#}");
+    for c in &s.components {
+        assert_eq!(c.exit, "exit status: 0", "{c:#?}");
     }
     let out = String::from_utf8_lossy(&out.stdout);
     assert!(out.contains("sensor→motor p50"), "{out}");
@@ -95,10 +85,10 @@ fn mock_estimator_and_scripted_controller_run_the_same_pipeline() {
     .unwrap();
     let (out, s) = launch(&file, &[], &dir, "m");
     assert!(out.status.success(), "{}", text(&out));
-    assert!(f(&s, "max_abs_tilt_rad") > 0.6, "it must fall: {s:#}");
-    assert!(s["disarm_events"].as_u64().unwrap() >= 1, "{s:#}");
+    assert!(s.max_abs_tilt_rad.unwrap() > 0.6, "it must fall: {s:#?}");
+    assert!(s.disarm_events.unwrap() >= 1, "{s:#?}");
     // The step was commanded, then cut to zero when the robot fell.
-    assert!((f(&s, "max_abs_torque_nm") - 0.3).abs() < 1e-12, "{s:#}");
+    assert!((s.max_abs_torque_nm.unwrap() - 0.3).abs() < 1e-12, "{s:#?}");
 }
 
 #[test]
@@ -112,7 +102,7 @@ fn leftover_shared_memory_of_a_dead_launch_is_removed() {
     std::fs::write(&file, "[run]\nclock = \"lockstep\"\nduration_s = 0.2\n").unwrap();
     let (out, s) = launch(&file, &[], &dir, "s");
     assert!(out.status.success(), "{}", text(&out));
-    assert_eq!(s["cycles"], 200);
+    assert_eq!(s.cycles, Some(200));
     assert!(!fake.exists(), "the dead launch's file must be gone");
 }
 
@@ -166,41 +156,27 @@ fn a_crashed_component_stops_the_run_is_named_and_the_others_stop_cleanly() {
     unsafe { libc::kill(controller as i32, libc::SIGKILL) };
     let out = child.wait_with_output().unwrap();
     assert!(!out.status.success(), "{}", text(&out));
-    let s: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
-    assert_eq!(s["outcome"]["kind"], "failed", "{s:#}");
-    let reason = s["outcome"]["reason"].as_str().unwrap();
+    let s: Summary = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let Outcome::Failed(reason) = &s.outcome else {
+        panic!("{s:#?}")
+    };
     assert!(reason.contains("controller"), "{reason}");
     // The motor output (stopped first) exited cleanly through its 0 V shutdown path and
     // reported.
-    let motor = s["components"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .find(|c| c["role"] == "motor")
-        .unwrap()
-        .clone();
-    assert_eq!(motor["exit"], "exit status: 0", "{motor:#}");
-    assert!(motor["cycles"].as_u64().unwrap() > 0);
+    let motor = s.components.iter().find(|c| c.role == "motor").unwrap();
+    assert_eq!(motor.exit, "exit status: 0", "{motor:#?}");
+    assert!(motor.reported && motor.cycles > 0);
     // What the killed one would have reported is said to be missing, not printed as zeros;
     // the figures that do not depend on it are there.
-    let missing: Vec<&str> = s["missing"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|m| m.as_str().unwrap())
-        .collect();
     assert!(
-        missing
+        s.missing
             .iter()
             .any(|m| m.contains("controller#0") && m.contains("SIGKILL")),
-        "{missing:?}"
+        "{:?}",
+        s.missing
     );
-    assert!(s["max_abs_torque_nm"].is_null(), "{s:#}");
-    assert!(
-        s["cycles"].as_u64().unwrap() > 0,
-        "the plant's report is there"
-    );
+    assert!(s.max_abs_torque_nm.is_none(), "{s:#?}");
+    assert!(s.cycles.unwrap() > 0, "the plant's report is there");
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(stdout.contains("max |τ| commanded n/a"), "{stdout}");
     assert!(stdout.contains("missing   controller#0"), "{stdout}");
@@ -233,8 +209,8 @@ fn a_role_can_be_an_external_executable() {
     assert!(
         String::from_utf8_lossy(&out.stderr).contains("external controller for controller in twip")
     );
-    assert_eq!(s["cycles"], 1000);
-    assert!(f(&s, "max_abs_tilt_rad") < 0.2, "{s:#}");
+    assert_eq!(s.cycles, Some(1000));
+    assert!(s.max_abs_tilt_rad.unwrap() < 0.2, "{s:#?}");
     let missing = dir.join("missing.toml");
     std::fs::write(
         &missing,
@@ -267,7 +243,7 @@ fn the_recorded_pipeline_and_the_headless_simulation_write_the_same_log() {
     let rec = dir.join("recorded.csv");
     let (out, s) = launch(&file, &["--record", rec.to_str().unwrap()], &dir, "rec");
     assert!(out.status.success(), "{}", text(&out));
-    assert_eq!(s["cycles"], 2000);
+    assert_eq!(s.cycles, Some(2000));
     let sim = dir.join("simulated.csv");
     let out = twip()
         .args(["simulate"])

@@ -8,12 +8,6 @@ use common::*;
 use std::path::Path;
 use std::time::Duration;
 
-fn f(v: &serde_json::Value, key: &str) -> f64 {
-    v[key]
-        .as_f64()
-        .unwrap_or_else(|| panic!("`{key}` missing in {v:#}"))
-}
-
 const SWAPS: &str = "[run]\nclock = \"lockstep\"\nduration_s = 10.0\n\
 [[plant.disturbance]]\nat_s = 1.0\nduration_s = 0.1\ntorque_nm = 1.0\n\
 [[swap]]\nat_s = 2.0\nrole = \"controller\"\nlaw = \"pole_placement\"\n\
@@ -33,18 +27,18 @@ fn scheduled_swaps_keep_the_robot_upright_add_no_torque_step_and_repeat_bit_for_
         (s, std::fs::read_to_string(log).unwrap())
     };
     let (a, log_a) = run("a");
-    assert_eq!(a["outcome"]["kind"], "completed", "{a:#}");
-    assert_eq!(a["cycles"], 10_000);
+    assert_eq!(a.outcome, Outcome::Completed, "{a:#?}");
+    assert_eq!(a.cycles, Some(10_000));
     // Upright throughout.
-    assert!(f(&a, "max_abs_tilt_rad") < 0.1, "{a:#}");
+    assert!(a.max_abs_tilt_rad.unwrap() < 0.1, "{a:#?}");
     // Every cycle had its command: no watchdog, no late command, a row per cycle.
-    assert_eq!(a["watchdog_trips"], 0, "{a:#}");
-    assert_eq!(a["late_commands"], 0);
+    assert_eq!(a.watchdog_trips, Some(0), "{a:#?}");
+    assert_eq!(a.late_commands, Some(0));
     assert_eq!(log_a.lines().count(), 10_001);
-    assert!(a["intruders"].as_array().unwrap().is_empty(), "{a:#}");
+    assert!(a.intruders.is_empty(), "{a:#?}");
     // The four swaps happened at their cycles, each to the instance named.
-    let swaps = a["swaps"].as_array().unwrap();
-    assert_eq!(swaps.len(), 4, "{a:#}");
+    let swaps = &a.swaps;
+    assert_eq!(swaps.len(), 4, "{a:#?}");
     let expect = [
         (2000, "controller#1 real (pole_placement)"),
         (4000, "estimator#1 mock"),
@@ -52,26 +46,22 @@ fn scheduled_swaps_keep_the_robot_upright_add_no_torque_step_and_repeat_bit_for_
         (8000, "estimator#2 real (kalman)"),
     ];
     let (_, _, normal_max) = {
-        let s = a["torque_steps_nm"].as_array().unwrap();
-        (
-            s[0].as_f64().unwrap(),
-            s[1].as_f64().unwrap(),
-            s[2].as_f64().unwrap(),
-        )
+        let [p50, p99, max] = a.torque_steps_nm.expect("the motor output reported");
+        (p50, p99, max)
     };
     for (sw, (cycle, to)) in swaps.iter().zip(expect) {
-        assert!(sw["refused"].is_null(), "{sw:#}");
-        assert_eq!(sw["switch_cycle"], cycle, "{sw:#}");
-        assert_eq!(sw["to"], to);
+        assert!(sw.refused.is_none(), "{sw:#?}");
+        assert_eq!(sw.switch_cycle, Some(cycle), "{sw:#?}");
+        assert_eq!(sw.to, to);
         // The bound: at the switch cycle the command continues the previous one (bumpless
         // transfer, to rounding), and over the 20 cycles after it no step is larger than the
         // largest the loop takes by itself outside swaps. A swap then adds no transient the
         // motors and gears do not already see in normal running; without bumpless transfer
         // the kalman → mock swap alone stepped 0.53 N·m at the switch.
-        let step = f(sw, "torque_step_nm");
-        assert!(step < 1e-9, "torque step {step} N·m at {sw:#}");
-        let after = f(sw, "max_torque_step_after_nm");
-        assert!(after <= normal_max, "{after} > {normal_max} after {sw:#}");
+        let step = sw.torque_step_nm.unwrap();
+        assert!(step < 1e-9, "torque step {step} N·m at {sw:#?}");
+        let after = sw.max_torque_step_after_nm.unwrap();
+        assert!(after <= normal_max, "{after} > {normal_max} after {sw:#?}");
     }
     // The command log agrees: the torque column has no step at the switch rows.
     let torque: Vec<f64> = log_a
@@ -80,18 +70,19 @@ fn scheduled_swaps_keep_the_robot_upright_add_no_torque_step_and_repeat_bit_for_
         .map(|l| l.split(',').nth(5).unwrap().parse().unwrap())
         .collect();
     for (cycle, _) in expect {
+        let cycle = cycle as usize;
         let d = (torque[cycle] - torque[cycle - 1]).abs();
         assert!(d < 1e-9, "logged step {d} at cycle {cycle}");
     }
     // Same launch file, same everything.
     let (b, log_b) = run("b");
-    assert_eq!(a["trajectory_digest"], b["trajectory_digest"]);
+    assert_eq!(a.trajectory_digest, b.trajectory_digest);
     assert_eq!(log_a, log_b, "the recorded logs differ");
     // A swap is not a no-op: without the swaps the trajectory differs.
     let plain = dir.join("plain.toml");
     std::fs::write(&plain, SWAPS.split("[[swap]]").next().unwrap()).unwrap();
     let (_, p) = launch(&plain, &[], &dir, "plain");
-    assert_ne!(p["trajectory_digest"], a["trajectory_digest"]);
+    assert_ne!(p.trajectory_digest, a.trajectory_digest);
 }
 
 /// A plan for a hand-started controller that would push hard if anyone listened.
@@ -162,18 +153,13 @@ fn a_hand_started_controller_is_ignored_and_named() {
     assert!(out.status.success(), "{}", text(&out));
     assert!(seen, "the motor output never reported the intruder");
     // It drove nothing: the trajectory is the one without it.
-    assert_eq!(s["trajectory_digest"], plain["trajectory_digest"], "{s:#}");
-    let intruders = s["intruders"].as_array().unwrap();
-    assert_eq!(intruders.len(), 1, "{s:#}");
+    assert_eq!(s.trajectory_digest, plain.trajectory_digest, "{s:#?}");
+    let intruders = &s.intruders;
+    assert_eq!(intruders.len(), 1, "{s:#?}");
     let i = &intruders[0];
-    assert!(i["source"].as_str().unwrap().starts_with("controller#"));
-    assert!(i["samples"].as_u64().unwrap() > 0);
-    let by: Vec<&str> = i["seen_by"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|v| v.as_str().unwrap())
-        .collect();
+    assert!(i.source.starts_with("controller#"));
+    assert!(i.samples > 0);
+    let by: Vec<&str> = i.seen_by.iter().map(String::as_str).collect();
     assert!(by.contains(&"motor#0"), "{by:?}");
     assert!(String::from_utf8_lossy(&out.stdout).contains("INTRUDER"));
 }
@@ -246,10 +232,10 @@ fn refused_swaps_change_nothing() {
     assert!(sources.contains(&"controller#0"), "{ps:#}");
     let (out, s) = run.finish();
     assert!(out.status.success(), "{}", text(&out));
-    assert_eq!(s["trajectory_digest"], plain["trajectory_digest"], "{s:#}");
-    let recorded = s["swaps"].as_array().unwrap();
-    assert!(recorded.iter().all(|sw| !sw["refused"].is_null()), "{s:#}");
-    assert!(s["intruders"].as_array().unwrap().is_empty(), "{s:#}");
+    assert_eq!(s.trajectory_digest, plain.trajectory_digest, "{s:#?}");
+    let recorded = &s.swaps;
+    assert!(recorded.iter().all(|sw| sw.refused.is_some()), "{s:#?}");
+    assert!(s.intruders.is_empty(), "{s:#?}");
 }
 
 #[test]
@@ -287,25 +273,25 @@ fn killed_components_restart_drive_zero_volts_and_the_robot_balances_again() {
     let launcher = run.pid();
     let (out, s) = run.finish();
     assert!(out.status.success(), "{}", text(&out));
-    assert_eq!(s["outcome"]["kind"], "interrupted", "{s:#}");
-    let restarts = s["restarts"].as_array().unwrap();
-    assert_eq!(restarts.len(), victims.len(), "{s:#}");
+    assert_eq!(s.outcome, Outcome::Interrupted, "{s:#?}");
+    let restarts = &s.restarts;
+    assert_eq!(restarts.len(), victims.len(), "{s:#?}");
     // Every kill cut the motors to 0 V by the watchdog (the motor output's own record).
     // How fast is a figure for the benchmark and the notes (2.8 periods here): a test on a
     // loaded 2-core machine checks that it happened, and after the killed role's last
     // command rather than never.
     for r in restarts {
-        assert!(r["new"].as_str().unwrap() != r["dead"].as_str().unwrap());
-        if r["role"] != "sensor" {
-            let p = r["zero_volts_after_periods"]
-                .as_f64()
-                .unwrap_or_else(|| panic!("no 0 V after {r:#}"));
-            assert!(p > 2.0, "{r:#}");
+        assert!(r.new != r.dead);
+        if r.role != "sensor" {
+            let p = r
+                .zero_volts_after_periods
+                .unwrap_or_else(|| panic!("no 0 V after {r:#?}"));
+            assert!(p > 2.0, "{r:#?}");
         }
     }
     // The robot balanced again after each (upright at the end, and never fell).
-    assert_eq!(s["disarm_events"], 0, "{s:#}");
-    assert!(f(&s, "max_abs_tilt_rad") < 0.2, "{s:#}");
+    assert_eq!(s.disarm_events, Some(0), "{s:#?}");
+    assert!(s.max_abs_tilt_rad.unwrap() < 0.2, "{s:#?}");
     // 22 dead instances, none left in iceoryx2: a dead node's ports were removed before its
     // replacement started (or the 9th controller could not have opened its publisher).
     let nodes = std::fs::read_dir("/tmp/iceoryx2/nodes")
@@ -375,7 +361,7 @@ fn a_killed_launcher_leaves_no_children_and_nothing_behind() {
     std::fs::write(&short, "[run]\nclock = \"lockstep\"\nduration_s = 0.5\n").unwrap();
     let (out, s) = launch(&short, &[], &dir, "next");
     assert!(out.status.success(), "{}", text(&out));
-    assert_eq!(s["cycles"], 500);
+    assert_eq!(s.cycles, Some(500));
 }
 
 #[test]
@@ -483,19 +469,18 @@ fn a_swap_by_hand_and_the_introspection_commands_on_a_realtime_launch() {
     unsafe { libc::kill(pid as i32, libc::SIGINT) };
     let (out, s) = run.finish();
     assert!(out.status.success(), "{}", text(&out));
-    let sw = &s["swaps"][0];
-    assert_eq!(sw["switch_cycle"].as_u64(), Some(switch));
+    let sw = &s.swaps[0];
+    assert_eq!(sw.switch_cycle, Some(switch));
     // (The torque step at a realtime switch is a figure, not an assertion: when the previous
     // cycle's command was late there is nothing to continue, and the step is the two laws'
     // difference; the lockstep test holds the bound.)
-    assert!(sw["refused"].is_null(), "{sw:#}");
-    let c1 = s["components"]
-        .as_array()
-        .unwrap()
+    assert!(sw.refused.is_none(), "{sw:#?}");
+    let c1 = s
+        .components
         .iter()
-        .find(|c| c["source"] == "controller#1")
+        .find(|c| c.source == "controller#1")
         .unwrap();
-    assert_eq!(c1["activations"][0].as_u64(), Some(switch), "{c1:#}");
+    assert_eq!(c1.activations.first(), Some(&switch), "{c1:#?}");
     // Nothing to ask once it is over.
     let out = twip_on(pid, &["ps"]);
     assert_eq!(out.status.code(), Some(2));
@@ -529,9 +514,9 @@ fn a_hung_component_is_killed_and_restarted() {
         "the hung controller was not replaced: {}",
         text(&out)
     );
-    let r = &s["restarts"][0];
-    assert_eq!(r["dead"], "controller#0", "{s:#}");
-    assert!(r["exit"].as_str().unwrap().contains("SIGKILL"), "{r:#}");
+    let r = &s.restarts[0];
+    assert_eq!(r.dead, "controller#0", "{s:#?}");
+    assert!(r.exit.contains("SIGKILL"), "{r:#?}");
     assert!(String::from_utf8_lossy(&out.stderr).contains("hung"));
 }
 
@@ -548,7 +533,7 @@ fn lockstep_recovers_from_a_killed_controller_and_estimator() {
          [estimator.supervision]\non_failure = \"restart\"\n",
     )
     .unwrap();
-    let run = Running::start(&file, &[], &dir, "ls");
+    let run = Running::start_logged(&file, &[], &dir, "ls");
     run.wait_running(5);
     for role in ["controller", "estimator"] {
         let pid = run.active_pid(role);
@@ -558,10 +543,10 @@ fn lockstep_recovers_from_a_killed_controller_and_estimator() {
     }
     let (out, s) = run.finish();
     assert!(out.status.success(), "{}", text(&out));
-    assert_eq!(s["outcome"]["kind"], "completed", "{s:#}");
-    assert_eq!(s["cycles"], 60_000);
-    assert_eq!(s["restarts"].as_array().unwrap().len(), 2);
-    assert!(f(&s, "max_abs_tilt_rad") < 0.1, "{s:#}");
+    assert_eq!(s.outcome, Outcome::Completed, "{s:#?}");
+    assert_eq!(s.cycles, Some(60_000));
+    assert_eq!(s.restarts.len(), 2);
+    assert!(s.max_abs_tilt_rad.unwrap() < 0.1, "{s:#?}");
     assert!(
         String::from_utf8_lossy(&out.stderr).contains("publishing the state of cycle"),
         "{}",
@@ -656,12 +641,12 @@ fn a_death_during_a_swap_and_a_second_instance_zero_are_handled() {
     let (out, s) = run.finish();
     assert!(out.status.success(), "{}", text(&out));
     // Nobody was an intruder, and the robot never fell.
-    assert!(s["intruders"].as_array().unwrap().is_empty(), "{s:#}");
-    assert_eq!(s["disarm_events"], 0, "{s:#}");
-    assert!(f(&s, "max_abs_tilt_rad") < 0.2, "{s:#}");
-    let swaps = s["swaps"].as_array().unwrap();
-    assert!(!swaps[0]["refused"].is_null(), "{s:#}");
-    assert!(swaps[1]["refused"].is_null(), "{s:#}");
+    assert!(s.intruders.is_empty(), "{s:#?}");
+    assert_eq!(s.disarm_events, Some(0), "{s:#?}");
+    assert!(s.max_abs_tilt_rad.unwrap() < 0.2, "{s:#?}");
+    let swaps = &s.swaps;
+    assert!(swaps[0].refused.is_some(), "{s:#?}");
+    assert!(swaps[1].refused.is_none(), "{s:#?}");
 }
 
 #[test]
@@ -679,9 +664,9 @@ fn a_swap_to_a_stateful_law_repeats_bit_for_bit() {
     .unwrap();
     let (_, a) = launch(&file, &[], &dir, "a");
     let (_, b) = launch(&file, &[], &dir, "b");
-    assert_eq!(a["outcome"]["kind"], "completed", "{a:#}");
-    assert_eq!(a["trajectory_digest"], b["trajectory_digest"]);
-    assert_eq!(a["seq_gaps"], 0, "{a:#}");
-    assert_eq!(a["swaps"].as_array().unwrap().len(), 2, "{a:#}");
-    assert!(f(&a, "max_abs_tilt_rad") < 0.1, "{a:#}");
+    assert_eq!(a.outcome, Outcome::Completed, "{a:#?}");
+    assert_eq!(a.trajectory_digest, b.trajectory_digest);
+    assert_eq!(a.seq_gaps, 0, "{a:#?}");
+    assert_eq!(a.swaps.len(), 2, "{a:#?}");
+    assert!(a.max_abs_tilt_rad.unwrap() < 0.1, "{a:#?}");
 }

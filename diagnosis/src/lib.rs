@@ -29,7 +29,7 @@ pub mod predict;
 use predict::{
     EffectParams, ErrorSums, Nominal, Prepared, predict_window, predict_windows, window_starts,
 };
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use twip_model::Params;
 use twip_model::runlog::RunLog;
@@ -281,7 +281,7 @@ fn library_all(p: &Params) -> Vec<Candidate> {
     ]
 }
 
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Gap {
     pub tilt: f64,
     pub tilt_rate: f64,
@@ -301,7 +301,7 @@ impl Gap {
     }
 }
 
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct EffectResult {
     pub name: String,
     pub accepted: bool,
@@ -347,28 +347,28 @@ impl EffectResult {
     }
 }
 
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Regime {
     pub regime: String,
     pub windows: usize,
     pub nrmse_total: f64,
 }
 
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Window {
     pub start_s: f64,
     pub end_s: f64,
     pub nrmse_total: f64,
 }
 
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Band {
     pub band_hz: [f64; 2],
     /// Share of the nominal tilt-rate residual's power in this band.
     pub power_share: f64,
 }
 
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Report {
     pub rows_used: usize,
     pub rows_dropped: usize,
@@ -406,7 +406,7 @@ pub struct Report {
 /// horizon after the window's initial-state correction, one per window, a window every
 /// fifth of a horizon. A model that has captured the dynamics leaves measurement noise:
 /// uncorrelated from one residual to the next, and with the voltage at the window start.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct ResidualTests {
     pub samples: usize,
     /// Spacing of the residuals, s.

@@ -4,25 +4,32 @@
 //! the figures are those a user gets. Latencies are percentiles over every control cycle;
 //! the lockstep speed is simulated seconds per wall-clock second over several runs.
 
-use crate::summary::fmt_ns;
 use serde::Serialize;
-use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::Command;
+use twip::summary::{Summary, fmt_ns};
+use twip_components::latency::LatencySummary;
+
+#[derive(Debug, Serialize)]
+struct StageLatency {
+    role: String,
+    latency: LatencySummary,
+}
 
 #[derive(Debug, Serialize)]
 struct Figures {
     realtime_seconds: f64,
-    realtime_sensor_to_motor: Value,
-    realtime_per_stage: Vec<Value>,
+    realtime_sensor_to_motor: LatencySummary,
+    realtime_per_stage: Vec<StageLatency>,
     realtime_overruns: u64,
     realtime_late_commands: u64,
+    realtime_missed_deadlines: u64,
     lockstep_runs: usize,
     lockstep_real_time_factor: Vec<f64>,
     lockstep_cycles_per_s_median: f64,
 }
 
-fn run_launch(file: &Path, extra: &[&str], json: &Path) -> Result<Value, String> {
+fn run_launch(file: &Path, extra: &[&str], json: &Path) -> Result<Summary, String> {
     let exe = std::env::current_exe().map_err(|e| e.to_string())?;
     let out = Command::new(exe)
         .arg("launch")
@@ -44,6 +51,11 @@ fn run_launch(file: &Path, extra: &[&str], json: &Path) -> Result<Value, String>
     serde_json::from_str(&text).map_err(|e| format!("{}: {e}", json.display()))
 }
 
+/// A figure the benchmark needs, or an error naming it and the run (never a silent 0).
+fn need<T>(v: Option<T>, what: &str, file: &Path) -> Result<T, String> {
+    v.ok_or_else(|| format!("the run of {} reported no {what}", file.display()))
+}
+
 pub fn bench(
     realtime_file: &Path,
     lockstep_file: &Path,
@@ -53,6 +65,19 @@ pub fn bench(
 ) -> Result<(), String> {
     let dir = std::env::temp_dir().join(format!("twip-bench-{}", std::process::id()));
     std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    let result = measure(realtime_file, lockstep_file, seconds, runs, json, &dir);
+    let _ = std::fs::remove_dir_all(&dir);
+    result
+}
+
+fn measure(
+    realtime_file: &Path,
+    lockstep_file: &Path,
+    seconds: f64,
+    runs: usize,
+    json: Option<&PathBuf>,
+    dir: &Path,
+) -> Result<(), String> {
     let secs = format!("{seconds}");
     eprintln!("realtime: {seconds} s of {} …", realtime_file.display());
     let rt = run_launch(
@@ -73,12 +98,10 @@ pub fn bench(
             &["--clock", "lockstep"],
             &dir.join(format!("ls{i}.json")),
         )?;
-        let f = s["real_time_factor"].as_f64().unwrap_or(0.0);
-        factors.push(f);
-        let wall = s["wall_time_s"].as_f64().unwrap_or(f64::NAN);
-        cps.push(s["cycles"].as_f64().unwrap_or(0.0) / wall);
+        factors.push(need(s.real_time_factor, "real-time factor", lockstep_file)?);
+        let cycles = need(s.cycles, "cycle count", lockstep_file)?;
+        cps.push(cycles as f64 / s.wall_time_s);
     }
-    let _ = std::fs::remove_dir_all(&dir);
     factors.sort_by(f64::total_cmp);
     cps.sort_by(f64::total_cmp);
     let median = |v: &[f64]| {
@@ -89,8 +112,11 @@ pub fn bench(
         }
     };
 
-    let lat = rt["latency_sensor_to_motor"].clone();
-    let ns = |v: &Value, k: &str| v[k].as_u64().unwrap_or(0);
+    let lat = need(
+        rt.latency_sensor_to_motor,
+        "sensor→motor latency",
+        realtime_file,
+    )?;
     println!(
         "twip bench ({} cores)",
         std::thread::available_parallelism()
@@ -99,36 +125,38 @@ pub fn bench(
     );
     println!(
         "  realtime {seconds} s at {} Hz: sensor→motor p50 {}  p99 {}  p99.9 {}  max {}  (n = {})",
-        rt["rate_hz"],
-        fmt_ns(ns(&lat, "p50_ns")),
-        fmt_ns(ns(&lat, "p99_ns")),
-        fmt_ns(ns(&lat, "p999_ns")),
-        fmt_ns(ns(&lat, "max_ns")),
-        ns(&lat, "count")
+        rt.rate_hz,
+        fmt_ns(lat.p50_ns),
+        fmt_ns(lat.p99_ns),
+        fmt_ns(lat.p999_ns),
+        fmt_ns(lat.max_ns),
+        lat.count
     );
-    let stages: Vec<Value> = rt["components"]
-        .as_array()
-        .map(|a| {
-            a.iter()
-                .rev()
-                .filter(|c| ns(&c["latency"], "count") > 0)
-                .cloned()
-                .collect()
+    let stages: Vec<StageLatency> = rt
+        .components
+        .iter()
+        .rev()
+        .filter(|c| c.latency.count > 0)
+        .map(|c| StageLatency {
+            role: c.role.clone(),
+            latency: c.latency,
         })
-        .unwrap_or_default();
+        .collect();
     for c in &stages {
-        let l = &c["latency"];
+        let l = &c.latency;
         println!(
             "    since the reading, at {:<10} p50 {}  p99 {}  p99.9 {}",
-            c["role"].as_str().unwrap_or("?"),
-            fmt_ns(ns(l, "p50_ns")),
-            fmt_ns(ns(l, "p99_ns")),
-            fmt_ns(ns(l, "p999_ns"))
+            c.role,
+            fmt_ns(l.p50_ns),
+            fmt_ns(l.p99_ns),
+            fmt_ns(l.p999_ns)
         );
     }
+    let overruns = need(rt.overruns, "overrun count", realtime_file)?;
+    let late = need(rt.late_commands, "late-command count", realtime_file)?;
     println!(
-        "    overruns {}  late commands {}  missed deadlines {}",
-        rt["overruns"], rt["late_commands"], rt["missed_deadlines"]
+        "    overruns {overruns}  late commands {late}  missed deadlines {}",
+        rt.missed_deadlines
     );
     println!(
         "  lockstep × real time over {runs} runs: min {:.1}  median {:.1}  max {:.1}  ({:.0} cycles/s median)",
@@ -142,8 +170,9 @@ pub fn bench(
             realtime_seconds: seconds,
             realtime_sensor_to_motor: lat,
             realtime_per_stage: stages,
-            realtime_overruns: rt["overruns"].as_u64().unwrap_or(0),
-            realtime_late_commands: rt["late_commands"].as_u64().unwrap_or(0),
+            realtime_overruns: overruns,
+            realtime_late_commands: late,
+            realtime_missed_deadlines: rt.missed_deadlines,
             lockstep_runs: runs,
             lockstep_real_time_factor: factors,
             lockstep_cycles_per_s_median: median(&cps),
@@ -212,7 +241,7 @@ pub fn bench_diagnosis(seconds: f64, runs: usize, json: Option<&PathBuf>) -> Res
     );
     for (name, fx) in cases {
         eprintln!("diagnosis: {name} …");
-        let log = crate::selfcheck::truth_log(seconds, fx)?;
+        let log = twip::selfcheck::truth_log(seconds, fx)?;
         let mut times = vec![];
         let mut report = None;
         for _ in 0..runs.max(1) {

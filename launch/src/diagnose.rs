@@ -1,7 +1,9 @@
 //! `twip diagnose LOG`: the sim-to-real gap of a run log, as Markdown on stdout, and as JSON
-//! and HTML on request. (`--self-check` is `selfcheck.rs`.)
+//! and HTML on request. `--self-check` runs the self-check of the library's `selfcheck`.
 
+use crate::Failure;
 use std::path::Path;
+use twip::selfcheck;
 
 pub fn diagnose(
     log: &Path,
@@ -55,4 +57,36 @@ pub fn diagnose(
         std::fs::write(path, page).map_err(|e| format!("{}: {e}", path.display()))?;
     }
     Ok(())
+}
+
+/// `twip diagnose --self-check`: runs the cases, prints the table, writes the JSON; exit code
+/// 1 when any case fails.
+pub fn self_check(
+    seed: u64,
+    duration: f64,
+    case: Option<&str>,
+    json: Option<&std::path::Path>,
+) -> Result<std::process::ExitCode, Failure> {
+    if let Some(c) = case
+        && !selfcheck::CASES.contains(&c)
+        && !selfcheck::EXTRA_CASES.contains(&c)
+    {
+        return Err(Failure::bad_input(format!(
+            "unknown self-check case `{c}`; allowed: {} (and, by name only, {})",
+            selfcheck::CASES.join(", "),
+            selfcheck::EXTRA_CASES.join(", ")
+        )));
+    }
+    let results = selfcheck::self_check(seed, duration, case, true).map_err(Failure::bad_input)?;
+    print!("{}", selfcheck::table(&results, seed, duration));
+    if let Some(path) = json {
+        let text = serde_json::to_string_pretty(&results).expect("results serialise");
+        std::fs::write(path, text + "\n")
+            .map_err(|e| Failure::failed(format!("{}: {e}", path.display())))?;
+    }
+    Ok(if results.iter().all(|r| r.pass) {
+        std::process::ExitCode::SUCCESS
+    } else {
+        std::process::ExitCode::FAILURE
+    })
 }

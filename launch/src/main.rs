@@ -12,10 +12,8 @@ mod introspect;
 mod launcher;
 mod plots;
 mod reproduce;
-mod selfcheck;
 mod simulate;
 mod stale;
-mod summary;
 
 use clap::Parser;
 use cli::{Cli, ClockArg, Command};
@@ -152,7 +150,7 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
                     )));
                 }
             } else {
-                return selfcheck::run(
+                return diagnose::self_check(
                     seed.unwrap_or(1),
                     duration.unwrap_or(20.0),
                     case.as_deref(),

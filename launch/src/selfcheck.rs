@@ -4,7 +4,7 @@
 //! none (the null case: the nominal model is the truth), and one outside the library (motor
 //! cogging); each is diagnosed without its effects file.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use twip_components::plan::{LaunchFile, Plan};
 use twip_diagnosis::{Options, Report, diagnose};
 use twip_model::Params;
@@ -14,7 +14,8 @@ use twip_model::runlog::RunLog;
 
 const LAUNCH: &str = include_str!("../identification.toml");
 
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct CaseResult {
     pub case: String,
     /// Withheld effects and their sizes, e.g. "input_delay.delay = 0.0081".
@@ -26,8 +27,9 @@ pub struct CaseResult {
     pub truth_in_ci95: Vec<bool>,
     pub gap_before: f64,
     pub gap_after: f64,
-    /// Share of the gap above the null case's that the accepted effects removed.
-    pub excess_shrink: f64,
+    /// Share of the gap above the null case's that the accepted effects removed; none when
+    /// the log has no gap above the null case's.
+    pub excess_shrink: Option<f64>,
     pub unexplained: bool,
     pub pass: bool,
     pub why: String,
@@ -323,7 +325,7 @@ pub fn self_check(
             truth_in_ci95: in_ci,
             gap_before: r.gap_before.total,
             gap_after: r.gap_after.total,
-            excess_shrink: shrink,
+            excess_shrink: shrink.is_finite().then_some(shrink),
             unexplained: r.unexplained,
             pass,
             why: why.join("; "),
@@ -374,8 +376,8 @@ pub fn table(results: &[CaseResult], seed: u64, duration: f64) -> String {
             },
             r.gap_before,
             r.gap_after,
-            if r.excess_shrink.is_finite() {
-                format!("{:.0} %", 100.0 * r.excess_shrink)
+            if let Some(shrink) = r.excess_shrink {
+                format!("{:.0} %", 100.0 * shrink)
             } else {
                 "—".into()
             },
@@ -392,37 +394,4 @@ pub fn table(results: &[CaseResult], seed: u64, duration: f64) -> String {
         results.len() - passed
     ));
     s
-}
-
-/// `twip diagnose --self-check`: runs the cases, prints the table, writes the JSON; exit code
-/// 1 when any case fails.
-pub fn run(
-    seed: u64,
-    duration: f64,
-    case: Option<&str>,
-    json: Option<&std::path::Path>,
-) -> Result<std::process::ExitCode, crate::Failure> {
-    use crate::Failure;
-    if let Some(c) = case
-        && !CASES.contains(&c)
-        && !EXTRA_CASES.contains(&c)
-    {
-        return Err(Failure::bad_input(format!(
-            "unknown self-check case `{c}`; allowed: {} (and, by name only, {})",
-            CASES.join(", "),
-            EXTRA_CASES.join(", ")
-        )));
-    }
-    let results = self_check(seed, duration, case, true).map_err(Failure::bad_input)?;
-    print!("{}", table(&results, seed, duration));
-    if let Some(path) = json {
-        let text = serde_json::to_string_pretty(&results).expect("results serialise");
-        std::fs::write(path, text + "\n")
-            .map_err(|e| Failure::failed(format!("{}: {e}", path.display())))?;
-    }
-    Ok(if results.iter().all(|r| r.pass) {
-        std::process::ExitCode::SUCCESS
-    } else {
-        std::process::ExitCode::FAILURE
-    })
 }

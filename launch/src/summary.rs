@@ -1,6 +1,6 @@
 //! The live status line and the end-of-run summary.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::io::{IsTerminal, Write};
 use std::process::ExitStatus;
 use std::time::{Duration, Instant};
@@ -10,7 +10,7 @@ use twip_components::runtime::FinalReport;
 use twip_interfaces::{ComponentStatus, Role};
 
 /// How a run ended.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", content = "reason", rename_all = "snake_case")]
 pub enum Outcome {
     /// The plant reached the run's duration.
@@ -135,7 +135,8 @@ impl LiveStatus {
 }
 
 /// One swap the launch did or refused.
-#[derive(Debug, Clone, Default, Serialize)]
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct SwapRecord {
     pub role: String,
     /// `controller#0 real (lqr)`.
@@ -163,7 +164,8 @@ pub struct SwapRecord {
 }
 
 /// A component the launcher restarted.
-#[derive(Debug, Clone, Default, Serialize)]
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct RestartRecord {
     pub role: String,
     pub dead: String,
@@ -182,14 +184,16 @@ pub struct RestartRecord {
 }
 
 /// A source nobody made active whose samples consumers ignored.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct IntruderSummary {
     pub source: String,
     pub samples: u64,
     pub seen_by: Vec<String>,
 }
 
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct ComponentSummary {
     pub role: String,
     pub instance: u32,
@@ -211,7 +215,8 @@ pub struct ComponentSummary {
 
 /// The end-of-run summary (also written as JSON with `--summary-json`). A figure whose source
 /// report is missing (a component killed) is null, and `missing` says why.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Summary {
     pub launch_file: String,
     pub outcome: Outcome,

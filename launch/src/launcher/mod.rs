@@ -19,7 +19,6 @@ mod child;
 pub mod control;
 
 use crate::stale;
-use crate::summary::{LiveStatus, Outcome, RestartRecord, Summary, SwapRecord};
 use child::{Final, Proc};
 use control::{ControlServer, Pending, Request, Response};
 use iceoryx2::port::listener::Listener;
@@ -32,6 +31,7 @@ use std::path::{Path, PathBuf};
 use std::process::{ExitCode, ExitStatus};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
+use twip::summary::{LiveStatus, Outcome, RestartRecord, Summary, SwapRecord};
 use twip_components::plan::{Clock, FailurePolicy, LaunchFile, Plan, SwapConfig};
 use twip_components::runtime::{BoardWriter, iceoryx_config, open_event, open_pubsub};
 use twip_interfaces::{
