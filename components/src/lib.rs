@@ -9,10 +9,10 @@
 //!
 //! | role | real | mock |
 //! |---|---|---|
-//! | [`sensor`] | (needs hardware drivers: a later issue) | [`sensor::SimulatedImuEncoder`] |
+//! | [`sensor`] | (needs hardware drivers: not built yet, refused) | [`sensor::SimulatedImuEncoder`] |
 //! | [`estimator`] | [`estimator::TiltKalmanFilter`] | [`estimator::TruthPassthrough`] |
 //! | [`controller`] | [`controller::StateFeedbackLaw`], [`controller::TransferFunctionLaw`] | [`controller::ScriptedTorque`] |
-//! | [`motor`] | (needs hardware drivers: a later issue) | [`motor::SimulatedMotorDriver`] |
+//! | [`motor`] | (needs hardware drivers: not built yet, refused) | [`motor::SimulatedMotorDriver`] |
 //! | [`plant`] | — (the robot itself) | [`plant::PlantSimulator`] |
 
 pub mod controller;

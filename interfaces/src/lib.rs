@@ -64,7 +64,7 @@ macro_rules! wire_sample {
 }
 
 /// True state of the simulated robot, published by the plant simulator once per step.
-/// State convention (see `../shared/thesis/NOTES.md`): θ1 absolute wheel angle (positive rolling
+/// State convention (see `model/THESIS.md`): θ1 absolute wheel angle (positive rolling
 /// forward), θ2 body tilt from vertical (positive leaning forward).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize)]

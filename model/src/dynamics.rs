@@ -6,7 +6,7 @@
 //! τ_loss = b·(θ2' − θ1')
 //! ```
 //! with τ the motor torque on the wheels and τ_d an external torque on the body (a push).
-//! Checked form from `../shared/thesis/NOTES.md`.
+//! Checked form: see `model/THESIS.md` ([`crate::thesis`]).
 
 use crate::Params;
 use nalgebra::{Matrix2, Vector2, Vector4};

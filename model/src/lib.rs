@@ -5,6 +5,11 @@
 //! (positive rolling forward) and θ2 the body tilt (positive leaning forward); τ acts on the
 //! wheels (+τ) and, as reaction, on the body (−τ).
 
+/// The thesis as this project reads it: conventions, the corrected equations, the checked
+/// numbers (`model/THESIS.md`).
+#[doc = include_str!("../THESIS.md")]
+pub mod thesis {}
+
 pub mod dynamics;
 pub mod effects;
 pub mod feedback;

@@ -4,7 +4,7 @@
 //! torque command was scaled into a voltage command"): each of the `count` motors supplies
 //! τ/count, so V = (τ/count)·R/Kt. It ignores back-EMF, exactly as the thesis's software did.
 //!
-//! Real: driving the robot's H-bridges needs Linux hardware drivers (a later issue).
+//! Real: driving the robot's H-bridges needs Linux hardware drivers, which this repository does not have yet.
 //! Mock: [`SimulatedMotorDriver`] hands the voltage to the plant simulator.
 
 pub mod node;
@@ -209,7 +209,7 @@ pub struct MotorStage<D: MotorDriver = SimulatedMotorDriver> {
 }
 
 impl MotorStage<SimulatedMotorDriver> {
-    /// The motor output a plan asks for. The real one needs hardware drivers (a later issue):
+    /// The motor output a plan asks for. The real one needs hardware drivers, not in this repository yet:
     /// refused here, once, for every executor.
     pub fn from_plan(plan: &Plan) -> Result<Self> {
         let cfg = &plan.launch.motor;

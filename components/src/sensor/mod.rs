@@ -1,7 +1,7 @@
 //! Sensor acquisition: produce what the thesis hardware produces (accelerometer x/y and gyro
 //! voltages, encoder counts), once per control cycle.
 //!
-//! Real: reading the robot's ADC and encoders needs Linux hardware drivers (a later issue);
+//! Real: reading the robot's ADC and encoders needs Linux hardware drivers, which this repository does not have yet;
 //! asking for it in a launch file is an error. Mock: [`SimulatedImuEncoder`] computes the
 //! readings from the simulator's true state.
 
