@@ -116,6 +116,41 @@ impl LatencyHistogram {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
+
+    /// The largest value the buckets resolve (2⁴⁵ − 1 ns, about 9.8 h); above it every value lands
+    /// in the last bucket and only the maximum stays exact.
+    const RESOLVED: u64 = (1 << (BUCKETS / SUB + SUB_BITS as usize - 1)) - 1;
+
+    proptest! {
+        /// Every value within the range lies in its bucket: above the bucket before, at most
+        /// the bucket's upper edge, which is within 1/64 (1.6 %) of it. A quantile read back
+        /// from a single value is that value to the same bound.
+        #[test]
+        fn a_bucket_holds_its_value_within_the_resolution(v in prop_oneof![0..1000u64, 0..=RESOLVED]) {
+            let b = bucket_of(v);
+            prop_assert!(b < BUCKETS);
+            let upper = bucket_upper(b);
+            prop_assert!(upper >= v, "{v} above its bucket's edge {upper}");
+            if b > 0 {
+                prop_assert!(bucket_upper(b - 1) < v, "{v} belongs to an earlier bucket");
+            }
+            prop_assert!((upper - v) as f64 <= v as f64 / SUB as f64, "{v}: edge {upper}");
+            let mut h = LatencyHistogram::new();
+            h.record(v);
+            h.record(v);
+            prop_assert_eq!(h.quantile(0.5), v, "capped at the maximum");
+        }
+
+        /// Beyond the range the last bucket takes everything and the maximum stays exact.
+        #[test]
+        fn values_beyond_the_range_clamp_to_the_last_bucket(v in RESOLVED + 1..=u64::MAX) {
+            prop_assert_eq!(bucket_of(v), BUCKETS - 1);
+            let mut h = LatencyHistogram::new();
+            h.record(v);
+            prop_assert_eq!(h.summary().max_ns, v);
+        }
+    }
 
     #[test]
     fn percentiles_are_within_bucket_resolution() {
@@ -154,8 +189,7 @@ mod tests {
             u64::MAX / 2,
         ] {
             let b = bucket_of(v);
-            assert!(b >= last);
-            assert!(bucket_upper(b) >= v.min(bucket_upper(BUCKETS - 1)));
+            assert!(b >= last, "{v}");
             last = b;
         }
     }

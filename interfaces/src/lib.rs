@@ -203,11 +203,62 @@ pub struct ComponentStatus {
     pub intruder_samples: u64,
     /// Source id of the last intruder seen (0: none).
     pub intruder_source: u32,
+    /// Keeps the layout free of implicit padding (whose bytes would be uninitialised in
+    /// shared memory).
+    pub _reserved: u32,
     /// Newest control cycle this instance processed.
     pub last_cycle: u64,
-    pub _reserved: u32,
 }
 wire_sample!(ComponentStatus);
+
+/// The layout every peer (built-in, external, another language) relies on, checked when this
+/// crate compiles: the size and alignment of every wire type, and the header first in every
+/// sample. Each size is the sum of its fields' sizes, so no type has implicit padding. A
+/// change here is a change of the wire format.
+const _: () = {
+    use core::mem::{align_of, offset_of, size_of};
+    macro_rules! layout {
+        ($t:ty, $size:expr, $align:expr) => {
+            assert!(
+                size_of::<$t>() == $size,
+                concat!("size of ", stringify!($t))
+            );
+            assert!(
+                align_of::<$t>() == $align,
+                concat!("alignment of ", stringify!($t))
+            );
+        };
+    }
+    // seq, cycle, stamp_ns, origin_ns: u64; source, flags: u32.
+    layout!(Header, 4 * 8 + 2 * 4, 8);
+    // header, sim_time_ns, 6 × f64, [f64; 2], 2 × f64.
+    layout!(PlantState, 40 + 8 + 6 * 8 + 16 + 2 * 8, 8);
+    // header, 3 × f64, [i64; 2].
+    layout!(SensorReading, 40 + 3 * 8 + 16, 8);
+    // header, [f64; 4], [f64; 4], f64.
+    layout!(StateEstimate, 40 + 32 + 32 + 8, 8);
+    // header, 2 × f64, 2 × u32.
+    layout!(TorqueCommand, 40 + 16 + 8, 8);
+    // header, [f64; 2], 2 × u32.
+    layout!(MotorVoltage, 40 + 16 + 8, 8);
+    layout!(RecordAck, 40, 8);
+    // header, role, pid: u32; 7 × u64; 3 × f64; instance, active: u32; intruder_samples: u64;
+    // intruder_source, _reserved: u32; last_cycle: u64.
+    layout!(ComponentStatus, 40 + 8 + 7 * 8 + 3 * 8 + 8 + 8 + 8 + 8, 8);
+    // switch_cycle: u64; before, after: u32; generation: u64; retired, _pad: u32.
+    layout!(ActiveSource, 8 + 8 + 8 + 8, 8);
+    layout!(ControlMessage, 8 + CONTROL_MESSAGE_BYTES, 4);
+    assert!(offset_of!(Header, source) == 32 && offset_of!(Header, flags) == 36);
+    assert!(offset_of!(PlantState, header) == 0);
+    assert!(offset_of!(SensorReading, header) == 0);
+    assert!(offset_of!(StateEstimate, header) == 0);
+    assert!(offset_of!(TorqueCommand, header) == 0);
+    assert!(offset_of!(MotorVoltage, header) == 0);
+    assert!(offset_of!(RecordAck, header) == 0);
+    assert!(offset_of!(ComponentStatus, header) == 0);
+    assert!(offset_of!(TorqueCommand, torque_nm) == 40);
+    assert!(offset_of!(MotorVoltage, voltage_v) == 40);
+};
 
 /// The roles of the balancing loop, and the optional recorder.
 #[repr(u32)]
@@ -618,14 +669,5 @@ mod tests {
         let m = ControlMessage::from_text("{\"ps\":true}").unwrap();
         assert_eq!(m.text().unwrap(), "{\"ps\":true}");
         assert!(ControlMessage::from_text(&"x".repeat(CONTROL_MESSAGE_BYTES + 1)).is_none());
-    }
-
-    #[test]
-    fn samples_have_fixed_c_layout() {
-        // Header: 4 × u64 + 2 × u32 = 40 bytes, 8-aligned; a change here breaks external peers.
-        assert_eq!(core::mem::size_of::<Header>(), 40);
-        assert_eq!(core::mem::size_of::<TorqueCommand>(), 40 + 16 + 8);
-        assert_eq!(core::mem::align_of::<PlantState>(), 8);
-        assert_eq!(core::mem::size_of::<ActiveSource>(), 32);
     }
 }

@@ -198,6 +198,49 @@ fn trim(v: &mut Vec<f64>) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
+
+    /// Up to three real roots and one conjugate pair, at most 100 in size, kept 0.5 apart
+    /// (close roots are ill-conditioned for any method).
+    fn separated_roots() -> impl Strategy<Value = Vec<Complex<f64>>> {
+        (
+            prop::collection::vec(-100.0..100.0f64, 0..4),
+            prop::option::of((-100.0..100.0f64, 0.5..100.0f64)),
+        )
+            .prop_map(|(reals, pair)| {
+                let mut r: Vec<Complex<f64>> =
+                    reals.into_iter().map(|x| Complex::new(x, 0.0)).collect();
+                if let Some((re, im)) = pair {
+                    r.push(Complex::new(re, im));
+                    r.push(Complex::new(re, -im));
+                }
+                r
+            })
+            .prop_filter("separated", |r| {
+                !r.is_empty()
+                    && r.iter()
+                        .enumerate()
+                        .all(|(i, a)| r.iter().skip(i + 1).all(|b| (a - b).norm() >= 0.5))
+            })
+    }
+
+    proptest! {
+        /// The roots of the polynomial built from roots are those roots, to a relative 1e-6.
+        #[test]
+        fn roots_recover_the_roots_a_polynomial_was_built_from(
+            roots in separated_roots(),
+            gain in prop_oneof![0.001..1000.0f64, -1000.0..-0.001f64],
+        ) {
+            let p = Poly::from_roots(&roots).scale(gain);
+            prop_assert_eq!(p.degree(), roots.len());
+            let got = p.roots();
+            let scale = roots.iter().map(|r| r.norm()).fold(1.0, f64::max);
+            for want in &roots {
+                let nearest = got.iter().map(|g| (g - want).norm()).fold(f64::INFINITY, f64::min);
+                prop_assert!(nearest < 1e-6 * scale, "{want} not found in {got:?}");
+            }
+        }
+    }
 
     #[test]
     fn roots_of_known_polynomials() {

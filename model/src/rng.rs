@@ -60,6 +60,64 @@ impl Rng {
 mod tests {
     use super::*;
 
+    /// The stream is pinned: a seeded simulation must give the same log on every machine and
+    /// after every refactor. The values were computed by an independent implementation of
+    /// SplitMix64 and xoshiro256++ (Python, from the algorithms' published descriptions);
+    /// SplitMix64's first output for seed 0, 0xe220a8397b1dcdaf, is its published test value.
+    #[test]
+    fn the_stream_matches_known_answers() {
+        let mut z = 0u64;
+        let mut splitmix = || {
+            z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+            let mut x = z;
+            x = (x ^ (x >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            x = (x ^ (x >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+            x ^ (x >> 31)
+        };
+        assert_eq!(splitmix(), 0xe220_a839_7b1d_cdaf);
+        for (seed, want) in [
+            (
+                0,
+                [
+                    0x5317_5d61_490b_23df,
+                    0x61da_6f3d_c380_d507,
+                    0x5c0f_df91_ec9a_7bfc,
+                ],
+            ),
+            (
+                1,
+                [
+                    0xcfc5_d07f_6f03_c29b,
+                    0xbf42_4132_963f_e08d,
+                    0x19a3_7d57_57aa_f520,
+                ],
+            ),
+            (
+                42,
+                [
+                    0xd076_4d4f_4476_689f,
+                    0x519e_4174_576f_3791,
+                    0xfbe0_7cfb_0c24_ed8c,
+                ],
+            ),
+        ] {
+            let mut r = Rng::new(seed);
+            assert_eq!(
+                [r.next_u64(), r.next_u64(), r.next_u64()],
+                want,
+                "seed {seed}"
+            );
+        }
+        let mut r = Rng::new(1);
+        assert_eq!(r.uniform(), 0.8116121588818848);
+        assert_eq!(r.uniform(), 0.7471047161582187);
+        // Box–Muller on the same two uniforms (u1 = 1 − the first): cos, then sin.
+        let mut r = Rng::new(1);
+        let (g0, g1) = (r.gaussian(), r.gaussian());
+        assert!((g0 - -0.03323709594059198).abs() < 1e-15, "{g0}");
+        assert!((g1 - -1.8268552784710965).abs() < 1e-15, "{g1}");
+    }
+
     #[test]
     fn seeded_sequences_repeat_and_gaussian_has_unit_variance() {
         let mut a = Rng::new(7);

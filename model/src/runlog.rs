@@ -159,8 +159,10 @@ impl RunLog {
                 tilt: num(req[2]),
                 tilt_rate: num(req[3]),
                 encoder_angle: num(req[4]),
-                torque_cmd: opt[0].map(&mut num),
-                battery_voltage: opt[1].map(&mut num),
+                // An optional column may be empty in a row (not recorded there); a cell that
+                // is there must be a finite number.
+                torque_cmd: opt[0].filter(|&i| !cells[i].is_empty()).map(&mut num),
+                battery_voltage: opt[1].filter(|&i| !cells[i].is_empty()).map(&mut num),
             };
             if let Some((column, reason)) = bad {
                 log.dropped.push(Dropped {
@@ -201,23 +203,77 @@ pub fn header() -> &'static str {
     "t,voltage,tilt,tilt_rate,encoder_angle,torque_cmd\n"
 }
 
-/// Appends one row (full precision, so a log re-read gives the same numbers).
+/// Appends one row (full precision: Rust prints the shortest text that parses back to the
+/// same f64, so a log re-read gives the same numbers). A row without a torque command leaves
+/// that cell empty.
 pub fn write_row(out: &mut String, r: &LogRow) {
-    let _ = writeln!(
+    let _ = write!(
         out,
-        "{},{},{},{},{},{}",
-        r.t,
-        r.voltage,
-        r.tilt,
-        r.tilt_rate,
-        r.encoder_angle,
-        r.torque_cmd.unwrap_or(f64::NAN)
+        "{},{},{},{},{},",
+        r.t, r.voltage, r.tilt, r.tilt_rate, r.encoder_angle
     );
+    if let Some(tau) = r.torque_cmd {
+        let _ = write!(out, "{tau}");
+    }
+    out.push('\n');
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
+
+    fn finite() -> impl Strategy<Value = f64> {
+        prop_oneof![
+            -1e3..1e3f64,
+            any::<f64>().prop_filter("finite", |v| v.is_finite()),
+            Just(0.0),
+            Just(-0.0),
+            Just(f64::MIN_POSITIVE),
+        ]
+    }
+
+    proptest! {
+        /// Whatever finite numbers a writer logs, the reader gives back exactly (bit for bit,
+        /// −0 included), rows with and without a torque command alike.
+        #[test]
+        fn a_written_log_reads_back_exactly(
+            rows in prop::collection::vec(
+                (finite(), finite(), finite(), finite(), prop::option::of(finite())),
+                1..40,
+            ),
+            dt in 1e-6..1.0f64,
+        ) {
+            let rows: Vec<LogRow> = rows
+                .into_iter()
+                .enumerate()
+                .map(|(k, (voltage, tilt, tilt_rate, encoder_angle, torque_cmd))| LogRow {
+                    t: (k as f64 + 1.0) * dt,
+                    voltage,
+                    tilt,
+                    tilt_rate,
+                    encoder_angle,
+                    torque_cmd,
+                    battery_voltage: None,
+                })
+                .collect();
+            let mut text = String::from(header());
+            for r in &rows {
+                write_row(&mut text, r);
+            }
+            let log = RunLog::parse(&text, 1).unwrap();
+            prop_assert!(log.dropped.is_empty(), "{:?}", log.dropped);
+            prop_assert_eq!(log.rows.len(), rows.len());
+            for (a, b) in log.rows.iter().zip(&rows) {
+                let bits = |r: &LogRow| {
+                    [r.t, r.voltage, r.tilt, r.tilt_rate, r.encoder_angle, r.torque_cmd.unwrap_or(1.5)]
+                        .map(f64::to_bits)
+                };
+                prop_assert_eq!(bits(a), bits(b));
+                prop_assert_eq!(a.torque_cmd.is_some(), b.torque_cmd.is_some());
+            }
+        }
+    }
 
     fn good(n: usize) -> String {
         let mut s = String::from(header());

@@ -84,6 +84,45 @@ impl SafetyEnvelope {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
+
+    fn any_value() -> impl Strategy<Value = f64> {
+        prop_oneof![
+            -10.0..10.0f64,
+            any::<f64>(),
+            Just(f64::NAN),
+            Just(f64::INFINITY),
+            Just(f64::NEG_INFINITY),
+        ]
+    }
+
+    proptest! {
+        /// Whatever the law and the estimate say, over any sequence of cycles: the torque is
+        /// finite and within the limit; a non-finite estimate or command gives exactly zero
+        /// and is flagged; beyond the cutoff the envelope is disarmed and gives zero.
+        #[test]
+        fn the_torque_is_always_finite_and_within_the_limit(
+            limit in 0.01..10.0f64,
+            cycles in prop::collection::vec(
+                (prop::array::uniform4(any_value()), any_value(), any::<bool>()),
+                1..50,
+            ),
+        ) {
+            let mut env = SafetyEnvelope::new(limit, 0.6, 0.05);
+            for (x, law, faulty) in cycles {
+                let (o, _) = env.apply(&x, faulty, || law);
+                prop_assert!(o.torque_nm.is_finite() && o.torque_nm.abs() <= limit, "{o:?}");
+                let unusable = faulty || x.iter().any(|v| !v.is_finite());
+                if unusable || (o.armed && !law.is_finite()) {
+                    prop_assert_eq!(o.torque_nm, 0.0);
+                    prop_assert!(o.fault);
+                }
+                if !unusable && x[2].abs() > 0.6 {
+                    prop_assert!(!o.armed && o.torque_nm == 0.0, "{o:?}");
+                }
+            }
+        }
+    }
 
     fn at(tilt: f64) -> [f64; 4] {
         [0.0, 0.0, tilt, 0.0]

@@ -292,6 +292,38 @@ impl<D: MotorDriver> MotorStage<D> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        /// Any torque, NaN and infinities included: a finite voltage within the supply; a
+        /// non-finite torque gives exactly 0 V and a fault; within the limits the voltage is
+        /// the torque over the motors' Kt/R, and more torque never gives less voltage.
+        #[test]
+        fn any_torque_gives_a_safe_voltage(
+            tau in prop_oneof![-10.0..10.0f64, any::<f64>()],
+            other in -10.0..10.0f64,
+            limit in 0.1..5.0f64,
+        ) {
+            let p = Params::thesis();
+            let c = TorqueToVoltage::new(&p, limit);
+            let (v, clamped, fault) = c.convert(tau);
+            let supply = p.motor.supply_voltage_v;
+            prop_assert!(v.is_finite() && v.abs() <= supply);
+            if !tau.is_finite() {
+                prop_assert!(fault && v == 0.0);
+            } else {
+                prop_assert!(!fault);
+                let per_nm = p.motor.resistance_ohm / (p.motor.torque_constant_nm_a * p.motor.count as f64);
+                if !clamped {
+                    prop_assert!((v - tau * per_nm).abs() <= 1e-12 * (1.0 + v.abs()));
+                }
+                let (w, _, _) = c.convert(other);
+                if tau <= other {
+                    prop_assert!(v <= w, "{tau} → {v} V but {other} → {w} V");
+                }
+            }
+        }
+    }
 
     #[test]
     fn torque_splits_over_the_motors_and_clamps_at_the_supply() {
