@@ -195,7 +195,7 @@ fn reproduce_writes_every_figure_as_svg() {
     assert!(out.status.success(), "{}", text(&out));
     for fig in [
         "fig2-2", "fig2-3", "fig3-2", "fig4-1", "fig4-2", "fig4-3", "fig4-4", "fig4-5", "fig4-6",
-        "fig4-7", "fig4-8", "fig4-9", "fig5-2", "fig5-3",
+        "fig4-7", "fig4-8", "fig4-9", "fig5-1", "fig5-2", "fig5-3", "fig6-1",
     ] {
         let file = std::fs::read_dir(&dir)
             .unwrap()

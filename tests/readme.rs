@@ -15,10 +15,20 @@ use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 /// Lines that are not commands to run, and why.
-const NOT_RUN: &[(&str, &str)] = &[(
-    "cargo nextest run --workspace",
-    "the test command itself: .ci/run runs it",
-)];
+const NOT_RUN: &[(&str, &str)] = &[
+    (
+        "cargo nextest run --workspace",
+        "the test command itself: .ci/run runs it",
+    ),
+    (
+        "cargo install cargo-fuzz",
+        "installs a tool; the fuzz targets need a nightly toolchain, which CI does not have",
+    ),
+    (
+        "cargo +nightly fuzz run launch_file --fuzz-dir fuzz -- -max_total_time=60",
+        "nightly only; tests/parsers.rs runs the same checks on the stable toolchain",
+    ),
+];
 
 /// (README line number, the line, twip's arguments) of every indented command.
 fn readme_commands() -> Vec<(usize, String, Vec<String>)> {

@@ -633,3 +633,29 @@ mod tests {
         assert!(!agrees("state_feedback_gains"));
     }
 }
+
+/// The singularities of Figure 5-1 (the system with state feedback), in rad/s.
+#[derive(Debug, Clone)]
+pub struct StateFeedbackMap {
+    /// Open-loop poles and zeros of the lossy plant θ2/τ.
+    pub open_loop_poles: Vec<Complex<f64>>,
+    pub zeros: Vec<Complex<f64>>,
+    /// Closed-loop poles of the §5.2 design (Ackermann on the balance state, discretised at
+    /// `dt`, mapped back to s): −100, −10 and −5.021.
+    pub placed: Vec<Complex<f64>>,
+    /// Where the thesis's printed K = [2, 8338, 10 108] puts the poles of its own model.
+    pub thesis_gains: Vec<Complex<f64>>,
+}
+
+pub fn state_feedback_map(params: &Params, dt: f64) -> Result<StateFeedbackMap, ModelError> {
+    let plant = twip_model::tf::thesis::lossy(params);
+    let pp = StateFeedbackLaw::pole_placement(params, &PolePlacementConfig::default(), dt)?;
+    let design = pp.design.expect("pole placement has a design");
+    let k_thesis = DVector::from_vec(vec![2.0, 8338.0, 10_108.0]);
+    Ok(StateFeedbackMap {
+        open_loop_poles: plant.poles(),
+        zeros: plant.zeros(),
+        placed: design.discrete_closed_loop_poles(),
+        thesis_gains: thesis_canonical(params, false).closed_loop_eigenvalues(&k_thesis),
+    })
+}

@@ -2,7 +2,7 @@
 
 use plotters::prelude::*;
 use std::path::Path;
-use twip_components::reproduce::{Series, pulse_responses};
+use twip_components::reproduce::{Series, StateFeedbackMap, pulse_responses, state_feedback_map};
 use twip_model::Params;
 use twip_model::poly::Poly;
 use twip_model::tf::{TransferFunction, log_space, thesis};
@@ -206,6 +206,163 @@ fn pulse_pair(
     root.present().map_err(err(path))
 }
 
+/// Figure 5-1: the singularities of the system with state feedback.
+fn pole_zero_map(path: &Path, m: &StateFeedbackMap) -> Res {
+    let root = SVGBackend::new(path, (800, 600)).into_drawing_area();
+    root.fill(&WHITE).map_err(err(path))?;
+    let all = m
+        .open_loop_poles
+        .iter()
+        .chain(&m.zeros)
+        .chain(&m.placed)
+        .chain(&m.thesis_gains);
+    let (lo, hi, im) = all.fold((0.0f64, 0.0f64, 1.0f64), |(lo, hi, im), z| {
+        (lo.min(z.re), hi.max(z.re), im.max(z.im.abs()))
+    });
+    let (x0, x1) = (lo - 0.1 * (hi - lo + 1.0), hi + 0.1 * (hi - lo + 1.0));
+    let y = 1.2 * im;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(
+            "Fig. 5-1: pole-zero map of the system with state feedback",
+            ("sans-serif", 20),
+        )
+        .margin(15)
+        .x_label_area_size(45)
+        .y_label_area_size(60)
+        .build_cartesian_2d(x0..x1, -y..y)
+        .map_err(err(path))?;
+    chart
+        .configure_mesh()
+        .x_desc("real axis σ (1/s)")
+        .y_desc("imaginary axis ω (rad/s)")
+        .draw()
+        .map_err(err(path))?;
+    let pts = |v: &[nalgebra::Complex<f64>]| v.iter().map(|z| (z.re, z.im)).collect::<Vec<_>>();
+    chart
+        .draw_series(
+            pts(&m.open_loop_poles)
+                .into_iter()
+                .map(|p| Cross::new(p, 7, RED.stroke_width(2))),
+        )
+        .map_err(err(path))?
+        .label("open-loop poles of θ2/τ (lossy plant)")
+        .legend(|(x, y)| Cross::new((x + 10, y), 5, RED.stroke_width(2)));
+    chart
+        .draw_series(
+            pts(&m.zeros)
+                .into_iter()
+                .map(|p| Circle::new(p, 6, BLACK.stroke_width(2))),
+        )
+        .map_err(err(path))?
+        .label("zero (state feedback does not move it)")
+        .legend(|(x, y)| Circle::new((x + 10, y), 5, BLACK.stroke_width(2)));
+    chart
+        .draw_series(
+            pts(&m.placed)
+                .into_iter()
+                .map(|p| Circle::new(p, 5, BLUE.filled())),
+        )
+        .map_err(err(path))?
+        .label("closed loop, the §5.2 design: −100, −10, −5.02 (1 kHz)")
+        .legend(|(x, y)| Circle::new((x + 10, y), 4, BLUE.filled()));
+    chart
+        .draw_series(
+            pts(&m.thesis_gains)
+                .into_iter()
+                .map(|p| TriangleMarker::new(p, 7, MAGENTA.filled())),
+        )
+        .map_err(err(path))?
+        .label("closed loop with the thesis's printed K = [2, 8338, 10 108]")
+        .legend(|(x, y)| TriangleMarker::new((x + 10, y), 5, MAGENTA.filled()));
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()
+        .map_err(err(path))?;
+    root.present().map_err(err(path))
+}
+
+/// Figure 6-1: the motor's torque-speed line. The thesis's idealised curve (§6.2: 2.4 N·m at
+/// stall at 12 V, 100 rpm), Table A.2's (4.9 N·m, 10.47 rad/s, slope Km²), and the line the
+/// simulator drives, from Kt, Ke and R at the supply voltage: the three do not agree (README,
+/// "Where we read the thesis differently").
+fn torque_speed(path: &Path, p: &Params) -> Res {
+    let m = &p.motor;
+    let rpm100 = 100.0 * 2.0 * std::f64::consts::PI / 60.0;
+    let stall_model = m.torque_constant_nm_a / m.resistance_ohm * m.supply_voltage_v;
+    let ke = if m.back_emf_constant_vs > 0.0 {
+        m.back_emf_constant_vs
+    } else {
+        m.torque_constant_nm_a
+    };
+    let no_load_model = m.supply_voltage_v / ke;
+    let lines = [
+        (
+            "thesis §6.2, idealised: 2.4 N·m at stall, 100 rpm".to_string(),
+            2.4,
+            rpm100,
+            BLUE,
+        ),
+        (
+            format!("Table A.2: τmax 4.9 N·m, ωmax {rpm100:.2} rad/s (slope Km² = 0.468)"),
+            4.9,
+            rpm100,
+            RED,
+        ),
+        (
+            format!(
+                "simulated motor at {} V: Kt/R·V = {stall_model:.2} N·m, V/Ke = {no_load_model:.2} rad/s",
+                m.supply_voltage_v
+            ),
+            stall_model,
+            no_load_model,
+            GREEN,
+        ),
+    ];
+    let root = SVGBackend::new(path, (800, 600)).into_drawing_area();
+    root.fill(&WHITE).map_err(err(path))?;
+    let wmax = lines.iter().map(|l| l.2).fold(0.0, f64::max) * 1.1;
+    let tmax = lines.iter().map(|l| l.1).fold(0.0, f64::max) * 1.15;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(
+            "Fig. 6-1: torque-speed line of one RH-11D motor",
+            ("sans-serif", 20),
+        )
+        .margin(15)
+        .x_label_area_size(45)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0.0..wmax, 0.0..tmax)
+        .map_err(err(path))?;
+    chart
+        .configure_mesh()
+        .x_desc("speed ω (rad/s)")
+        .y_desc("torque τ (N·m)")
+        .draw()
+        .map_err(err(path))?;
+    for (name, stall, no_load, color) in lines {
+        chart
+            .draw_series(LineSeries::new(
+                [(0.0, stall), (no_load, 0.0)],
+                color.stroke_width(2),
+            ))
+            .map_err(err(path))?
+            .label(name)
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+            });
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()
+        .map_err(err(path))?;
+    root.present().map_err(err(path))
+}
+
 /// Writes every figure into `dir`; returns the files written.
 pub fn write_all(p: &Params, dt: f64, dir: &Path) -> Result<Vec<String>, String> {
     std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
@@ -277,6 +434,11 @@ pub fn write_all(p: &Params, dt: f64, dir: &Path) -> Result<Vec<String>, String>
             ),
         ],
     )?;
+    pole_zero_map(
+        &file("fig5-1_pole_zero_state_feedback.svg"),
+        &state_feedback_map(p, dt).map_err(|e| e.to_string())?,
+    )?;
+    torque_speed(&file("fig6-1_torque_speed.svg"), p)?;
     let responses = pulse_responses(p, dt).map_err(|e| e.to_string())?;
     let tilt: fn(&Series) -> &[f64] = |s| &s.tilt;
     let torque: fn(&Series) -> &[f64] = |s| &s.torque;
