@@ -149,6 +149,24 @@ impl Model {
     }
 }
 
+/// Bryson's rule on the full state [θ1, θ1', θ2, θ2']: Q = diag(1/x_max²), R = 1/u_max².
+pub fn bryson(x_max: [f64; 4], u_max: f64) -> Result<(DMatrix<f64>, f64), ModelError> {
+    if x_max
+        .iter()
+        .chain([u_max].iter())
+        .any(|v| !(v.is_finite() && *v > 0.0))
+    {
+        return Err(ModelError::Numerical(format!(
+            "Bryson's rule needs finite maxima > 0, got state {x_max:?} and input {u_max}"
+        )));
+    }
+    let q = DMatrix::from_diagonal(&DVector::from_iterator(
+        4,
+        x_max.iter().map(|m| 1.0 / (m * m)),
+    ));
+    Ok((q, 1.0 / (u_max * u_max)))
+}
+
 /// Solves the discrete Riccati equation of (Ad, Bd, Q, R) and returns (K, P, relative
 /// residual); u = −K·x.
 pub fn dlqr(
@@ -404,6 +422,63 @@ mod tests {
             cut.b[0] = 0.0;
             assert!(!cut.is_controllable(), "{hz} Hz: θ1 unreachable");
         }
+    }
+
+    /// A known answer: a scalar integrator x' = u discretised at dt = 1 (a = b = 1) with
+    /// Q = R = 1 has P² − P − 1 = 0, P the golden ratio, K = P/(1 + P). The other states are
+    /// weakly coupled so the pair stays controllable.
+    #[test]
+    fn dlqr_matches_the_golden_ratio_of_the_scalar_integrator() {
+        let mut a = DMatrix::identity(4, 4) * 0.5;
+        a[(0, 0)] = 1.0;
+        a[(1, 0)] = 1.0;
+        a[(2, 1)] = 1.0;
+        a[(3, 2)] = 1.0;
+        let m = Model {
+            a,
+            b: DVector::from_vec(vec![1.0, 0.0, 0.0, 0.0]),
+        };
+        let q = DMatrix::from_diagonal(&DVector::from_vec(vec![1.0, 0.0, 0.0, 0.0]));
+        let (k, p, residual) = dlqr(&m, &q, 1.0).unwrap();
+        let phi = (1.0 + 5f64.sqrt()) / 2.0;
+        assert!((p[(0, 0)] - phi).abs() < 1e-12, "P00 {}", p[(0, 0)]);
+        assert!((k[0] - phi / (1.0 + phi)).abs() < 1e-12);
+        assert!(residual < 1e-12);
+    }
+
+    /// Designed as the thesis did (no back-EMF) and applied to the nonlinear robot as built,
+    /// through the torque limit and the motors' voltage drive: it balances from 0.05 rad.
+    #[test]
+    fn lqr_on_the_thesis_model_balances_the_nonlinear_robot_with_motors() {
+        use crate::dynamics::{Inputs, State};
+        let p = Params::thesis();
+        let full = Model::from_linear(
+            &LinearModel::upright(&PlantModel::design(&p)),
+            StateSet::Full,
+        );
+        let (q, r) = bryson([1.0, 5.0, 0.05, 0.5], 2.5).unwrap();
+        let (k, _, _) = dlqr(&full.discretize(1e-3), &q, r).unwrap();
+        let plant = PlantModel::with_motors(&p);
+        let gain = p.motor.count as f64 * p.motor.torque_constant_nm_a / p.motor.resistance_ohm;
+        let mut x = State::new(0.0, 0.0, 0.05, 0.0);
+        let mut max_tilt: f64 = 0.0;
+        for _ in 0..5_000 {
+            let tau = (-(k[0] * x[0] + k[1] * x[1] + k[2] * x[2] + k[3] * x[3])).clamp(-2.5, 2.5);
+            let v = tau / gain;
+            x = plant.rk4_step(
+                &x,
+                &Inputs {
+                    voltage_v: [v, v],
+                    ..Default::default()
+                },
+                1e-3,
+            );
+            max_tilt = max_tilt.max(x[2].abs());
+        }
+        assert!(max_tilt < 0.06, "max tilt {max_tilt}");
+        assert!(x[2].abs() < 1e-3 && x[3].abs() < 1e-2, "final {x}");
+        assert!(bryson([1.0, 0.0, 1.0, 1.0], 1.0).is_err());
+        assert!(bryson([1.0, 1.0, 1.0, 1.0], f64::NAN).is_err());
     }
 
     #[test]

@@ -14,7 +14,6 @@ pub mod dynamics;
 pub mod effects;
 pub mod feedback;
 pub mod linear;
-pub mod lqr;
 pub mod params;
 pub mod poly;
 pub mod rng;

@@ -1,4 +1,7 @@
-//! Linearisation at upright and zero-order-hold discretisation.
+//! Linearisation at upright and zero-order-hold discretisation, on the full state in fixed
+//! 4×4 matrices: the source of every linear model, and what the Kalman filter runs on in the
+//! control cycle (no allocation). Design on any state subset, with its controllability test,
+//! LQR and pole placement, is [`crate::feedback`], built from this.
 
 use crate::dynamics::PlantModel;
 use nalgebra::{Matrix4, SMatrix, Vector4};
@@ -85,18 +88,6 @@ impl LinearModel {
     }
 }
 
-/// Controllability matrix rank test [B, AB, A²B, A³B].
-pub fn is_controllable(a: &Matrix4<f64>, b: &Vector4<f64>) -> bool {
-    let mut c = Matrix4::<f64>::zeros();
-    let mut col = *b;
-    for i in 0..4 {
-        c.set_column(i, &col);
-        col = a * col;
-    }
-    let scale = c.abs().max().max(1e-300);
-    c.rank(1e-10 * scale) == 4
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -160,7 +151,7 @@ mod tests {
 
     #[test]
     fn open_loop_poles_match_the_checked_notes() {
-        // NOTES.md: +5.0182, −5.0210, −0.0029373 and, for the full state, a pole at 0 (θ1).
+        // model/THESIS.md: +5.0182, −5.0210, −0.0029373 and, for the full state, a pole at 0 (θ1).
         let lin = LinearModel::upright(&PlantModel::design(&Params::thesis()));
         let poles = lin.poles();
         let re: Vec<f64> = poles.iter().map(|p| p.0).collect();
@@ -168,7 +159,6 @@ mod tests {
         assert!(re[1].abs() < 1e-9, "{re:?}");
         assert!((re[2] + 0.0029373).abs() < 1e-6, "{re:?}");
         assert!((re[3] + 5.0210).abs() < 1e-3, "{re:?}");
-        assert!(is_controllable(&lin.a, &lin.b));
     }
 
     #[test]
@@ -190,12 +180,5 @@ mod tests {
         }
         let xd = dm.ad * x0 + dm.bd * tau;
         assert!((x - xd).abs().max() < 1e-12, "{x} vs {xd}");
-    }
-
-    #[test]
-    fn uncontrollable_pair_is_detected() {
-        let a = Matrix4::identity();
-        let b = Vector4::new(1.0, 0.0, 0.0, 0.0);
-        assert!(!is_controllable(&a, &b));
     }
 }

@@ -109,7 +109,7 @@ impl StateFeedbackLaw {
                 DMatrix::from_fn(n, n, |i, j| rows[i][j])
             }
             None => {
-                let (q4, _) = twip_model::lqr::bryson(cfg.max_state, cfg.max_torque_nm)?;
+                let (q4, _) = feedback::bryson(cfg.max_state, cfg.max_torque_nm)?;
                 DMatrix::from_fn(n, n, |i, j| q4[(idx[i], idx[j])])
             }
         };
