@@ -22,7 +22,6 @@ pub mod motor;
 pub mod plan;
 pub mod plant;
 pub mod recorder;
-pub mod reproduce;
 pub mod resources;
 pub mod runtime;
 pub mod sensor;

@@ -4,8 +4,8 @@
 use crate::launcher;
 use serde::Serialize;
 use std::path::Path;
-use twip_components::controller::analysis::{LawAnalysis, Pole, analyse};
 use twip_components::plan::{ControlLaw, ControllerConfig};
+use twip_design::analysis::{LawAnalysis, Pole, analyse};
 use twip_model::Params;
 use twip_model::dynamics::PlantModel;
 use twip_model::feedback::{Model, StateSet};

@@ -2,7 +2,7 @@
 
 use plotters::prelude::*;
 use std::path::Path;
-use twip_components::reproduce::{Series, StateFeedbackMap, pulse_responses, state_feedback_map};
+use twip_design::thesis::{Series, StateFeedbackMap, pulse_responses, state_feedback_map};
 use twip_model::Params;
 use twip_model::poly::Poly;
 use twip_model::tf::{TransferFunction, log_space, thesis};

@@ -2,7 +2,7 @@
 //! the figures as SVG files.
 
 use std::path::Path;
-use twip_components::reproduce::claims;
+use twip_design::thesis::claims;
 use twip_model::Params;
 
 pub fn reproduce(params: Option<&Path>, json: bool, out: Option<&Path>) -> Result<bool, String> {

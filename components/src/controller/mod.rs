@@ -14,7 +14,6 @@
 //! G2 = θ2/τ = −(H1 + H3)s/(…), i.e. ordinary negative feedback around −G2. With the other
 //! sign the thesis's PID and lead-lag close an unstable loop (test in `design`).
 
-pub mod analysis;
 mod excitation;
 pub mod node;
 mod safety;

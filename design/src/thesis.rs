@@ -9,16 +9,16 @@
 //! simulate a 1 N·m torque on the body for 0.4 s (starting at t = 0.5 s), the same for every
 //! controller: the magnitude as printed, in the unit a push has.
 
-use crate::controller::{
-    ControlLaw, ControllerStage, StateFeedbackLaw, TransferFunctionLaw, lead_lag_tf, pid_tf,
-};
-use crate::motor::{MotorStage, SimulatedMotorDriver, TorqueToVoltage};
-use crate::plan::{
-    ControllerConfig, Disturbance, LeadLagConfig, PidConfig, PlantConfig, PolePlacementConfig,
-};
-use crate::plant::PlantSimulator;
 use nalgebra::{Complex, DMatrix, DVector, Vector4};
 use serde::Serialize;
+use twip_components::controller::{
+    ControlLaw, ControllerStage, StateFeedbackLaw, TransferFunctionLaw, lead_lag_tf, pid_tf,
+};
+use twip_components::motor::{MotorStage, SimulatedMotorDriver, TorqueToVoltage};
+use twip_components::plan::{
+    ControllerConfig, Disturbance, LeadLagConfig, PidConfig, PlantConfig, PolePlacementConfig,
+};
+use twip_components::plant::PlantSimulator;
 use twip_interfaces::{MotorVoltage, StateEstimate, TorqueCommand};
 use twip_model::ModelError;
 use twip_model::dynamics::PlantModel;
@@ -389,7 +389,7 @@ pub fn claims(params: &Params, dt: f64) -> Result<Vec<Claim>, ModelError> {
     let mut ll_law = TransferFunctionLaw::new(ll.clone(), LINEAR_DT, limit)?;
     let lin_sat = simulate_linear(params, &mut ll_law, LINEAR_DT, Some(limit), false);
     let cfg_ll = ControllerConfig {
-        law: crate::plan::ControlLaw::LeadLag,
+        law: twip_components::plan::ControlLaw::LeadLag,
         ..Default::default()
     };
     let mut ll_rt = TransferFunctionLaw::lead_lag(&LeadLagConfig::default(), dt, limit)?;
@@ -492,7 +492,7 @@ pub fn claims(params: &Params, dt: f64) -> Result<Vec<Claim>, ModelError> {
         ),
     });
     let cfg_pp = ControllerConfig {
-        law: crate::plan::ControlLaw::PolePlacement,
+        law: twip_components::plan::ControlLaw::PolePlacement,
         ..Default::default()
     };
     let mut pp_lin =
@@ -560,8 +560,8 @@ pub fn pulse_responses(
     let ll = lead_lag_tf(&LeadLagConfig::default())?;
     let pid = pid_tf(&PidConfig::default())?;
     for (name, tf, law) in [
-        ("lead_lag", ll, crate::plan::ControlLaw::LeadLag),
-        ("pid", pid, crate::plan::ControlLaw::Pid),
+        ("lead_lag", ll, twip_components::plan::ControlLaw::LeadLag),
+        ("pid", pid, twip_components::plan::ControlLaw::Pid),
     ] {
         let mut lin = TransferFunctionLaw::new(tf.clone(), LINEAR_DT, f64::INFINITY)?;
         let linear = simulate_linear(params, &mut lin, LINEAR_DT, None, false);
@@ -578,7 +578,7 @@ pub fn pulse_responses(
     let linear = simulate_linear(params, &mut lin, LINEAR_DT, None, false);
     let mut rt = StateFeedbackLaw::pole_placement(params, &PolePlacementConfig::default(), dt)?;
     let cfg = ControllerConfig {
-        law: crate::plan::ControlLaw::PolePlacement,
+        law: twip_components::plan::ControlLaw::PolePlacement,
         ..Default::default()
     };
     let nonlinear = simulate_nonlinear(params, &cfg, &mut rt, dt);

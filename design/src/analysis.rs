@@ -2,10 +2,10 @@
 //! discretised at the control rate, and on the robot as built with back-EMF), margins.
 //! Pure: used by `twip design` and `twip reproduce`.
 
-use super::{StateFeedbackLaw, design_model, lead_lag_tf, pid_tf};
-use crate::plan::{ControlLaw as LawKind, ControllerConfig, DesignModel, FeedbackState};
 use nalgebra::{Complex, DMatrix, DVector};
 use serde::Serialize;
+use twip_components::controller::{StateFeedbackLaw, design_model, lead_lag_tf, pid_tf};
+use twip_components::plan::{ControlLaw as LawKind, ControllerConfig, DesignModel, FeedbackState};
 use twip_model::ModelError;
 use twip_model::feedback::{Model, StateSet};
 use twip_model::params::Params;
@@ -310,7 +310,7 @@ mod tests {
     fn opposite_sign_would_destabilise_the_thesis_pid() {
         // The sign convention matters: with τ = −C·θ2 the same compensator is unstable.
         let p = Params::thesis();
-        let c = pid_tf(&crate::plan::PidConfig::default()).unwrap();
+        let c = pid_tf(&twip_components::plan::PidConfig::default()).unwrap();
         let g = thesis::lossy(&p);
         let wrong = c.series(&g).closed_loop_characteristic(1.0).roots();
         assert!(wrong.iter().any(|z| z.re > 1.0));
