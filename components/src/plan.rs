@@ -50,7 +50,7 @@ pub struct SwapConfig {
     pub implementation: Option<Implementation>,
     /// The controller's law (controller only).
     #[serde(default)]
-    pub law: Option<ControlLaw>,
+    pub law: Option<LawKind>,
     /// An external program for the role instead of a built-in.
     #[serde(default)]
     pub executable: Option<PathBuf>,
@@ -226,14 +226,24 @@ fn default_seed() -> u64 {
     1
 }
 
-/// How a role is provided.
+/// How a role is provided: the launch file's `implementation = "real" | "mock"`, with the
+/// same two words in code so that the file and the code name one thing alike. What each is,
+/// per role (`Plan::describe_role` says it in a line):
+///
+/// | role | `Real` | `Mock` |
+/// |---|---|---|
+/// | sensor | the robot's ADC and encoders (no driver yet: refused) | `SimulatedImuEncoder` |
+/// | estimator | `TiltKalmanFilter` | `TruthPassthrough` (the simulator's true state) |
+/// | controller | the `law` (`StateFeedbackLaw`, `TransferFunctionLaw`) | `ScriptedTorque` |
+/// | motor | the robot's H-bridges (no driver yet: refused) | `SimulatedMotorDriver` |
+/// | plant | — | `PlantSimulator` (the only plant) |
+/// | recorder | the CSV run-log writer (the only recorder) | — |
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Implementation {
-    /// The implementation for the robot (for the estimator: the Kalman filter; for the
-    /// controller: the control law).
+    /// The role's own implementation, the one for the robot (see the table).
     Real,
-    /// The desktop stand-in.
+    /// The desktop stand-in (see the table).
     Mock,
 }
 
@@ -355,11 +365,12 @@ impl Default for EstimatorConfig {
 }
 role_section!(EstimatorConfig);
 
-/// The control law of the real controller. Sign convention (tested): state feedback is
+/// Which control law the real controller runs: the launch file's `law`. (The laws themselves
+/// implement the trait [`crate::controller::ControlLaw`].) Sign convention (tested): state feedback is
 /// τ = −K·x; a transfer-function law is τ = C(s)·θ2 (a forward lean drives the wheels forward).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
-pub enum ControlLaw {
+pub enum LawKind {
     Lqr,
     PolePlacement,
     Pid,
@@ -368,28 +379,28 @@ pub enum ControlLaw {
     TransferFunction,
 }
 
-impl ControlLaw {
-    pub const ALL: [ControlLaw; 6] = [
-        ControlLaw::Lqr,
-        ControlLaw::PolePlacement,
-        ControlLaw::Pid,
-        ControlLaw::LeadLag,
-        ControlLaw::Manual,
-        ControlLaw::TransferFunction,
+impl LawKind {
+    pub const ALL: [LawKind; 6] = [
+        LawKind::Lqr,
+        LawKind::PolePlacement,
+        LawKind::Pid,
+        LawKind::LeadLag,
+        LawKind::Manual,
+        LawKind::TransferFunction,
     ];
 
     pub fn name(self) -> &'static str {
         match self {
-            ControlLaw::Lqr => "lqr",
-            ControlLaw::PolePlacement => "pole_placement",
-            ControlLaw::Pid => "pid",
-            ControlLaw::LeadLag => "lead_lag",
-            ControlLaw::Manual => "manual",
-            ControlLaw::TransferFunction => "transfer_function",
+            LawKind::Lqr => "lqr",
+            LawKind::PolePlacement => "pole_placement",
+            LawKind::Pid => "pid",
+            LawKind::LeadLag => "lead_lag",
+            LawKind::Manual => "manual",
+            LawKind::TransferFunction => "transfer_function",
         }
     }
 
-    pub fn from_name(n: &str) -> Option<ControlLaw> {
+    pub fn from_name(n: &str) -> Option<LawKind> {
         Self::ALL.into_iter().find(|l| l.name() == n)
     }
 }
@@ -687,7 +698,7 @@ pub struct ControllerConfig {
     #[serde(default)]
     pub supervision: SupervisionConfig,
     #[serde(default = "default_law")]
-    pub law: ControlLaw,
+    pub law: LawKind,
     /// |τ| limit, N·m (the thesis: ±2.5 N·m, "the corresponding ±6 V").
     #[serde(default = "default_torque_limit")]
     pub torque_limit_nm: f64,
@@ -769,8 +780,8 @@ impl Default for ExcitationConfig {
     }
 }
 
-fn default_law() -> ControlLaw {
-    ControlLaw::Lqr
+fn default_law() -> LawKind {
+    LawKind::Lqr
 }
 fn default_torque_limit() -> f64 {
     2.5
@@ -792,7 +803,7 @@ impl Default for ControllerConfig {
             executable: None,
             args: vec![],
             supervision: SupervisionConfig::default(),
-            law: ControlLaw::Lqr,
+            law: LawKind::Lqr,
             torque_limit_nm: default_torque_limit(),
             fall_cutoff_rad: default_fall_cutoff(),
             rearm_below_rad: default_rearm(),
@@ -1577,14 +1588,14 @@ mod tests {
     fn a_swap_changes_only_what_it_names_and_refuses_what_cannot_be() {
         let plan = plan_of(MINIMAL);
         let mut sw = swap(Role::Controller);
-        sw.law = Some(ControlLaw::PolePlacement);
+        sw.law = Some(LawKind::PolePlacement);
         sw.set = parse_set("torque_limit_nm=2.0").unwrap();
         merge_table(
             &mut sw.set,
             &parse_set("pole_placement.poles=[[-50.0, 0.0], [-10.0, 0.0], [-5.021, 0.0]]").unwrap(),
         );
         let p = plan.with_swap(&sw).unwrap();
-        assert_eq!(p.launch.controller.law, ControlLaw::PolePlacement);
+        assert_eq!(p.launch.controller.law, LawKind::PolePlacement);
         assert_eq!(p.launch.controller.torque_limit_nm, 2.0);
         assert_eq!(p.launch.controller.pole_placement.poles[0], [-50.0, 0.0]);
         assert_eq!(
@@ -1604,7 +1615,7 @@ mod tests {
         assert!(e.contains("controller.torque_limit_nm"), "{e}");
         // A law that cannot be designed.
         let mut bad = swap(Role::Controller);
-        bad.law = Some(ControlLaw::PolePlacement);
+        bad.law = Some(LawKind::PolePlacement);
         bad.set = parse_set("pole_placement.poles=[[1.0, 0.0]]").unwrap();
         assert!(plan.with_swap(&bad).unwrap_err().contains("pole_placement"));
         // Roles that are not swapped while running.
@@ -1613,7 +1624,7 @@ mod tests {
             assert!(e.contains("cannot be swapped"), "{e}");
         }
         let mut bad = swap(Role::Estimator);
-        bad.law = Some(ControlLaw::Pid);
+        bad.law = Some(LawKind::Pid);
         assert!(plan.with_swap(&bad).unwrap_err().contains("no law"));
         // A bare word is a string.
         assert_eq!(parse_set("law=pid").unwrap()["law"].as_str(), Some("pid"));

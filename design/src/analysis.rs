@@ -5,7 +5,7 @@
 use nalgebra::{Complex, DMatrix, DVector};
 use serde::Serialize;
 use twip_components::controller::{StateFeedbackLaw, design_model, lead_lag_tf, pid_tf};
-use twip_components::plan::{ControlLaw as LawKind, ControllerConfig, DesignModel, FeedbackState};
+use twip_components::plan::{ControllerConfig, DesignModel, FeedbackState, LawKind};
 use twip_model::ModelError;
 use twip_model::feedback::{Model, StateSet};
 use twip_model::params::Params;

@@ -389,7 +389,7 @@ pub fn claims(params: &Params, dt: f64) -> Result<Vec<Claim>, ModelError> {
     let mut ll_law = TransferFunctionLaw::new(ll.clone(), LINEAR_DT, limit)?;
     let lin_sat = simulate_linear(params, &mut ll_law, LINEAR_DT, Some(limit), false);
     let cfg_ll = ControllerConfig {
-        law: twip_components::plan::ControlLaw::LeadLag,
+        law: twip_components::plan::LawKind::LeadLag,
         ..Default::default()
     };
     let mut ll_rt = TransferFunctionLaw::lead_lag(&LeadLagConfig::default(), dt, limit)?;
@@ -492,7 +492,7 @@ pub fn claims(params: &Params, dt: f64) -> Result<Vec<Claim>, ModelError> {
         ),
     });
     let cfg_pp = ControllerConfig {
-        law: twip_components::plan::ControlLaw::PolePlacement,
+        law: twip_components::plan::LawKind::PolePlacement,
         ..Default::default()
     };
     let mut pp_lin =
@@ -560,8 +560,8 @@ pub fn pulse_responses(
     let ll = lead_lag_tf(&LeadLagConfig::default())?;
     let pid = pid_tf(&PidConfig::default())?;
     for (name, tf, law) in [
-        ("lead_lag", ll, twip_components::plan::ControlLaw::LeadLag),
-        ("pid", pid, twip_components::plan::ControlLaw::Pid),
+        ("lead_lag", ll, twip_components::plan::LawKind::LeadLag),
+        ("pid", pid, twip_components::plan::LawKind::Pid),
     ] {
         let mut lin = TransferFunctionLaw::new(tf.clone(), LINEAR_DT, f64::INFINITY)?;
         let linear = simulate_linear(params, &mut lin, LINEAR_DT, None, false);
@@ -578,7 +578,7 @@ pub fn pulse_responses(
     let linear = simulate_linear(params, &mut lin, LINEAR_DT, None, false);
     let mut rt = StateFeedbackLaw::pole_placement(params, &PolePlacementConfig::default(), dt)?;
     let cfg = ControllerConfig {
-        law: twip_components::plan::ControlLaw::PolePlacement,
+        law: twip_components::plan::LawKind::PolePlacement,
         ..Default::default()
     };
     let nonlinear = simulate_nonlinear(params, &cfg, &mut rt, dt);

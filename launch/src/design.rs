@@ -4,7 +4,7 @@
 use crate::launcher;
 use serde::Serialize;
 use std::path::Path;
-use twip_components::plan::{ControlLaw, ControllerConfig};
+use twip_components::plan::{ControllerConfig, LawKind};
 use twip_design::analysis::{LawAnalysis, Pole, analyse};
 use twip_model::Params;
 use twip_model::dynamics::PlantModel;
@@ -113,18 +113,18 @@ pub fn design(file: Option<&Path>, law: Option<&str>, json: bool) -> Result<(), 
             1000.0,
         ),
     };
-    let laws: Vec<ControlLaw> = match law {
+    let laws: Vec<LawKind> = match law {
         None => vec![controller.law],
-        Some("all") => ControlLaw::ALL
+        Some("all") => LawKind::ALL
             .into_iter()
             .filter(|l| {
-                *l != ControlLaw::TransferFunction || !controller.transfer_function.num.is_empty()
+                *l != LawKind::TransferFunction || !controller.transfer_function.num.is_empty()
             })
             .collect(),
-        Some(n) => vec![ControlLaw::from_name(n).ok_or_else(|| {
+        Some(n) => vec![LawKind::from_name(n).ok_or_else(|| {
             format!(
                 "unknown control law `{n}`; allowed: all, {}",
-                ControlLaw::ALL.map(|l| l.name()).join(", ")
+                LawKind::ALL.map(|l| l.name()).join(", ")
             )
         })?],
     };

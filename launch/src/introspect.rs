@@ -11,7 +11,7 @@ use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
 use serde_json::Value;
 use std::time::{Duration, Instant};
-use twip_components::plan::{ControlLaw, Implementation, SwapConfig, parse_set};
+use twip_components::plan::{Implementation, LawKind, SwapConfig, parse_set};
 use twip_components::runtime::{PidFd, iceoryx_config, monotonic_ns, open_event, open_pubsub};
 use twip_interfaces::{Role, Topic, TopicVisitor, WireSample, source_name, topics};
 
@@ -76,10 +76,10 @@ pub fn swap(a: &SwapArgs) -> Result<bool, String> {
     };
     let law = match a.law.as_deref() {
         None => None,
-        Some(n) => Some(ControlLaw::from_name(n).ok_or_else(|| {
+        Some(n) => Some(LawKind::from_name(n).ok_or_else(|| {
             format!(
                 "unknown law `{n}`; allowed: {}",
-                ControlLaw::ALL.map(|l| l.name()).join(", ")
+                LawKind::ALL.map(|l| l.name()).join(", ")
             )
         })?),
     };

@@ -29,7 +29,7 @@ pub use stage::{ControllerStage, build_law};
 pub use state_feedback::{FeedbackDesign, StateFeedbackLaw, design_model};
 pub use tf_law::{TransferFunctionLaw, lead_lag_tf, pid_tf};
 
-use crate::plan::{ControlLaw as LawKind, ControllerConfig};
+use crate::plan::{ControllerConfig, LawKind};
 
 pub trait ControlLaw {
     /// Torque on the wheels, N·m, for state x at time t_s (s since the start of the run).
