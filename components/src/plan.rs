@@ -1113,9 +1113,13 @@ impl Plan {
             Role::Estimator => plan.launch.estimator = from_table(sw.role, t)?,
             _ => plan.launch.controller = from_table(sw.role, t)?,
         }
-        plan.launch
-            .validate()
-            .map_err(|(path, m)| format!("{}: {m}", path.join(".")))?;
+        plan.launch.validate().map_err(|problems| {
+            problems
+                .iter()
+                .map(|p| format!("{}: {}", p.field(), p.message))
+                .collect::<Vec<_>>()
+                .join("; ")
+        })?;
         if let Some(exe) = plan.section(sw.role).executable() {
             let path = plan.resolve_path(exe);
             if !path.is_file() {
@@ -1161,27 +1165,72 @@ impl Plan {
     }
 }
 
+/// One thing wrong with a launch file: where (table keys, and for an array of tables the
+/// entry's index: `["plant", "disturbance", "1", "torque_nm"]`) and why.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Problem {
+    pub path: Vec<String>,
+    pub message: String,
+}
+
+impl Problem {
+    pub fn at(path: Vec<&str>, message: String) -> Problem {
+        Problem {
+            path: path.into_iter().map(String::from).collect(),
+            message,
+        }
+    }
+
+    /// `plant.disturbance[1].torque_nm`.
+    pub fn field(&self) -> String {
+        let mut out = String::new();
+        for seg in &self.path {
+            if seg.parse::<usize>().is_ok() {
+                out.push_str(&format!("[{seg}]"));
+            } else {
+                if !out.is_empty() {
+                    out.push('.');
+                }
+                out.push_str(seg);
+            }
+        }
+        out
+    }
+
+    /// Every problem on a line of its own: `FILE, line N, field `F`: why` (the line found in
+    /// `text` when it is given).
+    pub fn report(problems: &[Problem], file: &str, text: Option<&str>) -> String {
+        problems
+            .iter()
+            .map(|p| {
+                let line = text.and_then(|t| twip_model::toml_line_of(t, &p.path));
+                match line {
+                    Some(l) => format!("{file}, line {l}, field `{}`: {}", p.field(), p.message),
+                    None => format!("{file}, field `{}`: {}", p.field(), p.message),
+                }
+            })
+            .collect::<Vec<_>>()
+            .join("\n")
+    }
+}
+
 impl LaunchFile {
     /// Parses and validates launch-file text; `file` names it in errors.
     pub fn parse(text: &str, file: &str) -> Result<LaunchFile> {
         let lf: LaunchFile = toml::from_str(text)
             .map_err(|e| Error::Model(twip_model::toml_error(file, text, &e)))?;
-        lf.validate().map_err(|(path, message)| {
-            Error::Model(twip_model::ModelError::Invalid {
-                file: file.to_string(),
-                line: twip_model::toml_line_of(text, &path),
-                field: path.join("."),
-                message,
-            })
-        })?;
+        lf.validate()
+            .map_err(|problems| Error::Config(Problem::report(&problems, file, Some(text))))?;
         Ok(lf)
     }
 
     /// Physically impossible or unsupported settings, as (field path, reason).
-    pub fn validate(&self) -> std::result::Result<(), (Vec<&'static str>, String)> {
+    pub fn validate(&self) -> std::result::Result<(), Vec<Problem>> {
+        let mut bad = vec![];
         let r = &self.run;
-        if !(r.rate_hz.is_finite() && r.rate_hz > 0.0 && r.rate_hz <= 100_000.0) {
-            return Err((
+        let rate_ok = r.rate_hz.is_finite() && r.rate_hz > 0.0 && r.rate_hz <= 100_000.0;
+        if !rate_ok {
+            bad.push(Problem::at(
                 vec!["run", "rate_hz"],
                 format!("must be in (0, 100000] Hz, got {}", r.rate_hz),
             ));
@@ -1189,7 +1238,7 @@ impl LaunchFile {
         if let Some(d) = r.duration_s
             && !(d.is_finite() && d > 0.0)
         {
-            return Err((
+            bad.push(Problem::at(
                 vec!["run", "duration_s"],
                 format!("must be a positive number of seconds, got {d}"),
             ));
@@ -1211,7 +1260,7 @@ impl LaunchFile {
         ];
         for (imp, external, role, what) in hardware {
             if imp == Implementation::Real && !external {
-                return Err((
+                bad.push(Problem::at(
                     vec![role, "implementation"],
                     format!(
                         "`real` {what} needs Linux hardware drivers that twip does not have yet; \
@@ -1222,13 +1271,13 @@ impl LaunchFile {
             }
         }
         if self.recorder.implementation != Implementation::Real {
-            return Err((
+            bad.push(Problem::at(
                 vec!["recorder", "implementation"],
                 "the recorder exists only as \"real\"".into(),
             ));
         }
         if self.plant.implementation == Implementation::Real {
-            return Err((
+            bad.push(Problem::at(
                 vec!["plant", "implementation"],
                 "the plant simulator exists only as \"mock\" (on the robot there is no plant \
                  process: the robot is the plant)"
@@ -1236,7 +1285,10 @@ impl LaunchFile {
             ));
         }
         if self.sensor.noise_scale < 0.0 || !self.sensor.noise_scale.is_finite() {
-            return Err((vec!["sensor", "noise_scale"], "must be ≥ 0".into()));
+            bad.push(Problem::at(
+                vec!["sensor", "noise_scale"],
+                "must be ≥ 0".into(),
+            ));
         }
         let e = &self.estimator;
         for (f, v) in [
@@ -1244,7 +1296,10 @@ impl LaunchFile {
             ("accel_tilt_std_rad", e.accel_tilt_std_rad),
         ] {
             if !(v.is_finite() && v > 0.0) {
-                return Err((vec!["estimator", f], format!("must be > 0, got {v}")));
+                bad.push(Problem::at(
+                    vec!["estimator", f],
+                    format!("must be > 0, got {v}"),
+                ));
             }
         }
         let c = &self.controller;
@@ -1255,11 +1310,14 @@ impl LaunchFile {
             ("takeover_s", c.takeover_s),
         ] {
             if !(v.is_finite() && v > 0.0) {
-                return Err((vec!["controller", f], format!("must be > 0, got {v}")));
+                bad.push(Problem::at(
+                    vec!["controller", f],
+                    format!("must be > 0, got {v}"),
+                ));
             }
         }
         if c.rearm_below_rad >= c.fall_cutoff_rad {
-            return Err((
+            bad.push(Problem::at(
                 vec!["controller", "rearm_below_rad"],
                 format!(
                     "must be below fall_cutoff_rad ({}) for the hysteresis to work, got {}",
@@ -1268,13 +1326,13 @@ impl LaunchFile {
             ));
         }
         if c.lqr.max_state.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
-            return Err((
+            bad.push(Problem::at(
                 vec!["controller", "lqr", "max_state"],
                 "every entry must be > 0 (Bryson's rule divides by it)".into(),
             ));
         }
         if !(c.lqr.max_torque_nm.is_finite() && c.lqr.max_torque_nm > 0.0) {
-            return Err((
+            bad.push(Problem::at(
                 vec!["controller", "lqr", "max_torque_nm"],
                 "must be > 0".into(),
             ));
@@ -1283,7 +1341,7 @@ impl LaunchFile {
             && c.script.kind == ScriptKind::Csv
             && c.script.file.is_none()
         {
-            return Err((
+            bad.push(Problem::at(
                 vec!["controller", "script", "file"],
                 "kind = \"csv\" needs file = \"PATH\" (header t,torque_nm)".into(),
             ));
@@ -1295,7 +1353,7 @@ impl LaunchFile {
                 ("sweep_s", x.sweep_s),
             ] {
                 if !(v.is_finite() && v > 0.0) {
-                    return Err((
+                    bad.push(Problem::at(
                         vec!["controller", "excitation", f],
                         format!("must be > 0, got {v}"),
                     ));
@@ -1303,31 +1361,44 @@ impl LaunchFile {
             }
         }
         if self.motor.watchdog_periods == 0 {
-            return Err((
+            bad.push(Problem::at(
                 vec!["motor", "watchdog_periods"],
                 "must be at least 1".into(),
             ));
         }
         let p = &self.plant;
         if p.initial_state.iter().any(|v| !v.is_finite()) {
-            return Err((vec!["plant", "initial_state"], "must be finite".into()));
+            bad.push(Problem::at(
+                vec!["plant", "initial_state"],
+                "must be finite".into(),
+            ));
         }
         if p.substeps == 0 {
-            return Err((vec!["plant", "substeps"], "must be at least 1".into()));
+            bad.push(Problem::at(
+                vec!["plant", "substeps"],
+                "must be at least 1".into(),
+            ));
         }
-        for d in &p.disturbance {
-            let ok = d.at_s.is_finite()
-                && d.at_s >= 0.0
-                && d.duration_s.is_finite()
-                && d.duration_s > 0.0
-                && d.torque_nm.is_finite();
-            if !ok {
-                return Err((
-                    vec!["plant", "disturbance", "duration_s"],
-                    format!(
-                        "a disturbance needs at_s ≥ 0, duration_s > 0 and a finite torque_nm, got {d:?}"
-                    ),
-                ));
+        for (i, d) in p.disturbance.iter().enumerate() {
+            let idx = i.to_string();
+            for (f, v, ok) in [
+                ("at_s", d.at_s, d.at_s.is_finite() && d.at_s >= 0.0),
+                (
+                    "duration_s",
+                    d.duration_s,
+                    d.duration_s.is_finite() && d.duration_s > 0.0,
+                ),
+                ("torque_nm", d.torque_nm, d.torque_nm.is_finite()),
+            ] {
+                if !ok {
+                    bad.push(Problem::at(
+                        vec!["plant", "disturbance", &idx, f],
+                        format!(
+                            "push {} of [[plant.disturbance]] needs at_s ≥ 0, duration_s > 0 and a finite torque_nm; {f} is {v}",
+                            i + 1
+                        ),
+                    ));
+                }
             }
         }
         for role in Role::START_ORDER {
@@ -1341,7 +1412,7 @@ impl LaunchFile {
             };
             let field = |f: &'static str| vec![role.name(), "supervision", f];
             if !(sup.backoff_s.is_finite() && (0.0..=MAX_WAIT_S).contains(&sup.backoff_s)) {
-                return Err((
+                bad.push(Problem::at(
                     field("backoff_s"),
                     format!("must be 0…{MAX_WAIT_S} s, got {}", sup.backoff_s),
                 ));
@@ -1350,7 +1421,7 @@ impl LaunchFile {
                 && sup.ready_timeout_s > 0.0
                 && sup.ready_timeout_s <= MAX_WAIT_S)
             {
-                return Err((
+                bad.push(Problem::at(
                     field("ready_timeout_s"),
                     format!(
                         "must be in (0, {MAX_WAIT_S}] s, got {}",
@@ -1378,7 +1449,7 @@ impl LaunchFile {
                     Role::Plant => "the plant is the robot and the clock of the loop",
                     _ => "a lost log cannot be restarted into the same file",
                 };
-                return Err((
+                bad.push(Problem::at(
                     field("on_failure"),
                     format!(
                         "`{}` is not allowed for the {} ({why}); allowed: {}",
@@ -1390,10 +1461,11 @@ impl LaunchFile {
             }
         }
         let mut previous_switch: Option<u64> = None;
-        for sw in &self.swap {
+        for (i, sw) in self.swap.iter().enumerate() {
+            let idx = i.to_string();
             if let Some(why) = not_swappable_reason(sw.role) {
-                return Err((
-                    vec!["swap", "role"],
+                bad.push(Problem::at(
+                    vec!["swap", &idx, "role"],
                     format!(
                         "{} cannot be swapped: {why}; swappable: sensor, estimator, controller",
                         sw.role.name()
@@ -1401,25 +1473,34 @@ impl LaunchFile {
                 ));
             }
             if sw.law.is_some() && sw.role != Role::Controller {
-                return Err((vec!["swap", "law"], "only a controller has a law".into()));
+                bad.push(Problem::at(
+                    vec!["swap", &idx, "law"],
+                    "only a controller has a law".into(),
+                ));
             }
             if !(sw.warmup_s.is_finite() && sw.warmup_s > 0.0 && sw.warmup_s <= MAX_WAIT_S) {
-                return Err((
-                    vec!["swap", "warmup_s"],
+                bad.push(Problem::at(
+                    vec!["swap", &idx, "warmup_s"],
                     format!("must be in (0, {MAX_WAIT_S}] s, got {}", sw.warmup_s),
                 ));
             }
             if !(sw.at_s.is_finite() && sw.at_s >= 0.0) {
-                return Err((
-                    vec!["swap", "at_s"],
+                bad.push(Problem::at(
+                    vec!["swap", &idx, "at_s"],
                     format!("must be ≥ 0 s, got {}", sw.at_s),
                 ));
             }
+            // Timing needs a valid rate, switch time and warm-up (each refused above if not).
+            let timing_ok = rate_ok
+                && sw.at_s.is_finite()
+                && sw.at_s >= 0.0
+                && sw.warmup_s.is_finite()
+                && sw.warmup_s > 0.0;
             let k = (sw.at_s * r.rate_hz).round() as u64;
             let w = ((sw.warmup_s * r.rate_hz).round() as u64).max(1);
-            if k < w + 1 {
-                return Err((
-                    vec!["swap", "at_s"],
+            if timing_ok && k < w + 1 {
+                bad.push(Problem::at(
+                    vec!["swap", &idx, "at_s"],
                     format!(
                         "a swap at {} s leaves no room for its {} s warm-up after the start; \
                          the earliest is {} s",
@@ -1428,12 +1509,12 @@ impl LaunchFile {
                         (w + 1) as f64 / r.rate_hz
                     ),
                 ));
-            }
-            if let Some(p) = previous_switch
+            } else if timing_ok
+                && let Some(p) = previous_switch
                 && k - w <= p
             {
-                return Err((
-                    vec!["swap", "at_s"],
+                bad.push(Problem::at(
+                    vec!["swap", &idx, "at_s"],
                     format!(
                         "swaps must be in time order, each warm-up ({} s) starting after the \
                          previous switch: the swap at {} s overlaps the one before it",
@@ -1444,14 +1525,14 @@ impl LaunchFile {
             if let Some(d) = r.duration_s
                 && sw.at_s >= d
             {
-                return Err((
-                    vec!["swap", "at_s"],
+                bad.push(Problem::at(
+                    vec!["swap", &idx, "at_s"],
                     format!("{} s is not before the end of the run ({d} s)", sw.at_s),
                 ));
             }
             previous_switch = Some(k);
         }
-        Ok(())
+        if bad.is_empty() { Ok(()) } else { Err(bad) }
     }
 }
 
@@ -1631,6 +1712,35 @@ mod tests {
         assert!(parse_set("nokey").is_err());
     }
 
+    /// Every problem of a file is reported at once, each on its line; a push's problem names
+    /// that push (its index and line), not the last one, and no Rust struct.
+    #[test]
+    fn validation_reports_every_problem_with_its_own_line() {
+        let text = format!(
+            "{MINIMAL}rate_hz = -1.0\n[controller]\ntorque_limit_nm = 0.0\n\
+             [[plant.disturbance]]\nat_s = 1.0\nduration_s = 0.1\ntorque_nm = 1.0\n\
+             [[plant.disturbance]]\nat_s = 2.0\nduration_s = -0.1\ntorque_nm = 1.0\n\
+             [[plant.disturbance]]\nat_s = 3.0\nduration_s = 0.1\ntorque_nm = 1.0\n"
+        );
+        let msg = LaunchFile::parse(&text, "x.toml").unwrap_err().to_string();
+        let lines: Vec<&str> = msg.lines().collect();
+        assert_eq!(lines.len(), 3, "{msg}");
+        assert!(
+            lines[0].starts_with("x.toml, line 3, field `run.rate_hz`"),
+            "{msg}"
+        );
+        assert!(
+            lines[1].starts_with("x.toml, line 5, field `controller.torque_limit_nm`"),
+            "{msg}"
+        );
+        assert!(
+            lines[2].starts_with("x.toml, line 12, field `plant.disturbance[1].duration_s`")
+                && lines[2].contains("push 2")
+                && !lines[2].contains("Disturbance {"),
+            "{msg}"
+        );
+    }
+
     #[test]
     fn scheduled_swaps_are_checked_for_order_and_room() {
         let ok = format!(
@@ -1641,7 +1751,7 @@ mod tests {
         let early = format!("{MINIMAL}[[swap]]\nat_s = 0.05\nrole = \"controller\"\n");
         let msg = LaunchFile::parse(&early, "x.toml").unwrap_err().to_string();
         assert!(
-            msg.contains("swap.at_s") && msg.contains("warm-up"),
+            msg.contains("swap[0].at_s") && msg.contains("warm-up"),
             "{msg}"
         );
         let out_of_order = format!(

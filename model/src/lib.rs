@@ -96,37 +96,41 @@ pub fn toml_error(file: &str, text: &str, e: &toml::de::Error) -> ModelError {
     }
 }
 
-/// 1-based line where the dotted key `path` (e.g. ["body", "body_mass_kg"]) is set in a TOML
-/// document, for validation errors found after parsing. Understands `[table]` and
-/// `[[array]]` headers and `key = value` lines; returns None when it cannot tell.
-pub fn toml_line_of(text: &str, path: &[&str]) -> Option<usize> {
-    let (key, tables) = path.split_last()?;
-    let want_table = tables.join(".");
-    let mut table = String::new();
-    let mut last_hit = None;
-    for (i, raw) in text.lines().enumerate() {
-        let line = raw.trim();
-        if let Some(h) = line.strip_prefix("[[").and_then(|l| l.split("]]").next()) {
-            table = h.trim().to_string();
-            continue;
-        }
-        if let Some(h) = line.strip_prefix('[').and_then(|l| l.split(']').next()) {
-            table = h.trim().to_string();
-            continue;
-        }
-        if let Some((k, _)) = line.split_once('=') {
-            let k = k.trim().trim_matches('"');
-            let (full_table, k) = match k.rsplit_once('.') {
-                Some((t, k)) if table.is_empty() => (t.to_string(), k),
-                Some((t, k)) => (format!("{table}.{t}"), k),
-                None => (table.clone(), k),
-            };
-            if k == *key && full_table == want_table {
-                last_hit = Some(i + 1);
+/// 1-based line where the field at `path` is set in a TOML document, for validation errors
+/// found after parsing: table keys, and for an array of tables the entry's index
+/// (`["plant", "disturbance", "1", "torque_nm"]`). From the TOML parser's own spans, so
+/// dotted keys, inline tables and the n-th `[[array]]` entry are all placed. When the field
+/// itself is not written (a default, or an entry's missing key), the line of the deepest part
+/// of the path that is; None when not even the first part is there.
+pub fn toml_line_of<S: AsRef<str>>(text: &str, path: &[S]) -> Option<usize> {
+    use toml::de::{DeTable, DeValue};
+    let doc = DeTable::parse(text).ok()?;
+    let mut table: &DeTable = doc.get_ref();
+    let mut value: Option<&toml::Spanned<DeValue>> = None;
+    let mut found = None;
+    for seg in path {
+        let seg = seg.as_ref();
+        let next = match value.map(|v| v.get_ref()) {
+            // Inside an array: the segment is an index.
+            Some(DeValue::Array(items)) => {
+                let item = seg.parse::<usize>().ok().and_then(|i| items.get(i));
+                item.map(|v| (v.span(), v))
             }
+            _ => table
+                .iter()
+                .find(|(k, _)| k.get_ref().as_ref() == seg)
+                .map(|(k, v)| (k.span(), v)),
+        };
+        let Some((span, v)) = next else {
+            break;
+        };
+        found = Some(line_of_offset(text, span.start));
+        value = Some(v);
+        if let DeValue::Table(t) = v.get_ref() {
+            table = t;
         }
     }
-    last_hit
+    found
 }
 
 #[cfg(test)]
@@ -139,6 +143,30 @@ mod tests {
         assert_eq!(toml_line_of(text, &["a"]), Some(1));
         assert_eq!(toml_line_of(text, &["run", "rate_hz"]), Some(3));
         assert_eq!(toml_line_of(text, &["controller", "lqr", "q"]), Some(5));
-        assert_eq!(toml_line_of(text, &["run", "missing"]), None);
+        // Not written (a default): the table that would hold it; nothing at all: none.
+        assert_eq!(toml_line_of(text, &["run", "missing"]), Some(2));
+        assert_eq!(toml_line_of(text, &["nowhere", "x"]), None);
+    }
+
+    /// The n-th entry of an array of tables, and keys inside inline tables: what a line
+    /// scanner could not place (it pointed every push's error at the last push).
+    #[test]
+    fn toml_line_of_places_array_entries_and_inline_tables() {
+        let text = "[[plant.disturbance]]\nat_s = 1.0\ntorque_nm = 1.0\n\n\
+                    [[plant.disturbance]]\nat_s = 2.0\ntorque_nm = nan\n\n\
+                    [[swap]]\nat_s = 3.0\nset = { torque_limit_nm = 2.0,\n  takeover_s = -1 }\n";
+        assert_eq!(
+            toml_line_of(text, &["plant", "disturbance", "0", "torque_nm"]),
+            Some(3)
+        );
+        assert_eq!(
+            toml_line_of(text, &["plant", "disturbance", "1", "torque_nm"]),
+            Some(7)
+        );
+        assert_eq!(
+            toml_line_of(text, &["swap", "0", "set", "takeover_s"]),
+            Some(12)
+        );
+        assert_eq!(toml_line_of(text, &["swap", "0", "at_s"]), Some(10));
     }
 }

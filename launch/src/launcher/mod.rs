@@ -88,8 +88,11 @@ pub fn resolve(
             ));
         }
         launch.run.duration_s = Some(d);
-        launch.validate().map_err(|(path, m)| {
-            format!("{shown}: with --duration {d}: {}: {m}", path.join("."))
+        launch.validate().map_err(|problems| {
+            format!(
+                "with --duration {d}: {}",
+                twip_components::plan::Problem::report(&problems, &shown, None)
+            )
         })?;
     }
     if let Some(c) = clock {
