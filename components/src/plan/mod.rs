@@ -1,0 +1,381 @@
+//! Launch files: the typed configuration of a run, per role, and its validation.
+//!
+//! A launch file is TOML. Every table and field is known (`deny_unknown_fields`): a misspelt
+//! role or field is an error naming the file, the line and the allowed values, and nothing
+//! starts. The launcher resolves a launch file into a [`Plan`] (parameters loaded, CLI
+//! overrides applied, per-launch iceoryx2 prefix chosen) and hands the plan to every component
+//! process as a JSON file.
+//!
+//! By concern: [`run`] (the run, clocks, supervision, how a role is provided), [`roles`]
+//! (sensor, estimator, motor, plant, recorder), [`controller`] (the laws and their settings),
+//! [`swap`] (swaps and `--set`), [`validate`] (every problem of a file, with its line).
+
+use crate::{Error, Result};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use twip_interfaces::Role;
+use twip_model::Params;
+
+/// Implements [`RoleSection`] for a role's section (each has the same four fields).
+macro_rules! role_section {
+    ($t:ty) => {
+        impl RoleSection for $t {
+            fn implementation(&self) -> Implementation {
+                self.implementation
+            }
+            fn executable(&self) -> Option<&Path> {
+                self.executable.as_deref()
+            }
+            fn args(&self) -> &[String] {
+                &self.args
+            }
+            fn supervision(&self) -> &SupervisionConfig {
+                &self.supervision
+            }
+        }
+    };
+}
+
+pub mod controller;
+pub mod roles;
+pub mod run;
+pub mod swap;
+pub mod validate;
+
+pub use controller::*;
+pub use roles::*;
+pub use run::*;
+pub use swap::*;
+pub use validate::*;
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LaunchFile {
+    pub run: RunConfig,
+    #[serde(default)]
+    pub sensor: SensorConfig,
+    #[serde(default)]
+    pub estimator: EstimatorConfig,
+    #[serde(default)]
+    pub controller: ControllerConfig,
+    #[serde(default)]
+    pub motor: MotorConfig,
+    #[serde(default)]
+    pub plant: PlantConfig,
+    #[serde(default)]
+    pub recorder: RecorderConfig,
+    /// Swaps at fixed simulated times (`[[swap]]`), in time order.
+    #[serde(default)]
+    pub swap: Vec<SwapConfig>,
+}
+
+/// A fully resolved run, as every component process receives it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Plan {
+    /// The launch file this plan came from (for messages).
+    pub launch_file: String,
+    /// Directory relative paths in the launch file are resolved against.
+    pub base_dir: PathBuf,
+    /// iceoryx2 resource prefix of this launch: no other launch sees its services.
+    pub prefix: String,
+    pub launch: LaunchFile,
+    pub params: Params,
+    /// Unmodelled effects the plant and sensor simulate (`--effects FILE`; none by default).
+    #[serde(default)]
+    pub effects: twip_model::effects::Effects,
+}
+
+impl Plan {
+    pub fn period_s(&self) -> f64 {
+        1.0 / self.launch.run.rate_hz
+    }
+    pub fn period_ns(&self) -> u64 {
+        (1e9 / self.launch.run.rate_hz).round() as u64
+    }
+    pub fn clock(&self) -> Clock {
+        self.launch.run.clock
+    }
+
+    pub fn section(&self, role: Role) -> &dyn RoleSection {
+        match role {
+            Role::Sensor => &self.launch.sensor,
+            Role::Estimator => &self.launch.estimator,
+            Role::Controller => &self.launch.controller,
+            Role::Motor => &self.launch.motor,
+            Role::Plant => &self.launch.plant,
+            Role::Recorder => &self.launch.recorder,
+        }
+    }
+
+    /// Whether the launch runs this role (the recorder only when it has a file).
+    pub fn has_role(&self, role: Role) -> bool {
+        role != Role::Recorder || self.launch.recorder.file.is_some()
+    }
+
+    pub fn resolve_path(&self, p: &Path) -> PathBuf {
+        if p.is_absolute() {
+            p.to_path_buf()
+        } else {
+            self.base_dir.join(p)
+        }
+    }
+
+    pub fn write(&self, path: &Path) -> Result<()> {
+        let json = serde_json::to_string_pretty(self).expect("a plan always serialises");
+        std::fs::write(path, json).map_err(|e| Error::io(path, e))
+    }
+
+    pub fn read(path: &Path) -> Result<Plan> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        serde_json::from_str(&text).map_err(|e| Error::Config(format!("{}: {e}", path.display())))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MINIMAL: &str = "[run]\nclock = \"lockstep\"\n";
+
+    #[test]
+    fn minimal_launch_file_gets_desktop_defaults() {
+        let lf = LaunchFile::parse(MINIMAL, "x.toml").unwrap();
+        assert_eq!(lf.run.rate_hz, 1000.0);
+        assert_eq!(lf.sensor.implementation, Implementation::Mock);
+        assert_eq!(lf.estimator.implementation, Implementation::Real);
+        assert_eq!(lf.motor.watchdog_periods, 3);
+    }
+
+    /// `launch/reference.toml` is the documentation of every field: loading it gives exactly
+    /// the defaults, and every field of the defaults is written in it (commented out where it
+    /// has no value by default), in its table.
+    #[test]
+    fn reference_launch_file_shows_every_field_with_its_default() {
+        let text = include_str!("../../../launch/reference.toml");
+        let reference = LaunchFile::parse(text, "reference.toml").unwrap();
+        let defaults = LaunchFile::parse("[run]\nclock = \"realtime\"\n", "x.toml").unwrap();
+        assert_eq!(reference, defaults);
+        // (table, key) of every `key =` line, commented or not, and every `[[table]]` header.
+        let mut table = String::new();
+        let mut written = std::collections::BTreeSet::new();
+        for line in text.lines() {
+            let l = line.trim_start_matches('#').trim();
+            if let Some(h) = l.strip_prefix("[[").and_then(|h| h.split_once("]]")) {
+                written.insert(h.0.to_string());
+                if !line.starts_with('#') {
+                    table = h.0.to_string();
+                }
+            } else if let Some(h) = l.strip_prefix('[').and_then(|h| h.split_once(']'))
+                && !line.starts_with('#')
+            {
+                table = h.0.to_string();
+            } else if let Some((key, _)) = l.split_once('=')
+                && key
+                    .trim()
+                    .chars()
+                    .all(|c| c.is_ascii_alphanumeric() || c == '_')
+            {
+                written.insert(format!("{table}.{}", key.trim()));
+            }
+        }
+        fn paths(v: &serde_json::Value, at: String, out: &mut Vec<String>) {
+            match v {
+                serde_json::Value::Object(m) => {
+                    for (k, x) in m {
+                        let p = if at.is_empty() {
+                            k.clone()
+                        } else {
+                            format!("{at}.{k}")
+                        };
+                        paths(x, p, out);
+                    }
+                }
+                _ => out.push(at),
+            }
+        }
+        let mut all = vec![];
+        paths(
+            &serde_json::to_value(&defaults).unwrap(),
+            String::new(),
+            &mut all,
+        );
+        let missing: Vec<&String> = all.iter().filter(|p| !written.contains(*p)).collect();
+        assert!(
+            missing.is_empty(),
+            "not in launch/reference.toml: {missing:?}"
+        );
+        assert!(all.len() > 90, "{}", all.len());
+    }
+
+    #[test]
+    fn unknown_role_names_file_line_and_allowed_values() {
+        let text = format!("{MINIMAL}\n[sensr]\nimplementation = \"mock\"\n");
+        let msg = LaunchFile::parse(&text, "x.toml").unwrap_err().to_string();
+        assert!(msg.contains("x.toml, line 4"), "{msg}");
+        assert!(msg.contains("sensr") && msg.contains("estimator"), "{msg}");
+    }
+
+    #[test]
+    fn unknown_implementation_lists_the_allowed_ones() {
+        let text = format!("{MINIMAL}[controller]\nimplementation = \"fancy\"\n");
+        let msg = LaunchFile::parse(&text, "x.toml").unwrap_err().to_string();
+        assert!(
+            msg.contains("line 4") && msg.contains("`real`") && msg.contains("`mock`"),
+            "{msg}"
+        );
+    }
+
+    #[test]
+    fn real_sensor_is_a_clear_error_not_a_fallback() {
+        let text = format!("{MINIMAL}[sensor]\nimplementation = \"real\"\n");
+        let msg = LaunchFile::parse(&text, "x.toml").unwrap_err().to_string();
+        assert!(
+            msg.contains("line 4") && msg.contains("sensor.implementation"),
+            "{msg}"
+        );
+        assert!(msg.contains("hardware drivers"), "{msg}");
+    }
+
+    fn plan_of(text: &str) -> Plan {
+        Plan {
+            launch_file: "x.toml".into(),
+            base_dir: ".".into(),
+            prefix: "twiptest_".into(),
+            launch: LaunchFile::parse(text, "x.toml").unwrap(),
+            params: Params::thesis(),
+            effects: Default::default(),
+        }
+    }
+
+    fn swap(role: Role) -> SwapConfig {
+        SwapConfig {
+            at_s: 0.0,
+            role,
+            implementation: None,
+            law: None,
+            executable: None,
+            args: vec![],
+            set: toml::Table::new(),
+            warmup_s: 0.1,
+        }
+    }
+
+    #[test]
+    fn a_swap_changes_only_what_it_names_and_refuses_what_cannot_be() {
+        let plan = plan_of(MINIMAL);
+        let mut sw = swap(Role::Controller);
+        sw.law = Some(LawKind::PolePlacement);
+        sw.set = parse_set("torque_limit_nm=2.0").unwrap();
+        merge_table(
+            &mut sw.set,
+            &parse_set("pole_placement.poles=[[-50.0, 0.0], [-10.0, 0.0], [-5.021, 0.0]]").unwrap(),
+        );
+        let p = plan.with_swap(&sw).unwrap();
+        assert_eq!(p.launch.controller.law, LawKind::PolePlacement);
+        assert_eq!(p.launch.controller.torque_limit_nm, 2.0);
+        assert_eq!(p.launch.controller.pole_placement.poles[0], [-50.0, 0.0]);
+        assert_eq!(
+            p.launch.estimator, plan.launch.estimator,
+            "other roles untouched"
+        );
+        assert_eq!(p.describe_role(Role::Controller), "real (pole_placement)");
+        // An unknown key names itself and the allowed ones.
+        let mut bad = swap(Role::Controller);
+        bad.set = parse_set("lqr.max_torq=2").unwrap();
+        let e = plan.with_swap(&bad).unwrap_err();
+        assert!(e.contains("max_torq") && e.contains("max_torque_nm"), "{e}");
+        // A value the launch file would refuse is refused the same way.
+        let mut bad = swap(Role::Controller);
+        bad.set = parse_set("torque_limit_nm=-1").unwrap();
+        let e = plan.with_swap(&bad).unwrap_err();
+        assert!(e.contains("controller.torque_limit_nm"), "{e}");
+        // A law that cannot be designed.
+        let mut bad = swap(Role::Controller);
+        bad.law = Some(LawKind::PolePlacement);
+        bad.set = parse_set("pole_placement.poles=[[1.0, 0.0]]").unwrap();
+        assert!(plan.with_swap(&bad).unwrap_err().contains("pole_placement"));
+        // Roles that are not swapped while running.
+        for r in [Role::Motor, Role::Plant, Role::Recorder] {
+            let e = plan.with_swap(&swap(r)).unwrap_err();
+            assert!(e.contains("cannot be swapped"), "{e}");
+        }
+        let mut bad = swap(Role::Estimator);
+        bad.law = Some(LawKind::Pid);
+        assert!(plan.with_swap(&bad).unwrap_err().contains("no law"));
+        // A bare word is a string.
+        assert_eq!(parse_set("law=pid").unwrap()["law"].as_str(), Some("pid"));
+        assert!(parse_set("nokey").is_err());
+    }
+
+    /// Every problem of a file is reported at once, each on its line; a push's problem names
+    /// that push (its index and line), not the last one, and no Rust struct.
+    #[test]
+    fn validation_reports_every_problem_with_its_own_line() {
+        let text = format!(
+            "{MINIMAL}rate_hz = -1.0\n[controller]\ntorque_limit_nm = 0.0\n\
+             [[plant.disturbance]]\nat_s = 1.0\nduration_s = 0.1\ntorque_nm = 1.0\n\
+             [[plant.disturbance]]\nat_s = 2.0\nduration_s = -0.1\ntorque_nm = 1.0\n\
+             [[plant.disturbance]]\nat_s = 3.0\nduration_s = 0.1\ntorque_nm = 1.0\n"
+        );
+        let msg = LaunchFile::parse(&text, "x.toml").unwrap_err().to_string();
+        let lines: Vec<&str> = msg.lines().collect();
+        assert_eq!(lines.len(), 3, "{msg}");
+        assert!(
+            lines[0].starts_with("x.toml, line 3, field `run.rate_hz`"),
+            "{msg}"
+        );
+        assert!(
+            lines[1].starts_with("x.toml, line 5, field `controller.torque_limit_nm`"),
+            "{msg}"
+        );
+        assert!(
+            lines[2].starts_with("x.toml, line 12, field `plant.disturbance[1].duration_s`")
+                && lines[2].contains("push 2")
+                && !lines[2].contains("Disturbance {"),
+            "{msg}"
+        );
+    }
+
+    #[test]
+    fn scheduled_swaps_are_checked_for_order_and_room() {
+        let ok = format!(
+            "{MINIMAL}duration_s = 5.0\n[[swap]]\nat_s = 1.0\nrole = \"controller\"\nlaw = \"pole_placement\"\n[[swap]]\nat_s = 2.0\nrole = \"estimator\"\nimplementation = \"mock\"\n"
+        );
+        let lf = LaunchFile::parse(&ok, "x.toml").unwrap();
+        assert_eq!(lf.swap.len(), 2);
+        let early = format!("{MINIMAL}[[swap]]\nat_s = 0.05\nrole = \"controller\"\n");
+        let msg = LaunchFile::parse(&early, "x.toml").unwrap_err().to_string();
+        assert!(
+            msg.contains("swap[0].at_s") && msg.contains("warm-up"),
+            "{msg}"
+        );
+        let out_of_order = format!(
+            "{MINIMAL}[[swap]]\nat_s = 2.0\nrole = \"controller\"\n[[swap]]\nat_s = 1.0\nrole = \"controller\"\n"
+        );
+        let msg = LaunchFile::parse(&out_of_order, "x.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(msg.contains("time order"), "{msg}");
+        let motor = format!("{MINIMAL}[[swap]]\nat_s = 1.0\nrole = \"motor\"\n");
+        let msg = LaunchFile::parse(&motor, "x.toml").unwrap_err().to_string();
+        assert!(msg.contains("safety end"), "{msg}");
+        let restart_motor = format!("{MINIMAL}[motor.supervision]\non_failure = \"restart\"\n");
+        let msg = LaunchFile::parse(&restart_motor, "x.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            msg.contains("motor.supervision.on_failure") && msg.contains("stop_all"),
+            "{msg}"
+        );
+    }
+
+    #[test]
+    fn zero_rate_names_the_parameter() {
+        let text = "[run]\nclock = \"realtime\"\nrate_hz = 0\n";
+        let msg = LaunchFile::parse(text, "x.toml").unwrap_err().to_string();
+        assert!(
+            msg.contains("line 3") && msg.contains("run.rate_hz"),
+            "{msg}"
+        );
+    }
+}

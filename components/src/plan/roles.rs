@@ -1,0 +1,161 @@
+//! The sections of the sensor, estimator, motor, plant and recorder.
+
+use super::*;
+
+/// Writes every control cycle to a run log (see `twip_model::runlog` for the format).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RecorderConfig {
+    /// Only `real` exists.
+    pub implementation: Implementation,
+    pub executable: Option<PathBuf>,
+    pub args: Vec<String>,
+    /// What happens when this component exits unexpectedly.
+    pub supervision: SupervisionConfig,
+    /// The CSV file to write, relative to the launch file; none = no recorder.
+    pub file: Option<PathBuf>,
+}
+
+impl Default for RecorderConfig {
+    fn default() -> Self {
+        RecorderConfig {
+            implementation: Implementation::Real,
+            executable: None,
+            args: vec![],
+            supervision: SupervisionConfig::default(),
+            file: None,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SensorConfig {
+    pub implementation: Implementation,
+    pub executable: Option<PathBuf>,
+    pub args: Vec<String>,
+    /// What happens when this component exits unexpectedly.
+    pub supervision: SupervisionConfig,
+    /// Multiplies the parameter file's sensor noise (0 = noiseless readings).
+    pub noise_scale: f64,
+}
+
+impl Default for SensorConfig {
+    fn default() -> Self {
+        SensorConfig {
+            implementation: Implementation::Mock,
+            executable: None,
+            args: vec![],
+            supervision: SupervisionConfig::default(),
+            noise_scale: 1.0,
+        }
+    }
+}
+role_section!(SensorConfig);
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EstimatorConfig {
+    pub implementation: Implementation,
+    pub executable: Option<PathBuf>,
+    pub args: Vec<String>,
+    /// What happens when this component exits unexpectedly.
+    pub supervision: SupervisionConfig,
+    /// Process noise of the Kalman filter: 1σ of unmodelled torque on each body, N·m.
+    pub process_noise_torque_nm: f64,
+    /// 1σ of the accelerometer tilt, rad: sensor noise plus the wheel acceleration the
+    /// accelerometer cannot tell from gravity.
+    pub accel_tilt_std_rad: f64,
+    /// The model the filter predicts with. Default `with_motors`: the estimator should know
+    /// the robot as built (back-EMF); the controller may still be designed as the thesis did.
+    pub design_model: DesignModel,
+}
+
+impl Default for EstimatorConfig {
+    fn default() -> Self {
+        EstimatorConfig {
+            implementation: Implementation::Real,
+            executable: None,
+            args: vec![],
+            supervision: SupervisionConfig::default(),
+            process_noise_torque_nm: 0.2,
+            accel_tilt_std_rad: 0.02,
+            design_model: DesignModel::WithMotors,
+        }
+    }
+}
+role_section!(EstimatorConfig);
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MotorConfig {
+    pub implementation: Implementation,
+    pub executable: Option<PathBuf>,
+    pub args: Vec<String>,
+    /// What happens when this component exits unexpectedly.
+    pub supervision: SupervisionConfig,
+    /// 0 V when no fresh command arrived within this many control periods.
+    pub watchdog_periods: u32,
+}
+
+impl Default for MotorConfig {
+    fn default() -> Self {
+        MotorConfig {
+            implementation: Implementation::Mock,
+            executable: None,
+            args: vec![],
+            supervision: SupervisionConfig::default(),
+            watchdog_periods: 3,
+        }
+    }
+}
+role_section!(MotorConfig);
+
+/// A push: a torque pulse on the body.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Disturbance {
+    /// Start, s of simulated time.
+    pub at_s: f64,
+    pub duration_s: f64,
+    /// Torque on the body, N·m (positive pushes it forward).
+    pub torque_nm: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PlantConfig {
+    /// Only `mock` exists: the plant simulator is the desktop stand-in for the robot itself.
+    pub implementation: Implementation,
+    pub executable: Option<PathBuf>,
+    pub args: Vec<String>,
+    /// What happens when this component exits unexpectedly.
+    pub supervision: SupervisionConfig,
+    /// Initial [θ1, θ1', θ2, θ2'] (rad, rad/s, rad, rad/s).
+    pub initial_state: [f64; 4],
+    /// Model the motors' back-EMF (the robot as built). false = the thesis's design model.
+    pub back_emf: bool,
+    /// RK4 substeps per control period.
+    pub substeps: u32,
+    /// |θ2| below which the robot counts as settled after a push, rad.
+    pub settle_band_rad: f64,
+    pub disturbance: Vec<Disturbance>,
+}
+
+impl Default for PlantConfig {
+    fn default() -> Self {
+        PlantConfig {
+            implementation: Implementation::Mock,
+            executable: None,
+            args: vec![],
+            supervision: SupervisionConfig::default(),
+            initial_state: [0.0, 0.0, 0.02, 0.0],
+            back_emf: true,
+            substeps: 1,
+            settle_band_rad: 0.01,
+            disturbance: vec![],
+        }
+    }
+}
+role_section!(PlantConfig);
+role_section!(RecorderConfig);

@@ -1,0 +1,224 @@
+//! Swaps: a launch file's `[[swap]]`, the roles that can be swapped, and the plan a new
+//! instance runs (`--set KEY=VALUE` merged into the role's section).
+
+use super::*;
+
+/// A component swap: a new instance of `role` with its section changed as given replaces the
+/// running one, make before break (it starts, warms up on the live inputs for `warmup_s`, then
+/// the consumers switch to it at the cycle of `at_s`, and the old instance exits). The same
+/// fields as `twip swap` takes on the command line.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SwapConfig {
+    /// Simulated time of the switch, s (scheduled swaps only; `twip swap` switches as soon as
+    /// the new instance is warm).
+    #[serde(default)]
+    pub at_s: f64,
+    /// sensor, estimator or controller.
+    pub role: Role,
+    #[serde(default)]
+    pub implementation: Option<Implementation>,
+    /// The controller's law (controller only).
+    #[serde(default)]
+    pub law: Option<LawKind>,
+    /// An external program for the role instead of a built-in.
+    #[serde(default)]
+    pub executable: Option<PathBuf>,
+    #[serde(default)]
+    pub args: Vec<String>,
+    /// Fields of the role's section to change, as in the launch file (dotted keys for its
+    /// sub-tables: `"lqr.max_torque_nm" = 2.0`).
+    #[serde(default)]
+    pub set: toml::Table,
+    /// How long the new instance runs on the live inputs before the switch, s.
+    #[serde(default = "default_warmup")]
+    pub warmup_s: f64,
+}
+
+fn default_warmup() -> f64 {
+    0.1
+}
+
+/// The roles a swap can replace while the loop runs.
+pub const SWAPPABLE: [Role; 3] = [Role::Sensor, Role::Estimator, Role::Controller];
+
+/// Why a role cannot be swapped, for the refusal.
+pub fn not_swappable_reason(role: Role) -> Option<&'static str> {
+    match role {
+        Role::Motor => Some(
+            "the motor output is the safety end of the loop (the one process that drives the H-bridges, and the one that puts 0 V on them): it is not swapped while running; stop the launch to change it",
+        ),
+        Role::Plant => Some(
+            "the plant simulator is the robot and the clock of the loop: replacing it would lose the robot's state",
+        ),
+        Role::Recorder => Some("the recorder writes one log per launch; it is not swapped"),
+        _ => None,
+    }
+}
+
+/// Merges `set` into `into`: sub-tables recursively, anything else replaced; a key with dots
+/// (`"lqr.max_torque_nm"`) is a path into sub-tables.
+pub(crate) fn merge_table(into: &mut toml::Table, set: &toml::Table) {
+    for (k, v) in set {
+        let mut path: Vec<&str> = k.split('.').map(str::trim).collect();
+        let last = path.pop().unwrap_or_default();
+        let mut t = &mut *into;
+        for p in path {
+            let e = t
+                .entry(p.to_string())
+                .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+            if !e.is_table() {
+                *e = toml::Value::Table(toml::Table::new());
+            }
+            t = e.as_table_mut().expect("just made a table");
+        }
+        match (t.get_mut(last), v) {
+            (Some(toml::Value::Table(a)), toml::Value::Table(b)) => merge_table(a, b),
+            _ => {
+                t.insert(last.to_string(), v.clone());
+            }
+        }
+    }
+}
+
+/// Parses `KEY=VALUE` as the launch file would read `KEY = VALUE` (a bare word that is not
+/// TOML is taken as a string: `law=pid`).
+pub fn parse_set(arg: &str) -> std::result::Result<toml::Table, String> {
+    let (k, v) = arg
+        .split_once('=')
+        .ok_or_else(|| format!("`{arg}`: expected KEY=VALUE (e.g. lqr.max_torque_nm=2.0)"))?;
+    let (k, v) = (k.trim(), v.trim());
+    if k.is_empty() {
+        return Err(format!("`{arg}`: the key is empty"));
+    }
+    let value: toml::Value = match toml::from_str::<toml::Table>(&format!("x = {v}")) {
+        Ok(mut t) => t.remove("x").expect("parsed one key"),
+        Err(_) => toml::Value::String(v.to_string()),
+    };
+    let mut t = toml::Table::new();
+    t.insert(k.to_string(), value);
+    Ok(t)
+}
+
+fn section_table<T: Serialize>(section: &T) -> toml::Table {
+    toml::Table::try_from(section).expect("a role section always serialises")
+}
+
+fn from_table<T: serde::de::DeserializeOwned>(
+    role: Role,
+    t: toml::Table,
+) -> std::result::Result<T, String> {
+    T::deserialize(toml::Value::Table(t)).map_err(|e| {
+        format!(
+            "[{}]: {}",
+            role.name(),
+            e.to_string().trim().replace('\n', " ")
+        )
+    })
+}
+
+impl Plan {
+    /// The plan a swap's new instance runs: this plan with the role's section changed as the
+    /// swap says, validated like a launch file (and, for a controller, its law designed), so a
+    /// bad swap is refused before anything starts.
+    pub fn with_swap(&self, sw: &SwapConfig) -> std::result::Result<Plan, String> {
+        if let Some(why) = not_swappable_reason(sw.role) {
+            return Err(format!(
+                "{} cannot be swapped: {why}; swappable: sensor, estimator, controller",
+                sw.role.name()
+            ));
+        }
+        let mut t = match sw.role {
+            Role::Sensor => section_table(&self.launch.sensor),
+            Role::Estimator => section_table(&self.launch.estimator),
+            _ => section_table(&self.launch.controller),
+        };
+        if let Some(i) = sw.implementation {
+            t.insert("implementation".into(), i.name().into());
+        }
+        if let Some(l) = sw.law {
+            if sw.role != Role::Controller {
+                return Err(format!(
+                    "--law is the controller's; {} has no law",
+                    sw.role.name()
+                ));
+            }
+            t.insert("law".into(), l.name().into());
+            // A law names the real controller.
+            if sw.implementation.is_none() {
+                t.insert("implementation".into(), "real".into());
+            }
+        }
+        match &sw.executable {
+            Some(exe) => {
+                t.insert("executable".into(), exe.display().to_string().into());
+                t.insert(
+                    "args".into(),
+                    toml::Value::Array(sw.args.iter().map(|a| a.as_str().into()).collect()),
+                );
+            }
+            None if sw.implementation.is_some() || sw.law.is_some() => {
+                // A built-in replaces an external program.
+                t.remove("executable");
+                t.insert("args".into(), toml::Value::Array(vec![]));
+            }
+            None => {}
+        }
+        merge_table(&mut t, &sw.set);
+        let mut plan = self.clone();
+        match sw.role {
+            Role::Sensor => plan.launch.sensor = from_table(sw.role, t)?,
+            Role::Estimator => plan.launch.estimator = from_table(sw.role, t)?,
+            _ => plan.launch.controller = from_table(sw.role, t)?,
+        }
+        plan.launch.validate().map_err(|problems| {
+            problems
+                .iter()
+                .map(|p| format!("{}: {}", p.field(), p.message))
+                .collect::<Vec<_>>()
+                .join("; ")
+        })?;
+        if let Some(exe) = plan.section(sw.role).executable() {
+            let path = plan.resolve_path(exe);
+            if !path.is_file() {
+                return Err(format!("executable `{}` does not exist", path.display()));
+            }
+        }
+        if sw.role == Role::Controller && plan.launch.controller.executable.is_none() {
+            crate::controller::build_law(&plan).map_err(|e| match e {
+                Error::Model(m) => format!(
+                    "[controller.{}]: {m}{}",
+                    plan.launch.controller.law.name(),
+                    crate::controller::rate_note(&plan).unwrap_or_default()
+                ),
+                other => other.to_string(),
+            })?;
+        }
+        Ok(plan)
+    }
+
+    /// One line on what provides a role in this plan: `real (lqr)`, `mock`, `exe PATH`.
+    pub fn describe_role(&self, role: Role) -> String {
+        let sec = self.section(role);
+        if let Some(exe) = sec.executable() {
+            return format!("exe {}", exe.display());
+        }
+        match (role, sec.implementation()) {
+            (Role::Controller, Implementation::Real) => {
+                format!("real ({})", self.launch.controller.law.name())
+            }
+            (Role::Estimator, Implementation::Real) => "real (kalman)".into(),
+            (_, i) => i.name().into(),
+        }
+    }
+
+    /// Cycle k of simulated time t.
+    pub fn cycle_at(&self, t_s: f64) -> u64 {
+        (t_s * self.launch.run.rate_hz).round().max(0.0) as u64
+    }
+
+    /// Cycles of a duration, at least 1.
+    pub fn cycles_of(&self, d_s: f64) -> u64 {
+        ((d_s * self.launch.run.rate_hz).round() as u64).max(1)
+    }
+}

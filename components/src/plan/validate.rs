@@ -1,0 +1,374 @@
+//! Validation: every problem of a launch file at once, each with its field and line.
+
+use super::*;
+
+/// One thing wrong with a launch file: where (table keys, and for an array of tables the
+/// entry's index: `["plant", "disturbance", "1", "torque_nm"]`) and why.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Problem {
+    pub path: Vec<String>,
+    pub message: String,
+}
+
+impl Problem {
+    pub fn at(path: Vec<&str>, message: String) -> Problem {
+        Problem {
+            path: path.into_iter().map(String::from).collect(),
+            message,
+        }
+    }
+
+    /// `plant.disturbance[1].torque_nm`.
+    pub fn field(&self) -> String {
+        let mut out = String::new();
+        for seg in &self.path {
+            if seg.parse::<usize>().is_ok() {
+                out.push_str(&format!("[{seg}]"));
+            } else {
+                if !out.is_empty() {
+                    out.push('.');
+                }
+                out.push_str(seg);
+            }
+        }
+        out
+    }
+
+    /// Every problem on a line of its own: `FILE, line N, field `F`: why` (the line found in
+    /// `text` when it is given).
+    pub fn report(problems: &[Problem], file: &str, text: Option<&str>) -> String {
+        problems
+            .iter()
+            .map(|p| {
+                let line = text.and_then(|t| twip_model::toml_line_of(t, &p.path));
+                match line {
+                    Some(l) => format!("{file}, line {l}, field `{}`: {}", p.field(), p.message),
+                    None => format!("{file}, field `{}`: {}", p.field(), p.message),
+                }
+            })
+            .collect::<Vec<_>>()
+            .join("\n")
+    }
+}
+
+impl LaunchFile {
+    /// Parses and validates launch-file text; `file` names it in errors.
+    pub fn parse(text: &str, file: &str) -> Result<LaunchFile> {
+        let lf: LaunchFile = toml::from_str(text)
+            .map_err(|e| Error::Model(twip_model::toml_error(file, text, &e)))?;
+        lf.validate()
+            .map_err(|problems| Error::Config(Problem::report(&problems, file, Some(text))))?;
+        Ok(lf)
+    }
+
+    /// Physically impossible or unsupported settings, as (field path, reason).
+    pub fn validate(&self) -> std::result::Result<(), Vec<Problem>> {
+        let mut bad = vec![];
+        let r = &self.run;
+        let rate_ok = r.rate_hz.is_finite() && r.rate_hz > 0.0 && r.rate_hz <= 100_000.0;
+        if !rate_ok {
+            bad.push(Problem::at(
+                vec!["run", "rate_hz"],
+                format!("must be in (0, 100000] Hz, got {}", r.rate_hz),
+            ));
+        }
+        if let Some(d) = r.duration_s
+            && !(d.is_finite() && d > 0.0)
+        {
+            bad.push(Problem::at(
+                vec!["run", "duration_s"],
+                format!("must be a positive number of seconds, got {d}"),
+            ));
+        }
+        // Roles whose `real` implementation needs hardware drivers twip does not have yet.
+        let hardware = [
+            (
+                self.sensor.implementation,
+                self.sensor.executable.is_some(),
+                "sensor",
+                "sensor acquisition from the robot's IMU and encoders",
+            ),
+            (
+                self.motor.implementation,
+                self.motor.executable.is_some(),
+                "motor",
+                "motor output to the robot's H-bridges",
+            ),
+        ];
+        for (imp, external, role, what) in hardware {
+            if imp == Implementation::Real && !external {
+                bad.push(Problem::at(
+                    vec![role, "implementation"],
+                    format!(
+                        "`real` {what} needs Linux hardware drivers that twip does not have yet; \
+                         allowed here: \"mock\" (the desktop stand-in), or `executable = \"PATH\"` \
+                         for a program of your own that speaks the same services"
+                    ),
+                ));
+            }
+        }
+        if self.recorder.implementation != Implementation::Real {
+            bad.push(Problem::at(
+                vec!["recorder", "implementation"],
+                "the recorder exists only as \"real\"".into(),
+            ));
+        }
+        if self.plant.implementation == Implementation::Real {
+            bad.push(Problem::at(
+                vec!["plant", "implementation"],
+                "the plant simulator exists only as \"mock\" (on the robot there is no plant \
+                 process: the robot is the plant)"
+                    .into(),
+            ));
+        }
+        if self.sensor.noise_scale < 0.0 || !self.sensor.noise_scale.is_finite() {
+            bad.push(Problem::at(
+                vec!["sensor", "noise_scale"],
+                "must be ≥ 0".into(),
+            ));
+        }
+        let e = &self.estimator;
+        for (f, v) in [
+            ("process_noise_torque_nm", e.process_noise_torque_nm),
+            ("accel_tilt_std_rad", e.accel_tilt_std_rad),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                bad.push(Problem::at(
+                    vec!["estimator", f],
+                    format!("must be > 0, got {v}"),
+                ));
+            }
+        }
+        let c = &self.controller;
+        for (f, v) in [
+            ("torque_limit_nm", c.torque_limit_nm),
+            ("fall_cutoff_rad", c.fall_cutoff_rad),
+            ("rearm_below_rad", c.rearm_below_rad),
+            ("takeover_s", c.takeover_s),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                bad.push(Problem::at(
+                    vec!["controller", f],
+                    format!("must be > 0, got {v}"),
+                ));
+            }
+        }
+        if c.rearm_below_rad >= c.fall_cutoff_rad {
+            bad.push(Problem::at(
+                vec!["controller", "rearm_below_rad"],
+                format!(
+                    "must be below fall_cutoff_rad ({}) for the hysteresis to work, got {}",
+                    c.fall_cutoff_rad, c.rearm_below_rad
+                ),
+            ));
+        }
+        if c.lqr.max_state.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
+            bad.push(Problem::at(
+                vec!["controller", "lqr", "max_state"],
+                "every entry must be > 0 (Bryson's rule divides by it)".into(),
+            ));
+        }
+        if !(c.lqr.max_torque_nm.is_finite() && c.lqr.max_torque_nm > 0.0) {
+            bad.push(Problem::at(
+                vec!["controller", "lqr", "max_torque_nm"],
+                "must be > 0".into(),
+            ));
+        }
+        if c.implementation == Implementation::Mock
+            && c.script.kind == ScriptKind::Csv
+            && c.script.file.is_none()
+        {
+            bad.push(Problem::at(
+                vec!["controller", "script", "file"],
+                "kind = \"csv\" needs file = \"PATH\" (header t,torque_nm)".into(),
+            ));
+        }
+        if let Some(x) = &c.excitation {
+            for (f, v) in [
+                ("amplitude_nm", x.amplitude_nm),
+                ("bit_s", x.bit_s),
+                ("sweep_s", x.sweep_s),
+            ] {
+                if !(v.is_finite() && v > 0.0) {
+                    bad.push(Problem::at(
+                        vec!["controller", "excitation", f],
+                        format!("must be > 0, got {v}"),
+                    ));
+                }
+            }
+        }
+        if self.motor.watchdog_periods == 0 {
+            bad.push(Problem::at(
+                vec!["motor", "watchdog_periods"],
+                "must be at least 1".into(),
+            ));
+        }
+        let p = &self.plant;
+        if p.initial_state.iter().any(|v| !v.is_finite()) {
+            bad.push(Problem::at(
+                vec!["plant", "initial_state"],
+                "must be finite".into(),
+            ));
+        }
+        if p.substeps == 0 {
+            bad.push(Problem::at(
+                vec!["plant", "substeps"],
+                "must be at least 1".into(),
+            ));
+        }
+        for (i, d) in p.disturbance.iter().enumerate() {
+            let idx = i.to_string();
+            for (f, v, ok) in [
+                ("at_s", d.at_s, d.at_s.is_finite() && d.at_s >= 0.0),
+                (
+                    "duration_s",
+                    d.duration_s,
+                    d.duration_s.is_finite() && d.duration_s > 0.0,
+                ),
+                ("torque_nm", d.torque_nm, d.torque_nm.is_finite()),
+            ] {
+                if !ok {
+                    bad.push(Problem::at(
+                        vec!["plant", "disturbance", &idx, f],
+                        format!(
+                            "push {} of [[plant.disturbance]] needs at_s ≥ 0, duration_s > 0 and a finite torque_nm; {f} is {v}",
+                            i + 1
+                        ),
+                    ));
+                }
+            }
+        }
+        for role in Role::START_ORDER {
+            let sup = match role {
+                Role::Sensor => &self.sensor.supervision,
+                Role::Estimator => &self.estimator.supervision,
+                Role::Controller => &self.controller.supervision,
+                Role::Motor => &self.motor.supervision,
+                Role::Plant => &self.plant.supervision,
+                Role::Recorder => &self.recorder.supervision,
+            };
+            let field = |f: &'static str| vec![role.name(), "supervision", f];
+            if !(sup.backoff_s.is_finite() && (0.0..=MAX_WAIT_S).contains(&sup.backoff_s)) {
+                bad.push(Problem::at(
+                    field("backoff_s"),
+                    format!("must be 0…{MAX_WAIT_S} s, got {}", sup.backoff_s),
+                ));
+            }
+            if !(sup.ready_timeout_s.is_finite()
+                && sup.ready_timeout_s > 0.0
+                && sup.ready_timeout_s <= MAX_WAIT_S)
+            {
+                bad.push(Problem::at(
+                    field("ready_timeout_s"),
+                    format!(
+                        "must be in (0, {MAX_WAIT_S}] s, got {}",
+                        sup.ready_timeout_s
+                    ),
+                ));
+            }
+            let allowed: &[FailurePolicy] = match role {
+                // The motor output is the safety end: without it nothing may run. The plant is
+                // the robot itself.
+                Role::Motor | Role::Plant => &[FailurePolicy::StopAll],
+                Role::Recorder => &[FailurePolicy::StopAll, FailurePolicy::Ignore],
+                _ => &[
+                    FailurePolicy::StopAll,
+                    FailurePolicy::Restart,
+                    FailurePolicy::Ignore,
+                ],
+            };
+            if !allowed.contains(&sup.on_failure) {
+                let names: Vec<&str> = allowed.iter().map(|p| p.name()).collect();
+                let why = match role {
+                    Role::Motor => {
+                        "the motor output dying always stops the run: it is the safety end"
+                    }
+                    Role::Plant => "the plant is the robot and the clock of the loop",
+                    _ => "a lost log cannot be restarted into the same file",
+                };
+                bad.push(Problem::at(
+                    field("on_failure"),
+                    format!(
+                        "`{}` is not allowed for the {} ({why}); allowed: {}",
+                        sup.on_failure.name(),
+                        role.name(),
+                        names.join(", ")
+                    ),
+                ));
+            }
+        }
+        let mut previous_switch: Option<u64> = None;
+        for (i, sw) in self.swap.iter().enumerate() {
+            let idx = i.to_string();
+            if let Some(why) = not_swappable_reason(sw.role) {
+                bad.push(Problem::at(
+                    vec!["swap", &idx, "role"],
+                    format!(
+                        "{} cannot be swapped: {why}; swappable: sensor, estimator, controller",
+                        sw.role.name()
+                    ),
+                ));
+            }
+            if sw.law.is_some() && sw.role != Role::Controller {
+                bad.push(Problem::at(
+                    vec!["swap", &idx, "law"],
+                    "only a controller has a law".into(),
+                ));
+            }
+            if !(sw.warmup_s.is_finite() && sw.warmup_s > 0.0 && sw.warmup_s <= MAX_WAIT_S) {
+                bad.push(Problem::at(
+                    vec!["swap", &idx, "warmup_s"],
+                    format!("must be in (0, {MAX_WAIT_S}] s, got {}", sw.warmup_s),
+                ));
+            }
+            if !(sw.at_s.is_finite() && sw.at_s >= 0.0) {
+                bad.push(Problem::at(
+                    vec!["swap", &idx, "at_s"],
+                    format!("must be ≥ 0 s, got {}", sw.at_s),
+                ));
+            }
+            // Timing needs a valid rate, switch time and warm-up (each refused above if not).
+            let timing_ok = rate_ok
+                && sw.at_s.is_finite()
+                && sw.at_s >= 0.0
+                && sw.warmup_s.is_finite()
+                && sw.warmup_s > 0.0;
+            let k = (sw.at_s * r.rate_hz).round() as u64;
+            let w = ((sw.warmup_s * r.rate_hz).round() as u64).max(1);
+            if timing_ok && k < w + 1 {
+                bad.push(Problem::at(
+                    vec!["swap", &idx, "at_s"],
+                    format!(
+                        "a swap at {} s leaves no room for its {} s warm-up after the start; \
+                         the earliest is {} s",
+                        sw.at_s,
+                        sw.warmup_s,
+                        (w + 1) as f64 / r.rate_hz
+                    ),
+                ));
+            } else if timing_ok
+                && let Some(p) = previous_switch
+                && k - w <= p
+            {
+                bad.push(Problem::at(
+                    vec!["swap", &idx, "at_s"],
+                    format!(
+                        "swaps must be in time order, each warm-up ({} s) starting after the \
+                         previous switch: the swap at {} s overlaps the one before it",
+                        sw.warmup_s, sw.at_s
+                    ),
+                ));
+            }
+            if let Some(d) = r.duration_s
+                && sw.at_s >= d
+            {
+                bad.push(Problem::at(
+                    vec!["swap", &idx, "at_s"],
+                    format!("{} s is not before the end of the run ({d} s)", sw.at_s),
+                ));
+            }
+            previous_switch = Some(k);
+        }
+        if bad.is_empty() { Ok(()) } else { Err(bad) }
+    }
+}
