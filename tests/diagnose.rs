@@ -195,7 +195,7 @@ fn bad_logs_are_named_by_row_and_column_and_usable_rows_kept() {
     assert_eq!(out.status.code(), Some(2));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
-        err.contains("gaps in time") && !err.contains("too short"),
+        err.contains("gaps in time") && !err.contains("too short") && !err.contains("  "),
         "{err}"
     );
     // A stuck encoder: every row's encoder_angle the same. Named, not diagnosed.

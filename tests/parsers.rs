@@ -136,26 +136,55 @@ fn seeds() -> Vec<(String, String)> {
 
 #[test]
 fn parsers_survive_thousands_of_malformed_inputs() {
-    let all: [(&str, Check); 6] = [
+    let all: [(&str, Check); 5] = [
         ("run_log", checks::run_log),
         ("launch_file", checks::launch_file),
         ("effects_file", checks::effects_file),
         ("params_file", checks::params_file),
         ("plan_json", checks::plan_json),
-        ("empty and odd inputs", |t| {
-            checks::run_log(t);
-            checks::launch_file(t);
-        }),
     ];
     let seeds = seeds();
     assert!(seeds.len() >= 10, "{}", seeds.len());
     let mut rng = Rng::new(2026);
     let mut cases = 0;
+    // The unmutated seeds are what they are: each parses with its own reader.
     for (name, seed) in &seeds {
-        // The unmutated seed first: a shipped file must parse as what it is.
-        for (_, check) in &all {
-            check(seed);
+        let ok = if name.ends_with("run.csv") {
+            twip_model::runlog::RunLog::parse(seed, 1).is_ok()
+        } else if name.ends_with("plan.json") {
+            serde_json::from_str::<twip_components::plan::Plan>(seed).is_ok()
+        } else if name == "set" {
+            seed.lines()
+                .all(|l| twip_components::plan::parse_set(l).is_ok())
+        } else if name.contains("/effects/") {
+            twip_model::effects::Effects::from_toml_str(seed, name).is_ok()
+        } else if name.contains("/params/") {
+            twip_model::Params::from_toml_str(seed, name).is_ok()
+        } else {
+            twip_components::plan::LaunchFile::parse(seed, name).is_ok()
+        };
+        assert!(ok, "{name} does not parse as what it is");
+    }
+    // Inputs no file has: empty, a byte-order mark, NUL, deep nesting.
+    let deep = format!("a = {}{}", "[".repeat(5000), "]".repeat(5000));
+    for odd in [
+        "",
+        "\n",
+        "\u{feff}",
+        "\0",
+        "[",
+        "[[",
+        "=",
+        "t\n1\n",
+        ",,,,\n,,,,",
+        &deep,
+    ] {
+        for (target, check) in &all {
+            let r = std::panic::catch_unwind(|| check(odd));
+            assert!(r.is_ok(), "{target} panicked on {odd:?}");
         }
+    }
+    for (name, seed) in &seeds {
         for _ in 0..600 {
             let input = mutate(seed, &mut rng);
             for (target, check) in &all {

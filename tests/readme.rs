@@ -93,6 +93,54 @@ fn interrupt_after(mut child: Child, after: Duration) -> Output {
     child.wait_with_output().unwrap()
 }
 
+/// Runs a command that ends by itself, failing (not hanging) if it has not after `limit`.
+fn run_bounded(dir: &Path, args: &[String], limit: Duration) -> Output {
+    let child = spawn(dir, args);
+    let pid = child.id();
+    // Collect the output on another thread (a full pipe would stall the command).
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let _ = tx.send(child.wait_with_output());
+    });
+    match rx.recv_timeout(limit) {
+        Ok(out) => out.unwrap(),
+        Err(_) => {
+            // SAFETY: a signal to our own child.
+            unsafe { libc::kill(pid as i32, libc::SIGKILL) };
+            panic!("`twip {}` still runs after {limit:?}", args.join(" "));
+        }
+    }
+}
+
+/// Ctrl-C to a command that runs until it, once it has printed its first line of output
+/// (then it is running and has installed its signal handling; a fixed sleep would race a
+/// slow start on a loaded machine).
+fn interrupt_after_first_line(dir: &Path, args: &[String]) -> Output {
+    use std::io::{BufRead, BufReader};
+    let mut child = spawn(dir, args);
+    let stdout = child.stdout.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    let reader = std::thread::spawn(move || {
+        let mut lines = vec![];
+        for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+            let _ = tx.send(());
+            lines.push(line);
+        }
+        lines
+    });
+    let first = rx.recv_timeout(Duration::from_secs(120));
+    assert!(
+        first.is_ok(),
+        "`twip {}` printed nothing in 120 s",
+        args.join(" ")
+    );
+    // SAFETY: a signal to our own child.
+    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+    let mut out = child.wait_with_output().unwrap();
+    out.stdout = (reader.join().unwrap().join("\n") + "\n").into_bytes();
+    out
+}
+
 fn spawn(dir: &Path, args: &[String]) -> Child {
     command(dir, args)
         .stdout(Stdio::piped())
@@ -176,9 +224,9 @@ fn every_readme_command_runs_as_written() {
             wait_running(&dir);
         }
         let out = if until_ctrl_c {
-            interrupt_after(spawn(&dir, args), Duration::from_millis(2500))
+            interrupt_after_first_line(&dir, args)
         } else {
-            command(&dir, args).output().unwrap()
+            run_bounded(&dir, args, Duration::from_secs(600))
         };
         assert!(
             out.status.success(),

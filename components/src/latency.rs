@@ -123,6 +123,12 @@ mod tests {
     const RESOLVED: u64 = (1 << (BUCKETS / SUB + SUB_BITS as usize - 1)) - 1;
 
     proptest! {
+        // A fixed seed: the same cases on every run and machine (tests are deterministic).
+        #![proptest_config(ProptestConfig {
+            rng_seed: proptest::test_runner::RngSeed::Fixed(2026),
+            ..ProptestConfig::default()
+        })]
+
         /// Every value within the range lies in its bucket: above the bucket before, at most
         /// the bucket's upper edge, which is within 1/64 (1.6 %) of it. A quantile read back
         /// from a single value is that value to the same bound.

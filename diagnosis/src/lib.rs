@@ -697,7 +697,10 @@ fn too_short(d: &Prepared, o: &Options, sp: &Split) -> String {
     if pieces.len() > 1 && span_s >= min_log_s(o) {
         let longest = pieces.iter().max().copied().unwrap_or(0) as f64 * d.dt;
         format!(
-            "the log has {} gaps in time (rows missing or dropped): its {span_s:.1} s are cut into              {} contiguous pieces, the longest {longest:.2} s, which make only {counts}. A              prediction window needs {:.2} s of contiguous rows; at least {:.0} s of such log              are needed",
+            "the log has {} gaps in time (rows missing or dropped): its {span_s:.1} s are cut into \
+             {} contiguous pieces, the longest {longest:.2} s, which make only {counts}. A \
+             prediction window needs {:.2} s of contiguous rows; at least {:.0} s of such log \
+             are needed",
             pieces.len() - 1,
             pieces.len(),
             o.horizon_s + 2.0 * predict::INIT_HALF_WIDTH as f64 * d.dt,
@@ -705,7 +708,8 @@ fn too_short(d: &Prepared, o: &Options, sp: &Split) -> String {
         )
     } else {
         format!(
-            "the log is too short to diagnose: {n} usable rows at {:.1} ms ({span_s:.1} s) make              {counts}; at least {:.0} s of log are needed",
+            "the log is too short to diagnose: {n} usable rows at {:.1} ms ({span_s:.1} s) make \
+             {counts}; at least {:.0} s of log are needed",
             d.dt * 1e3,
             min_log_s(o)
         )

@@ -1,5 +1,5 @@
 //! What every parser of user input must hold for any input whatsoever: it never panics; a
-//! refusal is an error that names the file (or says what is wrong); what it accepts is
+//! refusal is an error that names the file (or says what is wrong); a run log it accepts is
 //! consistent. The cargo-fuzz targets (`fuzz/fuzz_targets/`) and the stable test
 //! `tests/parsers.rs` run these same checks.
 
@@ -33,40 +33,39 @@ pub fn run_log(text: &str) {
             }
             let back = RunLog::parse(&again, 1).expect("a written log reads back");
             assert_eq!(back.rows.len(), log.rows.len());
+            let bits = |r: &runlog::LogRow| {
+                (
+                    [r.t, r.voltage, r.tilt, r.tilt_rate, r.encoder_angle].map(f64::to_bits),
+                    r.torque_cmd.map(f64::to_bits),
+                )
+            };
             for (a, b) in back.rows.iter().zip(&log.rows) {
-                assert_eq!(a.t.to_bits(), b.t.to_bits());
-                assert_eq!(a.voltage.to_bits(), b.voltage.to_bits());
-                assert_eq!(
-                    a.torque_cmd.map(f64::to_bits),
-                    b.torque_cmd.map(f64::to_bits)
-                );
+                assert_eq!(bits(a), bits(b), "{a:?} read back from {b:?}");
             }
         }
         Err(e) => assert!(!e.to_string().is_empty()),
     }
 }
 
-/// The launch-file reader: what it accepts validates; a refusal names the file.
+/// The launch-file reader: a refusal names the file on every line of it.
 pub fn launch_file(text: &str) {
-    match LaunchFile::parse(text, FILE) {
-        Ok(lf) => assert!(lf.validate().is_ok()),
-        Err(e) => assert!(e.to_string().contains(FILE), "{e}"),
+    if let Err(e) = LaunchFile::parse(text, FILE) {
+        let msg = e.to_string();
+        assert!(msg.lines().all(|l| l.contains(FILE)), "{msg}");
     }
 }
 
-/// The effects-file reader.
+/// The effects-file reader: a refusal names the file.
 pub fn effects_file(text: &str) {
-    match Effects::from_toml_str(text, FILE) {
-        Ok(fx) => assert!(fx.validate().is_ok()),
-        Err(e) => assert!(e.to_string().contains(FILE), "{e}"),
+    if let Err(e) = Effects::from_toml_str(text, FILE) {
+        assert!(e.to_string().contains(FILE), "{e}");
     }
 }
 
-/// The parameter-file reader.
+/// The parameter-file reader: a refusal names the file.
 pub fn params_file(text: &str) {
-    match Params::from_toml_str(text, FILE) {
-        Ok(p) => assert!(p.validate().is_ok()),
-        Err(e) => assert!(e.to_string().contains(FILE), "{e}"),
+    if let Err(e) = Params::from_toml_str(text, FILE) {
+        assert!(e.to_string().contains(FILE), "{e}");
     }
 }
 

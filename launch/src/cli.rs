@@ -58,7 +58,8 @@ pub enum Command {
         /// Record every control cycle to this CSV run log (adds the recorder role).
         #[arg(long, value_name = "PATH")]
         record: Option<PathBuf>,
-        /// No live status line.
+        /// No live status line, and only warnings and errors logged (the components' too;
+        /// RUST_LOG, when set, decides instead).
         #[arg(long, short)]
         quiet: bool,
     },
@@ -101,8 +102,9 @@ pub enum Command {
         json: bool,
     },
     /// Recompute the analysis of chapters 2–5 of the thesis as a table of claims (the
-    /// thesis's value, ours, whether they agree, the evidence), and with --out write the
-    /// figures (root loci, Bode plots, pulse responses) as SVG.
+    /// thesis's value, ours, whether they agree, the evidence), and with --out write its
+    /// figures as SVG: root loci, Bode plots, pulse responses and control efforts, the
+    /// pole-zero map with state feedback (5-1) and the motor's torque-speed line (6-1).
     Reproduce {
         /// Parameter file (default: the built-in Appendix A file).
         #[arg(long)]

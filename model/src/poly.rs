@@ -225,6 +225,12 @@ mod tests {
     }
 
     proptest! {
+        // A fixed seed: the same cases on every run and machine (tests are deterministic).
+        #![proptest_config(ProptestConfig {
+            rng_seed: proptest::test_runner::RngSeed::Fixed(2026),
+            ..ProptestConfig::default()
+        })]
+
         /// The roots of the polynomial built from roots are those roots, to a relative 1e-6.
         #[test]
         fn roots_recover_the_roots_a_polynomial_was_built_from(

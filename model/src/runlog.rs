@@ -234,6 +234,12 @@ mod tests {
     }
 
     proptest! {
+        // A fixed seed: the same cases on every run and machine (tests are deterministic).
+        #![proptest_config(ProptestConfig {
+            rng_seed: proptest::test_runner::RngSeed::Fixed(2026),
+            ..ProptestConfig::default()
+        })]
+
         /// Whatever finite numbers a writer logs, the reader gives back exactly (bit for bit,
         /// −0 included), rows with and without a torque command alike.
         #[test]

@@ -151,13 +151,35 @@ pub fn rate_note(plan: &crate::plan::Plan) -> Option<String> {
     ))
 }
 
-/// Three significant digits, rounded away from the edge (up / down).
+/// Three significant digits, rounded away from the edge (up / down), printed with exactly
+/// the decimals those digits need (`1.23`, `1500`).
 fn format_sig_up(x: f64) -> String {
-    let scale = 10f64.powf(x.log10().floor() - 2.0);
-    format!("{}", (x / scale).ceil() * scale)
+    format_sig(x, f64::ceil)
 }
 
 fn format_sig_down(x: f64) -> String {
-    let scale = 10f64.powf(x.log10().floor() - 2.0);
-    format!("{}", (x / scale).floor() * scale)
+    format_sig(x, f64::floor)
+}
+
+fn format_sig(x: f64, round: fn(f64) -> f64) -> String {
+    let exp = x.log10().floor() as i32 - 2;
+    let v = round(x / 10f64.powi(exp)) * 10f64.powi(exp);
+    format!("{v:.*}", (-exp).max(0) as usize)
+}
+
+#[cfg(test)]
+mod rate_note_tests {
+    use super::*;
+
+    #[test]
+    fn edges_print_three_significant_digits_rounded_away_from_the_edge() {
+        assert_eq!(format_sig_up(1.2201), "1.23");
+        assert_eq!(format_sig_up(1.13), "1.13");
+        assert_eq!(format_sig_down(1234.5), "1230");
+        assert_eq!(format_sig_up(0.012301), "0.0124");
+        for x in [1.1300000000000001, 1.49, 7.77, 1.0e4 / 3.0] {
+            let s = format_sig_up(x);
+            assert!(s.len() <= 6 && s.parse::<f64>().unwrap() >= x, "{x}: {s}");
+        }
+    }
 }

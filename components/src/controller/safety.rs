@@ -86,17 +86,26 @@ mod tests {
     use super::*;
     use proptest::prelude::*;
 
+    /// Mostly ordinary values (tilts around the cutoff and the re-arm band, so the envelope
+    /// arms, disarms and re-arms), sometimes anything, NaN or an infinity.
     fn any_value() -> impl Strategy<Value = f64> {
         prop_oneof![
-            -10.0..10.0f64,
-            any::<f64>(),
-            Just(f64::NAN),
-            Just(f64::INFINITY),
-            Just(f64::NEG_INFINITY),
+            12 => -0.8..0.8f64,
+            3 => -10.0..10.0f64,
+            1 => any::<f64>(),
+            1 => Just(f64::NAN),
+            1 => Just(f64::INFINITY),
+            1 => Just(f64::NEG_INFINITY),
         ]
     }
 
     proptest! {
+        // A fixed seed: the same cases on every run and machine (tests are deterministic).
+        #![proptest_config(ProptestConfig {
+            rng_seed: proptest::test_runner::RngSeed::Fixed(2026),
+            ..ProptestConfig::default()
+        })]
+
         /// Whatever the law and the estimate say, over any sequence of cycles: the torque is
         /// finite and within the limit; a non-finite estimate or command gives exactly zero
         /// and is flagged; beyond the cutoff the envelope is disarmed and gives zero.
@@ -104,7 +113,7 @@ mod tests {
         fn the_torque_is_always_finite_and_within_the_limit(
             limit in 0.01..10.0f64,
             cycles in prop::collection::vec(
-                (prop::array::uniform4(any_value()), any_value(), any::<bool>()),
+                (prop::array::uniform4(any_value()), any_value(), prop::bool::weighted(0.1)),
                 1..50,
             ),
         ) {

@@ -295,6 +295,12 @@ mod tests {
     use proptest::prelude::*;
 
     proptest! {
+        // A fixed seed: the same cases on every run and machine (tests are deterministic).
+        #![proptest_config(ProptestConfig {
+            rng_seed: proptest::test_runner::RngSeed::Fixed(2026),
+            ..ProptestConfig::default()
+        })]
+
         /// Any torque, NaN and infinities included: a finite voltage within the supply; a
         /// non-finite torque gives exactly 0 V and a fault; within the limits the voltage is
         /// the torque over the motors' Kt/R, and more torque never gives less voltage.

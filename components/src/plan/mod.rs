@@ -158,6 +158,8 @@ mod tests {
         // (table, key) of every `key =` line, commented or not, and every `[[table]]` header.
         let mut table = String::new();
         let mut written = std::collections::BTreeSet::new();
+        // The same, uncommented only: a field with a default value must be set to it.
+        let mut set = std::collections::BTreeSet::new();
         for line in text.lines() {
             let l = line.trim_start_matches('#').trim();
             if let Some(h) = l.strip_prefix("[[").and_then(|h| h.split_once("]]")) {
@@ -176,6 +178,9 @@ mod tests {
                     .all(|c| c.is_ascii_alphanumeric() || c == '_')
             {
                 written.insert(format!("{table}.{}", key.trim()));
+                if !line.starts_with('#') {
+                    set.insert(format!("{table}.{}", key.trim()));
+                }
             }
         }
         fn paths(v: &serde_json::Value, at: String, out: &mut Vec<String>) {
@@ -205,6 +210,22 @@ mod tests {
             "not in launch/reference.toml: {missing:?}"
         );
         assert!(all.len() > 90, "{}", all.len());
+        // Only a field without a value by default (none, or an empty list of tables) may be
+        // shown commented out; every other one is set, to its default.
+        let value = serde_json::to_value(&defaults).unwrap();
+        let at = |p: &str| p.split('.').fold(&value, |v, k| &v[k]);
+        let commented: Vec<&String> = all
+            .iter()
+            .filter(|p| {
+                let v = at(p);
+                let optional = v.is_null() || v.as_array().is_some_and(|a| a.is_empty());
+                !optional && !set.contains(*p)
+            })
+            .collect();
+        assert!(
+            commented.is_empty(),
+            "commented out in launch/reference.toml but they have defaults: {commented:?}"
+        );
     }
 
     #[test]
@@ -334,6 +355,18 @@ mod tests {
                 && !lines[2].contains("Disturbance {"),
             "{msg}"
         );
+        // Checks after a failed one must not trip over its value (no overflow, no inf s).
+        for (at, warmup) in [("1.0", "1e17"), ("1.0", "-1.0"), ("1e300", "0.1")] {
+            let text = format!(
+                "{MINIMAL}duration_s = 5.0\n[[swap]]\nat_s = {at}\nrole = \"controller\"\nwarmup_s = {warmup}\n"
+            );
+            let bad = format!("at_s {at}, warmup_s {warmup}");
+            let msg = LaunchFile::parse(&text, "x.toml").unwrap_err().to_string();
+            assert!(
+                msg.contains("swap[0]") && !msg.contains("inf"),
+                "{bad}: {msg}"
+            );
+        }
     }
 
     #[test]

@@ -332,7 +332,8 @@ impl LaunchFile {
                 && sw.at_s.is_finite()
                 && sw.at_s >= 0.0
                 && sw.warmup_s.is_finite()
-                && sw.warmup_s > 0.0;
+                && sw.warmup_s > 0.0
+                && sw.warmup_s <= MAX_WAIT_S;
             let k = (sw.at_s * r.rate_hz).round() as u64;
             let w = ((sw.warmup_s * r.rate_hz).round() as u64).max(1);
             if timing_ok && k < w + 1 {
