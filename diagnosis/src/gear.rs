@@ -697,6 +697,7 @@ mod tests {
             dropped: vec![],
             has_torque_cmd: false,
             has_battery_voltage: false,
+            ..Default::default()
         };
         (log, truth)
     }

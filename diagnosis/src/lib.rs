@@ -1801,6 +1801,7 @@ mod tests {
             dropped: vec![],
             has_torque_cmd: true,
             has_battery_voltage: false,
+            ..Default::default()
         }
     }
 

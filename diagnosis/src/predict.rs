@@ -875,6 +875,7 @@ mod tests {
             dropped: vec![],
             has_torque_cmd: false,
             has_battery_voltage: false,
+            ..Default::default()
         };
         let d = super::Prepared::new(&log, &twip_model::Params::thesis());
         for (got, want) in d.noise.iter().zip([0.004, 0.006, lsb / 12f64.sqrt()]) {

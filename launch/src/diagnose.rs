@@ -15,6 +15,9 @@ pub fn diagnose(
     let text = std::fs::read_to_string(log).map_err(|e| format!("{}: {e}", log.display()))?;
     let parsed = twip_model::runlog::RunLog::parse(&text, 2)
         .map_err(|e| format!("{}: {e}", log.display()))?;
+    if let Some(note) = parsed.format_note() {
+        eprintln!("{}: read as {note}", log.display());
+    }
     let params = match model {
         Some(p) => twip_model::Params::load(p).map_err(|e| e.to_string())?,
         None => twip_model::Params::thesis(),

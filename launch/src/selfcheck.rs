@@ -179,6 +179,7 @@ fn simulate_log(launch: &LaunchFile, fx: Effects) -> Result<RunLog, String> {
         dropped: vec![],
         has_torque_cmd: true,
         has_battery_voltage: false,
+        ..Default::default()
     })
 }
 

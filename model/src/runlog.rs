@@ -41,12 +41,30 @@ pub struct Dropped {
     pub reason: String,
 }
 
-#[derive(Debug, Clone, PartialEq, Default)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct RunLog {
     pub rows: Vec<LogRow>,
     pub dropped: Vec<Dropped>,
     pub has_torque_cmd: bool,
     pub has_battery_voltage: bool,
+    /// The column separator found: ',' (written by twip), ';' or a tab.
+    pub delimiter: char,
+    /// The text started with a UTF-8 byte-order mark (removed).
+    pub byte_order_mark: bool,
+}
+
+impl Default for RunLog {
+    /// An empty log as twip writes them (comma-separated, no byte-order mark).
+    fn default() -> Self {
+        RunLog {
+            rows: vec![],
+            dropped: vec![],
+            has_torque_cmd: false,
+            has_battery_voltage: false,
+            delimiter: ',',
+            byte_order_mark: false,
+        }
+    }
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -55,6 +73,9 @@ pub enum LogError {
     MissingColumn {
         column: &'static str,
         found: Vec<String>,
+        /// The header's line.
+        line: usize,
+        delimiter: &'static str,
     },
     TooShort {
         usable: usize,
@@ -67,9 +88,15 @@ impl std::fmt::Display for LogError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             LogError::Empty => write!(f, "line 1: the log is empty (a header row is required)"),
-            LogError::MissingColumn { column, found } => write!(
+            LogError::MissingColumn {
+                column,
+                found,
+                line,
+                delimiter,
+            } => write!(
                 f,
-                "line 1: required column `{column}` is missing (required: {}; found: {})",
+                "line {line}: required column `{column}` is missing (required: {}; found, \
+                 separated by {delimiter}: {})",
                 REQUIRED.join(", "),
                 found.join(", ")
             ),
@@ -85,28 +112,101 @@ impl std::fmt::Display for LogError {
     }
 }
 
+/// The column separators a log may use; the one that finds the most required columns in the
+/// header is taken (a tie goes to the comma).
+const DELIMITERS: [u8; 3] = [b',', b';', b'\t'];
+
+/// 1-based line of a record that starts at byte `at` (csv's own line count does not see the
+/// blank lines it skips).
+fn line_at(text: &str, at: u64) -> u64 {
+    let at = (at as usize).min(text.len());
+    let start = text[at..].len() - text[at..].trim_start_matches(['\n', '\r']).len();
+    1 + text.as_bytes()[..at + start]
+        .iter()
+        .filter(|&&b| b == b'\n')
+        .count() as u64
+}
+
+fn delimiter_name(d: u8) -> &'static str {
+    match d {
+        b';' => "semicolon",
+        b'\t' => "tab",
+        _ => "comma",
+    }
+}
+
 impl RunLog {
-    /// Parses log text; `min_rows` usable rows are required.
+    /// How the text differed from the plain comma-separated form twip writes, for the user
+    /// (`semicolon-separated, with a byte-order mark`); None when it did not.
+    pub fn format_note(&self) -> Option<String> {
+        let mut parts = vec![];
+        if self.delimiter != ',' {
+            parts.push(format!(
+                "{}-separated",
+                delimiter_name(self.delimiter as u8)
+            ));
+        }
+        if self.byte_order_mark {
+            parts.push("with a byte-order mark".to_string());
+        }
+        (!parts.is_empty()).then(|| parts.join(", "))
+    }
+
+    /// Parses log text; `min_rows` usable rows are required. A UTF-8 byte-order mark, quoted
+    /// cells (`"t","voltage",…`) and a semicolon or tab delimiter are accepted, as exported by
+    /// spreadsheets and other robots' loggers; [`RunLog::delimiter`] says which was found.
     pub fn parse(text: &str, min_rows: usize) -> Result<RunLog, LogError> {
-        let mut lines = text.split('\n').enumerate().peekable();
-        let header = loop {
-            match lines.next() {
-                Some((_, l)) if l.trim().is_empty() => continue,
-                Some((_, l)) => break l,
-                None => return Err(LogError::Empty),
-            }
+        let bom = text.starts_with('\u{feff}');
+        let text = text.strip_prefix('\u{feff}').unwrap_or(text);
+        if text.trim().is_empty() {
+            return Err(LogError::Empty);
+        }
+        let reader = |d: u8| {
+            csv::ReaderBuilder::new()
+                .has_headers(false)
+                .flexible(true)
+                .delimiter(d)
+                .trim(csv::Trim::All)
+                .from_reader(text.as_bytes())
         };
-        let names: Vec<String> = header
-            .trim()
-            .split(',')
-            .map(|c| c.trim().to_string())
-            .collect();
+        let header_of = |d: u8| -> Option<(Vec<String>, u64)> {
+            let mut r = reader(d);
+            let mut rec = csv::StringRecord::new();
+            while r.read_record(&mut rec).ok()? {
+                if rec.iter().any(|c| !c.is_empty()) {
+                    let line = rec.position().map_or(1, |p| line_at(text, p.byte()));
+                    return Some((rec.iter().map(str::to_string).collect(), line));
+                }
+            }
+            None
+        };
+        let found = |names: &[String]| {
+            REQUIRED
+                .iter()
+                .filter(|r| names.iter().any(|n| n == *r))
+                .count()
+        };
+        let mut best: Option<(u8, Vec<String>, u64)> = None;
+        for d in DELIMITERS {
+            if let Some((names, line)) = header_of(d)
+                && best
+                    .as_ref()
+                    .is_none_or(|(_, b, _)| found(&names) > found(b))
+            {
+                best = Some((d, names, line));
+            }
+        }
+        let Some((delimiter, names, header_line)) = best else {
+            return Err(LogError::Empty);
+        };
         let col = |n: &str| names.iter().position(|c| c == n);
         let mut req = [0usize; 5];
         for (i, name) in REQUIRED.iter().enumerate() {
             req[i] = col(name).ok_or_else(|| LogError::MissingColumn {
                 column: name,
                 found: names.clone(),
+                line: header_line as usize,
+                delimiter: delimiter_name(delimiter),
             })?;
         }
         let opt = [col(OPTIONAL[0]), col(OPTIONAL[1])];
@@ -114,17 +214,25 @@ impl RunLog {
         let mut log = RunLog {
             has_torque_cmd: opt[0].is_some(),
             has_battery_voltage: opt[1].is_some(),
+            delimiter: delimiter as char,
+            byte_order_mark: bom,
             ..Default::default()
         };
         let mut last_t = f64::NEG_INFINITY;
-        while let Some((i, raw)) = lines.next() {
-            let line_no = i + 1;
-            let l = raw.trim();
-            if l.is_empty() {
+        let mut records = reader(delimiter).into_records().peekable();
+        while let Some(rec) = records.next() {
+            let Ok(rec) = rec else {
+                // Only invalid UTF-8 fails here, and `text` is a str.
+                continue;
+            };
+            let line_no = rec
+                .position()
+                .map_or(0, |p| line_at(text, p.byte()) as usize);
+            if line_no as u64 <= header_line || rec.iter().all(str::is_empty) {
                 continue;
             }
-            let is_last = lines.peek().is_none_or(|(_, rest)| rest.trim().is_empty());
-            let cells: Vec<&str> = l.split(',').map(str::trim).collect();
+            let is_last = records.peek().is_none();
+            let cells: Vec<&str> = rec.iter().collect();
             if cells.len() < names.len() {
                 let reason = if is_last && !ends_with_newline {
                     "truncated last line"
@@ -231,6 +339,50 @@ mod tests {
             Just(-0.0),
             Just(f64::MIN_POSITIVE),
         ]
+    }
+
+    /// Logs as spreadsheets and other robots' loggers export them: a byte-order mark,
+    /// quoted cells, a semicolon or tab delimiter. Each reads as the plain log does, and says
+    /// which delimiter it found.
+    #[test]
+    fn exported_logs_read_like_plain_ones() {
+        let plain = good(200);
+        let want = RunLog::parse(&plain, 100).unwrap();
+        assert_eq!(want.delimiter, ',');
+        let quoted: String = plain
+            .lines()
+            .map(|l| {
+                l.split(',')
+                    .map(|c| format!("\"{c}\""))
+                    .collect::<Vec<_>>()
+                    .join(",")
+                    + "\n"
+            })
+            .collect();
+        for (text, delimiter) in [
+            (format!("\u{feff}{plain}"), ','),
+            (quoted.clone(), ','),
+            (format!("\u{feff}{}", quoted.replace(',', ";")), ';'),
+            (plain.replace(',', "\t"), '\t'),
+            (plain.replace(',', " , "), ','),
+        ] {
+            let got = RunLog::parse(&text, 100).unwrap();
+            assert_eq!(got.rows, want.rows, "{:?}", &text[..40]);
+            assert_eq!(got.delimiter, delimiter);
+            assert_eq!(
+                got.format_note().is_some(),
+                delimiter != ',' || text.starts_with('\u{feff}')
+            );
+            assert!(got.dropped.is_empty(), "{:?}", got.dropped);
+        }
+        // A header that is not one names what it found and how it split it.
+        let err = RunLog::parse("time;volts\n1;2\n", 1)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("`t`") && err.contains("separated by"), "{err}");
+        // Blank lines before the header: the header's own line is named.
+        let err = RunLog::parse("\n\nt,voltage\n", 1).unwrap_err().to_string();
+        assert!(err.starts_with("line 3:"), "{err}");
     }
 
     proptest! {
