@@ -154,14 +154,15 @@ pub fn rate_note(plan: &crate::plan::Plan) -> Option<String> {
 /// Three significant digits, rounded away from the edge (up / down), printed with exactly
 /// the decimals those digits need (`1.23`, `1500`).
 fn format_sig_up(x: f64) -> String {
-    format_sig(x, f64::ceil)
+    round_sig(x, f64::ceil)
 }
 
 fn format_sig_down(x: f64) -> String {
-    format_sig(x, f64::floor)
+    round_sig(x, f64::floor)
 }
 
-fn format_sig(x: f64, round: fn(f64) -> f64) -> String {
+/// (Not `twip_model::poly::format_sig`, which rounds to nearest: an edge must be rounded away.)
+fn round_sig(x: f64, round: fn(f64) -> f64) -> String {
     let exp = x.log10().floor() as i32 - 2;
     let v = round(x / 10f64.powi(exp)) * 10f64.powi(exp);
     format!("{v:.*}", (-exp).max(0) as usize)
