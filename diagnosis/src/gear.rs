@@ -30,22 +30,14 @@
 //! for a relative change of 1e-6): the line searches' grids see the valley, their last
 //! golden-section steps partly the jitter.
 
-use crate::predict::{
-    Bodies, EffectParams, ErrorSums, InputChain, Nominal, Prepared, record, window_end,
+use crate::effects::EffectParams;
+pub use crate::effects::{
+    BACKLASH_ROTOR_INERTIA, DAMPING_RATIO_RANGE, DAMPING_RATIO_START, STIFFNESS_RANGE,
+    STIFFNESS_START,
 };
+use crate::prepared::{Prepared, window_end};
+use crate::rigid::{Bodies, ErrorSums, InputChain, Nominal, record};
 use std::sync::{Arc, Mutex};
-
-/// Reflected rotor inertia (both motors, at the wheel) the backlash candidate assumes,
-/// kg·m²: inside the gap the motor torque accelerates only this. A motor datasheet value in
-/// practice (rotor inertia × gear ratio²); the simulator's default.
-pub const BACKLASH_ROTOR_INERTIA: f64 = 0.02;
-
-/// The contact stiffness the fit starts from, N·m/rad (a small gear mesh), and its range.
-pub const STIFFNESS_START: f64 = 2000.0;
-pub const STIFFNESS_RANGE: [f64; 2] = [250.0, 16000.0];
-/// The contact damping ratio the fit starts from, and its range.
-pub const DAMPING_RATIO_START: f64 = 0.4;
-pub const DAMPING_RATIO_RANGE: [f64; 2] = [0.05, 1.0];
 
 /// Integration substeps per sample, in the predictor and the observer: the contact rings
 /// at 300–1000 rad/s over the stiffness range, up to one radian per millisecond.
@@ -127,17 +119,18 @@ fn derivatives(
     ([x[1], a.0, x[3], a.1, x[5], rotor - (a.0 - a.1)], a)
 }
 
-/// [`crate::predict::predict_window`] with a gear gap: the bodies from the window's initial
-/// state, the rotor from the observer's estimate at its start.
+/// [`crate::rigid::predict_window`] with a gear gap: the bodies from the window's initial
+/// state, the rotor from the observer's estimate at its start (`track`, see [`TrackCache`]).
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn predict_window(
     d: &Prepared,
     m: &Nominal,
     e: &EffectParams,
+    track: &[[f64; 2]],
     i: usize,
     horizon: usize,
     mut resid: Option<&mut Vec<[f64; 3]>>,
 ) -> ErrorSums {
-    let track = d.gap_tracks.get(d, m, e, &[i]);
     let end = window_end(d, i, horizon);
     let mut input = InputChain::warmed_to(d, e, i);
     let x0 = d.x0[i];
@@ -235,12 +228,6 @@ type TrackKey = [u64; 12];
 pub(crate) type Track = Arc<Vec<[f64; 2]>>;
 
 const CACHED_TRACKS: usize = 4;
-
-impl Clone for TrackCache {
-    fn clone(&self) -> Self {
-        TrackCache::default()
-    }
-}
 
 impl std::fmt::Debug for TrackCache {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -367,14 +354,6 @@ impl TrackCache {
         let track = entry.track.clone();
         cache.tracks.push(entry);
         track
-    }
-}
-
-/// Computes the observer's estimates at all of `starts` at once (over both threads) before
-/// a loop predicts their windows one by one.
-pub(crate) fn prefetch(d: &Prepared, m: &Nominal, e: &EffectParams, starts: &[usize]) {
-    if e.backlash > 0.0 {
-        d.gap_tracks.get(d, m, e, starts);
     }
 }
 
@@ -761,15 +740,16 @@ mod tests {
         };
         let d1 = Prepared::new(&log, &p);
         let d2 = d1.clone();
-        d1.gap_tracks.set_blocks(1000, 750);
-        d2.gap_tracks.set_blocks(1000, 750);
+        let (c1, c2) = (TrackCache::default(), TrackCache::default());
+        c1.set_blocks(1000, 750);
+        c2.set_blocks(1000, 750);
         let all: Vec<usize> = (40..7900).step_by(50).collect();
-        let a = d1.gap_tracks.get(&d1, &m, &e, &all);
+        let a = c1.get(&d1, &m, &e, &all);
         for &s in &all {
             assert!(a[s][0].is_finite() && a[s][1].is_finite(), "start {s}");
         }
         for s in [5000, 1500, 7140, 1940, 3340, 1990] {
-            let b = d2.gap_tracks.get(&d2, &m, &e, &[s]);
+            let b = c2.get(&d2, &m, &e, &[s]);
             assert_eq!(a[s], b[s], "start {s}");
         }
         // Enough other parameters in between to drop the first ones from the cache, then
@@ -783,14 +763,14 @@ mod tests {
                 backlash: 0.021 + 0.001 * k as f64,
                 ..e
             };
-            d2.gap_tracks.get(&d2, &m, &w, &all[..20]);
+            c2.get(&d2, &m, &w, &all[..20]);
         }
-        let again = d2.gap_tracks.get(&d2, &m, &e, &all);
+        let again = c2.get(&d2, &m, &e, &all);
         for &s in &all {
             assert_eq!(a[s], again[s], "start {s}");
         }
         // A different gap gives a different track (the cache is keyed by it).
-        let b = d2.gap_tracks.get(&d2, &m, &other, &[1500]);
+        let b = c2.get(&d2, &m, &other, &[1500]);
         assert_ne!(a[1500], b[1500]);
     }
 

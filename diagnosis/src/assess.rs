@@ -1,0 +1,416 @@
+//! Assessing a model: significance quantiles, the residual tests, the parameters' intervals,
+//! and where the gap lies.
+
+use crate::effects::{Candidate, EffectKind, EffectParams};
+use crate::predictor::Predictor;
+use crate::prepared::window_starts;
+use crate::projection::InitProjection;
+use crate::report::{Band, Gap, RESIDUAL_LAGS, Regime, ResidualTests, Window};
+use crate::split::Split;
+use crate::{UNEXPLAINED_EXCESS, UNEXPLAINED_EXCESS_STRUCTURED};
+use std::collections::BTreeMap;
+
+/// 99 % quantile of χ² with `k` degrees of freedom (Wilson–Hilferty).
+fn chi2_99(k: usize) -> f64 {
+    let k = k as f64;
+    let z = 2.326_348;
+    k * (1.0 - 2.0 / (9.0 * k) + z * (2.0 / (9.0 * k)).sqrt()).powi(3)
+}
+
+/// The residual tests of model `e` (see [`ResidualTests`]).
+pub(crate) fn residual_tests(
+    proj: &InitProjection,
+    p: &Predictor,
+    e: &EffectParams,
+    h: usize,
+) -> ResidualTests {
+    let d = p.d;
+    let spacing = (h / 5).max(1);
+    let starts = window_starts(d, 0, d.len(), spacing, h);
+    p.prefetch(e, &starts);
+    let mut buf = Vec::with_capacity(h);
+    let mut r = vec![];
+    let mut u = vec![];
+    for &i in &starts {
+        proj.corrected_residuals(p, e, i, &mut buf);
+        if let Some(x) = buf.get(h / 2) {
+            r.push(x[1]);
+            u.push(d.v[i]);
+        }
+    }
+    let n = r.len();
+    let norm = |v: &[f64]| {
+        let mean = v.iter().sum::<f64>() / v.len().max(1) as f64;
+        let sd = (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / v.len().max(1) as f64)
+            .sqrt()
+            .max(1e-300);
+        v.iter().map(|x| (x - mean) / sd).collect::<Vec<f64>>()
+    };
+    let (rn, un) = (norm(&r), norm(&u));
+    // The cross-correlation's χ² holds for a white input: both series go through the AR(2)
+    // filter that whitens the voltage (Yule–Walker), as in prewhitened transfer-function
+    // identification.
+    let ac = |v: &[f64], lag: usize| {
+        v[lag.min(v.len())..]
+            .iter()
+            .zip(v)
+            .map(|(a, b)| a * b)
+            .sum::<f64>()
+            / v.len().max(1) as f64
+    };
+    let (c1, c2) = (ac(&un, 1), ac(&un, 2));
+    let den = 1.0 - c1 * c1;
+    let (p1, p2) = if den.abs() > 1e-9 {
+        ((c1 - c1 * c2) / den, (c2 - c1 * c1) / den)
+    } else {
+        (0.0, 0.0)
+    };
+    let whiten = |v: &[f64]| {
+        let w: Vec<f64> = (2..v.len())
+            .map(|k| v[k] - p1 * v[k - 1] - p2 * v[k - 2])
+            .collect();
+        norm(&w)
+    };
+    let (rw, uw) = (whiten(&rn), whiten(&un));
+    let corr = |a: &[f64], b: &[f64], lag: usize| {
+        if lag >= a.len() {
+            return 0.0;
+        }
+        a[lag..].iter().zip(b).map(|(x, y)| x * y).sum::<f64>() / a.len() as f64
+    };
+    // The residuals are corrected for each window's initial state, so what remains of a
+    // right model is measurement noise, independent from one sample to the next even where
+    // windows overlap; a missing effect leaves a smooth error, correlated at short lags.
+    let lags: Vec<usize> = (1..=RESIDUAL_LAGS).collect();
+    let auto: Vec<f64> = lags.iter().map(|&l| corr(&rn, &rn, l)).collect();
+    let cross: Vec<f64> = (0..=RESIDUAL_LAGS).map(|l| corr(&rw, &uw, l)).collect();
+    let nf = n.max(1) as f64;
+    let ljung_box = nf
+        * (nf + 2.0)
+        * lags
+            .iter()
+            .zip(&auto)
+            .map(|(&l, c)| c * c / (nf - l as f64).max(1.0))
+            .sum::<f64>();
+    let input_statistic = nf * cross.iter().map(|c| c * c).sum::<f64>();
+    let (lb99, in99) = (chi2_99(lags.len()), chi2_99(cross.len()));
+    ResidualTests {
+        samples: n,
+        spacing_s: spacing as f64 * d.dt,
+        white: ljung_box < lb99,
+        independent_of_input: input_statistic < in99,
+        autocorrelation: auto,
+        ljung_box,
+        ljung_box_99: lb99,
+        input_crosscorrelation: cross,
+        input_statistic,
+        input_statistic_99: in99,
+    }
+}
+
+/// 95 % interval of a fitted parameter: the sandwich (cluster-robust) estimate on the
+/// projected identification cost the fit minimised, with each identification block as one
+/// cluster. The windows of a block overlap and their errors are correlated; blocks are
+/// nearly independent. var(x̂) ≈ Σ_b g_b² / H², with g_b the cost's slope summed over block
+/// b's windows and H the total curvature; Student's t with (blocks − 1) degrees of freedom.
+pub(crate) fn confidence(
+    proj: &InitProjection,
+    p: &Predictor,
+    sp: &Split,
+    c: &Candidate,
+    e: &EffectParams,
+) -> [f64; 2] {
+    let x = (c.get)(e);
+    // A step of 2 % of the value (at least 0.1 % of the range) averages the curvature over
+    // the small steps that event-driven effects (backlash contacts, deadzone crossings) put
+    // into the cost.
+    let step = ((c.hi - c.lo) * 1e-3).max(0.02 * x.abs());
+    // Central differences, shifted inside the physical range at a bound.
+    let centre = x.clamp(c.lo + step, c.hi - step);
+    let costs = |v: f64| {
+        let mut ee = *e;
+        (c.set)(&mut ee, v);
+        proj.window_costs(p, &ee, &sp.id)
+    };
+    let (lo, mid, hi) = (costs(centre - step), costs(centre), costs(centre + step));
+    let curvature: f64 = (0..sp.id.len())
+        .map(|k| (hi[k] - 2.0 * mid[k] + lo[k]) / (step * step))
+        .sum();
+    let mut slopes: BTreeMap<usize, f64> = BTreeMap::new();
+    for (k, &i) in sp.id.iter().enumerate() {
+        *slopes.entry(i / sp.block_len).or_default() += (hi[k] - lo[k]) / (2.0 * step);
+    }
+    let nb = slopes.len();
+    // A flat or one-sided cost (a fit on its bound, an effect the data do not see) gives no
+    // interval: the whole physical range is reported.
+    let whole = [c.lo, c.hi];
+    if curvature <= 0.0 || nb < 2 {
+        return whole;
+    }
+    let mean = slopes.values().sum::<f64>() / nb as f64;
+    // Centred: at the exact optimum the slopes sum to zero.
+    let spread: f64 =
+        slopes.values().map(|g| (g - mean).powi(2)).sum::<f64>() * nb as f64 / (nb as f64 - 1.0);
+    let se = spread.sqrt() / curvature;
+    if !(se.is_finite() && se > 0.0) {
+        return whole;
+    }
+    let t = student_t_975(nb - 1);
+    // Clipped to the physical range; a fit on a bound keeps that bound as its end.
+    let (mut lo, mut hi) = ((x - t * se).max(c.lo), (x + t * se).min(c.hi));
+    if c.at_bound(x) {
+        if (x - c.lo).abs() < (c.hi - x).abs() {
+            lo = c.lo;
+        } else {
+            hi = c.hi;
+        }
+    }
+    [lo, hi]
+}
+
+/// One-sided 99 % quantile of Student's t with `dof` degrees of freedom.
+pub(crate) fn student_t_99_one_sided(dof: usize) -> f64 {
+    const T: [f64; 10] = [
+        31.821, 6.965, 4.541, 3.747, 3.365, 3.143, 2.998, 2.896, 2.821, 2.764,
+    ];
+    match dof {
+        0 => f64::INFINITY,
+        1..=10 => T[dof - 1],
+        // Within 0.7 % of the table beyond 10, on the safe side (2.602 at 15, 2.457 at 30).
+        _ => 2.326 + 4.4 / dof as f64,
+    }
+}
+
+/// Two-sided 95 % quantile of Student's t with `dof` degrees of freedom.
+fn student_t_975(dof: usize) -> f64 {
+    const T: [f64; 10] = [
+        12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228,
+    ];
+    match dof {
+        0 => f64::INFINITY,
+        1..=10 => T[dof - 1],
+        _ => 1.96 + 2.5 / dof as f64,
+    }
+}
+
+/// Where the gap of model `e` lies: its error by regime (speed, voltage, reversals,
+/// saturation), its worst windows, and the bands of its tilt-rate residual.
+pub(crate) fn where_it_lies(
+    p: &Predictor,
+    e: &EffectParams,
+    h: usize,
+) -> (Vec<Regime>, Vec<Window>, Vec<Band>) {
+    let d = p.d;
+    let stride = (d.len() / 3000).max(10);
+    let starts = window_starts(d, 0, d.len(), stride, h);
+    let mut per: Vec<(usize, f64)> = vec![];
+    let mut series: Vec<f64> = vec![];
+    let mut buf = Vec::with_capacity(h);
+    for &i in &starts {
+        buf.clear();
+        let s = p.window(e, i, h, Some(&mut buf));
+        per.push((i, s.total(&d.std)));
+        series.push(buf.get(h / 2).map(|r| r[1]).unwrap_or(0.0));
+    }
+    // Regimes.
+    let rel = |i: usize| (d.x0[i][1] - d.x0[i][3]).abs();
+    let mut speeds: Vec<f64> = starts.iter().map(|&i| rel(i)).collect();
+    speeds.sort_by(f64::total_cmp);
+    let q = |p: f64| {
+        speeds
+            .get(((speeds.len() as f64 - 1.0) * p) as usize)
+            .copied()
+            .unwrap_or(0.0)
+    };
+    let (q1, q3) = (q(0.25), q(0.75));
+    let mut regimes = vec![];
+    let mut add = |name: String, pick: &dyn Fn(usize) -> bool| {
+        let v: Vec<f64> = per
+            .iter()
+            .filter(|(i, _)| pick(*i))
+            .map(|(_, e)| *e)
+            .collect();
+        if !v.is_empty() {
+            regimes.push(Regime {
+                regime: name,
+                windows: v.len(),
+                nrmse_total: v.iter().sum::<f64>() / v.len() as f64,
+            });
+        }
+    };
+    add(
+        format!("wheel-relative speed |θ1'−θ2'| < {q1:.3} rad/s (slowest quarter)"),
+        &|i| rel(i) < q1,
+    );
+    add(
+        format!("wheel-relative speed |θ1'−θ2'| > {q3:.3} rad/s (fastest quarter)"),
+        &|i| rel(i) > q3,
+    );
+    let vq = d.v_max * 0.25;
+    add(format!("|voltage| < {vq:.2} V"), &|i| d.v[i].abs() < vq);
+    add(format!("|voltage| ≥ {vq:.2} V"), &|i| d.v[i].abs() >= vq);
+    let reversal = |i: usize| {
+        let s0 = (d.x0[i][1] - d.x0[i][3]).signum();
+        (i..(i + h).min(d.len())).any(|k| (d.x0[k][1] - d.x0[k][3]).signum() != s0)
+    };
+    add("a velocity reversal inside the window".into(), &|i| {
+        reversal(i)
+    });
+    add("no velocity reversal".into(), &|i| !reversal(i));
+    add("voltage at its largest (saturation)".into(), &|i| {
+        d.v[i].abs() >= 0.98 * d.v_max && d.v_max > 0.0
+    });
+    // Worst windows (non-overlapping).
+    let mut sorted = per.clone();
+    sorted.sort_by(|a, b| b.1.total_cmp(&a.1));
+    let mut worst: Vec<Window> = vec![];
+    for (i, err) in sorted {
+        if worst.len() >= 5 {
+            break;
+        }
+        let (s, e_) = (d.t[i], d.t[(i + h).min(d.len() - 1)]);
+        if worst.iter().all(|w| e_ <= w.start_s || s >= w.end_s) {
+            worst.push(Window {
+                start_s: s,
+                end_s: e_,
+                nrmse_total: err,
+            });
+        }
+    }
+    // Bands of the tilt-rate residual (sampled every `stride` samples).
+    let fs = 1.0 / (d.dt * stride as f64);
+    let edges = [0.0, 0.5, 2.0, 5.0, 20.0, fs / 2.0];
+    let n = series.len();
+    let mean = series.iter().sum::<f64>() / n.max(1) as f64;
+    let mut power = vec![0.0; edges.len() - 1];
+    // Direct DFT on up to 4096 points (enough resolution for these bands).
+    let m_pts = n.min(4096);
+    let xs = &series[..m_pts];
+    for k in 1..m_pts / 2 {
+        let f = k as f64 * fs / m_pts as f64;
+        let (mut re, mut im) = (0.0, 0.0);
+        for (j, x) in xs.iter().enumerate() {
+            let ph = -2.0 * std::f64::consts::PI * (k * j) as f64 / m_pts as f64;
+            re += (x - mean) * ph.cos();
+            im += (x - mean) * ph.sin();
+        }
+        if let Some(b) = (0..edges.len() - 1).find(|&b| f >= edges[b] && f < edges[b + 1]) {
+            power[b] += re * re + im * im;
+        }
+    }
+    let total: f64 = power.iter().sum::<f64>().max(1e-300);
+    let bands = (0..edges.len() - 1)
+        .map(|b| Band {
+            band_hz: [edges[b], edges[b + 1]],
+            power_share: power[b] / total,
+        })
+        .collect();
+    (regimes, worst, bands)
+}
+
+/// The verdict: is a substantial gap left that no candidate explains, and why (or why not).
+/// It compares like with like: the held-out error with each window's initial state corrected
+/// (what a right model leaves is then measurement noise) against the measurement-noise floor
+/// `floor` (per signal: `floors`).
+pub(crate) fn verdict(
+    gap_before_corrected: &Gap,
+    gap_after_corrected: &Gap,
+    floor: f64,
+    floors: [f64; 3],
+    residuals: &ResidualTests,
+    accepted: &[EffectKind],
+) -> (bool, String) {
+    let excess = gap_after_corrected.total - floor;
+    // Per signal too: the average hides one signal's gap under another's noise (a stuck
+    // encoder under the accelerometer's). At least 0.01 of the signal's spread, so that a
+    // nearly noise-free signal does not flag what no one would call a gap.
+    let after_c = [
+        gap_after_corrected.tilt,
+        gap_after_corrected.tilt_rate,
+        gap_after_corrected.encoder_angle,
+    ];
+    let signal_gap: Vec<&str> = ["tilt", "tilt_rate", "encoder_angle"]
+        .iter()
+        .zip(after_c.iter().zip(floors))
+        .filter(|(_, (a, f))| **a - f > (UNEXPLAINED_EXCESS * f).max(0.01))
+        .map(|(n, _)| *n)
+        .collect();
+    let unexplained = excess > UNEXPLAINED_EXCESS * floor
+        || !signal_gap.is_empty()
+        || (excess > UNEXPLAINED_EXCESS_STRUCTURED * floor
+            && !(residuals.white && residuals.independent_of_input));
+    let unexplained_reason = if unexplained {
+        let removed = (gap_before_corrected.total - gap_after_corrected.total)
+            / (gap_before_corrected.total - floor).max(1e-12);
+        format!(
+            "held-out NRMSE with the initial states corrected {:.4} remains {:.2}× the noise floor {:.4} after the accepted effects ({}){}; no candidate of the library removes it significantly{}",
+            gap_after_corrected.total,
+            gap_after_corrected.total / floor.max(1e-12),
+            floor,
+            if accepted.is_empty() {
+                "none".to_string()
+            } else {
+                accepted
+                    .iter()
+                    .map(|k| k.name())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            },
+            if residuals.white && residuals.independent_of_input {
+                String::new()
+            } else {
+                ", and the residuals are not noise".to_string()
+            } + &if signal_gap.is_empty() {
+                String::new()
+            } else {
+                format!("; above their own noise floors: {}", signal_gap.join(", "))
+            },
+            if accepted.is_empty() {
+                String::new()
+            } else {
+                format!(
+                    ". The accepted effects remove only {:.0} % of the gap above the noise floor: they may stand in for what is missing rather than be on the robot{}",
+                    100.0 * removed,
+                    if accepted.contains(&EffectKind::Backlash) {
+                        " — or, with backlash, part of the rest is its observer's: where the rotor sits in the gap is estimated from the accelerometer, not measured, and a window that starts with it misplaced mispredicts the next impacts"
+                    } else {
+                        ""
+                    }
+                )
+            }
+        )
+    } else {
+        format!(
+            "held-out NRMSE with the initial states corrected {:.4} is within {:.0} % of the noise floor {:.4}{}",
+            gap_after_corrected.total,
+            100.0 * UNEXPLAINED_EXCESS,
+            floor,
+            if residuals.white && residuals.independent_of_input {
+                ", and the residuals are noise"
+            } else {
+                " (the residual tests still see some structure, too little to matter)"
+            }
+        )
+    };
+    (unexplained, unexplained_reason)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn quantiles_match_their_tables() {
+        // χ² 99 %: 6.635 (1), 23.209 (10), 24.725 (11), 50.892 (30).
+        for (k, q) in [(1, 6.635), (10, 23.209), (11, 24.725), (30, 50.892)] {
+            assert!((chi2_99(k) - q).abs() < 0.01 * q, "χ²({k}) {}", chi2_99(k));
+        }
+        // t one-sided 99 %: 2.821 (9), 2.602 (15), 2.457 (30); two-sided 95 %: 2.262 (9).
+        for (k, q) in [(9, 2.821), (15, 2.602), (30, 2.457)] {
+            let t = student_t_99_one_sided(k);
+            assert!((t - q).abs() < 0.01 * q, "t({k}) {t}");
+        }
+        assert!((student_t_975(9) - 2.262).abs() < 1e-3);
+        assert!((student_t_975(40) - 2.021).abs() < 0.01);
+    }
+}

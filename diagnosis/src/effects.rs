@@ -1,0 +1,384 @@
+//! The candidate effects: what each is ([`EffectKind`]), its parameters in the predictor's
+//! forms ([`EffectParams`]), and the library of bounded candidates the selection fits
+//! ([`library`]). Only definitions: no data, no prediction.
+
+use twip_model::Params;
+
+/// An effect of the library. Declared in the alphabetical order of their names: a report
+/// lists ties in that order.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum EffectKind {
+    ActuatorLag,
+    BackEmf,
+    Backlash,
+    CoulombFriction,
+    Deadzone,
+    GyroBias,
+    InputDelay,
+    TiltOffset,
+    ViscousFriction,
+    VoltageGain,
+}
+
+impl EffectKind {
+    /// Every kind, in the library's order.
+    pub const ALL: [EffectKind; 10] = [
+        EffectKind::BackEmf,
+        EffectKind::ViscousFriction,
+        EffectKind::CoulombFriction,
+        EffectKind::Deadzone,
+        EffectKind::InputDelay,
+        EffectKind::ActuatorLag,
+        EffectKind::Backlash,
+        EffectKind::GyroBias,
+        EffectKind::TiltOffset,
+        EffectKind::VoltageGain,
+    ];
+
+    /// The name in reports, effects files and the self-check.
+    pub fn name(self) -> &'static str {
+        match self {
+            EffectKind::ActuatorLag => "actuator_lag",
+            EffectKind::BackEmf => "back_emf",
+            EffectKind::Backlash => "backlash",
+            EffectKind::CoulombFriction => "coulomb_friction",
+            EffectKind::Deadzone => "deadzone",
+            EffectKind::GyroBias => "gyro_bias",
+            EffectKind::InputDelay => "input_delay",
+            EffectKind::TiltOffset => "tilt_offset",
+            EffectKind::ViscousFriction => "viscous_friction",
+            EffectKind::VoltageGain => "voltage_gain",
+        }
+    }
+
+    /// The kind of a name, if it is one.
+    pub fn from_name(name: &str) -> Option<EffectKind> {
+        EffectKind::ALL.into_iter().find(|k| k.name() == name)
+    }
+
+    /// Back-EMF and viscous friction: the same regressor, damping on θ1' − θ2'.
+    pub fn is_damping(self) -> bool {
+        matches!(self, EffectKind::BackEmf | EffectKind::ViscousFriction)
+    }
+}
+
+impl std::fmt::Display for EffectKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// How back-EMF and viscous friction, the same regressor (damping on θ1' − θ2'), are told
+/// apart: a DC motor's back-EMF constant is its torque constant (Ke = Kt in SI), so under
+/// voltage drive its damping is count·Kt·Ke/R of the parameter file, known to within the
+/// spread of Kt and R; a damping far below that is not the motors' back-EMF but friction.
+/// Back-EMF is fitted within [`BACK_EMF_RANGE`] times the parameter file's value, viscous
+/// friction up to the lower end of that range.
+pub const BACK_EMF_RANGE: [f64; 2] = [0.25, 4.0];
+
+/// The motors' back-EMF damping of a parameter file, N·m·s/rad: count·Kt·Ke/R; with Ke
+/// written as 0 ("no back-EMF" in the design model) Ke = Kt, which a DC motor has in SI units.
+pub fn motor_back_emf(p: &Params) -> f64 {
+    let m = &p.motor;
+    let ke = if m.back_emf_constant_vs > 0.0 {
+        m.back_emf_constant_vs
+    } else {
+        m.torque_constant_nm_a
+    };
+    m.count as f64 * m.torque_constant_nm_a * ke / m.resistance_ohm
+}
+
+/// Reflected rotor inertia (both motors, at the wheel) the backlash candidate assumes,
+/// kg·m²: inside the gap the motor torque accelerates only this. A motor datasheet value in
+/// practice (rotor inertia × gear ratio²); the simulator's default.
+pub const BACKLASH_ROTOR_INERTIA: f64 = 0.02;
+
+/// The contact stiffness the fit starts from, N·m/rad (a small gear mesh), and its range.
+pub const STIFFNESS_START: f64 = 2000.0;
+pub const STIFFNESS_RANGE: [f64; 2] = [250.0, 16000.0];
+/// The contact damping ratio the fit starts from, and its range.
+pub const DAMPING_RATIO_START: f64 = 0.4;
+pub const DAMPING_RATIO_RANGE: [f64; 2] = [0.05, 1.0];
+
+/// Parameters of the candidate effects in the predictor's own (simplified) forms. Zero (gain:
+/// one) means absent.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EffectParams {
+    /// Damping on θ1' − θ2' from the motors' back-EMF, N·m·s/rad.
+    pub back_emf: f64,
+    /// Extra viscous friction on θ1' − θ2', N·m·s/rad.
+    pub viscous: f64,
+    /// Coulomb friction, N·m (smoothed sign).
+    pub coulomb: f64,
+    /// Deadzone half-width, V.
+    pub deadzone: f64,
+    /// Input delay, s.
+    pub delay: f64,
+    /// Actuator lag time constant, s.
+    pub lag: f64,
+    /// Gyro bias, rad/s.
+    pub gyro_bias: f64,
+    /// Centre-of-mass offset, rad.
+    pub tilt_offset: f64,
+    /// Actual over assumed supply.
+    pub voltage_gain: f64,
+    /// Backlash, rad (total play between the motor rotor and the wheel). The predictor's
+    /// form ([`crate::gear`]): a rotor of [`BACKLASH_ROTOR_INERTIA`] that moves freely inside
+    /// the gap and drives the wheel through a spring–damper contact at either end.
+    pub backlash: f64,
+    /// The gear contact's stiffness, N·m/rad (with a gap only).
+    pub backlash_stiffness: f64,
+    /// The gear contact's damping ratio, against the rotor's reflected inertia in series
+    /// with the bodies' (with a gap only).
+    pub backlash_damping_ratio: f64,
+}
+
+impl Default for EffectParams {
+    fn default() -> Self {
+        EffectParams {
+            back_emf: 0.0,
+            viscous: 0.0,
+            coulomb: 0.0,
+            deadzone: 0.0,
+            delay: 0.0,
+            lag: 0.0,
+            gyro_bias: 0.0,
+            tilt_offset: 0.0,
+            voltage_gain: 1.0,
+            backlash: 0.0,
+            backlash_stiffness: STIFFNESS_START,
+            backlash_damping_ratio: DAMPING_RATIO_START,
+        }
+    }
+}
+
+/// One candidate of the library: a named effect with one bounded physical parameter (its
+/// size: what selection and the self-check judge), and the parameters of its form that are
+/// fitted along with it (`shape`: the gear contact of backlash).
+#[derive(Clone, Copy)]
+pub struct Candidate {
+    pub kind: EffectKind,
+    pub parameter: &'static str,
+    pub unit: &'static str,
+    pub lo: f64,
+    pub hi: f64,
+    pub(crate) set: fn(&mut EffectParams, f64),
+    pub(crate) get: fn(&EffectParams) -> f64,
+    pub shape: &'static [Shape],
+    /// It acts on the motor's torque or its input (back-EMF, delay, lag, deadzone, supply),
+    /// so on the backlash rotor's flight: the gap's observer sees it.
+    pub drives_rotor: bool,
+}
+
+/// A parameter of a candidate's form, fitted with its size, searched on a log scale when
+/// `log` (a stiffness spans decades).
+#[derive(Clone, Copy)]
+pub struct Shape {
+    pub parameter: &'static str,
+    pub unit: &'static str,
+    pub lo: f64,
+    pub hi: f64,
+    pub log: bool,
+    /// Intervals of the first, whole-range search grid.
+    pub grid: usize,
+    pub(crate) set: fn(&mut EffectParams, f64),
+    pub(crate) get: fn(&EffectParams) -> f64,
+}
+
+/// The gear contact of the backlash candidate (see [`crate::gear`]).
+/// Its damping ratio first: the bounces after an impact change with it so much that its
+/// valley is narrow (±15 %) and nearly the same at any stiffness.
+const GEAR_SHAPE: [Shape; 2] = [
+    Shape {
+        parameter: "damping_ratio",
+        unit: "",
+        lo: DAMPING_RATIO_RANGE[0],
+        hi: DAMPING_RATIO_RANGE[1],
+        log: true,
+        grid: 12,
+        set: |e, v| e.backlash_damping_ratio = v,
+        get: |e| e.backlash_damping_ratio,
+    },
+    Shape {
+        parameter: "stiffness",
+        unit: "N·m/rad",
+        lo: STIFFNESS_RANGE[0],
+        hi: STIFFNESS_RANGE[1],
+        log: true,
+        grid: 8,
+        set: |e, v| e.backlash_stiffness = v,
+        get: |e| e.backlash_stiffness,
+    },
+];
+
+impl Candidate {
+    /// The effect's name (see [`EffectKind::name`]).
+    pub fn name(&self) -> &'static str {
+        self.kind.name()
+    }
+
+    /// The value sits on a bound of the physical range (within 0.1 % of the span).
+    pub fn at_bound(&self, x: f64) -> bool {
+        let span = self.hi - self.lo;
+        (x - self.lo).abs() < 1e-3 * span || (self.hi - x).abs() < 1e-3 * span
+    }
+}
+
+/// The candidate effects, with the damping bounds of parameter file `p`. Backlash is left out
+/// when its assumed rotor inertia cannot be split off `p`'s mass matrix (a light wheel).
+pub fn library(p: &Params) -> Vec<Candidate> {
+    let mut lib = library_all(p);
+    if BACKLASH_ROTOR_INERTIA >= twip_model::effects::max_rotor_inertia(p) {
+        lib.retain(|c| c.kind != EffectKind::Backlash);
+    }
+    lib
+}
+
+fn library_all(p: &Params) -> Vec<Candidate> {
+    let back_emf = motor_back_emf(p);
+    let (bemf_lo, bemf_hi) = (BACK_EMF_RANGE[0] * back_emf, BACK_EMF_RANGE[1] * back_emf);
+    vec![
+        Candidate {
+            kind: EffectKind::BackEmf,
+            parameter: "damping",
+            unit: "N·m·s/rad",
+            lo: bemf_lo,
+            hi: bemf_hi,
+            set: |e, v| e.back_emf = v,
+            get: |e| e.back_emf,
+            shape: &[],
+            drives_rotor: true,
+        },
+        Candidate {
+            kind: EffectKind::ViscousFriction,
+            parameter: "damping",
+            unit: "N·m·s/rad",
+            lo: 0.0,
+            hi: bemf_lo,
+            set: |e, v| e.viscous = v,
+            get: |e| e.viscous,
+            shape: &[],
+            drives_rotor: false,
+        },
+        Candidate {
+            kind: EffectKind::CoulombFriction,
+            parameter: "torque",
+            unit: "N·m",
+            lo: 0.0,
+            hi: 1.0,
+            set: |e, v| e.coulomb = v,
+            get: |e| e.coulomb,
+            shape: &[],
+            drives_rotor: false,
+        },
+        Candidate {
+            kind: EffectKind::Deadzone,
+            parameter: "width",
+            unit: "V",
+            lo: 0.0,
+            hi: 3.0,
+            set: |e, v| e.deadzone = v,
+            get: |e| e.deadzone,
+            shape: &[],
+            drives_rotor: true,
+        },
+        Candidate {
+            kind: EffectKind::InputDelay,
+            parameter: "delay",
+            unit: "s",
+            lo: 0.0,
+            hi: 0.05,
+            set: |e, v| e.delay = v,
+            get: |e| e.delay,
+            shape: &[],
+            drives_rotor: true,
+        },
+        Candidate {
+            kind: EffectKind::ActuatorLag,
+            parameter: "time_constant",
+            unit: "s",
+            lo: 0.0,
+            hi: 0.05,
+            set: |e, v| e.lag = v,
+            get: |e| e.lag,
+            shape: &[],
+            drives_rotor: true,
+        },
+        Candidate {
+            kind: EffectKind::Backlash,
+            parameter: "width",
+            unit: "rad",
+            lo: 0.0,
+            hi: 0.1,
+            set: |e, v| e.backlash = v,
+            get: |e| e.backlash,
+            shape: &GEAR_SHAPE,
+            drives_rotor: false,
+        },
+        Candidate {
+            kind: EffectKind::GyroBias,
+            parameter: "bias",
+            unit: "rad/s",
+            lo: -0.2,
+            hi: 0.2,
+            set: |e, v| e.gyro_bias = v,
+            get: |e| e.gyro_bias,
+            shape: &[],
+            drives_rotor: false,
+        },
+        Candidate {
+            kind: EffectKind::TiltOffset,
+            parameter: "angle",
+            unit: "rad",
+            lo: -0.1,
+            hi: 0.1,
+            set: |e, v| e.tilt_offset = v,
+            get: |e| e.tilt_offset,
+            shape: &[],
+            drives_rotor: false,
+        },
+        Candidate {
+            kind: EffectKind::VoltageGain,
+            parameter: "gain",
+            unit: "",
+            lo: 0.5,
+            hi: 1.5,
+            set: |e, v| e.voltage_gain = v,
+            get: |e| e.voltage_gain,
+            shape: &[],
+            drives_rotor: true,
+        },
+    ]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn kinds_sort_by_name_and_the_library_has_each_once_in_order() {
+        // A report lists ties in the order of the kinds: it must be their names' order.
+        let mut by_kind = EffectKind::ALL.to_vec();
+        by_kind.sort();
+        let mut by_name = EffectKind::ALL.to_vec();
+        by_name.sort_by_key(|k| k.name());
+        assert_eq!(by_kind, by_name);
+        for k in EffectKind::ALL {
+            assert_eq!(EffectKind::from_name(k.name()), Some(k));
+        }
+        assert_eq!(EffectKind::from_name("cogging"), None);
+        let lib: Vec<EffectKind> = library_all(&Params::thesis())
+            .iter()
+            .map(|c| c.kind)
+            .collect();
+        assert_eq!(lib, EffectKind::ALL);
+        for c in library_all(&Params::thesis()) {
+            assert!(c.lo < c.hi, "{}", c.name());
+            // The no-effect value is in range, except for back-EMF: a motor has it, at a
+            // size the parameter file knows within ×4.
+            let none = (c.get)(&EffectParams::default());
+            let in_range = none >= c.lo && none <= c.hi;
+            assert_eq!(in_range, c.kind != EffectKind::BackEmf, "{}", c.name());
+        }
+    }
+}

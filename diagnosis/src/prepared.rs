@@ -1,0 +1,258 @@
+//! A run log prepared for prediction: time base, contiguous segments, measurements,
+//! model-free initial-state estimates at every sample, each signal's spread and noise. Built
+//! once and never changed: every later stage reads it.
+
+use twip_model::Params;
+use twip_model::runlog::RunLog;
+
+/// Half-width of the local regressions that initialise each window, samples.
+pub const INIT_HALF_WIDTH: usize = 40;
+
+/// A log prepared for prediction.
+#[derive(Debug, Clone)]
+pub struct Prepared {
+    pub dt: f64,
+    pub t: Vec<f64>,
+    pub v: Vec<f64>,
+    /// Measurements [θ2, θ2', θ1 − θ2] per sample.
+    pub y: Vec<[f64; 3]>,
+    /// Index of the first sample of the contiguous segment each sample belongs to.
+    pub seg_start: Vec<usize>,
+    /// One past the last sample of that segment.
+    pub seg_end: Vec<usize>,
+    /// Initial-state estimates [θ1, θ1', θ2, θ2'] (θ2' is the raw gyro).
+    pub x0: Vec<[f64; 4]>,
+    /// Standard deviation of each measured signal, for NRMSE (at least 1e-9).
+    pub std: [f64; 3],
+    /// The same, unclamped (0 for a constant signal).
+    pub raw_std: [f64; 3],
+    /// Measurement noise of each signal (1σ), model-free: the robust (median) spread of the
+    /// second difference inside segments over √6 (white noise e gives
+    /// `var(e[k+1] − 2e[k] + e[k−1]) = 6σ²`; a smooth signal adds only its second
+    /// derivative·dt², nothing at 1 kHz), and at least the quantisation noise LSB/√12 and
+    /// 1e-6 of `std`.
+    pub noise: [f64; 3],
+    /// Largest |voltage| seen (saturation regime).
+    pub v_max: f64,
+    /// Sensor geometry for the accelerometer's measurement model.
+    pub sensors: twip_model::params::SensorParams,
+    pub gravity: f64,
+    pub wheel_radius: f64,
+}
+
+fn local_fit(ts: &[f64], ys: &[f64], c: f64) -> (f64, f64) {
+    // y ≈ a + b·(t − c) by least squares.
+    let n = ts.len() as f64;
+    let (mut st, mut sy, mut stt, mut sty) = (0.0, 0.0, 0.0, 0.0);
+    for (t, y) in ts.iter().zip(ys) {
+        let d = t - c;
+        st += d;
+        sy += y;
+        stt += d * d;
+        sty += d * y;
+    }
+    let den = n * stt - st * st;
+    if den.abs() < 1e-18 {
+        return (sy / n, 0.0);
+    }
+    let b = (n * sty - st * sy) / den;
+    let a = (sy - b * st) / n;
+    (a, b)
+}
+
+/// Time constant of the complementary filter that estimates θ2 for the initial states, s:
+/// the gyro's integral above 1/(2π·τ), the accelerometer's tilt below, so the accelerometer's
+/// own wheel-acceleration error (zero-mean) is filtered out. Model-free.
+pub const TILT_FILTER_S: f64 = 0.5;
+
+impl Prepared {
+    pub fn new(log: &RunLog, params: &Params) -> Prepared {
+        let n = log.rows.len();
+        let t: Vec<f64> = log.rows.iter().map(|r| r.t).collect();
+        let mut diffs: Vec<f64> = t.windows(2).map(|w| w[1] - w[0]).collect();
+        diffs.sort_by(f64::total_cmp);
+        let dt = diffs.get(diffs.len() / 2).copied().unwrap_or(1e-3);
+        // Segments: a time step over 1.5 dt (dropped rows) breaks the log.
+        let mut seg_start = vec![0; n];
+        let mut start = 0;
+        for k in 1..n {
+            if t[k] - t[k - 1] > 1.5 * dt {
+                start = k;
+            }
+            seg_start[k] = start;
+        }
+        let mut seg_end = vec![n; n];
+        let mut end = n;
+        for k in (0..n).rev() {
+            seg_end[k] = end;
+            if k > 0 && seg_start[k] == k {
+                end = k;
+            }
+        }
+        let y: Vec<[f64; 3]> = log
+            .rows
+            .iter()
+            .map(|r| [r.tilt, r.tilt_rate, r.encoder_angle])
+            .collect();
+        let v: Vec<f64> = log.rows.iter().map(|r| r.voltage).collect();
+        // θ2 estimate: complementary filter, run forward and backward (zero phase).
+        let alpha = TILT_FILTER_S / (TILT_FILTER_S + dt);
+        let mut fwd = vec![0.0; n];
+        for k in 0..n {
+            fwd[k] = if k == seg_start[k] {
+                y[k][0]
+            } else {
+                alpha * (fwd[k - 1] + 0.5 * (y[k][1] + y[k - 1][1]) * dt) + (1.0 - alpha) * y[k][0]
+            };
+        }
+        let mut bwd = vec![0.0; n];
+        for k in (0..n).rev() {
+            bwd[k] = if k + 1 == seg_end[k] {
+                y[k][0]
+            } else {
+                alpha * (bwd[k + 1] - 0.5 * (y[k][1] + y[k + 1][1]) * dt) + (1.0 - alpha) * y[k][0]
+            };
+        }
+        let theta2: Vec<f64> = fwd.iter().zip(&bwd).map(|(a, b)| 0.5 * (a + b)).collect();
+        let phi1: Vec<f64> = log
+            .rows
+            .iter()
+            .zip(&theta2)
+            .map(|(r, th)| r.encoder_angle + th)
+            .collect();
+        let mut x0 = vec![[0.0; 4]; n];
+        for k in 0..n {
+            let lo = k.saturating_sub(INIT_HALF_WIDTH).max(seg_start[k]);
+            let hi = (k + INIT_HALF_WIDTH + 1).min(seg_end[k]);
+            let (p1, w1) = local_fit(&t[lo..hi], &phi1[lo..hi], t[k]);
+            x0[k] = [p1, w1, theta2[k], y[k][1]];
+        }
+        let mut raw_std = [0.0; 3];
+        for (i, s) in raw_std.iter_mut().enumerate() {
+            let mean = y.iter().map(|r| r[i]).sum::<f64>() / n.max(1) as f64;
+            *s = (y.iter().map(|r| (r[i] - mean).powi(2)).sum::<f64>() / n.max(1) as f64).sqrt();
+        }
+        let std = raw_std.map(|s| s.max(1e-9));
+        let mut noise = [0.0; 3];
+        for (i, sn) in noise.iter_mut().enumerate() {
+            // Robust to the signal's own sparse steps (torque steps move the accelerometer's
+            // reading at once): the median absolute second difference, 1.4826·MAD being σ
+            // for Gaussian noise.
+            let mut d2: Vec<f64> = (1..n.saturating_sub(1))
+                .filter(|&k| seg_start[k] < k && k + 1 < seg_end[k])
+                .map(|k| (y[k + 1][i] - 2.0 * y[k][i] + y[k - 1][i]).abs())
+                .collect();
+            d2.sort_by(f64::total_cmp);
+            let mad = d2.get(d2.len() / 2).copied().unwrap_or(0.0);
+            // A quantised signal (the encoder) has mostly zero second differences: its noise
+            // is at least the quantisation's, LSB/√12. The LSB: the median of the smallest
+            // tenth of the steps, when the signal steps at least 50 times (one jump of a stuck
+            // sensor is no quantisation).
+            let mut steps: Vec<f64> = y
+                .windows(2)
+                .map(|w| (w[1][i] - w[0][i]).abs())
+                .filter(|v| *v > 1e-12)
+                .collect();
+            steps.sort_by(f64::total_cmp);
+            let quantisation = if steps.len() >= 50 {
+                steps[steps.len() / 20] / 12f64.sqrt()
+            } else {
+                0.0
+            };
+            *sn = (1.4826 * mad / 6f64.sqrt())
+                .max(quantisation)
+                .max(1e-6 * std[i]);
+        }
+        let v_max = v.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+        Prepared {
+            dt,
+            t,
+            v,
+            y,
+            seg_start,
+            seg_end,
+            x0,
+            std,
+            raw_std,
+            noise,
+            v_max,
+            sensors: params.sensors.clone(),
+            gravity: params.body.gravity_m_s2,
+            wheel_radius: params.body.wheel_radius_m,
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.t.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.t.is_empty()
+    }
+}
+
+/// One past the last step of the window from sample `i` (its horizon, or its segment's end).
+pub fn window_end(d: &Prepared, i: usize, horizon: usize) -> usize {
+    (i + horizon).min(d.seg_end[i] - 1)
+}
+
+/// Window starts inside [from, to) every `stride` samples, each with a full horizon inside
+/// its segment and past the initialisation margin.
+pub fn window_starts(
+    d: &Prepared,
+    from: usize,
+    to: usize,
+    stride: usize,
+    horizon: usize,
+) -> Vec<usize> {
+    (from..to.min(d.len()))
+        .step_by(stride.max(1))
+        .filter(|&i| {
+            i >= d.seg_start[i] + INIT_HALF_WIDTH && i + horizon < d.seg_end[i] && i + horizon <= to
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use twip_model::runlog::{LogRow, RunLog};
+
+    #[test]
+    fn the_noise_floor_is_the_measurement_noise_with_quantisation() {
+        let mut rng = twip_model::rng::Rng::new(7);
+        let lsb = 2.0 * std::f64::consts::PI / 1000.0;
+        let rows: Vec<LogRow> = (0..20_000)
+            .map(|k| {
+                let t = k as f64 * 1e-3;
+                let smooth = 0.05 * (3.0 * t).sin();
+                LogRow {
+                    t,
+                    voltage: (t * 5.0).sin(),
+                    tilt: smooth + 0.004 * rng.gaussian(),
+                    tilt_rate: 0.1 * (2.0 * t).cos() + 0.006 * rng.gaussian(),
+                    encoder_angle: (0.5 * (0.7 * t).sin() / lsb).round() * lsb,
+                    torque_cmd: None,
+                    battery_voltage: None,
+                }
+            })
+            .collect();
+        let mut log = RunLog {
+            rows,
+            dropped: vec![],
+            has_torque_cmd: false,
+            has_battery_voltage: false,
+            ..Default::default()
+        };
+        let d = super::Prepared::new(&log, &twip_model::Params::thesis());
+        for (got, want) in d.noise.iter().zip([0.004, 0.006, lsb / 12f64.sqrt()]) {
+            assert!((got / want - 1.0).abs() < 0.05, "noise {got} vs {want}");
+        }
+        // A stuck encoder that jumps once is no quantisation of 0.3 rad (LSB/√12 = 0.087),
+        // nor is the jump noise.
+        for (k, r) in log.rows.iter_mut().enumerate() {
+            r.encoder_angle = if k < 10_000 { 0.0 } else { 0.3 };
+        }
+        let d = super::Prepared::new(&log, &twip_model::Params::thesis());
+        assert!(d.noise[2] < 1e-6, "{}", d.noise[2]);
+    }
+}

@@ -1,0 +1,365 @@
+//! The report: its types (serialised as the `--json` output), its Markdown form, and the
+//! series behind its figures.
+
+use crate::Options;
+use crate::effects::{EffectParams, library};
+use crate::predictor::Predictor;
+use crate::prepared::{Prepared, window_starts};
+use crate::rigid::ErrorSums;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use twip_model::Params;
+use twip_model::runlog::RunLog;
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Gap {
+    pub tilt: f64,
+    pub tilt_rate: f64,
+    pub encoder_angle: f64,
+    pub total: f64,
+}
+
+impl Gap {
+    pub(crate) fn of(s: &ErrorSums, std: &[f64; 3]) -> Gap {
+        let n = s.nrmse(std);
+        Gap {
+            tilt: n[0],
+            tilt_rate: n[1],
+            encoder_angle: n[2],
+            total: s.total(std),
+        }
+    }
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct EffectResult {
+    pub name: String,
+    pub accepted: bool,
+    /// Position in the ranking: accepted effects first, then by held-out gain (1 = best).
+    pub rank: usize,
+    /// The parameter that sizes the effect (the others, if any, are its form's).
+    pub parameter: String,
+    pub parameters: BTreeMap<String, f64>,
+    pub units: BTreeMap<String, String>,
+    pub ci95: BTreeMap<String, [f64; 2]>,
+    /// Held-out total NRMSE removed by adding this effect (to those accepted before it).
+    pub heldout_gain: f64,
+    /// Whether that gain is significant across held-out blocks (99 %).
+    pub significant: bool,
+    /// The parameter sits on a bound of its physical range: the effect would need a value the
+    /// library does not allow (e.g. damping too large for viscous friction).
+    pub at_bound: bool,
+}
+
+impl EffectResult {
+    /// The sizing parameter's name, value, unit and 95 % interval.
+    pub fn main(&self) -> (&str, f64, &str, [f64; 2]) {
+        let p = self.parameter.as_str();
+        (
+            p,
+            self.parameters.get(p).copied().unwrap_or(f64::NAN),
+            self.units.get(p).map(String::as_str).unwrap_or(""),
+            self.ci95.get(p).copied().unwrap_or([f64::NAN; 2]),
+        )
+    }
+
+    /// The form's parameters, "name = value unit, …" (empty without any).
+    pub fn shape_text(&self) -> String {
+        self.parameters
+            .iter()
+            .filter(|(k, _)| **k != self.parameter)
+            .map(|(k, v)| {
+                let unit = self.units.get(k).map(String::as_str).unwrap_or("");
+                format!("{k} = {v:.4} {unit}").trim_end().to_string()
+            })
+            .collect::<Vec<_>>()
+            .join(", ")
+    }
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Regime {
+    pub regime: String,
+    pub windows: usize,
+    pub nrmse_total: f64,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Window {
+    pub start_s: f64,
+    pub end_s: f64,
+    pub nrmse_total: f64,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Band {
+    pub band_hz: [f64; 2],
+    /// Share of the nominal tilt-rate residual's power in this band.
+    pub power_share: f64,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Report {
+    pub rows_used: usize,
+    pub rows_dropped: usize,
+    pub dropped: Vec<String>,
+    pub dt_s: f64,
+    pub horizon_s: f64,
+    pub split: String,
+    pub gap_before: Gap,
+    pub gap_after: Gap,
+    /// The same with each held-out window's initial state corrected by least squares on the
+    /// window (multiple shooting): the model's own error plus measurement noise, without the
+    /// re-initialisation's. The verdict compares this with the noise floor.
+    pub gap_before_corrected: Gap,
+    pub gap_after_corrected: Gap,
+    /// A substantial gap remains that no candidate explains.
+    pub unexplained: bool,
+    pub unexplained_reason: String,
+    /// Noise floor of the NRMSE: each signal's measurement noise (model-free, from second
+    /// differences of the log) over its standard deviation, averaged like the total: what a
+    /// perfect model with perfect initial states would leave.
+    pub noise_floor_total: f64,
+    pub effects: Vec<EffectResult>,
+    pub accepted: Vec<String>,
+    pub regimes: Vec<Regime>,
+    pub worst_windows: Vec<Window>,
+    pub bands: Vec<Band>,
+    /// Residual tests of the final model, and of the nominal model (for comparison: what
+    /// the tests see of the gap before).
+    pub residuals: ResidualTests,
+    pub residuals_nominal: ResidualTests,
+    pub notes: Vec<String>,
+}
+
+/// Is what remains noise? Residual: the tilt-rate prediction error halfway through the
+/// horizon after the window's initial-state correction, one per window, a window every
+/// fifth of a horizon. A model that has captured the dynamics leaves measurement noise:
+/// uncorrelated from one residual to the next, and with the voltage at the window start.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ResidualTests {
+    pub samples: usize,
+    /// Spacing of the residuals, s.
+    pub spacing_s: f64,
+    /// Autocorrelation at lags 1…`RESIDUAL_LAGS` spacings.
+    pub autocorrelation: Vec<f64>,
+    /// Ljung–Box statistic of those lags, and its 99 % quantile (χ² with as many degrees of
+    /// freedom as lags).
+    pub ljung_box: f64,
+    pub ljung_box_99: f64,
+    /// Cross-correlation with the voltage at the window start, lags 0…`RESIDUAL_LAGS`, both
+    /// prewhitened by the voltage's AR(2) filter.
+    pub input_crosscorrelation: Vec<f64>,
+    /// n·Σ cross-correlation² (χ² with lags + 1 degrees of freedom if independent) and its
+    /// 99 % quantile.
+    pub input_statistic: f64,
+    pub input_statistic_99: f64,
+    /// The Ljung–Box statistic is below its 99 % quantile.
+    pub white: bool,
+    /// The input statistic is below its 99 % quantile.
+    pub independent_of_input: bool,
+}
+
+/// Lags of the residual tests (in residual spacings).
+pub const RESIDUAL_LAGS: usize = 10;
+
+/// A Markdown summary of a report.
+pub fn markdown(r: &Report) -> String {
+    let mut s = String::new();
+    s.push_str("# twip diagnose\n\n");
+    s.push_str(&format!(
+        "{} rows at {:.1} ms ({} dropped); horizon {:.0} ms; {}.\n\n",
+        r.rows_used,
+        r.dt_s * 1e3,
+        r.rows_dropped,
+        r.horizon_s * 1e3,
+        r.split
+    ));
+    s.push_str(
+        "| held-out NRMSE | tilt | tilt_rate | encoder_angle | total |\n|---|---|---|---|---|\n",
+    );
+    for (name, g) in [
+        ("nominal model", &r.gap_before),
+        ("with accepted effects", &r.gap_after),
+        ("nominal, initial states corrected", &r.gap_before_corrected),
+        ("accepted, initial states corrected", &r.gap_after_corrected),
+    ] {
+        s.push_str(&format!(
+            "| {name} | {:.4} | {:.4} | {:.4} | {:.4} |\n",
+            g.tilt, g.tilt_rate, g.encoder_angle, g.total
+        ));
+    }
+    s.push_str(&format!(
+        "\nnoise floor (measurement noise, from second differences): {:.4}\n\n",
+        r.noise_floor_total
+    ));
+    s.push_str("| rank | effect | accepted | parameter | 95 % interval | held-out gain | significant |\n|---|---|---|---|---|---|---|\n");
+    for e in &r.effects {
+        let (p, v, unit, ci) = e.main();
+        let shape = e.shape_text();
+        s.push_str(&format!(
+            "| {} | {} | {} | {p} = {v:.5} {unit}{} | [{:.5}, {:.5}] | {:+.4} | {}{} |\n",
+            e.rank,
+            e.name,
+            if e.accepted { "**yes**" } else { "no" },
+            if shape.is_empty() {
+                String::new()
+            } else {
+                format!(" ({shape})")
+            },
+            ci[0],
+            ci[1],
+            e.heldout_gain,
+            if e.significant { "yes" } else { "no" },
+            if e.at_bound { " (at its bound)" } else { "" }
+        ));
+    }
+    s.push_str(&format!(
+        "\n**{}**: {}\n",
+        if r.unexplained {
+            "Unexplained gap"
+        } else {
+            "Explained"
+        },
+        r.unexplained_reason
+    ));
+    for (which, t) in [
+        ("the nominal model", &r.residuals_nominal),
+        ("the final model", &r.residuals),
+    ] {
+        s.push_str(&format!(
+        "\nResiduals of {which} (tilt rate halfway through the horizon, initial state corrected, {} samples {:.0} ms apart): {} (Ljung–Box {:.1} vs {:.1} at 99 %, lags 1–{}), {} (n·Σr² {:.1} vs {:.1} at 99 %, lags 0–{}).\n",
+        t.samples,
+        t.spacing_s * 1e3,
+        if t.white {
+            "white"
+        } else {
+            "NOT white (structure remains)"
+        },
+        t.ljung_box,
+        t.ljung_box_99,
+        RESIDUAL_LAGS,
+        if t.independent_of_input {
+            "uncorrelated with the input"
+        } else {
+            "CORRELATED with the input"
+        },
+        t.input_statistic,
+        t.input_statistic_99,
+        RESIDUAL_LAGS,
+    ));
+    }
+    s.push_str("\nWhere the nominal gap lies:\n\n");
+    for g in &r.regimes {
+        s.push_str(&format!(
+            "- {}: NRMSE {:.4} ({} windows)\n",
+            g.regime, g.nrmse_total, g.windows
+        ));
+    }
+    for b in &r.bands {
+        s.push_str(&format!(
+            "- tilt-rate residual {:.1}–{:.1} Hz: {:.1} % of its power\n",
+            b.band_hz[0],
+            b.band_hz[1],
+            100.0 * b.power_share
+        ));
+    }
+    for w in &r.worst_windows {
+        s.push_str(&format!(
+            "- worst window {:.3}–{:.3} s: NRMSE {:.4}\n",
+            w.start_s, w.end_s, w.nrmse_total
+        ));
+    }
+    if !r.dropped.is_empty() {
+        s.push_str("\nDropped rows:\n\n");
+        for d in &r.dropped {
+            s.push_str(&format!("- {d}\n"));
+        }
+    }
+    for n in r.notes.iter().filter(|n| !n.is_empty()) {
+        s.push_str(&format!("\n_{n}_\n"));
+    }
+    s
+}
+
+/// Series behind the report's figures.
+#[derive(Debug, Clone, Default)]
+pub struct PlotData {
+    /// Worst windows of the nominal model: (t, measured tilt rate, predicted before, after).
+    pub windows: Vec<Vec<(f64, f64, f64, f64)>>,
+    /// (t, tilt-rate residual halfway through the horizon) before and after.
+    pub residual_before: Vec<(f64, f64)>,
+    pub residual_after: Vec<(f64, f64)>,
+    /// (|θ1' − θ2'| at the window start, window NRMSE) before and after.
+    pub speed_before: Vec<(f64, f64)>,
+    pub speed_after: Vec<(f64, f64)>,
+}
+
+/// The accepted effects of a report as predictor parameters.
+pub fn accepted_params(r: &Report, p: &Params) -> EffectParams {
+    let mut e = EffectParams::default();
+    for c in library(p) {
+        if let Some(res) = r.effects.iter().find(|x| x.name == c.name() && x.accepted)
+            && let Some(v) = res.parameters.get(c.parameter)
+        {
+            (c.set)(&mut e, *v);
+            for s in c.shape {
+                if let Some(v) = res.parameters.get(s.parameter) {
+                    (s.set)(&mut e, *v);
+                }
+            }
+        }
+    }
+    e
+}
+
+/// Recomputes the series of the figures for a diagnosed log.
+pub fn plot_data(log: &RunLog, params: &Params, o: &Options, r: &Report) -> PlotData {
+    let d = Prepared::new(log, params);
+    let pred = Predictor::new(&d, params);
+    let h = ((o.horizon_s / d.dt).round() as usize).max(2);
+    let after = accepted_params(r, params);
+    let nominal = EffectParams::default();
+    let mut p = PlotData::default();
+    let stride = (d.len() / 2000).max(h / 5).max(1);
+    let mut buf_b = Vec::with_capacity(h);
+    let mut buf_a = Vec::with_capacity(h);
+    for i in window_starts(&d, 0, d.len(), stride, h) {
+        buf_b.clear();
+        buf_a.clear();
+        let sb = pred.window(&nominal, i, h, Some(&mut buf_b));
+        let sa = pred.window(&after, i, h, Some(&mut buf_a));
+        let k = (h / 2)
+            .min(buf_b.len().saturating_sub(1))
+            .min(buf_a.len().saturating_sub(1));
+        if buf_b.is_empty() || buf_a.is_empty() {
+            continue;
+        }
+        p.residual_before.push((d.t[i + k + 1], buf_b[k][1]));
+        p.residual_after.push((d.t[i + k + 1], buf_a[k][1]));
+        let rel = (d.x0[i][1] - d.x0[i][3]).abs();
+        p.speed_before.push((rel, sb.total(&d.std)));
+        p.speed_after.push((rel, sa.total(&d.std)));
+    }
+    for w in r.worst_windows.iter().take(3) {
+        let i = d.t.partition_point(|&t| t < w.start_s);
+        if i + 1 >= d.len() {
+            continue;
+        }
+        buf_b.clear();
+        buf_a.clear();
+        pred.window(&nominal, i, h, Some(&mut buf_b));
+        pred.window(&after, i, h, Some(&mut buf_a));
+        let series = buf_b
+            .iter()
+            .zip(&buf_a)
+            .enumerate()
+            .map(|(j, (b, a))| {
+                let y = d.y[i + j + 1][1];
+                (d.t[i + j + 1], y, y - b[1], y - a[1])
+            })
+            .collect();
+        p.windows.push(series);
+    }
+    p
+}

@@ -1,0 +1,340 @@
+//! Stepwise selection of effects by their held-out gain: forward rounds, swaps, backward
+//! elimination, and a second start from the motors' own back-EMF for effects that only show
+//! together. Each accepted effect's marginal gain in the final model.
+
+use crate::effects::{Candidate, EffectKind, EffectParams, Shape, motor_back_emf};
+use crate::fit::{Fitter, unset};
+use crate::predictor::Predictor;
+use crate::report::EffectResult;
+use crate::split::{Split, heldout_sums};
+use std::collections::{BTreeMap, BTreeSet};
+use twip_model::Params;
+
+/// Held-out total NRMSE and its value per held-out block.
+pub(crate) type Held = (f64, Vec<f64>);
+/// A candidate, the effects with it fitted, and their held-out error.
+type Fitted<'a> = (&'a Candidate, EffectParams, Held);
+
+/// The outcome of a selection: the model, the accepted effects, its held-out error, and the
+/// result of every candidate tried (with the effects it was last fitted with).
+pub(crate) struct Selection {
+    pub(crate) accepted: EffectParams,
+    pub(crate) kinds: Vec<EffectKind>,
+    pub(crate) current: Held,
+    pub(crate) results: BTreeMap<EffectKind, (EffectResult, EffectParams)>,
+}
+
+/// What the selection judges with: the fitter, the held-out blocks, the nominal model's
+/// held-out error and the noise floor.
+pub(crate) struct Stepwise<'a> {
+    pub(crate) fitter: Fitter<'a>,
+    pred: &'a Predictor<'a>,
+    lib: &'a [Candidate],
+    split: &'a Split,
+    horizon: usize,
+    floor: f64,
+    max_effects: usize,
+    nominal: Held,
+    total_fits: usize,
+    fits_done: usize,
+}
+
+impl<'a> Stepwise<'a> {
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn new(
+        fitter: Fitter<'a>,
+        pred: &'a Predictor<'a>,
+        lib: &'a [Candidate],
+        split: &'a Split,
+        horizon: usize,
+        floor: f64,
+        max_effects: usize,
+        nominal: Held,
+    ) -> Self {
+        Stepwise {
+            fitter,
+            pred,
+            lib,
+            split,
+            horizon,
+            floor,
+            max_effects,
+            nominal,
+            total_fits: lib.len() * (max_effects + 1),
+            fits_done: 0,
+        }
+    }
+
+    /// The held-out error of `e`.
+    pub(crate) fn held(&self, e: &EffectParams) -> Held {
+        let (s, blocks) = heldout_sums(self.pred, e, self.split, self.horizon);
+        (s.total(&self.pred.d.std), blocks)
+    }
+
+    /// Is going from `cur` to `new` a significant held-out gain? Paired across held-out
+    /// blocks, one-sided 99 % (Student's t with blocks − 1 degrees of freedom), plus a floor
+    /// of 2 % of the remaining excess over the noise floor so that fitting noise is not taken
+    /// for an effect.
+    pub(crate) fn significant(&self, cur: &Held, new: &Held) -> bool {
+        let diffs: Vec<f64> = cur.1.iter().zip(&new.1).map(|(a, b)| a - b).collect();
+        let n = diffs.len() as f64;
+        let mean = diffs.iter().sum::<f64>() / n;
+        let sd =
+            (diffs.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0)).sqrt();
+        mean > crate::assess::student_t_99_one_sided(diffs.len().saturating_sub(1)) * sd / n.sqrt()
+            && cur.0 - new.0 > 0.02 * (cur.0 - self.floor).max(1e-6)
+    }
+
+    /// The report's entry for candidate `c` fitted to `e`.
+    fn result(
+        &self,
+        c: &Candidate,
+        e: &EffectParams,
+        gain: f64,
+        sig: bool,
+        accept: bool,
+    ) -> EffectResult {
+        let x = (c.get)(e);
+        let shape: &[Shape] = if self.fitter.form_searched(c, e) {
+            c.shape
+        } else {
+            &[]
+        };
+        EffectResult {
+            name: c.name().into(),
+            accepted: accept,
+            rank: 0,
+            parameter: c.parameter.to_string(),
+            parameters: std::iter::once((c.parameter.to_string(), x))
+                .chain(shape.iter().map(|s| (s.parameter.to_string(), (s.get)(e))))
+                .collect(),
+            units: std::iter::once((c.parameter.to_string(), c.unit.to_string()))
+                .chain(
+                    shape
+                        .iter()
+                        .map(|s| (s.parameter.to_string(), s.unit.to_string())),
+                )
+                .collect(),
+            // Filled in at the end, for the model each result was last fitted with.
+            ci95: BTreeMap::new(),
+            heldout_gain: gain,
+            significant: sig,
+            at_bound: c.at_bound(x),
+        }
+    }
+
+    /// The whole selection: a stepwise selection from the nominal model, again from the
+    /// motors' back-EMF when that explains too little (effects that only show together),
+    /// then each accepted effect's marginal held-out gain in the final model.
+    pub(crate) fn run(
+        &mut self,
+        params: &Params,
+        progress: &mut dyn FnMut(usize, usize, &str),
+    ) -> Selection {
+        let mut sel = self.select(EffectParams::default(), vec![], progress);
+        // Effects that only show together: a gear gap's rotor flies damped by the motors'
+        // back-EMF (J/b ≈ 20 ms on the thesis's robot), so on a robot with both neither alone
+        // explains the log, and back-EMF alone ends on its bound. When back-EMF was not
+        // accepted and the accepted effects removed less than half of a clear held-out gap
+        // above the noise floor (more than half the floor again), the selection is run again
+        // from the motors' own back-EMF (count·Kt·Ke/R of the parameter file) and kept if it
+        // is a significant held-out gain.
+        let excess = self.nominal.0 - self.floor;
+        let removed = (self.nominal.0 - sel.current.0) / excess.max(1e-12);
+        if excess > 0.5 * self.floor && removed < 0.5 && !sel.kinds.contains(&EffectKind::BackEmf) {
+            let bemf = self.fitter.candidate(EffectKind::BackEmf);
+            let mut start = EffectParams::default();
+            (bemf.set)(&mut start, motor_back_emf(params).clamp(bemf.lo, bemf.hi));
+            let again = self.select(start, vec![bemf.kind], progress);
+            if self.significant(&sel.current, &again.current) {
+                let first = std::mem::replace(&mut sel, again);
+                for (k, v) in first.results {
+                    sel.results.entry(k).or_insert(v);
+                }
+            }
+        }
+        // The final model: each accepted effect's parameter, interval and marginal held-out
+        // gain (what the final model loses without it, the others kept).
+        for (r, _) in sel.results.values_mut() {
+            r.accepted = sel.kinds.iter().any(|k| k.name() == r.name);
+        }
+        for kind in sel.kinds.clone() {
+            let c = self.fitter.candidate(kind);
+            let mut without = sel.accepted;
+            unset(c, &mut without);
+            let h = self.held(&without);
+            let sig = self.significant(&h, &sel.current);
+            let r = self.result(c, &sel.accepted, h.0 - sel.current.0, sig, true);
+            sel.results.insert(kind, (r, sel.accepted));
+        }
+        progress(self.total_fits, self.total_fits, "done");
+        sel
+    }
+
+    /// One stepwise selection (forward rounds, swaps, backward elimination) from `start`,
+    /// with `start_kinds` already accepted.
+    fn select(
+        &mut self,
+        start: EffectParams,
+        start_kinds: Vec<EffectKind>,
+        progress: &mut dyn FnMut(usize, usize, &str),
+    ) -> Selection {
+        let lib = self.lib;
+        let total_fits = self.total_fits;
+        let mut accepted = start;
+        let mut kinds: Vec<EffectKind> = start_kinds;
+        let mut current = if kinds.is_empty() {
+            self.nominal.clone()
+        } else {
+            self.held(&accepted)
+        };
+        let mut results: BTreeMap<EffectKind, (EffectResult, EffectParams)> = BTreeMap::new();
+        // Candidates with a significant gain in some round: the only ones worth a swap.
+        let mut ever_significant: BTreeSet<EffectKind> = BTreeSet::new();
+        let mut dead: BTreeSet<EffectKind> = BTreeSet::new();
+        // Each candidate's value when it was first significant: a swap is only fitted when the
+        // candidate at that value already does better than the effect it would replace (its
+        // later fits, on top of the effect standing in for it, have collapsed).
+        let mut significant_value: BTreeMap<EffectKind, f64> = BTreeMap::new();
+        // Forward selection: each round fits every candidate not yet accepted on top of those
+        // that are and accepts the best if its held-out gain is significant.
+        for _round in 0..self.max_effects {
+            let mut tried: Vec<Fitted> = vec![];
+            for c in lib {
+                // Same regressor: once one damping is accepted, the other is not tried.
+                if kinds.contains(&c.kind)
+                    || (c.kind.is_damping() && kinds.iter().any(|k| k.is_damping()))
+                {
+                    continue;
+                }
+                // A candidate whose last fit was the no-effect value with no gain is not fitted
+                // again: the effects accepted since do not make room for it (this halves the
+                // later rounds).
+                if dead.contains(&c.kind) {
+                    continue;
+                }
+                progress(self.fits_done.min(total_fits), total_fits, c.name());
+                self.fits_done += 1;
+                let e = self.fitter.fit(c, &accepted);
+                let h = self.held(&e);
+                tried.push((c, e, h));
+            }
+            if tried.is_empty() {
+                break;
+            }
+            // Ranked by held-out gain, but a fit that ends on a bound of its physical range
+            // after every candidate that does not: the data asks for a value the effect cannot
+            // have (e.g. damping too small for back-EMF), so it is no explanation.
+            tried.sort_by(|a, b| {
+                a.0.at_bound((a.0.get)(&a.1))
+                    .cmp(&b.0.at_bound((b.0.get)(&b.1)))
+                    .then(a.2.0.total_cmp(&b.2.0))
+            });
+            let (c0, e0, h0) = &tried[0];
+            let accept = self.significant(&current, h0) && !c0.at_bound((c0.get)(e0));
+            for (k, (c, e, h)) in tried.iter().enumerate() {
+                let sig = self.significant(&current, h);
+                if sig {
+                    ever_significant.insert(c.kind);
+                    significant_value.entry(c.kind).or_insert((c.get)(e));
+                }
+                let none = (c.get)(&EffectParams::default());
+                if ((c.get)(e) - none).abs() < 1e-3 * (c.hi - c.lo) && current.0 - h.0 <= 0.0 {
+                    dead.insert(c.kind);
+                }
+                let r = self.result(c, e, current.0 - h.0, sig, accept && k == 0);
+                results.insert(c.kind, (r, *e));
+            }
+            if !accept {
+                break;
+            }
+            accepted = *e0;
+            kinds.push(c0.kind);
+            current = h0.clone();
+            if kinds.len() > 1 {
+                self.fitter.refit(&mut kinds, &mut accepted, 2);
+                current = self.held(&accepted);
+            }
+        }
+        // Swaps: an effect accepted early may stand in for one found later (backlash's rotor for
+        // an input delay, say). Each accepted effect is replaced by each other candidate, fitted
+        // on top of the rest; a replacement is kept if it is a significant held-out gain.
+        if !kinds.is_empty() {
+            progress(self.fits_done.min(total_fits), total_fits, "swaps");
+            let mut k = 0;
+            while k < kinds.len() {
+                let out = self.fitter.candidate(kinds[k]);
+                let mut rest = accepted;
+                unset(out, &mut rest);
+                let current_cost = self.fitter.cost(&accepted);
+                let others: Vec<EffectKind> =
+                    kinds.iter().copied().filter(|n| *n != out.kind).collect();
+                let mut best: Option<Fitted> = None;
+                for c in lib {
+                    if c.kind == out.kind
+                        || !ever_significant.contains(&c.kind)
+                        || others.contains(&c.kind)
+                        || (c.kind.is_damping() && others.iter().any(|n| n.is_damping()))
+                        || (c.kind.is_damping() && out.kind.is_damping())
+                    {
+                        continue;
+                    }
+                    let mut guess = rest;
+                    (c.set)(
+                        &mut guess,
+                        significant_value.get(&c.kind).copied().unwrap_or(0.0),
+                    );
+                    if self.fitter.cost(&guess) >= current_cost {
+                        continue;
+                    }
+                    let e = self.fitter.fit(c, &rest);
+                    if c.at_bound((c.get)(&e)) {
+                        continue;
+                    }
+                    let h = self.held(&e);
+                    if self.significant(&current, &h) && best.as_ref().is_none_or(|b| h.0 < b.2.0) {
+                        best = Some((c, e, h));
+                    }
+                }
+                if let Some((c, e, _)) = best {
+                    kinds[k] = c.kind;
+                    accepted = e;
+                    self.fitter.refit(&mut kinds, &mut accepted, 2);
+                    current = self.held(&accepted);
+                    if let Some(r) = results.get_mut(&out.kind) {
+                        r.0.accepted = false;
+                    }
+                }
+                k += 1;
+            }
+        }
+        // Backward elimination: an accepted effect whose removal (the others re-fitted) is no
+        // significant held-out loss is dropped.
+        let mut k = 0;
+        while kinds.len() > 1 && k < kinds.len() {
+            let out = self.fitter.candidate(kinds[k]);
+            let mut rest: Vec<EffectKind> =
+                kinds.iter().copied().filter(|n| *n != out.kind).collect();
+            let mut e = accepted;
+            unset(out, &mut e);
+            self.fitter.refit(&mut rest, &mut e, 1);
+            let h = self.held(&e);
+            if !self.significant(&h, &current) {
+                kinds = rest;
+                accepted = e;
+                current = h;
+                if let Some(r) = results.get_mut(&out.kind) {
+                    r.0.accepted = false;
+                }
+            } else {
+                k += 1;
+            }
+        }
+        Selection {
+            accepted,
+            kinds,
+            current,
+            results,
+        }
+    }
+}
