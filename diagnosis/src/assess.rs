@@ -10,11 +10,27 @@ use crate::split::Split;
 use crate::{UNEXPLAINED_EXCESS, UNEXPLAINED_EXCESS_STRUCTURED};
 use std::collections::BTreeMap;
 
-/// 99 % quantile of χ² with `k` degrees of freedom (Wilson–Hilferty).
+/// The `p` quantile of χ² with `k` degrees of freedom.
+pub fn chi2_quantile(p: f64, k: usize) -> f64 {
+    use statrs::distribution::{ChiSquared, ContinuousCDF};
+    match ChiSquared::new(k as f64) {
+        Ok(d) => d.inverse_cdf(p),
+        Err(_) => f64::INFINITY,
+    }
+}
+
+/// 99 % quantile of χ² with `k` degrees of freedom.
 fn chi2_99(k: usize) -> f64 {
-    let k = k as f64;
-    let z = 2.326_348;
-    k * (1.0 - 2.0 / (9.0 * k) + z * (2.0 / (9.0 * k)).sqrt()).powi(3)
+    chi2_quantile(0.99, k)
+}
+
+/// The `p` quantile of Student's t with `dof` degrees of freedom (infinite without any).
+pub fn student_t_quantile(p: f64, dof: usize) -> f64 {
+    use statrs::distribution::{ContinuousCDF, StudentsT};
+    match StudentsT::new(0.0, 1.0, dof as f64) {
+        Ok(d) if dof > 0 => d.inverse_cdf(p),
+        _ => f64::INFINITY,
+    }
 }
 
 /// The residual tests of model `e` (see [`ResidualTests`]).
@@ -170,27 +186,12 @@ pub(crate) fn confidence(
 
 /// One-sided 99 % quantile of Student's t with `dof` degrees of freedom.
 pub(crate) fn student_t_99_one_sided(dof: usize) -> f64 {
-    const T: [f64; 10] = [
-        31.821, 6.965, 4.541, 3.747, 3.365, 3.143, 2.998, 2.896, 2.821, 2.764,
-    ];
-    match dof {
-        0 => f64::INFINITY,
-        1..=10 => T[dof - 1],
-        // Within 0.7 % of the table beyond 10, on the safe side (2.602 at 15, 2.457 at 30).
-        _ => 2.326 + 4.4 / dof as f64,
-    }
+    student_t_quantile(0.99, dof)
 }
 
 /// Two-sided 95 % quantile of Student's t with `dof` degrees of freedom.
 fn student_t_975(dof: usize) -> f64 {
-    const T: [f64; 10] = [
-        12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228,
-    ];
-    match dof {
-        0 => f64::INFINITY,
-        1..=10 => T[dof - 1],
-        _ => 1.96 + 2.5 / dof as f64,
-    }
+    student_t_quantile(0.975, dof)
 }
 
 /// Where the gap of model `e` lies: its error by regime (speed, voltage, reversals,
@@ -403,14 +404,23 @@ mod tests {
     fn quantiles_match_their_tables() {
         // χ² 99 %: 6.635 (1), 23.209 (10), 24.725 (11), 50.892 (30).
         for (k, q) in [(1, 6.635), (10, 23.209), (11, 24.725), (30, 50.892)] {
-            assert!((chi2_99(k) - q).abs() < 0.01 * q, "χ²({k}) {}", chi2_99(k));
+            assert!((chi2_99(k) - q).abs() < 1e-3, "χ²({k}) {}", chi2_99(k));
         }
-        // t one-sided 99 %: 2.821 (9), 2.602 (15), 2.457 (30); two-sided 95 %: 2.262 (9).
-        for (k, q) in [(9, 2.821), (15, 2.602), (30, 2.457)] {
+        // t one-sided 99 %: 31.821 (1), 2.821 (9), 2.602 (15), 2.457 (30); two-sided 95 %:
+        // 12.706 (1), 2.262 (9), 2.021 (40).
+        for (k, q) in [(1, 31.821), (9, 2.821), (15, 2.602), (30, 2.457)] {
             let t = student_t_99_one_sided(k);
-            assert!((t - q).abs() < 0.01 * q, "t({k}) {t}");
+            assert!((t - q).abs() < 1e-3, "t({k}) {t}");
         }
-        assert!((student_t_975(9) - 2.262).abs() < 1e-3);
-        assert!((student_t_975(40) - 2.021).abs() < 0.01);
+        for (k, q) in [(1, 12.706), (9, 2.262), (40, 2.021)] {
+            assert!(
+                (student_t_975(k) - q).abs() < 1e-3,
+                "t({k}) {}",
+                student_t_975(k)
+            );
+        }
+        assert_eq!(student_t_99_one_sided(0), f64::INFINITY);
+        // A corrected level: one-sided 99.9 % with 9 degrees of freedom is 4.297.
+        assert!((student_t_quantile(0.999, 9) - 4.297).abs() < 1e-3);
     }
 }
