@@ -33,6 +33,7 @@
 //! tests, intervals, where the gap lies, verdict) → [`report`].
 
 pub mod assess;
+pub mod disturbance;
 pub mod effects;
 pub mod fit;
 pub mod gear;
@@ -215,6 +216,7 @@ pub fn diagnose(
         noise_floor_total: floor,
         effects,
         accepted: sel.kinds.iter().map(|k| k.name().to_string()).collect(),
+        disturbances: disturbance::describe(&d.t, &d.external_torque, d.dt, &d.disturbances),
         regimes,
         worst_windows: worst,
         bands,

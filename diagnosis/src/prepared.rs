@@ -38,6 +38,13 @@ pub struct Prepared {
     pub sensors: twip_model::params::SensorParams,
     pub gravity: f64,
     pub wheel_radius: f64,
+    /// The external generalised force at each sample, N·m (see [`crate::disturbance`]).
+    pub external_torque: Vec<f64>,
+    /// The disturbances found: [start, end) sample ranges.
+    pub disturbances: Vec<(usize, usize)>,
+    /// Disturbed samples before each sample (prefix sums, one longer than the log): a window
+    /// is clear of disturbances when the count does not change over its span.
+    disturbed_before: Vec<u32>,
 }
 
 fn local_fit(ts: &[f64], ys: &[f64], c: f64) -> (f64, f64) {
@@ -164,6 +171,22 @@ impl Prepared {
                 .max(1e-6 * std[i]);
         }
         let v_max = v.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+        let rate: Vec<f64> = y.iter().map(|r| r[1]).collect();
+        let tilt: Vec<f64> = y.iter().map(|r| r[0]).collect();
+        let external_torque = crate::disturbance::external_torque(
+            params, &t, &tilt, &theta2, &rate, &seg_start, &seg_end,
+        );
+        let disturbances = crate::disturbance::find(&t, &external_torque, dt);
+        let mut disturbed_before = vec![0u32; n + 1];
+        {
+            let mut mark = vec![false; n];
+            for &(a, b) in &disturbances {
+                mark[a..b].iter_mut().for_each(|m| *m = true);
+            }
+            for k in 0..n {
+                disturbed_before[k + 1] = disturbed_before[k] + mark[k] as u32;
+            }
+        }
         Prepared {
             dt,
             t,
@@ -179,6 +202,9 @@ impl Prepared {
             sensors: params.sensors.clone(),
             gravity: params.body.gravity_m_s2,
             wheel_radius: params.body.wheel_radius_m,
+            external_torque,
+            disturbances,
+            disturbed_before,
         }
     }
 
@@ -189,6 +215,18 @@ impl Prepared {
     pub fn is_empty(&self) -> bool {
         self.t.is_empty()
     }
+
+    /// No disturbance touches samples [from, to).
+    pub fn undisturbed(&self, from: usize, to: usize) -> bool {
+        let to = to.min(self.len());
+        from >= to || self.disturbed_before[to] == self.disturbed_before[from]
+    }
+
+    /// Forgets the disturbances found: every window counts (to measure what leaving them out
+    /// changes).
+    pub fn keep_disturbances(&mut self) {
+        self.disturbed_before.iter_mut().for_each(|c| *c = 0);
+    }
 }
 
 /// One past the last step of the window from sample `i` (its horizon, or its segment's end).
@@ -197,7 +235,8 @@ pub fn window_end(d: &Prepared, i: usize, horizon: usize) -> usize {
 }
 
 /// Window starts inside [from, to) every `stride` samples, each with a full horizon inside
-/// its segment and past the initialisation margin.
+/// its segment and past the initialisation margin, and clear of the disturbances found
+/// (with the initial-state regression's reach).
 pub fn window_starts(
     d: &Prepared,
     from: usize,
@@ -208,7 +247,10 @@ pub fn window_starts(
     (from..to.min(d.len()))
         .step_by(stride.max(1))
         .filter(|&i| {
-            i >= d.seg_start[i] + INIT_HALF_WIDTH && i + horizon < d.seg_end[i] && i + horizon <= to
+            i >= d.seg_start[i] + INIT_HALF_WIDTH
+                && i + horizon < d.seg_end[i]
+                && i + horizon <= to
+                && d.undisturbed(i - INIT_HALF_WIDTH, i + horizon + 1)
         })
         .collect()
 }

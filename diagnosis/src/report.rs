@@ -122,6 +122,9 @@ pub struct Report {
     pub noise_floor_total: f64,
     pub effects: Vec<EffectResult>,
     pub accepted: Vec<String>,
+    /// Sparse disturbances found in the log (pushes, bumps): part of where the gap lies,
+    /// left out of the fit and the tests (see [`crate::disturbance`]).
+    pub disturbances: Vec<crate::disturbance::Disturbance>,
     pub regimes: Vec<Regime>,
     pub worst_windows: Vec<Window>,
     pub bands: Vec<Band>,
@@ -250,6 +253,15 @@ pub fn markdown(r: &Report) -> String {
     ));
     }
     s.push_str("\nWhere the nominal gap lies:\n\n");
+    for d in &r.disturbances {
+        s.push_str(&format!(
+            "- a disturbance at {:.3} s for {:.0} ms: equivalent body torque {:+.2} N·m at its peak, {:+.2} N·m on average (left out of the fit and the tests)\n",
+            d.start_s,
+            d.duration_s * 1e3,
+            d.peak_torque_nm,
+            d.mean_torque_nm
+        ));
+    }
     for g in &r.regimes {
         s.push_str(&format!(
             "- {}: NRMSE {:.4} ({} windows)\n",

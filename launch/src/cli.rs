@@ -27,6 +27,17 @@ pub enum ClockArg {
     Lockstep,
 }
 
+/// Where the self-check's truth logs come from.
+#[derive(Clone, Copy, ValueEnum)]
+pub enum GeneratorArg {
+    /// The project's simulator (launch/identification.toml), with pushes on the body.
+    Simulator,
+    /// twip-truthgen: the robot written again without the simulator's code.
+    Independent,
+    /// Both, one table each.
+    Both,
+}
+
 #[derive(Subcommand)]
 pub enum Command {
     /// Start every component of a launch file, show a live status line, print a summary.
@@ -139,6 +150,13 @@ pub enum Command {
         /// Self-check: run only this case (null, back_emf, input_delay, …).
         #[arg(long)]
         case: Option<String>,
+        /// Self-check: where the truth logs come from [default: both].
+        #[arg(long, value_enum)]
+        generator: Option<GeneratorArg>,
+        /// Self-check: also write each truth log into this folder as
+        /// GENERATOR_CASE.csv (to diagnose one by hand).
+        #[arg(long, value_name = "DIR")]
+        logs: Option<PathBuf>,
         /// The nominal model's parameter file (default: the project's, as the thesis designed
         /// it: no back-EMF). Not with --self-check.
         #[arg(long, value_name = "PARAMS", conflicts_with = "self_check")]

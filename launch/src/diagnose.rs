@@ -68,6 +68,8 @@ pub fn self_check(
     seed: u64,
     duration: f64,
     case: Option<&str>,
+    generators: &[selfcheck::Generator],
+    logs: Option<&std::path::Path>,
     json: Option<&std::path::Path>,
 ) -> Result<std::process::ExitCode, Failure> {
     if let Some(c) = case
@@ -80,7 +82,8 @@ pub fn self_check(
             selfcheck::EXTRA_CASES.join(", ")
         )));
     }
-    let results = selfcheck::self_check(seed, duration, case, true).map_err(Failure::bad_input)?;
+    let results = selfcheck::self_check(seed, duration, case, generators, logs, true)
+        .map_err(Failure::bad_input)?;
     print!("{}", selfcheck::table(&results, seed, duration));
     if let Some(path) = json {
         let text = serde_json::to_string_pretty(&results).expect("results serialise");

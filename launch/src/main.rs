@@ -128,6 +128,8 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             seed,
             duration,
             case,
+            generator,
+            logs,
             model,
             json,
             html,
@@ -137,6 +139,8 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
                     ("--seed", seed.is_some()),
                     ("--duration", duration.is_some()),
                     ("--case", case.is_some()),
+                    ("--generator", generator.is_some()),
+                    ("--logs", logs.is_some()),
                 ]
                 .iter()
                 .filter(|(_, given)| *given)
@@ -150,10 +154,18 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
                     )));
                 }
             } else {
+                use twip::selfcheck::Generator;
+                let generators: &[Generator] = match generator.unwrap_or(cli::GeneratorArg::Both) {
+                    cli::GeneratorArg::Simulator => &[Generator::Simulator],
+                    cli::GeneratorArg::Independent => &[Generator::Independent],
+                    cli::GeneratorArg::Both => &Generator::ALL,
+                };
                 return diagnose::self_check(
                     seed.unwrap_or(1),
                     duration.unwrap_or(20.0),
                     case.as_deref(),
+                    generators,
+                    logs.as_deref(),
                     json.as_deref(),
                 );
             }

@@ -5,19 +5,24 @@
 //! cogging); each is diagnosed without its effects file.
 
 use serde::{Deserialize, Serialize};
-use twip_components::plan::{LaunchFile, Plan};
+use twip_components::plan::{Disturbance, LaunchFile, Plan};
 use twip_diagnosis::{Options, Report, diagnose};
 use twip_model::Params;
 use twip_model::effects::{self, Effects};
 use twip_model::rng::Rng;
 use twip_model::runlog::RunLog;
+use twip_truthgen::Truth;
 
 const LAUNCH: &str = include_str!("../identification.toml");
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CaseResult {
+    pub generator: Generator,
     pub case: String,
+    /// Pushes on the body in the truth log, and disturbances the diagnosis found in it.
+    pub pushes: usize,
+    pub disturbances_found: usize,
     /// Withheld effects and their sizes, e.g. "input_delay.delay = 0.0081".
     pub truth: Vec<(String, String, f64)>,
     pub accepted: Vec<String>,
@@ -52,22 +57,42 @@ fn gear_gap(v: f64) -> effects::Backlash {
     }
 }
 
-fn case_effects(name: &str, rng: &mut Rng) -> (Effects, Vec<(String, String, f64)>) {
+/// The same gear gap in the independent generator's form (its contact pushes only): the
+/// same stiffness and damping draws as [`gear_gap`].
+fn independent_gear(v: f64) -> twip_truthgen::Gear {
+    let g = gear_gap(v);
+    twip_truthgen::Gear {
+        width: v,
+        rotor_inertia: g.rotor_inertia_kgm2,
+        stiffness: g.contact_stiffness_nm_rad,
+        damping: g.contact_damping_nms,
+    }
+}
+
+/// The withheld effects of a case: for the simulator, for the independent generator (the
+/// same sizes in its own forms), and as (effect, parameter, size) for the judgement.
+type CaseTruth = (Effects, Truth, Vec<(String, String, f64)>);
+
+fn case_effects(name: &str, rng: &mut Rng) -> CaseTruth {
     let mut e = Effects::default();
+    let mut t = Truth::default();
     let mut u = |lo: f64, hi: f64| lo + (hi - lo) * rng.uniform();
     let (param, v) = match name {
         "back_emf_real_motor" => {
             e.back_emf = Some(effects::Damping { damping: 0.94 });
+            t.back_emf = 0.94;
             ("damping", 0.94)
         }
         "back_emf" => {
             let v = u(0.5, 1.5);
             e.back_emf = Some(effects::Damping { damping: v });
+            t.back_emf = v;
             ("damping", v)
         }
         "viscous_friction" => {
             let v = u(0.05, 0.2);
             e.viscous_friction = Some(effects::Damping { damping: v });
+            t.viscous = v;
             ("damping", v)
         }
         "coulomb_friction" => {
@@ -76,49 +101,59 @@ fn case_effects(name: &str, rng: &mut Rng) -> (Effects, Vec<(String, String, f64
                 torque: v,
                 stiction_torque: None,
             });
+            t.coulomb = v;
             ("torque", v)
         }
         "deadzone" => {
             let v = u(0.3, 1.0);
             e.deadzone = Some(effects::Deadzone { width: v });
+            t.deadzone = v;
             ("width", v)
         }
         "input_delay" => {
             let v = (u(0.004, 0.015) * 1000.0).round() / 1000.0;
             e.input_delay = Some(effects::InputDelay { delay: v });
+            t.delay = v;
             ("delay", v)
         }
         "actuator_lag" => {
             let v = u(0.005, 0.02);
             e.actuator_lag = Some(effects::ActuatorLag { time_constant: v });
+            t.lag = v;
             ("time_constant", v)
         }
         "backlash" => {
             let v = u(0.01, 0.04);
             e.backlash = Some(gear_gap(v));
+            t.gear = Some(independent_gear(v));
             ("width", v)
         }
         "gyro_bias" => {
             let v = u(0.01, 0.04) * if u(0.0, 1.0) < 0.5 { -1.0 } else { 1.0 };
             e.gyro_bias = Some(effects::GyroBias { bias: v });
+            t.gyro_bias = v;
             ("bias", v)
         }
         "tilt_offset" => {
             let v = u(0.005, 0.02) * if u(0.0, 1.0) < 0.5 { -1.0 } else { 1.0 };
             e.tilt_offset = Some(effects::TiltOffset { angle: v });
+            t.tilt_offset = v;
             ("angle", v)
         }
         "voltage_gain" => {
             let v = u(0.8, 0.92);
             e.voltage_gain = Some(effects::VoltageGain { gain: v });
+            t.voltage_gain = v;
             ("gain", v)
         }
         "back_emf+input_delay" => {
             let (a, b) = (u(0.6, 1.2), (u(0.005, 0.012) * 1000.0).round() / 1000.0);
             e.back_emf = Some(effects::Damping { damping: a });
             e.input_delay = Some(effects::InputDelay { delay: b });
+            (t.back_emf, t.delay) = (a, b);
             return (
                 e,
+                t,
                 vec![
                     ("back_emf".into(), "damping".into(), a),
                     ("input_delay".into(), "delay".into(), b),
@@ -130,8 +165,10 @@ fn case_effects(name: &str, rng: &mut Rng) -> (Effects, Vec<(String, String, f64
             let (a, b) = (u(0.6, 1.2), u(0.015, 0.04));
             e.back_emf = Some(effects::Damping { damping: a });
             e.backlash = Some(gear_gap(b));
+            (t.back_emf, t.gear) = (a, Some(independent_gear(b)));
             return (
                 e,
+                t,
                 vec![
                     ("back_emf".into(), "damping".into(), a),
                     ("backlash".into(), "width".into(), b),
@@ -144,16 +181,17 @@ fn case_effects(name: &str, rng: &mut Rng) -> (Effects, Vec<(String, String, f64
                 amplitude: a,
                 period: 0.1,
             });
-            return (e, vec![("cogging".into(), "amplitude".into(), a)]);
+            t.cogging = Some((a, 0.1));
+            return (e, t, vec![("cogging".into(), "amplitude".into(), a)]);
         }
-        _ => return (e, vec![]),
+        _ => return (e, t, vec![]),
     };
     let effect = if name == "back_emf_real_motor" {
         "back_emf"
     } else {
         name
     };
-    (e, vec![(effect.into(), param.into(), v)])
+    (e, t, vec![(effect.into(), param.into(), v)])
 }
 
 /// A truth log of the built-in identification launch, `duration` s long, with effects `fx`.
@@ -183,15 +221,101 @@ fn simulate_log(launch: &LaunchFile, fx: Effects) -> Result<RunLog, String> {
     })
 }
 
-fn run_case(launch: &LaunchFile, fx: Effects) -> Result<(Report, usize), String> {
-    let log = simulate_log(launch, fx)?;
-    let r = diagnose(
-        &log,
+/// Where a self-check's truth logs come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Generator {
+    /// The project's simulator (`twip simulate` of `launch/identification.toml`): the PRBS
+    /// excitation on the balancing LQR, with pushes on the body added.
+    Simulator,
+    /// [`twip_truthgen`]: the robot written again without the simulator's code (another
+    /// integrator, Stribeck friction, motor current, controller, estimator, set-point motion
+    /// with dither, pushes).
+    Independent,
+}
+
+impl Generator {
+    pub const ALL: [Generator; 2] = [Generator::Simulator, Generator::Independent];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Generator::Simulator => "simulator",
+            Generator::Independent => "independent",
+        }
+    }
+}
+
+/// Pushes on the body for a simulator truth log: at random times (the first within 1.5–8.5 s,
+/// then 0.5 s plus an exponential time of mean 7 s apart), 0.05–0.3 s long, 0.6–2 N·m either
+/// way: the sizes of the independent generator's pushes (1.5–5 N at the centre of mass). Larger
+/// ones topple the simulated robot, whose controller's torque is limited to 2.5 N·m.
+fn simulator_pushes(seed: u64, duration: f64) -> Vec<Disturbance> {
+    let mut rng = Rng::new(seed);
+    let mut out = vec![];
+    let mut t = 1.5 + 7.0 * rng.uniform();
+    while t < duration - 0.5 {
+        let sign = if rng.uniform() < 0.5 { -1.0 } else { 1.0 };
+        out.push(Disturbance {
+            at_s: t,
+            duration_s: 0.05 + 0.25 * rng.uniform(),
+            torque_nm: sign * (0.6 + 1.4 * rng.uniform()),
+        });
+        t += 0.5 - 7.0 * rng.uniform().max(1e-12).ln();
+    }
+    out
+}
+
+/// A case's truth log from `generator`, pushes seeded by `push_seed`.
+fn case_log(
+    generator: Generator,
+    launch: &LaunchFile,
+    fx: Effects,
+    truth: &Truth,
+    push_seed: u64,
+) -> Result<(RunLog, usize), String> {
+    let duration = launch.run.duration_s.unwrap_or(20.0);
+    match generator {
+        Generator::Simulator => {
+            let mut launch = launch.clone();
+            launch.plant.disturbance = simulator_pushes(push_seed, duration);
+            let pushes = launch.plant.disturbance.len();
+            let log = simulate_log(&launch, fx)?;
+            if let Some(r) = log.rows.iter().find(|r| r.tilt.abs() > 0.6) {
+                return Err(format!(
+                    "the simulated robot fell at {:.2} s (a truth log must balance)",
+                    r.t
+                ));
+            }
+            Ok((log, pushes))
+        }
+        Generator::Independent => {
+            let g = twip_truthgen::generate(
+                &Params::thesis(),
+                truth,
+                &twip_truthgen::Run {
+                    duration_s: duration,
+                    seed: push_seed,
+                    pushes: true,
+                },
+            );
+            if g.log.rows.len() + 1 < (duration / twip_truthgen::DT) as usize {
+                return Err(format!(
+                    "the independent generator's robot fell after {:.2} s",
+                    g.log.rows.len() as f64 * twip_truthgen::DT
+                ));
+            }
+            Ok((g.log, g.pushes.len()))
+        }
+    }
+}
+
+fn diagnose_log(log: &RunLog) -> Result<Report, String> {
+    diagnose(
+        log,
         &Params::thesis(),
         &Options::default(),
         &mut |_, _, _| {},
-    )?;
-    Ok((r, log.rows.len()))
+    )
 }
 
 /// Cases run only when asked for by name (`--case`): not yet passing on every seed.
@@ -215,130 +339,193 @@ pub const CASES: [&str; 14] = [
     "out_of_library:cogging",
 ];
 
-/// Runs every case; returns the results (pass/fail each).
+/// Runs every case on each of `generators`; returns the results (pass/fail each).
 pub fn self_check(
     seed: u64,
     duration: f64,
     only: Option<&str>,
+    generators: &[Generator],
+    logs: Option<&std::path::Path>,
     progress: bool,
 ) -> Result<Vec<CaseResult>, String> {
+    let keep = |generator: Generator, case: &str, log: &RunLog| -> Result<(), String> {
+        let Some(dir) = logs else { return Ok(()) };
+        let mut text = String::from(twip_model::runlog::header());
+        for r in &log.rows {
+            twip_model::runlog::write_row(&mut text, r);
+        }
+        let name = format!("{}_{}.csv", generator.name(), case.replace([':', '+'], "_"));
+        let path = dir.join(name);
+        std::fs::write(&path, text).map_err(|e| format!("{}: {e}", path.display()))
+    };
     let mut launch =
         LaunchFile::parse(LAUNCH, "launch/identification.toml").map_err(|e| e.to_string())?;
     launch.run.duration_s = Some(duration);
-    let mut rng = Rng::new(seed);
-    let (null, _) = run_case(&launch, Effects::default())?;
-    let floor = null.gap_before.total;
-    let mut out = vec![];
     let selected = |case: &str| match only {
         Some(o) => o == case,
         None => !EXTRA_CASES.contains(&case),
     };
-    let total = CASES
-        .iter()
-        .chain(&EXTRA_CASES)
-        .filter(|c| selected(c))
-        .count();
+    let total = generators.len()
+        * CASES
+            .iter()
+            .chain(&EXTRA_CASES)
+            .filter(|c| selected(c))
+            .count();
     let mut done = 0;
-    for &case in CASES.iter().chain(&EXTRA_CASES) {
-        // Every case draws its sizes in order, whether or not it is run, so a case's sizes
-        // do not depend on which others were selected.
-        let (fx, truth) = case_effects(case, &mut rng);
-        if !selected(case) {
-            continue;
+    let mut out = vec![];
+    for &generator in generators {
+        let mut rng = Rng::new(seed);
+        // Each case's pushes come from its own seed: other times and sizes in every log.
+        let push_seed = |k: usize| seed.wrapping_mul(1000).wrapping_add(k as u64);
+        let (null_log, null_pushes) = case_log(
+            generator,
+            &launch,
+            Effects::default(),
+            &Truth::default(),
+            push_seed(0),
+        )?;
+        let null = diagnose_log(&null_log)?;
+        if selected("null") {
+            keep(generator, "null", &null_log)?;
         }
-        done += 1;
-        if progress {
-            eprintln!("self-check {done}/{total}: {case}");
-        }
-        let r = if case == "null" {
-            null.clone()
-        } else {
-            run_case(&launch, fx)?.0
-        };
-        let mut identified = vec![];
-        let mut in_ci = vec![];
-        let mut why = vec![];
-        let mut pass = true;
-        for (effect, param, v) in &truth {
-            match r.effects.iter().find(|e| &e.name == effect) {
-                Some(e) if case != "out_of_library:cogging" => {
-                    let got = e.parameters.get(param).copied().unwrap_or(f64::NAN);
-                    let err = (got - v) / v.abs();
-                    identified.push((effect.clone(), got, err));
-                    let ci = e.ci95.get(param).copied().unwrap_or([f64::NAN; 2]);
-                    in_ci.push(ci[0] <= *v && *v <= ci[1]);
-                    if !e.accepted {
-                        pass = false;
-                        why.push(format!("{effect} not accepted"));
+        for (k, &case) in CASES.iter().chain(&EXTRA_CASES).enumerate() {
+            // Every case draws its sizes in order, whether or not it is run, so a case's sizes
+            // do not depend on which others were selected.
+            let (fx, truth_fx, truth) = case_effects(case, &mut rng);
+            if !selected(case) {
+                continue;
+            }
+            done += 1;
+            if progress {
+                eprintln!("self-check {done}/{total}: {} {case}", generator.name());
+            }
+            let (r, pushes) = if case == "null" {
+                (null.clone(), null_pushes)
+            } else {
+                let (log, pushes) = case_log(generator, &launch, fx, &truth_fx, push_seed(k))?;
+                keep(generator, case, &log)?;
+                (diagnose_log(&log)?, pushes)
+            };
+            let mut identified = vec![];
+            let mut in_ci = vec![];
+            let mut why = vec![];
+            let mut pass = true;
+            for (effect, param, v) in &truth {
+                match r.effects.iter().find(|e| &e.name == effect) {
+                    Some(e) if case != "out_of_library:cogging" => {
+                        let got = e.parameters.get(param).copied().unwrap_or(f64::NAN);
+                        let err = (got - v) / v.abs();
+                        identified.push((effect.clone(), got, err));
+                        let ci = e.ci95.get(param).copied().unwrap_or([f64::NAN; 2]);
+                        in_ci.push(ci[0] <= *v && *v <= ci[1]);
+                        if !e.accepted {
+                            pass = false;
+                            why.push(format!("{effect} not accepted"));
+                        }
+                        // A gear gap's width trades off against its contact's compliance.
+                        let tolerance = if effect == "backlash" { 0.15 } else { 0.10 };
+                        if err.abs() > tolerance {
+                            pass = false;
+                            why.push(format!("{effect}.{param} off by {:+.0} %", 100.0 * err));
+                        }
                     }
-                    if err.abs() > 0.10 {
+                    _ => {}
+                }
+            }
+            // The held-out gap above the log's own noise floor, with each window's initial
+            // state corrected (the raw k-step error also carries the re-initialisation's,
+            // which no effect removes).
+            let excess_before = r.gap_before_corrected.total - r.noise_floor_total;
+            let excess_after = r.gap_after_corrected.total - r.noise_floor_total;
+            let shrink = if excess_before > 0.0 {
+                1.0 - excess_after / excess_before
+            } else {
+                f64::NAN
+            };
+            match case {
+                "null" => {
+                    if !r.accepted.is_empty() {
                         pass = false;
-                        why.push(format!("{effect}.{param} off by {:+.0} %", 100.0 * err));
+                        why.push(format!("accepted {:?} on the nominal truth", r.accepted));
                     }
                 }
-                _ => {}
-            }
-        }
-        let excess_before = r.gap_before.total - floor;
-        let excess_after = r.gap_after.total - floor;
-        let shrink = if excess_before > 0.0 {
-            1.0 - excess_after / excess_before
-        } else {
-            f64::NAN
-        };
-        match case {
-            "null" => {
-                if !r.accepted.is_empty() {
-                    pass = false;
-                    why.push(format!("accepted {:?} on the nominal truth", r.accepted));
-                }
-            }
-            "out_of_library:cogging" => {
-                if !r.unexplained {
-                    pass = false;
-                    why.push("did not report the gap as unexplained".into());
-                }
-            }
-            _ => {
-                let n = truth.len();
-                let firsts: Vec<&str> = r.effects.iter().take(n).map(|e| e.name.as_str()).collect();
-                for (effect, _, _) in &truth {
-                    if !firsts.contains(&effect.as_str()) {
+                "out_of_library:cogging" => {
+                    if !r.unexplained {
                         pass = false;
-                        why.push(format!("{effect} not ranked first"));
+                        why.push("did not report the gap as unexplained".into());
                     }
                 }
-                // NaN (no excess gap to shrink) fails too.
-                if shrink.is_nan() || shrink < 0.8 {
-                    pass = false;
-                    why.push(format!(
-                        "excess gap shrank by {:.0} % (< 80 %)",
-                        100.0 * shrink
-                    ));
+                _ => {
+                    let n = truth.len();
+                    let firsts: Vec<&str> =
+                        r.effects.iter().take(n).map(|e| e.name.as_str()).collect();
+                    for (effect, _, _) in &truth {
+                        if !firsts.contains(&effect.as_str()) {
+                            pass = false;
+                            why.push(format!("{effect} not ranked first"));
+                        }
+                    }
+                    // NaN (no excess gap to shrink) fails too.
+                    if shrink.is_nan() || shrink < 0.8 {
+                        pass = false;
+                        why.push(format!(
+                            "excess gap shrank by {:.0} % (< 80 %)",
+                            100.0 * shrink
+                        ));
+                    }
                 }
             }
+            out.push(CaseResult {
+                generator,
+                case: case.into(),
+                pushes,
+                disturbances_found: r.disturbances.len(),
+                truth: truth.clone(),
+                accepted: r.accepted.clone(),
+                identified,
+                truth_in_ci95: in_ci,
+                gap_before: r.gap_before.total,
+                gap_after: r.gap_after.total,
+                excess_shrink: shrink.is_finite().then_some(shrink),
+                unexplained: r.unexplained,
+                pass,
+                why: why.join("; "),
+            });
         }
-        out.push(CaseResult {
-            case: case.into(),
-            truth: truth.clone(),
-            accepted: r.accepted.clone(),
-            identified,
-            truth_in_ci95: in_ci,
-            gap_before: r.gap_before.total,
-            gap_after: r.gap_after.total,
-            excess_shrink: shrink.is_finite().then_some(shrink),
-            unexplained: r.unexplained,
-            pass,
-            why: why.join("; "),
-        });
     }
     Ok(out)
 }
 
 pub fn table(results: &[CaseResult], seed: u64, duration: f64) -> String {
-    let mut s = format!(
-        "# twip diagnose --self-check (seed {seed}, {duration} s logs of launch/identification.toml)\n\n| case | truth | accepted | identified (error) | held-out gap before → after | excess shrink | result |\n|---|---|---|---|---|---|---|\n"
-    );
+    let mut s = format!("# twip diagnose --self-check (seed {seed}, {duration} s truth logs)\n");
+    for generator in Generator::ALL {
+        let of: Vec<&CaseResult> = results
+            .iter()
+            .filter(|r| r.generator == generator)
+            .collect();
+        if of.is_empty() {
+            continue;
+        }
+        s.push_str(&format!(
+            "\n## {}\n\n| case | truth | pushes (found) | accepted | identified (error) | held-out gap before → after | excess shrink | result |\n|---|---|---|---|---|---|---|---|\n",
+            match generator {
+                Generator::Simulator =>
+                    "The project's simulator (launch/identification.toml, pushes added)",
+                Generator::Independent =>
+                    "The independent generator (twip-truthgen: its own integrator, friction, motor, controller, excitation, pushes)",
+            }
+        ));
+        table_rows(&mut s, &of);
+    }
+    let passed = results.iter().filter(|r| r.pass).count();
+    s.push_str(&format!(
+        "\n{passed} passed, {} failed\n",
+        results.len() - passed
+    ));
+    s
+}
+
+fn table_rows(s: &mut String, results: &[&CaseResult]) {
     for r in results {
         let truth: Vec<String> = r
             .truth
@@ -358,13 +545,14 @@ pub fn table(results: &[CaseResult], seed: u64, duration: f64) -> String {
             })
             .collect();
         s.push_str(&format!(
-            "| {} | {} | {} | {} | {:.3} → {:.3} | {} | {} |\n",
+            "| {} | {} | {} | {} | {} | {:.3} → {:.3} | {} | {} |\n",
             r.case,
             if truth.is_empty() {
                 "none".into()
             } else {
                 truth.join(", ")
             },
+            format!("{} ({})", r.pushes, r.disturbances_found),
             if r.accepted.is_empty() {
                 "none".into()
             } else {
@@ -389,10 +577,4 @@ pub fn table(results: &[CaseResult], seed: u64, duration: f64) -> String {
             }
         ));
     }
-    let passed = results.iter().filter(|r| r.pass).count();
-    s.push_str(&format!(
-        "\n{passed} passed, {} failed\n",
-        results.len() - passed
-    ));
-    s
 }
