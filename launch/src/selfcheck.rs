@@ -545,14 +545,15 @@ fn table_rows(s: &mut String, results: &[&CaseResult]) {
             })
             .collect();
         s.push_str(&format!(
-            "| {} | {} | {} | {} | {} | {:.3} → {:.3} | {} | {} |\n",
+            "| {} | {} | {} ({}) | {} | {} | {:.3} → {:.3} | {} | {} |\n",
             r.case,
             if truth.is_empty() {
                 "none".into()
             } else {
                 truth.join(", ")
             },
-            format!("{} ({})", r.pushes, r.disturbances_found),
+            r.pushes,
+            r.disturbances_found,
             if r.accepted.is_empty() {
                 "none".into()
             } else {
