@@ -184,11 +184,6 @@ pub(crate) fn confidence(
     [lo, hi]
 }
 
-/// One-sided 99 % quantile of Student's t with `dof` degrees of freedom.
-pub(crate) fn student_t_99_one_sided(dof: usize) -> f64 {
-    student_t_quantile(0.99, dof)
-}
-
 /// Two-sided 95 % quantile of Student's t with `dof` degrees of freedom.
 fn student_t_975(dof: usize) -> f64 {
     student_t_quantile(0.975, dof)
@@ -409,7 +404,7 @@ mod tests {
         // t one-sided 99 %: 31.821 (1), 2.821 (9), 2.602 (15), 2.457 (30); two-sided 95 %:
         // 12.706 (1), 2.262 (9), 2.021 (40).
         for (k, q) in [(1, 31.821), (9, 2.821), (15, 2.602), (30, 2.457)] {
-            let t = student_t_99_one_sided(k);
+            let t = student_t_quantile(0.99, k);
             assert!((t - q).abs() < 1e-3, "t({k}) {t}");
         }
         for (k, q) in [(1, 12.706), (9, 2.262), (40, 2.021)] {
@@ -419,7 +414,7 @@ mod tests {
                 student_t_975(k)
             );
         }
-        assert_eq!(student_t_99_one_sided(0), f64::INFINITY);
+        assert_eq!(student_t_quantile(0.99, 0), f64::INFINITY);
         // A corrected level: one-sided 99.9 % with 9 degrees of freedom is 4.297.
         assert!((student_t_quantile(0.999, 9) - 4.297).abs() < 1e-3);
     }

@@ -26,9 +26,15 @@ use twip_model::Params;
 /// Half-width of the local quadratic fits that give θ1'' and θ2'', samples.
 pub const SMOOTHING_HALF_WIDTH: usize = 20;
 /// A disturbance starts where |E − median| exceeds this many robust standard deviations.
-pub const THRESHOLD_SIGMAS: f64 = 8.0;
+pub const THRESHOLD_SIGMAS: f64 = 5.0;
 /// Disturbances closer than this are one, s.
 pub const MERGE_S: f64 = 0.1;
+/// No disturbance is looked for this close to a segment's start or end, s (the tilt
+/// estimate's time constant: see [`crate::prepared::TILT_FILTER_S`]).
+pub const EDGE_S: f64 = 0.5;
+/// Each disturbance is widened by this on both sides, s: its rise and fall lie under the
+/// threshold.
+pub const PAD_S: f64 = 0.05;
 /// Shortest disturbance reported, s (a single noisy sample is none).
 pub const MIN_DURATION_S: f64 = 0.01;
 
@@ -86,7 +92,7 @@ pub fn external_torque(
 }
 
 /// y ≈ a + b·(t − c) + q·(t − c)² by least squares: (value a, slope b, second derivative 2q).
-fn quadratic_fit(ts: &[f64], ys: &[f64], c: f64) -> (f64, f64, f64) {
+pub(crate) fn quadratic_fit(ts: &[f64], ys: &[f64], c: f64) -> (f64, f64, f64) {
     // In units of the half-span, so that the normal equations are well conditioned.
     let h = ts
         .iter()
@@ -116,17 +122,45 @@ fn quadratic_fit(ts: &[f64], ys: &[f64], c: f64) -> (f64, f64, f64) {
     }
 }
 
-/// The disturbances in the series `e` (sampled at `t`, period `dt`): the runs described in the
-/// module's doc.
-pub fn find(t: &[f64], e: &[f64], dt: f64) -> Vec<(usize, usize)> {
+/// The smallest spread [`find`] assumes, as a share of the robot's gravity torque m2·g·L: on
+/// a noise-free log the median deviation is nearly zero, and the smoothing's own error at a
+/// torque step would count as a push.
+pub const MIN_SIGMA_OF_GRAVITY_TORQUE: f64 = 0.002;
+
+/// The disturbances in the series `e` (sampled at `t`, period `dt`) of a robot whose gravity
+/// torque m2·g·L is `gravity_torque`: the runs described in the module's doc.
+pub fn find(
+    t: &[f64],
+    e: &[f64],
+    dt: f64,
+    gravity_torque: f64,
+    seg_start: &[usize],
+    seg_end: &[usize],
+) -> Vec<(usize, usize)> {
     if e.len() < 10 {
         return vec![];
     }
     let base = baseline(e, dt);
-    let dev: Vec<f64> = e.iter().zip(&base).map(|(v, b)| v - b).collect();
-    let mut abs: Vec<f64> = dev.iter().map(|v| v.abs()).collect();
+    // Near a segment's ends the tilt estimate has only one side to go on (its filter's time
+    // constant), and E with it: nothing is looked for there.
+    let edge = (EDGE_S / dt).round() as usize;
+    let dev: Vec<f64> = (0..e.len())
+        .map(|k| {
+            if k < seg_start[k] + edge || k + edge >= seg_end[k] {
+                0.0
+            } else {
+                e[k] - base[k]
+            }
+        })
+        .collect();
+    let mut abs: Vec<f64> = dev.iter().filter(|v| **v != 0.0).map(|v| v.abs()).collect();
+    if abs.is_empty() {
+        return vec![];
+    }
     abs.sort_by(f64::total_cmp);
-    let sigma = (1.4826 * abs[abs.len() / 2]).max(1e-9);
+    let sigma = (1.4826 * abs[abs.len() / 2])
+        .max(MIN_SIGMA_OF_GRAVITY_TORQUE * gravity_torque.abs())
+        .max(1e-9);
     let (hi, lo) = (THRESHOLD_SIGMAS * sigma, 0.5 * THRESHOLD_SIGMAS * sigma);
     let above = |k: usize, level: f64| dev[k].abs() > level;
     let mut runs: Vec<(usize, usize)> = vec![];
@@ -151,6 +185,12 @@ pub fn find(t: &[f64], e: &[f64], dt: f64) -> Vec<(usize, usize)> {
     }
     let min = (MIN_DURATION_S / dt).round() as usize;
     runs.retain(|(a, b)| b - a >= min.max(1));
+    // A push's rise and fall sit under the threshold: its windows reach further.
+    let pad = (PAD_S / dt).round() as usize;
+    for r in &mut runs {
+        r.0 = r.0.saturating_sub(pad);
+        r.1 = (r.1 + pad).min(e.len());
+    }
     runs
 }
 
@@ -228,15 +268,19 @@ mod tests {
         let t: Vec<f64> = (0..10_000).map(|k| k as f64 * dt).collect();
         let mut rng = twip_model::rng::Rng::new(3);
         let mut e: Vec<f64> = t.iter().map(|_| 0.3 + 0.05 * rng.gaussian()).collect();
-        assert!(find(&t, &e, dt).is_empty(), "noise alone");
+        assert!(
+            find(&t, &e, dt, 13.7, &vec![0; t.len()], &vec![t.len(); t.len()]).is_empty(),
+            "noise alone"
+        );
         for (k, v) in e.iter_mut().enumerate().skip(4000).take(150) {
             *v += 2.0 * (std::f64::consts::PI * (k - 4000) as f64 / 150.0).sin();
         }
-        let runs = find(&t, &e, dt);
+        let runs = find(&t, &e, dt, 13.7, &vec![0; t.len()], &vec![t.len(); t.len()]);
         assert_eq!(runs.len(), 1, "{runs:?}");
         let d = &describe(&t, &e, dt, &runs)[0];
-        assert!((d.start_s - 4.0).abs() < 0.02, "{d:?}");
-        assert!((d.duration_s - 0.15).abs() < 0.04, "{d:?}");
+        // Widened by PAD_S on either side.
+        assert!((d.start_s - (4.0 - PAD_S)).abs() < 0.02, "{d:?}");
+        assert!((d.duration_s - (0.15 + 2.0 * PAD_S)).abs() < 0.04, "{d:?}");
         assert!((d.peak_torque_nm - 2.0).abs() < 0.2, "{d:?}");
     }
 

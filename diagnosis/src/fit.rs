@@ -83,7 +83,7 @@ pub(crate) fn minimise_with(
 /// Fits candidates of the library on the identification windows `id`.
 pub(crate) struct Fitter<'a> {
     pred: &'a Predictor<'a>,
-    proj: &'a InitProjection,
+    pub(crate) proj: &'a InitProjection,
     lib: &'a [Candidate],
     id: &'a [usize],
     /// The forms that a search produced (a form never searched keeps its starting values,

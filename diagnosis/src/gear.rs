@@ -92,7 +92,16 @@ impl GearContact {
         // below compiles to a mask).
         let pen = (gap - self.half).max(0.0) + (gap + self.half).min(0.0);
         let damping = if pen != 0.0 { self.c * rate } else { 0.0 };
-        self.k * pen + damping
+        // A contact pushes, never pulls: while the faces separate, the damping cannot make
+        // the torque change sign.
+        let f = self.k * pen + damping;
+        if pen > 0.0 {
+            f.max(0.0)
+        } else if pen < 0.0 {
+            f.min(0.0)
+        } else {
+            0.0
+        }
     }
 }
 

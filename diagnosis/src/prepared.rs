@@ -67,6 +67,42 @@ fn local_fit(ts: &[f64], ys: &[f64], c: f64) -> (f64, f64) {
     (a, b)
 }
 
+/// Half-width of the local fits that give the sensor point's acceleration for the tilt
+/// estimate, samples.
+const ACCEL_CORRECTION_HALF_WIDTH: usize = 90;
+
+/// The accelerometer's tilt reading with the sensor point's acceleration (the axle's r·θ1''
+/// and the body's h·θ2'') taken out: what it would read at rest, to first order.
+fn accel_tilt_at_rest(
+    t: &[f64],
+    y: &[[f64; 3]],
+    seg_start: &[usize],
+    seg_end: &[usize],
+    params: &Params,
+) -> Vec<f64> {
+    let (r, h, g) = (
+        params.body.wheel_radius_m,
+        params.sensors.accel_mount_height_m,
+        params.body.gravity_m_s2,
+    );
+    let enc: Vec<f64> = y.iter().map(|v| v[2]).collect();
+    let rate: Vec<f64> = y.iter().map(|v| v[1]).collect();
+    (0..t.len())
+        .map(|k| {
+            let lo = k
+                .saturating_sub(ACCEL_CORRECTION_HALF_WIDTH)
+                .max(seg_start[k]);
+            let hi = (k + ACCEL_CORRECTION_HALF_WIDTH + 1).min(seg_end[k]);
+            if hi - lo < 5 {
+                return y[k][0];
+            }
+            let rel_acc = crate::disturbance::quadratic_fit(&t[lo..hi], &enc[lo..hi], t[k]).2;
+            let tilt_acc = crate::disturbance::quadratic_fit(&t[lo..hi], &rate[lo..hi], t[k]).1;
+            y[k][0] + (r * (rel_acc + tilt_acc) + h * tilt_acc) / g
+        })
+        .collect()
+}
+
 /// Time constant of the complementary filter that estimates θ2 for the initial states, s:
 /// the gyro's integral above 1/(2π·τ), the accelerometer's tilt below, so the accelerometer's
 /// own wheel-acceleration error (zero-mean) is filtered out. Model-free.
@@ -102,22 +138,30 @@ impl Prepared {
             .map(|r| [r.tilt, r.tilt_rate, r.encoder_angle])
             .collect();
         let v: Vec<f64> = log.rows.iter().map(|r| r.voltage).collect();
+        // The accelerometer's tilt reading less what the sensor point's own acceleration adds
+        // (kinematics, no model): a robot that drives accelerates for seconds, and its
+        // reading is then off by r·θ1''/g (0.025 rad at 4 rad/s² on the thesis's robot),
+        // which the complementary filter below would keep. θ1'' = (θ1 − θ2)'' + θ2'' from
+        // local quadratic fits of the encoder and the gyro (their noise is filtered away).
+        let reference = accel_tilt_at_rest(&t, &y, &seg_start, &seg_end, params);
         // θ2 estimate: complementary filter, run forward and backward (zero phase).
         let alpha = TILT_FILTER_S / (TILT_FILTER_S + dt);
         let mut fwd = vec![0.0; n];
         for k in 0..n {
             fwd[k] = if k == seg_start[k] {
-                y[k][0]
+                reference[k]
             } else {
-                alpha * (fwd[k - 1] + 0.5 * (y[k][1] + y[k - 1][1]) * dt) + (1.0 - alpha) * y[k][0]
+                alpha * (fwd[k - 1] + 0.5 * (y[k][1] + y[k - 1][1]) * dt)
+                    + (1.0 - alpha) * reference[k]
             };
         }
         let mut bwd = vec![0.0; n];
         for k in (0..n).rev() {
             bwd[k] = if k + 1 == seg_end[k] {
-                y[k][0]
+                reference[k]
             } else {
-                alpha * (bwd[k + 1] - 0.5 * (y[k][1] + y[k + 1][1]) * dt) + (1.0 - alpha) * y[k][0]
+                alpha * (bwd[k + 1] - 0.5 * (y[k][1] + y[k + 1][1]) * dt)
+                    + (1.0 - alpha) * reference[k]
             };
         }
         let theta2: Vec<f64> = fwd.iter().zip(&bwd).map(|(a, b)| 0.5 * (a + b)).collect();
@@ -176,7 +220,8 @@ impl Prepared {
         let external_torque = crate::disturbance::external_torque(
             params, &t, &tilt, &theta2, &rate, &seg_start, &seg_end,
         );
-        let disturbances = crate::disturbance::find(&t, &external_torque, dt);
+        let disturbances =
+            crate::disturbance::find(&t, &external_torque, dt, params.a(), &seg_start, &seg_end);
         let mut disturbed_before = vec![0u32; n + 1];
         {
             let mut mark = vec![false; n];
@@ -296,5 +341,51 @@ mod tests {
         }
         let d = super::Prepared::new(&log, &twip_model::Params::thesis());
         assert!(d.noise[2] < 1e-6, "{}", d.noise[2]);
+    }
+
+    #[test]
+    fn the_tilt_estimate_is_not_fooled_by_a_robot_that_accelerates_for_seconds() {
+        // Upright throughout, the wheels accelerating at ±4 rad/s² in 1 s phases: the
+        // accelerometer's reading is off by r·θ1''/g ≈ 0.025 rad for a whole second, longer
+        // than the complementary filter's time constant. The estimate must not follow it.
+        let p = twip_model::Params::thesis();
+        let (r, g) = (p.body.wheel_radius_m, p.body.gravity_m_s2);
+        let lsb = 2.0 * std::f64::consts::PI / 4000.0;
+        let (mut angle, mut speed) = (0.0f64, 0.0f64);
+        let rows: Vec<LogRow> = (0..8000)
+            .map(|k| {
+                let t = k as f64 * 1e-3;
+                let acc = if (t as i64) % 2 == 0 { 4.0 } else { -4.0 };
+                let row = LogRow {
+                    t,
+                    voltage: acc,
+                    tilt: (-r * acc).atan2(g),
+                    tilt_rate: 0.0,
+                    encoder_angle: (angle / lsb).floor() * lsb,
+                    torque_cmd: None,
+                    battery_voltage: None,
+                };
+                speed += acc * 1e-3;
+                angle += speed * 1e-3;
+                row
+            })
+            .collect();
+        let log = RunLog {
+            rows,
+            dropped: vec![],
+            has_torque_cmd: false,
+            has_battery_voltage: false,
+            ..Default::default()
+        };
+        let d = super::Prepared::new(&log, &p);
+        let worst = (500..7500).map(|k| d.x0[k][2].abs()).fold(0.0, f64::max);
+        // Uncorrected, 0.025 rad for most of each phase; what remains is the local fits'
+        // smoothing of the steps in acceleration.
+        assert!(worst < 0.004, "tilt estimate off by {worst} rad");
+        let typical = (500..7500).map(|k| d.x0[k][2].abs()).sum::<f64>() / 7000.0;
+        assert!(
+            typical < 0.001,
+            "tilt estimate off by {typical} rad on average"
+        );
     }
 }

@@ -327,7 +327,10 @@ pub fn accepted_params(r: &Report, p: &Params) -> EffectParams {
 
 /// Recomputes the series of the figures for a diagnosed log.
 pub fn plot_data(log: &RunLog, params: &Params, o: &Options, r: &Report) -> PlotData {
-    let d = Prepared::new(log, params);
+    let mut d = Prepared::new(log, params);
+    if o.keep_disturbances {
+        d.keep_disturbances();
+    }
     let pred = Predictor::new(&d, params);
     let h = ((o.horizon_s / d.dt).round() as usize).max(2);
     let after = accepted_params(r, params);

@@ -74,14 +74,23 @@ impl<'a> Stepwise<'a> {
     /// Is going from `cur` to `new` a significant held-out gain? Paired across held-out
     /// blocks, one-sided 99 % (Student's t with blocks − 1 degrees of freedom), plus a floor
     /// of 2 % of the remaining excess over the noise floor so that fitting noise is not taken
-    /// for an effect.
+    /// for an effect. Paired on the log of each block's error: an effect's gain grows with how
+    /// much a block exercises it (back-EMF gains most where the wheels turn fastest), so the
+    /// blocks' differences spread with their size while their ratios do not.
     pub(crate) fn significant(&self, cur: &Held, new: &Held) -> bool {
-        let diffs: Vec<f64> = cur.1.iter().zip(&new.1).map(|(a, b)| a - b).collect();
+        let level = 0.99;
+        let diffs: Vec<f64> = cur
+            .1
+            .iter()
+            .zip(&new.1)
+            .map(|(a, b)| a.max(1e-300).ln() - b.max(1e-300).ln())
+            .collect();
         let n = diffs.len() as f64;
         let mean = diffs.iter().sum::<f64>() / n;
         let sd =
             (diffs.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0)).sqrt();
-        mean > crate::assess::student_t_99_one_sided(diffs.len().saturating_sub(1)) * sd / n.sqrt()
+        mean > crate::assess::student_t_quantile(level, diffs.len().saturating_sub(1)) * sd
+            / n.sqrt()
             && cur.0 - new.0 > 0.02 * (cur.0 - self.floor).max(1e-6)
     }
 
@@ -231,7 +240,16 @@ impl<'a> Stepwise<'a> {
                     .then(a.2.0.total_cmp(&b.2.0))
             });
             let (c0, e0, h0) = &tried[0];
-            let accept = self.significant(&current, h0) && !c0.at_bound((c0.get)(e0));
+            // Accepted only if its gain is significant, its value is inside its physical
+            // range, and its 95 % interval excludes the no-effect value. (A Bonferroni
+            // correction for the candidates tried, 1 − 0.01/m, was measured and not kept:
+            // on seed 1 it lost a true viscous friction and still accepted a deadzone for
+            // cogging.)
+            let accept = self.significant(&current, h0) && !c0.at_bound((c0.get)(e0)) && {
+                let ci = crate::assess::confidence(self.fitter.proj, self.pred, self.split, c0, e0);
+                let none = (c0.get)(&EffectParams::default());
+                !(ci[0] <= none && none <= ci[1])
+            };
             for (k, (c, e, h)) in tried.iter().enumerate() {
                 let sig = self.significant(&current, h);
                 if sig {

@@ -239,9 +239,29 @@ pub fn bench_diagnosis(seconds: f64, runs: usize, json: Option<&PathBuf>) -> Res
             .map(|n| n.get())
             .unwrap_or(0)
     );
+    let mut logs = vec![];
     for (name, fx) in cases {
+        logs.push((name.to_string(), twip::selfcheck::truth_log(seconds, fx)?));
+    }
+    // The independent generator: other excitation (set-point motion), pushes on the body.
+    logs.push((
+        "independent: back_emf 0.94, pushes".to_string(),
+        twip_truthgen::generate(
+            &params,
+            &twip_truthgen::Truth {
+                back_emf: 0.94,
+                ..Default::default()
+            },
+            &twip_truthgen::Run {
+                duration_s: seconds,
+                seed: 1,
+                pushes: true,
+            },
+        )
+        .log,
+    ));
+    for (name, log) in logs {
         eprintln!("diagnosis: {name} …");
-        let log = twip::selfcheck::truth_log(seconds, fx)?;
         let mut times = vec![];
         let mut report = None;
         for _ in 0..runs.max(1) {
@@ -279,7 +299,7 @@ pub fn bench_diagnosis(seconds: f64, runs: usize, json: Option<&PathBuf>) -> Res
             }
         );
         figures.push(DiagnosisFigure {
-            case: name.into(),
+            case: name,
             log_seconds: seconds,
             runs: times.len(),
             wall_s: wall,

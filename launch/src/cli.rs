@@ -161,6 +161,10 @@ pub enum Command {
         /// it: no back-EMF). Not with --self-check.
         #[arg(long, value_name = "PARAMS", conflicts_with = "self_check")]
         model: Option<PathBuf>,
+        /// Keep the windows that overlap a disturbance (a push, a bump) in the fit and the
+        /// tests; they are still found and listed. By default they are left out.
+        #[arg(long)]
+        keep_disturbances: bool,
         /// Also write the report as JSON.
         #[arg(long, value_name = "PATH")]
         json: Option<PathBuf>,
@@ -200,9 +204,9 @@ pub enum Command {
         /// Number of lockstep runs [default: 5]; with --diagnosis, runs per log [default: 3].
         #[arg(long)]
         runs: Option<usize>,
-        /// Benchmark the diagnosis instead: the time `twip diagnose` takes on four
-        /// identification logs (a null log, back-EMF, back-EMF with an input delay, backlash)
-        /// and what it identified.
+        /// Benchmark the diagnosis instead: the time `twip diagnose` takes on five logs (of
+        /// the simulator: a null log, back-EMF, back-EMF with an input delay, backlash; of the
+        /// independent generator: back-EMF with pushes) and what it identified.
         #[arg(long)]
         diagnosis: bool,
         /// Also write the figures as JSON.

@@ -10,6 +10,7 @@ pub fn diagnose(
     model: Option<&Path>,
     json: Option<&Path>,
     html_out: Option<&Path>,
+    keep_disturbances: bool,
 ) -> Result<(), String> {
     use std::io::{IsTerminal, Write};
     let text = std::fs::read_to_string(log).map_err(|e| format!("{}: {e}", log.display()))?;
@@ -43,7 +44,10 @@ pub fn diagnose(
         }
         let _ = err.flush();
     };
-    let options = twip_diagnosis::Options::default();
+    let options = twip_diagnosis::Options {
+        keep_disturbances,
+        ..Default::default()
+    };
     let report = twip_diagnosis::diagnose(&parsed, &params, &options, &mut progress)?;
     if tty {
         eprintln!();
@@ -70,6 +74,7 @@ pub fn self_check(
     case: Option<&str>,
     generators: &[selfcheck::Generator],
     logs: Option<&std::path::Path>,
+    keep_disturbances: bool,
     json: Option<&std::path::Path>,
 ) -> Result<std::process::ExitCode, Failure> {
     if let Some(c) = case
@@ -82,8 +87,19 @@ pub fn self_check(
             selfcheck::EXTRA_CASES.join(", ")
         )));
     }
-    let results = selfcheck::self_check(seed, duration, case, generators, logs, true)
-        .map_err(Failure::bad_input)?;
+    let results = selfcheck::self_check(
+        seed,
+        duration,
+        case,
+        generators,
+        logs,
+        &twip_diagnosis::Options {
+            keep_disturbances,
+            ..Default::default()
+        },
+        true,
+    )
+    .map_err(Failure::bad_input)?;
     print!("{}", selfcheck::table(&results, seed, duration));
     if let Some(path) = json {
         let text = serde_json::to_string_pretty(&results).expect("results serialise");

@@ -130,6 +130,7 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             case,
             generator,
             logs,
+            keep_disturbances,
             model,
             json,
             html,
@@ -166,6 +167,7 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
                     case.as_deref(),
                     generators,
                     logs.as_deref(),
+                    keep_disturbances,
                     json.as_deref(),
                 );
             }
@@ -175,6 +177,7 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
                 model.as_deref(),
                 json.as_deref(),
                 html.as_deref(),
+                keep_disturbances,
             ))
         }
         Command::Reproduce { params, json, out } => {

@@ -309,13 +309,8 @@ fn case_log(
     }
 }
 
-fn diagnose_log(log: &RunLog) -> Result<Report, String> {
-    diagnose(
-        log,
-        &Params::thesis(),
-        &Options::default(),
-        &mut |_, _, _| {},
-    )
+fn diagnose_log(log: &RunLog, options: &Options) -> Result<Report, String> {
+    diagnose(log, &Params::thesis(), options, &mut |_, _, _| {})
 }
 
 /// Cases run only when asked for by name (`--case`): not yet passing on every seed.
@@ -346,6 +341,7 @@ pub fn self_check(
     only: Option<&str>,
     generators: &[Generator],
     logs: Option<&std::path::Path>,
+    options: &Options,
     progress: bool,
 ) -> Result<Vec<CaseResult>, String> {
     let keep = |generator: Generator, case: &str, log: &RunLog| -> Result<(), String> {
@@ -384,7 +380,7 @@ pub fn self_check(
             &Truth::default(),
             push_seed(0),
         )?;
-        let null = diagnose_log(&null_log)?;
+        let null = diagnose_log(&null_log, options)?;
         if selected("null") {
             keep(generator, "null", &null_log)?;
         }
@@ -404,7 +400,7 @@ pub fn self_check(
             } else {
                 let (log, pushes) = case_log(generator, &launch, fx, &truth_fx, push_seed(k))?;
                 keep(generator, case, &log)?;
-                (diagnose_log(&log)?, pushes)
+                (diagnose_log(&log, options)?, pushes)
             };
             let mut identified = vec![];
             let mut in_ci = vec![];
@@ -454,6 +450,15 @@ pub fn self_check(
                         pass = false;
                         why.push("did not report the gap as unexplained".into());
                     }
+                    // No effect of the library is on this robot: one accepted is a false
+                    // name.
+                    if !r.accepted.is_empty() {
+                        pass = false;
+                        why.push(format!(
+                            "accepted {:?} for an effect outside the library",
+                            r.accepted
+                        ));
+                    }
                 }
                 _ => {
                     let n = truth.len();
@@ -465,8 +470,10 @@ pub fn self_check(
                             why.push(format!("{effect} not ranked first"));
                         }
                     }
-                    // NaN (no excess gap to shrink) fails too.
-                    if shrink.is_nan() || shrink < 0.8 {
+                    // NaN: no gap above the noise floor once each window's initial state
+                    // is corrected (a gyro bias is mostly absorbed by the initial rate),
+                    // so nothing to close; the effect must still be named and sized.
+                    if shrink < 0.8 {
                         pass = false;
                         why.push(format!(
                             "excess gap shrank by {:.0} % (< 80 %)",

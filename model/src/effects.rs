@@ -433,8 +433,11 @@ impl TruePlant {
                 } else {
                     0.0
                 };
+                // A contact pushes, never pulls: while the faces separate, the damping cannot
+                // make the torque change sign.
                 let contact = if pen != 0.0 {
-                    b.contact_stiffness_nm_rad * pen + b.contact_damping_nms * (x[5] - rel)
+                    let f = b.contact_stiffness_nm_rad * pen + b.contact_damping_nms * (x[5] - rel);
+                    if pen > 0.0 { f.max(0.0) } else { f.min(0.0) }
                 } else {
                     0.0
                 };
