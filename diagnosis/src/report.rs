@@ -305,6 +305,9 @@ pub struct PlotData {
     /// (|θ1' − θ2'| at the window start, window NRMSE) before and after.
     pub speed_before: Vec<(f64, f64)>,
     pub speed_after: Vec<(f64, f64)>,
+    /// (t, external generalised force E, N·m) every 10 ms: what the disturbances are found in
+    /// (see [`crate::disturbance`]).
+    pub external_torque: Vec<(f64, f64)>,
 }
 
 /// The accepted effects of a report as predictor parameters.
@@ -356,6 +359,11 @@ pub fn plot_data(log: &RunLog, params: &Params, o: &Options, r: &Report) -> Plot
         p.speed_before.push((rel, sb.total(&d.std)));
         p.speed_after.push((rel, sa.total(&d.std)));
     }
+    let every = ((0.01 / d.dt).round() as usize).max(1);
+    p.external_torque = (0..d.len())
+        .step_by(every)
+        .map(|k| (d.t[k], d.external_torque[k]))
+        .collect();
     for w in r.worst_windows.iter().take(3) {
         let i = d.t.partition_point(|&t| t < w.start_s);
         if i + 1 >= d.len() {

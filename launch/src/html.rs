@@ -260,6 +260,46 @@ pub fn report(r: &Report, p: &PlotData, log_name: &str) -> Res {
         ],
         Style::Points,
     )?);
+    body.push_str("<h2>Disturbances</h2>");
+    // Each disturbance as a pulse of its peak's height over its span, on a zero line.
+    let found: Vec<(f64, f64)> = r
+        .disturbances
+        .iter()
+        .flat_map(|d| {
+            let end = d.start_s + d.duration_s;
+            [
+                (d.start_s, 0.0),
+                (d.start_s, d.peak_torque_nm),
+                (end, d.peak_torque_nm),
+                (end, 0.0),
+            ]
+        })
+        .collect();
+    body.push_str(&xy(
+        "External generalised force E (every wheel–body torque cancels in it): pushes stand out",
+        "time (s)",
+        "E (N·m)",
+        &[
+            ("E", RGBColor(90, 90, 90), &p.external_torque),
+            ("disturbances found (span, peak)", red, &found),
+        ],
+        Style::Lines,
+    )?);
+    if r.disturbances.is_empty() {
+        body.push_str("<p>None found.</p>");
+    } else {
+        body.push_str("<ul>");
+        for d in &r.disturbances {
+            body.push_str(&format!(
+                "<li>at {:.3} s for {:.0} ms: equivalent body torque {:+.2} N·m at its peak, {:+.2} N·m on average (left out of the fit and the tests)</li>",
+                d.start_s,
+                d.duration_s * 1e3,
+                d.peak_torque_nm,
+                d.mean_torque_nm
+            ));
+        }
+        body.push_str("</ul>");
+    }
     body.push_str("<h2>Regimes</h2><ul>");
     for g in &r.regimes {
         body.push_str(&format!(
