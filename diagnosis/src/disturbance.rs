@@ -11,13 +11,15 @@
 //! which is the external generalised force on the robot: zero for the nominal robot (plus
 //! measurement noise), a steady offset for a centre-of-mass offset or a wrong parameter, and a
 //! burst for a push. Its unit is N·m: a pure torque on the body of that size gives that E,
-//! which is the "equivalent body torque" a report gives. θ1'' and θ2'' come from local
-//! quadratic fits (±[`SMOOTHING_HALF_WIDTH`] samples) of the encoder-plus-tilt angle and
-//! the gyro, θ2 from the zero-phase complementary filter of [`crate::prepared`].
+//! which is the "equivalent body torque" a report gives. θ2' and θ2'' come from local
+//! quadratic fits (±[`SMOOTHING_HALF_WIDTH`] samples) of the gyro, θ1'' from the
+//! accelerometer's smoothed reading (see [`external_torque`]), θ2 from the zero-phase
+//! complementary filter of [`crate::prepared`].
 //!
-//! A disturbance is a run of samples where |E − median| exceeds [`THRESHOLD_SIGMAS`] robust
-//! standard deviations (1.4826·MAD), extended while it exceeds half that, merged with runs less
-//! than [`MERGE_S`] apart. The fit's and the tests' windows that overlap one (with the
+//! A disturbance is a run of samples where E departs from its running median by more than
+//! [`THRESHOLD_SIGMAS`] robust standard deviations (1.4826·MAD), extended while it exceeds
+//! half that, merged with runs less than [`MERGE_S`] apart, widened by [`PAD_S`]; none is
+//! looked for within [`EDGE_S`] of a segment's ends. The fit's and the tests' windows that overlap one (with the
 //! initial-state regression's reach) are left out; the events are listed in the report.
 
 use serde::{Deserialize, Serialize};

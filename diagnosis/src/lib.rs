@@ -224,6 +224,7 @@ pub fn diagnose(
         effects,
         accepted: sel.kinds.iter().map(|k| k.name().to_string()).collect(),
         disturbances: disturbance::describe(&d.t, &d.external_torque, d.dt, &d.disturbances),
+        disturbances_left_out: !o.keep_disturbances,
         regimes,
         worst_windows: worst,
         bands,

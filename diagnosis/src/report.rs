@@ -125,6 +125,8 @@ pub struct Report {
     /// Sparse disturbances found in the log (pushes, bumps): part of where the gap lies,
     /// left out of the fit and the tests (see [`crate::disturbance`]).
     pub disturbances: Vec<crate::disturbance::Disturbance>,
+    /// Their windows were left out of the fit and the tests (not with `keep_disturbances`).
+    pub disturbances_left_out: bool,
     pub regimes: Vec<Regime>,
     pub worst_windows: Vec<Window>,
     pub bands: Vec<Band>,
@@ -255,11 +257,16 @@ pub fn markdown(r: &Report) -> String {
     s.push_str("\nWhere the nominal gap lies:\n\n");
     for d in &r.disturbances {
         s.push_str(&format!(
-            "- a disturbance at {:.3} s for {:.0} ms: equivalent body torque {:+.2} N·m at its peak, {:+.2} N·m on average (left out of the fit and the tests)\n",
+            "- a disturbance at {:.3} s for {:.0} ms: equivalent body torque {:+.2} N·m at its peak, {:+.2} N·m on average ({})\n",
             d.start_s,
             d.duration_s * 1e3,
             d.peak_torque_nm,
-            d.mean_torque_nm
+            d.mean_torque_nm,
+            if r.disturbances_left_out {
+                "left out of the fit and the tests"
+            } else {
+                "kept in the fit and the tests"
+            }
         ));
     }
     for g in &r.regimes {

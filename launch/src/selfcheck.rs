@@ -346,6 +346,7 @@ pub fn self_check(
 ) -> Result<Vec<CaseResult>, String> {
     let keep = |generator: Generator, case: &str, log: &RunLog| -> Result<(), String> {
         let Some(dir) = logs else { return Ok(()) };
+        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
         let mut text = String::from(twip_model::runlog::header());
         for r in &log.rows {
             twip_model::runlog::write_row(&mut text, r);

@@ -496,7 +496,13 @@ pub fn generate(p: &Params, truth: &Truth, run: &Run) -> Generated {
     let mut next_switch = 0.0;
     let height = truth.accel_height_m.unwrap_or(s.accel_mount_height_m);
     let counts_per_rad = 4.0 * s.encoder_pulses_per_rev as f64 / (2.0 * PI);
-    let quantise = |v: f64| (v / s.adc_resolution_v).round() * s.adc_resolution_v;
+    let quantise = |v: f64| {
+        if s.adc_resolution_v > 0.0 {
+            (v / s.adc_resolution_v).round() * s.adc_resolution_v
+        } else {
+            v
+        }
+    };
 
     let mut rows = Vec::with_capacity(steps);
     for step in 0..steps {
