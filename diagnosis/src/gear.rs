@@ -513,7 +513,14 @@ fn filter(
             // base + slope·(contact torque).
             let [base, slope] = resp.reading[k];
             let var = d.noise[0].powi(2) + (slope * TORQUE_MODEL_STD).powi(2);
-            let (y, inv_var) = (d.y[k][0] - base, 1.0 / var);
+            // During a disturbance (a push moves the bodies, and with them the reading) the
+            // reading says nothing about the contact: the particles fly on unweighed.
+            let inv_var = if d.undisturbed(k, k + 1) {
+                1.0 / var
+            } else {
+                0.0
+            };
+            let y = d.y[k][0] - base;
             let mut touching = 0.0;
             for p in 0..PARTICLES {
                 let i = Noise::bits(k, p, 3);
