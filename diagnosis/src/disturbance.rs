@@ -50,6 +50,25 @@ pub struct Disturbance {
     pub mean_torque_nm: f64,
 }
 
+impl Disturbance {
+    /// "at T s for D ms: equivalent body torque …", and whether its windows were `left_out`
+    /// of the fit and the tests: the report's line (Markdown and HTML).
+    pub fn summary(&self, left_out: bool) -> String {
+        format!(
+            "at {:.3} s for {:.0} ms: equivalent body torque {:+.2} N·m at its peak, {:+.2} N·m on average ({})",
+            self.start_s,
+            self.duration_s * 1e3,
+            self.peak_torque_nm,
+            self.mean_torque_nm,
+            if left_out {
+                "left out of the fit and the tests"
+            } else {
+                "kept in the fit and the tests"
+            }
+        )
+    }
+}
+
 /// The external generalised force E at each sample (see the module's doc), N·m, from the
 /// log's accelerometer tilt `tilt`, estimated tilts `theta2`, gyro `rate` and times `t`,
 /// within segments `[seg_start[k], seg_end[k])`.

@@ -257,16 +257,8 @@ pub fn markdown(r: &Report) -> String {
     s.push_str("\nWhere the nominal gap lies:\n\n");
     for d in &r.disturbances {
         s.push_str(&format!(
-            "- a disturbance at {:.3} s for {:.0} ms: equivalent body torque {:+.2} N·m at its peak, {:+.2} N·m on average ({})\n",
-            d.start_s,
-            d.duration_s * 1e3,
-            d.peak_torque_nm,
-            d.mean_torque_nm,
-            if r.disturbances_left_out {
-                "left out of the fit and the tests"
-            } else {
-                "kept in the fit and the tests"
-            }
+            "- a disturbance {}\n",
+            d.summary(r.disturbances_left_out)
         ));
     }
     for g in &r.regimes {

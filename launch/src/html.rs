@@ -291,16 +291,8 @@ pub fn report(r: &Report, p: &PlotData, log_name: &str) -> Res {
         body.push_str("<ul>");
         for d in &r.disturbances {
             body.push_str(&format!(
-                "<li>at {:.3} s for {:.0} ms: equivalent body torque {:+.2} N·m at its peak, {:+.2} N·m on average ({})</li>",
-                d.start_s,
-                d.duration_s * 1e3,
-                d.peak_torque_nm,
-                d.mean_torque_nm,
-                if r.disturbances_left_out {
-                    "left out of the fit and the tests"
-                } else {
-                    "kept in the fit and the tests"
-                }
+                "<li>{}</li>",
+                esc(&d.summary(r.disturbances_left_out))
             ));
         }
         body.push_str("</ul>");
