@@ -116,15 +116,34 @@ impl std::fmt::Display for LogError {
 /// header is taken (a tie goes to the comma).
 const DELIMITERS: [u8; 3] = [b',', b';', b'\t'];
 
-/// 1-based line of a record that starts at byte `at` (csv's own line count does not see the
-/// blank lines it skips).
-fn line_at(text: &str, at: u64) -> u64 {
-    let at = (at as usize).min(text.len());
-    let start = text[at..].len() - text[at..].trim_start_matches(['\n', '\r']).len();
-    1 + text.as_bytes()[..at + start]
-        .iter()
-        .filter(|&&b| b == b'\n')
-        .count() as u64
+/// The byte offsets of a text's line breaks, to name the line of a record (csv's own line
+/// count does not see the blank lines it skips). Built once: counting the breaks before each
+/// record made reading a log quadratic in its length (6 s for 20 000 rows).
+struct LineIndex<'a> {
+    text: &'a str,
+    breaks: Vec<usize>,
+}
+
+impl<'a> LineIndex<'a> {
+    fn new(text: &'a str) -> Self {
+        LineIndex {
+            text,
+            breaks: text
+                .bytes()
+                .enumerate()
+                .filter(|(_, b)| *b == b'\n')
+                .map(|(i, _)| i)
+                .collect(),
+        }
+    }
+
+    /// 1-based line of a record that starts at byte `at` (past any blank lines there).
+    fn line_at(&self, at: u64) -> u64 {
+        let text = self.text;
+        let at = (at as usize).min(text.len());
+        let start = text[at..].len() - text[at..].trim_start_matches(['\n', '\r']).len();
+        1 + self.breaks.partition_point(|&b| b < at + start) as u64
+    }
 }
 
 fn delimiter_name(d: u8) -> &'static str {
@@ -169,12 +188,13 @@ impl RunLog {
                 .trim(csv::Trim::All)
                 .from_reader(text.as_bytes())
         };
+        let lines = LineIndex::new(text);
         let header_of = |d: u8| -> Option<(Vec<String>, u64)> {
             let mut r = reader(d);
             let mut rec = csv::StringRecord::new();
             while r.read_record(&mut rec).ok()? {
                 if rec.iter().any(|c| !c.is_empty()) {
-                    let line = rec.position().map_or(1, |p| line_at(text, p.byte()));
+                    let line = rec.position().map_or(1, |p| lines.line_at(p.byte()));
                     return Some((rec.iter().map(str::to_string).collect(), line));
                 }
             }
@@ -227,7 +247,7 @@ impl RunLog {
             };
             let line_no = rec
                 .position()
-                .map_or(0, |p| line_at(text, p.byte()) as usize);
+                .map_or(0, |p| lines.line_at(p.byte()) as usize);
             if line_no as u64 <= header_line || rec.iter().all(str::is_empty) {
                 continue;
             }
