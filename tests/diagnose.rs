@@ -95,12 +95,16 @@ fn back_emf_at_the_real_motors_size_is_found_and_closes_the_gap() {
     assert_eq!(
         names,
         [
+            "accel_mount_height",
             "actuator_lag",
             "back_emf",
             "backlash",
+            "body_mass",
+            "com_distance",
             "coulomb_friction",
             "deadzone",
             "gyro_bias",
+            "gyro_scale",
             "input_delay",
             "tilt_offset",
             "viscous_friction",

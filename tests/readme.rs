@@ -252,18 +252,21 @@ fn every_readme_command_runs_as_written() {
     );
 }
 
-/// The README's effects block is `launch/effects/every_effect.toml` (after its two comment
-/// lines), so the documentation and the shipped example cannot drift apart.
+/// The README's effects blocks are `launch/effects/every_effect.toml` and
+/// `parameter_file_off.toml` (after their two comment lines), so the documentation and the
+/// shipped examples cannot drift apart.
 #[test]
 fn readme_effects_block_is_the_shipped_example() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let readme = std::fs::read_to_string(root.join("README.md")).unwrap();
-    let file = std::fs::read_to_string(root.join("launch/effects/every_effect.toml")).unwrap();
-    let body: String = file.lines().skip(2).map(|l| format!("{l}\n")).collect();
-    assert!(
-        readme.contains(&format!("```toml\n{body}```")),
-        "README's effects block differs from launch/effects/every_effect.toml"
-    );
+    for example in ["every_effect.toml", "parameter_file_off.toml"] {
+        let file = std::fs::read_to_string(root.join("launch/effects").join(example)).unwrap();
+        let body: String = file.lines().skip(2).map(|l| format!("{l}\n")).collect();
+        assert!(
+            readme.contains(&format!("```toml\n{body}```")),
+            "a README effects block differs from launch/effects/{example}"
+        );
+    }
     for entry in std::fs::read_dir(root.join("launch/effects")).unwrap() {
         let path = entry.unwrap().path();
         twip_model::effects::Effects::load(&path)

@@ -391,9 +391,64 @@ pub(crate) fn verdict(
     (unexplained, unexplained_reason)
 }
 
+/// One-sided p-value of Wilcoxon's signed-rank test that `diffs` are centred above zero:
+/// the chance, with each difference's sign a fair coin, of a sum of the positive ones' ranks
+/// at least as large as observed. Exact (the ranks' sums counted), zeros dropped, ties given
+/// their mean rank. No assumption on the differences' spread: a few blocks that exercise an
+/// effect far more than the others do not hide it, as they do from Student's t.
+pub fn signed_rank_p(diffs: &[f64]) -> f64 {
+    let mut d: Vec<f64> = diffs
+        .iter()
+        .copied()
+        .filter(|v| *v != 0.0 && v.is_finite())
+        .collect();
+    let n = d.len();
+    if n == 0 {
+        return 1.0;
+    }
+    d.sort_by(|a, b| a.abs().total_cmp(&b.abs()));
+    // Ranks doubled, so that tied mean ranks stay integers.
+    let mut rank2 = vec![0usize; n];
+    let mut i = 0;
+    while i < n {
+        let mut j = i;
+        while j + 1 < n && d[j + 1].abs() == d[i].abs() {
+            j += 1;
+        }
+        for r in &mut rank2[i..=j] {
+            *r = i + j + 2;
+        }
+        i = j + 1;
+    }
+    let observed: usize = (0..n).filter(|&k| d[k] > 0.0).map(|k| rank2[k]).sum();
+    let total: usize = rank2.iter().sum();
+    // ways[s]: sign assignments whose positive ranks sum to s (doubled).
+    let mut ways = vec![0.0f64; total + 1];
+    ways[0] = 1.0;
+    for &r in &rank2 {
+        for s in (r..=total).rev() {
+            ways[s] += ways[s - r];
+        }
+    }
+    let all: f64 = ways.iter().sum();
+    ways[observed..].iter().sum::<f64>() / all
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn signed_rank_p_values_are_exact() {
+        // Ten gains of any sizes, all positive: one sign assignment in 2^10.
+        let all = [0.02, 0.06, 0.06, 0.33, 0.07, 0.06, 0.08, 0.12, 0.09, 0.52];
+        assert!((signed_rank_p(&all) - 1.0 / 1024.0).abs() < 1e-12);
+        // Ranks 1–4 positive, 5 negative: W+ = 10; 10 of the 32 subsets of {1…5} sum to ≥ 10.
+        assert!((signed_rank_p(&[0.1, 0.2, 0.3, 0.4, -0.5]) - 10.0 / 32.0).abs() < 1e-12);
+        // Ties share their mean rank; a symmetric sample is at least even odds.
+        assert!(signed_rank_p(&[0.1, -0.1, 0.2, -0.2]) >= 0.5);
+        assert_eq!(signed_rank_p(&[]), 1.0);
+    }
 
     #[test]
     fn quantiles_match_their_tables() {

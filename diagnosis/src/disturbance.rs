@@ -96,6 +96,13 @@ pub fn external_torque(
     );
     let n = t.len();
     let mut out = vec![0.0; n];
+    // An accelerometer at another height than the file says adds (H1 + H3·cos θ2)/r·δh
+    // times the body's rotation (c·θ2'' − s·θ2'²) to E, which swamps a push (δh = 0.1 m
+    // makes ±4 N·m of it on the thesis's robot): δh is fitted robustly and taken out below.
+    // It is the one error of the parameter file fitted here: the others (mass, centre of
+    // mass, gyro scale) scale E's own terms, and fitting those terms to E takes out any
+    // external force with them.
+    let mut regressors: [Vec<f64>; PARAMETER_REGRESSORS] = std::array::from_fn(|_| vec![0.0; n]);
     for k in 0..n {
         let lo = k.saturating_sub(SMOOTHING_HALF_WIDTH).max(seg_start[k]);
         let hi = (k + SMOOTHING_HALF_WIDTH + 1).min(seg_end[k]);
@@ -106,10 +113,122 @@ pub fn external_torque(
         let (w2, acc2, _) = quadratic_fit(&t[lo..hi], &rate[lo..hi], t[k]);
         let (s, c) = theta2[k].sin_cos();
         let sensor_acc = g * (theta2[k] - reading).tan();
-        let acc1 = (sensor_acc - height * (c * acc2 - s * w2 * w2)) / r;
+        let rotation = c * acc2 - s * w2 * w2;
+        let acc1 = (sensor_acc - height * rotation) / r;
         out[k] = (h1 + h3 * c) * acc1 + (h3 * c + h2) * acc2 - h3 * s * w2 * w2 - a * s;
+        regressors[0][k] = (h1 + h3 * c) * rotation / r;
+    }
+    let beta = robust_fit(t, &out, &regressors, seg_start, seg_end);
+    for (k, o) in out.iter_mut().enumerate() {
+        *o -= (0..PARAMETER_REGRESSORS)
+            .map(|j| beta[j] * regressors[j][k])
+            .sum::<f64>();
     }
     out
+}
+
+/// Regressors of E on the parameter file's errors (see [`external_torque`]).
+const PARAMETER_REGRESSORS: usize = 1;
+/// The share of E's robust spread the parameter errors' fit must remove to be kept.
+const MIN_SPREAD_REDUCTION: f64 = 0.2;
+
+/// The parameter errors' coefficients in `e`, fitted robustly (Huber, then Tukey's
+/// biweight, by iteratively reweighted least squares) on every fifth sample away from the
+/// segments' ends, each series less its running median: a push is an outlier there, and the
+/// tilt estimate's slow errors are left to the baseline.
+fn robust_fit(
+    t: &[f64],
+    e: &[f64],
+    regressors: &[Vec<f64>; PARAMETER_REGRESSORS],
+    seg_start: &[usize],
+    seg_end: &[usize],
+) -> [f64; PARAMETER_REGRESSORS] {
+    let n = e.len();
+    if n < 100 {
+        return [0.0; PARAMETER_REGRESSORS];
+    }
+    let dt = (t[n - 1] - t[0]) / (n - 1) as f64;
+    let edge = (EDGE_S / dt.max(1e-9)).round() as usize;
+    let high_pass = |v: &[f64]| -> Vec<f64> {
+        let base = baseline(v, dt);
+        v.iter().zip(base).map(|(a, b)| a - b).collect()
+    };
+    let y = high_pass(e);
+    let x: Vec<Vec<f64>> = regressors.iter().map(|r| high_pass(r)).collect();
+    let rows: Vec<usize> = (0..n)
+        .step_by(5)
+        .filter(|&k| k >= seg_start[k] + edge && k + edge < seg_end[k])
+        .collect();
+    if rows.len() < 50 {
+        return [0.0; PARAMETER_REGRESSORS];
+    }
+    // Scaled so that the normal equations are well conditioned.
+    let scale: Vec<f64> = x
+        .iter()
+        .map(|xj| {
+            (rows.iter().map(|&k| xj[k] * xj[k]).sum::<f64>() / rows.len() as f64)
+                .sqrt()
+                .max(1e-12)
+        })
+        .collect();
+    type M = nalgebra::SMatrix<f64, PARAMETER_REGRESSORS, PARAMETER_REGRESSORS>;
+    type V = nalgebra::SVector<f64, PARAMETER_REGRESSORS>;
+    let row = |k: usize| V::from_fn(|j, _| x[j][k] / scale[j]);
+    let mut b = V::zeros();
+    let mut weights = vec![1.0; rows.len()];
+    for iteration in 0..12 {
+        let mut m = M::identity() * 1e-9;
+        let mut rhs = V::zeros();
+        for (&k, w) in rows.iter().zip(&weights) {
+            let xk = row(k);
+            m += *w * xk * xk.transpose();
+            rhs += *w * y[k] * xk;
+        }
+        let Some(inv) = m.try_inverse() else {
+            return [0.0; PARAMETER_REGRESSORS];
+        };
+        b = inv * rhs;
+        let resid: Vec<f64> = rows.iter().map(|&k| y[k] - row(k).dot(&b)).collect();
+        let mut abs: Vec<f64> = resid.iter().map(|r| r.abs()).collect();
+        let mid = abs.len() / 2;
+        let sigma = (1.4826 * *abs.select_nth_unstable_by(mid, f64::total_cmp).1).max(1e-12);
+        for (w, r) in weights.iter_mut().zip(&resid) {
+            let u = r.abs() / sigma;
+            *w = if iteration < 6 {
+                // Huber, at 1.345 σ.
+                if u <= 1.345 { 1.0 } else { 1.345 / u }
+            } else {
+                // Tukey's biweight, at 4.685 σ.
+                let z = u / 4.685;
+                if z < 1.0 { (1.0 - z * z).powi(2) } else { 0.0 }
+            };
+        }
+    }
+    let beta: [f64; PARAMETER_REGRESSORS] = std::array::from_fn(|j| b[j] / scale[j]);
+    // Kept only when it is a physical height error (within 0.3 m) and removes a clear part
+    // of E's spread: on a log whose file is right it only fits the smoothing's own error.
+    let spread = |r: &mut Vec<f64>| {
+        let mid = r.len() / 2;
+        1.4826 * *r.select_nth_unstable_by(mid, f64::total_cmp).1
+    };
+    let before = spread(&mut rows.iter().map(|&k| y[k].abs()).collect());
+    let after = spread(
+        &mut rows
+            .iter()
+            .map(|&k| {
+                (y[k]
+                    - (0..PARAMETER_REGRESSORS)
+                        .map(|j| beta[j] * x[j][k])
+                        .sum::<f64>())
+                .abs()
+            })
+            .collect(),
+    );
+    if beta[0].abs() <= 0.3 && after < (1.0 - MIN_SPREAD_REDUCTION) * before {
+        beta
+    } else {
+        [0.0; PARAMETER_REGRESSORS]
+    }
 }
 
 /// y ≈ a + b·(t − c) + q·(t − c)² by least squares: (value a, slope b, second derivative 2q).

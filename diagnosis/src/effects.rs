@@ -2,27 +2,43 @@
 //! forms ([`EffectParams`]), and the library of bounded candidates the selection fits
 //! ([`library`]). Only definitions: no data, no prediction.
 
+use serde::{Deserialize, Serialize};
 use twip_model::Params;
 
 /// An effect of the library. Declared in the alphabetical order of their names: a report
 /// lists ties in that order.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub enum EffectKind {
+    AccelMountHeight,
     ActuatorLag,
     BackEmf,
     Backlash,
+    BodyMass,
+    ComDistance,
     CoulombFriction,
     Deadzone,
     GyroBias,
+    GyroScale,
     InputDelay,
     TiltOffset,
     ViscousFriction,
     VoltageGain,
 }
 
+/// What a candidate stands for: an effect the model lacks, or a value of the parameter file
+/// that is off (the model has it, at another value: "your parameter file is off", reported
+/// apart from the effects).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Class {
+    #[default]
+    UnmodelledEffect,
+    ParameterFile,
+}
+
 impl EffectKind {
     /// Every kind, in the library's order.
-    pub const ALL: [EffectKind; 10] = [
+    pub const ALL: [EffectKind; 14] = [
         EffectKind::BackEmf,
         EffectKind::ViscousFriction,
         EffectKind::CoulombFriction,
@@ -33,17 +49,25 @@ impl EffectKind {
         EffectKind::GyroBias,
         EffectKind::TiltOffset,
         EffectKind::VoltageGain,
+        EffectKind::BodyMass,
+        EffectKind::ComDistance,
+        EffectKind::AccelMountHeight,
+        EffectKind::GyroScale,
     ];
 
     /// The name in reports, effects files and the self-check.
     pub fn name(self) -> &'static str {
         match self {
+            EffectKind::AccelMountHeight => "accel_mount_height",
             EffectKind::ActuatorLag => "actuator_lag",
             EffectKind::BackEmf => "back_emf",
             EffectKind::Backlash => "backlash",
+            EffectKind::BodyMass => "body_mass",
+            EffectKind::ComDistance => "com_distance",
             EffectKind::CoulombFriction => "coulomb_friction",
             EffectKind::Deadzone => "deadzone",
             EffectKind::GyroBias => "gyro_bias",
+            EffectKind::GyroScale => "gyro_scale",
             EffectKind::InputDelay => "input_delay",
             EffectKind::TiltOffset => "tilt_offset",
             EffectKind::ViscousFriction => "viscous_friction",
@@ -59,6 +83,42 @@ impl EffectKind {
     /// Back-EMF and viscous friction: the same regressor, damping on θ1' − θ2'.
     pub fn is_damping(self) -> bool {
         matches!(self, EffectKind::BackEmf | EffectKind::ViscousFriction)
+    }
+
+    /// An unmodelled effect, or a value of the parameter file that is off.
+    pub fn class(self) -> Class {
+        match self {
+            EffectKind::BodyMass
+            | EffectKind::ComDistance
+            | EffectKind::AccelMountHeight
+            | EffectKind::GyroScale => Class::ParameterFile,
+            _ => Class::UnmodelledEffect,
+        }
+    }
+
+    /// For a parameter-file candidate: the file's key, its unit, its value in `p`, and the
+    /// value the candidate's parameter `x` says the robot has.
+    pub fn file_entry(self, p: &Params, x: f64) -> Option<(&'static str, &'static str, f64, f64)> {
+        let (key, unit, file) = match self {
+            EffectKind::BodyMass => ("body.body_mass_kg", "kg", p.body.body_mass_kg),
+            EffectKind::ComDistance => ("body.com_distance_m", "m", p.body.com_distance_m),
+            EffectKind::AccelMountHeight => (
+                "sensors.accel_mount_height_m",
+                "m",
+                p.sensors.accel_mount_height_m,
+            ),
+            EffectKind::GyroScale => (
+                "sensors.gyro_sensitivity_v_rad_s",
+                "V/(rad/s)",
+                p.sensors.gyro_sensitivity_v_rad_s,
+            ),
+            _ => return None,
+        };
+        let actual = match self {
+            EffectKind::AccelMountHeight => file + x,
+            _ => file * x,
+        };
+        Some((key, unit, file, actual))
     }
 }
 
@@ -131,6 +191,29 @@ pub struct EffectParams {
     /// The gear contact's damping ratio, against the rotor's reflected inertia in series
     /// with the bodies' (with a gap only).
     pub backlash_damping_ratio: f64,
+    /// The body's mass (and with it its inertia I2) over the parameter file's.
+    pub body_mass_scale: f64,
+    /// The centre of mass's distance from the axle over the parameter file's.
+    pub com_distance_scale: f64,
+    /// The accelerometer's height above the axle less the parameter file's, m.
+    pub accel_height_offset: f64,
+    /// The gyro's reading over its rate (its sensitivity over the parameter file's).
+    pub gyro_scale: f64,
+}
+
+impl EffectParams {
+    /// The body's tilt rate for a gyro reading (as the log converts it with the file's
+    /// sensitivity), rad/s.
+    #[inline]
+    pub fn rate_from_gyro(&self, reading: f64) -> f64 {
+        (reading - self.gyro_bias) / self.gyro_scale
+    }
+
+    /// The gyro's reading for a tilt rate.
+    #[inline]
+    pub fn gyro_reading(&self, rate: f64) -> f64 {
+        self.gyro_scale * rate + self.gyro_bias
+    }
 }
 
 impl Default for EffectParams {
@@ -148,6 +231,10 @@ impl Default for EffectParams {
             backlash: 0.0,
             backlash_stiffness: STIFFNESS_START,
             backlash_damping_ratio: DAMPING_RATIO_START,
+            body_mass_scale: 1.0,
+            com_distance_scale: 1.0,
+            accel_height_offset: 0.0,
+            gyro_scale: 1.0,
         }
     }
 }
@@ -215,6 +302,11 @@ impl Candidate {
     /// The effect's name (see [`EffectKind::name`]).
     pub fn name(&self) -> &'static str {
         self.kind.name()
+    }
+
+    /// The parameter's value without the effect (0, or 1 for a gain or a scale).
+    pub fn no_effect_value(&self) -> f64 {
+        (self.get)(&EffectParams::default())
     }
 
     /// The value sits on a bound of the physical range (within 0.1 % of the span).
@@ -347,6 +439,51 @@ fn library_all(p: &Params) -> Vec<Candidate> {
             get: |e| e.voltage_gain,
             shape: &[],
             drives_rotor: true,
+        },
+        // The parameter file's values that are off (class ParameterFile).
+        Candidate {
+            kind: EffectKind::BodyMass,
+            parameter: "scale",
+            unit: "",
+            lo: 0.5,
+            hi: 2.0,
+            set: |e, v| e.body_mass_scale = v,
+            get: |e| e.body_mass_scale,
+            shape: &[],
+            drives_rotor: false,
+        },
+        Candidate {
+            kind: EffectKind::ComDistance,
+            parameter: "scale",
+            unit: "",
+            lo: 0.5,
+            hi: 2.0,
+            set: |e, v| e.com_distance_scale = v,
+            get: |e| e.com_distance_scale,
+            shape: &[],
+            drives_rotor: false,
+        },
+        Candidate {
+            kind: EffectKind::AccelMountHeight,
+            parameter: "offset",
+            unit: "m",
+            lo: -0.3,
+            hi: 0.3,
+            set: |e, v| e.accel_height_offset = v,
+            get: |e| e.accel_height_offset,
+            shape: &[],
+            drives_rotor: false,
+        },
+        Candidate {
+            kind: EffectKind::GyroScale,
+            parameter: "scale",
+            unit: "",
+            lo: 0.5,
+            hi: 1.5,
+            set: |e, v| e.gyro_scale = v,
+            get: |e| e.gyro_scale,
+            shape: &[],
+            drives_rotor: false,
         },
     ]
 }

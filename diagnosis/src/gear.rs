@@ -68,7 +68,8 @@ impl GearContact {
     pub(crate) fn new(m: &Nominal, e: &EffectParams) -> Self {
         // Damping from the ratio against the rotor in series with the bodies at upright.
         let j = BACKLASH_ROTOR_INERTIA;
-        let (h1, h2, h3) = (m.h1 - j, m.h2 - j, m.h3 + j);
+        let t = m.terms(e);
+        let (h1, h2, h3) = (t.h1 - j, t.h2 - j, t.h3 + j);
         let g = (h1 + h2 + 2.0 * h3) / (h1 * h2 - h3 * h3);
         let inertia = 1.0 / (1.0 / j + g);
         let k = e.backlash_stiffness;
@@ -142,10 +143,10 @@ pub(crate) fn predict_window(
 ) -> ErrorSums {
     let end = window_end(d, i, horizon);
     let mut input = InputChain::warmed_to(d, e, i);
-    let x0 = d.x0[i];
+    let x0 = d.x0_for(e, i);
     let [g, gr] = track[i];
-    let mut x = [x0[0], x0[1], x0[2], x0[3] - e.gyro_bias, g, gr];
-    let body = Bodies::new(m, BACKLASH_ROTOR_INERTIA, e.tilt_offset);
+    let mut x = [x0[0], x0[1], x0[2], x0[3], g, gr];
+    let body = Bodies::new(m, BACKLASH_ROTOR_INERTIA, e);
     let gear = GearContact::new(m, e);
     let h = d.dt / PREDICT_SUBSTEPS as f64;
     let mut sums = ErrorSums::default();
@@ -186,8 +187,8 @@ struct Tracks {
     block: usize,
     last_start: usize,
     tracks: Vec<Entry>,
-    /// The bodies' response for (tilt offset, viscous, Coulomb friction, gyro bias).
-    response: Option<([u64; 4], Arc<Response>)>,
+    /// The bodies' response for their effects (tilt offset, friction, gyro, mass terms).
+    response: Option<([u64; 8], Arc<Response>)>,
     /// The parameters whose track stands for every set with their gap (see
     /// [`TrackCache::pin`]).
     pinned: Option<EffectParams>,
@@ -218,6 +219,10 @@ fn track_key(e: &EffectParams) -> TrackKey {
         e.backlash,
         e.backlash_stiffness,
         e.backlash_damping_ratio,
+        e.body_mass_scale,
+        e.com_distance_scale,
+        e.accel_height_offset,
+        e.gyro_scale,
     ]
     .map(f64::to_bits)
 }
@@ -231,7 +236,7 @@ impl Drop for Pin<'_> {
     }
 }
 
-type TrackKey = [u64; 12];
+type TrackKey = [u64; 16];
 
 /// (gap, gap rate) at every sample (where computed).
 pub(crate) type Track = Arc<Vec<[f64; 2]>>;
@@ -324,7 +329,17 @@ impl TrackCache {
         }
         let mut entry = entry;
         if !missing.is_empty() {
-            let body_key = [e.tilt_offset, e.viscous, e.coulomb, e.gyro_bias].map(f64::to_bits);
+            let body_key = [
+                e.tilt_offset,
+                e.viscous,
+                e.coulomb,
+                e.gyro_bias,
+                e.body_mass_scale,
+                e.com_distance_scale,
+                e.accel_height_offset,
+                e.gyro_scale,
+            ]
+            .map(f64::to_bits);
             let resp = match &cache.response {
                 Some((k, r)) if *k == body_key => r.clone(),
                 _ => {
@@ -420,20 +435,19 @@ pub(crate) struct Response {
 
 impl Response {
     fn new(d: &Prepared, m: &Nominal, e: &EffectParams) -> Self {
-        let body = Bodies::new(m, BACKLASH_ROTOR_INERTIA, e.tilt_offset);
-        let (rel, reading) =
-            d.x0.iter()
-                .map(|x0| {
-                    let x = &[x0[0], x0[1], x0[2], x0[3] - e.gyro_bias];
-                    let loss = Bodies::losses(e, m, x[1] - x[3], 0.0);
-                    let a0 = body.acc(x, loss);
-                    let a1 = body.acc(x, loss + 1.0);
-                    let r0 = body.measure(d, e, x, a0)[0];
-                    let r1 = body.measure(d, e, x, a1)[0];
-                    let g0 = a0.0 - a0.1;
-                    ([g0, (a1.0 - a1.1) - g0], [r0, r1 - r0])
-                })
-                .unzip();
+        let body = Bodies::new(m, BACKLASH_ROTOR_INERTIA, e);
+        let (rel, reading) = (0..d.len())
+            .map(|k| {
+                let x = &d.x0_for(e, k);
+                let loss = Bodies::losses(e, m, x[1] - x[3], 0.0);
+                let a0 = body.acc(x, loss);
+                let a1 = body.acc(x, loss + 1.0);
+                let r0 = body.measure(d, e, x, a0)[0];
+                let r1 = body.measure(d, e, x, a1)[0];
+                let g0 = a0.0 - a0.1;
+                ([g0, (a1.0 - a1.1) - g0], [r0, r1 - r0])
+            })
+            .unzip();
         Response { rel, reading }
     }
 }
@@ -497,7 +511,8 @@ fn filter(
             }
             // Propagate to k + 1: the rotor against the bodies' response at k.
             let u = input.next(k);
-            let wheel = d.x0[k][1] - (d.x0[k][3] - e.gyro_bias);
+            let x0 = d.x0_for(e, k);
+            let wheel = x0[1] - x0[3];
             let [rel0, rel_gain] = resp.rel[k];
             let drive = (m.drive * u - e.back_emf * wheel) / jr - rel0;
             let (bemf, gain) = (e.back_emf / jr, 1.0 / jr + rel_gain);

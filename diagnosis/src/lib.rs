@@ -137,20 +137,11 @@ pub fn diagnose(
     let weights = [0, 1, 2].map(|i| 1.0 / d.noise[i].powi(2).max(1e-18));
 
     let projection = projection::InitProjection::new(params, &d, horizon, weights, X0_STD);
-    let (before_sums, before_blocks) = split::heldout_sums(&pred, &nominal, &sp, horizon);
+    let (before_sums, _) = split::heldout_sums(&pred, &nominal, &sp, horizon);
     let gap_before = Gap::of(&before_sums, &d.std);
     let lib = library(params);
     let fitter = fit::Fitter::new(&pred, &projection, &lib, &sp.id);
-    let mut stepwise = select::Stepwise::new(
-        fitter,
-        &pred,
-        &lib,
-        &sp,
-        horizon,
-        floor,
-        o.max_effects,
-        (gap_before.total, before_blocks),
-    );
+    let mut stepwise = select::Stepwise::new(fitter, &pred, &lib, &sp, floor, o.max_effects);
     let sel = stepwise.run(params, progress);
     let accepted = sel.accepted;
     let (after_sums, _) = split::heldout_sums(&pred, &accepted, &sp, horizon);
@@ -197,6 +188,11 @@ pub fn diagnose(
         e.rank = k + 1;
     }
     let (regimes, worst, bands) = assess::where_it_lies(&pred, &nominal, horizon);
+    let parameter_file = effects
+        .iter()
+        .filter(|e| e.accepted && e.class == effects::Class::ParameterFile)
+        .filter_map(|e| report::FileCorrection::of(e, params))
+        .collect();
     Ok(Report {
         rows_used: d.len(),
         rows_dropped: log.dropped.len(),
@@ -222,7 +218,13 @@ pub fn diagnose(
         unexplained_reason,
         noise_floor_total: floor,
         effects,
-        accepted: sel.kinds.iter().map(|k| k.name().to_string()).collect(),
+        accepted: sel
+            .kinds
+            .iter()
+            .filter(|k| k.class() == effects::Class::UnmodelledEffect)
+            .map(|k| k.name().to_string())
+            .collect(),
+        parameter_file,
         disturbances: disturbance::describe(&d.t, &d.external_torque, d.dt, &d.disturbances),
         disturbances_left_out: !o.keep_disturbances,
         regimes,
@@ -334,7 +336,9 @@ mod tests {
 
     #[test]
     fn the_true_model_predicts_its_own_log_and_a_wrong_one_does_not() {
-        let (p, d, starts) = nominal_windows();
+        let (p, d, _) = nominal_windows();
+        // After the first second: the tilt estimate's filter settles from the log's start.
+        let starts = window_starts(&d, 1000, d.len(), 50, 250);
         let pred = Predictor::new(&d, &p);
         let right = pred
             .windows(&EffectParams::default(), &starts, 250)
@@ -347,10 +351,10 @@ mod tests {
         // Noise-free, the remaining error is that of the model-free re-initialisation (θ2 from
         // the complementary filter, θ1' from local regressions), which the fit projects out.
         // This log's 5 Hz square-wave torque is the worst case for the tilt estimate's
-        // acceleration correction (±90 ms fits smooth its steps): 0.42 here, 0.38 without
-        // the correction, which a robot that drives needs.
+        // acceleration correction (±90 ms fits smooth its steps): 0.16 here, 0.47 with the
+        // first second's windows.
         assert!(
-            right < 0.45,
+            right < 0.2,
             "nominal NRMSE on its own noise-free log: {right}"
         );
         assert!(

@@ -2,6 +2,7 @@
 //! model-free initial-state estimates at every sample, each signal's spread and noise. Built
 //! once and never changed: every later stage reads it.
 
+use crate::effects::EffectParams;
 use twip_model::Params;
 use twip_model::runlog::RunLog;
 
@@ -20,8 +21,13 @@ pub struct Prepared {
     pub seg_start: Vec<usize>,
     /// One past the last sample of that segment.
     pub seg_end: Vec<usize>,
-    /// Initial-state estimates [θ1, θ1', θ2, θ2'] (θ2' is the raw gyro).
+    /// Initial-state estimates [θ1, θ1', θ2, θ2'] (θ2' is the raw gyro); see
+    /// [`Prepared::x0_for`].
     pub x0: Vec<[f64; 4]>,
+    /// The same from the accelerometer and the encoder alone (the gyro's reading zeroed),
+    /// and the change of `x0` per metre of accelerometer height: for [`Prepared::x0_for`].
+    x0_accel: Vec<[f64; 4]>,
+    x0_height: Vec<[f64; 4]>,
     /// Standard deviation of each measured signal, for NRMSE (at least 1e-9).
     pub std: [f64; 3],
     /// The same, unclamped (0 for a constant signal).
@@ -108,6 +114,53 @@ fn accel_tilt_at_rest(
 /// own wheel-acceleration error (zero-mean) is filtered out. Model-free.
 pub const TILT_FILTER_S: f64 = 0.5;
 
+/// Model-free initial-state estimates [θ1, θ1', θ2, θ2'] at every sample of measurements `y`
+/// (θ2' is the raw gyro).
+fn initial_states(
+    t: &[f64],
+    y: &[[f64; 3]],
+    seg_start: &[usize],
+    seg_end: &[usize],
+    dt: f64,
+    params: &Params,
+) -> Vec<[f64; 4]> {
+    let n = t.len();
+    // The accelerometer's tilt reading less what the sensor point's own acceleration adds
+    // (kinematics, no model): a robot that drives accelerates for seconds, and its
+    // reading is then off by r·θ1''/g (0.025 rad at 4 rad/s² on the thesis's robot),
+    // which the complementary filter below would keep. θ1'' = (θ1 − θ2)'' + θ2'' from
+    // local quadratic fits of the encoder and the gyro (their noise is filtered away).
+    let reference = accel_tilt_at_rest(t, y, seg_start, seg_end, params);
+    // θ2 estimate: complementary filter, run forward and backward (zero phase).
+    let alpha = TILT_FILTER_S / (TILT_FILTER_S + dt);
+    let mut fwd = vec![0.0; n];
+    for k in 0..n {
+        fwd[k] = if k == seg_start[k] {
+            reference[k]
+        } else {
+            alpha * (fwd[k - 1] + 0.5 * (y[k][1] + y[k - 1][1]) * dt) + (1.0 - alpha) * reference[k]
+        };
+    }
+    let mut bwd = vec![0.0; n];
+    for k in (0..n).rev() {
+        bwd[k] = if k + 1 == seg_end[k] {
+            reference[k]
+        } else {
+            alpha * (bwd[k + 1] - 0.5 * (y[k][1] + y[k + 1][1]) * dt) + (1.0 - alpha) * reference[k]
+        };
+    }
+    let theta2: Vec<f64> = fwd.iter().zip(&bwd).map(|(a, b)| 0.5 * (a + b)).collect();
+    let phi1: Vec<f64> = y.iter().zip(&theta2).map(|(r, th)| r[2] + th).collect();
+    let mut x0 = vec![[0.0; 4]; n];
+    for k in 0..n {
+        let lo = k.saturating_sub(INIT_HALF_WIDTH).max(seg_start[k]);
+        let hi = (k + INIT_HALF_WIDTH + 1).min(seg_end[k]);
+        let (p1, w1) = local_fit(&t[lo..hi], &phi1[lo..hi], t[k]);
+        x0[k] = [p1, w1, theta2[k], y[k][1]];
+    }
+    x0
+}
+
 impl Prepared {
     pub fn new(log: &RunLog, params: &Params) -> Prepared {
         let n = log.rows.len();
@@ -138,46 +191,19 @@ impl Prepared {
             .map(|r| [r.tilt, r.tilt_rate, r.encoder_angle])
             .collect();
         let v: Vec<f64> = log.rows.iter().map(|r| r.voltage).collect();
-        // The accelerometer's tilt reading less what the sensor point's own acceleration adds
-        // (kinematics, no model): a robot that drives accelerates for seconds, and its
-        // reading is then off by r·θ1''/g (0.025 rad at 4 rad/s² on the thesis's robot),
-        // which the complementary filter below would keep. θ1'' = (θ1 − θ2)'' + θ2'' from
-        // local quadratic fits of the encoder and the gyro (their noise is filtered away).
-        let reference = accel_tilt_at_rest(&t, &y, &seg_start, &seg_end, params);
-        // θ2 estimate: complementary filter, run forward and backward (zero phase).
-        let alpha = TILT_FILTER_S / (TILT_FILTER_S + dt);
-        let mut fwd = vec![0.0; n];
-        for k in 0..n {
-            fwd[k] = if k == seg_start[k] {
-                reference[k]
-            } else {
-                alpha * (fwd[k - 1] + 0.5 * (y[k][1] + y[k - 1][1]) * dt)
-                    + (1.0 - alpha) * reference[k]
-            };
-        }
-        let mut bwd = vec![0.0; n];
-        for k in (0..n).rev() {
-            bwd[k] = if k + 1 == seg_end[k] {
-                reference[k]
-            } else {
-                alpha * (bwd[k + 1] - 0.5 * (y[k][1] + y[k + 1][1]) * dt)
-                    + (1.0 - alpha) * reference[k]
-            };
-        }
-        let theta2: Vec<f64> = fwd.iter().zip(&bwd).map(|(a, b)| 0.5 * (a + b)).collect();
-        let phi1: Vec<f64> = log
-            .rows
+        let x0 = initial_states(&t, &y, &seg_start, &seg_end, dt, params);
+        // The parts of x0 a gyro scale and an accelerometer height change (x0 is linear in
+        // the gyro's reading and, through the reference, in the height): x0 less its gyro part,
+        // and the gyro part's change per metre of height.
+        let no_gyro: Vec<[f64; 3]> = y.iter().map(|v| [v[0], 0.0, v[2]]).collect();
+        let x0_accel = initial_states(&t, &no_gyro, &seg_start, &seg_end, dt, params);
+        let mut higher = params.clone();
+        higher.sensors.accel_mount_height_m += 1.0;
+        let x0_height: Vec<[f64; 4]> = initial_states(&t, &y, &seg_start, &seg_end, dt, &higher)
             .iter()
-            .zip(&theta2)
-            .map(|(r, th)| r.encoder_angle + th)
+            .zip(&x0)
+            .map(|(a, b)| [0, 1, 2, 3].map(|j| a[j] - b[j]))
             .collect();
-        let mut x0 = vec![[0.0; 4]; n];
-        for k in 0..n {
-            let lo = k.saturating_sub(INIT_HALF_WIDTH).max(seg_start[k]);
-            let hi = (k + INIT_HALF_WIDTH + 1).min(seg_end[k]);
-            let (p1, w1) = local_fit(&t[lo..hi], &phi1[lo..hi], t[k]);
-            x0[k] = [p1, w1, theta2[k], y[k][1]];
-        }
         let mut raw_std = [0.0; 3];
         for (i, s) in raw_std.iter_mut().enumerate() {
             let mean = y.iter().map(|r| r[i]).sum::<f64>() / n.max(1) as f64;
@@ -217,6 +243,7 @@ impl Prepared {
         let v_max = v.iter().fold(0.0f64, |m, x| m.max(x.abs()));
         let rate: Vec<f64> = y.iter().map(|r| r[1]).collect();
         let tilt: Vec<f64> = y.iter().map(|r| r[0]).collect();
+        let theta2: Vec<f64> = x0.iter().map(|x| x[2]).collect();
         let external_torque = crate::disturbance::external_torque(
             params, &t, &tilt, &theta2, &rate, &seg_start, &seg_end,
         );
@@ -240,6 +267,8 @@ impl Prepared {
             seg_start,
             seg_end,
             x0,
+            x0_accel,
+            x0_height,
             std,
             raw_std,
             noise,
@@ -255,6 +284,22 @@ impl Prepared {
 
     pub fn len(&self) -> usize {
         self.t.len()
+    }
+
+    /// The initial state at sample `i` as the sensors of `e` read it: the gyro's bias and
+    /// scale taken out of the rate, and out of the tilt estimate (the complementary filter
+    /// integrates the gyro), with the accelerometer's reference at `e`'s height.
+    #[inline]
+    pub fn x0_for(&self, e: &EffectParams, i: usize) -> [f64; 4] {
+        let x = self.x0[i];
+        let rate = e.rate_from_gyro(x[3]);
+        if e.gyro_scale == 1.0 && e.accel_height_offset == 0.0 {
+            return [x[0], x[1], x[2], rate];
+        }
+        let (a, h) = (self.x0_accel[i], self.x0_height[i]);
+        let (inv, dh) = (1.0 / e.gyro_scale, e.accel_height_offset);
+        let at = |j: usize| a[j] + inv * (x[j] - a[j] + dh * h[j]);
+        [at(0), at(1), at(2), rate]
     }
 
     pub fn is_empty(&self) -> bool {
@@ -303,6 +348,59 @@ pub fn window_starts(
 #[cfg(test)]
 mod tests {
     use twip_model::runlog::{LogRow, RunLog};
+
+    #[test]
+    fn initial_states_for_another_gyro_scale_and_accelerometer_height_are_exact() {
+        // x0 is linear in the gyro's reading and in the accelerometer's height: the states
+        // x0_for gives for a gyro scale s and a height offset δ must be those of the log read
+        // with the right scale and height.
+        let rows = |scale: f64| -> RunLog {
+            let rows: Vec<LogRow> = (0..6000)
+                .map(|k| {
+                    let t = k as f64 * 1e-3;
+                    LogRow {
+                        t,
+                        voltage: (t * 5.0).sin(),
+                        tilt: 0.03 * (2.0 * t).sin() + 0.01 * (9.0 * t).cos(),
+                        tilt_rate: scale * (0.06 * (2.0 * t).cos() - 0.09 * (9.0 * t).sin()),
+                        encoder_angle: 0.4 * (0.7 * t).sin(),
+                        torque_cmd: None,
+                        battery_voltage: None,
+                    }
+                })
+                .collect();
+            RunLog {
+                rows,
+                ..Default::default()
+            }
+        };
+        let p = twip_model::Params::thesis();
+        let (s, dh) = (0.88, 0.12);
+        let mut right = p.clone();
+        right.sensors.accel_mount_height_m += dh;
+        let truth = super::Prepared::new(&rows(1.0), &right);
+        let scaled = super::Prepared::new(&rows(s), &p);
+        let e = crate::effects::EffectParams {
+            gyro_scale: s,
+            accel_height_offset: dh,
+            ..Default::default()
+        };
+        let mut moved = 0.0f64;
+        for k in (0..6000).step_by(7) {
+            let (got, want) = (scaled.x0_for(&e, k), truth.x0[k]);
+            for j in 0..4 {
+                assert!(
+                    (got[j] - want[j]).abs() < 1e-9,
+                    "{k} {j}: {got:?} vs {want:?}"
+                );
+                moved = moved.max((scaled.x0[k][j] - want[j]).abs());
+            }
+        }
+        // And the scale and height do move them: the test would see a wrong decomposition.
+        assert!(moved > 1e-3, "{moved}");
+        let none = crate::effects::EffectParams::default();
+        assert_eq!(scaled.x0_for(&none, 100), scaled.x0[100]);
+    }
 
     #[test]
     fn the_noise_floor_is_the_measurement_noise_with_quantisation() {

@@ -12,8 +12,10 @@ use twip_model::Params;
 /// window's error that a better initial state would remove out of the fit's cost (variable
 /// projection with a prior): noisy initial states of an unstable model otherwise bias the fit
 /// towards anything that slows the growth of their errors (extra damping, lag, delay). The
-/// sensitivity follows the candidate's damping (back-EMF changes the open-loop poles a lot);
-/// the other effects act on the input path or the sensors and leave it as it is.
+/// sensitivity follows the candidate's damping (back-EMF changes the open-loop poles a lot)
+/// and the parameter file's values a candidate corrects (mass, centre of mass, the
+/// accelerometer's height, the gyro's scale); the other effects act on the input path or
+/// leave the linearised model as it is.
 #[derive(Debug, Clone)]
 pub struct InitProjection {
     params: Params,
@@ -53,23 +55,31 @@ impl InitProjection {
                 m_inv: nalgebra::Matrix4::zeros(),
             },
         };
-        p.nominal = p.sensitivity(0.0);
+        p.nominal = p.sensitivity(&EffectParams::default());
         p
     }
 
-    /// The matrices for `extra_damping` on θ1' − θ2' over the nominal bearing loss.
-    fn sensitivity(&self, extra_damping: f64) -> Sensitivity {
+    /// The matrices for the effects of `e` that change them: damping on θ1' − θ2' (back-EMF,
+    /// viscous friction) over the nominal bearing loss, and the parameter file's values that
+    /// are off (the body's mass and centre of mass, the accelerometer's height, the gyro's
+    /// scale).
+    fn sensitivity(&self, e: &EffectParams) -> Sensitivity {
         use nalgebra::{Matrix4, SMatrix};
         use twip_model::dynamics::PlantModel;
         use twip_model::linear::LinearModel;
-        let mut plant = PlantModel::design(&self.params);
-        plant.bearing_damping += extra_damping;
+        let mut params = self.params.clone();
+        params.body.body_mass_kg *= e.body_mass_scale;
+        params.body.body_inertia_kgm2 *= e.body_mass_scale;
+        params.body.com_distance_m *= e.com_distance_scale;
+        params.sensors.accel_mount_height_m += e.accel_height_offset;
+        let mut plant = PlantModel::design(&params);
+        plant.bearing_damping += e.back_emf + e.viscous;
         let lin = LinearModel::upright(&plant);
         let dm = lin.discretize(self.dt);
-        let b = &self.params.body;
+        let b = &params.body;
         let (r, h, g) = (
             b.wheel_radius_m,
-            self.params.sensors.accel_mount_height_m,
+            params.sensors.accel_mount_height_m,
             b.gravity_m_s2,
         );
         // tilt reading ≈ θ2 − (r·θ1'' + h·θ2'')/g; the accelerations are rows 1 and 3 of A.
@@ -78,7 +88,7 @@ impl InitProjection {
             c[(0, j)] = -(r * lin.a[(1, j)] + h * lin.a[(3, j)]) / g;
         }
         c[(0, 2)] += 1.0;
-        c[(1, 3)] = 1.0;
+        c[(1, 3)] = e.gyro_scale;
         c[(2, 0)] = 1.0;
         c[(2, 2)] = -1.0;
         let w = self.w;
@@ -150,11 +160,15 @@ impl InitProjection {
     }
 
     fn sens_for(&self, e: &EffectParams) -> std::borrow::Cow<'_, Sensitivity> {
-        let extra = e.back_emf + e.viscous;
-        if extra == 0.0 {
+        let nominal = e.back_emf + e.viscous == 0.0
+            && e.body_mass_scale == 1.0
+            && e.com_distance_scale == 1.0
+            && e.accel_height_offset == 0.0
+            && e.gyro_scale == 1.0;
+        if nominal {
             std::borrow::Cow::Borrowed(&self.nominal)
         } else {
-            std::borrow::Cow::Owned(self.sensitivity(extra))
+            std::borrow::Cow::Owned(self.sensitivity(e))
         }
     }
 
@@ -187,6 +201,28 @@ impl InitProjection {
         };
         sa.add(&sb);
         ((ca + cb) / sa.n.max(1) as f64, sa)
+    }
+
+    /// Each window's corrected error sums (two threads).
+    pub fn window_sums(&self, p: &Predictor, e: &EffectParams, starts: &[usize]) -> Vec<ErrorSums> {
+        p.prefetch(e, starts);
+        let sens = self.sens_for(e);
+        let run = |part: &[usize]| {
+            let mut buf = Vec::with_capacity(self.horizon);
+            part.iter()
+                .map(|&i| self.window_cost(&sens, p, e, i, &mut buf).1)
+                .collect::<Vec<_>>()
+        };
+        if starts.len() < 64 {
+            return run(starts);
+        }
+        let (a, b) = starts.split_at(starts.len() / 2);
+        let (mut sa, sb) = std::thread::scope(|sc| {
+            let h = sc.spawn(|| run(b));
+            (run(a), h.join().expect("projection thread"))
+        });
+        sa.extend(sb);
+        sa
     }
 
     /// The residuals of window `i` after the best correction of its initial state.

@@ -34,6 +34,9 @@ impl Gap {
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct EffectResult {
     pub name: String,
+    /// An unmodelled effect, or a value of the parameter file that is off.
+    #[serde(default)]
+    pub class: crate::effects::Class,
     pub accepted: bool,
     /// Position in the ranking: accepted effects first, then by held-out gain (1 = best).
     pub rank: usize,
@@ -74,6 +77,53 @@ impl EffectResult {
             })
             .collect::<Vec<_>>()
             .join(", ")
+    }
+}
+
+/// A value of the parameter file that the log says is off.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct FileCorrection {
+    /// The candidate that found it (`body_mass`, …).
+    pub candidate: String,
+    /// The file's key, `section.key`.
+    pub key: String,
+    pub unit: String,
+    pub file_value: f64,
+    /// The value the log says the robot has, and its 95 % interval.
+    pub log_value: f64,
+    pub ci95: [f64; 2],
+}
+
+impl FileCorrection {
+    /// The correction of an accepted parameter-file candidate's result `r` for file `p`.
+    pub(crate) fn of(r: &EffectResult, p: &Params) -> Option<FileCorrection> {
+        let kind = crate::effects::EffectKind::from_name(&r.name)?;
+        let (_, x, _, ci) = r.main();
+        let (key, unit, file, actual) = kind.file_entry(p, x)?;
+        let (_, _, _, lo) = kind.file_entry(p, ci[0])?;
+        let (_, _, _, hi) = kind.file_entry(p, ci[1])?;
+        Some(FileCorrection {
+            candidate: r.name.clone(),
+            key: key.into(),
+            unit: unit.into(),
+            file_value: file,
+            log_value: actual,
+            ci95: [lo.min(hi), lo.max(hi)],
+        })
+    }
+
+    /// "body.body_mass_kg = 3.5 kg in the file; the log says 3.85 kg (95 % interval …)".
+    pub fn summary(&self) -> String {
+        format!(
+            "`{}` = {} {u} in the file; the log says {:.4} {u} (95 % interval {:.4}…{:.4}; {:+.1} %)",
+            self.key,
+            self.file_value,
+            self.log_value,
+            self.ci95[0],
+            self.ci95[1],
+            100.0 * (self.log_value / self.file_value - 1.0),
+            u = self.unit
+        )
     }
 }
 
@@ -121,7 +171,13 @@ pub struct Report {
     /// perfect model with perfect initial states would leave.
     pub noise_floor_total: f64,
     pub effects: Vec<EffectResult>,
+    /// The accepted unmodelled effects (the parameter file's values that are off are in
+    /// `parameter_file`).
     pub accepted: Vec<String>,
+    /// Values of the parameter file the log says are off: accepted candidates of the
+    /// parameter-file class, in the file's terms.
+    #[serde(default)]
+    pub parameter_file: Vec<FileCorrection>,
     /// Sparse disturbances found in the log (pushes, bumps): part of where the gap lies,
     /// left out of the fit and the tests (see [`crate::disturbance`]).
     pub disturbances: Vec<crate::disturbance::Disturbance>,
@@ -203,9 +259,14 @@ pub fn markdown(r: &Report) -> String {
         let (p, v, unit, ci) = e.main();
         let shape = e.shape_text();
         s.push_str(&format!(
-            "| {} | {} | {} | {p} = {v:.5} {unit}{} | [{:.5}, {:.5}] | {:+.4} | {}{} |\n",
+            "| {} | {}{} | {} | {p} = {v:.5} {unit}{} | [{:.5}, {:.5}] | {:+.4} | {}{} |\n",
             e.rank,
             e.name,
+            if e.class == crate::effects::Class::ParameterFile {
+                " (parameter file)"
+            } else {
+                ""
+            },
             if e.accepted { "**yes**" } else { "no" },
             if shape.is_empty() {
                 String::new()
@@ -218,6 +279,12 @@ pub fn markdown(r: &Report) -> String {
             if e.significant { "yes" } else { "no" },
             if e.at_bound { " (at its bound)" } else { "" }
         ));
+    }
+    if !r.parameter_file.is_empty() {
+        s.push_str("\n**Your parameter file is off** (not unmodelled effects: the model has these, at other values):\n\n");
+        for c in &r.parameter_file {
+            s.push_str(&format!("- {}\n", c.summary()));
+        }
     }
     s.push_str(&format!(
         "\n**{}**: {}\n",

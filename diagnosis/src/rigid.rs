@@ -17,6 +17,20 @@ pub struct Nominal {
     a: f64,
     b: f64,
     pub(crate) drive: f64,
+    /// The body mass's share of H1 (m2·r²) and I2: what a body-mass scale moves.
+    m2_r2: f64,
+    i2: f64,
+    /// The accelerometer's height of the parameter file, m.
+    accel_height: f64,
+}
+
+/// The mass-matrix terms (H1, H2, H3, a) of a robot.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct MassTerms {
+    pub(crate) h1: f64,
+    pub(crate) h2: f64,
+    pub(crate) h3: f64,
+    pub(crate) a: f64,
 }
 
 impl Nominal {
@@ -28,6 +42,30 @@ impl Nominal {
             a: p.a(),
             b: p.body.bearing_damping_nms,
             drive: p.motor.count as f64 * p.motor.torque_constant_nm_a / p.motor.resistance_ohm,
+            m2_r2: p.body.body_mass_kg * p.body.wheel_radius_m.powi(2),
+            i2: p.body.body_inertia_kgm2,
+            accel_height: p.sensors.accel_mount_height_m,
+        }
+    }
+
+    /// The mass-matrix terms with the body's mass (and inertia) and its centre of mass's
+    /// distance scaled as `e` says: H1 = (m1 + m2)·r² + I1, H2 = m2·L² + I2, H3 = m2·r·L,
+    /// a = m2·g·L.
+    pub(crate) fn terms(&self, e: &EffectParams) -> MassTerms {
+        let (sm, sl) = (e.body_mass_scale, e.com_distance_scale);
+        if sm == 1.0 && sl == 1.0 {
+            return MassTerms {
+                h1: self.h1,
+                h2: self.h2,
+                h3: self.h3,
+                a: self.a,
+            };
+        }
+        MassTerms {
+            h1: self.h1 + (sm - 1.0) * self.m2_r2,
+            h2: sm * ((self.h2 - self.i2) * sl * sl + self.i2),
+            h3: sm * sl * self.h3,
+            a: sm * sl * self.a,
         }
     }
 }
@@ -181,25 +219,32 @@ impl<'a> InputChain<'a> {
 /// The two bodies' dynamics for a torque τ on the wheel (−τ on the body), with a gap's rotor
 /// inertia `j` split off the nominal mass matrix (which lumps it: the rotor turns with
 /// θ1 − θ2, so the bodies alone have M − j·[[1, −1], [−1, 1]]).
-pub(crate) struct Bodies<'a> {
-    m: &'a Nominal,
+pub(crate) struct Bodies {
     h1: f64,
     h2: f64,
+    h3: f64,
+    a: f64,
     j: f64,
     tilt_offset: f64,
+    accel_height: f64,
     /// The mass terms at the last tilt asked for (a step asks for the same state up to four
     /// times; sin_cos dominated the predictor's time): (tilt, sin, H3·cos + j, det).
     last: std::cell::Cell<(f64, f64, f64, f64)>,
 }
 
-impl<'a> Bodies<'a> {
-    pub(crate) fn new(m: &'a Nominal, j: f64, tilt_offset: f64) -> Self {
+impl Bodies {
+    /// The bodies of `m` with the effects `e` on them (tilt offset, mass, centre of mass,
+    /// accelerometer height).
+    pub(crate) fn new(m: &Nominal, j: f64, e: &EffectParams) -> Self {
+        let t = m.terms(e);
         Bodies {
-            m,
-            h1: m.h1 - j,
-            h2: m.h2 - j,
+            h1: t.h1 - j,
+            h2: t.h2 - j,
+            h3: t.h3,
+            a: t.a,
             j,
-            tilt_offset,
+            tilt_offset: e.tilt_offset,
+            accel_height: m.accel_height + e.accel_height_offset,
             last: std::cell::Cell::new((f64::NAN, 0.0, 0.0, 0.0)),
         }
     }
@@ -210,7 +255,7 @@ impl<'a> Bodies<'a> {
             return (s, h3c, det);
         }
         let (s, c) = sin_cos(tilt + self.tilt_offset);
-        let h3c = self.m.h3 * c + self.j;
+        let h3c = self.h3 * c + self.j;
         let det = self.h1 * self.h2 - h3c * h3c;
         self.last.set((tilt, s, h3c, det));
         (s, h3c, det)
@@ -219,8 +264,8 @@ impl<'a> Bodies<'a> {
     /// (θ1'', θ2'') in state `x` ([θ1, θ1', θ2, θ2', …]) for wheel torque `tau`.
     pub(crate) fn acc(&self, x: &[f64], tau: f64) -> (f64, f64) {
         let (s, h3c, det) = self.mass(x[2]);
-        let r1 = tau + self.m.h3 * s * x[3] * x[3];
-        let r2 = -tau + self.m.a * s;
+        let r1 = tau + self.h3 * s * x[3] * x[3];
+        let r2 = -tau + self.a * s;
         (
             (self.h2 * r1 - h3c * r2) / det,
             (-h3c * r1 + self.h1 * r2) / det,
@@ -249,12 +294,12 @@ impl<'a> Bodies<'a> {
     ) -> [f64; 3] {
         let sc = if self.tilt_offset == 0.0 {
             let (s, h3c, _) = self.mass(x[2]);
-            (s, (h3c - self.j) / self.m.h3)
+            (s, (h3c - self.j) / self.h3)
         } else {
             sin_cos(x[2])
         };
-        let f = twip_model::sensors::specific_force_g_at(
-            &d.sensors,
+        let f = twip_model::sensors::specific_force_g_at_height(
+            self.accel_height,
             d.gravity,
             d.wheel_radius,
             a.0,
@@ -262,7 +307,7 @@ impl<'a> Bodies<'a> {
             x[3],
             a.1,
         );
-        [atan2(f.0, f.1), x[3] + e.gyro_bias, x[0] - x[2]]
+        [atan2(f.0, f.1), e.gyro_reading(x[3]), x[0] - x[2]]
     }
 }
 
@@ -296,9 +341,8 @@ pub fn predict_window(
     let dt = d.dt;
     let end = window_end(d, i, horizon);
     let mut input = InputChain::warmed_to(d, e, i);
-    let x0 = d.x0[i];
-    let mut x = [x0[0], x0[1], x0[2], x0[3] - e.gyro_bias];
-    let body = Bodies::new(m, 0.0, e.tilt_offset);
+    let mut x = d.x0_for(e, i);
+    let body = Bodies::new(m, 0.0, e);
     let mut sums = ErrorSums::default();
     for k in i..end {
         let u = input.next(k);
@@ -329,6 +373,36 @@ pub fn predict_window(
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn mass_terms_of_a_scaled_body_are_those_of_the_scaled_parameter_file() {
+        // The predictor's form of a body mass and a centre-of-mass distance that are off
+        // must be the robot the simulator builds for them (twip_model's actual_params).
+        use twip_model::effects::{Effects, Scale};
+        let p = twip_model::Params::thesis();
+        let (sm, sl) = (1.13, 0.9);
+        let fx = Effects {
+            body_mass: Some(Scale { scale: sm }),
+            com_distance: Some(Scale { scale: sl }),
+            ..Default::default()
+        };
+        let want = super::Nominal::new(&fx.actual_params(&p));
+        let e = crate::effects::EffectParams {
+            body_mass_scale: sm,
+            com_distance_scale: sl,
+            ..Default::default()
+        };
+        let got = super::Nominal::new(&p).terms(&e);
+        for (g, w) in [
+            (got.h1, want.h1),
+            (got.h2, want.h2),
+            (got.h3, want.h3),
+            (got.a, want.a),
+        ] {
+            assert!((g / w - 1.0).abs() < 1e-12, "{g} vs {w}");
+        }
+        assert!((got.h2 / super::Nominal::new(&p).h2 - 1.0).abs() > 0.01);
+    }
+
     #[test]
     fn series_sin_cos_and_atan2_match_the_library() {
         for k in -400..=400 {

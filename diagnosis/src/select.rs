@@ -6,7 +6,7 @@ use crate::effects::{Candidate, EffectKind, EffectParams, Shape, motor_back_emf}
 use crate::fit::{Fitter, unset};
 use crate::predictor::Predictor;
 use crate::report::EffectResult;
-use crate::split::{Split, heldout_sums};
+use crate::split::Split;
 use std::collections::{BTreeMap, BTreeSet};
 use twip_model::Params;
 
@@ -24,6 +24,10 @@ pub(crate) struct Selection {
     pub(crate) results: BTreeMap<EffectKind, (EffectResult, EffectParams)>,
 }
 
+/// Held-out blocks from which the significance test is Wilcoxon's signed-rank test (2^−7 is
+/// the first power of one half below 1 %); Student's t below.
+pub const SIGNED_RANK_MIN_BLOCKS: usize = 7;
+
 /// What the selection judges with: the fitter, the held-out blocks, the nominal model's
 /// held-out error and the noise floor.
 pub(crate) struct Stepwise<'a> {
@@ -31,7 +35,6 @@ pub(crate) struct Stepwise<'a> {
     pred: &'a Predictor<'a>,
     lib: &'a [Candidate],
     split: &'a Split,
-    horizon: usize,
     floor: f64,
     max_effects: usize,
     nominal: Held,
@@ -46,37 +49,67 @@ impl<'a> Stepwise<'a> {
         pred: &'a Predictor<'a>,
         lib: &'a [Candidate],
         split: &'a Split,
-        horizon: usize,
         floor: f64,
         max_effects: usize,
-        nominal: Held,
     ) -> Self {
-        Stepwise {
+        let mut s = Stepwise {
             fitter,
             pred,
             lib,
             split,
-            horizon,
             floor,
             max_effects,
-            nominal,
+            nominal: (f64::NAN, vec![]),
             total_fits: lib.len() * (max_effects + 1),
             fits_done: 0,
-        }
+        };
+        s.nominal = s.held(&EffectParams::default());
+        s
     }
 
-    /// The held-out error of `e`.
+    /// The held-out error of `e`: each held-out window's error after the best correction of
+    /// its initial state (the projection the fit minimises), as NRMSE per held-out block and
+    /// in all. The raw k-step error also carries the model-free initial state's own error,
+    /// and that differs between candidates that explain the same misfit: a gyro that reads
+    /// 11 % low also puts 11 % into the tilt estimate's gyro part, and the raw error then
+    /// favoured a supply gain of 0.90 over the gyro's scale of 0.89 that made the log.
     pub(crate) fn held(&self, e: &EffectParams) -> Held {
-        let (s, blocks) = heldout_sums(self.pred, e, self.split, self.horizon);
-        (s.total(&self.pred.d.std), blocks)
+        let std = &self.pred.d.std;
+        let all: Vec<usize> = self
+            .split
+            .heldout_blocks
+            .iter()
+            .flatten()
+            .copied()
+            .collect();
+        let sums = self.fitter.proj.window_sums(self.pred, e, &all);
+        let mut total = crate::rigid::ErrorSums::default();
+        let mut blocks = vec![];
+        let mut at = 0;
+        for b in &self.split.heldout_blocks {
+            let mut s = crate::rigid::ErrorSums::default();
+            for w in &sums[at..at + b.len()] {
+                s.add(w);
+            }
+            at += b.len();
+            blocks.push(s.total(std));
+            total.add(&s);
+        }
+        (total.total(std), blocks)
     }
 
     /// Is going from `cur` to `new` a significant held-out gain? Paired across held-out
-    /// blocks, one-sided 99 % (Student's t with blocks − 1 degrees of freedom), plus a floor
-    /// of 2 % of the remaining excess over the noise floor so that fitting noise is not taken
-    /// for an effect. Paired on the log of each block's error: an effect's gain grows with how
-    /// much a block exercises it (back-EMF gains most where the wheels turn fastest), so the
-    /// blocks' differences spread with their size while their ratios do not.
+    /// blocks, one-sided 99 % (Wilcoxon's signed-rank test, exact), plus a floor of 2 % of
+    /// the remaining excess over the noise floor so that fitting noise is not taken for an
+    /// effect. Paired on the log of each block's error: an effect's gain grows with how much a
+    /// block exercises it (back-EMF gains most where the wheels turn fastest). Even their
+    /// ratios spread: a supply gain that improved all ten held-out blocks, two of them by
+    /// 30–50 % and the others by 2–9 %, failed Student's t (2.75 against 2.82) and passes the
+    /// signed-rank test (p = 1/1024). Measured over the self-check (3 seeds, both
+    /// generators): the signed-rank test accepted three true effects more (viscous friction
+    /// on two seeds, that supply gain) and nothing false. Its smallest p-value is 2^−n, so
+    /// with fewer than [`SIGNED_RANK_MIN_BLOCKS`] blocks (a log under 14 s) it cannot reach
+    /// 99 %, and Student's t (blocks − 1 degrees of freedom) decides.
     pub(crate) fn significant(&self, cur: &Held, new: &Held) -> bool {
         let level = 0.99;
         let diffs: Vec<f64> = cur
@@ -85,13 +118,17 @@ impl<'a> Stepwise<'a> {
             .zip(&new.1)
             .map(|(a, b)| a.max(1e-300).ln() - b.max(1e-300).ln())
             .collect();
-        let n = diffs.len() as f64;
-        let mean = diffs.iter().sum::<f64>() / n;
-        let sd =
-            (diffs.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0)).sqrt();
-        mean > crate::assess::student_t_quantile(level, diffs.len().saturating_sub(1)) * sd
-            / n.sqrt()
-            && cur.0 - new.0 > 0.02 * (cur.0 - self.floor).max(1e-6)
+        let test = if diffs.len() >= SIGNED_RANK_MIN_BLOCKS {
+            crate::assess::signed_rank_p(&diffs) < 1.0 - level
+        } else {
+            let n = diffs.len() as f64;
+            let mean = diffs.iter().sum::<f64>() / n;
+            let sd =
+                (diffs.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0)).sqrt();
+            mean > crate::assess::student_t_quantile(level, diffs.len().saturating_sub(1)) * sd
+                / n.sqrt()
+        };
+        test && cur.0 - new.0 > 0.02 * (cur.0 - self.floor).max(1e-6)
     }
 
     /// The report's entry for candidate `c` fitted to `e`.
@@ -111,6 +148,7 @@ impl<'a> Stepwise<'a> {
         };
         EffectResult {
             name: c.name().into(),
+            class: c.kind.class(),
             accepted: accept,
             rank: 0,
             parameter: c.parameter.to_string(),

@@ -129,14 +129,17 @@ pub enum Command {
     },
     /// Diagnose the sim-to-real gap of a run log: the nominal model's held-out prediction
     /// error per signal, where it lies (regimes, bands, worst windows), which unmodelled
-    /// effect of the library explains it (fitted, ranked, accepted when significant), and how
+    /// effect of the library explains it (fitted, ranked, accepted when significant), which
+    /// values of the parameter file are off (body mass, centre-of-mass distance, the
+    /// accelerometer's height, the gyro's scale: reported apart from the effects), and how
     /// far the gap shrinks. Markdown on stdout; a progress bar on stderr while fitting.
     Diagnose {
         /// Run log (CSV; see README, "Run logs"). Not with --self-check.
         #[arg(required_unless_present = "self_check", conflicts_with = "self_check")]
         log: Option<PathBuf>,
         /// Check the diagnosis itself: truth logs with each effect of the library at a random
-        /// realistic size (seeded), two at once, none, and one outside the library, each
+        /// realistic size (seeded), two at once, none, one outside the library, and a
+        /// parameter file that is off (one value of four at a time), each
         /// diagnosed without its effects file; prints a pass/fail table. Exit code 1 if any
         /// case fails.
         #[arg(long)]

@@ -1,8 +1,11 @@
 //! `twip diagnose --self-check`: the user's check of the diagnosis on data whose effect is
 //! withheld. Truth logs come from the headless simulation (`launch/identification.toml`)
 //! with one effect of the library at a random realistic size (seeded), two effects at once,
-//! none (the null case: the nominal model is the truth), and one outside the library (motor
-//! cogging); each is diagnosed without its effects file.
+//! none (the null case: the nominal model is the truth), one outside the library (motor
+//! cogging), and a robot that differs from its parameter file in one value (body mass,
+//! centre-of-mass distance, accelerometer height, gyro scale: to be reported as the file's
+//! values that are off, never as an unmodelled effect); each is diagnosed without its effects
+//! file.
 
 use serde::{Deserialize, Serialize};
 use twip_components::plan::{Disturbance, LaunchFile, Plan};
@@ -26,6 +29,9 @@ pub struct CaseResult {
     /// Withheld effects and their sizes, e.g. "input_delay.delay = 0.0081".
     pub truth: Vec<(String, String, f64)>,
     pub accepted: Vec<String>,
+    /// The parameter file's values the diagnosis said are off (their candidates' names).
+    #[serde(default)]
+    pub file_corrections: Vec<String>,
     /// (effect, identified value, relative error) for each withheld effect in the library.
     pub identified: Vec<(String, f64, f64)>,
     /// For each identified effect: whether the truth lies inside its 95 % interval.
@@ -175,6 +181,44 @@ fn case_effects(name: &str, rng: &mut Rng) -> CaseTruth {
                 ],
             );
         }
+        // The parameter file is off: the robot is not what the file says (the controller and
+        // the log's conversions keep the file's values).
+        "body_mass" | "com_distance" | "gyro_scale" => {
+            let sign = if u(0.0, 1.0) < 0.5 { -1.0 } else { 1.0 };
+            let v = 1.0 + sign * u(0.08, 0.15);
+            let scale = Some(effects::Scale { scale: v });
+            match name {
+                "body_mass" => (e.body_mass, t.body_mass_scale) = (scale, v),
+                "com_distance" => (e.com_distance, t.com_distance_scale) = (scale, v),
+                _ => (e.gyro_scale, t.gyro_scale) = (scale, v),
+            }
+            ("scale", v)
+        }
+        "accel_mount_height" => {
+            // Mounted higher on the body than the file's 5 cm near the axle.
+            let v = u(0.05, 0.15);
+            let height = Params::thesis().sensors.accel_mount_height_m + v;
+            e.accel_mount_height = Some(effects::Height { height_m: height });
+            t.accel_height_m = Some(height);
+            ("offset", v)
+        }
+        "back_emf+coulomb_friction" => {
+            let (a, b) = (u(0.6, 1.2), u(0.08, 0.2));
+            e.back_emf = Some(effects::Damping { damping: a });
+            e.coulomb_friction = Some(effects::CoulombFriction {
+                torque: b,
+                stiction_torque: None,
+            });
+            (t.back_emf, t.coulomb) = (a, b);
+            return (
+                e,
+                t,
+                vec![
+                    ("back_emf".into(), "damping".into(), a),
+                    ("coulomb_friction".into(), "torque".into(), b),
+                ],
+            );
+        }
         "out_of_library:cogging" => {
             let a = u(0.15, 0.3);
             e.cogging = Some(effects::Cogging {
@@ -313,11 +357,13 @@ fn diagnose_log(log: &RunLog, options: &Options) -> Result<Report, String> {
     diagnose(log, &Params::thesis(), options, &mut |_, _, _| {})
 }
 
-/// Cases run only when asked for by name (`--case`): not yet passing on every seed.
-/// `back_emf+backlash` passes on seeds 2 and 3, not on 1 (see README).
-pub const EXTRA_CASES: [&str; 1] = ["back_emf+backlash"];
+/// Cases run only when asked for by name (`--case`): not yet passing on every seed (see
+/// README). `back_emf+coulomb_friction` fails on every seed (the friction is not accepted);
+/// `back_emf+backlash` passes on seeds 2 and 3, not on 1.
+pub const EXTRA_CASES: [&str; 2] = ["back_emf+coulomb_friction", "back_emf+backlash"];
 
-pub const CASES: [&str; 14] = [
+/// The cases a self-check runs, in order.
+pub const CASES: [&str; 18] = [
     "null",
     "back_emf_real_motor",
     "back_emf",
@@ -332,6 +378,35 @@ pub const CASES: [&str; 14] = [
     "voltage_gain",
     "back_emf+input_delay",
     "out_of_library:cogging",
+    "body_mass",
+    "com_distance",
+    "accel_mount_height",
+    "gyro_scale",
+];
+
+/// Every case in the order their sizes are drawn (and their pushes seeded): a case's sizes
+/// do not depend on which others run, nor on where a case is listed above.
+const DRAW_ORDER: [&str; 20] = [
+    "null",
+    "back_emf_real_motor",
+    "back_emf",
+    "viscous_friction",
+    "coulomb_friction",
+    "deadzone",
+    "input_delay",
+    "actuator_lag",
+    "backlash",
+    "gyro_bias",
+    "tilt_offset",
+    "voltage_gain",
+    "back_emf+input_delay",
+    "out_of_library:cogging",
+    "back_emf+coulomb_friction",
+    "body_mass",
+    "com_distance",
+    "accel_mount_height",
+    "gyro_scale",
+    "back_emf+backlash",
 ];
 
 /// Runs every case on each of `generators`; returns the results (pass/fail each).
@@ -362,12 +437,7 @@ pub fn self_check(
         Some(o) => o == case,
         None => !EXTRA_CASES.contains(&case),
     };
-    let total = generators.len()
-        * CASES
-            .iter()
-            .chain(&EXTRA_CASES)
-            .filter(|c| selected(c))
-            .count();
+    let total = generators.len() * DRAW_ORDER.iter().filter(|c| selected(c)).count();
     let mut done = 0;
     let mut out = vec![];
     for &generator in generators {
@@ -385,7 +455,7 @@ pub fn self_check(
         if selected("null") {
             keep(generator, "null", &null_log)?;
         }
-        for (k, &case) in CASES.iter().chain(&EXTRA_CASES).enumerate() {
+        for (k, &case) in DRAW_ORDER.iter().enumerate() {
             // Every case draws its sizes in order, whether or not it is run, so a case's sizes
             // do not depend on which others were selected.
             let (fx, truth_fx, truth) = case_effects(case, &mut rng);
@@ -407,11 +477,28 @@ pub fn self_check(
             let mut in_ci = vec![];
             let mut why = vec![];
             let mut pass = true;
+            let file_corrections: Vec<String> = r
+                .parameter_file
+                .iter()
+                .map(|c| c.candidate.clone())
+                .collect();
+            let lib = twip_diagnosis::library(&Params::thesis());
+            let mut file_case = false;
             for (effect, param, v) in &truth {
+                // A value of the parameter file is sized by how far it is off: a body mass
+                // ×1.1 found as ×1.09 is 10 % off, not 1 %.
+                let kind = twip_diagnosis::EffectKind::from_name(effect);
+                let scale = match lib.iter().find(|c| Some(c.kind) == kind) {
+                    Some(c) if c.kind.class() == twip_diagnosis::effects::Class::ParameterFile => {
+                        file_case = true;
+                        (v - c.no_effect_value()).abs()
+                    }
+                    _ => v.abs(),
+                };
                 match r.effects.iter().find(|e| &e.name == effect) {
                     Some(e) if case != "out_of_library:cogging" => {
                         let got = e.parameters.get(param).copied().unwrap_or(f64::NAN);
-                        let err = (got - v) / v.abs();
+                        let err = (got - v) / scale;
                         identified.push((effect.clone(), got, err));
                         let ci = e.ci95.get(param).copied().unwrap_or([f64::NAN; 2]);
                         in_ci.push(ci[0] <= *v && *v <= ci[1]);
@@ -439,6 +526,23 @@ pub fn self_check(
             } else {
                 f64::NAN
             };
+            // A value of the parameter file that is off is not an unmodelled effect.
+            if file_case && !r.accepted.is_empty() {
+                pass = false;
+                why.push(format!(
+                    "reported {:?} as unmodelled effects for a parameter-file error",
+                    r.accepted
+                ));
+            }
+            if !file_case
+                && !file_corrections.is_empty()
+                && matches!(case, "null" | "out_of_library:cogging")
+            {
+                pass = false;
+                why.push(format!(
+                    "said the parameter file is off ({file_corrections:?}) when it is not"
+                ));
+            }
             match case {
                 "null" => {
                     if !r.accepted.is_empty() {
@@ -490,6 +594,7 @@ pub fn self_check(
                 disturbances_found: r.disturbances.len(),
                 truth: truth.clone(),
                 accepted: r.accepted.clone(),
+                file_corrections,
                 identified,
                 truth_in_ci95: in_ci,
                 gap_before: r.gap_before.total,
@@ -562,10 +667,18 @@ fn table_rows(s: &mut String, results: &[&CaseResult]) {
             },
             r.pushes,
             r.disturbances_found,
-            if r.accepted.is_empty() {
-                "none".into()
-            } else {
-                r.accepted.join(", ")
+            {
+                let all: Vec<String> = r
+                    .accepted
+                    .iter()
+                    .cloned()
+                    .chain(r.file_corrections.iter().map(|c| format!("{c} (file)")))
+                    .collect();
+                if all.is_empty() {
+                    "none".into()
+                } else {
+                    all.join(", ")
+                }
             },
             if ident.is_empty() {
                 "—".into()
@@ -585,5 +698,24 @@ fn table_rows(s: &mut String, results: &[&CaseResult]) {
                 format!("**FAIL**: {}", r.why)
             }
         ));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_draw_order_holds_every_case_once_and_runs_them_in_the_listed_order() {
+        let default: Vec<&str> = DRAW_ORDER
+            .iter()
+            .copied()
+            .filter(|c| !EXTRA_CASES.contains(c))
+            .collect();
+        assert_eq!(default, CASES);
+        for c in EXTRA_CASES {
+            assert_eq!(DRAW_ORDER.iter().filter(|d| **d == c).count(), 1, "{c}");
+        }
+        assert_eq!(DRAW_ORDER.len(), CASES.len() + EXTRA_CASES.len());
     }
 }

@@ -32,6 +32,29 @@ pub struct Effects {
     /// Motor cogging: a torque ripple with the wheel-to-body angle. Not in the diagnosis
     /// library on purpose: the self-check's out-of-library case.
     pub cogging: Option<Cogging>,
+    /// Where the robot differs from its parameter file (not effects: the model has them, at
+    /// other values): the body's mass (and with it its inertia) × `scale`.
+    pub body_mass: Option<Scale>,
+    /// The centre of mass's distance from the axle × `scale`.
+    pub com_distance: Option<Scale>,
+    /// The accelerometer sits at `height_m` above the axle, not where the file says.
+    pub accel_mount_height: Option<Height>,
+    /// The gyro reads `scale` × its rate (its sensitivity is `scale` × the file's).
+    pub gyro_scale: Option<Scale>,
+}
+
+/// A parameter of the robot is `scale` times its parameter file's value.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scale {
+    pub scale: f64,
+}
+
+/// A height above the wheel axle, m.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Height {
+    pub height_m: f64,
 }
 
 /// τ += amplitude·sin(2π·(θ1 − θ2)/period).
@@ -170,6 +193,27 @@ impl Effects {
         Ok(())
     }
 
+    /// The robot's actual parameters: `p` with the parameter-file errors applied (the plant
+    /// and the sensors are simulated with these; the estimator, the controller and the log's
+    /// conversions keep `p`, as on a robot whose file is off).
+    pub fn actual_params(&self, p: &crate::Params) -> crate::Params {
+        let mut a = p.clone();
+        if let Some(m) = self.body_mass {
+            a.body.body_mass_kg *= m.scale;
+            a.body.body_inertia_kgm2 *= m.scale;
+        }
+        if let Some(l) = self.com_distance {
+            a.body.com_distance_m *= l.scale;
+        }
+        if let Some(h) = self.accel_mount_height {
+            a.sensors.accel_mount_height_m = h.height_m;
+        }
+        if let Some(g) = self.gyro_scale {
+            a.sensors.gyro_sensitivity_v_rad_s *= g.scale;
+        }
+        a
+    }
+
     pub fn is_empty(&self) -> bool {
         *self == Effects::default()
     }
@@ -193,6 +237,10 @@ impl Effects {
         add(self.tilt_offset.is_some(), "tilt_offset");
         add(self.voltage_gain.is_some(), "voltage_gain");
         add(self.cogging.is_some(), "cogging");
+        add(self.body_mass.is_some(), "body_mass");
+        add(self.com_distance.is_some(), "com_distance");
+        add(self.accel_mount_height.is_some(), "accel_mount_height");
+        add(self.gyro_scale.is_some(), "gyro_scale");
         v
     }
 
@@ -272,6 +320,28 @@ impl Effects {
             if !(c.period.is_finite() && c.period > 0.0) {
                 return Err((vec!["cogging", "period"], "must be > 0".into()));
             }
+        }
+        for (sec, v) in [
+            ("body_mass", self.body_mass),
+            ("com_distance", self.com_distance),
+            ("gyro_scale", self.gyro_scale),
+        ] {
+            if let Some(v) = v
+                && !(v.scale.is_finite() && v.scale > 0.1 && v.scale < 10.0)
+            {
+                return Err((
+                    vec![sec, "scale"],
+                    format!("must be within 0.1…10, got {}", v.scale),
+                ));
+            }
+        }
+        if let Some(h) = self.accel_mount_height
+            && !(h.height_m.is_finite() && h.height_m.abs() < 2.0)
+        {
+            return Err((
+                vec!["accel_mount_height", "height_m"],
+                format!("must be within ±2 m, got {}", h.height_m),
+            ));
         }
         Ok(())
     }

@@ -43,11 +43,32 @@ pub fn specific_force_g_at(
     gravity: f64,
     wheel_radius: f64,
     theta1_accel: f64,
+    sin_cos: (f64, f64),
+    theta2_rate: f64,
+    theta2_accel: f64,
+) -> (f64, f64) {
+    specific_force_g_at_height(
+        s.accel_mount_height_m,
+        gravity,
+        wheel_radius,
+        theta1_accel,
+        sin_cos,
+        theta2_rate,
+        theta2_accel,
+    )
+}
+
+/// [`specific_force_g_at`] for a sensor at height `h` above the axle, m (the diagnosis
+/// tries other heights than the parameter file's).
+pub fn specific_force_g_at_height(
+    h: f64,
+    gravity: f64,
+    wheel_radius: f64,
+    theta1_accel: f64,
     (sn, cs): (f64, f64),
     theta2_rate: f64,
     theta2_accel: f64,
 ) -> (f64, f64) {
-    let h = s.accel_mount_height_m;
     // Acceleration of the sensor point: axle acceleration r·θ1'' plus the rotation of the
     // body about the axle at height h. World frame: x forward, z up.
     let ax = wheel_radius * theta1_accel + h * (cs * theta2_accel - sn * theta2_rate.powi(2));

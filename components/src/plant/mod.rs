@@ -67,6 +67,9 @@ impl PlantSimulator {
 
     /// A simulator of the robot with unmodelled effects (none: the nominal robot).
     pub fn with_effects(params: &Params, cfg: &PlantConfig, dt: f64, effects: &Effects) -> Self {
+        // The robot as it is, where it differs from its parameter file.
+        let actual = effects.actual_params(params);
+        let params = &actual;
         let model = if cfg.back_emf {
             PlantModel::with_motors(params)
         } else {

@@ -34,8 +34,13 @@ impl SensorStage {
             ));
         }
         Ok(SensorStage(
-            SimulatedImuEncoder::new(plan.params.clone(), plan.launch.run.seed, cfg.noise_scale)
-                .with_gyro_bias(plan.effects.gyro_bias.map(|g| g.bias).unwrap_or(0.0)),
+            // The sensors as they are (their height and scale), not as the file says.
+            SimulatedImuEncoder::new(
+                plan.effects.actual_params(&plan.params),
+                plan.launch.run.seed,
+                cfg.noise_scale,
+            )
+            .with_gyro_bias(plan.effects.gyro_bias.map(|g| g.bias).unwrap_or(0.0)),
         ))
     }
 }
