@@ -262,7 +262,30 @@ impl<'a> Stepwise<'a> {
                 }
                 progress(self.fits_done.min(total_fits), total_fits, c.name());
                 self.fits_done += 1;
-                let e = self.fitter.fit(c, &accepted);
+                let mut e = self.fitter.fit(c, &accepted);
+                // Damping and Coulomb friction explain the same misfit (both oppose the
+                // wheel's motion): once a damping is in, it has taken the friction's share,
+                // and the friction fitted on top of it alone gains little. Fitted jointly
+                // with it, the pair is sized as a pair (back-EMF 0.69 with Coulomb 0.15 N·m
+                // came out as back-EMF 1.22 and no friction). Not the other way round: a
+                // damping fitted jointly with an accepted Coulomb friction took a share of
+                // a stick-slip friction the smooth model misses (viscous friction accepted
+                // with it, the friction 18 % low). Only when the friction alone found some:
+                // the joint fit costs a second on a 60 s back-EMF log.
+                let competes =
+                    |k: EffectKind| c.kind == EffectKind::CoulombFriction && k.is_damping();
+                let found_some = ((c.get)(&e) - c.no_effect_value()).abs() > 1e-3 * (c.hi - c.lo);
+                if found_some && kinds.iter().any(|&k| competes(k)) {
+                    let mut joint_kinds = kinds.clone();
+                    joint_kinds.push(c.kind);
+                    let mut joint = e;
+                    self.fitter.refit(&mut joint_kinds, &mut joint, 2);
+                    if joint_kinds.last() == Some(&c.kind)
+                        && self.fitter.cost(&joint) < self.fitter.cost(&e)
+                    {
+                        e = joint;
+                    }
+                }
                 let h = self.held(&e);
                 tried.push((c, e, h));
             }

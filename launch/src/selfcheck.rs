@@ -358,12 +358,11 @@ fn diagnose_log(log: &RunLog, options: &Options) -> Result<Report, String> {
 }
 
 /// Cases run only when asked for by name (`--case`): not yet passing on every seed (see
-/// README). `back_emf+coulomb_friction` fails on every seed (the friction is not accepted);
-/// `back_emf+backlash` passes on seeds 2 and 3, not on 1.
-pub const EXTRA_CASES: [&str; 2] = ["back_emf+coulomb_friction", "back_emf+backlash"];
+/// README). `back_emf+backlash` passes on the independent generator, not on the simulator.
+pub const EXTRA_CASES: [&str; 1] = ["back_emf+backlash"];
 
 /// The cases a self-check runs, in order.
-pub const CASES: [&str; 18] = [
+pub const CASES: [&str; 19] = [
     "null",
     "back_emf_real_motor",
     "back_emf",
@@ -378,6 +377,7 @@ pub const CASES: [&str; 18] = [
     "voltage_gain",
     "back_emf+input_delay",
     "out_of_library:cogging",
+    "back_emf+coulomb_friction",
     "body_mass",
     "com_distance",
     "accel_mount_height",
