@@ -254,6 +254,14 @@ pub fn markdown(r: &Report) -> String {
         "\nnoise floor (measurement noise, from second differences): {:.4}\n\n",
         r.noise_floor_total
     ));
+    // The file's values that are off first: what a user fixes before anything else.
+    if !r.parameter_file.is_empty() {
+        s.push_str("**Your parameter file is off** (not unmodelled effects: the model has these, at other values):\n\n");
+        for c in &r.parameter_file {
+            s.push_str(&format!("- {}\n", c.summary()));
+        }
+        s.push('\n');
+    }
     s.push_str("| rank | effect | accepted | parameter | 95 % interval | held-out gain | significant |\n|---|---|---|---|---|---|---|\n");
     for e in &r.effects {
         let (p, v, unit, ci) = e.main();
@@ -279,12 +287,6 @@ pub fn markdown(r: &Report) -> String {
             if e.significant { "yes" } else { "no" },
             if e.at_bound { " (at its bound)" } else { "" }
         ));
-    }
-    if !r.parameter_file.is_empty() {
-        s.push_str("\n**Your parameter file is off** (not unmodelled effects: the model has these, at other values):\n\n");
-        for c in &r.parameter_file {
-            s.push_str(&format!("- {}\n", c.summary()));
-        }
     }
     s.push_str(&format!(
         "\n**{}**: {}\n",

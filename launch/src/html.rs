@@ -156,6 +156,23 @@ pub fn report(r: &Report, p: &PlotData, log_name: &str) -> Res {
         r.horizon_s * 1e3,
         r.noise_floor_total
     ));
+    // The file's values that are off first: what a user fixes before anything else.
+    if !r.parameter_file.is_empty() {
+        body.push_str("<h2>Your parameter file is off</h2><p>Not unmodelled effects: the model has these, at other values.</p><table><tr><th>key</th><th>in the file</th><th>the log says</th><th>95 % interval</th><th>change</th></tr>");
+        for c in &r.parameter_file {
+            body.push_str(&format!(
+                "<tr><td><code>{}</code></td><td>{} {u}</td><td>{:.4} {u}</td><td>[{:.4}, {:.4}]</td><td>{:+.1} %</td></tr>",
+                esc(&c.key),
+                c.file_value,
+                c.log_value,
+                c.ci95[0],
+                c.ci95[1],
+                100.0 * (c.log_value / c.file_value - 1.0),
+                u = esc(&c.unit)
+            ));
+        }
+        body.push_str("</table>");
+    }
     body.push_str("<h2>Ranking</h2><table><tr><th>rank</th><th>effect</th><th>accepted</th><th>parameter</th><th>95 % interval</th><th>held-out gain</th></tr>");
     for x in &r.effects {
         let (k, v, unit, ci) = x.main();
@@ -182,22 +199,6 @@ pub fn report(r: &Report, p: &PlotData, log_name: &str) -> Res {
         ));
     }
     body.push_str("</table>");
-    if !r.parameter_file.is_empty() {
-        body.push_str("<h2>Your parameter file is off</h2><p>Not unmodelled effects: the model has these, at other values.</p><table><tr><th>key</th><th>in the file</th><th>the log says</th><th>95 % interval</th><th>change</th></tr>");
-        for c in &r.parameter_file {
-            body.push_str(&format!(
-                "<tr><td><code>{}</code></td><td>{} {u}</td><td>{:.4} {u}</td><td>[{:.4}, {:.4}]</td><td>{:+.1} %</td></tr>",
-                esc(&c.key),
-                c.file_value,
-                c.log_value,
-                c.ci95[0],
-                c.ci95[1],
-                100.0 * (c.log_value / c.file_value - 1.0),
-                u = esc(&c.unit)
-            ));
-        }
-        body.push_str("</table>");
-    }
     body.push_str("<h2>Is what remains noise?</h2><p>Tilt-rate residual halfway through the horizon, initial state corrected, one per window; 99 % tests.</p><table><tr><th>model</th><th>samples</th><th>Ljung–Box (lags 1–10)</th><th>white</th><th>input cross-correlation n·Σr² (lags 0–10)</th><th>independent of the input</th></tr>");
     for (name, t) in [
         ("nominal", &r.residuals_nominal),
