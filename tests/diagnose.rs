@@ -251,7 +251,7 @@ fn self_check_cases_pass_on_withheld_effects() {
             .filter(|r| r.generator == generator)
             .map(|r| r.case.as_str())
             .collect();
-        assert_eq!(cases, twip::selfcheck::CASES, "{generator:?}");
+        assert_eq!(cases, twip::selfcheck::cases(), "{generator:?}");
     }
     // Every truth log has pushes, and the diagnosis finds nearly all of them: not those
     // within 0.5 s of a log's end, nor, on seed 1, those under the independent gear gap's

@@ -214,6 +214,28 @@ impl EffectParams {
     pub fn gyro_reading(&self, rate: f64) -> f64 {
         self.gyro_scale * rate + self.gyro_bias
     }
+
+    /// The robot of parameter file `p` with these parameter-file values applied, as the
+    /// simulator builds it ([`twip_model::effects::Effects::actual_params`]).
+    pub fn actual_params(&self, p: &Params) -> Params {
+        use twip_model::effects::{Effects, Height, Scale};
+        Effects {
+            body_mass: Some(Scale {
+                scale: self.body_mass_scale,
+            }),
+            com_distance: Some(Scale {
+                scale: self.com_distance_scale,
+            }),
+            accel_mount_height: Some(Height {
+                height_m: p.sensors.accel_mount_height_m + self.accel_height_offset,
+            }),
+            gyro_scale: Some(Scale {
+                scale: self.gyro_scale,
+            }),
+            ..Default::default()
+        }
+        .actual_params(p)
+    }
 }
 
 impl Default for EffectParams {

@@ -67,11 +67,7 @@ impl InitProjection {
         use nalgebra::{Matrix4, SMatrix};
         use twip_model::dynamics::PlantModel;
         use twip_model::linear::LinearModel;
-        let mut params = self.params.clone();
-        params.body.body_mass_kg *= e.body_mass_scale;
-        params.body.body_inertia_kgm2 *= e.body_mass_scale;
-        params.body.com_distance_m *= e.com_distance_scale;
-        params.sensors.accel_mount_height_m += e.accel_height_offset;
+        let params = e.actual_params(&self.params);
         let mut plant = PlantModel::design(&params);
         plant.bearing_damping += e.back_emf + e.viscous;
         let lin = LinearModel::upright(&plant);

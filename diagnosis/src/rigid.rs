@@ -391,6 +391,8 @@ mod tests {
             com_distance_scale: sl,
             ..Default::default()
         };
+        // The predictor's parameter set applies them as the simulator does.
+        assert_eq!(e.actual_params(&p).body, fx.actual_params(&p).body);
         let got = super::Nominal::new(&p).terms(&e);
         for (g, w) in [
             (got.h1, want.h1),

@@ -78,12 +78,11 @@ pub fn self_check(
     json: Option<&std::path::Path>,
 ) -> Result<std::process::ExitCode, Failure> {
     if let Some(c) = case
-        && !selfcheck::CASES.contains(&c)
-        && !selfcheck::EXTRA_CASES.contains(&c)
+        && !selfcheck::ALL_CASES.contains(&c)
     {
         return Err(Failure::bad_input(format!(
             "unknown self-check case `{c}`; allowed: {} (and, by name only, {})",
-            selfcheck::CASES.join(", "),
+            selfcheck::cases().join(", "),
             selfcheck::EXTRA_CASES.join(", ")
         )));
     }

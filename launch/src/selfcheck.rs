@@ -361,32 +361,9 @@ fn diagnose_log(log: &RunLog, options: &Options) -> Result<Report, String> {
 /// README). `back_emf+backlash` passes on the independent generator, not on the simulator.
 pub const EXTRA_CASES: [&str; 1] = ["back_emf+backlash"];
 
-/// The cases a self-check runs, in order.
-pub const CASES: [&str; 19] = [
-    "null",
-    "back_emf_real_motor",
-    "back_emf",
-    "viscous_friction",
-    "coulomb_friction",
-    "deadzone",
-    "input_delay",
-    "actuator_lag",
-    "backlash",
-    "gyro_bias",
-    "tilt_offset",
-    "voltage_gain",
-    "back_emf+input_delay",
-    "out_of_library:cogging",
-    "back_emf+coulomb_friction",
-    "body_mass",
-    "com_distance",
-    "accel_mount_height",
-    "gyro_scale",
-];
-
-/// Every case in the order their sizes are drawn (and their pushes seeded): a case's sizes
-/// do not depend on which others run, nor on where a case is listed above.
-const DRAW_ORDER: [&str; 20] = [
+/// Every case, in the order their sizes are drawn (and their pushes seeded), which is also
+/// the order they run and are listed in: a case's sizes do not depend on which others run.
+pub const ALL_CASES: [&str; 20] = [
     "null",
     "back_emf_real_motor",
     "back_emf",
@@ -408,6 +385,14 @@ const DRAW_ORDER: [&str; 20] = [
     "gyro_scale",
     "back_emf+backlash",
 ];
+
+/// The cases a self-check runs by default, in order: all but [`EXTRA_CASES`].
+pub fn cases() -> Vec<&'static str> {
+    ALL_CASES
+        .into_iter()
+        .filter(|c| !EXTRA_CASES.contains(c))
+        .collect()
+}
 
 /// Runs every case on each of `generators`; returns the results (pass/fail each).
 pub fn self_check(
@@ -437,7 +422,7 @@ pub fn self_check(
         Some(o) => o == case,
         None => !EXTRA_CASES.contains(&case),
     };
-    let total = generators.len() * DRAW_ORDER.iter().filter(|c| selected(c)).count();
+    let total = generators.len() * ALL_CASES.iter().filter(|c| selected(c)).count();
     let mut done = 0;
     let mut out = vec![];
     for &generator in generators {
@@ -455,7 +440,7 @@ pub fn self_check(
         if selected("null") {
             keep(generator, "null", &null_log)?;
         }
-        for (k, &case) in DRAW_ORDER.iter().enumerate() {
+        for (k, &case) in ALL_CASES.iter().enumerate() {
             // Every case draws its sizes in order, whether or not it is run, so a case's sizes
             // do not depend on which others were selected.
             let (fx, truth_fx, truth) = case_effects(case, &mut rng);
@@ -698,24 +683,5 @@ fn table_rows(s: &mut String, results: &[&CaseResult]) {
                 format!("**FAIL**: {}", r.why)
             }
         ));
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn the_draw_order_holds_every_case_once_and_runs_them_in_the_listed_order() {
-        let default: Vec<&str> = DRAW_ORDER
-            .iter()
-            .copied()
-            .filter(|c| !EXTRA_CASES.contains(c))
-            .collect();
-        assert_eq!(default, CASES);
-        for c in EXTRA_CASES {
-            assert_eq!(DRAW_ORDER.iter().filter(|d| **d == c).count(), 1, "{c}");
-        }
-        assert_eq!(DRAW_ORDER.len(), CASES.len() + EXTRA_CASES.len());
     }
 }
