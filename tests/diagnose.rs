@@ -271,21 +271,16 @@ fn self_check_cases_pass_on_withheld_effects() {
             r.case
         );
         if KNOWN_SHORTFALLS.contains(&(r.generator, r.case.as_str())) {
-            if r.case.starts_with("out_of_library") {
-                // Called unexplained; what fails is a library effect accepted as well.
-                assert!(r.unexplained, "{}: {}", r.case, r.why);
-            } else {
-                // Named, accepted and sized; what fails is the share of the gap it closes
-                // (README, "The self-check").
-                let (effect, _, _) = &r.truth[0];
-                assert_eq!(r.accepted.first(), Some(effect), "{}: {}", r.case, r.why);
-                assert!(
-                    r.identified.iter().all(|(_, _, err)| err.abs() < 0.15),
-                    "{}: {}",
-                    r.case,
-                    r.why
-                );
-            }
+            // Named, accepted and sized; what fails is the share of the gap it closes
+            // (README, "The self-check").
+            let (effect, _, _) = &r.truth[0];
+            assert_eq!(r.accepted.first(), Some(effect), "{}: {}", r.case, r.why);
+            assert!(
+                r.identified.iter().all(|(_, _, err)| err.abs() < 0.15),
+                "{}: {}",
+                r.case,
+                r.why
+            );
             assert!(
                 !r.pass,
                 "{:?} {} passes now: take it off KNOWN_SHORTFALLS",
@@ -299,10 +294,9 @@ fn self_check_cases_pass_on_withheld_effects() {
 
 /// Cases of seed 1 that do not yet meet every target of the self-check (listed in the
 /// README): a case that starts passing should leave this list.
-const KNOWN_SHORTFALLS: [(Generator, &str); 4] = [
+const KNOWN_SHORTFALLS: [(Generator, &str); 3] = [
     (Generator::Simulator, "back_emf"),
     (Generator::Simulator, "backlash"),
-    (Generator::Simulator, "out_of_library:cogging"),
     (Generator::Independent, "backlash"),
 ];
 

@@ -307,7 +307,8 @@ pub(crate) fn where_it_lies(
 /// The verdict: is a substantial gap left that no candidate explains, and why (or why not).
 /// It compares like with like: the held-out error with each window's initial state corrected
 /// (what a right model leaves is then measurement noise) against the measurement-noise floor
-/// `floor` (per signal: `floors`).
+/// `floor` (per signal: `floors`). `stand_ins`: the effects the selection found but did not
+/// keep, and the share of the gap they removed.
 pub(crate) fn verdict(
     gap_before_corrected: &Gap,
     gap_after_corrected: &Gap,
@@ -315,6 +316,7 @@ pub(crate) fn verdict(
     floors: [f64; 3],
     residuals: &ResidualTests,
     accepted: &[EffectKind],
+    (stand_ins, stand_ins_removed): (&[EffectKind], f64),
 ) -> (bool, String) {
     let excess = gap_after_corrected.total - floor;
     // Per signal too: the average hides one signal's gap under another's noise (a stuck
@@ -339,7 +341,7 @@ pub(crate) fn verdict(
         let removed = (gap_before_corrected.total - gap_after_corrected.total)
             / (gap_before_corrected.total - floor).max(1e-12);
         format!(
-            "held-out NRMSE with the initial states corrected {:.4} remains {:.2}× the noise floor {:.4} after the accepted effects ({}){}; no candidate of the library removes it significantly{}",
+            "held-out NRMSE with the initial states corrected {:.4} remains {:.2}× the noise floor {:.4} after the accepted effects ({}){}; {}",
             gap_after_corrected.total,
             gap_after_corrected.total / floor.max(1e-12),
             floor,
@@ -361,11 +363,22 @@ pub(crate) fn verdict(
             } else {
                 format!("; above their own noise floors: {}", signal_gap.join(", "))
             },
-            if accepted.is_empty() {
-                String::new()
+            if !stand_ins.is_empty() {
+                format!(
+                    "the best the library found ({}) removes only {:.0} % of the gap above the noise floor, each step a significant gain: not accepted, as effects that remove under {:.0} % of a gap that stays more likely stand in for what is missing than are on the robot (listed as stand-ins)",
+                    stand_ins
+                        .iter()
+                        .map(|k| k.name())
+                        .collect::<Vec<_>>()
+                        .join(", "),
+                    100.0 * stand_ins_removed,
+                    100.0 * crate::select::STAND_IN_SHARE
+                )
+            } else if accepted.is_empty() {
+                "no candidate of the library removes it significantly".to_string()
             } else {
                 format!(
-                    ". The accepted effects remove only {:.0} % of the gap above the noise floor: they may stand in for what is missing rather than be on the robot{}",
+                    "no candidate of the library removes it significantly. The accepted effects remove only {:.0} % of the gap above the noise floor: they may stand in for what is missing rather than be on the robot{}",
                     100.0 * removed,
                     if accepted.contains(&EffectKind::Backlash) {
                         " — or, with backlash, part of the rest is its observer's: where the rotor sits in the gap is estimated from the accelerometer, not measured, and a window that starts with it misplaced mispredicts the next impacts"

@@ -165,6 +165,7 @@ pub fn diagnose(
         floors,
         &residuals,
         &sel.kinds,
+        (&sel.stand_ins, sel.stand_ins_removed),
     );
     let mut effects: Vec<EffectResult> = sel
         .results
@@ -225,6 +226,7 @@ pub fn diagnose(
             .map(|k| k.name().to_string())
             .collect(),
         parameter_file,
+        stand_ins: sel.stand_ins.iter().map(|k| k.name().to_string()).collect(),
         disturbances: disturbance::describe(&d.t, &d.external_torque, d.dt, &d.disturbances),
         disturbances_left_out: !o.keep_disturbances,
         regimes,

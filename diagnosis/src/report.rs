@@ -178,6 +178,11 @@ pub struct Report {
     /// parameter-file class, in the file's terms.
     #[serde(default)]
     pub parameter_file: Vec<FileCorrection>,
+    /// Effects whose every step was a significant gain but which together removed too
+    /// little of a gap that stays unexplained to be taken as on the robot (see
+    /// `select::STAND_IN_SHARE`): not accepted.
+    #[serde(default)]
+    pub stand_ins: Vec<String>,
     /// Sparse disturbances found in the log (pushes, bumps): part of where the gap lies,
     /// left out of the fit and the tests (see [`crate::disturbance`]).
     pub disturbances: Vec<crate::disturbance::Disturbance>,
@@ -275,7 +280,13 @@ pub fn markdown(r: &Report) -> String {
             } else {
                 ""
             },
-            if e.accepted { "**yes**" } else { "no" },
+            if e.accepted {
+                "**yes**"
+            } else if r.stand_ins.contains(&e.name) {
+                "no (stand-in)"
+            } else {
+                "no"
+            },
             if shape.is_empty() {
                 String::new()
             } else {

@@ -22,7 +22,21 @@ pub(crate) struct Selection {
     pub(crate) kinds: Vec<EffectKind>,
     pub(crate) current: Held,
     pub(crate) results: BTreeMap<EffectKind, (EffectResult, EffectParams)>,
+    /// Effects the selection found but did not keep: together they removed less than
+    /// [`STAND_IN_SHARE`] of a gap that stays unexplained (see [`Stepwise::run`]).
+    pub(crate) stand_ins: Vec<EffectKind>,
+    /// The share of the gap above the noise floor the stand-ins removed.
+    pub(crate) stand_ins_removed: f64,
 }
+
+/// The share of the held-out gap above the noise floor that the accepted effects must remove
+/// when a clear gap remains unexplained after them; below it they are reported as possible
+/// stand-ins, not accepted. An effect of the library that is on the robot removes most of
+/// the gap it makes (the target is 80 %; the least measured over the self-check, 3 seeds and
+/// both generators, was backlash at 39 %, where the observer's misplaced rotor keeps the
+/// rest), while friction or a deadzone fitted to a cogging torque outside the library
+/// removed 14–15 % and passed every per-step test (each was a significant, material gain).
+pub const STAND_IN_SHARE: f64 = 0.25;
 
 /// Held-out blocks from which the significance test is Wilcoxon's signed-rank test (2^−7 is
 /// the first power of one half below 1 %); Student's t below.
@@ -213,6 +227,26 @@ impl<'a> Stepwise<'a> {
             let sig = self.significant(&h, &sel.current);
             let r = self.result(c, &sel.accepted, h.0 - sel.current.0, sig, true);
             sel.results.insert(kind, (r, sel.accepted));
+        }
+        // Stand-ins: each step above was a significant gain, but when together they remove
+        // under a quarter of a clear gap and a clear gap remains, what they explain is more
+        // likely a side of something the library does not have (a cogging torque's mean
+        // drag looks like Coulomb friction) than the effects themselves. They stay in the
+        // report with their fits and gains, marked as stand-ins, and the verdict says so.
+        let clear = crate::UNEXPLAINED_EXCESS * self.floor;
+        let removed = (self.nominal.0 - sel.current.0) / excess.max(1e-12);
+        if !sel.kinds.is_empty()
+            && excess > clear
+            && sel.current.0 - self.floor > clear
+            && removed < STAND_IN_SHARE
+        {
+            for (r, _) in sel.results.values_mut() {
+                r.accepted = false;
+            }
+            sel.stand_ins = std::mem::take(&mut sel.kinds);
+            sel.stand_ins_removed = removed;
+            sel.accepted = EffectParams::default();
+            sel.current = self.nominal.clone();
         }
         progress(self.total_fits, self.total_fits, "done");
         sel
@@ -414,6 +448,8 @@ impl<'a> Stepwise<'a> {
             kinds,
             current,
             results,
+            stand_ins: vec![],
+            stand_ins_removed: 0.0,
         }
     }
 }

@@ -185,7 +185,13 @@ pub fn report(r: &Report, p: &PlotData, log_name: &str) -> Res {
             } else {
                 x.name.clone()
             },
-            if x.accepted { "<b>yes</b>" } else { "no" },
+            if x.accepted {
+                "<b>yes</b>"
+            } else if r.stand_ins.contains(&x.name) {
+                "no (stand-in)"
+            } else {
+                "no"
+            },
             esc(unit),
             if shape.is_empty() {
                 String::new()
