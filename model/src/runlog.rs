@@ -71,7 +71,9 @@ impl Default for RunLog {
 pub enum LogError {
     Empty,
     MissingColumn {
-        column: &'static str,
+        column: String,
+        /// Every column the reader needs, as named in the file.
+        required: Vec<String>,
         found: Vec<String>,
         /// The header's line.
         line: usize,
@@ -90,6 +92,7 @@ impl std::fmt::Display for LogError {
             LogError::Empty => write!(f, "line 1: the log is empty (a header row is required)"),
             LogError::MissingColumn {
                 column,
+                required,
                 found,
                 line,
                 delimiter,
@@ -97,7 +100,7 @@ impl std::fmt::Display for LogError {
                 f,
                 "line {line}: required column `{column}` is missing (required: {}; found, \
                  separated by {delimiter}: {})",
-                REQUIRED.join(", "),
+                required.join(", "),
                 found.join(", ")
             ),
             LogError::TooShort {
@@ -175,6 +178,62 @@ impl RunLog {
     /// cells (`"t","voltage",…`) and a semicolon or tab delimiter are accepted, as exported by
     /// spreadsheets and other robots' loggers; [`RunLog::delimiter`] says which was found.
     pub fn parse(text: &str, min_rows: usize) -> Result<RunLog, LogError> {
+        let table = Table::parse(text, &REQUIRED, &OPTIONAL, min_rows)?;
+        Ok(RunLog {
+            rows: table
+                .rows
+                .iter()
+                .map(|r| LogRow {
+                    t: r.required[0],
+                    voltage: r.required[1],
+                    tilt: r.required[2],
+                    tilt_rate: r.required[3],
+                    encoder_angle: r.required[4],
+                    torque_cmd: r.optional[0],
+                    battery_voltage: r.optional[1],
+                })
+                .collect(),
+            has_torque_cmd: table.has_optional[0],
+            has_battery_voltage: table.has_optional[1],
+            dropped: table.dropped,
+            delimiter: table.delimiter,
+            byte_order_mark: table.byte_order_mark,
+        })
+    }
+}
+
+/// One row of a [`Table`]: its required cells in the order asked for, and its optional
+/// ones (None where the column is absent or the cell empty).
+#[derive(Debug, Clone, PartialEq)]
+pub struct TableRow {
+    pub required: Vec<f64>,
+    pub optional: Vec<Option<f64>>,
+}
+
+/// A CSV table of numbers with a time column first, read the way run logs are (the same
+/// rules for byte-order marks, quoting, delimiters and bad rows): the reader of every log
+/// kind (balancing logs, drive logs).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Table {
+    pub rows: Vec<TableRow>,
+    pub dropped: Vec<Dropped>,
+    /// Which optional columns the header has.
+    pub has_optional: Vec<bool>,
+    pub delimiter: char,
+    pub byte_order_mark: bool,
+}
+
+impl Table {
+    /// Parses `text` with the columns `required` (the first is the time, which must
+    /// increase) and `optional`, named as in the file; `min_rows` usable rows are required.
+    pub fn parse<S: AsRef<str>>(
+        text: &str,
+        required: &[S],
+        optional: &[S],
+        min_rows: usize,
+    ) -> Result<Table, LogError> {
+        let required: Vec<&str> = required.iter().map(AsRef::as_ref).collect();
+        let optional: Vec<&str> = optional.iter().map(AsRef::as_ref).collect();
         let bom = text.starts_with('\u{feff}');
         let text = text.strip_prefix('\u{feff}').unwrap_or(text);
         if text.trim().is_empty() {
@@ -201,7 +260,7 @@ impl RunLog {
             None
         };
         let found = |names: &[String]| {
-            REQUIRED
+            required
                 .iter()
                 .filter(|r| names.iter().any(|n| n == *r))
                 .count()
@@ -220,23 +279,24 @@ impl RunLog {
             return Err(LogError::Empty);
         };
         let col = |n: &str| names.iter().position(|c| c == n);
-        let mut req = [0usize; 5];
-        for (i, name) in REQUIRED.iter().enumerate() {
-            req[i] = col(name).ok_or_else(|| LogError::MissingColumn {
-                column: name,
+        let mut req = vec![];
+        for name in &required {
+            req.push(col(name).ok_or_else(|| LogError::MissingColumn {
+                column: name.to_string(),
+                required: required.iter().map(|r| r.to_string()).collect(),
                 found: names.clone(),
                 line: header_line as usize,
                 delimiter: delimiter_name(delimiter),
-            })?;
+            })?);
         }
-        let opt = [col(OPTIONAL[0]), col(OPTIONAL[1])];
+        let opt: Vec<Option<usize>> = optional.iter().map(|n| col(n)).collect();
         let ends_with_newline = text.ends_with('\n');
-        let mut log = RunLog {
-            has_torque_cmd: opt[0].is_some(),
-            has_battery_voltage: opt[1].is_some(),
+        let mut log = Table {
+            rows: vec![],
+            dropped: vec![],
+            has_optional: opt.iter().map(Option::is_some).collect(),
             delimiter: delimiter as char,
             byte_order_mark: bom,
-            ..Default::default()
         };
         let mut last_t = f64::NEG_INFINITY;
         let mut records = reader(delimiter).into_records().peekable();
@@ -281,16 +341,14 @@ impl RunLog {
                     }
                 }
             };
-            let row = LogRow {
-                t: num(req[0]),
-                voltage: num(req[1]),
-                tilt: num(req[2]),
-                tilt_rate: num(req[3]),
-                encoder_angle: num(req[4]),
+            let row = TableRow {
+                required: req.iter().map(|&i| num(i)).collect(),
                 // An optional column may be empty in a row (not recorded there); a cell that
                 // is there must be a finite number.
-                torque_cmd: opt[0].filter(|&i| !cells[i].is_empty()).map(&mut num),
-                battery_voltage: opt[1].filter(|&i| !cells[i].is_empty()).map(&mut num),
+                optional: opt
+                    .iter()
+                    .map(|o| o.filter(|&i| !cells[i].is_empty()).map(&mut num))
+                    .collect(),
             };
             if let Some((column, reason)) = bad {
                 log.dropped.push(Dropped {
@@ -300,19 +358,20 @@ impl RunLog {
                 });
                 continue;
             }
-            if row.t <= last_t {
+            let t = row.required[0];
+            if t <= last_t {
                 log.dropped.push(Dropped {
                     line: line_no,
-                    column: "t".into(),
-                    reason: if row.t == last_t {
-                        format!("duplicated time {}", row.t)
+                    column: required[0].into(),
+                    reason: if t == last_t {
+                        format!("duplicated time {t}")
                     } else {
-                        format!("time {} goes back (previous {last_t})", row.t)
+                        format!("time {t} goes back (previous {last_t})")
                     },
                 });
                 continue;
             }
-            last_t = row.t;
+            last_t = t;
             log.rows.push(row);
         }
         if log.rows.len() < min_rows {
