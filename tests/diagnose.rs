@@ -487,3 +487,94 @@ fn on_independent_data_a_withheld_effect_is_named_first_and_sized() {
         assert!((got / size - 1.0).abs() < 0.1, "{name}: {got} vs {size}");
     }
 }
+
+/// The real data: the EMPS benchmark's estimation log (tests/data/README.md), read through a
+/// column map as another logger would name its columns, diagnosed as a drive. Its published
+/// reference model: viscous friction 203.5 N·s/m, Coulomb friction 20.39 N, offset −3.16 N.
+#[test]
+fn the_emps_benchmark_drive_is_diagnosed_as_its_reference_model() {
+    let dir = scratch("diag_emps");
+    let original = std::fs::read_to_string("tests/data/emps_estimation.csv").unwrap();
+    let renamed = original.replacen("t,voltage,position,reference", "time;u;qm_mm;ref", 1);
+    // Semicolons and millimetres, as a spreadsheet export might have them.
+    let mut csv = String::new();
+    for (k, line) in renamed.lines().enumerate() {
+        if k == 0 {
+            csv.push_str(line);
+        } else {
+            let c: Vec<&str> = line.split(',').collect();
+            let mm = c[2].parse::<f64>().unwrap() * 1e3;
+            csv.push_str(&format!("{};{};{mm};{}", c[0], c[1], c[3]));
+        }
+        csv.push('\n');
+    }
+    let log = dir.join("emps_mm.csv");
+    std::fs::write(&log, csv).unwrap();
+    let json = dir.join("emps.json");
+    let out = twip()
+        .arg("diagnose")
+        .arg(&log)
+        .args(["--model", "launch/drives/emps.toml"])
+        .args([
+            "--columns",
+            "t=time,voltage=u,position=qm_mm*0.001,reference=ref",
+        ])
+        .arg("--json")
+        .arg(&json)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+    let md = String::from_utf8_lossy(&out.stdout).to_string();
+    assert!(md.contains("position = `qm_mm` × 0.001"), "{md}");
+    let r: twip_diagnosis::drive::DriveReport =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let mut accepted = r.accepted.clone();
+    accepted.sort();
+    assert_eq!(
+        accepted,
+        ["coulomb_friction", "force_offset", "viscous_friction"],
+        "{md}"
+    );
+    let value = |n: &str| r.effects.iter().find(|e| e.name == n).unwrap().value;
+    assert!(
+        (value("viscous_friction") / 203.5 - 1.0).abs() < 0.05,
+        "{md}"
+    );
+    assert!(
+        (value("coulomb_friction") / 20.39 - 1.0).abs() < 0.05,
+        "{md}"
+    );
+    assert!((value("force_offset") + 3.16).abs() < 0.5, "{md}");
+    assert!(r.rms_after < 0.1 * r.rms_nominal, "{md}");
+    assert!(r.parameter_file.is_empty(), "{md}");
+}
+
+#[test]
+fn a_drive_log_with_a_wrong_column_map_names_the_column_it_wanted() {
+    let out = twip()
+        .arg("diagnose")
+        .arg("tests/data/emps_estimation.csv")
+        .args([
+            "--model",
+            "launch/drives/emps.toml",
+            "--columns",
+            "position=pos",
+        ])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("emps_estimation.csv") && err.contains("`pos`") && err.contains("found"),
+        "{err}"
+    );
+    // A column map without a drive parameter file is refused.
+    let out = twip()
+        .arg("diagnose")
+        .arg("tests/data/emps_estimation.csv")
+        .args(["--columns", "position=pos"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("drive parameter file"));
+}

@@ -34,6 +34,7 @@
 
 pub mod assess;
 pub mod disturbance;
+pub mod drive;
 pub mod effects;
 pub mod fit;
 pub mod gear;

@@ -161,9 +161,16 @@ pub enum Command {
         #[arg(long, value_name = "DIR")]
         logs: Option<PathBuf>,
         /// The nominal model's parameter file (default: the project's, as the thesis designed
-        /// it: no back-EMF). Not with --self-check.
+        /// it: no back-EMF). A file with a `[drive]` table (see `launch/drives/emps.toml`)
+        /// diagnoses a single-axis drive log instead (columns t, voltage, position; see README,
+        /// "Diagnosing a drive"). Not with --self-check.
         #[arg(long, value_name = "PARAMS", conflicts_with = "self_check")]
         model: Option<PathBuf>,
+        /// Drive logs: which column of the file is which, and its factor to SI units, as
+        /// NAME=COLUMN[*FACTOR] pairs (`t=time_ms*0.001,voltage=u,position=qm`). Only with a
+        /// drive parameter file.
+        #[arg(long, value_name = "MAP", conflicts_with = "self_check")]
+        columns: Option<String>,
         /// Keep the windows that overlap a disturbance (a push, a bump) in the fit and the
         /// tests; they are still found and listed. By default they are left out.
         #[arg(long)]

@@ -8,11 +8,26 @@ use twip::selfcheck;
 pub fn diagnose(
     log: &Path,
     model: Option<&Path>,
+    columns: Option<&str>,
     json: Option<&Path>,
     html_out: Option<&Path>,
     keep_disturbances: bool,
 ) -> Result<(), String> {
-    use std::io::{IsTerminal, Write};
+    use std::io::IsTerminal;
+    if let Some(m) = model {
+        let text = std::fs::read_to_string(m).map_err(|e| format!("{}: {e}", m.display()))?;
+        if twip_model::drive::DriveParams::is_drive_file(&text) {
+            if html_out.is_some() || keep_disturbances {
+                return Err(
+                    "--html and --keep-disturbances are not yet available for a drive log".into(),
+                );
+            }
+            return diagnose_drive(log, m, &text, columns, json);
+        }
+    }
+    if columns.is_some() {
+        return Err("--columns maps a drive log's columns: it needs a drive parameter file (--model with a [drive] table); a balancing log has fixed column names (README, \"Run logs\")".into());
+    }
     let text = std::fs::read_to_string(log).map_err(|e| format!("{}: {e}", log.display()))?;
     let parsed = twip_model::runlog::RunLog::parse(&text, 2)
         .map_err(|e| format!("{}: {e}", log.display()))?;
@@ -23,9 +38,76 @@ pub fn diagnose(
         Some(p) => twip_model::Params::load(p).map_err(|e| e.to_string())?,
         None => twip_model::Params::thesis(),
     };
-    let tty = std::io::stderr().is_terminal();
     let started = std::time::Instant::now();
-    let mut progress = |done: usize, total: usize, what: &str| {
+    let mut progress = progress_bar();
+    let options = twip_diagnosis::Options {
+        keep_disturbances,
+        ..Default::default()
+    };
+    let report = twip_diagnosis::diagnose(&parsed, &params, &options, &mut progress)?;
+    if std::io::stderr().is_terminal() {
+        eprintln!();
+    }
+    print!("{}", twip_diagnosis::markdown(&report));
+    println!("\n_diagnosed in {:.2} s_", started.elapsed().as_secs_f64());
+    if let Some(path) = json {
+        let text = serde_json::to_string_pretty(&report).expect("reports serialise");
+        std::fs::write(path, text + "\n").map_err(|e| format!("{}: {e}", path.display()))?;
+    }
+    if let Some(path) = html_out {
+        let data = twip_diagnosis::plot_data(&parsed, &params, &options, &report);
+        let page = crate::html::report(&report, &data, &log.display().to_string())?;
+        std::fs::write(path, page).map_err(|e| format!("{}: {e}", path.display()))?;
+    }
+    Ok(())
+}
+
+/// `twip diagnose LOG --model DRIVE.toml`: a single-axis drive log.
+fn diagnose_drive(
+    log: &Path,
+    model: &Path,
+    model_text: &str,
+    columns: Option<&str>,
+    json: Option<&Path>,
+) -> Result<(), String> {
+    use std::io::IsTerminal;
+    let params =
+        twip_model::drive::DriveParams::from_toml_str(model_text, &model.display().to_string())
+            .map_err(|e| e.to_string())?;
+    let map: twip_model::drivelog::ColumnMap = match columns {
+        Some(c) => c.parse().map_err(|e| format!("--columns: {e}"))?,
+        None => Default::default(),
+    };
+    let text = std::fs::read_to_string(log).map_err(|e| format!("{}: {e}", log.display()))?;
+    let parsed = twip_model::drivelog::DriveLog::parse(&text, &map, 2)
+        .map_err(|e| format!("{}: {e}", log.display()))?;
+    let started = std::time::Instant::now();
+    let mut progress = progress_bar();
+    let report =
+        twip_diagnosis::drive::diagnose_drive(&parsed, &params, &Default::default(), &mut progress)
+            .map_err(|e| format!("{}: {e}", log.display()))?;
+    if std::io::stderr().is_terminal() {
+        eprintln!();
+    }
+    let mapped = map.describe();
+    if !mapped.is_empty() {
+        println!("_columns: {mapped}_\n");
+    }
+    print!("{}", twip_diagnosis::drive::drive_markdown(&report));
+    println!("\n_diagnosed in {:.2} s_", started.elapsed().as_secs_f64());
+    if let Some(path) = json {
+        let text = serde_json::to_string_pretty(&report).expect("reports serialise");
+        std::fs::write(path, text + "\n").map_err(|e| format!("{}: {e}", path.display()))?;
+    }
+    Ok(())
+}
+
+/// The progress bar on stderr while fitting: redrawn in place on a terminal, its last line
+/// only otherwise.
+fn progress_bar() -> impl FnMut(usize, usize, &str) {
+    use std::io::{IsTerminal, Write};
+    let tty = std::io::stderr().is_terminal();
+    move |done: usize, total: usize, what: &str| {
         let width = 30;
         let filled = (done * width)
             .checked_div(total)
@@ -43,27 +125,7 @@ pub fn diagnose(
             let _ = writeln!(err, "{line}");
         }
         let _ = err.flush();
-    };
-    let options = twip_diagnosis::Options {
-        keep_disturbances,
-        ..Default::default()
-    };
-    let report = twip_diagnosis::diagnose(&parsed, &params, &options, &mut progress)?;
-    if tty {
-        eprintln!();
     }
-    print!("{}", twip_diagnosis::markdown(&report));
-    println!("\n_diagnosed in {:.2} s_", started.elapsed().as_secs_f64());
-    if let Some(path) = json {
-        let text = serde_json::to_string_pretty(&report).expect("reports serialise");
-        std::fs::write(path, text + "\n").map_err(|e| format!("{}: {e}", path.display()))?;
-    }
-    if let Some(path) = html_out {
-        let data = twip_diagnosis::plot_data(&parsed, &params, &options, &report);
-        let page = crate::html::report(&report, &data, &log.display().to_string())?;
-        std::fs::write(path, page).map_err(|e| format!("{}: {e}", path.display()))?;
-    }
-    Ok(())
 }
 
 /// `twip diagnose --self-check`: runs the cases, prints the table, writes the JSON; exit code

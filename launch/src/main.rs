@@ -132,6 +132,7 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             logs,
             keep_disturbances,
             model,
+            columns,
             json,
             html,
         } => {
@@ -175,6 +176,7 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             bad_input(diagnose::diagnose(
                 &log,
                 model.as_deref(),
+                columns.as_deref(),
                 json.as_deref(),
                 html.as_deref(),
                 keep_disturbances,

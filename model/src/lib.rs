@@ -10,6 +10,8 @@
 #[doc = include_str!("../THESIS.md")]
 pub mod thesis {}
 
+pub mod drive;
+pub mod drivelog;
 pub mod dynamics;
 pub mod effects;
 pub mod feedback;
