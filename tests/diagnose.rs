@@ -578,3 +578,26 @@ fn a_drive_log_with_a_wrong_column_map_names_the_column_it_wanted() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("drive parameter file"));
 }
+
+/// The drive diagnosis's self-check, seed 1: every case of the drive library withheld from
+/// truth logs of twip-truthgen's independent drive passes (named, nothing else accepted,
+/// sized within 10 %, the held-out error above the noise reduced by 80 %).
+#[test]
+fn drive_self_check_cases_pass_on_withheld_effects() {
+    let dir = scratch("diag_drive_selfcheck");
+    let json = dir.join("drive.json");
+    let out = twip()
+        .args(["diagnose", "--self-check", "--drive", "--json"])
+        .arg(&json)
+        .output()
+        .unwrap();
+    let table = String::from_utf8_lossy(&out.stdout).to_string();
+    assert!(out.status.success(), "{}", text(&out));
+    let results: Vec<serde_json::Value> =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(results.len(), twip::drive_selfcheck::DRIVE_CASES.len());
+    for r in &results {
+        assert_eq!(r["pass"], true, "{table}");
+    }
+    assert!(table.contains("10 passed, 0 failed"), "{table}");
+}

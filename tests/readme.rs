@@ -1,5 +1,5 @@
 //! Every indented command of the README runs as written, against the `twip` binary, in a
-//! scratch folder (with `launch/` linked in), and succeeds. A command that runs until Ctrl-C
+//! scratch folder (with `launch/` and `tests/` linked in), and succeeds. A command that runs until Ctrl-C
 //! gets a SIGINT after a while and must then exit 0. The live-launch commands (`twip ps`,
 //! `swap`, `topics`, `echo`, `hz`) run against the README's own `twip launch`.
 //!
@@ -186,11 +186,14 @@ fn wait_running(dir: &Path) {
 #[test]
 fn every_readme_command_runs_as_written() {
     let dir = scratch("readme");
-    std::os::unix::fs::symlink(
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("launch"),
-        dir.join("launch"),
-    )
-    .unwrap();
+    // The launch files, and the test data the README diagnoses (the EMPS log).
+    for linked in ["launch", "tests"] {
+        std::os::unix::fs::symlink(
+            Path::new(env!("CARGO_MANIFEST_DIR")).join(linked),
+            dir.join(linked),
+        )
+        .unwrap();
+    }
     let commands = readme_commands();
     assert!(commands.len() >= 15, "{commands:?}");
     let live = ["ps", "swap", "topics", "echo", "hz"];

@@ -42,20 +42,20 @@ pub enum DriveEffect {
     Deadzone,
     InputDelay,
     ActuatorLag,
-    /// The parameter file's gain is off (or the supply differs): the command's effect × scale.
-    Gain,
-    /// The parameter file's inertia is off: × scale.
+    /// The parameter file's inertia over its gain is off: × scale. Only their ratio shows
+    /// in a log of motion: the inertia, the gain and every friction force scaled together
+    /// move the axis alike, so a gain that is off reads as an inertia off by its inverse
+    /// (and the losses come out in the file's gain's force units).
     Inertia,
 }
 
-pub const DRIVE_EFFECTS: [DriveEffect; 8] = [
+pub const DRIVE_EFFECTS: [DriveEffect; 7] = [
     DriveEffect::ViscousFriction,
     DriveEffect::CoulombFriction,
     DriveEffect::ForceOffset,
     DriveEffect::Deadzone,
     DriveEffect::InputDelay,
     DriveEffect::ActuatorLag,
-    DriveEffect::Gain,
     DriveEffect::Inertia,
 ];
 
@@ -72,7 +72,6 @@ impl DriveEffect {
             DriveEffect::Deadzone => "deadzone",
             DriveEffect::InputDelay => "input_delay",
             DriveEffect::ActuatorLag => "actuator_lag",
-            DriveEffect::Gain => "gain",
             DriveEffect::Inertia => "inertia",
         }
     }
@@ -85,7 +84,7 @@ impl DriveEffect {
             DriveEffect::Deadzone => "width",
             DriveEffect::InputDelay => "delay",
             DriveEffect::ActuatorLag => "time_constant",
-            DriveEffect::Gain | DriveEffect::Inertia => "scale",
+            DriveEffect::Inertia => "scale",
         }
     }
 
@@ -96,13 +95,13 @@ impl DriveEffect {
             DriveEffect::CoulombFriction | DriveEffect::ForceOffset => u.force,
             DriveEffect::Deadzone => "V",
             DriveEffect::InputDelay | DriveEffect::ActuatorLag => "s",
-            DriveEffect::Gain | DriveEffect::Inertia => "",
+            DriveEffect::Inertia => "",
         }
     }
 
     pub fn class(self) -> Class {
         match self {
-            DriveEffect::Gain | DriveEffect::Inertia => Class::ParameterFile,
+            DriveEffect::Inertia => Class::ParameterFile,
             _ => Class::UnmodelledEffect,
         }
     }
@@ -110,7 +109,7 @@ impl DriveEffect {
     /// The value that means "no such effect".
     pub fn none(self) -> f64 {
         match self {
-            DriveEffect::Gain | DriveEffect::Inertia => 1.0,
+            DriveEffect::Inertia => 1.0,
             _ => 0.0,
         }
     }
@@ -127,14 +126,14 @@ impl DriveEffect {
             DriveEffect::Deadzone => (0.0, 0.5 * u_max.max(1e-3)),
             DriveEffect::InputDelay => (0.0, 0.05),
             DriveEffect::ActuatorLag => (0.0, 0.1),
-            DriveEffect::Gain | DriveEffect::Inertia => (0.5, 2.0),
+            DriveEffect::Inertia => (0.5, 2.0),
         }
     }
 }
 
 /// Values of every candidate (the no-effect value where absent).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct DriveEffects(pub [f64; 8]);
+pub struct DriveEffects(pub [f64; 7]);
 
 impl Default for DriveEffects {
     fn default() -> Self {
@@ -377,7 +376,7 @@ impl Model<'_> {
     fn simulate(&self, e: &DriveEffects, i: usize, dv: f64, out: &mut [f64]) {
         let dt = self.d.dt;
         let m = self.p.inertia * e.get(DriveEffect::Inertia);
-        let g = self.p.gain * e.get(DriveEffect::Gain);
+        let g = self.p.gain;
         let fv = e.get(DriveEffect::ViscousFriction);
         let fc = e.get(DriveEffect::CoulombFriction);
         let off = e.get(DriveEffect::ForceOffset);
@@ -396,30 +395,24 @@ impl Model<'_> {
                 lagged += alpha * (self.command(e, k) - lagged);
             }
         }
-        let damp = 1.0 / (1.0 + dt * fv / m);
+        // Over a sample the lag's output moves exponentially from where it is towards the
+        // held command; the force that sample is its average over the sample, not its end
+        // value (which leads the continuous lag by half a sample: a 30 ms lag then also
+        // took a 0.5 ms delay).
+        let mean_share = if tau > 0.0 { alpha * tau / dt } else { 0.0 };
         let mut v = self.d.x0[i][1] + dv;
         let mut q = 0.0;
         for (k, o) in (i..i + out.len()).zip(out.iter_mut()) {
             let u = self.command(e, k);
-            lagged = if tau > 0.0 {
-                lagged + alpha * (u - lagged)
+            let input = if tau > 0.0 {
+                let mean = u + (lagged - u) * mean_share;
+                lagged += alpha * (u - lagged);
+                mean
             } else {
                 u
             };
-            let f = g * lagged - off;
-            // Semi-implicit: the viscous term implicit (stable for any damping), Coulomb
-            // friction as a stick-slip that stops the axis at zero speed and holds it while
-            // the force is below the friction.
-            let next = if v > 0.0 || (v == 0.0 && f > fc) {
-                let w = (v + dt * (f - fc) / m) * damp;
-                if w < 0.0 { 0.0 } else { w }
-            } else if v < 0.0 || (v == 0.0 && f < -fc) {
-                let w = (v + dt * (f + fc) / m) * damp;
-                if w > 0.0 { 0.0 } else { w }
-            } else {
-                0.0
-            };
-            q += 0.5 * dt * (v + next);
+            let (next, dq) = stick_slip_step(v, g * input - off, fv, fc, m, dt);
+            q += dq;
             v = next;
             *o = q;
         }
@@ -474,6 +467,46 @@ impl Model<'_> {
     }
 }
 
+/// One sample of the axis under the force `f` (gain·command − offset): the velocity after
+/// `dt` and the distance moved. Semi-implicit: the viscous term `fv` implicit (stable for any
+/// damping); Coulomb friction `fc` as a stick–slip: a step in which the velocity would cross
+/// zero is split there, and the axis then sticks while |f| ≤ fc or moves on the other way
+/// for the rest of the step (without the split, an axis with no friction at all stopped for a
+/// step at every reversal, and a window's sensitivity to its initial velocity jumped with
+/// the step it reversed in).
+#[inline]
+fn stick_slip_step(v: f64, f: f64, fv: f64, fc: f64, m: f64, dt: f64) -> (f64, f64) {
+    // From rest, or from a reversal, over `t`: moves if the force beats the friction.
+    let from_rest = |t: f64| -> (f64, f64) {
+        if f > fc {
+            let w = t * (f - fc) / m / (1.0 + t * fv / m);
+            (w, 0.5 * t * w)
+        } else if f < -fc {
+            let w = t * (f + fc) / m / (1.0 + t * fv / m);
+            (w, 0.5 * t * w)
+        } else {
+            (0.0, 0.0)
+        }
+    };
+    if v == 0.0 {
+        return from_rest(dt);
+    }
+    let s = v.signum();
+    let w = (v + dt * (f - s * fc) / m) / (1.0 + dt * fv / m);
+    if w * s >= 0.0 {
+        return (w, 0.5 * dt * (v + w));
+    }
+    // Zero speed within the step, at the time the deceleration there takes.
+    let decel = -(f - s * fc - fv * v) / m * s;
+    let t0 = if decel > 0.0 {
+        (v.abs() / decel).min(dt)
+    } else {
+        dt
+    };
+    let (w2, dq2) = from_rest(dt - t0);
+    (w2, 0.5 * v * t0 + dq2)
+}
+
 /// Window starts of each block: identification blocks first, then held-out ones.
 struct Split {
     id_blocks: Vec<Vec<usize>>,
@@ -524,6 +557,8 @@ struct Diagnosis<'a> {
     model: Model<'a>,
     sp: Split,
     floor: f64,
+    /// The nominal model's held-out error (set once computed).
+    nominal_total: f64,
     /// Candidates tried.
     lib: Vec<DriveEffect>,
 }
@@ -697,7 +732,15 @@ impl Diagnosis<'_> {
                 (diffs.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0)).sqrt();
             mean > student_t_quantile(level, diffs.len().saturating_sub(1)) * sd / n.sqrt()
         };
-        test && cur.total - new.total > 0.02 * (cur.total - self.floor).max(1e-300)
+        // Material: 2 % of what is left above the noise, and 1 % of the nominal model's gap
+        // (on truth logs of an exact drive with Coulomb friction, an inertia 0.2 % off and a
+        // viscous friction of 0.5 % of the drive's force passed the test of consistency
+        // by fitting what remains of the friction's form).
+        let gap = (self.nominal_total - self.floor).max(0.0);
+        test && cur.total - new.total
+            > (0.02 * (cur.total - self.floor))
+                .max(0.01 * gap)
+                .max(1e-300)
     }
 
     /// 95 % interval of `k` at `e` (the others of `kinds` fitted with it): sandwich on the
@@ -793,7 +836,11 @@ impl Diagnosis<'_> {
     ) -> bool {
         let mut all = kinds.to_vec();
         all.extend(new);
-        self.significant(cur, h)
+        // Nothing is left to explain once the held-out error is within 20 % of the
+        // encoder's noise: an effect fitted then fits the quantisation's pattern (an exact
+        // model of a drive with viscous friction then also took an inertia 0.1 % off).
+        cur.total > (1.0 + crate::UNEXPLAINED_EXCESS) * self.floor
+            && self.significant(cur, h)
             && new.iter().all(|&c| {
                 let ci = self.confidence(c, &all, e);
                 let excludes_none = c.none() < ci[0] || ci[1] < c.none();
@@ -835,14 +882,17 @@ pub fn diagnose_drive(
     if q_std < 10.0 * d.noise {
         return Err("the position hardly moves (its spread is within ten times the encoder's noise): a stuck or disconnected encoder?".into());
     }
-    let diag = Diagnosis {
+    let mut diag = Diagnosis {
         model: Model { d: &d, p, horizon },
         floor: d.noise,
+        nominal_total: f64::NAN,
         sp,
         lib: DRIVE_EFFECTS.to_vec(),
     };
     let nominal = DriveEffects::default();
     let held_nominal = diag.held(&nominal, &diag.sp.heldout_blocks);
+    diag.nominal_total = held_nominal.total;
+    let diag = diag;
     let id = diag.id_starts();
     let total = diag.lib.len() * (o.max_effects + 1);
     let mut done = 0;
@@ -1041,16 +1091,11 @@ pub fn diagnose_drive(
         .iter()
         .filter(|e| e.accepted && e.class == Class::ParameterFile)
         .map(|e| {
-            let (key, file) = if e.name == "inertia" {
-                ("drive.inertia", p.inertia)
-            } else {
-                ("drive.gain", p.gain)
-            };
             (
-                key.to_string(),
-                file,
-                file * e.value,
-                [file * e.ci95[0], file * e.ci95[1]],
+                "drive.inertia".to_string(),
+                p.inertia,
+                p.inertia * e.value,
+                [p.inertia * e.ci95[0], p.inertia * e.ci95[1]],
             )
         })
         .collect();
@@ -1208,9 +1253,12 @@ pub fn drive_markdown(r: &DriveReport) -> String {
     );
     if !r.parameter_file.is_empty() {
         s.push_str("## Your parameter file is off\n\n| key | file | log | 95 % interval |\n|---|---|---|---|\n");
+        let note = "_a log of motion tells only the inertia over the gain: an inertia off by ×s is also a gain off by ×1/s (check the amplifier and the motor constant before the CAD)_\n";
         for (k, f, l, ci) in &r.parameter_file {
             let _ = writeln!(s, "| `{k}` | {f} | {l:.5} | [{:.5}, {:.5}] |", ci[0], ci[1]);
         }
+        s.push('\n');
+        s.push_str(note);
         s.push('\n');
     }
     s.push_str("| rank | candidate | accepted | parameter | 95 % interval | held-out gain | significant |\n|---|---|---|---|---|---|---|\n");

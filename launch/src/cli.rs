@@ -144,6 +144,12 @@ pub enum Command {
         /// case fails.
         #[arg(long)]
         self_check: bool,
+        /// Self-check the drive diagnosis instead: truth logs of the EMPS drive
+        /// (launch/drives/emps.toml) from twip-truthgen's independent drive generator, each
+        /// effect of the drive library withheld in turn (and Coulomb friction with an offset,
+        /// the EMPS-like triple, none, a wrong inertia or gain). Only with --self-check.
+        #[arg(long, requires = "self_check")]
+        drive: bool,
         /// Self-check: seed of the effect sizes [default: 1].
         #[arg(long)]
         seed: Option<u64>,

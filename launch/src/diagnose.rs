@@ -173,3 +173,27 @@ pub fn self_check(
         std::process::ExitCode::FAILURE
     })
 }
+
+/// `twip diagnose --self-check --drive`: the drive cases' table; exit code 1 when any fails.
+pub fn drive_self_check(
+    seed: u64,
+    duration: f64,
+    case: Option<&str>,
+    logs: Option<&Path>,
+    json: Option<&Path>,
+) -> Result<std::process::ExitCode, Failure> {
+    use twip::drive_selfcheck as dsc;
+    let results =
+        dsc::drive_self_check(seed, duration, case, logs, true).map_err(Failure::bad_input)?;
+    print!("{}", dsc::drive_table(&results, seed, duration));
+    if let Some(path) = json {
+        let text = serde_json::to_string_pretty(&results).expect("results serialise");
+        std::fs::write(path, text + "\n")
+            .map_err(|e| Failure::failed(format!("{}: {e}", path.display())))?;
+    }
+    Ok(if results.iter().all(|r| r.pass) {
+        std::process::ExitCode::SUCCESS
+    } else {
+        std::process::ExitCode::FAILURE
+    })
+}

@@ -125,6 +125,7 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
         Command::Diagnose {
             log,
             self_check,
+            drive,
             seed,
             duration,
             case,
@@ -155,6 +156,19 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
                         stray.join(", ")
                     )));
                 }
+            } else if drive {
+                if generator.is_some() || keep_disturbances {
+                    return Err(Failure::bad_input(
+                        "--generator and --keep-disturbances are not for --drive (its truth logs come from twip-truthgen's drive generator, without pushes)".to_string(),
+                    ));
+                }
+                return diagnose::drive_self_check(
+                    seed.unwrap_or(1),
+                    duration.unwrap_or(20.0),
+                    case.as_deref(),
+                    logs.as_deref(),
+                    json.as_deref(),
+                );
             } else {
                 use twip::selfcheck::Generator;
                 let generators: &[Generator] = match generator.unwrap_or(cli::GeneratorArg::Both) {

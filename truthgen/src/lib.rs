@@ -25,6 +25,8 @@
 //!
 //! Pure library code: parameters and a seed in, a run log out.
 
+pub mod drive;
+
 use nalgebra::{Matrix4, SMatrix, Vector4};
 use std::f64::consts::PI;
 use twip_model::Params;
