@@ -11,8 +11,10 @@
 //!   Closed-loop data is the normal case (the EMPS benchmark is position-controlled): the
 //!   command depends on past measurement noise, but a prediction driven by the measured
 //!   command and scored on later measurements sees that noise only through the command, which
-//!   is known exactly, so feedback biases nothing. Differentiating the encoder twice, as an
-//!   inverse-dynamics regression does, is not needed.
+//!   is known exactly, so feedback biases nothing, as long as the logged command is what
+//!   reached the amplifier and the measurement noise does not depend on the past (white, or
+//!   quantisation). Differentiating the encoder twice, as an inverse-dynamics regression
+//!   does, is not needed.
 //! - **Held out**: alternating blocks identify and hold out; every effect's gain is judged on
 //!   the held-out blocks (Wilcoxon's signed-rank test, 99 %, on each block's log error ratio;
 //!   Student's t below 7 blocks), its 95 % interval (sandwich, one cluster per identification
@@ -176,8 +178,8 @@ impl Default for DriveOptions {
 /// of the default 1 s (Wilcoxon's test needs 7 held-out blocks to reach 99 %; below, Student's
 /// t decides).
 pub const DRIVE_MIN_LOG_S: f64 = 12.0;
-/// The longest sample period the drive diagnosis takes, s (100 Hz).
-pub const DRIVE_MAX_DT_S: f64 = 0.01;
+/// The longest sample period the drive diagnosis takes, s (500 Hz).
+pub const DRIVE_MAX_DT_S: f64 = 0.002;
 /// Half-width of the local quadratic fits that give each window's initial state, samples.
 const INIT_HALF_WIDTH: usize = 20;
 
@@ -215,6 +217,9 @@ pub struct HalfCheck {
 pub struct DriveReport {
     pub rows_used: usize,
     pub rows_dropped: usize,
+    /// The first rows the reader dropped: line, column, why.
+    #[serde(default)]
+    pub dropped: Vec<String>,
     pub dt_s: f64,
     pub horizon_s: f64,
     pub motion: Motion,
@@ -257,33 +262,59 @@ impl Data {
         let mut steps: Vec<f64> = log.t.windows(2).map(|w| w[1] - w[0]).collect();
         steps.sort_by(f64::total_cmp);
         let dt = steps[steps.len() / 2];
-        if let Some(k) = log.t.windows(2).position(|w| (w[1] - w[0]) > 1.5 * dt) {
+        // Evenly sampled: every step within a quarter of the usual one. A longer step is a
+        // gap (rows dropped, or the logger paused), a shorter one a change of rate.
+        let line = |k: usize| log.line.get(k).copied().unwrap_or(k + 2);
+        if let Some(k) = log
+            .t
+            .windows(2)
+            .position(|w| ((w[1] - w[0]) / dt - 1.0).abs() > 0.25)
+        {
+            let (a, b) = (line(k), line(k + 1));
+            let dropped: Vec<String> = log
+                .dropped
+                .iter()
+                .filter(|x| x.line > a && x.line < b)
+                .take(3)
+                .map(|x| format!("line {}, column `{}`: {}", x.line, x.column, x.reason))
+                .collect();
             return Err(format!(
-                "the log's time step is not uniform: {:.6} s at row {} where most are {dt:.6} s (the drive diagnosis needs one contiguous, evenly sampled log)",
+                "the log's time step is not even: {:.6} s from line {a} to line {b}, where most are {dt:.6} s{} (the drive diagnosis needs one contiguous, evenly sampled log: cut it there, or fill the gap)",
                 log.t[k + 1] - log.t[k],
-                k + 2
+                if dropped.is_empty() {
+                    String::new()
+                } else {
+                    format!("; dropped between them: {}", dropped.join("; "))
+                }
             ));
         }
         if dt > DRIVE_MAX_DT_S {
             return Err(format!(
-                "the log is sampled every {:.1} ms; the drive diagnosis needs {:.0} Hz or more (a window's initial state comes from ±{INIT_HALF_WIDTH} samples, which must be short against the drive's motion)",
+                "the log is sampled every {:.1} ms; the drive diagnosis needs {:.0} Hz or more (each window's initial state comes from a fit of ±{INIT_HALF_WIDTH} samples, and its horizon and spacing are counted in samples too; on the EMPS log decimated to 200 Hz the viscous friction came out twice the benchmark's)",
                 dt * 1e3,
                 1.0 / DRIVE_MAX_DT_S
             ));
         }
         let q = log.position.clone();
-        // Noise: the robust spread of the second difference over √6, at least the
-        // quantisation's LSB/√12 (the smallest step seen).
-        let mut d2: Vec<f64> = (1..n - 1)
-            .map(|k| (q[k + 1] - 2.0 * q[k] + q[k - 1]).abs())
+        // Noise, model-free: the robust spread of the third difference over √20 (white
+        // noise e gives var(Δ³e) = 20σ²; a smooth motion adds only its jerk·dt³, where the
+        // second difference kept its acceleration·dt²), and at least the quantisation's
+        // LSB/√12 when the axis stands still at times (repeated values show the LSB: the
+        // smallest step of an always-moving axis is not one).
+        let mut d3: Vec<f64> = (1..n - 2)
+            .map(|k| (q[k + 2] - 3.0 * q[k + 1] + 3.0 * q[k] - q[k - 1]).abs())
             .collect();
-        d2.sort_by(f64::total_cmp);
-        let lsb = q
-            .windows(2)
-            .map(|w| (w[1] - w[0]).abs())
-            .filter(|d| *d > 0.0)
-            .fold(f64::INFINITY, f64::min);
-        let noise = (d2[d2.len() / 2] / 0.6745 / 6f64.sqrt())
+        d3.sort_by(f64::total_cmp);
+        let still = q.windows(2).filter(|w| w[1] == w[0]).count();
+        let lsb = if still * 100 >= n {
+            q.windows(2)
+                .map(|w| (w[1] - w[0]).abs())
+                .filter(|d| *d > 0.0)
+                .fold(f64::INFINITY, f64::min)
+        } else {
+            f64::INFINITY
+        };
+        let noise = (d3[d3.len() / 2] / 0.6745 / 20f64.sqrt())
             .max(if lsb.is_finite() {
                 lsb / 12f64.sqrt()
             } else {
@@ -939,6 +970,9 @@ pub fn diagnose_drive(
         // force, which is right in neither; on the EMPS log Coulomb friction alone made the
         // blocks of steady travel in −x four times worse). When no single candidate is
         // accepted, the best three are each tried with every other candidate, fitted jointly.
+        if kinds.len() + 2 > o.max_effects {
+            break;
+        }
         let mut jobs: Vec<(DriveEffect, DriveEffects, DriveEffect)> = vec![];
         for (c1, e1, _) in tried.iter().take(3) {
             for &c2 in &diag.lib {
@@ -1167,6 +1201,12 @@ pub fn diagnose_drive(
     Ok(DriveReport {
         rows_used: n,
         rows_dropped: log.dropped.len(),
+        dropped: log
+            .dropped
+            .iter()
+            .take(20)
+            .map(|x| format!("line {}, column `{}`: {}", x.line, x.column, x.reason))
+            .collect(),
         dt_s: d.dt,
         horizon_s: horizon as f64 * d.dt,
         motion: p.motion,
@@ -1232,6 +1272,13 @@ pub fn drive_markdown(r: &DriveReport) -> String {
         r.horizon_s * 1e3,
         r.split
     );
+    if !r.dropped.is_empty() {
+        let _ = writeln!(s, "Dropped rows (first {}):\n", r.dropped.len());
+        for d in &r.dropped {
+            let _ = writeln!(s, "- {d}");
+        }
+        s.push('\n');
+    }
     let _ = writeln!(
         s,
         "| held-out RMS position error ({pos}) | initial states corrected | raw k-step |\n|---|---|---|"
@@ -1248,7 +1295,7 @@ pub fn drive_markdown(r: &DriveReport) -> String {
     );
     let _ = writeln!(
         s,
-        "\nencoder noise (second differences): {:.2e} {pos}\n",
+        "\nencoder noise (third differences): {:.2e} {pos}\n",
         r.noise_floor
     );
     if !r.parameter_file.is_empty() {
@@ -1320,7 +1367,7 @@ mod tests {
     /// A drive log written independently of the diagnosis's model: RK4 with 10 substeps per
     /// sample, friction smooth (Fv·v + Fc·tanh(v / 1 mm/s)) instead of a stick-slip, a PD
     /// position loop on a trapezoidal set-point plus a dither, and an encoder quantised at
-    /// 1 µm with noise on the command it logs.
+    /// 1 µm.
     fn drive_log(fv: f64, fc: f64, offset: f64, mass_actual: f64, seconds: f64) -> DriveLog {
         let (gain, dt, sub) = (20.0, 1e-3, 10);
         let mut rng = twip_model::rng::Rng::new(7);
@@ -1460,5 +1507,31 @@ mod tests {
         )
         .unwrap_err();
         assert!(e.contains("hardly moves"), "{e}");
+        // A gap in time names its lines; a slow log is refused with the rate it needs.
+        let mut gap = drive_log(10.0, 1.0, 0.0, 50.0, 16.0);
+        gap.t.remove(5000);
+        gap.voltage.remove(5000);
+        gap.position.remove(5000);
+        let e = diagnose_drive(&gap, &params(), &DriveOptions::default(), &mut |_, _, _| {})
+            .unwrap_err();
+        assert!(
+            e.contains("not even") && e.contains("line 5001 to line 5002"),
+            "{e}"
+        );
+        let full = drive_log(10.0, 1.0, 0.0, 50.0, 16.0);
+        let slow = DriveLog {
+            t: full.t.iter().step_by(5).copied().collect(),
+            voltage: full.voltage.iter().step_by(5).copied().collect(),
+            position: full.position.iter().step_by(5).copied().collect(),
+            ..Default::default()
+        };
+        let e = diagnose_drive(
+            &slow,
+            &params(),
+            &DriveOptions::default(),
+            &mut |_, _, _| {},
+        )
+        .unwrap_err();
+        assert!(e.contains("500 Hz or more"), "{e}");
     }
 }

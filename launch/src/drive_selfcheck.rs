@@ -177,7 +177,8 @@ pub fn drive_csv(log: &twip_model::drivelog::DriveLog) -> String {
 }
 
 /// Pass: every withheld effect accepted (the parameter file's under "your parameter file is
-/// off") and nothing else, each within 10 % (the offset within 10 % or 0.5 N), and the
+/// off") and nothing else, each within 10 % (the offset within 10 % or 0.5 N; the file's
+/// inertia within 10 % of how far it is off), and the
 /// held-out error above the encoder's noise reduced by at least 80 %; the null case accepts
 /// nothing.
 fn judge(case: &str, named: &[(String, f64)], r: &DriveReport) -> DriveCaseResult {
@@ -192,11 +193,18 @@ fn judge(case: &str, named: &[(String, f64)], r: &DriveReport) -> DriveCaseResul
     found.sort();
     let mut want: Vec<String> = named.iter().map(|(n, _)| n.clone()).collect();
     want.sort();
+    // The error of a scale (the file's inertia) is of how far it is off: ×1.02 found for
+    // ×1.10 misses 80 % of it.
     let identified: Vec<(String, f64, f64)> = named
         .iter()
         .filter_map(|(n, truth)| {
             let e = r.effects.iter().find(|e| &e.name == n && e.accepted)?;
-            Some((n.clone(), e.value, e.value / truth - 1.0))
+            let err = if n == "inertia" {
+                (e.value - 1.0) / (truth - 1.0) - 1.0
+            } else {
+                e.value / truth - 1.0
+            };
+            Some((n.clone(), e.value, err))
         })
         .collect();
     let shrink = (r.rms_nominal - r.rms_after) / (r.rms_nominal - r.noise_floor).max(1e-300);
@@ -204,7 +212,11 @@ fn judge(case: &str, named: &[(String, f64)], r: &DriveReport) -> DriveCaseResul
     if found != want {
         why.push(format!("accepted {found:?}, withheld {want:?}"));
     }
-    for ((n, v, err), (_, truth)) in identified.iter().zip(named) {
+    for (n, v, err) in &identified {
+        let truth = named
+            .iter()
+            .find(|(m, _)| m == n)
+            .map_or(f64::NAN, |(_, t)| *t);
         let ok = err.abs() < 0.1 || (n == "force_offset" && (v - truth).abs() < 0.5);
         if !ok {
             why.push(format!("{n} off by {:+.1} %", 100.0 * err));

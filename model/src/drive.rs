@@ -90,7 +90,12 @@ impl DriveParams {
     /// Does this parameter-file text describe a drive (a `[drive]` table) rather than a
     /// balancing robot?
     pub fn is_drive_file(text: &str) -> bool {
-        toml::from_str::<toml::Table>(text).is_ok_and(|t| t.contains_key("drive"))
+        // By its header, not by parsing: a drive file with a syntax error is still a drive
+        // file, and its error is reported as such.
+        text.lines().any(|l| {
+            let l = l.split('#').next().unwrap_or("").trim();
+            l == "[drive]" || l.starts_with("drive.") || l.starts_with("drive =")
+        })
     }
 
     /// Parses and validates; `origin` names the file in error messages.
@@ -135,6 +140,7 @@ mod tests {
         assert_eq!(p.motion, Motion::Linear);
         assert!(DriveParams::is_drive_file(text));
         assert!(!DriveParams::is_drive_file("[body]\nwheel_mass_kg = 1\n"));
+        assert!(DriveParams::is_drive_file("[drive]\ninertia = = 1\n"));
         let e = DriveParams::from_toml_str(&text.replace("95.11", "-1"), "emps.toml")
             .unwrap_err()
             .to_string();

@@ -45,6 +45,7 @@ impl std::str::FromStr for ColumnMap {
     /// keep their own names): `t=time_ms*0.001,position=qm`.
     fn from_str(s: &str) -> Result<Self, String> {
         let mut map = ColumnMap::default();
+        let mut seen: Vec<&str> = vec![];
         for part in s.split(',').map(str::trim).filter(|p| !p.is_empty()) {
             let Some((name, rest)) = part.split_once('=') else {
                 return Err(format!(
@@ -68,6 +69,10 @@ impl std::str::FromStr for ColumnMap {
             if column.is_empty() {
                 return Err(format!("`{part}`: no column name after `=`"));
             }
+            if seen.contains(&name) {
+                return Err(format!("`{part}`: `{name}` is mapped twice"));
+            }
+            seen.push(name);
             let names = map.names();
             let Some(entry) = map.entries.iter_mut().find(|e| e.0 == name) else {
                 return Err(format!(
@@ -111,6 +116,8 @@ pub struct DriveLog {
     pub voltage: Vec<f64>,
     pub position: Vec<f64>,
     pub reference: Option<Vec<f64>>,
+    /// Each row's 1-based line in the file.
+    pub line: Vec<usize>,
     pub dropped: Vec<Dropped>,
     /// The column separator found.
     pub delimiter: char,
@@ -141,6 +148,7 @@ impl DriveLog {
             voltage: col(1),
             position: col(2),
             reference,
+            line: table.rows.iter().map(|r| r.line).collect(),
             dropped: table.dropped,
             delimiter: table.delimiter,
             byte_order_mark: table.byte_order_mark,
@@ -198,6 +206,7 @@ mod tests {
             ("position=q*x", "not a number"),
             ("position=q*0", "not 0"),
             ("position=", "no column name"),
+            ("position=a,position=b", "mapped twice"),
         ] {
             let e = s.parse::<ColumnMap>().unwrap_err();
             assert!(e.contains(want), "{s}: {e}");

@@ -208,6 +208,8 @@ impl RunLog {
 pub struct TableRow {
     pub required: Vec<f64>,
     pub optional: Vec<Option<f64>>,
+    /// 1-based line in the file.
+    pub line: usize,
 }
 
 /// A CSV table of numbers with a time column first, read the way run logs are (the same
@@ -349,6 +351,7 @@ impl Table {
                     .iter()
                     .map(|o| o.filter(|&i| !cells[i].is_empty()).map(&mut num))
                     .collect(),
+                line: line_no,
             };
             if let Some((column, reason)) = bad {
                 log.dropped.push(Dropped {

@@ -5,7 +5,8 @@
 //!   diagnosis: one semi-implicit step per sample).
 //! - **Friction**: smooth, Fv·v + Fc·tanh(v/v₀) with v₀ = 0.1 mm/s (or mrad/s), plus a static
 //!   (Stribeck) part when asked for (the diagnosis: a Karnopp-like stick–slip).
-//! - **Delay**: exact, of the held command (the diagnosis interpolates between samples).
+//! - **Delay**: of the held command, to the substep (0.1 ms; the diagnosis interpolates
+//!   between samples).
 //! - **Lag and deadzone**: the lag a state of the integration.
 //! - **Controller**: a PD position loop on a measured, quantised encoder, tracking random
 //!   trapezoidal moves (speeds and dwell times drawn), plus a random telegraph dither on the
@@ -128,10 +129,8 @@ pub fn generate_drive(p: &DriveParams, t: &DriveTruth, r: &DriveRun) -> DriveLog
         // A filtered encoder derivative (5 ms).
         v_est += (1.0 - (-DT / 0.005f64).exp()) * ((measured - q_prev) / DT - v_est);
         q_prev = measured;
-        let mut u = kp * (set - measured) - kd * v_est + dither;
-        if let Some(s) = p.saturation_v {
-            u = u.clamp(-s, s);
-        }
+        // The controller's output is logged; the amplifier clips it (below).
+        let u = kp * (set - measured) - kd * v_est + dither;
         log.t.push(time);
         log.voltage.push(u);
         log.position.push(measured);
