@@ -580,8 +580,9 @@ fn a_drive_log_with_a_wrong_column_map_names_the_column_it_wanted() {
 }
 
 /// The drive diagnosis's self-check, seed 1: every case of the drive library withheld from
-/// truth logs of twip-truthgen's independent drive passes (named, nothing else accepted,
-/// sized within 10 %, the held-out error above the noise reduced by 80 %).
+/// truth logs of twip-truthgen's independent drive, and of the simulator's robot on a stand,
+/// passes (named, nothing else accepted, sized within 10 %, the held-out error above the
+/// noise reduced by 80 %).
 #[test]
 fn drive_self_check_cases_pass_on_withheld_effects() {
     let dir = scratch("diag_drive_selfcheck");
@@ -595,9 +596,20 @@ fn drive_self_check_cases_pass_on_withheld_effects() {
     assert!(out.status.success(), "{}", text(&out));
     let results: Vec<serde_json::Value> =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
-    assert_eq!(results.len(), twip::drive_selfcheck::DRIVE_CASES.len());
+    let cases =
+        twip::drive_selfcheck::DRIVE_CASES.len() + twip::drive_selfcheck::WHEELS_UP_CASES.len();
+    assert_eq!(results.len(), cases);
     for r in &results {
         assert_eq!(r["pass"], true, "{table}");
     }
-    assert!(table.contains("10 passed, 0 failed"), "{table}");
+    assert!(
+        table.contains(&format!("{cases} passed, 0 failed")),
+        "{table}"
+    );
+    // Both generators, and the simulator's wheels found their motors' back-EMF as a damping.
+    let motors = results
+        .iter()
+        .find(|r| r["generator"] == "simulator" && r["case"] == "motors")
+        .unwrap();
+    assert_eq!(motors["accepted"][0], "viscous_friction", "{table}");
 }

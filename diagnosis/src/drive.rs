@@ -296,31 +296,6 @@ impl Data {
             ));
         }
         let q = log.position.clone();
-        // Noise, model-free: the robust spread of the third difference over √20 (white
-        // noise e gives var(Δ³e) = 20σ²; a smooth motion adds only its jerk·dt³, where the
-        // second difference kept its acceleration·dt²), and at least the quantisation's
-        // LSB/√12 when the axis stands still at times (repeated values show the LSB: the
-        // smallest step of an always-moving axis is not one).
-        let mut d3: Vec<f64> = (1..n - 2)
-            .map(|k| (q[k + 2] - 3.0 * q[k + 1] + 3.0 * q[k] - q[k - 1]).abs())
-            .collect();
-        d3.sort_by(f64::total_cmp);
-        let still = q.windows(2).filter(|w| w[1] == w[0]).count();
-        let lsb = if still * 100 >= n {
-            q.windows(2)
-                .map(|w| (w[1] - w[0]).abs())
-                .filter(|d| *d > 0.0)
-                .fold(f64::INFINITY, f64::min)
-        } else {
-            f64::INFINITY
-        };
-        let noise = (d3[d3.len() / 2] / 0.6745 / 20f64.sqrt())
-            .max(if lsb.is_finite() {
-                lsb / 12f64.sqrt()
-            } else {
-                0.0
-            })
-            .max(1e-12);
         // Local quadratic fits: q ≈ a + b·s + c·s², s in samples.
         let h = INIT_HALF_WIDTH;
         let mut x0 = vec![[f64::NAN; 2]; n];
@@ -332,6 +307,7 @@ impl Data {
             )
         };
         let m = (2 * h + 1) as f64;
+        let mut spreads = vec![];
         for (k, x) in x0.iter_mut().enumerate().take(n - h).skip(h) {
             let (mut y0, mut y1, mut y2) = (0.0, 0.0, 0.0);
             for j in 0..=2 * h {
@@ -346,7 +322,43 @@ impl Data {
             let c = (m * y2 - s2 * y0) / (m * s4 - s2 * s2);
             let a = (y0 - c * s2) / m;
             *x = [q[k] + a, b / dt];
+            if k % 10 == 0 {
+                let rss: f64 = (0..=2 * h)
+                    .map(|j| {
+                        let s = j as f64 - h as f64;
+                        let y = q[k + j - h] - q[k];
+                        (y - a - b * s - c * s * s).powi(2)
+                    })
+                    .sum();
+                spreads.push((rss / (m - 3.0)).sqrt());
+            }
         }
+        // Noise, model-free: the median over the log of the local quadratic fits' residual
+        // spread (±20 samples, three parameters). It sees white noise and an encoder's
+        // quantisation alike (LSB/√12 on a moving axis); differences of the samples do not:
+        // a quantised encoder's third differences read twice its LSB/√12.
+        // And at least the quantisation's LSB/√12 when the axis stands still at times
+        // (repeated values show the LSB, and a still axis's fits leave nothing).
+        spreads.sort_by(f64::total_cmp);
+        let still = q.windows(2).filter(|w| w[1] == w[0]).count();
+        let lsb = if still * 100 >= n {
+            q.windows(2)
+                .map(|w| (w[1] - w[0]).abs())
+                .filter(|d| *d > 0.0)
+                .fold(f64::INFINITY, f64::min)
+        } else {
+            f64::INFINITY
+        };
+        let noise = spreads
+            .get(spreads.len() / 2)
+            .copied()
+            .unwrap_or(0.0)
+            .max(if lsb.is_finite() {
+                lsb / 12f64.sqrt()
+            } else {
+                0.0
+            })
+            .max(1e-12);
         let u_max = log.voltage.iter().fold(0.0f64, |a, v| a.max(v.abs()));
         if u_max < 1e-9 {
             return Err("the command is 0 throughout: nothing drives the axis, so nothing can be identified".into());
@@ -867,11 +879,7 @@ impl Diagnosis<'_> {
     ) -> bool {
         let mut all = kinds.to_vec();
         all.extend(new);
-        // Nothing is left to explain once the held-out error is within 20 % of the
-        // encoder's noise: an effect fitted then fits the quantisation's pattern (an exact
-        // model of a drive with viscous friction then also took an inertia 0.1 % off).
-        cur.total > (1.0 + crate::UNEXPLAINED_EXCESS) * self.floor
-            && self.significant(cur, h)
+        self.significant(cur, h)
             && new.iter().all(|&c| {
                 let ci = self.confidence(c, &all, e);
                 let excludes_none = c.none() < ci[0] || ci[1] < c.none();
@@ -1295,7 +1303,7 @@ pub fn drive_markdown(r: &DriveReport) -> String {
     );
     let _ = writeln!(
         s,
-        "\nencoder noise (third differences): {:.2e} {pos}\n",
+        "\nencoder noise (local fits' residual): {:.2e} {pos}\n",
         r.noise_floor
     );
     if !r.parameter_file.is_empty() {

@@ -3,11 +3,14 @@
 //! exact delay, its own PD loop and moves), with each effect of the drive library withheld at
 //! a random realistic size (seeded), Coulomb friction with the offset, the EMPS-like triple
 //! (viscous and Coulomb friction with an offset), none, and the parameter file's inertia or
-//! gain off. The drive is the EMPS benchmark's (`launch/drives/emps.toml`).
+//! gain off. The drive is the EMPS benchmark's (`launch/drives/emps.toml`). Then the same on
+//! the project's simulator: the robot's wheels on a stand (`launch/wheels_up.toml`), with the
+//! simulator's own effects.
 
 use serde::Serialize;
 use twip_diagnosis::drive::{DriveOptions, DriveReport, diagnose_drive};
 use twip_model::drive::DriveParams;
+use twip_model::effects::{self, Effects};
 use twip_model::rng::Rng;
 use twip_truthgen::drive::{DriveRun, DriveTruth, generate_drive};
 
@@ -27,8 +30,96 @@ pub const DRIVE_CASES: [&str; 10] = [
     "viscous_friction+input_delay",
 ];
 
+/// The robot's wheels on a stand in the project's simulator (`launch/wheels_up.toml`, the
+/// parameter file `launch/drives/thesis_wheels.toml`): the motors' back-EMF is always there
+/// (a viscous damping of count·Kt·Ke/R plus the bearing's), and each case adds an effect of
+/// the simulator's own library in its own form (Karnopp's stick–slip, the actuator chain's
+/// delay in whole control periods).
+pub const WHEELS_UP_CASES: [&str; 7] = [
+    "motors",
+    "viscous_friction",
+    "coulomb_friction",
+    "deadzone",
+    "input_delay",
+    "actuator_lag",
+    "voltage_gain",
+];
+
+/// The wheels' drive file, for the simulator's cases.
+pub const WHEELS_FILE: &str = include_str!("../drives/thesis_wheels.toml");
+
+/// Which generator made a drive case's log.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DriveGenerator {
+    /// twip-truthgen's drive (the EMPS drive's file).
+    Independent,
+    /// The project's simulator, the robot on a stand.
+    Simulator,
+}
+
+/// The simulator's effects of a wheels-up case, and what the drive diagnosis should find.
+fn wheels_up_truth(case: &str, rng: &mut Rng) -> (Effects, Vec<(String, f64)>) {
+    let p = twip_model::Params::thesis();
+    let mut u = |lo: f64, hi: f64| lo + (hi - lo) * rng.uniform();
+    // Sizes a drive characterisation of this robot can see: its encoder has 1000 lines read
+    // without ×4 decoding (6.3 mrad, 1.8 mrad of quantisation noise), and its wheels' inertia
+    // is large (0.32 kg·m²). Below 0.1 N·m of Coulomb friction or a 6 ms delay, a 20 s log
+    // shows nothing significant (measured: 0.064 and 0.074 N·m, 4 ms were not found).
+    let (viscous, coulomb, deadzone) = (u(0.05, 0.2), u(0.1, 0.3), u(0.3, 1.0));
+    let delay = (u(0.006, 0.015) * 1000.0).round() / 1000.0;
+    let (lag, gain) = (
+        u(0.01, 0.05),
+        if u(0.0, 1.0) < 0.5 {
+            u(0.85, 0.92)
+        } else {
+            u(1.08, 1.15)
+        },
+    );
+    let motors = twip_diagnosis::motor_back_emf(&p) + p.body.bearing_damping_nms;
+    let mut e = Effects::default();
+    let mut named = vec![("viscous_friction".to_string(), motors)];
+    match case {
+        "viscous_friction" => {
+            e.viscous_friction = Some(effects::Damping { damping: viscous });
+            named[0].1 += viscous;
+        }
+        "coulomb_friction" => {
+            // Without the simulator's default breakaway (1.3×): no drive candidate has a
+            // static part yet (with it, 0.124 N·m came out 12 % high).
+            e.coulomb_friction = Some(effects::CoulombFriction {
+                torque: coulomb,
+                stiction_torque: Some(coulomb),
+            });
+            named.push(("coulomb_friction".to_string(), coulomb));
+        }
+        "deadzone" => {
+            e.deadzone = Some(effects::Deadzone { width: deadzone });
+            named.push(("deadzone".to_string(), deadzone));
+        }
+        "input_delay" => {
+            e.input_delay = Some(effects::InputDelay { delay });
+            named.push(("input_delay".to_string(), delay));
+        }
+        "actuator_lag" => {
+            e.actuator_lag = Some(effects::ActuatorLag { time_constant: lag });
+            named.push(("actuator_lag".to_string(), lag));
+        }
+        "voltage_gain" => {
+            // The supply ×g: the drive's torque per volt ×g, read as the inertia ×1/g and the
+            // damping in the file's torque units (÷g).
+            e.voltage_gain = Some(effects::VoltageGain { gain });
+            named[0].1 /= gain;
+            named.push(("inertia".to_string(), 1.0 / gain));
+        }
+        _ => {}
+    }
+    (e, named)
+}
+
 #[derive(Debug, Clone, Serialize)]
 pub struct DriveCaseResult {
+    pub generator: DriveGenerator,
     pub case: String,
     /// (candidate, truth) per withheld effect.
     pub truth: Vec<(String, f64)>,
@@ -120,10 +211,12 @@ pub fn drive_self_check(
 ) -> Result<Vec<DriveCaseResult>, String> {
     if let Some(o) = only
         && !DRIVE_CASES.contains(&o)
+        && !WHEELS_UP_CASES.contains(&o)
     {
         return Err(format!(
-            "unknown drive self-check case `{o}`; allowed: {}",
-            DRIVE_CASES.join(", ")
+            "unknown drive self-check case `{o}`; allowed: {} (independent drive), {} (the simulator's wheels)",
+            DRIVE_CASES.join(", "),
+            WHEELS_UP_CASES.join(", ")
         ));
     }
     let params = DriveParams::from_toml_str(DRIVE_FILE, "launch/drives/emps.toml")
@@ -155,7 +248,35 @@ pub fn drive_self_check(
                 .map_err(|e| format!("{}: {e}", path.display()))?;
         }
         let r = diagnose_drive(&log, &params, &DriveOptions::default(), &mut |_, _, _| {})?;
-        out.push(judge(case, &named, &r));
+        out.push(judge(DriveGenerator::Independent, case, &named, &r));
+    }
+    let wheels = DriveParams::from_toml_str(WHEELS_FILE, "launch/drives/thesis_wheels.toml")
+        .map_err(|e| e.to_string())?;
+    for (k, case) in WHEELS_UP_CASES.iter().enumerate() {
+        let mut rng = Rng::new(seed.wrapping_mul(7927).wrapping_add(k as u64));
+        let (fx, named) = wheels_up_truth(case, &mut rng);
+        if only.is_some_and(|o| o != *case) {
+            continue;
+        }
+        if progress {
+            eprintln!("drive self-check (simulator, wheels up): {case} …");
+        }
+        let run = crate::selfcheck::wheels_up_log(duration, fx)?;
+        let log = twip_model::drivelog::DriveLog {
+            t: run.rows.iter().map(|r| r.t).collect(),
+            voltage: run.rows.iter().map(|r| r.voltage).collect(),
+            position: run.rows.iter().map(|r| r.encoder_angle).collect(),
+            delimiter: ',',
+            ..Default::default()
+        };
+        if let Some(dir) = logs {
+            let path = dir.join(format!("wheels_up_{case}.csv"));
+            std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+            std::fs::write(&path, drive_csv(&log))
+                .map_err(|e| format!("{}: {e}", path.display()))?;
+        }
+        let r = diagnose_drive(&log, &wheels, &DriveOptions::default(), &mut |_, _, _| {})?;
+        out.push(judge(DriveGenerator::Simulator, case, &named, &r));
     }
     Ok(out)
 }
@@ -181,7 +302,12 @@ pub fn drive_csv(log: &twip_model::drivelog::DriveLog) -> String {
 /// inertia within 10 % of how far it is off), and the
 /// held-out error above the encoder's noise reduced by at least 80 %; the null case accepts
 /// nothing.
-fn judge(case: &str, named: &[(String, f64)], r: &DriveReport) -> DriveCaseResult {
+fn judge(
+    generator: DriveGenerator,
+    case: &str,
+    named: &[(String, f64)],
+    r: &DriveReport,
+) -> DriveCaseResult {
     let file_corrections: Vec<String> = r
         .effects
         .iter()
@@ -229,6 +355,7 @@ fn judge(case: &str, named: &[(String, f64)], r: &DriveReport) -> DriveCaseResul
         ));
     }
     DriveCaseResult {
+        generator,
         case: case.to_string(),
         truth: named.to_vec(),
         accepted: r.accepted.clone(),
@@ -255,13 +382,17 @@ fn judge(case: &str, named: &[(String, f64)], r: &DriveReport) -> DriveCaseResul
 /// The results as a Markdown table.
 pub fn drive_table(results: &[DriveCaseResult], seed: u64, duration: f64) -> String {
     let mut s = format!(
-        "# twip diagnose --self-check --drive (seed {seed}, {duration} s truth logs of the EMPS drive, twip-truthgen's drive generator)\n\n| case | truth | accepted | identified (error) | held-out RMS before → after (m) | shrink | result |\n|---|---|---|---|---|---|---|\n"
+        "# twip diagnose --self-check --drive (seed {seed}, {duration} s truth logs)\n\nindependent: twip-truthgen's drive, the EMPS drive's file (m); simulator: the robot's wheels on a stand in the project's simulator, launch/drives/thesis_wheels.toml (rad)\n\n| generator | case | truth | accepted | identified (error) | held-out RMS before → after | shrink | result |\n|---|---|---|---|---|---|---|---|\n"
     );
     for r in results {
         let mut accepted: Vec<String> = r.accepted.clone();
         accepted.extend(r.file_corrections.iter().map(|f| format!("{f} (file)")));
         s.push_str(&format!(
-            "| {} | {} | {} | {} | {:.3e} → {:.3e} | {:.0} % | {} |\n",
+            "| {} | {} | {} | {} | {} | {:.3e} → {:.3e} | {:.0} % | {} |\n",
+            match r.generator {
+                DriveGenerator::Independent => "independent",
+                DriveGenerator::Simulator => "simulator",
+            },
             r.case,
             if r.truth.is_empty() {
                 "—".to_string()

@@ -246,6 +246,15 @@ pub fn truth_log(duration: f64, fx: Effects) -> Result<RunLog, String> {
     simulate_log(&launch, fx)
 }
 
+/// A truth log of the robot on a stand, wheels in the air (`launch/wheels_up.toml`), with the
+/// effects `fx`, `duration` s long.
+pub fn wheels_up_log(duration: f64, fx: Effects) -> Result<RunLog, String> {
+    let mut launch = LaunchFile::parse(include_str!("../wheels_up.toml"), "launch/wheels_up.toml")
+        .map_err(|e| e.to_string())?;
+    launch.run.duration_s = Some(duration);
+    simulate_log(&launch, fx)
+}
+
 fn simulate_log(launch: &LaunchFile, fx: Effects) -> Result<RunLog, String> {
     let plan = Plan {
         launch_file: "launch/identification.toml (built in)".into(),

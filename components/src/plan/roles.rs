@@ -137,6 +137,12 @@ pub struct PlantConfig {
     pub back_emf: bool,
     /// RK4 substeps per control period.
     pub substeps: u32,
+    /// The robot on a stand, wheels in the air (the drive characterisation a builder does
+    /// before balancing): the body is held at its initial tilt and the wheels spin on their
+    /// own inertia, driven by the motors against their losses. The encoder then logs the
+    /// drive (`twip diagnose LOG --model launch/drives/thesis_wheels.toml
+    /// --columns position=encoder_angle`).
+    pub wheels_up: bool,
     /// |θ2| below which the robot counts as settled after a push, rad.
     pub settle_band_rad: f64,
     pub disturbance: Vec<Disturbance>,
@@ -152,6 +158,7 @@ impl Default for PlantConfig {
             initial_state: [0.0, 0.0, 0.02, 0.0],
             back_emf: true,
             substeps: 1,
+            wheels_up: false,
             settle_band_rad: 0.01,
             disturbance: vec![],
         }

@@ -60,6 +60,19 @@ struct PushTrack {
 const FNV_OFFSET: u64 = 0xcbf2_9ce4_8422_2325;
 const FNV_PRIME: u64 = 0x0000_0100_0000_01b3;
 
+/// The robot on a stand, wheels in the air, as the same equations: no wheel rolls the robot
+/// (radius → 0: the wheels' inertia is their own, I1, and no reaction couples them to the
+/// body) and the body is held (its inertia → ∞ and no weight on it: it stays at its initial
+/// tilt). The motors, their back-EMF, the bearing and every effect of an effects file act
+/// as on the ground.
+fn wheels_up(p: &Params) -> Params {
+    let mut a = p.clone();
+    a.body.wheel_radius_m = 0.0;
+    a.body.com_distance_m = 0.0;
+    a.body.body_inertia_kgm2 = 1e12;
+    a
+}
+
 impl PlantSimulator {
     pub fn new(params: &Params, cfg: &PlantConfig, dt: f64) -> Self {
         Self::with_effects(params, cfg, dt, &Effects::default())
@@ -68,7 +81,10 @@ impl PlantSimulator {
     /// A simulator of the robot with unmodelled effects (none: the nominal robot).
     pub fn with_effects(params: &Params, cfg: &PlantConfig, dt: f64, effects: &Effects) -> Self {
         // The robot as it is, where it differs from its parameter file.
-        let actual = effects.actual_params(params);
+        let mut actual = effects.actual_params(params);
+        if cfg.wheels_up {
+            actual = wheels_up(&actual);
+        }
         let params = &actual;
         let model = if cfg.back_emf {
             PlantModel::with_motors(params)
@@ -316,6 +332,44 @@ mod tests {
         }
         assert!(a.state()[2] > 0.05);
         assert_eq!(a.report().settle_time_s, None);
+    }
+
+    #[test]
+    fn on_a_stand_the_body_is_held_and_the_wheels_spin_on_their_own_inertia() {
+        // The thesis's robot, both motors at 2 V from rest, no back-EMF: the wheels'
+        // acceleration is count·Kt/R·V / I1 (0.32 kg·m²), with the bearing's drag only, and the
+        // body does not move; on the ground the same voltage would roll the robot and tilt it.
+        let p = Params::thesis();
+        let cfg = PlantConfig {
+            initial_state: [0.0; 4],
+            wheels_up: true,
+            back_emf: false,
+            ..Default::default()
+        };
+        let mut a = PlantSimulator::new(&p, &cfg, 1e-3);
+        for _ in 0..100 {
+            a.step([2.0, 2.0]);
+        }
+        let want = 2.0 * 1.483 / 4.7 * 2.0 / 0.32;
+        let rate = a.state()[1] / 0.1;
+        assert!((rate / want - 1.0).abs() < 1e-3, "{rate} vs {want}");
+        assert!(
+            a.state()[2].abs() < 1e-9 && a.state()[3].abs() < 1e-9,
+            "{:?}",
+            a.state()
+        );
+        let mut ground = PlantSimulator::new(
+            &p,
+            &PlantConfig {
+                wheels_up: false,
+                ..cfg
+            },
+            1e-3,
+        );
+        for _ in 0..100 {
+            ground.step([2.0, 2.0]);
+        }
+        assert!(ground.state()[2].abs() > 1e-3, "{:?}", ground.state());
     }
 
     #[test]
