@@ -588,7 +588,7 @@ fn drive_self_check_cases_pass_on_withheld_effects() {
     let dir = scratch("diag_drive_selfcheck");
     let json = dir.join("drive.json");
     let out = twip()
-        .args(["diagnose", "--self-check", "--drive", "--json"])
+        .args(["diagnose", "--self-check", "--drive-cases", "--json"])
         .arg(&json)
         .output()
         .unwrap();
@@ -612,4 +612,84 @@ fn drive_self_check_cases_pass_on_withheld_effects() {
         .find(|r| r["generator"] == "simulator" && r["case"] == "motors")
         .unwrap();
     assert_eq!(motors["accepted"][0], "viscous_friction", "{table}");
+}
+
+/// The drive's findings feed the balancing diagnosis: the robot with back-EMF and a deadzone,
+/// characterised on a stand (launch/wheels_up.toml), then balancing. Started from the drive
+/// report, the balancing log has nothing left to explain; without it, the same log is
+/// explained by other effects (measured: Coulomb friction, a smaller back-EMF and a gyro
+/// scale), so the check is that the known effects take their place.
+#[test]
+fn a_drive_report_starts_the_balancing_diagnosis_from_what_the_drive_showed() {
+    let dir = scratch("diag_drive_feed");
+    let fx = dir.join("robot.toml");
+    std::fs::write(&fx, "[back_emf]\ndamping = 0.94\n[deadzone]\nwidth = 0.4\n").unwrap();
+    let wheels = dir.join("wheels.csv");
+    let out = twip()
+        .args(["simulate", "launch/wheels_up.toml", "--effects"])
+        .arg(&fx)
+        .arg("--out")
+        .arg(&wheels)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+    let drive_json = dir.join("drive.json");
+    let out = twip()
+        .arg("diagnose")
+        .arg(&wheels)
+        .args([
+            "--model",
+            "launch/drives/thesis_wheels.toml",
+            "--columns",
+            "position=encoder_angle",
+            "--json",
+        ])
+        .arg(&drive_json)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+    let balance = simulate(
+        &dir,
+        "balance",
+        Some("[back_emf]\ndamping = 0.94\n[deadzone]\nwidth = 0.4\n"),
+    );
+    let drive_arg = drive_json.to_string_lossy().to_string();
+    let r = diagnose_with(&dir, &balance, &["--drive", &drive_arg]);
+    let known = |n: &str| {
+        r.known
+            .iter()
+            .find(|(e, _, _)| e == n)
+            .map(|k| k.2)
+            .unwrap_or(f64::NAN)
+    };
+    // Back-EMF: the drive's damping less the file's bearing.
+    assert!(
+        (known("back_emf") / 0.94 - 1.0).abs() < 0.02,
+        "{:?}",
+        r.known
+    );
+    assert!(
+        (known("deadzone") / 0.4 - 1.0).abs() < 0.02,
+        "{:?}",
+        r.known
+    );
+    assert!(r.accepted.is_empty(), "{:?}", r.accepted);
+    assert!(!r.unexplained, "{}", r.unexplained_reason);
+    // Without the drive report, the same log's diagnosis names something.
+    let alone = diagnose(&dir, &balance);
+    assert!(!alone.accepted.is_empty());
+    // A report of another kind is refused with what it expected.
+    let out = twip()
+        .arg("diagnose")
+        .arg(&balance)
+        .arg("--drive")
+        .arg(&wheels)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("not a drive report"),
+        "{}",
+        text(&out)
+    );
 }

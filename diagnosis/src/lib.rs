@@ -83,6 +83,9 @@ pub struct Options {
     /// Keep the windows that overlap a disturbance in the fit and the tests (they are still
     /// found and reported): to see what leaving them out changes.
     pub keep_disturbances: bool,
+    /// Effects known before this log (a drive diagnosis found them, `--drive`): part of the
+    /// nominal model, no longer candidates. Default: none.
+    pub known: EffectParams,
 }
 
 impl Default for Options {
@@ -93,6 +96,7 @@ impl Default for Options {
             stride: 50,
             max_effects: 3,
             keep_disturbances: false,
+            known: EffectParams::default(),
         }
     }
 }
@@ -130,7 +134,8 @@ pub fn diagnose(
             ));
         }
     }
-    let nominal = EffectParams::default();
+    // The nominal model: the parameter file's, with the effects known from elsewhere.
+    let nominal = o.known;
 
     // Noise floor: each signal's measurement noise, model-free (second differences), as
     // NRMSE. The weights of the fit's cost are its inverse variances.
@@ -140,9 +145,18 @@ pub fn diagnose(
     let projection = projection::InitProjection::new(params, &d, horizon, weights, X0_STD);
     let (before_sums, _) = split::heldout_sums(&pred, &nominal, &sp, horizon);
     let gap_before = Gap::of(&before_sums, &d.std);
-    let lib = library(params);
+    // A known effect is no candidate; a known damping takes both dampings out (they are the
+    // same regressor).
+    let known_damping = o.known.back_emf != 0.0 || o.known.viscous != 0.0;
+    let lib: Vec<_> = library(params)
+        .into_iter()
+        .filter(|c| {
+            (c.get)(&o.known) == c.no_effect_value() && !(known_damping && c.kind.is_damping())
+        })
+        .collect();
     let fitter = fit::Fitter::new(&pred, &projection, &lib, &sp.id);
-    let mut stepwise = select::Stepwise::new(fitter, &pred, &lib, &sp, floor, o.max_effects);
+    let mut stepwise =
+        select::Stepwise::new(fitter, &pred, &lib, &sp, floor, o.max_effects, o.known);
     let sel = stepwise.run(params, progress);
     let accepted = sel.accepted;
     let (after_sums, _) = split::heldout_sums(&pred, &accepted, &sp, horizon);
@@ -227,6 +241,11 @@ pub fn diagnose(
             .map(|k| k.name().to_string())
             .collect(),
         parameter_file,
+        known: effects::library(params)
+            .iter()
+            .filter(|c| (c.get)(&o.known) != c.no_effect_value())
+            .map(|c| (c.name().to_string(), c.parameter.to_string(), (c.get)(&o.known)))
+            .collect(),
         stand_ins: sel.stand_ins.iter().map(|k| k.name().to_string()).collect(),
         disturbances: disturbance::describe(&d.t, &d.external_torque, d.dt, &d.disturbances),
         disturbances_left_out: !o.keep_disturbances,

@@ -183,6 +183,10 @@ pub struct Report {
     /// `select::STAND_IN_SHARE`): not accepted.
     #[serde(default)]
     pub stand_ins: Vec<String>,
+    /// Effects known before this log (from a drive report), part of the nominal model:
+    /// (effect, parameter, value).
+    #[serde(default)]
+    pub known: Vec<(String, String, f64)>,
     /// Sparse disturbances found in the log (pushes, bumps): part of where the gap lies,
     /// left out of the fit and the tests (see [`crate::disturbance`]).
     pub disturbances: Vec<crate::disturbance::Disturbance>,
@@ -241,6 +245,16 @@ pub fn markdown(r: &Report) -> String {
         r.horizon_s * 1e3,
         r.split
     ));
+    if !r.known.is_empty() {
+        s.push_str(&format!(
+            "Known before this log (the drive report's effects, in the nominal model and not candidates): {}.\n\n",
+            r.known
+                .iter()
+                .map(|(n, k, v)| format!("{n}.{k} = {v:.5}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        ));
+    }
     s.push_str(
         "| held-out NRMSE | tilt | tilt_rate | encoder_angle | total |\n|---|---|---|---|---|\n",
     );
@@ -391,7 +405,7 @@ pub struct PlotData {
 
 /// The accepted effects of a report as predictor parameters.
 pub fn accepted_params(r: &Report, p: &Params) -> EffectParams {
-    let mut e = EffectParams::default();
+    let mut e = known_params(r, p);
     for c in library(p) {
         if let Some(res) = r.effects.iter().find(|x| x.name == c.name() && x.accepted)
             && let Some(v) = res.parameters.get(c.parameter)
@@ -407,6 +421,21 @@ pub fn accepted_params(r: &Report, p: &Params) -> EffectParams {
     e
 }
 
+/// The effects a report took as known (its nominal model's), as predictor parameters.
+pub fn known_params(r: &Report, p: &Params) -> EffectParams {
+    let mut e = EffectParams::default();
+    for c in library(p) {
+        if let Some((_, _, v)) = r
+            .known
+            .iter()
+            .find(|(n, k, _)| n == c.name() && k == c.parameter)
+        {
+            (c.set)(&mut e, *v);
+        }
+    }
+    e
+}
+
 /// Recomputes the series of the figures for a diagnosed log.
 pub fn plot_data(log: &RunLog, params: &Params, o: &Options, r: &Report) -> PlotData {
     let mut d = Prepared::new(log, params);
@@ -416,7 +445,7 @@ pub fn plot_data(log: &RunLog, params: &Params, o: &Options, r: &Report) -> Plot
     let pred = Predictor::new(&d, params);
     let h = ((o.horizon_s / d.dt).round() as usize).max(2);
     let after = accepted_params(r, params);
-    let nominal = EffectParams::default();
+    let nominal = known_params(r, params);
     let mut p = PlotData::default();
     let stride = (d.len() / 2000).max(h / 5).max(1);
     let mut buf_b = Vec::with_capacity(h);

@@ -52,6 +52,8 @@ pub(crate) struct Stepwise<'a> {
     floor: f64,
     max_effects: usize,
     nominal: Held,
+    /// The nominal model's effects (those known before this log).
+    start: EffectParams,
     total_fits: usize,
     fits_done: usize,
 }
@@ -65,6 +67,7 @@ impl<'a> Stepwise<'a> {
         split: &'a Split,
         floor: f64,
         max_effects: usize,
+        start: EffectParams,
     ) -> Self {
         let mut s = Stepwise {
             fitter,
@@ -74,10 +77,11 @@ impl<'a> Stepwise<'a> {
             floor,
             max_effects,
             nominal: (f64::NAN, vec![]),
+            start,
             total_fits: lib.len() * (max_effects + 1),
             fits_done: 0,
         };
-        s.nominal = s.held(&EffectParams::default());
+        s.nominal = s.held(&start);
         s
     }
 
@@ -192,7 +196,7 @@ impl<'a> Stepwise<'a> {
         params: &Params,
         progress: &mut dyn FnMut(usize, usize, &str),
     ) -> Selection {
-        let mut sel = self.select(EffectParams::default(), vec![], progress);
+        let mut sel = self.select(self.start, vec![], progress);
         // Effects that only show together: a gear gap's rotor flies damped by the motors'
         // back-EMF (J/b ≈ 20 ms on the thesis's robot), so on a robot with both neither alone
         // explains the log, and back-EMF alone ends on its bound. When back-EMF was not
@@ -204,7 +208,7 @@ impl<'a> Stepwise<'a> {
         let removed = (self.nominal.0 - sel.current.0) / excess.max(1e-12);
         if excess > 0.5 * self.floor && removed < 0.5 && !sel.kinds.contains(&EffectKind::BackEmf) {
             let bemf = self.fitter.candidate(EffectKind::BackEmf);
-            let mut start = EffectParams::default();
+            let mut start = self.start;
             (bemf.set)(&mut start, motor_back_emf(params).clamp(bemf.lo, bemf.hi));
             let again = self.select(start, vec![bemf.kind], progress);
             if self.significant(&sel.current, &again.current) {
@@ -245,7 +249,7 @@ impl<'a> Stepwise<'a> {
             }
             sel.stand_ins = std::mem::take(&mut sel.kinds);
             sel.stand_ins_removed = removed;
-            sel.accepted = EffectParams::default();
+            sel.accepted = self.start;
             sel.current = self.nominal.clone();
         }
         progress(self.total_fits, self.total_fits, "done");

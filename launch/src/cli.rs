@@ -147,9 +147,10 @@ pub enum Command {
         /// Self-check the drive diagnosis instead: truth logs of the EMPS drive
         /// (launch/drives/emps.toml) from twip-truthgen's independent drive generator, each
         /// effect of the drive library withheld in turn (and Coulomb friction with an offset,
-        /// the EMPS-like triple, none, a wrong inertia or gain). Only with --self-check.
+        /// the EMPS-like triple, none, a wrong inertia or gain), then the simulated robot's
+        /// wheels on a stand. Only with --self-check.
         #[arg(long, requires = "self_check")]
-        drive: bool,
+        drive_cases: bool,
         /// Self-check: seed of the effect sizes [default: 1].
         #[arg(long)]
         seed: Option<u64>,
@@ -177,6 +178,11 @@ pub enum Command {
         /// drive parameter file.
         #[arg(long, value_name = "MAP", conflicts_with = "self_check")]
         columns: Option<String>,
+        /// A balancing log's diagnosis starting from a drive report's findings (the JSON of
+        /// `twip diagnose WHEELS.csv --model DRIVE.toml --json PATH`): its effects are part of
+        /// the nominal model and no longer candidates, so what remains is what balancing adds.
+        #[arg(long, value_name = "DRIVE_REPORT", conflicts_with = "self_check")]
+        drive: Option<PathBuf>,
         /// Keep the windows that overlap a disturbance (a push, a bump) in the fit and the
         /// tests; they are still found and listed. By default they are left out.
         #[arg(long)]

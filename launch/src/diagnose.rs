@@ -9,6 +9,7 @@ pub fn diagnose(
     log: &Path,
     model: Option<&Path>,
     columns: Option<&str>,
+    drive: Option<&Path>,
     json: Option<&Path>,
     html_out: Option<&Path>,
     keep_disturbances: bool,
@@ -17,9 +18,9 @@ pub fn diagnose(
     if let Some(m) = model {
         let text = std::fs::read_to_string(m).map_err(|e| format!("{}: {e}", m.display()))?;
         if twip_model::drive::DriveParams::is_drive_file(&text) {
-            if html_out.is_some() || keep_disturbances {
+            if html_out.is_some() || keep_disturbances || drive.is_some() {
                 return Err(
-                    "--html and --keep-disturbances are not yet available for a drive log".into(),
+                    "--html, --keep-disturbances and --drive are not for a drive log (--drive starts a balancing log's diagnosis from a drive report)".into(),
                 );
             }
             return diagnose_drive(log, m, &text, columns, json);
@@ -38,10 +39,27 @@ pub fn diagnose(
         Some(p) => twip_model::Params::load(p).map_err(|e| e.to_string())?,
         None => twip_model::Params::thesis(),
     };
+    let mut known = twip_diagnosis::EffectParams::default();
+    if let Some(path) = drive {
+        let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+        let report: twip_diagnosis::drive::DriveReport = serde_json::from_str(&text).map_err(|e| {
+            format!(
+                "{}: not a drive report (the JSON of `twip diagnose LOG --model DRIVE.toml --json PATH`): {e}",
+                path.display()
+            )
+        })?;
+        let (e, notes) = twip_diagnosis::drive::known_effects(&report, &params)
+            .map_err(|e| format!("{}: {e}", path.display()))?;
+        for n in notes {
+            eprintln!("{}: {n}", path.display());
+        }
+        known = e;
+    }
     let started = std::time::Instant::now();
     let mut progress = progress_bar();
     let options = twip_diagnosis::Options {
         keep_disturbances,
+        known,
         ..Default::default()
     };
     let report = twip_diagnosis::diagnose(&parsed, &params, &options, &mut progress)?;
@@ -174,7 +192,7 @@ pub fn self_check(
     })
 }
 
-/// `twip diagnose --self-check --drive`: the drive cases' table; exit code 1 when any fails.
+/// `twip diagnose --self-check --drive-cases`: the drive cases' table; exit code 1 when any fails.
 pub fn drive_self_check(
     seed: u64,
     duration: f64,

@@ -1,4 +1,4 @@
-//! `twip diagnose --self-check --drive`: the drive diagnosis checked on truth logs of an
+//! `twip diagnose --self-check --drive-cases`: the drive diagnosis checked on truth logs of an
 //! independently written drive (`twip_truthgen::drive`: its own integrator, smooth friction,
 //! exact delay, its own PD loop and moves), with each effect of the drive library withheld at
 //! a random realistic size (seeded), Coulomb friction with the offset, the EMPS-like triple
@@ -382,7 +382,7 @@ fn judge(
 /// The results as a Markdown table.
 pub fn drive_table(results: &[DriveCaseResult], seed: u64, duration: f64) -> String {
     let mut s = format!(
-        "# twip diagnose --self-check --drive (seed {seed}, {duration} s truth logs)\n\nindependent: twip-truthgen's drive, the EMPS drive's file (m); simulator: the robot's wheels on a stand in the project's simulator, launch/drives/thesis_wheels.toml (rad)\n\n| generator | case | truth | accepted | identified (error) | held-out RMS before → after | shrink | result |\n|---|---|---|---|---|---|---|---|\n"
+        "# twip diagnose --self-check --drive-cases (seed {seed}, {duration} s truth logs)\n\nindependent: twip-truthgen's drive, the EMPS drive's file (m); simulator: the robot's wheels on a stand in the project's simulator, launch/drives/thesis_wheels.toml (rad)\n\n| generator | case | truth | accepted | identified (error) | held-out RMS before → after | shrink | result |\n|---|---|---|---|---|---|---|---|\n"
     );
     for r in results {
         let mut accepted: Vec<String> = r.accepted.clone();

@@ -125,6 +125,7 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
         Command::Diagnose {
             log,
             self_check,
+            drive_cases,
             drive,
             seed,
             duration,
@@ -156,10 +157,10 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
                         stray.join(", ")
                     )));
                 }
-            } else if drive {
+            } else if drive_cases {
                 if generator.is_some() || keep_disturbances {
                     return Err(Failure::bad_input(
-                        "--generator and --keep-disturbances are not for --drive (its truth logs come from twip-truthgen's drive generator, without pushes)".to_string(),
+                        "--generator and --keep-disturbances are not for --drive-cases (its truth logs come from twip-truthgen's drive generator, without pushes)".to_string(),
                     ));
                 }
                 return diagnose::drive_self_check(
@@ -191,6 +192,7 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
                 &log,
                 model.as_deref(),
                 columns.as_deref(),
+                drive.as_deref(),
                 json.as_deref(),
                 html.as_deref(),
                 keep_disturbances,
