@@ -1368,6 +1368,56 @@ pub fn drive_markdown(r: &DriveReport) -> String {
     s
 }
 
+/// The balancing diagnosis's starting point from a drive report of the robot's wheels (the
+/// robot on a stand, both motors under the same voltage, position the encoder's
+/// wheel-to-body angle): its accepted effects as the balancing predictor's, and notes on what
+/// did not carry over. Torques are per the wheel axis, as the balancing model's are.
+///
+/// - Viscous damping: under voltage drive it is the motors' back-EMF plus the bearing's and
+///   any friction's. Less the parameter file's bearing, it is back-EMF when within back-EMF's
+///   physical range of the file's motors ([`crate::BACK_EMF_RANGE`]) and viscous friction
+///   otherwise (the same regressor on the ground).
+/// - Coulomb friction, deadzone, delay, lag: as they are.
+/// - The file's inertia ×s, which is also its gain ×1/s: a supply gain of 1/s.
+/// - A constant force offset has no balancing candidate: noted, not carried.
+pub fn known_effects(
+    r: &DriveReport,
+    p: &twip_model::Params,
+) -> Result<(crate::EffectParams, Vec<String>), String> {
+    if r.motion != Motion::Rotary {
+        return Err(format!(
+            "the drive report is of a {:?} axis; a balancing robot's wheels are rotary (position in rad, torque in N·m)",
+            r.motion
+        ));
+    }
+    let mut e = crate::EffectParams::default();
+    let mut notes = vec![];
+    for x in r.effects.iter().filter(|x| x.accepted) {
+        match x.name.as_str() {
+            "viscous_friction" => {
+                let d = x.value - p.body.bearing_damping_nms;
+                let emf = crate::motor_back_emf(p);
+                if d >= crate::BACK_EMF_RANGE[0] * emf && d <= crate::BACK_EMF_RANGE[1] * emf {
+                    e.back_emf = d;
+                } else {
+                    e.viscous = d.max(0.0);
+                }
+            }
+            "coulomb_friction" => e.coulomb = x.value,
+            "deadzone" => e.deadzone = x.value,
+            "input_delay" => e.delay = x.value,
+            "actuator_lag" => e.lag = x.value,
+            "inertia" => e.voltage_gain = 1.0 / x.value,
+            "force_offset" => notes.push(format!(
+                "the drive's constant torque offset ({:.4} N·m) has no balancing candidate and is not carried over",
+                x.value
+            )),
+            other => notes.push(format!("`{other}` from the drive report is not carried over")),
+        }
+    }
+    Ok((e, notes))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1542,54 +1592,4 @@ mod tests {
         .unwrap_err();
         assert!(e.contains("500 Hz or more"), "{e}");
     }
-}
-
-/// The balancing diagnosis's starting point from a drive report of the robot's wheels (the
-/// robot on a stand, both motors under the same voltage, position the encoder's
-/// wheel-to-body angle): its accepted effects as the balancing predictor's, and notes on what
-/// did not carry over. Torques are per the wheel axis, as the balancing model's are.
-///
-/// - Viscous damping: under voltage drive it is the motors' back-EMF plus the bearing's and
-///   any friction's. Less the parameter file's bearing, it is back-EMF when within back-EMF's
-///   physical range of the file's motors ([`crate::BACK_EMF_RANGE`]) and viscous friction
-///   otherwise (the same regressor on the ground).
-/// - Coulomb friction, deadzone, delay, lag: as they are.
-/// - The file's inertia ×s, which is also its gain ×1/s: a supply gain of 1/s.
-/// - A constant force offset has no balancing candidate: noted, not carried.
-pub fn known_effects(
-    r: &DriveReport,
-    p: &twip_model::Params,
-) -> Result<(crate::EffectParams, Vec<String>), String> {
-    if r.motion != Motion::Rotary {
-        return Err(format!(
-            "the drive report is of a {:?} axis; a balancing robot's wheels are rotary (position in rad, torque in N·m)",
-            r.motion
-        ));
-    }
-    let mut e = crate::EffectParams::default();
-    let mut notes = vec![];
-    for x in r.effects.iter().filter(|x| x.accepted) {
-        match x.name.as_str() {
-            "viscous_friction" => {
-                let d = x.value - p.body.bearing_damping_nms;
-                let emf = crate::motor_back_emf(p);
-                if d >= crate::BACK_EMF_RANGE[0] * emf && d <= crate::BACK_EMF_RANGE[1] * emf {
-                    e.back_emf = d;
-                } else {
-                    e.viscous = d.max(0.0);
-                }
-            }
-            "coulomb_friction" => e.coulomb = x.value,
-            "deadzone" => e.deadzone = x.value,
-            "input_delay" => e.delay = x.value,
-            "actuator_lag" => e.lag = x.value,
-            "inertia" => e.voltage_gain = 1.0 / x.value,
-            "force_offset" => notes.push(format!(
-                "the drive's constant torque offset ({:.4} N·m) has no balancing candidate and is not carried over",
-                x.value
-            )),
-            other => notes.push(format!("`{other}` from the drive report is not carried over")),
-        }
-    }
-    Ok((e, notes))
 }
