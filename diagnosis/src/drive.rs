@@ -231,7 +231,8 @@ pub struct DriveReport {
     /// The same without the correction (raw k-step error).
     pub rms_nominal_raw: f64,
     pub rms_after_raw: f64,
-    /// The encoder's noise (1σ), model-free: what a right model leaves.
+    /// The noise floor (1σ), model-free: the local fits' residual (measurement noise, and any
+    /// motion faster than the fits follow): what a right model leaves at best.
     pub noise_floor: f64,
     pub effects: Vec<DriveEffectResult>,
     pub accepted: Vec<String>,
@@ -1182,7 +1183,7 @@ pub fn diagnose_drive(
         (held_nominal.total - current.total) / (held_nominal.total - diag.floor).max(1e-300);
     let verdict = if excess > 0.2 * diag.floor {
         format!(
-            "held-out RMS error with the initial states corrected {:.4e} {pos} remains {:.1}× the encoder's noise {:.2e} {pos} after the accepted effects ({}); they remove {:.0} % of the nominal model's gap above it",
+            "held-out RMS error with the initial states corrected {:.4e} {pos} remains {:.1}× the noise floor {:.2e} {pos} after the accepted effects ({}); they remove {:.0} % of the nominal model's gap above it",
             current.total,
             current.total / diag.floor,
             diag.floor,
@@ -1200,7 +1201,7 @@ pub fn diagnose_drive(
         )
     } else {
         format!(
-            "held-out RMS error with the initial states corrected {:.4e} {pos} is within 20 % of the encoder's noise {:.2e} {pos}",
+            "held-out RMS error with the initial states corrected {:.4e} {pos} is within 20 % of the noise floor {:.2e} {pos}",
             current.total,
             diag.floor,
             pos = units.position
@@ -1303,7 +1304,7 @@ pub fn drive_markdown(r: &DriveReport) -> String {
     );
     let _ = writeln!(
         s,
-        "\nencoder noise (local fits' residual): {:.2e} {pos}\n",
+        "\nnoise floor (the local fits' residual: measurement noise and motion faster than ±{INIT_HALF_WIDTH} samples): {:.2e} {pos}\n",
         r.noise_floor
     );
     if !r.parameter_file.is_empty() {

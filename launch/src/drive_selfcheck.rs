@@ -132,7 +132,7 @@ pub struct DriveCaseResult {
     pub identified: Vec<(String, f64, f64)>,
     pub rms_before: f64,
     pub rms_after: f64,
-    /// Share of the held-out error above the encoder's noise that the accepted effects
+    /// Share of the held-out error above the noise floor that the accepted effects
     /// removed.
     pub shrink: f64,
     pub pass: bool,
@@ -300,7 +300,7 @@ pub fn drive_csv(log: &twip_model::drivelog::DriveLog) -> String {
 /// Pass: every withheld effect accepted (the parameter file's under "your parameter file is
 /// off") and nothing else, each within 10 % (the offset within 10 % or 0.5 N; the file's
 /// inertia within 10 % of how far it is off), and the
-/// held-out error above the encoder's noise reduced by at least 80 %; the null case accepts
+/// held-out error above the noise floor reduced by at least 80 %; the null case accepts
 /// nothing.
 fn judge(
     generator: DriveGenerator,
