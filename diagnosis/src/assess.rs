@@ -404,6 +404,27 @@ pub(crate) fn verdict(
     (unexplained, unexplained_reason)
 }
 
+/// Do held-out blocks' errors `new` improve on `cur`, one-sided at `level`? Paired on the
+/// log of each block's error; Wilcoxon's signed-rank test (exact) from
+/// [`crate::select::SIGNED_RANK_MIN_BLOCKS`] blocks, Student's t (blocks − 1 degrees of
+/// freedom) below, where the signed-rank test cannot reach 99 %.
+pub fn blocks_improve(cur: &[f64], new: &[f64], level: f64) -> bool {
+    let diffs: Vec<f64> = cur
+        .iter()
+        .zip(new)
+        .map(|(a, b)| a.max(1e-300).ln() - b.max(1e-300).ln())
+        .collect();
+    if diffs.len() >= crate::select::SIGNED_RANK_MIN_BLOCKS {
+        signed_rank_p(&diffs) < 1.0 - level
+    } else {
+        let n = diffs.len() as f64;
+        let mean = diffs.iter().sum::<f64>() / n;
+        let sd =
+            (diffs.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0)).sqrt();
+        mean > student_t_quantile(level, diffs.len().saturating_sub(1)) * sd / n.sqrt()
+    }
+}
+
 /// One-sided p-value of Wilcoxon's signed-rank test that `diffs` are centred above zero:
 /// the chance, with each difference's sign a fair coin, of a sum of the positive ones' ranks
 /// at least as large as observed. Exact (the ranks' sums counted), zeros dropped, ties given

@@ -27,7 +27,7 @@
 //!
 //! Pure library code: a log and parameters in, a report out.
 
-use crate::assess::{signed_rank_p, student_t_quantile};
+use crate::assess::student_t_quantile;
 use crate::effects::Class;
 use serde::{Deserialize, Serialize};
 use twip_model::drive::{DriveParams, Motion};
@@ -277,7 +277,7 @@ impl Data {
                 .iter()
                 .filter(|x| x.line > a && x.line < b)
                 .take(3)
-                .map(|x| format!("line {}, column `{}`: {}", x.line, x.column, x.reason))
+                .map(|x| x.to_string())
                 .collect();
             return Err(format!(
                 "the log's time step is not even: {:.6} s from line {a} to line {b}, where most are {dt:.6} s{} (the drive diagnosis needs one contiguous, evenly sampled log: cut it there, or fill the gap)",
@@ -761,21 +761,7 @@ impl Diagnosis<'_> {
     }
 
     fn significant_at(&self, cur: &Held, new: &Held, level: f64) -> bool {
-        let diffs: Vec<f64> = cur
-            .blocks
-            .iter()
-            .zip(&new.blocks)
-            .map(|(a, b)| a.max(1e-300).ln() - b.max(1e-300).ln())
-            .collect();
-        let test = if diffs.len() >= crate::select::SIGNED_RANK_MIN_BLOCKS {
-            signed_rank_p(&diffs) < 1.0 - level
-        } else {
-            let n = diffs.len() as f64;
-            let mean = diffs.iter().sum::<f64>() / n;
-            let sd =
-                (diffs.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0)).sqrt();
-            mean > student_t_quantile(level, diffs.len().saturating_sub(1)) * sd / n.sqrt()
-        };
+        let test = crate::assess::blocks_improve(&cur.blocks, &new.blocks, level);
         // Material: 2 % of what is left above the noise, and 1 % of the nominal model's gap
         // (on truth logs of an exact drive with Coulomb friction, an inertia 0.2 % off and a
         // viscous friction of 0.5 % of the drive's force passed the test of consistency
@@ -1214,7 +1200,7 @@ pub fn diagnose_drive(
             .dropped
             .iter()
             .take(20)
-            .map(|x| format!("line {}, column `{}`: {}", x.line, x.column, x.reason))
+            .map(|x| x.to_string())
             .collect(),
         dt_s: d.dt,
         horizon_s: horizon as f64 * d.dt,

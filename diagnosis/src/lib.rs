@@ -216,7 +216,7 @@ pub fn diagnose(
             .dropped
             .iter()
             .take(20)
-            .map(|x| format!("line {}, column `{}`: {}", x.line, x.column, x.reason))
+            .map(|x| x.to_string())
             .collect(),
         dt_s: d.dt,
         horizon_s: horizon as f64 * d.dt,

@@ -129,23 +129,7 @@ impl<'a> Stepwise<'a> {
     /// with fewer than [`SIGNED_RANK_MIN_BLOCKS`] blocks (a log under 14 s) it cannot reach
     /// 99 %, and Student's t (blocks − 1 degrees of freedom) decides.
     pub(crate) fn significant(&self, cur: &Held, new: &Held) -> bool {
-        let level = 0.99;
-        let diffs: Vec<f64> = cur
-            .1
-            .iter()
-            .zip(&new.1)
-            .map(|(a, b)| a.max(1e-300).ln() - b.max(1e-300).ln())
-            .collect();
-        let test = if diffs.len() >= SIGNED_RANK_MIN_BLOCKS {
-            crate::assess::signed_rank_p(&diffs) < 1.0 - level
-        } else {
-            let n = diffs.len() as f64;
-            let mean = diffs.iter().sum::<f64>() / n;
-            let sd =
-                (diffs.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0)).sqrt();
-            mean > crate::assess::student_t_quantile(level, diffs.len().saturating_sub(1)) * sd
-                / n.sqrt()
-        };
+        let test = crate::assess::blocks_improve(&cur.1, &new.1, 0.99);
         test && cur.0 - new.0 > 0.02 * (cur.0 - self.floor).max(1e-6)
     }
 

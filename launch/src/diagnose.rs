@@ -180,16 +180,8 @@ pub fn self_check(
     )
     .map_err(Failure::bad_input)?;
     print!("{}", selfcheck::table(&results, seed, duration));
-    if let Some(path) = json {
-        let text = serde_json::to_string_pretty(&results).expect("results serialise");
-        std::fs::write(path, text + "\n")
-            .map_err(|e| Failure::failed(format!("{}: {e}", path.display())))?;
-    }
-    Ok(if results.iter().all(|r| r.pass) {
-        std::process::ExitCode::SUCCESS
-    } else {
-        std::process::ExitCode::FAILURE
-    })
+    let passed = results.iter().all(|r| r.pass);
+    finish_self_check(&results, passed, json)
 }
 
 /// `twip diagnose --self-check --drive-cases`: the drive cases' table; exit code 1 when any fails.
@@ -204,12 +196,22 @@ pub fn drive_self_check(
     let results =
         dsc::drive_self_check(seed, duration, case, logs, true).map_err(Failure::bad_input)?;
     print!("{}", dsc::drive_table(&results, seed, duration));
+    let passed = results.iter().all(|r| r.pass);
+    finish_self_check(&results, passed, json)
+}
+
+/// A self-check's end: its results as JSON on request, exit code 1 when a case failed.
+fn finish_self_check<T: serde::Serialize>(
+    results: &T,
+    passed: bool,
+    json: Option<&Path>,
+) -> Result<std::process::ExitCode, Failure> {
     if let Some(path) = json {
-        let text = serde_json::to_string_pretty(&results).expect("results serialise");
+        let text = serde_json::to_string_pretty(results).expect("results serialise");
         std::fs::write(path, text + "\n")
             .map_err(|e| Failure::failed(format!("{}: {e}", path.display())))?;
     }
-    Ok(if results.iter().all(|r| r.pass) {
+    Ok(if passed {
         std::process::ExitCode::SUCCESS
     } else {
         std::process::ExitCode::FAILURE

@@ -41,6 +41,17 @@ pub struct Dropped {
     pub reason: String,
 }
 
+impl std::fmt::Display for Dropped {
+    /// `line 12, column `tilt`: `nan` is not a finite number`, as reports list them.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "line {}, column `{}`: {}",
+            self.line, self.column, self.reason
+        )
+    }
+}
+
 #[derive(Debug, Clone, PartialEq)]
 pub struct RunLog {
     pub rows: Vec<LogRow>,
