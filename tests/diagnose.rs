@@ -511,6 +511,7 @@ fn the_emps_benchmark_drive_is_diagnosed_as_its_reference_model() {
     let log = dir.join("emps_mm.csv");
     std::fs::write(&log, csv).unwrap();
     let json = dir.join("emps.json");
+    let html = dir.join("emps.html");
     let out = twip()
         .arg("diagnose")
         .arg(&log)
@@ -521,6 +522,8 @@ fn the_emps_benchmark_drive_is_diagnosed_as_its_reference_model() {
         ])
         .arg("--json")
         .arg(&json)
+        .arg("--html")
+        .arg(&html)
         .output()
         .unwrap();
     assert!(out.status.success(), "{}", text(&out));
@@ -547,6 +550,23 @@ fn the_emps_benchmark_drive_is_diagnosed_as_its_reference_model() {
     assert!((value("force_offset") + 3.16).abs() < 0.5, "{md}");
     assert!(r.rms_after < 0.1 * r.rms_nominal, "{md}");
     assert!(r.parameter_file.is_empty(), "{md}");
+    // The HTML report: one self-contained page with the tables and figures (losses against
+    // velocity, error over time, three worst windows), in millimetres' stead metres.
+    let page = std::fs::read_to_string(&html).unwrap();
+    assert!(page.starts_with("<!DOCTYPE html>"));
+    assert_eq!(page.matches("<svg").count(), 5, "figures");
+    for part in [
+        "Ranking",
+        "Losses against velocity",
+        "Held-out error over time",
+        "Worst windows",
+        "One half predicts the other",
+        "static_friction",
+        "velocity (m/s)",
+    ] {
+        assert!(page.contains(part), "missing {part}");
+    }
+    assert!(!page.contains("<script") && !page.contains("src=\"http"));
 }
 
 #[test]

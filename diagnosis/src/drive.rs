@@ -40,6 +40,15 @@ use twip_model::drivelog::DriveLog;
 pub enum DriveEffect {
     ViscousFriction,
     CoulombFriction,
+    /// A breakaway force above the Coulomb level: an axis at rest (or reversing) sticks
+    /// until the force beats Coulomb + this, then slides against the Coulomb level alone
+    /// (the Stribeck effect: the drop from static to sliding friction, over the Stribeck
+    /// velocity below).
+    StaticFriction,
+    /// The static friction's second parameter, fitted with it, never a candidate alone: the
+    /// friction while sliding at speed |v| is Coulomb + excess · exp(−(v / this)²) (0: a
+    /// step from breakaway to sliding).
+    StribeckVelocity,
     ForceOffset,
     Deadzone,
     InputDelay,
@@ -51,9 +60,24 @@ pub enum DriveEffect {
     Inertia,
 }
 
-pub const DRIVE_EFFECTS: [DriveEffect; 7] = [
+/// The candidates of the stepwise selection (each one line of the report).
+pub const DRIVE_EFFECTS: [DriveEffect; 8] = [
     DriveEffect::ViscousFriction,
     DriveEffect::CoulombFriction,
+    DriveEffect::StaticFriction,
+    DriveEffect::ForceOffset,
+    DriveEffect::Deadzone,
+    DriveEffect::InputDelay,
+    DriveEffect::ActuatorLag,
+    DriveEffect::Inertia,
+];
+
+/// Every parameter of the drive model: the candidates and their companions.
+const DRIVE_PARAMETERS: [DriveEffect; 9] = [
+    DriveEffect::ViscousFriction,
+    DriveEffect::CoulombFriction,
+    DriveEffect::StaticFriction,
+    DriveEffect::StribeckVelocity,
     DriveEffect::ForceOffset,
     DriveEffect::Deadzone,
     DriveEffect::InputDelay,
@@ -63,13 +87,31 @@ pub const DRIVE_EFFECTS: [DriveEffect; 7] = [
 
 impl DriveEffect {
     fn index(self) -> usize {
-        DRIVE_EFFECTS.iter().position(|e| *e == self).unwrap_or(0)
+        DRIVE_PARAMETERS
+            .iter()
+            .position(|e| *e == self)
+            .unwrap_or(0)
+    }
+
+    /// The parameters fitted with this candidate and reported on its line.
+    pub fn companions(self) -> &'static [DriveEffect] {
+        match self {
+            DriveEffect::StaticFriction => &[DriveEffect::StribeckVelocity],
+            _ => &[],
+        }
+    }
+
+    /// This candidate and its companions.
+    fn with_companions(self) -> impl Iterator<Item = DriveEffect> {
+        std::iter::once(self).chain(self.companions().iter().copied())
     }
 
     pub fn name(self) -> &'static str {
         match self {
             DriveEffect::ViscousFriction => "viscous_friction",
             DriveEffect::CoulombFriction => "coulomb_friction",
+            DriveEffect::StaticFriction => "static_friction",
+            DriveEffect::StribeckVelocity => "stribeck_velocity",
             DriveEffect::ForceOffset => "force_offset",
             DriveEffect::Deadzone => "deadzone",
             DriveEffect::InputDelay => "input_delay",
@@ -82,6 +124,8 @@ impl DriveEffect {
         match self {
             DriveEffect::ViscousFriction => "damping",
             DriveEffect::CoulombFriction => "force",
+            DriveEffect::StaticFriction => "breakaway_excess",
+            DriveEffect::StribeckVelocity => "velocity",
             DriveEffect::ForceOffset => "force",
             DriveEffect::Deadzone => "width",
             DriveEffect::InputDelay => "delay",
@@ -94,7 +138,10 @@ impl DriveEffect {
         let u = m.units();
         match self {
             DriveEffect::ViscousFriction => u.damping,
-            DriveEffect::CoulombFriction | DriveEffect::ForceOffset => u.force,
+            DriveEffect::CoulombFriction
+            | DriveEffect::StaticFriction
+            | DriveEffect::ForceOffset => u.force,
+            DriveEffect::StribeckVelocity => u.velocity,
             DriveEffect::Deadzone => "V",
             DriveEffect::InputDelay | DriveEffect::ActuatorLag => "s",
             DriveEffect::Inertia => "",
@@ -116,14 +163,17 @@ impl DriveEffect {
         }
     }
 
-    /// The physical range searched, for the drive `p` whose commands reach `u_max` volts:
-    /// forces up to half of what the largest command makes, a damping up to 50 /s × the
-    /// inertia (a time constant of 20 ms), a file's value off by up to ×2.
-    fn range(self, p: &DriveParams, u_max: f64) -> (f64, f64) {
+    /// The physical range searched, for the drive `p` whose commands reach `u_max` volts
+    /// and whose speed is within `v_typ` 95 % of the time: forces up to half of what the
+    /// largest command makes, a damping up to 50 /s × the inertia (a time constant of
+    /// 20 ms), a Stribeck velocity up to a tenth of that speed, a file's value off by up to
+    /// ×2.
+    fn range(self, p: &DriveParams, u_max: f64, v_typ: f64) -> (f64, f64) {
         let f_max = 0.5 * p.gain.abs() * u_max.max(1e-3);
         match self {
             DriveEffect::ViscousFriction => (0.0, 50.0 * p.inertia),
-            DriveEffect::CoulombFriction => (0.0, f_max),
+            DriveEffect::CoulombFriction | DriveEffect::StaticFriction => (0.0, f_max),
+            DriveEffect::StribeckVelocity => (0.0, 0.1 * v_typ.max(1e-12)),
             DriveEffect::ForceOffset => (-f_max, f_max),
             DriveEffect::Deadzone => (0.0, 0.5 * u_max.max(1e-3)),
             DriveEffect::InputDelay => (0.0, 0.05),
@@ -135,11 +185,11 @@ impl DriveEffect {
 
 /// Values of every candidate (the no-effect value where absent).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct DriveEffects(pub [f64; 7]);
+pub struct DriveEffects(pub [f64; 9]);
 
 impl Default for DriveEffects {
     fn default() -> Self {
-        DriveEffects(DRIVE_EFFECTS.map(DriveEffect::none))
+        DriveEffects(DRIVE_PARAMETERS.map(DriveEffect::none))
     }
 }
 
@@ -199,6 +249,10 @@ pub struct DriveEffectResult {
     pub heldout_gain: f64,
     pub significant: bool,
     pub at_bound: bool,
+    /// Parameters fitted with this one (name, value, unit): static friction's Stribeck
+    /// velocity.
+    #[serde(default)]
+    pub companions: Vec<(String, f64, String)>,
 }
 
 /// Identified on one half of the log, predicting the other.
@@ -248,10 +302,12 @@ struct Data {
     dt: f64,
     u: Vec<f64>,
     q: Vec<f64>,
-    /// Model-free (position, velocity) at each sample.
-    x0: Vec<[f64; 2]>,
+    /// Model-free (position, velocity, acceleration) at each sample.
+    x0: Vec<[f64; 3]>,
     noise: f64,
     u_max: f64,
+    /// The speed the axis stays within 95 % of the time (local fits).
+    v_typ: f64,
 }
 
 impl Data {
@@ -299,7 +355,7 @@ impl Data {
         let q = log.position.clone();
         // Local quadratic fits: q ≈ a + b·s + c·s², s in samples.
         let h = INIT_HALF_WIDTH;
-        let mut x0 = vec![[f64::NAN; 2]; n];
+        let mut x0 = vec![[f64::NAN; 3]; n];
         let (s2, s4) = {
             let s: Vec<f64> = (-(h as i64)..=h as i64).map(|s| s as f64).collect();
             (
@@ -322,7 +378,7 @@ impl Data {
             let b = y1 / s2;
             let c = (m * y2 - s2 * y0) / (m * s4 - s2 * s2);
             let a = (y0 - c * s2) / m;
-            *x = [q[k] + a, b / dt];
+            *x = [q[k] + a, b / dt, 2.0 * c / (dt * dt)];
             if k % 10 == 0 {
                 let rss: f64 = (0..=2 * h)
                     .map(|j| {
@@ -364,8 +420,18 @@ impl Data {
         if u_max < 1e-9 {
             return Err("the command is 0 throughout: nothing drives the axis, so nothing can be identified".into());
         }
+        let v_typ = {
+            let mut v: Vec<f64> = x0
+                .iter()
+                .map(|x| x[1].abs())
+                .filter(|v| v.is_finite())
+                .collect();
+            v.sort_by(f64::total_cmp);
+            v.get(v.len() * 95 / 100).copied().unwrap_or(0.0)
+        };
         Ok(Data {
             dt,
+            v_typ,
             u: log.voltage.clone(),
             q,
             x0,
@@ -398,7 +464,9 @@ impl Model<'_> {
     fn command(&self, e: &DriveEffects, k: usize) -> f64 {
         let delay = e.get(DriveEffect::InputDelay) / self.d.dt;
         let at = k as f64 - delay;
-        let u = if at <= 0.0 {
+        let u = if delay == 0.0 {
+            self.d.u[k.min(self.d.u.len() - 1)]
+        } else if at <= 0.0 {
             self.d.u[0]
         } else {
             let j = at.floor() as usize;
@@ -423,6 +491,8 @@ impl Model<'_> {
         let g = self.p.gain;
         let fv = e.get(DriveEffect::ViscousFriction);
         let fc = e.get(DriveEffect::CoulombFriction);
+        let breakaway = fc + e.get(DriveEffect::StaticFriction);
+        let stribeck = e.get(DriveEffect::StribeckVelocity);
         let off = e.get(DriveEffect::ForceOffset);
         let tau = e.get(DriveEffect::ActuatorLag);
         // The lag runs from a warm-up start, five time constants before the window.
@@ -446,6 +516,14 @@ impl Model<'_> {
         let mean_share = if tau > 0.0 { alpha * tau / dt } else { 0.0 };
         let mut v = self.d.x0[i][1] + dv;
         let mut q = 0.0;
+        let axis = Axis {
+            m,
+            fv,
+            fc,
+            breakaway,
+            stribeck,
+        };
+        let mut f_prev = None;
         for (k, o) in (i..i + out.len()).zip(out.iter_mut()) {
             let u = self.command(e, k);
             let input = if tau > 0.0 {
@@ -455,7 +533,9 @@ impl Model<'_> {
             } else {
                 u
             };
-            let (next, dq) = stick_slip_step(v, g * input - off, fv, fc, m, dt);
+            let f = g * input - off;
+            let (next, dq) = axis.step(v, f_prev.unwrap_or(f), f, dt);
+            f_prev = Some(f);
             q += dq;
             v = next;
             *o = q;
@@ -511,44 +591,98 @@ impl Model<'_> {
     }
 }
 
-/// One sample of the axis under the force `f` (gain·command − offset): the velocity after
-/// `dt` and the distance moved. Semi-implicit: the viscous term `fv` implicit (stable for any
-/// damping); Coulomb friction `fc` as a stick–slip: a step in which the velocity would cross
-/// zero is split there, and the axis then sticks while |f| ≤ fc or moves on the other way
-/// for the rest of the step (without the split, an axis with no friction at all stopped for a
-/// step at every reversal, and a window's sensitivity to its initial velocity jumped with
-/// the step it reversed in).
-#[inline]
-fn stick_slip_step(v: f64, f: f64, fv: f64, fc: f64, m: f64, dt: f64) -> (f64, f64) {
-    // From rest, or from a reversal, over `t`: moves if the force beats the friction.
-    let from_rest = |t: f64| -> (f64, f64) {
-        if f > fc {
-            let w = t * (f - fc) / m / (1.0 + t * fv / m);
+/// The axis's mechanics in one window: its inertia and friction.
+#[derive(Debug, Clone, Copy)]
+struct Axis {
+    /// Inertia (mass), the file's × its scale.
+    m: f64,
+    /// Viscous damping.
+    fv: f64,
+    /// Sliding (Coulomb) friction.
+    fc: f64,
+    /// The force an axis at rest must beat to move (≥ fc).
+    breakaway: f64,
+    /// How fast the friction falls from the breakaway to fc once sliding (0: at once).
+    stribeck: f64,
+}
+
+impl Axis {
+    /// One sample under the force `f` (gain·command − offset; `f_prev` the sample before):
+    /// the velocity after `dt` and the distance moved. Semi-implicit: the viscous term
+    /// implicit (stable for any damping); Coulomb friction as a stick–slip: a step in which
+    /// the velocity would cross zero is split there, and the axis then sticks while the
+    /// force is within the breakaway or moves on the other way, against the sliding
+    /// friction, for the rest of the step (without the split, an axis with no friction at
+    /// all stopped for a step at every reversal, and a window's sensitivity to its initial
+    /// velocity jumped with the step it reversed in).
+    ///
+    /// At rest the axis breaks away when the force, taken as moving linearly from `f_prev`
+    /// to `f` over the step, first exceeds the breakaway: at that fraction of the step, not
+    /// at its end; then slides against the friction at its start (the breakaway, with a
+    /// Stribeck velocity; fc without). The sliding friction at the step's start velocity
+    /// (explicit: the Stribeck drop is over speeds many steps apart). A breakaway decided per whole sample made every window's error a
+    /// staircase in the breakaway force (a step each time it passed a sample's force), so
+    /// its derivative was zero or infinite and neither the fit nor the interval could use it.
+    #[inline]
+    fn step(&self, v: f64, f_prev: f64, f: f64, dt: f64) -> (f64, f64) {
+        let Axis {
+            m,
+            fv,
+            fc,
+            breakaway,
+            stribeck,
+        } = *self;
+        // Beyond 6 Stribeck velocities the drop is complete (e^-36): no exp() on the way.
+        let sliding = |v: f64| {
+            let x2 = (v / stribeck).powi(2);
+            if stribeck > 0.0 && breakaway > fc && x2 < 36.0 {
+                fc + (breakaway - fc) * (-x2).exp()
+            } else {
+                fc
+            }
+        };
+        // At rest from `t0` to the end of the step.
+        let from_rest = |t0: f64| -> (f64, f64) {
+            let fa = f_prev + (f - f_prev) * t0 / dt;
+            let t_break = if fa.abs() > breakaway {
+                t0
+            } else if f.abs() > breakaway {
+                let target = breakaway * f.signum();
+                t0 + (dt - t0) * ((target - fa) / (f - fa)).clamp(0.0, 1.0)
+            } else {
+                return (0.0, 0.0);
+            };
+            let t = dt - t_break;
+            let s = if fa.abs() > breakaway {
+                fa.signum()
+            } else {
+                f.signum()
+            };
+            let w = t * (f - s * sliding(0.0)) / m / (1.0 + t * fv / m);
+            if w * s <= 0.0 {
+                return (0.0, 0.0);
+            }
             (w, 0.5 * t * w)
-        } else if f < -fc {
-            let w = t * (f + fc) / m / (1.0 + t * fv / m);
-            (w, 0.5 * t * w)
-        } else {
-            (0.0, 0.0)
+        };
+        if v == 0.0 {
+            return from_rest(0.0);
         }
-    };
-    if v == 0.0 {
-        return from_rest(dt);
+        let s = v.signum();
+        let fs = sliding(v);
+        let w = (v + dt * (f - s * fs) / m) / (1.0 + dt * fv / m);
+        if w * s >= 0.0 {
+            return (w, 0.5 * dt * (v + w));
+        }
+        // Zero speed within the step, at the time the deceleration there takes.
+        let decel = -(f - s * fs - fv * v) / m * s;
+        let t0 = if decel > 0.0 {
+            (v.abs() / decel).min(dt)
+        } else {
+            dt
+        };
+        let (w2, dq2) = from_rest(t0);
+        (w2, 0.5 * v * t0 + dq2)
     }
-    let s = v.signum();
-    let w = (v + dt * (f - s * fc) / m) / (1.0 + dt * fv / m);
-    if w * s >= 0.0 {
-        return (w, 0.5 * dt * (v + w));
-    }
-    // Zero speed within the step, at the time the deceleration there takes.
-    let decel = -(f - s * fc - fv * v) / m * s;
-    let t0 = if decel > 0.0 {
-        (v.abs() / decel).min(dt)
-    } else {
-        dt
-    };
-    let (w2, dq2) = from_rest(dt - t0);
-    (w2, 0.5 * v * t0 + dq2)
 }
 
 /// Window starts of each block: identification blocks first, then held-out ones.
@@ -638,7 +772,7 @@ impl Diagnosis<'_> {
     }
 
     fn range(&self, k: DriveEffect) -> (f64, f64) {
-        k.range(self.model.p, self.model.d.u_max)
+        k.range(self.model.p, self.model.d.u_max, self.model.d.v_typ)
     }
 
     /// Levenberg–Marquardt over `kinds` (the others fixed at `start`'s values) on the
@@ -734,22 +868,36 @@ impl Diagnosis<'_> {
         let (lo, hi) = self.range(c);
         let mut best = (f64::INFINITY, *base);
         let mut r = vec![];
-        for g in 0..=8 {
-            let mut e = *base;
-            let v = if c == DriveEffect::ForceOffset {
-                lo + (hi - lo) * g as f64 / 8.0
-            } else {
-                lo + (hi - lo) * (g as f64 / 8.0).powi(2)
-            };
-            e.set(c, v);
-            self.residuals(&e, starts, &mut r);
-            let cost: f64 = r.iter().map(|v| v * v).sum();
-            if cost < best.0 {
-                best = (cost, e);
+        // A companion (the Stribeck velocity) from a few shares of its range, never 0:
+        // there a Stribeck velocity has no slope (the friction's drop is a step whatever
+        // small value it takes), so the fit could not leave it.
+        let shares: &[f64] = if c.companions().is_empty() {
+            &[0.0]
+        } else {
+            &[0.02, 0.1, 0.4]
+        };
+        for &share in shares {
+            for g in 0..=8 {
+                let mut e = *base;
+                let v = if c == DriveEffect::ForceOffset {
+                    lo + (hi - lo) * g as f64 / 8.0
+                } else {
+                    lo + (hi - lo) * (g as f64 / 8.0).powi(2)
+                };
+                e.set(c, v);
+                for &k in c.companions() {
+                    let (a, b) = self.range(k);
+                    e.set(k, a + share * (b - a));
+                }
+                self.residuals(&e, starts, &mut r);
+                let cost: f64 = r.iter().map(|v| v * v).sum();
+                if cost < best.0 {
+                    best = (cost, e);
+                }
             }
         }
         let mut all: Vec<DriveEffect> = kinds.to_vec();
-        all.push(c);
+        all.extend(c.with_companions());
         self.fit(&all, &best.1, starts)
     }
 
@@ -788,8 +936,10 @@ impl Diagnosis<'_> {
         blocks: &[Vec<usize>],
     ) -> [f64; 2] {
         let mut all: Vec<DriveEffect> = kinds.to_vec();
-        if !all.contains(&k) {
-            all.push(k);
+        for c in k.with_companions() {
+            if !all.contains(&c) {
+                all.push(c);
+            }
         }
         let p = all.len();
         let ranges: Vec<(f64, f64)> = all.iter().map(|a| self.range(*a)).collect();
@@ -865,7 +1015,7 @@ impl Diagnosis<'_> {
         h: &Held,
     ) -> bool {
         let mut all = kinds.to_vec();
-        all.extend(new);
+        all.extend(new.iter().flat_map(|c| c.with_companions()));
         self.significant(cur, h)
             && new.iter().all(|&c| {
                 let ci = self.confidence(c, &all, e);
@@ -955,7 +1105,7 @@ pub fn diagnose_drive(
         }
         let (c0, e0, h0) = &tried[0];
         if diag.acceptable(&current, &kinds, &[*c0], e0, h0) {
-            kinds.push(*c0);
+            kinds.extend(c0.with_companions());
             accepted = *e0;
             current = h0.clone();
             continue;
@@ -980,7 +1130,7 @@ pub fn diagnose_drive(
         progress(done.min(total), total, "pairs");
         let pairs = par_map(&jobs, |(c1, e1, c2)| {
             let mut with: Vec<DriveEffect> = kinds.clone();
-            with.push(*c1);
+            with.extend(c1.with_companions());
             let e = diag.fit_candidate(*c2, &with, e1, &id);
             let h = diag.held(&e, &diag.sp.heldout_blocks);
             ([*c1, *c2], e, h)
@@ -993,7 +1143,7 @@ pub fn diagnose_drive(
                 for c in pair {
                     results.insert(c, (e, h.clone(), true));
                 }
-                kinds.extend(pair);
+                kinds.extend(pair.iter().flat_map(|c| c.with_companions()));
                 accepted = e;
                 current = h;
             }
@@ -1007,11 +1157,20 @@ pub fn diagnose_drive(
     // friction alone) and its own removal has p = 0.012: improving 9 of 12 held-out blocks,
     // the three of travel in +x slightly worse.
     let mut k = 0;
-    while kinds.len() > 1 && k < kinds.len() {
-        let out = kinds[k];
-        let rest: Vec<DriveEffect> = kinds.iter().copied().filter(|n| *n != out).collect();
+    let primaries = |kinds: &[DriveEffect]| -> Vec<DriveEffect> {
+        kinds
+            .iter()
+            .copied()
+            .filter(|c| DRIVE_EFFECTS.contains(c))
+            .collect()
+    };
+    while primaries(&kinds).len() > 1 && k < primaries(&kinds).len() {
+        let out = primaries(&kinds)[k];
+        let rest = without(&kinds, out);
         let mut e = accepted;
-        e.set(out, out.none());
+        for c in out.with_companions() {
+            e.set(c, c.none());
+        }
         let e = diag.fit(&rest, &e, &id);
         let h = diag.held(&e, &diag.sp.heldout_blocks);
         if !diag.significant_at(&h, &current, 0.95) {
@@ -1049,15 +1208,17 @@ pub fn diagnose_drive(
     for &c in &diag.lib {
         let is_accepted = kinds.contains(&c);
         let (mut e, gain, sig) = if is_accepted {
-            let rest: Vec<DriveEffect> = kinds.iter().copied().filter(|n| *n != c).collect();
-            let mut without = accepted;
-            without.set(c, c.none());
-            let without = if rest.is_empty() {
-                without
+            let rest = without(&kinds, c);
+            let mut less = accepted;
+            for k in c.with_companions() {
+                less.set(k, k.none());
+            }
+            let less = if rest.is_empty() {
+                less
             } else {
-                diag.fit(&rest, &without, &id)
+                diag.fit(&rest, &less, &id)
             };
-            let h = diag.held(&without, &diag.sp.heldout_blocks);
+            let h = diag.held(&less, &diag.sp.heldout_blocks);
             // An accepted effect's test is the one it stays by (95 %, see above).
             (
                 accepted,
@@ -1105,6 +1266,17 @@ pub fn diagnose_drive(
             heldout_gain: gain,
             significant: sig,
             at_bound: diag.at_bound(c, v),
+            companions: c
+                .companions()
+                .iter()
+                .map(|k| {
+                    (
+                        k.name().to_string(),
+                        e.get(*k),
+                        k.unit(p.motion).to_string(),
+                    )
+                })
+                .collect(),
         });
     }
     effects.sort_by(|a, b| {
@@ -1220,7 +1392,7 @@ pub fn diagnose_drive(
         effects,
         accepted: kinds
             .iter()
-            .filter(|k| k.class() == Class::UnmodelledEffect)
+            .filter(|k| k.class() == Class::UnmodelledEffect && DRIVE_EFFECTS.contains(k))
             .map(|k| k.name().to_string())
             .collect(),
         parameter_file,
@@ -1228,12 +1400,141 @@ pub fn diagnose_drive(
         verdict,
         notes: vec![
             format!("force_offset follows the inverse-dynamics convention: the drive's gain·u = inertia·q'' + losses + offset, so a positive offset is a constant force the drive must overcome in the + direction ({})", units.force),
-            "backlash against the load, a static (breakaway) part of the friction and back-EMF are not yet candidates of the drive diagnosis".into(),
+            "back-EMF under a voltage command is a damping: it is in viscous_friction (the balancing diagnosis's --drive splits it by the motors' constants); a supply gain reads as the inertia (only their ratio shows); backlash against the load is not yet a candidate of the drive diagnosis".into(),
             "significant: for a candidate not accepted, its held-out gain on top of the accepted effects at 99 % (what it would take to enter); for an accepted one, what removing it loses, at 95 % (what it takes to stay); Wilcoxon's signed-rank test across held-out blocks (Student's t under 7)".into(),
             "accepted effects' values and intervals: fitted again on the whole log once chosen (the held-out blocks chose them); the others' on the identifying blocks, on top of the accepted effects".into(),
             format!("block length {} samples; initial state of each window from a local quadratic fit of ±{INIT_HALF_WIDTH} samples, corrected per window (a constant and the velocity's response projected out)", diag.sp.block_len),
         ],
     })
+}
+
+/// What the HTML report of a drive draws.
+#[derive(Debug, Clone, Default)]
+pub struct DrivePlotData {
+    /// The nominal model's three worst held-out windows: (t, measured position, predicted by
+    /// the nominal model, with the accepted effects), initial states corrected.
+    pub windows: Vec<Vec<(f64, f64, f64, f64)>>,
+    /// (window start t, the window's RMS position error) of every held-out window: nominal
+    /// model, with the accepted effects.
+    pub error_before: Vec<(f64, f64)>,
+    pub error_after: Vec<(f64, f64)>,
+    /// The losses against velocity, model-free: gain·command − inertia·acceleration from
+    /// the local fits (an inverse-dynamics estimate, binned medians: what the drive's force
+    /// went into), and the accepted effects' friction law (viscous, Coulomb, static, offset).
+    pub losses_measured: Vec<(f64, f64)>,
+    pub losses_model: Vec<(f64, f64)>,
+}
+
+impl DriveEffects {
+    /// The accepted values of a report (the no-effect value elsewhere).
+    pub fn accepted_in(r: &DriveReport) -> DriveEffects {
+        let mut e = DriveEffects::default();
+        for x in r.effects.iter().filter(|x| x.accepted) {
+            if let Some(k) = DRIVE_EFFECTS.iter().find(|k| k.name() == x.name) {
+                e.set(*k, x.value);
+            }
+            for (name, v, _) in &x.companions {
+                if let Some(k) = DRIVE_PARAMETERS.iter().find(|k| k.name() == name) {
+                    e.set(*k, *v);
+                }
+            }
+        }
+        e
+    }
+}
+
+/// The figures of the HTML report of the diagnosis `r` of `log` (with the options it was
+/// made with).
+pub fn drive_plot_data(
+    log: &DriveLog,
+    p: &DriveParams,
+    o: &DriveOptions,
+    r: &DriveReport,
+) -> Result<DrivePlotData, String> {
+    let d = Data::new(log)?;
+    let horizon = ((o.horizon_s / d.dt).round() as usize).max(2);
+    let model = Model { d: &d, p, horizon };
+    let sp = split(&d, o, horizon);
+    let nominal = DriveEffects::default();
+    let after = DriveEffects::accepted_in(r);
+    let mut out = DrivePlotData::default();
+    let mut worst: Vec<(f64, usize)> = vec![];
+    for &i in sp.heldout_blocks.iter().flatten() {
+        let t = i as f64 * d.dt;
+        let b = model.window(&nominal, i, None);
+        let a = model.window(&after, i, None);
+        let rms = |w: WindowError| (w.projected / w.n.max(1) as f64).sqrt();
+        out.error_before.push((t, rms(b)));
+        out.error_after.push((t, rms(a)));
+        worst.push((b.projected, i));
+    }
+    worst.sort_by(|a, b| b.0.total_cmp(&a.0));
+    for &(_, i) in worst.iter().take(3) {
+        let (mut rb, mut ra) = (vec![], vec![]);
+        model.window(&nominal, i, Some(&mut rb));
+        model.window(&after, i, Some(&mut ra));
+        out.windows.push(
+            (0..horizon)
+                .map(|k| {
+                    let meas = d.q[i + 1 + k];
+                    ((i + 1 + k) as f64 * d.dt, meas, meas + rb[k], meas + ra[k])
+                })
+                .collect(),
+        );
+    }
+    // Losses against velocity: binned medians over ±1.2 of the typical speed.
+    let m = p.inertia * after.get(DriveEffect::Inertia);
+    let v_max = 1.2 * d.v_typ.max(1e-12);
+    const BINS: usize = 61;
+    let mut bins: Vec<Vec<f64>> = vec![vec![]; BINS];
+    for (k, x) in d.x0.iter().enumerate() {
+        if !x[2].is_finite() || x[1].abs() > v_max {
+            continue;
+        }
+        let u = match p.saturation_v {
+            Some(s) => d.u[k].clamp(-s, s),
+            None => d.u[k],
+        };
+        let b = (((x[1] + v_max) / (2.0 * v_max)) * (BINS - 1) as f64).round() as usize;
+        bins[b.min(BINS - 1)].push(p.gain * u - m * x[2]);
+    }
+    for (b, vals) in bins.iter_mut().enumerate() {
+        if vals.len() < 20 {
+            continue;
+        }
+        vals.sort_by(f64::total_cmp);
+        let v = -v_max + 2.0 * v_max * b as f64 / (BINS - 1) as f64;
+        out.losses_measured.push((v, vals[vals.len() / 2]));
+    }
+    let fv = after.get(DriveEffect::ViscousFriction);
+    let fc = after.get(DriveEffect::CoulombFriction);
+    let fs = after.get(DriveEffect::StaticFriction);
+    let vs = after.get(DriveEffect::StribeckVelocity);
+    let off = after.get(DriveEffect::ForceOffset);
+    for k in 0..=400 {
+        let v = -v_max + 2.0 * v_max * k as f64 / 400.0;
+        let drop = if vs > 0.0 {
+            (-(v / vs).powi(2)).exp()
+        } else {
+            0.0
+        };
+        let dry = if v == 0.0 {
+            0.0
+        } else {
+            v.signum() * (fc + fs * drop)
+        };
+        out.losses_model.push((v, fv * v + dry + off));
+    }
+    Ok(out)
+}
+
+/// `kinds` less the candidate `c` and its companions.
+fn without(kinds: &[DriveEffect], c: DriveEffect) -> Vec<DriveEffect> {
+    kinds
+        .iter()
+        .copied()
+        .filter(|k| !c.with_companions().any(|x| x == *k))
+        .collect()
 }
 
 /// `f` over `items` on two threads (this VM's cores), in order.
@@ -1307,7 +1608,7 @@ pub fn drive_markdown(r: &DriveReport) -> String {
     for e in &r.effects {
         let _ = writeln!(
             s,
-            "| {} | {}{} | {} | {} = {:.5} {} | [{:.5}, {:.5}] | {:+.3e} | {} |",
+            "| {} | {}{} | {} | {} = {:.5} {}{} | [{:.5}, {:.5}] | {:+.3e} | {} |",
             e.rank,
             e.name,
             if e.class == Class::ParameterFile {
@@ -1319,6 +1620,10 @@ pub fn drive_markdown(r: &DriveReport) -> String {
             e.parameter,
             e.value,
             e.unit,
+            e.companions
+                .iter()
+                .map(|(n, v, u)| format!(", {n} = {v:.5} {u}"))
+                .collect::<String>(),
             e.ci95[0],
             e.ci95[1],
             e.heldout_gain,
@@ -1366,7 +1671,8 @@ pub fn drive_markdown(r: &DriveReport) -> String {
 ///   otherwise (the same regressor on the ground).
 /// - Coulomb friction, deadzone, delay, lag: as they are.
 /// - The file's inertia ×s, which is also its gain ×1/s: a supply gain of 1/s.
-/// - A constant force offset has no balancing candidate: noted, not carried.
+/// - A constant force offset and a breakaway above the Coulomb level have no balancing
+///   candidate: noted, not carried.
 pub fn known_effects(
     r: &DriveReport,
     p: &twip_model::Params,
@@ -1391,6 +1697,10 @@ pub fn known_effects(
                 }
             }
             "coulomb_friction" => e.coulomb = x.value,
+            "static_friction" => notes.push(format!(
+                "the drive's breakaway torque above its Coulomb level ({:.4} N·m) has no balancing candidate (its Coulomb friction slides smoothly) and is not carried over",
+                x.value
+            )),
             "deadzone" => e.deadzone = x.value,
             "input_delay" => e.delay = x.value,
             "actuator_lag" => e.lag = x.value,
@@ -1529,6 +1839,64 @@ mod tests {
         assert_eq!(key, "drive.inertia");
         assert_eq!(*file, 50.0);
         assert!((log_value / 57.5 - 1.0).abs() < 0.03, "{log_value}");
+    }
+
+    /// The breakaway from rest is timed within the step: a force ramping through it moves
+    /// the axis by an amount that changes smoothly with the breakaway force, not in steps
+    /// of one sample's force (which left the fit and the interval no slope to use).
+    #[test]
+    fn an_axis_breaks_away_when_a_ramping_force_crosses_its_breakaway() {
+        let travel = |breakaway: f64| {
+            let axis = Axis {
+                m: 10.0,
+                fv: 0.0,
+                fc: 10.0,
+                breakaway,
+                stribeck: 0.0,
+            };
+            let (mut v, mut q, mut f_prev) = (0.0, 0.0, 0.0);
+            for k in 1..=30 {
+                let f = k as f64; // 1 N per 1 ms sample
+                let (w, dq) = axis.step(v, f_prev, f, 1e-3);
+                v = w;
+                q += dq;
+                f_prev = f;
+            }
+            q
+        };
+        // Below the last sample's force: it has moved; more breakaway, less travel.
+        let (a, b, c) = (travel(15.0), travel(15.01), travel(15.02));
+        assert!(a > 0.0);
+        assert!(a > b && b > c, "{a} {b} {c}");
+        // Smooth: equal steps of the breakaway, nearly equal changes of the travel.
+        assert!(((a - b) / (b - c) - 1.0).abs() < 0.05, "{a} {b} {c}");
+        // Never moves while the force stays within it.
+        assert_eq!(travel(31.0), 0.0);
+    }
+
+    /// A Stribeck velocity keeps the friction near the breakaway at low speed: the axis
+    /// gains speed more slowly just after breaking away than with a step to Coulomb.
+    #[test]
+    fn a_stribeck_velocity_slows_the_start_after_breakaway() {
+        let speed = |stribeck: f64| {
+            let axis = Axis {
+                m: 1.0,
+                fv: 0.0,
+                fc: 1.0,
+                breakaway: 2.0,
+                stribeck,
+            };
+            let mut v = 0.0;
+            for _ in 0..10 {
+                v = axis.step(v, 2.5, 2.5, 1e-3).0;
+            }
+            v
+        };
+        // A step: (2.5 − 1) N on 1 kg for 10 ms.
+        assert!((speed(0.0) - 0.015).abs() < 1e-9, "{}", speed(0.0));
+        assert!(speed(0.01) < 0.6 * speed(0.0), "{}", speed(0.01));
+        // A tiny one is a step but for the first sample (which starts at the breakaway).
+        assert!(speed(1e-6) > 0.9 * speed(0.0), "{}", speed(1e-6));
     }
 
     #[test]

@@ -147,8 +147,8 @@ pub enum Command {
         /// Self-check the drive diagnosis instead: truth logs of the EMPS drive
         /// (launch/drives/emps.toml) from twip-truthgen's independent drive generator, each
         /// effect of the drive library withheld in turn (and Coulomb friction with an offset,
-        /// the EMPS-like triple, none, a wrong inertia or gain), then the simulated robot's
-        /// wheels on a stand. Only with --self-check.
+        /// the EMPS-like triple, Coulomb with a static part, none, a wrong inertia or gain),
+        /// then the simulated robot's wheels on a stand. Only with --self-check.
         #[arg(long, requires = "self_check")]
         drive_cases: bool,
         /// Self-check: seed of the effect sizes [default: 1].
@@ -190,7 +190,8 @@ pub enum Command {
         /// Also write the report as JSON.
         #[arg(long, value_name = "PATH")]
         json: Option<PathBuf>,
-        /// Also write a self-contained HTML report with SVG figures. Not with --self-check.
+        /// Also write a self-contained HTML report with SVG figures (a drive log's: the losses
+        /// against velocity, the error over time, the worst windows). Not with --self-check.
         #[arg(long, value_name = "PATH", conflicts_with = "self_check")]
         html: Option<PathBuf>,
     },

@@ -18,12 +18,12 @@ pub fn diagnose(
     if let Some(m) = model {
         let text = std::fs::read_to_string(m).map_err(|e| format!("{}: {e}", m.display()))?;
         if twip_model::drive::DriveParams::is_drive_file(&text) {
-            if html_out.is_some() || keep_disturbances || drive.is_some() {
+            if keep_disturbances || drive.is_some() {
                 return Err(
-                    "--html, --keep-disturbances and --drive are not for a drive log (--drive starts a balancing log's diagnosis from a drive report)".into(),
+                    "--keep-disturbances and --drive are not for a drive log (--drive starts a balancing log's diagnosis from a drive report)".into(),
                 );
             }
-            return diagnose_drive(log, m, &text, columns, json);
+            return diagnose_drive(log, m, &text, columns, json, html_out);
         }
     }
     if columns.is_some() {
@@ -87,6 +87,7 @@ fn diagnose_drive(
     model_text: &str,
     columns: Option<&str>,
     json: Option<&Path>,
+    html_out: Option<&Path>,
 ) -> Result<(), String> {
     use std::io::IsTerminal;
     let params =
@@ -116,6 +117,13 @@ fn diagnose_drive(
     if let Some(path) = json {
         let text = serde_json::to_string_pretty(&report).expect("reports serialise");
         std::fs::write(path, text + "\n").map_err(|e| format!("{}: {e}", path.display()))?;
+    }
+    if let Some(path) = html_out {
+        let data =
+            twip_diagnosis::drive::drive_plot_data(&parsed, &params, &Default::default(), &report)
+                .map_err(|e| format!("{}: {e}", log.display()))?;
+        let page = crate::html::drive_report(&report, &data, &log.display().to_string())?;
+        std::fs::write(path, page).map_err(|e| format!("{}: {e}", path.display()))?;
     }
     Ok(())
 }

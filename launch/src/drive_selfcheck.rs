@@ -2,8 +2,9 @@
 //! independently written drive (`twip_truthgen::drive`: its own integrator, smooth friction,
 //! exact delay, its own PD loop and moves), with each effect of the drive library withheld at
 //! a random realistic size (seeded), Coulomb friction with the offset, the EMPS-like triple
-//! (viscous and Coulomb friction with an offset), none, and the parameter file's inertia or
-//! gain off. The drive is the EMPS benchmark's (`launch/drives/emps.toml`). Then the same on
+//! (viscous and Coulomb friction with an offset), Coulomb friction with a static part (the
+//! generator's smooth Stribeck curve; the truth is its peak over the Coulomb level), none,
+//! and the parameter file's inertia or gain off. The drive is the EMPS benchmark's (`launch/drives/emps.toml`). Then the same on
 //! the project's simulator: the robot's wheels on a stand (`launch/wheels_up.toml`), with the
 //! simulator's own effects.
 
@@ -17,7 +18,7 @@ use twip_truthgen::drive::{DriveRun, DriveTruth, generate_drive};
 /// The drive the truth logs are made of: the EMPS benchmark's file.
 pub const DRIVE_FILE: &str = include_str!("../drives/emps.toml");
 
-pub const DRIVE_CASES: [&str; 10] = [
+pub const DRIVE_CASES: [&str; 11] = [
     "null",
     "viscous_friction",
     "coulomb_friction+force_offset",
@@ -28,6 +29,7 @@ pub const DRIVE_CASES: [&str; 10] = [
     "gain",
     "inertia",
     "viscous_friction+input_delay",
+    "coulomb_friction+static_friction",
 ];
 
 /// The robot's wheels on a stand in the project's simulator (`launch/wheels_up.toml`, the
@@ -85,8 +87,11 @@ fn wheels_up_truth(case: &str, rng: &mut Rng) -> (Effects, Vec<(String, f64)>) {
             named[0].1 += viscous;
         }
         "coulomb_friction" => {
-            // Without the simulator's default breakaway (1.3×): no drive candidate has a
-            // static part yet (with it, 0.124 N·m came out 12 % high).
+            // Without the simulator's default breakaway (1.3×): the stand's torque chirp
+            // stops the wheels only at its reversals, for a few encoder counts, so a
+            // breakaway is within the noise here (with 1.6×, seeds 1–3: static friction not
+            // found, the error after Coulomb at the floor, Coulomb +1 to +12 %). The
+            // independent drive's case `coulomb_friction+static_friction` checks it.
             e.coulomb_friction = Some(effects::CoulombFriction {
                 torque: coulomb,
                 stiction_torque: Some(coulomb),
@@ -158,6 +163,8 @@ fn truth_of(case: &str, rng: &mut Rng) -> (DriveTruth, Vec<(String, f64)>) {
     };
     let gain = off(u(0.0, 1.0));
     let inertia = off(u(0.0, 1.0));
+    // Breakaway 1.3–2× the Coulomb level (drawn last: the other sizes stay as they were).
+    let static_ratio = u(1.3, 2.0);
     let mut t = DriveTruth::default();
     let mut named = vec![];
     for part in case.split('+') {
@@ -169,6 +176,13 @@ fn truth_of(case: &str, rng: &mut Rng) -> (DriveTruth, Vec<(String, f64)>) {
             "coulomb_friction" => {
                 t.coulomb = coulomb;
                 named.push(("coulomb_friction".to_string(), coulomb));
+            }
+            "static_friction" => {
+                t.static_ratio = static_ratio;
+                named.push((
+                    "static_friction".to_string(),
+                    coulomb * twip_truthgen::drive::breakaway_excess(static_ratio),
+                ));
             }
             "force_offset" => {
                 t.offset = offset;

@@ -2,6 +2,7 @@
 //! inline SVG figures (no external file, script or font).
 
 use plotters::prelude::*;
+use twip_diagnosis::drive::{DrivePlotData, DriveReport};
 use twip_diagnosis::{PlotData, Report};
 
 type Res = Result<String, String>;
@@ -123,6 +124,157 @@ fn esc(s: &str) -> String {
     s.replace('&', "&amp;")
         .replace('<', "&lt;")
         .replace('>', "&gt;")
+}
+
+/// The page around a report's body.
+fn page(body: &str) -> String {
+    format!(
+        "<!DOCTYPE html><html><head><meta charset=\"utf-8\"><title>twip diagnose</title><style>body{{font-family:sans-serif;max-width:800px;margin:auto}}table{{border-collapse:collapse}}td,th{{border:1px solid #999;padding:3px 6px}}</style></head><body>{body}</body></html>\n"
+    )
+}
+
+/// The HTML report of a drive's diagnosis: its tables, the worst windows, the error over
+/// time and the losses against velocity.
+pub fn drive_report(r: &DriveReport, p: &DrivePlotData, log_name: &str) -> Res {
+    let blue = RGBColor(30, 90, 200);
+    let red = RGBColor(200, 40, 40);
+    let pos = esc(&r.position_unit);
+    let units = r.motion.units();
+    let mut body = String::new();
+    body.push_str(&format!(
+        "<h1>twip diagnose (drive) — {}</h1>",
+        esc(log_name)
+    ));
+    body.push_str(&format!("<p><b>Verdict</b>: {}</p>", esc(&r.verdict)));
+    body.push_str(&format!(
+        "<p>{} rows at {:.1} ms ({} dropped); {:?} axis; horizon {:.0} ms; {}.</p>",
+        r.rows_used,
+        r.dt_s * 1e3,
+        r.rows_dropped,
+        r.motion,
+        r.horizon_s * 1e3,
+        esc(&r.split)
+    ));
+    body.push_str(&format!(
+        "<table><tr><th>held-out RMS position error ({pos})</th><th>initial states corrected</th><th>raw k-step</th></tr><tr><td>nominal model</td><td>{:.4e}</td><td>{:.4e}</td></tr><tr><td>with accepted effects</td><td>{:.4e}</td><td>{:.4e}</td></tr></table><p>noise floor {:.2e} {pos}</p>",
+        r.rms_nominal, r.rms_nominal_raw, r.rms_after, r.rms_after_raw, r.noise_floor
+    ));
+    if !r.parameter_file.is_empty() {
+        body.push_str("<h2>Your parameter file is off</h2><p>A log of motion tells only the inertia over the gain: an inertia off by ×s is also a gain off by ×1/s.</p><table><tr><th>key</th><th>file</th><th>log</th><th>95 % interval</th></tr>");
+        for (k, f, l, ci) in &r.parameter_file {
+            body.push_str(&format!(
+                "<tr><td><code>{}</code></td><td>{f}</td><td>{l:.5}</td><td>[{:.5}, {:.5}]</td></tr>",
+                esc(k),
+                ci[0],
+                ci[1]
+            ));
+        }
+        body.push_str("</table>");
+    }
+    body.push_str("<h2>Ranking</h2><table><tr><th>rank</th><th>candidate</th><th>accepted</th><th>parameter</th><th>95 % interval</th><th>held-out gain</th><th>significant</th></tr>");
+    for x in &r.effects {
+        body.push_str(&format!(
+            "<tr><td>{}</td><td>{}{}</td><td>{}</td><td>{} = {:.5} {}{}</td><td>[{:.5}, {:.5}]</td><td>{:+.3e}</td><td>{}</td></tr>",
+            x.rank,
+            esc(&x.name),
+            if x.class == twip_diagnosis::effects::Class::ParameterFile {
+                " (parameter file)"
+            } else {
+                ""
+            },
+            if x.accepted { "<b>yes</b>" } else { "no" },
+            esc(&x.parameter),
+            x.value,
+            esc(&x.unit),
+            x.companions
+                .iter()
+                .map(|(n, v, u)| format!(", {} = {v:.5} {}", esc(n), esc(u)))
+                .collect::<String>(),
+            x.ci95[0],
+            x.ci95[1],
+            x.heldout_gain,
+            if x.significant {
+                "yes"
+            } else if x.at_bound {
+                "no (at its bound)"
+            } else {
+                "no"
+            }
+        ));
+    }
+    body.push_str("</table>");
+    if !r.halves.is_empty() {
+        body.push_str("<h2>One half predicts the other</h2><table><tr><th>identified on</th><th>values</th><th>RMS on the other half: nominal</th><th>with them</th></tr>");
+        for h in &r.halves {
+            body.push_str(&format!(
+                "<tr><td>{}</td><td>{}</td><td>{:.4e}</td><td>{:.4e}</td></tr>",
+                esc(&h.direction),
+                esc(&h
+                    .values
+                    .iter()
+                    .map(|(k, v)| format!("{k} {v:.4}"))
+                    .collect::<Vec<_>>()
+                    .join(", ")),
+                h.rms_nominal,
+                h.rms_with_effects
+            ));
+        }
+        body.push_str("</table>");
+    }
+    body.push_str("<h2>Losses against velocity</h2><p>What the drive's force went into: gain·command − inertia·acceleration, from local fits of the encoder (an inverse-dynamics estimate, medians per speed bin; independent of the fit, which never differentiates), and the friction law of the accepted effects.</p>");
+    body.push_str(&xy(
+        "Losses against velocity",
+        &format!("velocity ({})", units.velocity),
+        &format!("force ({})", units.force),
+        &[
+            (
+                "from the log (binned medians)",
+                RGBColor(0, 0, 0),
+                &p.losses_measured,
+            ),
+            ("accepted effects' friction", blue, &p.losses_model),
+        ],
+        Style::Points,
+    )?);
+    body.push_str("<h2>Held-out error over time</h2>");
+    body.push_str(&xy(
+        "RMS position error of each held-out window, initial state corrected",
+        "window start (s)",
+        &format!("RMS error ({pos})"),
+        &[
+            ("nominal model", red, &p.error_before),
+            ("with accepted effects", blue, &p.error_after),
+        ],
+        Style::Points,
+    )?);
+    body.push_str("<h2>Worst windows of the nominal model</h2>");
+    for (k, w) in p.windows.iter().enumerate() {
+        let meas: Vec<(f64, f64)> = w.iter().map(|x| (x.0, x.1)).collect();
+        let before: Vec<(f64, f64)> = w.iter().map(|x| (x.0, x.2)).collect();
+        let after: Vec<(f64, f64)> = w.iter().map(|x| (x.0, x.3)).collect();
+        body.push_str(&xy(
+            &format!("Window {}: measured vs predicted position", k + 1),
+            "time (s)",
+            &format!("position ({pos})"),
+            &[
+                ("measured", RGBColor(0, 0, 0), &meas),
+                ("nominal model", red, &before),
+                ("with accepted effects", blue, &after),
+            ],
+            Style::Lines,
+        )?);
+    }
+    if !r.dropped.is_empty() {
+        body.push_str("<h2>Dropped rows</h2><ul>");
+        for d in &r.dropped {
+            body.push_str(&format!("<li>{}</li>", esc(d)));
+        }
+        body.push_str("</ul>");
+    }
+    for n in &r.notes {
+        body.push_str(&format!("<p><i>{}</i></p>", esc(n)));
+    }
+    Ok(page(&body))
 }
 
 pub fn report(r: &Report, p: &PlotData, log_name: &str) -> Res {
@@ -344,7 +496,5 @@ pub fn report(r: &Report, p: &PlotData, log_name: &str) -> Res {
     for n in r.notes.iter().filter(|n| !n.is_empty()) {
         body.push_str(&format!("<p><i>{}</i></p>", esc(n)));
     }
-    Ok(format!(
-        "<!DOCTYPE html><html><head><meta charset=\"utf-8\"><title>twip diagnose</title><style>body{{font-family:sans-serif;max-width:800px;margin:auto}}table{{border-collapse:collapse}}td,th{{border:1px solid #999;padding:3px 6px}}</style></head><body>{body}</body></html>\n"
-    ))
+    Ok(page(&body))
 }

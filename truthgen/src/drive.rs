@@ -76,6 +76,23 @@ impl Default for DriveRun {
     }
 }
 
+/// The dry friction's shape over the Coulomb level at velocity `v` over v₀: the static part
+/// (`static_ratio` at rest, falling to 1 within 10 v₀) times the regularised sign.
+fn dry_shape(static_ratio: f64, v_over_v0: f64) -> f64 {
+    (1.0 + (static_ratio - 1.0) * (-(v_over_v0 / 10.0).powi(2)).exp()) * v_over_v0.tanh()
+}
+
+/// The force an axis at rest must beat to move, over the Coulomb level, less one: the peak
+/// of the smooth friction curve (its breakaway; `static_ratio` − 1 only in the limit of a
+/// sharp sign). For the diagnosis's step from breakaway to sliding friction, this is the
+/// excess it should find.
+pub fn breakaway_excess(static_ratio: f64) -> f64 {
+    (0..=4000)
+        .map(|k| dry_shape(static_ratio, k as f64 * 0.01))
+        .fold(1.0, f64::max)
+        - 1.0
+}
+
 const SUBSTEPS: usize = 10;
 const DT: f64 = 1e-3;
 
@@ -151,9 +168,7 @@ pub fn generate_drive(p: &DriveParams, t: &DriveTruth, r: &DriveRun) -> DriveLog
             let h = DT / SUBSTEPS as f64;
             let deriv = |v: f64, lagged: f64| -> (f64, f64) {
                 let input = if t.lag > 0.0 { lagged } else { applied };
-                let dry = t.coulomb
-                    * (1.0 + (t.static_ratio - 1.0) * (-(v / (10.0 * v0)).powi(2)).exp())
-                    * (v / v0).tanh();
+                let dry = t.coulomb * dry_shape(t.static_ratio, v / v0);
                 let a = (g * input - t.viscous * v - dry - t.offset) / m;
                 let dl = if t.lag > 0.0 {
                     (applied - lagged) / t.lag
