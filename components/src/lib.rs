@@ -12,7 +12,7 @@
 //! | [`sensor`] | (needs hardware drivers: not built yet, refused) | [`sensor::SimulatedImuEncoder`] |
 //! | [`estimator`] | [`estimator::TiltKalmanFilter`] | [`estimator::TruthPassthrough`] |
 //! | [`controller`] | [`controller::StateFeedbackLaw`], [`controller::TransferFunctionLaw`] | [`controller::ScriptedTorque`] |
-//! | [`motor`] | (needs hardware drivers: not built yet, refused) | [`motor::SimulatedMotorDriver`] |
+//! | [`motor`] | `motor::hbridge::HBridgeMotorDriver` (Linux; not yet selectable in a launch file: refused) | [`motor::SimulatedMotorDriver`] |
 //! | [`plant`] | — (the robot itself) | [`plant::PlantSimulator`] |
 
 pub mod controller;
@@ -45,6 +45,12 @@ pub enum Error {
     Ipc(String),
     /// The role failed while running.
     Runtime(String),
+    /// A hardware device (a PWM channel, a GPIO line, an ADC) refused or failed: which one,
+    /// and what to do about it.
+    Device {
+        device: String,
+        message: String,
+    },
 }
 
 impl Error {
@@ -62,6 +68,7 @@ impl fmt::Display for Error {
             Error::Io { path, message } => write!(f, "{path}: {message}"),
             Error::Config(m) | Error::Ipc(m) | Error::Runtime(m) => write!(f, "{m}"),
             Error::Model(e) => write!(f, "{e}"),
+            Error::Device { device, message } => write!(f, "{device}: {message}"),
         }
     }
 }

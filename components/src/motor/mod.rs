@@ -4,9 +4,13 @@
 //! torque command was scaled into a voltage command"): each of the `count` motors supplies
 //! τ/count, so V = (τ/count)·R/Kt. It ignores back-EMF, exactly as the thesis's software did.
 //!
-//! Real: driving the robot's H-bridges needs Linux hardware drivers, which this repository does not have yet.
+//! Real (Linux): `hbridge::HBridgeMotorDriver`, a PWM channel (sysfs) and a direction GPIO line
+//! (character device) per motor, with its own safety (disabled until the first valid command,
+//! voltage and slew limits, 0 duty on drop, dry run); not yet selectable from a launch file.
 //! Mock: [`SimulatedMotorDriver`] hands the voltage to the plant simulator.
 
+#[cfg(target_os = "linux")]
+pub mod hbridge;
 pub mod node;
 
 use crate::latency::LatencyHistogram;
@@ -16,13 +20,13 @@ use crate::{Error, Result};
 use twip_interfaces::{FLAG_FAULT, MotorVoltage, TorqueCommand, source_name};
 use twip_model::params::Params;
 
-/// Where the voltages go.
+/// Where the voltages go. A driver fails with an error naming its device, never a panic.
 pub trait MotorDriver {
     /// Applies the voltages (left, right), V, already clamped and finite.
-    fn apply(&mut self, voltage_v: [f64; 2]);
-    /// Drives both motors to 0 V.
-    fn disable(&mut self) {
-        self.apply([0.0, 0.0]);
+    fn apply(&mut self, voltage_v: [f64; 2]) -> Result<()>;
+    /// Drives both motors to 0 V (and a real driver's outputs off).
+    fn disable(&mut self) -> Result<()> {
+        self.apply([0.0, 0.0])
     }
 }
 
@@ -34,8 +38,9 @@ pub struct SimulatedMotorDriver {
 }
 
 impl MotorDriver for SimulatedMotorDriver {
-    fn apply(&mut self, voltage_v: [f64; 2]) {
+    fn apply(&mut self, voltage_v: [f64; 2]) -> Result<()> {
         self.last_v = voltage_v;
+        Ok(())
     }
 }
 
@@ -203,6 +208,8 @@ pub struct MotorStage<D: MotorDriver = SimulatedMotorDriver> {
     /// Periods without a command before 0 V.
     pub watchdog_periods: u32,
     pub faults: u64,
+    /// Commands or 0 V the driver failed to apply.
+    pub driver_errors: u64,
     last: Option<(u32, u64, f64)>,
     /// Every change of the commands' source (a swap, a restart).
     pub source_changes: Vec<SourceChange>,
@@ -234,14 +241,32 @@ impl<D: MotorDriver> MotorStage<D> {
             watchdog: MotorWatchdog::default(),
             watchdog_periods,
             faults: 0,
+            driver_errors: 0,
             last: None,
             source_changes: Vec::with_capacity(64),
         }
     }
 
+    /// The driver (for its reports and tests).
+    pub fn driver(&self) -> &D {
+        &self.driver
+    }
+
     fn zero(&mut self, out: &mut MotorVoltage) {
-        self.driver.disable();
+        if let Err(e) = self.driver.disable() {
+            self.driver_error(&e, out);
+        }
         out.voltage_v = [0.0, 0.0];
+    }
+
+    /// The driver failed: counted, the sample flagged, the first error logged (a failing
+    /// device fails every cycle: one line, not a thousand a second).
+    fn driver_error(&mut self, e: &Error, out: &mut MotorVoltage) {
+        if self.driver_errors == 0 {
+            tracing::error!("motor driver: {e}");
+        }
+        self.driver_errors += 1;
+        out.header.flags |= FLAG_FAULT;
     }
 
     /// One command: the voltages, or 0 V (flagged) for a non-finite torque, a faulty command
@@ -269,8 +294,10 @@ impl<D: MotorDriver> MotorStage<D> {
             }
             out.header.flags |= FLAG_FAULT;
             self.zero(out);
+        } else if let Err(e) = self.driver.apply([v, v]) {
+            self.driver_error(&e, out);
+            self.zero(out);
         } else {
-            self.driver.apply([v, v]);
             out.voltage_v = [v, v];
             out.clamped = clamped as u32;
         }
@@ -402,6 +429,51 @@ mod tests {
         let c = &m.source_changes[0];
         assert_eq!((c.cycle, c.to.as_str()), (7, "controller#1"));
         assert!((c.torque_step_nm - 0.25).abs() < 1e-12);
+    }
+
+    /// A driver whose device fails from its second command on.
+    #[derive(Default)]
+    struct FailingDriver {
+        applied: u32,
+        disabled: u32,
+    }
+    impl MotorDriver for FailingDriver {
+        fn apply(&mut self, _v: [f64; 2]) -> Result<()> {
+            self.applied += 1;
+            if self.applied > 1 {
+                return Err(Error::Device {
+                    device: "/sys/class/pwm/pwmchip0/pwm0/duty_cycle".into(),
+                    message: "cannot write: No such device".into(),
+                });
+            }
+            Ok(())
+        }
+        fn disable(&mut self) -> Result<()> {
+            self.disabled += 1;
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn a_failing_driver_gives_a_flagged_zero_volt_sample_and_is_disabled() {
+        let p = Params::thesis();
+        let mut m = MotorStage::new(FailingDriver::default(), TorqueToVoltage::new(&p, 2.5), 3);
+        let cmd = TorqueCommand {
+            torque_nm: 1.0,
+            armed: 1,
+            ..Default::default()
+        };
+        let mut out = MotorVoltage::default();
+        m.command(&cmd, &mut out);
+        assert!(out.voltage_v[0] > 0.0 && out.header.flags & FLAG_FAULT == 0);
+        for _ in 0..3 {
+            let mut out = MotorVoltage::default();
+            m.command(&cmd, &mut out);
+            assert_eq!(out.voltage_v, [0.0, 0.0]);
+            assert_ne!(out.header.flags & FLAG_FAULT, 0);
+        }
+        assert_eq!(m.driver_errors, 3);
+        assert_eq!(m.driver().disabled, 3);
     }
 
     #[test]

@@ -1,0 +1,589 @@
+//! The real motor output: per motor an H-bridge, its speed from a PWM channel through the
+//! kernel's sysfs PWM interface (`/sys/class/pwm/pwmchipN/pwmM/{period,duty_cycle,enable,
+//! polarity}`, Documentation/ABI/testing/sysfs-class-pwm) and its direction from a GPIO line
+//! through the GPIO character device (`/dev/gpiochipN`, with `gpiocdev`).
+//!
+//! Safety is the driver's own, whatever the stage above it does:
+//! - the PWM outputs start disabled at 0 duty and are enabled only by the first valid
+//!   (finite, non-zero-length) command;
+//! - every voltage is limited (`voltage_limit_v`) and slew-limited (`slew_v_per_s`), so a
+//!   wild command reaches the bridge as a ramp;
+//! - a non-finite voltage is never written: 0 duty, outputs disabled, an error;
+//! - dropping the driver (a normal stop, an error return, a panic unwinding through it)
+//!   writes 0 duty and disables the outputs;
+//! - dry run computes and records every duty and direction without writing any file.
+//!
+//! Every device path is configurable (`pwm_root`), so tests point the driver at a fake tree.
+
+use super::MotorDriver;
+use crate::{Error, Result};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// One motor's wiring.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HBridgeMotor {
+    /// The PWM chip (`pwmchipN`) and channel (`pwmM`) of its speed input.
+    pub pwm_chip: u32,
+    pub pwm_channel: u32,
+    /// The GPIO chip's character device and line offset of its direction input.
+    pub direction_chip: PathBuf,
+    pub direction_line: u32,
+    /// +1, or −1 for a motor mounted the other way round (positive voltage turns it back).
+    #[serde(default = "plus_one")]
+    pub sign: f64,
+    /// Volts the bridge and the motor swallow before the wheel turns: added to every
+    /// non-zero command (dead-band compensation), V.
+    #[serde(default)]
+    pub deadband_v: f64,
+}
+
+fn plus_one() -> f64 {
+    1.0
+}
+
+/// The H-bridge output's settings (a launch file's `[motor.hbridge]`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HBridgeConfig {
+    /// Where the PWM chips are (default `/sys/class/pwm`).
+    #[serde(default = "default_pwm_root")]
+    pub pwm_root: PathBuf,
+    /// PWM period, ns (default 50 000: 20 kHz, above hearing).
+    #[serde(default = "default_period_ns")]
+    pub period_ns: u64,
+    /// The bridge's supply, V: a voltage is this × the duty.
+    pub supply_v: f64,
+    /// The largest |voltage| written, V (at most the supply).
+    pub voltage_limit_v: f64,
+    /// The fastest change of the voltage, V/s (per control period: this × the period).
+    pub slew_v_per_s: f64,
+    /// Compute and record duties, write nothing.
+    #[serde(default)]
+    pub dry_run: bool,
+    /// Left, right.
+    pub motors: [HBridgeMotor; 2],
+}
+
+fn default_pwm_root() -> PathBuf {
+    PathBuf::from("/sys/class/pwm")
+}
+fn default_period_ns() -> u64 {
+    50_000
+}
+
+impl HBridgeConfig {
+    /// Checks the values (not the devices: [`HBridgeMotorDriver::open`] does).
+    pub fn validate(&self) -> Result<()> {
+        let bad =
+            |field: &str, why: String| Err(Error::Config(format!("motor.hbridge.{field}: {why}")));
+        if !(self.supply_v.is_finite() && self.supply_v > 0.0) {
+            return bad(
+                "supply_v",
+                format!("must be positive, is {}", self.supply_v),
+            );
+        }
+        if !(self.voltage_limit_v > 0.0 && self.voltage_limit_v <= self.supply_v) {
+            return bad(
+                "voltage_limit_v",
+                format!(
+                    "must be within (0, supply_v = {}], is {}",
+                    self.supply_v, self.voltage_limit_v
+                ),
+            );
+        }
+        if !(self.slew_v_per_s.is_finite() && self.slew_v_per_s > 0.0) {
+            return bad(
+                "slew_v_per_s",
+                format!("must be positive, is {}", self.slew_v_per_s),
+            );
+        }
+        if self.period_ns < 1_000 {
+            return bad(
+                "period_ns",
+                format!(
+                    "{} ns is above 1 MHz; H-bridges switch at 1–50 kHz",
+                    self.period_ns
+                ),
+            );
+        }
+        for (k, m) in self.motors.iter().enumerate() {
+            if m.sign != 1.0 && m.sign != -1.0 {
+                return bad(
+                    &format!("motors[{k}].sign"),
+                    format!("must be 1 or -1, is {}", m.sign),
+                );
+            }
+            if !(m.deadband_v >= 0.0 && m.deadband_v < self.voltage_limit_v) {
+                return bad(
+                    &format!("motors[{k}].deadband_v"),
+                    format!("must be within [0, voltage_limit_v), is {}", m.deadband_v),
+                );
+            }
+        }
+        Ok(())
+    }
+}
+
+/// A direction input: high for forward.
+pub trait DirectionLine {
+    fn set_forward(&mut self, forward: bool) -> Result<()>;
+}
+
+/// A direction line of the GPIO character device.
+pub struct CdevDirectionLine {
+    request: gpiocdev::Request,
+    offset: u32,
+    device: String,
+}
+
+impl CdevDirectionLine {
+    /// Requests line `offset` of `chip` as an output, low (reverse) at first.
+    pub fn open(chip: &Path, offset: u32) -> Result<Self> {
+        let device = format!("{} line {offset}", chip.display());
+        let request = gpiocdev::Request::builder()
+            .on_chip(chip)
+            .with_consumer("twip motor direction")
+            .with_line(offset)
+            .as_output(gpiocdev::line::Value::Inactive)
+            .request()
+            .map_err(|e| Error::Device {
+                device: device.clone(),
+                message: format!(
+                    "cannot request it as an output: {e} (does the chip exist, is the line used by another program (gpioinfo), may this user open {} (a udev rule for the gpio group)?)",
+                    chip.display()
+                ),
+            })?;
+        Ok(CdevDirectionLine {
+            request,
+            offset,
+            device,
+        })
+    }
+}
+
+impl DirectionLine for CdevDirectionLine {
+    fn set_forward(&mut self, forward: bool) -> Result<()> {
+        let v = if forward {
+            gpiocdev::line::Value::Active
+        } else {
+            gpiocdev::line::Value::Inactive
+        };
+        self.request
+            .set_value(self.offset, v)
+            .map_err(|e| Error::Device {
+                device: self.device.clone(),
+                message: format!("cannot set it: {e}"),
+            })
+    }
+}
+
+/// One PWM channel of the sysfs interface. Writes a file only when its value changes.
+#[derive(Debug)]
+pub struct PwmChannel {
+    dir: PathBuf,
+    duty_ns: Option<u64>,
+    enabled: Option<bool>,
+}
+
+impl PwmChannel {
+    /// Opens channel `channel` of `root/pwmchip{chip}`: checks the chip and the exported
+    /// channel, then writes 0 duty, disabled, normal polarity and the period.
+    pub fn open(root: &Path, chip: u32, channel: u32, period_ns: u64) -> Result<Self> {
+        let chip_dir = root.join(format!("pwmchip{chip}"));
+        if !chip_dir.is_dir() {
+            return Err(Error::Device {
+                device: chip_dir.display().to_string(),
+                message: format!(
+                    "no such PWM chip (is the PWM controller's kernel driver loaded, or its device-tree overlay applied? `ls {}` lists the chips)",
+                    root.display()
+                ),
+            });
+        }
+        let dir = chip_dir.join(format!("pwm{channel}"));
+        if !dir.is_dir() {
+            let npwm = std::fs::read_to_string(chip_dir.join("npwm"))
+                .ok()
+                .and_then(|s| s.trim().parse::<u32>().ok());
+            let message = match npwm {
+                Some(n) if channel >= n => {
+                    format!(
+                        "pwmchip{chip} has {n} channels (0 … {})",
+                        n.saturating_sub(1)
+                    )
+                }
+                _ => format!(
+                    "channel {channel} is not exported: `echo {channel} > {}` (as root, or a udev rule that exports it and gives the group write access)",
+                    chip_dir.join("export").display()
+                ),
+            };
+            return Err(Error::Device {
+                device: dir.display().to_string(),
+                message,
+            });
+        }
+        let mut c = PwmChannel {
+            dir,
+            duty_ns: None,
+            enabled: None,
+        };
+        // Off first: the duty and period may only change consistently (duty ≤ period), and
+        // the polarity only while disabled.
+        c.set_enabled(false)?;
+        c.set_duty_ns(0)?;
+        c.write("polarity", "normal")?;
+        c.write("period", &period_ns.to_string())?;
+        Ok(c)
+    }
+
+    fn write(&self, file: &str, value: &str) -> Result<()> {
+        let path = self.dir.join(file);
+        std::fs::write(&path, value).map_err(|e| Error::Device {
+            device: path.display().to_string(),
+            message: if e.kind() == std::io::ErrorKind::PermissionDenied {
+                format!(
+                    "permission denied writing {value}: run as root, or give this user's group write access (a udev rule on the pwm subsystem)"
+                )
+            } else {
+                format!("cannot write {value}: {e}")
+            },
+        })
+    }
+
+    pub fn set_duty_ns(&mut self, duty_ns: u64) -> Result<()> {
+        if self.duty_ns != Some(duty_ns) {
+            self.write("duty_cycle", &duty_ns.to_string())?;
+            self.duty_ns = Some(duty_ns);
+        }
+        Ok(())
+    }
+
+    pub fn set_enabled(&mut self, on: bool) -> Result<()> {
+        if self.enabled != Some(on) {
+            self.write("enable", if on { "1" } else { "0" })?;
+            self.enabled = Some(on);
+        }
+        Ok(())
+    }
+}
+
+/// What one motor's bridge was last told (dry run or not): duty in ns, direction, enabled.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct BridgeOutput {
+    pub duty_ns: u64,
+    pub forward: bool,
+    pub enabled: bool,
+    /// The voltage after the limits and the slew, before dead-band compensation and sign.
+    pub voltage_v: f64,
+}
+
+struct Bridge<L: DirectionLine> {
+    pwm: Option<PwmChannel>,
+    direction: Option<L>,
+    wiring: HBridgeMotor,
+    out: BridgeOutput,
+}
+
+/// Two H-bridges, each a PWM channel and a direction line `L`.
+pub struct HBridgeMotorDriver<L: DirectionLine = CdevDirectionLine> {
+    cfg: HBridgeConfig,
+    bridges: [Bridge<L>; 2],
+    /// Largest voltage change per command, V.
+    max_step_v: f64,
+}
+
+impl HBridgeMotorDriver<CdevDirectionLine> {
+    /// Opens both bridges' PWM channels and direction lines (none in a dry run), outputs
+    /// disabled at 0 duty. `period_s` is the control period (for the slew limit).
+    pub fn open(cfg: HBridgeConfig, period_s: f64) -> Result<Self> {
+        let lines = if cfg.dry_run {
+            [None, None]
+        } else {
+            [
+                Some(CdevDirectionLine::open(
+                    &cfg.motors[0].direction_chip,
+                    cfg.motors[0].direction_line,
+                )?),
+                Some(CdevDirectionLine::open(
+                    &cfg.motors[1].direction_chip,
+                    cfg.motors[1].direction_line,
+                )?),
+            ]
+        };
+        Self::with_lines(cfg, period_s, lines)
+    }
+}
+
+impl<L: DirectionLine> HBridgeMotorDriver<L> {
+    /// The same with direction lines of the caller's (tests: a fake).
+    pub fn with_lines(cfg: HBridgeConfig, period_s: f64, lines: [Option<L>; 2]) -> Result<Self> {
+        cfg.validate()?;
+        let [l0, l1] = lines;
+        let open = |m: &HBridgeMotor, line: Option<L>| -> Result<Bridge<L>> {
+            let pwm = if cfg.dry_run {
+                None
+            } else {
+                Some(PwmChannel::open(
+                    &cfg.pwm_root,
+                    m.pwm_chip,
+                    m.pwm_channel,
+                    cfg.period_ns,
+                )?)
+            };
+            Ok(Bridge {
+                pwm,
+                direction: line,
+                wiring: m.clone(),
+                out: BridgeOutput::default(),
+            })
+        };
+        let bridges = [open(&cfg.motors[0], l0)?, open(&cfg.motors[1], l1)?];
+        Ok(HBridgeMotorDriver {
+            max_step_v: cfg.slew_v_per_s * period_s,
+            cfg,
+            bridges,
+        })
+    }
+
+    /// What each bridge was last told.
+    pub fn outputs(&self) -> [BridgeOutput; 2] {
+        [self.bridges[0].out, self.bridges[1].out]
+    }
+
+    /// Voltage → (duty ns, forward) for motor `k`: limited, slewed from the last, dead-band
+    /// compensated, signed.
+    fn duty(&self, k: usize, v: f64) -> (f64, u64, bool) {
+        let limit = self.cfg.voltage_limit_v;
+        let last = self.bridges[k].out.voltage_v;
+        let v = v
+            .clamp(-limit, limit)
+            .clamp(last - self.max_step_v, last + self.max_step_v);
+        let w = &self.bridges[k].wiring;
+        let driven = if v == 0.0 {
+            0.0
+        } else {
+            (v.abs() + w.deadband_v).min(limit) * v.signum()
+        } * w.sign;
+        let duty = (driven.abs() / self.cfg.supply_v * self.cfg.period_ns as f64).round() as u64;
+        (v, duty.min(self.cfg.period_ns), driven >= 0.0)
+    }
+
+    fn write(&mut self, k: usize, duty_ns: u64, forward: bool, enable: bool) -> Result<()> {
+        let b = &mut self.bridges[k];
+        // Direction first, at the duty it had, then the new duty: a reversal never runs
+        // the old duty the wrong way round for longer than the write between them.
+        if let Some(d) = b.direction.as_mut()
+            && b.out.forward != forward
+        {
+            d.set_forward(forward)?;
+        }
+        b.out.forward = forward;
+        if let Some(p) = b.pwm.as_mut() {
+            p.set_duty_ns(duty_ns)?;
+            p.set_enabled(enable)?;
+        }
+        b.out.duty_ns = duty_ns;
+        b.out.enabled = enable;
+        Ok(())
+    }
+}
+
+impl<L: DirectionLine> MotorDriver for HBridgeMotorDriver<L> {
+    fn apply(&mut self, voltage_v: [f64; 2]) -> Result<()> {
+        if voltage_v.iter().any(|v| !v.is_finite()) {
+            self.disable()?;
+            return Err(Error::Device {
+                device: "H-bridge output".into(),
+                message: format!("refused a non-finite voltage {voltage_v:?}: outputs disabled"),
+            });
+        }
+        for (k, &v) in voltage_v.iter().enumerate() {
+            let (limited, duty, forward) = self.duty(k, v);
+            self.write(k, duty, forward, true)?;
+            self.bridges[k].out.voltage_v = limited;
+        }
+        Ok(())
+    }
+
+    fn disable(&mut self) -> Result<()> {
+        let mut first = None;
+        for k in 0..2 {
+            let forward = self.bridges[k].out.forward;
+            if let Err(e) = self.write(k, 0, forward, false) {
+                first.get_or_insert(e);
+            }
+            self.bridges[k].out.voltage_v = 0.0;
+        }
+        first.map_or(Ok(()), Err)
+    }
+}
+
+impl<L: DirectionLine> Drop for HBridgeMotorDriver<L> {
+    /// 0 duty and disabled however the driver goes away (a stop, an error, a panic).
+    fn drop(&mut self) {
+        if let Err(e) = self.disable() {
+            tracing::error!("H-bridge output: disabling on exit failed: {e}");
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::cell::RefCell;
+    use std::rc::Rc;
+
+    /// A fake sysfs PWM tree: `pwmchip0` with 2 channels, both exported.
+    fn fake_tree(name: &str) -> PathBuf {
+        let root = std::env::temp_dir().join(format!("twip_pwm_{name}_{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        for ch in 0..2 {
+            let d = root.join(format!("pwmchip0/pwm{ch}"));
+            std::fs::create_dir_all(&d).unwrap();
+            for f in ["period", "duty_cycle", "enable", "polarity"] {
+                std::fs::write(d.join(f), "").unwrap();
+            }
+        }
+        std::fs::write(root.join("pwmchip0/npwm"), "2\n").unwrap();
+        root
+    }
+
+    fn read(root: &Path, ch: u32, f: &str) -> String {
+        std::fs::read_to_string(root.join(format!("pwmchip0/pwm{ch}/{f}"))).unwrap()
+    }
+
+    /// A direction line that records what it was set to.
+    #[derive(Clone, Default)]
+    struct FakeLine(Rc<RefCell<Vec<bool>>>);
+    impl DirectionLine for FakeLine {
+        fn set_forward(&mut self, forward: bool) -> Result<()> {
+            self.0.borrow_mut().push(forward);
+            Ok(())
+        }
+    }
+
+    fn config(root: &Path) -> HBridgeConfig {
+        let motor = |ch: u32, sign: f64| HBridgeMotor {
+            pwm_chip: 0,
+            pwm_channel: ch,
+            direction_chip: "/dev/null".into(),
+            direction_line: ch,
+            sign,
+            deadband_v: 0.5,
+        };
+        HBridgeConfig {
+            pwm_root: root.to_path_buf(),
+            period_ns: 50_000,
+            supply_v: 12.0,
+            voltage_limit_v: 10.0,
+            slew_v_per_s: 4000.0,
+            dry_run: false,
+            motors: [motor(0, 1.0), motor(1, -1.0)],
+        }
+    }
+
+    #[test]
+    fn outputs_start_disabled_and_follow_the_commands_with_sign_deadband_limit_and_slew() {
+        let root = fake_tree("follow");
+        let (l0, l1) = (FakeLine::default(), FakeLine::default());
+        let mut d = HBridgeMotorDriver::with_lines(
+            config(&root),
+            1e-3,
+            [Some(l0.clone()), Some(l1.clone())],
+        )
+        .unwrap();
+        // Opened: disabled, 0 duty, the period written.
+        for ch in 0..2 {
+            assert_eq!(read(&root, ch, "enable"), "0");
+            assert_eq!(read(&root, ch, "duty_cycle"), "0");
+            assert_eq!(read(&root, ch, "period"), "50000");
+            assert_eq!(read(&root, ch, "polarity"), "normal");
+        }
+        // 3 V: within the slew (4 V per 1 ms period); + 0.5 V dead band = 3.5/12 of 50 µs.
+        d.apply([3.0, 3.0]).unwrap();
+        assert_eq!(read(&root, 0, "duty_cycle"), "14583");
+        assert_eq!(read(&root, 0, "enable"), "1");
+        // The right motor is mounted the other way: the same duty, reversed.
+        assert_eq!(read(&root, 1, "duty_cycle"), "14583");
+        // The lines were requested low (reverse): the left one set forward, the right left.
+        assert_eq!(*l0.0.borrow(), vec![true]);
+        assert_eq!(*l1.0.borrow(), Vec::<bool>::new());
+        // 12 V asked: slewed to 7 V this period, then limited at 10 V (+ dead band capped).
+        d.apply([12.0, 12.0]).unwrap();
+        assert_eq!(d.outputs()[0].voltage_v, 7.0);
+        d.apply([12.0, 12.0]).unwrap();
+        assert_eq!(d.outputs()[0].voltage_v, 10.0);
+        assert_eq!(read(&root, 0, "duty_cycle"), "41667");
+        // A NaN is never written: 0 duty, disabled, an error naming the output.
+        let e = d.apply([f64::NAN, 0.0]).unwrap_err().to_string();
+        assert!(e.contains("non-finite"), "{e}");
+        assert_eq!(read(&root, 0, "duty_cycle"), "0");
+        assert_eq!(read(&root, 0, "enable"), "0");
+    }
+
+    #[test]
+    fn dropping_the_driver_disables_the_outputs_even_in_a_panic() {
+        let root = fake_tree("drop");
+        let cfg = config(&root);
+        let r = std::panic::catch_unwind(|| {
+            let mut d =
+                HBridgeMotorDriver::<FakeLine>::with_lines(cfg, 1e-3, [None, None]).unwrap();
+            d.apply([2.0, 2.0]).unwrap();
+            assert_eq!(read(&root, 0, "enable"), "1");
+            panic!("a control-loop bug");
+        });
+        assert!(r.is_err());
+        for ch in 0..2 {
+            assert_eq!(read(&root, ch, "enable"), "0");
+            assert_eq!(read(&root, ch, "duty_cycle"), "0");
+        }
+    }
+
+    #[test]
+    fn a_dry_run_computes_duties_and_writes_nothing() {
+        let root = fake_tree("dry");
+        let mut cfg = config(&root);
+        cfg.dry_run = true;
+        let mut d = HBridgeMotorDriver::<FakeLine>::with_lines(cfg, 1e-3, [None, None]).unwrap();
+        d.apply([3.0, -3.0]).unwrap();
+        assert_eq!(d.outputs()[0].duty_ns, 14583);
+        assert!(d.outputs()[0].enabled && d.outputs()[0].forward);
+        // −3 V on the reversed motor: forward.
+        assert!(d.outputs()[1].forward);
+        for ch in 0..2 {
+            assert_eq!(read(&root, ch, "period"), "");
+            assert_eq!(read(&root, ch, "duty_cycle"), "");
+        }
+    }
+
+    #[test]
+    fn a_missing_chip_or_unexported_channel_says_what_to_do() {
+        let root = fake_tree("missing");
+        let mut cfg = config(&root);
+        cfg.motors[1].pwm_chip = 3;
+        let e = HBridgeMotorDriver::<FakeLine>::with_lines(cfg, 1e-3, [None, None])
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(e.contains("pwmchip3") && e.contains("kernel driver"), "{e}");
+        std::fs::remove_dir_all(root.join("pwmchip0/pwm1")).unwrap();
+        let e = HBridgeMotorDriver::<FakeLine>::with_lines(config(&root), 1e-3, [None, None])
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(e.contains("not exported") && e.contains("echo 1 >"), "{e}");
+        let mut cfg = config(&root);
+        cfg.motors[1].pwm_channel = 5;
+        let e = HBridgeMotorDriver::<FakeLine>::with_lines(cfg, 1e-3, [None, None])
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(e.contains("has 2 channels"), "{e}");
+        // Bad values name their field.
+        let mut cfg = config(&root);
+        cfg.voltage_limit_v = 20.0;
+        let e = cfg.validate().unwrap_err().to_string();
+        assert!(e.contains("motor.hbridge.voltage_limit_v"), "{e}");
+    }
+}
