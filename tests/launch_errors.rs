@@ -327,3 +327,54 @@ fn every_allowed_rate_designs_or_names_the_rate_as_the_cause() {
         "{err}"
     );
 }
+
+#[test]
+fn a_real_motor_output_needs_its_wiring_and_sane_limits() {
+    let err = run_bad(
+        "motor_nowiring",
+        "[run]\nclock = \"lockstep\"\n[motor]\nimplementation = \"real\"\n",
+    );
+    assert!(
+        err.contains("motor.hbridge") && err.contains("launch/hardware.toml"),
+        "{err}"
+    );
+    let err = run_bad(
+        "motor_limit",
+        "[run]\nclock = \"lockstep\"\n[motor]\nimplementation = \"real\"\n[motor.hbridge]\nsupply_v = 12.0\nvoltage_limit_v = 20.0\nslew_v_per_s = 1000.0\n[[motor.hbridge.motors]]\npwm_chip = 0\npwm_channel = 0\ndirection_value_file = \"a\"\n[[motor.hbridge.motors]]\npwm_chip = 0\npwm_channel = 1\ndirection_value_file = \"b\"\n",
+    );
+    assert!(
+        err.contains("motor.hbridge.voltage_limit_v") && err.contains("line 7"),
+        "{err}"
+    );
+    let err = run_bad(
+        "motor_mismatch",
+        "[run]\nclock = \"lockstep\"\n[motor]\nimplementation = \"mock\"\ndriver = \"pwm_sysfs\"\n",
+    );
+    assert!(
+        err.contains("motor.driver") && err.contains("line 5"),
+        "{err}"
+    );
+}
+
+/// A wiring that names a PWM chip the machine does not have: the motor output refuses to
+/// start, saying which chip and what to check; the launch fails, nothing is driven.
+#[test]
+fn a_missing_pwm_chip_stops_the_launch_with_what_to_check() {
+    let dir = scratch("motor_nochip");
+    let file = dir.join("hw.toml");
+    std::fs::write(
+        &file,
+        format!(
+            "[run]\nclock = \"lockstep\"\nduration_s = 1.0\n[motor]\nimplementation = \"real\"\n[motor.hbridge]\npwm_root = \"{root}\"\nsupply_v = 12.0\nvoltage_limit_v = 12.0\nslew_v_per_s = 1000.0\n[[motor.hbridge.motors]]\npwm_chip = 4\npwm_channel = 0\ndirection_value_file = \"a\"\n[[motor.hbridge.motors]]\npwm_chip = 4\npwm_channel = 1\ndirection_value_file = \"b\"\n",
+            root = dir.join("no_pwm").display()
+        ),
+    )
+    .unwrap();
+    let out = twip().arg("launch").arg(&file).arg("-q").output().unwrap();
+    assert!(!out.status.success(), "{}", text(&out));
+    let all = text(&out);
+    assert!(
+        all.contains("pwmchip4") && all.contains("kernel driver"),
+        "{all}"
+    );
+}

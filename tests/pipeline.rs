@@ -306,3 +306,58 @@ fn effects_change_the_simulated_robot() {
         "{err}"
     );
 }
+
+/// The real motor output (driver `pwm_sysfs`) in the loop, on a fake sysfs tree: the
+/// H-bridge driver writes every command's duty and direction to the fake PWM channels and
+/// GPIO value files while the plant simulator closes the loop on the voltage it published;
+/// the robot balances through the push, and the outputs end disabled at 0 duty.
+#[test]
+fn the_real_motor_output_drives_fake_pwm_channels_and_ends_disabled() {
+    let dir = scratch("hbridge");
+    let root = dir.join("pwm");
+    for ch in 0..2 {
+        let d = root.join(format!("pwmchip0/pwm{ch}"));
+        std::fs::create_dir_all(&d).unwrap();
+        for f in ["period", "duty_cycle", "enable", "polarity"] {
+            std::fs::write(d.join(f), "").unwrap();
+        }
+        std::fs::write(dir.join(format!("gpio{ch}")), "").unwrap();
+    }
+    let launch_file = dir.join("hbridge.toml");
+    let base = std::fs::read_to_string("launch/lockstep.toml").unwrap();
+    std::fs::write(
+        &launch_file,
+        base.replace("duration_s = 10.0", "duration_s = 5.0")
+            + &format!(
+                "\n[motor]\nimplementation = \"real\"\ndriver = \"pwm_sysfs\"\n\n[motor.hbridge]\npwm_root = \"{root}\"\nsupply_v = 12.0\nvoltage_limit_v = 12.0\nslew_v_per_s = 20000.0\n\n[[motor.hbridge.motors]]\npwm_chip = 0\npwm_channel = 0\ndirection_value_file = \"{g0}\"\n\n[[motor.hbridge.motors]]\npwm_chip = 0\npwm_channel = 1\nsign = -1.0\ndirection_value_file = \"{g1}\"\n",
+                root = root.display(),
+                g0 = dir.join("gpio0").display(),
+                g1 = dir.join("gpio1").display(),
+            ),
+    )
+    .unwrap();
+    let (out, s) = launch(&launch_file, &[], &dir, "hb");
+    assert!(out.status.success(), "{}", text(&out));
+    assert_eq!(s.outcome, Outcome::Completed, "{s:#?}");
+    assert!(s.max_abs_tilt_rad.unwrap() < 0.2, "{s:#?}");
+    let d = s
+        .motor_driver
+        .as_ref()
+        .expect("the motor reported its driver");
+    assert_eq!(d.driver, "pwm_sysfs");
+    assert_eq!(d.errors, 0);
+    assert!(!d.dry_run);
+    // Both motors, every command.
+    assert!(d.duty_writes >= 2 * 4_990, "{d:#?}");
+    assert!(d.max_duty_ns > 0 && d.max_duty_ns <= 50_000, "{d:#?}");
+    let read = |p: std::path::PathBuf| std::fs::read_to_string(p).unwrap();
+    for ch in 0..2 {
+        let c = root.join(format!("pwmchip0/pwm{ch}"));
+        assert_eq!(read(c.join("period")), "50000");
+        assert_eq!(read(c.join("polarity")), "normal");
+        assert_eq!(read(c.join("enable")), "0", "disabled at the end");
+        assert_eq!(read(c.join("duty_cycle")), "0");
+        let g = read(dir.join(format!("gpio{ch}")));
+        assert!(g == "0" || g == "1", "{g:?}");
+    }
+}

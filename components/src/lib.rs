@@ -12,7 +12,7 @@
 //! | [`sensor`] | (needs hardware drivers: not built yet, refused) | [`sensor::SimulatedImuEncoder`] |
 //! | [`estimator`] | [`estimator::TiltKalmanFilter`] | [`estimator::TruthPassthrough`] |
 //! | [`controller`] | [`controller::StateFeedbackLaw`], [`controller::TransferFunctionLaw`] | [`controller::ScriptedTorque`] |
-//! | [`motor`] | `motor::hbridge::HBridgeMotorDriver` (Linux; not yet selectable in a launch file: refused) | [`motor::SimulatedMotorDriver`] |
+//! | [`motor`] | [`motor::hbridge::HBridgeMotorDriver`] (sysfs PWM + GPIO direction lines) | [`motor::SimulatedMotorDriver`] |
 //! | [`plant`] | — (the robot itself) | [`plant::PlantSimulator`] |
 
 pub mod controller;

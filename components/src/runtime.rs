@@ -1042,6 +1042,9 @@ pub struct FinalReport {
     pub takeover_offset_nm: Option<f64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub watchdog_trips: Option<u64>,
+    /// Motor output: what its driver did.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub motor_driver: Option<MotorDriverFigures>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub recorded_rows: Option<u64>,
     /// Motor output: every change of the torque command's source it acted on.
@@ -1062,6 +1065,19 @@ pub struct FinalReport {
     /// restart), with the time to its 0 V.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub long_outages: Vec<Outage>,
+}
+
+/// What the motor output's driver did in a run.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct MotorDriverFigures {
+    /// `mock` or `pwm_sysfs`.
+    pub driver: String,
+    /// Commands and 0 V it failed to apply.
+    pub errors: u64,
+    /// H-bridges: duty values written (computed, in a dry run) and the largest, ns.
+    pub duty_writes: u64,
+    pub max_duty_ns: u64,
+    pub dry_run: bool,
 }
 
 /// The motor output's watchdog, over a run.

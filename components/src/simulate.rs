@@ -24,6 +24,12 @@ pub fn check(plan: &Plan) -> Result<()> {
             plan.launch_file
         )));
     }
+    if plan.launch.motor.implementation != crate::plan::Implementation::Mock {
+        return Err(Error::Config(format!(
+            "{}: a headless simulation drives the simulator only; the real motor output (motor.implementation = \"real\") runs in `twip launch`",
+            plan.launch_file
+        )));
+    }
     if plan.launch.sensor.executable.is_some()
         || plan.launch.estimator.executable.is_some()
         || plan.launch.controller.executable.is_some()

@@ -247,6 +247,9 @@ pub struct Summary {
     /// Trips whose 0 V came later than `watchdog_periods` after the last command (the motor
     /// output itself was held up, as by the hypervisor on a loaded VM).
     pub watchdog_trips_late: Option<u64>,
+    /// The motor output's driver and what it did (duty writes of the H-bridges).
+    #[serde(default)]
+    pub motor_driver: Option<twip_components::runtime::MotorDriverFigures>,
     pub disarm_events: Option<u64>,
     /// Sensor reading → motor voltage published.
     pub latency_sensor_to_motor: Option<LatencySummary>,
@@ -432,6 +435,7 @@ impl Summary {
             watchdog_periods_p50: motor.and_then(|m| m.watchdog_periods).map(|w| w.p50),
             watchdog_periods_max: motor.and_then(|m| m.watchdog_periods).map(|w| w.max),
             watchdog_trips_late: motor.map(|m| m.watchdog_periods.map(|w| w.late).unwrap_or(0)),
+            motor_driver: motor.and_then(|m| m.motor_driver.clone()),
             disarm_events: controllers
                 .iter()
                 .filter_map(|f| f.disarm_events)
@@ -502,6 +506,20 @@ impl Summary {
             self.faults,
             optu(self.watchdog_trips)
         );
+        if let Some(d) = self.motor_driver.as_ref().filter(|d| d.driver != "mock") {
+            println!(
+                "  motors    driver {}{}: {} duty writes, largest duty {} ns, {} driver errors",
+                d.driver,
+                if d.dry_run {
+                    " (dry run: nothing written)"
+                } else {
+                    ""
+                },
+                d.duty_writes,
+                d.max_duty_ns,
+                d.errors
+            );
+        }
         if let Some(l) = &self.latency_sensor_to_motor {
             println!(
                 "  latency   sensor→motor p50 {}  p99 {}  p99.9 {}  max {}  (n = {})",

@@ -1,7 +1,8 @@
 //! The real motor output: per motor an H-bridge, its speed from a PWM channel through the
 //! kernel's sysfs PWM interface (`/sys/class/pwm/pwmchipN/pwmM/{period,duty_cycle,enable,
 //! polarity}`, Documentation/ABI/testing/sysfs-class-pwm) and its direction from a GPIO line
-//! through the GPIO character device (`/dev/gpiochipN`, with `gpiocdev`).
+//! through the GPIO character device (`/dev/gpiochipN`, with `gpiocdev`; Linux only), or the
+//! legacy sysfs GPIO value file (`/sys/class/gpio/gpioN/value`) where a board still uses it.
 //!
 //! Safety is the driver's own, whatever the stage above it does:
 //! - the PWM outputs start disabled at 0 duty and are enabled only by the first valid
@@ -27,9 +28,14 @@ pub struct HBridgeMotor {
     /// The PWM chip (`pwmchipN`) and channel (`pwmM`) of its speed input.
     pub pwm_chip: u32,
     pub pwm_channel: u32,
-    /// The GPIO chip's character device and line offset of its direction input.
-    pub direction_chip: PathBuf,
-    pub direction_line: u32,
+    /// Its direction input: a GPIO chip's character device and line offset, or a legacy sysfs
+    /// GPIO value file (one of the two).
+    #[serde(default)]
+    pub direction_chip: Option<PathBuf>,
+    #[serde(default)]
+    pub direction_line: Option<u32>,
+    #[serde(default)]
+    pub direction_value_file: Option<PathBuf>,
     /// +1, or −1 for a motor mounted the other way round (positive voltage turns it back).
     #[serde(default = "plus_one")]
     pub sign: f64,
@@ -76,8 +82,28 @@ fn default_period_ns() -> u64 {
 impl HBridgeConfig {
     /// Checks the values (not the devices: [`HBridgeMotorDriver::open`] does).
     pub fn validate(&self) -> Result<()> {
-        let bad =
-            |field: &str, why: String| Err(Error::Config(format!("motor.hbridge.{field}: {why}")));
+        self.problem().map_or(Ok(()), |(field, why)| {
+            Err(Error::Config(format!("motor.hbridge.{field}: {why}")))
+        })
+    }
+
+    /// Its device paths resolved by `resolve` (a launch file's relative paths are relative
+    /// to the file).
+    pub fn resolve_paths(&mut self, resolve: impl Fn(&Path) -> PathBuf) {
+        self.pwm_root = resolve(&self.pwm_root);
+        for m in &mut self.motors {
+            if let Some(c) = m.direction_chip.as_mut() {
+                *c = resolve(c);
+            }
+            if let Some(f) = m.direction_value_file.as_mut() {
+                *f = resolve(f);
+            }
+        }
+    }
+
+    /// The first bad value: (its field under `[motor.hbridge]`, why).
+    pub fn problem(&self) -> Option<(String, String)> {
+        let bad = |field: &str, why: String| Some((field.to_string(), why));
         if !(self.supply_v.is_finite() && self.supply_v > 0.0) {
             return bad(
                 "supply_v",
@@ -109,6 +135,15 @@ impl HBridgeConfig {
             );
         }
         for (k, m) in self.motors.iter().enumerate() {
+            let cdev = m.direction_chip.is_some() || m.direction_line.is_some();
+            if cdev == m.direction_value_file.is_some()
+                || m.direction_chip.is_some() != m.direction_line.is_some()
+            {
+                return bad(
+                    &format!("motors[{k}]"),
+                    "its direction input is either `direction_chip` and `direction_line` (the GPIO character device) or `direction_value_file` (legacy sysfs GPIO), one of the two".into(),
+                );
+            }
             if m.sign != 1.0 && m.sign != -1.0 {
                 return bad(
                     &format!("motors[{k}].sign"),
@@ -122,7 +157,7 @@ impl HBridgeConfig {
                 );
             }
         }
-        Ok(())
+        None
     }
 }
 
@@ -132,12 +167,14 @@ pub trait DirectionLine {
 }
 
 /// A direction line of the GPIO character device.
+#[cfg(target_os = "linux")]
 pub struct CdevDirectionLine {
     request: gpiocdev::Request,
     offset: u32,
     device: String,
 }
 
+#[cfg(target_os = "linux")]
 impl CdevDirectionLine {
     /// Requests line `offset` of `chip` as an output, low (reverse) at first.
     pub fn open(chip: &Path, offset: u32) -> Result<Self> {
@@ -163,6 +200,7 @@ impl CdevDirectionLine {
     }
 }
 
+#[cfg(target_os = "linux")]
 impl DirectionLine for CdevDirectionLine {
     fn set_forward(&mut self, forward: bool) -> Result<()> {
         let v = if forward {
@@ -176,6 +214,77 @@ impl DirectionLine for CdevDirectionLine {
                 device: self.device.clone(),
                 message: format!("cannot set it: {e}"),
             })
+    }
+}
+
+/// A legacy sysfs GPIO value file (`/sys/class/gpio/gpioN/value`, the line exported and set
+/// as an output beforehand): "1" forward, "0" reverse.
+pub struct SysfsValueLine {
+    path: PathBuf,
+}
+
+impl SysfsValueLine {
+    /// Checks the file is there and writes "0" (reverse) to it.
+    pub fn open(path: &Path) -> Result<Self> {
+        if !path.exists() {
+            return Err(Error::Device {
+                device: path.display().to_string(),
+                message: "no such GPIO value file (export the line: `echo N > /sys/class/gpio/export`, then `echo out > /sys/class/gpio/gpioN/direction`)".into(),
+            });
+        }
+        let mut l = SysfsValueLine {
+            path: path.to_path_buf(),
+        };
+        l.set_forward(false)?;
+        Ok(l)
+    }
+}
+
+impl DirectionLine for SysfsValueLine {
+    fn set_forward(&mut self, forward: bool) -> Result<()> {
+        std::fs::write(&self.path, if forward { "1" } else { "0" }).map_err(|e| Error::Device {
+            device: self.path.display().to_string(),
+            message: format!("cannot write: {e}"),
+        })
+    }
+}
+
+/// The direction line a wiring names.
+pub enum AnyDirectionLine {
+    #[cfg(target_os = "linux")]
+    Cdev(CdevDirectionLine),
+    Sysfs(SysfsValueLine),
+}
+
+impl AnyDirectionLine {
+    /// Opens what `m` names (its chip and line, or its value file).
+    pub fn open(m: &HBridgeMotor) -> Result<Self> {
+        if let Some(file) = &m.direction_value_file {
+            return Ok(AnyDirectionLine::Sysfs(SysfsValueLine::open(file)?));
+        }
+        match (&m.direction_chip, m.direction_line) {
+            #[cfg(target_os = "linux")]
+            (Some(chip), Some(line)) => Ok(AnyDirectionLine::Cdev(CdevDirectionLine::open(
+                chip, line,
+            )?)),
+            (Some(chip), _) => Err(Error::Device {
+                device: chip.display().to_string(),
+                message: "the GPIO character device needs Linux (and a direction_line)".into(),
+            }),
+            _ => Err(Error::Config(
+                "an H-bridge motor needs its direction input (direction_chip and direction_line, or direction_value_file)".into(),
+            )),
+        }
+    }
+}
+
+impl DirectionLine for AnyDirectionLine {
+    fn set_forward(&mut self, forward: bool) -> Result<()> {
+        match self {
+            #[cfg(target_os = "linux")]
+            AnyDirectionLine::Cdev(l) => l.set_forward(forward),
+            AnyDirectionLine::Sysfs(l) => l.set_forward(forward),
+        }
     }
 }
 
@@ -286,64 +395,80 @@ struct Bridge<L: DirectionLine> {
 }
 
 /// Two H-bridges, each a PWM channel and a direction line `L`.
-pub struct HBridgeMotorDriver<L: DirectionLine = CdevDirectionLine> {
+pub struct HBridgeMotorDriver<L: DirectionLine = AnyDirectionLine> {
     cfg: HBridgeConfig,
     bridges: [Bridge<L>; 2],
     /// Largest voltage change per command, V.
     max_step_v: f64,
+    /// Duty values written (or computed, in a dry run), and the largest, ns.
+    pub duty_writes: u64,
+    pub max_duty_ns: u64,
 }
 
-impl HBridgeMotorDriver<CdevDirectionLine> {
+impl HBridgeMotorDriver<AnyDirectionLine> {
     /// Opens both bridges' PWM channels and direction lines (none in a dry run), outputs
     /// disabled at 0 duty. `period_s` is the control period (for the slew limit).
     pub fn open(cfg: HBridgeConfig, period_s: f64) -> Result<Self> {
-        let lines = if cfg.dry_run {
-            [None, None]
-        } else {
-            [
-                Some(CdevDirectionLine::open(
-                    &cfg.motors[0].direction_chip,
-                    cfg.motors[0].direction_line,
-                )?),
-                Some(CdevDirectionLine::open(
-                    &cfg.motors[1].direction_chip,
-                    cfg.motors[1].direction_line,
-                )?),
-            ]
-        };
-        Self::with_lines(cfg, period_s, lines)
+        Self::build(cfg, period_s, |cfg| {
+            if cfg.dry_run {
+                return Ok([None, None]);
+            }
+            Ok([
+                Some(AnyDirectionLine::open(&cfg.motors[0])?),
+                Some(AnyDirectionLine::open(&cfg.motors[1])?),
+            ])
+        })
     }
 }
 
 impl<L: DirectionLine> HBridgeMotorDriver<L> {
     /// The same with direction lines of the caller's (tests: a fake).
     pub fn with_lines(cfg: HBridgeConfig, period_s: f64, lines: [Option<L>; 2]) -> Result<Self> {
+        Self::build(cfg, period_s, |_| Ok(lines))
+    }
+
+    /// Opens the PWM channels first (the chip and channel are what a wiring most often gets
+    /// wrong), then the direction lines `lines` opens.
+    fn build(
+        cfg: HBridgeConfig,
+        period_s: f64,
+        lines: impl FnOnce(&HBridgeConfig) -> Result<[Option<L>; 2]>,
+    ) -> Result<Self> {
         cfg.validate()?;
-        let [l0, l1] = lines;
-        let open = |m: &HBridgeMotor, line: Option<L>| -> Result<Bridge<L>> {
-            let pwm = if cfg.dry_run {
-                None
-            } else {
-                Some(PwmChannel::open(
-                    &cfg.pwm_root,
-                    m.pwm_chip,
-                    m.pwm_channel,
-                    cfg.period_ns,
-                )?)
-            };
-            Ok(Bridge {
-                pwm,
-                direction: line,
-                wiring: m.clone(),
-                out: BridgeOutput::default(),
-            })
+        let pwm = |m: &HBridgeMotor| -> Result<Option<PwmChannel>> {
+            if cfg.dry_run {
+                return Ok(None);
+            }
+            Ok(Some(PwmChannel::open(
+                &cfg.pwm_root,
+                m.pwm_chip,
+                m.pwm_channel,
+                cfg.period_ns,
+            )?))
         };
-        let bridges = [open(&cfg.motors[0], l0)?, open(&cfg.motors[1], l1)?];
+        let pwms = [pwm(&cfg.motors[0])?, pwm(&cfg.motors[1])?];
+        let lines = lines(&cfg)?;
+        let [p0, p1] = pwms;
+        let [l0, l1] = lines;
+        let bridge = |k: usize, pwm: Option<PwmChannel>, line: Option<L>| Bridge {
+            pwm,
+            direction: line,
+            wiring: cfg.motors[k].clone(),
+            out: BridgeOutput::default(),
+        };
+        let bridges = [bridge(0, p0, l0), bridge(1, p1, l1)];
         Ok(HBridgeMotorDriver {
             max_step_v: cfg.slew_v_per_s * period_s,
             cfg,
             bridges,
+            duty_writes: 0,
+            max_duty_ns: 0,
         })
+    }
+
+    /// Computing only, writing nothing?
+    pub fn dry_run(&self) -> bool {
+        self.cfg.dry_run
     }
 
     /// What each bridge was last told.
@@ -401,6 +526,8 @@ impl<L: DirectionLine> MotorDriver for HBridgeMotorDriver<L> {
         for (k, &v) in voltage_v.iter().enumerate() {
             let (limited, duty, forward) = self.duty(k, v);
             self.write(k, duty, forward, true)?;
+            self.duty_writes += 1;
+            self.max_duty_ns = self.max_duty_ns.max(duty);
             self.bridges[k].out.voltage_v = limited;
         }
         Ok(())
@@ -467,8 +594,9 @@ mod tests {
         let motor = |ch: u32, sign: f64| HBridgeMotor {
             pwm_chip: 0,
             pwm_channel: ch,
-            direction_chip: "/dev/null".into(),
-            direction_line: ch,
+            direction_chip: None,
+            direction_line: None,
+            direction_value_file: Some(format!("/nonexistent/gpio{ch}/value").into()),
             sign,
             deadband_v: 0.5,
         };
@@ -538,6 +666,40 @@ mod tests {
             assert_eq!(read(&root, ch, "enable"), "0");
             assert_eq!(read(&root, ch, "duty_cycle"), "0");
         }
+    }
+
+    /// Every path of the motor stage to 0 V disables the bridges: a disarmed controller (a
+    /// fall), the watchdog, a stop; a valid command enables them again.
+    #[test]
+    fn the_stages_zero_volt_paths_disable_the_bridges() {
+        use crate::motor::{MotorStage, TorqueToVoltage};
+        use twip_interfaces::{MotorVoltage, TorqueCommand};
+        let root = fake_tree("stage");
+        let d =
+            HBridgeMotorDriver::<FakeLine>::with_lines(config(&root), 1e-3, [None, None]).unwrap();
+        let p = twip_model::params::Params::thesis();
+        let mut m = MotorStage::new(d, TorqueToVoltage::new(&p, 2.5), 3);
+        let mut cmd = TorqueCommand {
+            torque_nm: 0.5,
+            armed: 1,
+            ..Default::default()
+        };
+        let enabled = || read(&root, 0, "enable") == "1" && read(&root, 1, "enable") == "1";
+        m.command(&cmd, &mut MotorVoltage::default());
+        assert!(enabled());
+        cmd.armed = 0;
+        m.command(&cmd, &mut MotorVoltage::default());
+        assert!(!enabled() && read(&root, 0, "duty_cycle") == "0");
+        cmd.armed = 1;
+        m.command(&cmd, &mut MotorVoltage::default());
+        assert!(enabled());
+        m.watchdog_expired(&mut MotorVoltage::default());
+        assert!(!enabled() && read(&root, 1, "duty_cycle") == "0");
+        m.command(&cmd, &mut MotorVoltage::default());
+        assert!(enabled());
+        m.stop(&mut MotorVoltage::default());
+        assert_eq!(read(&root, 0, "enable"), "0");
+        assert_eq!(read(&root, 1, "enable"), "0");
     }
 
     #[test]

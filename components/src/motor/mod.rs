@@ -4,17 +4,16 @@
 //! torque command was scaled into a voltage command"): each of the `count` motors supplies
 //! τ/count, so V = (τ/count)·R/Kt. It ignores back-EMF, exactly as the thesis's software did.
 //!
-//! Real (Linux): `hbridge::HBridgeMotorDriver`, a PWM channel (sysfs) and a direction GPIO line
-//! (character device) per motor, with its own safety (disabled until the first valid command,
-//! voltage and slew limits, 0 duty on drop, dry run); not yet selectable from a launch file.
+//! Real: [`hbridge::HBridgeMotorDriver`] (driver `pwm_sysfs`), a PWM channel (sysfs) and a
+//! direction GPIO line (character device, Linux) per motor, with its own safety (disabled
+//! until the first valid command, voltage and slew limits, 0 duty on drop, dry run).
 //! Mock: [`SimulatedMotorDriver`] hands the voltage to the plant simulator.
 
-#[cfg(target_os = "linux")]
 pub mod hbridge;
 pub mod node;
 
 use crate::latency::LatencyHistogram;
-use crate::plan::{Implementation, Plan};
+use crate::plan::{Implementation, MotorDriverKind, Plan};
 use crate::runtime::SourceChange;
 use crate::{Error, Result};
 use twip_interfaces::{FLAG_FAULT, MotorVoltage, TorqueCommand, source_name};
@@ -41,6 +40,27 @@ impl MotorDriver for SimulatedMotorDriver {
     fn apply(&mut self, voltage_v: [f64; 2]) -> Result<()> {
         self.last_v = voltage_v;
         Ok(())
+    }
+}
+
+/// The driver a plan names.
+pub enum AnyMotorDriver {
+    Simulated(SimulatedMotorDriver),
+    HBridge(Box<hbridge::HBridgeMotorDriver>),
+}
+
+impl MotorDriver for AnyMotorDriver {
+    fn apply(&mut self, voltage_v: [f64; 2]) -> Result<()> {
+        match self {
+            AnyMotorDriver::Simulated(d) => d.apply(voltage_v),
+            AnyMotorDriver::HBridge(d) => d.apply(voltage_v),
+        }
+    }
+    fn disable(&mut self) -> Result<()> {
+        match self {
+            AnyMotorDriver::Simulated(d) => d.disable(),
+            AnyMotorDriver::HBridge(d) => d.disable(),
+        }
     }
 }
 
@@ -201,7 +221,7 @@ impl TorqueSteps {
 /// reproduction): torque command → voltages with the fault/disarm rule, the watchdog, and
 /// 0 V when stopping. Pure: no clock, no I/O beyond its driver.
 #[derive(Debug, Clone)]
-pub struct MotorStage<D: MotorDriver = SimulatedMotorDriver> {
+pub struct MotorStage<D: MotorDriver = AnyMotorDriver> {
     driver: D,
     convert: TorqueToVoltage,
     pub watchdog: MotorWatchdog,
@@ -215,18 +235,36 @@ pub struct MotorStage<D: MotorDriver = SimulatedMotorDriver> {
     pub source_changes: Vec<SourceChange>,
 }
 
-impl MotorStage<SimulatedMotorDriver> {
-    /// The motor output a plan asks for. The real one needs hardware drivers, not in this repository yet:
-    /// refused here, once, for every executor.
+impl MotorStage<AnyMotorDriver> {
+    /// The motor output a plan asks for, its driver opened (the H-bridges' outputs disabled
+    /// until the first valid command).
     pub fn from_plan(plan: &Plan) -> Result<Self> {
         let cfg = &plan.launch.motor;
-        if cfg.implementation != Implementation::Mock {
-            return Err(Error::Config(
-                "the real motor output needs hardware drivers twip does not have yet".into(),
-            ));
-        }
+        let driver = match (cfg.implementation, cfg.driver_kind()) {
+            (Implementation::Mock, MotorDriverKind::Mock) => {
+                AnyMotorDriver::Simulated(SimulatedMotorDriver::default())
+            }
+            (Implementation::Real, MotorDriverKind::PwmSysfs) => {
+                let Some(mut h) = cfg.hbridge.clone() else {
+                    return Err(Error::Config(
+                        "motor.hbridge: driver \"pwm_sysfs\" needs the H-bridges' wiring".into(),
+                    ));
+                };
+                h.resolve_paths(|p| plan.resolve_path(p));
+                AnyMotorDriver::HBridge(Box::new(hbridge::HBridgeMotorDriver::open(
+                    h,
+                    plan.period_s(),
+                )?))
+            }
+            (i, _) => {
+                return Err(Error::Config(format!(
+                    "motor: implementation \"{}\" and its driver do not match",
+                    i.name()
+                )));
+            }
+        };
         Ok(MotorStage::new(
-            SimulatedMotorDriver::default(),
+            driver,
             TorqueToVoltage::new(&plan.params, plan.launch.controller.torque_limit_nm),
             cfg.watchdog_periods,
         ))

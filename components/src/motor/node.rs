@@ -1,12 +1,12 @@
 //! Motor-output process: wakes on each torque command of the active controller, publishes the
 //! motor voltages; 0 V when commands stop (watchdog) and when it is told to stop.
 
-use super::{MotorStage, TorqueSteps};
+use super::{AnyMotorDriver, MotorStage, TorqueSteps};
 use crate::Result;
 use crate::latency::LatencyHistogram;
 use crate::runtime::{
-    Context, Emit, FinalReport, LONG_OUTAGE_PERIODS, Outage, Stage, WatchdogFigures, monotonic_ns,
-    run_stage,
+    Context, Emit, FinalReport, LONG_OUTAGE_PERIODS, MotorDriverFigures, Outage, Stage,
+    WatchdogFigures, monotonic_ns, run_stage,
 };
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::reader::EntryHandle;
@@ -111,6 +111,20 @@ impl<S: Service> Stage for MotorNode<S> {
 
     fn report(&self, r: &mut FinalReport) {
         r.watchdog_trips = Some(self.stage.watchdog.trips);
+        let mut figures = MotorDriverFigures {
+            errors: self.stage.driver_errors,
+            ..Default::default()
+        };
+        match self.stage.driver() {
+            AnyMotorDriver::Simulated(_) => figures.driver = "mock".into(),
+            AnyMotorDriver::HBridge(h) => {
+                figures.driver = "pwm_sysfs".into();
+                figures.duty_writes = h.duty_writes;
+                figures.max_duty_ns = h.max_duty_ns;
+                figures.dry_run = h.dry_run();
+            }
+        }
+        r.motor_driver = Some(figures);
         r.source_changes = self.stage.source_changes.clone();
         r.switch_steps = self.steps.switches.clone();
         let (p50, p99, max) = self.steps.normal();

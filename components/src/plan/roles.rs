@@ -96,6 +96,30 @@ pub struct MotorConfig {
     pub supervision: SupervisionConfig,
     /// 0 V when no fresh command arrived within this many control periods.
     pub watchdog_periods: u32,
+    /// Which driver: `mock` (the simulator's) or `pwm_sysfs` (the robot's H-bridges: a sysfs
+    /// PWM channel and a direction GPIO per motor, wired in `[motor.hbridge]`). Default: the
+    /// implementation's (`mock` → mock, `real` → pwm_sysfs).
+    pub driver: Option<MotorDriverKind>,
+    /// The H-bridges' wiring and limits (with `driver = "pwm_sysfs"`).
+    pub hbridge: Option<crate::motor::hbridge::HBridgeConfig>,
+}
+
+/// The motor output's drivers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MotorDriverKind {
+    Mock,
+    PwmSysfs,
+}
+
+impl MotorConfig {
+    /// The driver this section asks for.
+    pub fn driver_kind(&self) -> MotorDriverKind {
+        self.driver.unwrap_or(match self.implementation {
+            Implementation::Mock => MotorDriverKind::Mock,
+            Implementation::Real => MotorDriverKind::PwmSysfs,
+        })
+    }
 }
 
 impl Default for MotorConfig {
@@ -106,6 +130,8 @@ impl Default for MotorConfig {
             args: vec![],
             supervision: SupervisionConfig::default(),
             watchdog_periods: 3,
+            driver: None,
+            hbridge: None,
         }
     }
 }

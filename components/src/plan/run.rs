@@ -107,7 +107,7 @@ fn default_seed() -> u64 {
 /// | sensor | the robot's ADC and encoders (no driver yet: refused) | `SimulatedImuEncoder` |
 /// | estimator | `TiltKalmanFilter` | `TruthPassthrough` (the simulator's true state) |
 /// | controller | the `law` (`StateFeedbackLaw`, `TransferFunctionLaw`) | `ScriptedTorque` |
-/// | motor | the robot's H-bridges (no driver yet: refused) | `SimulatedMotorDriver` |
+/// | motor | the robot's H-bridges (`HBridgeMotorDriver`, driver `pwm_sysfs`) | `SimulatedMotorDriver` |
 /// | plant | — | `PlantSimulator` (the only plant) |
 /// | recorder | the CSV run-log writer (the only recorder) | — |
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

@@ -52,6 +52,44 @@ impl Problem {
 }
 
 impl LaunchFile {
+    /// The motor output's driver and its wiring.
+    fn check_motor_driver(&self, bad: &mut Vec<Problem>) {
+        use super::roles::MotorDriverKind;
+        let m = &self.motor;
+        if m.executable.is_some() {
+            return;
+        }
+        let name = |k: MotorDriverKind| match k {
+            MotorDriverKind::Mock => "mock",
+            MotorDriverKind::PwmSysfs => "pwm_sysfs",
+        };
+        match (m.implementation, m.driver_kind()) {
+            (Implementation::Mock, MotorDriverKind::Mock) => {}
+            (Implementation::Mock, MotorDriverKind::PwmSysfs)
+            | (Implementation::Real, MotorDriverKind::Mock) => bad.push(Problem::at(
+                vec!["motor", "driver"],
+                format!(
+                    "\"{}\" does not go with implementation = \"{}\": the mock drives the simulator (driver \"mock\"), the real output the robot's H-bridges (driver \"pwm_sysfs\")",
+                    name(m.driver_kind()),
+                    m.implementation.name()
+                ),
+            )),
+            (Implementation::Real, MotorDriverKind::PwmSysfs) => match &m.hbridge {
+                None => bad.push(Problem::at(
+                    vec!["motor", "hbridge"],
+                    "driver \"pwm_sysfs\" needs the H-bridges' wiring: a [motor.hbridge] table with supply_v, voltage_limit_v, slew_v_per_s and two [[motor.hbridge.motors]] (pwm_chip, pwm_channel, and direction_chip + direction_line or direction_value_file); launch/hardware.toml has one".into(),
+                )),
+                Some(h) => {
+                    if let Some((field, why)) = h.problem() {
+                        let mut path = vec!["motor", "hbridge"];
+                        path.extend(field.split('.'));
+                        bad.push(Problem::at(path, why));
+                    }
+                }
+            },
+        }
+    }
+
     /// Parses and validates launch-file text; `file` names it in errors.
     pub fn parse(text: &str, file: &str) -> Result<LaunchFile> {
         let lf: LaunchFile = toml::from_str(text)
@@ -81,20 +119,13 @@ impl LaunchFile {
             ));
         }
         // Roles whose `real` implementation needs hardware drivers twip does not have yet.
-        let hardware = [
-            (
-                self.sensor.implementation,
-                self.sensor.executable.is_some(),
-                "sensor",
-                "sensor acquisition from the robot's IMU and encoders",
-            ),
-            (
-                self.motor.implementation,
-                self.motor.executable.is_some(),
-                "motor",
-                "motor output to the robot's H-bridges",
-            ),
-        ];
+        let hardware = [(
+            self.sensor.implementation,
+            self.sensor.executable.is_some(),
+            "sensor",
+            "sensor acquisition from the robot's IMU and encoders",
+        )];
+        self.check_motor_driver(&mut bad);
         for (imp, external, role, what) in hardware {
             if imp == Implementation::Real && !external {
                 bad.push(Problem::at(
