@@ -220,7 +220,7 @@ impl DirectionLine for CdevDirectionLine {
 /// A legacy sysfs GPIO value file (`/sys/class/gpio/gpioN/value`, the line exported and set
 /// as an output beforehand): "1" forward, "0" reverse.
 pub struct SysfsValueLine {
-    path: PathBuf,
+    value: AttributeFile,
 }
 
 impl SysfsValueLine {
@@ -233,7 +233,7 @@ impl SysfsValueLine {
             });
         }
         let mut l = SysfsValueLine {
-            path: path.to_path_buf(),
+            value: AttributeFile::open(path.to_path_buf())?,
         };
         l.set_forward(false)?;
         Ok(l)
@@ -242,10 +242,7 @@ impl SysfsValueLine {
 
 impl DirectionLine for SysfsValueLine {
     fn set_forward(&mut self, forward: bool) -> Result<()> {
-        std::fs::write(&self.path, if forward { "1" } else { "0" }).map_err(|e| Error::Device {
-            device: self.path.display().to_string(),
-            message: format!("cannot write: {e}"),
-        })
+        self.value.store(if forward { b"1" } else { b"0" })
     }
 }
 
@@ -288,10 +285,91 @@ impl DirectionLine for AnyDirectionLine {
     }
 }
 
-/// One PWM channel of the sysfs interface. Writes a file only when its value changes.
+/// A device attribute file kept open: each store is one `pwrite` at offset 0 (sysfs takes
+/// every write as a whole new value), where `std::fs::write` was an open, a write and a
+/// close per store (measured: the motor stage's p50 since the reading went from 70–80 µs
+/// with the mock driver to 260–280 µs with two PWM channels written that way, on tmpfs).
+/// Outside sysfs (a test's fake tree of ordinary files) the file is also truncated first,
+/// so that it holds exactly the last value.
+#[derive(Debug)]
+struct AttributeFile {
+    file: std::fs::File,
+    path: PathBuf,
+    sysfs: bool,
+}
+
+/// `statfs` magic of sysfs.
+const SYSFS_MAGIC: i64 = 0x6265_6572;
+
+fn device_error(path: &Path, what: &str, e: &std::io::Error) -> Error {
+    Error::Device {
+        device: path.display().to_string(),
+        message: if e.kind() == std::io::ErrorKind::PermissionDenied {
+            format!(
+                "permission denied {what}: run as root, or give this user's group write access (a udev rule on the pwm or gpio subsystem)"
+            )
+        } else {
+            format!("cannot {what}: {e}")
+        },
+    }
+}
+
+impl AttributeFile {
+    fn open(path: PathBuf) -> Result<Self> {
+        let file = std::fs::OpenOptions::new()
+            .write(true)
+            .open(&path)
+            .map_err(|e| device_error(&path, "open it for writing", &e))?;
+        Ok(AttributeFile {
+            sysfs: is_sysfs(&file),
+            file,
+            path,
+        })
+    }
+
+    fn store(&self, value: &[u8]) -> Result<()> {
+        use std::os::unix::fs::FileExt;
+        if !self.sysfs {
+            self.file
+                .set_len(0)
+                .map_err(|e| device_error(&self.path, "truncate it", &e))?;
+        }
+        self.file
+            .write_all_at(value, 0)
+            .map_err(|e| device_error(&self.path, "write it", &e))
+    }
+
+    /// Stores a number, formatted on the stack (no allocation in the control cycle).
+    fn store_u64(&self, mut v: u64) -> Result<()> {
+        let mut buf = [0u8; 20];
+        let mut at = buf.len();
+        loop {
+            at -= 1;
+            buf[at] = b'0' + (v % 10) as u8;
+            v /= 10;
+            if v == 0 {
+                break;
+            }
+        }
+        self.store(&buf[at..])
+    }
+}
+
+/// Is `file` on sysfs?
+fn is_sysfs(file: &std::fs::File) -> bool {
+    use std::os::fd::AsRawFd;
+    // SAFETY: `statfs` is plain data; all-zero is a valid value for it.
+    let mut st: libc::statfs = unsafe { std::mem::zeroed() };
+    // SAFETY: fstatfs on a descriptor this `File` keeps open, into a struct it fills.
+    let ok = unsafe { libc::fstatfs(file.as_raw_fd(), &mut st) } == 0;
+    ok && st.f_type as i64 == SYSFS_MAGIC
+}
+
+/// One PWM channel of the sysfs interface. Writes an attribute only when its value changes.
 #[derive(Debug)]
 pub struct PwmChannel {
-    dir: PathBuf,
+    duty: AttributeFile,
+    enable: AttributeFile,
     duty_ns: Option<u64>,
     enabled: Option<bool>,
 }
@@ -333,7 +411,8 @@ impl PwmChannel {
             });
         }
         let mut c = PwmChannel {
-            dir,
+            duty: AttributeFile::open(dir.join("duty_cycle"))?,
+            enable: AttributeFile::open(dir.join("enable"))?,
             duty_ns: None,
             enabled: None,
         };
@@ -341,28 +420,14 @@ impl PwmChannel {
         // the polarity only while disabled.
         c.set_enabled(false)?;
         c.set_duty_ns(0)?;
-        c.write("polarity", "normal")?;
-        c.write("period", &period_ns.to_string())?;
+        AttributeFile::open(dir.join("polarity"))?.store(b"normal")?;
+        AttributeFile::open(dir.join("period"))?.store_u64(period_ns)?;
         Ok(c)
-    }
-
-    fn write(&self, file: &str, value: &str) -> Result<()> {
-        let path = self.dir.join(file);
-        std::fs::write(&path, value).map_err(|e| Error::Device {
-            device: path.display().to_string(),
-            message: if e.kind() == std::io::ErrorKind::PermissionDenied {
-                format!(
-                    "permission denied writing {value}: run as root, or give this user's group write access (a udev rule on the pwm subsystem)"
-                )
-            } else {
-                format!("cannot write {value}: {e}")
-            },
-        })
     }
 
     pub fn set_duty_ns(&mut self, duty_ns: u64) -> Result<()> {
         if self.duty_ns != Some(duty_ns) {
-            self.write("duty_cycle", &duty_ns.to_string())?;
+            self.duty.store_u64(duty_ns)?;
             self.duty_ns = Some(duty_ns);
         }
         Ok(())
@@ -370,7 +435,7 @@ impl PwmChannel {
 
     pub fn set_enabled(&mut self, on: bool) -> Result<()> {
         if self.enabled != Some(on) {
-            self.write("enable", if on { "1" } else { "0" })?;
+            self.enable.store(if on { b"1" } else { b"0" })?;
             self.enabled = Some(on);
         }
         Ok(())
