@@ -355,7 +355,14 @@ impl AttributeFile {
     }
 }
 
+/// Is `file` on sysfs? (Only Linux has it.)
+#[cfg(not(target_os = "linux"))]
+fn is_sysfs(_file: &std::fs::File) -> bool {
+    false
+}
+
 /// Is `file` on sysfs?
+#[cfg(target_os = "linux")]
 fn is_sysfs(file: &std::fs::File) -> bool {
     use std::os::fd::AsRawFd;
     // SAFETY: `statfs` is plain data; all-zero is a valid value for it.

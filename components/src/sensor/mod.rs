@@ -1,10 +1,13 @@
 //! Sensor acquisition: produce what the thesis hardware produces (accelerometer x/y and gyro
 //! voltages, encoder counts), once per control cycle.
 //!
-//! Real: reading the robot's ADC and encoders needs Linux hardware drivers, which this repository does not have yet;
-//! asking for it in a launch file is an error. Mock: [`SimulatedImuEncoder`] computes the
-//! readings from the simulator's true state.
+//! Real: the device readers exist ([`iio::IioImuCounterEncoders`]: an IIO ADC's inputs and the
+//! counter subsystem's encoders, faults flagged), but the role does not run them yet (it needs
+//! a periodic source in the harness: on a robot the sensor starts each cycle); asking for it in
+//! a launch file is an error. Mock: [`SimulatedImuEncoder`] computes the readings from the
+//! simulator's true state.
 
+pub mod iio;
 mod mock;
 pub mod node;
 
