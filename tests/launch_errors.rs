@@ -57,11 +57,15 @@ fn real_sensor_is_refused_not_silently_mocked() {
         "real",
         "[run]\nclock = \"lockstep\"\n[sensor]\nimplementation = \"real\"\n",
     );
+    // Without its wiring it names what is missing, and it keeps its own time: realtime only.
     assert!(
-        err.contains("line 4") && err.contains("sensor.implementation"),
+        err.contains("sensor.iio") && err.contains("[sensor.encoders]"),
         "{err}"
     );
-    assert!(err.contains("hardware drivers"), "{err}");
+    assert!(
+        err.contains("run.clock") && err.contains("realtime"),
+        "{err}"
+    );
 }
 
 #[test]

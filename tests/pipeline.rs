@@ -361,3 +361,60 @@ fn the_real_motor_output_drives_fake_pwm_channels_and_ends_disabled() {
         assert!(g == "0" || g == "1", "{g:?}");
     }
 }
+
+/// The real sensor (driver `iio`) on a fake sysfs tree: a periodic source of its own that
+/// reads the fake ADC and counters every period and feeds the estimator, controller and motor
+/// output (the plant simulator runs beside the loop, not in it: nothing writes the fake
+/// devices from its state yet). Then a disconnected gyro (its input at a rail beyond the
+/// ADC's range): every sample is flagged faulty, and the run still completes.
+#[test]
+fn the_real_sensor_reads_fake_devices_on_its_own_clock_and_flags_a_rail() {
+    let dir = scratch("iio");
+    let adc = dir.join("iio/iio:device0");
+    std::fs::create_dir_all(&adc).unwrap();
+    // The thesis's neutral voltages would do; any in-range values show the data flow.
+    for k in 0..3 {
+        std::fs::write(adc.join(format!("in_voltage{k}_raw")), "32768\n").unwrap();
+    }
+    std::fs::write(adc.join("in_voltage_scale"), "0.0762939453125\n").unwrap();
+    for c in 0..2 {
+        let d = dir.join(format!("counter/counter{c}/count0"));
+        std::fs::create_dir_all(&d).unwrap();
+        std::fs::write(d.join("count"), "0\n").unwrap();
+    }
+    let launch_file = dir.join("sensor.toml");
+    std::fs::write(
+        &launch_file,
+        "[run]\nclock = \"realtime\"\nduration_s = 1.0\n\n[sensor]\nimplementation = \"real\"\n[sensor.iio]\niio_root = \"iio\"\ndevice = 0\naccel_x_channel = 0\naccel_y_channel = 1\ngyro_channel = 2\n[sensor.encoders]\ncounter_root = \"counter\"\nmax_counts_per_period = 20\n[[sensor.encoders.encoders]]\ncounter = 0\ncount = 0\n[[sensor.encoders.encoders]]\ncounter = 1\ncount = 0\nsign = -1\n",
+    )
+    .unwrap();
+    let (out, s) = launch(&launch_file, &[], &dir, "ok");
+    assert!(out.status.success(), "{}", text(&out));
+    assert_eq!(s.outcome, Outcome::Completed, "{s:#?}");
+    let role = |s: &Summary, r: &str| {
+        s.components
+            .iter()
+            .find(|c| c.role == r)
+            .cloned()
+            .unwrap_or_else(|| panic!("no {r}: {s:#?}"))
+    };
+    let sensor = role(&s, "sensor");
+    assert!(sensor.reported && sensor.cycles > 0, "{sensor:#?}");
+    assert_eq!(sensor.exit, "exit status: 0");
+    // Downstream ran on its readings.
+    assert!(role(&s, "estimator").cycles > 0);
+    assert!(role(&s, "motor").cycles > 0);
+    assert_eq!(s.faults, 0, "{s:#?}");
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("beside the loop"),
+        "{}",
+        text(&out)
+    );
+    // A disconnected gyro reads beyond the ADC's range: flagged, never a number downstream.
+    std::fs::write(adc.join("in_voltage2_raw"), "70000\n").unwrap();
+    let (out, s) = launch(&launch_file, &[], &dir, "rail");
+    assert!(out.status.success(), "{}", text(&out));
+    let sensor = role(&s, "sensor");
+    assert!(sensor.faults > 0, "{sensor:#?}");
+    assert_eq!(sensor.faults, sensor.cycles, "every sample flagged");
+}

@@ -9,7 +9,7 @@
 //!
 //! | role | real | mock |
 //! |---|---|---|
-//! | [`sensor`] | (needs hardware drivers: not built yet, refused) | [`sensor::SimulatedImuEncoder`] |
+//! | [`sensor`] | [`sensor::iio::IioImuCounterEncoders`] (IIO ADC + counter encoders, a periodic source) | [`sensor::SimulatedImuEncoder`] |
 //! | [`estimator`] | [`estimator::TiltKalmanFilter`] | [`estimator::TruthPassthrough`] |
 //! | [`controller`] | [`controller::StateFeedbackLaw`], [`controller::TransferFunctionLaw`] | [`controller::ScriptedTorque`] |
 //! | [`motor`] | [`motor::hbridge::HBridgeMotorDriver`] (sysfs PWM + GPIO direction lines) | [`motor::SimulatedMotorDriver`] |

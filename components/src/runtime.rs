@@ -764,6 +764,34 @@ pub fn attach_optional<'w, 'a, S: IoxService, T: SynchronousMultiplexing + std::
     .transpose()
 }
 
+/// The stop conditions a periodic loop checks after each sleep, without blocking: SIGINT or
+/// SIGTERM (the WaitSet's termination request), a stop event for this instance, or the
+/// launcher gone. Also takes the queued wake-ups of everything attached to `waitset`.
+pub fn stop_requested_now<S: IoxService>(
+    waitset: &WaitSet<S>,
+    stop_guard: &WaitSetGuard<'_, '_, S>,
+    launcher_guard: Option<&WaitSetGuard<'_, '_, S>>,
+    stop_port: &StopPort<S>,
+    launcher: Option<&PidFd>,
+) -> Result<bool> {
+    let mut stop = false;
+    let r = waitset
+        .wait_and_process_once_with_timeout(
+            |id| {
+                stop |= id.has_event_from(stop_guard)
+                    || launcher_guard.is_some_and(|g| id.has_event_from(g));
+                CallbackProgression::Continue
+            },
+            Duration::ZERO,
+        )
+        .map_err(|e| Error::Ipc(format!("waiting: {e:?}")))?;
+    Ok(matches!(
+        r,
+        WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
+    ) || (stop
+        && (stop_port.requested() || launcher.is_some_and(|l| l.wait_exited(Duration::ZERO)))))
+}
+
 /// A replaced instance leaves this many cycles after its switch.
 pub const RETIRE_AFTER_CYCLES: u64 = 50;
 
@@ -1499,6 +1527,181 @@ where
         ..Default::default()
     };
     stage.report(&mut report);
+    Ok(report)
+}
+
+/// The schedule of a periodic loop on absolute CLOCK_MONOTONIC deadlines (no drift: a late
+/// wake-up does not delay the following ones). More than a whole period behind, it counts an
+/// overrun and re-anchors instead of bursting cycles to catch up. The plant simulator's
+/// realtime loop and every periodic source (a real sensor) keep time with it.
+#[derive(Debug, Clone)]
+pub struct PeriodicSchedule {
+    next_ns: u64,
+    period_ns: u64,
+    pub overruns: u64,
+}
+
+impl PeriodicSchedule {
+    /// The first deadline one period from now.
+    pub fn start(period_ns: u64) -> Self {
+        PeriodicSchedule {
+            next_ns: monotonic_ns() + period_ns,
+            period_ns,
+            overruns: 0,
+        }
+    }
+
+    /// Sleeps until the next deadline.
+    pub fn sleep(&self) {
+        sleep_until(self.next_ns);
+    }
+
+    /// The cycle's work is done: the next deadline.
+    pub fn advance(&mut self) {
+        let now = monotonic_ns();
+        self.next_ns += self.period_ns;
+        if now > self.next_ns {
+            self.overruns += 1;
+            self.next_ns = now + self.period_ns;
+        }
+    }
+}
+
+/// Sleeps until the absolute CLOCK_MONOTONIC time `deadline_ns`.
+pub fn sleep_until(deadline_ns: u64) {
+    let ts = libc::timespec {
+        tv_sec: (deadline_ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (deadline_ns % 1_000_000_000) as libc::c_long,
+    };
+    // SAFETY: clock_nanosleep reads the timespec we own; EINTR (a signal) just returns early,
+    // and the caller checks for termination right after.
+    unsafe {
+        libc::clock_nanosleep(
+            libc::CLOCK_MONOTONIC,
+            libc::TIMER_ABSTIME,
+            &ts,
+            core::ptr::null_mut(),
+        )
+    };
+}
+
+/// A role that starts each cycle itself, on its own clock: the sensor on a robot (nothing
+/// upstream wakes it; it reads its devices every period and the loop follows).
+pub trait Source {
+    type Out: WireSample;
+    /// Fills the output of `cycle` (its header's cycle, origin and flags are set).
+    fn produce(&mut self, cycle: u64, out: &mut Self::Out) -> Emit;
+    /// Role-specific fields of the final report.
+    fn report(&self, _r: &mut FinalReport) {}
+    /// Outputs flagged faulty so far.
+    fn faults(&self) -> u64 {
+        0
+    }
+}
+
+/// Runs a periodic source until SIGINT/SIGTERM or a stop event: every period (absolute
+/// deadlines, [`PeriodicSchedule`]) one output, its `origin_ns` the time it was produced (the
+/// cycle's start for everything downstream). Realtime only: in lockstep the plant simulator
+/// is the clock. It does not end the run by itself: on the desktop the plant's duration
+/// does, and the launcher stops it with the others.
+// A robot's launch without a plant will need the source to end the run at its duration
+// (the launcher's rule "the plant ends the run" becomes "the clock's owner does").
+pub fn run_source<S: IoxService, Src: Source>(
+    mut ctx: Context<S>,
+    output_topic: Topic<Src::Out>,
+    mut src: Src,
+) -> Result<FinalReport>
+where
+    Listener<S>: SynchronousMultiplexing,
+{
+    if ctx.plan.clock() != Clock::Realtime {
+        return Err(Error::Config(format!(
+            "{}: a periodic source (the real {}) keeps its own time and runs with clock = \"realtime\"; the lockstep clock is the plant simulator's",
+            ctx.plan.launch_file,
+            ctx.role.name()
+        )));
+    }
+    let mut output = ctx.publisher(output_topic)?;
+    let own = match output_topic_id(ctx.role) {
+        Some(id) => Some(ctx.board_entry(id)?),
+        None => None,
+    };
+    let me = ctx.source;
+    let role = ctx.role;
+    let is_active = |cycle: u64| own.as_ref().is_none_or(|e| e.get().active_for(cycle) == me);
+    let waitset = ctx.waitset()?;
+    let stop_port = ctx.take_stop_port()?;
+    let stop_guard = waitset
+        .attach_notification(&stop_port.listener)
+        .map_err(|e| Error::Ipc(format!("attaching the stop listener: {e:?}")))?;
+    let launcher = ctx.take_launcher_watch();
+    let launcher_guard = attach_optional(&waitset, launcher.as_ref(), "the launcher's pidfd")?;
+    ctx.ready()?;
+    let status_period = STATUS_PERIOD.as_nanos() as u64;
+    let mut next_status = monotonic_ns() + status_period;
+    let mut total = LatencyHistogram::new();
+    let mut window = LatencyHistogram::new();
+    let mut schedule = PeriodicSchedule::start(ctx.plan.period_ns());
+    let mut cycle = 0u64;
+    loop {
+        schedule.sleep();
+        if stop_requested_now(
+            &waitset,
+            &stop_guard,
+            launcher_guard.as_ref(),
+            &stop_port,
+            launcher.as_ref(),
+        )? {
+            break;
+        }
+        let mut out = Src::Out::default();
+        {
+            let h = out.header_mut();
+            h.cycle = cycle;
+            h.origin_ns = monotonic_ns();
+            if !is_active(cycle) {
+                h.flags |= FLAG_STANDBY;
+            }
+        }
+        if src.produce(cycle, &mut out) == Emit::Publish {
+            let stamp = output.publish(&mut out);
+            let origin = out.header().origin_ns;
+            if stamp >= origin {
+                total.record(stamp - origin);
+                window.record(stamp - origin);
+            }
+        }
+        cycle += 1;
+        schedule.advance();
+        let now = monotonic_ns();
+        if now >= next_status {
+            next_status = now + status_period;
+            let mut st = status_template(role);
+            st.cycles = cycle;
+            st.last_cycle = cycle.saturating_sub(1);
+            st.missed_deadlines = schedule.overruns;
+            st.faults = src.faults();
+            st.latency_p50_ns = window.quantile(0.5);
+            st.latency_p99_ns = window.quantile(0.99);
+            st.latency_max_ns = window.quantile(1.0);
+            st.active = is_active(cycle) as u32;
+            window.clear();
+            ctx.publish_status(&mut st);
+        }
+    }
+    drop(stop_guard);
+    drop(launcher_guard);
+    let mut report = FinalReport {
+        role: role.name().to_string(),
+        instance: ctx.instance,
+        pid: std::process::id(),
+        cycles: cycle,
+        missed_deadlines: schedule.overruns,
+        faults: src.faults(),
+        latency: total.summary(),
+        ..Default::default()
+    };
+    src.report(&mut report);
     Ok(report)
 }
 

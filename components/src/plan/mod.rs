@@ -248,13 +248,20 @@ mod tests {
 
     #[test]
     fn real_sensor_is_a_clear_error_not_a_fallback() {
+        // Without its wiring: what is missing, never the mock instead.
         let text = format!("{MINIMAL}[sensor]\nimplementation = \"real\"\n");
         let msg = LaunchFile::parse(&text, "x.toml").unwrap_err().to_string();
         assert!(
-            msg.contains("line 4") && msg.contains("sensor.implementation"),
+            msg.contains("sensor.iio") && msg.contains("[sensor.iio]"),
             "{msg}"
         );
-        assert!(msg.contains("hardware drivers"), "{msg}");
+        // A driver that does not go with the implementation names its line.
+        let text = format!("{MINIMAL}[sensor]\nimplementation = \"mock\"\ndriver = \"iio\"\n");
+        let msg = LaunchFile::parse(&text, "x.toml").unwrap_err().to_string();
+        assert!(
+            msg.contains("line 5") && msg.contains("sensor.driver"),
+            "{msg}"
+        );
     }
 
     fn plan_of(text: &str) -> Plan {

@@ -38,6 +38,31 @@ pub struct SensorConfig {
     pub supervision: SupervisionConfig,
     /// Multiplies the parameter file's sensor noise (0 = noiseless readings).
     pub noise_scale: f64,
+    /// Which driver: `mock` (readings from the simulator's state) or `iio` (the robot's
+    /// analog IMU through an IIO ADC, `[sensor.iio]`, and its encoders through the counter
+    /// subsystem, `[sensor.encoders]`). Default: the implementation's (mock → mock,
+    /// real → iio).
+    pub driver: Option<SensorDriverKind>,
+    pub iio: Option<crate::sensor::iio::IioImuConfig>,
+    pub encoders: Option<crate::sensor::iio::CounterEncodersConfig>,
+}
+
+/// The sensor acquisition's drivers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SensorDriverKind {
+    Mock,
+    Iio,
+}
+
+impl SensorConfig {
+    /// The driver this section asks for.
+    pub fn driver_kind(&self) -> SensorDriverKind {
+        self.driver.unwrap_or(match self.implementation {
+            Implementation::Mock => SensorDriverKind::Mock,
+            Implementation::Real => SensorDriverKind::Iio,
+        })
+    }
 }
 
 impl Default for SensorConfig {
@@ -48,6 +73,9 @@ impl Default for SensorConfig {
             args: vec![],
             supervision: SupervisionConfig::default(),
             noise_scale: 1.0,
+            driver: None,
+            iio: None,
+            encoders: None,
         }
     }
 }

@@ -52,6 +52,43 @@ impl Problem {
 }
 
 impl LaunchFile {
+    /// The sensor's driver and its wiring.
+    fn check_sensor_driver(&self, bad: &mut Vec<Problem>) {
+        use super::roles::SensorDriverKind;
+        let c = &self.sensor;
+        if c.executable.is_some() {
+            return;
+        }
+        match (c.implementation, c.driver_kind()) {
+            (Implementation::Mock, SensorDriverKind::Mock) => {}
+            (Implementation::Real, SensorDriverKind::Iio) => {
+                if c.iio.is_none() || c.encoders.is_none() {
+                    bad.push(Problem::at(
+                        vec!["sensor", if c.iio.is_none() { "iio" } else { "encoders" }],
+                        "driver \"iio\" needs the sensors' wiring: a [sensor.iio] table (device, accel_x_channel, accel_y_channel, gyro_channel) and a [sensor.encoders] table (max_counts_per_period and two [[sensor.encoders.encoders]] with counter and count)".into(),
+                    ));
+                }
+                if self.run.clock != Clock::Realtime {
+                    bad.push(Problem::at(
+                        vec!["run", "clock"],
+                        "the real sensor keeps its own time: it runs with clock = \"realtime\" (the lockstep clock is the plant simulator's)".into(),
+                    ));
+                }
+            }
+            (i, d) => bad.push(Problem::at(
+                vec!["sensor", "driver"],
+                format!(
+                    "\"{}\" does not go with implementation = \"{}\": the mock reads the simulator (driver \"mock\"), the real sensor the robot's devices (driver \"iio\")",
+                    match d {
+                        SensorDriverKind::Mock => "mock",
+                        SensorDriverKind::Iio => "iio",
+                    },
+                    i.name()
+                ),
+            )),
+        }
+    }
+
     /// The motor output's driver and its wiring.
     fn check_motor_driver(&self, bad: &mut Vec<Problem>) {
         use super::roles::MotorDriverKind;
@@ -118,26 +155,8 @@ impl LaunchFile {
                 format!("must be a positive number of seconds, got {d}"),
             ));
         }
-        // Roles whose `real` implementation needs hardware drivers twip does not have yet.
-        let hardware = [(
-            self.sensor.implementation,
-            self.sensor.executable.is_some(),
-            "sensor",
-            "sensor acquisition from the robot's IMU and encoders",
-        )];
         self.check_motor_driver(&mut bad);
-        for (imp, external, role, what) in hardware {
-            if imp == Implementation::Real && !external {
-                bad.push(Problem::at(
-                    vec![role, "implementation"],
-                    format!(
-                        "`real` {what} needs Linux hardware drivers that twip does not have yet; \
-                         allowed here: \"mock\" (the desktop stand-in), or `executable = \"PATH\"` \
-                         for a program of your own that speaks the same services"
-                    ),
-                ));
-            }
-        }
+        self.check_sensor_driver(&mut bad);
         if self.recorder.implementation != Implementation::Real {
             bad.push(Problem::at(
                 vec!["recorder", "implementation"],

@@ -11,7 +11,8 @@ use super::PlantSimulator;
 use crate::plan::Clock;
 use crate::runtime::{
     Context, FinalReport, Input, LOCKSTEP_SIDE_WAIT, LOCKSTEP_STALL, MAX_LATE_CYCLES, Output,
-    Receiver, STATUS_PERIOD, attach_optional, clear_wakeups, monotonic_ns, status_template,
+    PeriodicSchedule, Receiver, STATUS_PERIOD, attach_optional, clear_wakeups, monotonic_ns,
+    status_template, stop_requested_now,
 };
 use crate::{Error, Result};
 use iceoryx2::port::listener::Listener;
@@ -338,31 +339,17 @@ where
     match plan.clock() {
         Clock::Realtime => {
             lp.publish_state();
-            let mut deadline = monotonic_ns() + period_ns;
+            let mut schedule = PeriodicSchedule::start(period_ns);
             while !done(&lp) && !stop_signal {
-                sleep_until(deadline);
+                schedule.sleep();
                 // Signals and queued wake-ups, without blocking.
-                let mut stop = false;
-                let r = waitset
-                    .wait_and_process_once_with_timeout(
-                        |id| {
-                            stop |= id.has_event_from(&stop_guard)
-                                || launcher_guard
-                                    .as_ref()
-                                    .is_some_and(|g| id.has_event_from(g));
-                            CallbackProgression::Continue
-                        },
-                        Duration::ZERO,
-                    )
-                    .map_err(|e| Error::Ipc(format!("waiting: {e:?}")))?;
-                stop_signal = matches!(
-                    r,
-                    WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
-                ) || (stop
-                    && (stop_port.requested()
-                        || launcher
-                            .as_ref()
-                            .is_some_and(|l| l.wait_exited(Duration::ZERO))));
+                stop_signal = stop_requested_now(
+                    &waitset,
+                    &stop_guard,
+                    launcher_guard.as_ref(),
+                    &stop_port,
+                    launcher.as_ref(),
+                )?;
                 clear_wakeups(&volt_listener);
                 let k = lp.sim.step_index();
                 if !lp.take_voltages(k) && lp.voltage_cycle != Some(k) {
@@ -376,14 +363,10 @@ where
                 }
                 lp.step();
                 lp.publish_state();
-                let now = monotonic_ns();
-                deadline += period_ns;
-                if now > deadline {
-                    // More than a whole period behind: count it and re-anchor instead of
-                    // bursting steps to catch up.
-                    lp.overruns += 1;
-                    deadline = now + period_ns;
-                }
+                // More than a whole period behind: an overrun, counted, and re-anchored
+                // instead of bursting steps to catch up.
+                schedule.advance();
+                lp.overruns = schedule.overruns;
                 lp.status(&mut ctx);
             }
         }
@@ -535,23 +518,4 @@ where
         plant: Some(plant),
         ..Default::default()
     })
-}
-
-/// Sleeps until the absolute CLOCK_MONOTONIC time `deadline_ns` (no drift: the schedule is
-/// absolute, so a late wake-up does not delay the following ones).
-fn sleep_until(deadline_ns: u64) {
-    let ts = libc::timespec {
-        tv_sec: (deadline_ns / 1_000_000_000) as libc::time_t,
-        tv_nsec: (deadline_ns % 1_000_000_000) as libc::c_long,
-    };
-    // SAFETY: clock_nanosleep reads the timespec we own; EINTR (a signal) just returns early,
-    // and the caller checks for termination right after.
-    unsafe {
-        libc::clock_nanosleep(
-            libc::CLOCK_MONOTONIC,
-            libc::TIMER_ABSTIME,
-            &ts,
-            core::ptr::null_mut(),
-        )
-    };
 }

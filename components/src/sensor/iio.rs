@@ -10,9 +10,9 @@
 //! one period than the wheels can turn. The last good value stays in the sample and the
 //! sample carries `FLAG_FAULT` (the estimator and the safety envelope act on it).
 //!
-//! Every root is configurable, so tests point the readers at a fake tree. Not yet wired into
-//! a launch file: the sensor needs a periodic source in the harness first (on a robot the
-//! sensor starts each cycle; on the desktop the plant's sample does).
+//! Every root is configurable, so tests point the readers at a fake tree. The sensor role
+//! runs them as a periodic source (`runtime::run_source`): on a robot the sensor starts each
+//! cycle.
 
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};

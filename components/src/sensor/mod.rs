@@ -1,11 +1,11 @@
 //! Sensor acquisition: produce what the thesis hardware produces (accelerometer x/y and gyro
 //! voltages, encoder counts), once per control cycle.
 //!
-//! Real: the device readers exist ([`iio::IioImuCounterEncoders`]: an IIO ADC's inputs and the
-//! counter subsystem's encoders, faults flagged), but the role does not run them yet (it needs
-//! a periodic source in the harness: on a robot the sensor starts each cycle); asking for it in
-//! a launch file is an error. Mock: [`SimulatedImuEncoder`] computes the readings from the
-//! simulator's true state.
+//! Real (driver `iio`): [`iio::IioImuCounterEncoders`], an IIO ADC's inputs and the counter
+//! subsystem's encoders (faults flagged), read every period by a periodic source of the
+//! harness (`runtime::run_source`): on a robot the sensor starts each cycle. Mock:
+//! [`SimulatedImuEncoder`] computes the readings from the simulator's true state, woken by
+//! the plant's sample.
 
 pub mod iio;
 mod mock;
@@ -32,8 +32,10 @@ impl SensorStage {
     pub fn from_plan(plan: &Plan) -> Result<Self> {
         let cfg = &plan.launch.sensor;
         if cfg.implementation != Implementation::Mock {
+            // The real sensor is a periodic source of its own (`node::run`), not a stage an
+            // executor steps: refused here, for `twip simulate` and the reproduction.
             return Err(Error::Config(
-                "the real sensor acquisition needs hardware drivers twip does not have yet".into(),
+                "the real sensor (driver \"iio\") reads the robot's devices on its own clock: it runs in `twip launch` with clock = \"realtime\", not in a headless simulation".into(),
             ));
         }
         Ok(SensorStage(

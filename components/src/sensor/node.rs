@@ -1,12 +1,16 @@
-//! Sensor acquisition process: wakes on the plant's true state, publishes raw readings.
+//! Sensor acquisition process. The mock wakes on the plant's true state; the real sensor
+//! (driver `iio`) starts each cycle itself, reading its devices on absolute deadlines, and
+//! publishes raw readings.
 
 use super::SensorStage;
-use crate::Result;
-use crate::runtime::{Context, Emit, FinalReport, Stage, run_stage};
+use super::iio::IioImuCounterEncoders;
+use crate::plan::{Implementation, SensorDriverKind};
+use crate::runtime::{Context, Emit, FinalReport, Source, Stage, run_source, run_stage};
+use crate::{Error, Result};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::SynchronousMultiplexing;
 use iceoryx2::service::Service;
-use twip_interfaces::{PlantState, SensorReading, topics};
+use twip_interfaces::{FLAG_FAULT, PlantState, SensorReading, topics};
 
 struct SensorNode(SensorStage);
 
@@ -21,10 +25,61 @@ impl Stage for SensorNode {
     }
 }
 
+/// The robot's sensors, read every period on the sensor's own clock.
+struct DeviceSensor {
+    devices: IioImuCounterEncoders,
+    errors: u64,
+    faulty: u64,
+}
+
+impl Source for DeviceSensor {
+    type Out = SensorReading;
+
+    fn produce(&mut self, _cycle: u64, out: &mut SensorReading) -> Emit {
+        if let Err(e) = self.devices.read(out) {
+            // A failing device fails every period: one line, not a thousand a second.
+            if self.errors == 0 {
+                tracing::error!("sensor: {e}");
+            }
+            self.errors += 1;
+        }
+        if out.header.flags & FLAG_FAULT != 0 {
+            self.faulty += 1;
+        }
+        // A faulty sample goes out flagged (its values the last good ones): the estimator
+        // predicts through it and the safety envelope counts it.
+        Emit::Publish
+    }
+
+    fn faults(&self) -> u64 {
+        self.faulty
+    }
+}
+
 pub fn run<S: Service>(ctx: Context<S>) -> Result<FinalReport>
 where
     Listener<S>: SynchronousMultiplexing,
 {
+    let cfg = &ctx.plan.launch.sensor;
+    if cfg.implementation == Implementation::Real && cfg.driver_kind() == SensorDriverKind::Iio {
+        let (Some(mut imu), Some(mut enc)) = (cfg.iio.clone(), cfg.encoders.clone()) else {
+            return Err(Error::Config(
+                "sensor: driver \"iio\" needs [sensor.iio] and [sensor.encoders]".into(),
+            ));
+        };
+        imu.iio_root = ctx.plan.resolve_path(&imu.iio_root);
+        enc.counter_root = ctx.plan.resolve_path(&enc.counter_root);
+        let devices = IioImuCounterEncoders::open(&imu, &enc)?;
+        return run_source(
+            ctx,
+            topics::SENSOR_READING,
+            DeviceSensor {
+                devices,
+                errors: 0,
+                faulty: 0,
+            },
+        );
+    }
     let stage = SensorStage::from_plan(&ctx.plan)?;
     run_stage(
         ctx,

@@ -308,6 +308,15 @@ pub fn launch(file: &Path, opts: &Options) -> Result<ExitCode, String> {
             .map_err(|e| e.to_string())?;
         plan.launch.recorder.file = Some(abs);
     }
+    if plan.launch.sensor.implementation == twip_components::plan::Implementation::Real
+        && plan.launch.sensor.executable.is_none()
+    {
+        // No plant writes the real sensor's devices yet: the simulator still runs (it keeps
+        // the run's duration), but the loop reads the robot, not it.
+        tracing::warn!(
+            "the sensor is real: the plant simulator runs beside the loop, not in it; its tilt and torque figures describe a robot nobody controls"
+        );
+    }
     let run_dir = RunDir(stale::run_dir_for(pid));
     std::fs::create_dir_all(&run_dir.0).map_err(|e| format!("{}: {e}", run_dir.0.display()))?;
     let plan_path = run_dir.0.join("plan.json");
