@@ -339,7 +339,7 @@ fn a_real_motor_output_needs_its_wiring_and_sane_limits() {
         "[run]\nclock = \"lockstep\"\n[motor]\nimplementation = \"real\"\n",
     );
     assert!(
-        err.contains("motor.hbridge") && err.contains("launch/hardware.toml"),
+        err.contains("motor.hbridge") && err.contains("The motor output on a robot"),
         "{err}"
     );
     let err = run_bad(

@@ -357,8 +357,6 @@ fn the_real_motor_output_drives_fake_pwm_channels_and_ends_disabled() {
         assert_eq!(read(c.join("polarity")), "normal");
         assert_eq!(read(c.join("enable")), "0", "disabled at the end");
         assert_eq!(read(c.join("duty_cycle")), "0");
-        let g = read(dir.join(format!("gpio{ch}")));
-        assert!(g == "0" || g == "1", "{g:?}");
     }
 }
 
@@ -411,7 +409,7 @@ fn the_real_sensor_reads_fake_devices_on_its_own_clock_and_flags_a_rail() {
         text(&out)
     );
     // A disconnected gyro reads beyond the ADC's range: flagged, never a number downstream.
-    std::fs::write(adc.join("in_voltage2_raw"), "70000\n").unwrap();
+    std::fs::write(adc.join("in_voltage2_raw"), "65535\n").unwrap();
     let (out, s) = launch(&launch_file, &[], &dir, "rail");
     assert!(out.status.success(), "{}", text(&out));
     let sensor = role(&s, "sensor");

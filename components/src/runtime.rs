@@ -1645,14 +1645,19 @@ where
     let mut cycle = 0u64;
     loop {
         schedule.sleep();
-        if stop_requested_now(
+        match stop_requested_now(
             &waitset,
             &stop_guard,
             launcher_guard.as_ref(),
             &stop_port,
             launcher.as_ref(),
-        )? {
-            break;
+        ) {
+            Ok(false) => {}
+            Ok(true) => break,
+            Err(e) => {
+                tracing::error!("{}: waiting failed: {e}", source_name(me));
+                break;
+            }
         }
         let mut out = Src::Out::default();
         {
@@ -1691,6 +1696,22 @@ where
     }
     drop(stop_guard);
     drop(launcher_guard);
+    // The last sample, flagged final: downstream knows the run is over upstream, and a
+    // missing input from here on is no missed deadline.
+    let mut out = Src::Out::default();
+    {
+        let h = out.header_mut();
+        h.cycle = cycle;
+        h.origin_ns = monotonic_ns();
+        h.flags |= FLAG_FINAL;
+        if !is_active(cycle) {
+            h.flags |= FLAG_STANDBY;
+        }
+    }
+    if src.produce(cycle, &mut out) == Emit::Publish {
+        output.publish(&mut out);
+    }
+    let cycle = cycle + 1;
     let mut report = FinalReport {
         role: role.name().to_string(),
         instance: ctx.instance,

@@ -423,12 +423,23 @@ impl PwmChannel {
             duty_ns: None,
             enabled: None,
         };
-        // Off first: the duty and period may only change consistently (duty ≤ period), and
-        // the polarity only while disabled.
+        // The kernel refuses any state with a period of 0 (a freshly exported channel's):
+        // then the period first. Otherwise off first, duty 0 (within any period), the
+        // polarity (only while disabled), the period.
+        let period = AttributeFile::open(dir.join("period"))?;
+        let current = std::fs::read_to_string(dir.join("period"))
+            .ok()
+            .and_then(|s| s.trim().parse::<u64>().ok())
+            .unwrap_or(0);
+        if current == 0 {
+            period.store_u64(period_ns)?;
+        }
         c.set_enabled(false)?;
         c.set_duty_ns(0)?;
         AttributeFile::open(dir.join("polarity"))?.store(b"normal")?;
-        AttributeFile::open(dir.join("period"))?.store_u64(period_ns)?;
+        if current != 0 {
+            period.store_u64(period_ns)?;
+        }
         Ok(c)
     }
 
@@ -470,8 +481,10 @@ struct Bridge<L: DirectionLine> {
 pub struct HBridgeMotorDriver<L: DirectionLine = AnyDirectionLine> {
     cfg: HBridgeConfig,
     bridges: [Bridge<L>; 2],
-    /// Largest voltage change per command, V.
+    /// Largest voltage change per control period, V.
     max_step_v: f64,
+    period_s: f64,
+    last_apply: Option<std::time::Instant>,
     /// Duty values written (or computed, in a dry run), and the largest, ns.
     pub duty_writes: u64,
     pub max_duty_ns: u64,
@@ -531,6 +544,8 @@ impl<L: DirectionLine> HBridgeMotorDriver<L> {
         let bridges = [bridge(0, p0, l0), bridge(1, p1, l1)];
         Ok(HBridgeMotorDriver {
             max_step_v: cfg.slew_v_per_s * period_s,
+            period_s,
+            last_apply: None,
             cfg,
             bridges,
             duty_writes: 0,
@@ -550,12 +565,12 @@ impl<L: DirectionLine> HBridgeMotorDriver<L> {
 
     /// Voltage → (duty ns, forward) for motor `k`: limited, slewed from the last, dead-band
     /// compensated, signed.
-    fn duty(&self, k: usize, v: f64) -> (f64, u64, bool) {
+    fn duty(&self, k: usize, v: f64, max_step_v: f64) -> (f64, u64, bool) {
         let limit = self.cfg.voltage_limit_v;
         let last = self.bridges[k].out.voltage_v;
         let v = v
             .clamp(-limit, limit)
-            .clamp(last - self.max_step_v, last + self.max_step_v);
+            .clamp(last - max_step_v, last + max_step_v);
         let w = &self.bridges[k].wiring;
         let driven = if v == 0.0 {
             0.0
@@ -568,12 +583,15 @@ impl<L: DirectionLine> HBridgeMotorDriver<L> {
 
     fn write(&mut self, k: usize, duty_ns: u64, forward: bool, enable: bool) -> Result<()> {
         let b = &mut self.bridges[k];
-        // Direction first, at the duty it had, then the new duty: a reversal never runs
-        // the old duty the wrong way round for longer than the write between them.
-        if let Some(d) = b.direction.as_mut()
-            && b.out.forward != forward
-        {
-            d.set_forward(forward)?;
+        // A reversal: duty 0 first, then the direction, then the new duty, so the old duty
+        // never drives the wrong way round, not even for the write between them.
+        if b.out.forward != forward {
+            if let Some(p) = b.pwm.as_mut() {
+                p.set_duty_ns(0)?;
+            }
+            if let Some(d) = b.direction.as_mut() {
+                d.set_forward(forward)?;
+            }
         }
         b.out.forward = forward;
         if let Some(p) = b.pwm.as_mut() {
@@ -588,15 +606,38 @@ impl<L: DirectionLine> HBridgeMotorDriver<L> {
 
 impl<L: DirectionLine> MotorDriver for HBridgeMotorDriver<L> {
     fn apply(&mut self, voltage_v: [f64; 2]) -> Result<()> {
+        self.apply_at(voltage_v, std::time::Instant::now())
+    }
+
+    fn disable(&mut self) -> Result<()> {
+        self.disable_all()
+    }
+}
+
+impl<L: DirectionLine> HBridgeMotorDriver<L> {
+    /// [`MotorDriver::apply`] at the time `now` (tests give their own).
+    pub fn apply_at(&mut self, voltage_v: [f64; 2], now: std::time::Instant) -> Result<()> {
         if voltage_v.iter().any(|v| !v.is_finite()) {
-            self.disable()?;
+            if let Err(e) = self.disable_all() {
+                tracing::error!("H-bridge output: disabling after a non-finite voltage: {e}");
+            }
             return Err(Error::Device {
                 device: "H-bridge output".into(),
                 message: format!("refused a non-finite voltage {voltage_v:?}: outputs disabled"),
             });
         }
+        // The slew over the time since the last command, at most a period's worth: commands
+        // queued behind a stall and applied back to back move the voltage by one step, not
+        // by one step each.
+        let max_step_v = match self.last_apply {
+            Some(t) => {
+                self.max_step_v * (now.duration_since(t).as_secs_f64() / self.period_s).min(1.0)
+            }
+            None => self.max_step_v,
+        };
+        self.last_apply = Some(now);
         for (k, &v) in voltage_v.iter().enumerate() {
-            let (limited, duty, forward) = self.duty(k, v);
+            let (limited, duty, forward) = self.duty(k, v, max_step_v);
             self.write(k, duty, forward, true)?;
             self.duty_writes += 1;
             self.max_duty_ns = self.max_duty_ns.max(duty);
@@ -605,7 +646,7 @@ impl<L: DirectionLine> MotorDriver for HBridgeMotorDriver<L> {
         Ok(())
     }
 
-    fn disable(&mut self) -> Result<()> {
+    fn disable_all(&mut self) -> Result<()> {
         let mut first = None;
         for k in 0..2 {
             let forward = self.bridges[k].out.forward;
@@ -701,7 +742,9 @@ mod tests {
             assert_eq!(read(&root, ch, "polarity"), "normal");
         }
         // 3 V: within the slew (4 V per 1 ms period); + 0.5 V dead band = 3.5/12 of 50 µs.
-        d.apply([3.0, 3.0]).unwrap();
+        let t0 = std::time::Instant::now();
+        let ms = |k: u64| t0 + std::time::Duration::from_millis(k);
+        d.apply_at([3.0, 3.0], ms(0)).unwrap();
         assert_eq!(read(&root, 0, "duty_cycle"), "14583");
         assert_eq!(read(&root, 0, "enable"), "1");
         // The right motor is mounted the other way: the same duty, reversed.
@@ -710,11 +753,22 @@ mod tests {
         assert_eq!(*l0.0.borrow(), vec![true]);
         assert_eq!(*l1.0.borrow(), Vec::<bool>::new());
         // 12 V asked: slewed to 7 V this period, then limited at 10 V (+ dead band capped).
-        d.apply([12.0, 12.0]).unwrap();
+        d.apply_at([12.0, 12.0], ms(1)).unwrap();
         assert_eq!(d.outputs()[0].voltage_v, 7.0);
-        d.apply([12.0, 12.0]).unwrap();
+        d.apply_at([12.0, 12.0], ms(2)).unwrap();
         assert_eq!(d.outputs()[0].voltage_v, 10.0);
         assert_eq!(read(&root, 0, "duty_cycle"), "41667");
+        // Commands queued behind a stall, applied 0.1 ms apart: a tenth of a step each.
+        d.apply_at([0.0, 0.0], ms(3)).unwrap();
+        assert_eq!(d.outputs()[0].voltage_v, 6.0);
+        let soon = ms(3) + std::time::Duration::from_micros(100);
+        d.apply_at([0.0, 0.0], soon).unwrap();
+        assert!(
+            (d.outputs()[0].voltage_v - 5.6).abs() < 1e-9,
+            "{:?}",
+            d.outputs()
+        );
+        assert_eq!(read(&root, 0, "duty_cycle"), "25417");
         // A NaN is never written: 0 duty, disabled, an error naming the output.
         let e = d.apply([f64::NAN, 0.0]).unwrap_err().to_string();
         assert!(e.contains("non-finite"), "{e}");
@@ -738,6 +792,45 @@ mod tests {
             assert_eq!(read(&root, ch, "enable"), "0");
             assert_eq!(read(&root, ch, "duty_cycle"), "0");
         }
+    }
+
+    /// A direction line that records the duty its channel had when it was switched.
+    struct DutyWatchingLine {
+        duty_file: PathBuf,
+        seen: Rc<RefCell<Vec<String>>>,
+    }
+    impl DirectionLine for DutyWatchingLine {
+        fn set_forward(&mut self, _forward: bool) -> Result<()> {
+            self.seen
+                .borrow_mut()
+                .push(std::fs::read_to_string(&self.duty_file).unwrap());
+            Ok(())
+        }
+    }
+
+    /// A reversal never runs the old duty the wrong way round: the duty is 0 when the
+    /// direction line switches.
+    #[test]
+    fn a_reversal_switches_the_direction_at_zero_duty() {
+        let root = fake_tree("reversal");
+        let seen = Rc::new(RefCell::new(vec![]));
+        let line = |ch: u32| DutyWatchingLine {
+            duty_file: root.join(format!("pwmchip0/pwm{ch}/duty_cycle")),
+            seen: seen.clone(),
+        };
+        let mut cfg = config(&root);
+        cfg.slew_v_per_s = 1e6;
+        let mut d =
+            HBridgeMotorDriver::with_lines(cfg, 1e-3, [Some(line(0)), Some(line(1))]).unwrap();
+        let t0 = std::time::Instant::now();
+        d.apply_at([3.0, 3.0], t0).unwrap();
+        d.apply_at([-3.0, -3.0], t0 + std::time::Duration::from_millis(1))
+            .unwrap();
+        // Left: forward at 3 V, then reverse; right (mounted reversed): the other way.
+        let seen = seen.borrow();
+        assert_eq!(seen.len(), 3, "{seen:?}");
+        assert!(seen.iter().all(|d| d == "0"), "{seen:?}");
+        assert_eq!(read(&root, 0, "duty_cycle"), "14583");
     }
 
     /// Every path of the motor stage to 0 V disables the bridges: a disarmed controller (a

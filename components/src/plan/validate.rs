@@ -74,6 +74,20 @@ impl LaunchFile {
                         "the real sensor keeps its own time: it runs with clock = \"realtime\" (the lockstep clock is the plant simulator's)".into(),
                     ));
                 }
+                // Its cycles are its own: a second instance would count from 0 while the
+                // launcher's switch cycle is the plant's.
+                if self.swap.iter().any(|w| w.role == twip_interfaces::Role::Sensor) {
+                    bad.push(Problem::at(
+                        vec!["swap"],
+                        "the real sensor cannot be swapped yet (a periodic source's cycles are its own, a swap's switch cycle the plant's)".into(),
+                    ));
+                }
+                if c.supervision.on_failure == super::FailurePolicy::Restart {
+                    bad.push(Problem::at(
+                        vec!["sensor", "supervision", "on_failure"],
+                        "the real sensor cannot be restarted yet (a periodic source's cycles are its own): \"stop_all\" or \"ignore\"".into(),
+                    ));
+                }
             }
             (i, d) => bad.push(Problem::at(
                 vec!["sensor", "driver"],
@@ -114,7 +128,7 @@ impl LaunchFile {
             (Implementation::Real, MotorDriverKind::PwmSysfs) => match &m.hbridge {
                 None => bad.push(Problem::at(
                     vec!["motor", "hbridge"],
-                    "driver \"pwm_sysfs\" needs the H-bridges' wiring: a [motor.hbridge] table with supply_v, voltage_limit_v, slew_v_per_s and two [[motor.hbridge.motors]] (pwm_chip, pwm_channel, and direction_chip + direction_line or direction_value_file); launch/hardware.toml has one".into(),
+                    "driver \"pwm_sysfs\" needs the H-bridges' wiring: a [motor.hbridge] table with supply_v, voltage_limit_v, slew_v_per_s and two [[motor.hbridge.motors]] (pwm_chip, pwm_channel, and direction_chip + direction_line or direction_value_file); the README's \"The motor output on a robot\" has one".into(),
                 )),
                 Some(h) => {
                     if let Some((field, why)) = h.problem() {

@@ -104,8 +104,9 @@ pub struct IioImuConfig {
     pub accel_x_channel: u32,
     pub accel_y_channel: u32,
     pub gyro_channel: u32,
-    /// The raw values the ADC can give: a value outside is a fault (a disconnected input, a
-    /// short to a rail). Default 0 … 65535 (16 bits, unipolar).
+    /// The raw values the ADC can give: a value at or beyond either end is a fault (an
+    /// input stuck at a rail: a disconnected sensor, a short). Default 0 … 65535 (16 bits,
+    /// unipolar), so 1 … 65534 are readings.
     #[serde(default)]
     pub raw_min: i64,
     #[serde(default = "default_raw_max")]
@@ -158,9 +159,12 @@ impl AdcInput {
                 message: format!("a scale of {scale_mv} makes every reading {scale_mv} V"),
             });
         }
-        let off_path = device_dir.join(format!("in_voltage{channel}_offset"));
-        let offset = if off_path.exists() {
-            read_f64(&off_path, "offset")?
+        let own = device_dir.join(format!("in_voltage{channel}_offset"));
+        let shared = device_dir.join("in_voltage_offset");
+        let offset = if own.exists() {
+            read_f64(&own, "offset")?
+        } else if shared.exists() {
+            read_f64(&shared, "offset")?
         } else {
             0.0
         };
@@ -172,10 +176,10 @@ impl AdcInput {
         })
     }
 
-    /// The input's voltage, or `None` for a raw value outside the ADC's range.
+    /// The input's voltage, or `None` for a raw value at a rail (or beyond).
     pub fn read_v(&self) -> Result<Option<f64>> {
         let raw = self.raw.read_i64()?;
-        if raw < self.range.0 || raw > self.range.1 {
+        if raw <= self.range.0 || raw >= self.range.1 {
             return Ok(None);
         }
         Ok(Some((raw as f64 + self.offset) * self.scale_mv * 1e-3))
@@ -191,11 +195,11 @@ pub struct CounterEncoderConfig {
     pub count: u32,
     /// +1, or −1 for an encoder that counts down when the wheel turns forward.
     #[serde(default = "plus_one")]
-    pub sign: i64,
+    pub sign: f64,
 }
 
-fn plus_one() -> i64 {
-    1
+fn plus_one() -> f64 {
+    1.0
 }
 
 /// The encoders' wiring.
@@ -222,7 +226,8 @@ fn default_counter_root() -> PathBuf {
 pub struct CounterEncoder {
     count: Attribute,
     sign: i64,
-    /// The count at start (the wheel angle is relative to it) and the last good one.
+    /// The raw count the wheel angle is relative to (the start's, moved by every jump so
+    /// the angle goes on from where it was), and the last raw count read.
     zero: i64,
     last: i64,
 }
@@ -239,10 +244,10 @@ impl CounterEncoder {
                 ),
             });
         }
-        if c.sign != 1 && c.sign != -1 {
+        if c.sign != 1.0 && c.sign != -1.0 {
             return Err(Error::Config(format!(
-                "encoder sign must be 1 or -1, is {}",
-                c.sign
+                "sensor.encoders: the sign of counter{}/count{} must be 1 or -1, is {}",
+                c.counter, c.count, c.sign
             )));
         }
         let count = Attribute::open(
@@ -252,24 +257,28 @@ impl CounterEncoder {
         let zero = count.read_i64()?;
         Ok(CounterEncoder {
             count,
-            sign: c.sign,
+            sign: c.sign as i64,
             zero,
             last: zero,
         })
     }
 
-    /// Counts since start (signed), or `None` for a step over `max_step` (the last good
-    /// count is kept).
+    /// Counts since start (signed), or `None` for a step over `max_step` from the last read:
+    /// that sample keeps the last good angle, and the jump is taken out of the angle from
+    /// then on (a counter reset or wrap, a burst of noise: one faulty sample, not a frozen
+    /// wheel for the rest of the run).
     pub fn read(&mut self, max_step: i64) -> Result<Option<i64>> {
         let c = self.count.read_i64()?;
-        if (c - self.last).abs() > max_step {
+        let step = c - self.last;
+        self.last = c;
+        if step.abs() > max_step {
+            self.zero += step;
             return Ok(None);
         }
-        self.last = c;
-        Ok(Some(self.sign * (c - self.zero)))
+        Ok(Some(self.last()))
     }
 
-    /// The last good count since start.
+    /// The angle in counts since start, jumps taken out.
     pub fn last(&self) -> i64 {
         self.sign * (self.last - self.zero)
     }
@@ -308,6 +317,12 @@ impl IioImuCounterEncoders {
             return Err(Error::Config(format!(
                 "max_counts_per_period must be positive, is {}",
                 enc.max_counts_per_period
+            )));
+        }
+        if imu.raw_min + 1 >= imu.raw_max {
+            return Err(Error::Config(format!(
+                "sensor.iio: raw_min ({}) must be below raw_max ({}) with readings between them",
+                imu.raw_min, imu.raw_max
             )));
         }
         let range = (imu.raw_min, imu.raw_max);
@@ -417,12 +432,12 @@ mod tests {
                     CounterEncoderConfig {
                         counter: 0,
                         count: 0,
-                        sign: 1,
+                        sign: 1.0,
                     },
                     CounterEncoderConfig {
                         counter: 1,
                         count: 0,
-                        sign: -1,
+                        sign: -1.0,
                     },
                 ],
                 max_counts_per_period: 20,
@@ -454,8 +469,8 @@ mod tests {
         let mut s = IioImuCounterEncoders::open(&imu, &enc).unwrap();
         let mut out = SensorReading::default();
         s.read(&mut out).unwrap();
-        // A disconnected input reads beyond the range; a counter jumps by 500 in one period.
-        std::fs::write(root.join("iio/iio:device0/in_voltage2_raw"), "70000").unwrap();
+        // A disconnected input stuck at the 16-bit rail; a counter jumps by 500 in one period.
+        std::fs::write(root.join("iio/iio:device0/in_voltage2_raw"), "65535").unwrap();
         std::fs::write(root.join("counter/counter0/count0/count"), "1500").unwrap();
         let mut bad = SensorReading::default();
         s.read(&mut bad).unwrap();
@@ -464,6 +479,13 @@ mod tests {
         assert_eq!(bad.encoder_counts[0], 0);
         assert!(bad.gyro_v.is_finite() && bad.accel_x_v.is_finite());
         assert_eq!((s.out_of_range, s.jumps), (1, 1));
+        // After the jump the wheel counts on from where it was, and good samples are good.
+        std::fs::write(root.join("iio/iio:device0/in_voltage2_raw"), "16384").unwrap();
+        std::fs::write(root.join("counter/counter0/count0/count"), "1503").unwrap();
+        let mut next = SensorReading::default();
+        s.read(&mut next).unwrap();
+        assert_eq!(next.header.flags & FLAG_FAULT, 0);
+        assert_eq!(next.encoder_counts[0], 3);
         // Garbage in a file: an error naming it, and a faulty (finite) sample.
         std::fs::write(root.join("iio/iio:device0/in_voltage0_raw"), "x").unwrap();
         let mut out = SensorReading::default();
