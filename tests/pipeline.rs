@@ -307,13 +307,9 @@ fn effects_change_the_simulated_robot() {
     );
 }
 
-/// The real motor output (driver `pwm_sysfs`) in the loop, on a fake sysfs tree: the
-/// H-bridge driver writes every command's duty and direction to the fake PWM channels and
-/// GPIO value files while the plant simulator closes the loop on the voltage it published;
-/// the robot balances through the push, and the outputs end disabled at 0 duty.
-#[test]
-fn the_real_motor_output_drives_fake_pwm_channels_and_ends_disabled() {
-    let dir = scratch("hbridge");
+/// A fake sysfs PWM tree (two channels) and GPIO value files in `dir`, and a lockstep launch
+/// file of `duration_s` whose real motor output drives them: (launch file, PWM root).
+fn fake_hbridge_launch(dir: &Path, duration_s: f64) -> (std::path::PathBuf, std::path::PathBuf) {
     let root = dir.join("pwm");
     for ch in 0..2 {
         let d = root.join(format!("pwmchip0/pwm{ch}"));
@@ -327,7 +323,7 @@ fn the_real_motor_output_drives_fake_pwm_channels_and_ends_disabled() {
     let base = std::fs::read_to_string("launch/lockstep.toml").unwrap();
     std::fs::write(
         &launch_file,
-        base.replace("duration_s = 10.0", "duration_s = 5.0")
+        base.replace("duration_s = 10.0", &format!("duration_s = {duration_s:.1}"))
             + &format!(
                 "\n[motor]\nimplementation = \"real\"\ndriver = \"pwm_sysfs\"\n\n[motor.hbridge]\npwm_root = \"{root}\"\nsupply_v = 12.0\nvoltage_limit_v = 12.0\nslew_v_per_s = 20000.0\n\n[[motor.hbridge.motors]]\npwm_chip = 0\npwm_channel = 0\ndirection_value_file = \"{g0}\"\n\n[[motor.hbridge.motors]]\npwm_chip = 0\npwm_channel = 1\nsign = -1.0\ndirection_value_file = \"{g1}\"\n",
                 root = root.display(),
@@ -336,6 +332,64 @@ fn the_real_motor_output_drives_fake_pwm_channels_and_ends_disabled() {
             ),
     )
     .unwrap();
+    (launch_file, root)
+}
+
+/// The motor output killed outright (SIGKILL: no drop guard, no stop path) while it drives
+/// the bridges: the launcher turns them off itself.
+#[test]
+fn a_killed_motor_output_leaves_the_bridges_off() {
+    let dir = scratch("hbridge_kill");
+    let (launch_file, root) = fake_hbridge_launch(&dir, 600.0);
+    let child = twip()
+        .arg("launch")
+        .arg(&launch_file)
+        .arg("-q")
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let enable = root.join("pwmchip0/pwm0/enable");
+    let launcher = child.id();
+    let mut motor = None;
+    for _ in 0..800 {
+        std::thread::sleep(std::time::Duration::from_millis(25));
+        let kids = std::fs::read_to_string(format!("/proc/{launcher}/task/{launcher}/children"))
+            .unwrap_or_default();
+        let is_motor = |pid: &u32| {
+            std::fs::read(format!("/proc/{pid}/cmdline"))
+                .map(|c| c.split(|b| *b == 0).any(|a| a == b"motor"))
+                .unwrap_or(false)
+        };
+        let driving = std::fs::read_to_string(&enable).unwrap_or_default() == "1";
+        if driving {
+            motor = kids
+                .split_whitespace()
+                .filter_map(|p| p.parse().ok())
+                .find(is_motor);
+            break;
+        }
+    }
+    let motor = motor.expect("the motor output never enabled the bridges");
+    // SAFETY: kill(2) on a process of this test's launch.
+    unsafe { libc::kill(motor as i32, libc::SIGKILL) };
+    let out = child.wait_with_output().unwrap();
+    assert!(!out.status.success(), "{}", text(&out));
+    for ch in 0..2 {
+        let c = root.join(format!("pwmchip0/pwm{ch}"));
+        assert_eq!(std::fs::read_to_string(c.join("enable")).unwrap(), "0");
+        assert_eq!(std::fs::read_to_string(c.join("duty_cycle")).unwrap(), "0");
+    }
+}
+
+/// The real motor output (driver `pwm_sysfs`) in the loop, on a fake sysfs tree: the
+/// H-bridge driver writes every command's duty and direction to the fake PWM channels and
+/// GPIO value files while the plant simulator closes the loop on the voltage it published;
+/// the robot balances through the push, and the outputs end disabled at 0 duty.
+#[test]
+fn the_real_motor_output_drives_fake_pwm_channels_and_ends_disabled() {
+    let dir = scratch("hbridge");
+    let (launch_file, root) = fake_hbridge_launch(&dir, 5.0);
     let (out, s) = launch(&launch_file, &[], &dir, "hb");
     assert!(out.status.success(), "{}", text(&out));
     assert_eq!(s.outcome, Outcome::Completed, "{s:#?}");

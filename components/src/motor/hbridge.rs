@@ -161,6 +161,31 @@ impl HBridgeConfig {
     }
 }
 
+/// Writes 0 duty and disabled to every PWM channel of `cfg` (its paths resolved), from
+/// outside the motor process: what the launcher does once that process is gone, however it
+/// went (a SIGKILL or the OOM killer runs no drop guard). Returns what could not be written.
+pub fn force_off(cfg: &HBridgeConfig) -> Vec<String> {
+    let mut failed = vec![];
+    if cfg.dry_run {
+        return failed;
+    }
+    for m in &cfg.motors {
+        let dir = cfg
+            .pwm_root
+            .join(format!("pwmchip{}/pwm{}", m.pwm_chip, m.pwm_channel));
+        if !dir.is_dir() {
+            continue;
+        }
+        for (file, value) in [("duty_cycle", "0"), ("enable", "0")] {
+            let path = dir.join(file);
+            if let Err(e) = std::fs::write(&path, value) {
+                failed.push(format!("{}: {e}", path.display()));
+            }
+        }
+    }
+    failed
+}
+
 /// A direction input: high for forward.
 pub trait DirectionLine {
     fn set_forward(&mut self, forward: bool) -> Result<()>;

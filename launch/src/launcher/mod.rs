@@ -768,8 +768,27 @@ impl Launch {
         }
     }
 
+    /// The H-bridges off from here, once the motor output is gone (its own drop guard does
+    /// not run when it is killed).
+    fn motor_outputs_off(&self) {
+        let m = &self.plan.launch.motor;
+        if m.implementation != twip_components::plan::Implementation::Real || m.executable.is_some()
+        {
+            return;
+        }
+        if let Some(mut h) = m.hbridge.clone() {
+            h.resolve_paths(|p| self.plan.resolve_path(p));
+            for e in twip_components::motor::hbridge::force_off(&h) {
+                tracing::error!("turning the H-bridges off after the motor output: {e}");
+            }
+        }
+    }
+
     fn died(&mut self, idx: usize, status: ExitStatus) {
         let (role, name) = (self.instances[idx].role, self.instances[idx].name());
+        if role == Role::Motor {
+            self.motor_outputs_off();
+        }
         // The plant ends the run when its duration is up.
         if role == Role::Plant && status.success() && self.plan.launch.run.duration_s.is_some() {
             self.plant_completed = true;
@@ -1496,6 +1515,8 @@ impl Launch {
                 i.state = State::Exited;
             }
         }
+        // However the motor output ended (its stop, or a SIGKILL after the stop timeout).
+        self.motor_outputs_off();
         for i in &mut self.instances {
             i.proc.join_reader();
         }
