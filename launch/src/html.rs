@@ -126,6 +126,42 @@ fn esc(s: &str) -> String {
         .replace('>', "&gt;")
 }
 
+/// The nominal model's worst windows, each a chart of the measured `quantity` against both
+/// predictions: (t, measured, nominal, with the accepted effects) per sample.
+fn worst_windows(windows: &[Vec<(f64, f64, f64, f64)>], quantity: &str, y: &str) -> Res {
+    let mut html = String::from("<h2>Worst windows of the nominal model</h2>");
+    for (k, w) in windows.iter().enumerate() {
+        let meas: Vec<(f64, f64)> = w.iter().map(|x| (x.0, x.1)).collect();
+        let before: Vec<(f64, f64)> = w.iter().map(|x| (x.0, x.2)).collect();
+        let after: Vec<(f64, f64)> = w.iter().map(|x| (x.0, x.3)).collect();
+        html.push_str(&xy(
+            &format!("Window {}: measured vs predicted {quantity}", k + 1),
+            "time (s)",
+            y,
+            &[
+                ("measured", RGBColor(0, 0, 0), &meas),
+                ("nominal model", RGBColor(200, 40, 40), &before),
+                ("with accepted effects", RGBColor(30, 90, 200), &after),
+            ],
+            Style::Lines,
+        )?);
+    }
+    Ok(html)
+}
+
+/// The rows the reader dropped, if any.
+fn dropped_rows(dropped: &[String]) -> String {
+    if dropped.is_empty() {
+        return String::new();
+    }
+    let mut html = String::from("<h2>Dropped rows</h2><ul>");
+    for d in dropped {
+        html.push_str(&format!("<li>{}</li>", esc(d)));
+    }
+    html.push_str("</ul>");
+    html
+}
+
 /// The page around a report's body.
 fn page(body: &str) -> String {
     format!(
@@ -247,30 +283,12 @@ pub fn drive_report(r: &DriveReport, p: &DrivePlotData, log_name: &str) -> Res {
         ],
         Style::Points,
     )?);
-    body.push_str("<h2>Worst windows of the nominal model</h2>");
-    for (k, w) in p.windows.iter().enumerate() {
-        let meas: Vec<(f64, f64)> = w.iter().map(|x| (x.0, x.1)).collect();
-        let before: Vec<(f64, f64)> = w.iter().map(|x| (x.0, x.2)).collect();
-        let after: Vec<(f64, f64)> = w.iter().map(|x| (x.0, x.3)).collect();
-        body.push_str(&xy(
-            &format!("Window {}: measured vs predicted position", k + 1),
-            "time (s)",
-            &format!("position ({pos})"),
-            &[
-                ("measured", RGBColor(0, 0, 0), &meas),
-                ("nominal model", red, &before),
-                ("with accepted effects", blue, &after),
-            ],
-            Style::Lines,
-        )?);
-    }
-    if !r.dropped.is_empty() {
-        body.push_str("<h2>Dropped rows</h2><ul>");
-        for d in &r.dropped {
-            body.push_str(&format!("<li>{}</li>", esc(d)));
-        }
-        body.push_str("</ul>");
-    }
+    body.push_str(&worst_windows(
+        &p.windows,
+        "position",
+        &format!("position ({pos})"),
+    )?);
+    body.push_str(&dropped_rows(&r.dropped));
     for n in &r.notes {
         body.push_str(&format!("<p><i>{}</i></p>", esc(n)));
     }
@@ -384,23 +402,7 @@ pub fn report(r: &Report, p: &PlotData, log_name: &str) -> Res {
         "held-out gain (NRMSE)",
         &ranking,
     )?);
-    body.push_str("<h2>Worst windows of the nominal model</h2>");
-    for (k, w) in p.windows.iter().enumerate() {
-        let meas: Vec<(f64, f64)> = w.iter().map(|x| (x.0, x.1)).collect();
-        let before: Vec<(f64, f64)> = w.iter().map(|x| (x.0, x.2)).collect();
-        let after: Vec<(f64, f64)> = w.iter().map(|x| (x.0, x.3)).collect();
-        body.push_str(&xy(
-            &format!("Window {}: measured vs predicted tilt rate", k + 1),
-            "time (s)",
-            "θ2' (rad/s)",
-            &[
-                ("measured", RGBColor(0, 0, 0), &meas),
-                ("nominal model", red, &before),
-                ("with accepted effects", blue, &after),
-            ],
-            Style::Lines,
-        )?);
-    }
+    body.push_str(&worst_windows(&p.windows, "tilt rate", "θ2' (rad/s)")?);
     body.push_str("<h2>Residual over time</h2>");
     body.push_str(&xy(
         "Tilt-rate prediction error halfway through the horizon",
@@ -486,13 +488,7 @@ pub fn report(r: &Report, p: &PlotData, log_name: &str) -> Res {
         ));
     }
     body.push_str("</ul>");
-    if !r.dropped.is_empty() {
-        body.push_str("<h2>Dropped rows</h2><ul>");
-        for d in &r.dropped {
-            body.push_str(&format!("<li>{}</li>", esc(d)));
-        }
-        body.push_str("</ul>");
-    }
+    body.push_str(&dropped_rows(&r.dropped));
     for n in r.notes.iter().filter(|n| !n.is_empty()) {
         body.push_str(&format!("<p><i>{}</i></p>", esc(n)));
     }
