@@ -382,3 +382,49 @@ fn a_missing_pwm_chip_stops_the_launch_with_what_to_check() {
         "{all}"
     );
 }
+
+/// The robot (no simulator) keeps real time and reads real sensors; the emulated devices are
+/// the real drivers', in lockstep, and never a kernel tree.
+#[test]
+fn the_robot_and_the_emulated_devices_are_refused_where_they_cannot_work() {
+    let err = run_bad(
+        "robot",
+        "[run]\nclock = \"lockstep\"\n[plant]\nimplementation = \"real\"\n[[plant.disturbance]]\nat_s = 1.0\nduration_s = 0.1\ntorque_nm = 1.0\n",
+    );
+    for want in [
+        "line 2, field `run.clock`",
+        "field `sensor.implementation`",
+        "field `plant.disturbance`",
+        "push the robot by hand",
+    ] {
+        assert!(err.contains(want), "{want}: {err}");
+    }
+    let emulated = std::fs::read_to_string("launch/hardware_emulated.toml").unwrap();
+    let err = run_bad(
+        "emu_clock",
+        &emulated.replace("clock = \"lockstep\"", "clock = \"realtime\""),
+    );
+    assert!(
+        err.contains("field `run.clock`") && err.contains("half a write"),
+        "{err}"
+    );
+    let err = run_bad(
+        "emu_mock",
+        &emulated.replace("driver = \"pwm_sysfs\"", "driver = \"mock\""),
+    );
+    assert!(err.contains("field `motor.driver`"), "{err}");
+    let dir = scratch("emu_sys");
+    let file = dir.join("sys.toml");
+    std::fs::write(
+        &file,
+        emulated.replace("/tmp/twip-emulated-robot/pwm", "/sys/class/pwm"),
+    )
+    .unwrap();
+    let out = twip().arg("launch").arg(&file).output().unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("/sys/class/pwm") && err.contains("scratch directory"),
+        "{err}"
+    );
+}

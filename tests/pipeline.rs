@@ -470,3 +470,309 @@ fn the_real_sensor_reads_fake_devices_on_its_own_clock_and_flags_a_rail() {
     assert!(sensor.faults > 0, "{sensor:#?}");
     assert_eq!(sensor.faults, sensor.cycles, "every sample flagged");
 }
+
+/// `launch/hardware_emulated.toml` with its devices in `dir` instead of /tmp.
+fn emulated_robot_launch(dir: &Path) -> std::path::PathBuf {
+    let text = std::fs::read_to_string("launch/hardware_emulated.toml").unwrap();
+    assert!(text.contains("/tmp/twip-emulated-robot"));
+    let file = dir.join("emulated.toml");
+    let devices = dir.join("devices");
+    std::fs::write(
+        &file,
+        text.replace("/tmp/twip-emulated-robot", &devices.display().to_string()),
+    )
+    .unwrap();
+    file
+}
+
+/// The whole loop with the robot's drivers: the real sensor reads the ADC and counter files
+/// the plant writes from its state, the real motor output writes the PWM and direction files
+/// the plant takes its voltages from. It balances through the push as the mock loop does
+/// (the same push, within the ADC's and the PWM's quantisation and the bridges' slew limit),
+/// and repeats bit for bit.
+#[test]
+fn the_real_drivers_balance_the_robot_on_devices_the_plant_emulates() {
+    let dir = scratch("emulated");
+    let file = emulated_robot_launch(&dir);
+    let (out, s) = launch(&file, &[], &dir, "a");
+    assert!(out.status.success(), "{}", text(&out));
+    assert_eq!(s.outcome, Outcome::Completed, "{s:#?}");
+    assert_eq!(s.faults, 0, "{s:#?}");
+    let d = s.motor_driver.as_ref().expect("the motor's driver");
+    assert_eq!(
+        (d.driver.as_str(), d.errors, d.dry_run),
+        ("pwm_sysfs", 0, false)
+    );
+    assert!(d.duty_writes >= 2 * 9_990, "{d:#?}");
+    // Every cycle's voltage came from the files: a wrong sign or scale anywhere in the
+    // emulation or a driver and the robot falls.
+    assert!(s.max_abs_tilt_rad.unwrap() < 0.05, "{s:#?}");
+    let (_, mock) = launch(Path::new("launch/lockstep.toml"), &[], &dir, "mock");
+    let (push, mock_push) = (&s.pushes[0], &mock.pushes[0]);
+    assert!(
+        (push.max_abs_tilt_rad - mock_push.max_abs_tilt_rad).abs()
+            < 0.1 * mock_push.max_abs_tilt_rad,
+        "{push:?} with the real drivers, {mock_push:?} with the mocks"
+    );
+    assert!(push.settle_time_s.is_some(), "{push:?}");
+    let pwm = dir.join("devices/pwm/pwmchip0");
+    for ch in 0..2 {
+        let read = |f: &str| std::fs::read_to_string(pwm.join(format!("pwm{ch}/{f}"))).unwrap();
+        assert_eq!(
+            (read("enable"), read("duty_cycle")),
+            ("0".into(), "0".into())
+        );
+    }
+    let (out, again) = launch(&file, &[], &dir, "b");
+    assert!(out.status.success(), "{}", text(&out));
+    assert_eq!(s.trajectory_digest, again.trajectory_digest);
+    assert_ne!(
+        s.trajectory_digest, mock.trajectory_digest,
+        "the drivers were in the loop"
+    );
+}
+
+/// The emulated robot is the robot's wiring: the same channels, counters, PWM channels,
+/// signs, supply and limits as `launch/hardware.toml` (the roots, direction lines and dry
+/// run aside), so passing on the desktop says something about the file a user takes to the
+/// robot; and `launch/robot_wheels_up.toml` is wired as the robot is.
+#[test]
+fn the_emulated_robot_has_the_robots_wiring() {
+    use twip_components::plan::LaunchFile;
+    let parse = |f: &str| LaunchFile::parse(&std::fs::read_to_string(f).unwrap(), f).unwrap();
+    let (robot, emulated) = (
+        parse("launch/hardware.toml"),
+        parse("launch/hardware_emulated.toml"),
+    );
+    let (mut a, mut b) = (robot.sensor.clone(), emulated.sensor.clone());
+    for s in [&mut a, &mut b] {
+        s.iio.as_mut().unwrap().iio_root = "/".into();
+        s.encoders.as_mut().unwrap().counter_root = "/".into();
+    }
+    assert_eq!(a, b);
+    let (mut a, mut b) = (robot.motor.clone(), emulated.motor.clone());
+    for m in [&mut a, &mut b] {
+        let h = m.hbridge.as_mut().unwrap();
+        h.pwm_root = "/".into();
+        h.dry_run = false;
+        for motor in &mut h.motors {
+            (motor.direction_chip, motor.direction_line) = (None, None);
+            motor.direction_value_file = None;
+        }
+    }
+    assert_eq!(a, b);
+    assert_eq!(robot.controller, emulated.controller);
+    assert_eq!(robot.run.rate_hz, emulated.run.rate_hz);
+    // The robot on its back has the same wiring too (its bridges written, not dry).
+    let wheels_up = parse("launch/robot_wheels_up.toml");
+    assert_eq!(robot.sensor, wheels_up.sensor);
+    let mut m = wheels_up.motor.clone();
+    m.hbridge.as_mut().unwrap().dry_run = true;
+    assert_eq!(robot.motor, m);
+}
+
+/// A fake robot in `dir/devices`: the IMU upright and still (the thesis's neutral voltages at
+/// 0.305 mV per step), the counters at 0, two exported PWM channels and two GPIO value files.
+fn fake_robot(dir: &Path) -> std::path::PathBuf {
+    let root = dir.join("devices");
+    let adc = root.join("iio/iio:device0");
+    std::fs::create_dir_all(&adc).unwrap();
+    for (k, raw) in [(0, 8197), (1, 11475), (2, 8197)] {
+        std::fs::write(adc.join(format!("in_voltage{k}_raw")), format!("{raw}\n")).unwrap();
+    }
+    std::fs::write(adc.join("in_voltage_scale"), "0.305\n").unwrap();
+    for c in 0..2 {
+        let d = root.join(format!("counter/counter{c}/count0"));
+        std::fs::create_dir_all(&d).unwrap();
+        std::fs::write(d.join("count"), "0\n").unwrap();
+    }
+    for ch in 0..2 {
+        let d = root.join(format!("pwm/pwmchip0/pwm{ch}"));
+        std::fs::create_dir_all(&d).unwrap();
+        for f in ["period", "duty_cycle", "enable", "polarity"] {
+            std::fs::write(d.join(f), "").unwrap();
+        }
+        std::fs::write(root.join(format!("gpio{ch}")), "").unwrap();
+    }
+    root
+}
+
+/// The robot's launch file `shipped` pointed at the fake robot `root` (its direction lines
+/// value files), for `duration_s`.
+fn on_fake_robot(shipped: &str, root: &Path, dir: &Path, duration_s: f64) -> std::path::PathBuf {
+    let r = root.display();
+    let text = std::fs::read_to_string(shipped)
+        .unwrap()
+        .replace("/sys/bus/iio/devices", &format!("{r}/iio"))
+        .replace("/sys/bus/counter/devices", &format!("{r}/counter"))
+        .replace("/sys/class/pwm", &format!("{r}/pwm"))
+        .replace("direction_line = 17", "")
+        .replace("direction_line = 27", "")
+        .replacen(
+            "direction_chip = \"/dev/gpiochip0\"",
+            &format!("direction_value_file = \"{r}/gpio0\""),
+            1,
+        )
+        .replacen(
+            "direction_chip = \"/dev/gpiochip0\"",
+            &format!("direction_value_file = \"{r}/gpio1\""),
+            1,
+        );
+    // hardware.toml runs until Ctrl-C, robot_wheels_up.toml for 20 s.
+    let text = text
+        .replace(
+            "# duration_s = 30.0",
+            &format!("duration_s = {duration_s} #"),
+        )
+        .replace("duration_s = 20.0", &format!("duration_s = {duration_s}"));
+    let file = dir.join("robot.toml");
+    std::fs::write(&file, text).unwrap();
+    file
+}
+
+/// On the robot no simulator runs: `launch/hardware.toml` (on a fake tree, its first
+/// power-up dry run) runs the sensor on its own clock for the run's duration and ends there;
+/// the duties are computed, the bridges never written.
+#[test]
+fn the_robot_runs_without_a_simulator_for_its_duration() {
+    let dir = scratch("robot");
+    let root = fake_robot(&dir);
+    let file = on_fake_robot("launch/hardware.toml", &root, &dir, 1.0);
+    let (out, s) = launch(&file, &[], &dir, "robot");
+    assert!(out.status.success(), "{}", text(&out));
+    assert_eq!(s.outcome, Outcome::Completed, "{s:#?}");
+    assert!(s.on_robot);
+    assert!(s.components.iter().all(|c| c.role != "plant"), "{s:#?}");
+    assert!(s.trajectory_digest.is_none());
+    // The launcher ended it at the duration: a second of wall time, at most a second of the
+    // sensor's periods (its clock never runs ahead; a loaded machine makes it miss some).
+    let cycles = s.cycles.unwrap();
+    assert!(cycles > 0 && cycles <= 1_050, "{s:#?}");
+    assert!(s.wall_time_s >= 1.0, "{s:#?}");
+    assert!(
+        s.components.iter().all(|c| c.exit == "exit status: 0"),
+        "{s:#?}"
+    );
+    let d = s.motor_driver.as_ref().unwrap();
+    // The dry run computed the duties (the law ran on the readings) and wrote none.
+    let motor = s.components.iter().find(|c| c.role == "motor").unwrap();
+    assert!(d.dry_run && d.duty_writes > 0, "{d:#?}");
+    assert!(d.duty_writes <= 2 * motor.cycles, "{d:#?} {motor:#?}");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("on the robot"), "{stdout}");
+    for ch in 0..2 {
+        let c = root.join(format!("pwm/pwmchip0/pwm{ch}"));
+        assert_eq!(std::fs::read_to_string(c.join("duty_cycle")).unwrap(), "");
+    }
+}
+
+/// `twip calibrate sensors` on a fake tree (the IMU at rest at its raw values): the
+/// parameter file it writes has the voltages the ADC reads, loads, and keeps every other
+/// line; a second run without --force refuses to replace it.
+#[test]
+fn calibrating_the_sensors_writes_the_neutral_voltages_into_a_parameter_file() {
+    let dir = scratch("calibrate");
+    let root = dir.join("devices");
+    let adc = root.join("iio/iio:device0");
+    std::fs::create_dir_all(&adc).unwrap();
+    for (k, raw) in [(0, 8190), (1, 11490), (2, 8132)] {
+        std::fs::write(adc.join(format!("in_voltage{k}_raw")), format!("{raw}\n")).unwrap();
+    }
+    std::fs::write(adc.join("in_voltage_scale"), "0.305\n").unwrap();
+    for c in 0..2 {
+        let d = root.join(format!("counter/counter{c}/count0"));
+        std::fs::create_dir_all(&d).unwrap();
+        std::fs::write(d.join("count"), "7\n").unwrap();
+    }
+    let r = root.display();
+    let launch_file = dir.join("robot.toml");
+    std::fs::write(
+        &launch_file,
+        std::fs::read_to_string("launch/hardware.toml")
+            .unwrap()
+            .replace("/sys/bus/iio/devices", &format!("{r}/iio"))
+            .replace("/sys/bus/counter/devices", &format!("{r}/counter")),
+    )
+    .unwrap();
+    let out_file = dir.join("my_robot.toml");
+    let calibrate = || {
+        twip()
+            .args(["calibrate", "sensors"])
+            .arg(&launch_file)
+            .args(["--seconds", "1.2", "--out"])
+            .arg(&out_file)
+            .output()
+            .unwrap()
+    };
+    let out = calibrate();
+    assert!(out.status.success(), "{}", text(&out));
+    let written = std::fs::read_to_string(&out_file).unwrap();
+    let p = twip_model::params::Params::from_toml_str(&written, "my_robot.toml").unwrap();
+    let close = |a: f64, b: f64| (a - b).abs() < 1e-6;
+    assert!(
+        close(p.sensors.accel_x_neutral_v, 8190.0 * 0.305e-3),
+        "{written}"
+    );
+    assert!(
+        close(p.sensors.accel_y_at_rest_v, 11490.0 * 0.305e-3),
+        "{written}"
+    );
+    assert!(
+        close(p.sensors.gyro_neutral_v, 8132.0 * 0.305e-3),
+        "{written}"
+    );
+    // Not one step of noise on a fake still ADC.
+    assert_eq!(p.sensors.gyro_noise_v, 0.0);
+    // The rest of the file is the thesis's, comments and all.
+    assert_eq!(p.body, twip_model::params::Params::thesis().body);
+    assert!(written.contains("# Table A.3 and §6.3."), "{written}");
+    assert!(written.contains("twip calibrate sensors"), "{written}");
+    let table = String::from_utf8_lossy(&out.stdout);
+    assert!(table.contains("| gyro | 2.4803 |"), "{table}");
+    let again = calibrate();
+    assert_eq!(again.status.code(), Some(2));
+    assert!(
+        String::from_utf8_lossy(&again.stderr).contains("--force"),
+        "{}",
+        text(&again)
+    );
+}
+
+/// The robot on its back (`launch/robot_wheels_up.toml`, on a fake tree): no simulator, no
+/// balancing law, the script's chirp reaches both bridges as duties (the right one reversed,
+/// as it is mounted), and the recorder logs the voltage the diagnosis needs.
+#[test]
+fn the_wheels_up_robot_drives_the_bridges_with_the_chirp_and_logs_it() {
+    let dir = scratch("wheels_up_robot");
+    let root = fake_robot(&dir);
+    let file = on_fake_robot("launch/robot_wheels_up.toml", &root, &dir, 1.5);
+    let log = dir.join("wheels.csv");
+    let log_arg = log.display().to_string();
+    let (out, s) = launch(&file, &["--record", &log_arg], &dir, "w");
+    assert!(out.status.success(), "{}", text(&out));
+    assert_eq!(s.outcome, Outcome::Completed, "{s:#?}");
+    assert!(s.on_robot);
+    let d = s.motor_driver.as_ref().unwrap();
+    assert!(!d.dry_run && d.errors == 0 && d.duty_writes > 0, "{d:#?}");
+    // 2 N·m at 0.1 Hz rising: about 0.9 s in, 2·sin(2π·0.1·0.9) ≈ 1.0 N·m ≈ 1.6 V of 20 V.
+    assert!(d.max_duty_ns > 2_000 && d.max_duty_ns < 12_000, "{d:#?}");
+    assert_eq!(s.disarm_events, Some(0), "lying on its back is no fall");
+    let csv = std::fs::read_to_string(&log).unwrap();
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let col = header.iter().position(|h| *h == "voltage").unwrap();
+    let v: Vec<f64> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(col).unwrap().parse().unwrap())
+        .collect();
+    assert!(v.len() > 500, "{} rows", v.len());
+    let max = v.iter().cloned().fold(0.0, f64::max);
+    assert!(max > 1.0 && max < 3.2, "largest voltage {max}");
+    for ch in 0..2 {
+        let c = root.join(format!("pwm/pwmchip0/pwm{ch}"));
+        assert_eq!(std::fs::read_to_string(c.join("enable")).unwrap(), "0");
+    }
+    // The left motor forward, the right reversed (mounted mirrored).
+    assert_eq!(std::fs::read_to_string(root.join("gpio0")).unwrap(), "1");
+    assert_eq!(std::fs::read_to_string(root.join("gpio1")).unwrap(), "0");
+}

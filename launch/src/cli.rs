@@ -21,6 +21,13 @@ pub struct Cli {
     pub command: Command,
 }
 
+/// What `twip calibrate` calibrates.
+#[derive(Clone, Copy, ValueEnum)]
+pub enum CalibrateTarget {
+    /// The IMU's neutral voltages and noise, the robot held still and upright.
+    Sensors,
+}
+
 #[derive(Clone, Copy, ValueEnum)]
 pub enum ClockArg {
     Realtime,
@@ -90,6 +97,29 @@ pub enum Command {
         /// not exist yet.
         #[arg(long, value_name = "PATH")]
         out: Option<PathBuf>,
+    },
+    /// Calibrate the robot's sensors: `twip calibrate sensors LAUNCH --out PARAMS`. Hold the
+    /// robot upright and still (wheels off the ground or braked) while it reads the IMU of
+    /// the launch file's [sensor.iio] and the encoders of [sensor.encoders] at the control
+    /// rate; the moments it moved (a mean or spread off the typical 100 ms window's, a wheel
+    /// turning, a faulty reading) are left out. Writes the launch file's parameter file (or
+    /// the built-in one) with the neutral voltages (gyro_neutral_v, accel_x_neutral_v,
+    /// accel_y_at_rest_v) and the noise (gyro_noise_v, accel_noise_v) measured, every other
+    /// line as it was; name it in the launch file's `[run] params`.
+    Calibrate {
+        /// What to calibrate.
+        what: CalibrateTarget,
+        /// Launch file with the real sensor's wiring (e.g. launch/hardware.toml).
+        file: PathBuf,
+        /// Seconds of readings.
+        #[arg(long, default_value_t = 5.0, value_name = "SECONDS")]
+        seconds: f64,
+        /// The parameter file to write (must not exist, unless --force).
+        #[arg(long, value_name = "PATH")]
+        out: PathBuf,
+        /// Replace --out if it exists.
+        #[arg(long)]
+        force: bool,
     },
     /// Validate a launch file (and its parameter file and control-law design) without starting
     /// anything; prints the resolved plan as JSON.
@@ -339,6 +369,7 @@ impl Command {
             Command::Launch { .. } => "launch".into(),
             Command::Simulate { .. } => "simulate".into(),
             Command::Check { .. } => "check".into(),
+            Command::Calibrate { .. } => "calibrate sensors".into(),
             Command::Design { .. } => "design".into(),
             Command::Reproduce { .. } => "reproduce".into(),
             Command::Diagnose {

@@ -3,6 +3,7 @@
 //! each command has its own module.
 
 mod bench;
+mod calibrate;
 mod cli;
 mod component;
 mod design;
@@ -16,7 +17,7 @@ mod simulate;
 mod stale;
 
 use clap::Parser;
-use cli::{Cli, ClockArg, Command};
+use cli::{CalibrateTarget, Cli, ClockArg, Command};
 use std::process::ExitCode;
 use twip_components::plan::Clock;
 
@@ -105,6 +106,13 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             duration,
             out.as_deref(),
         )),
+        Command::Calibrate {
+            what: CalibrateTarget::Sensors,
+            file,
+            seconds,
+            out,
+            force,
+        } => bad_input(calibrate::sensors(&file, seconds, &out, force)),
         Command::Check { file } => {
             let plan =
                 launcher::resolve(&file, None, None, "twipcheck_").map_err(Failure::bad_input)?;

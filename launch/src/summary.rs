@@ -37,11 +37,14 @@ pub struct LiveStatus {
     rate_hz: f64,
     prev_plant: Option<(u64, u64)>,
     printed: bool,
+    /// The control rate: a sensor's cycles over it are the robot's time.
+    period_hz: f64,
 }
 
 impl LiveStatus {
-    pub fn new(_plan: &Plan, enabled: bool) -> Self {
+    pub fn new(plan: &Plan, enabled: bool) -> Self {
         LiveStatus {
+            period_hz: plan.launch.run.rate_hz,
             latest: [None; 7],
             enabled,
             tty: std::io::stderr().is_terminal(),
@@ -76,8 +79,14 @@ impl LiveStatus {
         if let Some(p) = get(Role::Plant) {
             parts.push(format!("t {:7.2} s", p.sim_time_s));
             parts.push(format!("tilt {:+.4} rad", p.tilt_rad));
+        } else if let Some(sensor) = get(Role::Sensor) {
+            // On the robot: its own cycles, and the tilt as estimated.
+            parts.push(format!("t {:7.2} s", sensor.cycles as f64 / self.period_hz));
+            if let Some(e) = get(Role::Estimator).filter(|e| e.tilt_rad.is_finite()) {
+                parts.push(format!("tilt {:+.4} rad (estimated)", e.tilt_rad));
+            }
         }
-        if let Some(c) = get(Role::Controller) {
+        if let Some(c) = get(Role::Controller).filter(|c| c.torque_nm.is_finite()) {
             parts.push(format!("torque {:+.3} N·m", c.torque_nm));
         }
         if self.rate_hz.is_finite() {
@@ -222,6 +231,10 @@ pub struct Summary {
     pub outcome: Outcome,
     pub clock: String,
     pub rate_hz: f64,
+    /// The robot itself ran, no simulator (`[plant] implementation = "real"`): the cycles are
+    /// the sensor's, and no trajectory figures exist.
+    #[serde(default)]
+    pub on_robot: bool,
     pub cycles: Option<u64>,
     pub sim_time_s: Option<f64>,
     pub wall_time_s: f64,
@@ -416,7 +429,10 @@ impl Summary {
             outcome,
             clock: plan.clock().name().into(),
             rate_hz: plan.launch.run.rate_hz,
-            cycles: p.map(|p| p.steps),
+            on_robot: !plan.has_role(Role::Plant),
+            cycles: p
+                .map(|p| p.steps)
+                .or_else(|| of_role(Role::Sensor).map(|r| r.cycles).max()),
             sim_time_s: p.map(|p| p.sim_time_s),
             wall_time_s: wall_s,
             real_time_factor: p.filter(|_| wall_s > 0.0).map(|p| p.sim_time_s / wall_s),
@@ -463,18 +479,28 @@ impl Summary {
             Outcome::Failed(why) => format!("FAILED: {why}"),
         };
         let na = || "n/a".to_string();
-        println!(
-            "twip: {how}: {} simulated in {:.2} s wall ({}), {} clock at {} Hz",
-            self.sim_time_s
-                .map(|t| format!("{t:.3} s"))
-                .unwrap_or_else(na),
-            self.wall_time_s,
-            self.real_time_factor
-                .map(|f| format!("{f:.1}× real time"))
-                .unwrap_or_else(na),
-            self.clock,
-            self.rate_hz
-        );
+        if self.on_robot {
+            let cycles = self.cycles.unwrap_or(0);
+            println!(
+                "twip: {how}: {:.2} s on the robot ({cycles} cycles at {} Hz), {:.2} s wall",
+                cycles as f64 / self.rate_hz,
+                self.rate_hz,
+                self.wall_time_s,
+            );
+        } else {
+            println!(
+                "twip: {how}: {} simulated in {:.2} s wall ({}), {} clock at {} Hz",
+                self.sim_time_s
+                    .map(|t| format!("{t:.3} s"))
+                    .unwrap_or_else(na),
+                self.wall_time_s,
+                self.real_time_factor
+                    .map(|f| format!("{f:.1}× real time"))
+                    .unwrap_or_else(na),
+                self.clock,
+                self.rate_hz
+            );
+        }
         if let (Some(max), Some(rms)) = (self.max_abs_tilt_rad, self.rms_tilt_rad) {
             println!("  tilt      max |θ2| {max:.4} rad   RMS {rms:.4} rad");
         }

@@ -317,7 +317,7 @@ impl DirectionLine for AnyDirectionLine {
 /// Outside sysfs (a test's fake tree of ordinary files) the file is also truncated first,
 /// so that it holds exactly the last value.
 #[derive(Debug)]
-struct AttributeFile {
+pub(crate) struct AttributeFile {
     file: std::fs::File,
     path: PathBuf,
     sysfs: bool,
@@ -340,7 +340,7 @@ fn device_error(path: &Path, what: &str, e: &std::io::Error) -> Error {
 }
 
 impl AttributeFile {
-    fn open(path: PathBuf) -> Result<Self> {
+    pub(crate) fn open(path: PathBuf) -> Result<Self> {
         let file = std::fs::OpenOptions::new()
             .write(true)
             .open(&path)
@@ -352,7 +352,7 @@ impl AttributeFile {
         })
     }
 
-    fn store(&self, value: &[u8]) -> Result<()> {
+    pub(crate) fn store(&self, value: &[u8]) -> Result<()> {
         use std::os::unix::fs::FileExt;
         if !self.sysfs {
             self.file
@@ -365,16 +365,26 @@ impl AttributeFile {
     }
 
     /// Stores a number, formatted on the stack (no allocation in the control cycle).
-    fn store_u64(&self, mut v: u64) -> Result<()> {
-        let mut buf = [0u8; 20];
+    fn store_u64(&self, v: u64) -> Result<()> {
+        self.store_i64(v as i64)
+    }
+
+    /// Stores a signed number, formatted on the stack.
+    pub(crate) fn store_i64(&self, v: i64) -> Result<()> {
+        let mut buf = [0u8; 21];
         let mut at = buf.len();
+        let mut m = v.unsigned_abs();
         loop {
             at -= 1;
-            buf[at] = b'0' + (v % 10) as u8;
-            v /= 10;
-            if v == 0 {
+            buf[at] = b'0' + (m % 10) as u8;
+            m /= 10;
+            if m == 0 {
                 break;
             }
+        }
+        if v < 0 {
+            at -= 1;
+            buf[at] = b'-';
         }
         self.store(&buf[at..])
     }
@@ -510,6 +520,9 @@ pub struct HBridgeMotorDriver<L: DirectionLine = AnyDirectionLine> {
     max_step_v: f64,
     period_s: f64,
     last_apply: Option<std::time::Instant>,
+    /// Lockstep: time is the loop's, one period per command, whatever the wall clock did
+    /// (the slew must not depend on how loaded the machine is, or no run repeats).
+    per_command_slew: bool,
     /// Duty values written (or computed, in a dry run), and the largest, ns.
     pub duty_writes: u64,
     pub max_duty_ns: u64,
@@ -571,11 +584,19 @@ impl<L: DirectionLine> HBridgeMotorDriver<L> {
             max_step_v: cfg.slew_v_per_s * period_s,
             period_s,
             last_apply: None,
+            per_command_slew: false,
             cfg,
             bridges,
             duty_writes: 0,
             max_duty_ns: 0,
         })
+    }
+
+    /// Slews one period's step per command (the lockstep clock's time), not per wall-clock
+    /// time elapsed.
+    pub fn with_per_command_slew(mut self) -> Self {
+        self.per_command_slew = true;
+        self
     }
 
     /// Computing only, writing nothing?
@@ -655,6 +676,7 @@ impl<L: DirectionLine> HBridgeMotorDriver<L> {
         // queued behind a stall and applied back to back move the voltage by one step, not
         // by one step each.
         let max_step_v = match self.last_apply {
+            Some(_) if self.per_command_slew => self.max_step_v,
             Some(t) => {
                 self.max_step_v * (now.duration_since(t).as_secs_f64() / self.period_s).min(1.0)
             }
@@ -799,6 +821,25 @@ mod tests {
         assert!(e.contains("non-finite"), "{e}");
         assert_eq!(read(&root, 0, "duty_cycle"), "0");
         assert_eq!(read(&root, 0, "enable"), "0");
+    }
+
+    /// In lockstep the loop's time is one period per command, however long the wall clock
+    /// took between them: the same run slews the same way on a loaded machine.
+    #[test]
+    fn in_lockstep_every_command_slews_one_period_whatever_the_wall_clock() {
+        let root = fake_tree("lockstep_slew");
+        let mut d = HBridgeMotorDriver::<FakeLine>::with_lines(config(&root), 1e-3, [None, None])
+            .unwrap()
+            .with_per_command_slew();
+        let t0 = std::time::Instant::now();
+        d.apply_at([12.0, 12.0], t0).unwrap();
+        assert_eq!(d.outputs()[0].voltage_v, 4.0);
+        // Back to back (the same instant), then after a 50 ms stall: one step each.
+        d.apply_at([12.0, 12.0], t0).unwrap();
+        assert_eq!(d.outputs()[0].voltage_v, 8.0);
+        d.apply_at([0.0, 0.0], t0 + std::time::Duration::from_millis(50))
+            .unwrap();
+        assert_eq!(d.outputs()[0].voltage_v, 4.0);
     }
 
     #[test]

@@ -251,10 +251,11 @@ impl MotorStage<AnyMotorDriver> {
                     ));
                 };
                 h.resolve_paths(|p| plan.resolve_path(p));
-                AnyMotorDriver::HBridge(Box::new(hbridge::HBridgeMotorDriver::open(
-                    h,
-                    plan.period_s(),
-                )?))
+                let mut driver = hbridge::HBridgeMotorDriver::open(h, plan.period_s())?;
+                if plan.clock() == crate::plan::Clock::Lockstep {
+                    driver = driver.with_per_command_slew();
+                }
+                AnyMotorDriver::HBridge(Box::new(driver))
             }
             (i, _) => {
                 return Err(Error::Config(format!(

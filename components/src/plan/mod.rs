@@ -108,8 +108,18 @@ impl Plan {
     }
 
     /// Whether the launch runs this role (the recorder only when it has a file).
+    /// Whether the run has a process of `role`: a recorder only with a file to write, a
+    /// plant simulator only off the robot (`[plant] implementation = "real"` is the robot
+    /// itself).
     pub fn has_role(&self, role: Role) -> bool {
-        role != Role::Recorder || self.launch.recorder.file.is_some()
+        match role {
+            Role::Recorder => self.launch.recorder.file.is_some(),
+            Role::Plant => {
+                self.launch.plant.implementation != Implementation::Real
+                    || self.launch.plant.executable.is_some()
+            }
+            _ => true,
+        }
     }
 
     pub fn resolve_path(&self, p: &Path) -> PathBuf {

@@ -197,6 +197,13 @@ pub struct PlantConfig {
     /// drive (`twip diagnose LOG --model launch/drives/thesis_wheels.toml
     /// --columns position=encoder_angle`).
     pub wheels_up: bool,
+    /// Emulate the robot's devices for the real drivers (lockstep only): each cycle the
+    /// plant writes the IMU's ADC inputs and the encoder counts into the files the real
+    /// sensor (driver "iio") reads, and takes the motor voltages from the PWM and direction
+    /// files the real motor output (driver "pwm_sysfs") writes. The files live at the roots
+    /// of `[sensor.iio]`, `[sensor.encoders]` and `[motor.hbridge]` (never under /sys or
+    /// /dev); the launcher makes them at start.
+    pub emulate_devices: bool,
     /// |θ2| below which the robot counts as settled after a push, rad.
     pub settle_band_rad: f64,
     pub disturbance: Vec<Disturbance>,
@@ -213,6 +220,7 @@ impl Default for PlantConfig {
             back_emf: true,
             substeps: 1,
             wheels_up: false,
+            emulate_devices: false,
             settle_band_rad: 0.01,
             disturbance: vec![],
         }

@@ -68,10 +68,10 @@ impl LaunchFile {
                         "driver \"iio\" needs the sensors' wiring: a [sensor.iio] table (device, accel_x_channel, accel_y_channel, gyro_channel) and a [sensor.encoders] table (max_counts_per_period and two [[sensor.encoders.encoders]] with counter and count)".into(),
                     ));
                 }
-                if self.run.clock != Clock::Realtime {
+                if self.run.clock != Clock::Realtime && !self.plant.emulate_devices {
                     bad.push(Problem::at(
                         vec!["run", "clock"],
-                        "the real sensor keeps its own time: it runs with clock = \"realtime\" (the lockstep clock is the plant simulator's)".into(),
+                        "the real sensor keeps its own time: it runs with clock = \"realtime\" (the lockstep clock is the plant simulator's), or in lockstep on devices the plant emulates ([plant] emulate_devices = true)".into(),
                     ));
                 }
                 // Its cycles are its own: a second instance would count from 0 while the
@@ -100,6 +100,109 @@ impl LaunchFile {
                     i.name()
                 ),
             )),
+        }
+    }
+
+    /// `[plant] implementation = "real"`: the robot itself is the plant, no simulator runs.
+    fn check_robot(&self, bad: &mut Vec<Problem>) {
+        let p = &self.plant;
+        if p.implementation != Implementation::Real || p.executable.is_some() {
+            return;
+        }
+        let mut no = |path: Vec<&str>, why: &str| {
+            bad.push(Problem::at(
+                path,
+                format!(
+                    "on the robot ([plant] implementation = \"real\": no simulator runs), {why}"
+                ),
+            ))
+        };
+        if self.run.clock != Clock::Realtime {
+            no(
+                vec!["run", "clock"],
+                "the clock is \"realtime\" (lockstep is the plant simulator's clock)",
+            );
+        }
+        if self.sensor.implementation != Implementation::Real && self.sensor.executable.is_none() {
+            no(
+                vec!["sensor", "implementation"],
+                "the sensor is the real one (implementation = \"real\", driver = \"iio\"): the mock reads the simulator's state",
+            );
+        }
+        if p.emulate_devices {
+            no(
+                vec!["plant", "emulate_devices"],
+                "the devices are real: only the simulator emulates them",
+            );
+        }
+        if !p.disturbance.is_empty() {
+            no(
+                vec!["plant", "disturbance"],
+                "pushes are the simulator's: push the robot by hand",
+            );
+        }
+        if p.wheels_up {
+            no(
+                vec!["plant", "wheels_up"],
+                "a robot on a stand is a robot on a stand: the setting is the simulator's (launch/robot_wheels_up.toml lays the robot on its back)",
+            );
+        }
+    }
+
+    /// The plant's emulation of the robot's devices: for the real drivers, in lockstep.
+    fn check_device_emulation(&self, bad: &mut Vec<Problem>) {
+        use super::roles::{MotorDriverKind, SensorDriverKind};
+        if !self.plant.emulate_devices {
+            return;
+        }
+        let mut no = |path: Vec<&str>, why: &str| {
+            bad.push(Problem::at(
+                path,
+                format!("with [plant] emulate_devices = true, {why}"),
+            ))
+        };
+        if self.run.clock != Clock::Lockstep {
+            no(
+                vec!["run", "clock"],
+                "the clock is \"lockstep\" (the plant writes the sensor's files before the sensor reads them, and reads the bridges' after they are written; on its own clock a read could see half a write)",
+            );
+        }
+        let s = &self.sensor;
+        if s.executable.is_some()
+            || s.implementation != Implementation::Real
+            || s.driver_kind() != SensorDriverKind::Iio
+        {
+            no(
+                vec!["sensor", "driver"],
+                "the sensor is the real one (implementation = \"real\", driver = \"iio\"): the emulated devices are its",
+            );
+        }
+        let m = &self.motor;
+        if m.executable.is_some()
+            || m.implementation != Implementation::Real
+            || m.driver_kind() != MotorDriverKind::PwmSysfs
+        {
+            no(
+                vec!["motor", "driver"],
+                "the motor output is the real one (implementation = \"real\", driver = \"pwm_sysfs\"): the emulated bridges are its",
+            );
+        }
+        if let Some(h) = &m.hbridge {
+            if h.dry_run {
+                no(
+                    vec!["motor", "hbridge", "dry_run"],
+                    "the bridges are written (a dry run writes no duty: the emulated motors would never turn)",
+                );
+            }
+            for (k, motor) in h.motors.iter().enumerate() {
+                if motor.direction_value_file.is_none() {
+                    let k = k.to_string();
+                    no(
+                        vec!["motor", "hbridge", "motors", &k],
+                        "each motor's direction is a `direction_value_file` (a file stands in for a GPIO value file, not for the GPIO character device)",
+                    );
+                }
+            }
         }
     }
 
@@ -171,20 +274,14 @@ impl LaunchFile {
         }
         self.check_motor_driver(&mut bad);
         self.check_sensor_driver(&mut bad);
+        self.check_device_emulation(&mut bad);
         if self.recorder.implementation != Implementation::Real {
             bad.push(Problem::at(
                 vec!["recorder", "implementation"],
                 "the recorder exists only as \"real\"".into(),
             ));
         }
-        if self.plant.implementation == Implementation::Real {
-            bad.push(Problem::at(
-                vec!["plant", "implementation"],
-                "the plant simulator exists only as \"mock\" (on the robot there is no plant \
-                 process: the robot is the plant)"
-                    .into(),
-            ));
-        }
+        self.check_robot(&mut bad);
         if self.sensor.noise_scale < 0.0 || !self.sensor.noise_scale.is_finite() {
             bad.push(Problem::at(
                 vec!["sensor", "noise_scale"],

@@ -1,6 +1,7 @@
 //! The plant simulator (desktop only): integrates the nonlinear model with the DC motors
 //! under voltage drive, applies the launch file's pushes, and is the clock of the loop.
 
+pub mod devices;
 pub mod node;
 
 use crate::plan::{Disturbance, PlantConfig};

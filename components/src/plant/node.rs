@@ -8,6 +8,7 @@
 //! (see `twip_interfaces::GATE_KEY`) until the launcher has the new instance ready.
 
 use super::PlantSimulator;
+use super::devices::EmulatedDevices;
 use crate::plan::Clock;
 use crate::runtime::{
     Context, FinalReport, Input, LOCKSTEP_SIDE_WAIT, LOCKSTEP_STALL, MAX_LATE_CYCLES, Output,
@@ -43,6 +44,8 @@ struct Loop<S: Service> {
     /// simulated H-bridge's own loss-of-command cut-off, so a motor-output process that dies
     /// (or whose last 0 V sample is lost as it exits) cannot leave a voltage applied.
     actuator_timeout_cycles: u64,
+    /// The robot's devices, when the real drivers run in the loop (`emulate_devices`).
+    devices: Option<EmulatedDevices>,
 }
 
 impl<S: Service> Loop<S> {
@@ -53,6 +56,10 @@ impl<S: Service> Loop<S> {
         if self.final_step == Some(self.sim.step_index()) {
             // The last state of the run: downstream stops expecting input after it.
             s.header.flags |= FLAG_FINAL;
+        }
+        if let Some(d) = self.devices.as_mut() {
+            // Before the sample wakes the sensor: it reads what this state makes it read.
+            d.write_sensors(&s);
         }
         self.state_out.publish(&mut s);
     }
@@ -78,6 +85,10 @@ impl<S: Service> Loop<S> {
     }
 
     fn step(&mut self) {
+        if let Some(d) = self.devices.as_mut() {
+            // The motor sample says the cycle's command is out; the bridges say what it is.
+            self.voltage = d.motor_voltages();
+        }
         self.sim.step(self.voltage);
     }
 
@@ -296,6 +307,11 @@ where
         next_status_ns: 0,
         final_step: steps,
         actuator_timeout_cycles: plan.launch.motor.watchdog_periods as u64,
+        devices: if plan.launch.plant.emulate_devices {
+            Some(EmulatedDevices::open(&plan)?)
+        } else {
+            None
+        },
     };
     // With a recorder in lockstep, step k also waits for the row of cycle k to be written.
     let (ack_listener, mut ack_rx) =
@@ -498,7 +514,12 @@ where
     plant.late_commands = lp.late;
     plant.late_cycles = lp.late_cycles;
     plant.overruns = lp.overruns;
+    let device_errors = lp
+        .devices
+        .as_ref()
+        .map_or(0, |d| d.write_errors + d.read_errors);
     Ok(FinalReport {
+        faults: device_errors,
         role: ctx.role.name().into(),
         instance: ctx.instance,
         pid: std::process::id(),

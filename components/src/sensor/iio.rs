@@ -22,13 +22,13 @@ use twip_interfaces::{FLAG_FAULT, SensorReading};
 /// A device attribute kept open and read with one `pread` at offset 0 per sample (sysfs
 /// makes a fresh value for every read from the start).
 #[derive(Debug)]
-struct Attribute {
+pub(crate) struct Attribute {
     file: std::fs::File,
     path: PathBuf,
 }
 
 impl Attribute {
-    fn open(path: PathBuf, what: &str) -> Result<Self> {
+    pub(crate) fn open(path: PathBuf, what: &str) -> Result<Self> {
         let file = std::fs::File::open(&path).map_err(|e| Error::Device {
             device: path.display().to_string(),
             message: if e.kind() == std::io::ErrorKind::PermissionDenied {
@@ -40,20 +40,23 @@ impl Attribute {
         Ok(Attribute { file, path })
     }
 
-    /// The integer the attribute holds (no allocation).
-    fn read_i64(&self) -> Result<i64> {
+    /// What the attribute holds, up to `buf`'s length, surrounding whitespace cut.
+    pub(crate) fn read_word<'b>(&self, buf: &'b mut [u8]) -> Result<&'b [u8]> {
         use std::os::unix::fs::FileExt;
-        let mut buf = [0u8; 32];
-        let n = self.file.read_at(&mut buf, 0).map_err(|e| Error::Device {
+        let n = self.file.read_at(buf, 0).map_err(|e| Error::Device {
             device: self.path.display().to_string(),
             message: format!("cannot read: {e}"),
         })?;
-        parse_i64(&buf[..n]).ok_or_else(|| Error::Device {
+        Ok(buf[..n].trim_ascii())
+    }
+
+    /// The integer the attribute holds (no allocation).
+    pub(crate) fn read_i64(&self) -> Result<i64> {
+        let mut buf = [0u8; 32];
+        let word = self.read_word(&mut buf)?;
+        parse_i64(word).ok_or_else(|| Error::Device {
             device: self.path.display().to_string(),
-            message: format!(
-                "not an integer: {:?}",
-                String::from_utf8_lossy(&buf[..n]).trim()
-            ),
+            message: format!("not an integer: {:?}", String::from_utf8_lossy(word)),
         })
     }
 }

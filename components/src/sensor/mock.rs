@@ -25,6 +25,17 @@ impl SimulatedImuEncoder {
         }
     }
 
+    /// The sensors of `plan`'s robot as they are (their height and scale, their gyro bias),
+    /// not as the parameter file says.
+    pub fn from_plan(plan: &crate::plan::Plan) -> Self {
+        SimulatedImuEncoder::new(
+            plan.effects.actual_params(&plan.params),
+            plan.launch.run.seed,
+            plan.launch.sensor.noise_scale,
+        )
+        .with_gyro_bias(plan.effects.gyro_bias.map(|g| g.bias).unwrap_or(0.0))
+    }
+
     /// A gyro that reads `bias` rad/s when at rest (an unmodelled effect).
     pub fn with_gyro_bias(mut self, bias: f64) -> Self {
         self.gyro_bias = bias;

@@ -7,6 +7,7 @@
 //! [`SimulatedImuEncoder`] computes the readings from the simulator's true state, woken by
 //! the plant's sample.
 
+pub mod calibration;
 pub mod iio;
 mod mock;
 pub mod node;
@@ -38,15 +39,7 @@ impl SensorStage {
                 "the real sensor (driver \"iio\") reads the robot's devices on its own clock: it runs in `twip launch` with clock = \"realtime\", not in a headless simulation".into(),
             ));
         }
-        Ok(SensorStage(
-            // The sensors as they are (their height and scale), not as the file says.
-            SimulatedImuEncoder::new(
-                plan.effects.actual_params(&plan.params),
-                plan.launch.run.seed,
-                cfg.noise_scale,
-            )
-            .with_gyro_bias(plan.effects.gyro_bias.map(|g| g.bias).unwrap_or(0.0)),
-        ))
+        Ok(SensorStage(SimulatedImuEncoder::from_plan(plan)))
     }
 }
 

@@ -1,10 +1,11 @@
 //! Sensor acquisition process. The mock wakes on the plant's true state; the real sensor
 //! (driver `iio`) starts each cycle itself, reading its devices on absolute deadlines, and
-//! publishes raw readings.
+//! publishes raw readings; in lockstep it reads the devices the plant emulates when the
+//! plant's state says they hold the cycle's values.
 
 use super::SensorStage;
 use super::iio::IioImuCounterEncoders;
-use crate::plan::{Implementation, SensorDriverKind};
+use crate::plan::{Clock, Implementation, SensorDriverKind};
 use crate::runtime::{Context, Emit, FinalReport, Source, Stage, run_source, run_stage};
 use crate::{Error, Result};
 use iceoryx2::port::listener::Listener;
@@ -32,10 +33,8 @@ struct DeviceSensor {
     faulty: u64,
 }
 
-impl Source for DeviceSensor {
-    type Out = SensorReading;
-
-    fn produce(&mut self, _cycle: u64, out: &mut SensorReading) -> Emit {
+impl DeviceSensor {
+    fn read(&mut self, out: &mut SensorReading) -> Emit {
         if let Err(e) = self.devices.read(out) {
             // A failing device fails every period: one line, not a thousand a second.
             if self.errors == 0 {
@@ -49,6 +48,31 @@ impl Source for DeviceSensor {
         // A faulty sample goes out flagged (its values the last good ones): the estimator
         // predicts through it and the safety envelope counts it.
         Emit::Publish
+    }
+}
+
+impl Source for DeviceSensor {
+    type Out = SensorReading;
+
+    fn produce(&mut self, _cycle: u64, out: &mut SensorReading) -> Emit {
+        self.read(out)
+    }
+
+    fn faults(&self) -> u64 {
+        self.faulty
+    }
+}
+
+/// In lockstep, the devices are the plant's emulation (`[plant] emulate_devices`): the
+/// sensor reads them when the plant's state says they hold the cycle's values, and ignores
+/// the state itself.
+impl Stage for DeviceSensor {
+    type In = PlantState;
+    type Out = SensorReading;
+    const ORIGINATES: bool = true;
+
+    fn process(&mut self, _emulated: &PlantState, out: &mut SensorReading) -> Emit {
+        self.read(out)
     }
 
     fn faults(&self) -> u64 {
@@ -69,16 +93,20 @@ where
         };
         imu.iio_root = ctx.plan.resolve_path(&imu.iio_root);
         enc.counter_root = ctx.plan.resolve_path(&enc.counter_root);
-        let devices = IioImuCounterEncoders::open(&imu, &enc)?;
-        return run_source(
-            ctx,
-            topics::SENSOR_READING,
-            DeviceSensor {
-                devices,
-                errors: 0,
-                faulty: 0,
-            },
-        );
+        let sensor = DeviceSensor {
+            devices: IioImuCounterEncoders::open(&imu, &enc)?,
+            errors: 0,
+            faulty: 0,
+        };
+        return match ctx.plan.clock() {
+            Clock::Realtime => run_source(ctx, topics::SENSOR_READING, sensor),
+            Clock::Lockstep => run_stage(
+                ctx,
+                topics::PLANT_STATE,
+                Some(topics::SENSOR_READING),
+                sensor,
+            ),
+        };
     }
     let stage = SensorStage::from_plan(&ctx.plan)?;
     run_stage(

@@ -281,8 +281,11 @@ struct Launch {
     /// Instances seen on the status topic that this launcher did not start (by hand).
     unmanaged: BTreeMap<u32, (ComponentStatus, Instant)>,
     plant_holding: bool,
-    /// The plant ran to the end of the run's duration.
-    plant_completed: bool,
+    /// The run's duration is up: the plant ran to its end (or, on the robot, where no plant
+    /// process runs, the launcher's clock did).
+    duration_done: bool,
+    /// On the robot: when the run's duration is up.
+    robot_end: Option<Instant>,
     outcome: Option<Outcome>,
     started: Instant,
     next_liveness: Instant,
@@ -308,13 +311,20 @@ pub fn launch(file: &Path, opts: &Options) -> Result<ExitCode, String> {
             .map_err(|e| e.to_string())?;
         plan.launch.recorder.file = Some(abs);
     }
-    if plan.launch.sensor.implementation == twip_components::plan::Implementation::Real
+    if plan.launch.plant.emulate_devices {
+        // Before any driver opens a device: the files the drivers find at start.
+        twip_components::plant::devices::create_tree(&plan).map_err(|e| e.to_string())?;
+        tracing::info!(
+            "the plant emulates the robot's devices: the real sensor and motor output run on its files"
+        );
+    } else if plan.launch.sensor.implementation == twip_components::plan::Implementation::Real
         && plan.launch.sensor.executable.is_none()
+        && plan.has_role(Role::Plant)
     {
         // No plant writes the real sensor's devices yet: the simulator still runs (it keeps
         // the run's duration), but the loop reads the robot, not it.
         tracing::warn!(
-            "the sensor is real: the plant simulator runs beside the loop, not in it; its tilt and torque figures describe a robot nobody controls"
+            "the sensor is real: the plant simulator runs beside the loop, not in it; its tilt and torque figures describe a robot nobody controls (on the robot, [plant] implementation = \"real\" runs no simulator)"
         );
     }
     let run_dir = RunDir(stale::run_dir_for(pid));
@@ -465,7 +475,8 @@ impl Launch {
             next_scheduled: 0,
             unmanaged: BTreeMap::new(),
             plant_holding: false,
-            plant_completed: false,
+            duration_done: false,
+            robot_end: None,
             outcome: None,
             started: Instant::now(),
             next_liveness: Instant::now() + LIVENESS_PERIOD,
@@ -586,7 +597,20 @@ impl Launch {
 
     /// The main loop, until the run completes, fails or is interrupted.
     fn supervise(&mut self) -> Outcome {
+        if !self.plan.has_role(Role::Plant)
+            && let Some(d) = self.plan.launch.run.duration_s
+        {
+            // No plant ends the run: the robot runs for the duration from here, every
+            // component ready.
+            self.robot_end = Some(Instant::now() + Duration::from_secs_f64(d));
+        }
         loop {
+            if let Some(end) = self.robot_end
+                && Instant::now() >= end
+            {
+                self.duration_done = true;
+                self.outcome.get_or_insert(Outcome::Completed);
+            }
             if let Some(o) = self.outcome.take() {
                 return o;
             }
@@ -621,6 +645,9 @@ impl Launch {
             }
         }
         at = at.min(self.next_liveness);
+        if let Some(end) = self.robot_end {
+            at = at.min(end);
+        }
         if self.swap.is_some() || self.next_scheduled < self.plan.launch.swap.len() {
             // Swap progress is read from status samples (10 Hz); this is only a backstop.
             at = at.min(now + Duration::from_millis(100));
@@ -791,7 +818,7 @@ impl Launch {
         }
         // The plant ends the run when its duration is up.
         if role == Role::Plant && status.success() && self.plan.launch.run.duration_s.is_some() {
-            self.plant_completed = true;
+            self.duration_done = true;
             self.outcome.get_or_insert(Outcome::Completed);
             return;
         }
@@ -1489,7 +1516,7 @@ impl Launch {
         // cycles): record it; one that was not is refused.
         let mut now = self.current_cycle();
         if let Some(d) = self.plan.launch.run.duration_s
-            && self.plant_completed
+            && self.duration_done
         {
             now = now.max(self.plan.cycle_at(d));
         }
