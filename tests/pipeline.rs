@@ -526,6 +526,7 @@ fn the_real_drivers_balance_the_robot_on_devices_the_plant_emulates() {
     let (out, again) = launch(&file, &[], &dir, "b");
     assert!(out.status.success(), "{}", text(&out));
     assert_eq!(s.trajectory_digest, again.trajectory_digest);
+    assert!(s.silent_encoders.is_empty(), "the emulated wheels turned");
     assert_ne!(
         s.trajectory_digest, mock.trajectory_digest,
         "the drivers were in the loop"
@@ -772,6 +773,16 @@ fn the_wheels_up_robot_drives_the_bridges_with_the_chirp_and_logs_it() {
         let c = root.join(format!("pwm/pwmchip0/pwm{ch}"));
         assert_eq!(std::fs::read_to_string(c.join("enable")).unwrap(), "0");
     }
+    // The fake counters never moved while the bridges were driven: named.
+    assert_eq!(
+        s.silent_encoders,
+        vec!["counter0/count0".to_string(), "counter1/count0".to_string()]
+    );
+    assert!(
+        String::from_utf8_lossy(&out.stdout).contains("encoder counter0/count0 never counted"),
+        "{}",
+        text(&out)
+    );
     // The left motor forward, the right reversed (mounted mirrored).
     assert_eq!(std::fs::read_to_string(root.join("gpio0")).unwrap(), "1");
     assert_eq!(std::fs::read_to_string(root.join("gpio1")).unwrap(), "0");

@@ -1073,6 +1073,10 @@ pub struct FinalReport {
     /// Motor output: what its driver did.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub motor_driver: Option<MotorDriverFigures>,
+    /// The real sensor: each encoder's counter (`counterN/countM`), and whether it ever
+    /// changed during the run.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub encoders: Vec<(String, bool)>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub recorded_rows: Option<u64>,
     /// Motor output: every change of the torque command's source it acted on.

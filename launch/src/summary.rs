@@ -235,6 +235,10 @@ pub struct Summary {
     /// the sensor's, and no trajectory figures exist.
     #[serde(default)]
     pub on_robot: bool,
+    /// The real sensor's encoders that never counted while the H-bridges were driven (a
+    /// wiring fault, a disabled or wrong counter, a wheel that cannot turn).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub silent_encoders: Vec<String>,
     pub cycles: Option<u64>,
     pub sim_time_s: Option<f64>,
     pub wall_time_s: f64,
@@ -430,6 +434,16 @@ impl Summary {
             clock: plan.clock().name().into(),
             rate_hz: plan.launch.run.rate_hz,
             on_robot: !plan.has_role(Role::Plant),
+            silent_encoders: match motor.and_then(|m| m.motor_driver.as_ref()) {
+                Some(d) if d.driver != "mock" && !d.dry_run && d.max_duty_ns > 0 => {
+                    of_role(Role::Sensor)
+                        .flat_map(|r| r.encoders.iter())
+                        .filter(|(_, counted)| !counted)
+                        .map(|(name, _)| name.clone())
+                        .collect()
+                }
+                _ => vec![],
+            },
             cycles: p
                 .map(|p| p.steps)
                 .or_else(|| of_role(Role::Sensor).map(|r| r.cycles).max()),
@@ -532,6 +546,11 @@ impl Summary {
             self.faults,
             optu(self.watchdog_trips)
         );
+        for e in &self.silent_encoders {
+            println!(
+                "  WARNING   encoder {e} never counted while the motors were driven: is it wired (A/B), its counter's function quadrature, the wheel free to turn?"
+            );
+        }
         if let Some(d) = self.motor_driver.as_ref().filter(|d| d.driver != "mock") {
             println!(
                 "  motors    driver {}{}: {} duty writes, largest duty {} ns, {} driver errors",

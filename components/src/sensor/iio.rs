@@ -233,6 +233,9 @@ pub struct CounterEncoder {
     /// the angle goes on from where it was), and the last raw count read.
     zero: i64,
     last: i64,
+    /// `counterN/countM`, and whether the count ever changed.
+    pub name: String,
+    pub counted: bool,
 }
 
 impl CounterEncoder {
@@ -257,12 +260,25 @@ impl CounterEncoder {
             dir.join(format!("count{}/count", c.count)),
             &format!("count {}", c.count),
         )?;
+        // A count whose `enable` reads 0 holds still whatever the wheel does.
+        let enable = dir.join(format!("count{}/enable", c.count));
+        if enable.exists() && Attribute::open(enable.clone(), "enable")?.read_i64()? == 0 {
+            return Err(Error::Device {
+                device: enable.display().to_string(),
+                message: format!(
+                    "the count is disabled, so it would not count: `echo 1 > {}` (as root, or a udev rule)",
+                    enable.display()
+                ),
+            });
+        }
         let zero = count.read_i64()?;
         Ok(CounterEncoder {
             count,
             sign: c.sign as i64,
             zero,
             last: zero,
+            name: format!("counter{}/count{}", c.counter, c.count),
+            counted: false,
         })
     }
 
@@ -274,6 +290,7 @@ impl CounterEncoder {
         let c = self.count.read_i64()?;
         let step = c - self.last;
         self.last = c;
+        self.counted |= step != 0;
         if step.abs() > max_step {
             self.zero += step;
             return Ok(None);
@@ -343,6 +360,14 @@ impl IioImuCounterEncoders {
             jumps: 0,
             read_errors: 0,
         })
+    }
+
+    /// Each encoder's counter and whether it ever counted.
+    pub fn encoders_counted(&self) -> Vec<(String, bool)> {
+        self.encoders
+            .iter()
+            .map(|e| (e.name.clone(), e.counted))
+            .collect()
     }
 
     /// One sample: every input read; a bad one keeps its last good value and flags the
@@ -532,6 +557,32 @@ mod tests {
         assert!(
             e.contains("in_voltage0_scale") && e.contains("scale of 0"),
             "{e}"
+        );
+    }
+
+    #[test]
+    fn a_disabled_count_is_refused_with_how_to_enable_it() {
+        let root = fake_tree("disabled");
+        let (imu, enc) = configs(&root);
+        let enable = root.join("counter/counter1/count0/enable");
+        std::fs::write(&enable, "0\n").unwrap();
+        let e = IioImuCounterEncoders::open(&imu, &enc)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("disabled") && e.contains("echo 1 >"), "{e}");
+        std::fs::write(&enable, "1\n").unwrap();
+        let mut d = IioImuCounterEncoders::open(&imu, &enc).unwrap();
+        let mut r = SensorReading::default();
+        d.read(&mut r).unwrap();
+        assert!(d.encoders_counted().iter().all(|(_, c)| !c));
+        std::fs::write(root.join("counter/counter1/count0/count"), "1003\n").unwrap();
+        d.read(&mut r).unwrap();
+        assert_eq!(
+            d.encoders_counted(),
+            vec![
+                ("counter0/count0".to_string(), false),
+                ("counter1/count0".to_string(), true)
+            ]
         );
     }
 

@@ -58,6 +58,10 @@ impl Source for DeviceSensor {
         self.read(out)
     }
 
+    fn report(&self, r: &mut FinalReport) {
+        r.encoders = self.devices.encoders_counted();
+    }
+
     fn faults(&self) -> u64 {
         self.faulty
     }
@@ -73,6 +77,10 @@ impl Stage for DeviceSensor {
 
     fn process(&mut self, _emulated: &PlantState, out: &mut SensorReading) -> Emit {
         self.read(out)
+    }
+
+    fn report(&self, r: &mut FinalReport) {
+        r.encoders = self.devices.encoders_counted();
     }
 
     fn faults(&self) -> u64 {
