@@ -1110,6 +1110,12 @@ pub struct MotorDriverFigures {
     pub duty_writes: u64,
     pub max_duty_ns: u64,
     pub dry_run: bool,
+    /// H-bridges with `supply_adc`: the lowest and highest supply measured, V, and the
+    /// readings not trusted (a rail, an error, outside half to 1.5× the nominal).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub supply_v: Option<(f64, f64)>,
+    #[serde(default)]
+    pub supply_faults: u64,
 }
 
 /// The motor output's watchdog, over a run.

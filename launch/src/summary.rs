@@ -564,6 +564,17 @@ impl Summary {
                 d.max_duty_ns,
                 d.errors
             );
+            if let Some((lo, hi)) = d.supply_v.filter(|(lo, hi)| lo <= hi) {
+                println!(
+                    "  supply    measured {lo:.2}–{hi:.2} V   readings not trusted {}",
+                    d.supply_faults
+                );
+            } else if d.supply_faults > 0 {
+                println!(
+                    "  supply    no trusted reading ({} tried): the duties used supply_v",
+                    d.supply_faults
+                );
+            }
         }
         if let Some(l) = &self.latency_sensor_to_motor {
             println!(

@@ -68,8 +68,110 @@ pub struct HBridgeConfig {
     /// Compute and record duties, write nothing.
     #[serde(default)]
     pub dry_run: bool,
+    /// The supply read from an ADC channel instead of taken as `supply_v` (a battery sags
+    /// as it empties and under load); `supply_v` stays the nominal value and the bounds.
+    #[serde(default)]
+    pub supply_adc: Option<SupplyAdcConfig>,
     /// Left, right.
     pub motors: [HBridgeMotor; 2],
+}
+
+/// The bridge's supply measured through an IIO ADC input behind a divider.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SupplyAdcConfig {
+    /// Where the IIO devices are (default `/sys/bus/iio/devices`).
+    #[serde(default = "default_iio_root")]
+    pub iio_root: PathBuf,
+    /// `iio:device{device}`, input `in_voltage{channel}_raw`.
+    pub device: u32,
+    pub channel: u32,
+    /// Supply volts per volt at the ADC input (a 10 kΩ / 1 kΩ divider: 11).
+    pub divider: f64,
+    /// Read every this many commands (default 100: every 0.1 s at 1 kHz).
+    #[serde(default = "default_every")]
+    pub every_commands: u32,
+    /// The ADC's raw range: a value at either end is a rail, not a reading.
+    #[serde(default)]
+    pub raw_min: i64,
+    #[serde(default = "default_raw_max")]
+    pub raw_max: i64,
+}
+
+fn default_iio_root() -> PathBuf {
+    PathBuf::from("/sys/bus/iio/devices")
+}
+fn default_every() -> u32 {
+    100
+}
+fn default_raw_max() -> i64 {
+    65_535
+}
+
+/// A measured supply is believed within this factor of the nominal `supply_v`: a reading of a
+/// fifth of it is far likelier a loose divider than a battery that low, and would turn every
+/// command into full duty.
+pub const SUPPLY_TRUST: (f64, f64) = (0.5, 1.5);
+
+/// The supply, read every few commands.
+#[derive(Debug)]
+struct SupplyMonitor {
+    input: crate::sensor::iio::AdcInput,
+    divider: f64,
+    every: u32,
+    countdown: u32,
+    nominal_v: f64,
+    /// The supply the duties are computed with, V.
+    now_v: f64,
+    min_v: f64,
+    max_v: f64,
+    faults: u64,
+}
+
+impl SupplyMonitor {
+    fn open(c: &SupplyAdcConfig, nominal_v: f64) -> Result<Self> {
+        let dir = c.iio_root.join(format!("iio:device{}", c.device));
+        let input = crate::sensor::iio::AdcInput::open(&dir, c.channel, (c.raw_min, c.raw_max))?;
+        let mut m = SupplyMonitor {
+            input,
+            divider: c.divider,
+            every: c.every_commands.max(1),
+            countdown: 0,
+            nominal_v,
+            now_v: nominal_v,
+            min_v: f64::INFINITY,
+            max_v: f64::NEG_INFINITY,
+            faults: 0,
+        };
+        m.read();
+        Ok(m)
+    }
+
+    /// Reads the supply: a rail, an unreadable input or a value outside [`SUPPLY_TRUST`] of
+    /// the nominal keeps the last trusted value and counts a fault.
+    fn read(&mut self) {
+        match self.input.read_v() {
+            Ok(Some(v))
+                if (SUPPLY_TRUST.0 * self.nominal_v..=SUPPLY_TRUST.1 * self.nominal_v)
+                    .contains(&(v * self.divider)) =>
+            {
+                self.now_v = v * self.divider;
+                self.min_v = self.min_v.min(self.now_v);
+                self.max_v = self.max_v.max(self.now_v);
+            }
+            _ => self.faults += 1,
+        }
+    }
+
+    /// Once per command: reads the supply every `every` commands.
+    fn tick(&mut self) -> f64 {
+        if self.countdown == 0 {
+            self.read();
+            self.countdown = self.every;
+        }
+        self.countdown -= 1;
+        self.now_v
+    }
 }
 
 fn default_pwm_root() -> PathBuf {
@@ -91,6 +193,9 @@ impl HBridgeConfig {
     /// to the file).
     pub fn resolve_paths(&mut self, resolve: impl Fn(&Path) -> PathBuf) {
         self.pwm_root = resolve(&self.pwm_root);
+        if let Some(a) = self.supply_adc.as_mut() {
+            a.iio_root = resolve(&a.iio_root);
+        }
         for m in &mut self.motors {
             if let Some(c) = m.direction_chip.as_mut() {
                 *c = resolve(c);
@@ -123,6 +228,14 @@ impl HBridgeConfig {
             return bad(
                 "slew_v_per_s",
                 format!("must be positive, is {}", self.slew_v_per_s),
+            );
+        }
+        if let Some(a) = &self.supply_adc
+            && !(a.divider.is_finite() && a.divider > 0.0)
+        {
+            return bad(
+                "supply_adc.divider",
+                format!("must be positive (supply V per ADC V), is {}", a.divider),
             );
         }
         if self.period_ns < 1_000 {
@@ -520,6 +633,8 @@ pub struct HBridgeMotorDriver<L: DirectionLine = AnyDirectionLine> {
     max_step_v: f64,
     period_s: f64,
     last_apply: Option<std::time::Instant>,
+    /// The measured supply, when `supply_adc` names one.
+    supply: Option<SupplyMonitor>,
     /// Lockstep: time is the loop's, one period per command, whatever the wall clock did
     /// (the slew must not depend on how loaded the machine is, or no run repeats).
     per_command_slew: bool,
@@ -584,6 +699,10 @@ impl<L: DirectionLine> HBridgeMotorDriver<L> {
             max_step_v: cfg.slew_v_per_s * period_s,
             period_s,
             last_apply: None,
+            supply: match &cfg.supply_adc {
+                Some(a) => Some(SupplyMonitor::open(a, cfg.supply_v)?),
+                None => None,
+            },
             per_command_slew: false,
             cfg,
             bridges,
@@ -604,6 +723,12 @@ impl<L: DirectionLine> HBridgeMotorDriver<L> {
         self.cfg.dry_run
     }
 
+    /// The measured supply over the run (lowest, highest trusted reading, V) and the
+    /// readings not trusted; `None` without `supply_adc`.
+    pub fn supply_figures(&self) -> Option<(f64, f64, u64)> {
+        self.supply.as_ref().map(|m| (m.min_v, m.max_v, m.faults))
+    }
+
     /// What each bridge was last told.
     pub fn outputs(&self) -> [BridgeOutput; 2] {
         [self.bridges[0].out, self.bridges[1].out]
@@ -611,7 +736,7 @@ impl<L: DirectionLine> HBridgeMotorDriver<L> {
 
     /// Voltage → (duty ns, forward) for motor `k`: limited, slewed from the last, dead-band
     /// compensated, signed.
-    fn duty(&self, k: usize, v: f64, max_step_v: f64) -> (f64, u64, bool) {
+    fn duty(&self, k: usize, v: f64, max_step_v: f64, supply_v: f64) -> (f64, u64, bool) {
         let limit = self.cfg.voltage_limit_v;
         let last = self.bridges[k].out.voltage_v;
         let v = v
@@ -623,7 +748,7 @@ impl<L: DirectionLine> HBridgeMotorDriver<L> {
         } else {
             (v.abs() + w.deadband_v).min(limit) * v.signum()
         } * w.sign;
-        let duty = (driven.abs() / self.cfg.supply_v * self.cfg.period_ns as f64).round() as u64;
+        let duty = (driven.abs() / supply_v * self.cfg.period_ns as f64).round() as u64;
         (v, duty.min(self.cfg.period_ns), driven >= 0.0)
     }
 
@@ -683,8 +808,12 @@ impl<L: DirectionLine> HBridgeMotorDriver<L> {
             None => self.max_step_v,
         };
         self.last_apply = Some(now);
+        let supply_v = match self.supply.as_mut() {
+            Some(m) => m.tick(),
+            None => self.cfg.supply_v,
+        };
         for (k, &v) in voltage_v.iter().enumerate() {
-            let (limited, duty, forward) = self.duty(k, v, max_step_v);
+            let (limited, duty, forward) = self.duty(k, v, max_step_v, supply_v);
             self.write(k, duty, forward, true)?;
             self.duty_writes += 1;
             self.max_duty_ns = self.max_duty_ns.max(duty);
@@ -767,6 +896,7 @@ mod tests {
             voltage_limit_v: 10.0,
             slew_v_per_s: 4000.0,
             dry_run: false,
+            supply_adc: None,
             motors: [motor(0, 1.0), motor(1, -1.0)],
         }
     }
@@ -840,6 +970,46 @@ mod tests {
         d.apply_at([0.0, 0.0], t0 + std::time::Duration::from_millis(50))
             .unwrap();
         assert_eq!(d.outputs()[0].voltage_v, 4.0);
+    }
+
+    /// A measured supply sets the duty (a sagging battery gets a longer duty for the same
+    /// voltage); a rail, or a reading outside half to 1.5× the nominal (a loose divider would
+    /// otherwise make every command full duty), keeps the last trusted value.
+    #[test]
+    fn a_measured_supply_sets_the_duty_and_an_implausible_one_is_not_trusted() {
+        let root = fake_tree("supply");
+        let adc = root.join("iio/iio:device2");
+        std::fs::create_dir_all(&adc).unwrap();
+        std::fs::write(adc.join("in_voltage_scale"), "1\n").unwrap();
+        let raw = adc.join("in_voltage3_raw");
+        // 1 mV per step behind an 11:1 divider: 1000 steps is 11 V.
+        std::fs::write(&raw, "1000\n").unwrap();
+        let mut cfg = config(&root);
+        cfg.slew_v_per_s = 1e6;
+        cfg.supply_adc = Some(SupplyAdcConfig {
+            iio_root: root.join("iio"),
+            device: 2,
+            channel: 3,
+            divider: 11.0,
+            every_commands: 1,
+            raw_min: 0,
+            raw_max: 65_535,
+        });
+        let mut d = HBridgeMotorDriver::<FakeLine>::with_lines(cfg, 1e-3, [None, None]).unwrap();
+        // 5 V + 0.5 V dead band of 11 V measured: half the period.
+        d.apply([5.0, 0.0]).unwrap();
+        assert_eq!(read(&root, 0, "duty_cycle"), "25000");
+        for bad in ["0", "500", "65535"] {
+            // A rail, 5.5 V (under half the 12 V nominal), the other rail.
+            std::fs::write(&raw, format!("{bad}\n")).unwrap();
+            d.apply([5.0, 0.0]).unwrap();
+            assert_eq!(read(&root, 0, "duty_cycle"), "25000", "raw {bad}");
+        }
+        std::fs::write(&raw, "1200\n").unwrap();
+        d.apply([5.0, 0.0]).unwrap();
+        // 5.5 V of 13.2 V.
+        assert_eq!(read(&root, 0, "duty_cycle"), "20833");
+        assert_eq!(d.supply_figures(), Some((11.0, 13.2, 3)));
     }
 
     #[test]

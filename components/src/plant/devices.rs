@@ -108,6 +108,9 @@ impl EmulatedWiring {
             self.encoders.counter_root.clone(),
             self.hbridge.pwm_root.clone(),
         ];
+        if let Some(a) = &self.hbridge.supply_adc {
+            paths.push(a.iio_root.clone());
+        }
         for k in 0..2 {
             paths.push(self.direction_file(k)?.to_path_buf());
         }
@@ -152,6 +155,19 @@ pub fn create_tree(plan: &Plan) -> Result<()> {
         w.imu.gyro_channel,
     ] {
         put(&adc.join(format!("in_voltage{ch}_raw")), "0\n")?;
+    }
+    if let Some(a) = &w.hbridge.supply_adc {
+        // The nominal supply, steady: the emulated bridges put out supply_v × duty.
+        let dir = a.iio_root.join(format!("iio:device{}", a.device));
+        let scale = adc_scale_mv(plan);
+        if !dir.join("in_voltage_scale").exists() {
+            put(&dir.join("in_voltage_scale"), &format!("{scale}\n"))?;
+        }
+        let raw = (w.hbridge.supply_v / a.divider / (scale * 1e-3)).round() as i64;
+        put(
+            &dir.join(format!("in_voltage{}_raw", a.channel)),
+            &format!("{raw}\n"),
+        )?;
     }
     for k in 0..2 {
         put(&w.count_file(k), "0\n")?;
