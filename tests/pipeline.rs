@@ -26,6 +26,13 @@ fn lockstep_balances_through_a_push_and_repeats_bit_for_bit() {
     assert!(a.max_abs_torque_nm.unwrap() > 0.5, "{a:#?}");
     assert_eq!(a.seq_gaps, 0, "lockstep must not lose a sample");
     assert_eq!(a.faults, 0);
+    // Every component counted its heap allocations over the 9 000 cycles after its warm-up
+    // (the figure itself is reported, not asserted: iceoryx2 0.10 allocates in every loan and
+    // every WaitSet wake, see the README's "Benchmarks").
+    for c in &a.components {
+        let alloc = c.steady_allocations.unwrap_or_else(|| panic!("{c:#?}"));
+        assert!(alloc.cycles >= 8_990, "{c:#?}");
+    }
 
     // Same launch file, same seed: identical trajectory and numbers.
     let (out, b) = launch(file, &[], &dir, "b");

@@ -15,6 +15,7 @@
 //! | [`motor`] | [`motor::hbridge::HBridgeMotorDriver`] (sysfs PWM + GPIO direction lines) | [`motor::SimulatedMotorDriver`] |
 //! | [`plant`] | — (the robot itself) | [`plant::PlantSimulator`] |
 
+pub mod allocations;
 pub mod controller;
 pub mod estimator;
 pub mod latency;

@@ -1073,6 +1073,9 @@ pub struct FinalReport {
     /// Motor output: what its driver did.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub motor_driver: Option<MotorDriverFigures>,
+    /// Heap allocations after the warm-up (None where they are not counted).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub steady_allocations: Option<crate::allocations::SteadyAllocations>,
     /// The real sensor: each encoder's counter (`counterN/countM`), and whether it ever
     /// changed during the run.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
@@ -1292,6 +1295,7 @@ where
 
     let mut total = LatencyHistogram::new();
     let mut window = LatencyHistogram::new();
+    let mut allocations = crate::allocations::SteadyStateWatch::default();
     let mut cycles = 0u64;
     let mut missed = 0u64;
     let mut stalled = false;
@@ -1435,6 +1439,7 @@ where
             if stage.process(sample, &mut out) == Emit::Publish {
                 emit(&mut out, &mut output, &mut total, &mut window);
             }
+            allocations.cycle_done(h_in.cycle);
         }
         if retired {
             break;
@@ -1534,6 +1539,7 @@ where
         intruders: intruder_reports(&inputs),
         activations,
         latency: total.summary(),
+        steady_allocations: allocations.figures(),
         ..Default::default()
     };
     stage.report(&mut report);
@@ -1650,6 +1656,7 @@ where
     let status_period = STATUS_PERIOD.as_nanos() as u64;
     let mut next_status = monotonic_ns() + status_period;
     let mut total = LatencyHistogram::new();
+    let mut allocations = crate::allocations::SteadyStateWatch::default();
     let mut window = LatencyHistogram::new();
     let mut schedule = PeriodicSchedule::start(ctx.plan.period_ns());
     let mut cycle = 0u64;
@@ -1686,6 +1693,7 @@ where
                 window.record(stamp - origin);
             }
         }
+        allocations.cycle_done(cycle);
         cycle += 1;
         schedule.advance();
         let now = monotonic_ns();
@@ -1730,6 +1738,7 @@ where
         missed_deadlines: schedule.overruns,
         faults: src.faults(),
         latency: total.summary(),
+        steady_allocations: allocations.figures(),
         ..Default::default()
     };
     src.report(&mut report);

@@ -51,6 +51,11 @@ fn bad_input(r: Result<(), String>) -> Result<ExitCode, Failure> {
     r.map(|()| ExitCode::SUCCESS).map_err(Failure::bad_input)
 }
 
+/// Every twip process counts its allocations: a component reports those of its steady state.
+#[global_allocator]
+static ALLOCATOR: twip_components::allocations::CountingAllocator =
+    twip_components::allocations::CountingAllocator;
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let name = cli.command.name();

@@ -220,6 +220,9 @@ pub struct ComponentSummary {
     pub latency: LatencySummary,
     /// Cycles at which it became the active source (after a swap or restart).
     pub activations: Vec<u64>,
+    /// Heap allocations after its first 1000 cycles, and the cycles they were counted over.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub steady_allocations: Option<twip_components::allocations::SteadyAllocations>,
 }
 
 /// The end-of-run summary (also written as JSON with `--summary-json`). A figure whose source
@@ -335,6 +338,7 @@ impl Summary {
                 faults: f.faults,
                 latency: f.latency,
                 activations: f.activations,
+                steady_allocations: f.steady_allocations,
             });
         }
         // A run that ended normally but lost a built-in component's report failed: its
@@ -575,6 +579,24 @@ impl Summary {
                     d.supply_faults
                 );
             }
+        }
+        let heap: Vec<String> = self
+            .components
+            .iter()
+            .filter_map(|c| {
+                let a = c.steady_allocations.filter(|a| a.cycles > 0)?;
+                Some(format!(
+                    "{} {:.2}",
+                    c.source,
+                    a.allocations as f64 / a.cycles as f64
+                ))
+            })
+            .collect();
+        if !heap.is_empty() {
+            println!(
+                "  heap      allocations per cycle after the first 1000: {}",
+                heap.join(", ")
+            );
         }
         if let Some(l) = &self.latency_sensor_to_motor {
             println!(

@@ -351,6 +351,7 @@ where
     ctx.ready()?;
 
     let done = |lp: &Loop<S>| steps.is_some_and(|n| lp.sim.step_index() >= n);
+    let mut allocations = crate::allocations::SteadyStateWatch::default();
     let mut stop_signal = false;
     match plan.clock() {
         Clock::Realtime => {
@@ -379,6 +380,7 @@ where
                 }
                 lp.step();
                 lp.publish_state();
+                allocations.cycle_done(k);
                 // More than a whole period behind: an overrun, counted, and re-anchored
                 // instead of bursting steps to catch up.
                 schedule.advance();
@@ -423,6 +425,7 @@ where
                         b.wait_for(k, LOCKSTEP_SIDE_WAIT);
                     }
                     lp.step();
+                    allocations.cycle_done(k);
                     published = false;
                     lp.status(&mut ctx);
                     continue;
@@ -537,6 +540,7 @@ where
             })
             .collect(),
         plant: Some(plant),
+        steady_allocations: allocations.figures(),
         ..Default::default()
     })
 }
