@@ -408,11 +408,19 @@ fn the_robot_and_the_emulated_devices_are_refused_where_they_cannot_work() {
         err.contains("field `run.clock`") && err.contains("half a write"),
         "{err}"
     );
+    // The mock motor output (valid on its own, with a mock plant): the emulation needs the
+    // real one.
     let err = run_bad(
         "emu_mock",
-        &emulated.replace("driver = \"pwm_sysfs\"", "driver = \"mock\""),
+        &emulated.replace(
+            "implementation = \"real\"\ndriver = \"pwm_sysfs\"",
+            "implementation = \"mock\"",
+        ),
     );
-    assert!(err.contains("field `motor.driver`"), "{err}");
+    assert!(
+        err.contains("field `motor.driver`") && err.contains("the emulated bridges are its"),
+        "{err}"
+    );
     let dir = scratch("emu_sys");
     let file = dir.join("sys.toml");
     std::fs::write(

@@ -542,8 +542,10 @@ fn the_real_drivers_balance_the_robot_on_devices_the_plant_emulates() {
 
 /// The emulated robot is the robot's wiring: the same channels, counters, PWM channels,
 /// signs, supply and limits as `launch/hardware.toml` (the roots, direction lines and dry
-/// run aside), so passing on the desktop says something about the file a user takes to the
-/// robot; and `launch/robot_wheels_up.toml` is wired as the robot is.
+/// run aside): the desktop run exercises the channel, counter and PWM numbers, limits and
+/// supply a user takes to the robot (not the signs: the emulation applies the same wiring, so
+/// a wrong sign shows only on the robot, wheels up); and `launch/robot_wheels_up.toml` is
+/// wired as the robot is.
 #[test]
 fn the_emulated_robot_has_the_robots_wiring() {
     use twip_components::plan::LaunchFile;

@@ -1619,9 +1619,8 @@ pub trait Source {
 /// deadlines, [`PeriodicSchedule`]) one output, its `origin_ns` the time it was produced (the
 /// cycle's start for everything downstream). Realtime only: in lockstep the plant simulator
 /// is the clock. It does not end the run by itself: on the desktop the plant's duration
-/// does, and the launcher stops it with the others.
-// A robot's launch without a plant will need the source to end the run at its duration
-// (the launcher's rule "the plant ends the run" becomes "the clock's owner does").
+/// does, on the robot the launcher's clock (`duration_s` from when every component was
+/// ready), and the launcher stops it with the others.
 pub fn run_source<S: IoxService, Src: Source>(
     mut ctx: Context<S>,
     output_topic: Topic<Src::Out>,

@@ -568,7 +568,7 @@ impl Summary {
                 d.max_duty_ns,
                 d.errors
             );
-            if let Some((lo, hi)) = d.supply_v.filter(|(lo, hi)| lo <= hi) {
+            if let Some((lo, hi)) = d.supply_v {
                 println!(
                     "  supply    measured {lo:.2}–{hi:.2} V   readings not trusted {}",
                     d.supply_faults

@@ -123,15 +123,22 @@ struct SupplyMonitor {
     nominal_v: f64,
     /// The supply the duties are computed with, V.
     now_v: f64,
-    min_v: f64,
-    max_v: f64,
+    /// The lowest and highest trusted reading, V (none yet: `None`).
+    range_v: Option<(f64, f64)>,
     faults: u64,
 }
 
 impl SupplyMonitor {
     fn open(c: &SupplyAdcConfig, nominal_v: f64) -> Result<Self> {
         let dir = c.iio_root.join(format!("iio:device{}", c.device));
-        let input = crate::sensor::iio::AdcInput::open(&dir, c.channel, (c.raw_min, c.raw_max))?;
+        if c.raw_min + 1 >= c.raw_max {
+            return Err(Error::Config(format!(
+                "motor.hbridge.supply_adc: raw_min ({}) must be below raw_max ({}) with readings between them",
+                c.raw_min, c.raw_max
+            )));
+        }
+        let input = crate::sensor::iio::AdcInput::open(&dir, c.channel, (c.raw_min, c.raw_max))
+            .map_err(|e| Error::Config(format!("motor.hbridge.supply_adc: {e}")))?;
         let mut m = SupplyMonitor {
             input,
             divider: c.divider,
@@ -139,8 +146,7 @@ impl SupplyMonitor {
             countdown: 0,
             nominal_v,
             now_v: nominal_v,
-            min_v: f64::INFINITY,
-            max_v: f64::NEG_INFINITY,
+            range_v: None,
             faults: 0,
         };
         m.read();
@@ -155,9 +161,12 @@ impl SupplyMonitor {
                 if (SUPPLY_TRUST.0 * self.nominal_v..=SUPPLY_TRUST.1 * self.nominal_v)
                     .contains(&(v * self.divider)) =>
             {
-                self.now_v = v * self.divider;
-                self.min_v = self.min_v.min(self.now_v);
-                self.max_v = self.max_v.max(self.now_v);
+                let now = v * self.divider;
+                self.now_v = now;
+                self.range_v = Some(match self.range_v {
+                    Some((lo, hi)) => (lo.min(now), hi.max(now)),
+                    None => (now, now),
+                });
             }
             _ => self.faults += 1,
         }
@@ -723,10 +732,10 @@ impl<L: DirectionLine> HBridgeMotorDriver<L> {
         self.cfg.dry_run
     }
 
-    /// The measured supply over the run (lowest, highest trusted reading, V) and the
-    /// readings not trusted; `None` without `supply_adc`.
-    pub fn supply_figures(&self) -> Option<(f64, f64, u64)> {
-        self.supply.as_ref().map(|m| (m.min_v, m.max_v, m.faults))
+    /// The measured supply over the run (lowest, highest trusted reading, V; none if no
+    /// reading was trusted) and the readings not trusted; `None` without `supply_adc`.
+    pub fn supply_figures(&self) -> Option<(Option<(f64, f64)>, u64)> {
+        self.supply.as_ref().map(|m| (m.range_v, m.faults))
     }
 
     /// What each bridge was last told.
@@ -1009,7 +1018,7 @@ mod tests {
         d.apply([5.0, 0.0]).unwrap();
         // 5.5 V of 13.2 V.
         assert_eq!(read(&root, 0, "duty_cycle"), "20833");
-        assert_eq!(d.supply_figures(), Some((11.0, 13.2, 3)));
+        assert_eq!(d.supply_figures(), Some((Some((11.0, 13.2)), 3)));
     }
 
     #[test]

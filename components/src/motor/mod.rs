@@ -252,7 +252,11 @@ impl MotorStage<AnyMotorDriver> {
                 };
                 h.resolve_paths(|p| plan.resolve_path(p));
                 let mut driver = hbridge::HBridgeMotorDriver::open(h, plan.period_s())?;
-                if plan.clock() == crate::plan::Clock::Lockstep {
+                // Only on the plant's emulated bridges: a lockstep run outruns the wall
+                // clock, so on real ones a per-command step would be a faster slew than
+                // the one configured.
+                if plan.clock() == crate::plan::Clock::Lockstep && plan.launch.plant.emulate_devices
+                {
                     driver = driver.with_per_command_slew();
                 }
                 AnyMotorDriver::HBridge(Box::new(driver))

@@ -122,8 +122,8 @@ impl<S: Service> Stage for MotorNode<S> {
                 figures.duty_writes = h.duty_writes;
                 figures.max_duty_ns = h.max_duty_ns;
                 figures.dry_run = h.dry_run();
-                if let Some((lo, hi, faults)) = h.supply_figures() {
-                    figures.supply_v = Some((lo, hi));
+                if let Some((range, faults)) = h.supply_figures() {
+                    figures.supply_v = range;
                     figures.supply_faults = faults;
                 }
             }

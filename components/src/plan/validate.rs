@@ -161,6 +161,12 @@ impl LaunchFile {
                 format!("with [plant] emulate_devices = true, {why}"),
             ))
         };
+        if self.plant.executable.is_some() {
+            no(
+                vec!["plant", "executable"],
+                "the plant is the built-in simulator (it writes and reads the emulated files)",
+            );
+        }
         if self.run.clock != Clock::Lockstep {
             no(
                 vec!["run", "clock"],

@@ -66,6 +66,21 @@ impl EmulatedWiring {
             hbridge,
         };
         w.check_roots()?;
+        if let Some(a) = &w.hbridge.supply_adc
+            && a.iio_root == w.imu.iio_root
+            && a.device == w.imu.device
+            && [
+                w.imu.accel_x_channel,
+                w.imu.accel_y_channel,
+                w.imu.gyro_channel,
+            ]
+            .contains(&a.channel)
+        {
+            return Err(Error::Config(format!(
+                "motor.hbridge.supply_adc.channel = {} is one of the IMU's inputs on iio:device{}",
+                a.channel, a.device
+            )));
+        }
         Ok(w)
     }
 
@@ -101,29 +116,82 @@ impl EmulatedWiring {
     }
 
     /// Every path the emulation writes is outside the kernel's trees: it must never touch a
-    /// real device.
+    /// real device. Each path is resolved as the kernel would (its existing part canonical,
+    /// symlinks and `..` followed), so neither `/tmp/../sys` nor a symlink planted at a
+    /// scratch path leads into /sys, /dev or /proc.
     fn check_roots(&self) -> Result<()> {
         let mut paths = vec![
-            self.imu.iio_root.clone(),
-            self.encoders.counter_root.clone(),
-            self.hbridge.pwm_root.clone(),
+            ("sensor.iio.iio_root", self.imu.iio_root.clone()),
+            (
+                "sensor.encoders.counter_root",
+                self.encoders.counter_root.clone(),
+            ),
+            ("motor.hbridge.pwm_root", self.hbridge.pwm_root.clone()),
         ];
         if let Some(a) = &self.hbridge.supply_adc {
-            paths.push(a.iio_root.clone());
+            paths.push(("motor.hbridge.supply_adc.iio_root", a.iio_root.clone()));
         }
         for k in 0..2 {
-            paths.push(self.direction_file(k)?.to_path_buf());
+            paths.push((
+                if k == 0 {
+                    "motor.hbridge.motors[0].direction_value_file"
+                } else {
+                    "motor.hbridge.motors[1].direction_value_file"
+                },
+                self.direction_file(k)?.to_path_buf(),
+            ));
         }
-        for p in paths {
-            if p.starts_with("/sys") || p.starts_with("/dev") || p.starts_with("/proc") {
-                return Err(Error::Config(format!(
-                    "plant.emulate_devices: {} is a kernel device tree; the emulation writes its files, so point the drivers' roots at a scratch directory",
+        for (field, p) in paths {
+            let resolved = resolve_as_the_kernel_would(&p).map_err(|why| {
+                Error::Config(format!(
+                    "plant.emulate_devices: {field} = {}: {why}",
                     p.display()
+                ))
+            })?;
+            if ["/sys", "/dev", "/proc"]
+                .iter()
+                .any(|k| resolved.starts_with(k))
+            {
+                return Err(Error::Config(format!(
+                    "plant.emulate_devices: {field} = {} is in a kernel device tree ({}); the emulation writes its files, so point the drivers' roots at a scratch directory",
+                    p.display(),
+                    resolved.display()
                 )));
             }
         }
         Ok(())
     }
+}
+
+/// `p` with its longest existing prefix canonicalised (symlinks, `.` and `..` resolved) and
+/// the rest appended; a `..` in the part that does not exist yet is refused (it cannot be
+/// resolved before it exists).
+fn resolve_as_the_kernel_would(p: &Path) -> std::result::Result<PathBuf, String> {
+    let absolute = if p.is_absolute() {
+        p.to_path_buf()
+    } else {
+        std::env::current_dir()
+            .map_err(|e| format!("no current directory: {e}"))?
+            .join(p)
+    };
+    let mut existing = absolute.as_path();
+    let mut rest = vec![];
+    while std::fs::symlink_metadata(existing).is_err() {
+        let Some(parent) = existing.parent() else {
+            break;
+        };
+        rest.push(existing.file_name().map(|n| n.to_os_string()));
+        existing = parent;
+    }
+    let mut out = std::fs::canonicalize(existing)
+        .map_err(|e| format!("cannot resolve {}: {e}", existing.display()))?;
+    for part in rest.into_iter().rev() {
+        match part {
+            Some(name) => out.push(name),
+            None => return Err("a `..` in a part of the path that does not exist yet".into()),
+        }
+    }
+    Ok(out)
 }
 
 /// The emulated ADC's step (its `in_voltage_scale`), mV: the sensor model's ADC resolution.
@@ -160,17 +228,23 @@ pub fn create_tree(plan: &Plan) -> Result<()> {
         // The nominal supply, steady: the emulated bridges put out supply_v × duty.
         let dir = a.iio_root.join(format!("iio:device{}", a.device));
         let scale = adc_scale_mv(plan);
-        if !dir.join("in_voltage_scale").exists() {
-            put(&dir.join("in_voltage_scale"), &format!("{scale}\n"))?;
-        }
+        // The emulated ADCs all have the sensor model's step (a stale tree's is replaced).
+        put(&dir.join("in_voltage_scale"), &format!("{scale}\n"))?;
         let raw = (w.hbridge.supply_v / a.divider / (scale * 1e-3)).round() as i64;
         put(
             &dir.join(format!("in_voltage{}_raw", a.channel)),
             &format!("{raw}\n"),
         )?;
     }
+    // The counts of the initial state, so that the sensor's start and the plant's first
+    // state agree (a start 20 counts away would read as a jump).
+    let x0 = plan.launch.plant.initial_state;
+    let counts = twip_model::sensors::encoder_counts(&plan.params.sensors, x0[0] - x0[2]);
     for k in 0..2 {
-        put(&w.count_file(k), "0\n")?;
+        put(
+            &w.count_file(k),
+            &format!("{}\n", w.encoders.encoders[k].sign as i64 * counts),
+        )?;
         let pwm = w.pwm_dir(k);
         for (f, v) in [
             ("period", "0"),
@@ -238,6 +312,8 @@ pub struct EmulatedDevices {
     count_sign: [i64; 2],
     bridges: [EmulatedBridge; 2],
     supply_v: f64,
+    /// The cycle whose readings `reading` holds.
+    written_cycle: Option<u64>,
     pub write_errors: u64,
     pub read_errors: u64,
 }
@@ -278,13 +354,18 @@ impl EmulatedDevices {
             count_sign: w.encoders.encoders.clone().map(|e| e.sign as i64),
             bridges: [bridge(0)?, bridge(1)?],
             supply_v: w.hbridge.supply_v,
+            written_cycle: None,
             write_errors: 0,
             read_errors: 0,
         })
     }
 
     fn write(&mut self, truth: &PlantState) -> Result<()> {
-        self.sensors.acquire(truth, &mut self.reading);
+        // A state published again (for a restarted component) reads as it did: no new noise.
+        if self.written_cycle != Some(truth.header.cycle) {
+            self.sensors.acquire(truth, &mut self.reading);
+            self.written_cycle = Some(truth.header.cycle);
+        }
         let r = &self.reading;
         for (file, v) in self.adc.iter().zip([r.accel_x_v, r.accel_y_v, r.gyro_v]) {
             // An input beyond the ADC's range reads at its rail, as a real one does.
@@ -373,7 +454,8 @@ mod tests {
         let mut motors = HBridgeMotorDriver::open(w.hbridge.clone(), 1e-3).unwrap();
 
         let truth = PlantState {
-            // 0.08 rad of the wheel on the body: 12 counts, within one period's largest step.
+            // 0.08 rad of the wheel on the body: 12 counts, 16 from the start's −4: within one
+            // period's largest step.
             theta1_rad: 0.13,
             theta2_rad: 0.05,
             theta2_rate_rad_s: -0.2,
@@ -394,7 +476,15 @@ mod tests {
         ] {
             assert!((a - b).abs() <= 0.51 * step, "{a} V read, {b} V written");
         }
-        assert_eq!(got.encoder_counts, expected.encoder_counts);
+        // The encoders count from start, as a robot's do: from the initial state's angle
+        // (the launch file's default, 0.02 rad of tilt: −4 counts).
+        let x0 = p.launch.plant.initial_state;
+        let start = twip_model::sensors::encoder_counts(&p.params.sensors, x0[0] - x0[2]);
+        assert_eq!(start, -4);
+        assert_eq!(
+            got.encoder_counts,
+            expected.encoder_counts.map(|c| c - start)
+        );
         assert_ne!(got.encoder_counts[0], 0, "the wheel turned");
 
         // Nothing commanded: disabled, 0 V.
@@ -436,11 +526,32 @@ mod tests {
         assert!(sensor.out_of_range >= 1);
     }
 
+    /// Not named, not through `..`, not through a symlink planted at a scratch path.
     #[test]
     fn a_kernel_tree_is_never_emulated() {
         let p = plan("sys", &WIRING.replace("\"pwm\"", "\"/sys/class/pwm\""));
         let e = create_tree(&p).unwrap_err().to_string();
-        assert!(e.contains("/sys/class/pwm") && e.contains("scratch"), "{e}");
+        assert!(
+            e.contains("motor.hbridge.pwm_root = /sys/class/pwm") && e.contains("scratch"),
+            "{e}"
+        );
+        let p = plan(
+            "dots",
+            &WIRING.replace("\"pwm\"", "\"/tmp/../sys/class/pwm\""),
+        );
+        let e = create_tree(&p).unwrap_err().to_string();
+        assert!(e.contains("kernel device tree (/sys/class/pwm)"), "{e}");
+        let p = plan("link", WIRING);
+        std::os::unix::fs::symlink("/proc/self", p.base_dir.join("counter")).unwrap();
+        let e = create_tree(&p).unwrap_err().to_string();
+        assert!(
+            e.contains("sensor.encoders.counter_root") && e.contains("(/proc/"),
+            "{e}"
+        );
+        // A `..` past what exists cannot be resolved: refused.
+        let p = plan("dotdot", &WIRING.replace("\"pwm\"", "\"new/../../pwm\""));
+        let e = create_tree(&p).unwrap_err().to_string();
+        assert!(e.contains("does not exist yet"), "{e}");
     }
 
     #[test]

@@ -68,7 +68,15 @@ pub fn calibrate(
     let window = window.max(2);
     let stats: Vec<WindowStats> = samples
         .chunks_exact(window)
-        .map(|w| {
+        .enumerate()
+        .map(|(i, w)| {
+            // The counts a window starts from: the last of the window before (a step at the
+            // boundary is a wheel that turned too).
+            let before = if i == 0 {
+                w[0].counts
+            } else {
+                samples[i * window - 1].counts
+            };
             let mut mean = [0.0; 3];
             let mut std = [0.0; 3];
             for c in 0..3 {
@@ -84,7 +92,7 @@ pub fn calibrate(
                 mean,
                 std,
                 faulty: w.iter().any(|s| s.faulty),
-                wheel_turned: w.iter().any(|s| s.counts != w[0].counts),
+                wheel_turned: w.iter().any(|s| s.counts != before),
             }
         })
         .collect();
@@ -277,10 +285,20 @@ mod tests {
         let e = calibrate(&samples, 1000.0, 100, STEP)
             .unwrap_err()
             .to_string();
+        // A count step every 0.7 s turns the wheel in 14 of the 100 windows.
         assert!(
-            e.contains("still for only") && e.contains("wheel turning"),
+            e.contains("still for only") && e.contains(", 14 with a wheel turning"),
             "{e}"
         );
+        // A step exactly at a window's boundary is a turn too.
+        let mut samples = readings(3, None);
+        for (k, s) in samples.iter_mut().enumerate() {
+            s.counts = [k as i64 / 100, 0];
+        }
+        let e = calibrate(&samples, 1000.0, 100, STEP)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains(", 99 with a wheel turning"), "{e}");
         // Faulty readings are left out too.
         let mut samples = readings(2, None);
         for s in samples.iter_mut().skip(1000).step_by(150) {
@@ -289,7 +307,8 @@ mod tests {
         let e = calibrate(&samples, 1000.0, 100, STEP)
             .unwrap_err()
             .to_string();
-        assert!(e.contains("with a faulty reading"), "{e}");
+        // Every 150th sample from 1 s on: 60 faulty samples in 60 of the 90 windows after it.
+        assert!(e.contains("left out: 60 with a faulty reading"), "{e}");
     }
 
     #[test]

@@ -1515,8 +1515,11 @@ impl Launch {
         // A swap whose switch was set up has happened (or will have, in the loop's last
         // cycles): record it; one that was not is refused.
         let mut now = self.current_cycle();
+        // The plant ran to the duration's cycle; on the robot the launcher's clock ended it,
+        // so the sensor's own count says where the loop got to.
         if let Some(d) = self.plan.launch.run.duration_s
             && self.duration_done
+            && self.plan.has_role(Role::Plant)
         {
             now = now.max(self.plan.cycle_at(d));
         }
