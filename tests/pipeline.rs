@@ -796,3 +796,62 @@ fn the_wheels_up_robot_drives_the_bridges_with_the_chirp_and_logs_it() {
     assert_eq!(std::fs::read_to_string(root.join("gpio0")).unwrap(), "1");
     assert_eq!(std::fs::read_to_string(root.join("gpio1")).unwrap(), "0");
 }
+
+/// Ctrl-C during `twip bench` stops the whole bench, not only the launch going on, and the
+/// report says what was cut and gives the seconds that ran, not the nominal ones.
+#[test]
+fn an_interrupted_bench_stops_and_says_what_was_cut() {
+    let dir = scratch("bench_stop");
+    let json = dir.join("bench.json");
+    let child = twip()
+        .args(["bench", "--seconds", "60", "--runs", "3", "--json"])
+        .arg(&json)
+        .env("TMPDIR", &*dir)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Once the realtime launch's plant is stepping (as `twip ps` sees it), Ctrl-C the
+    // bench alone.
+    let mut stepping = false;
+    for _ in 0..600 {
+        std::thread::sleep(std::time::Duration::from_millis(100));
+        let ps = twip()
+            .args(["ps", "--json"])
+            .env("TMPDIR", &*dir)
+            .output()
+            .unwrap();
+        let launches: serde_json::Value =
+            serde_json::from_slice(&ps.stdout).unwrap_or(serde_json::Value::Null);
+        stepping = launches.as_array().is_some_and(|l| {
+            l.iter().any(|launch| {
+                launch["components"].as_array().is_some_and(|c| {
+                    c.iter()
+                        .any(|c| c["role"] == "plant" && c["cycles"].as_u64() > Some(100))
+                })
+            })
+        });
+        if stepping {
+            break;
+        }
+    }
+    assert!(stepping, "the bench's realtime launch never stepped");
+    // SAFETY: kill(2) on this test's child.
+    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        stdout.contains("INTERRUPTED: the realtime run stopped at")
+            && stdout.contains("3 of 3 lockstep runs not run")
+            && stdout.contains("lockstep: no run completed"),
+        "{}",
+        text(&out)
+    );
+    let figures: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let ran = figures["realtime_seconds"].as_f64().unwrap();
+    assert!(ran > 0.0 && ran < 60.0, "{figures}");
+    assert_eq!(figures["lockstep_runs"], 0);
+    assert_eq!(figures["interrupted"].as_array().unwrap().len(), 2);
+}

@@ -6,7 +6,9 @@
 
 use serde::Serialize;
 use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::process::{Command, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use twip::summary::Outcome;
 use twip::summary::{Summary, fmt_ns};
 use twip_components::latency::LatencySummary;
 
@@ -18,6 +20,9 @@ struct StageLatency {
 
 #[derive(Debug, Serialize)]
 struct Figures {
+    /// What a Ctrl-C cut (empty: everything ran).
+    interrupted: Vec<String>,
+    /// Seconds the realtime run actually ran.
     realtime_seconds: f64,
     realtime_sensor_to_motor: LatencySummary,
     realtime_per_stage: Vec<StageLatency>,
@@ -29,16 +34,76 @@ struct Figures {
     lockstep_cycles_per_s_median: f64,
 }
 
+/// Set by SIGINT/SIGTERM while the bench runs: the launch going on is stopped (it reports
+/// what it measured) and no further one starts.
+static STOP: AtomicBool = AtomicBool::new(false);
+
+extern "C" fn on_stop_signal(_: libc::c_int) {
+    STOP.store(true, Ordering::Relaxed);
+}
+
+/// SIGINT and SIGTERM set [`STOP`] (a terminal's Ctrl-C reaches the child launch too; a
+/// signal to the bench alone is passed on to it).
+fn catch_stop_signals() {
+    for sig in [libc::SIGINT, libc::SIGTERM] {
+        // SAFETY: a handler that only stores to an atomic is async-signal-safe; the
+        // sigaction struct is plain data, zeroed then filled.
+        unsafe {
+            let mut sa: libc::sigaction = std::mem::zeroed();
+            sa.sa_sigaction = on_stop_signal as *const () as usize;
+            libc::sigemptyset(&mut sa.sa_mask);
+            libc::sigaction(sig, &sa, std::ptr::null_mut());
+        }
+    }
+}
+
 fn run_launch(file: &Path, extra: &[&str], json: &Path) -> Result<Summary, String> {
     let exe = std::env::current_exe().map_err(|e| e.to_string())?;
-    let out = Command::new(exe)
+    let mut child = Command::new(exe)
         .arg("launch")
         .arg(file)
         .args(["--quiet", "--summary-json"])
         .arg(json)
         .args(extra)
-        .output()
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
         .map_err(|e| format!("starting twip launch: {e}"))?;
+    // Its output is read on threads: a full pipe must not stall it while we poll.
+    let read = |pipe: Option<Box<dyn std::io::Read + Send>>| {
+        std::thread::spawn(move || {
+            let mut buf = vec![];
+            if let Some(mut p) = pipe {
+                let _ = p.read_to_end(&mut buf);
+            }
+            buf
+        })
+    };
+    let stdout = read(child.stdout.take().map(|p| Box::new(p) as _));
+    let stderr = read(child.stderr.take().map(|p| Box::new(p) as _));
+    let mut forwarded = false;
+    let status = loop {
+        if let Some(status) = child.try_wait().map_err(|e| e.to_string())? {
+            break status;
+        }
+        if STOP.load(Ordering::Relaxed) && !forwarded {
+            // SAFETY: kill(2) on our own child.
+            unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+            forwarded = true;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    };
+    let out = std::process::Output {
+        status,
+        stdout: stdout.join().unwrap_or_default(),
+        stderr: stderr.join().unwrap_or_default(),
+    };
+    if !out.status.success() && STOP.load(Ordering::Relaxed) {
+        return Err(format!(
+            "interrupted while {} was starting: nothing measured",
+            file.display()
+        ));
+    }
     if !out.status.success() {
         return Err(format!(
             "twip launch {} failed:\n{}{}",
@@ -78,6 +143,7 @@ fn measure(
     json: Option<&PathBuf>,
     dir: &Path,
 ) -> Result<(), String> {
+    catch_stop_signals();
     let secs = format!("{seconds}");
     eprintln!("realtime: {seconds} s of {} …", realtime_file.display());
     let rt = run_launch(
@@ -85,9 +151,21 @@ fn measure(
         &["--duration", &secs, "--clock", "realtime"],
         &dir.join("rt.json"),
     )?;
+    // What actually ran: the plant's simulated time (the nominal duration only if it got there).
+    let rt_seconds = rt.sim_time_s.unwrap_or(0.0);
+    let mut cut = vec![];
+    if rt.outcome == Outcome::Interrupted || STOP.load(Ordering::Relaxed) {
+        cut.push(format!(
+            "the realtime run stopped at {rt_seconds:.1} s of {seconds} s"
+        ));
+    }
     let mut factors = vec![];
     let mut cps = vec![];
     for i in 0..runs {
+        if STOP.load(Ordering::Relaxed) {
+            cut.push(format!("{} of {runs} lockstep runs not run", runs - i));
+            break;
+        }
         eprintln!(
             "lockstep: run {}/{runs} of {} …",
             i + 1,
@@ -98,6 +176,15 @@ fn measure(
             &["--clock", "lockstep"],
             &dir.join(format!("ls{i}.json")),
         )?;
+        if s.outcome == Outcome::Interrupted {
+            // A cut run's speed is no figure; neither are those after it.
+            cut.push(format!(
+                "lockstep run {} stopped, {} of {runs} not run",
+                i + 1,
+                runs - i
+            ));
+            break;
+        }
         factors.push(need(s.real_time_factor, "real-time factor", lockstep_file)?);
         let cycles = need(s.cycles, "cycle count", lockstep_file)?;
         cps.push(cycles as f64 / s.wall_time_s);
@@ -123,8 +210,14 @@ fn measure(
             .map(|n| n.get())
             .unwrap_or(0)
     );
+    if !cut.is_empty() {
+        println!(
+            "  INTERRUPTED: {}; the figures below are what ran",
+            cut.join("; ")
+        );
+    }
     println!(
-        "  realtime {seconds} s at {} Hz: sensor→motor p50 {}  p99 {}  p99.9 {}  max {}  (n = {})",
+        "  realtime {rt_seconds:.1} s at {} Hz: sensor→motor p50 {}  p99 {}  p99.9 {}  max {}  (n = {})",
         rt.rate_hz,
         fmt_ns(lat.p50_ns),
         fmt_ns(lat.p99_ns),
@@ -158,22 +251,28 @@ fn measure(
         "    overruns {overruns}  late commands {late}  missed deadlines {}",
         rt.missed_deadlines
     );
-    println!(
-        "  lockstep × real time over {runs} runs: min {:.1}  median {:.1}  max {:.1}  ({:.0} cycles/s median)",
-        factors.first().copied().unwrap_or(f64::NAN),
-        median(&factors),
-        factors.last().copied().unwrap_or(f64::NAN),
-        median(&cps)
-    );
+    if factors.is_empty() {
+        println!("  lockstep: no run completed");
+    } else {
+        println!(
+            "  lockstep × real time over {} runs: min {:.1}  median {:.1}  max {:.1}  ({:.0} cycles/s median)",
+            factors.len(),
+            factors.first().copied().unwrap_or(f64::NAN),
+            median(&factors),
+            factors.last().copied().unwrap_or(f64::NAN),
+            median(&cps)
+        );
+    }
     if let Some(path) = json {
         let figures = Figures {
-            realtime_seconds: seconds,
+            interrupted: cut.clone(),
+            realtime_seconds: rt_seconds,
             realtime_sensor_to_motor: lat,
             realtime_per_stage: stages,
             realtime_overruns: overruns,
             realtime_late_commands: late,
             realtime_missed_deadlines: rt.missed_deadlines,
-            lockstep_runs: runs,
+            lockstep_runs: factors.len(),
             lockstep_real_time_factor: factors,
             lockstep_cycles_per_s_median: median(&cps),
         };
