@@ -436,3 +436,15 @@ fn the_robot_and_the_emulated_devices_are_refused_where_they_cannot_work() {
         "{err}"
     );
 }
+
+#[test]
+fn a_real_time_priority_outside_sched_fifo_s_range_is_named() {
+    let err = run_bad(
+        "rt_priority",
+        "[run]\nclock = \"lockstep\"\n[motor.rt]\npriority = 120\n",
+    );
+    assert!(
+        err.contains("line 4, field `motor.rt.priority`") && err.contains("1–99"),
+        "{err}"
+    );
+}

@@ -855,3 +855,55 @@ fn an_interrupted_bench_stops_and_says_what_was_cut() {
     assert_eq!(figures["lockstep_runs"], 0);
     assert_eq!(figures["interrupted"].as_array().unwrap().len(), 2);
 }
+
+/// `[ROLE.rt]`: what is permitted is applied and recorded, what is not is a warning naming the
+/// role and the setting, and the run goes on; neither changes a lockstep run's numbers.
+#[test]
+fn real_time_settings_are_applied_or_named_and_change_no_lockstep_number() {
+    let dir = scratch("rt");
+    let base = "[run]\nclock = \"lockstep\"\nduration_s = 2.0\n";
+    let plain = dir.join("plain.toml");
+    std::fs::write(&plain, base).unwrap();
+    let rt = dir.join("rt.toml");
+    std::fs::write(
+        &rt,
+        format!(
+            "{base}[controller.rt]\npriority = 10\nlock_memory = true\ncpu = 0\n[sensor.rt]\ncpu = 4096\n"
+        ),
+    )
+    .unwrap();
+    // Whether this machine lets a process have SCHED_FIFO (root or CAP_SYS_NICE): tried on a
+    // thread of this test, which then ends.
+    let fifo_permitted = std::thread::spawn(|| {
+        let param = libc::sched_param { sched_priority: 10 };
+        // SAFETY: sched_setscheduler on this (short-lived) thread.
+        unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) == 0 }
+    })
+    .join()
+    .unwrap();
+    let (out, s) = launch(&rt, &[], &dir, "rt");
+    assert!(out.status.success(), "{}", text(&out));
+    let of = |role: &str| {
+        s.components
+            .iter()
+            .find(|c| c.role == role)
+            .and_then(|c| c.rt)
+            .unwrap_or_else(|| panic!("no rt record for the {role}: {s:#?}"))
+    };
+    let c = of("controller");
+    assert_eq!(c.priority, Some(10));
+    assert_eq!(c.priority_in_effect, fifo_permitted, "{c:?}");
+    assert!(c.pinned, "{c:?}");
+    let sensor = of("sensor");
+    assert!(!sensor.pinned && sensor.cpu == Some(4096), "{sensor:?}");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("sensor#0: rt.cpu = 4096"), "{err}");
+    assert!(
+        s.components
+            .iter()
+            .filter(|c| c.role != "controller" && c.role != "sensor")
+            .all(|c| c.rt.is_none())
+    );
+    let (_, p) = launch(&plain, &[], &dir, "plain");
+    assert_eq!(s.trajectory_digest, p.trajectory_digest);
+}

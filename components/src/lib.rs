@@ -97,8 +97,13 @@ pub fn run_component(role: Role, instance: u32, plan: plan::Plan, plan_path: &Pa
             twip_interfaces::source_name(role.source_id(instance))
         );
     }
+    // Before any port exists: locked memory covers the shared memory mapped from here on.
+    let rt = runtime::apply_rt(
+        &twip_interfaces::source_name(role.source_id(instance)),
+        plan.section(role).rt(),
+    );
     let ctx = runtime::Context::<iceoryx2::prelude::ipc::Service>::new(plan, role, instance)?;
-    let report = match role {
+    let mut report = match role {
         Role::Sensor => sensor::node::run(ctx),
         Role::Estimator => estimator::node::run(ctx),
         Role::Controller => controller::node::run(ctx),
@@ -106,6 +111,7 @@ pub fn run_component(role: Role, instance: u32, plan: plan::Plan, plan_path: &Pa
         Role::Plant => plant::node::run(ctx),
         Role::Recorder => recorder::run(ctx),
     }?;
+    report.rt = rt;
     runtime::print_final(&report);
     // The launcher gone (killed: this process got SIGTERM from PR_SET_PDEATHSIG, or saw its
     // pidfd), the last component out removes the launch's leftovers.

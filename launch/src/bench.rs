@@ -16,6 +16,9 @@ use twip_components::latency::LatencySummary;
 struct StageLatency {
     role: String,
     latency: LatencySummary,
+    /// Its real-time settings and what of them was in effect (none asked: absent).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    rt: Option<twip_components::runtime::RtInEffect>,
 }
 
 #[derive(Debug, Serialize)]
@@ -233,16 +236,19 @@ fn measure(
         .map(|c| StageLatency {
             role: c.role.clone(),
             latency: c.latency,
+            rt: c.rt,
         })
         .collect();
     for c in &stages {
         let l = &c.latency;
         println!(
-            "    since the reading, at {:<10} p50 {}  p99 {}  p99.9 {}",
+            "    since the reading, at {:<10} p50 {}  p99 {}  p99.9 {}{}",
             c.role,
             fmt_ns(l.p50_ns),
             fmt_ns(l.p99_ns),
-            fmt_ns(l.p999_ns)
+            fmt_ns(l.p999_ns),
+            c.rt.map(|r| format!("  ({})", r.describe()))
+                .unwrap_or_default()
         );
     }
     let overruns = need(rt.overruns, "overrun count", realtime_file)?;

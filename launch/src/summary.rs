@@ -223,6 +223,9 @@ pub struct ComponentSummary {
     /// Heap allocations after its first 1000 cycles, and the cycles they were counted over.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub steady_allocations: Option<twip_components::allocations::SteadyAllocations>,
+    /// Its `[ROLE.rt]` settings and what of them was in effect.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rt: Option<twip_components::runtime::RtInEffect>,
 }
 
 /// The end-of-run summary (also written as JSON with `--summary-json`). A figure whose source
@@ -339,6 +342,7 @@ impl Summary {
                 latency: f.latency,
                 activations: f.activations,
                 steady_allocations: f.steady_allocations,
+                rt: f.rt,
             });
         }
         // A run that ended normally but lost a built-in component's report failed: its
@@ -579,6 +583,14 @@ impl Summary {
                     d.supply_faults
                 );
             }
+        }
+        let rt: Vec<String> = self
+            .components
+            .iter()
+            .filter_map(|c| Some(format!("{} {}", c.source, c.rt?.describe())))
+            .collect();
+        if !rt.is_empty() {
+            println!("  rt        {}", rt.join("; "));
         }
         let heap: Vec<String> = self
             .components

@@ -259,6 +259,9 @@ pub struct ControllerConfig {
     pub args: Vec<String>,
     /// What happens when this component exits unexpectedly.
     pub supervision: SupervisionConfig,
+    /// Real-time settings of its process.
+    #[serde(default)]
+    pub rt: RtConfig,
     pub law: LawKind,
     /// |τ| limit, N·m (the thesis: ±2.5 N·m, "the corresponding ±6 V").
     pub torque_limit_nm: f64,
@@ -336,6 +339,7 @@ impl Default for ControllerConfig {
             executable: None,
             args: vec![],
             supervision: SupervisionConfig::default(),
+            rt: RtConfig::default(),
             law: LawKind::Lqr,
             torque_limit_nm: 2.5,
             fall_cutoff_rad: 0.6,

@@ -32,6 +32,9 @@ macro_rules! role_section {
             fn supervision(&self) -> &SupervisionConfig {
                 &self.supervision
             }
+            fn rt(&self) -> &RtConfig {
+                &self.rt
+            }
         }
     };
 }

@@ -12,6 +12,9 @@ pub struct RecorderConfig {
     pub args: Vec<String>,
     /// What happens when this component exits unexpectedly.
     pub supervision: SupervisionConfig,
+    /// Real-time settings of its process.
+    #[serde(default)]
+    pub rt: RtConfig,
     /// The CSV file to write, relative to the launch file; none = no recorder.
     pub file: Option<PathBuf>,
 }
@@ -23,6 +26,7 @@ impl Default for RecorderConfig {
             executable: None,
             args: vec![],
             supervision: SupervisionConfig::default(),
+            rt: RtConfig::default(),
             file: None,
         }
     }
@@ -36,6 +40,9 @@ pub struct SensorConfig {
     pub args: Vec<String>,
     /// What happens when this component exits unexpectedly.
     pub supervision: SupervisionConfig,
+    /// Real-time settings of its process.
+    #[serde(default)]
+    pub rt: RtConfig,
     /// Multiplies the parameter file's sensor noise (0 = noiseless readings).
     pub noise_scale: f64,
     /// Which driver: `mock` (readings from the simulator's state) or `iio` (the robot's
@@ -72,6 +79,7 @@ impl Default for SensorConfig {
             executable: None,
             args: vec![],
             supervision: SupervisionConfig::default(),
+            rt: RtConfig::default(),
             noise_scale: 1.0,
             driver: None,
             iio: None,
@@ -89,6 +97,9 @@ pub struct EstimatorConfig {
     pub args: Vec<String>,
     /// What happens when this component exits unexpectedly.
     pub supervision: SupervisionConfig,
+    /// Real-time settings of its process.
+    #[serde(default)]
+    pub rt: RtConfig,
     /// Process noise of the Kalman filter: 1σ of unmodelled torque on each body, N·m.
     pub process_noise_torque_nm: f64,
     /// 1σ of the accelerometer tilt, rad: sensor noise plus the wheel acceleration the
@@ -106,6 +117,7 @@ impl Default for EstimatorConfig {
             executable: None,
             args: vec![],
             supervision: SupervisionConfig::default(),
+            rt: RtConfig::default(),
             process_noise_torque_nm: 0.2,
             accel_tilt_std_rad: 0.02,
             design_model: DesignModel::WithMotors,
@@ -122,6 +134,9 @@ pub struct MotorConfig {
     pub args: Vec<String>,
     /// What happens when this component exits unexpectedly.
     pub supervision: SupervisionConfig,
+    /// Real-time settings of its process.
+    #[serde(default)]
+    pub rt: RtConfig,
     /// 0 V when no fresh command arrived within this many control periods.
     pub watchdog_periods: u32,
     /// Which driver: `mock` (the simulator's) or `pwm_sysfs` (the robot's H-bridges: a sysfs
@@ -157,6 +172,7 @@ impl Default for MotorConfig {
             executable: None,
             args: vec![],
             supervision: SupervisionConfig::default(),
+            rt: RtConfig::default(),
             watchdog_periods: 3,
             driver: None,
             hbridge: None,
@@ -185,6 +201,9 @@ pub struct PlantConfig {
     pub args: Vec<String>,
     /// What happens when this component exits unexpectedly.
     pub supervision: SupervisionConfig,
+    /// Real-time settings of its process.
+    #[serde(default)]
+    pub rt: RtConfig,
     /// Initial [θ1, θ1', θ2, θ2'] (rad, rad/s, rad, rad/s).
     pub initial_state: [f64; 4],
     /// Model the motors' back-EMF (the robot as built). false = the thesis's design model.
@@ -216,6 +235,7 @@ impl Default for PlantConfig {
             executable: None,
             args: vec![],
             supervision: SupervisionConfig::default(),
+            rt: RtConfig::default(),
             initial_state: [0.0, 0.0, 0.02, 0.0],
             back_emf: true,
             substeps: 1,

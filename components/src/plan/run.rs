@@ -40,6 +40,21 @@ pub struct SupervisionConfig {
     pub ready_timeout_s: f64,
 }
 
+/// Real-time settings of one role's process (`[ROLE.rt]`). Each is applied at start, before
+/// the component reports ready; one that is not permitted (no CAP_SYS_NICE, a low
+/// RLIMIT_MEMLOCK, a CPU that does not exist) is a warning naming it, and the run goes on
+/// without it. The final report records what was in effect.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RtConfig {
+    /// SCHED_FIFO at this priority (1–99); none: the normal scheduler.
+    pub priority: Option<u8>,
+    /// mlockall: every page resident, so no cycle waits for a page fault.
+    pub lock_memory: bool,
+    /// Pinned to this CPU; none: wherever the kernel puts it.
+    pub cpu: Option<usize>,
+}
+
 /// The longest wait a launch file may ask for (a backoff, a ready timeout, a warm-up), s.
 pub const MAX_WAIT_S: f64 = 3600.0;
 
@@ -135,4 +150,5 @@ pub trait RoleSection {
     fn executable(&self) -> Option<&Path>;
     fn args(&self) -> &[String];
     fn supervision(&self) -> &SupervisionConfig;
+    fn rt(&self) -> &RtConfig;
 }
