@@ -81,7 +81,7 @@ pub struct HBridgeConfig {
 #[serde(deny_unknown_fields)]
 pub struct SupplyAdcConfig {
     /// Where the IIO devices are (default `/sys/bus/iio/devices`).
-    #[serde(default = "default_iio_root")]
+    #[serde(default = "crate::sensor::iio::default_iio_root")]
     pub iio_root: PathBuf,
     /// `iio:device{device}`, input `in_voltage{channel}_raw`.
     pub device: u32,
@@ -94,18 +94,12 @@ pub struct SupplyAdcConfig {
     /// The ADC's raw range: a value at either end is a rail, not a reading.
     #[serde(default)]
     pub raw_min: i64,
-    #[serde(default = "default_raw_max")]
+    #[serde(default = "crate::sensor::iio::default_raw_max")]
     pub raw_max: i64,
 }
 
-fn default_iio_root() -> PathBuf {
-    PathBuf::from("/sys/bus/iio/devices")
-}
 fn default_every() -> u32 {
     100
-}
-fn default_raw_max() -> i64 {
-    65_535
 }
 
 /// A measured supply is believed within this factor of the nominal `supply_v`: a reading of a

@@ -72,6 +72,20 @@ pub struct LaunchFile {
     pub swap: Vec<SwapConfig>,
 }
 
+impl LaunchFile {
+    /// The section of `role` (`[sensor]`, `[controller]`, …).
+    pub fn section(&self, role: Role) -> &dyn RoleSection {
+        match role {
+            Role::Sensor => &self.sensor,
+            Role::Estimator => &self.estimator,
+            Role::Controller => &self.controller,
+            Role::Motor => &self.motor,
+            Role::Plant => &self.plant,
+            Role::Recorder => &self.recorder,
+        }
+    }
+}
+
 /// A fully resolved run, as every component process receives it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Plan {
@@ -100,14 +114,7 @@ impl Plan {
     }
 
     pub fn section(&self, role: Role) -> &dyn RoleSection {
-        match role {
-            Role::Sensor => &self.launch.sensor,
-            Role::Estimator => &self.launch.estimator,
-            Role::Controller => &self.launch.controller,
-            Role::Motor => &self.launch.motor,
-            Role::Plant => &self.launch.plant,
-            Role::Recorder => &self.launch.recorder,
-        }
+        self.launch.section(role)
     }
 
     /// Whether the launch runs this role (the recorder only when it has a file).

@@ -289,22 +289,7 @@ impl LaunchFile {
         }
         self.check_robot(&mut bad);
         for role in twip_interfaces::Role::START_ORDER {
-            let section = match role {
-                twip_interfaces::Role::Sensor => "sensor",
-                twip_interfaces::Role::Estimator => "estimator",
-                twip_interfaces::Role::Controller => "controller",
-                twip_interfaces::Role::Motor => "motor",
-                twip_interfaces::Role::Plant => "plant",
-                twip_interfaces::Role::Recorder => "recorder",
-            };
-            let rt = match role {
-                twip_interfaces::Role::Sensor => &self.sensor.rt,
-                twip_interfaces::Role::Estimator => &self.estimator.rt,
-                twip_interfaces::Role::Controller => &self.controller.rt,
-                twip_interfaces::Role::Motor => &self.motor.rt,
-                twip_interfaces::Role::Plant => &self.plant.rt,
-                twip_interfaces::Role::Recorder => &self.recorder.rt,
-            };
+            let (section, rt) = (role.name(), self.section(role).rt());
             if let Some(p) = rt.priority
                 && !(1..=99).contains(&p)
             {

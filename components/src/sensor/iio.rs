@@ -116,10 +116,10 @@ pub struct IioImuConfig {
     pub raw_max: i64,
 }
 
-fn default_iio_root() -> PathBuf {
+pub(crate) fn default_iio_root() -> PathBuf {
     PathBuf::from("/sys/bus/iio/devices")
 }
-fn default_raw_max() -> i64 {
+pub(crate) fn default_raw_max() -> i64 {
     65_535
 }
 
