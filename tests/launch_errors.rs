@@ -252,6 +252,68 @@ fn options_that_would_be_ignored_are_refused() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("no/such.toml"));
 }
 
+/// Bad benchmark arguments are refused before anything runs, naming what is wrong.
+#[test]
+fn bad_bench_arguments_are_refused_before_anything_runs() {
+    let dir = scratch("bench_args");
+    let nowhere = dir.join("no/such/dir/out.json");
+    let nowhere = nowhere.to_str().unwrap();
+    for (args, says) in [
+        (
+            vec!["--transport", "carrier-pigeon"],
+            "unknown transport `carrier-pigeon`",
+        ),
+        (vec!["--transport", "unix,nope"], "unknown transport `nope`"),
+        (vec!["--transport", "all", "--seconds", "0"], "--seconds 0"),
+        (
+            vec!["--transport", "all", "--seconds", "0.1"],
+            "at least 0.5 s",
+        ),
+        (
+            vec!["--transport", "all", "--seconds", "1e9"],
+            "at most 3600",
+        ),
+        (
+            vec!["--transport", "all", "--payloads", "12"],
+            "outside 64 B",
+        ),
+        (vec!["--transport", "all", "--payloads", "1G"], "not a size"),
+        (
+            vec!["--transport", "all", "--spin-us", "5000000"],
+            "--spin-us",
+        ),
+        (
+            vec!["--transport", "all", "--json", nowhere],
+            "does not exist",
+        ),
+        (
+            vec!["--transport", "all", "--svg", nowhere],
+            "does not exist",
+        ),
+        (vec!["--seconds=-3"], "--seconds -3"),
+        (vec!["--seconds", "NaN"], "--seconds NaN"),
+        (vec!["--runs", "0"], "--runs 0"),
+        (vec!["--json", nowhere], "does not exist"),
+        (vec!["--diagnosis", "--seconds", "0"], "--seconds 0"),
+    ] {
+        let out = twip()
+            .arg("bench")
+            .args(&args)
+            .env("TMPDIR", &*dir)
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {}", text(&out));
+        assert!(
+            String::from_utf8_lossy(&out.stderr).contains(says),
+            "{args:?} should say {says:?}: {}",
+            text(&out)
+        );
+        // Nothing started: no run directory, no output file.
+        let left: Vec<_> = std::fs::read_dir(&*dir).unwrap().flatten().collect();
+        assert!(left.is_empty(), "{args:?} left {left:?}");
+    }
+}
+
 #[test]
 fn simulate_without_out_never_replaces_a_log() {
     let dir = scratch("simulate_default_out");

@@ -907,3 +907,98 @@ fn real_time_settings_are_applied_or_named_and_change_no_lockstep_number() {
     let (_, p) = launch(&plain, &[], &dir, "plain");
     assert_eq!(s.trajectory_digest, p.trajectory_digest);
 }
+
+/// `twip bench --transport all`: every transport carries every sample it took, and says so.
+/// The sink's count of missing `seq` numbers must equal the source's sent minus the sink's
+/// received (two independent counts), no sample may arrive corrupt or out of order, and the
+/// sweep says where UDP cannot go instead of leaving a gap. (Latencies are reported, never
+/// asserted.)
+#[test]
+fn the_transport_bench_accounts_for_every_sample() {
+    let dir = scratch("bench_transport");
+    let json = dir.join("t.json");
+    let svg = dir.join("t.svg");
+    let out = twip()
+        .args([
+            "bench",
+            "--transport",
+            "all",
+            "--seconds",
+            "0.5",
+            "--payloads",
+            "64,128K",
+            "--spin-us",
+            "50",
+            "--json",
+        ])
+        .arg(&json)
+        .arg("--svg")
+        .arg(&svg)
+        .env("TMPDIR", &*dir)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+    let f: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert!(f["interrupted"].as_array().unwrap().is_empty(), "{f:#}");
+    assert!(f["twip_pipeline"]["end_to_end"]["count"].as_u64() > Some(100));
+    let chains = f["chains"].as_array().unwrap();
+    let names: Vec<&str> = chains
+        .iter()
+        .map(|c| c["spec"]["transport"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["iox2-event", "iox2-poll", "unix", "udp"]);
+    let check = |c: &serde_json::Value, samples: u64, hops: usize| {
+        let stages = c["stages"].as_array().unwrap();
+        assert_eq!(stages.len(), hops + 1, "{c:#}");
+        let (sent, received) = (c["sent"].as_u64().unwrap(), c["received"].as_u64().unwrap());
+        let sink = stages.last().unwrap();
+        assert_eq!(
+            stages[0]["sent"].as_u64().unwrap() + stages[0]["send_drops"].as_u64().unwrap(),
+            samples,
+            "the source sends one sample per period: {c:#}"
+        );
+        assert_eq!(
+            sink["gaps"].as_u64().unwrap() + received,
+            samples,
+            "missing seq and received add up: {c:#}"
+        );
+        assert_eq!(c["lost"].as_u64().unwrap(), sent - received, "{c:#}");
+        for s in stages {
+            assert_eq!(s["corrupt"], 0, "{c:#}");
+            assert_eq!(s["out_of_order"], 0, "{c:#}");
+        }
+        // Every received sample is in the latencies (no warm-up here), once per hop.
+        assert_eq!(c["end_to_end"]["summary"]["count"].as_u64(), Some(received));
+        let hop_counts: Vec<u64> = c["hops"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|h| h["summary"]["count"].as_u64().unwrap())
+            .collect();
+        assert_eq!(hop_counts, vec![received; hops], "{c:#}");
+        assert!(c["cpu_cores"].as_f64().unwrap() > 0.0);
+    };
+    for c in chains {
+        check(c, 500, 3);
+    }
+    let sweep = f["sweep"].as_array().unwrap();
+    // 64 B and 128 KiB over iox2-event, unix, udp (busy-poll is left out of the sweep).
+    assert_eq!(sweep.len(), 6, "{f:#}");
+    for p in sweep {
+        let big_udp = p["transport"] == "udp" && p["payload_bytes"] == 128 << 10;
+        if big_udp {
+            assert!(
+                p["not_possible"].as_str().unwrap().contains("65507"),
+                "{p:#}"
+            );
+            assert!(p.get("result").is_none());
+        } else {
+            check(&p["result"], 50, 1);
+        }
+    }
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("too large"), "{stdout}");
+    let picture = std::fs::read_to_string(&svg).unwrap();
+    assert!(picture.contains("<svg") && picture.contains("iox2-event"));
+}

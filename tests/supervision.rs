@@ -670,3 +670,28 @@ fn a_swap_to_a_stateful_law_repeats_bit_for_bit() {
     assert_eq!(a.swaps.len(), 2, "{a:#?}");
     assert!(a.max_abs_tilt_rad.unwrap() < 0.1, "{a:#?}");
 }
+
+#[test]
+fn a_component_stopped_and_continued_carries_on() {
+    // Ctrl-Z then `fg`, or a debugger attaching, ends a blocked epoll_wait with EINTR: no stop
+    // request, so every component must go on waiting (each one used to exit, and the run with it).
+    let dir = scratch("stop_cont");
+    let file = dir.join("sc.toml");
+    std::fs::write(&file, "[run]\nclock = \"lockstep\"\nduration_s = 40.0\n").unwrap();
+    let run = Running::start(&file, &[], &dir, "sc");
+    run.wait_running(5);
+    for role in ["sensor", "estimator", "controller", "motor", "plant"] {
+        let pid = run.active_pid(role);
+        // SAFETY: kill(2) on a process of this test's launch.
+        unsafe { libc::kill(pid as i32, libc::SIGSTOP) };
+        std::thread::sleep(std::time::Duration::from_millis(50));
+        // SAFETY: as above.
+        unsafe { libc::kill(pid as i32, libc::SIGCONT) };
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    let (out, s) = run.finish();
+    assert!(out.status.success(), "{}", text(&out));
+    assert_eq!(s.outcome, Outcome::Completed, "{s:#?}");
+    assert_eq!(s.cycles, Some(40_000));
+    assert!(s.restarts.is_empty(), "{:#?}", s.restarts);
+}

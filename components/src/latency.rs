@@ -48,6 +48,9 @@ fn bucket_upper(b: usize) -> u64 {
 pub struct LatencySummary {
     pub count: u64,
     pub p50_ns: u64,
+    /// Absent from reports written before it was recorded.
+    #[serde(default)]
+    pub p90_ns: u64,
     pub p99_ns: u64,
     pub p999_ns: u64,
     pub max_ns: u64,
@@ -106,6 +109,7 @@ impl LatencyHistogram {
         LatencySummary {
             count: self.total,
             p50_ns: self.quantile(0.5),
+            p90_ns: self.quantile(0.9),
             p99_ns: self.quantile(0.99),
             p999_ns: self.quantile(0.999),
             max_ns: self.max,

@@ -47,6 +47,15 @@ pub fn monotonic_ns() -> u64 {
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
+/// CPU time (user + system) this process has used, s.
+pub fn process_cpu_s() -> f64 {
+    // SAFETY: getrusage fills the struct we own.
+    let mut ru: libc::rusage = unsafe { core::mem::zeroed() };
+    unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut ru) };
+    let tv = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+    tv(ru.ru_utime) + tv(ru.ru_stime)
+}
+
 /// iceoryx2 configuration of one launch: all resources carry the launch's prefix.
 pub fn iceoryx_config(prefix: &str) -> Result<Config> {
     let mut cfg = Config::default();
@@ -785,11 +794,11 @@ pub fn stop_requested_now<S: IoxService>(
             Duration::ZERO,
         )
         .map_err(|e| Error::Ipc(format!("waiting: {e:?}")))?;
-    Ok(matches!(
-        r,
-        WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
-    ) || (stop
-        && (stop_port.requested() || launcher.is_some_and(|l| l.wait_exited(Duration::ZERO)))))
+    // `Interrupt` is any EINTR (a debugger attaching, Ctrl-Z then `fg`): not a stop. A SIGINT
+    // or SIGTERM is recorded and the next wait reports it as the termination request.
+    Ok(r == WaitSetRunResult::TerminationRequest
+        || (stop
+            && (stop_port.requested() || launcher.is_some_and(|l| l.wait_exited(Duration::ZERO)))))
 }
 
 /// A replaced instance leaves this many cycles after its switch.
@@ -1079,6 +1088,9 @@ pub struct FinalReport {
     /// Heap allocations after the warm-up (None where they are not counted).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub steady_allocations: Option<crate::allocations::SteadyAllocations>,
+    /// CPU time (user + system) of the process over its life, s.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cpu_s: Option<f64>,
     /// The real sensor: each encoder's counter (`counterN/countM`), and whether it ever
     /// changed during the run.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
@@ -1461,7 +1473,10 @@ where
             t.clear();
         }
         match r {
-            Ok(WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) => break,
+            Ok(WaitSetRunResult::TerminationRequest) => break,
+            // Any EINTR (a debugger attaching, Ctrl-Z then `fg`) is no stop: a SIGINT or
+            // SIGTERM behind it is the next wait's termination request.
+            Ok(WaitSetRunResult::Interrupt) => continue,
             Err(e) => {
                 tracing::error!("{}: waiting for input failed: {e:?}", role.name());
                 break;
@@ -1644,6 +1659,7 @@ where
         activations,
         latency: total.summary(),
         steady_allocations: allocations.figures(),
+        cpu_s: Some(process_cpu_s()),
         ..Default::default()
     };
     stage.report(&mut report);
@@ -1842,6 +1858,7 @@ where
         faults: src.faults(),
         latency: total.summary(),
         steady_allocations: allocations.figures(),
+        cpu_s: Some(process_cpu_s()),
         ..Default::default()
     };
     src.report(&mut report);

@@ -39,7 +39,7 @@ struct Figures {
 
 /// Set by SIGINT/SIGTERM while the bench runs: the launch going on is stopped (it reports
 /// what it measured) and no further one starts.
-static STOP: AtomicBool = AtomicBool::new(false);
+pub(crate) static STOP: AtomicBool = AtomicBool::new(false);
 
 extern "C" fn on_stop_signal(_: libc::c_int) {
     STOP.store(true, Ordering::Relaxed);
@@ -47,7 +47,7 @@ extern "C" fn on_stop_signal(_: libc::c_int) {
 
 /// SIGINT and SIGTERM set [`STOP`] (a terminal's Ctrl-C reaches the child launch too; a
 /// signal to the bench alone is passed on to it).
-fn catch_stop_signals() {
+pub(crate) fn catch_stop_signals() {
     for sig in [libc::SIGINT, libc::SIGTERM] {
         // SAFETY: a handler that only stores to an atomic is async-signal-safe; the
         // sigaction struct is plain data, zeroed then filled.
@@ -60,7 +60,7 @@ fn catch_stop_signals() {
     }
 }
 
-fn run_launch(file: &Path, extra: &[&str], json: &Path) -> Result<Summary, String> {
+pub(crate) fn run_launch(file: &Path, extra: &[&str], json: &Path) -> Result<Summary, String> {
     let exe = std::env::current_exe().map_err(|e| e.to_string())?;
     let mut child = Command::new(exe)
         .arg("launch")
@@ -117,6 +117,14 @@ fn run_launch(file: &Path, extra: &[&str], json: &Path) -> Result<Summary, Strin
     }
     let text = std::fs::read_to_string(json).map_err(|e| format!("{}: {e}", json.display()))?;
     serde_json::from_str(&text).map_err(|e| format!("{}: {e}", json.display()))
+}
+
+/// Runs of a benchmark: at least one, at most 1000.
+pub fn check_runs(runs: usize) -> Result<(), String> {
+    if !(1..=1000).contains(&runs) {
+        return Err(format!("--runs {runs}: 1 to 1000"));
+    }
+    Ok(())
 }
 
 /// A figure the benchmark needs, or an error naming it and the run (never a silent 0).

@@ -262,9 +262,34 @@ pub enum Command {
         /// independent generator: back-EMF with pushes) and what it identified.
         #[arg(long)]
         diagnosis: bool,
+        /// Compare transports instead of the lockstep runs: twip's realtime pipeline, then
+        /// the same four stages as a bare chain of processes (twip's payload sizes and wake
+        /// pattern, no twip harness) over each transport named (iox2-event, iox2-poll, unix,
+        /// udp; comma-separated, or all), then one hop of each over the payload sweep.
+        /// Seconds per run [default: 10].
+        #[arg(long, value_name = "LIST")]
+        transport: Option<String>,
+        /// Payload sizes of the sweep (B, or with K/M: KiB/MiB), comma-separated; `none` skips
+        /// it. Only with --transport.
+        #[arg(long, value_name = "LIST", default_value = "64,1K,16K,64K,256K,1M,4M")]
+        payloads: String,
+        /// iox2-poll: how long each receiver spins on its input before it blocks, µs (the
+        /// default, one period at 1 kHz, makes it a pure busy-poll).
+        #[arg(long, value_name = "MICROSECONDS", default_value_t = 1000)]
+        spin_us: u64,
+        /// With --transport: also draw the latency distributions and the payload sweep (SVG).
+        #[arg(long, value_name = "PATH")]
+        svg: Option<PathBuf>,
         /// Also write the figures as JSON.
         #[arg(long, value_name = "PATH")]
         json: Option<PathBuf>,
+    },
+    /// One stage process of `twip bench --transport` (started by it; its configuration is
+    /// JSON).
+    #[command(hide = true)]
+    BenchHop {
+        #[arg(long)]
+        config: String,
     },
     /// Replace a component of a running launch, make before break.
     ///
@@ -383,7 +408,11 @@ impl Command {
             Command::Bench {
                 diagnosis: true, ..
             } => "bench --diagnosis".into(),
+            Command::Bench {
+                transport: Some(_), ..
+            } => "bench --transport".into(),
             Command::Bench { .. } => "bench".into(),
+            Command::BenchHop { .. } => "bench-hop".into(),
             Command::Swap { .. } => "swap".into(),
             Command::Ps { .. } => "ps".into(),
             Command::Topics { .. } => "topics".into(),

@@ -15,6 +15,7 @@ mod plots;
 mod reproduce;
 mod simulate;
 mod stale;
+mod transports;
 
 use clap::Parser;
 use cli::{CalibrateTarget, Cli, ClockArg, Command};
@@ -220,9 +221,63 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             runs,
             json,
             ..
-        } => bench::bench_diagnosis(seconds.unwrap_or(60.0), runs.unwrap_or(3), json.as_ref())
-            .map(|()| ExitCode::SUCCESS)
-            .map_err(Failure::failed),
+        } => {
+            let (seconds, runs) = (seconds.unwrap_or(60.0), runs.unwrap_or(3));
+            transports::check_seconds(seconds)
+                .and_then(|()| bench::check_runs(runs))
+                .and_then(|()| {
+                    json.as_ref()
+                        .map_or(Ok(()), |p| transports::check_output("--json", p))
+                })
+                .map_err(Failure::bad_input)?;
+            bench::bench_diagnosis(seconds, runs, json.as_ref())
+                .map(|()| ExitCode::SUCCESS)
+                .map_err(Failure::failed)
+        }
+        Command::Bench {
+            realtime_file,
+            transport: Some(list),
+            seconds,
+            payloads,
+            spin_us,
+            json,
+            svg,
+            ..
+        } => {
+            let args = transports::TransportArgs::parse(
+                &realtime_file,
+                &list,
+                seconds.unwrap_or(10.0),
+                &payloads,
+                spin_us,
+                json,
+                svg,
+            )
+            .map_err(Failure::bad_input)?;
+            transports::bench_transports(&args)
+                .map(|()| ExitCode::SUCCESS)
+                .map_err(Failure::failed)
+        }
+        Command::BenchHop { config } => {
+            let config: twip_bench::hop::HopConfig = serde_json::from_str(&config)
+                .map_err(|e| Failure::bad_input(format!("bench-hop --config: {e}")))?;
+            let result = twip_bench::hop::run(&config, &mut |endpoint| {
+                use std::io::Write;
+                let mut out = std::io::stdout().lock();
+                let _ = writeln!(
+                    out,
+                    "ready {}",
+                    serde_json::to_string(endpoint).expect("an endpoint serialises")
+                );
+                let _ = out.flush();
+            })
+            .map_err(Failure::failed)?;
+            println!(
+                "{}",
+                serde_json::to_string(&result).expect("a result serialises")
+            );
+            Ok(ExitCode::SUCCESS)
+        }
         Command::Bench {
             realtime_file,
             lockstep_file,
@@ -239,15 +294,17 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
                     )));
                 }
             }
-            bench::bench(
-                &realtime_file,
-                &lockstep_file,
-                seconds.unwrap_or(30.0),
-                runs.unwrap_or(5),
-                json.as_ref(),
-            )
-            .map(|()| ExitCode::SUCCESS)
-            .map_err(Failure::failed)
+            let (seconds, runs) = (seconds.unwrap_or(30.0), runs.unwrap_or(5));
+            transports::check_seconds(seconds)
+                .and_then(|()| bench::check_runs(runs))
+                .and_then(|()| {
+                    json.as_ref()
+                        .map_or(Ok(()), |p| transports::check_output("--json", p))
+                })
+                .map_err(Failure::bad_input)?;
+            bench::bench(&realtime_file, &lockstep_file, seconds, runs, json.as_ref())
+                .map(|()| ExitCode::SUCCESS)
+                .map_err(Failure::failed)
         }
         Command::Swap {
             role,

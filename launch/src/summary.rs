@@ -226,6 +226,9 @@ pub struct ComponentSummary {
     /// Its `[ROLE.rt]` settings and what of them was in effect.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rt: Option<twip_components::runtime::RtInEffect>,
+    /// CPU time of its process, s (from its final report).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cpu_s: Option<f64>,
 }
 
 /// The end-of-run summary (also written as JSON with `--summary-json`). A figure whose source
@@ -343,6 +346,7 @@ impl Summary {
                 activations: f.activations,
                 steady_allocations: f.steady_allocations,
                 rt: f.rt,
+                cpu_s: f.cpu_s,
             });
         }
         // A run that ended normally but lost a built-in component's report failed: its

@@ -470,9 +470,9 @@ where
                     clear_wakeups(&g.listener);
                 }
                 match r {
-                    WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt => {
-                        stop_signal = true
-                    }
+                    // Interrupt is any EINTR (a debugger, Ctrl-Z then `fg`): a SIGINT or
+                    // SIGTERM behind it is the next wait's termination request.
+                    WaitSetRunResult::TerminationRequest => stop_signal = true,
                     _ if stop
                         && (stop_port.requested()
                             || launcher
@@ -541,6 +541,7 @@ where
             .collect(),
         plant: Some(plant),
         steady_allocations: allocations.figures(),
+        cpu_s: Some(crate::runtime::process_cpu_s()),
         ..Default::default()
     })
 }
