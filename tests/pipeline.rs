@@ -26,12 +26,17 @@ fn lockstep_balances_through_a_push_and_repeats_bit_for_bit() {
     assert!(a.max_abs_torque_nm.unwrap() > 0.5, "{a:#?}");
     assert_eq!(a.seq_gaps, 0, "lockstep must not lose a sample");
     assert_eq!(a.faults, 0);
-    // Every component counted its heap allocations over the 9 000 cycles after its warm-up
-    // (the figure itself is reported, not asserted: iceoryx2 0.10 allocates in every loan and
-    // every WaitSet wake, see the README's "Benchmarks").
+    // Every component counted its heap allocations over the 9 000 cycles after its warm-up:
+    // one a cycle, the Arc iceoryx2 0.10 allocates in every Publisher::loan (its output), plus
+    // the status sample's every 100 ms; nothing of twip's own (the wait is a ppoll: the WaitSet
+    // allocated twice a wake). See the README's "Benchmarks".
     for c in &a.components {
         let alloc = c.steady_allocations.unwrap_or_else(|| panic!("{c:#?}"));
         assert!(alloc.cycles >= 8_990, "{c:#?}");
+        assert!(
+            alloc.allocations <= alloc.cycles + alloc.cycles / 50,
+            "more than the loan's allocation a cycle: {c:#?}"
+        );
     }
 
     // Same launch file, same seed: identical trajectory and numbers.

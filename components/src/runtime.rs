@@ -27,7 +27,6 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::writer::{EntryHandleMut, Writer};
 use iceoryx2::prelude::*;
 use iceoryx2::service::Service as IoxService;
-use iceoryx2::waitset::WaitSetRunResult;
 use serde::{Deserialize, Serialize};
 use std::time::Duration;
 use twip_interfaces::{
@@ -258,6 +257,11 @@ impl<S: IoxService, T: WireSample> Receiver<S, T> {
 
     /// Next queued sample of the active source, copied out of shared memory (samples are small
     /// and fixed-size); other sources' samples on the way are dropped and counted.
+    /// Whether a sample is waiting (shared memory only, no syscall).
+    pub fn has_samples(&self) -> bool {
+        self.subscriber.has_samples().unwrap_or(false)
+    }
+
     pub fn try_next(&mut self) -> Option<T> {
         loop {
             let s: T = match self.subscriber.receive() {
@@ -318,8 +322,8 @@ impl<S: IoxService, T: WireSample> Receiver<S, T> {
     }
 }
 
-/// A subscription plus the listener of its paired event service, which can be attached to a
-/// WaitSet (iceoryx2 subscribers cannot be waited on directly).
+/// A subscription plus the listener of its paired event service, which can be waited on
+/// ([`FdWaiter`]; iceoryx2 subscribers cannot be waited on directly).
 pub struct Input<S: IoxService, T: WireSample> {
     pub listener: Listener<S>,
     pub rx: Receiver<S, T>,
@@ -412,8 +416,7 @@ pub struct Context<S: IoxService = ipc::Service> {
     launcher: Option<PidFd>,
 }
 
-/// The listener of stop requests (`topics::STOP_EVENT`, `EventId(source id)`), to attach to a
-/// WaitSet.
+/// The listener of stop requests (`topics::STOP_EVENT`, `EventId(source id)`), to wait on.
 pub struct StopPort<S: IoxService> {
     pub listener: Listener<S>,
     source: u32,
@@ -598,7 +601,7 @@ impl<S: IoxService> Context<S> {
         self.status.publish(status);
     }
 
-    /// The pidfd of the launch's launcher, to attach to a WaitSet (once).
+    /// The pidfd of the launch's launcher, to wait on (once).
     pub fn take_launcher_watch(&mut self) -> Option<PidFd> {
         self.launcher.take()
     }
@@ -637,12 +640,6 @@ impl<S: IoxService> Context<S> {
             Clock::Lockstep => LOCKSTEP_STALL,
         }
     }
-
-    pub fn waitset(&self) -> Result<WaitSet<S>> {
-        WaitSetBuilder::new()
-            .create::<S>()
-            .map_err(|e| Error::Ipc(format!("creating waitset: {e:?}")))
-    }
 }
 
 /// The iceoryx2 node name of an instance: `twip-ROLE-INSTANCE`.
@@ -650,76 +647,125 @@ pub fn node_name(role: Role, instance: u32) -> String {
     format!("twip-{}-{instance}", role.name())
 }
 
-/// An absolute CLOCK_MONOTONIC timer the WaitSet can wait on (timerfd): the WaitSet's own
-/// timeout is rounded up to whole milliseconds (epoll), too coarse for a 3-period watchdog at
-/// 1 kHz. Arming it is one syscall, made once per accepted input.
+/// Spins until `arrived` or `budget_ns` have passed (`[ROLE.rt] spin_us`): an input that comes
+/// within the budget is taken without the wake-up of a halted CPU; the wait that follows then
+/// returns at once.
+pub fn spin_for_input(arrived: impl Fn() -> bool, budget_ns: u64) {
+    let until = monotonic_ns() + budget_ns;
+    while !arrived() && monotonic_ns() < until {
+        // SAFETY: sched_yield takes no arguments.
+        unsafe { libc::sched_yield() };
+    }
+}
+
+/// Why [`FdWaiter::wait`] returned.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Wake {
+    /// These descriptors (bit i: the i-th added) are readable.
+    Ready(u32),
+    TimedOut,
+    /// SIGINT or SIGTERM (recorded by iceoryx2's signal handler, as its WaitSet reads it).
+    TerminationRequested,
+    /// Any other EINTR (Ctrl-Z then `fg`, a debugger attaching): no stop.
+    Interrupted,
+}
+
+/// Waits on a few descriptors (listeners, a pidfd) at once with one `ppoll`: a timeout in
+/// nanoseconds, so an input deadline needs no timer of its own, and no allocation. The
+/// control loop's wait: iceoryx2 0.10's WaitSet allocates a Vec and makes an `fcntl` on every
+/// wake and rounds its timeout up to whole milliseconds (measured on the stage loop: 3.0
+/// allocations and 5 syscalls a cycle with it, against 1.0 and 3 with this).
 #[derive(Debug)]
-pub struct DeadlineTimer(FileDescriptor);
+pub struct FdWaiter {
+    fds: [libc::pollfd; FdWaiter::MAX],
+    used: usize,
+}
 
-impl DeadlineTimer {
-    pub fn new() -> Result<Self> {
-        // SAFETY: timerfd_create takes a clock id and flags and returns a new fd or -1.
-        let fd = unsafe {
-            libc::timerfd_create(
-                libc::CLOCK_MONOTONIC,
-                libc::TFD_NONBLOCK | libc::TFD_CLOEXEC,
-            )
-        };
-        FileDescriptor::new(fd).map(DeadlineTimer).ok_or_else(|| {
-            Error::Ipc(format!(
-                "timerfd_create failed: {}",
-                std::io::Error::last_os_error()
-            ))
-        })
-    }
-
-    /// Fires once at the absolute time `at_ns` (0 disarms).
-    pub fn arm_at(&self, at_ns: u64) {
-        let spec = libc::itimerspec {
-            it_interval: libc::timespec {
-                tv_sec: 0,
-                tv_nsec: 0,
-            },
-            it_value: libc::timespec {
-                tv_sec: (at_ns / 1_000_000_000) as libc::time_t,
-                tv_nsec: (at_ns % 1_000_000_000) as libc::c_long,
-            },
-        };
-        // SAFETY: a timerfd we own and an itimerspec on the stack.
-        unsafe {
-            libc::timerfd_settime(
-                self.0.native_handle(),
-                libc::TFD_TIMER_ABSTIME,
-                &spec,
-                core::ptr::null_mut(),
-            )
-        };
-    }
-
-    /// Consumes an expiry (the fd stays readable until read).
-    pub fn clear(&self) {
-        let mut n = 0u64;
-        // SAFETY: reads 8 bytes into a u64 we own from a non-blocking timerfd.
-        unsafe {
-            libc::read(
-                self.0.native_handle(),
-                (&mut n as *mut u64).cast(),
-                core::mem::size_of::<u64>(),
-            )
-        };
+impl Default for FdWaiter {
+    fn default() -> Self {
+        FdWaiter {
+            fds: [libc::pollfd {
+                fd: -1,
+                events: 0,
+                revents: 0,
+            }; FdWaiter::MAX],
+            used: 0,
+        }
     }
 }
 
-impl FileDescriptorBased for DeadlineTimer {
-    fn file_descriptor(&self) -> &FileDescriptor {
-        &self.0
+impl FdWaiter {
+    const MAX: usize = 8;
+
+    /// Adds a descriptor to wait on; returns its bit in [`Wake::Ready`]. The descriptor must
+    /// outlive the waiter (its owner is kept beside it).
+    pub fn add<F: FileDescriptorBased + ?Sized>(&mut self, f: &F) -> Result<u32> {
+        if self.used == Self::MAX {
+            return Err(Error::Ipc(format!(
+                "a wait on more than {} descriptors",
+                Self::MAX
+            )));
+        }
+        // SAFETY: the raw number only; the owner keeps the descriptor open (see above).
+        let fd = unsafe { f.file_descriptor().native_handle() };
+        self.fds[self.used] = libc::pollfd {
+            fd,
+            events: libc::POLLIN,
+            revents: 0,
+        };
+        self.used += 1;
+        Ok(1 << (self.used - 1))
+    }
+
+    /// Waits up to `timeout_ns` for any descriptor to become readable.
+    pub fn wait(&mut self, timeout_ns: u64) -> Result<Wake> {
+        if iceoryx2_bb_posix::signal::SignalHandler::termination_requested() {
+            return Ok(Wake::TerminationRequested);
+        }
+        let ts = libc::timespec {
+            tv_sec: (timeout_ns / 1_000_000_000) as libc::time_t,
+            tv_nsec: (timeout_ns % 1_000_000_000) as libc::c_long,
+        };
+        // SAFETY: `used` initialised pollfds we own and a timespec on the stack; the signal
+        // mask is left as it is (null).
+        let n = unsafe {
+            libc::ppoll(
+                self.fds.as_mut_ptr(),
+                self.used as libc::nfds_t,
+                &ts,
+                core::ptr::null(),
+            )
+        };
+        if n < 0 {
+            let e = std::io::Error::last_os_error();
+            if e.kind() == std::io::ErrorKind::Interrupted {
+                return Ok(
+                    if iceoryx2_bb_posix::signal::SignalHandler::termination_requested() {
+                        Wake::TerminationRequested
+                    } else {
+                        Wake::Interrupted
+                    },
+                );
+            }
+            return Err(Error::Ipc(format!("waiting (ppoll): {e}")));
+        }
+        if n == 0 {
+            return Ok(Wake::TimedOut);
+        }
+        let mut ready = 0u32;
+        for (i, p) in self.fds[..self.used].iter().enumerate() {
+            // A hung-up or failed descriptor (a dead launcher's pidfd: POLLIN) counts as ready:
+            // its owner finds out what happened.
+            if p.revents != 0 {
+                ready |= 1 << i;
+            }
+        }
+        Ok(Wake::Ready(ready))
     }
 }
-
-impl SynchronousMultiplexing for DeadlineTimer {}
 
 /// A process file descriptor (pidfd_open(2)): readable once the process has exited, so a
-/// WaitSet wakes on a process's death instead of polling for it.
+/// wait wakes on a process's death instead of polling for it.
 #[derive(Debug)]
 pub struct PidFd(FileDescriptor);
 
@@ -759,46 +805,46 @@ pub fn launcher_of(prefix: &str) -> Option<u32> {
     prefix.strip_prefix("twip")?.split_once('_')?.0.parse().ok()
 }
 
-/// Attaches what there is to a WaitSet (a realtime-only timer, a launcher that may not exist).
-pub fn attach_optional<'w, 'a, S: IoxService, T: SynchronousMultiplexing + std::fmt::Debug>(
-    waitset: &'w WaitSet<S>,
-    what: Option<&'a T>,
-    name: &str,
-) -> Result<Option<WaitSetGuard<'w, 'a, S>>> {
-    what.map(|t| {
-        waitset
-            .attach_notification(t)
-            .map_err(|e| Error::Ipc(format!("attaching {name}: {e:?}")))
-    })
-    .transpose()
+/// The stop conditions a periodic loop checks after each sleep, without blocking: SIGINT or
+/// SIGTERM, a stop event for this instance, or the launcher gone. One `ppoll` with a zero
+/// timeout, no allocation.
+#[derive(Debug)]
+pub struct StopCheck {
+    waiter: FdWaiter,
+    stop_bit: u32,
+    launcher_bit: Option<u32>,
 }
 
-/// The stop conditions a periodic loop checks after each sleep, without blocking: SIGINT or
-/// SIGTERM (the WaitSet's termination request), a stop event for this instance, or the
-/// launcher gone. Also takes the queued wake-ups of everything attached to `waitset`.
-pub fn stop_requested_now<S: IoxService>(
-    waitset: &WaitSet<S>,
-    stop_guard: &WaitSetGuard<'_, '_, S>,
-    launcher_guard: Option<&WaitSetGuard<'_, '_, S>>,
-    stop_port: &StopPort<S>,
-    launcher: Option<&PidFd>,
-) -> Result<bool> {
-    let mut stop = false;
-    let r = waitset
-        .wait_and_process_once_with_timeout(
-            |id| {
-                stop |= id.has_event_from(stop_guard)
-                    || launcher_guard.is_some_and(|g| id.has_event_from(g));
-                CallbackProgression::Continue
-            },
-            Duration::ZERO,
-        )
-        .map_err(|e| Error::Ipc(format!("waiting: {e:?}")))?;
-    // `Interrupt` is any EINTR (a debugger attaching, Ctrl-Z then `fg`): not a stop. A SIGINT
-    // or SIGTERM is recorded and the next wait reports it as the termination request.
-    Ok(r == WaitSetRunResult::TerminationRequest
-        || (stop
-            && (stop_port.requested() || launcher.is_some_and(|l| l.wait_exited(Duration::ZERO)))))
+impl StopCheck {
+    pub fn new<S: IoxService>(stop_port: &StopPort<S>, launcher: Option<&PidFd>) -> Result<Self>
+    where
+        Listener<S>: FileDescriptorBased,
+    {
+        let mut waiter = FdWaiter::default();
+        let stop_bit = waiter.add(&stop_port.listener)?;
+        let launcher_bit = launcher.map(|l| waiter.add(l)).transpose()?;
+        Ok(StopCheck {
+            waiter,
+            stop_bit,
+            launcher_bit,
+        })
+    }
+
+    pub fn now<S: IoxService>(
+        &mut self,
+        stop_port: &StopPort<S>,
+        launcher: Option<&PidFd>,
+    ) -> Result<bool> {
+        Ok(match self.waiter.wait(0)? {
+            Wake::TerminationRequested => true,
+            Wake::Ready(bits) => {
+                (bits & self.stop_bit != 0 && stop_port.requested())
+                    || (self.launcher_bit.is_some_and(|b| bits & b != 0)
+                        && launcher.is_some_and(|l| l.wait_exited(Duration::ZERO)))
+            }
+            Wake::TimedOut | Wake::Interrupted => false,
+        })
+    }
 }
 
 /// A replaced instance leaves this many cycles after its switch.
@@ -1146,6 +1192,9 @@ pub struct RtInEffect {
     pub memory_locked: bool,
     pub cpu: Option<usize>,
     pub pinned: bool,
+    /// Spin before blocking on the input, µs (0: none).
+    #[serde(default)]
+    pub spin_us: u32,
 }
 
 impl RtInEffect {
@@ -1173,6 +1222,9 @@ impl RtInEffect {
                 format!("CPU {c} NOT pinned")
             });
         }
+        if self.spin_us > 0 {
+            parts.push(format!("spin {} µs", self.spin_us));
+        }
         parts.join(", ")
     }
 }
@@ -1181,13 +1233,14 @@ impl RtInEffect {
 /// mlockall, CPU affinity. What is not permitted is a warning naming the role and what to
 /// change; the run goes on without it. `None` when nothing was asked.
 pub fn apply_rt(who: &str, rt: &crate::plan::RtConfig) -> Option<RtInEffect> {
-    if rt.priority.is_none() && !rt.lock_memory && rt.cpu.is_none() {
+    if rt.priority.is_none() && !rt.lock_memory && rt.cpu.is_none() && rt.spin_us == 0 {
         return None;
     }
     let mut got = RtInEffect {
         priority: rt.priority,
         lock_memory: rt.lock_memory,
         cpu: rt.cpu,
+        spin_us: rt.spin_us,
         ..Default::default()
     };
     let os_error = std::io::Error::last_os_error;
@@ -1356,7 +1409,7 @@ fn intruder_reports(stats: &InputStats) -> Vec<IntruderReport> {
 /// its deadline, or the status tick), process every sample of the active source, publish,
 /// report. Returns the final report (a process prints it with [`print_final`]).
 ///
-/// The input deadline is kept here, from the last *accepted* sample, not by the WaitSet:
+/// The input deadline is kept here, from the last *accepted* sample, not by the wait:
 /// samples of a standby instance or an intruder wake this stage too, and must not feed the
 /// watchdog.
 pub fn run_stage<S: IoxService, St: Stage>(
@@ -1390,23 +1443,15 @@ where
     let clock = ctx.plan.clock();
     let deadline = ctx.input_deadline(stage.deadline_periods()).as_nanos() as u64;
     let status_period = STATUS_PERIOD.as_nanos() as u64;
-    let waitset = ctx.waitset()?;
-    let input_guard = waitset
-        .attach_notification(&listener)
-        .map_err(|e| Error::Ipc(format!("attaching {}: {e:?}", input_topic.name)))?;
+    // The input, the stop requests and the launcher's life in one wait; its timeout is the
+    // input deadline (realtime: the watchdog's; lockstep: only a stall warning) or the status
+    // tick, whichever comes first.
+    let mut waiter = FdWaiter::default();
+    let input_bit = waiter.add(&listener)?;
     let stop_port = ctx.take_stop_port()?;
-    let stop_guard = waitset
-        .attach_notification(&stop_port.listener)
-        .map_err(|e| Error::Ipc(format!("attaching the stop listener: {e:?}")))?;
-    // Realtime: the input deadline on a timer of its own (sub-millisecond); lockstep: only a
-    // stall warning, the WaitSet's timeout is enough.
-    let timer = match clock {
-        Clock::Realtime => Some(DeadlineTimer::new()?),
-        Clock::Lockstep => None,
-    };
+    let stop_bit = waiter.add(&stop_port.listener)?;
     let launcher = ctx.take_launcher_watch();
-    let launcher_guard = attach_optional(&waitset, launcher.as_ref(), "the launcher's pidfd")?;
-    let timer_guard = attach_optional(&waitset, timer.as_ref(), "the deadline timer")?;
+    let launcher_bit = launcher.as_ref().map(|l| waiter.add(l)).transpose()?;
     ctx.ready()?;
 
     let mut total = LatencyHistogram::new();
@@ -1429,9 +1474,6 @@ where
     let now = monotonic_ns();
     let mut deadline_at = now + deadline;
     let mut next_status = now + status_period;
-    if let Some(t) = &timer {
-        t.arm_at(deadline_at);
-    }
 
     let emit = |out: &mut St::Out,
                 output: &mut Option<Output<S, St::Out>>,
@@ -1449,47 +1491,34 @@ where
     };
     let is_active = |cycle: u64| own.as_ref().is_none_or(|e| e.get().active_for(cycle) == me);
 
+    let spin_ns = ctx.plan.section(role).rt().spin_us as u64 * 1000;
     loop {
-        let now = monotonic_ns();
-        let wake_at = match timer {
-            Some(_) => next_status,
-            None => deadline_at.min(next_status),
-        };
-        let mut stop = false;
-        let mut timer_fired = false;
-        let mut orphaned = false;
-        let r = waitset.wait_and_process_once_with_timeout(
-            |id| {
-                stop |= id.has_event_from(&stop_guard);
-                orphaned |= launcher_guard
-                    .as_ref()
-                    .is_some_and(|g| id.has_event_from(g));
-                timer_fired |= timer_guard.as_ref().is_some_and(|g| id.has_event_from(g));
-                CallbackProgression::Continue
-            },
-            Duration::from_nanos(wake_at.saturating_sub(now)),
-        );
-        if timer_fired && let Some(t) = &timer {
-            t.clear();
+        if spin_ns > 0 {
+            spin_for_input(|| rx.has_samples(), spin_ns);
         }
-        match r {
-            Ok(WaitSetRunResult::TerminationRequest) => break,
-            // Any EINTR (a debugger attaching, Ctrl-Z then `fg`) is no stop: a SIGINT or
-            // SIGTERM behind it is the next wait's termination request.
-            Ok(WaitSetRunResult::Interrupt) => continue,
+        let now = monotonic_ns();
+        let wake_at = deadline_at.min(next_status);
+        let (stop, orphaned) = match waiter.wait(wake_at.saturating_sub(now)) {
+            Ok(Wake::TerminationRequested) => break,
+            // Any other EINTR is no stop: wait again.
+            Ok(Wake::Interrupted) => continue,
+            Ok(Wake::Ready(bits)) => (
+                bits & stop_bit != 0,
+                launcher_bit.is_some_and(|b| bits & b != 0),
+            ),
+            Ok(Wake::TimedOut) => (false, false),
             Err(e) => {
-                tracing::error!("{}: waiting for input failed: {e:?}", role.name());
+                tracing::error!("{}: waiting for input failed: {e}", role.name());
                 break;
             }
-            _ => {}
-        }
+        };
         if (stop && stop_port.requested()) || orphaned {
             if orphaned {
                 tracing::warn!("{}: the launcher is gone; stopping", source_name(me));
             }
             break;
         }
-        let _ = &input_guard;
+        let _ = input_bit;
         clear_wakeups(&listener);
         let mut got = false;
         let mut retired = false;
@@ -1567,14 +1596,8 @@ where
         if got {
             stalled = false;
             deadline_at = now + deadline;
-            if let Some(t) = &timer {
-                t.arm_at(deadline_at);
-            }
         } else if now >= deadline_at {
             deadline_at = now + deadline;
-            if let Some(t) = &timer {
-                t.arm_at(deadline_at);
-            }
             if !upstream_done {
                 match clock {
                     Clock::Realtime => {
@@ -1629,10 +1652,6 @@ where
             ctx.publish_status(&mut s);
         }
     }
-    drop(input_guard);
-    drop(stop_guard);
-    drop(timer_guard);
-    drop(launcher_guard);
 
     let mut out = St::Out::default();
     if stage.on_stop(&mut out) == Emit::Publish
@@ -1764,13 +1783,9 @@ where
     let me = ctx.source;
     let role = ctx.role;
     let is_active = |cycle: u64| own.as_ref().is_none_or(|e| e.get().active_for(cycle) == me);
-    let waitset = ctx.waitset()?;
     let stop_port = ctx.take_stop_port()?;
-    let stop_guard = waitset
-        .attach_notification(&stop_port.listener)
-        .map_err(|e| Error::Ipc(format!("attaching the stop listener: {e:?}")))?;
     let launcher = ctx.take_launcher_watch();
-    let launcher_guard = attach_optional(&waitset, launcher.as_ref(), "the launcher's pidfd")?;
+    let mut stop_check = StopCheck::new(&stop_port, launcher.as_ref())?;
     ctx.ready()?;
     let status_period = STATUS_PERIOD.as_nanos() as u64;
     let mut next_status = monotonic_ns() + status_period;
@@ -1781,13 +1796,7 @@ where
     let mut cycle = 0u64;
     loop {
         schedule.sleep();
-        match stop_requested_now(
-            &waitset,
-            &stop_guard,
-            launcher_guard.as_ref(),
-            &stop_port,
-            launcher.as_ref(),
-        ) {
+        match stop_check.now(&stop_port, launcher.as_ref()) {
             Ok(false) => {}
             Ok(true) => break,
             Err(e) => {
@@ -1831,8 +1840,6 @@ where
             ctx.publish_status(&mut st);
         }
     }
-    drop(stop_guard);
-    drop(launcher_guard);
     // The last sample, flagged final: downstream knows the run is over upstream, and a
     // missing input from here on is no missed deadline.
     let mut out = Src::Out::default();
@@ -1876,6 +1883,53 @@ mod tests {
     use super::*;
     use iceoryx2::service::local;
     use twip_interfaces::{MotorVoltage, TorqueCommand};
+
+    /// A pipe's two ends, owned (closed when dropped).
+    fn pipe() -> (FileDescriptor, FileDescriptor) {
+        let mut fds = [0i32; 2];
+        // SAFETY: pipe2 fills the two descriptors we own.
+        assert_eq!(unsafe { libc::pipe2(fds.as_mut_ptr(), libc::O_CLOEXEC) }, 0);
+        (
+            FileDescriptor::new(fds[0]).unwrap(),
+            FileDescriptor::new(fds[1]).unwrap(),
+        )
+    }
+
+    #[test]
+    fn the_waiter_names_what_is_readable_and_times_out_in_nanoseconds() {
+        let (a_read, a_write) = pipe();
+        let (b_read, b_write) = pipe();
+        let mut w = FdWaiter::default();
+        let a = w.add(&a_read).unwrap();
+        let b = w.add(&b_read).unwrap();
+        assert_eq!((a, b), (1, 2));
+        // Nothing readable: the timeout, not rounded up to a millisecond.
+        let t0 = monotonic_ns();
+        assert_eq!(w.wait(300_000).unwrap(), Wake::TimedOut);
+        let waited = monotonic_ns() - t0;
+        assert!(waited >= 300_000, "returned after {waited} ns");
+        // SAFETY: one byte to a pipe we own.
+        assert_eq!(
+            unsafe { libc::write(a_write.native_handle(), [1u8].as_ptr().cast(), 1) },
+            1
+        );
+        assert_eq!(w.wait(1_000_000_000).unwrap(), Wake::Ready(a));
+        // Level-triggered: still readable until read.
+        assert_eq!(w.wait(0).unwrap(), Wake::Ready(a));
+        // A closed writer is readable too (end of file): its owner finds out.
+        drop(b_write);
+        assert_eq!(w.wait(0).unwrap(), Wake::Ready(a | b));
+    }
+
+    #[test]
+    fn the_waiter_refuses_a_ninth_descriptor() {
+        let pipes: Vec<_> = (0..9).map(|_| pipe()).collect();
+        let mut w = FdWaiter::default();
+        for (r, _) in &pipes[..8] {
+            w.add(r).unwrap();
+        }
+        assert!(w.add(&pipes[8].0).is_err());
+    }
 
     #[test]
     fn seq_tracker_counts_gaps_per_source() {

@@ -231,6 +231,8 @@ struct PipelineRow {
     per_stage: Vec<(String, LatencySummary)>,
     seq_gaps: u64,
     missed_deadlines: u64,
+    /// Plant steps that started more than a period late.
+    overruns: u64,
     /// CPU time of each component per second of the run.
     cpu_cores: Vec<(String, f64)>,
 }
@@ -325,6 +327,7 @@ fn measure(a: &TransportArgs, dir: &Path) -> Result<(), String> {
             per_stage,
             seq_gaps: s.seq_gaps,
             missed_deadlines: s.missed_deadlines,
+            overruns: s.overruns.unwrap_or(0),
             cpu_cores: s
                 .components
                 .iter()
@@ -513,8 +516,9 @@ fn print_tables(f: &TransportFigures) {
     }
     if let Some(p) = &f.twip_pipeline {
         println!(
-            "  twip pipeline: {} missed deadlines; since the reading, at {}",
+            "  twip pipeline: {} missed deadlines, {} overruns (plant steps > 1 period late); since the reading, at {}",
             p.missed_deadlines,
+            p.overruns,
             p.per_stage
                 .iter()
                 .map(|(r, l)| format!("{r} p50 {}", fmt_ns(l.p50_ns)))
@@ -542,6 +546,20 @@ fn print_tables(f: &TransportFigures) {
                 .collect();
             println!("    {:<24} {}", chain_name(c), hops.join(", "));
         }
+        // The machine's share of missed deadlines: a chain without twip's code whose source
+        // woke more than a period late.
+        println!(
+            "  source woke more than a period late (no twip code in it): {}",
+            f.chains
+                .iter()
+                .map(|c| format!(
+                    "{} {}",
+                    chain_name(c),
+                    c.stages.first().map_or(0, |s| s.late_wakeups)
+                ))
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
         for c in &f.chains {
             if c.lost > 0 || c.corrupt > 0 {
                 println!(

@@ -53,7 +53,18 @@ pub struct RtConfig {
     pub lock_memory: bool,
     /// Pinned to this CPU; none: wherever the kernel puts it.
     pub cpu: Option<usize>,
+    /// Before blocking on its input, spin this long (µs) watching for it, yielding the CPU
+    /// between looks: an input that comes within the budget costs no wake-up of a halted
+    /// CPU. 0 (the default): block at once. Measured on this 2-core VM (README, "Benchmarks"):
+    /// lockstep 12.8× → 17.6× real time at 60 µs on a quiet machine, but 0.4× while two other
+    /// CPU-bound processes run (a spinner never sleeps, so the scheduler stops favouring it);
+    /// realtime p50 halves at 1000 µs but deadlines are missed four times as often. Opt in
+    /// where the machine is yours.
+    pub spin_us: u32,
 }
+
+/// The longest spin a role may ask for before it blocks, µs (a period at 1 kHz).
+pub const MAX_SPIN_US: u32 = 1000;
 
 /// The longest wait a launch file may ask for (a backoff, a ready timeout, a warm-up), s.
 pub const MAX_WAIT_S: f64 = 3600.0;

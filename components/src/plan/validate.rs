@@ -298,6 +298,16 @@ impl LaunchFile {
                     format!("SCHED_FIFO priorities are 1–99, got {p}"),
                 ));
             }
+            if rt.spin_us > super::run::MAX_SPIN_US {
+                bad.push(Problem::at(
+                    vec![section, "rt", "spin_us"],
+                    format!(
+                        "at most {} µs (a period at 1 kHz), got {}",
+                        super::run::MAX_SPIN_US,
+                        rt.spin_us
+                    ),
+                ));
+            }
         }
         if self.sensor.noise_scale < 0.0 || !self.sensor.noise_scale.is_finite() {
             bad.push(Problem::at(

@@ -11,16 +11,15 @@ use super::PlantSimulator;
 use super::devices::EmulatedDevices;
 use crate::plan::Clock;
 use crate::runtime::{
-    Context, FinalReport, Input, LOCKSTEP_SIDE_WAIT, LOCKSTEP_STALL, MAX_LATE_CYCLES, Output,
-    PeriodicSchedule, Receiver, STATUS_PERIOD, attach_optional, clear_wakeups, monotonic_ns,
-    status_template, stop_requested_now,
+    Context, FdWaiter, FinalReport, Input, LOCKSTEP_SIDE_WAIT, LOCKSTEP_STALL, MAX_LATE_CYCLES,
+    Output, PeriodicSchedule, Receiver, STATUS_PERIOD, StopCheck, Wake, clear_wakeups,
+    monotonic_ns, spin_for_input, status_template,
 };
 use crate::{Error, Result};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::reader::EntryHandle;
 use iceoryx2::prelude::*;
 use iceoryx2::service::Service;
-use iceoryx2::waitset::WaitSetRunResult;
 use std::time::Duration;
 use twip_interfaces::{
     ActiveSource, FLAG_FINAL, GATE_HOLD_EVENT, GATE_KEY, MotorVoltage, PlantState, Role,
@@ -336,18 +335,16 @@ where
         Clock::Realtime => None,
     };
     let mut acked: Option<u64> = None;
-    let waitset = ctx.waitset()?;
-    let guard = waitset
-        .attach_notification(&volt_listener)
-        .map_err(|e| Error::Ipc(format!("attaching motor voltage: {e:?}")))?;
-    let ack_guard = attach_optional(&waitset, ack_listener.as_ref(), "recorder acks")?;
-    let gate_guard = attach_optional(&waitset, gate.as_ref().map(|g| &g.listener), "the gate")?;
+    // One wait on the motor's voltage, the recorder's acks, the arbitration gate, the
+    // launcher's life and the stop requests (lockstep; realtime checks the last two only).
+    let mut waiter = FdWaiter::default();
+    let volt_bit = waiter.add(&volt_listener)?;
+    let ack_bit = ack_listener.as_ref().map(|l| waiter.add(l)).transpose()?;
+    let gate_bit = gate.as_ref().map(|g| waiter.add(&g.listener)).transpose()?;
     let launcher = ctx.take_launcher_watch();
-    let launcher_guard = attach_optional(&waitset, launcher.as_ref(), "the launcher's pidfd")?;
+    let launcher_bit = launcher.as_ref().map(|l| waiter.add(l)).transpose()?;
     let stop_port = ctx.take_stop_port()?;
-    let stop_guard = waitset
-        .attach_notification(&stop_port.listener)
-        .map_err(|e| Error::Ipc(format!("attaching the stop listener: {e:?}")))?;
+    let stop_bit = waiter.add(&stop_port.listener)?;
     ctx.ready()?;
 
     let done = |lp: &Loop<S>| steps.is_some_and(|n| lp.sim.step_index() >= n);
@@ -356,17 +353,12 @@ where
     match plan.clock() {
         Clock::Realtime => {
             lp.publish_state();
+            let mut stop_check = StopCheck::new(&stop_port, launcher.as_ref())?;
             let mut schedule = PeriodicSchedule::start(period_ns);
             while !done(&lp) && !stop_signal {
                 schedule.sleep();
                 // Signals and queued wake-ups, without blocking.
-                stop_signal = stop_requested_now(
-                    &waitset,
-                    &stop_guard,
-                    launcher_guard.as_ref(),
-                    &stop_port,
-                    launcher.as_ref(),
-                )?;
+                stop_signal = stop_check.now(&stop_port, launcher.as_ref())?;
                 clear_wakeups(&volt_listener);
                 let k = lp.sim.step_index();
                 if !lp.take_voltages(k) && lp.voltage_cycle != Some(k) {
@@ -389,6 +381,7 @@ where
             }
         }
         Clock::Lockstep => {
+            let spin_ns = plan.section(Role::Plant).rt().spin_us as u64 * 1000;
             let mut waited = Duration::ZERO;
             let mut published = false;
             let mut holding = false;
@@ -434,23 +427,17 @@ where
                 let mut stop = false;
                 let mut board_changed = false;
 
-                let r = waitset
-                    .wait_and_process_once_with_timeout(
-                        |id| {
-                            woke |= id.has_event_from(&guard)
-                                || ack_guard.as_ref().is_some_and(|g| id.has_event_from(g));
-                            board_changed |=
-                                gate_guard.as_ref().is_some_and(|g| id.has_event_from(g));
-                            stop |= id.has_event_from(&stop_guard)
-                                || launcher_guard
-                                    .as_ref()
-                                    .is_some_and(|g| id.has_event_from(g));
-                            CallbackProgression::Continue
-                        },
-                        // Wakes for the status too: the launcher takes a silent plant for hung.
-                        STATUS_PERIOD,
-                    )
-                    .map_err(|e| Error::Ipc(format!("waiting: {e:?}")))?;
+                if spin_ns > 0 {
+                    spin_for_input(|| lp.volt_in.has_samples(), spin_ns);
+                }
+                // Wakes for the status too: the launcher takes a silent plant for hung.
+                let r = waiter.wait(STATUS_PERIOD.as_nanos() as u64)?;
+                if let Wake::Ready(bits) = r {
+                    let has = |b: Option<u32>| b.is_some_and(|b| bits & b != 0);
+                    woke |= bits & volt_bit != 0 || has(ack_bit);
+                    board_changed |= has(gate_bit);
+                    stop |= bits & stop_bit != 0 || has(launcher_bit);
+                }
                 lp.status(&mut ctx);
                 woke |= board_changed;
                 let resync = gate.as_ref().map(|g| g.resync()).unwrap_or(resync_seen);
@@ -470,9 +457,8 @@ where
                     clear_wakeups(&g.listener);
                 }
                 match r {
-                    // Interrupt is any EINTR (a debugger, Ctrl-Z then `fg`): a SIGINT or
-                    // SIGTERM behind it is the next wait's termination request.
-                    WaitSetRunResult::TerminationRequest => stop_signal = true,
+                    // Interrupted is any other EINTR (a debugger, Ctrl-Z then `fg`): no stop.
+                    Wake::TerminationRequested => stop_signal = true,
                     _ if stop
                         && (stop_port.requested()
                             || launcher
@@ -507,11 +493,6 @@ where
             }
         }
     }
-    drop(ack_guard);
-    drop(gate_guard);
-    drop(stop_guard);
-    drop(launcher_guard);
-    drop(guard);
     let inputs = lp.volt_in.stats();
     let mut plant = lp.sim.report();
     plant.late_commands = lp.late;
