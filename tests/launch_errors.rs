@@ -510,3 +510,15 @@ fn a_real_time_priority_outside_sched_fifo_s_range_is_named() {
         "{err}"
     );
 }
+
+#[test]
+fn a_spin_budget_longer_than_a_period_is_named() {
+    let err = run_bad(
+        "rt_spin",
+        "[run]\nclock = \"lockstep\"\n[plant.rt]\nspin_us = 5000\n",
+    );
+    assert!(
+        err.contains("line 4, field `plant.rt.spin_us`") && err.contains("at most 1000 µs"),
+        "{err}"
+    );
+}

@@ -38,6 +38,22 @@ fn lockstep_balances_through_a_push_and_repeats_bit_for_bit() {
             "more than the loan's allocation a cycle: {c:#?}"
         );
     }
+    // Every stage's cycle is broken down (wake-up, work, publish) over every output it
+    // published, the same outputs its latency counts.
+    for c in a.components.iter().filter(|c| c.role != "plant") {
+        let b = c
+            .cycle_breakdown
+            .unwrap_or_else(|| panic!("no breakdown: {c:#?}"));
+        assert_eq!(b.work.count, c.latency.count, "{c:#?}");
+        assert_eq!(b.wake.count, b.work.count, "{c:#?}");
+        assert_eq!(b.publish.count, b.work.count, "{c:#?}");
+        assert!(b.wake.p50_ns > 0 && b.publish.p50_ns > 0, "{c:#?}");
+    }
+    assert!(
+        String::from_utf8_lossy(&out.stdout).contains("; the biggest: "),
+        "{}",
+        text(&out)
+    );
 
     // Same launch file, same seed: identical trajectory and numbers.
     let (out, b) = launch(file, &[], &dir, "b");

@@ -658,6 +658,45 @@ pub fn spin_for_input(arrived: impl Fn() -> bool, budget_ns: u64) {
     }
 }
 
+/// Where a stage's cycle goes, each a distribution over the published cycles.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct CycleBreakdown {
+    /// The upstream's publish stamp to this stage holding the sample: the hop, with the
+    /// upstream's send and notify, this process's wake-up and the read.
+    pub wake: LatencySummary,
+    /// Holding the sample to stamping the output: the role's own work (and the harness's).
+    pub work: LatencySummary,
+    /// Stamping the output to having sent and notified it (loan, send, notify).
+    pub publish: LatencySummary,
+}
+
+/// Three histograms for [`CycleBreakdown`], fed in the cycle without allocating.
+#[derive(Debug, Default)]
+struct CycleTimer {
+    wake: LatencyHistogram,
+    work: LatencyHistogram,
+    publish: LatencyHistogram,
+}
+
+impl CycleTimer {
+    fn record(&mut self, upstream_stamp: u64, received: u64, stamp: u64, sent: u64) {
+        // A sample of another clock (none stamped, or replayed) says nothing about the hop.
+        if upstream_stamp != 0 && upstream_stamp <= received {
+            self.wake.record(received - upstream_stamp);
+        }
+        self.work.record(stamp.saturating_sub(received));
+        self.publish.record(sent.saturating_sub(stamp));
+    }
+
+    fn figures(&self) -> Option<CycleBreakdown> {
+        (self.work.count() > 0).then(|| CycleBreakdown {
+            wake: self.wake.summary(),
+            work: self.work.summary(),
+            publish: self.publish.summary(),
+        })
+    }
+}
+
 /// Why [`FdWaiter::wait`] returned.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Wake {
@@ -1137,6 +1176,9 @@ pub struct FinalReport {
     /// CPU time (user + system) of the process over its life, s.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cpu_s: Option<f64>,
+    /// Where a stage's cycle goes (None for the plant and a periodic source).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cycle_breakdown: Option<CycleBreakdown>,
     /// The real sensor: each encoder's counter (`counterN/countM`), and whether it ever
     /// changed during the run.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
@@ -1478,17 +1520,18 @@ where
     let emit = |out: &mut St::Out,
                 output: &mut Option<Output<S, St::Out>>,
                 total: &mut LatencyHistogram,
-                window: &mut LatencyHistogram| {
-        let Some(output) = output.as_mut() else {
-            return;
-        };
+                window: &mut LatencyHistogram|
+     -> Option<u64> {
+        let output = output.as_mut()?;
         let stamp = output.publish(out);
         let origin = out.header().origin_ns;
         if origin != 0 && stamp >= origin {
             total.record(stamp - origin);
             window.record(stamp - origin);
         }
+        Some(stamp)
     };
+    let mut breakdown = CycleTimer::default();
     let is_active = |cycle: u64| own.as_ref().is_none_or(|e| e.get().active_for(cycle) == me);
 
     let spin_ns = ctx.plan.section(role).rt().spin_us as u64 * 1000;
@@ -1523,6 +1566,7 @@ where
         let mut got = false;
         let mut retired = false;
         while !retired && let Some(sample) = rx.try_next() {
+            let received = monotonic_ns();
             let sample = &sample;
             got = true;
             cycles += 1;
@@ -1584,8 +1628,10 @@ where
                     h_in.origin_ns
                 };
             }
-            if stage.process(sample, &mut out) == Emit::Publish {
-                emit(&mut out, &mut output, &mut total, &mut window);
+            if stage.process(sample, &mut out) == Emit::Publish
+                && let Some(stamp) = emit(&mut out, &mut output, &mut total, &mut window)
+            {
+                breakdown.record(h_in.stamp_ns, received, stamp, monotonic_ns());
             }
             allocations.cycle_done(h_in.cycle);
         }
@@ -1611,7 +1657,7 @@ where
                             out.header_mut().flags |= FLAG_STANDBY;
                         }
                         if stage.on_deadline(&mut out) == Emit::Publish {
-                            emit(&mut out, &mut output, &mut total, &mut window);
+                            let _ = emit(&mut out, &mut output, &mut total, &mut window);
                         }
                     }
                     Clock::Lockstep => {
@@ -1679,6 +1725,7 @@ where
         latency: total.summary(),
         steady_allocations: allocations.figures(),
         cpu_s: Some(process_cpu_s()),
+        cycle_breakdown: breakdown.figures(),
         ..Default::default()
     };
     stage.report(&mut report);

@@ -271,7 +271,11 @@ pub enum Command {
         transport: Option<String>,
         /// Payload sizes of the sweep (B, or with K/M: KiB/MiB), comma-separated; `none` skips
         /// it. Only with --transport.
-        #[arg(long, value_name = "LIST", default_value = "64,1K,16K,64K,256K,1M,4M")]
+        #[arg(
+            long,
+            value_name = "LIST",
+            default_value = "64,1K,16K,32K,64K,256K,1M,4M"
+        )]
         payloads: String,
         /// iox2-poll: how long each receiver spins on its input before it blocks, µs (the
         /// default, one period at 1 kHz, makes it a pure busy-poll).

@@ -229,6 +229,9 @@ pub struct ComponentSummary {
     /// CPU time of its process, s (from its final report).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cpu_s: Option<f64>,
+    /// Where its cycle goes: wake-up, work, publish (a stage's; from its final report).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cycle_breakdown: Option<twip_components::runtime::CycleBreakdown>,
 }
 
 /// The end-of-run summary (also written as JSON with `--summary-json`). A figure whose source
@@ -295,6 +298,45 @@ pub struct Summary {
 }
 
 impl Summary {
+    /// One line: each stage's p50 wake-up (the hop into it), work and publish, and the
+    /// biggest share named (None without breakdowns).
+    pub fn cycle_breakdown_line(&self) -> Option<String> {
+        let mut parts = vec![];
+        let mut biggest: Option<(u64, String)> = None;
+        for role in ["sensor", "estimator", "controller", "motor"] {
+            let Some((c, b)) = self
+                .components
+                .iter()
+                .filter_map(|c| Some((c, c.cycle_breakdown?)))
+                .filter(|(c, _)| c.role == role)
+                .max_by_key(|(_, b)| b.work.count)
+            else {
+                continue;
+            };
+            parts.push(format!(
+                "{} {} / {} / {}",
+                c.role,
+                fmt_ns(b.wake.p50_ns),
+                fmt_ns(b.work.p50_ns),
+                fmt_ns(b.publish.p50_ns)
+            ));
+            for (what, v) in [
+                ("wake-up into", b.wake.p50_ns),
+                ("work of", b.work.p50_ns),
+                ("publish of", b.publish.p50_ns),
+            ] {
+                if biggest.as_ref().is_none_or(|(m, _)| v > *m) {
+                    biggest = Some((v, format!("{what} the {}", c.role)));
+                }
+            }
+        }
+        let (_, name) = biggest?;
+        Some(format!(
+            "  cycle     p50 wake-up / work / publish: {}; the biggest: {name}",
+            parts.join(", ")
+        ))
+    }
+
     pub fn build(
         plan: &Plan,
         outcome: Outcome,
@@ -347,6 +389,7 @@ impl Summary {
                 steady_allocations: f.steady_allocations,
                 rt: f.rt,
                 cpu_s: f.cpu_s,
+                cycle_breakdown: f.cycle_breakdown,
             });
         }
         // A run that ended normally but lost a built-in component's report failed: its
@@ -639,6 +682,9 @@ impl Summary {
         }
         if !stages.is_empty() {
             println!("  p50 since the reading, per stage: {}", stages.join(" → "));
+        }
+        if let Some(line) = self.cycle_breakdown_line() {
+            println!("{line}");
         }
         for sw in &self.swaps {
             match &sw.refused {

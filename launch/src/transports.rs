@@ -256,6 +256,8 @@ struct TransportFigures {
     spin_us: u64,
     interrupted: Vec<String>,
     twip_pipeline: Option<PipelineRow>,
+    /// The summary's line: each stage's p50 wake-up, work, publish and the biggest.
+    twip_cycle_breakdown: Option<String>,
     chains: Vec<ChainResult>,
     sweep: Vec<SweepPoint>,
 }
@@ -335,6 +337,7 @@ fn measure(a: &TransportArgs, dir: &Path) -> Result<(), String> {
                 .collect(),
         }
     });
+    let breakdown = s.cycle_breakdown_line();
     if s.outcome == Outcome::Interrupted || STOP.load(Ordering::Relaxed) {
         cut.push("the twip pipeline's run".to_string());
     }
@@ -428,6 +431,7 @@ fn measure(a: &TransportArgs, dir: &Path) -> Result<(), String> {
         spin_us: a.spin_us,
         interrupted: cut,
         twip_pipeline: pipeline,
+        twip_cycle_breakdown: breakdown,
         chains,
         sweep,
     };
@@ -524,6 +528,12 @@ fn print_tables(f: &TransportFigures) {
                 .map(|(r, l)| format!("{r} p50 {}", fmt_ns(l.p50_ns)))
                 .collect::<Vec<_>>()
                 .join(", ")
+        );
+    }
+    if let Some(line) = &f.twip_cycle_breakdown {
+        println!(
+            "  twip pipeline{}",
+            line.trim_start().trim_start_matches("cycle")
         );
     }
     if !f.chains.is_empty() {
