@@ -648,6 +648,26 @@ fn color(t: Transport) -> RGBColor {
     }
 }
 
+/// An axis label of a latency in µs: "50 µs", "1 ms".
+fn fmt_us(us: f64) -> String {
+    if us >= 1000.0 {
+        format!("{} ms", us / 1000.0)
+    } else {
+        format!("{us} µs")
+    }
+}
+
+/// An axis label of a size at a power of ten: "100 B", "10 kB", "1 MB".
+fn fmt_decimal_bytes(b: f64) -> String {
+    if b >= 1e6 {
+        format!("{} MB", b / 1e6)
+    } else if b >= 1e3 {
+        format!("{} kB", b / 1e3)
+    } else {
+        format!("{b} B")
+    }
+}
+
 /// A named, coloured line of (latency µs, quantile nines).
 type Curve = (String, RGBColor, Vec<(f64, f64)>);
 
@@ -710,10 +730,11 @@ fn draw(path: &Path, f: &TransportFigures) -> Result<(), String> {
         .map_err(|x| e(&x))?;
     chart
         .configure_mesh()
-        .x_desc("latency (µs, log)")
+        .x_desc("latency (log)")
         .y_desc("quantile")
+        .x_label_formatter(&|x: &f64| fmt_us(*x))
         .y_label_formatter(&|y: &f64| match y.round() as i64 {
-            0 => "p0".into(),
+            0 => "min".into(),
             1 => "p90".into(),
             2 => "p99".into(),
             3 => "p99.9".into(),
@@ -733,7 +754,7 @@ fn draw(path: &Path, f: &TransportFigures) -> Result<(), String> {
     }
     chart
         .configure_series_labels()
-        .position(SeriesLabelPosition::LowerRight)
+        .position(SeriesLabelPosition::UpperLeft)
         .background_style(WHITE.mix(0.8))
         .border_style(BLACK)
         .draw()
@@ -773,8 +794,9 @@ fn draw(path: &Path, f: &TransportFigures) -> Result<(), String> {
         chart
             .configure_mesh()
             .x_desc("payload (bytes, log)")
-            .y_desc("p50 (µs, log)")
-            .x_label_formatter(&|x: &f64| fmt_size(x.round() as usize))
+            .y_desc("p50 (log)")
+            .x_label_formatter(&|x: &f64| fmt_decimal_bytes(*x))
+            .y_label_formatter(&|y: &f64| fmt_us(*y))
             .draw()
             .map_err(|x| e(&x))?;
         let mut transports: Vec<Transport> = vec![];
