@@ -1023,3 +1023,91 @@ fn the_transport_bench_accounts_for_every_sample() {
     let picture = std::fs::read_to_string(&svg).unwrap();
     assert!(picture.contains("<svg") && picture.contains("iox2-event"));
 }
+
+/// The bench-hop processes of a transport bench whose run directory is under `dir`.
+fn bench_hops_under(dir: &Path) -> Vec<u32> {
+    let needle = dir.to_str().unwrap();
+    std::fs::read_dir("/proc")
+        .unwrap()
+        .flatten()
+        .filter_map(|e| {
+            let pid: u32 = e.file_name().to_str()?.parse().ok()?;
+            let cmd = std::fs::read(e.path().join("cmdline")).ok()?;
+            let cmd = String::from_utf8_lossy(&cmd);
+            (cmd.contains("bench-hop") && cmd.contains(needle)).then_some(pid)
+        })
+        .collect()
+}
+
+/// Ctrl-C during a transport chain stops it and everything after it: the chain's stages end
+/// and report what they carried, nothing of the run is left behind, and the report says
+/// what was cut.
+#[test]
+fn an_interrupted_transport_bench_stops_its_chain_and_says_so() {
+    let dir = scratch("bench_transport_stop");
+    let json = dir.join("t.json");
+    let child = twip()
+        .args([
+            "bench",
+            "--transport",
+            "unix,udp",
+            "--chains-only",
+            "--seconds",
+            "60",
+            "--payloads",
+            "64",
+            "--json",
+        ])
+        .arg(&json)
+        .env("TMPDIR", &*dir)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Once the first chain's four stages run, a moment for samples to flow, then Ctrl-C the
+    // bench alone.
+    let mut running = false;
+    for _ in 0..300 {
+        std::thread::sleep(std::time::Duration::from_millis(50));
+        if bench_hops_under(&dir).len() == 4 {
+            running = true;
+            break;
+        }
+    }
+    assert!(running, "the unix chain never started");
+    std::thread::sleep(std::time::Duration::from_millis(500));
+    // SAFETY: kill(2) on this test's child.
+    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(bench_hops_under(&dir).is_empty(), "stages left running");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("INTERRUPTED"), "{}", text(&out));
+    let f: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let cut: Vec<&str> = f["interrupted"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c.as_str().unwrap())
+        .collect();
+    assert!(cut.contains(&"the unix chain"), "{cut:?}");
+    assert!(cut.iter().any(|c| c.contains("1 of 2 chains")), "{cut:?}");
+    assert!(cut.iter().any(|c| c.contains("sweep")), "{cut:?}");
+    let chains = f["chains"].as_array().unwrap();
+    assert_eq!(chains.len(), 1, "{f:#}");
+    let c = &chains[0];
+    let (sent, received) = (c["sent"].as_u64().unwrap(), c["received"].as_u64().unwrap());
+    assert!(sent > 0 && sent < 60_000, "{c:#}");
+    assert!(received <= sent, "{c:#}");
+    assert_eq!(c["lost"].as_u64().unwrap(), sent - received, "{c:#}");
+    assert!(f["sweep"].as_array().unwrap().is_empty());
+    // The run directory (the Unix sockets) is gone.
+    let left: Vec<_> = std::fs::read_dir(&*dir)
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name())
+        .filter(|n| n.to_string_lossy().starts_with("twip-bench-"))
+        .collect();
+    assert!(left.is_empty(), "{left:?}");
+}

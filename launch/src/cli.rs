@@ -284,6 +284,9 @@ pub enum Command {
         /// With --transport: also draw the latency distributions and the payload sweep (SVG).
         #[arg(long, value_name = "PATH")]
         svg: Option<PathBuf>,
+        /// With --transport: only the bare chains and the sweep, not twip's own pipeline.
+        #[arg(long)]
+        chains_only: bool,
         /// Also write the figures as JSON.
         #[arg(long, value_name = "PATH")]
         json: Option<PathBuf>,

@@ -242,9 +242,10 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             spin_us,
             json,
             svg,
+            chains_only,
             ..
         } => {
-            let args = transports::TransportArgs::parse(
+            let mut args = transports::TransportArgs::parse(
                 &realtime_file,
                 &list,
                 seconds.unwrap_or(10.0),
@@ -254,6 +255,7 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
                 svg,
             )
             .map_err(Failure::bad_input)?;
+            args.chains_only = chains_only;
             transports::bench_transports(&args)
                 .map(|()| ExitCode::SUCCESS)
                 .map_err(Failure::failed)

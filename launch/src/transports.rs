@@ -44,6 +44,8 @@ pub struct TransportArgs {
     spin_us: u64,
     json: Option<PathBuf>,
     svg: Option<PathBuf>,
+    /// Skip twip's own pipeline (the bare chains and the sweep only).
+    pub chains_only: bool,
 }
 
 /// A size as given: bytes, or with K/M for KiB/MiB.
@@ -173,6 +175,7 @@ impl TransportArgs {
             spin_us,
             json,
             svg,
+            chains_only: false,
         })
     }
 }
@@ -298,7 +301,9 @@ fn measure(a: &TransportArgs, dir: &Path) -> Result<(), String> {
         .filter(|t| *t != Transport::Iox2Poll)
         .collect();
     let mut progress = Progress {
-        total: 1 + a.transports.len() + a.payloads.len() * sweep_transports.len(),
+        total: usize::from(!a.chains_only)
+            + a.transports.len()
+            + a.payloads.len() * sweep_transports.len(),
         done: 0,
         start: std::time::Instant::now(),
         tty: std::io::stderr().is_terminal(),
@@ -307,39 +312,43 @@ fn measure(a: &TransportArgs, dir: &Path) -> Result<(), String> {
     let secs = format!("{}", a.seconds);
 
     // twip's own pipeline first: the harness, the real components, the plant beside them.
-    progress.step(&format!("twip pipeline, {} s realtime", a.seconds));
-    let s = run_launch(
-        &a.realtime_file,
-        &["--duration", &secs, "--clock", "realtime"],
-        &dir.join("rt.json"),
-    )?;
-    let pipeline = s.latency_sensor_to_motor.map(|lat| {
-        let per_stage = s
-            .components
-            .iter()
-            .rev()
-            .filter(|c| c.latency.count > 0)
-            .map(|c| (c.role.clone(), c.latency))
-            .collect();
-        let wall = s.wall_time_s.max(1e-9);
-        PipelineRow {
-            launch_file: a.realtime_file.display().to_string(),
-            seconds: s.sim_time_s.unwrap_or(0.0),
-            end_to_end: lat,
-            per_stage,
-            seq_gaps: s.seq_gaps,
-            missed_deadlines: s.missed_deadlines,
-            overruns: s.overruns.unwrap_or(0),
-            cpu_cores: s
+    let mut pipeline = None;
+    let mut breakdown = None;
+    if !a.chains_only {
+        progress.step(&format!("twip pipeline, {} s realtime", a.seconds));
+        let s = run_launch(
+            &a.realtime_file,
+            &["--duration", &secs, "--clock", "realtime"],
+            &dir.join("rt.json"),
+        )?;
+        pipeline = s.latency_sensor_to_motor.map(|lat| {
+            let per_stage = s
                 .components
                 .iter()
-                .filter_map(|c| c.cpu_s.map(|t| (c.role.clone(), t / wall)))
-                .collect(),
+                .rev()
+                .filter(|c| c.latency.count > 0)
+                .map(|c| (c.role.clone(), c.latency))
+                .collect();
+            let wall = s.wall_time_s.max(1e-9);
+            PipelineRow {
+                launch_file: a.realtime_file.display().to_string(),
+                seconds: s.sim_time_s.unwrap_or(0.0),
+                end_to_end: lat,
+                per_stage,
+                seq_gaps: s.seq_gaps,
+                missed_deadlines: s.missed_deadlines,
+                overruns: s.overruns.unwrap_or(0),
+                cpu_cores: s
+                    .components
+                    .iter()
+                    .filter_map(|c| c.cpu_s.map(|t| (c.role.clone(), t / wall)))
+                    .collect(),
+            }
+        });
+        breakdown = s.cycle_breakdown_line();
+        if s.outcome == Outcome::Interrupted || STOP.load(Ordering::Relaxed) {
+            cut.push("the twip pipeline's run".to_string());
         }
-    });
-    let breakdown = s.cycle_breakdown_line();
-    if s.outcome == Outcome::Interrupted || STOP.load(Ordering::Relaxed) {
-        cut.push("the twip pipeline's run".to_string());
     }
 
     let mut chains = vec![];
