@@ -243,6 +243,25 @@ fn options_that_would_be_ignored_are_refused() {
         let out = twip().args(args).output().unwrap();
         assert_eq!(out.status.code(), Some(2), "{args:?}: {}", text(&out));
     }
+    // Options of one bench mode given to another would be ignored: refused.
+    for args in [
+        &["bench", "--svg", "x.svg"][..],
+        &["bench", "--payloads", "64"],
+        &["bench", "--spin-us", "5"],
+        &["bench", "--chains-only"],
+        &["bench", "--transport", "all", "--diagnosis"],
+        &["bench", "--transport", "all", "--runs", "3"],
+        &[
+            "bench",
+            "--transport",
+            "all",
+            "--lockstep-file",
+            "launch/lockstep.toml",
+        ],
+    ] {
+        let out = twip().args(args).output().unwrap();
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {}", text(&out));
+    }
     // A missing file is bad input for bench as for every other command.
     let out = twip()
         .args(["bench", "--realtime-file", "no/such.toml"])
@@ -278,6 +297,10 @@ fn bad_bench_arguments_are_refused_before_anything_runs() {
             "outside 64 B",
         ),
         (vec!["--transport", "all", "--payloads", "1G"], "not a size"),
+        (
+            vec!["--transport", "all", "--payloads", "5M"],
+            "outside 64 B to 4 MiB",
+        ),
         (
             vec!["--transport", "all", "--spin-us", "5000000"],
             "--spin-us",
@@ -519,6 +542,15 @@ fn a_spin_budget_longer_than_a_period_is_named() {
     );
     assert!(
         err.contains("line 4, field `plant.rt.spin_us`") && err.contains("at most 1000 µs"),
+        "{err}"
+    );
+    // Nor longer than a period at the launch's rate.
+    let err = run_bad(
+        "rt_spin_rate",
+        "[run]\nclock = \"lockstep\"\nrate_hz = 2000.0\n[plant.rt]\nspin_us = 600\n",
+    );
+    assert!(
+        err.contains("field `plant.rt.spin_us`") && err.contains("500 µs at 2000 Hz"),
         "{err}"
     );
 }

@@ -673,15 +673,20 @@ fn a_swap_to_a_stateful_law_repeats_bit_for_bit() {
 
 #[test]
 fn a_component_stopped_and_continued_carries_on() {
-    // Ctrl-Z then `fg`, or a debugger attaching, ends a blocked epoll_wait with EINTR: no stop
-    // request, so every component must go on waiting (each one used to exit, and the run with it).
+    // Stopping and continuing a process (Ctrl-Z then `fg` at the launcher's terminal; kill
+    // -STOP/-CONT or a debugger at a component) ends a blocked wait with EINTR: no stop
+    // request, so every process must go on waiting (each one used to exit, and the run with it).
     let dir = scratch("stop_cont");
     let file = dir.join("sc.toml");
     std::fs::write(&file, "[run]\nclock = \"lockstep\"\nduration_s = 40.0\n").unwrap();
     let run = Running::start(&file, &[], &dir, "sc");
     run.wait_running(5);
-    for role in ["sensor", "estimator", "controller", "motor", "plant"] {
-        let pid = run.active_pid(role);
+    let pids: Vec<u32> = ["sensor", "estimator", "controller", "motor", "plant"]
+        .iter()
+        .map(|r| run.active_pid(r))
+        .chain([run.pid()])
+        .collect();
+    for pid in pids {
         // SAFETY: kill(2) on a process of this test's launch.
         unsafe { libc::kill(pid as i32, libc::SIGSTOP) };
         std::thread::sleep(std::time::Duration::from_millis(50));

@@ -54,14 +54,26 @@ struct Stage {
     child: Child,
     stdout: BufReader<std::process::ChildStdout>,
     stage: usize,
+    /// Its stderr, a file: a pipe read only at the end could fill and stall it.
+    stderr: std::path::PathBuf,
 }
 
-fn stderr_of(child: &mut Child) -> String {
-    let mut s = String::new();
-    if let Some(mut e) = child.stderr.take() {
-        let _ = e.read_to_string(&mut s);
+/// The stages started so far: whatever happens (an error, a panic), none outlives the run.
+struct Stages(Vec<Stage>);
+
+impl Drop for Stages {
+    fn drop(&mut self) {
+        for s in &mut self.0 {
+            if s.child.try_wait().ok().flatten().is_none() {
+                let _ = s.child.kill();
+            }
+            let _ = s.child.wait();
+        }
     }
-    s
+}
+
+fn stderr_of(path: &Path) -> String {
+    std::fs::read_to_string(path).unwrap_or_default()
 }
 
 /// Runs the chain `spec`, each stage a process of `exe bench-hop` (the `twip` binary), in a
@@ -90,17 +102,34 @@ pub fn run(
         downstream,
     };
     crate::hop::validate(&config(0, None))?;
-    let mut running: Vec<Stage> = vec![];
+    let result = run_stages(exe, spec, dir, stop, &config, stages);
+    // iceoryx2 keeps a management file per prefix even after clean exits.
+    twip_components::resources::remove_prefix(prefix);
+    result
+}
+
+fn run_stages(
+    exe: &Path,
+    spec: &ChainSpec,
+    dir: &Path,
+    stop: &AtomicBool,
+    config: &dyn Fn(usize, Option<Endpoint>) -> HopConfig,
+    stages: usize,
+) -> Result<ChainResult, String> {
+    let mut running = Stages(vec![]);
     let mut downstream = None;
     let started = (|| -> Result<(), String> {
         for stage in (0..stages).rev() {
             let json = serde_json::to_string(&config(stage, downstream.take()))
                 .expect("a configuration serialises");
+            let stderr = dir.join(format!("stage{stage}.stderr"));
+            let err_file =
+                std::fs::File::create(&stderr).map_err(|e| format!("{}: {e}", stderr.display()))?;
             let mut child = Command::new(exe)
                 .args(["bench-hop", "--config", &json])
                 .stdin(Stdio::null())
                 .stdout(Stdio::piped())
-                .stderr(Stdio::piped())
+                .stderr(err_file)
                 .spawn()
                 .map_err(|e| format!("starting {} bench-hop: {e}", exe.display()))?;
             let mut stdout = BufReader::new(child.stdout.take().expect("piped"));
@@ -112,36 +141,45 @@ pub fn run(
             match endpoint {
                 Some(e) => downstream = Some(e),
                 None => {
+                    let _ = child.kill();
                     let _ = child.wait();
                     return Err(format!(
                         "{} stage {stage} did not start: {}{}",
                         spec.transport.name(),
                         line.trim(),
-                        stderr_of(&mut child).trim()
+                        stderr_of(&stderr).trim()
                     ));
                 }
             }
-            running.push(Stage {
+            running.0.push(Stage {
                 child,
                 stdout,
                 stage,
+                stderr,
             });
         }
         Ok(())
     })();
-    if let Err(e) = started {
-        for s in &mut running {
-            let _ = s.child.kill();
-            let _ = s.child.wait();
-        }
-        return Err(e);
-    }
+    // An error drops `running`: every stage started is killed and reaped.
+    started?;
     // Source first in what follows.
-    running.reverse();
+    running.0.reverse();
     let mut results = vec![];
     let mut forwarded = false;
-    for s in &mut running {
+    // Each stage ends by itself after the run (the source's last sample, the others' end
+    // markers or idle limit); one still there long after is hung and killed.
+    let deadline = std::time::Instant::now()
+        + std::time::Duration::from_secs_f64(spec.seconds + 60.0 + 1000.0 / spec.rate_hz);
+    for s in &mut running.0 {
         loop {
+            if std::time::Instant::now() > deadline {
+                return Err(format!(
+                    "{} stage {} did not end in time and was killed: {}",
+                    spec.transport.name(),
+                    s.stage,
+                    stderr_of(&s.stderr).trim()
+                ));
+            }
             if stop.load(Ordering::Relaxed) && !forwarded {
                 forwarded = true;
                 // The source stops and sends its end markers; each stage after it ends on
@@ -163,7 +201,7 @@ pub fn run(
                 spec.transport.name(),
                 s.stage,
                 rest.trim(),
-                stderr_of(&mut s.child).trim()
+                stderr_of(&s.stderr).trim()
             )
         })?;
         results.push(r);

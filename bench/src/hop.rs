@@ -4,8 +4,9 @@
 //! The header of every payload (the first [`HEAD`] bytes, little-endian):
 //! `seq` u64, `origin_ns` u64 (when the source woke for it), `send_ns` u64 (when this hop's
 //! sender stamped it, after filling the payload), then five u32 slots in ns: the latency of
-//! hop 0, the work of stage 1, the latency of hop 1, the work of stage 2, the latency of hop 2.
-//! The sink adds its own hop and has the whole breakdown of every sample.
+//! hop 0, the work of stage 1, the latency of hop 1, the work of stage 2, and one unused (the
+//! last hop's latency is the sink's own measurement). The sink adds its own hop and has the
+//! whole breakdown of every sample.
 
 use crate::link::{self, Endpoint, HEAD, Rx, Transport, Tx};
 use serde::{Deserialize, Serialize};
@@ -13,7 +14,7 @@ use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 use twip_components::latency::{LatencyHistogram, LatencySummary};
-use twip_components::runtime::monotonic_ns;
+use twip_components::runtime::{monotonic_ns, sleep_until};
 
 /// The `seq` of the end marker (sent a few times after the last sample: UDP may lose one).
 pub const END: u64 = u64::MAX;
@@ -102,6 +103,11 @@ pub struct HopResult {
 
 static STOP: AtomicBool = AtomicBool::new(false);
 
+/// Whether this stage was asked to stop (SIGINT/SIGTERM).
+pub(crate) fn stopped() -> bool {
+    STOP.load(Ordering::Relaxed)
+}
+
 extern "C" fn on_stop(_: libc::c_int) {
     STOP.store(true, Ordering::Relaxed);
 }
@@ -118,23 +124,6 @@ fn catch_stop() {
             libc::sigaction(sig, &sa, std::ptr::null_mut());
         }
     }
-}
-
-fn sleep_until(at_ns: u64) {
-    let ts = libc::timespec {
-        tv_sec: (at_ns / 1_000_000_000) as libc::time_t,
-        tv_nsec: (at_ns % 1_000_000_000) as libc::c_long,
-    };
-    // SAFETY: an absolute CLOCK_MONOTONIC sleep on a timespec we own (EINTR: we return early
-    // and the caller looks at its stop flag).
-    unsafe {
-        libc::clock_nanosleep(
-            libc::CLOCK_MONOTONIC,
-            libc::TIMER_ABSTIME,
-            &ts,
-            std::ptr::null_mut(),
-        )
-    };
 }
 
 struct Header {
@@ -351,18 +340,19 @@ fn source(c: &HopConfig, tx: &mut dyn Tx, r: &mut HopResult) -> Result<(), Strin
             r.send_drops += 1;
         }
     }
-    end_markers(tx, c.sizes[0])
+    end_markers(tx, c.sizes[0], r.sent + r.send_drops)
 }
 
 /// The receiver ends on the first marker it gets and may be gone for the next ones: a failed
-/// send here is no error.
-fn end_markers(tx: &mut dyn Tx, len: usize) -> Result<(), String> {
+/// send here is no error. A marker carries how many samples the source sent (`seq` 0 to
+/// that, exclusive; [`END`] when not known), in its `origin_ns`.
+fn end_markers(tx: &mut dyn Tx, len: usize, count: u64) -> Result<(), String> {
     for _ in 0..3 {
         std::thread::sleep(Duration::from_millis(10));
         let _ = tx.send(len, 0, &mut || {
             Header {
                 seq: END,
-                origin_ns: 0,
+                origin_ns: count,
                 send_ns: 0,
                 slots: [0; 5],
             }
@@ -398,6 +388,8 @@ fn relay(
     let mut last_seen = monotonic_ns();
     let mut last_seq: Option<u64> = None;
     let mut ended = false;
+    // What the source's end marker says it sent.
+    let mut end_count: Option<u64> = None;
     let mut err: Option<String> = None;
     while !ended && !STOP.load(Ordering::Relaxed) {
         let mut on = |b: &[u8], t: u64| {
@@ -407,6 +399,7 @@ fn relay(
             };
             if head.seq == END {
                 ended = true;
+                end_count = (head.origin_ns != END).then_some(head.origin_ns);
                 return;
             }
             r.received += 1;
@@ -414,7 +407,11 @@ fn relay(
                 r.corrupt += 1;
             }
             match last_seq {
-                Some(l) if head.seq <= l => r.out_of_order += 1,
+                Some(l) if head.seq <= l => {
+                    // Late, not lost: it fills a gap counted when a later one came first.
+                    r.out_of_order += 1;
+                    r.gaps = r.gaps.saturating_sub(1);
+                }
                 Some(l) => r.gaps += head.seq - l - 1,
                 None => r.gaps += head.seq,
             }
@@ -474,13 +471,18 @@ fn relay(
         }
     }
     if let Some(tx) = tx {
-        end_markers(tx.as_mut(), c.sizes[c.stage])?;
+        end_markers(tx.as_mut(), c.sizes[c.stage], end_count.unwrap_or(END))?;
     }
-    // Samples never seen at the end (the last ones lost) are gaps too.
-    let expected = c.samples;
+    // Samples never seen at the end (the last ones lost) are gaps too: as many as the source
+    // says it sent, or (its markers lost) as many as it was to send, unless stopped early.
     let seen_to = last_seq.map_or(0, |l| l + 1);
-    if !STOP.load(Ordering::Relaxed) && seen_to < expected {
-        r.gaps += expected - seen_to;
+    let expected = match end_count {
+        Some(n) => Some(n),
+        None if !STOP.load(Ordering::Relaxed) => Some(c.samples),
+        None => None,
+    };
+    if let Some(n) = expected {
+        r.gaps += n.saturating_sub(seen_to);
     }
     if let Some(h) = h {
         r.end_to_end = Some(Distribution::of(&h.end_to_end));

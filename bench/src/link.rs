@@ -411,10 +411,18 @@ impl Rx for UnixRx {
             match stream.read(&mut self.buf[got..self.len]) {
                 Ok(0) => return Err("the sender closed the Unix socket".into()),
                 Ok(n) => got += n,
-                // A timeout between samples ends the wait; within one, the rest is coming.
+                // A timeout between samples ends the wait; within one, the rest is coming
+                // (unless the stage is stopped or the sender stalls for many waits).
                 Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut) => {
                     if got == 0 && monotonic_ns() >= end {
                         return Ok(false);
+                    }
+                    if got > 0 && (crate::hop::stopped() || monotonic_ns() >= end + 10_000_000_000)
+                    {
+                        return Err(format!(
+                            "the Unix socket's sender stopped within a sample ({got} of {} bytes)",
+                            self.len
+                        ));
                     }
                 }
                 Err(e) if e.kind() == ErrorKind::Interrupted => {

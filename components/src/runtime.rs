@@ -703,9 +703,9 @@ pub enum Wake {
     /// These descriptors (bit i: the i-th added) are readable.
     Ready(u32),
     TimedOut,
-    /// SIGINT or SIGTERM (recorded by iceoryx2's signal handler, as its WaitSet reads it).
+    /// SIGINT or SIGTERM reached the process.
     TerminationRequested,
-    /// Any other EINTR (Ctrl-Z then `fg`, a debugger attaching): no stop.
+    /// Any other EINTR (SIGSTOP then SIGCONT, a debugger attaching): no stop.
     Interrupted,
 }
 
@@ -720,8 +720,42 @@ pub struct FdWaiter {
     used: usize,
 }
 
+/// Set by SIGINT/SIGTERM (our handler, installed with the first [`FdWaiter`]) and never
+/// cleared: a stop asked for is never forgotten. iceoryx2's own record keeps only the last
+/// signal caught and is cleared when read, so a SIGTERM followed by any other caught signal
+/// was lost with it.
+static TERMINATION: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+extern "C" fn on_termination(_: libc::c_int) {
+    TERMINATION.store(true, std::sync::atomic::Ordering::Relaxed);
+}
+
+/// Installs the SIGINT/SIGTERM handler once (in place of iceoryx2's: the control loop's wait
+/// is ours). No SA_RESTART: a blocked `ppoll` returns EINTR and the loop sees the flag.
+fn catch_termination() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        for sig in [libc::SIGINT, libc::SIGTERM] {
+            // SAFETY: a handler that only stores to an atomic is async-signal-safe; the
+            // sigaction struct is plain data, zeroed then filled.
+            unsafe {
+                let mut sa: libc::sigaction = core::mem::zeroed();
+                sa.sa_sigaction = on_termination as *const () as usize;
+                libc::sigemptyset(&mut sa.sa_mask);
+                libc::sigaction(sig, &sa, core::ptr::null_mut());
+            }
+        }
+    });
+}
+
+/// Whether SIGINT or SIGTERM reached this process since its first wait was set up.
+pub fn termination_requested() -> bool {
+    TERMINATION.load(std::sync::atomic::Ordering::Relaxed)
+}
+
 impl Default for FdWaiter {
     fn default() -> Self {
+        catch_termination();
         FdWaiter {
             fds: [libc::pollfd {
                 fd: -1,
@@ -758,7 +792,9 @@ impl FdWaiter {
 
     /// Waits up to `timeout_ns` for any descriptor to become readable.
     pub fn wait(&mut self, timeout_ns: u64) -> Result<Wake> {
-        if iceoryx2_bb_posix::signal::SignalHandler::termination_requested() {
+        // A signal between this check and the ppoll waits out the timeout (at most a status
+        // period); every later wait sees it.
+        if termination_requested() {
             return Ok(Wake::TerminationRequested);
         }
         let ts = libc::timespec {
@@ -778,13 +814,11 @@ impl FdWaiter {
         if n < 0 {
             let e = std::io::Error::last_os_error();
             if e.kind() == std::io::ErrorKind::Interrupted {
-                return Ok(
-                    if iceoryx2_bb_posix::signal::SignalHandler::termination_requested() {
-                        Wake::TerminationRequested
-                    } else {
-                        Wake::Interrupted
-                    },
-                );
+                return Ok(if termination_requested() {
+                    Wake::TerminationRequested
+                } else {
+                    Wake::Interrupted
+                });
             }
             return Err(Error::Ipc(format!("waiting (ppoll): {e}")));
         }

@@ -267,25 +267,31 @@ pub enum Command {
         /// pattern, no twip harness) over each transport named (iox2-event, iox2-poll, unix,
         /// udp; comma-separated, or all), then one hop of each over the payload sweep.
         /// Seconds per run [default: 10].
-        #[arg(long, value_name = "LIST")]
+        #[arg(long, value_name = "LIST", conflicts_with_all = ["diagnosis", "runs", "lockstep_file"])]
         transport: Option<String>,
         /// Payload sizes of the sweep (B, or with K/M: KiB/MiB), comma-separated; `none` skips
         /// it. Only with --transport.
         #[arg(
             long,
             value_name = "LIST",
-            default_value = "64,1K,16K,32K,64K,256K,1M,4M"
+            default_value = "64,1K,16K,32K,64K,256K,1M,4M",
+            requires = "transport"
         )]
         payloads: String,
         /// iox2-poll: how long each receiver spins on its input before it blocks, µs (the
         /// default, one period at 1 kHz, makes it a pure busy-poll).
-        #[arg(long, value_name = "MICROSECONDS", default_value_t = 1000)]
+        #[arg(
+            long,
+            value_name = "MICROSECONDS",
+            default_value_t = 1000,
+            requires = "transport"
+        )]
         spin_us: u64,
         /// With --transport: also draw the latency distributions and the payload sweep (SVG).
-        #[arg(long, value_name = "PATH")]
+        #[arg(long, value_name = "PATH", requires = "transport")]
         svg: Option<PathBuf>,
         /// With --transport: only the bare chains and the sweep, not twip's own pipeline.
-        #[arg(long)]
+        #[arg(long, requires = "transport")]
         chains_only: bool,
         /// Also write the figures as JSON.
         #[arg(long, value_name = "PATH")]

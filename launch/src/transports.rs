@@ -17,7 +17,8 @@ use twip_interfaces::{SensorReading, StateEstimate, TorqueCommand};
 /// copy 4 MiB twice.
 const SWEEP_RATE_HZ: f64 = 100.0;
 const SWEEP_SECONDS: f64 = 2.0;
-const MAX_PAYLOAD: usize = 64 << 20;
+/// The largest sweep payload: a camera frame (measured up to here).
+const MAX_PAYLOAD: usize = 4 << 20;
 
 /// The hops of twip's pipeline and their sample sizes.
 fn pipeline_sizes() -> Vec<usize> {
@@ -161,6 +162,18 @@ impl TransportArgs {
                 .map(parse_size)
                 .collect::<Result<Vec<_>, _>>()?
         };
+        // The Unix chain's sockets live in the run directory: sun_path holds 107 bytes.
+        let longest = std::env::temp_dir()
+            .join(format!("twip-bench-{}/chain00/hop2.sock", u32::MAX))
+            .as_os_str()
+            .len();
+        if transports.contains(&Transport::Unix) && longest > 107 {
+            return Err(format!(
+                "TMPDIR {}: too long for a Unix socket's path ({longest} of at most 107 bytes); \
+                 set a shorter TMPDIR or leave out the unix transport",
+                std::env::temp_dir().display()
+            ));
+        }
         for (flag, p) in [("--json", &json), ("--svg", &svg)] {
             if let Some(p) = p {
                 check_output(flag, p)?;
@@ -854,7 +867,7 @@ mod tests {
         assert_eq!(parse_size("16K").unwrap(), 16 << 10);
         assert_eq!(parse_size(" 4M").unwrap(), 4 << 20);
         assert!(parse_size("63").unwrap_err().contains("outside"));
-        assert!(parse_size("65M").unwrap_err().contains("outside"));
+        assert!(parse_size("5M").unwrap_err().contains("outside"));
         assert!(parse_size("1G").unwrap_err().contains("not a size"));
     }
 

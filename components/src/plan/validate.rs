@@ -298,12 +298,14 @@ impl LaunchFile {
                     format!("SCHED_FIFO priorities are 1–99, got {p}"),
                 ));
             }
-            if rt.spin_us > super::run::MAX_SPIN_US {
+            let period_us = 1e6 / self.run.rate_hz;
+            if rt.spin_us > super::run::MAX_SPIN_US || rt.spin_us as f64 > period_us {
                 bad.push(Problem::at(
                     vec![section, "rt", "spin_us"],
                     format!(
-                        "at most {} µs (a period at 1 kHz), got {}",
+                        "at most {} µs and at most a period ({period_us:.0} µs at {} Hz), got {}",
                         super::run::MAX_SPIN_US,
+                        self.run.rate_hz,
                         rt.spin_us
                     ),
                 ));

@@ -457,7 +457,7 @@ where
                     clear_wakeups(&g.listener);
                 }
                 match r {
-                    // Interrupted is any other EINTR (a debugger, Ctrl-Z then `fg`): no stop.
+                    // Interrupted is any other EINTR (a debugger, SIGSTOP then SIGCONT): no stop.
                     Wake::TerminationRequested => stop_signal = true,
                     _ if stop
                         && (stop_port.requested()

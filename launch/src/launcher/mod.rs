@@ -673,10 +673,9 @@ impl Launch {
             .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, timeout);
         drop(children);
         drop((g1, g2, g3));
-        !matches!(
-            r,
-            Ok(WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt)
-        )
+        // Interrupt is any EINTR (Ctrl-Z then `fg` stops and continues the launcher): no
+        // stop. A SIGINT or SIGTERM behind it is the next wait's termination request.
+        !matches!(r, Ok(WaitSetRunResult::TerminationRequest))
     }
 
     fn find(&self, source: u32) -> Option<usize> {
