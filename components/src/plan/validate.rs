@@ -298,8 +298,10 @@ impl LaunchFile {
                     format!("SCHED_FIFO priorities are 1–99, got {p}"),
                 ));
             }
+            // A rate that is itself wrong is reported once, above; the period needs a good one.
             let period_us = 1e6 / self.run.rate_hz;
-            if rt.spin_us > super::run::MAX_SPIN_US || rt.spin_us as f64 > period_us {
+            let rate_ok = period_us.is_finite() && period_us > 0.0;
+            if rt.spin_us > super::run::MAX_SPIN_US || (rate_ok && rt.spin_us as f64 > period_us) {
                 bad.push(Problem::at(
                     vec![section, "rt", "spin_us"],
                     format!(
