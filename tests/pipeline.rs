@@ -956,8 +956,12 @@ fn the_transport_bench_accounts_for_every_sample() {
         .arg("--svg")
         .arg(&svg)
         .env("TMPDIR", &*dir)
-        .output()
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
         .unwrap();
+    let pid = out.id();
+    let out = out.wait_with_output().unwrap();
     assert!(out.status.success(), "{}", text(&out));
     let f: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
@@ -1020,6 +1024,9 @@ fn the_transport_bench_accounts_for_every_sample() {
     }
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(stdout.contains("too large"), "{stdout}");
+    // Every chain removed its iceoryx2 prefix (`twip<bench PID>_…`).
+    let left = leftovers(pid);
+    assert!(left.is_empty(), "{left:?}");
     let picture = std::fs::read_to_string(&svg).unwrap();
     assert!(picture.contains("<svg") && picture.contains("iox2-event"));
 }
@@ -1076,11 +1083,14 @@ fn an_interrupted_transport_bench_stops_its_chain_and_says_so() {
     }
     assert!(running, "the unix chain never started");
     std::thread::sleep(std::time::Duration::from_millis(500));
+    let pid = child.id();
     // SAFETY: kill(2) on this test's child.
-    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+    unsafe { libc::kill(pid as i32, libc::SIGINT) };
     let out = child.wait_with_output().unwrap();
     assert!(out.status.success(), "{}", text(&out));
     assert!(bench_hops_under(&dir).is_empty(), "stages left running");
+    let left = leftovers(pid);
+    assert!(left.is_empty(), "{left:?}");
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(stdout.contains("INTERRUPTED"), "{}", text(&out));
     let f: serde_json::Value =

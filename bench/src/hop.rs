@@ -220,6 +220,9 @@ pub fn validate(c: &HopConfig) -> Result<(), String> {
 pub fn run(c: &HopConfig, ready: &mut dyn FnMut(&Endpoint)) -> Result<HopResult, String> {
     validate(c)?;
     catch_stop();
+    // The bench killed: end too (SIGTERM is a stop: this stage reports to nobody and exits).
+    // SAFETY: prctl with an integer signal number.
+    unsafe { libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) };
     let node = match c.transport {
         Transport::Iox2Event | Transport::Iox2Poll => {
             let cfg =

@@ -386,7 +386,9 @@ fn measure(a: &TransportArgs, dir: &Path) -> Result<(), String> {
         let r = twip_bench::chain::run(
             &exe,
             &spec,
-            &format!("twipbench{}c{i}_", std::process::id()),
+            // Under the launch prefix form `twip<PID>_`: `twip clean` removes what a killed
+            // bench leaves.
+            &format!("twip{}_bc{i}_", std::process::id()),
             &dir.join(format!("chain{i}")),
             &STOP,
         )?;
@@ -427,7 +429,7 @@ fn measure(a: &TransportArgs, dir: &Path) -> Result<(), String> {
             let r = twip_bench::chain::run(
                 &exe,
                 &spec,
-                &format!("twipbench{}s{n}_", std::process::id()),
+                &format!("twip{}_bs{n}_", std::process::id()),
                 &dir.join(format!("sweep{n}")),
                 &STOP,
             )?;
