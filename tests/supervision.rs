@@ -673,9 +673,9 @@ fn a_swap_to_a_stateful_law_repeats_bit_for_bit() {
 
 #[test]
 fn a_component_stopped_and_continued_carries_on() {
-    // Stopping and continuing a process (Ctrl-Z then `fg` at the launcher's terminal; kill
-    // -STOP/-CONT or a debugger at a component) ends a blocked wait with EINTR: no stop
-    // request, so every process must go on waiting (each one used to exit, and the run with it).
+    // Stopping and continuing a component (kill -STOP/-CONT, a debugger attaching) ends its
+    // blocked wait with EINTR: no stop request, so it must go on waiting (each one used to
+    // exit, and the run with it). The launcher still ends the run on one (see its wait).
     let dir = scratch("stop_cont");
     let file = dir.join("sc.toml");
     std::fs::write(&file, "[run]\nclock = \"lockstep\"\nduration_s = 40.0\n").unwrap();
@@ -684,7 +684,6 @@ fn a_component_stopped_and_continued_carries_on() {
     let pids: Vec<u32> = ["sensor", "estimator", "controller", "motor", "plant"]
         .iter()
         .map(|r| run.active_pid(r))
-        .chain([run.pid()])
         .collect();
     for pid in pids {
         // SAFETY: kill(2) on a process of this test's launch.

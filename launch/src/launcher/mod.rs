@@ -673,9 +673,14 @@ impl Launch {
             .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, timeout);
         drop(children);
         drop((g1, g2, g3));
-        // Interrupt is any EINTR (Ctrl-Z then `fg` stops and continues the launcher): no
-        // stop. A SIGINT or SIGTERM behind it is the next wait's termination request.
-        !matches!(r, Ok(WaitSetRunResult::TerminationRequest))
+        // Interrupt (any EINTR) stops too: iceoryx2 records only the last signal and the
+        // first wait to read it consumes it, so a SIGINT behind an EINTR can be taken by
+        // another of the launcher's waits and lost (measured: a Ctrl-C ignored). The price:
+        // Ctrl-Z then `fg` at the launcher ends the run.
+        !matches!(
+            r,
+            Ok(WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt)
+        )
     }
 
     fn find(&self, source: u32) -> Option<usize> {
