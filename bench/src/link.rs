@@ -134,10 +134,19 @@ pub trait Rx {
     }
 }
 
-fn fill_body(buf: &mut [u8], seed: u8) {
+/// A socket's send buffer for one sample: the body's pattern, then the header (stamped last).
+fn fill<'b>(
+    buf: &'b mut [u8],
+    len: usize,
+    seed: u8,
+    head: &mut dyn FnMut() -> [u8; HEAD],
+) -> &'b [u8] {
+    let buf = &mut buf[..len];
     for (i, b) in buf.iter_mut().enumerate().skip(HEAD) {
         *b = pattern(seed, i);
     }
+    buf[..HEAD].copy_from_slice(&head());
+    buf
 }
 
 // ---- iceoryx2 ----
@@ -330,9 +339,7 @@ impl Tx for UnixTx {
         seed: u8,
         head: &mut dyn FnMut() -> [u8; HEAD],
     ) -> Result<bool, String> {
-        let buf = &mut self.buf[..len];
-        fill_body(buf, seed);
-        buf[..HEAD].copy_from_slice(&head());
+        let buf = fill(&mut self.buf, len, seed, head);
         self.stream
             .write_all(buf)
             .map_err(|e| format!("writing to the Unix socket: {e}"))?;
@@ -465,9 +472,7 @@ impl Tx for UdpTx {
         seed: u8,
         head: &mut dyn FnMut() -> [u8; HEAD],
     ) -> Result<bool, String> {
-        let buf = &mut self.buf[..len];
-        fill_body(buf, seed);
-        buf[..HEAD].copy_from_slice(&head());
+        let buf = fill(&mut self.buf, len, seed, head);
         match self.socket.send(buf) {
             Ok(n) if n == len => Ok(true),
             Ok(_) => Ok(false),

@@ -127,6 +127,13 @@ pub fn check_runs(runs: usize) -> Result<(), String> {
     Ok(())
 }
 
+/// The arguments every bench mode shares: its seconds, runs and JSON output.
+pub fn check_args(seconds: f64, runs: usize, json: Option<&PathBuf>) -> Result<(), String> {
+    crate::transports::check_seconds(seconds)?;
+    check_runs(runs)?;
+    json.map_or(Ok(()), |p| crate::transports::check_output("--json", p))
+}
+
 /// A figure the benchmark needs, or an error naming it and the run (never a silent 0).
 fn need<T>(v: Option<T>, what: &str, file: &Path) -> Result<T, String> {
     v.ok_or_else(|| format!("the run of {} reported no {what}", file.display()))

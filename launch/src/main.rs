@@ -223,13 +223,7 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             ..
         } => {
             let (seconds, runs) = (seconds.unwrap_or(60.0), runs.unwrap_or(3));
-            transports::check_seconds(seconds)
-                .and_then(|()| bench::check_runs(runs))
-                .and_then(|()| {
-                    json.as_ref()
-                        .map_or(Ok(()), |p| transports::check_output("--json", p))
-                })
-                .map_err(Failure::bad_input)?;
+            bench::check_args(seconds, runs, json.as_ref()).map_err(Failure::bad_input)?;
             bench::bench_diagnosis(seconds, runs, json.as_ref())
                 .map(|()| ExitCode::SUCCESS)
                 .map_err(Failure::failed)
@@ -297,13 +291,7 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
                 }
             }
             let (seconds, runs) = (seconds.unwrap_or(30.0), runs.unwrap_or(5));
-            transports::check_seconds(seconds)
-                .and_then(|()| bench::check_runs(runs))
-                .and_then(|()| {
-                    json.as_ref()
-                        .map_or(Ok(()), |p| transports::check_output("--json", p))
-                })
-                .map_err(Failure::bad_input)?;
+            bench::check_args(seconds, runs, json.as_ref()).map_err(Failure::bad_input)?;
             bench::bench(&realtime_file, &lockstep_file, seconds, runs, json.as_ref())
                 .map(|()| ExitCode::SUCCESS)
                 .map_err(Failure::failed)

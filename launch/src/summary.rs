@@ -1,13 +1,25 @@
 //! The live status line and the end-of-run summary.
 
 use serde::{Deserialize, Serialize};
-use std::io::{IsTerminal, Write};
+use std::io::IsTerminal;
 use std::process::ExitStatus;
 use std::time::{Duration, Instant};
 use twip_components::latency::LatencySummary;
 use twip_components::plan::{Clock, Plan};
 use twip_components::runtime::FinalReport;
 use twip_interfaces::{ComponentStatus, Role};
+
+/// One live status line on stderr: rewritten in place on a terminal, a line each otherwise.
+pub fn status_line(tty: bool, line: &str) {
+    use std::io::Write as _;
+    let mut err = std::io::stderr().lock();
+    if tty {
+        let _ = write!(err, "\r\x1b[2K{line}");
+    } else {
+        let _ = writeln!(err, "{line}");
+    }
+    let _ = err.flush();
+}
 
 /// How a run ended.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -124,14 +136,7 @@ impl LiveStatus {
             return;
         }
         self.last_render = Some(Instant::now());
-        let line = self.line();
-        let mut err = std::io::stderr().lock();
-        if self.tty {
-            let _ = write!(err, "\r\x1b[2K{line}");
-        } else {
-            let _ = writeln!(err, "{line}");
-        }
-        let _ = err.flush();
+        status_line(self.tty, &self.line());
         self.printed = true;
     }
 

@@ -5,7 +5,7 @@
 use crate::bench::{STOP, catch_stop_signals, run_launch};
 use plotters::prelude::*;
 use serde::Serialize;
-use std::io::{IsTerminal, Write};
+use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::Ordering;
 use twip::summary::{Outcome, fmt_ns};
@@ -221,13 +221,7 @@ impl Progress {
             self.done + 1,
             self.total
         );
-        let mut err = std::io::stderr().lock();
-        if self.tty {
-            let _ = write!(err, "\r\x1b[2K{line}");
-        } else {
-            let _ = writeln!(err, "{line}");
-        }
-        let _ = err.flush();
+        twip::summary::status_line(self.tty, &line);
         self.done += 1;
     }
 
