@@ -46,6 +46,26 @@ pub fn check(plan: &Plan) -> Result<()> {
 
 /// Runs the plan to its duration and returns one log row per control cycle.
 pub fn simulate(plan: &Plan) -> Result<Vec<LogRow>> {
+    let mut rows = vec![];
+    simulate_with(plan, |c| rows.push(c.row.clone()))?;
+    Ok(rows)
+}
+
+/// One control cycle of a headless run, as [`simulate_with`] hands it out.
+pub struct Cycle<'a> {
+    pub truth: &'a PlantState,
+    pub reading: &'a SensorReading,
+    /// The torque commanded in the previous cycle (the estimator's input this cycle).
+    pub applied_torque_nm: f64,
+    pub estimate: &'a StateEstimate,
+    pub command: &'a TorqueCommand,
+    /// The simulated gyro's bias this cycle, rad/s.
+    pub gyro_bias_rad_s: f64,
+    pub row: &'a LogRow,
+}
+
+/// Runs the plan to its duration, handing every cycle to `each`.
+pub fn simulate_with(plan: &Plan, mut each: impl FnMut(&Cycle)) -> Result<()> {
     check(plan)?;
     let dt = plan.period_s();
     let steps =
@@ -56,7 +76,6 @@ pub fn simulate(plan: &Plan) -> Result<Vec<LogRow>> {
     let mut estimator = EstimatorStage::from_plan(plan);
     let mut controller = ControllerStage::from_plan(plan)?;
     let mut motor = MotorStage::from_plan(plan)?;
-    let mut rows = Vec::with_capacity(steps as usize);
     let mut last_torque = 0.0;
     for k in 0..steps {
         // Each sample starts as the harness makes it: default, with the cycle of its input.
@@ -65,6 +84,7 @@ pub fn simulate(plan: &Plan) -> Result<Vec<LogRow>> {
         truth.header.cycle = k;
         let mut reading = SensorReading::default();
         reading.header.cycle = k;
+        let gyro_bias = sensor.0.gyro_bias();
         sensor.acquire(&truth, &mut reading);
         let mut est = StateEstimate::default();
         est.header.cycle = k;
@@ -72,18 +92,28 @@ pub fn simulate(plan: &Plan) -> Result<Vec<LogRow>> {
         let mut cmd = TorqueCommand::default();
         cmd.header.cycle = k;
         controller.command(&est, &mut cmd);
+        let applied = last_torque;
         last_torque = cmd.torque_nm;
         let mut volt = MotorVoltage::default();
         volt.header.cycle = k;
         motor.command(&cmd, &mut volt);
-        rows.push(log_row(
+        let row = log_row(
             &plan.params,
             k as f64 * dt,
             &reading,
             cmd.torque_nm,
             volt.voltage_v[0],
-        ));
+        );
+        each(&Cycle {
+            truth: &truth,
+            reading: &reading,
+            applied_torque_nm: applied,
+            estimate: &est,
+            command: &cmd,
+            gyro_bias_rad_s: gyro_bias,
+            row: &row,
+        });
         plant.step(volt.voltage_v);
     }
-    Ok(rows)
+    Ok(())
 }

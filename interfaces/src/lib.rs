@@ -107,18 +107,44 @@ pub struct SensorReading {
 }
 wire_sample!(SensorReading);
 
-/// Estimated state x = [θ1, θ1', θ2, θ2'] (rad, rad/s, rad, rad/s).
+/// Estimated state x = [θ1, θ1', θ2, θ2'] (rad, rad/s, rad, rad/s), with what a user needs to
+/// check the estimator: its covariance, its innovation, the sensors it could not use.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize)]
 #[type_name("twip::StateEstimate")]
 pub struct StateEstimate {
     pub header: Header,
     pub x: [f64; 4],
-    /// Diagonal of the estimate's covariance (same units squared); zero for a perfect estimator.
+    /// Diagonal of the estimate's covariance (same units squared); zero for a perfect
+    /// estimator, NaN for a state an estimator does not carry a covariance of.
     pub variance: [f64; 4],
     /// Tilt as measured by the accelerometer alone, rad (diagnostics).
     pub measured_tilt_rad: f64,
+    /// Body angular acceleration θ2'', rad/s² (the thesis differentiates the filtered gyro).
+    pub theta2_accel_rad_s2: f64,
+    /// Estimated gyro bias, rad/s, and its variance (0 and NaN: not estimated).
+    pub gyro_bias_rad_s: f64,
+    pub gyro_bias_variance: f64,
+    /// Innovation of each measurement this cycle: accelerometer tilt (rad), gyro rate (rad/s),
+    /// encoder angle (rad); NaN for a measurement not used (faulty, or not a Kalman filter's).
+    pub innovation: [f64; 3],
+    /// Normalised innovation squared over the measurements used (χ² with as many degrees of
+    /// freedom as measurements used, if the filter is consistent); NaN: not a Kalman filter.
+    pub nis: f64,
+    /// Sensor samples found faulty since the estimator started (every channel counted).
+    pub sensor_faults: u64,
+    /// `SENSOR_*` bit set of the channels faulty in this cycle's reading.
+    pub faulty_sensors: u32,
+    /// Measurements used in this cycle's update (for the degrees of freedom of `nis`).
+    pub measurements_used: u32,
 }
+
+/// Sensor channels, as bits of [`StateEstimate::faulty_sensors`].
+pub const SENSOR_ACCEL_X: u32 = 1 << 0;
+pub const SENSOR_ACCEL_Y: u32 = 1 << 1;
+pub const SENSOR_GYRO: u32 = 1 << 2;
+pub const SENSOR_ENCODER_LEFT: u32 = 1 << 3;
+pub const SENSOR_ENCODER_RIGHT: u32 = 1 << 4;
 wire_sample!(StateEstimate);
 
 /// Torque command of the control law, total over both wheels, N·m (positive drives the wheels
@@ -235,8 +261,8 @@ const _: () = {
     layout!(PlantState, 40 + 8 + 6 * 8 + 16 + 2 * 8, 8);
     // header, 3 × f64, [i64; 2].
     layout!(SensorReading, 40 + 3 * 8 + 16, 8);
-    // header, [f64; 4], [f64; 4], f64.
-    layout!(StateEstimate, 40 + 32 + 32 + 8, 8);
+    // header, [f64; 4], [f64; 4], 4 × f64, [f64; 3], f64, u64, 2 × u32.
+    layout!(StateEstimate, 40 + 32 + 32 + 4 * 8 + 24 + 8 + 8 + 8, 8);
     // header, 2 × f64, 2 × u32.
     layout!(TorqueCommand, 40 + 16 + 8, 8);
     // header, [f64; 2], 2 × u32.

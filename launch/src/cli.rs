@@ -262,6 +262,12 @@ pub enum Command {
         /// independent generator: back-EMF with pushes) and what it identified.
         #[arg(long)]
         diagnosis: bool,
+        /// Benchmark the state estimators instead: RMS tilt and tilt-rate error against the
+        /// truth through pushes, for the raw accelerometer and every estimator, on the
+        /// simulator and on the independent generator, without and with a gyro bias;
+        /// --seconds per trial [default: 20], --runs seeds [default: 3].
+        #[arg(long, conflicts_with_all = ["diagnosis", "transport", "lockstep_file", "realtime_file"])]
+        estimators: bool,
         /// Compare transports instead of the lockstep runs: twip's realtime pipeline, then
         /// the same four stages as a bare chain of processes (twip's payload sizes and wake
         /// pattern, no twip harness) over each transport named (iox2-event, iox2-poll, unix,
@@ -421,6 +427,9 @@ impl Command {
             Command::Bench {
                 diagnosis: true, ..
             } => "bench --diagnosis".into(),
+            Command::Bench {
+                estimators: true, ..
+            } => "bench --estimators".into(),
             Command::Bench {
                 transport: Some(_), ..
             } => "bench --transport".into(),

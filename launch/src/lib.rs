@@ -3,5 +3,6 @@
 //! struct the tool writes (a renamed field is a compile error, not a silent `null`).
 
 pub mod drive_selfcheck;
+pub mod estimators;
 pub mod selfcheck;
 pub mod summary;

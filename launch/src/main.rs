@@ -229,6 +229,24 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
                 .map_err(Failure::failed)
         }
         Command::Bench {
+            estimators: true,
+            seconds,
+            runs,
+            json,
+            ..
+        } => {
+            let (seconds, runs) = (seconds.unwrap_or(20.0), runs.unwrap_or(3));
+            bench::check_args(seconds, runs, json.as_ref()).map_err(Failure::bad_input)?;
+            if seconds < 6.0 {
+                return Err(Failure::bad_input(format!(
+                    "--seconds: the bias error is read at 5 s: at least 6 s, got {seconds}"
+                )));
+            }
+            twip::estimators::bench_estimators(seconds, runs, json.as_ref())
+                .map(|()| ExitCode::SUCCESS)
+                .map_err(Failure::failed)
+        }
+        Command::Bench {
             realtime_file,
             transport: Some(list),
             seconds,

@@ -66,6 +66,15 @@ pub struct SensorParams {
     pub gyro_noise_v: f64,
     pub accel_noise_v: f64,
     pub adc_resolution_v: f64,
+    /// The sensors' supply, V: their outputs lie within [0, supply] (the desktop sensor
+    /// saturates there; a reading at a rail is taken as a fault). Default 5 V (§6.3: "a
+    /// battery pack producing 5 V").
+    #[serde(default = "default_sensor_supply_v")]
+    pub supply_v: f64,
+}
+
+fn default_sensor_supply_v() -> f64 {
+    5.0
 }
 
 impl Params {
@@ -127,6 +136,7 @@ impl Params {
                 "accel_sensitivity_v_g",
                 self.sensors.accel_sensitivity_v_g,
             ),
+            ("sensors", "supply_v", self.sensors.supply_v),
         ];
         for (section, field, v) in positive {
             if !(v.is_finite() && v > 0.0) {

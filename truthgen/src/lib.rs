@@ -133,7 +133,29 @@ pub struct Push {
 pub struct Generated {
     pub log: RunLog,
     pub pushes: Vec<Push>,
+    /// Every cycle's raw readings and true state (for checking state estimators).
+    pub raw: Vec<RawSample>,
 }
+
+/// One cycle as the sensors read it (before any conversion) and as it truly was.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RawSample {
+    pub t: f64,
+    /// Accelerometer x, y and gyro, V (noise and ADC included).
+    pub accel_x_v: f64,
+    pub accel_y_v: f64,
+    pub gyro_v: f64,
+    /// The ×4 quadrature encoder's count of θ1 − θ2: [`ENCODER_COUNTS_PER_PULSE`] per
+    /// pulse of the parameter file.
+    pub encoder_counts: i64,
+    /// The torque the controller commanded in the previous cycle, N·m.
+    pub previous_torque_nm: f64,
+    /// True [θ1, θ1', θ2, θ2'] at t.
+    pub state: [f64; 4],
+}
+
+/// Counts per encoder pulse: the generator decodes quadrature ×4.
+pub const ENCODER_COUNTS_PER_PULSE: u32 = 4;
 
 /// Control period, s.
 pub const DT: f64 = 1e-3;
@@ -507,6 +529,8 @@ pub fn generate(p: &Params, truth: &Truth, run: &Run) -> Generated {
     };
 
     let mut rows = Vec::with_capacity(steps);
+    let mut raw = Vec::with_capacity(steps);
+    let mut previous_torque = 0.0;
     for step in 0..steps {
         let t = step as f64 * DT;
         // Sensors at t: the accelerations from the state (the current is a state, so the
@@ -533,7 +557,8 @@ pub fn generate(p: &Params, truth: &Truth, run: &Run) -> Generated {
                 + s.gyro_noise_v * noise.normal(),
         );
         let tilt_rate = -(gyro_v - s.gyro_neutral_v) / s.gyro_sensitivity_v_rad_s;
-        let encoder = ((x[0] - x[2]) * counts_per_rad).floor() / counts_per_rad;
+        let count = ((x[0] - x[2]) * counts_per_rad).floor();
+        let encoder = count / counts_per_rad;
 
         // Estimator.
         tilt_est = if tilt_est.is_nan() {
@@ -572,6 +597,16 @@ pub fn generate(p: &Params, truth: &Truth, run: &Run) -> Generated {
         let torque = (dither - k.dot(&xs)).clamp(-supply * drive, supply * drive);
         let command = (torque / drive).clamp(-supply, supply);
         sent.push(command);
+        raw.push(RawSample {
+            t,
+            accel_x_v: vx,
+            accel_y_v: vy,
+            gyro_v,
+            encoder_counts: count as i64,
+            previous_torque_nm: previous_torque,
+            state: [x[0], x[1], x[2], x[3]],
+        });
+        previous_torque = torque;
         rows.push(LogRow {
             t,
             voltage: command,
@@ -624,6 +659,7 @@ pub fn generate(p: &Params, truth: &Truth, run: &Run) -> Generated {
             ..Default::default()
         },
         pushes,
+        raw,
     }
 }
 

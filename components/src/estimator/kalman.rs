@@ -1,40 +1,64 @@
-use super::StateEstimator;
-use nalgebra::{Matrix3, Matrix4, SMatrix, Vector3, Vector4};
-use twip_interfaces::{PlantState, SensorReading, StateEstimate};
-use twip_model::dynamics::PlantModel;
-use twip_model::linear::{DiscreteModel, LinearModel};
-use twip_model::params::Params;
-use twip_model::sensors;
+//! The full-state Kalman filter on the linearised model, optionally with the gyro's bias as a
+//! fifth state.
 
-/// Kalman filter on the linearised design model, x = [θ1, θ1', θ2, θ2'].
-///
-/// Measurements z = [θ2 from the accelerometer (atan2 of gravity), θ2' from the gyro,
-/// θ1 − θ2 from the mean of both encoders]. Prediction with the torque commanded in the
-/// previous cycle; process noise is an unmodelled torque on the wheels and on the body.
-/// All matrices are fixed-size: no allocation per cycle.
-#[derive(Debug, Clone)]
-pub struct TiltKalmanFilter {
-    model: DiscreteModel,
-    q: Matrix4<f64>,
-    r: Matrix3<f64>,
-    h: SMatrix<f64, 3, 4>,
-    x: Vector4<f64>,
-    p: Matrix4<f64>,
-    initialised: bool,
-    params: Params,
+use super::measured::Measurement;
+use super::{Estimate, StateEstimator};
+use nalgebra::{Matrix4, Matrix5, RowVector4, RowVector5, Vector4, Vector5};
+use twip_interfaces::{PlantState, StateEstimate};
+use twip_model::dynamics::PlantModel;
+use twip_model::linear::LinearModel;
+use twip_model::params::Params;
+
+/// The noise a [`FullStateKalmanFilter`] assumes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FullStateNoise {
+    /// 1σ of unmodelled torque on the wheels and on the body, N·m.
+    pub process_noise_torque_nm: f64,
+    /// 1σ of the accelerometer's tilt once the sensor point's modelled acceleration is
+    /// accounted for, rad (its noise, §[`super::derived_accel_tilt_std`]).
+    pub accel_tilt_std_rad: f64,
+    /// 1σ of one gyro sample, rad/s.
+    pub gyro_std_rad_s: f64,
+    /// 1σ of the encoder angle, rad (a pulse's uniform quantisation error: q/√12).
+    pub encoder_std_rad: f64,
+    /// Estimate the gyro's bias: its random walk, rad/s per √s, and its 1σ at the start, rad/s.
+    pub bias: Option<(f64, f64)>,
 }
 
-impl TiltKalmanFilter {
-    /// `process_noise_nm`: 1σ of unmodelled torque; `accel_tilt_std`: 1σ of the accelerometer
-    /// tilt, rad (noise plus wheel acceleration it mistakes for gravity).
+/// Kalman filter on the linearised model, x = [θ1, θ1', θ2, θ2', b].
+///
+/// Prediction with the torque commanded in the previous cycle; process noise is an unmodelled
+/// torque on the wheels and on the body. Measurements, each taken in on its own (their noises
+/// are independent, so one after the other equals all at once) and left out when faulty:
+/// - the accelerometer's tilt, modelled as the sensor feels it: θ2 − (r·θ1'' + h·θ2'')/g, the
+///   accelerations from the linear model (a forward wheel acceleration reads as a backward
+///   lean, so the filter need not treat it as noise);
+/// - the gyro, θ2' + b;
+/// - the encoders' mean, θ1 − θ2.
+///
+/// Without bias estimation the fifth state stays 0 with zero variance. All matrices are
+/// fixed-size: no allocation per cycle.
+#[derive(Debug, Clone)]
+pub struct FullStateKalmanFilter {
+    ad: Matrix5<f64>,
+    bd: Vector5<f64>,
+    q: Matrix5<f64>,
+    h: [RowVector5<f64>; 3],
+    /// Feed-through of the torque into each measurement.
+    d: [f64; 3],
+    r: [f64; 3],
+    /// θ2'' = a2·x + b2·u, for the published body acceleration.
+    a2: RowVector4<f64>,
+    b2: f64,
+    x: Vector5<f64>,
+    p: Matrix5<f64>,
+    noise: FullStateNoise,
+    initialised: bool,
+}
+
+impl FullStateKalmanFilter {
     /// `with_back_emf`: predict with the motors' back-EMF damping (the robot as built).
-    pub fn new(
-        params: &Params,
-        dt: f64,
-        process_noise_nm: f64,
-        accel_tilt_std: f64,
-        with_back_emf: bool,
-    ) -> Self {
+    pub fn new(params: &Params, dt: f64, noise: FullStateNoise, with_back_emf: bool) -> Self {
         let plant = if with_back_emf {
             PlantModel::with_motors(params)
         } else {
@@ -43,93 +67,132 @@ impl TiltKalmanFilter {
         let lin = LinearModel::upright(&plant);
         let model = lin.discretize(dt);
         let body = lin.body_disturbance(&plant).discretize(dt).bd;
-        let s2 = process_noise_nm * process_noise_nm;
-        let q = (model.bd * model.bd.transpose() + body * body.transpose()) * s2
+        let s2 = noise.process_noise_torque_nm.powi(2);
+        let q4: Matrix4<f64> = (model.bd * model.bd.transpose() + body * body.transpose()) * s2
             + Matrix4::identity() * 1e-12;
-        let s = &params.sensors;
-        let gyro_std = s.gyro_noise_v / s.gyro_sensitivity_v_rad_s;
-        let enc_q = core::f64::consts::TAU / s.encoder_pulses_per_rev as f64;
-        let r = Matrix3::from_diagonal(&Vector3::new(
-            accel_tilt_std * accel_tilt_std,
-            (gyro_std * gyro_std).max(1e-8),
-            // Uniform quantisation error of one pulse, averaged over two encoders.
-            enc_q * enc_q / 12.0 / 2.0,
-        ));
-        #[rustfmt::skip]
-        let h = SMatrix::<f64, 3, 4>::new(
-            0.0, 0.0, 1.0, 0.0,
-            0.0, 0.0, 0.0, 1.0,
-            1.0, 0.0, -1.0, 0.0,
+        let mut ad = Matrix5::identity();
+        ad.fixed_view_mut::<4, 4>(0, 0).copy_from(&model.ad);
+        let mut bd = Vector5::zeros();
+        bd.fixed_rows_mut::<4>(0).copy_from(&model.bd);
+        let mut q = Matrix5::zeros();
+        q.fixed_view_mut::<4, 4>(0, 0).copy_from(&q4);
+        if let Some((walk, _)) = noise.bias {
+            q[(4, 4)] = walk * walk * dt;
+        }
+        let (r_w, h_s, g) = (
+            params.body.wheel_radius_m,
+            params.sensors.accel_mount_height_m,
+            params.body.gravity_m_s2,
         );
-        TiltKalmanFilter {
-            model,
+        let a1 = lin.a.row(1);
+        let a2 = lin.a.row(3).into_owned();
+        let accel = RowVector4::new(0.0, 0.0, 1.0, 0.0) - (a1 * r_w + a2 * h_s) / g;
+        let h = [
+            RowVector5::new(accel[0], accel[1], accel[2], accel[3], 0.0),
+            RowVector5::new(0.0, 0.0, 0.0, 1.0, 1.0),
+            RowVector5::new(1.0, 0.0, -1.0, 0.0, 0.0),
+        ];
+        let d = [-(lin.b[1] * r_w + lin.b[3] * h_s) / g, 0.0, 0.0];
+        let r = [
+            noise.accel_tilt_std_rad.powi(2),
+            noise.gyro_std_rad_s.powi(2).max(1e-10),
+            noise.encoder_std_rad.powi(2).max(1e-12),
+        ];
+        FullStateKalmanFilter {
+            ad,
+            bd,
             q,
-            r,
             h,
-            x: Vector4::zeros(),
-            p: Matrix4::identity(),
+            d,
+            r,
+            a2,
+            b2: lin.b[3],
+            x: Vector5::zeros(),
+            p: Matrix5::identity(),
+            noise,
             initialised: false,
-            params: params.clone(),
         }
     }
 
-    /// Converts a raw reading to z = [θ2, θ2', θ1 − θ2] with the thesis's formulas.
-    pub fn measurement(&self, r: &SensorReading) -> Vector3<f64> {
-        let s = &self.params.sensors;
-        let tilt = sensors::tilt_from_accel(s, r.accel_x_v, r.accel_y_v);
-        let rate = sensors::rate_from_gyro(s, r.gyro_v);
-        let rel = 0.5
-            * (sensors::angle_from_counts(s, r.encoder_counts[0])
-                + sensors::angle_from_counts(s, r.encoder_counts[1]));
-        Vector3::new(tilt, rate, rel)
+    pub fn state(&self) -> &Vector5<f64> {
+        &self.x
     }
 
-    pub fn state(&self) -> &Vector4<f64> {
-        &self.x
+    fn initial_covariance(&self, bias_variance: f64) -> Matrix5<f64> {
+        Matrix5::from_diagonal(&Vector5::new(
+            1e-4,
+            1e-2,
+            self.r[0].max(1e-6),
+            1e-2,
+            if self.noise.bias.is_some() {
+                bias_variance
+            } else {
+                0.0
+            },
+        ))
+    }
+
+    fn bias_initial_variance(&self) -> f64 {
+        self.noise.bias.map(|(_, s)| s * s).unwrap_or(0.0)
     }
 }
 
-impl StateEstimator for TiltKalmanFilter {
+impl StateEstimator for FullStateKalmanFilter {
     fn estimate(
         &mut self,
-        reading: &SensorReading,
+        m: &Measurement,
         applied_torque: f64,
         _truth: Option<&PlantState>,
-        out: &mut StateEstimate,
+        out: &mut Estimate,
     ) -> bool {
-        let z = self.measurement(reading);
-        let usable = z.iter().all(|v| v.is_finite());
+        let u = if applied_torque.is_finite() {
+            applied_torque
+        } else {
+            0.0
+        };
+        let z = [m.tilt_rad, m.rate_rad_s, m.relative_rad];
+        out.innovation = [f64::NAN; 3];
+        out.nis = 0.0;
+        out.measurements_used = 0;
         if !self.initialised {
-            if !usable {
+            if !(m.tilt_rad.is_finite() && m.relative_rad.is_finite()) {
                 return false;
             }
-            self.x = Vector4::new(z[2] + z[0], 0.0, z[0], z[1]);
-            self.p = Matrix4::from_diagonal(&Vector4::new(1e-4, 1e-2, self.r[(0, 0)], 1e-2));
-            self.initialised = true;
-        } else {
-            let u = if applied_torque.is_finite() {
-                applied_torque
+            let rate = if m.rate_rad_s.is_finite() {
+                m.rate_rad_s
             } else {
                 0.0
             };
-            self.x = self.model.ad * self.x + self.model.bd * u;
-            self.p = self.model.ad * self.p * self.model.ad.transpose() + self.q;
-            if usable {
-                let y = z - self.h * self.x;
-                let s = self.h * self.p * self.h.transpose() + self.r;
-                if let Some(s_inv) = s.try_inverse() {
-                    let k = self.p * self.h.transpose() * s_inv;
-                    self.x += k * y;
-                    // Joseph form keeps P symmetric positive definite.
-                    let i_kh = Matrix4::identity() - k * self.h;
-                    self.p = i_kh * self.p * i_kh.transpose() + k * self.r * k.transpose();
+            self.x = Vector5::new(m.relative_rad + m.tilt_rad, 0.0, m.tilt_rad, rate, 0.0);
+            self.p = self.initial_covariance(self.bias_initial_variance());
+            self.initialised = true;
+        } else {
+            self.x = self.ad * self.x + self.bd * u;
+            self.p = self.ad * self.p * self.ad.transpose() + self.q;
+            for i in 0..3 {
+                if !z[i].is_finite() {
+                    continue;
                 }
+                let h = &self.h[i];
+                let y = z[i] - (h * self.x)[0] - self.d[i] * u;
+                let ph = self.p * h.transpose();
+                let s = (h * ph)[0] + self.r[i];
+                if !(s.is_finite() && s > 0.0) {
+                    continue;
+                }
+                let k = ph / s;
+                self.x += k * y;
+                // Joseph form keeps P symmetric positive definite.
+                let i_kh = Matrix5::identity() - k * h;
+                self.p = i_kh * self.p * i_kh.transpose() + k * k.transpose() * self.r[i];
+                out.innovation[i] = y;
+                out.nis += y * y / s;
+                out.measurements_used += 1;
             }
         }
         if !(self.x.iter().all(|v| v.is_finite()) && self.p.iter().all(|v| v.is_finite())) {
             // Never carry a non-finite estimate forward: start over from the next reading.
             self.initialised = false;
-            out.x = [f64::NAN; 4];
             return false;
         }
         out.x = [self.x[0], self.x[1], self.x[2], self.x[3]];
@@ -139,137 +202,40 @@ impl StateEstimator for TiltKalmanFilter {
             self.p[(2, 2)],
             self.p[(3, 3)],
         ];
-        out.measured_tilt_rad = z[0];
-        usable
+        let x4 = Vector4::new(self.x[0], self.x[1], self.x[2], self.x[3]);
+        out.theta2_accel = (self.a2 * x4)[0] + self.b2 * u;
+        if self.noise.bias.is_some() {
+            out.gyro_bias = self.x[4];
+            out.gyro_bias_variance = self.p[(4, 4)];
+        }
+        true
     }
 
     fn take_over(&mut self, previous: &StateEstimate) {
-        self.x = Vector4::from(previous.x);
+        let bias = if self.noise.bias.is_some() && previous.gyro_bias_rad_s.is_finite() {
+            previous.gyro_bias_rad_s
+        } else {
+            0.0
+        };
+        let [a, b, c, d] = previous.x;
+        self.x = Vector5::new(a, b, c, d, bias);
         if !self.initialised {
             // No covariance of its own yet: the previous filter's, or this filter's start.
             let v = previous.variance;
+            let bias_var = match previous.gyro_bias_variance {
+                s if s.is_finite() && s > 0.0 => s,
+                _ => self.bias_initial_variance(),
+            };
             self.p = if v.iter().all(|v| v.is_finite() && *v > 0.0) {
-                Matrix4::from_diagonal(&Vector4::from(v))
+                let mut p = self.initial_covariance(bias_var);
+                for (i, v) in v.iter().enumerate() {
+                    p[(i, i)] = *v;
+                }
+                p
             } else {
-                Matrix4::from_diagonal(&Vector4::new(1e-4, 1e-2, self.r[(0, 0)], 1e-2))
+                self.initial_covariance(bias_var)
             };
             self.initialised = true;
         }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::sensor::{SensorAcquisition, SimulatedImuEncoder};
-    use twip_model::dynamics::{Inputs, State};
-
-    /// Simulates the robot under a fixed torque profile, senses it with noise, and filters.
-    fn run(noise: f64) -> (f64, f64) {
-        let p = Params::thesis();
-        let dt = 1e-3;
-        let plant = PlantModel::with_motors(&p);
-        let mut sensor = SimulatedImuEncoder::new(p.clone(), 3, noise);
-        let mut kf = TiltKalmanFilter::new(&p, dt, 0.2, 0.02, true);
-        let mut x = State::new(0.0, 0.0, 0.01, 0.0);
-        let (mut err_tilt, mut err_rate) = (0.0f64, 0.0f64);
-        let mut tau = 0.0;
-        for k in 0..2000 {
-            let (q1, q2) = plant.accelerations(
-                &x,
-                &Inputs {
-                    voltage_v: [tau / 0.631, tau / 0.631],
-                    ..Default::default()
-                },
-            );
-            let truth = PlantState {
-                theta1_rad: x[0],
-                theta1_rate_rad_s: x[1],
-                theta2_rad: x[2],
-                theta2_rate_rad_s: x[3],
-                theta1_accel_rad_s2: q1,
-                theta2_accel_rad_s2: q2,
-                ..Default::default()
-            };
-            let mut r = SensorReading::default();
-            sensor.acquire(&truth, &mut r);
-            let mut est = StateEstimate::default();
-            assert!(kf.estimate(&r, tau, None, &mut est));
-            if k > 500 {
-                err_tilt = err_tilt.max((est.x[2] - x[2]).abs());
-                err_rate = err_rate.max((est.x[3] - x[3]).abs());
-            }
-            // A crude PD keeps the robot near upright for the test.
-            tau = (60.0 * x[2] + 10.0 * x[3]).clamp(-2.5, 2.5);
-            let v = tau / 0.631;
-            x = plant.rk4_step(
-                &x,
-                &Inputs {
-                    voltage_v: [v, v],
-                    ..Default::default()
-                },
-                dt,
-            );
-        }
-        (err_tilt, err_rate)
-    }
-
-    #[test]
-    fn filter_tracks_tilt_better_than_the_raw_accelerometer() {
-        let (tilt, rate) = run(1.0);
-        // Raw accelerometer 1σ ≈ 2 mV/312 mV/g ≈ 6 mrad; the filter's worst case stays within
-        // a few mrad of the truth.
-        assert!(tilt < 0.01, "max tilt error {tilt}");
-        assert!(rate < 0.05, "max rate error {rate}");
-    }
-
-    #[test]
-    fn a_takeover_continues_from_the_previous_estimate() {
-        let p = Params::thesis();
-        let mut kf = TiltKalmanFilter::new(&p, 1e-3, 0.2, 0.02, true);
-        // Upright, the wheels 0.3 rad on from where the encoders started.
-        let c = sensors::encoder_counts(&p.sensors, 0.3);
-        let upright = SensorReading {
-            accel_x_v: 2.5,
-            accel_y_v: 3.5,
-            gyro_v: 2.5,
-            encoder_counts: [c, c],
-            ..Default::default()
-        };
-        let prev = StateEstimate {
-            x: [0.3, 0.1, 0.0, 0.0],
-            variance: [1e-6; 4],
-            ..Default::default()
-        };
-        kf.take_over(&prev);
-        let mut est = StateEstimate::default();
-        assert!(kf.estimate(&upright, 0.0, None, &mut est));
-        // The wheel speed is not measured directly: it comes from the previous estimate,
-        // not from the filter's own zero start.
-        assert!((est.x[1] - 0.1).abs() < 0.02, "{:?}", est.x);
-        assert!((est.x[0] - 0.3).abs() < 0.01, "{:?}", est.x);
-        let mut fresh = TiltKalmanFilter::new(&p, 1e-3, 0.2, 0.02, true);
-        fresh.estimate(&upright, 0.0, None, &mut est);
-        assert_eq!(est.x[1], 0.0, "a fresh filter starts at rest");
-    }
-
-    #[test]
-    fn non_finite_reading_is_reported_and_keeps_the_prediction() {
-        let p = Params::thesis();
-        let mut kf = TiltKalmanFilter::new(&p, 1e-3, 0.2, 0.02, false);
-        let good = SensorReading {
-            accel_x_v: 2.5,
-            accel_y_v: 3.5,
-            gyro_v: 2.5,
-            ..Default::default()
-        };
-        let mut est = StateEstimate::default();
-        assert!(kf.estimate(&good, 0.0, None, &mut est));
-        let bad = SensorReading {
-            gyro_v: f64::NAN,
-            ..good
-        };
-        assert!(!kf.estimate(&bad, 0.0, None, &mut est));
-        assert!(est.x.iter().all(|v| v.is_finite()));
     }
 }

@@ -1,64 +1,218 @@
-//! State estimation: raw readings → x = [θ1, θ1', θ2, θ2'].
+//! State estimation: raw readings → x = [θ1, θ1', θ2, θ2'] (and θ2'').
 //!
-//! Real: [`TiltKalmanFilter`], a Kalman filter on the linear model fed with the thesis's
-//! conversions of the raw readings. Mock: [`TruthPassthrough`], a perfect estimator that
-//! passes the simulator's true state through.
+//! Real, chosen by `estimator.kind`: [`FullStateKalmanFilter`] (with or without the gyro's
+//! bias as a state), [`TiltBiasKalmanFilter`], [`ComplementaryFilter`], and the thesis's
+//! signal path alone ([`MeasuredEstimator`]). Mock: [`TruthPassthrough`], a perfect
+//! estimator that passes the simulator's true state through.
+//!
+//! Every one runs inside [`EstimatorStage`]: the stage checks the reading's channels
+//! ([`SensorFaultDetector`]), leaves the faulty ones out of the estimate, applies the
+//! per-state toggles (a state from the thesis's signal path instead of the estimator), and
+//! flags the estimate faulty for good once a sensor has failed for `faults.go_safe_after`
+//! readings in a row. It never hands the controller a NaN.
 
+pub mod butterworth;
+pub mod compare;
+mod complementary;
+pub mod faults;
 mod kalman;
+pub mod measured;
 pub mod node;
+mod tilt_bias;
 mod truth;
 
-use crate::plan::{DesignModel, Implementation, Plan};
-pub use kalman::TiltKalmanFilter;
+use crate::plan::{
+    DesignModel, EstimatorConfig, EstimatorKind, Implementation, MeasuredToggles, Plan,
+};
+pub use complementary::ComplementaryFilter;
+pub use faults::{FaultLimits, SensorFaultDetector};
+pub use kalman::{FullStateKalmanFilter, FullStateNoise};
+pub use measured::{MeasuredEstimator, Measurement, ThesisSignalPath, WheelOdometry};
+pub use tilt_bias::{TiltBiasKalmanFilter, TiltBiasNoise};
 pub use truth::TruthPassthrough;
 use twip_interfaces::{FLAG_FAULT, PlantState, SensorReading, StateEstimate};
+use twip_model::params::{Params, SensorParams};
+
+/// What an estimator makes of one cycle. The stage starts each cycle from
+/// [`Estimate::EMPTY`]: an estimator fills what it has.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Estimate {
+    pub x: [f64; 4],
+    /// Covariance diagonal; NaN for a state without one.
+    pub variance: [f64; 4],
+    /// θ2'', rad/s²; NaN: take the signal path's.
+    pub theta2_accel: f64,
+    pub gyro_bias: f64,
+    pub gyro_bias_variance: f64,
+    pub innovation: [f64; 3],
+    pub nis: f64,
+    pub measurements_used: u32,
+}
+
+impl Estimate {
+    pub const EMPTY: Estimate = Estimate {
+        x: [f64::NAN; 4],
+        variance: [f64::NAN; 4],
+        theta2_accel: f64::NAN,
+        gyro_bias: 0.0,
+        gyro_bias_variance: f64::NAN,
+        innovation: [f64::NAN; 3],
+        nis: f64::NAN,
+        measurements_used: 0,
+    };
+}
 
 pub trait StateEstimator {
     /// Whether `estimate` needs the simulator's true state (only a desktop mock does).
     fn needs_truth(&self) -> bool {
         false
     }
-    /// Estimates the state at the reading's cycle. `applied_torque` is the torque commanded
-    /// for the previous cycle (the input of the prediction), `truth` the simulator's state of
-    /// this cycle when available. Returns false when the reading was unusable (non-finite):
-    /// `out` then holds the prediction and is flagged faulty by the caller.
+    /// Estimates the state at the reading's cycle from `m` (its faulty channels NaN).
+    /// `applied_torque` is the torque commanded for the previous cycle (the input of the
+    /// prediction), `truth` the simulator's state of this cycle when available. Returns
+    /// false when it could make no estimate (no usable reading yet, or a non-finite result).
     fn estimate(
         &mut self,
-        reading: &SensorReading,
+        m: &Measurement,
         applied_torque: f64,
         truth: Option<&PlantState>,
-        out: &mut StateEstimate,
+        out: &mut Estimate,
     ) -> bool;
     /// Continue from another estimator's estimate of the previous cycle (a swap): the next
     /// estimate starts from it instead of this estimator's own state.
     fn take_over(&mut self, _previous: &StateEstimate) {}
 }
 
-/// The estimator role, as every executor runs it: the estimator the plan names, flagging the
-/// estimates it could not make. Pure.
+/// 1σ of the accelerometer's tilt from its noise alone, rad: near upright the x axis's noise
+/// over its sensitivity (1 g ≙ 1 rad), the ADC's quantisation added.
+pub fn derived_accel_tilt_std(s: &SensorParams) -> f64 {
+    let q = s.adc_resolution_v;
+    (s.accel_noise_v.powi(2) + q * q / 12.0).sqrt() / s.accel_sensitivity_v_g
+}
+
+/// 1σ of one gyro sample, rad/s.
+pub fn derived_gyro_std(s: &SensorParams) -> f64 {
+    let q = s.adc_resolution_v;
+    (s.gyro_noise_v.powi(2) + q * q / 12.0).sqrt() / s.gyro_sensitivity_v_rad_s
+}
+
+/// 1σ of the encoder angle: one pulse's uniform quantisation, q/√12, rad.
+pub fn derived_encoder_std(s: &SensorParams) -> f64 {
+    core::f64::consts::TAU / s.encoder_pulses_per_rev as f64 / 12f64.sqrt()
+}
+
+/// The estimator `cfg` names, for a loop of period `dt` on the robot `params` describes.
+pub fn build_estimator(
+    cfg: &EstimatorConfig,
+    params: &Params,
+    dt: f64,
+) -> Box<dyn StateEstimator + Send> {
+    let s = &params.sensors;
+    let g = &cfg.gyro_filter;
+    let wheel = || WheelOdometry::new(g.order.max(1), g.wheel_speed_cutoff_hz, dt);
+    let bias = (
+        cfg.gyro_bias.walk_rad_s_sqrt_s,
+        cfg.gyro_bias.initial_std_rad_s,
+    );
+    let full = |bias| {
+        Box::new(FullStateKalmanFilter::new(
+            params,
+            dt,
+            FullStateNoise {
+                process_noise_torque_nm: cfg.process_noise_torque_nm,
+                accel_tilt_std_rad: cfg
+                    .accel_tilt_std_rad
+                    .unwrap_or_else(|| derived_accel_tilt_std(s)),
+                gyro_std_rad_s: derived_gyro_std(s),
+                encoder_std_rad: derived_encoder_std(s),
+                bias,
+            },
+            cfg.design_model == DesignModel::WithMotors,
+        ))
+    };
+    match cfg.kind {
+        EstimatorKind::FullStateKalman => full(None),
+        EstimatorKind::FullStateBiasKalman => full(Some(bias)),
+        EstimatorKind::TiltBiasKalman => Box::new(TiltBiasKalmanFilter::new(
+            TiltBiasNoise {
+                gyro_std_rad_s: derived_gyro_std(s),
+                accel_tilt_std_rad: cfg.tilt_bias.accel_tilt_std_rad,
+                trust_band_g: cfg.tilt_bias.trust_band_g,
+                bias_walk_rad_s_sqrt_s: bias.0,
+                bias_initial_std_rad_s: bias.1,
+            },
+            dt,
+            wheel(),
+        )),
+        EstimatorKind::Complementary => Box::new(ComplementaryFilter::new(
+            cfg.complementary.cutoff_hz,
+            dt,
+            wheel(),
+        )),
+        EstimatorKind::Measured => Box::new(MeasuredEstimator::new(signal_path(cfg, dt))),
+    }
+}
+
+fn signal_path(cfg: &EstimatorConfig, dt: f64) -> ThesisSignalPath {
+    let g = &cfg.gyro_filter;
+    ThesisSignalPath::new(g.order, g.cutoff_hz, g.wheel_speed_cutoff_hz, dt)
+}
+
+/// The estimator role, as every executor runs it. Pure.
 pub struct EstimatorStage {
-    estimator: Box<dyn StateEstimator>,
+    estimator: Box<dyn StateEstimator + Send>,
+    detector: SensorFaultDetector,
+    path: ThesisSignalPath,
+    toggles: MeasuredToggles,
+    sensors: SensorParams,
+    go_safe_after: u32,
+    bad_in_a_row: u32,
+    /// Set once a sensor failed for `go_safe_after` readings in a row; never cleared.
+    gone_safe: bool,
+    /// Estimates flagged faulty.
     pub faults: u64,
+    /// Faulty channels seen, summed over readings.
+    pub sensor_faults: u64,
     pub last_tilt: f64,
+    last_good: [f64; 4],
 }
 
 impl EstimatorStage {
     pub fn from_plan(plan: &Plan) -> Self {
         let cfg = &plan.launch.estimator;
-        let estimator: Box<dyn StateEstimator> = match cfg.implementation {
-            Implementation::Real => Box::new(TiltKalmanFilter::new(
-                &plan.params,
-                plan.period_s(),
-                cfg.process_noise_torque_nm,
-                cfg.accel_tilt_std_rad,
-                cfg.design_model == DesignModel::WithMotors,
-            )),
+        let dt = plan.period_s();
+        let estimator: Box<dyn StateEstimator + Send> = match cfg.implementation {
+            Implementation::Real => build_estimator(cfg, &plan.params, dt),
             Implementation::Mock => Box::new(TruthPassthrough),
+        };
+        let s = &plan.params.sensors;
+        let sensor = &plan.launch.sensor;
+        // A noiseless simulated sensor repeats its readings at rest: no frozen check there.
+        let noiseless = sensor.implementation == Implementation::Mock
+            && (sensor.noise_scale == 0.0 || s.accel_noise_v == 0.0 || s.gyro_noise_v == 0.0);
+        let f = &cfg.faults;
+        let limits = FaultLimits {
+            supply_v: s.supply_v,
+            rail_margin_v: f.rail_margin_v,
+            max_counts_per_period: (f.max_wheel_speed_rad_s * dt / core::f64::consts::TAU
+                * s.encoder_pulses_per_rev as f64)
+                .ceil()
+                .max(1.0) as i64,
+            frozen_after: if noiseless { 0 } else { f.frozen_after },
         };
         EstimatorStage {
             estimator,
+            detector: SensorFaultDetector::new(limits),
+            path: signal_path(cfg, dt),
+            toggles: cfg.measured.clone(),
+            sensors: s.clone(),
+            go_safe_after: f.go_safe_after,
+            bad_in_a_row: 0,
+            gone_safe: false,
             faults: 0,
+            sensor_faults: 0,
             last_tilt: f64::NAN,
+            last_good: [0.0; 4],
         }
     }
 
@@ -66,7 +220,14 @@ impl EstimatorStage {
         self.estimator.needs_truth()
     }
 
-    /// One cycle; an estimate that could not be made is flagged `FLAG_FAULT`.
+    /// Whether a sensor failure has made this stage flag every estimate faulty.
+    pub fn gone_safe(&self) -> bool {
+        self.gone_safe
+    }
+
+    /// One cycle. The estimate is flagged `FLAG_FAULT` when none could be made, or for good
+    /// once a sensor failed `go_safe_after` readings in a row; its state is then the last
+    /// good one (or zeros), never NaN.
     pub fn estimate(
         &mut self,
         reading: &SensorReading,
@@ -74,7 +235,52 @@ impl EstimatorStage {
         truth: Option<&PlantState>,
         out: &mut StateEstimate,
     ) {
-        if !self.estimator.estimate(reading, applied_torque, truth, out) {
+        let faulty = self.detector.check(reading);
+        let m = Measurement::convert(&self.sensors, reading, faulty);
+        let measured = self.path.update(&m);
+        let mut e = Estimate::EMPTY;
+        let made = self.estimator.estimate(&m, applied_torque, truth, &mut e);
+        let t = &self.toggles;
+        for (i, on) in [t.theta1, t.theta1_rate, t.theta2, t.theta2_rate]
+            .into_iter()
+            .enumerate()
+        {
+            if on && measured.x[i].is_finite() {
+                e.x[i] = measured.x[i];
+            }
+        }
+        if t.theta2_accel || !e.theta2_accel.is_finite() {
+            e.theta2_accel = measured.theta2_accel;
+        }
+        if faulty != 0 {
+            self.sensor_faults += u64::from(faulty.count_ones());
+            self.bad_in_a_row = self.bad_in_a_row.saturating_add(1);
+            if self.bad_in_a_row > self.go_safe_after {
+                self.gone_safe = true;
+            }
+        } else {
+            self.bad_in_a_row = 0;
+        }
+        let usable = made && e.x.iter().all(|v| v.is_finite());
+        if usable {
+            self.last_good = e.x;
+        }
+        out.x = if usable { e.x } else { self.last_good };
+        out.variance = e.variance;
+        out.measured_tilt_rad = m.tilt_rad;
+        out.theta2_accel_rad_s2 = if e.theta2_accel.is_finite() {
+            e.theta2_accel
+        } else {
+            0.0
+        };
+        out.gyro_bias_rad_s = e.gyro_bias;
+        out.gyro_bias_variance = e.gyro_bias_variance;
+        out.innovation = e.innovation;
+        out.nis = e.nis;
+        out.measurements_used = e.measurements_used;
+        out.sensor_faults = self.sensor_faults;
+        out.faulty_sensors = faulty;
+        if !usable || self.gone_safe {
             self.faults += 1;
             out.header.flags |= FLAG_FAULT;
         }
@@ -88,6 +294,7 @@ impl EstimatorStage {
             previous.header.flags & FLAG_FAULT == 0 && previous.x.iter().all(|v| v.is_finite());
         if previous.header.cycle + 1 == cycle && usable {
             self.estimator.take_over(previous);
+            self.last_good = previous.x;
         }
     }
 }

@@ -1,5 +1,5 @@
-use super::StateEstimator;
-use twip_interfaces::{PlantState, SensorReading, StateEstimate};
+use super::{Estimate, Measurement, StateEstimator};
+use twip_interfaces::PlantState;
 
 /// The perfect estimator of desktop runs: the simulator's true state.
 #[derive(Debug, Default, Clone)]
@@ -12,10 +12,10 @@ impl StateEstimator for TruthPassthrough {
 
     fn estimate(
         &mut self,
-        _reading: &SensorReading,
+        _m: &Measurement,
         _applied_torque: f64,
         truth: Option<&PlantState>,
-        out: &mut StateEstimate,
+        out: &mut Estimate,
     ) -> bool {
         match truth {
             Some(t) => {
@@ -26,7 +26,7 @@ impl StateEstimator for TruthPassthrough {
                     t.theta2_rate_rad_s,
                 ];
                 out.variance = [0.0; 4];
-                out.measured_tilt_rad = t.theta2_rad;
+                out.theta2_accel = t.theta2_accel_rad_s2;
                 out.x.iter().all(|v| v.is_finite())
             }
             None => false,

@@ -52,6 +52,59 @@ pub struct SensorConfig {
     pub driver: Option<SensorDriverKind>,
     pub iio: Option<crate::sensor::iio::IioImuConfig>,
     pub encoders: Option<crate::sensor::iio::CounterEncodersConfig>,
+    /// The desktop sensor's gyro bias at the start, rad/s (a MEMS gyro reads a few mrad/s
+    /// at rest), and its random walk, rad/s per √s (the bias drifts).
+    pub gyro_bias_rad_s: f64,
+    pub gyro_bias_walk_rad_s_sqrt_s: f64,
+    /// Sensor faults the desktop sensor injects (testing the estimator's fault handling).
+    pub fault: Vec<SensorFaultInjection>,
+}
+
+/// A sensor fault injected into the desktop sensor's readings.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SensorFaultInjection {
+    pub channel: SensorChannel,
+    pub kind: SensorFaultKind,
+    /// Start, s of simulated time.
+    pub at_s: f64,
+    /// How long, s; omitted: to the end of the run.
+    pub duration_s: Option<f64>,
+}
+
+/// The desktop sensor's channels.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SensorChannel {
+    AccelX,
+    AccelY,
+    Gyro,
+    EncoderLeft,
+    EncoderRight,
+}
+
+impl SensorChannel {
+    pub fn is_encoder(self) -> bool {
+        matches!(self, SensorChannel::EncoderLeft | SensorChannel::EncoderRight)
+    }
+}
+
+/// How a channel fails.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SensorFaultKind {
+    /// The driver reads nothing: NaN (analog channels).
+    Nan,
+    /// Stuck at 0 V (analog channels).
+    RailLow,
+    /// Stuck at the sensors' supply voltage (analog channels).
+    RailHigh,
+    /// A reading no part could produce: 1.5 × the supply (analog), a jump of a million
+    /// counts (encoders).
+    OutOfRange,
+    /// The value of the fault's start, held (analog channels: an encoder that stops counting
+    /// looks like a wheel standing still).
+    Frozen,
 }
 
 /// The sensor acquisition's drivers.
@@ -84,6 +137,9 @@ impl Default for SensorConfig {
             driver: None,
             iio: None,
             encoders: None,
+            gyro_bias_rad_s: 0.0,
+            gyro_bias_walk_rad_s_sqrt_s: 0.0,
+            fault: vec![],
         }
     }
 }
@@ -100,14 +156,193 @@ pub struct EstimatorConfig {
     /// Real-time settings of its process.
     #[serde(default)]
     pub rt: RtConfig,
-    /// Process noise of the Kalman filter: 1σ of unmodelled torque on each body, N·m.
+    /// Which estimator the real implementation runs.
+    pub kind: EstimatorKind,
+    /// Process noise of the full-state Kalman filters: 1σ of unmodelled torque on each body,
+    /// N·m.
     pub process_noise_torque_nm: f64,
-    /// 1σ of the accelerometer tilt, rad: sensor noise plus the wheel acceleration the
-    /// accelerometer cannot tell from gravity.
-    pub accel_tilt_std_rad: f64,
-    /// The model the filter predicts with. Default `with_motors`: the estimator should know
-    /// the robot as built (back-EMF); the controller may still be designed as the thesis did.
+    /// 1σ of the accelerometer tilt the full-state Kalman filters assume, rad. Omitted: the
+    /// parameter file's accelerometer noise over its sensitivity (those filters model the
+    /// sensor point's acceleration, so only the noise is left).
+    pub accel_tilt_std_rad: Option<f64>,
+    /// The model the Kalman filters predict with. Default `with_motors`: the estimator should
+    /// know the robot as built (back-EMF); the controller may still be designed as the thesis
+    /// did.
     pub design_model: DesignModel,
+    /// The thesis's signal path: the Butterworth low-pass on the gyro.
+    pub gyro_filter: GyroFilterConfig,
+    /// `kind = "complementary"`.
+    pub complementary: ComplementaryConfig,
+    /// `kind = "tilt_bias_kalman"`.
+    pub tilt_bias: TiltBiasConfig,
+    /// The gyro bias the bias-estimating filters assume.
+    pub gyro_bias: GyroBiasConfig,
+    /// Per-state toggles, as on the thesis's front panel: true takes the state from the
+    /// thesis's signal path (the raw measurement) instead of the estimator.
+    pub measured: MeasuredToggles,
+    /// Sensor fault detection and when to tell the controller to go safe.
+    pub faults: FaultConfig,
+}
+
+/// The estimators of the real implementation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EstimatorKind {
+    /// Kalman filter on the linear model: x = [θ1, θ1', θ2, θ2'] from accelerometer, gyro and
+    /// encoders, the commanded torque as input.
+    FullStateKalman,
+    /// The same with the gyro's bias as a fifth state.
+    FullStateBiasKalman,
+    /// Two states, tilt and gyro bias: the gyro as input, the accelerometer's tilt as
+    /// measurement; θ1, θ1' from the encoders.
+    TiltBiasKalman,
+    /// The complementary filter: integrated gyro above `complementary.cutoff_hz`,
+    /// accelerometer tilt below; θ1, θ1' from the encoders.
+    Complementary,
+    /// The thesis's signal path alone (every Kalman toggle off): accelerometer tilt, the
+    /// Butterworth-filtered gyro, θ1 and θ1' from the encoders.
+    Measured,
+}
+
+impl EstimatorKind {
+    pub const ALL: [EstimatorKind; 5] = [
+        EstimatorKind::FullStateKalman,
+        EstimatorKind::FullStateBiasKalman,
+        EstimatorKind::TiltBiasKalman,
+        EstimatorKind::Complementary,
+        EstimatorKind::Measured,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            EstimatorKind::FullStateKalman => "full_state_kalman",
+            EstimatorKind::FullStateBiasKalman => "full_state_bias_kalman",
+            EstimatorKind::TiltBiasKalman => "tilt_bias_kalman",
+            EstimatorKind::Complementary => "complementary",
+            EstimatorKind::Measured => "measured",
+        }
+    }
+}
+
+/// The Butterworth low-pass of the thesis's gyro path (§7: "a low-pass Butterworth filter
+/// was used"; it gives neither order nor cutoff).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GyroFilterConfig {
+    /// 0 (no filter) to 8.
+    pub order: u32,
+    /// −3 dB frequency, Hz (below half the loop rate).
+    pub cutoff_hz: f64,
+    /// The encoders' speed goes through a low-pass of the same order at this cutoff, Hz.
+    pub wheel_speed_cutoff_hz: f64,
+}
+
+impl Default for GyroFilterConfig {
+    fn default() -> Self {
+        GyroFilterConfig {
+            order: 2,
+            cutoff_hz: 25.0,
+            wheel_speed_cutoff_hz: 10.0,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ComplementaryConfig {
+    /// Crossover, Hz: the accelerometer below, the integrated gyro above.
+    pub cutoff_hz: f64,
+}
+
+impl Default for ComplementaryConfig {
+    fn default() -> Self {
+        ComplementaryConfig { cutoff_hz: 0.5 }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TiltBiasConfig {
+    /// 1σ of the accelerometer tilt at 1 g, rad: its noise plus the motion it cannot tell
+    /// from gravity (this filter has no model of the motion).
+    pub accel_tilt_std_rad: f64,
+    /// The departure of |specific force| from 1 g that doubles the tilt's 1σ, g.
+    pub trust_band_g: f64,
+}
+
+impl Default for TiltBiasConfig {
+    fn default() -> Self {
+        TiltBiasConfig {
+            accel_tilt_std_rad: 0.02,
+            trust_band_g: 0.02,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GyroBiasConfig {
+    /// The bias's random walk, rad/s per √s.
+    pub walk_rad_s_sqrt_s: f64,
+    /// 1σ of the bias at the start, rad/s.
+    pub initial_std_rad_s: f64,
+}
+
+impl Default for GyroBiasConfig {
+    fn default() -> Self {
+        GyroBiasConfig {
+            walk_rad_s_sqrt_s: 1e-3,
+            initial_std_rad_s: 0.1,
+        }
+    }
+}
+
+/// Which states come from the raw measurement (the thesis's signal path) rather than the
+/// estimator. A state whose sensor is faulty this cycle comes from the estimator.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MeasuredToggles {
+    /// θ1: the encoders plus the accelerometer's tilt.
+    pub theta1: bool,
+    /// θ1': the encoders' filtered speed plus the filtered gyro.
+    pub theta1_rate: bool,
+    /// θ2: the accelerometer's tilt.
+    pub theta2: bool,
+    /// θ2': the Butterworth-filtered gyro.
+    pub theta2_rate: bool,
+    /// θ2'': the difference of the filtered gyro (the full-state filters otherwise give the
+    /// model's; the others always measure it).
+    pub theta2_accel: bool,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct FaultConfig {
+    /// Readings in a row with a faulty channel after which the estimate is flagged faulty
+    /// for good (the controller then commands 0 N·m and the motors get 0 V). Until then the
+    /// filter predicts without the faulty channel. 0: the first faulty reading.
+    pub go_safe_after: u32,
+    /// Identical analog samples in a row that count as a frozen sensor (0: no check). Not
+    /// applied to a noiseless simulated sensor (`sensor.noise_scale = 0`), whose readings at
+    /// rest legitimately repeat.
+    pub frozen_after: u32,
+    /// A voltage within this of 0 V or of the sensors' supply (parameter file,
+    /// `sensors.supply_v`) counts as stuck at the rail, V.
+    pub rail_margin_v: f64,
+    /// The fastest the wheels turn relative to the body, rad/s: an encoder jumping further
+    /// in one period is faulty.
+    pub max_wheel_speed_rad_s: f64,
+}
+
+impl Default for FaultConfig {
+    fn default() -> Self {
+        FaultConfig {
+            go_safe_after: 20,
+            frozen_after: 200,
+            rail_margin_v: 0.01,
+            max_wheel_speed_rad_s: 100.0,
+        }
+    }
 }
 
 impl Default for EstimatorConfig {
@@ -118,9 +353,16 @@ impl Default for EstimatorConfig {
             args: vec![],
             supervision: SupervisionConfig::default(),
             rt: RtConfig::default(),
+            kind: EstimatorKind::FullStateKalman,
             process_noise_torque_nm: 0.2,
-            accel_tilt_std_rad: 0.02,
+            accel_tilt_std_rad: None,
             design_model: DesignModel::WithMotors,
+            gyro_filter: GyroFilterConfig::default(),
+            complementary: ComplementaryConfig::default(),
+            tilt_bias: TiltBiasConfig::default(),
+            gyro_bias: GyroBiasConfig::default(),
+            measured: MeasuredToggles::default(),
+            faults: FaultConfig::default(),
         }
     }
 }

@@ -52,6 +52,153 @@ impl Problem {
 }
 
 impl LaunchFile {
+    /// The desktop sensor's bias, drift and injected faults.
+    fn check_sensor_model(&self, bad: &mut Vec<Problem>) {
+        let c = &self.sensor;
+        let simulated = c.driver_kind() == super::roles::SensorDriverKind::Mock;
+        for (f, v, ok) in [
+            ("gyro_bias_rad_s", c.gyro_bias_rad_s, c.gyro_bias_rad_s.is_finite()),
+            (
+                "gyro_bias_walk_rad_s_sqrt_s",
+                c.gyro_bias_walk_rad_s_sqrt_s,
+                c.gyro_bias_walk_rad_s_sqrt_s.is_finite() && c.gyro_bias_walk_rad_s_sqrt_s >= 0.0,
+            ),
+        ] {
+            if !ok {
+                bad.push(Problem::at(
+                    vec!["sensor", f],
+                    format!("must be finite (the walk ≥ 0), got {v}"),
+                ));
+            } else if v != 0.0 && !simulated {
+                bad.push(Problem::at(
+                    vec!["sensor", f],
+                    "the desktop sensor's: a real gyro has the bias it has".into(),
+                ));
+            }
+        }
+        for (i, f) in c.fault.iter().enumerate() {
+            let idx = i.to_string();
+            let at = |field| vec!["sensor", "fault", &idx, field];
+            if !simulated {
+                bad.push(Problem::at(
+                    at("kind"),
+                    "faults are injected by the desktop sensor (driver \"mock\"); unplug a real one by hand".into(),
+                ));
+            }
+            if !(f.at_s.is_finite() && f.at_s >= 0.0) {
+                bad.push(Problem::at(
+                    at("at_s"),
+                    format!("must be ≥ 0 s, got {}", f.at_s),
+                ));
+            }
+            if let Some(d) = f.duration_s
+                && !(d.is_finite() && d > 0.0)
+            {
+                bad.push(Problem::at(
+                    at("duration_s"),
+                    format!("must be > 0 s (omit it for a fault to the end), got {d}"),
+                ));
+            }
+            use super::roles::SensorFaultKind as K;
+            if f.channel.is_encoder() && f.kind != K::OutOfRange {
+                bad.push(Problem::at(
+                    at("kind"),
+                    format!(
+                        "an encoder's counts are integers that can only jump: kind = \"out_of_range\" (a frozen encoder looks like a wheel standing still, and no encoder reads NaN or a rail); got {:?}",
+                        f.kind
+                    ),
+                ));
+            }
+        }
+    }
+
+    fn check_estimator(&self, bad: &mut Vec<Problem>) {
+        let e = &self.estimator;
+        let mut positive = vec![
+            ("process_noise_torque_nm", e.process_noise_torque_nm),
+            ("accel_tilt_std_rad", e.accel_tilt_std_rad.unwrap_or(1.0)),
+        ];
+        for (f, v) in positive.drain(..) {
+            if !(v.is_finite() && v > 0.0) {
+                bad.push(Problem::at(
+                    vec!["estimator", f],
+                    format!("must be > 0, got {v}"),
+                ));
+            }
+        }
+        let nyquist = self.run.rate_hz / 2.0;
+        let g = &e.gyro_filter;
+        if g.order > super::super::estimator::butterworth::MAX_ORDER {
+            bad.push(Problem::at(
+                vec!["estimator", "gyro_filter", "order"],
+                format!(
+                    "0 (no filter) to {}, got {}",
+                    super::super::estimator::butterworth::MAX_ORDER,
+                    g.order
+                ),
+            ));
+        }
+        for (path, v) in [
+            (vec!["estimator", "gyro_filter", "cutoff_hz"], g.cutoff_hz),
+            (
+                vec!["estimator", "gyro_filter", "wheel_speed_cutoff_hz"],
+                g.wheel_speed_cutoff_hz,
+            ),
+            (
+                vec!["estimator", "complementary", "cutoff_hz"],
+                e.complementary.cutoff_hz,
+            ),
+        ] {
+            // A rate that is itself wrong is reported once, elsewhere.
+            let rate_ok = nyquist.is_finite() && nyquist > 0.0;
+            if !(v.is_finite() && v > 0.0 && (!rate_ok || v < nyquist)) {
+                bad.push(Problem::at(
+                    path,
+                    format!(
+                        "must be > 0 Hz and below half the loop rate ({nyquist} Hz), got {v}"
+                    ),
+                ));
+            }
+        }
+        for (path, v, strict) in [
+            (
+                vec!["estimator", "tilt_bias", "accel_tilt_std_rad"],
+                e.tilt_bias.accel_tilt_std_rad,
+                true,
+            ),
+            (
+                vec!["estimator", "tilt_bias", "trust_band_g"],
+                e.tilt_bias.trust_band_g,
+                true,
+            ),
+            (
+                vec!["estimator", "gyro_bias", "initial_std_rad_s"],
+                e.gyro_bias.initial_std_rad_s,
+                true,
+            ),
+            (
+                vec!["estimator", "gyro_bias", "walk_rad_s_sqrt_s"],
+                e.gyro_bias.walk_rad_s_sqrt_s,
+                false,
+            ),
+            (
+                vec!["estimator", "faults", "rail_margin_v"],
+                e.faults.rail_margin_v,
+                false,
+            ),
+            (
+                vec!["estimator", "faults", "max_wheel_speed_rad_s"],
+                e.faults.max_wheel_speed_rad_s,
+                true,
+            ),
+        ] {
+            if !(v.is_finite() && (v > 0.0 || (!strict && v == 0.0))) {
+                let bound = if strict { "> 0" } else { "≥ 0" };
+                bad.push(Problem::at(path, format!("must be {bound}, got {v}")));
+            }
+        }
+    }
+
     /// The sensor's driver and its wiring.
     fn check_sensor_driver(&self, bad: &mut Vec<Problem>) {
         use super::roles::SensorDriverKind;
@@ -319,18 +466,8 @@ impl LaunchFile {
                 "must be ≥ 0".into(),
             ));
         }
-        let e = &self.estimator;
-        for (f, v) in [
-            ("process_noise_torque_nm", e.process_noise_torque_nm),
-            ("accel_tilt_std_rad", e.accel_tilt_std_rad),
-        ] {
-            if !(v.is_finite() && v > 0.0) {
-                bad.push(Problem::at(
-                    vec!["estimator", f],
-                    format!("must be > 0, got {v}"),
-                ));
-            }
-        }
+        self.check_sensor_model(&mut bad);
+        self.check_estimator(&mut bad);
         let c = &self.controller;
         for (f, v) in [
             ("torque_limit_nm", c.torque_limit_nm),
