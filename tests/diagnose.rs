@@ -294,8 +294,7 @@ fn self_check_cases_pass_on_withheld_effects() {
 
 /// Cases of seed 1 that do not yet meet every target of the self-check (listed in the
 /// README): a case that starts passing should leave this list.
-const KNOWN_SHORTFALLS: [(Generator, &str); 3] = [
-    (Generator::Simulator, "back_emf"),
+const KNOWN_SHORTFALLS: [(Generator, &str); 2] = [
     (Generator::Simulator, "backlash"),
     (Generator::Independent, "backlash"),
 ];

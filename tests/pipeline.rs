@@ -465,7 +465,9 @@ fn the_real_sensor_reads_fake_devices_on_its_own_clock_and_flags_a_rail() {
     let launch_file = dir.join("sensor.toml");
     std::fs::write(
         &launch_file,
-        "[run]\nclock = \"realtime\"\nduration_s = 1.0\n\n[sensor]\nimplementation = \"real\"\n[sensor.iio]\niio_root = \"iio\"\ndevice = 0\naccel_x_channel = 0\naccel_y_channel = 1\ngyro_channel = 2\n[sensor.encoders]\ncounter_root = \"counter\"\nmax_counts_per_period = 20\n[[sensor.encoders.encoders]]\ncounter = 0\ncount = 0\n[[sensor.encoders.encoders]]\ncounter = 1\ncount = 0\nsign = -1\n",
+        "[run]\nclock = \"realtime\"\nduration_s = 1.0\n\n[sensor]\nimplementation = \"real\"\n[sensor.iio]\niio_root = \"iio\"\ndevice = 0\naccel_x_channel = 0\naccel_y_channel = 1\ngyro_channel = 2\n[sensor.encoders]\ncounter_root = \"counter\"\nmax_counts_per_period = 20\n[[sensor.encoders.encoders]]\ncounter = 0\ncount = 0\n[[sensor.encoders.encoders]]\ncounter = 1\ncount = 0\nsign = -1\n\
+         # The fake ADC's values never move: not a frozen sensor here.\n\
+         [estimator.faults]\nfrozen_after = 0\n",
     )
     .unwrap();
     let (out, s) = launch(&launch_file, &[], &dir, "ok");
@@ -656,6 +658,8 @@ fn on_fake_robot(shipped: &str, root: &Path, dir: &Path, duration_s: f64) -> std
             &format!("duration_s = {duration_s} #"),
         )
         .replace("duration_s = 20.0", &format!("duration_s = {duration_s}"));
+    // The fake ADC's values never move, as no live sensor's do: not a frozen sensor here.
+    let text = format!("{text}\n[estimator.faults]\nfrozen_after = 0\n");
     let file = dir.join("robot.toml");
     std::fs::write(&file, text).unwrap();
     file

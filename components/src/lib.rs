@@ -10,7 +10,7 @@
 //! | role | real | mock |
 //! |---|---|---|
 //! | [`sensor`] | [`sensor::iio::IioImuCounterEncoders`] (IIO ADC + counter encoders, a periodic source) | [`sensor::SimulatedImuEncoder`] |
-//! | [`estimator`] | [`estimator::TiltKalmanFilter`] | [`estimator::TruthPassthrough`] |
+//! | [`estimator`] | [`estimator::FullStateKalmanFilter`] and the others of `[estimator] kind` | [`estimator::TruthPassthrough`] |
 //! | [`controller`] | [`controller::StateFeedbackLaw`], [`controller::TransferFunctionLaw`] | [`controller::ScriptedTorque`] |
 //! | [`motor`] | [`motor::hbridge::HBridgeMotorDriver`] (sysfs PWM + GPIO direction lines) | [`motor::SimulatedMotorDriver`] |
 //! | [`plant`] | — (the robot itself) | [`plant::PlantSimulator`] |

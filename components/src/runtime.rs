@@ -1201,6 +1201,9 @@ pub struct FinalReport {
     /// Motor output: what its driver did.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub motor_driver: Option<MotorDriverFigures>,
+    /// Estimator: its sensor faults and consistency.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub estimator: Option<crate::estimator::EstimatorFigures>,
     /// The real-time settings in effect (None when the role asked for none).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rt: Option<RtInEffect>,

@@ -47,7 +47,7 @@ pub fn check(plan: &Plan) -> Result<()> {
 /// Runs the plan to its duration and returns one log row per control cycle.
 pub fn simulate(plan: &Plan) -> Result<Vec<LogRow>> {
     let mut rows = vec![];
-    simulate_with(plan, |c| rows.push(c.row.clone()))?;
+    simulate_with(plan, |c| rows.push(*c.row))?;
     Ok(rows)
 }
 

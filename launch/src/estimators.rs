@@ -54,7 +54,11 @@ pub fn simulator_plan(seconds: f64, seed: u64, bias: f64) -> Result<Plan, String
 
 /// The independent generator's run as a trial, and the plan its estimators run with (its
 /// ×4 quadrature encoder: four counts a pulse).
-pub fn independent_trial(seconds: f64, seed: u64, bias: f64) -> Result<(Plan, Vec<TrialCycle>), String> {
+pub fn independent_trial(
+    seconds: f64,
+    seed: u64,
+    bias: f64,
+) -> Result<(Plan, Vec<TrialCycle>), String> {
     let params = Params::thesis();
     let m = &params.motor;
     let g = twip_truthgen::generate(
@@ -178,7 +182,11 @@ pub fn table(trials: &[TrialScores], generator: &str, bias: f64) -> String {
             },
             {
                 let n = col(&|c| c.nis_per_measurement);
-                if n.is_empty() { "–".into() } else { range(&n, 1.0, 2) }
+                if n.is_empty() {
+                    "–".into()
+                } else {
+                    range(&n, 1.0, 2)
+                }
             },
         ));
     }

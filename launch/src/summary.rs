@@ -237,6 +237,9 @@ pub struct ComponentSummary {
     /// Where its cycle goes: wake-up, work, publish (a stage's; from its final report).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cycle_breakdown: Option<twip_components::runtime::CycleBreakdown>,
+    /// An estimator's sensor faults and consistency (from its final report).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub estimator: Option<twip_components::estimator::EstimatorFigures>,
 }
 
 /// The end-of-run summary (also written as JSON with `--summary-json`). A figure whose source
@@ -395,6 +398,7 @@ impl Summary {
                 rt: f.rt,
                 cpu_s: f.cpu_s,
                 cycle_breakdown: f.cycle_breakdown,
+                estimator: f.estimator,
             });
         }
         // A run that ended normally but lost a built-in component's report failed: its
@@ -540,6 +544,44 @@ impl Summary {
             missing,
             components,
         }
+    }
+
+    /// Per estimator instance: its consistency, its sensor faults, and whether it went safe.
+    pub fn estimator_lines(&self) -> Vec<String> {
+        let period = 1.0 / self.rate_hz;
+        self.components
+            .iter()
+            .filter_map(|c| c.estimator.as_ref().map(|e| (c, e)))
+            .map(|(c, e)| {
+                let mut parts = vec![];
+                if let (Some(nis), Some(within)) = (e.nis_per_measurement, e.nis_within_95) {
+                    parts.push(format!(
+                        "NIS per measurement {nis:.2} (≈ 1 if consistent), {:.0} % within its χ² 95 % bound",
+                        100.0 * within
+                    ));
+                }
+                if e.faulty_readings.is_empty() {
+                    parts.push("no sensor faults".into());
+                } else {
+                    parts.push(format!(
+                        "faulty readings: {}",
+                        e.faulty_readings
+                            .iter()
+                            .map(|(ch, n)| format!("{ch} {n}"))
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    ));
+                }
+                if let Some(k) = e.went_safe_at_cycle {
+                    parts.push(format!(
+                        "WENT SAFE at {:.3} s ({} failing): every estimate since is faulty, 0 N·m, 0 V",
+                        k as f64 * period,
+                        e.went_safe_channels.join(", ")
+                    ));
+                }
+                format!("  estimator {} {}: {}", c.source, e.kind, parts.join("; "))
+            })
+            .collect()
     }
 
     pub fn ok(&self) -> bool {
@@ -689,6 +731,9 @@ impl Summary {
             println!("  p50 since the reading, per stage: {}", stages.join(" → "));
         }
         if let Some(line) = self.cycle_breakdown_line() {
+            println!("{line}");
+        }
+        for line in self.estimator_lines() {
             println!("{line}");
         }
         for sw in &self.swaps {

@@ -45,9 +45,14 @@ pub struct ButterworthLowPass {
 
 impl ButterworthLowPass {
     /// Order `order` (0..=8) with its −3 dB point at `cutoff_hz`, sampled every `dt` s.
-    /// The caller checks `cutoff_hz` is below the Nyquist frequency (the plan does).
+    /// A cutoff at or above half the sampling rate passes the signal through (order 0).
     pub fn new(order: u32, cutoff_hz: f64, dt: f64) -> Self {
-        let order = order.min(MAX_ORDER);
+        let below_nyquist = cutoff_hz > 0.0 && cutoff_hz * dt < 0.5;
+        let order = if below_nyquist {
+            order.min(MAX_ORDER)
+        } else {
+            0
+        };
         let k = (PI * cutoff_hz * dt).tan();
         let mut sections = [Section::default(); 4];
         let mut count = 0;
@@ -105,7 +110,6 @@ impl ButterworthLowPass {
     pub fn started(&self) -> bool {
         self.started
     }
-
 }
 
 #[cfg(test)]

@@ -1,7 +1,7 @@
 //! Every estimator on the same readings, scored against the truth: what `twip bench
 //! --estimators` reports and the tests assert. Pure: a stream of cycles in, scores out.
 
-use super::EstimatorStage;
+use super::{CHI2_95, EstimatorStage};
 use crate::plan::{EstimatorKind, Implementation, Plan};
 use twip_interfaces::{SensorReading, StateEstimate};
 
@@ -74,10 +74,8 @@ pub fn compare(plan: &Plan, cycles: &[TrialCycle]) -> Vec<Scorecard> {
             }
             acc.add(&est, c);
             if i == 0 {
-                let rate = twip_model::sensors::rate_from_gyro(
-                    &plan.params.sensors,
-                    c.reading.gyro_v,
-                );
+                let rate =
+                    twip_model::sensors::rate_from_gyro(&plan.params.sensors, c.reading.gyro_v);
                 let mut r = StateEstimate {
                     measured_tilt_rad: est.measured_tilt_rad,
                     ..Default::default()
@@ -109,9 +107,6 @@ struct Accumulator {
     nis_in: usize,
     faulty: u64,
 }
-
-/// χ² 95 % quantiles for 1, 2 and 3 degrees of freedom.
-const CHI2_95: [f64; 3] = [3.841, 5.991, 7.815];
 
 impl Accumulator {
     fn add(&mut self, e: &StateEstimate, c: &TrialCycle) {
@@ -228,7 +223,10 @@ pub(crate) mod tests {
             let raw = card(&cards, "raw_accelerometer").rms_tilt_rad;
             for name in ["full_state_kalman", "full_state_bias_kalman"] {
                 let c = card(&cards, name);
-                assert!(c.rms_tilt_rad <= raw / 3.0, "seed {seed} {name}: {c:?} raw {raw}");
+                assert!(
+                    c.rms_tilt_rad <= raw / 3.0,
+                    "seed {seed} {name}: {c:?} raw {raw}"
+                );
                 assert_eq!(c.faulty_estimates, 0);
             }
             let p = plan(seed, "");
@@ -238,7 +236,11 @@ pub(crate) mod tests {
             assert!(c.rms_tilt_rad <= raw / 3.0, "seed {seed} with bias: {c:?}");
             for name in ["full_state_bias_kalman", "tilt_bias_kalman"] {
                 let e = card(&cards, name).bias_error_at_5s.unwrap();
-                assert!(e < 0.1, "seed {seed} {name}: bias off by {:.1} %", e * 100.0);
+                assert!(
+                    e < 0.1,
+                    "seed {seed} {name}: bias off by {:.1} %",
+                    e * 100.0
+                );
             }
             // Without a bias state the bias goes into the tilt: the reason for the state.
             let plain = card(&cards, "full_state_kalman");

@@ -118,7 +118,8 @@ mod tests {
 
     #[test]
     fn each_kind_of_fault_is_flagged_on_its_channel() {
-        let cases: [(fn(&mut SensorReading), u32); 6] = [
+        type Fault = fn(&mut SensorReading);
+        let cases: [(Fault, u32); 6] = [
             (|r| r.gyro_v = f64::NAN, SENSOR_GYRO),
             (|r| r.accel_x_v = 0.0, SENSOR_ACCEL_X),
             (|r| r.accel_y_v = 5.0, SENSOR_ACCEL_Y),
@@ -149,7 +150,10 @@ mod tests {
             flagged.push(d.check(&r));
         }
         assert_eq!(flagged[..4], [0; 4]);
-        assert!(flagged[4..].iter().all(|f| *f == SENSOR_GYRO), "{flagged:?}");
+        assert!(
+            flagged[4..].iter().all(|f| *f == SENSOR_GYRO),
+            "{flagged:?}"
+        );
         let mut off = SensorFaultDetector::new(FaultLimits {
             frozen_after: 0,
             ..limits()

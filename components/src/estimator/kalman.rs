@@ -15,7 +15,7 @@ pub struct FullStateNoise {
     /// 1σ of unmodelled torque on the wheels and on the body, N·m.
     pub process_noise_torque_nm: f64,
     /// 1σ of the accelerometer's tilt once the sensor point's modelled acceleration is
-    /// accounted for, rad (its noise, §[`super::derived_accel_tilt_std`]).
+    /// accounted for, rad (its noise: [`super::derived_accel_tilt_std`]).
     pub accel_tilt_std_rad: f64,
     /// 1σ of one gyro sample, rad/s.
     pub gyro_std_rad_s: f64,
@@ -169,12 +169,12 @@ impl StateEstimator for FullStateKalmanFilter {
         } else {
             self.x = self.ad * self.x + self.bd * u;
             self.p = self.ad * self.p * self.ad.transpose() + self.q;
-            for i in 0..3 {
-                if !z[i].is_finite() {
+            for (i, z) in z.into_iter().enumerate() {
+                if !z.is_finite() {
                     continue;
                 }
                 let h = &self.h[i];
-                let y = z[i] - (h * self.x)[0] - self.d[i] * u;
+                let y = z - (h * self.x)[0] - self.d[i] * u;
                 let ph = self.p * h.transpose();
                 let s = (h * ph)[0] + self.r[i];
                 if !(s.is_finite() && s > 0.0) {

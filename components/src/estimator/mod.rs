@@ -158,6 +158,43 @@ fn signal_path(cfg: &EstimatorConfig, dt: f64) -> ThesisSignalPath {
     ThesisSignalPath::new(g.order, g.cutoff_hz, g.wheel_speed_cutoff_hz, dt)
 }
 
+/// What an estimator did over a run, for its final report and the summary.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct EstimatorFigures {
+    /// `estimator.kind`, or `truth` for the mock.
+    pub kind: String,
+    /// Faulty readings per channel (`accel_x`, …), channels with none left out.
+    pub faulty_readings: Vec<(String, u64)>,
+    /// The cycle from which every estimate was flagged faulty (a sensor failed for
+    /// `go_safe_after` readings in a row), and the channels faulty then.
+    pub went_safe_at_cycle: Option<u64>,
+    pub went_safe_channels: Vec<String>,
+    /// Mean NIS per measurement used (≈ 1 for a consistent filter), and the share of cycles
+    /// whose NIS lies below the χ² 95 % quantile of its degrees of freedom (≈ 0.95); until
+    /// it went safe.
+    pub nis_per_measurement: Option<f64>,
+    pub nis_within_95: Option<f64>,
+}
+
+/// The channel names, in `SENSOR_*` bit order.
+pub const CHANNEL_NAMES: [&str; 5] = [
+    "accel_x",
+    "accel_y",
+    "gyro",
+    "encoder_left",
+    "encoder_right",
+];
+
+/// χ² 95 % quantiles for 1, 2 and 3 degrees of freedom.
+pub const CHI2_95: [f64; 3] = [3.841, 5.991, 7.815];
+
+fn channel_names(bits: u32) -> Vec<String> {
+    (0..CHANNEL_NAMES.len())
+        .filter(|i| bits & (1 << i) != 0)
+        .map(|i| CHANNEL_NAMES[i].to_string())
+        .collect()
+}
+
 /// The estimator role, as every executor runs it. Pure.
 pub struct EstimatorStage {
     estimator: Box<dyn StateEstimator + Send>,
@@ -175,6 +212,11 @@ pub struct EstimatorStage {
     pub sensor_faults: u64,
     pub last_tilt: f64,
     last_good: [f64; 4],
+    kind: &'static str,
+    faulty_per_channel: [u64; 5],
+    went_safe: Option<(u64, u32)>,
+    /// Σ NIS, Σ measurements used, cycles with a NIS, cycles within the 95 % bound.
+    nis: (f64, f64, u64, u64),
 }
 
 impl EstimatorStage {
@@ -213,6 +255,34 @@ impl EstimatorStage {
             sensor_faults: 0,
             last_tilt: f64::NAN,
             last_good: [0.0; 4],
+            kind: match cfg.implementation {
+                Implementation::Real => cfg.kind.name(),
+                Implementation::Mock => "truth",
+            },
+            faulty_per_channel: [0; 5],
+            went_safe: None,
+            nis: (0.0, 0.0, 0, 0),
+        }
+    }
+
+    /// The run's figures so far.
+    pub fn figures(&self) -> EstimatorFigures {
+        let (sum, dof, n, within) = self.nis;
+        EstimatorFigures {
+            kind: self.kind.into(),
+            faulty_readings: CHANNEL_NAMES
+                .iter()
+                .zip(self.faulty_per_channel)
+                .filter(|(_, n)| *n > 0)
+                .map(|(c, n)| (c.to_string(), n))
+                .collect(),
+            went_safe_at_cycle: self.went_safe.map(|(k, _)| k),
+            went_safe_channels: self
+                .went_safe
+                .map(|(_, b)| channel_names(b))
+                .unwrap_or_default(),
+            nis_per_measurement: (n > 0).then(|| sum / dof),
+            nis_within_95: (n > 0).then(|| within as f64 / n as f64),
         }
     }
 
@@ -254,9 +324,13 @@ impl EstimatorStage {
         }
         if faulty != 0 {
             self.sensor_faults += u64::from(faulty.count_ones());
+            for (i, n) in self.faulty_per_channel.iter_mut().enumerate() {
+                *n += u64::from(faulty >> i & 1);
+            }
             self.bad_in_a_row = self.bad_in_a_row.saturating_add(1);
-            if self.bad_in_a_row > self.go_safe_after {
+            if self.bad_in_a_row > self.go_safe_after && !self.gone_safe {
                 self.gone_safe = true;
+                self.went_safe = Some((reading.header.cycle, faulty));
             }
         } else {
             self.bad_in_a_row = 0;
@@ -278,6 +352,14 @@ impl EstimatorStage {
         out.innovation = e.innovation;
         out.nis = e.nis;
         out.measurements_used = e.measurements_used;
+        // Consistency up to a failure only: past it the robot falls beyond any linear model.
+        if e.nis.is_finite() && e.measurements_used > 0 && !self.gone_safe {
+            let m = e.measurements_used.min(3) as usize;
+            self.nis.0 += e.nis;
+            self.nis.1 += m as f64;
+            self.nis.2 += 1;
+            self.nis.3 += u64::from(e.nis < CHI2_95[m - 1]);
+        }
         out.sensor_faults = self.sensor_faults;
         out.faulty_sensors = faulty;
         if !usable || self.gone_safe {

@@ -67,6 +67,10 @@ impl<S: Service> Stage for EstimatorNode<S> {
         self.stage.faults
     }
 
+    fn report(&self, r: &mut FinalReport) {
+        r.estimator = Some(self.stage.figures());
+    }
+
     fn side_inputs(&self) -> InputStats {
         let mut s = self.torque.stats();
         if let Some(t) = &self.truth {

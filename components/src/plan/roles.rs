@@ -85,7 +85,10 @@ pub enum SensorChannel {
 
 impl SensorChannel {
     pub fn is_encoder(self) -> bool {
-        matches!(self, SensorChannel::EncoderLeft | SensorChannel::EncoderRight)
+        matches!(
+            self,
+            SensorChannel::EncoderLeft | SensorChannel::EncoderRight
+        )
     }
 }
 
@@ -231,7 +234,7 @@ impl EstimatorKind {
 pub struct GyroFilterConfig {
     /// 0 (no filter) to 8.
     pub order: u32,
-    /// −3 dB frequency, Hz (below half the loop rate).
+    /// −3 dB frequency, Hz (at or above half the loop rate: no filter).
     pub cutoff_hz: f64,
     /// The encoders' speed goes through a low-pass of the same order at this cutoff, Hz.
     pub wheel_speed_cutoff_hz: f64,

@@ -131,7 +131,7 @@ fn default_seed() -> u64 {
 /// | role | `Real` | `Mock` |
 /// |---|---|---|
 /// | sensor | the robot's ADC and encoders (`IioImuCounterEncoders`, driver `iio`, realtime) | `SimulatedImuEncoder` |
-/// | estimator | `TiltKalmanFilter` | `TruthPassthrough` (the simulator's true state) |
+/// | estimator | the `kind` of `[estimator]` (`FullStateKalmanFilter`, …) | `TruthPassthrough` (the simulator's true state) |
 /// | controller | the `law` (`StateFeedbackLaw`, `TransferFunctionLaw`) | `ScriptedTorque` |
 /// | motor | the robot's H-bridges (`HBridgeMotorDriver`, driver `pwm_sysfs`) | `SimulatedMotorDriver` |
 /// | plant | — | `PlantSimulator` (the only plant) |

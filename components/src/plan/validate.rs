@@ -57,7 +57,11 @@ impl LaunchFile {
         let c = &self.sensor;
         let simulated = c.driver_kind() == super::roles::SensorDriverKind::Mock;
         for (f, v, ok) in [
-            ("gyro_bias_rad_s", c.gyro_bias_rad_s, c.gyro_bias_rad_s.is_finite()),
+            (
+                "gyro_bias_rad_s",
+                c.gyro_bias_rad_s,
+                c.gyro_bias_rad_s.is_finite(),
+            ),
             (
                 "gyro_bias_walk_rad_s_sqrt_s",
                 c.gyro_bias_walk_rad_s_sqrt_s,
@@ -126,7 +130,6 @@ impl LaunchFile {
                 ));
             }
         }
-        let nyquist = self.run.rate_hz / 2.0;
         let g = &e.gyro_filter;
         if g.order > super::super::estimator::butterworth::MAX_ORDER {
             bad.push(Problem::at(
@@ -138,6 +141,8 @@ impl LaunchFile {
                 ),
             ));
         }
+        // At or above half the loop rate a low-pass has nothing to pass through: the filter is
+        // left out (`ButterworthLowPass::new`), so a launch at a low rate keeps the defaults.
         for (path, v) in [
             (vec!["estimator", "gyro_filter", "cutoff_hz"], g.cutoff_hz),
             (
@@ -149,15 +154,8 @@ impl LaunchFile {
                 e.complementary.cutoff_hz,
             ),
         ] {
-            // A rate that is itself wrong is reported once, elsewhere.
-            let rate_ok = nyquist.is_finite() && nyquist > 0.0;
-            if !(v.is_finite() && v > 0.0 && (!rate_ok || v < nyquist)) {
-                bad.push(Problem::at(
-                    path,
-                    format!(
-                        "must be > 0 Hz and below half the loop rate ({nyquist} Hz), got {v}"
-                    ),
-                ));
+            if !(v.is_finite() && v > 0.0) {
+                bad.push(Problem::at(path, format!("must be > 0 Hz, got {v}")));
             }
         }
         for (path, v, strict) in [

@@ -132,10 +132,8 @@ impl SensorAcquisition for SimulatedImuEncoder {
         let k = self.noise_scale;
         // A real part's output cannot leave its supply: it saturates at the rails.
         let rails = |v: f64| v.clamp(0.0, s.supply_v);
-        out.accel_x_v =
-            sensors::quantize(s, rails(vx + k * s.accel_noise_v * self.rng.gaussian()));
-        out.accel_y_v =
-            sensors::quantize(s, rails(vy + k * s.accel_noise_v * self.rng.gaussian()));
+        out.accel_x_v = sensors::quantize(s, rails(vx + k * s.accel_noise_v * self.rng.gaussian()));
+        out.accel_y_v = sensors::quantize(s, rails(vy + k * s.accel_noise_v * self.rng.gaussian()));
         let g = sensors::gyro_volts(s, t.theta2_rate_rad_s + self.gyro_bias);
         out.gyro_v = sensors::quantize(s, rails(g + k * s.gyro_noise_v * self.rng.gaussian()));
         let counts = sensors::encoder_counts(s, t.theta1_rad - t.theta2_rad);
