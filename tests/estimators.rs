@@ -203,3 +203,62 @@ fn the_default_filter_is_consistent_in_the_loop() {
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(stdout.contains("NIS per measurement"), "{}", text(&out));
 }
+
+/// `twip bench --estimators` end to end: the tables, the JSON of every trial, the figure;
+/// bad arguments are exit 2 naming the option.
+#[test]
+fn the_estimator_bench_writes_its_tables_json_and_figure() {
+    let dir = scratch("estimator-bench");
+    let (json, svg) = (dir.join("e.json"), dir.join("e.svg"));
+    let out = twip()
+        .args([
+            "bench",
+            "--estimators",
+            "--seconds",
+            "8",
+            "--runs",
+            "1",
+            "--json",
+        ])
+        .arg(&json)
+        .arg("--svg")
+        .arg(&svg)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(
+        stdout.matches("| full_state_bias_kalman |").count(),
+        4,
+        "{stdout}"
+    );
+    let trials: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let trials = trials.as_array().unwrap();
+    assert_eq!(trials.len(), 4, "two generators × with and without a bias");
+    for t in trials {
+        assert_eq!(t["scores"].as_array().unwrap().len(), 6, "{t}");
+    }
+    let figure = std::fs::read_to_string(&svg).unwrap();
+    assert!(figure.starts_with("<svg"), "{}", &figure[..80]);
+    for name in [
+        "raw_accelerometer",
+        "full_state_kalman",
+        "complementary",
+        "independent generator",
+    ] {
+        assert!(figure.contains(name), "{name} not in the figure");
+    }
+    for (args, named) in [
+        (vec!["bench", "--estimators", "--seconds", "3"], "--seconds"),
+        (vec!["bench", "--svg", "x.svg"], "--svg"),
+    ] {
+        let out = twip().args(&args).output().unwrap();
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {}", text(&out));
+        assert!(
+            String::from_utf8_lossy(&out.stderr).contains(named),
+            "{args:?}: {}",
+            text(&out)
+        );
+    }
+}

@@ -293,8 +293,9 @@ pub enum Command {
             requires = "transport"
         )]
         spin_us: u64,
-        /// With --transport: also draw the latency distributions and the payload sweep (SVG).
-        #[arg(long, value_name = "PATH", requires = "transport")]
+        /// With --transport: also draw the latency distributions and the payload sweep (SVG);
+        /// with --estimators: every estimator's tilt error over time (SVG).
+        #[arg(long, value_name = "PATH")]
         svg: Option<PathBuf>,
         /// With --transport: only the bare chains and the sweep, not twip's own pipeline.
         #[arg(long, requires = "transport")]

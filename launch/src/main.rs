@@ -216,6 +216,14 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             bad_input(reproduce::reproduce(params.as_deref(), json, out.as_deref()).map(|_| ()))
         }
         Command::Bench {
+            svg: Some(_),
+            transport: None,
+            estimators: false,
+            ..
+        } => Err(Failure::bad_input(String::from(
+            "--svg: only with --transport or --estimators (the other benchmarks draw no figure)",
+        ))),
+        Command::Bench {
             diagnosis: true,
             seconds,
             runs,
@@ -233,16 +241,20 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             seconds,
             runs,
             json,
+            svg,
             ..
         } => {
             let (seconds, runs) = (seconds.unwrap_or(20.0), runs.unwrap_or(3));
             bench::check_args(seconds, runs, json.as_ref()).map_err(Failure::bad_input)?;
+            if let Some(p) = &svg {
+                transports::check_output("--svg", p).map_err(Failure::bad_input)?;
+            }
             if seconds < 6.0 {
                 return Err(Failure::bad_input(format!(
                     "--seconds: the bias error is read at 5 s: at least 6 s, got {seconds}"
                 )));
             }
-            twip::estimators::bench_estimators(seconds, runs, json.as_ref())
+            twip::estimators::bench_estimators(seconds, runs, json.as_ref(), svg.as_ref())
                 .map(|()| ExitCode::SUCCESS)
                 .map_err(Failure::failed)
         }

@@ -49,6 +49,17 @@ pub const SETTLE_S: f64 = 0.5;
 /// Scores the raw accelerometer and every estimator kind on `cycles` (the plan gives the
 /// robot, the rate and every estimator setting but the kind).
 pub fn compare(plan: &Plan, cycles: &[TrialCycle]) -> Vec<Scorecard> {
+    compare_traced(plan, cycles, false).0
+}
+
+/// [`compare`], and with `trace` every cycle's tilt error of each scorecard's estimator, rad.
+pub fn compare_traced(
+    plan: &Plan,
+    cycles: &[TrialCycle],
+    trace: bool,
+) -> (Vec<Scorecard>, Vec<Vec<f64>>) {
+    let mut traces: Vec<Vec<f64>> = vec![];
+    let mut raw_trace = vec![];
     let dt = plan.period_s();
     let settle = (SETTLE_S / dt).round() as usize;
     let at_5s = (5.0 / dt).round() as usize;
@@ -61,10 +72,17 @@ pub fn compare(plan: &Plan, cycles: &[TrialCycle]) -> Vec<Scorecard> {
         let mut stage = EstimatorStage::from_plan(&p);
         let mut acc = Accumulator::default();
         let mut bias_error = None;
+        let mut tilt_trace = vec![];
         for (k, c) in cycles.iter().enumerate() {
             let mut est = StateEstimate::default();
             est.header.cycle = k as u64;
             stage.estimate(&c.reading, c.applied_torque_nm, None, &mut est);
+            if trace {
+                tilt_trace.push(est.x[2] - c.state[2]);
+                if i == 0 {
+                    raw_trace.push(est.measured_tilt_rad - c.state[2]);
+                }
+            }
             if k == at_5s && est.gyro_bias_variance.is_finite() && c.gyro_bias_rad_s != 0.0 {
                 bias_error =
                     Some(((est.gyro_bias_rad_s - c.gyro_bias_rad_s) / c.gyro_bias_rad_s).abs());
@@ -89,10 +107,15 @@ pub fn compare(plan: &Plan, cycles: &[TrialCycle]) -> Vec<Scorecard> {
         }
         if i == 0 {
             out.push(raw.card("raw_accelerometer".into(), None));
+            traces.push(std::mem::take(&mut raw_trace));
         }
         out.push(acc.card(kind.name().into(), bias_error));
+        traces.push(tilt_trace);
     }
-    out
+    if !trace {
+        traces.clear();
+    }
+    (out, traces)
 }
 
 #[derive(Default)]
