@@ -80,6 +80,17 @@ fn the_estimator_kind_is_swapped_while_the_loop_runs() {
     assert!(out.status.success(), "{}", text(&out));
     assert_eq!(s.outcome, Outcome::Completed, "{s:#?}");
     assert_eq!(s.swaps.len(), 2, "{s:#?}");
+    // The instances really ran the kinds asked for, one after the other.
+    let kinds: Vec<String> = s
+        .components
+        .iter()
+        .filter_map(|c| c.estimator.as_ref().map(|e| e.kind.clone()))
+        .collect();
+    assert_eq!(
+        kinds,
+        ["full_state_kalman", "complementary", "tilt_bias_kalman"],
+        "{s:#?}"
+    );
     assert!(s.max_abs_tilt_rad.unwrap() < 0.2, "{s:#?}");
     assert!(s.pushes[0].settle_time_s.is_some(), "{s:#?}");
 }
@@ -90,14 +101,17 @@ fn the_estimator_kind_is_swapped_while_the_loop_runs() {
 #[test]
 fn every_injected_sensor_fault_ends_in_a_safe_controller_and_0_v() {
     let dir = scratch("sensor-faults");
-    for (channel, kind, safe_by_s) in [
-        ("gyro", "nan", 2.03),
-        ("accel_x", "rail_low", 2.03),
-        ("accel_y", "rail_high", 2.03),
-        ("gyro", "out_of_range", 2.03),
-        ("accel_x", "frozen", 2.25),
-        ("encoder_left", "out_of_range", 2.03),
+    // The cycle of the reading that goes safe: the fault's first (2000, at 2.0 s) plus the 20
+    // ridden out (`go_safe_after`), plus for a frozen value the 199 repeats before it counts.
+    for (channel, kind, safe_cycle) in [
+        ("gyro", "nan", 2020),
+        ("accel_x", "rail_low", 2020),
+        ("accel_y", "rail_high", 2020),
+        ("gyro", "out_of_range", 2020),
+        ("accel_x", "frozen", 2219),
+        ("encoder_left", "out_of_range", 2020),
     ] {
+        let safe_by_s = safe_cycle as f64 / 1000.0;
         let name = format!("{channel}-{kind}");
         let file = launch_file(
             &dir,
@@ -114,11 +128,7 @@ fn every_injected_sensor_fault_ends_in_a_safe_controller_and_0_v() {
         // The summary names the channel and when the estimator went safe.
         let figures = estimator.estimator.as_ref().unwrap();
         assert_eq!(figures.went_safe_channels, [channel], "{name}: {figures:?}");
-        let k = figures.went_safe_at_cycle.unwrap();
-        assert!(
-            (2000..(safe_by_s * 1000.0) as u64).contains(&k),
-            "{name}: went safe at cycle {k}"
-        );
+        assert_eq!(figures.went_safe_at_cycle, Some(safe_cycle), "{name}");
         assert!(
             String::from_utf8_lossy(&out.stdout).contains("WENT SAFE at"),
             "{name}: {}",
@@ -169,6 +179,36 @@ fn the_full_state_filters_meet_the_goals_on_both_generators() {
             assert!(e < 0.1, "{what}: bias off by {:.1} %", 100.0 * e);
         }
     }
+}
+
+/// A fault shorter than `go_safe_after` readings is ridden out: the filter predicts without
+/// the channel, nothing is flagged, the robot balances on.
+#[test]
+fn a_short_sensor_fault_is_ridden_out() {
+    let dir = scratch("sensor-glitch");
+    let file = launch_file(
+        &dir,
+        "glitch",
+        5.0,
+        "[[sensor.fault]]\nchannel = \"gyro\"\nkind = \"nan\"\nat_s = 2.0\nduration_s = 0.0105\n\
+         [[sensor.fault]]\nchannel = \"encoder_right\"\nkind = \"out_of_range\"\nat_s = 2.5\nduration_s = 0.0155\n",
+    );
+    let (out, s) = launch(&file, &[], &dir, "glitch");
+    assert!(out.status.success(), "{}", text(&out));
+    assert_eq!(s.outcome, Outcome::Completed, "{s:#?}");
+    assert_eq!(s.faults, 0, "{s:#?}");
+    let e = s
+        .components
+        .iter()
+        .find_map(|c| c.estimator.clone())
+        .unwrap();
+    assert_eq!(e.went_safe_at_cycle, None, "{e:?}");
+    assert_eq!(
+        e.faulty_readings,
+        [("gyro".to_string(), 11), ("encoder_right".to_string(), 16)],
+        "{e:?}"
+    );
+    assert!(s.pushes[0].settle_time_s.is_some(), "{s:#?}");
 }
 
 /// With the sensor model's true noise and nothing the filter does not model (no push, no

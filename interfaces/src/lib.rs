@@ -41,6 +41,9 @@ pub const FLAG_FINAL: u32 = 1 << 1;
 /// warming up before a swap, or replaced by one. Informational only; consumers decide by the
 /// arbitration board, never by this flag.
 pub const FLAG_STANDBY: u32 = 1 << 2;
+/// The publisher has gone safe for good (an estimator whose sensor failed): with
+/// `FLAG_FAULT`; an instance that takes over from it stays safe too.
+pub const FLAG_SAFE_STOP: u32 = 1 << 3;
 
 /// Access to the header of any wire sample.
 pub trait WireSample:

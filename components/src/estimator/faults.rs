@@ -1,7 +1,7 @@
 //! Which sensor channels of a reading can be believed. A disconnected or failing sensor shows
 //! as a NaN (a driver that could not read), a voltage stuck at a supply rail (an open or
 //! shorted line), a reading no part could produce (outside its supply, an encoder jumping
-//! further than a wheel can turn in a period), or a value frozen over many samples (a hung
+//! further than a wheel can turn since its last believed count), or a value frozen over many samples (a hung
 //! ADC: a live analog sensor's noise moves its last bits every sample).
 
 use twip_interfaces::{
@@ -29,8 +29,10 @@ pub struct SensorFaultDetector {
     limits: FaultLimits,
     analog_last: [f64; 3],
     analog_repeats: [u32; 3],
-    /// The last count believed, per encoder (the reference of the jump check).
+    /// The last count believed, per encoder (the reference of the jump check), and the
+    /// readings since it (the wheel may have turned that many periods' worth meanwhile).
     encoder_last: [Option<i64>; 2],
+    encoder_since: [u64; 2],
 }
 
 impl SensorFaultDetector {
@@ -40,6 +42,7 @@ impl SensorFaultDetector {
             analog_last: [f64::NAN; 3],
             analog_repeats: [0; 3],
             encoder_last: [None; 2],
+            encoder_since: [1; 2],
         }
     }
 
@@ -72,11 +75,16 @@ impl SensorFaultDetector {
             .enumerate()
         {
             let c = r.encoder_counts[i];
+            let reach = (l.max_counts_per_period as u64).saturating_mul(self.encoder_since[i]);
             match self.encoder_last[i] {
-                Some(last) if c.abs_diff(last) > l.max_counts_per_period as u64 => {
+                Some(last) if c.abs_diff(last) > reach => {
                     faulty |= bit;
+                    self.encoder_since[i] = self.encoder_since[i].saturating_add(1);
                 }
-                _ => self.encoder_last[i] = Some(c),
+                _ => {
+                    self.encoder_last[i] = Some(c);
+                    self.encoder_since[i] = 1;
+                }
             }
         }
         faulty
@@ -138,6 +146,27 @@ mod tests {
             // The next healthy reading passes again.
             assert_eq!(d.check(&reading(11)), 0, "case {i} after");
         }
+    }
+
+    /// A glitch of a few readings on a turning wheel ends: the wheel may have turned further
+    /// meanwhile, and the check allows for it.
+    #[test]
+    fn an_encoder_glitch_ends_on_a_turning_wheel() {
+        let mut d = SensorFaultDetector::new(limits());
+        let mut r = reading(0);
+        let mut flagged = vec![];
+        for k in 0..30i64 {
+            // 6 counts a period (the limit is 8); a garbage count from 10 to 19.
+            r.encoder_counts = [6 * k, 6 * k];
+            if (10..20).contains(&k) {
+                r.encoder_counts[0] = 1_000_000;
+            }
+            r.gyro_v = 2.5 + 1e-3 * (k % 3) as f64;
+            flagged.push(d.check(&r) & SENSOR_ENCODER_LEFT != 0);
+        }
+        assert!(flagged[..10].iter().all(|f| !f), "{flagged:?}");
+        assert!(flagged[10..20].iter().all(|f| *f), "{flagged:?}");
+        assert!(flagged[20..].iter().all(|f| !f), "{flagged:?}");
     }
 
     #[test]

@@ -94,7 +94,8 @@ impl FullStateKalmanFilter {
         ];
         let d = [-(lin.b[1] * r_w + lin.b[3] * h_s) / g, 0.0, 0.0];
         let r = [
-            noise.accel_tilt_std_rad.powi(2),
+            // Floors: a parameter file with no noise at all must not make a singular update.
+            noise.accel_tilt_std_rad.powi(2).max(1e-10),
             noise.gyro_std_rad_s.powi(2).max(1e-10),
             noise.encoder_std_rad.powi(2).max(1e-12),
         ];

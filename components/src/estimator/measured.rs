@@ -72,6 +72,8 @@ impl Measurement {
 pub struct WheelOdometry {
     speed: ButterworthLowPass,
     previous: f64,
+    /// Periods since `previous` was read (more than one after an encoder outage).
+    periods: f64,
     relative_speed: f64,
     dt: f64,
 }
@@ -81,6 +83,7 @@ impl WheelOdometry {
         WheelOdometry {
             speed: ButterworthLowPass::new(order, cutoff_hz, dt),
             previous: f64::NAN,
+            periods: 1.0,
             relative_speed: 0.0,
             dt,
         }
@@ -91,17 +94,25 @@ impl WheelOdometry {
     pub fn update(&mut self, relative: f64, tilt: f64, tilt_rate: f64) -> (f64, f64) {
         if relative.is_finite() {
             if self.previous.is_finite() {
-                self.relative_speed = self.speed.step((relative - self.previous) / self.dt);
+                let speed = (relative - self.previous) / (self.periods * self.dt);
+                self.relative_speed = self.speed.step(speed);
             }
             self.previous = relative;
+            self.periods = 1.0;
+        } else {
+            self.periods += 1.0;
         }
         (relative + tilt, self.relative_speed + tilt_rate)
     }
 
-    /// Continue from an estimate (a swap): the speed filter starts from its relative speed.
+    /// Continue from an estimate (a swap): the speed filter starts settled on its relative
+    /// speed (not on the first difference of counts, one count a period being 6 rad/s).
     pub fn take_over(&mut self, relative_speed: f64) {
         if relative_speed.is_finite() {
             self.relative_speed = relative_speed;
+            if !self.speed.started() {
+                self.speed.step(relative_speed);
+            }
         }
     }
 }

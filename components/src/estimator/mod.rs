@@ -8,8 +8,9 @@
 //! Every one runs inside [`EstimatorStage`]: the stage checks the reading's channels
 //! ([`SensorFaultDetector`]), leaves the faulty ones out of the estimate, applies the
 //! per-state toggles (a state from the thesis's signal path instead of the estimator), and
-//! flags the estimate faulty for good once a sensor has failed for `faults.go_safe_after`
-//! readings in a row. It never hands the controller a NaN.
+//! flags the estimate faulty for good once a sensor has failed for more than
+//! `faults.go_safe_after` readings in a row (an instance taking over stays safe: only a new
+//! launch clears it). It never hands the controller a NaN.
 
 pub mod butterworth;
 pub mod compare;
@@ -30,7 +31,7 @@ pub use kalman::{FullStateKalmanFilter, FullStateNoise};
 pub use measured::{MeasuredEstimator, Measurement, ThesisSignalPath, WheelOdometry};
 pub use tilt_bias::{TiltBiasKalmanFilter, TiltBiasNoise};
 pub use truth::TruthPassthrough;
-use twip_interfaces::{FLAG_FAULT, PlantState, SensorReading, StateEstimate};
+use twip_interfaces::{FLAG_FAULT, FLAG_SAFE_STOP, PlantState, SensorReading, StateEstimate};
 use twip_model::params::{Params, SensorParams};
 
 /// What an estimator makes of one cycle. The stage starts each cycle from
@@ -185,6 +186,9 @@ pub const CHANNEL_NAMES: [&str; 5] = [
     "encoder_right",
 ];
 
+/// Every `SENSOR_*` bit.
+pub const ALL_CHANNELS: u32 = (1 << CHANNEL_NAMES.len()) - 1;
+
 /// χ² 95 % quantiles for 1, 2 and 3 degrees of freedom.
 pub const CHI2_95: [f64; 3] = [3.841, 5.991, 7.815];
 
@@ -229,8 +233,11 @@ impl EstimatorStage {
         };
         let s = &plan.params.sensors;
         let sensor = &plan.launch.sensor;
-        // A noiseless simulated sensor repeats its readings at rest: no frozen check there.
-        let noiseless = sensor.implementation == Implementation::Mock
+        // A noiseless simulated sensor repeats its readings at rest: no frozen check there
+        // (the mock's readings, or the devices the simulator emulates for the real driver).
+        let simulated =
+            sensor.implementation == Implementation::Mock || plan.launch.plant.emulate_devices;
+        let noiseless = simulated
             && (sensor.noise_scale == 0.0 || s.accel_noise_v == 0.0 || s.gyro_noise_v == 0.0);
         let f = &cfg.faults;
         let limits = FaultLimits {
@@ -305,7 +312,10 @@ impl EstimatorStage {
         truth: Option<&PlantState>,
         out: &mut StateEstimate,
     ) {
-        let faulty = self.detector.check(reading);
+        // A driver that flags its sample (the real sensor: a rail, a jump, a read error; it
+        // holds the last good values) does not say which channel: none is believed.
+        let flagged = reading.header.flags & FLAG_FAULT != 0;
+        let faulty = self.detector.check(reading) | if flagged { ALL_CHANNELS } else { 0 };
         let m = Measurement::convert(&self.sensors, reading, faulty);
         let measured = self.path.update(&m);
         let mut e = Estimate::EMPTY;
@@ -366,17 +376,145 @@ impl EstimatorStage {
             self.faults += 1;
             out.header.flags |= FLAG_FAULT;
         }
+        if self.gone_safe {
+            out.header.flags |= FLAG_SAFE_STOP;
+        }
         self.last_tilt = out.x[2];
     }
 
     /// Continue from the replaced estimator's estimate, if it is of the cycle just before
     /// `cycle` and usable (after an outage this estimator starts from its own state).
     pub fn take_over(&mut self, cycle: u64, previous: &StateEstimate) {
+        // Safe for good means for good: a swap or a restart does not fix the sensor.
+        if previous.header.flags & FLAG_SAFE_STOP != 0 && !self.gone_safe {
+            self.gone_safe = true;
+            self.went_safe = Some((cycle, previous.faulty_sensors));
+        }
         let usable =
             previous.header.flags & FLAG_FAULT == 0 && previous.x.iter().all(|v| v.is_finite());
         if previous.header.cycle + 1 == cycle && usable {
             self.estimator.take_over(previous);
             self.last_good = previous.x;
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::plan::LaunchFile;
+
+    fn stage(extra: &str) -> EstimatorStage {
+        let text = format!("[run]\nclock = \"lockstep\"\n{extra}");
+        EstimatorStage::from_plan(&Plan {
+            launch_file: "x.toml".into(),
+            base_dir: std::env::temp_dir(),
+            prefix: "t".into(),
+            launch: LaunchFile::parse(&text, "x.toml").unwrap(),
+            params: Params::thesis(),
+            effects: Default::default(),
+        })
+    }
+
+    fn upright(k: u64) -> SensorReading {
+        let mut r = SensorReading {
+            // Noise-like wiggle, so nothing looks frozen.
+            accel_x_v: 2.5 + 1e-4 * (k % 5) as f64,
+            accel_y_v: 3.5,
+            gyro_v: 2.5 - 1e-4 * (k % 3) as f64,
+            ..Default::default()
+        };
+        r.header.cycle = k;
+        r
+    }
+
+    /// A faulty channel is left out and the estimate stays usable, until `go_safe_after`
+    /// readings in a row: then every estimate is faulty for good, its state finite.
+    #[test]
+    fn it_goes_safe_after_its_count_of_faulty_readings_and_stays_safe() {
+        let mut s = stage("[estimator.faults]\ngo_safe_after = 3\n");
+        let mut out = StateEstimate::default();
+        for k in 0..10 {
+            s.estimate(&upright(k), 0.0, None, &mut out);
+            assert_eq!(out.header.flags & FLAG_FAULT, 0, "cycle {k}");
+        }
+        let mut flags = vec![];
+        for k in 10..20 {
+            let mut r = upright(k);
+            r.gyro_v = f64::NAN;
+            let mut out = StateEstimate::default();
+            s.estimate(&r, 0.0, None, &mut out);
+            assert!(out.x.iter().all(|v| v.is_finite()), "{out:?}");
+            assert_eq!(out.faulty_sensors, twip_interfaces::SENSOR_GYRO);
+            flags.push(out.header.flags & FLAG_FAULT != 0);
+        }
+        // Readings 1–3 predicted without the gyro; from the 4th the estimate is faulty.
+        assert_eq!(flags[..3], [false; 3], "{flags:?}");
+        assert!(flags[3..].iter().all(|f| *f), "{flags:?}");
+        let mut out = StateEstimate::default();
+        s.estimate(&upright(20), 0.0, None, &mut out);
+        assert_ne!(out.header.flags & FLAG_FAULT, 0, "safe for good");
+        let f = s.figures();
+        assert_eq!(f.went_safe_at_cycle, Some(13));
+        assert_eq!(f.went_safe_channels, ["gyro"]);
+        assert_eq!(f.faulty_readings, [("gyro".to_string(), 10)]);
+    }
+
+    /// An instance taking over from one that went safe stays safe.
+    #[test]
+    fn going_safe_survives_a_swap() {
+        let mut s = stage("[estimator.faults]\ngo_safe_after = 0\n");
+        let mut out = StateEstimate::default();
+        s.estimate(&upright(0), 0.0, None, &mut out);
+        let mut r = upright(1);
+        r.gyro_v = f64::NAN;
+        let mut out = StateEstimate::default();
+        s.estimate(&r, 0.0, None, &mut out);
+        assert_ne!(out.header.flags & FLAG_SAFE_STOP, 0);
+        out.header.cycle = 1;
+        let mut next = stage("[estimator]\nkind = \"complementary\"\n");
+        next.take_over(2, &out);
+        let mut after = StateEstimate::default();
+        next.estimate(&upright(2), 0.0, None, &mut after);
+        assert_ne!(after.header.flags & FLAG_FAULT, 0, "still safe");
+        assert_eq!(next.figures().went_safe_at_cycle, Some(2));
+    }
+
+    /// A sample the driver flagged (the real sensor holds the last good values) is believed
+    /// in none of its channels.
+    #[test]
+    fn a_reading_the_driver_flagged_is_not_believed() {
+        let mut s = stage("");
+        let mut out = StateEstimate::default();
+        s.estimate(&upright(0), 0.0, None, &mut out);
+        let mut r = upright(1);
+        r.header.flags = FLAG_FAULT;
+        let mut out = StateEstimate::default();
+        s.estimate(&r, 0.0, None, &mut out);
+        assert_eq!(out.faulty_sensors, ALL_CHANNELS);
+        assert_eq!(out.measurements_used, 0);
+        assert_eq!(
+            out.header.flags & FLAG_FAULT,
+            0,
+            "one reading is not yet a failure"
+        );
+    }
+
+    /// A toggled state comes from the signal path; with its sensor faulty, from the filter.
+    #[test]
+    fn a_toggle_takes_the_measurement_unless_its_sensor_is_faulty() {
+        let mut s = stage("[estimator.measured]\ntheta2 = true\n");
+        let mut out = StateEstimate::default();
+        for k in 0..5 {
+            s.estimate(&upright(k), 0.0, None, &mut out);
+        }
+        assert_eq!(out.x[2], out.measured_tilt_rad);
+        let mut r = upright(5);
+        r.accel_x_v = f64::NAN;
+        s.estimate(&r, 0.0, None, &mut out);
+        assert!(
+            out.x[2].is_finite() && out.measured_tilt_rad.is_nan(),
+            "{out:?}"
+        );
     }
 }

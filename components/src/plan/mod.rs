@@ -248,6 +248,38 @@ mod tests {
         );
     }
 
+    /// The estimator's and the desktop sensor's settings: each bad value named, with its line.
+    #[test]
+    fn estimator_and_sensor_fault_settings_are_checked() {
+        let text = format!(
+            "{MINIMAL}[sensor]\ngyro_bias_walk_rad_s_sqrt_s = -1.0\n\
+             [[sensor.fault]]\nchannel = \"encoder_left\"\nkind = \"nan\"\nat_s = 1.0\n\
+             [[sensor.fault]]\nchannel = \"gyro\"\nkind = \"frozen\"\nat_s = -1.0\nduration_s = 0.0\n\
+             [estimator]\nkind = \"complementary\"\n[estimator.gyro_filter]\norder = 9\n\
+             [estimator.faults]\nfrozen_after = 1\ngo_safe_after = 200000\n"
+        );
+        let msg = LaunchFile::parse(&text, "x.toml").unwrap_err().to_string();
+        for field in [
+            "sensor.gyro_bias_walk_rad_s_sqrt_s",
+            "sensor.fault[0].kind",
+            "sensor.fault[1].at_s",
+            "sensor.fault[1].duration_s",
+            "estimator.gyro_filter.order",
+            "estimator.faults.frozen_after",
+            "estimator.faults.go_safe_after",
+        ] {
+            assert!(msg.contains(&format!("field `{field}`")), "{field}: {msg}");
+        }
+        assert_eq!(msg.lines().count(), 7, "{msg}");
+        // A fault injected into the real sensor is refused: faults are the mock's.
+        let real = format!(
+            "{MINIMAL}[sensor]\nimplementation = \"real\"\n\
+             [[sensor.fault]]\nchannel = \"gyro\"\nkind = \"nan\"\nat_s = 1.0\n"
+        );
+        let msg = LaunchFile::parse(&real, "x.toml").unwrap_err().to_string();
+        assert!(msg.contains("injected by the desktop sensor"), "{msg}");
+    }
+
     #[test]
     fn unknown_role_names_file_line_and_allowed_values() {
         let text = format!("{MINIMAL}\n[sensr]\nimplementation = \"mock\"\n");

@@ -236,7 +236,8 @@ pub struct GyroFilterConfig {
     pub order: u32,
     /// −3 dB frequency, Hz (at or above half the loop rate: no filter).
     pub cutoff_hz: f64,
-    /// The encoders' speed goes through a low-pass of the same order at this cutoff, Hz.
+    /// The encoders' speed goes through a low-pass of the same order (at least 1) at this
+    /// cutoff, Hz.
     pub wheel_speed_cutoff_hz: f64,
 }
 
@@ -269,7 +270,8 @@ pub struct TiltBiasConfig {
     /// 1σ of the accelerometer tilt at 1 g, rad: its noise plus the motion it cannot tell
     /// from gravity (this filter has no model of the motion).
     pub accel_tilt_std_rad: f64,
-    /// The departure of |specific force| from 1 g that doubles the tilt's 1σ, g.
+    /// The departure of |specific force| from 1 g that doubles the tilt's variance, g (it
+    /// grows with the departure's square).
     pub trust_band_g: f64,
 }
 
@@ -321,16 +323,17 @@ pub struct MeasuredToggles {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct FaultConfig {
-    /// Readings in a row with a faulty channel after which the estimate is flagged faulty
-    /// for good (the controller then commands 0 N·m and the motors get 0 V). Until then the
-    /// filter predicts without the faulty channel. 0: the first faulty reading.
+    /// Readings in a row with a faulty channel the filter rides out (predicting without the
+    /// channel); on the next one the estimate is flagged faulty for good (the controller then
+    /// commands 0 N·m and the motors get 0 V; an instance taking over stays safe; a new
+    /// launch clears it). 0: the first faulty reading. At most 100 000.
     pub go_safe_after: u32,
-    /// Identical analog samples in a row that count as a frozen sensor (0: no check). Not
-    /// applied to a noiseless simulated sensor (`sensor.noise_scale = 0`), whose readings at
-    /// rest legitimately repeat.
+    /// Identical analog samples in a row that count as a frozen sensor (0: no check; else at
+    /// least 2). Not applied to a noiseless simulated sensor (`sensor.noise_scale = 0` with
+    /// the simulator), whose readings at rest legitimately repeat.
     pub frozen_after: u32,
     /// A voltage within this of 0 V or of the sensors' supply (parameter file,
-    /// `sensors.supply_v`) counts as stuck at the rail, V.
+    /// `sensors.supply_v`) counts as stuck at the rail, V (below a quarter of the supply).
     pub rail_margin_v: f64,
     /// The fastest the wheels turn relative to the body, rad/s: an encoder jumping further
     /// in one period is faulty.

@@ -118,6 +118,22 @@ impl LaunchFile {
 
     fn check_estimator(&self, bad: &mut Vec<Problem>) {
         let e = &self.estimator;
+        let f = &e.faults;
+        if f.frozen_after == 1 {
+            bad.push(Problem::at(
+                vec!["estimator", "faults", "frozen_after"],
+                "0 (no check) or at least 2: every sample equals itself".into(),
+            ));
+        }
+        if f.go_safe_after > 100_000 {
+            bad.push(Problem::at(
+                vec!["estimator", "faults", "go_safe_after"],
+                format!(
+                    "at most 100000 readings (100 s at 1 kHz; a failing sensor must end in 0 V), got {}",
+                    f.go_safe_after
+                ),
+            ));
+        }
         let mut positive = vec![
             ("process_noise_torque_nm", e.process_noise_torque_nm),
             ("accel_tilt_std_rad", e.accel_tilt_std_rad.unwrap_or(1.0)),

@@ -8,7 +8,8 @@
 //! A bad reading is flagged, never passed on as a number: a raw value outside the ADC's range
 //! (a disconnected input reads at a rail), an unparsable file, a counter that jumps further in
 //! one period than the wheels can turn. The last good value stays in the sample and the
-//! sample carries `FLAG_FAULT` (the estimator and the safety envelope act on it).
+//! sample carries `FLAG_FAULT`: the estimator believes none of its channels, predicts
+//! without them, and goes safe if that lasts (`[estimator.faults] go_safe_after`).
 //!
 //! Every root is configurable, so tests point the readers at a fake tree. The sensor role
 //! runs them as a periodic source (`runtime::run_source`): on a robot the sensor starts each

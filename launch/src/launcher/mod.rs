@@ -114,6 +114,13 @@ pub fn resolve(
         Some(p) => Params::load(&base_dir.join(p)).map_err(|e| e.to_string())?,
         None => Params::thesis(),
     };
+    let margin = launch.estimator.faults.rail_margin_v;
+    if margin >= params.sensors.supply_v / 4.0 {
+        return Err(format!(
+            "{shown}: field `estimator.faults.rail_margin_v`: {margin} V would put every reading at a rail: it must be below a quarter of the sensors' supply ({} V, the parameter file's sensors.supply_v)",
+            params.sensors.supply_v
+        ));
+    }
     let plan = Plan {
         launch_file: shown.clone(),
         base_dir,
