@@ -266,6 +266,16 @@ fn decode<T: WireSample>(s: &T) -> Value {
     serde_json::to_value(s).expect("samples serialise")
 }
 
+/// A field's value with five decimals, or in exponent form where five decimals would show
+/// nothing (a variance of 1e-7 rad²) or too much.
+fn number(f: f64) -> String {
+    if f == 0.0 || (1e-3..1e6).contains(&f.abs()) {
+        format!("{f:+.5}")
+    } else {
+        format!("{f:+.4e}")
+    }
+}
+
 fn human(v: &Value) -> String {
     let mut parts = vec![];
     let h = &v["header"];
@@ -280,12 +290,12 @@ fn human(v: &Value) -> String {
                 continue;
             }
             let shown = match x {
-                Value::Number(n) if n.is_f64() => format!("{:+.5}", n.as_f64().unwrap_or(0.0)),
+                Value::Number(n) if n.is_f64() => number(n.as_f64().unwrap_or(0.0)),
                 Value::Array(a) => format!(
                     "[{}]",
                     a.iter()
                         .map(|e| match e.as_f64() {
-                            Some(f) if e.is_f64() => format!("{f:+.5}"),
+                            Some(f) if e.is_f64() => number(f),
                             _ => e.to_string(),
                         })
                         .collect::<Vec<_>>()
@@ -705,4 +715,17 @@ pub fn topics_cmd(launch: Option<u32>, window_s: f64, json: bool) -> Result<(), 
 /// in the launcher would leave a launch without its summary).
 fn secs(s: f64) -> Duration {
     Duration::try_from_secs_f64(s.max(0.0)).unwrap_or(Duration::from_secs(u32::MAX as u64))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::number;
+
+    #[test]
+    fn small_and_large_values_keep_their_digits() {
+        assert_eq!(number(0.0), "+0.00000");
+        assert_eq!(number(-0.01386), "-0.01386");
+        assert_eq!(number(2.3e-6), "+2.3000e-6");
+        assert_eq!(number(4.5e7), "+4.5000e7");
+    }
 }
