@@ -293,11 +293,9 @@ fn self_check_cases_pass_on_withheld_effects() {
 }
 
 /// Cases of seed 1 that do not yet meet every target of the self-check (listed in the
-/// README): a case that starts passing should leave this list.
-const KNOWN_SHORTFALLS: [(Generator, &str); 2] = [
-    (Generator::Simulator, "backlash"),
-    (Generator::Independent, "backlash"),
-];
+/// README): a case that starts passing should leave this list. None since the backlash
+/// cases' rotor start is corrected in the assessment and their contact found by a simplex.
+const KNOWN_SHORTFALLS: [(Generator, &str); 0] = [];
 
 #[test]
 fn html_report_is_one_self_contained_file_with_figures() {

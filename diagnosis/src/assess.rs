@@ -143,6 +143,10 @@ pub(crate) fn confidence(
     let step = ((c.hi - c.lo) * 1e-3).max(0.02 * x.abs());
     // Central differences, shifted inside the physical range at a bound.
     let centre = x.clamp(c.lo + step, c.hi - step);
+    // On top of a gear gap, another effect's cost is the one its fit minimised: with the
+    // gap's observer held at the fitted values (see `Fitter::fit`), which the small steps
+    // here would change by next to nothing, at the price of an observer run each.
+    let _observer = (c.shape.is_empty() && e.backlash > 0.0).then(|| p.pin(e));
     let costs = |v: f64| {
         let mut ee = *e;
         (c.set)(&mut ee, v);

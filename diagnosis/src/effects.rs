@@ -80,6 +80,22 @@ impl EffectKind {
         EffectKind::ALL.into_iter().find(|k| k.name() == name)
     }
 
+    /// Whether the fit's cost is smooth in this effect's size, with one valley: a gain, a
+    /// scale, an offset, a bias or a damping moves every prediction in proportion. Not a delay
+    /// or a lag (their cost has side valleys a period of the excitation away), nor the
+    /// thresholds of dry friction, a deadzone or a gap, which switch the model's behaviour at
+    /// a size. A smooth one's fit needs no fine grid to find its valley.
+    pub fn cost_is_smooth(self) -> bool {
+        !matches!(
+            self,
+            EffectKind::ActuatorLag
+                | EffectKind::Backlash
+                | EffectKind::CoulombFriction
+                | EffectKind::Deadzone
+                | EffectKind::InputDelay
+        )
+    }
+
     /// Back-EMF and viscous friction: the same regressor, damping on θ1' − θ2'.
     pub fn is_damping(self) -> bool {
         matches!(self, EffectKind::BackEmf | EffectKind::ViscousFriction)

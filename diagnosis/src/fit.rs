@@ -8,11 +8,24 @@ use crate::predictor::Predictor;
 use crate::projection::InitProjection;
 use std::collections::BTreeSet;
 
-/// Passes over a candidate's form and size after its first fit, at most.
-const SHAPE_PASSES: usize = 4;
+/// Coordinate passes over a candidate's form and size after its first fit, at most, before
+/// the simplex search takes over.
+const SHAPE_PASSES_BEFORE_SIMPLEX: usize = 1;
 /// The relative cost reduction the size must find, with the form's starting values, for the
 /// form to be searched.
 const SHAPE_GAIN: f64 = 0.05;
+
+/// Intervals of the first grid over the range of a candidate whose cost is smooth in its
+/// size (see `EffectKind::cost_is_smooth`); 10 for the others.
+const SMOOTH_GRID: usize = 4;
+/// Golden-section steps of such a fit before its parabolic step (12 for the others).
+const SMOOTH_STEPS: usize = 8;
+/// Evaluations of each simplex search over a candidate's form and size.
+const SIMPLEX_EVALS: usize = 30;
+/// Simplex searches at most, each from the last one's best point with a fresh simplex.
+const SIMPLEX_RESTARTS: usize = 4;
+/// The relative cost reduction a simplex search must find for another to start.
+const SIMPLEX_GAIN: f64 = 0.01;
 
 /// Bounded 1-D minimisation: a grid, then golden section around the best grid point.
 pub(crate) fn minimise(f: &mut dyn FnMut(f64) -> f64, lo: f64, hi: f64) -> (f64, f64) {
@@ -78,6 +91,80 @@ pub(crate) fn minimise_with(
     } else {
         (x, fx)
     }
+}
+
+/// Nelder–Mead's simplex search from `x0` (initial simplex: `x0` and one step `steps[i]`
+/// along each coordinate), at most `max_evals` evaluations of `f`; the best point and its
+/// value. It follows a narrow valley that lies across the coordinates, where coordinate
+/// steps stall.
+pub(crate) fn nelder_mead(
+    f: &mut dyn FnMut(&[f64]) -> f64,
+    x0: &[f64],
+    f0: f64,
+    steps: &[f64],
+    max_evals: usize,
+) -> (Vec<f64>, f64) {
+    let n = x0.len();
+    let mut pts: Vec<(Vec<f64>, f64)> = vec![(x0.to_vec(), f0)];
+    let mut evals = 0;
+    for i in 0..n {
+        let mut x = x0.to_vec();
+        x[i] += steps[i];
+        let fx = f(&x);
+        evals += 1;
+        pts.push((x, fx));
+    }
+    while evals + 2 <= max_evals {
+        pts.sort_by(|a, b| a.1.total_cmp(&b.1));
+        let (best, worst) = (pts[0].1, pts[n].1);
+        if worst - best <= 1e-4 * best.abs() {
+            break;
+        }
+        let centroid: Vec<f64> = (0..n)
+            .map(|i| pts[..n].iter().map(|p| p.0[i]).sum::<f64>() / n as f64)
+            .collect();
+        let towards = |t: f64| -> Vec<f64> {
+            centroid
+                .iter()
+                .zip(&pts[n].0)
+                .map(|(c, w)| c + t * (c - w))
+                .collect()
+        };
+        let xr = towards(1.0);
+        let fr = f(&xr);
+        evals += 1;
+        if fr < best {
+            let xe = towards(2.0);
+            let fe = f(&xe);
+            evals += 1;
+            pts[n] = if fe < fr { (xe, fe) } else { (xr, fr) };
+        } else if fr < pts[n - 1].1 {
+            pts[n] = (xr, fr);
+        } else {
+            let xc = if fr < worst {
+                towards(0.5)
+            } else {
+                towards(-0.5)
+            };
+            let fc = f(&xc);
+            evals += 1;
+            if fc < fr.min(worst) {
+                pts[n] = (xc, fc);
+            } else {
+                // Shrink towards the best point.
+                let b = pts[0].0.clone();
+                for p in pts.iter_mut().skip(1) {
+                    for (v, bv) in p.0.iter_mut().zip(&b) {
+                        *v = bv + 0.5 * (*v - bv);
+                    }
+                    p.1 = f(&p.0);
+                    evals += 1;
+                }
+            }
+        }
+    }
+    pts.sort_by(|a, b| a.1.total_cmp(&b.1));
+    pts.swap_remove(0)
 }
 
 /// Fits candidates of the library on the identification windows `id`.
@@ -242,6 +329,39 @@ impl<'a> Fitter<'a> {
             }
             last = here;
         }
+        // The contact's parameters and the gap trade off along a narrow valley that lies
+        // across all three coordinates (a gap found too narrow with a stiffer, more damped
+        // contact, measured on an independent generator's log: 10× the cost of the truth's),
+        // which coordinate passes and pattern moves stall in. A simplex search follows it;
+        // restarted while a restart gains, because its simplex collapses on the cost's
+        // jitter before it reaches the valley's floor.
+        if global {
+            let mut x0 = coords(&e);
+            let mut steps = vec![0.1 * x0[0].abs().max(1e-3 * (c.hi - c.lo))];
+            steps.extend(
+                c.shape
+                    .iter()
+                    .map(|s| if s.log { 0.2 } else { 0.1 * (s.hi - s.lo) }),
+            );
+            for _ in 0..SIMPLEX_RESTARTS {
+                let (x, fx) = nelder_mead(
+                    &mut |x| self.cost(&at(&e, x)),
+                    &x0,
+                    here,
+                    &steps,
+                    SIMPLEX_EVALS,
+                );
+                if fx >= here * (1.0 - SIMPLEX_GAIN) {
+                    if fx < here {
+                        e = at(&e, &x);
+                    }
+                    break;
+                }
+                e = at(&e, &x);
+                here = fx;
+                x0 = x;
+            }
+        }
         self.searched_forms.insert(form_key(c, &e));
         e
     }
@@ -255,9 +375,16 @@ impl<'a> Fitter<'a> {
         let pred = self.pred;
         let _observer = (c.shape.is_empty() && base.backlash > 0.0).then(|| pred.pin(base));
         let mut e = *base;
-        // A candidate with a form costs more per trial (backlash's observer): fewer steps.
-        let steps = if c.shape.is_empty() { 12 } else { 8 };
-        let (x, fx) = self.search(c.set, &linear, &e, (c.lo, c.hi), 10, steps);
+        // A candidate with a form costs more per trial (backlash's observer): fewer steps. A
+        // smooth cost needs a coarse grid only (its last steps are a parabola's).
+        let (grid, steps) = if c.kind.cost_is_smooth() {
+            (SMOOTH_GRID, SMOOTH_STEPS)
+        } else if c.shape.is_empty() {
+            (10, 12)
+        } else {
+            (10, 8)
+        };
+        let (x, fx) = self.search(c.set, &linear, &e, (c.lo, c.hi), grid, steps);
         (c.set)(&mut e, x);
         if c.shape.is_empty() {
             // Held at `base`, the observer lacked this effect; one it sees (back-EMF damps the
@@ -293,7 +420,7 @@ impl<'a> Fitter<'a> {
         if fx >= self.cost(base) * (1.0 - SHAPE_GAIN) {
             return e;
         }
-        self.form(c, e, fx, true, SHAPE_PASSES)
+        self.form(c, e, fx, true, SHAPE_PASSES_BEFORE_SIMPLEX)
     }
 
     /// The size of accepted effect `kind` in `e`; for a damping, the damping whichever its
@@ -381,6 +508,30 @@ pub(crate) fn unset(c: &Candidate, e: &mut EffectParams) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_simplex_follows_a_narrow_valley_across_the_coordinates() {
+        // A valley along x = y, a hundred times steeper across than along: from (−1, −0.9),
+        // a coordinate step moves by about 1 % of the way at a time; the simplex reaches the
+        // bottom at (1, 1).
+        let mut evals = 0;
+        let mut f = |x: &[f64]| {
+            evals += 1;
+            (x[0] - 1.0).powi(2) + 100.0 * (x[1] - x[0]).powi(2)
+        };
+        let start = [-1.0, -0.9];
+        let f0 = f(&start);
+        let (x, fx) = nelder_mead(&mut f, &start, f0, &[0.2, 0.2], 200);
+        assert!(evals <= 201, "{evals} evaluations");
+        assert!(
+            fx < 1e-6 && (x[0] - 1.0).abs() < 1e-2 && (x[1] - 1.0).abs() < 1e-2,
+            "{x:?} {fx}"
+        );
+        // It never returns worse than its start.
+        let mut flat = |_: &[f64]| 1.0;
+        let (_, f1) = nelder_mead(&mut flat, &start, 0.5, &[0.2, 0.2], 20);
+        assert_eq!(f1, 0.5);
+    }
 
     #[test]
     fn bounded_minimisation() {

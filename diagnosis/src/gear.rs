@@ -36,7 +36,7 @@ pub use crate::effects::{
     STIFFNESS_START,
 };
 use crate::prepared::{Prepared, window_end};
-use crate::rigid::{Bodies, ErrorSums, InputChain, Nominal, record};
+use crate::rigid::{Bodies, ErrorSums, HeldMass, InputChain, Nominal, record};
 use std::sync::{Arc, Mutex};
 
 /// Integration substeps per sample, in the predictor and the observer: the contact rings
@@ -114,29 +114,32 @@ pub fn contact_damping(m: &Nominal, e: &EffectParams) -> f64 {
 /// Accelerations of the extended state [θ1, θ1', θ2, θ2', gap, gap'] (gap: rotor − wheel,
 /// relative to the body): the bodies get the contact torque, the rotor the motor torque
 /// (with back-EMF on its own speed) less the contact's.
+#[allow(clippy::too_many_arguments)]
 fn derivatives(
     body: &Bodies,
+    mass: &HeldMass,
     gear: &GearContact,
     m: &Nominal,
     e: &EffectParams,
     x: &[f64; 6],
     u: f64,
-) -> ([f64; 6], (f64, f64)) {
+) -> [f64; 6] {
     let w = x[1] - x[3];
     let tc = gear.torque(x[4], x[5]);
-    let a = body.acc(x, tc + Bodies::losses(e, m, w, 0.0));
+    let a = body.acc_held(mass, x, tc + Bodies::losses(e, m, w, 0.0));
     let rotor = (m.drive * u - e.back_emf * (x[5] + w) - tc) / BACKLASH_ROTOR_INERTIA;
-    ([x[1], a.0, x[3], a.1, x[5], rotor - (a.0 - a.1)], a)
+    [x[1], a.0, x[3], a.1, x[5], rotor - (a.0 - a.1)]
 }
 
 /// [`crate::rigid::predict_window`] with a gear gap: the bodies from the window's initial
-/// state, the rotor from the observer's estimate at its start (`track`, see [`TrackCache`]).
+/// state, the rotor from `rotor` = (gap, gap rate) at its start (the observer's estimate, see
+/// [`TrackCache`], or a corrected one).
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn predict_window(
     d: &Prepared,
     m: &Nominal,
     e: &EffectParams,
-    track: &[[f64; 2]],
+    rotor: [f64; 2],
     i: usize,
     horizon: usize,
     mut resid: Option<&mut Vec<[f64; 3]>>,
@@ -144,7 +147,7 @@ pub(crate) fn predict_window(
     let end = window_end(d, i, horizon);
     let mut input = InputChain::warmed_to(d, e, i);
     let x0 = d.x0_for(e, i);
-    let [g, gr] = track[i];
+    let [g, gr] = rotor;
     let mut x = [x0[0], x0[1], x0[2], x0[3], g, gr];
     let body = Bodies::new(m, BACKLASH_ROTOR_INERTIA, e);
     let gear = GearContact::new(m, e);
@@ -152,19 +155,22 @@ pub(crate) fn predict_window(
     let mut sums = ErrorSums::default();
     for k in i..end {
         let u = input.next(k);
+        let mass = body.hold(x[2]);
         for _ in 0..PREDICT_SUBSTEPS {
             // Midpoint (RK2).
-            let (k1, _) = derivatives(&body, &gear, m, e, &x, u);
+            let k1 = derivatives(&body, &mass, &gear, m, e, &x, u);
             let mut xm = x;
             for (a, b) in xm.iter_mut().zip(k1) {
                 *a += 0.5 * h * b;
             }
-            let (k2, _) = derivatives(&body, &gear, m, e, &xm, u);
+            let k2 = derivatives(&body, &mass, &gear, m, e, &xm, u);
             for (a, b) in x.iter_mut().zip(k2) {
                 *a += h * b;
             }
         }
-        let (_, a) = derivatives(&body, &gear, m, e, &x, u);
+        // The reading at the sample, from the exact accelerations there.
+        let tc = gear.torque(x[4], x[5]);
+        let a = body.acc(&x, tc + Bodies::losses(e, m, x[1] - x[3], 0.0));
         record(&mut sums, &mut resid, d.y[k + 1], body.measure(d, e, &x, a));
         if !x.iter().all(|v| v.is_finite()) {
             break;
@@ -803,6 +809,42 @@ mod tests {
         // A different gap gives a different track (the cache is keyed by it).
         let b = c2.get(&d2, &m, &other, &[1500]);
         assert_ne!(a[1500], b[1500]);
+    }
+
+    #[test]
+    fn correcting_the_rotors_start_never_costs_and_removes_the_observers_error() {
+        // The assessment's rotor start is the best of the observer's and a search over the
+        // gap: per window never worse than the observer's, and on a log with a gap clearly
+        // better in total; without a gap it changes nothing.
+        let (log, _) = gapped_log(0.03, 1500.0, 0.3);
+        let p = Params::thesis();
+        let d = Prepared::new(&log, &p);
+        let pred = crate::predictor::Predictor::new(&d, &p);
+        let horizon = 250;
+        let weights = [0, 1, 2].map(|i| 1.0 / d.noise[i].powi(2).max(1e-18));
+        let proj = crate::projection::InitProjection::new(&p, &d, horizon, weights, crate::X0_STD);
+        let corrected = proj.rotor_corrected();
+        let starts: Vec<usize> = (1500..7500).step_by(150).collect();
+        let e = EffectParams {
+            backlash: 0.03,
+            backlash_stiffness: 1500.0,
+            backlash_damping_ratio: 0.3,
+            ..Default::default()
+        };
+        let (a, b) = (
+            proj.window_costs(&pred, &e, &starts),
+            corrected.window_costs(&pred, &e, &starts),
+        );
+        for (k, (x, y)) in a.iter().zip(&b).enumerate() {
+            assert!(y <= x, "window {}: {y} > {x}", starts[k]);
+        }
+        let (sa, sb) = (a.iter().sum::<f64>(), b.iter().sum::<f64>());
+        assert!(sb < 0.9 * sa, "corrected {sb} vs the observer's {sa}");
+        let none = EffectParams::default();
+        assert_eq!(
+            proj.window_costs(&pred, &none, &starts),
+            corrected.window_costs(&pred, &none, &starts)
+        );
     }
 
     #[test]

@@ -166,10 +166,18 @@ pub fn diagnose(
     // measurement-noise floor. The raw k-step error also carries the re-initialisation's
     // error, which grows with gaps in the log and says nothing about the model.
     let all_heldout: Vec<usize> = sp.heldout_blocks.iter().flatten().copied().collect();
+    // A gear gap's rotor start is corrected here too, as the bodies' initial state is (see
+    // `RotorStart::Corrected`); the fit and the selection keep the observer's, one
+    // prediction per window, and so do the residual tests below.
+    let assessment = projection.rotor_corrected();
     let corrected =
-        |e: &EffectParams| Gap::of(&projection.cost_and_sums(&pred, e, &all_heldout).1, &d.std);
+        |e: &EffectParams| Gap::of(&assessment.cost_and_sums(&pred, e, &all_heldout).1, &d.std);
     let gap_before_corrected = corrected(&nominal);
     let gap_after_corrected = corrected(&accepted);
+    // The residual tests keep the observer's rotor start: they look at windows every
+    // 50 ms over the whole log, and correcting each one's rotor would triple the time of a
+    // backlash log's diagnosis. A gap left by a misplaced rotor is above the floor by more
+    // than the tests' threshold anyway (see `assess::verdict`).
     let residuals = assess::residual_tests(&projection, &pred, &accepted, horizon);
     let residuals_nominal = assess::residual_tests(&projection, &pred, &nominal, horizon);
     let floors: [f64; 3] = [0, 1, 2].map(|i| d.noise[i] / d.std[i]);

@@ -48,11 +48,29 @@ impl<'a> Predictor<'a> {
         resid: Option<&mut Vec<[f64; 3]>>,
     ) -> ErrorSums {
         if e.backlash > 0.0 {
-            let track = self.tracks.get(self.d, &self.m, e, &[i]);
-            gear::predict_window(self.d, &self.m, e, &track, i, horizon, resid)
+            let rotor = self.rotor_estimate(e, i);
+            gear::predict_window(self.d, &self.m, e, rotor, i, horizon, resid)
         } else {
             rigid::predict_window(self.d, &self.m, e, i, horizon, resid)
         }
+    }
+
+    /// The observer's estimate of a gear gap's rotor, (gap, gap rate), at sample `i`.
+    pub(crate) fn rotor_estimate(&self, e: &EffectParams, i: usize) -> [f64; 2] {
+        self.tracks.get(self.d, &self.m, e, &[i])[i]
+    }
+
+    /// [`Predictor::window`] of parameters with a gap (`e.backlash > 0`), the rotor starting
+    /// at `rotor` = (gap, gap rate) instead of the observer's estimate.
+    pub(crate) fn window_with_rotor(
+        &self,
+        e: &EffectParams,
+        i: usize,
+        horizon: usize,
+        rotor: [f64; 2],
+        resid: Option<&mut Vec<[f64; 3]>>,
+    ) -> ErrorSums {
+        gear::predict_window(self.d, &self.m, e, rotor, i, horizon, resid)
     }
 
     /// Computes the observer's estimates at all of `starts` at once (over both threads)

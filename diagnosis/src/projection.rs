@@ -25,7 +25,34 @@ pub struct InitProjection {
     x0_std: [f64; 4],
     /// The matrices for the nominal damping.
     nominal: Sensitivity,
+    rotor: RotorStart,
 }
+
+/// Where a gear gap's rotor starts each window.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RotorStart {
+    /// At the observer's estimate: one prediction per window (the fit and the selection).
+    Observer,
+    /// At the best of the observer's estimate and [`ROTOR_STARTS`] over the gap, by the
+    /// window's own projected cost: the rotor's initial state corrected as the bodies' is
+    /// (the assessment). No sensor sees the rotor, and the observer, which sees it only
+    /// through the contacts' torques, places it within a fraction of the gap at best: a
+    /// window that starts it misplaced mispredicts every impact that follows, which is the
+    /// model's initial state and not its physics.
+    Corrected,
+}
+
+/// The rotor starts tried besides the observer's ([`RotorStart::Corrected`]): the gap at
+/// these fractions of its half-width, each at the observer's gap rate and at rest on the
+/// wheel, and the observer's place at rest.
+pub const ROTOR_STARTS: [f64; 9] = [-1.0, -0.75, -0.5, -0.25, 0.0, 0.25, 0.5, 0.75, 1.0];
+/// The grid's step, in half-widths of the gap.
+const ROTOR_STARTS_STEP: f64 = 0.25;
+/// The first step of the refinement in the gap rate, rad/s (a rotor crosses a gap of a few
+/// centiradians in tens of milliseconds).
+const ROTOR_RATE_STEP: f64 = 0.2;
+/// Halvings of the refinement's steps.
+const ROTOR_REFINE_STEPS: usize = 3;
 
 #[derive(Debug, Clone)]
 struct Sensitivity {
@@ -54,9 +81,19 @@ impl InitProjection {
                 s: vec![],
                 m_inv: nalgebra::Matrix4::zeros(),
             },
+            rotor: RotorStart::Observer,
         };
         p.nominal = p.sensitivity(&EffectParams::default());
         p
+    }
+
+    /// The same projection with a gear gap's rotor start corrected per window too
+    /// ([`RotorStart::Corrected`]).
+    pub fn rotor_corrected(&self) -> Self {
+        InitProjection {
+            rotor: RotorStart::Corrected,
+            ..self.clone()
+        }
     }
 
     /// The matrices for the effects of `e` that change them: damping on θ1' − θ2' (back-EMF,
@@ -117,10 +154,57 @@ impl InitProjection {
     ) -> f64 {
         buf.clear();
         p.window(e, i, sens.s.len(), Some(buf));
+        let cost = Self::correct(&self.w, sens, buf);
+        if self.rotor == RotorStart::Observer || e.backlash <= 0.0 {
+            return cost;
+        }
+        let [g, rate] = p.rotor_estimate(e, i);
+        let half = 0.5 * e.backlash;
+        let mut trial = Vec::with_capacity(buf.len());
+        let mut best = (cost, [g, rate]);
+        let mut try_start =
+            |rotor: [f64; 2], buf: &mut Vec<[f64; 3]>, best: &mut (f64, [f64; 2])| {
+                trial.clear();
+                p.window_with_rotor(e, i, sens.s.len(), rotor, Some(&mut trial));
+                // A prediction that diverged stops early: it is no candidate.
+                if trial.len() != buf.len() {
+                    return;
+                }
+                let c = Self::correct(&self.w, sens, &mut trial);
+                if c < best.0 {
+                    *best = (c, rotor);
+                    std::mem::swap(buf, &mut trial);
+                }
+            };
+        // The grid over the gap, at the observer's rate and at rest on the wheel, and the
+        // observer's place at rest; then the best of them refined, place and rate in turn,
+        // by halving steps.
+        for f in ROTOR_STARTS {
+            try_start([f * half, rate], buf, &mut best);
+            try_start([f * half, 0.0], buf, &mut best);
+        }
+        try_start([g, 0.0], buf, &mut best);
+        for k in 0..ROTOR_REFINE_STEPS {
+            let scale = 0.5f64.powi(k as i32);
+            let step = ROTOR_STARTS_STEP * half * scale;
+            for rotor in [[best.1[0] - step, best.1[1]], [best.1[0] + step, best.1[1]]] {
+                try_start(rotor, buf, &mut best);
+            }
+            let step = ROTOR_RATE_STEP * scale;
+            for rotor in [[best.1[0], best.1[1] - step], [best.1[0], best.1[1] + step]] {
+                try_start(rotor, buf, &mut best);
+            }
+        }
+        best.0
+    }
+
+    /// Corrects the residuals `buf` of a window in place for the best initial state of the
+    /// bodies; returns the projected cost.
+    fn correct(w: &[f64; 3], sens: &Sensitivity, buf: &mut [[f64; 3]]) -> f64 {
         let mut b = nalgebra::Vector4::<f64>::zeros();
         let mut c = 0.0;
         for (j, r) in buf.iter().enumerate() {
-            let wr = nalgebra::Vector3::new(self.w[0] * r[0], self.w[1] * r[1], self.w[2] * r[2]);
+            let wr = nalgebra::Vector3::new(w[0] * r[0], w[1] * r[1], w[2] * r[2]);
             b += sens.s[j].transpose() * wr;
             c += r[0] * wr[0] + r[1] * wr[1] + r[2] * wr[2];
         }
@@ -201,12 +285,25 @@ impl InitProjection {
 
     /// Each window's corrected error sums (two threads).
     pub fn window_sums(&self, p: &Predictor, e: &EffectParams, starts: &[usize]) -> Vec<ErrorSums> {
+        self.window_sums_and_costs(p, e, starts)
+            .into_iter()
+            .map(|(_, s)| s)
+            .collect()
+    }
+
+    /// Each window's projected cost and corrected error sums (two threads).
+    fn window_sums_and_costs(
+        &self,
+        p: &Predictor,
+        e: &EffectParams,
+        starts: &[usize],
+    ) -> Vec<(f64, ErrorSums)> {
         p.prefetch(e, starts);
         let sens = self.sens_for(e);
         let run = |part: &[usize]| {
             let mut buf = Vec::with_capacity(self.horizon);
             part.iter()
-                .map(|&i| self.window_cost(&sens, p, e, i, &mut buf).1)
+                .map(|&i| self.window_cost(&sens, p, e, i, &mut buf))
                 .collect::<Vec<_>>()
         };
         if starts.len() < 64 {
@@ -235,12 +332,9 @@ impl InitProjection {
     /// Projected cost of each window (the weighted squared error after the initial-state
     /// correction, summed over the window).
     pub fn window_costs(&self, p: &Predictor, e: &EffectParams, starts: &[usize]) -> Vec<f64> {
-        p.prefetch(e, starts);
-        let sens = self.sens_for(e);
-        let mut buf = Vec::with_capacity(self.horizon);
-        starts
-            .iter()
-            .map(|&i| self.window_cost(&sens, p, e, i, &mut buf).0)
+        self.window_sums_and_costs(p, e, starts)
+            .into_iter()
+            .map(|(c, _)| c)
             .collect()
     }
 

@@ -133,12 +133,31 @@ fn atan2(y: f64, x: f64) -> f64 {
     }
     let z = y / x;
     let z2 = z * z;
+    // A balancing robot's readings are mostly within 0.05 rad of upright, where five terms
+    // reach the same accuracy (0.05¹¹/11 < 1e-15) at less than half the work.
+    let terms: &[f64] = if z2 < 0.0025 {
+        &ATAN_SERIES[..5]
+    } else {
+        &ATAN_SERIES
+    };
     let mut t = 0.0;
-    for k in (0..12).rev() {
-        t = 1.0 / (2 * k + 1) as f64 - z2 * t;
+    for c in terms.iter().rev() {
+        t = c - z2 * t;
     }
     z * t
 }
+
+/// 1/(2k + 1), k = 0..12: the arctangent series' coefficients, written out so that its
+/// evaluation is multiplications only (the same values the divisions gave).
+const ATAN_SERIES: [f64; 12] = {
+    let mut c = [0.0; 12];
+    let mut k = 0;
+    while k < 12 {
+        c[k] = 1.0 / (2 * k + 1) as f64;
+        k += 1;
+    }
+    c
+};
 
 /// The logged voltage through the candidate input path: delay (interpolated between
 /// samples, held before the segment's start), deadzone, supply gain, then the first-order
@@ -216,6 +235,16 @@ impl<'a> InputChain<'a> {
     }
 }
 
+/// The mass-matrix terms at one tilt (see [`Bodies::hold`]).
+pub(crate) struct HeldMass {
+    tilt: f64,
+    /// sin and cos of the tilt (with the tilt offset).
+    s: f64,
+    c: f64,
+    h3c: f64,
+    det: f64,
+}
+
 /// The two bodies' dynamics for a torque τ on the wheel (−τ on the body), with a gap's rotor
 /// inertia `j` split off the nominal mass matrix (which lumps it: the rotor turns with
 /// θ1 − θ2, so the bodies alone have M − j·[[1, −1], [−1, 1]]).
@@ -229,7 +258,7 @@ pub(crate) struct Bodies {
     accel_height: f64,
     /// The mass terms at the last tilt asked for (a step asks for the same state up to four
     /// times; sin_cos dominated the predictor's time): (tilt, sin, H3·cos + j, det).
-    last: std::cell::Cell<(f64, f64, f64, f64)>,
+    last: std::cell::Cell<(f64, (f64, f64), f64, f64)>,
 }
 
 impl Bodies {
@@ -245,25 +274,57 @@ impl Bodies {
             j,
             tilt_offset: e.tilt_offset,
             accel_height: m.accel_height + e.accel_height_offset,
-            last: std::cell::Cell::new((f64::NAN, 0.0, 0.0, 0.0)),
+            last: std::cell::Cell::new((f64::NAN, (0.0, 0.0), 0.0, 0.0)),
         }
     }
 
-    fn mass(&self, tilt: f64) -> (f64, f64, f64) {
-        let (t, s, h3c, det) = self.last.get();
+    /// (sin, cos) of the tilt with its offset, the mass matrix's coupling term and its
+    /// determinant at `tilt` (the last ones kept: consecutive calls ask for the same tilt).
+    fn mass(&self, tilt: f64) -> ((f64, f64), f64, f64) {
+        let (t, sc, h3c, det) = self.last.get();
         if t == tilt {
-            return (s, h3c, det);
+            return (sc, h3c, det);
         }
-        let (s, c) = sin_cos(tilt + self.tilt_offset);
-        let h3c = self.h3 * c + self.j;
+        let sc = sin_cos(tilt + self.tilt_offset);
+        let h3c = self.h3 * sc.1 + self.j;
         let det = self.h1 * self.h2 - h3c * h3c;
-        self.last.set((tilt, s, h3c, det));
-        (s, h3c, det)
+        self.last.set((tilt, sc, h3c, det));
+        (sc, h3c, det)
+    }
+
+    /// The mass matrix at tilt `tilt`, held over one sample of a gear prediction (see
+    /// [`Bodies::acc_held`]).
+    pub(crate) fn hold(&self, tilt: f64) -> HeldMass {
+        let ((s, c), h3c, det) = self.mass(tilt);
+        HeldMass {
+            tilt,
+            s,
+            c,
+            h3c,
+            det,
+        }
+    }
+
+    /// [`Bodies::acc`] with the mass matrix held at `m` and the sine of the tilt linearised
+    /// about it, within one sample. A gear prediction evaluates the bodies six times a sample
+    /// for the contact's sake (the rigid one twice), while the tilt moves by about 1e-4 rad
+    /// in a sample: the accelerations are then within a few 1e-6 of the exact ones (the
+    /// mass matrix's cosine term is what is held), far below the sensors' noise, and the
+    /// mass matrix's terms did a fifth of the whole diagnosis's work.
+    #[inline]
+    pub(crate) fn acc_held(&self, m: &HeldMass, x: &[f64], tau: f64) -> (f64, f64) {
+        let s = m.s + m.c * (x[2] - m.tilt);
+        let r1 = tau + self.h3 * s * x[3] * x[3];
+        let r2 = -tau + self.a * s;
+        (
+            (self.h2 * r1 - m.h3c * r2) / m.det,
+            (-m.h3c * r1 + self.h1 * r2) / m.det,
+        )
     }
 
     /// (θ1'', θ2'') in state `x` ([θ1, θ1', θ2, θ2', …]) for wheel torque `tau`.
     pub(crate) fn acc(&self, x: &[f64], tau: f64) -> (f64, f64) {
-        let (s, h3c, det) = self.mass(x[2]);
+        let ((s, _), h3c, det) = self.mass(x[2]);
         let r1 = tau + self.h3 * s * x[3] * x[3];
         let r2 = -tau + self.a * s;
         (
@@ -293,8 +354,7 @@ impl Bodies {
         a: (f64, f64),
     ) -> [f64; 3] {
         let sc = if self.tilt_offset == 0.0 {
-            let (s, h3c, _) = self.mass(x[2]);
-            (s, (h3c - self.j) / self.h3)
+            self.mass(x[2]).0
         } else {
             sin_cos(x[2])
         };
@@ -347,15 +407,17 @@ pub fn predict_window(
     for k in i..end {
         let u = input.next(k);
         let tau_of = |x: &[f64; 4]| m.drive * u + Bodies::losses(e, m, x[1] - x[3], e.back_emf);
-        // Midpoint (RK2) step.
-        let (q1, q2) = body.acc(&x, tau_of(&x));
+        // Midpoint (RK2) step; the midpoint's mass matrix is the sample's (see
+        // `Bodies::acc_held`).
+        let mass = body.hold(x[2]);
+        let (q1, q2) = body.acc_held(&mass, &x, tau_of(&x));
         let xm = [
             x[0] + 0.5 * dt * x[1],
             x[1] + 0.5 * dt * q1,
             x[2] + 0.5 * dt * x[3],
             x[3] + 0.5 * dt * q2,
         ];
-        let (m1, m2) = body.acc(&xm, tau_of(&xm));
+        let (m1, m2) = body.acc_held(&mass, &xm, tau_of(&xm));
         x = [
             x[0] + dt * xm[1],
             x[1] + dt * m1,
@@ -403,6 +465,37 @@ mod tests {
             assert!((g / w - 1.0).abs() < 1e-12, "{g} vs {w}");
         }
         assert!((got.h2 / super::Nominal::new(&p).h2 - 1.0).abs() > 0.01);
+    }
+
+    #[test]
+    fn the_bodies_with_the_mass_matrix_held_over_a_sample_match_the_exact_ones() {
+        // Within a sample the tilt moves by about 1e-4 rad (0.1 rad/s): held at the sample's
+        // start, the accelerations stay within 1e-5 (relative) of the exact ones; a tilt 0.2
+        // rad away shows the hold is not a no-op.
+        let p = twip_model::Params::thesis();
+        let m = super::Nominal::new(&p);
+        for j in [0.0, 0.02] {
+            let e = crate::effects::EffectParams {
+                tilt_offset: 0.01,
+                ..Default::default()
+            };
+            let body = super::Bodies::new(&m, j, &e);
+            for tilt0 in [-0.05, 0.0, 0.03] {
+                let held = body.hold(tilt0);
+                for dt in [-2e-4, 1e-4, 3e-4] {
+                    let x = [0.0, 1.0, tilt0 + dt, 0.5];
+                    let (a, b) = (body.acc(&x, 0.7), body.acc_held(&held, &x, 0.7));
+                    assert!(
+                        (a.0 - b.0).abs() < 1e-5 * (1.0 + a.0.abs())
+                            && (a.1 - b.1).abs() < 1e-5 * (1.0 + a.1.abs()),
+                        "{a:?} {b:?}"
+                    );
+                }
+                let far = [0.0, 1.0, tilt0 + 0.2, 0.5];
+                let (a, b) = (body.acc(&far, 0.7), body.acc_held(&held, &far, 0.7));
+                assert!((a.1 - b.1).abs() > 1e-4, "{a:?} {b:?}");
+            }
+        }
     }
 
     #[test]

@@ -418,12 +418,16 @@ impl<'a> Stepwise<'a> {
                 kinds.iter().copied().filter(|n| *n != out.kind).collect();
             let mut e = accepted;
             unset(out, &mut e);
-            self.fitter.refit(&mut rest, &mut e, 1);
+            self.fitter.refit(&mut rest, &mut e, 2);
             let h = self.held(&e);
             if !self.significant(&h, &current) {
+                // Dropped: the rest re-fitted once more (effects that stood in for the one
+                // dropped move back along their shared valley: with a lag dropped for an
+                // input delay, a back-EMF of 0.757 went on to the truth's 0.8).
                 kinds = rest;
+                self.fitter.refit(&mut kinds, &mut e, 2);
                 accepted = e;
-                current = h;
+                current = self.held(&e);
                 if let Some(r) = results.get_mut(&out.kind) {
                     r.0.accepted = false;
                 }

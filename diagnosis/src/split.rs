@@ -17,7 +17,7 @@ pub(crate) struct Split {
 
 pub(crate) fn split(d: &Prepared, o: &Options, horizon: usize, stride: usize) -> Split {
     let block_len = ((o.block_s / d.dt).round() as usize).max(horizon + 2 * INIT_HALF_WIDTH + 1);
-    let mut id = vec![];
+    let mut id: Vec<Vec<usize>> = vec![];
     let mut held = vec![];
     let mut b = 0;
     let mut from = 0;
@@ -25,7 +25,9 @@ pub(crate) fn split(d: &Prepared, o: &Options, horizon: usize, stride: usize) ->
         let to = (from + block_len).min(d.len());
         let starts = window_starts(d, from, to, stride, horizon);
         if b % 2 == 0 {
-            id.extend(starts);
+            if !starts.is_empty() {
+                id.push(starts);
+            }
         } else if !starts.is_empty() {
             held.push(starts);
         }
@@ -35,7 +37,7 @@ pub(crate) fn split(d: &Prepared, o: &Options, horizon: usize, stride: usize) ->
     // Windows beyond these counts add little information (they overlap) and only cost time:
     // keep the fit's cost independent of the log's length.
     Split {
-        id: thin(id, MAX_ID_WINDOWS),
+        id: thin_blocks(id, MAX_ID_WINDOWS),
         heldout_blocks: held
             .into_iter()
             .map(|b| thin(b, MAX_BLOCK_WINDOWS))
@@ -44,8 +46,36 @@ pub(crate) fn split(d: &Prepared, o: &Options, horizon: usize, stride: usize) ->
     }
 }
 
-const MAX_ID_WINDOWS: usize = 200;
+const MAX_ID_WINDOWS: usize = 160;
 const MAX_BLOCK_WINDOWS: usize = 15;
+
+/// Whole blocks, spread evenly over the log, so that at most `max` windows remain (at least
+/// one block): the backlash observer then runs over the blocks kept only, where thinning
+/// the windows of every block would leave it running over all of them.
+pub(crate) fn thin_blocks(blocks: Vec<Vec<usize>>, max: usize) -> Vec<usize> {
+    let total: usize = blocks.iter().map(Vec::len).sum();
+    if total <= max {
+        return blocks.into_iter().flatten().collect();
+    }
+    let per_block = total.div_ceil(blocks.len());
+    let keep = (max / per_block).clamp(1, blocks.len());
+    let n = blocks.len();
+    let chosen: std::collections::BTreeSet<usize> = (0..keep)
+        .map(|j| {
+            if keep == 1 {
+                n / 2
+            } else {
+                (j * (n - 1) + (keep - 1) / 2) / (keep - 1)
+            }
+        })
+        .collect();
+    blocks
+        .into_iter()
+        .enumerate()
+        .filter(|(b, _)| chosen.contains(b))
+        .flat_map(|(_, w)| w)
+        .collect()
+}
 
 /// Every k-th element so that at most `max` remain.
 pub(crate) fn thin(v: Vec<usize>, max: usize) -> Vec<usize> {
@@ -119,11 +149,16 @@ pub(crate) fn too_short(d: &Prepared, o: &Options, sp: &Split) -> String {
 
 #[cfg(test)]
 mod tests {
-    use super::thin;
+    use super::{thin, thin_blocks};
 
     #[test]
     fn thinning_keeps_every_kth() {
         assert_eq!(thin((0..10).collect(), 3), vec![0, 4, 8]);
+        // Whole blocks, the first and the last among them.
+        let blocks: Vec<Vec<usize>> = (0..7).map(|b| vec![10 * b, 10 * b + 1]).collect();
+        assert_eq!(thin_blocks(blocks.clone(), 6), vec![0, 1, 30, 31, 60, 61]);
+        assert_eq!(thin_blocks(blocks.clone(), 14).len(), 14);
+        assert_eq!(thin_blocks(blocks, 1), vec![30, 31]);
         assert_eq!(thin(vec![1, 2], 5), vec![1, 2]);
     }
 }
