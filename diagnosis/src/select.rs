@@ -58,6 +58,10 @@ pub(crate) struct Stepwise<'a> {
     fits_done: usize,
 }
 
+/// Backward elimination re-fits the rest a second time when taking an effect out raised the
+/// held-out error by less than this factor.
+const BACKWARD_SECOND_PASS: f64 = 1.05;
+
 impl<'a> Stepwise<'a> {
     #[allow(clippy::too_many_arguments)]
     pub(crate) fn new(
@@ -418,8 +422,16 @@ impl<'a> Stepwise<'a> {
                 kinds.iter().copied().filter(|n| *n != out.kind).collect();
             let mut e = accepted;
             unset(out, &mut e);
-            self.fitter.refit(&mut rest, &mut e, 2);
-            let h = self.held(&e);
+            self.fitter.refit(&mut rest, &mut e, 1);
+            let mut h = self.held(&e);
+            // The rest may need a second pass to move back along a valley they share with
+            // the effect taken out (a lag taken out for an input delay: one pass left the
+            // back-EMF at 0.605 for a truth of 0.8 and kept the lag); worth it only when the
+            // loss is small already.
+            if self.significant(&h, &current) && h.0 < BACKWARD_SECOND_PASS * current.0 {
+                self.fitter.refit(&mut rest, &mut e, 1);
+                h = self.held(&e);
+            }
             if !self.significant(&h, &current) {
                 // Dropped: the rest re-fitted once more (effects that stood in for the one
                 // dropped move back along their shared valley: with a lag dropped for an
