@@ -187,14 +187,16 @@ impl<'a> Stepwise<'a> {
         let mut sel = self.select(self.start, vec![], progress);
         // Effects that only show together: a gear gap's rotor flies damped by the motors'
         // back-EMF (J/b ≈ 20 ms on the thesis's robot), so on a robot with both neither alone
-        // explains the log, and back-EMF alone ends on its bound. When back-EMF was not
-        // accepted and the accepted effects removed less than half of a clear held-out gap
-        // above the noise floor (more than half the floor again), the selection is run again
-        // from the motors' own back-EMF (count·Kt·Ke/R of the parameter file) and kept if it
-        // is a significant held-out gain.
+        // explains the log, and back-EMF alone ends on its bound. When the accepted effects
+        // removed less than half of a clear held-out gap above the noise floor (more than
+        // half the floor again), the selection is run again from the motors' own back-EMF
+        // (count·Kt·Ke/R of the parameter file) and kept if it is a significant held-out
+        // gain. Also when back-EMF was among them: accepted after an actuator lag, at 0.54
+        // for a truth of 0.74, it left no room for the gap (the simulator's back-EMF +
+        // backlash log, seed 1), while from the motors' value the gap is found.
         let excess = self.nominal.0 - self.floor;
         let removed = (self.nominal.0 - sel.current.0) / excess.max(1e-12);
-        if excess > 0.5 * self.floor && removed < 0.5 && !sel.kinds.contains(&EffectKind::BackEmf) {
+        if excess > 0.5 * self.floor && removed < 0.5 {
             let bemf = self.fitter.candidate(EffectKind::BackEmf);
             let mut start = self.start;
             (bemf.set)(&mut start, motor_back_emf(params).clamp(bemf.lo, bemf.hi));

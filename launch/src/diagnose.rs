@@ -168,10 +168,17 @@ pub fn self_check(
     if let Some(c) = case
         && !selfcheck::ALL_CASES.contains(&c)
     {
+        let extra = if selfcheck::EXTRA_CASES.is_empty() {
+            String::new()
+        } else {
+            format!(
+                " (and, by name only, {})",
+                selfcheck::EXTRA_CASES.join(", ")
+            )
+        };
         return Err(Failure::bad_input(format!(
-            "unknown self-check case `{c}`; allowed: {} (and, by name only, {})",
+            "unknown self-check case `{c}`; allowed: {}{extra}",
             selfcheck::cases().join(", "),
-            selfcheck::EXTRA_CASES.join(", ")
         )));
     }
     let results = selfcheck::self_check(

@@ -367,8 +367,8 @@ fn diagnose_log(log: &RunLog, options: &Options) -> Result<Report, String> {
 }
 
 /// Cases run only when asked for by name (`--case`): not yet passing on every seed (see
-/// README). `back_emf+backlash` passes on the independent generator, not on the simulator.
-pub const EXTRA_CASES: [&str; 1] = ["back_emf+backlash"];
+/// README). None since `back_emf+backlash` passes on every seed of both generators.
+pub const EXTRA_CASES: [&str; 0] = [];
 
 /// Every case, in the order their sizes are drawn (and their pushes seeded), which is also
 /// the order they run and are listed in: a case's sizes do not depend on which others run.
