@@ -94,9 +94,10 @@ pub(crate) fn minimise_with(
 }
 
 /// Nelder–Mead's simplex search from `x0` (initial simplex: `x0` and one step `steps[i]`
-/// along each coordinate), at most `max_evals` evaluations of `f`; the best point and its
-/// value. It follows a narrow valley that lies across the coordinates, where coordinate
-/// steps stall.
+/// along each coordinate), about `max_evals` evaluations of `f` (a last shrink can add up to
+/// n − 1 more); the best point and its value. It follows a narrow valley that lies across
+/// the coordinates, where coordinate steps stall. A value that is not a number counts as
+/// infinite.
 pub(crate) fn nelder_mead(
     f: &mut dyn FnMut(&[f64]) -> f64,
     x0: &[f64],
@@ -105,6 +106,10 @@ pub(crate) fn nelder_mead(
     max_evals: usize,
 ) -> (Vec<f64>, f64) {
     let n = x0.len();
+    let mut f = |x: &[f64]| {
+        let v = f(x);
+        if v.is_nan() { f64::INFINITY } else { v }
+    };
     let mut pts: Vec<(Vec<f64>, f64)> = vec![(x0.to_vec(), f0)];
     let mut evals = 0;
     for i in 0..n {
@@ -117,7 +122,7 @@ pub(crate) fn nelder_mead(
     while evals + 2 <= max_evals {
         pts.sort_by(|a, b| a.1.total_cmp(&b.1));
         let (best, worst) = (pts[0].1, pts[n].1);
-        if worst - best <= 1e-4 * best.abs() {
+        if worst - best <= 1e-4 * best.abs() + 1e-12 {
             break;
         }
         let centroid: Vec<f64> = (0..n)
@@ -522,7 +527,7 @@ mod tests {
         let start = [-1.0, -0.9];
         let f0 = f(&start);
         let (x, fx) = nelder_mead(&mut f, &start, f0, &[0.2, 0.2], 200);
-        assert!(evals <= 201, "{evals} evaluations");
+        assert!(evals <= 1 + 200 + 1, "{evals} evaluations");
         assert!(
             fx < 1e-6 && (x[0] - 1.0).abs() < 1e-2 && (x[1] - 1.0).abs() < 1e-2,
             "{x:?} {fx}"

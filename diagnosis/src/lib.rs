@@ -175,9 +175,10 @@ pub fn diagnose(
     let gap_before_corrected = corrected(&nominal);
     let gap_after_corrected = corrected(&accepted);
     // The residual tests keep the observer's rotor start: they look at windows every
-    // 50 ms over the whole log, and correcting each one's rotor would triple the time of a
-    // backlash log's diagnosis. A gap left by a misplaced rotor is above the floor by more
-    // than the tests' threshold anyway (see `assess::verdict`).
+    // 50 ms over the whole log, and correcting each one's rotor took 2.3 s of a 60 s
+    // backlash log's diagnosis. Their whiteness then still sees the misplaced rotor's
+    // impacts, which can call a gap fit unexplained when its corrected gap is within
+    // 5–20 % above the floor (see `assess::verdict`).
     let residuals = assess::residual_tests(&projection, &pred, &accepted, horizon);
     let residuals_nominal = assess::residual_tests(&projection, &pred, &nominal, horizon);
     let floors: [f64; 3] = [0, 1, 2].map(|i| d.noise[i] / d.std[i]);

@@ -44,7 +44,9 @@ pub enum RotorStart {
 
 /// The rotor starts tried besides the observer's ([`RotorStart::Corrected`]): the gap at
 /// these fractions of its half-width, each at the observer's gap rate and at rest on the
-/// wheel, and the observer's place at rest.
+/// wheel, and the observer's place at rest. The best is then refined in three rounds, with
+/// steps of a quarter, an eighth and a sixteenth of the half-width in the place and 0.2,
+/// 0.1 and 0.05 rad/s in the rate (the first round's places can repeat the grid's).
 pub const ROTOR_STARTS: [f64; 9] = [-1.0, -0.75, -0.5, -0.25, 0.0, 0.25, 0.5, 0.75, 1.0];
 /// The grid's step, in half-widths of the gap.
 const ROTOR_STARTS_STEP: f64 = 0.25;
@@ -166,10 +168,9 @@ impl InitProjection {
             |rotor: [f64; 2], buf: &mut Vec<[f64; 3]>, best: &mut (f64, [f64; 2])| {
                 trial.clear();
                 p.window_with_rotor(e, i, sens.s.len(), rotor, Some(&mut trial));
-                // A prediction that diverged stops early: it is no candidate.
-                if trial.len() != buf.len() {
-                    return;
-                }
+                // A prediction that diverged (it stops early, its last residual not finite)
+                // costs infinity in `correct`: never the best, and any start that does not
+                // diverge beats an observer's start that did.
                 let c = Self::correct(&self.w, sens, &mut trial);
                 if c < best.0 {
                     *best = (c, rotor);
@@ -199,7 +200,8 @@ impl InitProjection {
     }
 
     /// Corrects the residuals `buf` of a window in place for the best initial state of the
-    /// bodies; returns the projected cost.
+    /// bodies; returns the projected cost, infinite for a prediction that diverged (its
+    /// residuals are not finite; `max` would otherwise turn the NaN into a cost of 0).
     fn correct(w: &[f64; 3], sens: &Sensitivity, buf: &mut [[f64; 3]]) -> f64 {
         let mut b = nalgebra::Vector4::<f64>::zeros();
         let mut c = 0.0;
@@ -215,7 +217,12 @@ impl InitProjection {
                 r[k] -= fit[k];
             }
         }
-        (c - b.dot(&dx)).max(0.0)
+        let cost = c - b.dot(&dx);
+        if cost.is_finite() {
+            cost.max(0.0)
+        } else {
+            f64::INFINITY
+        }
     }
 
     /// The projected cost of one window and its corrected residuals' squares per signal

@@ -196,8 +196,12 @@ impl<'a> Stepwise<'a> {
         // backlash log, seed 1), while from the motors' value the gap is found.
         let excess = self.nominal.0 - self.floor;
         let removed = (self.nominal.0 - sel.current.0) / excess.max(1e-12);
-        if excess > 0.5 * self.floor && removed < 0.5 {
-            let bemf = self.fitter.candidate(EffectKind::BackEmf);
+        // A damping known before the log takes back-EMF out of the library: no restart then.
+        let bemf = self.lib.iter().find(|c| c.kind == EffectKind::BackEmf);
+        if let Some(bemf) = bemf
+            && excess > 0.5 * self.floor
+            && removed < 0.5
+        {
             let mut start = self.start;
             (bemf.set)(&mut start, motor_back_emf(params).clamp(bemf.lo, bemf.hi));
             let again = self.select(start, vec![bemf.kind], progress);

@@ -49,16 +49,18 @@ pub(crate) fn split(d: &Prepared, o: &Options, horizon: usize, stride: usize) ->
 const MAX_ID_WINDOWS: usize = 160;
 const MAX_BLOCK_WINDOWS: usize = 15;
 
-/// Whole blocks, spread evenly over the log, so that at most `max` windows remain (at least
-/// one block): the backlash observer then runs over the blocks kept only, where thinning
-/// the windows of every block would leave it running over all of them.
+/// Whole blocks, spread evenly over the log, so that at most `max` windows remain: the
+/// backlash observer then runs over the blocks kept only, where thinning the windows of
+/// every block would leave it running over all of them. At least three blocks (the
+/// confidence intervals cluster by block), their windows thinned too if they still hold
+/// more than `max` (uneven or very long blocks).
 pub(crate) fn thin_blocks(blocks: Vec<Vec<usize>>, max: usize) -> Vec<usize> {
     let total: usize = blocks.iter().map(Vec::len).sum();
     if total <= max {
         return blocks.into_iter().flatten().collect();
     }
     let per_block = total.div_ceil(blocks.len());
-    let keep = (max / per_block).clamp(1, blocks.len());
+    let keep = (max / per_block).clamp(3.min(blocks.len()), blocks.len());
     let n = blocks.len();
     let chosen: std::collections::BTreeSet<usize> = (0..keep)
         .map(|j| {
@@ -69,12 +71,13 @@ pub(crate) fn thin_blocks(blocks: Vec<Vec<usize>>, max: usize) -> Vec<usize> {
             }
         })
         .collect();
-    blocks
+    let kept = blocks
         .into_iter()
         .enumerate()
         .filter(|(b, _)| chosen.contains(b))
         .flat_map(|(_, w)| w)
-        .collect()
+        .collect();
+    thin(kept, max)
 }
 
 /// Every k-th element so that at most `max` remain.
@@ -158,7 +161,16 @@ mod tests {
         let blocks: Vec<Vec<usize>> = (0..7).map(|b| vec![10 * b, 10 * b + 1]).collect();
         assert_eq!(thin_blocks(blocks.clone(), 6), vec![0, 1, 30, 31, 60, 61]);
         assert_eq!(thin_blocks(blocks.clone(), 14).len(), 14);
-        assert_eq!(thin_blocks(blocks, 1), vec![30, 31]);
+        // At least three blocks, their windows thinned when they hold more than asked for.
+        assert_eq!(thin_blocks(blocks, 1), vec![0]);
+        let uneven: Vec<Vec<usize>> = (0..7)
+            .map(|b| {
+                (0..if b % 2 == 0 { 60 } else { 10 })
+                    .map(|i| 100 * b + i)
+                    .collect()
+            })
+            .collect();
+        assert!(thin_blocks(uneven, 100).len() <= 100);
         assert_eq!(thin(vec![1, 2], 5), vec![1, 2]);
     }
 }
