@@ -121,8 +121,18 @@ fn every_injected_sensor_fault_ends_in_a_safe_controller_and_0_v() {
         );
         let csv = dir.join(format!("{name}.csv"));
         let (out, s) = launch(&file, &["--record", csv.to_str().unwrap()], &dir, &name);
-        assert!(out.status.success(), "{name}: {}", text(&out));
+        // A run that went safe is no success: exit 4, and the first line says so.
+        assert_eq!(out.status.code(), Some(4), "{name}: {}", text(&out));
         assert_eq!(s.outcome, Outcome::Completed, "{name}: {s:#?}");
+        assert_eq!(s.exit_code, 4, "{name}");
+        assert_eq!(s.went_safe_at_s, Some(safe_by_s), "{name}");
+        assert!(
+            String::from_utf8_lossy(&out.stdout).starts_with(&format!(
+                "twip: WENT SAFE at {safe_by_s:.3} s ({channel} failing"
+            )),
+            "{name}: {}",
+            text(&out)
+        );
         let estimator = s.components.iter().find(|c| c.role == "estimator").unwrap();
         assert!(estimator.faults > 0, "{name}: {s:#?}");
         // The summary names the channel and when the estimator went safe.

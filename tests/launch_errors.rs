@@ -510,7 +510,7 @@ fn the_robot_and_the_emulated_devices_are_refused_where_they_cannot_work() {
     let file = dir.join("sys.toml");
     std::fs::write(
         &file,
-        emulated.replace("/tmp/twip-emulated-robot/pwm", "/sys/class/pwm"),
+        emulated.replace("$RUN_DIR/devices/pwm", "/sys/class/pwm"),
     )
     .unwrap();
     let out = twip().arg("launch").arg(&file).output().unwrap();

@@ -112,8 +112,11 @@ fn mock_estimator_and_scripted_controller_run_the_same_pipeline() {
     )
     .unwrap();
     let (out, s) = launch(&file, &[], &dir, "m");
-    assert!(out.status.success(), "{}", text(&out));
+    // The run completed, and it says the robot fell: exit 3.
+    assert_eq!(out.status.code(), Some(3), "{}", text(&out));
+    assert_eq!(s.outcome, Outcome::Completed, "{s:#?}");
     assert!(s.max_abs_tilt_rad.unwrap() > 0.6, "it must fall: {s:#?}");
+    assert!(s.fell_at_s.is_some(), "{s:#?}");
     assert!(s.disarm_events.unwrap() >= 1, "{s:#?}");
     // The step was commanded, then cut to zero when the robot fell.
     assert!((s.max_abs_torque_nm.unwrap() - 0.3).abs() < 1e-12, "{s:#?}");
@@ -195,7 +198,8 @@ fn a_crashed_component_stops_the_run_is_named_and_the_others_stop_cleanly() {
     assert_eq!(motor.exit, "exit status: 0", "{motor:#?}");
     assert!(motor.reported && motor.cycles > 0);
     // What the killed one would have reported is said to be missing, not printed as zeros;
-    // the figures that do not depend on it are there.
+    // the figures that do not depend on it are there (the largest torque the motor output
+    // acted on is the motor's own record).
     assert!(
         s.missing
             .iter()
@@ -203,10 +207,9 @@ fn a_crashed_component_stops_the_run_is_named_and_the_others_stop_cleanly() {
         "{:?}",
         s.missing
     );
-    assert!(s.max_abs_torque_nm.is_none(), "{s:#?}");
+    assert!(s.max_abs_torque_nm.is_some(), "{s:#?}");
     assert!(s.cycles.unwrap() > 0, "the plant's report is there");
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(stdout.contains("max |τ| commanded n/a"), "{stdout}");
     assert!(stdout.contains("missing   controller#0"), "{stdout}");
 }
 
@@ -389,7 +392,7 @@ fn a_killed_motor_output_leaves_the_bridges_off() {
                 .map(|c| c.split(|b| *b == 0).any(|a| a == b"motor"))
                 .unwrap_or(false)
         };
-        let driving = std::fs::read_to_string(&enable).unwrap_or_default() == "1";
+        let driving = std::fs::read_to_string(&enable).unwrap_or_default().trim() == "1";
         if driving {
             motor = kids
                 .split_whitespace()
@@ -405,8 +408,16 @@ fn a_killed_motor_output_leaves_the_bridges_off() {
     assert!(!out.status.success(), "{}", text(&out));
     for ch in 0..2 {
         let c = root.join(format!("pwmchip0/pwm{ch}"));
-        assert_eq!(std::fs::read_to_string(c.join("enable")).unwrap(), "0");
-        assert_eq!(std::fs::read_to_string(c.join("duty_cycle")).unwrap(), "0");
+        assert_eq!(
+            std::fs::read_to_string(c.join("enable")).unwrap().trim(),
+            "0"
+        );
+        assert_eq!(
+            std::fs::read_to_string(c.join("duty_cycle"))
+                .unwrap()
+                .trim(),
+            "0"
+        );
     }
 }
 
@@ -432,7 +443,8 @@ fn the_real_motor_output_drives_fake_pwm_channels_and_ends_disabled() {
     // Both motors, every command.
     assert!(d.duty_writes >= 2 * 4_990, "{d:#?}");
     assert!(d.max_duty_ns > 0 && d.max_duty_ns <= 50_000, "{d:#?}");
-    let read = |p: std::path::PathBuf| std::fs::read_to_string(p).unwrap();
+    // The files outside sysfs hold each value padded to a fixed length (see AttributeFile).
+    let read = |p: std::path::PathBuf| std::fs::read_to_string(p).unwrap().trim().to_string();
     for ch in 0..2 {
         let c = root.join(format!("pwmchip0/pwm{ch}"));
         assert_eq!(read(c.join("period")), "50000");
@@ -452,9 +464,10 @@ fn the_real_sensor_reads_fake_devices_on_its_own_clock_and_flags_a_rail() {
     let dir = scratch("iio");
     let adc = dir.join("iio/iio:device0");
     std::fs::create_dir_all(&adc).unwrap();
-    // The thesis's neutral voltages would do; any in-range values show the data flow.
-    for k in 0..3 {
-        std::fs::write(adc.join(format!("in_voltage{k}_raw")), "32768\n").unwrap();
+    // An upright robot at rest, as the parameter file has it: accelerometer x and the gyro at
+    // their neutral 2.5 V, y at its 1 g 3.5 V (raw = V over the 76.3 µV step).
+    for (k, raw) in [(0, "32768"), (1, "45875"), (2, "32768")] {
+        std::fs::write(adc.join(format!("in_voltage{k}_raw")), format!("{raw}\n")).unwrap();
     }
     std::fs::write(adc.join("in_voltage_scale"), "0.0762939453125\n").unwrap();
     for c in 0..2 {
@@ -495,21 +508,24 @@ fn the_real_sensor_reads_fake_devices_on_its_own_clock_and_flags_a_rail() {
     // A disconnected gyro reads beyond the ADC's range: flagged, never a number downstream.
     std::fs::write(adc.join("in_voltage2_raw"), "65535\n").unwrap();
     let (out, s) = launch(&launch_file, &[], &dir, "rail");
-    assert!(out.status.success(), "{}", text(&out));
+    // Every sample flagged: the loop goes safe (0 V from then on), and the run says so.
+    assert_eq!(out.status.code(), Some(4), "{}", text(&out));
+    assert_eq!(s.outcome, Outcome::Completed, "{s:#?}");
     let sensor = role(&s, "sensor");
     assert!(sensor.faults > 0, "{sensor:#?}");
     assert_eq!(sensor.faults, sensor.cycles, "every sample flagged");
 }
 
-/// `launch/hardware_emulated.toml` with its devices in `dir` instead of /tmp.
+/// `launch/hardware_emulated.toml` with its devices in `dir` instead of the run directory
+/// (which goes with the launch), so that a test can read them after it.
 fn emulated_robot_launch(dir: &Path) -> std::path::PathBuf {
     let text = std::fs::read_to_string("launch/hardware_emulated.toml").unwrap();
-    assert!(text.contains("/tmp/twip-emulated-robot"));
+    assert!(text.contains("\"$RUN_DIR/devices/"));
     let file = dir.join("emulated.toml");
     let devices = dir.join("devices");
     std::fs::write(
         &file,
-        text.replace("/tmp/twip-emulated-robot", &devices.display().to_string()),
+        text.replace("$RUN_DIR/devices", &devices.display().to_string()),
     )
     .unwrap();
     file
@@ -547,7 +563,12 @@ fn the_real_drivers_balance_the_robot_on_devices_the_plant_emulates() {
     assert!(push.settle_time_s.is_some(), "{push:?}");
     let pwm = dir.join("devices/pwm/pwmchip0");
     for ch in 0..2 {
-        let read = |f: &str| std::fs::read_to_string(pwm.join(format!("pwm{ch}/{f}"))).unwrap();
+        let read = |f: &str| {
+            std::fs::read_to_string(pwm.join(format!("pwm{ch}/{f}")))
+                .unwrap()
+                .trim()
+                .to_string()
+        };
         assert_eq!(
             (read("enable"), read("duty_cycle")),
             ("0".into(), "0".into())
@@ -560,6 +581,63 @@ fn the_real_drivers_balance_the_robot_on_devices_the_plant_emulates() {
     assert_ne!(
         s.trajectory_digest, mock.trajectory_digest,
         "the drivers were in the loop"
+    );
+}
+
+/// Two launches of the shipped emulated robot at once (a user's two terminals, or a run
+/// beside the test suite): each has its own device tree in its own run directory, so both
+/// balance, neither sees a fault, both repeat the same trajectory, and neither leaves its tree
+/// behind. With one fixed tree they shared files, both fell and both said "completed".
+#[test]
+fn two_emulated_robots_at_once_keep_their_own_devices() {
+    let dir = scratch("emulated_twice");
+    let file = Path::new("launch/hardware_emulated.toml");
+    let (a, b) = (
+        Running::start(file, &[], &dir, "a"),
+        Running::start(file, &[], &dir, "b"),
+    );
+    let (pa, pb) = (a.pid(), b.pid());
+    let ((out_a, sa), (out_b, sb)) = (a.finish(), b.finish());
+    for (out, s) in [(&out_a, &sa), (&out_b, &sb)] {
+        assert!(out.status.success(), "{}", text(out));
+        assert_eq!(s.exit_code, 0, "{s:#?}");
+        assert_eq!(s.faults, 0, "{s:#?}");
+        assert!(
+            s.fell_at_s.is_none() && s.max_abs_tilt_rad.unwrap() < 0.05,
+            "{s:#?}"
+        );
+    }
+    assert_eq!(sa.trajectory_digest, sb.trajectory_digest);
+    for pid in [pa, pb] {
+        assert_eq!(leftovers(pid), Vec::<String>::new(), "launch {pid}");
+    }
+}
+
+/// A robot that falls is no success: the first line says when, the exit code is 3, and a
+/// script can tell it from a good run (0), a failed one (1) and one that went safe (4).
+#[test]
+fn a_fallen_robot_exits_3_and_says_when_it_fell() {
+    let dir = scratch("fallen");
+    let base = std::fs::read_to_string("launch/lockstep.toml").unwrap();
+    // A push no controller within 2.5 N·m recovers from.
+    let file = dir.join("fall.toml");
+    std::fs::write(
+        &file,
+        base.replace("torque_nm = 1.5", "torque_nm = 12.0")
+            .replace("duration_s = 10.0", "duration_s = 5.0"),
+    )
+    .unwrap();
+    let (out, s) = launch(&file, &[], &dir, "fall");
+    assert_eq!(out.status.code(), Some(3), "{}", text(&out));
+    assert_eq!(s.outcome, Outcome::Completed, "{s:#?}");
+    assert_eq!(s.exit_code, 3);
+    let fell = s.fell_at_s.expect("it fell");
+    assert!(fell > 3.0 && fell < 4.0, "{s:#?}");
+    assert_eq!(s.disarm_events, Some(1), "{s:#?}");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        stdout.starts_with(&format!("twip: FELL at {fell:.3} s")) && stdout.contains("(exit 3)"),
+        "{stdout}"
     );
 }
 
@@ -602,6 +680,11 @@ fn the_emulated_robot_has_the_robots_wiring() {
     let mut m = wheels_up.motor.clone();
     m.hbridge.as_mut().unwrap().dry_run = true;
     assert_eq!(robot.motor, m);
+    // The emulated robot held still for calibration: the emulated robot's devices and wiring.
+    let still = parse("launch/hardware_emulated_still.toml");
+    assert_eq!(still.sensor, emulated.sensor);
+    assert_eq!(still.motor, emulated.motor);
+    assert!(still.plant.wheels_up && still.plant.emulate_devices);
 }
 
 /// A fake robot in `dir/devices`: the IMU upright and still (the thesis's neutral voltages at
@@ -697,15 +780,20 @@ fn the_robot_runs_without_a_simulator_for_its_duration() {
     assert!(stdout.contains("on the robot"), "{stdout}");
     for ch in 0..2 {
         let c = root.join(format!("pwm/pwmchip0/pwm{ch}"));
-        assert_eq!(std::fs::read_to_string(c.join("duty_cycle")).unwrap(), "");
+        assert_eq!(
+            std::fs::read_to_string(c.join("duty_cycle"))
+                .unwrap()
+                .trim(),
+            ""
+        );
     }
 }
 
-/// `twip calibrate sensors` on a fake tree (the IMU at rest at its raw values): the
-/// parameter file it writes has the voltages the ADC reads, loads, and keeps every other
-/// line; a second run without --force refuses to replace it.
+/// `twip calibrate sensors` on a fake tree whose files nobody writes (the IMU's raw values
+/// never move): every channel is named frozen and nothing is written (it used to write a
+/// gyro noise of 0.000000 without a word).
 #[test]
-fn calibrating_the_sensors_writes_the_neutral_voltages_into_a_parameter_file() {
+fn calibrating_a_device_tree_nobody_writes_is_refused_by_channel() {
     let dir = scratch("calibrate");
     let root = dir.join("devices");
     let adc = root.join("iio/iio:device0");
@@ -739,31 +827,94 @@ fn calibrating_the_sensors_writes_the_neutral_voltages_into_a_parameter_file() {
             .output()
             .unwrap()
     };
+    // A fake ADC nobody writes never moves: frozen, refused by channel, nothing written.
     let out = calibrate();
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out));
+    let err = String::from_utf8_lossy(&out.stderr);
+    for ch in ["accelerometer x", "accelerometer y", "gyro"] {
+        assert!(err.contains(&format!("the {ch} (changed in 0 of")), "{err}");
+    }
+    assert!(!out_file.exists());
+}
+
+/// The emulated robot held still (`launch/hardware_emulated_still.toml`, running): the
+/// calibration reads its devices in the launch's own run directory and gives back the
+/// sensor model's neutral voltages and noise, the parameter file's own values; the rest of
+/// the file is kept, and a second run refuses to replace it. Without a running launch of the
+/// file, it says to start one.
+#[test]
+fn calibrating_the_emulated_robot_gives_back_the_sensor_models_values() {
+    let dir = scratch("calibrate_emulated");
+    let file = Path::new("launch/hardware_emulated_still.toml");
+    let out_file = dir.join("my_robot.toml");
+    let calibrate = || {
+        twip()
+            .args(["calibrate", "sensors"])
+            .arg(file)
+            .args(["--seconds", "2", "--out"])
+            .arg(&out_file)
+            .env("TMPDIR", &*dir)
+            .output()
+            .unwrap()
+    };
+    let out = calibrate();
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("Start `twip launch"),
+        "{}",
+        text(&out)
+    );
+    let mut launch = twip()
+        .arg("launch")
+        .arg(file)
+        .arg("--quiet")
+        .env("TMPDIR", &*dir)
+        .spawn()
+        .unwrap();
+    // Its run directory (and devices) are there once the launch has started.
+    let run = dir.join(format!("twip-{}", launch.id()));
+    for _ in 0..500 {
+        if run.join("launch.json").exists() {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let out = calibrate();
+    // SAFETY: a signal to our own child.
+    unsafe { libc::kill(launch.id() as i32, libc::SIGINT) };
+    launch.wait().unwrap();
     assert!(out.status.success(), "{}", text(&out));
     let written = std::fs::read_to_string(&out_file).unwrap();
     let p = twip_model::params::Params::from_toml_str(&written, "my_robot.toml").unwrap();
-    let close = |a: f64, b: f64| (a - b).abs() < 1e-6;
-    assert!(
-        close(p.sensors.accel_x_neutral_v, 8190.0 * 0.305e-3),
-        "{written}"
-    );
-    assert!(
-        close(p.sensors.accel_y_at_rest_v, 11490.0 * 0.305e-3),
-        "{written}"
-    );
-    assert!(
-        close(p.sensors.gyro_neutral_v, 8132.0 * 0.305e-3),
-        "{written}"
-    );
-    // Not one step of noise on a fake still ADC.
-    assert_eq!(p.sensors.gyro_noise_v, 0.0);
-    // The rest of the file is the thesis's, comments and all.
-    assert_eq!(p.body, twip_model::params::Params::thesis().body);
+    let thesis = twip_model::params::Params::thesis();
+    let (got, want) = (&p.sensors, &thesis.sensors);
+    for (name, g, w) in [
+        (
+            "accel_x_neutral_v",
+            got.accel_x_neutral_v,
+            want.accel_x_neutral_v,
+        ),
+        (
+            "accel_y_at_rest_v",
+            got.accel_y_at_rest_v,
+            want.accel_y_at_rest_v,
+        ),
+        ("gyro_neutral_v", got.gyro_neutral_v, want.gyro_neutral_v),
+    ] {
+        assert!((g - w).abs() < 1e-3, "{name}: {g} against {w}\n{written}");
+    }
+    for (name, g, w) in [
+        ("gyro_noise_v", got.gyro_noise_v, want.gyro_noise_v),
+        ("accel_noise_v", got.accel_noise_v, want.accel_noise_v),
+    ] {
+        assert!(
+            (g / w - 1.0).abs() < 0.15,
+            "{name}: {g} against {w}\n{written}"
+        );
+    }
+    assert_eq!(p.body, thesis.body);
     assert!(written.contains("# Table A.3 and §6.3."), "{written}");
     assert!(written.contains("twip calibrate sensors"), "{written}");
-    let table = String::from_utf8_lossy(&out.stdout);
-    assert!(table.contains("| gyro | 2.4803 |"), "{table}");
     let again = calibrate();
     assert_eq!(again.status.code(), Some(2));
     assert!(
@@ -805,7 +956,10 @@ fn the_wheels_up_robot_drives_the_bridges_with_the_chirp_and_logs_it() {
     assert!(max > 1.0 && max < 3.2, "largest voltage {max}");
     for ch in 0..2 {
         let c = root.join(format!("pwm/pwmchip0/pwm{ch}"));
-        assert_eq!(std::fs::read_to_string(c.join("enable")).unwrap(), "0");
+        assert_eq!(
+            std::fs::read_to_string(c.join("enable")).unwrap().trim(),
+            "0"
+        );
     }
     // The fake counters never moved while the bridges were driven: named.
     assert_eq!(
@@ -818,8 +972,14 @@ fn the_wheels_up_robot_drives_the_bridges_with_the_chirp_and_logs_it() {
         text(&out)
     );
     // The left motor forward, the right reversed (mounted mirrored).
-    assert_eq!(std::fs::read_to_string(root.join("gpio0")).unwrap(), "1");
-    assert_eq!(std::fs::read_to_string(root.join("gpio1")).unwrap(), "0");
+    assert_eq!(
+        std::fs::read_to_string(root.join("gpio0")).unwrap().trim(),
+        "1"
+    );
+    assert_eq!(
+        std::fs::read_to_string(root.join("gpio1")).unwrap().trim(),
+        "0"
+    );
 }
 
 /// Ctrl-C during `twip bench` stops the whole bench, not only the launch going on, and the

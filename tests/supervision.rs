@@ -43,7 +43,7 @@ fn scheduled_swaps_keep_the_robot_upright_add_no_torque_step_and_repeat_bit_for_
         (2000, "controller#1 real (pole_placement)"),
         (4000, "estimator#1 mock"),
         (6000, "controller#2 real (lqr)"),
-        (8000, "estimator#2 real (kalman)"),
+        (8000, "estimator#2 real (full_state_kalman)"),
     ];
     let (_, _, normal_max) = {
         let [p50, p99, max] = a.torque_steps_nm.expect("the motor output reported");
@@ -74,6 +74,11 @@ fn scheduled_swaps_keep_the_robot_upright_add_no_torque_step_and_repeat_bit_for_
         let d = (torque[cycle] - torque[cycle - 1]).abs();
         assert!(d < 1e-9, "logged step {d} at cycle {cycle}");
     }
+    // The summary's largest torque is the largest the loop acted on, the logged one: the
+    // standby instances' warm-ups (each swap's new controller computes on the live inputs
+    // for 0.1 s before the switch) reach no motor and are not in it.
+    let logged_max = torque.iter().fold(0.0f64, |m, t| m.max(t.abs()));
+    assert_eq!(a.max_abs_torque_nm, Some(logged_max), "{a:#?}");
     // Same launch file, same everything.
     let (b, log_b) = run("b");
     assert_eq!(a.trajectory_digest, b.trajectory_digest);

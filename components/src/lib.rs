@@ -27,6 +27,8 @@ pub mod resources;
 pub mod runtime;
 pub mod sensor;
 pub mod simulate;
+#[cfg(test)]
+mod testing;
 
 use std::fmt;
 use std::path::Path;

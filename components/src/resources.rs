@@ -154,8 +154,7 @@ mod tests {
     /// reaps it (a zombie still has a /proc entry and its name).
     #[test]
     fn a_killed_unreaped_launcher_is_dead() {
-        let dir = std::env::temp_dir().join(format!("twip-unit-alive-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let dir = crate::testing::ScratchDir::new("unit", "alive");
         let exe = dir.join("twip");
         std::fs::copy("/bin/sleep", &exe).unwrap();
         let mut child = std::process::Command::new(&exe).arg("30").spawn().unwrap();
@@ -171,6 +170,5 @@ mod tests {
         assert!(!launcher_alive(pid));
         child.wait().unwrap();
         assert!(!launcher_alive(pid));
-        let _ = std::fs::remove_dir_all(&dir);
     }
 }

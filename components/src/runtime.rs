@@ -453,13 +453,13 @@ impl<S: IoxService> Context<S> {
                 && let Some(d) = view.details()
                 && d.name().as_str() == node_name
             {
-                twin = Some(d.process_id());
+                twin = Some(d.process_id().value());
             }
             CallbackProgression::Continue
         });
         if let Some(pid) = twin {
             return Err(Error::Config(format!(
-                "{} already runs in this launch (PID {pid:?}); a component started by hand \
+                "{} already runs in this launch (PID {pid}); a component started by hand \
                  takes an unmanaged number (leave out --instance), and `twip swap` replaces a \
                  running one",
                 source_name(role.source_id(instance))
@@ -1222,6 +1222,15 @@ pub struct FinalReport {
     pub encoders: Vec<(String, bool)>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub recorded_rows: Option<u64>,
+    /// Motor output: the largest |τ| of the commands it acted on (the active controller's),
+    /// N·m.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_abs_torque_taken_nm: Option<f64>,
+    /// Motor output: fall cut-offs among the commands it acted on, and the first one's cycle.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fall_cutoffs: Option<u64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub first_fall_cutoff_cycle: Option<u64>,
     /// Motor output: every change of the torque command's source it acted on.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub source_changes: Vec<SourceChange>,
@@ -1434,6 +1443,9 @@ pub struct PlantReport {
     pub max_abs_tilt_after_push_rad: Option<f64>,
     /// Every push that has ended, in time order.
     pub pushes: Vec<PushRecovery>,
+    /// When |θ2| first went past the controller's fall cut-off (the robot fell), s.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fell_at_s: Option<f64>,
     /// FNV-1a over the bits of every state: equal digests, identical trajectories.
     pub trajectory_digest: String,
 }
@@ -2070,6 +2082,7 @@ mod tests {
             launch: crate::plan::LaunchFile::parse(&text, "unit.toml").unwrap(),
             params: twip_model::Params::thesis(),
             effects: Default::default(),
+            run_dir: None,
         }
     }
 

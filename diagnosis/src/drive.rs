@@ -1038,6 +1038,7 @@ pub fn diagnose_drive(
     o: &DriveOptions,
     progress: &mut dyn FnMut(usize, usize, &str),
 ) -> Result<DriveReport, String> {
+    crate::plausible::check_time_base(&log.t)?;
     let d = Data::new(log)?;
     let horizon = ((o.horizon_s / d.dt).round() as usize).max(2);
     let length_s = d.q.len() as f64 * d.dt;

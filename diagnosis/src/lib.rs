@@ -38,6 +38,7 @@ pub mod drive;
 pub mod effects;
 pub mod fit;
 pub mod gear;
+pub mod plausible;
 pub mod predictor;
 pub mod prepared;
 pub mod projection;
@@ -109,6 +110,8 @@ pub fn diagnose(
     o: &Options,
     progress: &mut dyn FnMut(usize, usize, &str),
 ) -> Result<Report, String> {
+    // Units and rate first: a slip there would be fitted as an effect.
+    let unit_warnings = plausible::check(log, params, o)?;
     let mut d = Prepared::new(log, params);
     if o.keep_disturbances {
         d.keep_disturbances();
@@ -263,8 +266,9 @@ pub fn diagnose(
         bands,
         residuals,
         residuals_nominal,
-        notes: vec![
-            format!(
+        notes: unit_warnings
+            .into_iter()
+            .chain([format!(
                 "back_emf and viscous_friction are the same regressor (damping on θ1' − θ2'); they are told apart by physical bounds: the motors' back-EMF count·Kt·Ke/R (Kt for a Ke of 0) = {:.3} N·m·s/rad of the parameter file within ×{}…×{} ({:.3}…{:.3}), viscous friction up to {:.3} N·m·s/rad",
                 motor_back_emf(params),
                 BACK_EMF_RANGE[0],
@@ -282,8 +286,8 @@ pub fn diagnose(
                     effects::BACKLASH_ROTOR_INERTIA,
                     twip_model::effects::max_rotor_inertia(params)
                 )
-            },
-        ],
+            }])
+            .collect(),
     })
 }
 

@@ -131,7 +131,7 @@ pub fn check_runs(runs: usize) -> Result<(), String> {
 pub fn check_args(seconds: f64, runs: usize, json: Option<&PathBuf>) -> Result<(), String> {
     crate::transports::check_seconds(seconds)?;
     check_runs(runs)?;
-    json.map_or(Ok(()), |p| crate::transports::check_output("--json", p))
+    json.map_or(Ok(()), |p| crate::args::check_output("--json", p))
 }
 
 /// A figure the benchmark needs, or an error naming it and the run (never a silent 0).

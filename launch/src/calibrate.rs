@@ -1,7 +1,7 @@
 //! `twip calibrate sensors`: the IMU's neutral voltages and noise, measured on the robot held
 //! still and upright, written into a parameter file.
 
-use std::io::Write;
+use std::io::IsTerminal;
 use std::path::Path;
 use twip_components::plan::SensorDriverKind;
 use twip_components::runtime::PeriodicSchedule;
@@ -11,7 +11,13 @@ use twip_components::sensor::calibration::{
 use twip_components::sensor::iio::IioImuCounterEncoders;
 use twip_interfaces::{FLAG_FAULT, SensorReading};
 
-pub fn sensors(file: &Path, seconds: f64, out: &Path, force: bool) -> Result<(), String> {
+pub fn sensors(
+    file: &Path,
+    seconds: f64,
+    out: &Path,
+    force: bool,
+    launch: Option<u32>,
+) -> Result<(), String> {
     if !(seconds.is_finite() && seconds > 0.0) {
         return Err(format!(
             "--seconds must be a positive number, got {seconds}"
@@ -23,9 +29,16 @@ pub fn sensors(file: &Path, seconds: f64, out: &Path, force: bool) -> Result<(),
             out.display()
         ));
     }
-    let plan = crate::launcher::resolve(file, None, None, "twipcalibrate_")?;
-    let cfg = &plan.launch.sensor;
+    let mut plan = crate::launcher::resolve(file, None, None, "twipcalibrate_")?;
     let shown = file.display();
+    if plan.uses_run_dir() {
+        plan.run_dir = Some(live_run_dir(file, launch)?);
+    } else if launch.is_some() {
+        return Err(format!(
+            "--launch: {shown} names its devices directly (no \"$RUN_DIR\"): they are read where they are"
+        ));
+    }
+    let cfg = &plan.launch.sensor;
     let (Some(mut imu), Some(mut enc)) = (cfg.iio.clone(), cfg.encoders.clone()) else {
         return Err(format!(
             "{shown}: calibrating needs the real sensor's wiring: [sensor.iio] and [sensor.encoders] (see launch/hardware.toml)"
@@ -58,6 +71,7 @@ pub fn sensors(file: &Path, seconds: f64, out: &Path, force: bool) -> Result<(),
     eprintln!(
         "calibrate: hold the robot upright and still; reading {n} samples over {seconds} s at {rate} Hz"
     );
+    let tty = std::io::stderr().is_terminal();
     let mut samples = Vec::with_capacity(n);
     let mut schedule = PeriodicSchedule::start(plan.period_ns());
     let mut read_errors = 0u64;
@@ -78,11 +92,24 @@ pub fn sensors(file: &Path, seconds: f64, out: &Path, force: bool) -> Result<(),
         });
         schedule.advance();
         if (k + 1) % every == 0 {
-            eprint!("\rcalibrate: {:.0} of {seconds} s", (k + 1) as f64 / rate);
-            let _ = std::io::stderr().flush();
+            twip::summary::status_line(
+                tty,
+                &format!("calibrate: {:.0} of {seconds} s", (k + 1) as f64 / rate),
+            );
+            // The emulated devices go with their launch: what is read after it ended is
+            // the last values, frozen.
+            if let Some(dir) = plan.run_dir.as_ref().filter(|d| !d.exists()) {
+                return Err(format!(
+                    "the launch whose devices these are ended after {:.0} s of the {seconds} s ({} is gone): calibrate while it runs (a longer duration_s, or a shorter --seconds)",
+                    (k + 1) as f64 / rate,
+                    dir.display()
+                ));
+            }
         }
     }
-    eprintln!();
+    if tty {
+        eprintln!();
+    }
     let window = ((0.1 * rate).round() as usize).max(2);
     let step = plan.params.sensors.adc_resolution_v;
     let c = calibrate(&samples, rate, window, step).map_err(|e| e.to_string())?;
@@ -158,4 +185,41 @@ pub fn sensors(file: &Path, seconds: f64, out: &Path, force: bool) -> Result<(),
         eprintln!("calibrate: {read_errors} readings failed (left out as faulty)");
     }
     Ok(())
+}
+
+/// The run directory of the running launch of `file` whose devices a "$RUN_DIR" launch file
+/// names (`pid`: the one asked for), or why there is none.
+fn live_run_dir(file: &Path, pid: Option<u32>) -> Result<std::path::PathBuf, String> {
+    let shown = file.display();
+    let path = std::fs::canonicalize(file).map_err(|e| format!("{shown}: {e}"))?;
+    let of_file: Vec<u32> = crate::stale::live_launches()
+        .into_iter()
+        .filter(|l| l.launch_path.as_deref() == Some(path.as_path()))
+        .map(|l| l.pid)
+        .collect();
+    let chosen = match (pid, of_file.as_slice()) {
+        (Some(p), found) if found.contains(&p) => p,
+        (Some(p), _) => {
+            return Err(format!(
+                "--launch {p}: no launch of {shown} runs with that PID (`twip ps` lists the launches)"
+            ));
+        }
+        (None, [one]) => *one,
+        (None, []) => {
+            return Err(format!(
+                "{shown} names its devices under \"$RUN_DIR\", a launch's own run directory: they exist only while a launch of it runs. Start `twip launch {shown}` (in another terminal) and calibrate while it runs"
+            ));
+        }
+        (None, many) => {
+            return Err(format!(
+                "{} launches of {shown} run (PIDs {}): name one with --launch PID",
+                many.len(),
+                many.iter()
+                    .map(u32::to_string)
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ));
+        }
+    };
+    Ok(crate::stale::run_dir_for(chosen))
 }

@@ -61,7 +61,7 @@ pub enum Command {
         #[arg(default_value = "launch/desktop.toml")]
         file: PathBuf,
         /// Stop after this many seconds of simulated time (overrides run.duration_s).
-        #[arg(long, value_name = "SECONDS")]
+        #[arg(allow_negative_numbers = true, long, value_name = "SECONDS")]
         duration: Option<f64>,
         /// Override run.clock.
         #[arg(long, value_enum)]
@@ -91,7 +91,7 @@ pub enum Command {
         #[arg(long, value_name = "FILE")]
         effects: Option<PathBuf>,
         /// Simulated seconds (overrides run.duration_s).
-        #[arg(long, value_name = "SECONDS")]
+        #[arg(allow_negative_numbers = true, long, value_name = "SECONDS")]
         duration: Option<f64>,
         /// The run log to write (replaced if it exists). Without --out: `run.csv`, which must
         /// not exist yet.
@@ -105,14 +105,21 @@ pub enum Command {
     /// turning, a faulty reading) are left out. Writes the launch file's parameter file (or
     /// the built-in one) with the neutral voltages (gyro_neutral_v, accel_x_neutral_v,
     /// accel_y_at_rest_v) and the noise (gyro_noise_v, accel_noise_v) measured, every other
-    /// line as it was; name it in the launch file's `[run] params`.
+    /// line as it was; name it in the launch file's `[run] params`. A launch file whose
+    /// devices are under "$RUN_DIR" (launch/hardware_emulated.toml) is calibrated against a
+    /// running launch of it: its devices exist only while it runs.
     Calibrate {
         /// What to calibrate.
         what: CalibrateTarget,
         /// Launch file with the real sensor's wiring (e.g. launch/hardware.toml).
         file: PathBuf,
         /// Seconds of readings.
-        #[arg(long, default_value_t = 5.0, value_name = "SECONDS")]
+        #[arg(
+            allow_negative_numbers = true,
+            long,
+            default_value_t = 5.0,
+            value_name = "SECONDS"
+        )]
         seconds: f64,
         /// The parameter file to write (must not exist, unless --force).
         #[arg(long, value_name = "PATH")]
@@ -120,6 +127,10 @@ pub enum Command {
         /// Replace --out if it exists.
         #[arg(long)]
         force: bool,
+        /// With devices under "$RUN_DIR": the running launch to read them from (the
+        /// launcher's PID, from `twip ps`), when more than one runs the file.
+        #[arg(long, value_name = "PID")]
+        launch: Option<u32>,
     },
     /// Validate a launch file (and its parameter file and control-law design) without starting
     /// anything; prints the resolved plan as JSON.
@@ -182,10 +193,10 @@ pub enum Command {
         #[arg(long, requires = "self_check")]
         drive_cases: bool,
         /// Self-check: seed of the effect sizes [default: 1].
-        #[arg(long)]
+        #[arg(allow_negative_numbers = true, long)]
         seed: Option<u64>,
         /// Self-check: seconds of each truth log [default: 20].
-        #[arg(long, value_name = "SECONDS")]
+        #[arg(allow_negative_numbers = true, long, value_name = "SECONDS")]
         duration: Option<f64>,
         /// Self-check: run only this case (null, back_emf, input_delay, …).
         #[arg(long)]
@@ -239,7 +250,7 @@ pub enum Command {
         plan: PathBuf,
         /// Instance number (the launcher numbers its own 0, 1, …); default: $TWIP_INSTANCE, or
         /// an unmanaged number from 128 up.
-        #[arg(long)]
+        #[arg(allow_negative_numbers = true, long)]
         instance: Option<u32>,
     },
     /// Measure the pipeline on this machine: sensor→motor latency percentiles in realtime,
@@ -252,10 +263,10 @@ pub enum Command {
         #[arg(long, default_value = "launch/lockstep.toml")]
         lockstep_file: PathBuf,
         /// Seconds of the realtime run [default: 30]; with --diagnosis, of each log [default: 60].
-        #[arg(long)]
+        #[arg(allow_negative_numbers = true, long)]
         seconds: Option<f64>,
         /// Number of lockstep runs [default: 5]; with --diagnosis, runs per log [default: 3].
-        #[arg(long)]
+        #[arg(allow_negative_numbers = true, long)]
         runs: Option<usize>,
         /// Benchmark the diagnosis instead: the time `twip diagnose` takes on five logs (of
         /// the simulator: a null log, back-EMF, back-EMF with an input delay, backlash; of the
@@ -340,10 +351,15 @@ pub enum Command {
         #[arg(long, value_name = "KEY=VALUE")]
         set: Vec<String>,
         /// How long the new instance runs on the live inputs before the switch, s.
-        #[arg(long, value_name = "SECONDS", default_value_t = 0.1)]
+        #[arg(
+            allow_negative_numbers = true,
+            long,
+            value_name = "SECONDS",
+            default_value_t = 0.1
+        )]
         warmup: f64,
         /// The launch (its launcher's PID, see `twip ps`); default: the only one running.
-        #[arg(long, value_name = "PID")]
+        #[arg(allow_negative_numbers = true, long, value_name = "PID")]
         launch: Option<u32>,
         /// Print the launcher's reply as JSON.
         #[arg(long)]
@@ -352,7 +368,7 @@ pub enum Command {
     /// List running launches and their components: role, instance, implementation, PID,
     /// state, active or standby, rate, missed deadlines, restarts, intruders.
     Ps {
-        #[arg(long, value_name = "PID")]
+        #[arg(allow_negative_numbers = true, long, value_name = "PID")]
         launch: Option<u32>,
         #[arg(long)]
         json: bool,
@@ -360,10 +376,15 @@ pub enum Command {
     /// List the topics of a running launch: service, payload type and size, publishers,
     /// subscribers, rate (measured over --window).
     Topics {
-        #[arg(long, value_name = "PID")]
+        #[arg(allow_negative_numbers = true, long, value_name = "PID")]
         launch: Option<u32>,
         /// Seconds over which rates are counted.
-        #[arg(long, value_name = "SECONDS", default_value_t = 1.0)]
+        #[arg(
+            allow_negative_numbers = true,
+            long,
+            value_name = "SECONDS",
+            default_value_t = 1.0
+        )]
         window: f64,
         #[arg(long)]
         json: bool,
@@ -373,10 +394,10 @@ pub enum Command {
     Echo {
         /// A topic name, e.g. twip/control/torque (see `twip topics`).
         topic: String,
-        #[arg(long, value_name = "PID")]
+        #[arg(allow_negative_numbers = true, long, value_name = "PID")]
         launch: Option<u32>,
         /// Stop after this many samples.
-        #[arg(long, short = 'n')]
+        #[arg(allow_negative_numbers = true, long, short = 'n')]
         count: Option<u64>,
         /// One JSON object per sample.
         #[arg(long)]
@@ -387,18 +408,24 @@ pub enum Command {
     Hz {
         /// A topic name, e.g. twip/plant/state.
         topic: String,
-        #[arg(long, value_name = "PID")]
+        #[arg(allow_negative_numbers = true, long, value_name = "PID")]
         launch: Option<u32>,
-        #[arg(long, value_name = "SECONDS", default_value_t = 1.0)]
+        #[arg(
+            allow_negative_numbers = true,
+            long,
+            value_name = "SECONDS",
+            default_value_t = 1.0
+        )]
         window: f64,
         /// Stop after this many reports.
-        #[arg(long)]
+        #[arg(allow_negative_numbers = true, long)]
         reports: Option<u64>,
         #[arg(long)]
         json: bool,
     },
     /// Remove iceoryx2 resources and run directories left behind by twip launches whose
-    /// launcher has died.
+    /// launcher has died, and the scratch folders of killed benches and tests (and the fixed
+    /// /tmp/twip-emulated-robot of older versions) in the temporary directory.
     Clean,
     /// Print the help of twip, or of one command (the same as `twip COMMAND --help`).
     Help {

@@ -176,7 +176,7 @@ pub fn design(file: Option<&Path>, law: Option<&str>, json: bool) -> Result<(), 
         format_sig(r.d_kg2m4)
     );
     println!(
-        "  damping on θ2' − θ1': bearing b = {} N·m·s/rad; motors' back-EMF under voltage drive {} N·m·s/rad",
+        "  damping on θ1' − θ2' (the wheel relative to the body): bearing b = {} N·m·s/rad; motors' back-EMF under voltage drive {} N·m·s/rad",
         format_sig(r.bearing_damping_nms),
         format_sig(r.back_emf_damping_nms)
     );

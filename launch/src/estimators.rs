@@ -51,6 +51,7 @@ pub fn simulator_plan(seconds: f64, seed: u64, bias: f64) -> Result<Plan, String
         launch: LaunchFile::parse(&text, "bench --estimators").map_err(|e| e.to_string())?,
         params: Params::thesis(),
         effects: Default::default(),
+        run_dir: None,
     })
 }
 

@@ -661,16 +661,26 @@ pub fn topics_cmd(launch: Option<u32>, window_s: f64, json: bool) -> Result<(), 
         counters: vec![],
     };
     twip_interfaces::for_each_topic(&mut r);
-    let until = Instant::now() + secs(window_s);
+    // What the subscribers hold already arrived before the window: drained and not counted
+    // (it read 1 017 Hz of a 1 kHz topic), and the rate is over the time between the first
+    // and the last drain, not the nominal window.
+    for (_, c) in r.counters.iter_mut() {
+        c();
+    }
+    let start = Instant::now();
+    let until = start + secs(window_s);
     let mut counts: Vec<(u64, u32)> = vec![(0, 0); r.counters.len()];
-    while Instant::now() < until {
-        std::thread::sleep(Duration::from_millis(20).min(until - Instant::now()));
+    let mut last = start;
+    while last < until {
+        std::thread::sleep(Duration::from_millis(20).min(until - last));
         for (i, (_, c)) in r.counters.iter_mut().enumerate() {
             let (n, s) = c();
             counts[i].0 += n;
             counts[i].1 = counts[i].1.max(s);
         }
+        last = Instant::now();
     }
+    let window_s = (last - start).as_secs_f64();
     for row in t.rows.iter_mut() {
         if let Some(i) = r
             .counters

@@ -2,6 +2,7 @@
 //! built-in component process. This file only dispatches: the command line is `cli.rs`, and
 //! each command has its own module.
 
+mod args;
 mod bench;
 mod calibrate;
 mod cli;
@@ -86,6 +87,12 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
                 // SAFETY: no other thread runs yet; nothing reads the environment concurrently.
                 unsafe { std::env::set_var("RUST_LOG", "warn") };
             }
+            // Outputs first: a run of minutes must not end in a summary it cannot write.
+            for (flag, path) in [("--summary-json", &summary_json), ("--record", &record)] {
+                if let Some(p) = path {
+                    args::check_output(flag, p).map_err(Failure::bad_input)?;
+                }
+            }
             twip_components::runtime::init_logging();
             let clock = clock.map(|c| match c {
                 ClockArg::Realtime => Clock::Realtime,
@@ -106,19 +113,28 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             effects,
             duration,
             out,
-        } => bad_input(simulate::simulate(
-            &file,
-            effects.as_deref(),
-            duration,
-            out.as_deref(),
-        )),
+        } => {
+            if let Some(p) = &out {
+                args::check_output("--out", p).map_err(Failure::bad_input)?;
+            }
+            bad_input(simulate::simulate(
+                &file,
+                effects.as_deref(),
+                duration,
+                out.as_deref(),
+            ))
+        }
         Command::Calibrate {
             what: CalibrateTarget::Sensors,
             file,
             seconds,
             out,
             force,
-        } => bad_input(calibrate::sensors(&file, seconds, &out, force)),
+            launch,
+        } => {
+            args::check_output("--out", &out).map_err(Failure::bad_input)?;
+            bad_input(calibrate::sensors(&file, seconds, &out, force, launch))
+        }
         Command::Check { file } => {
             let plan =
                 launcher::resolve(&file, None, None, "twipcheck_").map_err(Failure::bad_input)?;
@@ -152,6 +168,11 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             json,
             html,
         } => {
+            for (flag, path) in [("--json", &json), ("--html", &html)] {
+                if let Some(p) = path {
+                    args::check_output(flag, p).map_err(Failure::bad_input)?;
+                }
+            }
             if !self_check {
                 let stray: Vec<&str> = [
                     ("--seed", seed.is_some()),
@@ -247,7 +268,7 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
             let (seconds, runs) = (seconds.unwrap_or(20.0), runs.unwrap_or(3));
             bench::check_args(seconds, runs, json.as_ref()).map_err(Failure::bad_input)?;
             if let Some(p) = &svg {
-                transports::check_output("--svg", p).map_err(Failure::bad_input)?;
+                args::check_output("--svg", p).map_err(Failure::bad_input)?;
             }
             if seconds < 6.0 {
                 return Err(Failure::bad_input(format!(
@@ -384,7 +405,10 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
         Command::Clean => {
             twip_components::runtime::init_logging();
             let n = stale::clean_dead_launches();
-            println!("removed the leftovers of {n} dead twip launch(es)");
+            let scratch = stale::clean_scratch_leftovers();
+            println!(
+                "removed the leftovers of {n} dead twip launch(es) and {scratch} scratch folder(s) of killed benches, tests and older versions"
+            );
             Ok(ExitCode::SUCCESS)
         }
         Command::Help { command } => help(command.as_deref()),

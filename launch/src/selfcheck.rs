@@ -263,6 +263,7 @@ fn simulate_log(launch: &LaunchFile, fx: Effects) -> Result<RunLog, String> {
         launch: launch.clone(),
         params: Params::thesis(),
         effects: fx,
+        run_dir: None,
     };
     let rows = twip_components::simulate::simulate(&plan).map_err(|e| e.to_string())?;
     Ok(RunLog {

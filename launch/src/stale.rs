@@ -29,6 +29,9 @@ pub struct LaunchInfo {
     pub pid: u32,
     pub prefix: String,
     pub launch_file: String,
+    /// The launch file, its path made absolute (None from a launcher before this field).
+    #[serde(default)]
+    pub launch_path: Option<std::path::PathBuf>,
     pub clock: String,
     pub rate_hz: f64,
 }
@@ -38,6 +41,7 @@ pub fn write_launch_info(dir: &Path, plan: &twip_components::plan::Plan) -> std:
         pid: std::process::id(),
         prefix: plan.prefix.clone(),
         launch_file: plan.launch_file.clone(),
+        launch_path: std::fs::canonicalize(&plan.launch_file).ok(),
         clock: plan.clock().name().into(),
         rate_hz: plan.launch.run.rate_hz,
     };
@@ -108,9 +112,57 @@ pub fn clean_dead_launches() -> usize {
     dead.len() + dirs
 }
 
+/// Removes what twip and its tests leave in the temporary directory when they are killed or
+/// are from an older version: the fixed emulated tree `twip-emulated-robot` (launch files
+/// before each launch had its own in its run directory), a killed bench's `twip-bench-PID`,
+/// and a killed unit test's `twip_KIND_NAME_PID` scratch folders. Returns how many went.
+pub fn clean_scratch_leftovers() -> usize {
+    let mut removed = 0;
+    for (name, path) in entries(&std::env::temp_dir()) {
+        let dead = if name == "twip-emulated-robot" {
+            true
+        } else if let Some(pid) = name
+            .strip_prefix("twip-bench-")
+            .and_then(|p| p.parse().ok())
+        {
+            !launcher_alive(pid)
+        } else if let Some(pid) = unit_scratch_pid(&name) {
+            !Path::new(&format!("/proc/{pid}")).exists()
+        } else {
+            false
+        };
+        if dead && path.is_dir() && std::fs::remove_dir_all(&path).is_ok() {
+            removed += 1;
+        }
+    }
+    removed
+}
+
+/// The process of a unit test's scratch folder `twip_KIND_NAME_PID` (components'
+/// `testing::ScratchDir`).
+fn unit_scratch_pid(name: &str) -> Option<u32> {
+    let rest = name.strip_prefix("twip_")?;
+    let (kind, rest) = rest.split_once('_')?;
+    if !["iio", "pwm", "emu", "unit"].contains(&kind) {
+        return None;
+    }
+    rest.rsplit_once('_')?.1.parse().ok()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn unit_scratch_folders_name_their_process() {
+        assert_eq!(
+            unit_scratch_pid("twip_pwm_lockstep_slew_13203"),
+            Some(13203)
+        );
+        assert_eq!(unit_scratch_pid("twip_emu_sys_7"), Some(7));
+        assert_eq!(unit_scratch_pid("twip_other_x_7"), None);
+        assert_eq!(unit_scratch_pid("twip-4242"), None);
+    }
 
     #[test]
     fn prefixes_round_trip() {

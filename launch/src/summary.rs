@@ -249,6 +249,20 @@ pub struct ComponentSummary {
 pub struct Summary {
     pub launch_file: String,
     pub outcome: Outcome,
+    /// What the robot did, beside how the run ended: when it fell (|θ2| past the fall
+    /// cut-off: the plant's truth in simulation, the first fall cut-off among the commands
+    /// the motor output took on the robot), s.
+    #[serde(default)]
+    pub fell_at_s: Option<f64>,
+    /// When the loop went safe (the estimator's sensor faults: every estimate since faulty,
+    /// 0 N·m, 0 V), s, and on which channels.
+    #[serde(default)]
+    pub went_safe_at_s: Option<f64>,
+    #[serde(default)]
+    pub went_safe_channels: Vec<String>,
+    /// The launcher's exit code for this run (see [`Summary::exit_code`]).
+    #[serde(default)]
+    pub exit_code: u8,
     pub clock: String,
     pub rate_hz: f64,
     /// The robot itself ran, no simulator (`[plant] implementation = "real"`): the cycles are
@@ -268,7 +282,8 @@ pub struct Summary {
     pub rms_tilt_rad: Option<f64>,
     pub max_abs_tilt_after_push_rad: Option<f64>,
     pub settle_time_s: Option<f64>,
-    /// Largest commanded |τ| over every controller instance, N·m.
+    /// Largest commanded |τ| the loop acted on (the motor output's record of the active
+    /// controller's commands; a standby instance's warm-up is not in it), N·m.
     pub max_abs_torque_nm: Option<f64>,
     pub max_abs_motor_torque_nm: Option<f64>,
     pub missed_deadlines: u64,
@@ -287,6 +302,7 @@ pub struct Summary {
     /// The motor output's driver and what it did (duty writes of the H-bridges).
     #[serde(default)]
     pub motor_driver: Option<twip_components::runtime::MotorDriverFigures>,
+    /// Fall cut-offs among the commands the loop acted on.
     pub disarm_events: Option<u64>,
     /// Sensor reading → motor voltage published.
     pub latency_sensor_to_motor: Option<LatencySummary>,
@@ -425,14 +441,11 @@ impl Summary {
                 exit_of(Role::Motor, 0)
             ));
         }
-        let controllers: Vec<&FinalReport> = of_role(Role::Controller).collect();
-        let max_torque = controllers
-            .iter()
-            .filter_map(|f| f.max_abs_torque_nm)
-            .reduce(f64::max);
-        if max_torque.is_none() && plan.section(Role::Controller).executable().is_none() {
-            missing.push("commanded torque: no controller report".into());
-        }
+        // The loop's torque figures are what the motor output acted on: the active
+        // controller's commands only (a swap's or restart's standby instance warms up on the
+        // live inputs, and its commands reach nobody).
+        let max_torque = motor.and_then(|m| m.max_abs_torque_taken_nm);
+        let disarm_events = motor.and_then(|m| m.fall_cutoffs);
         let mut intruders: Vec<IntruderSummary> = vec![];
         for (role, instance, f) in finals {
             for i in &f.intruders {
@@ -492,9 +505,37 @@ impl Summary {
         let sum = |f: fn(&FinalReport) -> u64| finals.iter().map(|(_, _, r)| f(r)).sum::<u64>();
         let wall_s = wall.as_secs_f64();
         let p = plant_report.as_ref();
+        let period = plan.period_s();
+        // Fallen: the plant's truth where a simulator closes the loop, else (on the robot, or
+        // a real sensor beside a simulator nobody controls) the first fall cut-off the motor
+        // output acted on.
+        let sensor = &plan.launch.sensor;
+        let plant_in_loop = sensor.implementation != twip_components::plan::Implementation::Real
+            || sensor.executable.is_some()
+            || plan.launch.plant.emulate_devices;
+        let fell_at_s = match p.filter(|_| plant_in_loop) {
+            Some(p) => p.fell_at_s,
+            None => motor
+                .and_then(|m| m.first_fall_cutoff_cycle)
+                .map(|k| k as f64 * period),
+        };
+        let safe = finals
+            .iter()
+            .filter_map(|(_, _, r)| r.estimator.as_ref())
+            .filter_map(|e| Some((e.went_safe_at_cycle?, e.went_safe_channels.clone())))
+            .min_by_key(|(k, _)| *k);
+        let (went_safe_at_s, went_safe_channels) = match safe {
+            Some((k, ch)) => (Some(k as f64 * period), ch),
+            None => (None, vec![]),
+        };
+        let exit_code = exit_code_of(&outcome, fell_at_s, went_safe_at_s);
         Summary {
             launch_file: plan.launch_file.clone(),
             outcome,
+            fell_at_s,
+            went_safe_at_s,
+            went_safe_channels,
+            exit_code,
             clock: plan.clock().name().into(),
             rate_hz: plan.launch.run.rate_hz,
             on_robot: !plan.has_role(Role::Plant),
@@ -530,10 +571,7 @@ impl Summary {
             watchdog_periods_max: motor.and_then(|m| m.watchdog_periods).map(|w| w.max),
             watchdog_trips_late: motor.map(|m| m.watchdog_periods.map(|w| w.late).unwrap_or(0)),
             motor_driver: motor.and_then(|m| m.motor_driver.clone()),
-            disarm_events: controllers
-                .iter()
-                .filter_map(|f| f.disarm_events)
-                .reduce(|a, b| a + b),
+            disarm_events,
             latency_sensor_to_motor: motor.map(|f| f.latency),
             torque_steps_nm: motor.and_then(|f| f.torque_steps_nm),
             trajectory_digest: p.map(|p| p.trajectory_digest.clone()),
@@ -584,16 +622,46 @@ impl Summary {
             .collect()
     }
 
+    /// The run ended well: it completed or was stopped, the robot stayed up and the loop
+    /// never went safe.
     pub fn ok(&self) -> bool {
-        !matches!(self.outcome, Outcome::Failed(_))
+        self.exit_code == 0
     }
 
-    pub fn print(&self) {
-        let how = match &self.outcome {
+    /// How the run ended, for its first line: `completed`, `stopped`, `FAILED: why`, or what
+    /// happened to the robot (`FELL at 3.052 s`, `WENT SAFE at …`).
+    pub fn outcome_words(&self) -> String {
+        let end = match &self.outcome {
             Outcome::Completed => "completed".to_string(),
             Outcome::Interrupted => "stopped".to_string(),
             Outcome::Failed(why) => format!("FAILED: {why}"),
         };
+        // What happened to the robot, in the order it happened.
+        let mut events: Vec<(f64, String)> = vec![];
+        if let Some(t) = self.fell_at_s {
+            events.push((t, format!("FELL at {t:.3} s (|θ2| past the fall cut-off)")));
+        }
+        if let Some(t) = self.went_safe_at_s {
+            events.push((
+                t,
+                format!(
+                    "WENT SAFE at {t:.3} s ({} failing: every estimate since faulty, 0 V)",
+                    self.went_safe_channels.join(", ")
+                ),
+            ));
+        }
+        events.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let mut words: Vec<String> = events.into_iter().map(|(_, w)| w).collect();
+        if words.is_empty() {
+            words.push(end);
+        } else {
+            words.push(format!("run {end}"));
+        }
+        format!("{} (exit {})", words.join(", then "), self.exit_code)
+    }
+
+    pub fn print(&self) {
+        let how = self.outcome_words();
         let na = || "n/a".to_string();
         if self.on_robot {
             let cycles = self.cycles.unwrap_or(0);
@@ -806,6 +874,28 @@ impl Summary {
         }
     }
 }
+
+/// Exit codes of `twip launch` (the README's "Exit codes"): 0 the run completed or was
+/// stopped with the robot up and the loop never safe; 1 it failed (a component died beyond
+/// its supervision, a report or the motor output was lost); 3 the robot fell; 4 the loop
+/// went safe (sensor faults: 0 V from then on). A failure outranks both; of a fall and going
+/// safe, the first names the code (a fall saturates the gyro, and the loop then goes safe;
+/// a loop gone safe puts 0 V on the motors, and the robot then falls). 2 is bad input:
+/// nothing started.
+pub fn exit_code_of(outcome: &Outcome, fell_at_s: Option<f64>, went_safe_at_s: Option<f64>) -> u8 {
+    match (outcome, fell_at_s, went_safe_at_s) {
+        (Outcome::Failed(_), _, _) => EXIT_FAILED,
+        (_, Some(fell), Some(safe)) if fell <= safe => EXIT_FELL,
+        (_, _, Some(_)) => EXIT_WENT_SAFE,
+        (_, Some(_), _) => EXIT_FELL,
+        _ => 0,
+    }
+}
+
+pub const EXIT_FAILED: u8 = 1;
+pub const EXIT_BAD_INPUT: u8 = 2;
+pub const EXIT_FELL: u8 = 3;
+pub const EXIT_WENT_SAFE: u8 = 4;
 
 /// Finds the service name of a topic id in the registry.
 struct TopicName<'a>(u32, &'a mut Option<&'static str>);

@@ -72,41 +72,6 @@ fn parse_size(s: &str) -> Result<usize, String> {
     Ok(v)
 }
 
-/// Refuses an output that cannot be written before anything runs (nothing is created).
-pub fn check_output(flag: &str, path: &Path) -> Result<(), String> {
-    if path.is_dir() {
-        return Err(format!("{flag} {}: is a directory", path.display()));
-    }
-    let parent = match path.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p,
-        _ => Path::new("."),
-    };
-    if !parent.is_dir() {
-        return Err(format!(
-            "{flag} {}: the directory {} does not exist",
-            path.display(),
-            parent.display()
-        ));
-    }
-    let c = std::ffi::CString::new(parent.as_os_str().as_encoded_bytes())
-        .map_err(|_| format!("{flag} {}: not a path", path.display()))?;
-    // SAFETY: access(2) on a NUL-terminated path we own.
-    if unsafe { libc::access(c.as_ptr(), libc::W_OK) } != 0 {
-        return Err(format!(
-            "{flag} {}: {} is not writable",
-            path.display(),
-            parent.display()
-        ));
-    }
-    if path.exists() {
-        std::fs::OpenOptions::new()
-            .append(true)
-            .open(path)
-            .map_err(|e| format!("{flag} {}: {e}", path.display()))?;
-    }
-    Ok(())
-}
-
 /// Seconds of a benchmark run: positive, finite, at most an hour.
 pub fn check_seconds(seconds: f64) -> Result<(), String> {
     if !(seconds.is_finite() && seconds > 0.0 && seconds <= 3600.0) {
@@ -176,7 +141,7 @@ impl TransportArgs {
         }
         for (flag, p) in [("--json", &json), ("--svg", &svg)] {
             if let Some(p) = p {
-                check_output(flag, p)?;
+                crate::args::check_output(flag, p)?;
             }
         }
         Ok(TransportArgs {

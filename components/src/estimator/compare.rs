@@ -227,6 +227,7 @@ pub(crate) mod tests {
             launch: LaunchFile::parse(&text, "trial.toml").unwrap(),
             params: Params::thesis(),
             effects: Default::default(),
+            run_dir: None,
         }
     }
 

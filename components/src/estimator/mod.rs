@@ -413,6 +413,7 @@ mod tests {
             launch: LaunchFile::parse(&text, "x.toml").unwrap(),
             params: Params::thesis(),
             effects: Default::default(),
+            run_dir: None,
         })
     }
 

@@ -430,14 +430,24 @@ impl DirectionLine for AnyDirectionLine {
 /// every write as a whole new value), where `std::fs::write` was an open, a write and a
 /// close per store (measured: the motor stage's p50 since the reading went from 70–80 µs
 /// with the mock driver to 260–280 µs with two PWM channels written that way, on tmpfs).
-/// Outside sysfs (a test's fake tree of ordinary files) the file is also truncated first,
-/// so that it holds exactly the last value.
+///
+/// Outside sysfs (the plant's emulated devices, a test's fake tree of ordinary files) a store
+/// writes the value padded with spaces to a fixed [`PADDED_LEN`] bytes and a newline, in one
+/// `pwrite` and without truncating: the file's length never changes, so a reader that keeps
+/// it open (a driver, `twip calibrate`) never sees it empty or cut short between a
+/// truncation and a write (`not an integer: ""`), and every reader trims the padding as it
+/// trims sysfs's newline.
 #[derive(Debug)]
 pub(crate) struct AttributeFile {
     file: std::fs::File,
     path: PathBuf,
     sysfs: bool,
+    /// Outside sysfs: the file has been cut to its padded length once.
+    sized: std::cell::Cell<bool>,
 }
+
+/// The fixed length of a value stored outside sysfs, the newline included.
+pub(crate) const PADDED_LEN: usize = 24;
 
 /// `statfs` magic of sysfs.
 const SYSFS_MAGIC: i64 = 0x6265_6572;
@@ -465,19 +475,34 @@ impl AttributeFile {
             sysfs: is_sysfs(&file),
             file,
             path,
+            sized: std::cell::Cell::new(false),
         })
     }
 
     pub(crate) fn store(&self, value: &[u8]) -> Result<()> {
         use std::os::unix::fs::FileExt;
-        if !self.sysfs {
-            self.file
-                .set_len(0)
-                .map_err(|e| device_error(&self.path, "truncate it", &e))?;
+        if self.sysfs {
+            return self
+                .file
+                .write_all_at(value, 0)
+                .map_err(|e| device_error(&self.path, "write it", &e));
         }
+        let mut padded = [b' '; PADDED_LEN];
+        let n = value.len().min(PADDED_LEN - 1);
+        padded[..n].copy_from_slice(&value[..n]);
+        padded[PADDED_LEN - 1] = b'\n';
         self.file
-            .write_all_at(value, 0)
-            .map_err(|e| device_error(&self.path, "write it", &e))
+            .write_all_at(&padded, 0)
+            .map_err(|e| device_error(&self.path, "write it", &e))?;
+        if !self.sized.get() {
+            // What a longer first content left beyond the padded value goes, once: the
+            // first bytes already hold the whole new value.
+            self.file
+                .set_len(PADDED_LEN as u64)
+                .map_err(|e| device_error(&self.path, "truncate it", &e))?;
+            self.sized.set(true);
+        }
+        Ok(())
     }
 
     /// Stores a number, formatted on the stack (no allocation in the control cycle).
@@ -854,9 +879,8 @@ mod tests {
     use std::rc::Rc;
 
     /// A fake sysfs PWM tree: `pwmchip0` with 2 channels, both exported.
-    fn fake_tree(name: &str) -> PathBuf {
-        let root = std::env::temp_dir().join(format!("twip_pwm_{name}_{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&root);
+    fn fake_tree(name: &str) -> crate::testing::ScratchDir {
+        let root = crate::testing::ScratchDir::new("pwm", name);
         for ch in 0..2 {
             let d = root.join(format!("pwmchip0/pwm{ch}"));
             std::fs::create_dir_all(&d).unwrap();
@@ -868,8 +892,13 @@ mod tests {
         root
     }
 
+    /// What a PWM attribute holds, its padding cut (as the kernel's parser and every reader
+    /// of the emulated tree cut it).
     fn read(root: &Path, ch: u32, f: &str) -> String {
-        std::fs::read_to_string(root.join(format!("pwmchip0/pwm{ch}/{f}"))).unwrap()
+        std::fs::read_to_string(root.join(format!("pwmchip0/pwm{ch}/{f}")))
+            .unwrap()
+            .trim_end()
+            .to_string()
     }
 
     /// A direction line that records what it was set to.
@@ -1040,9 +1069,12 @@ mod tests {
     }
     impl DirectionLine for DutyWatchingLine {
         fn set_forward(&mut self, _forward: bool) -> Result<()> {
-            self.seen
-                .borrow_mut()
-                .push(std::fs::read_to_string(&self.duty_file).unwrap());
+            self.seen.borrow_mut().push(
+                std::fs::read_to_string(&self.duty_file)
+                    .unwrap()
+                    .trim_end()
+                    .to_string(),
+            );
             Ok(())
         }
     }

@@ -233,6 +233,50 @@ pub struct MotorStage<D: MotorDriver = AnyMotorDriver> {
     last: Option<(u32, u64, f64)>,
     /// Every change of the commands' source (a swap, a restart).
     pub source_changes: Vec<SourceChange>,
+    /// What the loop acted on: figures of the commands this stage took (the active
+    /// controller's only; a standby instance's warm-up never reaches it).
+    pub taken: TakenCommands,
+}
+
+/// Figures of the torque commands the motor output acted on.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TakenCommands {
+    /// Largest |τ| commanded, N·m (0 before the first command).
+    pub max_abs_torque_nm: f64,
+    /// Fall cut-offs: commands that went from armed to disarmed (not for a fault).
+    pub fall_cutoffs: u64,
+    /// The cycle of the first fall cut-off.
+    pub first_fall_cutoff_cycle: Option<u64>,
+    armed: bool,
+}
+
+impl Default for TakenCommands {
+    fn default() -> Self {
+        TakenCommands {
+            max_abs_torque_nm: 0.0,
+            fall_cutoffs: 0,
+            first_fall_cutoff_cycle: None,
+            armed: true,
+        }
+    }
+}
+
+impl TakenCommands {
+    fn observe(&mut self, cmd: &TorqueCommand) {
+        if cmd.torque_nm.is_finite() {
+            self.max_abs_torque_nm = self.max_abs_torque_nm.max(cmd.torque_nm.abs());
+        }
+        // A faulty estimate leaves the envelope's arming as it was: only a tilt beyond the
+        // cut-off disarms it.
+        if cmd.header.flags & FLAG_FAULT == 0 {
+            let armed = cmd.armed != 0;
+            if self.armed && !armed {
+                self.fall_cutoffs += 1;
+                self.first_fall_cutoff_cycle.get_or_insert(cmd.header.cycle);
+            }
+            self.armed = armed;
+        }
+    }
 }
 
 impl MotorStage<AnyMotorDriver> {
@@ -287,6 +331,7 @@ impl<D: MotorDriver> MotorStage<D> {
             driver_errors: 0,
             last: None,
             source_changes: Vec::with_capacity(64),
+            taken: TakenCommands::default(),
         }
     }
 
@@ -330,6 +375,7 @@ impl<D: MotorDriver> MotorStage<D> {
             });
         }
         self.last = Some((h.source, h.cycle, cmd.torque_nm));
+        self.taken.observe(cmd);
         let (v, clamped, bad) = self.convert.convert(cmd.torque_nm);
         if bad || h.flags & FLAG_FAULT != 0 || cmd.armed == 0 {
             if bad {

@@ -130,6 +130,10 @@ impl<S: Service> Stage for MotorNode<S> {
         }
         r.motor_driver = Some(figures);
         r.source_changes = self.stage.source_changes.clone();
+        let taken = self.stage.taken;
+        r.max_abs_torque_taken_nm = Some(taken.max_abs_torque_nm);
+        r.fall_cutoffs = Some(taken.fall_cutoffs);
+        r.first_fall_cutoff_cycle = taken.first_fall_cutoff_cycle;
         r.switch_steps = self.steps.switches.clone();
         let (p50, p99, max) = self.steps.normal();
         r.torque_steps_nm = Some([p50, p99, max]);

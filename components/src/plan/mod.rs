@@ -100,7 +100,16 @@ pub struct Plan {
     /// Unmodelled effects the plant and sensor simulate (`--effects FILE`; none by default).
     #[serde(default)]
     pub effects: twip_model::effects::Effects,
+    /// The launch's own run directory (removed when it ends): what a path starting with
+    /// [`RUN_DIR`] in the launch file means. None outside a launch (`twip check`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub run_dir: Option<PathBuf>,
 }
+
+/// A launch-file path that starts with this names a place in the launch's own run directory
+/// (`"$RUN_DIR/devices/iio"`), which no other launch shares and which is removed with it: the
+/// emulated robot's device tree lives there.
+pub const RUN_DIR: &str = "$RUN_DIR";
 
 impl Plan {
     pub fn period_s(&self) -> f64 {
@@ -132,12 +141,35 @@ impl Plan {
         }
     }
 
+    /// A launch-file path as the components use it: [`RUN_DIR`] at its start is the
+    /// launch's run directory, another relative path is relative to the launch file.
     pub fn resolve_path(&self, p: &Path) -> PathBuf {
-        if p.is_absolute() {
+        if let Ok(rest) = p.strip_prefix(RUN_DIR)
+            && let Some(dir) = &self.run_dir
+        {
+            dir.join(rest)
+        } else if p.is_absolute() {
             p.to_path_buf()
         } else {
             self.base_dir.join(p)
         }
+    }
+
+    /// Whether a role's device paths name the run directory ([`RUN_DIR`]): such a launch's
+    /// devices exist only while it runs.
+    pub fn uses_run_dir(&self) -> bool {
+        let under = |p: &Path| p.starts_with(RUN_DIR);
+        let s = &self.launch.sensor;
+        let m = &self.launch.motor;
+        s.iio.as_ref().is_some_and(|i| under(&i.iio_root))
+            || s.encoders.as_ref().is_some_and(|e| under(&e.counter_root))
+            || m.hbridge.as_ref().is_some_and(|h| {
+                under(&h.pwm_root)
+                    || h.supply_adc.as_ref().is_some_and(|a| under(&a.iio_root))
+                    || h.motors
+                        .iter()
+                        .any(|m| m.direction_value_file.as_deref().is_some_and(under))
+            })
     }
 
     pub fn write(&self, path: &Path) -> Result<()> {
@@ -164,6 +196,19 @@ mod tests {
         assert_eq!(lf.sensor.implementation, Implementation::Mock);
         assert_eq!(lf.estimator.implementation, Implementation::Real);
         assert_eq!(lf.motor.watchdog_periods, 3);
+    }
+
+    /// `launch/desktop.toml` says its values are the defaults, the pushes its own: so they are
+    /// (it once set an accelerometer noise 3× the default, and the default launch's filter
+    /// then looked inconsistent).
+    #[test]
+    fn the_desktop_launch_file_sets_only_defaults_besides_its_pushes() {
+        let text = include_str!("../../../launch/desktop.toml");
+        let mut desktop = LaunchFile::parse(text, "desktop.toml").unwrap();
+        let defaults = LaunchFile::parse("[run]\nclock = \"realtime\"\n", "x.toml").unwrap();
+        assert_eq!(desktop.plant.disturbance.len(), 2);
+        desktop.plant.disturbance.clear();
+        assert_eq!(desktop, defaults);
     }
 
     /// `launch/reference.toml` is the documentation of every field: loading it gives exactly
@@ -324,6 +369,7 @@ mod tests {
             launch: LaunchFile::parse(text, "x.toml").unwrap(),
             params: Params::thesis(),
             effects: Default::default(),
+            run_dir: None,
         }
     }
 

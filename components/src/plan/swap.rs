@@ -171,6 +171,13 @@ impl Plan {
             Role::Estimator => plan.launch.estimator = from_table(sw.role, t)?,
             _ => plan.launch.controller = from_table(sw.role, t)?,
         }
+        // A key the new instance would not read changes nothing: refused, so that a user
+        // who set `lqr.max_state` on a pole-placement controller learns it did nothing.
+        for key in sw.set.keys() {
+            if let Some(why) = plan.unread_key(sw.role, key) {
+                return Err(format!("{key}: {why}"));
+            }
+        }
         plan.launch.validate().map_err(|problems| {
             problems
                 .iter()
@@ -197,6 +204,97 @@ impl Plan {
         Ok(plan)
     }
 
+    /// Why the role's section as this plan has it does not read `key` (a dotted path of
+    /// `--set`), or None when it does: a law's table read by another law, the desktop
+    /// sensor's settings on the real one, one estimator's tuning on another. An external
+    /// program reads what it likes: nothing is refused for it.
+    pub fn unread_key(&self, role: Role, key: &str) -> Option<String> {
+        if self.section(role).executable().is_some() {
+            return None;
+        }
+        let first = key.split('.').next().unwrap_or(key).trim();
+        match role {
+            Role::Controller => {
+                let c = &self.launch.controller;
+                let law = c.law.name();
+                let real = c.implementation == Implementation::Real;
+                if LawKind::ALL.iter().any(|l| l.name() == first) {
+                    if !real {
+                        return Some(format!(
+                            "[controller.{first}] is read by the real controller only; this one is the mock (its [controller.script])"
+                        ));
+                    }
+                    if first != law {
+                        return Some(format!(
+                            "[controller.{first}] is read by law = \"{first}\" only; this controller runs law = \"{law}\" (add --law {first})"
+                        ));
+                    }
+                }
+                match (first, real) {
+                    ("script", true) => Some(format!(
+                        "[controller.script] is read by the mock controller only; this one is real (law = \"{law}\"): add --impl mock"
+                    )),
+                    ("excitation", false) => Some(
+                        "[controller.excitation] is added to a real law's command; the mock plays its script alone".into(),
+                    ),
+                    _ => None,
+                }
+            }
+            Role::Estimator => {
+                let e = &self.launch.estimator;
+                if e.implementation == Implementation::Mock {
+                    return (first != "implementation").then(|| {
+                        "the mock estimator passes the true state through and reads no setting; add --impl real".to_string()
+                    });
+                }
+                let kind = e.kind;
+                let read_by: &[EstimatorKind] = match first {
+                    "process_noise_torque_nm" | "accel_tilt_std_rad" | "design_model" => &[
+                        EstimatorKind::FullStateKalman,
+                        EstimatorKind::FullStateBiasKalman,
+                    ],
+                    "gyro_bias" => &[
+                        EstimatorKind::FullStateBiasKalman,
+                        EstimatorKind::TiltBiasKalman,
+                    ],
+                    "tilt_bias" => &[EstimatorKind::TiltBiasKalman],
+                    "complementary" => &[EstimatorKind::Complementary],
+                    _ => return None,
+                };
+                (!read_by.contains(&kind)).then(|| {
+                    format!(
+                        "read by kind = {} only; this estimator is kind = \"{}\" (add --set kind=…)",
+                        read_by
+                            .iter()
+                            .map(|k| format!("\"{}\"", k.name()))
+                            .collect::<Vec<_>>()
+                            .join(" or "),
+                        kind.name()
+                    )
+                })
+            }
+            Role::Sensor => {
+                let s = &self.launch.sensor;
+                let desktop = [
+                    "noise_scale",
+                    "gyro_bias_rad_s",
+                    "gyro_bias_walk_rad_s_sqrt_s",
+                    "fault",
+                ];
+                match s.implementation {
+                    Implementation::Real if desktop.contains(&first) => Some(
+                        "a setting of the desktop sensor (the mock); the real sensor reads the robot's devices".into(),
+                    ),
+                    Implementation::Mock if ["iio", "encoders"].contains(&first) => Some(
+                        "the real sensor's wiring; the desktop sensor (the mock) reads the simulator".into(),
+                    ),
+                    _ => None,
+                }
+            }
+            _ => None,
+        }
+    }
+
     /// One line on what provides a role in this plan: `real (lqr)`, `mock`, `exe PATH`.
     pub fn describe_role(&self, role: Role) -> String {
         let sec = self.section(role);
@@ -207,7 +305,9 @@ impl Plan {
             (Role::Controller, Implementation::Real) => {
                 format!("real ({})", self.launch.controller.law.name())
             }
-            (Role::Estimator, Implementation::Real) => "real (kalman)".into(),
+            (Role::Estimator, Implementation::Real) => {
+                format!("real ({})", self.launch.estimator.kind.name())
+            }
             (_, i) => i.name().into(),
         }
     }

@@ -2,6 +2,10 @@
 
 use super::*;
 
+/// The longest run a launch file may ask for, s (a year): anything longer is a slip (ms for s),
+/// and a run until Ctrl-C has no duration at all.
+pub const MAX_DURATION_S: f64 = 365.0 * 86_400.0;
+
 /// One thing wrong with a launch file: where (table keys, and for an array of tables the
 /// entry's index: `["plant", "disturbance", "1", "torque_nm"]`) and why.
 #[derive(Debug, Clone, PartialEq)]
@@ -432,11 +436,17 @@ impl LaunchFile {
             ));
         }
         if let Some(d) = r.duration_s
-            && !(d.is_finite() && d > 0.0)
+            && !(d.is_finite() && d > 0.0 && d <= MAX_DURATION_S)
         {
             bad.push(Problem::at(
                 vec!["run", "duration_s"],
-                format!("must be a positive number of seconds, got {d}"),
+                if d.is_finite() && d > MAX_DURATION_S {
+                    format!(
+                        "{d} s is more than a year ({MAX_DURATION_S} s): omit duration_s to run until Ctrl-C"
+                    )
+                } else {
+                    format!("must be a positive number of seconds, got {d}")
+                },
             ));
         }
         self.check_motor_driver(&mut bad);

@@ -427,18 +427,19 @@ mod tests {
         direction_value_file = \"gpio/20\"\ndeadband_v = 0.5\n[[motor.hbridge.motors]]\n\
         pwm_chip = 0\npwm_channel = 1\nsign = -1.0\ndirection_value_file = \"gpio/21\"\n";
 
-    fn plan(name: &str, text: &str) -> Plan {
-        let base = std::env::temp_dir().join(format!("twip_emu_{name}_{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&base);
-        std::fs::create_dir_all(&base).unwrap();
-        Plan {
+    /// A plan of `text` whose relative paths are in a scratch directory (kept with it).
+    fn plan(name: &str, text: &str) -> (Plan, crate::testing::ScratchDir) {
+        let base = crate::testing::ScratchDir::new("emu", name);
+        let plan = Plan {
             launch_file: "emu.toml".into(),
-            base_dir: base,
+            base_dir: base.to_path_buf(),
             prefix: "t".into(),
             launch: LaunchFile::parse(text, "emu.toml").unwrap(),
             params: Params::thesis(),
             effects: Default::default(),
-        }
+            run_dir: None,
+        };
+        (plan, base)
     }
 
     /// The real drivers on the emulated tree: the sensor reads back the state the plant wrote
@@ -446,7 +447,7 @@ mod tests {
     /// the wiring's signs and dead band undone.
     #[test]
     fn the_real_drivers_read_what_the_plant_writes_and_write_what_it_reads() {
-        let p = plan("loop", WIRING);
+        let (p, _dir) = plan("loop", WIRING);
         create_tree(&p).unwrap();
         let mut dev = EmulatedDevices::open(&p).unwrap();
         let w = EmulatedWiring::of(&p).unwrap();
@@ -509,7 +510,7 @@ mod tests {
 
     #[test]
     fn an_input_beyond_the_adc_reads_at_its_rail_and_is_flagged() {
-        let p = plan("rail", WIRING);
+        let (p, _dir) = plan("rail", WIRING);
         create_tree(&p).unwrap();
         let mut dev = EmulatedDevices::open(&p).unwrap();
         let w = EmulatedWiring::of(&p).unwrap();
@@ -529,19 +530,19 @@ mod tests {
     /// Not named, not through `..`, not through a symlink planted at a scratch path.
     #[test]
     fn a_kernel_tree_is_never_emulated() {
-        let p = plan("sys", &WIRING.replace("\"pwm\"", "\"/sys/class/pwm\""));
+        let (p, _dir) = plan("sys", &WIRING.replace("\"pwm\"", "\"/sys/class/pwm\""));
         let e = create_tree(&p).unwrap_err().to_string();
         assert!(
             e.contains("motor.hbridge.pwm_root = /sys/class/pwm") && e.contains("scratch"),
             "{e}"
         );
-        let p = plan(
+        let (p, _dir) = plan(
             "dots",
             &WIRING.replace("\"pwm\"", "\"/tmp/../sys/class/pwm\""),
         );
         let e = create_tree(&p).unwrap_err().to_string();
         assert!(e.contains("kernel device tree (/sys/class/pwm)"), "{e}");
-        let p = plan("link", WIRING);
+        let (p, _dir) = plan("link", WIRING);
         std::os::unix::fs::symlink("/proc/self", p.base_dir.join("counter")).unwrap();
         let e = create_tree(&p).unwrap_err().to_string();
         assert!(
@@ -549,14 +550,14 @@ mod tests {
             "{e}"
         );
         // A `..` past what exists cannot be resolved: refused.
-        let p = plan("dotdot", &WIRING.replace("\"pwm\"", "\"new/../../pwm\""));
+        let (p, _dir) = plan("dotdot", &WIRING.replace("\"pwm\"", "\"new/../../pwm\""));
         let e = create_tree(&p).unwrap_err().to_string();
         assert!(e.contains("does not exist yet"), "{e}");
     }
 
     #[test]
     fn an_inversed_polarity_gives_the_complement_of_the_duty() {
-        let p = plan("pol", WIRING);
+        let (p, _dir) = plan("pol", WIRING);
         create_tree(&p).unwrap();
         let dev = EmulatedDevices::open(&p).unwrap();
         let w = EmulatedWiring::of(&p).unwrap();

@@ -44,6 +44,10 @@ struct Stats {
     digest: u64,
     /// One entry per push, in time order.
     pushes: Vec<PushTrack>,
+    /// |θ2| beyond this is a fallen robot (the controller's fall cut-off), rad.
+    fall_tilt: f64,
+    /// When |θ2| first went beyond `fall_tilt`, s.
+    fell_at: Option<f64>,
 }
 
 /// Recovery from one push: tracked from its start until the next push starts.
@@ -123,6 +127,7 @@ impl PlantSimulator {
             stats: Stats {
                 digest: FNV_OFFSET,
                 pushes,
+                fall_tilt: f64::INFINITY,
                 ..Default::default()
             },
             truth: None,
@@ -141,6 +146,16 @@ impl PlantSimulator {
         }
         sim.observe();
         sim
+    }
+
+    /// Marks the robot fallen once |θ2| goes beyond `rad` (the controller's fall cut-off;
+    /// by default never): the report's `fell_at_s`.
+    pub fn with_fall_tilt(mut self, rad: f64) -> Self {
+        self.stats.fall_tilt = rad;
+        if self.x[2].abs() > rad {
+            self.stats.fell_at.get_or_insert(self.time_s());
+        }
+        self
     }
 
     pub fn step_index(&self) -> u64 {
@@ -217,6 +232,9 @@ impl PlantSimulator {
         let s = &mut self.stats;
         let tilt = self.x[2];
         s.max_abs_tilt = s.max_abs_tilt.max(tilt.abs());
+        if tilt.abs() > s.fall_tilt && s.fell_at.is_none() {
+            s.fell_at = Some(self.step as f64 * self.dt);
+        }
         s.sum_sq_tilt += tilt * tilt;
         s.samples += 1;
         s.max_abs_torque = s.max_abs_torque.max(tau.abs());
@@ -292,6 +310,7 @@ impl PlantSimulator {
             settle_time_s,
             max_abs_tilt_after_push_rad: pushes.iter().map(|p| p.max_abs_tilt_rad).reduce(f64::max),
             pushes,
+            fell_at_s: s.fell_at,
             trajectory_digest: format!("{:016x}", s.digest),
         }
     }

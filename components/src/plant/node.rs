@@ -295,7 +295,8 @@ where
             &plan.launch.plant,
             plan.period_s(),
             &plan.effects,
-        ),
+        )
+        .with_fall_tilt(plan.launch.controller.fall_cutoff_rad),
         state_out: ctx.publisher(topics::PLANT_STATE)?,
         volt_in,
         voltage: [0.0, 0.0],

@@ -97,6 +97,7 @@ pub fn calibrate(
         })
         .collect();
     let window_s = window as f64 / rate_hz;
+    check_not_frozen(samples)?;
     if stats.len() < 4 {
         return Err(Error::Config(format!(
             "calibration: {} readings make {} windows of {window_s:.2} s; it needs at least 4 (a longer --seconds)",
@@ -159,6 +160,45 @@ pub fn calibrate(
         still_s,
         rejected,
     })
+}
+
+/// A channel that changed in under this share of consecutive readings is frozen: a live
+/// sensor's noise moves its last bits nearly every sample (the thesis's IMU by tens of ADC
+/// steps), a disconnected input, a stuck ADC or a file nobody writes does not move at all.
+pub const FROZEN_BELOW: f64 = 0.01;
+
+/// Refuses readings with a frozen channel, naming it: its noise would be calibrated as 0,
+/// and the estimator would then trust it without bound.
+fn check_not_frozen(samples: &[CalibrationSample]) -> Result<()> {
+    let good: Vec<&CalibrationSample> = samples.iter().filter(|s| !s.faulty).collect();
+    if good.len() < 2 {
+        return Ok(());
+    }
+    let pairs = (good.len() - 1) as f64;
+    let frozen: Vec<String> = (0..3)
+        .filter_map(|c| {
+            let changes = good
+                .windows(2)
+                .filter(|w| w[0].volts[c] != w[1].volts[c])
+                .count();
+            (changes as f64 / pairs < FROZEN_BELOW).then(|| {
+                format!(
+                    "the {} (changed in {changes} of {} readings, at {:.4} V)",
+                    CHANNELS[c],
+                    good.len(),
+                    good[0].volts[c]
+                )
+            })
+        })
+        .collect();
+    if frozen.is_empty() {
+        Ok(())
+    } else {
+        Err(Error::Config(format!(
+            "calibration: frozen: {}: a live sensor's noise moves every reading. A disconnected input, a stuck ADC or device files nobody writes (the emulated robot's exist only while its launch runs) read like this; its noise would be calibrated as 0",
+            frozen.join("; ")
+        )))
+    }
 }
 
 /// `text` (a parameter file) with the `[sensors]` values `values` (key, value) put in place
@@ -236,6 +276,28 @@ mod tests {
                 }
             })
             .collect()
+    }
+
+    /// A channel that never moves (files nobody writes, a stuck ADC) is refused by name: it
+    /// used to be written into the parameter file as a noise of 0.000000.
+    #[test]
+    fn a_frozen_channel_is_refused_by_name() {
+        let mut r = readings(1, None);
+        for s in &mut r {
+            s.volts[2] = 2.5;
+        }
+        let e = calibrate(&r, 1000.0, 100, STEP).unwrap_err().to_string();
+        assert!(
+            e.contains("frozen") && e.contains("the gyro (changed in 0 of 10000 readings"),
+            "{e}"
+        );
+        assert!(!e.contains("accelerometer"), "{e}");
+        // A few changes (a bit flipping once) are still frozen; the live channels are not.
+        for s in r.iter_mut().step_by(500) {
+            s.volts[2] = 2.5 + STEP;
+        }
+        assert!(calibrate(&r, 1000.0, 100, STEP).is_err());
+        assert!(calibrate(&readings(1, None), 1000.0, 100, STEP).is_ok());
     }
 
     #[test]

@@ -425,9 +425,8 @@ mod tests {
 
     /// A fake tree: an ADC with inputs 0–2 (a shared scale, an offset on input 1) and two
     /// counters.
-    fn fake_tree(name: &str) -> PathBuf {
-        let root = std::env::temp_dir().join(format!("twip_iio_{name}_{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&root);
+    fn fake_tree(name: &str) -> crate::testing::ScratchDir {
+        let root = crate::testing::ScratchDir::new("iio", name);
         let adc = root.join("iio/iio:device0");
         std::fs::create_dir_all(&adc).unwrap();
         for (k, raw) in [(0, "32768"), (1, "40000"), (2, "16384")] {

@@ -128,6 +128,7 @@ pub fn resolve(
         launch,
         params,
         effects: Default::default(),
+        run_dir: None,
     };
     for role in Role::START_ORDER {
         if !plan.has_role(role) {
@@ -198,6 +199,9 @@ struct Instance {
     status: Option<(ComponentStatus, Instant)>,
     rate_hz: f64,
     rate_ref: Option<(u64, u64)>,
+    /// The board has named it the active source from a cycle the loop has passed (a swap's
+    /// switch, a restart): active whatever its last status, which lags by up to 100 ms.
+    switched: bool,
 }
 
 impl Instance {
@@ -318,6 +322,9 @@ pub fn launch(file: &Path, opts: &Options) -> Result<ExitCode, String> {
             .map_err(|e| e.to_string())?;
         plan.launch.recorder.file = Some(abs);
     }
+    let run_dir = RunDir(stale::run_dir_for(pid));
+    std::fs::create_dir_all(&run_dir.0).map_err(|e| format!("{}: {e}", run_dir.0.display()))?;
+    plan.run_dir = Some(run_dir.0.clone());
     if plan.launch.plant.emulate_devices {
         // Before any driver opens a device: the files the drivers find at start.
         twip_components::plant::devices::create_tree(&plan).map_err(|e| e.to_string())?;
@@ -334,8 +341,6 @@ pub fn launch(file: &Path, opts: &Options) -> Result<ExitCode, String> {
             "the sensor is real: the plant simulator runs beside the loop, not in it; its tilt and torque figures describe a robot nobody controls (on the robot, [plant] implementation = \"real\" runs no simulator)"
         );
     }
-    let run_dir = RunDir(stale::run_dir_for(pid));
-    std::fs::create_dir_all(&run_dir.0).map_err(|e| format!("{}: {e}", run_dir.0.display()))?;
     let plan_path = run_dir.0.join("plan.json");
     plan.write(&plan_path).map_err(|e| e.to_string())?;
     stale::write_launch_info(&run_dir.0, &plan)
@@ -386,11 +391,7 @@ pub fn launch(file: &Path, opts: &Options) -> Result<ExitCode, String> {
             return Ok(ExitCode::FAILURE);
         }
     }
-    Ok(if summary.ok() {
-        ExitCode::SUCCESS
-    } else {
-        ExitCode::FAILURE
-    })
+    Ok(ExitCode::from(summary.exit_code))
 }
 
 impl Launch {
@@ -549,6 +550,7 @@ impl Launch {
             status: None,
             rate_hz: f64::NAN,
             rate_ref: None,
+            switched: false,
         });
         let idx = self.instances.len() - 1;
         self.pending_ready
@@ -970,6 +972,7 @@ impl Launch {
         let dead = d.source;
         slot.active = Some(idx);
         slot.failed_starts = 0;
+        self.instances[idx].switched = true;
         if let Some(topic) = output_topic_id(role) {
             self.board
                 .set(topic, ActiveSource::switching(dead, source, 0));
@@ -1237,6 +1240,7 @@ impl Launch {
         let slot = self.slots.get_mut(&role).expect("slot");
         slot.plan = job.plan.clone();
         slot.active = Some(new);
+        self.instances[new].switched = true;
         // A built-in has retired already; an external program is stopped.
         self.stop_instance(old);
         let rec = SwapRecord {
@@ -1383,7 +1387,7 @@ impl Launch {
                     "pid": s.map(|s| s.pid).unwrap_or(i.proc.pid()),
                     "state": i.state,
                     "active": slot.and_then(|s| s.active) == Some(idx)
-                        && s.is_none_or(|s| s.active == 1),
+                        && (i.switched || s.is_none_or(|s| s.active == 1)),
                     "rate_hz": if i.rate_hz.is_finite() { Some(i.rate_hz) } else { None },
                     "cycles": s.map(|s| s.cycles),
                     "missed_deadlines": s.map(|s| s.missed_deadlines),
