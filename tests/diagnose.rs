@@ -272,7 +272,7 @@ fn self_check_cases_pass_on_withheld_effects() {
         );
         if KNOWN_SHORTFALLS.contains(&(r.generator, r.case.as_str())) {
             // Named, accepted and sized; what fails is the share of the gap it closes
-            // (README, "The self-check").
+            // (docs/diagnosis.md, "The self-check").
             let (effect, _, _) = &r.truth[0];
             assert_eq!(r.accepted.first(), Some(effect), "{}: {}", r.case, r.why);
             assert!(
@@ -293,7 +293,7 @@ fn self_check_cases_pass_on_withheld_effects() {
 }
 
 /// Cases of seed 1 that do not yet meet every target of the self-check (listed in the
-/// README): a case that starts passing should leave this list. None since the backlash
+/// docs/diagnosis.md): a case that starts passing should leave this list. None since the backlash
 /// cases' rotor start is corrected in the assessment and their contact found by a simplex.
 const KNOWN_SHORTFALLS: [(Generator, &str); 0] = [];
 

@@ -2,7 +2,7 @@
 //! plan and `--set` arguments) against thousands of malformed inputs: mutations of the files
 //! the project ships, made by a seeded generator, so a failure repeats. The checks are the
 //! cargo-fuzz targets' (`fuzz/src/checks.rs`): no panic, a refusal names the file, what is
-//! accepted is consistent. `cargo +nightly fuzz run TARGET` searches much further (README,
+//! accepted is consistent. `cargo +nightly fuzz run TARGET` searches much further (docs/development.md,
 //! "Fuzzing").
 
 mod common;

@@ -29,7 +29,7 @@ fn lockstep_balances_through_a_push_and_repeats_bit_for_bit() {
     // Every component counted its heap allocations over the 9 000 cycles after its warm-up:
     // one a cycle, the Arc iceoryx2 0.10 allocates in every Publisher::loan (its output), plus
     // the status sample's every 100 ms; nothing of twip's own (the wait is a ppoll: the WaitSet
-    // allocated twice a wake). See the README's "Benchmarks".
+    // allocated twice a wake). See docs/benchmarks.md.
     for c in &a.components {
         let alloc = c.steady_allocations.unwrap_or_else(|| panic!("{c:#?}"));
         assert!(alloc.cycles >= 8_990, "{c:#?}");

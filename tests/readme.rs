@@ -1,7 +1,8 @@
-//! Every indented command of the README runs as written, against the `twip` binary, in a
-//! scratch folder (with `launch/` and `tests/` linked in), and succeeds. A command that runs until Ctrl-C
-//! gets a SIGINT after a while and must then exit 0. The live-launch commands (`twip ps`,
-//! `swap`, `topics`, `echo`, `hz`) run against the README's own `twip launch`.
+//! Every indented command of the README and of the docs (`docs/`, in the order of its
+//! `SUMMARY.md`) runs as written, against the `twip` binary, in one scratch folder (with
+//! `launch/` and `tests/` linked in), and succeeds. A command that runs until Ctrl-C gets a
+//! SIGINT after a while and must then exit 0. The live-launch commands (`twip ps`, `swap`,
+//! `topics`, `echo`, `hz`) run against the README's own `twip launch`.
 //!
 //! The scratch folder is also this test's TMPDIR: a launch's run directory, by which `twip ps`
 //! and `twip swap` find launches, lives there, so the commands see only this test's launch
@@ -30,43 +31,69 @@ const NOT_RUN: &[(&str, &str)] = &[
     ),
 ];
 
-/// (README line number, the line, twip's arguments) of every indented command.
-fn readme_commands() -> Vec<(usize, String, Vec<String>)> {
-    let text =
-        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("README.md")).unwrap();
-    let mut out = vec![];
-    for (i, line) in text.lines().enumerate() {
-        let Some(cmd) = line.strip_prefix("    ") else {
-            continue;
-        };
-        // A trailing comment starts after two spaces.
-        let cmd = cmd.split("  #").next().unwrap().trim();
-        let args = if let Some(rest) = cmd.strip_prefix("cargo run --release -- ") {
-            rest
-        } else if cmd == "cargo run --release --" {
-            ""
-        } else if let Some(rest) = cmd.strip_prefix("twip ") {
-            rest
-        } else if cmd.starts_with("cargo ") {
+/// The README, then every chapter of `docs/` in the order of its `SUMMARY.md`.
+fn documents() -> Vec<String> {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let summary = std::fs::read_to_string(root.join("docs/SUMMARY.md")).unwrap();
+    let mut docs = vec!["README.md".to_string()];
+    for line in summary.lines() {
+        if let Some(link) = line.split("](").nth(1).and_then(|l| l.split(')').next())
+            && !link.starts_with("..")
+        {
+            docs.push(format!("docs/{link}"));
+        }
+    }
+    // Every chapter is in the book: none is left out of this test.
+    for e in std::fs::read_dir(root.join("docs")).unwrap() {
+        let name = e.unwrap().file_name().to_string_lossy().into_owned();
+        if name.ends_with(".md") && name != "SUMMARY.md" {
             assert!(
-                NOT_RUN.iter().any(|(c, _)| *c == cmd),
-                "README line {}: `{cmd}` is neither run by this test nor listed in NOT_RUN",
-                i + 1
+                docs.contains(&format!("docs/{name}")),
+                "docs/{name} is not in docs/SUMMARY.md"
             );
-            continue;
-        } else {
-            continue;
-        };
-        assert!(
-            !args.contains('"') && !args.contains('\''),
-            "README line {}: quoting is not supported here",
-            i + 1
-        );
-        out.push((
-            i + 1,
-            cmd.to_string(),
-            args.split_whitespace().map(str::to_string).collect(),
-        ));
+        }
+    }
+    docs
+}
+
+/// (where: file and line, the line, twip's arguments) of every indented command.
+fn readme_commands() -> Vec<(String, String, Vec<String>)> {
+    let mut out = vec![];
+    for doc in documents() {
+        let text = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join(&doc))
+            .unwrap_or_else(|e| panic!("{doc}: {e}"));
+        for (i, line) in text.lines().enumerate() {
+            let Some(cmd) = line.strip_prefix("    ") else {
+                continue;
+            };
+            let at = format!("{doc} line {}", i + 1);
+            // A trailing comment starts after two spaces.
+            let cmd = cmd.split("  #").next().unwrap().trim();
+            let args = if let Some(rest) = cmd.strip_prefix("cargo run --release -- ") {
+                rest
+            } else if cmd == "cargo run --release --" {
+                ""
+            } else if let Some(rest) = cmd.strip_prefix("twip ") {
+                rest
+            } else if cmd.starts_with("cargo ") {
+                assert!(
+                    NOT_RUN.iter().any(|(c, _)| *c == cmd),
+                    "{at}: `{cmd}` is neither run by this test nor listed in NOT_RUN"
+                );
+                continue;
+            } else {
+                continue;
+            };
+            assert!(
+                !args.contains('"') && !args.contains('\''),
+                "{at}: quoting is not supported here"
+            );
+            out.push((
+                at,
+                cmd.to_string(),
+                args.split_whitespace().map(str::to_string).collect(),
+            ));
+        }
     }
     out
 }
@@ -149,9 +176,28 @@ fn spawn(dir: &Path, args: &[String]) -> Child {
         .unwrap()
 }
 
+/// A launch that runs until Ctrl-C, stopped (SIGKILL, its components follow it) if the test
+/// fails before it sends the Ctrl-C: a failed test must not leave a robot running.
+struct Background(Option<Child>);
+
+impl Background {
+    fn take(mut self) -> Child {
+        self.0.take().expect("still running")
+    }
+}
+
+impl Drop for Background {
+    fn drop(&mut self) {
+        if let Some(c) = self.0.as_mut() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
 /// Ctrl-C to a running launch: it stops its components and exits 0 with its summary.
-fn stop(launch: Child) {
-    let out = interrupt_after(launch, Duration::from_millis(500));
+fn stop(launch: Background) {
+    let out = interrupt_after(launch.take(), Duration::from_millis(500));
     assert!(out.status.success(), "the README's launch: {}", text(&out));
     assert!(
         String::from_utf8_lossy(&out.stdout).contains("twip: stopped"),
@@ -197,7 +243,7 @@ fn every_readme_command_runs_as_written() {
     let commands = readme_commands();
     assert!(commands.len() >= 15, "{commands:?}");
     let live = ["ps", "swap", "topics", "echo", "hz"];
-    let mut launch: Option<Child> = None;
+    let mut launch: Option<Background> = None;
     let mut desktop: Option<Vec<String>> = None;
     let mut ran = 0;
     for (line, cmd, args) in &commands {
@@ -212,7 +258,7 @@ fn every_readme_command_runs_as_written() {
             stop(l);
         }
         if first == "launch" && until_ctrl_c {
-            launch = Some(spawn(&dir, args));
+            launch = Some(Background(Some(spawn(&dir, args))));
             wait_running(&dir);
             desktop = Some(args.clone());
             ran += 1;
@@ -221,9 +267,9 @@ fn every_readme_command_runs_as_written() {
         if live.contains(&first) && launch.is_none() {
             // "While the robot balances": the README's first command, running again.
             let Some(desktop) = &desktop else {
-                panic!("README line {line}: `{cmd}` needs a running launch, and none came before");
+                panic!("{line}: `{cmd}` needs a running launch, and none came before");
             };
-            launch = Some(spawn(&dir, desktop));
+            launch = Some(Background(Some(spawn(&dir, desktop))));
             wait_running(&dir);
         }
         let out = if until_ctrl_c {
@@ -231,11 +277,7 @@ fn every_readme_command_runs_as_written() {
         } else {
             run_bounded(&dir, args, Duration::from_secs(600))
         };
-        assert!(
-            out.status.success(),
-            "README line {line}: `{cmd}`: {}",
-            text(&out)
-        );
+        assert!(out.status.success(), "{line}: `{cmd}`: {}", text(&out));
         ran += 1;
     }
     if let Some(l) = launch.take() {
@@ -255,19 +297,19 @@ fn every_readme_command_runs_as_written() {
     );
 }
 
-/// The README's effects blocks are `launch/effects/every_effect.toml` and
+/// The effects blocks of docs/diagnosis.md are `launch/effects/every_effect.toml` and
 /// `parameter_file_off.toml` (after their two comment lines), so the documentation and the
 /// shipped examples cannot drift apart.
 #[test]
 fn readme_effects_block_is_the_shipped_example() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let readme = std::fs::read_to_string(root.join("README.md")).unwrap();
+    let doc = std::fs::read_to_string(root.join("docs/diagnosis.md")).unwrap();
     for example in ["every_effect.toml", "parameter_file_off.toml"] {
         let file = std::fs::read_to_string(root.join("launch/effects").join(example)).unwrap();
         let body: String = file.lines().skip(2).map(|l| format!("{l}\n")).collect();
         assert!(
-            readme.contains(&format!("```toml\n{body}```")),
-            "a README effects block differs from launch/effects/{example}"
+            doc.contains(&format!("```toml\n{body}```")),
+            "an effects block of docs/diagnosis.md differs from launch/effects/{example}"
         );
     }
     for entry in std::fs::read_dir(root.join("launch/effects")).unwrap() {

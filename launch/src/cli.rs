@@ -70,7 +70,7 @@ pub enum Command {
         #[arg(long, value_name = "PATH")]
         summary_json: Option<PathBuf>,
         /// Simulate unmodelled effects (backlash, friction, delay, …) from this TOML file in the
-        /// plant and sensor (see README, "Effects files").
+        /// plant and sensor (see docs/diagnosis.md, "Effects files").
         #[arg(long, value_name = "FILE")]
         effects: Option<PathBuf>,
         /// Record every control cycle to this CSV run log (adds the recorder role).
@@ -87,7 +87,7 @@ pub enum Command {
     Simulate {
         /// Launch file (needs run.duration_s or --duration).
         file: PathBuf,
-        /// Effects the simulated robot has (TOML; see README, "Effects files").
+        /// Effects the simulated robot has (TOML; see docs/diagnosis.md, "Effects files").
         #[arg(long, value_name = "FILE")]
         effects: Option<PathBuf>,
         /// Simulated seconds (overrides run.duration_s).
@@ -175,7 +175,7 @@ pub enum Command {
     /// accelerometer's height, the gyro's scale: reported apart from the effects), and how
     /// far the gap shrinks. Markdown on stdout; a progress bar on stderr while fitting.
     Diagnose {
-        /// Run log (CSV; see README, "Run logs"). Not with --self-check.
+        /// Run log (CSV; see docs/diagnosis.md, "Run logs"). Not with --self-check.
         #[arg(required_unless_present = "self_check", conflicts_with = "self_check")]
         log: Option<PathBuf>,
         /// Check the diagnosis itself: truth logs with each effect of the library at a random
@@ -210,8 +210,8 @@ pub enum Command {
         logs: Option<PathBuf>,
         /// The nominal model's parameter file (default: the project's, as the thesis designed
         /// it: no back-EMF). A file with a `[drive]` table (see `launch/drives/emps.toml`)
-        /// diagnoses a single-axis drive log instead (columns t, voltage, position; see README,
-        /// "Diagnosing a drive"). Not with --self-check.
+        /// diagnoses a single-axis drive log instead (columns t, voltage, position; see
+        /// docs/drives.md). Not with --self-check.
         #[arg(long, value_name = "PARAMS", conflicts_with = "self_check")]
         model: Option<PathBuf>,
         /// Drive logs: which column of the file is which, and its factor to SI units, as

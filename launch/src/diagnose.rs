@@ -27,7 +27,7 @@ pub fn diagnose(
         }
     }
     if columns.is_some() {
-        return Err("--columns maps a drive log's columns: it needs a drive parameter file (--model with a [drive] table); a balancing log has fixed column names (README, \"Run logs\")".into());
+        return Err("--columns maps a drive log's columns: it needs a drive parameter file (--model with a [drive] table); a balancing log has fixed column names (docs/diagnosis.md, \"Run logs\")".into());
     }
     let text = std::fs::read_to_string(log).map_err(|e| format!("{}: {e}", log.display()))?;
     let parsed = twip_model::runlog::RunLog::parse(&text, 2)

@@ -286,7 +286,7 @@ fn pole_zero_map(path: &Path, m: &StateFeedbackMap) -> Res {
 
 /// Figure 6-1: the motor's torque-speed line. The thesis's idealised curve (§6.2: 2.4 N·m at
 /// stall at 12 V, 100 rpm), Table A.2's (4.9 N·m, 10.47 rad/s, slope Km²), and the line the
-/// simulator drives, from Kt, Ke and R at the supply voltage: the three do not agree (README,
+/// simulator drives, from Kt, Ke and R at the supply voltage: the three do not agree (docs/control-laws.md,
 /// "Where we read the thesis differently").
 fn torque_speed(path: &Path, p: &Params) -> Res {
     let m = &p.motor;

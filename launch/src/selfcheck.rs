@@ -368,7 +368,7 @@ fn diagnose_log(log: &RunLog, options: &Options) -> Result<Report, String> {
 }
 
 /// Cases run only when asked for by name (`--case`): not yet passing on every seed (see
-/// README). None since `back_emf+backlash` passes on every seed of both generators.
+/// docs/diagnosis.md). None since `back_emf+backlash` passes on every seed of both generators.
 pub const EXTRA_CASES: [&str; 0] = [];
 
 /// Every case, in the order their sizes are drawn (and their pushes seeded), which is also

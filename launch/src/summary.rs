@@ -875,7 +875,7 @@ impl Summary {
     }
 }
 
-/// Exit codes of `twip launch` (the README's "Exit codes"): 0 the run completed or was
+/// Exit codes of `twip launch` (the README's table "Exit codes"): 0 the run completed or was
 /// stopped with the robot up and the loop never safe; 1 it failed (a component died beyond
 /// its supervision, a report or the motor output was lost); 3 the robot fell; 4 the loop
 /// went safe (sensor faults: 0 V from then on). A failure outranks both; of a fall and going

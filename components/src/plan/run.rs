@@ -55,7 +55,7 @@ pub struct RtConfig {
     pub cpu: Option<usize>,
     /// Before blocking on its input, spin this long (µs) watching for it, yielding the CPU
     /// between looks: an input that comes within the budget costs no wake-up of a halted
-    /// CPU. 0 (the default): block at once. Measured on this 2-core VM (README, "Benchmarks"):
+    /// CPU. 0 (the default): block at once. Measured on this 2-core VM (docs/benchmarks.md):
     /// lockstep 12.8× → 17.6× real time at 60 µs on a quiet machine, but 0.4× while two other
     /// CPU-bound processes run (a spinner never sleeps, so the scheduler stops favouring it);
     /// realtime p50 halves at 1000 µs but deadlines are missed four times as often. Opt in

@@ -402,7 +402,7 @@ impl LaunchFile {
             (Implementation::Real, MotorDriverKind::PwmSysfs) => match &m.hbridge {
                 None => bad.push(Problem::at(
                     vec!["motor", "hbridge"],
-                    "driver \"pwm_sysfs\" needs the H-bridges' wiring: a [motor.hbridge] table with supply_v, voltage_limit_v, slew_v_per_s and two [[motor.hbridge.motors]] (pwm_chip, pwm_channel, and direction_chip + direction_line or direction_value_file); the README's \"The motor output on a robot\" has one".into(),
+                    "driver \"pwm_sysfs\" needs the H-bridges' wiring: a [motor.hbridge] table with supply_v, voltage_limit_v, slew_v_per_s and two [[motor.hbridge.motors]] (pwm_chip, pwm_channel, and direction_chip + direction_line or direction_value_file); docs/robot.md, \"The motor output on a robot\", has one".into(),
                 )),
                 Some(h) => {
                     if let Some((field, why)) = h.problem() {
