@@ -7,7 +7,6 @@ use serde::{Deserialize, Serialize};
 use std::io::{BufRead, BufReader, Read};
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
-use std::sync::atomic::{AtomicBool, Ordering};
 
 /// One chain to run.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -77,14 +76,9 @@ fn stderr_of(path: &Path) -> String {
 }
 
 /// Runs the chain `spec`, each stage a process of `exe bench-hop` (the `twip` binary), in a
-/// run directory `dir` and iceoryx2 prefix `prefix` of its own. Setting `stop` ends it early.
-pub fn run(
-    exe: &Path,
-    spec: &ChainSpec,
-    prefix: &str,
-    dir: &Path,
-    stop: &AtomicBool,
-) -> Result<ChainResult, String> {
+/// run directory `dir` and iceoryx2 prefix `prefix` of its own. SIGINT/SIGTERM (twip's
+/// termination flag, [`twip_rt::signals`]) end it early.
+pub fn run(exe: &Path, spec: &ChainSpec, prefix: &str, dir: &Path) -> Result<ChainResult, String> {
     std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     let stages = spec.sizes.len() + 1;
     let samples = spec.samples();
@@ -102,9 +96,9 @@ pub fn run(
         downstream,
     };
     crate::hop::validate(&config(0, None))?;
-    let result = run_stages(exe, spec, dir, stop, &config, stages);
+    let result = run_stages(exe, spec, dir, &config, stages);
     // iceoryx2 keeps a management file per prefix even after clean exits.
-    twip_components::resources::remove_prefix(prefix);
+    twip_rt::resources::remove_prefix(prefix);
     result
 }
 
@@ -112,7 +106,6 @@ fn run_stages(
     exe: &Path,
     spec: &ChainSpec,
     dir: &Path,
-    stop: &AtomicBool,
     config: &dyn Fn(usize, Option<Endpoint>) -> HopConfig,
     stages: usize,
 ) -> Result<ChainResult, String> {
@@ -180,7 +173,7 @@ fn run_stages(
                     stderr_of(&s.stderr).trim()
                 ));
             }
-            if stop.load(Ordering::Relaxed) && !forwarded {
+            if twip_rt::signals::termination_requested() && !forwarded {
                 forwarded = true;
                 // The source stops and sends its end markers; each stage after it ends on
                 // them and reports what it measured up to there.
@@ -219,7 +212,8 @@ fn run_stages(
         hops: sink.hops.clone(),
         work: sink.work.clone(),
         cpu_cores: results.iter().map(|r| r.cpu_s).sum::<f64>() / wall,
-        interrupted: stop.load(Ordering::Relaxed) || results.iter().any(|r| r.interrupted),
+        interrupted: twip_rt::signals::termination_requested()
+            || results.iter().any(|r| r.interrupted),
         stages: results,
     })
 }

@@ -11,10 +11,9 @@
 use crate::link::{self, Endpoint, HEAD, Rx, Transport, Tx};
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
-use twip_components::latency::{LatencyHistogram, LatencySummary};
-use twip_components::runtime::{monotonic_ns, sleep_until};
+use twip_rt::clock::{monotonic_ns, sleep_until};
+use twip_rt::latency::{LatencyHistogram, LatencySummary};
 
 /// The `seq` of the end marker (sent a few times after the last sample: UDP may lose one).
 pub const END: u64 = u64::MAX;
@@ -101,29 +100,9 @@ pub struct HopResult {
     pub work: Vec<Distribution>,
 }
 
-static STOP: AtomicBool = AtomicBool::new(false);
-
-/// Whether this stage was asked to stop (SIGINT/SIGTERM).
+/// Whether this stage was asked to stop (SIGINT/SIGTERM: twip's one termination flag).
 pub(crate) fn stopped() -> bool {
-    STOP.load(Ordering::Relaxed)
-}
-
-extern "C" fn on_stop(_: libc::c_int) {
-    STOP.store(true, Ordering::Relaxed);
-}
-
-/// SIGINT/SIGTERM end the stage early (it still reports); without SA_RESTART, a blocking read
-/// returns to look at the flag.
-fn catch_stop() {
-    for sig in [libc::SIGINT, libc::SIGTERM] {
-        // SAFETY: a handler that only stores to an atomic; the struct is zeroed, then filled.
-        unsafe {
-            let mut sa: libc::sigaction = std::mem::zeroed();
-            sa.sa_sigaction = on_stop as *const () as usize;
-            libc::sigemptyset(&mut sa.sa_mask);
-            libc::sigaction(sig, &sa, std::ptr::null_mut());
-        }
-    }
+    twip_rt::signals::termination_requested()
 }
 
 struct Header {
@@ -219,14 +198,13 @@ pub fn validate(c: &HopConfig) -> Result<(), String> {
 /// driver then starts the stage before it); the result is what it measured.
 pub fn run(c: &HopConfig, ready: &mut dyn FnMut(&Endpoint)) -> Result<HopResult, String> {
     validate(c)?;
-    catch_stop();
+    twip_rt::signals::catch_termination();
     // The bench killed: end too (SIGTERM is a stop: this stage reports to nobody and exits).
     // SAFETY: prctl with an integer signal number.
     unsafe { libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) };
     let node = match c.transport {
         Transport::Iox2Event | Transport::Iox2Poll => {
-            let cfg =
-                twip_components::runtime::iceoryx_config(&c.prefix).map_err(|e| e.to_string())?;
+            let cfg = twip_rt::resources::iceoryx_config(&c.prefix).map_err(|e| e.to_string())?;
             Some(
                 iceoryx2::prelude::NodeBuilder::new()
                     .config(&cfg)
@@ -301,16 +279,16 @@ pub fn run(c: &HopConfig, ready: &mut dyn FnMut(&Endpoint)) -> Result<HopResult,
         stage: c.stage,
         ..Default::default()
     };
-    let cpu0 = twip_components::runtime::process_cpu_s();
+    let cpu0 = twip_rt::clock::process_cpu_s();
     let wall0 = monotonic_ns();
     match (rx.as_mut(), tx.as_mut()) {
         (None, Some(tx)) => source(c, tx.as_mut(), &mut r)?,
         (Some(rx), tx) => relay(c, rx.as_mut(), tx, &mut r)?,
         (None, None) => unreachable!("validated: at least two stages"),
     }
-    r.cpu_s = twip_components::runtime::process_cpu_s() - cpu0;
+    r.cpu_s = twip_rt::clock::process_cpu_s() - cpu0;
     r.wall_s = (monotonic_ns() - wall0) as f64 * 1e-9;
-    r.interrupted = STOP.load(Ordering::Relaxed);
+    r.interrupted = stopped();
     Ok(r)
 }
 
@@ -321,7 +299,7 @@ fn source(c: &HopConfig, tx: &mut dyn Tx, r: &mut HopResult) -> Result<(), Strin
     for seq in 0..c.samples {
         let deadline = t0 + seq * period;
         sleep_until(deadline);
-        if STOP.load(Ordering::Relaxed) {
+        if stopped() {
             break;
         }
         let origin_ns = monotonic_ns();
@@ -394,7 +372,7 @@ fn relay(
     // What the source's end marker says it sent.
     let mut end_count: Option<u64> = None;
     let mut err: Option<String> = None;
-    while !ended && !STOP.load(Ordering::Relaxed) {
+    while !ended && !stopped() {
         let mut on = |b: &[u8], t: u64| {
             let Some(head) = Header::read(b) else {
                 r.corrupt += 1;
@@ -481,7 +459,7 @@ fn relay(
     let seen_to = last_seq.map_or(0, |l| l + 1);
     let expected = match end_count {
         Some(n) => Some(n),
-        None if !STOP.load(Ordering::Relaxed) => Some(c.samples),
+        None if !stopped() => Some(c.samples),
         None => None,
     };
     if let Some(n) = expected {

@@ -18,7 +18,7 @@ use std::net::UdpSocket;
 use std::os::unix::net::{UnixListener, UnixStream};
 use std::path::PathBuf;
 use std::time::Duration;
-use twip_components::runtime::monotonic_ns;
+use twip_rt::clock::monotonic_ns;
 
 /// Bytes at the front of every payload that carry the sample's timing (see `hop`).
 pub const HEAD: usize = 48;

@@ -15,15 +15,12 @@
 //! | [`motor`] | [`motor::hbridge::HBridgeMotorDriver`] (sysfs PWM + GPIO direction lines) | [`motor::SimulatedMotorDriver`] |
 //! | [`plant`] | — (the robot itself) | [`plant::PlantSimulator`] |
 
-pub mod allocations;
 pub mod controller;
 pub mod estimator;
-pub mod latency;
 pub mod motor;
 pub mod plan;
 pub mod plant;
 pub mod recorder;
-pub mod resources;
 pub mod runtime;
 pub mod sensor;
 pub mod simulate;
@@ -33,6 +30,13 @@ mod testing;
 use std::fmt;
 use std::path::Path;
 use twip_interfaces::Role;
+
+/// A wait (`ppoll`) that failed: an IPC failure of the loop.
+impl From<std::io::Error> for Error {
+    fn from(e: std::io::Error) -> Self {
+        Error::Ipc(e.to_string())
+    }
+}
 
 /// The one error type of the components crate.
 #[derive(Debug)]
@@ -117,8 +121,10 @@ pub fn run_component(role: Role, instance: u32, plan: plan::Plan, plan_path: &Pa
     runtime::print_final(&report);
     // The launcher gone (killed: this process got SIGTERM from PR_SET_PDEATHSIG, or saw its
     // pidfd), the last component out removes the launch's leftovers.
-    if runtime::launcher_of(&prefix).is_some_and(|pid| !resources::launcher_alive(pid)) {
-        resources::orphaned_exit(&prefix, plan_path.parent());
+    if twip_rt::resources::launcher_of(&prefix)
+        .is_some_and(|pid| !twip_rt::resources::launcher_alive(pid))
+    {
+        twip_rt::resources::orphaned_exit(&prefix, plan_path.parent());
     }
     Ok(())
 }

@@ -15,7 +15,6 @@
 //! dropped; anything else is an intruder, dropped and counted by source, so that a component
 //! started by hand can never co-drive the motors.
 
-use crate::latency::{LatencyHistogram, LatencySummary};
 use crate::plan::{Clock, Plan};
 use crate::{Error, Result};
 use iceoryx2::node::NodeView;
@@ -34,34 +33,10 @@ use twip_interfaces::{
     GATE_KEY, Header, Role, Topic, Verdict, WireSample, limits, output_topic_id, source_name,
     topics,
 };
-
-/// CLOCK_MONOTONIC now, ns (the clock of every `stamp_ns` and `origin_ns`; vDSO, no syscall).
-pub fn monotonic_ns() -> u64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: clock_gettime writes into the timespec we own; CLOCK_MONOTONIC always exists.
-    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
-    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
-}
-
-/// CPU time (user + system) this process has used, s.
-pub fn process_cpu_s() -> f64 {
-    // SAFETY: getrusage fills the struct we own.
-    let mut ru: libc::rusage = unsafe { core::mem::zeroed() };
-    unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut ru) };
-    let tv = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
-    tv(ru.ru_utime) + tv(ru.ru_stime)
-}
-
-/// iceoryx2 configuration of one launch: all resources carry the launch's prefix.
-pub fn iceoryx_config(prefix: &str) -> Result<Config> {
-    let mut cfg = Config::default();
-    cfg.global.prefix = FileName::new(prefix.as_bytes())
-        .map_err(|e| Error::Ipc(format!("invalid iceoryx2 prefix {prefix:?}: {e:?}")))?;
-    Ok(cfg)
-}
+use twip_rt::clock::{PeriodicSchedule, monotonic_ns, process_cpu_s};
+use twip_rt::latency::{LatencyHistogram, LatencySummary};
+use twip_rt::resources::{iceoryx_config, launcher_of};
+use twip_rt::waiter::{FdWaiter, PidFd, Wake, spin_for_input};
 
 /// Quiet iceoryx2 unless asked (IOX2_LOG_LEVEL), and tracing to stderr (RUST_LOG, default
 /// `warn` for everyone and `info` for twip).
@@ -444,7 +419,7 @@ impl<S: IoxService> Context<S> {
                 twip_interfaces::MAX_INSTANCE
             )));
         }
-        let cfg = iceoryx_config(&plan.prefix)?;
+        let cfg = iceoryx_config(&plan.prefix).map_err(Error::Ipc)?;
         let node_name = node_name(role, instance);
         // Two processes with one identity would both be accepted as the active source.
         let mut twin = None;
@@ -647,17 +622,6 @@ pub fn node_name(role: Role, instance: u32) -> String {
     format!("twip-{}-{instance}", role.name())
 }
 
-/// Spins until `arrived` or `budget_ns` have passed (`[ROLE.rt] spin_us`): an input that comes
-/// within the budget is taken without the wake-up of a halted CPU; the wait that follows then
-/// returns at once.
-pub fn spin_for_input(arrived: impl Fn() -> bool, budget_ns: u64) {
-    let until = monotonic_ns() + budget_ns;
-    while !arrived() && monotonic_ns() < until {
-        // SAFETY: sched_yield takes no arguments.
-        unsafe { libc::sched_yield() };
-    }
-}
-
 /// Where a stage's cycle goes, each a distribution over the published cycles.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct CycleBreakdown {
@@ -695,187 +659,6 @@ impl CycleTimer {
             publish: self.publish.summary(),
         })
     }
-}
-
-/// Why [`FdWaiter::wait`] returned.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Wake {
-    /// These descriptors (bit i: the i-th added) are readable.
-    Ready(u32),
-    TimedOut,
-    /// SIGINT or SIGTERM reached the process.
-    TerminationRequested,
-    /// Any other EINTR (SIGSTOP then SIGCONT, a debugger attaching): no stop.
-    Interrupted,
-}
-
-/// Waits on a few descriptors (listeners, a pidfd) at once with one `ppoll`: a timeout in
-/// nanoseconds, so an input deadline needs no timer of its own, and no allocation. The
-/// control loop's wait: iceoryx2 0.10's WaitSet allocates a Vec and makes an `fcntl` on every
-/// wake and rounds its timeout up to whole milliseconds (measured on the stage loop: 3.0
-/// allocations and 5 syscalls a cycle with it, against 1.0 and 3 with this).
-#[derive(Debug)]
-pub struct FdWaiter {
-    fds: [libc::pollfd; FdWaiter::MAX],
-    used: usize,
-}
-
-/// Set by SIGINT/SIGTERM (our handler, installed with the first [`FdWaiter`]) and never
-/// cleared: a stop asked for is never forgotten. iceoryx2's own record keeps only the last
-/// signal caught and is cleared when read, so a SIGTERM followed by any other caught signal
-/// was lost with it.
-static TERMINATION: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
-
-extern "C" fn on_termination(_: libc::c_int) {
-    TERMINATION.store(true, std::sync::atomic::Ordering::Relaxed);
-}
-
-/// Installs the SIGINT/SIGTERM handler once (in place of iceoryx2's: the control loop's wait
-/// is ours). No SA_RESTART: a blocked `ppoll` returns EINTR and the loop sees the flag.
-fn catch_termination() {
-    static ONCE: std::sync::Once = std::sync::Once::new();
-    ONCE.call_once(|| {
-        for sig in [libc::SIGINT, libc::SIGTERM] {
-            // SAFETY: a handler that only stores to an atomic is async-signal-safe; the
-            // sigaction struct is plain data, zeroed then filled.
-            unsafe {
-                let mut sa: libc::sigaction = core::mem::zeroed();
-                sa.sa_sigaction = on_termination as *const () as usize;
-                libc::sigemptyset(&mut sa.sa_mask);
-                libc::sigaction(sig, &sa, core::ptr::null_mut());
-            }
-        }
-    });
-}
-
-/// Whether SIGINT or SIGTERM reached this process since its first wait was set up.
-pub fn termination_requested() -> bool {
-    TERMINATION.load(std::sync::atomic::Ordering::Relaxed)
-}
-
-impl Default for FdWaiter {
-    fn default() -> Self {
-        catch_termination();
-        FdWaiter {
-            fds: [libc::pollfd {
-                fd: -1,
-                events: 0,
-                revents: 0,
-            }; FdWaiter::MAX],
-            used: 0,
-        }
-    }
-}
-
-impl FdWaiter {
-    const MAX: usize = 8;
-
-    /// Adds a descriptor to wait on; returns its bit in [`Wake::Ready`]. The descriptor must
-    /// outlive the waiter (its owner is kept beside it).
-    pub fn add<F: FileDescriptorBased + ?Sized>(&mut self, f: &F) -> Result<u32> {
-        if self.used == Self::MAX {
-            return Err(Error::Ipc(format!(
-                "a wait on more than {} descriptors",
-                Self::MAX
-            )));
-        }
-        // SAFETY: the raw number only; the owner keeps the descriptor open (see above).
-        let fd = unsafe { f.file_descriptor().native_handle() };
-        self.fds[self.used] = libc::pollfd {
-            fd,
-            events: libc::POLLIN,
-            revents: 0,
-        };
-        self.used += 1;
-        Ok(1 << (self.used - 1))
-    }
-
-    /// Waits up to `timeout_ns` for any descriptor to become readable.
-    pub fn wait(&mut self, timeout_ns: u64) -> Result<Wake> {
-        // A signal between this check and the ppoll waits out the timeout (at most a status
-        // period); every later wait sees it.
-        if termination_requested() {
-            return Ok(Wake::TerminationRequested);
-        }
-        let ts = libc::timespec {
-            tv_sec: (timeout_ns / 1_000_000_000) as libc::time_t,
-            tv_nsec: (timeout_ns % 1_000_000_000) as libc::c_long,
-        };
-        // SAFETY: `used` initialised pollfds we own and a timespec on the stack; the signal
-        // mask is left as it is (null).
-        let n = unsafe {
-            libc::ppoll(
-                self.fds.as_mut_ptr(),
-                self.used as libc::nfds_t,
-                &ts,
-                core::ptr::null(),
-            )
-        };
-        if n < 0 {
-            let e = std::io::Error::last_os_error();
-            if e.kind() == std::io::ErrorKind::Interrupted {
-                return Ok(if termination_requested() {
-                    Wake::TerminationRequested
-                } else {
-                    Wake::Interrupted
-                });
-            }
-            return Err(Error::Ipc(format!("waiting (ppoll): {e}")));
-        }
-        if n == 0 {
-            return Ok(Wake::TimedOut);
-        }
-        let mut ready = 0u32;
-        for (i, p) in self.fds[..self.used].iter().enumerate() {
-            // A hung-up or failed descriptor (a dead launcher's pidfd: POLLIN) counts as ready:
-            // its owner finds out what happened.
-            if p.revents != 0 {
-                ready |= 1 << i;
-            }
-        }
-        Ok(Wake::Ready(ready))
-    }
-}
-
-/// A process file descriptor (pidfd_open(2)): readable once the process has exited, so a
-/// wait wakes on a process's death instead of polling for it.
-#[derive(Debug)]
-pub struct PidFd(FileDescriptor);
-
-impl PidFd {
-    pub fn open(pid: u32) -> Option<PidFd> {
-        // SAFETY: pidfd_open takes a pid and flags and returns a new descriptor or -1.
-        let fd = unsafe { libc::syscall(libc::SYS_pidfd_open, pid as libc::pid_t, 0) };
-        if fd < 0 {
-            return None;
-        }
-        FileDescriptor::new(fd as i32).map(PidFd)
-    }
-
-    /// poll(2): whether the process has exited, waiting at most `timeout`.
-    pub fn wait_exited(&self, timeout: Duration) -> bool {
-        let mut p = libc::pollfd {
-            // SAFETY: the descriptor we own.
-            fd: unsafe { self.0.native_handle() },
-            events: libc::POLLIN,
-            revents: 0,
-        };
-        // SAFETY: one pollfd we own.
-        unsafe { libc::poll(&mut p, 1, timeout.as_millis().min(i32::MAX as u128) as i32) > 0 }
-    }
-}
-
-impl FileDescriptorBased for PidFd {
-    fn file_descriptor(&self) -> &FileDescriptor {
-        &self.0
-    }
-}
-
-impl SynchronousMultiplexing for PidFd {}
-
-/// The launcher's PID of a launch prefix `twip<PID>_` (none for other prefixes).
-pub fn launcher_of(prefix: &str) -> Option<u32> {
-    prefix.strip_prefix("twip")?.split_once('_')?.0.parse().ok()
 }
 
 /// The stop conditions a periodic loop checks after each sleep, without blocking: SIGINT or
@@ -1209,7 +992,7 @@ pub struct FinalReport {
     pub rt: Option<RtInEffect>,
     /// Heap allocations after the warm-up (None where they are not counted).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub steady_allocations: Option<crate::allocations::SteadyAllocations>,
+    pub steady_allocations: Option<twip_rt::allocations::SteadyAllocations>,
     /// CPU time (user + system) of the process over its life, s.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cpu_s: Option<f64>,
@@ -1547,7 +1330,7 @@ where
 
     let mut total = LatencyHistogram::new();
     let mut window = LatencyHistogram::new();
-    let mut allocations = crate::allocations::SteadyStateWatch::default();
+    let mut allocations = twip_rt::allocations::SteadyStateWatch::default();
     let mut cycles = 0u64;
     let mut missed = 0u64;
     let mut stalled = false;
@@ -1781,61 +1564,6 @@ where
     Ok(report)
 }
 
-/// The schedule of a periodic loop on absolute CLOCK_MONOTONIC deadlines (no drift: a late
-/// wake-up does not delay the following ones). More than a whole period behind, it counts an
-/// overrun and re-anchors instead of bursting cycles to catch up. The plant simulator's
-/// realtime loop and every periodic source (a real sensor) keep time with it.
-#[derive(Debug, Clone)]
-pub struct PeriodicSchedule {
-    next_ns: u64,
-    period_ns: u64,
-    pub overruns: u64,
-}
-
-impl PeriodicSchedule {
-    /// The first deadline one period from now.
-    pub fn start(period_ns: u64) -> Self {
-        PeriodicSchedule {
-            next_ns: monotonic_ns() + period_ns,
-            period_ns,
-            overruns: 0,
-        }
-    }
-
-    /// Sleeps until the next deadline.
-    pub fn sleep(&self) {
-        sleep_until(self.next_ns);
-    }
-
-    /// The cycle's work is done: the next deadline.
-    pub fn advance(&mut self) {
-        let now = monotonic_ns();
-        self.next_ns += self.period_ns;
-        if now > self.next_ns {
-            self.overruns += 1;
-            self.next_ns = now + self.period_ns;
-        }
-    }
-}
-
-/// Sleeps until the absolute CLOCK_MONOTONIC time `deadline_ns`.
-pub fn sleep_until(deadline_ns: u64) {
-    let ts = libc::timespec {
-        tv_sec: (deadline_ns / 1_000_000_000) as libc::time_t,
-        tv_nsec: (deadline_ns % 1_000_000_000) as libc::c_long,
-    };
-    // SAFETY: clock_nanosleep reads the timespec we own; EINTR (a signal) just returns early,
-    // and the caller checks for termination right after.
-    unsafe {
-        libc::clock_nanosleep(
-            libc::CLOCK_MONOTONIC,
-            libc::TIMER_ABSTIME,
-            &ts,
-            core::ptr::null_mut(),
-        )
-    };
-}
-
 /// A role that starts each cycle itself, on its own clock: the sensor on a robot (nothing
 /// upstream wakes it; it reads its devices every period and the loop follows).
 pub trait Source {
@@ -1886,7 +1614,7 @@ where
     let status_period = STATUS_PERIOD.as_nanos() as u64;
     let mut next_status = monotonic_ns() + status_period;
     let mut total = LatencyHistogram::new();
-    let mut allocations = crate::allocations::SteadyStateWatch::default();
+    let mut allocations = twip_rt::allocations::SteadyStateWatch::default();
     let mut window = LatencyHistogram::new();
     let mut schedule = PeriodicSchedule::start(ctx.plan.period_ns());
     let mut cycle = 0u64;

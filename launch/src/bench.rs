@@ -7,10 +7,9 @@
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
-use std::sync::atomic::{AtomicBool, Ordering};
 use twip::summary::Outcome;
 use twip::summary::{Summary, fmt_ns};
-use twip_components::latency::LatencySummary;
+use twip_rt::latency::LatencySummary;
 
 #[derive(Debug, Serialize)]
 struct StageLatency {
@@ -37,27 +36,16 @@ struct Figures {
     lockstep_cycles_per_s_median: f64,
 }
 
-/// Set by SIGINT/SIGTERM while the bench runs: the launch going on is stopped (it reports
-/// what it measured) and no further one starts.
-pub(crate) static STOP: AtomicBool = AtomicBool::new(false);
-
-extern "C" fn on_stop_signal(_: libc::c_int) {
-    STOP.store(true, Ordering::Relaxed);
+/// SIGINT and SIGTERM set twip's termination flag while the bench runs (a terminal's Ctrl-C
+/// reaches the child launch too; a signal to the bench alone is passed on to it): the launch
+/// going on is stopped (it reports what it measured) and no further one starts.
+pub(crate) fn catch_stop_signals() {
+    twip_rt::signals::catch_termination();
 }
 
-/// SIGINT and SIGTERM set [`STOP`] (a terminal's Ctrl-C reaches the child launch too; a
-/// signal to the bench alone is passed on to it).
-pub(crate) fn catch_stop_signals() {
-    for sig in [libc::SIGINT, libc::SIGTERM] {
-        // SAFETY: a handler that only stores to an atomic is async-signal-safe; the
-        // sigaction struct is plain data, zeroed then filled.
-        unsafe {
-            let mut sa: libc::sigaction = std::mem::zeroed();
-            sa.sa_sigaction = on_stop_signal as *const () as usize;
-            libc::sigemptyset(&mut sa.sa_mask);
-            libc::sigaction(sig, &sa, std::ptr::null_mut());
-        }
-    }
+/// Whether the bench was asked to stop.
+pub(crate) fn stop_requested() -> bool {
+    twip_rt::signals::termination_requested()
 }
 
 pub(crate) fn run_launch(file: &Path, extra: &[&str], json: &Path) -> Result<Summary, String> {
@@ -89,7 +77,7 @@ pub(crate) fn run_launch(file: &Path, extra: &[&str], json: &Path) -> Result<Sum
         if let Some(status) = child.try_wait().map_err(|e| e.to_string())? {
             break status;
         }
-        if STOP.load(Ordering::Relaxed) && !forwarded {
+        if stop_requested() && !forwarded {
             // SAFETY: kill(2) on our own child.
             unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
             forwarded = true;
@@ -101,7 +89,7 @@ pub(crate) fn run_launch(file: &Path, extra: &[&str], json: &Path) -> Result<Sum
         stdout: stdout.join().unwrap_or_default(),
         stderr: stderr.join().unwrap_or_default(),
     };
-    if !out.status.success() && STOP.load(Ordering::Relaxed) {
+    if !out.status.success() && stop_requested() {
         return Err(format!(
             "interrupted while {} was starting: nothing measured",
             file.display()
@@ -172,7 +160,7 @@ fn measure(
     // What actually ran: the plant's simulated time (the nominal duration only if it got there).
     let rt_seconds = rt.sim_time_s.unwrap_or(0.0);
     let mut cut = vec![];
-    if rt.outcome == Outcome::Interrupted || STOP.load(Ordering::Relaxed) {
+    if rt.outcome == Outcome::Interrupted || stop_requested() {
         cut.push(format!(
             "the realtime run stopped at {rt_seconds:.1} s of {seconds} s"
         ));
@@ -180,7 +168,7 @@ fn measure(
     let mut factors = vec![];
     let mut cps = vec![];
     for i in 0..runs {
-        if STOP.load(Ordering::Relaxed) {
+        if stop_requested() {
             cut.push(format!("{} of {runs} lockstep runs not run", runs - i));
             break;
         }

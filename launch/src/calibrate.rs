@@ -4,12 +4,12 @@
 use std::io::IsTerminal;
 use std::path::Path;
 use twip_components::plan::SensorDriverKind;
-use twip_components::runtime::PeriodicSchedule;
 use twip_components::sensor::calibration::{
     CHANNELS, CalibrationSample, calibrate, with_sensor_values,
 };
 use twip_components::sensor::iio::IioImuCounterEncoders;
 use twip_interfaces::{FLAG_FAULT, SensorReading};
+use twip_rt::clock::PeriodicSchedule;
 
 pub fn sensors(
     file: &Path,

@@ -12,8 +12,11 @@ use iceoryx2::waitset::WaitSetRunResult;
 use serde_json::Value;
 use std::time::{Duration, Instant};
 use twip_components::plan::{Implementation, LawKind, SwapConfig, parse_set};
-use twip_components::runtime::{PidFd, iceoryx_config, monotonic_ns, open_event, open_pubsub};
+use twip_components::runtime::{open_event, open_pubsub};
 use twip_interfaces::{Role, Topic, TopicVisitor, WireSample, source_name, topics};
+use twip_rt::clock::monotonic_ns;
+use twip_rt::resources::iceoryx_config;
+use twip_rt::waiter::PidFd;
 
 /// The launch a command acts on: the one named, or the only one running.
 pub fn pick_launch(id: Option<u32>) -> Result<LaunchInfo, String> {

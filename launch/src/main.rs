@@ -55,8 +55,7 @@ fn bad_input(r: Result<(), String>) -> Result<ExitCode, Failure> {
 
 /// Every twip process counts its allocations: a component reports those of its steady state.
 #[global_allocator]
-static ALLOCATOR: twip_components::allocations::CountingAllocator =
-    twip_components::allocations::CountingAllocator;
+static ALLOCATOR: twip_rt::allocations::CountingAllocator = twip_rt::allocations::CountingAllocator;
 
 fn main() -> ExitCode {
     let cli = Cli::parse();

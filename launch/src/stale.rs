@@ -11,8 +11,8 @@
 
 use std::collections::BTreeSet;
 use std::path::Path;
-use twip_components::resources::{entries, has_live_node, launcher_alive, resource_dirs};
-pub use twip_components::resources::{remove_dead_nodes, remove_prefix};
+use twip_rt::resources::{entries, has_live_node, launcher_alive, resource_dirs};
+pub use twip_rt::resources::{remove_dead_nodes, remove_prefix};
 
 pub fn prefix_for(pid: u32) -> String {
     format!("twip{pid}_")

@@ -4,10 +4,10 @@ use serde::{Deserialize, Serialize};
 use std::io::IsTerminal;
 use std::process::ExitStatus;
 use std::time::{Duration, Instant};
-use twip_components::latency::LatencySummary;
 use twip_components::plan::{Clock, Plan};
 use twip_components::runtime::FinalReport;
 use twip_interfaces::{ComponentStatus, Role};
+use twip_rt::latency::LatencySummary;
 
 /// One live status line on stderr: rewritten in place on a terminal, a line each otherwise.
 pub fn status_line(tty: bool, line: &str) {
@@ -227,7 +227,7 @@ pub struct ComponentSummary {
     pub activations: Vec<u64>,
     /// Heap allocations after its first 1000 cycles, and the cycles they were counted over.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub steady_allocations: Option<twip_components::allocations::SteadyAllocations>,
+    pub steady_allocations: Option<twip_rt::allocations::SteadyAllocations>,
     /// Its `[ROLE.rt]` settings and what of them was in effect.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rt: Option<twip_components::runtime::RtInEffect>,

@@ -2,16 +2,15 @@
 //! chain over each transport, then one hop of each over a payload sweep. One table, ratios
 //! from the same run.
 
-use crate::bench::{STOP, catch_stop_signals, run_launch};
+use crate::bench::{catch_stop_signals, run_launch, stop_requested};
 use plotters::prelude::*;
 use serde::Serialize;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::Ordering;
 use twip::summary::{Outcome, fmt_ns};
 use twip_bench::{ChainResult, ChainSpec, Transport};
-use twip_components::latency::LatencySummary;
 use twip_interfaces::{SensorReading, StateEstimate, TorqueCommand};
+use twip_rt::latency::LatencySummary;
 
 /// The sweep's rate and length per point (at most --seconds): 100 Hz leaves a socket time to
 /// copy 4 MiB twice.
@@ -318,14 +317,14 @@ fn measure(a: &TransportArgs, dir: &Path) -> Result<(), String> {
             }
         });
         breakdown = s.cycle_breakdown_line();
-        if s.outcome == Outcome::Interrupted || STOP.load(Ordering::Relaxed) {
+        if s.outcome == Outcome::Interrupted || stop_requested() {
             cut.push("the twip pipeline's run".to_string());
         }
     }
 
     let mut chains = vec![];
     for (i, &t) in a.transports.iter().enumerate() {
-        if STOP.load(Ordering::Relaxed) {
+        if stop_requested() {
             cut.push(format!(
                 "{} of {} chains",
                 a.transports.len() - i,
@@ -349,7 +348,6 @@ fn measure(a: &TransportArgs, dir: &Path) -> Result<(), String> {
             // bench leaves.
             &format!("twip{}_bc{i}_", std::process::id()),
             &dir.join(format!("chain{i}")),
-            &STOP,
         )?;
         if r.interrupted {
             cut.push(format!("the {} chain", t.name()));
@@ -360,7 +358,7 @@ fn measure(a: &TransportArgs, dir: &Path) -> Result<(), String> {
     let mut sweep = vec![];
     'sweep: for &p in &a.payloads {
         for &t in &sweep_transports {
-            if STOP.load(Ordering::Relaxed) {
+            if stop_requested() {
                 cut.push("the rest of the payload sweep".into());
                 break 'sweep;
             }
@@ -390,7 +388,6 @@ fn measure(a: &TransportArgs, dir: &Path) -> Result<(), String> {
                 &spec,
                 &format!("twip{}_bs{n}_", std::process::id()),
                 &dir.join(format!("sweep{n}")),
-                &STOP,
             )?;
             if r.interrupted {
                 cut.push(format!("the {} sweep at {}", t.name(), fmt_size(p)));

@@ -12,12 +12,12 @@
 pub mod hbridge;
 pub mod node;
 
-use crate::latency::LatencyHistogram;
 use crate::plan::{Implementation, MotorDriverKind, Plan};
 use crate::runtime::SourceChange;
 use crate::{Error, Result};
 use twip_interfaces::{FLAG_FAULT, MotorVoltage, TorqueCommand, source_name};
 use twip_model::params::Params;
+use twip_rt::latency::LatencyHistogram;
 
 /// Where the voltages go. A driver fails with an error naming its device, never a panic.
 pub trait MotorDriver {

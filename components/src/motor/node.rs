@@ -3,10 +3,9 @@
 
 use super::{AnyMotorDriver, MotorStage, TorqueSteps};
 use crate::Result;
-use crate::latency::LatencyHistogram;
 use crate::runtime::{
     Context, Emit, FinalReport, LONG_OUTAGE_PERIODS, MotorDriverFigures, Outage, Stage,
-    WatchdogFigures, monotonic_ns, run_stage,
+    WatchdogFigures, run_stage,
 };
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::reader::EntryHandle;
@@ -14,6 +13,8 @@ use iceoryx2::prelude::SynchronousMultiplexing;
 use iceoryx2::service::Service;
 use twip_interfaces::ActiveSource;
 use twip_interfaces::{MotorVoltage, TorqueCommand, topics};
+use twip_rt::clock::monotonic_ns;
+use twip_rt::latency::LatencyHistogram;
 
 /// The watchdog fires this fraction of a period before its nominal time, so that the 0 V
 /// sample is out within `watchdog_periods` despite the wake-up's own delay.

@@ -11,9 +11,8 @@ use super::PlantSimulator;
 use super::devices::EmulatedDevices;
 use crate::plan::Clock;
 use crate::runtime::{
-    Context, FdWaiter, FinalReport, Input, LOCKSTEP_SIDE_WAIT, LOCKSTEP_STALL, MAX_LATE_CYCLES,
-    Output, PeriodicSchedule, Receiver, STATUS_PERIOD, StopCheck, Wake, clear_wakeups,
-    monotonic_ns, spin_for_input, status_template,
+    Context, FinalReport, Input, LOCKSTEP_SIDE_WAIT, LOCKSTEP_STALL, MAX_LATE_CYCLES, Output,
+    Receiver, STATUS_PERIOD, StopCheck, clear_wakeups, status_template,
 };
 use crate::{Error, Result};
 use iceoryx2::port::listener::Listener;
@@ -25,6 +24,8 @@ use twip_interfaces::{
     ActiveSource, FLAG_FINAL, GATE_HOLD_EVENT, GATE_KEY, MotorVoltage, PlantState, Role,
     WireSample, topics,
 };
+use twip_rt::clock::{PeriodicSchedule, monotonic_ns};
+use twip_rt::waiter::{FdWaiter, Wake, spin_for_input};
 
 /// A lockstep run that has waited this long for one motor command gives up.
 const LOCKSTEP_GIVE_UP: Duration = Duration::from_secs(30);
@@ -349,7 +350,7 @@ where
     ctx.ready()?;
 
     let done = |lp: &Loop<S>| steps.is_some_and(|n| lp.sim.step_index() >= n);
-    let mut allocations = crate::allocations::SteadyStateWatch::default();
+    let mut allocations = twip_rt::allocations::SteadyStateWatch::default();
     let mut stop_signal = false;
     match plan.clock() {
         Clock::Realtime => {
@@ -523,7 +524,7 @@ where
             .collect(),
         plant: Some(plant),
         steady_allocations: allocations.figures(),
-        cpu_s: Some(crate::runtime::process_cpu_s()),
+        cpu_s: Some(twip_rt::clock::process_cpu_s()),
         ..Default::default()
     })
 }

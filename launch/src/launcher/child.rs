@@ -9,8 +9,9 @@ use std::sync::mpsc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 use twip_components::plan::Plan;
-use twip_components::runtime::{FINAL_PREFIX, FinalReport, PidFd};
+use twip_components::runtime::{FINAL_PREFIX, FinalReport};
 use twip_interfaces::Role;
+use twip_rt::waiter::PidFd;
 
 /// A final report with the instance it came from.
 pub type Final = (Role, u32, FinalReport);

@@ -12,8 +12,9 @@ use iceoryx2::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::time::{Duration, Instant};
 use twip_components::plan::SwapConfig;
-use twip_components::runtime::{iceoryx_config, open_event};
+use twip_components::runtime::open_event;
 use twip_interfaces::{ControlMessage, limits, topics};
+use twip_rt::resources::iceoryx_config;
 
 /// Event service a reply notifies (the request side is [`topics::CONTROL`]).
 const REPLY_EVENT: &str = "twip/launcher/reply";

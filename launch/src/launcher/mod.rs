@@ -33,12 +33,13 @@ use std::sync::mpsc;
 use std::time::{Duration, Instant};
 use twip::summary::{LiveStatus, Outcome, RestartRecord, Summary, SwapRecord};
 use twip_components::plan::{Clock, FailurePolicy, LaunchFile, Plan, SwapConfig};
-use twip_components::runtime::{BoardWriter, iceoryx_config, open_event, open_pubsub};
+use twip_components::runtime::{BoardWriter, open_event, open_pubsub};
 use twip_interfaces::{
     ActiveSource, ComponentStatus, GATE_HOLD_EVENT, GATE_KEY, Role, WireSample, output_topic_id,
     source_name, split_source, topics,
 };
 use twip_model::Params;
+use twip_rt::resources::iceoryx_config;
 
 pub struct Options {
     pub duration: Option<f64>,
@@ -371,9 +372,7 @@ pub fn launch(file: &Path, opts: &Options) -> Result<ExitCode, String> {
     let finals: Vec<Final> = rx.try_iter().collect();
     // With a hand-started component still running, its files stay: it removes them itself
     // when it sees the launcher gone.
-    if instances.iter().all(|i| i.3.is_some())
-        && !twip_components::resources::has_live_node(&prefix)
-    {
+    if instances.iter().all(|i| i.3.is_some()) && !twip_rt::resources::has_live_node(&prefix) {
         stale::remove_prefix(&prefix);
     }
     drop(run_dir);
@@ -503,7 +502,7 @@ impl Launch {
         purpose: Purpose,
     ) -> Result<usize, String> {
         // A number a hand-started component took (`--instance N`) is skipped.
-        let live = twip_components::resources::live_node_names(&self.plan.prefix);
+        let live = twip_rt::resources::live_node_names(&self.plan.prefix);
         let slot = self
             .slots
             .get_mut(&role)
@@ -1469,7 +1468,7 @@ impl Launch {
             return;
         }
         self.next_liveness = Instant::now() + LIVENESS_PERIOD;
-        let dead = twip_components::resources::dead_node_names(&self.plan.prefix);
+        let dead = twip_rt::resources::dead_node_names(&self.plan.prefix);
         let holding = self.plant_holding;
         for i in self
             .instances

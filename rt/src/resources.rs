@@ -2,10 +2,22 @@
 //! removing those of dead nodes, or all of them once a launch is over. Used by the launcher,
 //! `twip clean`, and the last component of a launch whose launcher was killed.
 
-use crate::runtime::iceoryx_config;
 use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
 use std::path::{Path, PathBuf};
+
+/// iceoryx2 configuration of one launch: all resources carry the launch's prefix.
+pub fn iceoryx_config(prefix: &str) -> Result<Config, String> {
+    let mut cfg = Config::default();
+    cfg.global.prefix = FileName::new(prefix.as_bytes())
+        .map_err(|e| format!("invalid iceoryx2 prefix {prefix:?}: {e:?}"))?;
+    Ok(cfg)
+}
+
+/// The launcher's PID of a launch prefix `twip<PID>_` (none for other prefixes).
+pub fn launcher_of(prefix: &str) -> Option<u32> {
+    prefix.strip_prefix("twip")?.split_once('_')?.0.parse().ok()
+}
 
 const SHM_DIR: &str = "/dev/shm";
 /// iceoryx2's default root path (node and service directories).
@@ -152,10 +164,27 @@ mod tests {
 
     /// A process named `twip` is a live launcher until it is killed, also before its parent
     /// reaps it (a zombie still has a /proc entry and its name).
+    /// A folder of this test's, removed when it ends (`twip clean` knows the name).
+    struct ScratchDir(PathBuf);
+
+    impl ScratchDir {
+        fn new() -> Self {
+            let dir = std::env::temp_dir().join(format!("twip_unit_alive_{}", std::process::id()));
+            std::fs::create_dir_all(&dir).unwrap();
+            ScratchDir(dir)
+        }
+    }
+
+    impl Drop for ScratchDir {
+        fn drop(&mut self) {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
+
     #[test]
     fn a_killed_unreaped_launcher_is_dead() {
-        let dir = crate::testing::ScratchDir::new("unit", "alive");
-        let exe = dir.join("twip");
+        let dir = ScratchDir::new();
+        let exe = dir.0.join("twip");
         std::fs::copy("/bin/sleep", &exe).unwrap();
         let mut child = std::process::Command::new(&exe).arg("30").spawn().unwrap();
         let pid = child.id();
