@@ -871,14 +871,18 @@ fn calibrating_the_emulated_robot_gives_back_the_sensor_models_values() {
         .env("TMPDIR", &*dir)
         .spawn()
         .unwrap();
-    // Its run directory (and devices) are there once the launch has started.
-    let run = dir.join(format!("twip-{}", launch.id()));
-    for _ in 0..500 {
-        if run.join("launch.json").exists() {
-            break;
-        }
+    // Its devices are there once the launch has made them, and hold the robot's readings once
+    // the plant runs (until then the ADC reads its raw 0, a rail: faulty, and a slow start on
+    // a loaded machine would leave too little still time).
+    let adc = dir.join(format!(
+        "twip-{}/devices/iio/iio:device0/in_voltage0_raw",
+        launch.id()
+    ));
+    let written = (0..3000).any(|_| {
         std::thread::sleep(std::time::Duration::from_millis(20));
-    }
+        std::fs::read_to_string(&adc).is_ok_and(|v| v.trim() != "0" && !v.trim().is_empty())
+    });
+    assert!(written, "the plant never wrote {}", adc.display());
     let out = calibrate();
     // SAFETY: a signal to our own child.
     unsafe { libc::kill(launch.id() as i32, libc::SIGINT) };

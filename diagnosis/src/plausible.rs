@@ -199,6 +199,9 @@ pub fn check(log: &RunLog, params: &Params, o: &Options) -> Result<Vec<String>, 
     Ok(warnings)
 }
 
+/// The fastest rate [`too_slow`] suggests, Hz.
+pub const MAX_SEARCHED_RATE_HZ: f64 = 20_000.0;
+
 /// The identification windows and held-out blocks a clean (contiguous, undisturbed) log of
 /// `n` rows at step `dt` gives, as the split makes them.
 pub fn clean_window_counts(n: usize, dt: f64, o: &Options) -> (usize, usize) {
@@ -241,10 +244,17 @@ pub fn too_slow(n: usize, dt: f64, o: &Options) -> Option<String> {
     let (id, held) = clean_window_counts(n, dt, o);
     let span_s = n as f64 * dt;
     let rate = 1.0 / dt;
-    // The same span at a higher rate, and the same rate for longer.
-    let rate_needed = (1..=200)
-        .map(|k| rate * 1.1f64.powi(k))
-        .find(|r| enough((span_s * r).round() as usize, 1.0 / r));
+    // The same span at a higher rate (none helps a span under the six blocks the split
+    // needs; and no faster than a loop of [`MAX_SEARCHED_RATE_HZ`]), and the same rate for
+    // longer.
+    let rate_needed = if span_s < crate::split::min_log_s(o) {
+        None
+    } else {
+        (1..=200)
+            .map(|k| rate * 1.1f64.powi(k))
+            .take_while(|r| *r <= MAX_SEARCHED_RATE_HZ)
+            .find(|r| enough((span_s * r).round() as usize, 1.0 / r))
+    };
     let length_needed = (1..=400)
         .map(|k| n + k * n.div_ceil(20).max(10))
         .find(|&m| enough(m, dt))
@@ -425,5 +435,48 @@ mod tests {
         assert!(check_log(&log(rate, 20.0)).is_ok(), "{rate} Hz");
         assert!(check_log(&log(rate * 0.8, 20.0)).is_err(), "{rate} Hz");
         assert!(check_log(&log(1000.0, 6.5)).is_ok());
+    }
+
+    /// A log shorter than the split's six blocks is too short at any rate: said at once (the
+    /// search for a rate that would do once walked 2·10¹¹ rows and hung).
+    #[test]
+    fn a_short_log_is_refused_at_once_as_too_short() {
+        let started = std::time::Instant::now();
+        let e = check_log(&log(1000.0, 5.0)).unwrap_err();
+        assert!(
+            e.starts_with("the log is too short to diagnose: 5.0 s"),
+            "{e}"
+        );
+        assert!(!e.contains("Hz or more"), "{e}");
+        assert!(e.contains("log at least"), "{e}");
+        assert!(started.elapsed() < std::time::Duration::from_secs(5));
+    }
+
+    /// The documentation's table of the rate a log needs (docs/diagnosis.md): at the rate it
+    /// names a clean log is diagnosed, 5 % below it not.
+    #[test]
+    fn the_documented_minimum_rates_hold() {
+        let o = Options::default();
+        for (span, rate) in [
+            (6.0, 400.0),
+            (10.0, 270.0),
+            (20.0, 133.0),
+            (30.0, 66.0),
+            (60.0, 30.0),
+        ] {
+            // At the rate and every faster one (the windows' rounding makes the bound jagged
+            // right at it: 10 s at 266 Hz fails, 265.5 Hz passes).
+            for r in (0..50).map(|k| rate * (1.0 + 0.02 * k as f64)) {
+                assert!(
+                    too_slow((span * r) as usize, 1.0 / r, &o).is_none(),
+                    "{span} s at {r} Hz"
+                );
+            }
+            let slower = 0.95 * rate;
+            assert!(
+                too_slow((span * slower) as usize, 1.0 / slower, &o).is_some(),
+                "{span} s at {slower} Hz"
+            );
+        }
     }
 }

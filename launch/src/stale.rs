@@ -114,8 +114,9 @@ pub fn clean_dead_launches() -> usize {
 
 /// Removes what twip and its tests leave in the temporary directory when they are killed or
 /// are from an older version: the fixed emulated tree `twip-emulated-robot` (launch files
-/// before each launch had its own in its run directory), a killed bench's `twip-bench-PID`,
-/// and a killed unit test's `twip_KIND_NAME_PID` scratch folders. Returns how many went.
+/// before each launch had its own in its run directory), a killed bench's `twip-bench-PID`, a
+/// unit test's `twip_…_PID` and an integration test's `twip-test-PID-…` scratch folders (a
+/// failed test keeps its folder for a look) whose process is gone. Returns how many went.
 pub fn clean_scratch_leftovers() -> usize {
     let mut removed = 0;
     for (name, path) in entries(&std::env::temp_dir()) {
@@ -126,7 +127,7 @@ pub fn clean_scratch_leftovers() -> usize {
             .and_then(|p| p.parse().ok())
         {
             !launcher_alive(pid)
-        } else if let Some(pid) = unit_scratch_pid(&name) {
+        } else if let Some(pid) = scratch_pid(&name) {
             !Path::new(&format!("/proc/{pid}")).exists()
         } else {
             false
@@ -138,15 +139,13 @@ pub fn clean_scratch_leftovers() -> usize {
     removed
 }
 
-/// The process of a unit test's scratch folder `twip_KIND_NAME_PID` (components'
-/// `testing::ScratchDir`).
-fn unit_scratch_pid(name: &str) -> Option<u32> {
-    let rest = name.strip_prefix("twip_")?;
-    let (kind, rest) = rest.split_once('_')?;
-    if !["iio", "pwm", "emu", "unit"].contains(&kind) {
-        return None;
+/// The process of a test's scratch folder: `twip_…_PID` (the unit tests') or
+/// `twip-test-PID-…` (the integration tests').
+fn scratch_pid(name: &str) -> Option<u32> {
+    if let Some(rest) = name.strip_prefix("twip-test-") {
+        return rest.split_once('-')?.0.parse().ok();
     }
-    rest.rsplit_once('_')?.1.parse().ok()
+    name.strip_prefix("twip_")?.rsplit_once('_')?.1.parse().ok()
 }
 
 #[cfg(test)]
@@ -154,14 +153,14 @@ mod tests {
     use super::*;
 
     #[test]
-    fn unit_scratch_folders_name_their_process() {
-        assert_eq!(
-            unit_scratch_pid("twip_pwm_lockstep_slew_13203"),
-            Some(13203)
-        );
-        assert_eq!(unit_scratch_pid("twip_emu_sys_7"), Some(7));
-        assert_eq!(unit_scratch_pid("twip_other_x_7"), None);
-        assert_eq!(unit_scratch_pid("twip-4242"), None);
+    fn test_scratch_folders_name_their_process() {
+        assert_eq!(scratch_pid("twip_pwm_lockstep_slew_13203"), Some(13203));
+        assert_eq!(scratch_pid("twip_emu_sys_7"), Some(7));
+        assert_eq!(scratch_pid("twip-test-2684-crash"), Some(2684));
+        assert_eq!(scratch_pid("twip-test-28195-readme"), Some(28195));
+        assert_eq!(scratch_pid("twip_x_y"), None);
+        assert_eq!(scratch_pid("twip-4242"), None);
+        assert_eq!(scratch_pid("twip-bench-4242"), None);
     }
 
     #[test]

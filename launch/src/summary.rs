@@ -519,10 +519,35 @@ impl Summary {
                 .and_then(|m| m.first_fall_cutoff_cycle)
                 .map(|k| k as f64 * period),
         };
-        let safe = finals
+        // Went safe: an estimator instance whose safe state reached the loop, i.e. while it
+        // was the active one (from the start for instance 0, else from its activation, until
+        // another instance took over). A swap's standby that went safe in its warm-up and
+        // was never switched to drove nothing.
+        let estimators: Vec<(u32, &FinalReport)> = finals
             .iter()
-            .filter_map(|(_, _, r)| r.estimator.as_ref())
-            .filter_map(|e| Some((e.went_safe_at_cycle?, e.went_safe_channels.clone())))
+            .filter(|f| f.0 == Role::Estimator)
+            .map(|f| (f.1, &f.2))
+            .collect();
+        let active_from = |instance: u32, r: &FinalReport| -> Option<u64> {
+            if instance == 0 {
+                Some(0)
+            } else {
+                r.activations.first().copied()
+            }
+        };
+        let safe = estimators
+            .iter()
+            .filter_map(|&(instance, r)| {
+                let e = r.estimator.as_ref()?;
+                let from = active_from(instance, r)?;
+                let until = estimators
+                    .iter()
+                    .filter_map(|&(i, o)| active_from(i, o).filter(|&k| k > from))
+                    .min()
+                    .unwrap_or(u64::MAX);
+                let k = e.went_safe_at_cycle?.max(from);
+                (k < until).then(|| (k, e.went_safe_channels.clone()))
+            })
             .min_by_key(|(k, _)| *k);
         let (went_safe_at_s, went_safe_channels) = match safe {
             Some((k, ch)) => (Some(k as f64 * period), ch),
@@ -628,8 +653,9 @@ impl Summary {
         self.exit_code == 0
     }
 
-    /// How the run ended, for its first line: `completed`, `stopped`, `FAILED: why`, or what
-    /// happened to the robot (`FELL at 3.052 s`, `WENT SAFE at …`).
+    /// How the run ended, for its first line, its first word the exit code's: `completed`,
+    /// `stopped`, `FAILED: why` (and what the robot did before it), or what happened to the
+    /// robot in order (`FELL at 3.052 s …, then WENT SAFE at …, then run completed`).
     pub fn outcome_words(&self) -> String {
         let end = match &self.outcome {
             Outcome::Completed => "completed".to_string(),
@@ -651,13 +677,14 @@ impl Summary {
             ));
         }
         events.sort_by(|a, b| a.0.total_cmp(&b.0));
-        let mut words: Vec<String> = events.into_iter().map(|(_, w)| w).collect();
-        if words.is_empty() {
-            words.push(end);
-        } else {
-            words.push(format!("run {end}"));
-        }
-        format!("{} (exit {})", words.join(", then "), self.exit_code)
+        let words: Vec<String> = events.into_iter().map(|(_, w)| w).collect();
+        let how = match (&self.outcome, words.is_empty()) {
+            (_, true) => end,
+            // The first word names the exit code: a failure outranks what the robot did.
+            (Outcome::Failed(_), false) => format!("{end}; before it: {}", words.join(", then ")),
+            _ => format!("{}, then run {end}", words.join(", then ")),
+        };
+        format!("{how} (exit {})", self.exit_code)
     }
 
     pub fn print(&self) {

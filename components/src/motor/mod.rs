@@ -256,20 +256,24 @@ impl Default for TakenCommands {
             max_abs_torque_nm: 0.0,
             fall_cutoffs: 0,
             first_fall_cutoff_cycle: None,
-            armed: true,
+            // Not armed until a command says so: a robot started lying down (disarmed from
+            // its first command) has not fallen; it falls once it was up and armed.
+            armed: false,
         }
     }
 }
 
 impl TakenCommands {
     fn observe(&mut self, cmd: &TorqueCommand) {
-        if cmd.torque_nm.is_finite() {
+        let faulty = cmd.header.flags & FLAG_FAULT != 0;
+        let armed = cmd.armed != 0;
+        // The torque the motors were given: a faulty or disarmed command gets 0 V.
+        if !faulty && armed && cmd.torque_nm.is_finite() {
             self.max_abs_torque_nm = self.max_abs_torque_nm.max(cmd.torque_nm.abs());
         }
         // A faulty estimate leaves the envelope's arming as it was: only a tilt beyond the
         // cut-off disarms it.
-        if cmd.header.flags & FLAG_FAULT == 0 {
-            let armed = cmd.armed != 0;
+        if !faulty {
             if self.armed && !armed {
                 self.fall_cutoffs += 1;
                 self.first_fall_cutoff_cycle.get_or_insert(cmd.header.cycle);
@@ -563,6 +567,36 @@ mod tests {
         }
         assert_eq!(m.driver_errors, 3);
         assert_eq!(m.driver().disabled, 3);
+    }
+
+    #[test]
+    fn the_commands_taken_count_falls_of_an_armed_robot_and_the_torque_applied() {
+        let cmd = |k: u64, torque: f64, armed: bool, fault: bool| {
+            let mut c = TorqueCommand::default();
+            c.header.cycle = k;
+            c.torque_nm = torque;
+            c.armed = armed as u32;
+            if fault {
+                c.header.flags |= FLAG_FAULT;
+            }
+            c
+        };
+        let mut t = TakenCommands::default();
+        // Started lying down: disarmed from the first command, no fall.
+        t.observe(&cmd(0, 0.0, false, false));
+        assert_eq!(t.fall_cutoffs, 0);
+        t.observe(&cmd(1, 1.5, true, false));
+        // A faulty command's torque reached no motor; a fault does not disarm.
+        t.observe(&cmd(2, 9.0, true, true));
+        t.observe(&cmd(3, 0.0, false, true));
+        assert_eq!((t.fall_cutoffs, t.max_abs_torque_nm), (0, 1.5));
+        t.observe(&cmd(4, 0.0, false, false));
+        t.observe(&cmd(5, 0.0, false, false));
+        t.observe(&cmd(6, -2.0, true, false));
+        t.observe(&cmd(7, 0.0, false, false));
+        assert_eq!(t.fall_cutoffs, 2);
+        assert_eq!(t.first_fall_cutoff_cycle, Some(4));
+        assert_eq!(t.max_abs_torque_nm, 2.0);
     }
 
     #[test]

@@ -166,9 +166,10 @@ impl Plan {
             || m.hbridge.as_ref().is_some_and(|h| {
                 under(&h.pwm_root)
                     || h.supply_adc.as_ref().is_some_and(|a| under(&a.iio_root))
-                    || h.motors
-                        .iter()
-                        .any(|m| m.direction_value_file.as_deref().is_some_and(under))
+                    || h.motors.iter().any(|m| {
+                        m.direction_value_file.as_deref().is_some_and(under)
+                            || m.direction_chip.as_deref().is_some_and(under)
+                    })
             })
     }
 

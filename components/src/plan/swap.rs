@@ -230,24 +230,30 @@ impl Plan {
                         ));
                     }
                 }
-                match (first, real) {
-                    ("script", true) => Some(format!(
-                        "[controller.script] is read by the mock controller only; this one is real (law = \"{law}\"): add --impl mock"
-                    )),
-                    ("excitation", false) => Some(
-                        "[controller.excitation] is added to a real law's command; the mock plays its script alone".into(),
-                    ),
-                    _ => None,
-                }
+                // [controller.excitation] is added to any controller's command, the mock's too.
+                (first == "script" && real).then(|| format!(
+                    "[controller.script] is read by the mock controller only; this one is real (law = \"{law}\"): add --impl mock"
+                ))
             }
             Role::Estimator => {
                 let e = &self.launch.estimator;
+                let kind = e.kind;
+                // The mock passes the true state through: no estimator's tuning is read (its
+                // fault checks, toggles and signal path are the stage's, and are).
+                let tuning = [
+                    "kind",
+                    "process_noise_torque_nm",
+                    "accel_tilt_std_rad",
+                    "design_model",
+                    "gyro_bias",
+                    "tilt_bias",
+                    "complementary",
+                ];
                 if e.implementation == Implementation::Mock {
-                    return (first != "implementation").then(|| {
-                        "the mock estimator passes the true state through and reads no setting; add --impl real".to_string()
+                    return tuning.contains(&first).then(|| {
+                        "an estimator's tuning; the mock estimator passes the true state through: add --impl real".to_string()
                     });
                 }
-                let kind = e.kind;
                 let read_by: &[EstimatorKind] = match first {
                     "process_noise_torque_nm" | "accel_tilt_std_rad" | "design_model" => &[
                         EstimatorKind::FullStateKalman,
@@ -320,5 +326,101 @@ impl Plan {
     /// Cycles of a duration, at least 1.
     pub fn cycles_of(&self, d_s: f64) -> u64 {
         ((d_s * self.launch.run.rate_hz).round() as u64).max(1)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn plan(text: &str) -> Plan {
+        Plan {
+            launch_file: "x.toml".into(),
+            base_dir: ".".into(),
+            prefix: "t".into(),
+            launch: LaunchFile::parse(text, "x.toml").unwrap(),
+            params: twip_model::params::Params::thesis(),
+            effects: Default::default(),
+            run_dir: None,
+        }
+    }
+
+    fn unread(text: &str, role: Role, keys: &[&str]) -> Vec<Option<String>> {
+        let p = plan(&format!("[run]\nclock = \"lockstep\"\n{text}"));
+        keys.iter().map(|k| p.unread_key(role, k)).collect()
+    }
+
+    /// Each refusal names why, and what every role reads is accepted: a law's own table, the
+    /// excitation of any controller, the mock estimator's fault checks, the toggles, the
+    /// supervision and rt tables of every role.
+    #[test]
+    fn a_key_the_new_instance_does_not_read_is_named_and_one_it_reads_is_not() {
+        let c = unread(
+            "[controller]\nlaw = \"pole_placement\"\n",
+            Role::Controller,
+            &[
+                "lqr.max_state",
+                "pole_placement.poles",
+                "script.kind",
+                "excitation.amplitude_nm",
+                "torque_limit_nm",
+                "supervision.max_restarts",
+                "rt.priority",
+            ],
+        );
+        assert!(
+            c[0].as_deref()
+                .unwrap()
+                .contains("law = \"pole_placement\" (add --law lqr)")
+        );
+        assert!(c[2].as_deref().unwrap().contains("add --impl mock"));
+        assert!(
+            c[1].is_none() && c[3..].iter().all(Option::is_none),
+            "{c:?}"
+        );
+        let mock = unread(
+            "[controller]\nimplementation = \"mock\"\n",
+            Role::Controller,
+            &["lqr.max_state", "script.kind", "excitation.amplitude_nm"],
+        );
+        assert!(mock[0].as_deref().unwrap().contains("mock"));
+        assert!(mock[1].is_none() && mock[2].is_none(), "{mock:?}");
+        let e = unread(
+            "",
+            Role::Estimator,
+            &[
+                "tilt_bias.accel_tilt_std_rad",
+                "complementary.cutoff_hz",
+                "process_noise_torque_nm",
+                "faults.go_safe_after",
+                "measured.theta2",
+                "gyro_filter.order",
+            ],
+        );
+        assert!(
+            e[0].as_deref().unwrap().contains("\"tilt_bias_kalman\""),
+            "{e:?}"
+        );
+        assert!(
+            e[1].is_some() && e[2..].iter().all(Option::is_none),
+            "{e:?}"
+        );
+        let m = unread(
+            "[estimator]\nimplementation = \"mock\"\n",
+            Role::Estimator,
+            &[
+                "kind",
+                "faults.go_safe_after",
+                "measured.theta2",
+                "supervision.on_failure",
+            ],
+        );
+        assert!(
+            m[0].as_deref().unwrap().contains("add --impl real"),
+            "{m:?}"
+        );
+        assert!(m[1..].iter().all(Option::is_none), "{m:?}");
+        let s = unread("", Role::Sensor, &["iio.device", "noise_scale", "fault"]);
+        assert!(s[0].is_some() && s[1].is_none() && s[2].is_none(), "{s:?}");
     }
 }

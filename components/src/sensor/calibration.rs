@@ -97,7 +97,7 @@ pub fn calibrate(
         })
         .collect();
     let window_s = window as f64 / rate_hz;
-    check_not_frozen(samples)?;
+    check_not_frozen(samples, adc_step_v)?;
     if stats.len() < 4 {
         return Err(Error::Config(format!(
             "calibration: {} readings make {} windows of {window_s:.2} s; it needs at least 4 (a longer --seconds)",
@@ -164,12 +164,14 @@ pub fn calibrate(
 
 /// A channel that changed in under this share of consecutive readings is frozen: a live
 /// sensor's noise moves its last bits nearly every sample (the thesis's IMU by tens of ADC
-/// steps), a disconnected input, a stuck ADC or a file nobody writes does not move at all.
-pub const FROZEN_BELOW: f64 = 0.01;
+/// steps), a disconnected input, a stuck ADC or a file nobody writes does not move at all. A
+/// live sensor whose noise is a fraction of the ADC's step changes less often (σ of 0.15 steps:
+/// a few % of readings), so the bound is well below that.
+pub const FROZEN_BELOW: f64 = 0.001;
 
 /// Refuses readings with a frozen channel, naming it: its noise would be calibrated as 0,
 /// and the estimator would then trust it without bound.
-fn check_not_frozen(samples: &[CalibrationSample]) -> Result<()> {
+fn check_not_frozen(samples: &[CalibrationSample], adc_step_v: f64) -> Result<()> {
     let good: Vec<&CalibrationSample> = samples.iter().filter(|s| !s.faulty).collect();
     if good.len() < 2 {
         return Ok(());
@@ -195,8 +197,9 @@ fn check_not_frozen(samples: &[CalibrationSample]) -> Result<()> {
         Ok(())
     } else {
         Err(Error::Config(format!(
-            "calibration: frozen: {}: a live sensor's noise moves every reading. A disconnected input, a stuck ADC or device files nobody writes (the emulated robot's exist only while its launch runs) read like this; its noise would be calibrated as 0",
-            frozen.join("; ")
+            "calibration: frozen: {}: a live sensor's noise moves nearly every reading (a channel whose noise is far below the ADC's step, here {:.6} V, moves rarely; under 0.1 % of readings is no live sensor). A disconnected input, a stuck ADC or device files nobody writes (the emulated robot's exist only while its launch runs) read like this; its noise would be calibrated as 0",
+            frozen.join("; "),
+            adc_step_v
         )))
     }
 }
@@ -292,11 +295,22 @@ mod tests {
             "{e}"
         );
         assert!(!e.contains("accelerometer"), "{e}");
-        // A few changes (a bit flipping once) are still frozen; the live channels are not.
-        for s in r.iter_mut().step_by(500) {
+        // A few changes (a bit flipping once in a while) are still frozen; a quiet live
+        // channel that moves in 2 % of its readings is not.
+        for s in r.iter_mut().step_by(2500) {
             s.volts[2] = 2.5 + STEP;
         }
         assert!(calibrate(&r, 1000.0, 100, STEP).is_err());
+        for s in r.iter_mut().step_by(100) {
+            s.volts[2] = 2.5 + STEP;
+        }
+        let e = calibrate(&r, 1000.0, 100, STEP);
+        assert!(
+            e.as_ref()
+                .err()
+                .is_none_or(|e| !e.to_string().contains("frozen")),
+            "{e:?}"
+        );
         assert!(calibrate(&readings(1, None), 1000.0, 100, STEP).is_ok());
     }
 
