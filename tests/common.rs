@@ -75,7 +75,7 @@ fn launch_command(file: &Path, args: &[&str], dir: &Path, tag: &str) -> (Command
 }
 
 #[allow(unused_imports)]
-pub use twip::summary::{Outcome, Summary};
+pub use twip_launcher::summary::{Outcome, Summary};
 
 fn read_summary(json: &Path, out: &Output) -> Summary {
     std::fs::read_to_string(json)

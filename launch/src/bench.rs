@@ -7,8 +7,8 @@
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
-use twip::summary::Outcome;
-use twip::summary::{Summary, fmt_ns};
+use twip_launcher::summary::Outcome;
+use twip_launcher::summary::{Summary, fmt_ns};
 use twip_rt::latency::LatencySummary;
 
 #[derive(Debug, Serialize)]

@@ -29,7 +29,8 @@ pub fn sensors(
             out.display()
         ));
     }
-    let mut plan = crate::launcher::resolve(file, None, None, "twipcalibrate_")?;
+    let mut plan =
+        twip_components::plan::Plan::resolve(file, &Default::default(), "twipcalibrate_")?;
     let shown = file.display();
     if plan.uses_run_dir() {
         plan.run_dir = Some(live_run_dir(file, launch)?);
@@ -92,7 +93,7 @@ pub fn sensors(
         });
         schedule.advance();
         if (k + 1) % every == 0 {
-            twip::summary::status_line(
+            twip_launcher::summary::status_line(
                 tty,
                 &format!("calibrate: {:.0} of {seconds} s", (k + 1) as f64 / rate),
             );
@@ -192,7 +193,7 @@ pub fn sensors(
 fn live_run_dir(file: &Path, pid: Option<u32>) -> Result<std::path::PathBuf, String> {
     let shown = file.display();
     let path = std::fs::canonicalize(file).map_err(|e| format!("{shown}: {e}"))?;
-    let of_file: Vec<u32> = crate::stale::live_launches()
+    let of_file: Vec<u32> = twip_launcher::stale::live_launches()
         .into_iter()
         .filter(|l| l.launch_path.as_deref() == Some(path.as_path()))
         .map(|l| l.pid)
@@ -221,5 +222,5 @@ fn live_run_dir(file: &Path, pid: Option<u32>) -> Result<std::path::PathBuf, Str
             ));
         }
     };
-    Ok(crate::stale::run_dir_for(chosen))
+    Ok(twip_launcher::stale::run_dir_for(chosen))
 }

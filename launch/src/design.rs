@@ -1,10 +1,9 @@
 //! `twip design`: the plant's constants, transfer functions, poles and zeros, controllability,
 //! and the chosen control law's gains, closed-loop poles and margins.
 
-use crate::launcher;
 use serde::Serialize;
 use std::path::Path;
-use twip_components::plan::{ControllerConfig, LawKind};
+use twip_components::plan::{ControllerConfig, LawKind, Plan};
 use twip_design::analysis::{LawAnalysis, Pole, analyse};
 use twip_model::Params;
 use twip_model::dynamics::PlantModel;
@@ -98,7 +97,7 @@ fn fmt_poles(p: &[Pole]) -> String {
 pub fn design(file: Option<&Path>, law: Option<&str>, json: bool) -> Result<(), String> {
     let (source, params, mut controller, rate) = match file {
         Some(f) => {
-            let plan = launcher::resolve(f, None, None, "twipdesign_")?;
+            let plan = Plan::resolve(f, &Default::default(), "twipdesign_")?;
             (
                 f.display().to_string(),
                 plan.params.clone(),

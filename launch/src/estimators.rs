@@ -3,11 +3,12 @@
 //! and the independent generator, with its own integrator, motor, friction, controller,
 //! set-point motion and pushes), with and without a gyro bias, over several seeds.
 
+use std::path::Path;
 use std::path::PathBuf;
 use twip_components::estimator::compare::{
     Scorecard, TrialCycle, compare, compare_traced, trial_of_simulation,
 };
-use twip_components::plan::{LaunchFile, Plan};
+use twip_components::plan::Plan;
 use twip_interfaces::SensorReading;
 use twip_model::Params;
 
@@ -44,15 +45,13 @@ pub fn simulator_plan(seconds: f64, seed: u64, bias: f64) -> Result<Plan, String
         ));
         t += 3.0 + 3.0 * rng.uniform();
     }
-    Ok(Plan {
-        launch_file: "bench --estimators".into(),
-        base_dir: std::env::temp_dir(),
-        prefix: "twip_bench_est".into(),
-        launch: LaunchFile::parse(&text, "bench --estimators").map_err(|e| e.to_string())?,
-        params: Params::thesis(),
-        effects: Default::default(),
-        run_dir: None,
-    })
+    Ok(Plan::resolve_text(
+        &text,
+        "bench --estimators",
+        Path::new("."),
+        &Default::default(),
+        "twip_bench_est",
+    )?)
 }
 
 /// The independent generator's run as a trial, and the plan its estimators run with (its

@@ -4,8 +4,6 @@
 //! (rate and period jitter), and `twip swap` (the client of the launcher's control service).
 //! Topics, types and decoders come from the one registry in `twip-interfaces`.
 
-use crate::launcher::control::{self, Request};
-use crate::stale::{self, LaunchInfo};
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
@@ -14,6 +12,8 @@ use std::time::{Duration, Instant};
 use twip_components::plan::{Implementation, LawKind, SwapConfig, parse_set};
 use twip_components::runtime::{open_event, open_pubsub};
 use twip_interfaces::{Role, Topic, TopicVisitor, WireSample, source_name, topics};
+use twip_launcher::control::{self, Request};
+use twip_launcher::stale::{self, LaunchInfo};
 use twip_rt::clock::monotonic_ns;
 use twip_rt::resources::iceoryx_config;
 use twip_rt::waiter::PidFd;

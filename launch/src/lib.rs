@@ -5,4 +5,3 @@
 pub mod drive_selfcheck;
 pub mod estimators;
 pub mod selfcheck;
-pub mod summary;

@@ -11,11 +11,9 @@ mod design;
 mod diagnose;
 mod html;
 mod introspect;
-mod launcher;
 mod plots;
 mod reproduce;
 mod simulate;
-mod stale;
 mod transports;
 
 use clap::Parser;
@@ -97,15 +95,23 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
                 ClockArg::Realtime => Clock::Realtime,
                 ClockArg::Lockstep => Clock::Lockstep,
             });
-            let opts = launcher::Options {
+            let opts = twip_launcher::Options {
                 duration,
                 effects,
                 record,
                 clock,
-                summary_json,
                 quiet,
+                component_exe: None,
             };
-            launcher::launch(&file, &opts).map_err(Failure::bad_input)
+            let summary = twip_launcher::launch(&file, &opts).map_err(Failure::bad_input)?;
+            summary.print();
+            if let Some(path) = &summary_json {
+                let json = serde_json::to_string_pretty(&summary).expect("summaries serialise");
+                std::fs::write(path, json + "\n").map_err(|e| {
+                    Failure::failed(format!("writing the summary to {}: {e}", path.display()))
+                })?;
+            }
+            Ok(ExitCode::from(summary.exit_code))
         }
         Command::Simulate {
             file,
@@ -136,7 +142,8 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
         }
         Command::Check { file } => {
             let plan =
-                launcher::resolve(&file, None, None, "twipcheck_").map_err(Failure::bad_input)?;
+                twip_components::plan::Plan::resolve(&file, &Default::default(), "twipcheck_")
+                    .map_err(|e| Failure::bad_input(e.to_string()))?;
             println!(
                 "{}",
                 serde_json::to_string_pretty(&plan).expect("plans serialise")
@@ -403,8 +410,8 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
         }
         Command::Clean => {
             twip_components::runtime::init_logging();
-            let n = stale::clean_dead_launches();
-            let scratch = stale::clean_scratch_leftovers();
+            let n = twip_launcher::stale::clean_dead_launches();
+            let scratch = twip_launcher::stale::clean_scratch_leftovers();
             println!(
                 "removed the leftovers of {n} dead twip launch(es) and {scratch} scratch folder(s) of killed benches, tests and older versions"
             );

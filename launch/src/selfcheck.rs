@@ -256,15 +256,14 @@ pub fn wheels_up_log(duration: f64, fx: Effects) -> Result<RunLog, String> {
 }
 
 fn simulate_log(launch: &LaunchFile, fx: Effects) -> Result<RunLog, String> {
-    let plan = Plan {
-        launch_file: "launch/identification.toml (built in)".into(),
-        base_dir: ".".into(),
-        prefix: "twipselfcheck_".into(),
-        launch: launch.clone(),
-        params: Params::thesis(),
-        effects: fx,
-        run_dir: None,
-    };
+    let mut plan = Plan::from_launch(
+        launch.clone(),
+        "launch/identification.toml (built in)",
+        std::path::Path::new("."),
+        &Default::default(),
+        "twipselfcheck_",
+    )?;
+    plan.effects = fx;
     let rows = twip_components::simulate::simulate(&plan).map_err(|e| e.to_string())?;
     Ok(RunLog {
         rows,

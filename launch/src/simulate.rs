@@ -2,7 +2,7 @@
 //! effects; writes the run log.
 
 use std::path::Path;
-use twip_components::plan::Clock;
+use twip_components::plan::{Clock, Overrides, Plan};
 
 /// The run log written without --out.
 const DEFAULT_OUT: &str = "run.csv";
@@ -24,7 +24,14 @@ pub fn simulate(
         }
         None => Path::new(DEFAULT_OUT),
     };
-    let mut plan = crate::launcher::resolve(file, duration, Some(Clock::Lockstep), "twipsim_")?;
+    let mut plan = Plan::resolve(
+        file,
+        &Overrides {
+            duration_s: duration,
+            clock: Some(Clock::Lockstep),
+        },
+        "twipsim_",
+    )?;
     if let Some(fx) = effects {
         plan.effects = twip_model::effects::Effects::load(fx).map_err(|e| e.to_string())?;
         plan.effects

@@ -7,9 +7,9 @@ use plotters::prelude::*;
 use serde::Serialize;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
-use twip::summary::{Outcome, fmt_ns};
 use twip_bench::{ChainResult, ChainSpec, Transport};
 use twip_interfaces::{SensorReading, StateEstimate, TorqueCommand};
+use twip_launcher::summary::{Outcome, fmt_ns};
 use twip_rt::latency::LatencySummary;
 
 /// The sweep's rate and length per point (at most --seconds): 100 Hz leaves a socket time to
@@ -185,7 +185,7 @@ impl Progress {
             self.done + 1,
             self.total
         );
-        twip::summary::status_line(self.tty, &line);
+        twip_launcher::summary::status_line(self.tty, &line);
         self.done += 1;
     }
 

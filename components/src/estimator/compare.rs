@@ -208,8 +208,6 @@ pub fn trial_of_simulation(plan: &Plan) -> crate::Result<Vec<TrialCycle>> {
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
-    use crate::plan::LaunchFile;
-    use twip_model::Params;
 
     /// A 12 s headless run through two pushes and a PRBS torque, with a gyro bias.
     pub(crate) fn plan(seed: u64, extra: &str) -> Plan {
@@ -220,15 +218,14 @@ pub(crate) mod tests {
              [[plant.disturbance]]\nat_s = 3.0\nduration_s = 0.1\ntorque_nm = 1.5\n\
              [[plant.disturbance]]\nat_s = 8.0\nduration_s = 0.2\ntorque_nm = -1.0\n{extra}"
         );
-        Plan {
-            launch_file: "trial.toml".into(),
-            base_dir: std::env::temp_dir(),
-            prefix: "t".into(),
-            launch: LaunchFile::parse(&text, "trial.toml").unwrap(),
-            params: Params::thesis(),
-            effects: Default::default(),
-            run_dir: None,
-        }
+        Plan::resolve_text(
+            &text,
+            "trial.toml",
+            std::path::Path::new("."),
+            &Default::default(),
+            "t",
+        )
+        .unwrap()
     }
 
     fn card<'a>(cards: &'a [Scorecard], name: &str) -> &'a Scorecard {

@@ -2,13 +2,15 @@
 //!
 //! A launch file is TOML. Every table and field is known (`deny_unknown_fields`): a misspelt
 //! role or field is an error naming the file, the line and the allowed values, and nothing
-//! starts. The launcher resolves a launch file into a [`Plan`] (parameters loaded, CLI
-//! overrides applied, per-launch iceoryx2 prefix chosen) and hands the plan to every component
+//! starts. [`Plan::resolve`] turns a launch file into a [`Plan`] (parameters loaded, CLI
+//! overrides applied, per-launch iceoryx2 prefix chosen, the law designed, the scheduled swaps
+//! tried), the one checked way to make one; the launcher hands the plan to every component
 //! process as a JSON file.
 //!
 //! By concern: [`run`] (the run, clocks, supervision, how a role is provided), [`roles`]
 //! (sensor, estimator, motor, plant, recorder), [`controller`] (the laws and their settings),
-//! [`swap`] (swaps and `--set`), [`validate`] (every problem of a file, with its line).
+//! [`swap`] (swaps and `--set`), [`validate`] (every problem of a file, with its line),
+//! [`resolve`] (a file to a plan).
 
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
@@ -40,12 +42,14 @@ macro_rules! role_section {
 }
 
 pub mod controller;
+pub mod resolve;
 pub mod roles;
 pub mod run;
 pub mod swap;
 pub mod validate;
 
 pub use controller::*;
+pub use resolve::*;
 pub use roles::*;
 pub use run::*;
 pub use swap::*;

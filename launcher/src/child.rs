@@ -95,6 +95,7 @@ fn wait_readable(fd: Option<&PidFd>, timeout: Duration) {
 pub fn spawn(
     plan: &Plan,
     plan_path: &Path,
+    component_exe: &Path,
     role: Role,
     instance: u32,
     finals: mpsc::Sender<Final>,
@@ -107,9 +108,7 @@ pub fn spawn(
             c
         }
         None => {
-            let exe =
-                std::env::current_exe().map_err(|e| format!("finding the twip binary: {e}"))?;
-            let mut c = std::process::Command::new(exe);
+            let mut c = std::process::Command::new(component_exe);
             c.arg("component")
                 .arg(role.name())
                 .arg("--plan")
