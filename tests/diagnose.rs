@@ -4,8 +4,8 @@ mod common;
 
 use common::*;
 use std::path::Path;
-use twip::selfcheck::{CaseResult, Generator};
 use twip_diagnosis::Report;
+use twip_selfcheck::balancing::{CaseResult, Generator};
 
 fn simulate(dir: &Path, name: &str, effects: Option<&str>) -> std::path::PathBuf {
     let log = dir.join(format!("{name}.csv"));
@@ -251,7 +251,7 @@ fn self_check_cases_pass_on_withheld_effects() {
             .filter(|r| r.generator == generator)
             .map(|r| r.case.as_str())
             .collect();
-        assert_eq!(cases, twip::selfcheck::cases(), "{generator:?}");
+        assert_eq!(cases, twip_selfcheck::balancing::cases(), "{generator:?}");
     }
     // Every truth log has pushes, and the diagnosis finds nearly all of them: not those
     // within 0.5 s of a log's end, nor, on seed 1, those under the independent gear gap's
@@ -614,7 +614,7 @@ fn drive_self_check_cases_pass_on_withheld_effects() {
     let results: Vec<serde_json::Value> =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     let cases =
-        twip::drive_selfcheck::DRIVE_CASES.len() + twip::drive_selfcheck::WHEELS_UP_CASES.len();
+        twip_selfcheck::drive::DRIVE_CASES.len() + twip_selfcheck::drive::WHEELS_UP_CASES.len();
     assert_eq!(results.len(), cases);
     for r in &results {
         assert_eq!(r["pass"], true, "{table}");

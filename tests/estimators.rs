@@ -168,7 +168,7 @@ fn every_injected_sensor_fault_ends_in_a_safe_controller_and_0_v() {
 /// too, its bias within 10 % at 5 s.
 #[test]
 fn the_full_state_filters_meet_the_goals_on_both_generators() {
-    use twip::estimators::{BIAS_RAD_S, run_trials};
+    use twip_selfcheck::estimators::{BIAS_RAD_S, run_trials};
     let trials = run_trials(8.0, 3, false).unwrap();
     assert_eq!(trials.len(), 12);
     for t in &trials {

@@ -3,7 +3,7 @@
 
 use crate::Failure;
 use std::path::Path;
-use twip::selfcheck;
+use twip_selfcheck::balancing as selfcheck;
 
 pub fn diagnose(
     log: &Path,
@@ -74,7 +74,7 @@ pub fn diagnose(
     }
     if let Some(path) = html_out {
         let data = twip_diagnosis::plot_data(&parsed, &params, &options, &report);
-        let page = crate::html::report(&report, &data, &log.display().to_string())?;
+        let page = twip_figures::html::report(&report, &data, &log.display().to_string())?;
         std::fs::write(path, page).map_err(|e| format!("{}: {e}", path.display()))?;
     }
     Ok(())
@@ -122,7 +122,7 @@ fn diagnose_drive(
         let data =
             twip_diagnosis::drive::drive_plot_data(&parsed, &params, &Default::default(), &report)
                 .map_err(|e| format!("{}: {e}", log.display()))?;
-        let page = crate::html::drive_report(&report, &data, &log.display().to_string())?;
+        let page = twip_figures::html::drive_report(&report, &data, &log.display().to_string())?;
         std::fs::write(path, page).map_err(|e| format!("{}: {e}", path.display()))?;
     }
     Ok(())
@@ -207,7 +207,7 @@ pub fn drive_self_check(
     logs: Option<&Path>,
     json: Option<&Path>,
 ) -> Result<std::process::ExitCode, Failure> {
-    use twip::drive_selfcheck as dsc;
+    use twip_selfcheck::drive as dsc;
     let results =
         dsc::drive_self_check(seed, duration, case, logs, true).map_err(Failure::bad_input)?;
     print!("{}", dsc::drive_table(&results, seed, duration));

@@ -9,9 +9,7 @@ mod cli;
 mod component;
 mod design;
 mod diagnose;
-mod html;
 mod introspect;
-mod plots;
 mod reproduce;
 mod simulate;
 mod transports;
@@ -212,7 +210,7 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
                     json.as_deref(),
                 );
             } else {
-                use twip::selfcheck::Generator;
+                use twip_selfcheck::balancing::Generator;
                 let generators: &[Generator] = match generator.unwrap_or(cli::GeneratorArg::Both) {
                     cli::GeneratorArg::Simulator => &[Generator::Simulator],
                     cli::GeneratorArg::Independent => &[Generator::Independent],
@@ -281,7 +279,7 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
                     "--seconds: the bias error is read at 5 s: at least 6 s, got {seconds}"
                 )));
             }
-            twip::estimators::bench_estimators(seconds, runs, json.as_ref(), svg.as_ref())
+            bench::bench_estimators(seconds, runs, json.as_ref(), svg.as_ref())
                 .map(|()| ExitCode::SUCCESS)
                 .map_err(Failure::failed)
         }
@@ -306,7 +304,7 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
                 svg,
             )
             .map_err(Failure::bad_input)?;
-            args.chains_only = chains_only;
+            args.bench.chains_only = chains_only;
             transports::bench_transports(&args)
                 .map(|()| ExitCode::SUCCESS)
                 .map_err(Failure::failed)

@@ -13,7 +13,7 @@ pub fn reproduce(params: Option<&Path>, json: bool, out: Option<&Path>) -> Resul
     let dt = 1e-3;
     let list = claims(&p, dt).map_err(|e| e.to_string())?;
     let figures = match out {
-        Some(dir) => crate::plots::write_all(&p, dt, dir)?,
+        Some(dir) => twip_figures::thesis::write_all(&p, dt, dir)?,
         None => vec![],
     };
     if json {

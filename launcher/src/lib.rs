@@ -6,11 +6,13 @@
 //! - [`launch`] (module): spawning, supervising (deaths, restarts, hung components), swaps,
 //!   the lockstep gate, stopping in order, answering `ps` and `swap`;
 //! - [`control`]: the control service (`twip swap`, `twip ps` ask the running launcher);
+//! - [`introspect`]: a running launch seen from outside (its topics, samples, rates);
 //! - [`summary`]: the live status line and the end-of-run summary, its exit code;
 //! - [`stale`]: run directories, launch prefixes, and what dead launches left behind.
 
 mod child;
 pub mod control;
+pub mod introspect;
 pub mod launch;
 pub mod stale;
 pub mod summary;

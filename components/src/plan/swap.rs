@@ -329,6 +329,72 @@ impl Plan {
     }
 }
 
+impl SwapConfig {
+    /// A swap as `twip swap` asks for it: `implementation` is `mock`, `real` or a program's
+    /// path, `law` a law's name, `set` KEY=VALUE arguments; each checked, so that a mistyped
+    /// argument is refused before the launcher is asked.
+    pub fn from_args(
+        role: &str,
+        implementation: Option<&str>,
+        law: Option<&str>,
+        sets: &[String],
+        warmup_s: f64,
+    ) -> std::result::Result<SwapConfig, String> {
+        let role = Role::from_name(role).ok_or_else(|| {
+            format!(
+                "unknown role `{}`; swappable: sensor, estimator, controller",
+                role
+            )
+        })?;
+        let (implementation, executable) = match implementation {
+            None => (None, None),
+            Some("mock") => (Some(Implementation::Mock), None),
+            Some("real") => (Some(Implementation::Real), None),
+            Some(path) => {
+                let p = std::path::Path::new(path);
+                if !p.is_file() {
+                    return Err(format!(
+                        "--impl `{path}`: neither `mock`, `real` nor an executable file"
+                    ));
+                }
+                (
+                    None,
+                    Some(p.canonicalize().map_err(|e| format!("{path}: {e}"))?),
+                )
+            }
+        };
+        let law = match law {
+            None => None,
+            Some(n) => Some(LawKind::from_name(n).ok_or_else(|| {
+                format!(
+                    "unknown law `{n}`; allowed: {}",
+                    LawKind::ALL.map(|l| l.name()).join(", ")
+                )
+            })?),
+        };
+        let mut set = toml::Table::new();
+        for s in sets {
+            for (k, v) in parse_set(s)? {
+                set.insert(k, v);
+            }
+        }
+        if !(warmup_s.is_finite() && warmup_s > 0.0) {
+            return Err(format!("--warmup must be > 0 s, got {}", warmup_s));
+        }
+        let spec = SwapConfig {
+            at_s: 0.0,
+            role,
+            implementation,
+            law,
+            executable,
+            args: vec![],
+            set,
+            warmup_s,
+        };
+        Ok(spec)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -16,7 +16,7 @@ use twip_model::rng::Rng;
 use twip_truthgen::drive::{DriveRun, DriveTruth, generate_drive};
 
 /// The drive the truth logs are made of: the EMPS benchmark's file.
-pub const DRIVE_FILE: &str = include_str!("../drives/emps.toml");
+pub const DRIVE_FILE: &str = include_str!("../../launch/drives/emps.toml");
 
 pub const DRIVE_CASES: [&str; 11] = [
     "null",
@@ -48,7 +48,7 @@ pub const WHEELS_UP_CASES: [&str; 7] = [
 ];
 
 /// The wheels' drive file, for the simulator's cases.
-pub const WHEELS_FILE: &str = include_str!("../drives/thesis_wheels.toml");
+pub const WHEELS_FILE: &str = include_str!("../../launch/drives/thesis_wheels.toml");
 
 /// Which generator made a drive case's log.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -275,7 +275,7 @@ pub fn drive_self_check(
         if progress {
             eprintln!("drive self-check (simulator, wheels up): {case} …");
         }
-        let run = crate::selfcheck::wheels_up_log(duration, fx)?;
+        let run = crate::balancing::wheels_up_log(duration, fx)?;
         let log = twip_model::drivelog::DriveLog {
             t: run.rows.iter().map(|r| r.t).collect(),
             voltage: run.rows.iter().map(|r| r.voltage).collect(),

@@ -16,7 +16,7 @@ use twip_model::rng::Rng;
 use twip_model::runlog::RunLog;
 use twip_truthgen::Truth;
 
-const LAUNCH: &str = include_str!("../identification.toml");
+const LAUNCH: &str = include_str!("../../launch/identification.toml");
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -249,8 +249,11 @@ pub fn truth_log(duration: f64, fx: Effects) -> Result<RunLog, String> {
 /// A truth log of the robot on a stand, wheels in the air (`launch/wheels_up.toml`), with the
 /// effects `fx`, `duration` s long.
 pub fn wheels_up_log(duration: f64, fx: Effects) -> Result<RunLog, String> {
-    let mut launch = LaunchFile::parse(include_str!("../wheels_up.toml"), "launch/wheels_up.toml")
-        .map_err(|e| e.to_string())?;
+    let mut launch = LaunchFile::parse(
+        include_str!("../../launch/wheels_up.toml"),
+        "launch/wheels_up.toml",
+    )
+    .map_err(|e| e.to_string())?;
     launch.run.duration_s = Some(duration);
     simulate_log(&launch, fx)
 }

@@ -4,7 +4,7 @@
 //! set-point motion and pushes), with and without a gyro bias, over several seeds.
 
 use std::path::Path;
-use std::path::PathBuf;
+
 use twip_components::estimator::compare::{
     Scorecard, TrialCycle, compare, compare_traced, trial_of_simulation,
 };
@@ -138,90 +138,6 @@ pub fn traces(seconds: f64) -> Result<Vec<TrialTrace>, String> {
     Ok(out)
 }
 
-/// The tilt error over time of every estimator: rows without and with a gyro bias, columns
-/// the two generators (seed 1).
-pub fn write_svg(path: &std::path::Path, traces: &[TrialTrace]) -> Result<(), String> {
-    use plotters::prelude::*;
-    let e = |x: &dyn std::fmt::Display| format!("{}: {x}", path.display());
-    let root = SVGBackend::new(path, (1400, 900)).into_drawing_area();
-    root.fill(&WHITE).map_err(|x| e(&x))?;
-    let root = root
-        .titled(
-            "Tilt estimate − truth (mrad), seed 1: every estimator on the same readings (`measured` tilts as the raw accelerometer)",
-            ("sans-serif", 22),
-        )
-        .map_err(|x| e(&x))?;
-    let colors = [
-        RGBColor(150, 150, 150),
-        RGBColor(31, 119, 180),
-        RGBColor(44, 160, 44),
-        RGBColor(255, 127, 14),
-        RGBColor(148, 103, 189),
-        RGBColor(214, 39, 40),
-    ];
-    const LIMIT_MRAD: f64 = 40.0;
-    for (area, t) in root.split_evenly((2, 2)).iter().zip(traces) {
-        let t1 = t.tilt_errors.first().map_or(1, |v| v.len()) as f64 * t.dt;
-        let mut chart = ChartBuilder::on(area)
-            .caption(
-                format!(
-                    "{}, gyro bias {} rad/s",
-                    if t.generator == "simulator" {
-                        "the simulator"
-                    } else {
-                        "the independent generator"
-                    },
-                    t.gyro_bias_rad_s
-                ),
-                ("sans-serif", 16),
-            )
-            .margin(10)
-            .x_label_area_size(35)
-            .y_label_area_size(55)
-            .build_cartesian_2d(0.0..t1, -LIMIT_MRAD..LIMIT_MRAD)
-            .map_err(|x| e(&x))?;
-        chart
-            .configure_mesh()
-            .x_desc("time (s)")
-            .y_desc("tilt error (mrad, clipped at ±40)")
-            .draw()
-            .map_err(|x| e(&x))?;
-        for (i, (name, err)) in t.names.iter().zip(&t.tilt_errors).enumerate() {
-            // The thesis's path measures the tilt with the raw accelerometer: the same line.
-            if name == "measured" {
-                continue;
-            }
-            let color = colors[i % colors.len()];
-            // Every 4th cycle: the figure stays light, a push (≥ 50 ms) stays visible.
-            let points = err
-                .iter()
-                .enumerate()
-                .step_by(4)
-                .map(|(k, v)| (k as f64 * t.dt, (v * 1e3).clamp(-LIMIT_MRAD, LIMIT_MRAD)));
-            let style = if i == 0 {
-                color.mix(0.35).stroke_width(1)
-            } else {
-                color.stroke_width(2)
-            };
-            chart
-                .draw_series(LineSeries::new(points, style))
-                .map_err(|x| e(&x))?
-                .label(name.as_str())
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
-                });
-        }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .draw()
-            .map_err(|x| e(&x))?;
-    }
-    root.present().map_err(|x| e(&x))
-}
-
 /// Every trial: both generators, without and with a bias, seeds 1..=`seeds`.
 pub fn run_trials(seconds: f64, seeds: u64, progress: bool) -> Result<Vec<TrialScores>, String> {
     let mut out = vec![];
@@ -311,41 +227,4 @@ pub fn table(trials: &[TrialScores], generator: &str, bias: f64) -> String {
         ));
     }
     s
-}
-
-/// `twip bench --estimators`.
-pub fn bench_estimators(
-    seconds: f64,
-    seeds: usize,
-    json: Option<&PathBuf>,
-    svg: Option<&PathBuf>,
-) -> Result<(), String> {
-    let t = std::time::Instant::now();
-    let trials = run_trials(seconds, seeds as u64, true)?;
-    println!(
-        "twip bench --estimators: {seconds} s at 1 kHz through pushes, seeds 1–{seeds} ({:.1} s)",
-        t.elapsed().as_secs_f64()
-    );
-    for generator in ["simulator", "independent"] {
-        for bias in [0.0, BIAS_RAD_S] {
-            println!(
-                "\n{generator} ({}), gyro bias {bias} rad/s:\n",
-                if generator == "simulator" {
-                    "the loop closed by the full-state filter, PRBS torque"
-                } else {
-                    "its own controller and complementary filter, set-point motion, dither"
-                }
-            );
-            print!("{}", table(&trials, generator, bias));
-        }
-    }
-    if let Some(path) = json {
-        let text = serde_json::to_string_pretty(&trials).map_err(|e| e.to_string())?;
-        std::fs::write(path, text).map_err(|e| format!("{}: {e}", path.display()))?;
-    }
-    if let Some(path) = svg {
-        write_svg(path, &traces(seconds)?)?;
-        println!("\nwrote {}", path.display());
-    }
-    Ok(())
 }
