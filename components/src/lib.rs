@@ -109,16 +109,24 @@ pub fn run_component(role: Role, instance: u32, plan: plan::Plan, plan_path: &Pa
         plan.section(role).rt(),
     );
     let ctx = runtime::Context::<iceoryx2::prelude::ipc::Service>::new(plan, role, instance)?;
-    let mut report = match role {
-        Role::Sensor => sensor::node::run(ctx),
-        Role::Estimator => estimator::node::run(ctx),
-        Role::Controller => controller::node::run(ctx),
-        Role::Motor => motor::node::run(ctx),
-        Role::Plant => plant::node::run(ctx),
-        Role::Recorder => recorder::run(ctx),
+    // The harness's figures with what the settings did, the role's own beside them.
+    fn print<F: serde::Serialize>(
+        report: Result<runtime::FinalReport<F>>,
+        rt: Option<runtime::RtInEffect>,
+    ) -> Result<()> {
+        let mut report = report?;
+        report.rt = rt;
+        runtime::print_final(&report);
+        Ok(())
+    }
+    match role {
+        Role::Sensor => print(sensor::node::run(ctx), rt),
+        Role::Estimator => print(estimator::node::run(ctx), rt),
+        Role::Controller => print(controller::node::run(ctx), rt),
+        Role::Motor => print(motor::node::run(ctx), rt),
+        Role::Plant => print(plant::node::run(ctx), rt),
+        Role::Recorder => print(recorder::run(ctx), rt),
     }?;
-    report.rt = rt;
-    runtime::print_final(&report);
     // The launcher gone (killed: this process got SIGTERM from PR_SET_PDEATHSIG, or saw its
     // pidfd), the last component out removes the launch's leftovers.
     if twip_rt::resources::launcher_of(&prefix)

@@ -60,6 +60,7 @@ impl<S: Service> Stage for RecorderNode<S> {
     type In = MotorVoltage;
     /// The acknowledgement of each written row (the harness copies the cycle).
     type Out = RecordAck;
+    type Figures = RecorderFigures;
     // The recorder never acts on a missing input.
     const DEADLINE_PERIODS: u32 = 1000;
     // Realtime gives no back-pressure: a deep queue rides out scheduling stalls.
@@ -114,9 +115,10 @@ impl<S: Service> Stage for RecorderNode<S> {
         Emit::Skip
     }
 
-    fn report(&self, r: &mut FinalReport) {
-        r.recorded_rows = Some(self.rows);
-        r.faults = self.missing;
+    fn figures(&self) -> RecorderFigures {
+        RecorderFigures {
+            recorded_rows: self.rows,
+        }
     }
 
     fn faults(&self) -> u64 {
@@ -130,7 +132,14 @@ impl<S: Service> Stage for RecorderNode<S> {
     }
 }
 
-pub fn run<S: Service>(ctx: Context<S>) -> Result<FinalReport>
+/// The recorder's own figure in its final report.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct RecorderFigures {
+    /// Rows written to the run log.
+    pub recorded_rows: u64,
+}
+
+pub fn run<S: Service>(ctx: Context<S>) -> Result<FinalReport<RecorderFigures>>
 where
     Listener<S>: SynchronousMultiplexing,
 {

@@ -215,8 +215,8 @@ pub enum Command {
         #[arg(long, value_name = "PARAMS", conflicts_with = "self_check")]
         model: Option<PathBuf>,
         /// Drive logs: which column of the file is which, and its factor to SI units, as
-        /// NAME=COLUMN[*FACTOR] pairs (`t=time_ms*0.001,voltage=u,position=qm`). Only with a
-        /// drive parameter file.
+        /// NAME=COLUMN or NAME=COLUMN*FACTOR pairs (`t=time_ms*0.001,voltage=u,position=qm`).
+        /// Only with a drive parameter file.
         #[arg(long, value_name = "MAP", conflicts_with = "self_check")]
         columns: Option<String>,
         /// A balancing log's diagnosis starting from a drive report's findings (the JSON of

@@ -1,9 +1,9 @@
-//! The launcher and supervisor of a twip launch, as a library: [`launch`] runs a launch
+//! The launcher and supervisor of a twip launch, as a library: [`launch()`] runs a launch
 //! file's component processes to the end and returns the run's [`Summary`]; the `twip` CLI
 //! prints it. A program of its own can run launches the same way (the component executable
 //! is [`Options::component_exe`]).
 //!
-//! - [`launch`] (module): spawning, supervising (deaths, restarts, hung components), swaps,
+//! - [`mod@launch`]: spawning, supervising (deaths, restarts, hung components), swaps,
 //!   the lockstep gate, stopping in order, answering `ps` and `swap`;
 //! - [`control`]: the control service (`twip swap`, `twip ps` ask the running launcher);
 //! - [`introspect`]: a running launch seen from outside (its topics, samples, rates);

@@ -301,7 +301,7 @@ pub struct Summary {
     pub watchdog_trips_late: Option<u64>,
     /// The motor output's driver and what it did (duty writes of the H-bridges).
     #[serde(default)]
-    pub motor_driver: Option<twip_components::runtime::MotorDriverFigures>,
+    pub motor_driver: Option<twip_components::motor::MotorDriverFigures>,
     /// Fall cut-offs among the commands the loop acted on.
     pub disarm_events: Option<u64>,
     /// Sensor reading → motor voltage published.
@@ -311,7 +311,7 @@ pub struct Summary {
     pub torque_steps_nm: Option<[f64; 3]>,
     pub trajectory_digest: Option<String>,
     /// Recovery from every push that has ended.
-    pub pushes: Vec<twip_components::runtime::PushRecovery>,
+    pub pushes: Vec<twip_components::plant::PushRecovery>,
     /// Samples of sources nobody made active (a component started by hand), ignored.
     pub intruders: Vec<IntruderSummary>,
     pub swaps: Vec<SwapRecord>,
@@ -397,6 +397,9 @@ impl Summary {
                 ));
             }
             let f = report.cloned().unwrap_or_default();
+            let estimator = f
+                .figures_as::<twip_components::estimator::EstimatorReport>()
+                .map(|e| e.estimator);
             components.push(ComponentSummary {
                 role: role.name().into(),
                 instance,
@@ -414,7 +417,7 @@ impl Summary {
                 rt: f.rt,
                 cpu_s: f.cpu_s,
                 cycle_breakdown: f.cycle_breakdown,
-                estimator: f.estimator,
+                estimator,
             });
         }
         // A run that ended normally but lost a built-in component's report failed: its
@@ -427,7 +430,9 @@ impl Summary {
         {
             outcome = Outcome::Failed(m.to_string());
         }
-        let plant_report = of_role(Role::Plant).find_map(|f| f.plant.clone());
+        let plant_report = of_role(Role::Plant)
+            .find_map(|f| f.figures_as::<twip_components::plant::PlantFigures>())
+            .map(|f| f.plant);
         if plan.has_role(Role::Plant) && plant_report.is_none() {
             missing.push(format!(
                 "trajectory figures: the plant's report is missing ({})",
@@ -435,6 +440,9 @@ impl Summary {
             ));
         }
         let motor = of_role(Role::Motor).next();
+        let motor_figures: Option<twip_components::motor::MotorFigures> =
+            motor.and_then(|m| m.figures_as());
+        let mf = motor_figures.as_ref();
         if motor.is_none() {
             missing.push(format!(
                 "latency, watchdog trips and source changes: the motor output's report is missing ({})",
@@ -444,8 +452,8 @@ impl Summary {
         // The loop's torque figures are what the motor output acted on: the active
         // controller's commands only (a swap's or restart's standby instance warms up on the
         // live inputs, and its commands reach nobody).
-        let max_torque = motor.and_then(|m| m.max_abs_torque_taken_nm);
-        let disarm_events = motor.and_then(|m| m.fall_cutoffs);
+        let max_torque = mf.map(|m| m.max_abs_torque_taken_nm);
+        let disarm_events = mf.map(|m| m.fall_cutoffs);
         let mut intruders: Vec<IntruderSummary> = vec![];
         for (role, instance, f) in finals {
             for i in &f.intruders {
@@ -473,7 +481,7 @@ impl Summary {
                     twip_interfaces::for_each_topic(&mut TopicName(id, &mut name));
                     name
                 });
-            if let Some(c) = motor.and_then(|m| {
+            if let Some(c) = motor_figures.as_ref().and_then(|m| {
                 m.switch_steps
                     .iter()
                     .find(|c| Some(c.topic.as_str()) == topic && c.cycle == k)
@@ -488,7 +496,7 @@ impl Summary {
             }
         }
         let mut restarts = restarts;
-        if let Some(m) = motor {
+        if let Some(m) = &motor_figures {
             let period = plan.period_s();
             for r in restarts.iter_mut() {
                 // The outage the death caused: the long one nearest the death (its cycle is
@@ -515,7 +523,8 @@ impl Summary {
             || plan.launch.plant.emulate_devices;
         let fell_at_s = match p.filter(|_| plant_in_loop) {
             Some(p) => p.fell_at_s,
-            None => motor
+            None => motor_figures
+                .as_ref()
                 .and_then(|m| m.first_fall_cutoff_cycle)
                 .map(|k| k as f64 * period),
         };
@@ -538,7 +547,9 @@ impl Summary {
         let safe = estimators
             .iter()
             .filter_map(|&(instance, r)| {
-                let e = r.estimator.as_ref()?;
+                let e = r
+                    .figures_as::<twip_components::estimator::EstimatorReport>()?
+                    .estimator;
                 let from = active_from(instance, r)?;
                 let until = estimators
                     .iter()
@@ -564,12 +575,13 @@ impl Summary {
             clock: plan.clock().name().into(),
             rate_hz: plan.launch.run.rate_hz,
             on_robot: !plan.has_role(Role::Plant),
-            silent_encoders: match motor.and_then(|m| m.motor_driver.as_ref()) {
+            silent_encoders: match mf.map(|m| &m.motor_driver) {
                 Some(d) if d.driver != "mock" && !d.dry_run && d.max_duty_ns > 0 => {
                     of_role(Role::Sensor)
-                        .flat_map(|r| r.encoders.iter())
+                        .filter_map(|r| r.figures_as::<twip_components::sensor::SensorFigures>())
+                        .flat_map(|s| s.encoders)
                         .filter(|(_, counted)| !counted)
-                        .map(|(name, _)| name.clone())
+                        .map(|(name, _)| name)
                         .collect()
                 }
                 _ => vec![],
@@ -591,14 +603,14 @@ impl Summary {
             overruns: p.map(|p| p.overruns),
             seq_gaps: sum(|r| r.seq_gaps),
             faults: sum(|r| r.faults),
-            watchdog_trips: motor.and_then(|f| f.watchdog_trips),
-            watchdog_periods_p50: motor.and_then(|m| m.watchdog_periods).map(|w| w.p50),
-            watchdog_periods_max: motor.and_then(|m| m.watchdog_periods).map(|w| w.max),
-            watchdog_trips_late: motor.map(|m| m.watchdog_periods.map(|w| w.late).unwrap_or(0)),
-            motor_driver: motor.and_then(|m| m.motor_driver.clone()),
+            watchdog_trips: mf.map(|m| m.watchdog_trips),
+            watchdog_periods_p50: mf.and_then(|m| m.watchdog_periods).map(|w| w.p50),
+            watchdog_periods_max: mf.and_then(|m| m.watchdog_periods).map(|w| w.max),
+            watchdog_trips_late: mf.map(|m| m.watchdog_periods.map(|w| w.late).unwrap_or(0)),
+            motor_driver: mf.map(|m| m.motor_driver.clone()),
             disarm_events,
             latency_sensor_to_motor: motor.map(|f| f.latency),
-            torque_steps_nm: motor.and_then(|f| f.torque_steps_nm),
+            torque_steps_nm: mf.map(|m| m.torque_steps_nm),
             trajectory_digest: p.map(|p| p.trajectory_digest.clone()),
             pushes: p.map(|p| p.pushes.clone()).unwrap_or_default(),
             intruders,

@@ -31,6 +31,19 @@ pub use tf_law::{TransferFunctionLaw, lead_lag_tf, pid_tf};
 
 use crate::plan::{ControllerConfig, LawKind};
 
+/// The controller's own figures in its final report.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ControllerFigures {
+    /// The largest |τ| it commanded, standby warm-ups included, N·m (the loop's is the motor
+    /// output's record of what it acted on).
+    pub max_abs_torque_nm: f64,
+    /// Its safety envelope's fall cut-offs.
+    pub disarm_events: u64,
+    /// The bumpless-transfer offset its takeover started with, N·m.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub takeover_offset_nm: Option<f64>,
+}
+
 pub trait ControlLaw {
     /// Torque on the wheels, N·m, for state x at time t_s (s since the start of the run).
     fn torque(&mut self, t_s: f64, x: &[f64; 4]) -> f64;

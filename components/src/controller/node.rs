@@ -1,7 +1,7 @@
 //! Control-law process: wakes on each state estimate of the active estimator, publishes the
 //! torque command.
 
-use super::ControllerStage;
+use super::{ControllerFigures, ControllerStage};
 use crate::Result;
 use crate::runtime::{Context, Emit, FinalReport, Stage, run_stage};
 use iceoryx2::port::listener::Listener;
@@ -14,6 +14,7 @@ struct ControllerNode(ControllerStage);
 impl Stage for ControllerNode {
     type In = StateEstimate;
     type Out = TorqueCommand;
+    type Figures = ControllerFigures;
     const TAKES_OVER: bool = true;
 
     fn process(&mut self, est: &StateEstimate, out: &mut TorqueCommand) -> Emit {
@@ -31,10 +32,12 @@ impl Stage for ControllerNode {
         s.torque_nm = self.0.last_torque;
     }
 
-    fn report(&self, r: &mut FinalReport) {
-        r.max_abs_torque_nm = Some(self.0.max_abs_torque);
-        r.disarm_events = Some(self.0.disarm_events());
-        r.takeover_offset_nm = self.0.takeover_offset_nm;
+    fn figures(&self) -> ControllerFigures {
+        ControllerFigures {
+            max_abs_torque_nm: self.0.max_abs_torque,
+            disarm_events: self.0.disarm_events(),
+            takeover_offset_nm: self.0.takeover_offset_nm,
+        }
     }
 
     fn faults(&self) -> u64 {
@@ -42,7 +45,7 @@ impl Stage for ControllerNode {
     }
 }
 
-pub fn run<S: Service>(ctx: Context<S>) -> Result<FinalReport>
+pub fn run<S: Service>(ctx: Context<S>) -> Result<FinalReport<ControllerFigures>>
 where
     Listener<S>: SynchronousMultiplexing,
 {

@@ -34,6 +34,13 @@ pub use truth::TruthPassthrough;
 use twip_interfaces::{FLAG_FAULT, FLAG_SAFE_STOP, PlantState, SensorReading, StateEstimate};
 use twip_model::params::{Params, SensorParams};
 
+/// The estimator's own figures in its final report.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct EstimatorReport {
+    /// Its sensor faults and consistency.
+    pub estimator: EstimatorFigures,
+}
+
 /// What an estimator makes of one cycle. The stage starts each cycle from
 /// [`Estimate::EMPTY`]: an estimator fills what it has.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -1,7 +1,7 @@
 //! Estimator process: wakes on each sensor reading of the active sensor, publishes the state
 //! estimate.
 
-use super::EstimatorStage;
+use super::{EstimatorReport, EstimatorStage};
 use crate::Result;
 use crate::plan::Clock;
 use crate::runtime::{
@@ -24,6 +24,7 @@ struct EstimatorNode<S: Service> {
 impl<S: Service> Stage for EstimatorNode<S> {
     type In = SensorReading;
     type Out = StateEstimate;
+    type Figures = EstimatorReport;
     const TAKES_OVER: bool = true;
 
     fn process(&mut self, reading: &SensorReading, out: &mut StateEstimate) -> Emit {
@@ -67,8 +68,10 @@ impl<S: Service> Stage for EstimatorNode<S> {
         self.stage.faults
     }
 
-    fn report(&self, r: &mut FinalReport) {
-        r.estimator = Some(self.stage.figures());
+    fn figures(&self) -> EstimatorReport {
+        EstimatorReport {
+            estimator: self.stage.figures(),
+        }
     }
 
     fn side_inputs(&self) -> InputStats {
@@ -80,7 +83,7 @@ impl<S: Service> Stage for EstimatorNode<S> {
     }
 }
 
-pub fn run<S: Service>(ctx: Context<S>) -> Result<FinalReport>
+pub fn run<S: Service>(ctx: Context<S>) -> Result<FinalReport<EstimatorReport>>
 where
     Listener<S>: SynchronousMultiplexing,
 {

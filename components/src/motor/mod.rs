@@ -13,10 +13,97 @@ pub mod hbridge;
 pub mod node;
 
 use crate::plan::{Implementation, MotorDriverKind, Plan};
-use crate::runtime::SourceChange;
 use crate::{Error, Result};
+use serde::{Deserialize, Serialize};
 use twip_interfaces::{FLAG_FAULT, MotorVoltage, TorqueCommand, source_name};
 use twip_model::params::Params;
+
+/// The motor output's own figures in its final report: what its driver did, its watchdog,
+/// and the commands it acted on (the loop's torque and fall cut-offs).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct MotorFigures {
+    pub watchdog_trips: u64,
+    /// What its driver did.
+    pub motor_driver: MotorDriverFigures,
+    /// The largest |τ| of the commands it acted on (the active controller's), N·m.
+    pub max_abs_torque_taken_nm: f64,
+    /// Fall cut-offs among the commands it acted on, and the first one's cycle.
+    pub fall_cutoffs: u64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub first_fall_cutoff_cycle: Option<u64>,
+    /// Every change of the torque command's source it acted on.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub source_changes: Vec<SourceChange>,
+    /// The torque across every switch of an upstream source.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub switch_steps: Vec<SwitchStep>,
+    /// |Δτ| per cycle outside switches, N·m: p50, p99, max.
+    pub torque_steps_nm: [f64; 3],
+    /// Per outage of commands, the time from the last command to the watchdog's 0 V sample,
+    /// in control periods (its own record): p50, max, and how many were later than
+    /// `watchdog_periods`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub watchdog_periods: Option<WatchdogFigures>,
+    /// Every outage of at least [`LONG_OUTAGE_PERIODS`] (a death upstream, a restart), with
+    /// the time to its 0 V.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub long_outages: Vec<Outage>,
+}
+
+/// What the motor output's driver did in a run.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct MotorDriverFigures {
+    /// `mock` or `pwm_sysfs`.
+    pub driver: String,
+    /// Commands and 0 V it failed to apply.
+    pub errors: u64,
+    /// H-bridges: duty values written (computed, in a dry run) and the largest, ns.
+    pub duty_writes: u64,
+    pub max_duty_ns: u64,
+    pub dry_run: bool,
+    /// H-bridges with `supply_adc`: the lowest and highest supply measured, V, and the
+    /// readings not trusted (a rail, an error, outside half to 1.5× the nominal).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub supply_v: Option<(f64, f64)>,
+    #[serde(default)]
+    pub supply_faults: u64,
+}
+
+/// The motor output's watchdog, over a run.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct WatchdogFigures {
+    pub p50: f64,
+    pub max: f64,
+    /// Trips whose 0 V came later than `watchdog_periods` after the last command.
+    pub late: u64,
+}
+
+/// An outage of commands at the motor output.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Outage {
+    /// The cycle of the last command before it.
+    pub last_cycle: u64,
+    /// Last command → 0 V published, control periods.
+    pub zero_volts_after_periods: f64,
+    /// Last command → the next command, control periods.
+    pub length_periods: f64,
+}
+
+/// An outage this long is a component gone, not a hiccup, control periods.
+pub const LONG_OUTAGE_PERIODS: f64 = 20.0;
+
+/// A change of the source of the commands the motor output acted on.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct SourceChange {
+    pub cycle: u64,
+    pub from: String,
+    pub to: String,
+    /// |τ(k) − τ(k−1)| across the change, N·m.
+    pub torque_step_nm: f64,
+    /// Cycles between the previous source's last command and the new source's first.
+    pub gap_cycles: u64,
+}
+
 use twip_rt::latency::LatencyHistogram;
 
 /// Where the voltages go. A driver fails with an error naming its device, never a panic.

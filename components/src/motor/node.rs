@@ -1,12 +1,12 @@
 //! Motor-output process: wakes on each torque command of the active controller, publishes the
 //! motor voltages; 0 V when commands stop (watchdog) and when it is told to stop.
 
-use super::{AnyMotorDriver, MotorStage, TorqueSteps};
-use crate::Result;
-use crate::runtime::{
-    Context, Emit, FinalReport, LONG_OUTAGE_PERIODS, MotorDriverFigures, Outage, Stage,
-    WatchdogFigures, run_stage,
+use super::{
+    AnyMotorDriver, LONG_OUTAGE_PERIODS, MotorDriverFigures, MotorFigures, MotorStage, Outage,
+    TorqueSteps, WatchdogFigures,
 };
+use crate::Result;
+use crate::runtime::{Context, Emit, FinalReport, Stage, run_stage};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::reader::EntryHandle;
 use iceoryx2::prelude::SynchronousMultiplexing;
@@ -62,6 +62,7 @@ impl<S: Service> MotorNode<S> {
 impl<S: Service> Stage for MotorNode<S> {
     type In = TorqueCommand;
     type Out = MotorVoltage;
+    type Figures = MotorFigures;
 
     fn process(&mut self, cmd: &TorqueCommand, out: &mut MotorVoltage) -> Emit {
         let now = monotonic_ns();
@@ -110,51 +111,51 @@ impl<S: Service> Stage for MotorNode<S> {
         Emit::Publish
     }
 
-    fn report(&self, r: &mut FinalReport) {
-        r.watchdog_trips = Some(self.stage.watchdog.trips);
-        let mut figures = MotorDriverFigures {
+    fn figures(&self) -> MotorFigures {
+        let mut driver = MotorDriverFigures {
             errors: self.stage.driver_errors,
             ..Default::default()
         };
         match self.stage.driver() {
-            AnyMotorDriver::Simulated(_) => figures.driver = "mock".into(),
+            AnyMotorDriver::Simulated(_) => driver.driver = "mock".into(),
             AnyMotorDriver::HBridge(h) => {
-                figures.driver = "pwm_sysfs".into();
-                figures.duty_writes = h.duty_writes;
-                figures.max_duty_ns = h.max_duty_ns;
-                figures.dry_run = h.dry_run();
+                driver.driver = "pwm_sysfs".into();
+                driver.duty_writes = h.duty_writes;
+                driver.max_duty_ns = h.max_duty_ns;
+                driver.dry_run = h.dry_run();
                 if let Some((range, faults)) = h.supply_figures() {
-                    figures.supply_v = range;
-                    figures.supply_faults = faults;
+                    driver.supply_v = range;
+                    driver.supply_faults = faults;
                 }
             }
         }
-        r.motor_driver = Some(figures);
-        r.source_changes = self.stage.source_changes.clone();
-        let taken = self.stage.taken;
-        r.max_abs_torque_taken_nm = Some(taken.max_abs_torque_nm);
-        r.fall_cutoffs = Some(taken.fall_cutoffs);
-        r.first_fall_cutoff_cycle = taken.first_fall_cutoff_cycle;
-        r.switch_steps = self.steps.switches.clone();
-        let (p50, p99, max) = self.steps.normal();
-        r.torque_steps_nm = Some([p50, p99, max]);
-        if self.stage.watchdog.trips > 0 {
-            r.watchdog_periods = Some(WatchdogFigures {
-                p50: self.trips.quantile(0.5) as f64 / self.period_ns,
-                max: self.trips.quantile(1.0) as f64 / self.period_ns,
-                late: self.late_trips,
-            });
-        }
-        let mut outages = self.long_outages.clone();
+        let mut long_outages = self.long_outages.clone();
         // One still going on at the end (the run stopped while a component was gone).
         if let Some((last_cycle, zero)) = self.outage {
-            outages.push(Outage {
+            long_outages.push(Outage {
                 last_cycle,
                 zero_volts_after_periods: zero,
                 length_periods: (monotonic_ns() - self.last_command_ns) as f64 / self.period_ns,
             });
         }
-        r.long_outages = outages;
+        let taken = self.stage.taken;
+        let (p50, p99, max) = self.steps.normal();
+        MotorFigures {
+            watchdog_trips: self.stage.watchdog.trips,
+            motor_driver: driver,
+            max_abs_torque_taken_nm: taken.max_abs_torque_nm,
+            fall_cutoffs: taken.fall_cutoffs,
+            first_fall_cutoff_cycle: taken.first_fall_cutoff_cycle,
+            source_changes: self.stage.source_changes.clone(),
+            switch_steps: self.steps.switches.clone(),
+            torque_steps_nm: [p50, p99, max],
+            watchdog_periods: (self.stage.watchdog.trips > 0).then(|| WatchdogFigures {
+                p50: self.trips.quantile(0.5) as f64 / self.period_ns,
+                max: self.trips.quantile(1.0) as f64 / self.period_ns,
+                late: self.late_trips,
+            }),
+            long_outages,
+        }
     }
 
     fn faults(&self) -> u64 {
@@ -166,7 +167,7 @@ impl<S: Service> Stage for MotorNode<S> {
     }
 }
 
-pub fn run<S: Service>(ctx: Context<S>) -> Result<FinalReport>
+pub fn run<S: Service>(ctx: Context<S>) -> Result<FinalReport<MotorFigures>>
 where
     Listener<S>: SynchronousMultiplexing,
 {

@@ -5,11 +5,58 @@ pub mod devices;
 pub mod node;
 
 use crate::plan::{Disturbance, PlantConfig};
-use crate::runtime::{PlantReport, PushRecovery};
+use serde::{Deserialize, Serialize};
 use twip_interfaces::PlantState;
 use twip_model::dynamics::{Inputs, PlantModel, State};
 use twip_model::effects::{ActuatorChain, Effects, TruePlant};
 use twip_model::params::Params;
+
+/// The plant simulator's own figures in its final report.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct PlantFigures {
+    pub plant: PlantReport,
+}
+
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct PlantReport {
+    pub steps: u64,
+    pub sim_time_s: f64,
+    pub max_abs_tilt_rad: f64,
+    pub rms_tilt_rad: f64,
+    pub max_abs_motor_torque_nm: f64,
+    /// Steps whose motor command was not the one of that cycle (realtime: late; lockstep:
+    /// never).
+    pub late_commands: u64,
+    /// Realtime steps that started more than a period late.
+    pub overruns: u64,
+    /// The first cycles whose command was late (at most [`MAX_LATE_CYCLES`]).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub late_cycles: Vec<u64>,
+    /// The slowest recovery: time after the end of a push until |θ2| stayed inside the settle
+    /// band, s; none if a push never settled (or there was no push).
+    pub settle_time_s: Option<f64>,
+    /// Largest |θ2| after any push began, rad.
+    pub max_abs_tilt_after_push_rad: Option<f64>,
+    /// Every push that has ended, in time order.
+    pub pushes: Vec<PushRecovery>,
+    /// When |θ2| first went past the controller's fall cut-off (the robot fell), s.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fell_at_s: Option<f64>,
+    /// FNV-1a over the bits of every state: equal digests, identical trajectories.
+    pub trajectory_digest: String,
+}
+
+/// How many late cycles a plant report lists.
+pub const MAX_LATE_CYCLES: usize = 4096;
+
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct PushRecovery {
+    pub at_s: f64,
+    /// Largest |θ2| from the push's start until the next push, rad.
+    pub max_abs_tilt_rad: f64,
+    /// Time after the push ended until |θ2| stayed inside the settle band, s.
+    pub settle_time_s: Option<f64>,
+}
 
 /// Pure simulation: one call per control period, no clock, no I/O.
 #[derive(Debug, Clone)]

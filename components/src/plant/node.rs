@@ -7,12 +7,12 @@
 //! pipeline allows and repeatable bit for bit. Before a scheduled swap it holds at the gate
 //! (see `twip_interfaces::GATE_KEY`) until the launcher has the new instance ready.
 
-use super::PlantSimulator;
 use super::devices::EmulatedDevices;
+use super::{MAX_LATE_CYCLES, PlantFigures, PlantSimulator};
 use crate::plan::Clock;
 use crate::runtime::{
-    Context, FinalReport, Input, LOCKSTEP_SIDE_WAIT, LOCKSTEP_STALL, MAX_LATE_CYCLES, Output,
-    Receiver, STATUS_PERIOD, StopCheck, clear_wakeups, status_template,
+    Context, FinalReport, Input, LOCKSTEP_SIDE_WAIT, LOCKSTEP_STALL, Output, Receiver,
+    STATUS_PERIOD, StopCheck, clear_wakeups, status_template,
 };
 use crate::{Error, Result};
 use iceoryx2::port::listener::Listener;
@@ -275,7 +275,7 @@ where
     }
 }
 
-pub fn run<S: Service + 'static>(mut ctx: Context<S>) -> Result<FinalReport>
+pub fn run<S: Service + 'static>(mut ctx: Context<S>) -> Result<FinalReport<PlantFigures>>
 where
     Listener<S>: SynchronousMultiplexing,
 {
@@ -522,9 +522,12 @@ where
                 samples,
             })
             .collect(),
-        plant: Some(plant),
         steady_allocations: allocations.figures(),
         cpu_s: Some(twip_rt::clock::process_cpu_s()),
-        ..Default::default()
+        activations: vec![],
+        latency: Default::default(),
+        rt: None,
+        cycle_breakdown: None,
+        figures: PlantFigures { plant },
     })
 }

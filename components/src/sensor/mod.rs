@@ -17,6 +17,15 @@ use crate::{Error, Result};
 pub use mock::SimulatedImuEncoder;
 use twip_interfaces::{PlantState, SensorReading};
 
+/// The sensor's own figures in its final report.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SensorFigures {
+    /// The real sensor: each encoder's counter (`counterN/countM`), and whether it ever
+    /// changed during the run.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub encoders: Vec<(String, bool)>,
+}
+
 pub trait SensorAcquisition {
     /// Fills `out` with the readings of one cycle. `truth` is the simulator's state the mock
     /// reads; a hardware driver ignores it.

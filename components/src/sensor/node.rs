@@ -3,8 +3,8 @@
 //! publishes raw readings; in lockstep it reads the devices the plant emulates when the
 //! plant's state says they hold the cycle's values.
 
-use super::SensorStage;
 use super::iio::IioImuCounterEncoders;
+use super::{SensorFigures, SensorStage};
 use crate::plan::{Clock, Implementation, SensorDriverKind};
 use crate::runtime::{Context, Emit, FinalReport, Source, Stage, run_source, run_stage};
 use crate::{Error, Result};
@@ -18,6 +18,7 @@ struct SensorNode(SensorStage);
 impl Stage for SensorNode {
     type In = PlantState;
     type Out = SensorReading;
+    type Figures = SensorFigures;
     const ORIGINATES: bool = true;
 
     fn process(&mut self, truth: &PlantState, out: &mut SensorReading) -> Emit {
@@ -53,13 +54,16 @@ impl DeviceSensor {
 
 impl Source for DeviceSensor {
     type Out = SensorReading;
+    type Figures = SensorFigures;
 
     fn produce(&mut self, _cycle: u64, out: &mut SensorReading) -> Emit {
         self.read(out)
     }
 
-    fn report(&self, r: &mut FinalReport) {
-        r.encoders = self.devices.encoders_counted();
+    fn figures(&self) -> SensorFigures {
+        SensorFigures {
+            encoders: self.devices.encoders_counted(),
+        }
     }
 
     fn faults(&self) -> u64 {
@@ -73,14 +77,17 @@ impl Source for DeviceSensor {
 impl Stage for DeviceSensor {
     type In = PlantState;
     type Out = SensorReading;
+    type Figures = SensorFigures;
     const ORIGINATES: bool = true;
 
     fn process(&mut self, _emulated: &PlantState, out: &mut SensorReading) -> Emit {
         self.read(out)
     }
 
-    fn report(&self, r: &mut FinalReport) {
-        r.encoders = self.devices.encoders_counted();
+    fn figures(&self) -> SensorFigures {
+        SensorFigures {
+            encoders: self.devices.encoders_counted(),
+        }
     }
 
     fn faults(&self) -> u64 {
@@ -88,7 +95,7 @@ impl Stage for DeviceSensor {
     }
 }
 
-pub fn run<S: Service>(ctx: Context<S>) -> Result<FinalReport>
+pub fn run<S: Service>(ctx: Context<S>) -> Result<FinalReport<SensorFigures>>
 where
     Listener<S>: SynchronousMultiplexing,
 {
