@@ -424,7 +424,9 @@ impl Rx for UnixRx {
                     if got == 0 && monotonic_ns() >= end {
                         return Ok(false);
                     }
-                    if got > 0 && (crate::hop::stopped() || monotonic_ns() >= end + 10_000_000_000)
+                    if got > 0
+                        && (twip_rt::signals::termination_requested()
+                            || monotonic_ns() >= end + 10_000_000_000)
                     {
                         return Err(format!(
                             "the Unix socket's sender stopped within a sample ({got} of {} bytes)",

@@ -58,6 +58,14 @@ pub enum Error {
         device: String,
         message: String,
     },
+    /// A role opened a port the graph (`twip_interfaces::graph::GRAPH`) does not give it: the
+    /// topology is declared there, once.
+    Undeclared {
+        role: Role,
+        /// "a publisher" or "a subscriber".
+        port: &'static str,
+        topic: &'static str,
+    },
 }
 
 impl Error {
@@ -76,6 +84,12 @@ impl fmt::Display for Error {
             Error::Config(m) | Error::Ipc(m) | Error::Runtime(m) => write!(f, "{m}"),
             Error::Model(e) => write!(f, "{e}"),
             Error::Device { device, message } => write!(f, "{device}: {message}"),
+            Error::Undeclared { role, port, topic } => write!(
+                f,
+                "the {} opened {port} of {topic}, which the graph does not give it: declare it \
+                 in its entry of twip_interfaces::graph::GRAPH (interfaces/src/graph.rs)",
+                role.name()
+            ),
         }
     }
 }

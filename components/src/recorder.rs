@@ -4,7 +4,7 @@
 //! the simulator's truth, so a recorded desktop run and a converted real-robot log look alike.
 
 use crate::runtime::{
-    Context, Emit, FinalReport, InputStats, LOCKSTEP_SIDE_WAIT, Latest, Stage, run_stage,
+    Context, Emit, FinalReport, InputStats, LOCKSTEP_SIDE_WAIT, Latest, Reactor, run_reactor,
 };
 use crate::{Error, Result};
 use iceoryx2::port::listener::Listener;
@@ -56,7 +56,7 @@ struct RecorderNode<S: Service> {
     lockstep: bool,
 }
 
-impl<S: Service> Stage for RecorderNode<S> {
+impl<S: Service> Reactor for RecorderNode<S> {
     type In = MotorVoltage;
     /// The acknowledgement of each written row (the harness copies the cycle).
     type Out = RecordAck;
@@ -167,5 +167,5 @@ where
         write_error: None,
         lockstep: ctx.plan.clock() == crate::plan::Clock::Lockstep,
     };
-    run_stage(ctx, topics::MOTOR_VOLTAGE, Some(topics::RECORD_ACK), node)
+    run_reactor(ctx, topics::MOTOR_VOLTAGE, Some(topics::RECORD_ACK), node)
 }

@@ -13,7 +13,9 @@ use crate::plant::PlantSimulator;
 use crate::recorder::log_row;
 use crate::sensor::SensorStage;
 use crate::{Error, Result};
-use twip_interfaces::{MotorVoltage, PlantState, SensorReading, StateEstimate, TorqueCommand};
+use twip_interfaces::{
+    MotorVoltage, PlantState, Role, SensorReading, StateEstimate, TorqueCommand, graph,
+};
 use twip_model::runlog::LogRow;
 
 /// What a run needs that its launch file does not say.
@@ -30,11 +32,9 @@ pub fn check(plan: &Plan) -> Result<()> {
             plan.launch_file
         )));
     }
-    if plan.launch.sensor.executable.is_some()
-        || plan.launch.estimator.executable.is_some()
-        || plan.launch.controller.executable.is_some()
-        || plan.launch.motor.executable.is_some()
-        || plan.launch.plant.executable.is_some()
+    if graph::GRAPH
+        .iter()
+        .any(|n| plan.section(n.role).executable().is_some())
     {
         return Err(Error::Config(format!(
             "{}: a headless simulation runs the built-in roles only; external executables need `twip launch --record`",
@@ -63,6 +63,17 @@ pub struct Cycle<'a> {
     pub gyro_bias_rad_s: f64,
     pub row: &'a LogRow,
 }
+
+/// The order one cycle runs the roles in, which must be the graph's pipeline order (the
+/// observers, which only read the loop, aside: the caller's `each` is the recorder); a test
+/// holds it.
+pub const CYCLE_ORDER: [Role; 5] = [
+    Role::Plant,
+    Role::Sensor,
+    Role::Estimator,
+    Role::Controller,
+    Role::Motor,
+];
 
 /// Runs the plan to its duration, handing every cycle to `each`.
 pub fn simulate_with(plan: &Plan, mut each: impl FnMut(&Cycle)) -> Result<()> {
@@ -116,4 +127,24 @@ pub fn simulate_with(plan: &Plan, mut each: impl FnMut(&Cycle)) -> Result<()> {
         plant.step(volt.voltage_v);
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_cycle_runs_the_roles_in_the_graphs_order() {
+        let pipeline: Vec<Role> = graph::GRAPH
+            .iter()
+            .filter(|n| !n.observer)
+            .map(|n| n.role)
+            .collect();
+        assert_eq!(pipeline, CYCLE_ORDER);
+        // And each woken role's input is written by the role before it.
+        for w in CYCLE_ORDER.windows(2) {
+            let input = graph::node(w[1]).wake.input().unwrap();
+            assert!(graph::node(w[0]).publishes(input.name), "{:?}", w);
+        }
+    }
 }

@@ -45,6 +45,7 @@ pub mod projection;
 pub mod report;
 pub mod rigid;
 pub mod select;
+pub mod significance;
 pub mod split;
 
 pub use effects::{

@@ -180,7 +180,7 @@ pub struct Report {
     pub parameter_file: Vec<FileCorrection>,
     /// Effects whose every step was a significant gain but which together removed too
     /// little of a gap that stays unexplained to be taken as on the robot (see
-    /// `select::STAND_IN_SHARE`): not accepted.
+    /// `significance::STAND_IN_SHARE`): not accepted.
     #[serde(default)]
     pub stand_ins: Vec<String>,
     /// Effects known before this log (from a drive report), part of the nominal model:

@@ -23,24 +23,11 @@ pub(crate) struct Selection {
     pub(crate) current: Held,
     pub(crate) results: BTreeMap<EffectKind, (EffectResult, EffectParams)>,
     /// Effects the selection found but did not keep: together they removed less than
-    /// [`STAND_IN_SHARE`] of a gap that stays unexplained (see [`Stepwise::run`]).
+    /// [`STAND_IN_SHARE`](crate::significance::STAND_IN_SHARE) of a gap that stays unexplained (see [`Stepwise::run`]).
     pub(crate) stand_ins: Vec<EffectKind>,
     /// The share of the gap above the noise floor the stand-ins removed.
     pub(crate) stand_ins_removed: f64,
 }
-
-/// The share of the held-out gap above the noise floor that the accepted effects must remove
-/// when a clear gap remains unexplained after them; below it they are reported as possible
-/// stand-ins, not accepted. An effect of the library that is on the robot removes most of
-/// the gap it makes (the target is 80 %; the least measured over the self-check, 3 seeds and
-/// both generators, was backlash at 39 %, where the observer's misplaced rotor keeps the
-/// rest), while friction or a deadzone fitted to a cogging torque outside the library
-/// removed 14–15 % and passed every per-step test (each was a significant, material gain).
-pub const STAND_IN_SHARE: f64 = 0.25;
-
-/// Held-out blocks from which the significance test is Wilcoxon's signed-rank test (2^−7 is
-/// the first power of one half below 1 %); Student's t below.
-pub const SIGNED_RANK_MIN_BLOCKS: usize = 7;
 
 /// What the selection judges with: the fitter, the held-out blocks, the nominal model's
 /// held-out error and the noise floor.
@@ -130,10 +117,10 @@ impl<'a> Stepwise<'a> {
     /// signed-rank test (p = 1/1024). Measured over the self-check (3 seeds, both
     /// generators): the signed-rank test accepted three true effects more (viscous friction
     /// on two seeds, that supply gain) and nothing false. Its smallest p-value is 2^−n, so
-    /// with fewer than [`SIGNED_RANK_MIN_BLOCKS`] blocks (a log under 14 s) it cannot reach
+    /// with fewer than [`SIGNED_RANK_MIN_BLOCKS`](crate::significance::SIGNED_RANK_MIN_BLOCKS) blocks (a log under 14 s) it cannot reach
     /// 99 %, and Student's t (blocks − 1 degrees of freedom) decides.
     pub(crate) fn significant(&self, cur: &Held, new: &Held) -> bool {
-        let test = crate::assess::blocks_improve(&cur.1, &new.1, 0.99);
+        let test = crate::significance::blocks_improve(&cur.1, &new.1, 0.99);
         test && cur.0 - new.0 > 0.02 * (cur.0 - self.floor).max(1e-6)
     }
 
@@ -236,7 +223,7 @@ impl<'a> Stepwise<'a> {
         if !sel.kinds.is_empty()
             && excess > clear
             && sel.current.0 - self.floor > clear
-            && removed < STAND_IN_SHARE
+            && removed < crate::significance::STAND_IN_SHARE
         {
             for (r, _) in sel.results.values_mut() {
                 r.accepted = false;

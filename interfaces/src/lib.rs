@@ -10,6 +10,8 @@
 //! descends from was taken), both CLOCK_MONOTONIC, so end-to-end latency can be measured at any
 //! stage as `stamp_ns - origin_ns`.
 
+pub mod graph;
+
 use core::marker::PhantomData;
 use iceoryx2::prelude::ZeroCopySend;
 use serde::{Deserialize, Serialize};
@@ -304,45 +306,20 @@ pub enum Role {
 }
 
 impl Role {
-    /// Start order: downstream first, so every subscriber exists before its publisher's first
-    /// sample; the plant (the clock of the loop) last.
-    /// The recorder first, so it sees every cycle.
-    pub const START_ORDER: [Role; 6] = [
-        Role::Recorder,
-        Role::Motor,
-        Role::Controller,
-        Role::Estimator,
-        Role::Sensor,
-        Role::Plant,
-    ];
-    /// Stop order: motor output first, so the motors are at 0 V before anything else stops;
-    /// the recorder last, so it writes everything.
-    pub const STOP_ORDER: [Role; 6] = [
-        Role::Motor,
-        Role::Controller,
-        Role::Estimator,
-        Role::Sensor,
-        Role::Plant,
-        Role::Recorder,
-    ];
-
+    /// Its name in launch files, messages and `twip ps` (from [`graph::GRAPH`]).
     pub fn name(self) -> &'static str {
-        match self {
-            Role::Motor => "motor",
-            Role::Controller => "controller",
-            Role::Estimator => "estimator",
-            Role::Sensor => "sensor",
-            Role::Plant => "plant",
-            Role::Recorder => "recorder",
-        }
+        graph::node(self).name
     }
 
     pub fn from_name(name: &str) -> Option<Role> {
-        Self::START_ORDER.into_iter().find(|r| r.name() == name)
+        graph::GRAPH.iter().find(|n| n.name == name).map(|n| n.role)
     }
 
     pub fn from_u32(v: u32) -> Option<Role> {
-        Self::START_ORDER.into_iter().find(|r| *r as u32 == v)
+        graph::GRAPH
+            .iter()
+            .find(|n| n.role as u32 == v)
+            .map(|n| n.role)
     }
 
     /// Source id of an instance of this role: `role + 8 × instance`, instance < 256
@@ -389,8 +366,6 @@ pub struct Topic<T> {
     pub name: &'static str,
     /// Key of this topic on the arbitration board (0: not arbitrated, every source counts).
     pub id: u32,
-    /// Who publishes it and who reads it.
-    pub about: &'static str,
     _payload: PhantomData<T>,
 }
 
@@ -402,11 +377,10 @@ impl<T> Clone for Topic<T> {
 impl<T> Copy for Topic<T> {}
 
 impl<T> Topic<T> {
-    pub const fn new(name: &'static str, id: u32, about: &'static str) -> Self {
+    pub const fn new(name: &'static str, id: u32) -> Self {
         Self {
             name,
             id,
-            about,
             _payload: PhantomData,
         }
     }
@@ -420,12 +394,12 @@ pub trait TopicVisitor {
 
 /// Defines the topic constants and the registry in one list, so no second list can drift.
 macro_rules! topic_registry {
-    ($( $(#[$doc:meta])* $konst:ident : $ty:ty = ($name:literal, $id:literal, $about:literal); )*) => {
+    ($( $(#[$doc:meta])* $konst:ident : $ty:ty = ($name:literal, $id:literal); )*) => {
         /// Service names. All live inside the per-launch iceoryx2 prefix, so two launches never
         /// see each other's services.
         pub mod topics {
             use super::*;
-            $( $(#[$doc])* pub const $konst: Topic<$ty> = Topic::new($name, $id, $about); )*
+            $( $(#[$doc])* pub const $konst: Topic<$ty> = Topic::new($name, $id); )*
             /// Event-only service: a component notifies `EventId(source id)` once all its ports
             /// are open, so the launcher knows when to start the next one; the lockstep plant
             /// notifies [`GATE_HOLD_EVENT`] when it waits at the gate.
@@ -455,36 +429,21 @@ macro_rules! topic_registry {
 }
 
 topic_registry! {
-    /// Plant simulator → mock sensor, mock estimator.
-    PLANT_STATE: PlantState = ("twip/plant/state", 1, "plant → sensor (mock), estimator (mock)");
-    /// Sensor acquisition → estimator.
-    SENSOR_READING: SensorReading = ("twip/sensor/reading", 2, "sensor → estimator, recorder");
-    /// Estimator → control law.
-    STATE_ESTIMATE: StateEstimate = ("twip/estimator/state", 3, "estimator → controller");
-    /// Control law → motor output (and the estimator, as the input of its prediction).
-    TORQUE_COMMAND: TorqueCommand = ("twip/control/torque", 4, "controller → motor, estimator, recorder");
-    /// Motor output → plant simulator (on the robot: to the H-bridges).
-    MOTOR_VOLTAGE: MotorVoltage = ("twip/motor/voltage", 5, "motor → plant, recorder");
-    /// Recorder → plant simulator (lockstep pacing).
-    RECORD_ACK: RecordAck = ("twip/recorder/ack", 6, "recorder → plant (lockstep)");
-    /// Every component → launcher (not arbitrated: the launcher hears everyone).
-    STATUS: ComponentStatus = ("twip/status", 0, "every component → launcher, twip ps");
+    /// The simulated robot's true state. Who publishes and reads each topic: [`graph::GRAPH`].
+    PLANT_STATE: PlantState = ("twip/plant/state", 1);
+    /// The sensors' readings.
+    SENSOR_READING: SensorReading = ("twip/sensor/reading", 2);
+    /// The state estimate.
+    STATE_ESTIMATE: StateEstimate = ("twip/estimator/state", 3);
+    /// The control law's torque command.
+    TORQUE_COMMAND: TorqueCommand = ("twip/control/torque", 4);
+    /// The voltages the motor output applies (on the robot: to the H-bridges).
+    MOTOR_VOLTAGE: MotorVoltage = ("twip/motor/voltage", 5);
+    /// The recorder's ack of each row written (the lockstep plant's pacing).
+    RECORD_ACK: RecordAck = ("twip/recorder/ack", 6);
+    /// Every component's status (not arbitrated: the launcher hears everyone).
+    STATUS: ComponentStatus = ("twip/status", 0);
 }
-
-/// The topic whose publisher a role is, if it publishes one of the loop's topics.
-pub fn output_topic_id(role: Role) -> Option<u32> {
-    Some(match role {
-        Role::Plant => topics::PLANT_STATE.id,
-        Role::Sensor => topics::SENSOR_READING.id,
-        Role::Estimator => topics::STATE_ESTIMATE.id,
-        Role::Controller => topics::TORQUE_COMMAND.id,
-        Role::Motor => topics::MOTOR_VOLTAGE.id,
-        Role::Recorder => topics::RECORD_ACK.id,
-    })
-}
-
-/// The ids of every arbitrated topic (the arbitration board's keys).
-pub const ARBITRATED_TOPICS: [u32; 6] = [1, 2, 3, 4, 5, 6];
 
 /// Which publisher of a topic consumers act on: `before` for samples of cycles below
 /// `switch_cycle`, `after` from it on. A swap sets `before` to the running instance and
@@ -633,14 +592,14 @@ mod tests {
 
     #[test]
     fn roles_round_trip_and_source_ids_are_distinct() {
-        for r in Role::START_ORDER {
+        for r in graph::start_order() {
             assert_eq!(Role::from_name(r.name()), Some(r));
             assert_eq!(Role::from_u32(r as u32), Some(r));
             for i in [0, 1, 7, UNMANAGED_INSTANCE_BASE + 5, MAX_INSTANCE] {
                 assert_eq!(split_source(r.source_id(i)), Some((r, i)));
             }
         }
-        let ids: std::collections::HashSet<u32> = Role::START_ORDER
+        let ids: std::collections::HashSet<u32> = graph::start_order()
             .iter()
             .flat_map(|r| [r.source_id(0), r.source_id(1)])
             .collect();
@@ -651,8 +610,6 @@ mod tests {
         assert!(split_source(0).is_none());
         assert!(split_source(GATE_HOLD_EVENT as u32).is_none());
         assert!(Role::Recorder.source_id(MAX_INSTANCE) as usize <= EVENT_ID_MAX);
-        assert_eq!(Role::START_ORDER.last(), Some(&Role::Plant));
-        assert_eq!(Role::STOP_ORDER[0], Role::Motor);
     }
 
     #[test]
@@ -683,10 +640,8 @@ mod tests {
         for_each_topic(&mut ids);
         assert_eq!(ids.0.len(), topics::NAMES.len());
         let arbitrated: Vec<u32> = ids.0.iter().map(|t| t.0).filter(|&i| i != 0).collect();
-        assert_eq!(arbitrated, ARBITRATED_TOPICS);
-        for r in Role::START_ORDER {
-            assert!(ARBITRATED_TOPICS.contains(&output_topic_id(r).unwrap()));
-        }
+        // Every topic but the status is a role's output, arbitrated by its id.
+        assert_eq!(arbitrated, graph::arbitrated_topics().collect::<Vec<_>>());
         let mut one = Ids(vec![]);
         assert!(with_topic("twip/control/torque", &mut one));
         assert_eq!(one.0, vec![(4, "twip/control/torque")]);

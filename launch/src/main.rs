@@ -67,50 +67,7 @@ fn main() -> ExitCode {
 
 fn run(command: Command) -> Result<ExitCode, Failure> {
     match command {
-        Command::Launch {
-            file,
-            duration,
-            clock,
-            summary_json,
-            effects,
-            record,
-            quiet,
-        } => {
-            if quiet && std::env::var_os("RUST_LOG").is_none() {
-                // Quiet means warnings and errors only, from the launcher and (inherited) from
-                // every component it starts.
-                // SAFETY: no other thread runs yet; nothing reads the environment concurrently.
-                unsafe { std::env::set_var("RUST_LOG", "warn") };
-            }
-            // Outputs first: a run of minutes must not end in a summary it cannot write.
-            for (flag, path) in [("--summary-json", &summary_json), ("--record", &record)] {
-                if let Some(p) = path {
-                    args::check_output(flag, p).map_err(Failure::bad_input)?;
-                }
-            }
-            twip_components::runtime::init_logging();
-            let clock = clock.map(|c| match c {
-                ClockArg::Realtime => Clock::Realtime,
-                ClockArg::Lockstep => Clock::Lockstep,
-            });
-            let opts = twip_launcher::Options {
-                duration,
-                effects,
-                record,
-                clock,
-                quiet,
-                component_exe: None,
-            };
-            let summary = twip_launcher::launch(&file, &opts).map_err(Failure::bad_input)?;
-            summary.print();
-            if let Some(path) = &summary_json {
-                let json = serde_json::to_string_pretty(&summary).expect("summaries serialise");
-                std::fs::write(path, json + "\n").map_err(|e| {
-                    Failure::failed(format!("writing the summary to {}: {e}", path.display()))
-                })?;
-            }
-            Ok(ExitCode::from(summary.exit_code))
-        }
+        command @ Command::Launch { .. } => launch_command(command),
         Command::Simulate {
             file,
             effects,
@@ -156,90 +113,239 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
         Command::Design { file, law, json } => {
             bad_input(design::design(file.as_deref(), law.as_deref(), json))
         }
-        Command::Diagnose {
-            log,
-            self_check,
-            drive_cases,
-            drive,
-            seed,
-            duration,
-            case,
-            generator,
-            logs,
-            keep_disturbances,
-            model,
-            columns,
-            json,
-            html,
-        } => {
-            for (flag, path) in [("--json", &json), ("--html", &html)] {
-                if let Some(p) = path {
-                    args::check_output(flag, p).map_err(Failure::bad_input)?;
-                }
-            }
-            if !self_check {
-                let stray: Vec<&str> = [
-                    ("--seed", seed.is_some()),
-                    ("--duration", duration.is_some()),
-                    ("--case", case.is_some()),
-                    ("--generator", generator.is_some()),
-                    ("--logs", logs.is_some()),
-                ]
-                .iter()
-                .filter(|(_, given)| *given)
-                .map(|(flag, _)| *flag)
-                .collect();
-                if !stray.is_empty() {
-                    return Err(Failure::bad_input(format!(
-                        "{}: only with --self-check (a log's diagnosis has no seed or case, and its \
-                         length is the log's)",
-                        stray.join(", ")
-                    )));
-                }
-            } else if drive_cases {
-                if generator.is_some() || keep_disturbances {
-                    return Err(Failure::bad_input(
-                        "--generator and --keep-disturbances are not for --drive-cases (its truth logs come from twip-truthgen's drive generator, without pushes)".to_string(),
-                    ));
-                }
-                return diagnose::drive_self_check(
-                    seed.unwrap_or(1),
-                    duration.unwrap_or(20.0),
-                    case.as_deref(),
-                    logs.as_deref(),
-                    json.as_deref(),
-                );
-            } else {
-                use twip_selfcheck::balancing::Generator;
-                let generators: &[Generator] = match generator.unwrap_or(cli::GeneratorArg::Both) {
-                    cli::GeneratorArg::Simulator => &[Generator::Simulator],
-                    cli::GeneratorArg::Independent => &[Generator::Independent],
-                    cli::GeneratorArg::Both => &Generator::ALL,
-                };
-                return diagnose::self_check(
-                    seed.unwrap_or(1),
-                    duration.unwrap_or(20.0),
-                    case.as_deref(),
-                    generators,
-                    logs.as_deref(),
-                    keep_disturbances,
-                    json.as_deref(),
-                );
-            }
-            let log = log.expect("clap requires LOG without --self-check");
-            bad_input(diagnose::diagnose(
-                &log,
-                model.as_deref(),
-                columns.as_deref(),
-                drive.as_deref(),
-                json.as_deref(),
-                html.as_deref(),
-                keep_disturbances,
-            ))
-        }
+        command @ Command::Diagnose { .. } => diagnose_command(command),
         Command::Reproduce { params, json, out } => {
             bad_input(reproduce::reproduce(params.as_deref(), json, out.as_deref()).map(|_| ()))
         }
+        command @ Command::Bench { .. } => bench_command(command),
+        Command::BenchHop { config } => {
+            let config: twip_bench::hop::HopConfig = serde_json::from_str(&config)
+                .map_err(|e| Failure::bad_input(format!("bench-hop --config: {e}")))?;
+            let result = twip_bench::hop::run(&config, &mut |endpoint| {
+                use std::io::Write;
+                let mut out = std::io::stdout().lock();
+                let _ = writeln!(
+                    out,
+                    "ready {}",
+                    serde_json::to_string(endpoint).expect("an endpoint serialises")
+                );
+                let _ = out.flush();
+            })
+            .map_err(Failure::failed)?;
+            println!(
+                "{}",
+                serde_json::to_string(&result).expect("a result serialises")
+            );
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Swap {
+            role,
+            implementation,
+            law,
+            set,
+            warmup,
+            launch,
+            json,
+        } => {
+            quiet_iceoryx();
+            let args = introspect::SwapArgs {
+                role,
+                implementation,
+                law,
+                set,
+                warmup_s: warmup,
+                launch,
+                json,
+            };
+            match introspect::swap(&args).map_err(Failure::bad_input)? {
+                true => Ok(ExitCode::SUCCESS),
+                false => Ok(ExitCode::FAILURE),
+            }
+        }
+        Command::Ps { launch, json } => {
+            quiet_iceoryx();
+            bad_input(introspect::ps(launch, json))
+        }
+        Command::Topics {
+            launch,
+            window,
+            json,
+        } => {
+            quiet_iceoryx();
+            bad_input(introspect::topics_cmd(launch, window, json))
+        }
+        Command::Echo {
+            topic,
+            launch,
+            count,
+            json,
+        } => {
+            quiet_iceoryx();
+            bad_input(introspect::echo(&topic, launch, count, json))
+        }
+        Command::Hz {
+            topic,
+            launch,
+            window,
+            reports,
+            json,
+        } => {
+            quiet_iceoryx();
+            bad_input(introspect::hz(&topic, launch, window, reports, json))
+        }
+        Command::Clean => {
+            twip_components::runtime::init_logging();
+            let n = twip_launcher::stale::clean_dead_launches();
+            let scratch = twip_launcher::stale::clean_scratch_leftovers();
+            println!(
+                "removed the leftovers of {n} dead twip launch(es) and {scratch} scratch folder(s) of killed benches, tests and older versions"
+            );
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Help { command } => help(command.as_deref()),
+    }
+}
+
+/// `twip launch`: runs a launch file, prints its summary, exits with its code.
+fn launch_command(command: Command) -> Result<ExitCode, Failure> {
+    let Command::Launch {
+        file,
+        duration,
+        clock,
+        summary_json,
+        effects,
+        record,
+        quiet,
+    } = command
+    else {
+        unreachable!("launch_command is called with its own command")
+    };
+    if quiet && std::env::var_os("RUST_LOG").is_none() {
+        // Quiet means warnings and errors only, from the launcher and (inherited) from
+        // every component it starts.
+        // SAFETY: no other thread runs yet; nothing reads the environment concurrently.
+        unsafe { std::env::set_var("RUST_LOG", "warn") };
+    }
+    // Outputs first: a run of minutes must not end in a summary it cannot write.
+    for (flag, path) in [("--summary-json", &summary_json), ("--record", &record)] {
+        if let Some(p) = path {
+            args::check_output(flag, p).map_err(Failure::bad_input)?;
+        }
+    }
+    twip_components::runtime::init_logging();
+    let clock = clock.map(|c| match c {
+        ClockArg::Realtime => Clock::Realtime,
+        ClockArg::Lockstep => Clock::Lockstep,
+    });
+    let opts = twip_launcher::Options {
+        duration,
+        effects,
+        record,
+        clock,
+        quiet,
+        component_exe: None,
+    };
+    let summary = twip_launcher::launch(&file, &opts).map_err(Failure::bad_input)?;
+    summary.print();
+    if let Some(path) = &summary_json {
+        let json = serde_json::to_string_pretty(&summary).expect("summaries serialise");
+        std::fs::write(path, json + "\n").map_err(|e| {
+            Failure::failed(format!("writing the summary to {}: {e}", path.display()))
+        })?;
+    }
+    Ok(ExitCode::from(summary.exit_code))
+}
+
+/// `twip diagnose`: a log's diagnosis, or the self-checks.
+fn diagnose_command(command: Command) -> Result<ExitCode, Failure> {
+    let Command::Diagnose {
+        log,
+        self_check,
+        drive_cases,
+        drive,
+        seed,
+        duration,
+        case,
+        generator,
+        logs,
+        keep_disturbances,
+        model,
+        columns,
+        json,
+        html,
+    } = command
+    else {
+        unreachable!("diagnose_command is called with its own command")
+    };
+    for (flag, path) in [("--json", &json), ("--html", &html)] {
+        if let Some(p) = path {
+            args::check_output(flag, p).map_err(Failure::bad_input)?;
+        }
+    }
+    if !self_check {
+        let stray: Vec<&str> = [
+            ("--seed", seed.is_some()),
+            ("--duration", duration.is_some()),
+            ("--case", case.is_some()),
+            ("--generator", generator.is_some()),
+            ("--logs", logs.is_some()),
+        ]
+        .iter()
+        .filter(|(_, given)| *given)
+        .map(|(flag, _)| *flag)
+        .collect();
+        if !stray.is_empty() {
+            return Err(Failure::bad_input(format!(
+                "{}: only with --self-check (a log's diagnosis has no seed or case, and its \
+                     length is the log's)",
+                stray.join(", ")
+            )));
+        }
+    } else if drive_cases {
+        if generator.is_some() || keep_disturbances {
+            return Err(Failure::bad_input(
+                    "--generator and --keep-disturbances are not for --drive-cases (its truth logs come from twip-truthgen's drive generator, without pushes)".to_string(),
+                ));
+        }
+        return diagnose::drive_self_check(
+            seed.unwrap_or(1),
+            duration.unwrap_or(20.0),
+            case.as_deref(),
+            logs.as_deref(),
+            json.as_deref(),
+        );
+    } else {
+        use twip_selfcheck::balancing::Generator;
+        let generators: &[Generator] = match generator.unwrap_or(cli::GeneratorArg::Both) {
+            cli::GeneratorArg::Simulator => &[Generator::Simulator],
+            cli::GeneratorArg::Independent => &[Generator::Independent],
+            cli::GeneratorArg::Both => &Generator::ALL,
+        };
+        return diagnose::self_check(
+            seed.unwrap_or(1),
+            duration.unwrap_or(20.0),
+            case.as_deref(),
+            generators,
+            logs.as_deref(),
+            keep_disturbances,
+            json.as_deref(),
+        );
+    }
+    let log = log.expect("clap requires LOG without --self-check");
+    bad_input(diagnose::diagnose(
+        &log,
+        model.as_deref(),
+        columns.as_deref(),
+        drive.as_deref(),
+        json.as_deref(),
+        html.as_deref(),
+        keep_disturbances,
+    ))
+}
+
+/// `twip bench`: which benchmark the flags choose.
+fn bench_command(command: Command) -> Result<ExitCode, Failure> {
+    match command {
         Command::Bench {
             svg: Some(_),
             transport: None,
@@ -309,26 +415,6 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
                 .map(|()| ExitCode::SUCCESS)
                 .map_err(Failure::failed)
         }
-        Command::BenchHop { config } => {
-            let config: twip_bench::hop::HopConfig = serde_json::from_str(&config)
-                .map_err(|e| Failure::bad_input(format!("bench-hop --config: {e}")))?;
-            let result = twip_bench::hop::run(&config, &mut |endpoint| {
-                use std::io::Write;
-                let mut out = std::io::stdout().lock();
-                let _ = writeln!(
-                    out,
-                    "ready {}",
-                    serde_json::to_string(endpoint).expect("an endpoint serialises")
-                );
-                let _ = out.flush();
-            })
-            .map_err(Failure::failed)?;
-            println!(
-                "{}",
-                serde_json::to_string(&result).expect("a result serialises")
-            );
-            Ok(ExitCode::SUCCESS)
-        }
         Command::Bench {
             realtime_file,
             lockstep_file,
@@ -351,71 +437,7 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
                 .map(|()| ExitCode::SUCCESS)
                 .map_err(Failure::failed)
         }
-        Command::Swap {
-            role,
-            implementation,
-            law,
-            set,
-            warmup,
-            launch,
-            json,
-        } => {
-            quiet_iceoryx();
-            let args = introspect::SwapArgs {
-                role,
-                implementation,
-                law,
-                set,
-                warmup_s: warmup,
-                launch,
-                json,
-            };
-            match introspect::swap(&args).map_err(Failure::bad_input)? {
-                true => Ok(ExitCode::SUCCESS),
-                false => Ok(ExitCode::FAILURE),
-            }
-        }
-        Command::Ps { launch, json } => {
-            quiet_iceoryx();
-            bad_input(introspect::ps(launch, json))
-        }
-        Command::Topics {
-            launch,
-            window,
-            json,
-        } => {
-            quiet_iceoryx();
-            bad_input(introspect::topics_cmd(launch, window, json))
-        }
-        Command::Echo {
-            topic,
-            launch,
-            count,
-            json,
-        } => {
-            quiet_iceoryx();
-            bad_input(introspect::echo(&topic, launch, count, json))
-        }
-        Command::Hz {
-            topic,
-            launch,
-            window,
-            reports,
-            json,
-        } => {
-            quiet_iceoryx();
-            bad_input(introspect::hz(&topic, launch, window, reports, json))
-        }
-        Command::Clean => {
-            twip_components::runtime::init_logging();
-            let n = twip_launcher::stale::clean_dead_launches();
-            let scratch = twip_launcher::stale::clean_scratch_leftovers();
-            println!(
-                "removed the leftovers of {n} dead twip launch(es) and {scratch} scratch folder(s) of killed benches, tests and older versions"
-            );
-            Ok(ExitCode::SUCCESS)
-        }
-        Command::Help { command } => help(command.as_deref()),
+        _ => unreachable!("bench_command is called with a bench command"),
     }
 }
 

@@ -259,7 +259,7 @@ impl TopicVisitor for Topics<'_> {
                     "arbitrated": topic.id != 0,
                     "publishers": d.number_of_publishers(),
                     "subscribers": d.number_of_subscribers(),
-                    "about": topic.about,
+                    "about": twip_interfaces::graph::describe_topic(topic.name),
                 }));
             }
             Err(e) => self.error = Some(e.to_string()),

@@ -379,47 +379,8 @@ impl Summary {
                 .map(|e| e.to_string())
                 .unwrap_or_else(|| "not started".into())
         };
-        let mut missing = vec![];
         let mut outcome = outcome;
-        let mut components = vec![];
-        for &(role, instance, ref describe, exit) in instances {
-            let report = finals
-                .iter()
-                .find(|f| f.0 == role && f.1 == instance)
-                .map(|f| &f.2);
-            let exit_s = exit
-                .map(|e| e.to_string())
-                .unwrap_or_else(|| "not started".into());
-            if report.is_none() && exit.is_some() && plan.section(role).executable().is_none() {
-                missing.push(format!(
-                    "{}: no final report ({exit_s})",
-                    twip_interfaces::source_name(role.source_id(instance))
-                ));
-            }
-            let f = report.cloned().unwrap_or_default();
-            let estimator = f
-                .figures_as::<twip_components::estimator::EstimatorReport>()
-                .map(|e| e.estimator);
-            components.push(ComponentSummary {
-                role: role.name().into(),
-                instance,
-                source: twip_interfaces::source_name(role.source_id(instance)),
-                implementation: describe.clone(),
-                exit: exit_s,
-                reported: report.is_some(),
-                cycles: f.cycles,
-                missed_deadlines: f.missed_deadlines,
-                seq_gaps: f.seq_gaps,
-                faults: f.faults,
-                latency: f.latency,
-                activations: f.activations,
-                steady_allocations: f.steady_allocations,
-                rt: f.rt,
-                cpu_s: f.cpu_s,
-                cycle_breakdown: f.cycle_breakdown,
-                estimator,
-            });
-        }
+        let (components, mut missing) = component_summaries(plan, finals, instances);
         // A run that ended normally but lost a built-in component's report failed: its
         // figures would be silently missing.
         if matches!(outcome, Outcome::Completed | Outcome::Interrupted)
@@ -454,47 +415,13 @@ impl Summary {
         // live inputs, and its commands reach nobody).
         let max_torque = mf.map(|m| m.max_abs_torque_taken_nm);
         let disarm_events = mf.map(|m| m.fall_cutoffs);
-        let mut intruders: Vec<IntruderSummary> = vec![];
-        for (role, instance, f) in finals {
-            for i in &f.intruders {
-                let by = twip_interfaces::source_name(role.source_id(*instance));
-                match intruders.iter_mut().find(|x| x.source == i.source) {
-                    Some(x) => {
-                        x.samples += i.samples;
-                        x.seen_by.push(by);
-                    }
-                    None => intruders.push(IntruderSummary {
-                        source: i.source.clone(),
-                        samples: i.samples,
-                        seen_by: vec![by],
-                    }),
-                }
-            }
-        }
-        // What the motor output and the plant saw at each switch.
-        for sw in swaps.iter_mut() {
-            let Some(k) = sw.switch_cycle else { continue };
-            let topic = Role::from_name(&sw.role)
-                .and_then(twip_interfaces::output_topic_id)
-                .and_then(|id| {
-                    let mut name = None;
-                    twip_interfaces::for_each_topic(&mut TopicName(id, &mut name));
-                    name
-                });
-            if let Some(c) = motor_figures.as_ref().and_then(|m| {
-                m.switch_steps
-                    .iter()
-                    .find(|c| Some(c.topic.as_str()) == topic && c.cycle == k)
-            }) {
-                sw.torque_step_nm = c.step_nm;
-                sw.max_torque_step_after_nm = Some(c.max_step_nm);
-            }
-            if let Some(p) = &plant_report
-                && plan.clock() == Clock::Realtime
-            {
-                sw.switch_cycle_late = Some(p.late_cycles.contains(&k));
-            }
-        }
+        let intruders = merge_intruders(finals);
+        annotate_swaps(
+            &mut swaps,
+            plan,
+            motor_figures.as_ref(),
+            plant_report.as_ref(),
+        );
         let mut restarts = restarts;
         if let Some(m) = &motor_figures {
             let period = plan.period_s();
@@ -528,42 +455,7 @@ impl Summary {
                 .and_then(|m| m.first_fall_cutoff_cycle)
                 .map(|k| k as f64 * period),
         };
-        // Went safe: an estimator instance whose safe state reached the loop, i.e. while it
-        // was the active one (from the start for instance 0, else from its activation, until
-        // another instance took over). A swap's standby that went safe in its warm-up and
-        // was never switched to drove nothing.
-        let estimators: Vec<(u32, &FinalReport)> = finals
-            .iter()
-            .filter(|f| f.0 == Role::Estimator)
-            .map(|f| (f.1, &f.2))
-            .collect();
-        let active_from = |instance: u32, r: &FinalReport| -> Option<u64> {
-            if instance == 0 {
-                Some(0)
-            } else {
-                r.activations.first().copied()
-            }
-        };
-        let safe = estimators
-            .iter()
-            .filter_map(|&(instance, r)| {
-                let e = r
-                    .figures_as::<twip_components::estimator::EstimatorReport>()?
-                    .estimator;
-                let from = active_from(instance, r)?;
-                let until = estimators
-                    .iter()
-                    .filter_map(|&(i, o)| active_from(i, o).filter(|&k| k > from))
-                    .min()
-                    .unwrap_or(u64::MAX);
-                let k = e.went_safe_at_cycle?.max(from);
-                (k < until).then(|| (k, e.went_safe_channels.clone()))
-            })
-            .min_by_key(|(k, _)| *k);
-        let (went_safe_at_s, went_safe_channels) = match safe {
-            Some((k, ch)) => (Some(k as f64 * period), ch),
-            None => (None, vec![]),
-        };
+        let (went_safe_at_s, went_safe_channels) = went_safe(finals, period);
         let exit_code = exit_code_of(&outcome, fell_at_s, went_safe_at_s);
         Summary {
             launch_file: plan.launch_file.clone(),
@@ -760,6 +652,15 @@ impl Summary {
                 "  WARNING   encoder {e} never counted while the motors were driven: is it wired (A/B), its counter's function quadrature, the wheel free to turn?"
             );
         }
+        self.print_motors();
+        self.print_rt_and_heap();
+        self.print_latency();
+        self.print_swaps();
+        self.print_events();
+    }
+
+    /// The real motor driver's writes and the supply it measured.
+    fn print_motors(&self) {
         if let Some(d) = self.motor_driver.as_ref().filter(|d| d.driver != "mock") {
             println!(
                 "  motors    driver {}{}: {} duty writes, largest duty {} ns, {} driver errors",
@@ -785,6 +686,10 @@ impl Summary {
                 );
             }
         }
+    }
+
+    /// Each instance's real-time settings and steady-state allocations.
+    fn print_rt_and_heap(&self) {
         let rt: Vec<String> = self
             .components
             .iter()
@@ -811,6 +716,10 @@ impl Summary {
                 heap.join(", ")
             );
         }
+    }
+
+    /// Sensor-to-motor latency, per stage and where a cycle's time goes; the estimators.
+    fn print_latency(&self) {
         if let Some(l) = &self.latency_sensor_to_motor {
             println!(
                 "  latency   sensor→motor p50 {}  p99 {}  p99.9 {}  max {}  (n = {})",
@@ -843,6 +752,13 @@ impl Summary {
         for line in self.estimator_lines() {
             println!("{line}");
         }
+    }
+
+    /// Each swap: refused, or when it switched and the torque step it made.
+    fn print_swaps(&self) {
+        let na = || "n/a".to_string();
+        let opt = |v: Option<f64>, d: usize| v.map(|v| format!("{v:.d$}")).unwrap_or_else(na);
+        let optu = |v: Option<u64>| v.map(|v| v.to_string()).unwrap_or_else(na);
         for sw in &self.swaps {
             match &sw.refused {
                 Some(why) => println!("  swap      {} REFUSED: {why}", sw.role),
@@ -866,6 +782,10 @@ impl Summary {
                 ),
             }
         }
+    }
+
+    /// Watchdog, steps, restarts, intruders, exits, what is missing, the digest.
+    fn print_events(&self) {
         if let Some(late) = self.watchdog_trips_late.filter(|n| *n > 0) {
             println!(
                 "  watchdog  {late} of its trips put 0 V later than the watchdog's periods after the last command (max {:.2} periods): the motor output was held up",
@@ -944,5 +864,147 @@ impl twip_interfaces::TopicVisitor for TopicName<'_> {
         if t.id == self.0 {
             *self.1 = Some(t.name);
         }
+    }
+}
+
+/// One summary per instance, and the built-in instances whose final report is missing.
+fn component_summaries(
+    plan: &Plan,
+    finals: &[(Role, u32, FinalReport)],
+    instances: &[(Role, u32, String, Option<ExitStatus>)],
+) -> (Vec<ComponentSummary>, Vec<String>) {
+    let mut missing = vec![];
+    let mut components = vec![];
+    for &(role, instance, ref describe, exit) in instances {
+        let report = finals
+            .iter()
+            .find(|f| f.0 == role && f.1 == instance)
+            .map(|f| &f.2);
+        let exit_s = exit
+            .map(|e| e.to_string())
+            .unwrap_or_else(|| "not started".into());
+        if report.is_none() && exit.is_some() && plan.section(role).executable().is_none() {
+            missing.push(format!(
+                "{}: no final report ({exit_s})",
+                twip_interfaces::source_name(role.source_id(instance))
+            ));
+        }
+        let f = report.cloned().unwrap_or_default();
+        let estimator = f
+            .figures_as::<twip_components::estimator::EstimatorReport>()
+            .map(|e| e.estimator);
+        components.push(ComponentSummary {
+            role: role.name().into(),
+            instance,
+            source: twip_interfaces::source_name(role.source_id(instance)),
+            implementation: describe.clone(),
+            exit: exit_s,
+            reported: report.is_some(),
+            cycles: f.cycles,
+            missed_deadlines: f.missed_deadlines,
+            seq_gaps: f.seq_gaps,
+            faults: f.faults,
+            latency: f.latency,
+            activations: f.activations,
+            steady_allocations: f.steady_allocations,
+            rt: f.rt,
+            cpu_s: f.cpu_s,
+            cycle_breakdown: f.cycle_breakdown,
+            estimator,
+        });
+    }
+    (components, missing)
+}
+
+/// Every consumer's intruders, one entry per intruding source with who saw it.
+fn merge_intruders(finals: &[(Role, u32, FinalReport)]) -> Vec<IntruderSummary> {
+    let mut intruders: Vec<IntruderSummary> = vec![];
+    for (role, instance, f) in finals {
+        for i in &f.intruders {
+            let by = twip_interfaces::source_name(role.source_id(*instance));
+            match intruders.iter_mut().find(|x| x.source == i.source) {
+                Some(x) => {
+                    x.samples += i.samples;
+                    x.seen_by.push(by);
+                }
+                None => intruders.push(IntruderSummary {
+                    source: i.source.clone(),
+                    samples: i.samples,
+                    seen_by: vec![by],
+                }),
+            }
+        }
+    }
+    intruders
+}
+
+/// What the motor output and the plant saw at each switch.
+fn annotate_swaps(
+    swaps: &mut [SwapRecord],
+    plan: &Plan,
+    motor_figures: Option<&twip_components::motor::MotorFigures>,
+    plant_report: Option<&twip_components::plant::PlantReport>,
+) {
+    for sw in swaps.iter_mut() {
+        let Some(k) = sw.switch_cycle else { continue };
+        let topic = Role::from_name(&sw.role)
+            .map(|r| twip_interfaces::graph::output(r).id)
+            .and_then(|id| {
+                let mut name = None;
+                twip_interfaces::for_each_topic(&mut TopicName(id, &mut name));
+                name
+            });
+        if let Some(c) = motor_figures.and_then(|m| {
+            m.switch_steps
+                .iter()
+                .find(|c| Some(c.topic.as_str()) == topic && c.cycle == k)
+        }) {
+            sw.torque_step_nm = c.step_nm;
+            sw.max_torque_step_after_nm = Some(c.max_step_nm);
+        }
+        if let Some(p) = plant_report
+            && plan.clock() == Clock::Realtime
+        {
+            sw.switch_cycle_late = Some(p.late_cycles.contains(&k));
+        }
+    }
+}
+
+/// When an estimator went safe, and on which channels: an instance whose safe state reached
+/// the loop, i.e. while it was the active one (from the start for instance 0, else from its
+/// activation, until another instance took over). A swap's standby that went safe in its
+/// warm-up and was never switched to drove nothing.
+fn went_safe(finals: &[(Role, u32, FinalReport)], period: f64) -> (Option<f64>, Vec<String>) {
+    let estimators: Vec<(u32, &FinalReport)> = finals
+        .iter()
+        .filter(|f| f.0 == Role::Estimator)
+        .map(|f| (f.1, &f.2))
+        .collect();
+    let active_from = |instance: u32, r: &FinalReport| -> Option<u64> {
+        if instance == 0 {
+            Some(0)
+        } else {
+            r.activations.first().copied()
+        }
+    };
+    let safe = estimators
+        .iter()
+        .filter_map(|&(instance, r)| {
+            let e = r
+                .figures_as::<twip_components::estimator::EstimatorReport>()?
+                .estimator;
+            let from = active_from(instance, r)?;
+            let until = estimators
+                .iter()
+                .filter_map(|&(i, o)| active_from(i, o).filter(|&k| k > from))
+                .min()
+                .unwrap_or(u64::MAX);
+            let k = e.went_safe_at_cycle?.max(from);
+            (k < until).then(|| (k, e.went_safe_channels.clone()))
+        })
+        .min_by_key(|(k, _)| *k);
+    match safe {
+        Some((k, ch)) => (Some(k as f64 * period), ch),
+        None => (None, vec![]),
     }
 }

@@ -3,7 +3,7 @@
 
 use super::{ControllerFigures, ControllerStage};
 use crate::Result;
-use crate::runtime::{Context, Emit, FinalReport, Stage, run_stage};
+use crate::runtime::{Context, Emit, FinalReport, Reactor, run_reactor};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::SynchronousMultiplexing;
 use iceoryx2::service::Service;
@@ -11,7 +11,7 @@ use twip_interfaces::{ComponentStatus, StateEstimate, TorqueCommand, topics};
 
 struct ControllerNode(ControllerStage);
 
-impl Stage for ControllerNode {
+impl Reactor for ControllerNode {
     type In = StateEstimate;
     type Out = TorqueCommand;
     type Figures = ControllerFigures;
@@ -54,7 +54,7 @@ where
     if !what.is_empty() {
         tracing::info!("{}: {what}", ctx.plan.launch.controller.law.name());
     }
-    run_stage(
+    run_reactor(
         ctx,
         topics::STATE_ESTIMATE,
         Some(topics::TORQUE_COMMAND),

@@ -5,7 +5,7 @@ use super::{EstimatorReport, EstimatorStage};
 use crate::Result;
 use crate::plan::Clock;
 use crate::runtime::{
-    Context, Emit, FinalReport, InputStats, LOCKSTEP_SIDE_WAIT, Latest, Stage, run_stage,
+    Context, Emit, FinalReport, InputStats, LOCKSTEP_SIDE_WAIT, Latest, Reactor, run_reactor,
 };
 use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::SynchronousMultiplexing;
@@ -21,7 +21,7 @@ struct EstimatorNode<S: Service> {
     lockstep: bool,
 }
 
-impl<S: Service> Stage for EstimatorNode<S> {
+impl<S: Service> Reactor for EstimatorNode<S> {
     type In = SensorReading;
     type Out = StateEstimate;
     type Figures = EstimatorReport;
@@ -99,7 +99,7 @@ where
         truth,
         lockstep: ctx.plan.clock() == Clock::Lockstep,
     };
-    run_stage(
+    run_reactor(
         ctx,
         topics::SENSOR_READING,
         Some(topics::STATE_ESTIMATE),

@@ -6,7 +6,7 @@ use super::{
     TorqueSteps, WatchdogFigures,
 };
 use crate::Result;
-use crate::runtime::{Context, Emit, FinalReport, Stage, run_stage};
+use crate::runtime::{Context, Emit, FinalReport, Reactor, run_reactor};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::reader::EntryHandle;
 use iceoryx2::prelude::SynchronousMultiplexing;
@@ -59,7 +59,7 @@ impl<S: Service> MotorNode<S> {
     }
 }
 
-impl<S: Service> Stage for MotorNode<S> {
+impl<S: Service> Reactor for MotorNode<S> {
     type In = TorqueCommand;
     type Out = MotorVoltage;
     type Figures = MotorFigures;
@@ -184,7 +184,7 @@ where
         ctx.plan.period_ns(),
         watched,
     );
-    run_stage(
+    run_reactor(
         ctx,
         topics::TORQUE_COMMAND,
         Some(topics::MOTOR_VOLTAGE),

@@ -15,12 +15,12 @@
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
-use twip_interfaces::Role;
+use twip_interfaces::{Role, graph};
 use twip_model::Params;
 
 /// Implements [`RoleSection`] for a role's section (each has the same four fields).
 macro_rules! role_section {
-    ($t:ty) => {
+    ($t:ty $(, asked: $asked:expr)?) => {
         impl RoleSection for $t {
             fn implementation(&self) -> Implementation {
                 self.implementation
@@ -37,6 +37,10 @@ macro_rules! role_section {
             fn rt(&self) -> &RtConfig {
                 &self.rt
             }
+            $(fn asked(&self) -> bool {
+                #[allow(clippy::redundant_closure_call)]
+                ($asked)(self)
+            })?
         }
     };
 }
@@ -135,13 +139,13 @@ impl Plan {
     /// plant simulator only off the robot (`[plant] implementation = "real"` is the robot
     /// itself).
     pub fn has_role(&self, role: Role) -> bool {
-        match role {
-            Role::Recorder => self.launch.recorder.file.is_some(),
-            Role::Plant => {
-                self.launch.plant.implementation != Implementation::Real
-                    || self.launch.plant.executable.is_some()
+        let section = self.section(role);
+        match graph::node(role).presence {
+            graph::Presence::Always => true,
+            graph::Presence::Simulation => {
+                section.implementation() != Implementation::Real || section.executable().is_some()
             }
-            _ => true,
+            graph::Presence::WhenAsked => section.asked(),
         }
     }
 

@@ -152,7 +152,7 @@ impl Plan {
             effects: Default::default(),
             run_dir: None,
         };
-        for role in Role::START_ORDER {
+        for role in twip_interfaces::graph::start_order() {
             if !plan.has_role(role) {
                 continue;
             }

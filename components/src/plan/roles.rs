@@ -495,4 +495,4 @@ impl Default for PlantConfig {
     }
 }
 role_section!(PlantConfig);
-role_section!(RecorderConfig);
+role_section!(RecorderConfig, asked: |s: &RecorderConfig| s.file.is_some());

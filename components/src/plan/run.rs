@@ -162,4 +162,11 @@ pub trait RoleSection {
     fn args(&self) -> &[String];
     fn supervision(&self) -> &SupervisionConfig;
     fn rt(&self) -> &RtConfig;
+    /// For a role the graph runs only when asked for ([`Presence::WhenAsked`]): whether this
+    /// section asks for it.
+    ///
+    /// [`Presence::WhenAsked`]: twip_interfaces::graph::Presence::WhenAsked
+    fn asked(&self) -> bool {
+        true
+    }
 }

@@ -39,21 +39,19 @@ fn default_warmup() -> f64 {
     0.1
 }
 
-/// The roles a swap can replace while the loop runs.
-pub const SWAPPABLE: [Role; 3] = [Role::Sensor, Role::Estimator, Role::Controller];
-
-/// Why a role cannot be swapped, for the refusal.
-pub fn not_swappable_reason(role: Role) -> Option<&'static str> {
-    match role {
-        Role::Motor => Some(
-            "the motor output is the safety end of the loop (the one process that drives the H-bridges, and the one that puts 0 V on them): it is not swapped while running; stop the launch to change it",
-        ),
-        Role::Plant => Some(
-            "the plant simulator is the robot and the clock of the loop: replacing it would lose the robot's state",
-        ),
-        Role::Recorder => Some("the recorder writes one log per launch; it is not swapped"),
-        _ => None,
-    }
+/// The refusal of a swap of a role the graph says may not be swapped, with the roles that may.
+pub fn not_swappable(role: Role) -> Option<String> {
+    let why = graph::node(role).not_swappable?;
+    let swappable: Vec<&str> = graph::GRAPH
+        .iter()
+        .filter(|n| n.not_swappable.is_none())
+        .map(|n| n.name)
+        .collect();
+    Some(format!(
+        "{} cannot be swapped: {why}; swappable: {}",
+        role.name(),
+        swappable.join(", ")
+    ))
 }
 
 /// Merges `set` into `into`: sub-tables recursively, anything else replaced; a key with dots
@@ -122,11 +120,8 @@ impl Plan {
     /// swap says, validated like a launch file (and, for a controller, its law designed), so a
     /// bad swap is refused before anything starts.
     pub fn with_swap(&self, sw: &SwapConfig) -> std::result::Result<Plan, String> {
-        if let Some(why) = not_swappable_reason(sw.role) {
-            return Err(format!(
-                "{} cannot be swapped: {why}; swappable: sensor, estimator, controller",
-                sw.role.name()
-            ));
+        if let Some(refusal) = not_swappable(sw.role) {
+            return Err(refusal);
         }
         let mut t = match sw.role {
             Role::Sensor => section_table(&self.launch.sensor),

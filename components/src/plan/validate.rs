@@ -427,6 +427,41 @@ impl LaunchFile {
     /// Physically impossible or unsupported settings, as (field path, reason).
     pub fn validate(&self) -> std::result::Result<(), Vec<Problem>> {
         let mut bad = vec![];
+        self.check_run(&mut bad);
+        self.check_motor_driver(&mut bad);
+        self.check_sensor_driver(&mut bad);
+        self.check_device_emulation(&mut bad);
+        if self.recorder.implementation != Implementation::Real {
+            bad.push(Problem::at(
+                vec!["recorder", "implementation"],
+                "the recorder exists only as \"real\"".into(),
+            ));
+        }
+        self.check_robot(&mut bad);
+        self.check_rt(&mut bad);
+        if self.sensor.noise_scale < 0.0 || !self.sensor.noise_scale.is_finite() {
+            bad.push(Problem::at(
+                vec!["sensor", "noise_scale"],
+                "must be ≥ 0".into(),
+            ));
+        }
+        self.check_sensor_model(&mut bad);
+        self.check_estimator(&mut bad);
+        self.check_controller(&mut bad);
+        if self.motor.watchdog_periods == 0 {
+            bad.push(Problem::at(
+                vec!["motor", "watchdog_periods"],
+                "must be at least 1".into(),
+            ));
+        }
+        self.check_plant(&mut bad);
+        self.check_supervision(&mut bad);
+        self.check_swaps(&mut bad);
+        if bad.is_empty() { Ok(()) } else { Err(bad) }
+    }
+
+    /// The run section: rate and duration.
+    fn check_run(&self, bad: &mut Vec<Problem>) {
         let r = &self.run;
         let rate_ok = r.rate_hz.is_finite() && r.rate_hz > 0.0 && r.rate_hz <= 100_000.0;
         if !rate_ok {
@@ -449,17 +484,11 @@ impl LaunchFile {
                 },
             ));
         }
-        self.check_motor_driver(&mut bad);
-        self.check_sensor_driver(&mut bad);
-        self.check_device_emulation(&mut bad);
-        if self.recorder.implementation != Implementation::Real {
-            bad.push(Problem::at(
-                vec!["recorder", "implementation"],
-                "the recorder exists only as \"real\"".into(),
-            ));
-        }
-        self.check_robot(&mut bad);
-        for role in twip_interfaces::Role::START_ORDER {
+    }
+
+    /// Every role's real-time settings.
+    fn check_rt(&self, bad: &mut Vec<Problem>) {
+        for role in twip_interfaces::graph::start_order() {
             let (section, rt) = (role.name(), self.section(role).rt());
             if let Some(p) = rt.priority
                 && !(1..=99).contains(&p)
@@ -484,14 +513,10 @@ impl LaunchFile {
                 ));
             }
         }
-        if self.sensor.noise_scale < 0.0 || !self.sensor.noise_scale.is_finite() {
-            bad.push(Problem::at(
-                vec!["sensor", "noise_scale"],
-                "must be ≥ 0".into(),
-            ));
-        }
-        self.check_sensor_model(&mut bad);
-        self.check_estimator(&mut bad);
+    }
+
+    /// The controller: safety envelope, law limits, excitation.
+    fn check_controller(&self, bad: &mut Vec<Problem>) {
         let c = &self.controller;
         for (f, v) in [
             ("torque_limit_nm", c.torque_limit_nm),
@@ -550,12 +575,10 @@ impl LaunchFile {
                 }
             }
         }
-        if self.motor.watchdog_periods == 0 {
-            bad.push(Problem::at(
-                vec!["motor", "watchdog_periods"],
-                "must be at least 1".into(),
-            ));
-        }
+    }
+
+    /// The plant simulator: initial state, substeps, pushes.
+    fn check_plant(&self, bad: &mut Vec<Problem>) {
         let p = &self.plant;
         if p.initial_state.iter().any(|v| !v.is_finite()) {
             bad.push(Problem::at(
@@ -591,15 +614,12 @@ impl LaunchFile {
                 }
             }
         }
-        for role in Role::START_ORDER {
-            let sup = match role {
-                Role::Sensor => &self.sensor.supervision,
-                Role::Estimator => &self.estimator.supervision,
-                Role::Controller => &self.controller.supervision,
-                Role::Motor => &self.motor.supervision,
-                Role::Plant => &self.plant.supervision,
-                Role::Recorder => &self.recorder.supervision,
-            };
+    }
+
+    /// Every role's supervision, against what the graph allows it.
+    fn check_supervision(&self, bad: &mut Vec<Problem>) {
+        for role in twip_interfaces::graph::start_order() {
+            let sup = self.section(role).supervision();
             let field = |f: &'static str| vec![role.name(), "supervision", f];
             if !(sup.backoff_s.is_finite() && (0.0..=MAX_WAIT_S).contains(&sup.backoff_s)) {
                 bad.push(Problem::at(
@@ -619,26 +639,22 @@ impl LaunchFile {
                     ),
                 ));
             }
-            let allowed: &[FailurePolicy] = match role {
-                // The motor output is the safety end: without it nothing may run. The plant is
-                // the robot itself.
-                Role::Motor | Role::Plant => &[FailurePolicy::StopAll],
-                Role::Recorder => &[FailurePolicy::StopAll, FailurePolicy::Ignore],
-                _ => &[
-                    FailurePolicy::StopAll,
-                    FailurePolicy::Restart,
-                    FailurePolicy::Ignore,
-                ],
-            };
+            let node = twip_interfaces::graph::node(role);
+            let allowed: Vec<FailurePolicy> = [
+                FailurePolicy::StopAll,
+                FailurePolicy::Restart,
+                FailurePolicy::Ignore,
+            ]
+            .into_iter()
+            .filter(|p| match p {
+                FailurePolicy::StopAll => true,
+                FailurePolicy::Restart => node.not_restartable.is_none(),
+                FailurePolicy::Ignore => node.may_be_ignored,
+            })
+            .collect();
             if !allowed.contains(&sup.on_failure) {
                 let names: Vec<&str> = allowed.iter().map(|p| p.name()).collect();
-                let why = match role {
-                    Role::Motor => {
-                        "the motor output dying always stops the run: it is the safety end"
-                    }
-                    Role::Plant => "the plant is the robot and the clock of the loop",
-                    _ => "a lost log cannot be restarted into the same file",
-                };
+                let why = node.not_restartable.unwrap_or("it may not be ignored");
                 bad.push(Problem::at(
                     field("on_failure"),
                     format!(
@@ -650,17 +666,17 @@ impl LaunchFile {
                 ));
             }
         }
+    }
+
+    /// The scheduled swaps: roles the graph lets swap, in time order, inside the run.
+    fn check_swaps(&self, bad: &mut Vec<Problem>) {
+        let r = &self.run;
+        let rate_ok = r.rate_hz.is_finite() && r.rate_hz > 0.0 && r.rate_hz <= 100_000.0;
         let mut previous_switch: Option<u64> = None;
         for (i, sw) in self.swap.iter().enumerate() {
             let idx = i.to_string();
-            if let Some(why) = not_swappable_reason(sw.role) {
-                bad.push(Problem::at(
-                    vec!["swap", &idx, "role"],
-                    format!(
-                        "{} cannot be swapped: {why}; swappable: sensor, estimator, controller",
-                        sw.role.name()
-                    ),
-                ));
+            if let Some(refusal) = not_swappable(sw.role) {
+                bad.push(Problem::at(vec!["swap", &idx, "role"], refusal));
             }
             if sw.law.is_some() && sw.role != Role::Controller {
                 bad.push(Problem::at(
@@ -723,6 +739,5 @@ impl LaunchFile {
             }
             previous_switch = Some(k);
         }
-        if bad.is_empty() { Ok(()) } else { Err(bad) }
     }
 }

@@ -253,6 +253,7 @@ where
         ctx: &Context<S>,
         topic: twip_interfaces::Topic<T>,
     ) -> Result<Box<dyn Watch>> {
+        ctx.check_subscription(topic.name)?;
         let sub = crate::runtime::open_pubsub(&ctx.node, topic)?
             .subscriber_builder()
             .buffer_size(twip_interfaces::limits::SUBSCRIBER_MAX_BUFFER)
@@ -275,12 +276,29 @@ where
     }
 }
 
+/// What the plant's loop waits on besides its clock: the motor's voltages, the recorder's
+/// acks, the arbitration gate, the launcher's life and the stop requests, in one wait.
+struct Waits<S: Service> {
+    volt_listener: Listener<S>,
+    ack_listener: Option<Listener<S>>,
+    ack_rx: Option<Receiver<S, twip_interfaces::RecordAck>>,
+    gate: Option<Gate<S>>,
+    barrier: Option<WarmupBarrier<S>>,
+    waiter: FdWaiter,
+    volt_bit: u32,
+    ack_bit: Option<u32>,
+    gate_bit: Option<u32>,
+    launcher_bit: Option<u32>,
+    stop_bit: u32,
+    launcher: Option<twip_rt::waiter::PidFd>,
+    stop_port: crate::runtime::StopPort<S>,
+}
+
 pub fn run<S: Service + 'static>(mut ctx: Context<S>) -> Result<FinalReport<PlantFigures>>
 where
     Listener<S>: SynchronousMultiplexing,
 {
     let plan = ctx.plan.clone();
-    let period_ns = plan.period_ns();
     let steps = plan
         .launch
         .run
@@ -314,14 +332,33 @@ where
             None
         },
     };
+    let mut waits = open_waits(&mut ctx, volt_listener)?;
+    ctx.ready()?;
+    let mut allocations = twip_rt::allocations::SteadyStateWatch::default();
+    match plan.clock() {
+        Clock::Realtime => run_realtime(&mut lp, &mut ctx, &waits, &mut allocations, steps)?,
+        Clock::Lockstep => run_lockstep(&mut lp, &mut ctx, &mut waits, &mut allocations, steps)?,
+    }
+    Ok(final_report(&ctx, lp, &allocations))
+}
+
+/// Opens what the loop waits on (see [`Waits`]).
+fn open_waits<S: Service + 'static>(
+    ctx: &mut Context<S>,
+    volt_listener: Listener<S>,
+) -> Result<Waits<S>>
+where
+    Listener<S>: SynchronousMultiplexing,
+{
+    let plan = ctx.plan.clone();
     // With a recorder in lockstep, step k also waits for the row of cycle k to be written.
-    let (ack_listener, mut ack_rx) =
-        if plan.has_role(Role::Recorder) && plan.clock() == Clock::Lockstep {
-            let Input { listener, rx } = ctx.subscriber(topics::RECORD_ACK)?;
-            (Some(listener), Some(rx))
-        } else {
-            (None, None)
-        };
+    let (ack_listener, ack_rx) = if plan.has_role(Role::Recorder) && plan.clock() == Clock::Lockstep
+    {
+        let Input { listener, rx } = ctx.subscriber(topics::RECORD_ACK)?;
+        (Some(listener), Some(rx))
+    } else {
+        (None, None)
+    };
     let gate = match plan.clock() {
         Clock::Lockstep => Some(Gate {
             entry: ctx.board_entry(GATE_KEY)?,
@@ -332,11 +369,10 @@ where
         }),
         Clock::Realtime => None,
     };
-    let mut barrier = match plan.clock() {
-        Clock::Lockstep => Some(WarmupBarrier::new(&ctx)?),
+    let barrier = match plan.clock() {
+        Clock::Lockstep => Some(WarmupBarrier::new(ctx)?),
         Clock::Realtime => None,
     };
-    let mut acked: Option<u64> = None;
     // One wait on the motor's voltage, the recorder's acks, the arbitration gate, the
     // launcher's life and the stop requests (lockstep; realtime checks the last two only).
     let mut waiter = FdWaiter::default();
@@ -347,154 +383,200 @@ where
     let launcher_bit = launcher.as_ref().map(|l| waiter.add(l)).transpose()?;
     let stop_port = ctx.take_stop_port()?;
     let stop_bit = waiter.add(&stop_port.listener)?;
-    ctx.ready()?;
+    Ok(Waits {
+        volt_listener,
+        ack_listener,
+        ack_rx,
+        gate,
+        barrier,
+        waiter,
+        volt_bit,
+        ack_bit,
+        gate_bit,
+        launcher_bit,
+        stop_bit,
+        launcher,
+        stop_port,
+    })
+}
 
+/// Realtime: a step every period against absolute deadlines, with the newest voltage.
+fn run_realtime<S: Service + 'static>(
+    lp: &mut Loop<S>,
+    ctx: &mut Context<S>,
+    waits: &Waits<S>,
+    allocations: &mut twip_rt::allocations::SteadyStateWatch,
+    steps: Option<u64>,
+) -> Result<()>
+where
+    Listener<S>: SynchronousMultiplexing,
+{
     let done = |lp: &Loop<S>| steps.is_some_and(|n| lp.sim.step_index() >= n);
-    let mut allocations = twip_rt::allocations::SteadyStateWatch::default();
     let mut stop_signal = false;
-    match plan.clock() {
-        Clock::Realtime => {
+    lp.publish_state();
+    let mut stop_check = StopCheck::new(&waits.stop_port, waits.launcher.as_ref())?;
+    let mut schedule = PeriodicSchedule::start(ctx.plan.period_ns());
+    while !done(lp) && !stop_signal {
+        schedule.sleep();
+        // Signals and queued wake-ups, without blocking.
+        stop_signal = stop_check.now(&waits.stop_port, waits.launcher.as_ref())?;
+        clear_wakeups(&waits.volt_listener);
+        let k = lp.sim.step_index();
+        if !lp.take_voltages(k) && lp.voltage_cycle != Some(k) {
+            lp.late(k);
+        }
+        if lp
+            .voltage_cycle
+            .is_some_and(|c| c + lp.actuator_timeout_cycles < k)
+        {
+            lp.voltage = [0.0, 0.0];
+        }
+        lp.step();
+        lp.publish_state();
+        allocations.cycle_done(k);
+        // More than a whole period behind: an overrun, counted, and re-anchored instead of
+        // bursting steps to catch up.
+        schedule.advance();
+        lp.overruns = schedule.overruns;
+        lp.status(ctx);
+    }
+    Ok(())
+}
+
+/// Lockstep: publish state k, wait for the voltage of cycle k (and the recorder's row),
+/// step; hold at the gate while the launcher starts a swap's instance.
+fn run_lockstep<S: Service + 'static>(
+    lp: &mut Loop<S>,
+    ctx: &mut Context<S>,
+    w: &mut Waits<S>,
+    allocations: &mut twip_rt::allocations::SteadyStateWatch,
+    steps: Option<u64>,
+) -> Result<()>
+where
+    Listener<S>: SynchronousMultiplexing,
+{
+    let done = |lp: &Loop<S>| steps.is_some_and(|n| lp.sim.step_index() >= n);
+    let mut stop_signal = false;
+    let mut acked: Option<u64> = None;
+    let spin_ns = ctx.plan.section(Role::Plant).rt().spin_us as u64 * 1000;
+    let mut waited = Duration::ZERO;
+    let mut published = false;
+    let mut holding = false;
+    let mut resync_seen = w.gate.as_ref().map(|g| g.resync()).unwrap_or(0);
+    while !done(lp) && !stop_signal {
+        let k = lp.sim.step_index();
+        let gate_open = w.gate.as_ref().is_none_or(|g| g.open_for(k));
+        if !published && gate_open {
+            if let Some(b) = w.barrier.as_mut() {
+                b.update(ctx, k)?;
+            }
             lp.publish_state();
-            let mut stop_check = StopCheck::new(&stop_port, launcher.as_ref())?;
-            let mut schedule = PeriodicSchedule::start(period_ns);
-            while !done(&lp) && !stop_signal {
-                schedule.sleep();
-                // Signals and queued wake-ups, without blocking.
-                stop_signal = stop_check.now(&stop_port, launcher.as_ref())?;
-                clear_wakeups(&volt_listener);
-                let k = lp.sim.step_index();
-                if !lp.take_voltages(k) && lp.voltage_cycle != Some(k) {
-                    lp.late(k);
-                }
-                if lp
-                    .voltage_cycle
-                    .is_some_and(|c| c + lp.actuator_timeout_cycles < k)
-                {
-                    lp.voltage = [0.0, 0.0];
-                }
-                lp.step();
+            published = true;
+            holding = false;
+        }
+        if !published && !holding {
+            // The launcher starts a swap's new instance now, with the pipeline quiet, so it
+            // sees every input from this cycle on: the same on every run. The status first: it
+            // tells the launcher the cycle of the hold.
+            holding = true;
+            lp.next_status_ns = 0;
+            lp.status(ctx);
+            ctx.notify_lifecycle(GATE_HOLD_EVENT)?;
+        }
+        if let (Some(l), Some(rx)) = (&w.ack_listener, w.ack_rx.as_mut()) {
+            clear_wakeups(l);
+            rx.drain(|s| acked = Some(s.header.cycle));
+        }
+        let recorded = w.ack_rx.is_none() || acked.is_some_and(|c| c >= k);
+        let commanded = published && (lp.take_voltages(k) || lp.voltage_cycle == Some(k));
+        if commanded && recorded {
+            waited = Duration::ZERO;
+            if let Some(b) = w.barrier.as_mut() {
+                b.wait_for(k, LOCKSTEP_SIDE_WAIT);
+            }
+            lp.step();
+            allocations.cycle_done(k);
+            published = false;
+            lp.status(ctx);
+            continue;
+        }
+        let mut woke = false;
+        let mut stop = false;
+        let mut board_changed = false;
+
+        if spin_ns > 0 {
+            spin_for_input(|| lp.volt_in.has_samples(), spin_ns);
+        }
+        // Wakes for the status too: the launcher takes a silent plant for hung.
+        let r = w.waiter.wait(STATUS_PERIOD.as_nanos() as u64)?;
+        if let Wake::Ready(bits) = r {
+            let has = |b: Option<u32>| b.is_some_and(|b| bits & b != 0);
+            woke |= bits & w.volt_bit != 0 || has(w.ack_bit);
+            board_changed |= has(w.gate_bit);
+            stop |= bits & w.stop_bit != 0 || has(w.launcher_bit);
+        }
+        lp.status(ctx);
+        woke |= board_changed;
+        let resync = w.gate.as_ref().map(|g| g.resync()).unwrap_or(resync_seen);
+        if board_changed && resync != resync_seen {
+            resync_seen = resync;
+            if published {
+                // A restarted component became active while the loop stood still: the state
+                // it needs was published before it existed. Publish it again.
+                tracing::info!(
+                    "plant: publishing the state of cycle {k} again for a restarted component"
+                );
                 lp.publish_state();
-                allocations.cycle_done(k);
-                // More than a whole period behind: an overrun, counted, and re-anchored
-                // instead of bursting steps to catch up.
-                schedule.advance();
-                lp.overruns = schedule.overruns;
-                lp.status(&mut ctx);
             }
         }
-        Clock::Lockstep => {
-            let spin_ns = plan.section(Role::Plant).rt().spin_us as u64 * 1000;
-            let mut waited = Duration::ZERO;
-            let mut published = false;
-            let mut holding = false;
-            let mut resync_seen = gate.as_ref().map(|g| g.resync()).unwrap_or(0);
-            while !done(&lp) && !stop_signal {
-                let k = lp.sim.step_index();
-                let gate_open = gate.as_ref().is_none_or(|g| g.open_for(k));
-                if !published && gate_open {
-                    if let Some(b) = barrier.as_mut() {
-                        b.update(&ctx, k)?;
-                    }
-                    lp.publish_state();
-                    published = true;
-                    holding = false;
-                }
-                if !published && !holding {
-                    // The launcher starts a swap's new instance now, with the pipeline quiet,
-                    // so it sees every input from this cycle on: the same on every run. The
-                    // status first: it tells the launcher the cycle of the hold.
-                    holding = true;
-                    lp.next_status_ns = 0;
-                    lp.status(&mut ctx);
-                    ctx.notify_lifecycle(GATE_HOLD_EVENT)?;
-                }
-                if let (Some(l), Some(rx)) = (&ack_listener, ack_rx.as_mut()) {
-                    clear_wakeups(l);
-                    rx.drain(|s| acked = Some(s.header.cycle));
-                }
-                let recorded = ack_rx.is_none() || acked.is_some_and(|c| c >= k);
-                let commanded = published && (lp.take_voltages(k) || lp.voltage_cycle == Some(k));
-                if commanded && recorded {
-                    waited = Duration::ZERO;
-                    if let Some(b) = barrier.as_mut() {
-                        b.wait_for(k, LOCKSTEP_SIDE_WAIT);
-                    }
-                    lp.step();
-                    allocations.cycle_done(k);
-                    published = false;
-                    lp.status(&mut ctx);
-                    continue;
-                }
-                let mut woke = false;
-                let mut stop = false;
-                let mut board_changed = false;
-
-                if spin_ns > 0 {
-                    spin_for_input(|| lp.volt_in.has_samples(), spin_ns);
-                }
-                // Wakes for the status too: the launcher takes a silent plant for hung.
-                let r = waiter.wait(STATUS_PERIOD.as_nanos() as u64)?;
-                if let Wake::Ready(bits) = r {
-                    let has = |b: Option<u32>| b.is_some_and(|b| bits & b != 0);
-                    woke |= bits & volt_bit != 0 || has(ack_bit);
-                    board_changed |= has(gate_bit);
-                    stop |= bits & stop_bit != 0 || has(launcher_bit);
-                }
-                lp.status(&mut ctx);
-                woke |= board_changed;
-                let resync = gate.as_ref().map(|g| g.resync()).unwrap_or(resync_seen);
-                if board_changed && resync != resync_seen {
-                    resync_seen = resync;
-                    if published {
-                        // A restarted component became active while the loop stood still: the
-                        // state it needs was published before it existed. Publish it again.
-                        tracing::info!(
-                            "plant: publishing the state of cycle {k} again for a restarted component"
-                        );
-                        lp.publish_state();
-                    }
-                }
-                clear_wakeups(&volt_listener);
-                if let Some(g) = &gate {
-                    clear_wakeups(&g.listener);
-                }
-                match r {
-                    // Interrupted is any other EINTR (a debugger, SIGSTOP then SIGCONT): no stop.
-                    Wake::TerminationRequested => stop_signal = true,
-                    _ if stop
-                        && (stop_port.requested()
-                            || launcher
-                                .as_ref()
-                                .is_some_and(|l| l.wait_exited(Duration::ZERO))) =>
-                    {
-                        stop_signal = true
-                    }
-                    _ => {
-                        if !woke && !holding {
-                            let before = waited;
-                            waited += STATUS_PERIOD;
-                            if waited.as_millis() / LOCKSTEP_STALL.as_millis()
-                                > before.as_millis() / LOCKSTEP_STALL.as_millis()
-                            {
-                                tracing::warn!(
-                                    "plant: waiting {waited:?} for the motor command of cycle {k}"
-                                );
-                            }
-                            if waited >= LOCKSTEP_GIVE_UP {
-                                return Err(Error::Runtime(format!(
-                                    "lockstep stalled: no motor command for cycle {k} in {waited:?}"
-                                )));
-                            }
-                        }
-                    }
-                }
+        clear_wakeups(&w.volt_listener);
+        if let Some(g) = &w.gate {
+            clear_wakeups(&g.listener);
+        }
+        match r {
+            // Interrupted is any other EINTR (a debugger, SIGSTOP then SIGCONT): no stop.
+            Wake::TerminationRequested => stop_signal = true,
+            _ if stop
+                && (w.stop_port.requested()
+                    || w.launcher
+                        .as_ref()
+                        .is_some_and(|l| l.wait_exited(Duration::ZERO))) =>
+            {
+                stop_signal = true
             }
-            if done(&lp) && !published {
-                // The last state of the run (FLAG_FINAL), past any gate.
-                lp.publish_state();
+            _ => {
+                if !woke && !holding {
+                    let before = waited;
+                    waited += STATUS_PERIOD;
+                    if waited.as_millis() / LOCKSTEP_STALL.as_millis()
+                        > before.as_millis() / LOCKSTEP_STALL.as_millis()
+                    {
+                        tracing::warn!(
+                            "plant: waiting {waited:?} for the motor command of cycle {k}"
+                        );
+                    }
+                    if waited >= LOCKSTEP_GIVE_UP {
+                        return Err(Error::Runtime(format!(
+                            "lockstep stalled: no motor command for cycle {k} in {waited:?}"
+                        )));
+                    }
+                }
             }
         }
     }
+    if done(lp) && !published {
+        // The last state of the run (FLAG_FINAL), past any gate.
+        lp.publish_state();
+    }
+    Ok(())
+}
+
+/// The plant's final report: the trajectory's figures and the loop's counters.
+fn final_report<S: Service>(
+    ctx: &Context<S>,
+    lp: Loop<S>,
+    allocations: &twip_rt::allocations::SteadyStateWatch,
+) -> FinalReport<PlantFigures> {
     let inputs = lp.volt_in.stats();
     let mut plant = lp.sim.report();
     plant.late_commands = lp.late;
@@ -504,7 +586,7 @@ where
         .devices
         .as_ref()
         .map_or(0, |d| d.write_errors + d.read_errors);
-    Ok(FinalReport {
+    FinalReport {
         faults: device_errors,
         role: ctx.role.name().into(),
         instance: ctx.instance,
@@ -512,16 +594,7 @@ where
         cycles: lp.sim.step_index(),
         missed_deadlines: lp.late + lp.overruns,
         seq_gaps: inputs.seq_gaps,
-        intruders: inputs
-            .intruders
-            .iter()
-            .filter(|s| s.1 > 0)
-            .map(|&(source, samples)| crate::runtime::IntruderReport {
-                source: twip_interfaces::source_name(source),
-                source_id: source,
-                samples,
-            })
-            .collect(),
+        intruders: crate::runtime::intruder_reports(&inputs),
         steady_allocations: allocations.figures(),
         cpu_s: Some(twip_rt::clock::process_cpu_s()),
         activations: vec![],
@@ -529,5 +602,5 @@ where
         rt: None,
         cycle_breakdown: None,
         figures: PlantFigures { plant },
-    })
+    }
 }

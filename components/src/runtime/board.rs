@@ -53,7 +53,7 @@ impl<S: IoxService> BoardWriter<S> {
             .max_readers(limits::MAX_BOARD_READERS)
             .max_nodes(limits::MAX_NODES);
         let mut values = vec![];
-        for id in ARBITRATED_TOPICS {
+        for id in graph::arbitrated_topics() {
             let v = initial(id);
             creator = creator.add::<ActiveSource>(id, v);
             values.push((id, v));

@@ -105,7 +105,27 @@ impl<S: IoxService> Context<S> {
     }
 
     pub fn publisher<T: WireSample>(&self, topic: Topic<T>) -> Result<Output<S, T>> {
+        if !graph::node(self.role).publishes(topic.name) {
+            return Err(Error::Undeclared {
+                role: self.role,
+                port: "a publisher",
+                topic: topic.name,
+            });
+        }
         make_output(&self.node, topic, self.source)
+    }
+
+    /// Refuses a subscription the graph does not declare for this role.
+    pub(crate) fn check_subscription(&self, topic: &'static str) -> Result<()> {
+        if graph::node(self.role).may_subscribe(topic) {
+            Ok(())
+        } else {
+            Err(Error::Undeclared {
+                role: self.role,
+                port: "a subscriber",
+                topic,
+            })
+        }
     }
 
     /// The consumer's view of a topic's arbitration (topic id 0: every source counts).
@@ -142,6 +162,7 @@ impl<S: IoxService> Context<S> {
         topic: Topic<T>,
         depth: usize,
     ) -> Result<Receiver<S, T>> {
+        self.check_subscription(topic.name)?;
         let subscriber = open_pubsub(&self.node, topic)?
             .subscriber_builder()
             .buffer_size(depth)

@@ -3,8 +3,8 @@
 //! consumed topic, the event-driven stage loop with input deadlines, status reports, shutdown
 //! on SIGINT/SIGTERM or a stop event, tracing.
 //!
-//! A role's node file holds only what that role does: it implements [`Stage`] (one triggering
-//! input, one output) and calls [`run_stage`]. The harness is generic over the iceoryx2 service
+//! A role's node file holds only what that role does: it implements [`Reactor`] (one triggering
+//! input, one output) and calls [`run_reactor`]. The harness is generic over the iceoryx2 service
 //! type: processes use `ipc::Service`; the unit tests below run whole stages in one process
 //! over `local::Service`.
 //!
@@ -29,9 +29,8 @@ use iceoryx2::service::Service as IoxService;
 use serde::{Deserialize, Serialize};
 use std::time::Duration;
 use twip_interfaces::{
-    ARBITRATED_TOPICS, ActiveSource, ComponentStatus, EVENT_ID_MAX, FLAG_FINAL, FLAG_STANDBY,
-    GATE_KEY, Header, Role, Topic, Verdict, WireSample, limits, output_topic_id, source_name,
-    topics,
+    ActiveSource, ComponentStatus, EVENT_ID_MAX, FLAG_FINAL, FLAG_STANDBY, GATE_KEY, Header, Role,
+    Topic, Verdict, WireSample, graph, limits, source_name, topics,
 };
 use twip_rt::clock::{PeriodicSchedule, monotonic_ns, process_cpu_s};
 use twip_rt::latency::{LatencyHistogram, LatencySummary};
@@ -41,20 +40,20 @@ use twip_rt::waiter::{FdWaiter, PidFd, Wake, spin_for_input};
 mod board;
 mod context;
 mod ports;
+mod reactor;
 mod report;
 mod rt_settings;
 mod source;
-mod stage;
 #[cfg(test)]
 mod tests;
 
 pub use board::*;
 pub use context::*;
 pub use ports::*;
+pub use reactor::*;
 pub use report::*;
 pub use rt_settings::*;
 pub use source::*;
-pub use stage::*;
 
 /// Quiet iceoryx2 unless asked (IOX2_LOG_LEVEL), and tracing to stderr (RUST_LOG, default
 /// `warn` for everyone and `info` for twip).

@@ -43,10 +43,7 @@ where
         )));
     }
     let mut output = ctx.publisher(output_topic)?;
-    let own = match output_topic_id(ctx.role) {
-        Some(id) => Some(ctx.board_entry(id)?),
-        None => None,
-    };
+    let own = Some(ctx.board_entry(graph::output(ctx.role).id)?);
     let me = ctx.source;
     let role = ctx.role;
     let is_active = |cycle: u64| own.as_ref().is_none_or(|e| e.get().active_for(cycle) == me);

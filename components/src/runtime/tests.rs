@@ -149,7 +149,7 @@ impl Harness {
         std::thread::spawn(move || {
             let ctx = Context::<local::Service>::new(plan.clone(), Role::Motor, 0).unwrap();
             let stage = crate::motor::MotorStage::from_plan(&plan).unwrap();
-            run_stage(
+            run_reactor(
                 ctx,
                 topics::TORQUE_COMMAND,
                 Some(topics::MOTOR_VOLTAGE),

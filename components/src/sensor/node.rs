@@ -6,7 +6,7 @@
 use super::iio::IioImuCounterEncoders;
 use super::{SensorFigures, SensorStage};
 use crate::plan::{Clock, Implementation, SensorDriverKind};
-use crate::runtime::{Context, Emit, FinalReport, Source, Stage, run_source, run_stage};
+use crate::runtime::{Context, Emit, FinalReport, Reactor, Source, run_reactor, run_source};
 use crate::{Error, Result};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::SynchronousMultiplexing;
@@ -15,7 +15,7 @@ use twip_interfaces::{FLAG_FAULT, PlantState, SensorReading, topics};
 
 struct SensorNode(SensorStage);
 
-impl Stage for SensorNode {
+impl Reactor for SensorNode {
     type In = PlantState;
     type Out = SensorReading;
     type Figures = SensorFigures;
@@ -74,7 +74,7 @@ impl Source for DeviceSensor {
 /// In lockstep, the devices are the plant's emulation (`[plant] emulate_devices`): the
 /// sensor reads them when the plant's state says they hold the cycle's values, and ignores
 /// the state itself.
-impl Stage for DeviceSensor {
+impl Reactor for DeviceSensor {
     type In = PlantState;
     type Out = SensorReading;
     type Figures = SensorFigures;
@@ -115,7 +115,7 @@ where
         };
         return match ctx.plan.clock() {
             Clock::Realtime => run_source(ctx, topics::SENSOR_READING, sensor),
-            Clock::Lockstep => run_stage(
+            Clock::Lockstep => run_reactor(
                 ctx,
                 topics::PLANT_STATE,
                 Some(topics::SENSOR_READING),
@@ -124,7 +124,7 @@ where
         };
     }
     let stage = SensorStage::from_plan(&ctx.plan)?;
-    run_stage(
+    run_reactor(
         ctx,
         topics::PLANT_STATE,
         Some(topics::SENSOR_READING),

@@ -36,8 +36,8 @@ use std::time::{Duration, Instant};
 use twip_components::plan::{Clock, FailurePolicy, Overrides, Plan, SwapConfig};
 use twip_components::runtime::{BoardWriter, open_event, open_pubsub};
 use twip_interfaces::{
-    ActiveSource, ComponentStatus, GATE_HOLD_EVENT, GATE_KEY, Role, WireSample, output_topic_id,
-    source_name, split_source, topics,
+    ActiveSource, ComponentStatus, GATE_HOLD_EVENT, GATE_KEY, Role, WireSample, graph, source_name,
+    split_source, topics,
 };
 use twip_rt::resources::iceoryx_config;
 
@@ -339,17 +339,18 @@ impl Launch {
         let board = BoardWriter::create(
             &node,
             |id| {
-                let role = Role::START_ORDER
-                    .into_iter()
-                    .find(|r| output_topic_id(*r) == Some(id))
-                    .expect("every arbitrated topic has a publishing role");
+                let role = graph::GRAPH
+                    .iter()
+                    .find(|n| graph::output(n.role).id == id)
+                    .expect("every arbitrated topic has a publishing role")
+                    .role;
                 ActiveSource::only(role.source_id(0))
             },
             gate,
         )
         .map_err(|e| e.to_string())?;
         let control = ControlServer::new(&node)?;
-        let slots = Role::START_ORDER
+        let slots = graph::start_order()
             .into_iter()
             .filter(|r| plan.has_role(*r))
             .map(|r| {
@@ -479,7 +480,7 @@ impl Launch {
 
     /// Start-up: every role in start order, each ready before the next starts.
     fn start_all(&mut self) -> Result<(), String> {
-        for role in Role::START_ORDER {
+        for role in graph::start_order() {
             if !self.plan.has_role(role) {
                 continue;
             }

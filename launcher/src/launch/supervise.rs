@@ -72,11 +72,10 @@ impl Launch {
                         "{name} exited ({status}) before the switch; {} takes over at once",
                         self.instances[new].name()
                     );
-                    if let Some(topic) = output_topic_id(role) {
-                        let src = (self.instances[old].source, self.instances[new].source);
-                        self.board
-                            .set(topic, ActiveSource::switching(src.0, src.1, 0));
-                    }
+                    let topic = graph::output(role).id;
+                    let src = (self.instances[old].source, self.instances[new].source);
+                    self.board
+                        .set(topic, ActiveSource::switching(src.0, src.1, 0));
                 }
                 self.instances[idx].expected_exit = true;
                 self.swap_done();
@@ -185,10 +184,9 @@ impl Launch {
         slot.active = Some(idx);
         slot.failed_starts = 0;
         self.instances[idx].switched = true;
-        if let Some(topic) = output_topic_id(role) {
-            self.board
-                .set(topic, ActiveSource::switching(dead, source, 0));
-        }
+        let topic = graph::output(role).id;
+        self.board
+            .set(topic, ActiveSource::switching(dead, source, 0));
         self.resync();
         let rec = RestartRecord {
             role: role.name().into(),
@@ -281,7 +279,7 @@ impl Launch {
                 "the launch ended before the swap was done".into(),
             );
         }
-        for role in Role::STOP_ORDER {
+        for role in graph::stop_order() {
             for i in self.instances.iter_mut().filter(|i| i.role == role) {
                 i.expected_exit = true;
                 let name = i.name();

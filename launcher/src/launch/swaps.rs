@@ -124,12 +124,11 @@ impl Launch {
         let role = job.spec.role;
         // The old instance stays the active one (its death is a death) until the loop
         // reaches the switch; then it retires by itself and the new one takes the slot.
-        if let Some(topic) = output_topic_id(role) {
-            self.board.set(
-                topic,
-                ActiveSource::switching(old_src, new_src, switch_cycle),
-            );
-        }
+        let topic = graph::output(role).id;
+        self.board.set(
+            topic,
+            ActiveSource::switching(old_src, new_src, switch_cycle),
+        );
         if lockstep {
             self.reopen_gate();
         }
@@ -139,10 +138,9 @@ impl Launch {
     /// (until the launcher sets the cycle), next to `current`.
     pub(super) fn announce(&mut self, role: Role, current: u32) {
         let next = role.source_id(self.slots.get(&role).map(|s| s.next_instance).unwrap_or(0));
-        if let Some(topic) = output_topic_id(role) {
-            self.board
-                .set(topic, ActiveSource::switching(current, next, u64::MAX));
-        }
+        let topic = graph::output(role).id;
+        self.board
+            .set(topic, ActiveSource::switching(current, next, u64::MAX));
     }
 
     /// Lockstep: the plant may run on to the next scheduled swap's gate (or to the end).
@@ -297,10 +295,9 @@ impl Launch {
             self.stop_instance(new);
         }
         // The old instance alone again, as before the swap was asked for.
-        if let Some(topic) = output_topic_id(job.spec.role) {
-            self.board
-                .set(topic, ActiveSource::only(self.instances[job.old].source));
-        }
+        let topic = graph::output(job.spec.role).id;
+        self.board
+            .set(topic, ActiveSource::only(self.instances[job.old].source));
         if self.plan.clock() == Clock::Lockstep {
             // Let the plant go on as if nothing had been asked.
             self.reopen_gate();

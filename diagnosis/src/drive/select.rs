@@ -1,0 +1,828 @@
+//! The split into identification and held-out blocks, the held-out sums, the fit of each
+//! candidate and the stepwise selection ([`diagnose_drive`]).
+
+use super::*;
+
+/// Window starts of each block: identification blocks first, then held-out ones.
+pub(crate) struct Split {
+    pub(crate) id_blocks: Vec<Vec<usize>>,
+    pub(crate) heldout_blocks: Vec<Vec<usize>>,
+    pub(crate) block_len: usize,
+}
+
+pub(crate) fn split(d: &Data, o: &DriveOptions, horizon: usize) -> Split {
+    let n = d.q.len();
+    let block_len = ((o.block_s / d.dt).round() as usize).max(horizon + 1);
+    let mut sp = Split {
+        id_blocks: vec![],
+        heldout_blocks: vec![],
+        block_len,
+    };
+    for (b, start) in (0..n).step_by(block_len).enumerate() {
+        let end = (start + block_len).min(n);
+        let starts: Vec<usize> = (start..end)
+            .step_by(o.stride.max(1))
+            .filter(|&i| {
+                i >= INIT_HALF_WIDTH
+                    && i + INIT_HALF_WIDTH < n
+                    && i + horizon < end
+                    && d.x0[i][0].is_finite()
+            })
+            .collect();
+        if starts.is_empty() {
+            continue;
+        }
+        if b % 2 == 0 {
+            sp.id_blocks.push(starts);
+        } else {
+            sp.heldout_blocks.push(starts);
+        }
+    }
+    sp
+}
+
+/// Held-out RMS error per block and in all (projected), and the raw one in all.
+#[derive(Debug, Clone)]
+pub(crate) struct Held {
+    pub(crate) total: f64,
+    pub(crate) raw: f64,
+    pub(crate) blocks: Vec<f64>,
+}
+
+pub(crate) struct Diagnosis<'a> {
+    pub(crate) model: Model<'a>,
+    pub(crate) sp: Split,
+    pub(crate) floor: f64,
+    /// The nominal model's held-out error (set once computed).
+    pub(crate) nominal_total: f64,
+    /// Candidates tried.
+    pub(crate) lib: Vec<DriveEffect>,
+}
+
+impl Diagnosis<'_> {
+    pub(crate) fn held(&self, e: &DriveEffects, blocks: &[Vec<usize>]) -> Held {
+        let (mut sq, mut raw, mut n) = (0.0, 0.0, 0usize);
+        let mut per = vec![];
+        for b in blocks {
+            let (mut bs, mut bn) = (0.0, 0usize);
+            for &i in b {
+                let w = self.model.window(e, i, None);
+                bs += w.projected;
+                raw += w.raw;
+                bn += w.n;
+            }
+            per.push((bs / bn.max(1) as f64).sqrt());
+            sq += bs;
+            n += bn;
+        }
+        Held {
+            total: (sq / n.max(1) as f64).sqrt(),
+            raw: (raw / n.max(1) as f64).sqrt(),
+            blocks: per,
+        }
+    }
+
+    pub(crate) fn residuals(&self, e: &DriveEffects, starts: &[usize], out: &mut Vec<f64>) {
+        out.clear();
+        for &i in starts {
+            self.model.window(e, i, Some(out));
+        }
+    }
+
+    pub(crate) fn range(&self, k: DriveEffect) -> (f64, f64) {
+        k.range(self.model.p, self.model.d.u_max, self.model.d.v_typ)
+    }
+
+    /// Levenberg–Marquardt over `kinds` (the others fixed at `start`'s values) on the
+    /// windows `starts`; bounded by each effect's range.
+    pub(crate) fn fit(
+        &self,
+        kinds: &[DriveEffect],
+        start: &DriveEffects,
+        starts: &[usize],
+    ) -> DriveEffects {
+        let p = kinds.len();
+        let ranges: Vec<(f64, f64)> = kinds.iter().map(|k| self.range(*k)).collect();
+        let to_e = |z: &[f64]| {
+            let mut e = *start;
+            for ((k, (lo, hi)), zi) in kinds.iter().zip(&ranges).zip(z) {
+                e.set(*k, lo + zi.clamp(0.0, 1.0) * (hi - lo));
+            }
+            e
+        };
+        let mut z: Vec<f64> = kinds
+            .iter()
+            .zip(&ranges)
+            .map(|(k, (lo, hi))| ((start.get(*k) - lo) / (hi - lo)).clamp(0.0, 1.0))
+            .collect();
+        let mut r = vec![];
+        self.residuals(&to_e(&z), starts, &mut r);
+        let mut cost: f64 = r.iter().map(|v| v * v).sum();
+        let mut lambda = 1e-3;
+        let mut jac = vec![vec![]; p];
+        for _iter in 0..40 {
+            // Forward differences, inward at an upper bound.
+            for j in 0..p {
+                let h = if z[j] > 1.0 - 1e-4 { -1e-5 } else { 1e-5 };
+                let mut zz = z.clone();
+                zz[j] += h;
+                let mut rj = vec![];
+                self.residuals(&to_e(&zz), starts, &mut rj);
+                jac[j] = rj.iter().zip(&r).map(|(a, b)| (a - b) / h).collect();
+            }
+            let mut jtj = nalgebra::DMatrix::<f64>::zeros(p, p);
+            let mut jtr = nalgebra::DVector::<f64>::zeros(p);
+            for a in 0..p {
+                jtr[a] = jac[a].iter().zip(&r).map(|(x, y)| x * y).sum();
+                for b in a..p {
+                    let v: f64 = jac[a].iter().zip(&jac[b]).map(|(x, y)| x * y).sum();
+                    jtj[(a, b)] = v;
+                    jtj[(b, a)] = v;
+                }
+            }
+            let mut improved = false;
+            for _try in 0..12 {
+                let mut m = jtj.clone();
+                for a in 0..p {
+                    m[(a, a)] += lambda * (jtj[(a, a)] + 1e-12);
+                }
+                let Some(step) = m.lu().solve(&(-&jtr)) else {
+                    lambda *= 10.0;
+                    continue;
+                };
+                let zn: Vec<f64> = z
+                    .iter()
+                    .zip(step.iter())
+                    .map(|(a, s)| (a + s).clamp(0.0, 1.0))
+                    .collect();
+                let mut rn = vec![];
+                self.residuals(&to_e(&zn), starts, &mut rn);
+                let cn: f64 = rn.iter().map(|v| v * v).sum();
+                if cn < cost {
+                    let rel = (cost - cn) / cost.max(1e-300);
+                    z = zn;
+                    r = rn;
+                    cost = cn;
+                    lambda = (lambda * 0.3).max(1e-9);
+                    improved = rel > 1e-10;
+                    break;
+                }
+                lambda *= 10.0;
+            }
+            if !improved {
+                break;
+            }
+        }
+        to_e(&z)
+    }
+
+    pub(crate) fn id_starts(&self) -> Vec<usize> {
+        self.sp.id_blocks.iter().flatten().copied().collect()
+    }
+
+    /// Candidate `c` fitted on top of `kinds` at `base`: its grid's best start, then jointly.
+    pub(crate) fn fit_candidate(
+        &self,
+        c: DriveEffect,
+        kinds: &[DriveEffect],
+        base: &DriveEffects,
+        starts: &[usize],
+    ) -> DriveEffects {
+        let (lo, hi) = self.range(c);
+        let mut best = (f64::INFINITY, *base);
+        let mut r = vec![];
+        // A companion (the Stribeck velocity) from a few shares of its range, never 0:
+        // there a Stribeck velocity has no slope (the friction's drop is a step whatever
+        // small value it takes), so the fit could not leave it.
+        let shares: &[f64] = if c.companions().is_empty() {
+            &[0.0]
+        } else {
+            &[0.02, 0.1, 0.4]
+        };
+        for &share in shares {
+            for g in 0..=8 {
+                let mut e = *base;
+                let v = if c == DriveEffect::ForceOffset {
+                    lo + (hi - lo) * g as f64 / 8.0
+                } else {
+                    lo + (hi - lo) * (g as f64 / 8.0).powi(2)
+                };
+                e.set(c, v);
+                for &k in c.companions() {
+                    let (a, b) = self.range(k);
+                    e.set(k, a + share * (b - a));
+                }
+                self.residuals(&e, starts, &mut r);
+                let cost: f64 = r.iter().map(|v| v * v).sum();
+                if cost < best.0 {
+                    best = (cost, e);
+                }
+            }
+        }
+        let mut all: Vec<DriveEffect> = kinds.to_vec();
+        all.extend(c.with_companions());
+        self.fit(&all, &best.1, starts)
+    }
+
+    /// Is `new` a significant held-out gain over `cur`: one-sided at 99 % (an effect
+    /// enters), paired across held-out blocks, and at least 2 % of the excess over the
+    /// noise floor.
+    pub(crate) fn significant(&self, cur: &Held, new: &Held) -> bool {
+        self.significant_at(cur, new, 0.99)
+    }
+
+    pub(crate) fn significant_at(&self, cur: &Held, new: &Held, level: f64) -> bool {
+        let test = crate::significance::blocks_improve(&cur.blocks, &new.blocks, level);
+        // Material: 2 % of what is left above the noise, and 1 % of the nominal model's gap
+        // (on truth logs of an exact drive with Coulomb friction, an inertia 0.2 % off and a
+        // viscous friction of 0.5 % of the drive's force passed the test of consistency
+        // by fitting what remains of the friction's form).
+        let gap = (self.nominal_total - self.floor).max(0.0);
+        test && cur.total - new.total
+            > (0.02 * (cur.total - self.floor))
+                .max(0.01 * gap)
+                .max(1e-300)
+    }
+
+    /// 95 % interval of `k` at `e` (the others of `kinds` fitted with it): sandwich on the
+    /// identification residuals, one cluster per identification block.
+    pub(crate) fn confidence(
+        &self,
+        k: DriveEffect,
+        kinds: &[DriveEffect],
+        e: &DriveEffects,
+    ) -> [f64; 2] {
+        self.confidence_on(k, kinds, e, &self.sp.id_blocks)
+    }
+
+    /// The same on the windows of `blocks` (one cluster each).
+    pub(crate) fn confidence_on(
+        &self,
+        k: DriveEffect,
+        kinds: &[DriveEffect],
+        e: &DriveEffects,
+        blocks: &[Vec<usize>],
+    ) -> [f64; 2] {
+        let mut all: Vec<DriveEffect> = kinds.to_vec();
+        for c in k.with_companions() {
+            if !all.contains(&c) {
+                all.push(c);
+            }
+        }
+        let p = all.len();
+        let ranges: Vec<(f64, f64)> = all.iter().map(|a| self.range(*a)).collect();
+        let mut r0 = vec![];
+        let starts: Vec<usize> = blocks.iter().flatten().copied().collect();
+        self.residuals(e, &starts, &mut r0);
+        let mut jac = vec![];
+        for (a, (lo, hi)) in all.iter().zip(&ranges) {
+            let h = 1e-5 * (hi - lo);
+            let mut ea = *e;
+            let v = e.get(*a);
+            let h = if v + h > *hi { -h } else { h };
+            ea.set(*a, v + h);
+            let mut ra = vec![];
+            self.residuals(&ea, &starts, &mut ra);
+            jac.push(
+                ra.iter()
+                    .zip(&r0)
+                    .map(|(x, y)| (x - y) / h)
+                    .collect::<Vec<_>>(),
+            );
+        }
+        let mut jtj = nalgebra::DMatrix::<f64>::zeros(p, p);
+        for a in 0..p {
+            for b in 0..p {
+                jtj[(a, b)] = jac[a].iter().zip(&jac[b]).map(|(x, y)| x * y).sum();
+            }
+        }
+        // Within the physical range: where the data do not bound a value (a lag at 0 has no
+        // slope), the interval is the whole range.
+        let (lo, hi) = self.range(k);
+        let Some(inv) = jtj.try_inverse() else {
+            return [lo, hi];
+        };
+        let mut meat = nalgebra::DMatrix::<f64>::zeros(p, p);
+        let h = self.model.horizon;
+        let mut at = 0;
+        let nb = blocks.len();
+        for b in blocks {
+            let len = b.len() * h;
+            let g = nalgebra::DVector::from_iterator(
+                p,
+                (0..p).map(|a| {
+                    jac[a][at..at + len]
+                        .iter()
+                        .zip(&r0[at..at + len])
+                        .map(|(x, y)| x * y)
+                        .sum::<f64>()
+                }),
+            );
+            meat += &g * g.transpose();
+            at += len;
+        }
+        let cov = &inv * meat * &inv * (nb as f64 / (nb as f64 - 1.0).max(1.0));
+        let ia = all.iter().position(|a| *a == k).unwrap_or(0);
+        let half = student_t_quantile(0.975, nb.saturating_sub(1)) * cov[(ia, ia)].max(0.0).sqrt();
+        let v = e.get(k);
+        if !half.is_finite() {
+            return [lo, hi];
+        }
+        [(v - half).max(lo), (v + half).min(hi)]
+    }
+
+    /// Is adding `new` (fitted to `e`, held-out `h`) to `kinds` (held-out `cur`) accepted:
+    /// a significant held-out gain, and each new effect inside its range with a 95 %
+    /// interval that excludes its no-effect value?
+    pub(crate) fn acceptable(
+        &self,
+        cur: &Held,
+        kinds: &[DriveEffect],
+        new: &[DriveEffect],
+        e: &DriveEffects,
+        h: &Held,
+    ) -> bool {
+        let mut all = kinds.to_vec();
+        all.extend(new.iter().flat_map(|c| c.with_companions()));
+        self.significant(cur, h)
+            && new.iter().all(|&c| {
+                let ci = self.confidence(c, &all, e);
+                let excludes_none = c.none() < ci[0] || ci[1] < c.none();
+                excludes_none && !self.at_bound(c, e.get(c))
+            })
+    }
+
+    pub(crate) fn at_bound(&self, k: DriveEffect, v: f64) -> bool {
+        let (lo, hi) = self.range(k);
+        let tol = 1e-3 * (hi - lo);
+        (v - lo < tol && k.none() != lo) || hi - v < tol
+    }
+}
+
+/// Diagnoses a drive log against the drive `p`. `progress(done, total, what)` while fitting.
+pub fn diagnose_drive(
+    log: &DriveLog,
+    p: &DriveParams,
+    o: &DriveOptions,
+    progress: &mut dyn FnMut(usize, usize, &str),
+) -> Result<DriveReport, String> {
+    crate::plausible::check_time_base(&log.t)?;
+    let d = Data::new(log)?;
+    let horizon = ((o.horizon_s / d.dt).round() as usize).max(2);
+    let length_s = d.q.len() as f64 * d.dt;
+    if length_s < DRIVE_MIN_LOG_S {
+        return Err(format!(
+            "the log is {length_s:.1} s long; the drive diagnosis needs at least {DRIVE_MIN_LOG_S} s (alternating {} s blocks identify and hold out)",
+            o.block_s
+        ));
+    }
+    let sp = split(&d, o, horizon);
+    if sp.id_blocks.len() < 3 || sp.heldout_blocks.len() < 3 {
+        return Err("too few identification and held-out blocks in this log".into());
+    }
+    let q_std = {
+        let mean = d.q.iter().sum::<f64>() / d.q.len() as f64;
+        (d.q.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / d.q.len() as f64).sqrt()
+    };
+    if q_std < 10.0 * d.noise {
+        return Err("the position hardly moves (its spread is within ten times the encoder's noise): a stuck or disconnected encoder?".into());
+    }
+    let mut diag = Diagnosis {
+        model: Model { d: &d, p, horizon },
+        floor: d.noise,
+        nominal_total: f64::NAN,
+        sp,
+        lib: DRIVE_EFFECTS.to_vec(),
+    };
+    let nominal = DriveEffects::default();
+    let held_nominal = diag.held(&nominal, &diag.sp.heldout_blocks);
+    diag.nominal_total = held_nominal.total;
+    let diag = diag;
+    let id = diag.id_starts();
+    let total = diag.lib.len() * (o.max_effects + 1);
+    let mut done = 0;
+    let mut sel = Selection {
+        kinds: vec![],
+        accepted: nominal,
+        current: held_nominal.clone(),
+        results: Default::default(),
+    };
+    diag.forward(o, &id, &mut sel, progress, &mut done, total);
+    // Backward elimination: an effect stays if its removal is a significant loss at 95 %,
+    // a looser test than the 99 % it entered by (the usual hysteresis of stepwise
+    // selection): effects that entered together are not split by a borderline test. On the
+    // EMPS log the force offset entered with Coulomb friction (significant against viscous
+    // friction alone) and its own removal has p = 0.012: improving 9 of 12 held-out blocks,
+    // the three of travel in +x slightly worse.
+    diag.backward(&id, &mut sel);
+    // The values reported: the accepted effects fitted again on the whole log (identifying
+    // and held-out blocks). The held-out blocks chose the effects; once chosen, their sizes
+    // are best estimated from all the data (on the EMPS log the identifying half alone gave
+    // a viscous friction 8 % below the benchmark's, each half of the log 1–5 % above it).
+    let all_starts: Vec<usize> = {
+        let mut v: Vec<usize> = diag
+            .sp
+            .id_blocks
+            .iter()
+            .chain(&diag.sp.heldout_blocks)
+            .flatten()
+            .copied()
+            .collect();
+        v.sort_unstable();
+        v
+    };
+    let final_values = if sel.kinds.is_empty() {
+        sel.accepted
+    } else {
+        diag.fit(&sel.kinds, &sel.accepted, &all_starts)
+    };
+    progress(total, total, "done");
+    let units = p.motion.units();
+    let effects = diag.effect_results(p, &id, &sel, &final_values);
+    let parameter_file = effects
+        .iter()
+        .filter(|e| e.accepted && e.class == Class::ParameterFile)
+        .map(|e| {
+            (
+                "drive.inertia".to_string(),
+                p.inertia,
+                p.inertia * e.value,
+                [p.inertia * e.ci95[0], p.inertia * e.ci95[1]],
+            )
+        })
+        .collect();
+    // Identified on one half, predicting the other.
+    let n = d.q.len();
+    let halves = diag.halves(&sel, &nominal);
+    let verdict = diag.verdict(&sel, &held_nominal, &units);
+    Ok(DriveReport {
+        rows_used: n,
+        rows_dropped: log.dropped.len(),
+        dropped: log
+            .dropped
+            .iter()
+            .take(20)
+            .map(|x| x.to_string())
+            .collect(),
+        dt_s: d.dt,
+        horizon_s: horizon as f64 * d.dt,
+        motion: p.motion,
+        position_unit: units.position.into(),
+        split: format!(
+            "alternating {:.1} s blocks: even blocks identify ({} windows), odd blocks are held out ({} blocks)",
+            o.block_s,
+            id.len(),
+            diag.sp.heldout_blocks.len()
+        ),
+        rms_nominal: held_nominal.total,
+        rms_after: sel.current.total,
+        rms_nominal_raw: held_nominal.raw,
+        rms_after_raw: sel.current.raw,
+        noise_floor: diag.floor,
+        effects,
+        accepted: sel.kinds
+            .iter()
+            .filter(|k| k.class() == Class::UnmodelledEffect && DRIVE_EFFECTS.contains(k))
+            .map(|k| k.name().to_string())
+            .collect(),
+        parameter_file,
+        halves,
+        verdict,
+        notes: vec![
+            format!("force_offset follows the inverse-dynamics convention: the drive's gain·u = inertia·q'' + losses + offset, so a positive offset is a constant force the drive must overcome in the + direction ({})", units.force),
+            "back-EMF under a voltage command is a damping: it is in viscous_friction (the balancing diagnosis's --drive splits it by the motors' constants); a supply gain reads as the inertia (only their ratio shows); backlash against the load is not yet a candidate of the drive diagnosis".into(),
+            "significant: for a candidate not accepted, its held-out gain on top of the accepted effects at 99 % (what it would take to enter); for an accepted one, what removing it loses, at 95 % (what it takes to stay); Wilcoxon's signed-rank test across held-out blocks (Student's t under 7)".into(),
+            "accepted effects' values and intervals: fitted again on the whole log once chosen (the held-out blocks chose them); the others' on the identifying blocks, on top of the accepted effects".into(),
+            format!("block length {} samples; initial state of each window from a local quadratic fit of ±{INIT_HALF_WIDTH} samples, corrected per window (a constant and the velocity's response projected out)", diag.sp.block_len),
+        ],
+    })
+}
+
+/// The effects chosen so far and what the held-out blocks said of every candidate.
+pub(crate) struct Selection {
+    pub(crate) kinds: Vec<DriveEffect>,
+    pub(crate) accepted: DriveEffects,
+    /// The held-out error with the accepted effects.
+    pub(crate) current: Held,
+    /// Per candidate tried: its fit, its held-out error, whether it was significant.
+    pub(crate) results: std::collections::BTreeMap<DriveEffect, (DriveEffects, Held, bool)>,
+}
+
+impl Diagnosis<'_> {
+    /// Forward rounds: the best candidate on top of the accepted ones enters if acceptable;
+    /// when none does, pairs of candidates that only show together.
+    pub(crate) fn forward(
+        &self,
+        o: &DriveOptions,
+        id: &[usize],
+        sel: &mut Selection,
+        progress: &mut dyn FnMut(usize, usize, &str),
+        progress_done: &mut usize,
+        total: usize,
+    ) {
+        for _round in 0..o.max_effects {
+            let todo: Vec<DriveEffect> = self
+                .lib
+                .iter()
+                .copied()
+                .filter(|c| !sel.kinds.contains(c))
+                .collect();
+            progress((*progress_done).min(total), total, "candidates");
+            *progress_done += todo.len();
+            let mut tried: Vec<(DriveEffect, DriveEffects, Held)> = par_map(&todo, |&c| {
+                let e = self.fit_candidate(c, &sel.kinds, &sel.accepted, id);
+                let h = self.held(&e, &self.sp.heldout_blocks);
+                (c, e, h)
+            });
+            if tried.is_empty() {
+                break;
+            }
+            tried.sort_by(|a, b| {
+                self.at_bound(a.0, a.1.get(a.0))
+                    .cmp(&self.at_bound(b.0, b.1.get(b.0)))
+                    .then(a.2.total.total_cmp(&b.2.total))
+            });
+            for (c, e, h) in &tried {
+                let sig = self.significant(&sel.current, h);
+                sel.results.insert(*c, (*e, h.clone(), sig));
+            }
+            let (c0, e0, h0) = &tried[0];
+            if self.acceptable(&sel.current, &sel.kinds, &[*c0], e0, h0) {
+                sel.kinds.extend(c0.with_companions());
+                sel.accepted = *e0;
+                sel.current = h0.clone();
+                continue;
+            }
+            // Effects that only show together: Coulomb friction and a constant force offset on
+            // a closed-loop axis (each alone fits the drive's two directions of travel with one
+            // force, which is right in neither; on the EMPS log Coulomb friction alone made the
+            // blocks of steady travel in −x four times worse). When no single candidate is
+            // accepted, the best three are each tried with every other candidate, fitted jointly.
+            if sel.kinds.len() + 2 > o.max_effects {
+                break;
+            }
+            let mut jobs: Vec<(DriveEffect, DriveEffects, DriveEffect)> = vec![];
+            for (c1, e1, _) in tried.iter().take(3) {
+                for &c2 in &self.lib {
+                    let seen = jobs.iter().any(|(a, _, b)| *a == c2 && *b == *c1);
+                    if c2 != *c1 && !sel.kinds.contains(&c2) && !seen {
+                        jobs.push((*c1, *e1, c2));
+                    }
+                }
+            }
+            progress((*progress_done).min(total), total, "pairs");
+            let pairs = par_map(&jobs, |(c1, e1, c2)| {
+                let mut with: Vec<DriveEffect> = sel.kinds.clone();
+                with.extend(c1.with_companions());
+                let e = self.fit_candidate(*c2, &with, e1, id);
+                let h = self.held(&e, &self.sp.heldout_blocks);
+                ([*c1, *c2], e, h)
+            });
+            let best_pair = pairs
+                .into_iter()
+                .min_by(|a, b| a.2.total.total_cmp(&b.2.total));
+            match best_pair {
+                Some((pair, e, h)) if self.acceptable(&sel.current, &sel.kinds, &pair, &e, &h) => {
+                    for c in pair {
+                        sel.results.insert(c, (e, h.clone(), true));
+                    }
+                    sel.kinds
+                        .extend(pair.iter().flat_map(|c| c.with_companions()));
+                    sel.accepted = e;
+                    sel.current = h;
+                }
+                _ => break,
+            }
+        }
+    }
+
+    /// Backward elimination (see [`diagnose_drive`]).
+    pub(crate) fn backward(&self, id: &[usize], sel: &mut Selection) {
+        let mut k = 0;
+        let primaries = |kinds: &[DriveEffect]| -> Vec<DriveEffect> {
+            kinds
+                .iter()
+                .copied()
+                .filter(|c| DRIVE_EFFECTS.contains(c))
+                .collect()
+        };
+        while primaries(&sel.kinds).len() > 1 && k < primaries(&sel.kinds).len() {
+            let out = primaries(&sel.kinds)[k];
+            let rest = without(&sel.kinds, out);
+            let mut e = sel.accepted;
+            for c in out.with_companions() {
+                e.set(c, c.none());
+            }
+            let e = self.fit(&rest, &e, id);
+            let h = self.held(&e, &self.sp.heldout_blocks);
+            if !self.significant_at(&h, &sel.current, 0.95) {
+                sel.kinds = rest;
+                sel.accepted = e;
+                sel.current = h;
+            } else {
+                k += 1;
+            }
+        }
+    }
+
+    /// Every candidate's result: the accepted ones' values fitted on the whole log and what
+    /// removing each loses; the others' gain on top of the accepted effects.
+    pub(crate) fn effect_results(
+        &self,
+        p: &DriveParams,
+        id: &[usize],
+        sel: &Selection,
+        final_values: &DriveEffects,
+    ) -> Vec<DriveEffectResult> {
+        let mut effects: Vec<DriveEffectResult> = vec![];
+        for &c in &self.lib {
+            let is_accepted = sel.kinds.contains(&c);
+            let (mut e, gain, sig) = if is_accepted {
+                let rest = without(&sel.kinds, c);
+                let mut less = sel.accepted;
+                for k in c.with_companions() {
+                    less.set(k, k.none());
+                }
+                let less = if rest.is_empty() {
+                    less
+                } else {
+                    self.fit(&rest, &less, id)
+                };
+                let h = self.held(&less, &self.sp.heldout_blocks);
+                // An accepted effect's test is the one it stays by (95 %, see above).
+                (
+                    sel.accepted,
+                    h.total - sel.current.total,
+                    self.significant_at(&h, &sel.current, 0.95),
+                )
+            } else if let Some((e, h, sig)) = sel.results.get(&c) {
+                (*e, sel.current.total - h.total, *sig)
+            } else {
+                continue;
+            };
+            let fitted_with: Vec<DriveEffect> = if is_accepted {
+                sel.kinds.clone()
+            } else {
+                sel.kinds
+                    .iter()
+                    .copied()
+                    .filter(|k| e.get(*k) != k.none())
+                    .collect()
+            };
+            let ci95 = if is_accepted {
+                e = *final_values;
+                let mut blocks: Vec<Vec<usize>> = self
+                    .sp
+                    .id_blocks
+                    .iter()
+                    .chain(&self.sp.heldout_blocks)
+                    .cloned()
+                    .collect();
+                blocks.sort_by_key(|b| b[0]);
+                self.confidence_on(c, &fitted_with, &e, &blocks)
+            } else {
+                self.confidence(c, &fitted_with, &e)
+            };
+            let v = e.get(c);
+            effects.push(DriveEffectResult {
+                name: c.name().into(),
+                class: c.class(),
+                accepted: is_accepted,
+                rank: 0,
+                parameter: c.parameter().into(),
+                unit: c.unit(p.motion).into(),
+                value: v,
+                ci95,
+                heldout_gain: gain,
+                significant: sig,
+                at_bound: self.at_bound(c, v),
+                companions: c
+                    .companions()
+                    .iter()
+                    .map(|k| {
+                        (
+                            k.name().to_string(),
+                            e.get(*k),
+                            k.unit(p.motion).to_string(),
+                        )
+                    })
+                    .collect(),
+            });
+        }
+        effects.sort_by(|a, b| {
+            b.accepted
+                .cmp(&a.accepted)
+                .then(a.at_bound.cmp(&b.at_bound))
+                .then(b.heldout_gain.total_cmp(&a.heldout_gain))
+        });
+        for (k, e) in effects.iter_mut().enumerate() {
+            e.rank = k + 1;
+        }
+        effects
+    }
+
+    /// The accepted effects identified on each half of the log, predicting the other.
+    pub(crate) fn halves(&self, sel: &Selection, nominal: &DriveEffects) -> Vec<HalfCheck> {
+        // Identified on one half, predicting the other.
+        let n = self.model.d.q.len();
+        let all_blocks: Vec<Vec<usize>> = self
+            .sp
+            .id_blocks
+            .iter()
+            .chain(&self.sp.heldout_blocks)
+            .cloned()
+            .collect();
+        let half = |first: bool| -> Vec<Vec<usize>> {
+            all_blocks
+                .iter()
+                .filter(|b| (b[0] < n / 2) == first)
+                .cloned()
+                .collect()
+        };
+        let mut halves = vec![];
+        if !sel.kinds.is_empty() {
+            for (from_first, direction) in [
+                (true, "first half → second half"),
+                (false, "second half → first half"),
+            ] {
+                let fit_on: Vec<usize> = half(from_first).into_iter().flatten().collect();
+                let other = half(!from_first);
+                let e = self.fit(&sel.kinds, &sel.accepted, &fit_on);
+                halves.push(HalfCheck {
+                    direction: direction.into(),
+                    values: sel
+                        .kinds
+                        .iter()
+                        .map(|k| (k.name().to_string(), e.get(*k)))
+                        .collect(),
+                    rms_nominal: self.held(nominal, &other).total,
+                    rms_with_effects: self.held(&e, &other).total,
+                });
+            }
+        }
+        halves
+    }
+
+    /// The report's verdict: how far above the noise floor the held-out error remains.
+    pub(crate) fn verdict(
+        &self,
+        sel: &Selection,
+        held_nominal: &Held,
+        units: &twip_model::drive::DriveUnits,
+    ) -> String {
+        let excess = sel.current.total - self.floor;
+        let removed = (held_nominal.total - sel.current.total)
+            / (held_nominal.total - self.floor).max(1e-300);
+        if excess > 0.2 * self.floor {
+            format!(
+                "held-out RMS error with the initial states corrected {:.4e} {pos} remains {:.1}× the noise floor {:.2e} {pos} after the accepted effects ({}); they remove {:.0} % of the nominal model's gap above it",
+                sel.current.total,
+                sel.current.total / self.floor,
+                self.floor,
+                if sel.kinds.is_empty() {
+                    "none".to_string()
+                } else {
+                    sel.kinds
+                        .iter()
+                        .map(|k| k.name())
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                },
+                100.0 * removed,
+                pos = units.position,
+            )
+        } else {
+            format!(
+                "held-out RMS error with the initial states corrected {:.4e} {pos} is within 20 % of the noise floor {:.2e} {pos}",
+                sel.current.total,
+                self.floor,
+                pos = units.position
+            )
+        }
+    }
+}
+
+/// `kinds` less the candidate `c` and its companions.
+pub(crate) fn without(kinds: &[DriveEffect], c: DriveEffect) -> Vec<DriveEffect> {
+    kinds
+        .iter()
+        .copied()
+        .filter(|k| !c.with_companions().any(|x| x == *k))
+        .collect()
+}
+
+/// `f` over `items` on two threads (this VM's cores), in order.
+pub(crate) fn par_map<T: Sync, R: Send>(items: &[T], f: impl Fn(&T) -> R + Sync) -> Vec<R> {
+    type Indexed<'a, T> = Vec<(usize, &'a T)>;
+    let (even, odd): (Indexed<T>, Indexed<T>) =
+        items.iter().enumerate().partition(|(k, _)| k % 2 == 0);
+    let f = &f;
+    let (mut a, b) = std::thread::scope(|sc| {
+        let other = sc.spawn(move || odd.into_iter().map(|(k, t)| (k, f(t))).collect::<Vec<_>>());
+        let mine: Vec<(usize, R)> = even.into_iter().map(|(k, t)| (k, f(t))).collect();
+        (mine, other.join().expect("fit thread"))
+    });
+    a.extend(b);
+    a.sort_by_key(|(k, _)| *k);
+    a.into_iter().map(|(_, r)| r).collect()
+}
