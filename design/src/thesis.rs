@@ -260,15 +260,17 @@ fn thesis_canonical(p: &Params, printed: bool) -> Model {
 /// Every claim, computed. `dt` is the control period for the nonlinear simulations.
 pub fn claims(params: &Params, dt: f64) -> Result<Vec<Claim>, ModelError> {
     let mut out = vec![];
+    out.extend(plant_claims(params));
+    out.extend(compensator_claims(params, dt)?);
+    out.extend(state_feedback_claims(params, dt)?);
+    Ok(out)
+}
+
+/// Chapter 3: the modified plant's poles and zero.
+fn plant_claims(params: &Params) -> Vec<Claim> {
+    let mut out = vec![];
     let lossless = thesis::lossless(params);
     let lossy = thesis::lossy(params);
-    let (h1, h3, a, b) = (
-        params.h1(),
-        params.h3(),
-        params.a(),
-        params.body.bearing_damping_nms,
-    );
-
     // Chapter 3: the modified plant.
     let poles = lossy.poles();
     let rhp = poles.iter().filter(|z| z.re > 0.0).count();
@@ -312,6 +314,18 @@ pub fn claims(params: &Params, dt: f64) -> Result<Vec<Claim>, ModelError> {
         ),
     });
 
+    out
+}
+
+/// Chapters 2–4: PD on the lossless and lossy plant, the integrator, lead-lag and PID.
+fn compensator_claims(params: &Params, dt: f64) -> Result<Vec<Claim>, ModelError> {
+    let mut out = vec![];
+    let lossless = thesis::lossless(params);
+    let lossy = thesis::lossy(params);
+    let h1 = params.h1();
+    let h3 = params.h3();
+    let a = params.a();
+    let b = params.body.bearing_damping_nms;
     // Chapter 2/3: PD control.
     let kp_min = a * h1 / (h1 + h3);
     let kp = 2.0 * kp_min;
@@ -440,6 +454,12 @@ pub fn claims(params: &Params, dt: f64) -> Result<Vec<Claim>, ModelError> {
                 .into(),
     });
 
+    Ok(out)
+}
+
+/// Chapter 5: pole placement and the designs derived from it.
+fn state_feedback_claims(params: &Params, dt: f64) -> Result<Vec<Claim>, ModelError> {
+    let mut out = vec![];
     // Chapter 5: state feedback.
     let pp = StateFeedbackLaw::pole_placement(params, &PolePlacementConfig::default(), dt)?;
     let design = pp.design.clone().expect("pole placement has a design");

@@ -365,6 +365,13 @@ pub fn library(p: &Params) -> Vec<Candidate> {
 }
 
 fn library_all(p: &Params) -> Vec<Candidate> {
+    let mut lib = unmodelled_candidates(p);
+    lib.extend(parameter_file_candidates());
+    lib
+}
+
+/// The unmodelled effects' candidates (class UnmodelledEffect).
+fn unmodelled_candidates(p: &Params) -> Vec<Candidate> {
     let back_emf = motor_back_emf(p);
     let (bemf_lo, bemf_hi) = (BACK_EMF_RANGE[0] * back_emf, BACK_EMF_RANGE[1] * back_emf);
     vec![
@@ -478,7 +485,12 @@ fn library_all(p: &Params) -> Vec<Candidate> {
             shape: &[],
             drives_rotor: true,
         },
-        // The parameter file's values that are off (class ParameterFile).
+    ]
+}
+
+/// The parameter file's values that are off (class ParameterFile).
+fn parameter_file_candidates() -> Vec<Candidate> {
+    vec![
         Candidate {
             kind: EffectKind::BodyMass,
             parameter: "scale",

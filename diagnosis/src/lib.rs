@@ -124,20 +124,7 @@ pub fn diagnose(
     if sp.id.len() < 20 || sp.heldout_blocks.len() < 3 {
         return Err(split::too_short(&d, o, &sp));
     }
-    let v_std = {
-        let mean = d.v.iter().sum::<f64>() / d.len() as f64;
-        (d.v.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / d.len() as f64).sqrt()
-    };
-    if v_std < 1e-6 {
-        return Err("the log has no excitation: the voltage is constant, so no effect can be identified (add an identification signal: [controller.excitation])".into());
-    }
-    for (name, sd) in ["tilt", "tilt_rate", "encoder_angle"].iter().zip(d.raw_std) {
-        if sd < 1e-9 {
-            return Err(format!(
-                "column `{name}` is constant over the whole log (a stuck or disconnected sensor?): nothing can be compared with the model"
-            ));
-        }
-    }
+    check_signals(&d)?;
     // The nominal model: the parameter file's, with the effects known from elsewhere.
     let nominal = o.known;
 
@@ -207,15 +194,7 @@ pub fn diagnose(
             r
         })
         .collect();
-    effects.sort_by(|a, b| {
-        b.accepted
-            .cmp(&a.accepted)
-            .then(a.at_bound.cmp(&b.at_bound))
-            .then(b.heldout_gain.total_cmp(&a.heldout_gain))
-    });
-    for (k, e) in effects.iter_mut().enumerate() {
-        e.rank = k + 1;
-    }
+    rank(&mut effects);
     let (regimes, worst, bands) = assess::where_it_lies(&pred, &nominal, horizon);
     let parameter_file = effects
         .iter()
@@ -225,12 +204,7 @@ pub fn diagnose(
     Ok(Report {
         rows_used: d.len(),
         rows_dropped: log.dropped.len(),
-        dropped: log
-            .dropped
-            .iter()
-            .take(20)
-            .map(|x| x.to_string())
-            .collect(),
+        dropped: log.dropped.iter().take(20).map(|x| x.to_string()).collect(),
         dt_s: d.dt,
         horizon_s: horizon as f64 * d.dt,
         split: format!(
@@ -257,7 +231,13 @@ pub fn diagnose(
         known: effects::library(params)
             .iter()
             .filter(|c| (c.get)(&o.known) != c.no_effect_value())
-            .map(|c| (c.name().to_string(), c.parameter.to_string(), (c.get)(&o.known)))
+            .map(|c| {
+                (
+                    c.name().to_string(),
+                    c.parameter.to_string(),
+                    (c.get)(&o.known),
+                )
+            })
             .collect(),
         stand_ins: sel.stand_ins.iter().map(|k| k.name().to_string()).collect(),
         disturbances: disturbance::describe(&d.t, &d.external_torque, d.dt, &d.disturbances),
@@ -267,29 +247,67 @@ pub fn diagnose(
         bands,
         residuals,
         residuals_nominal,
-        notes: unit_warnings
-            .into_iter()
-            .chain([format!(
-                "back_emf and viscous_friction are the same regressor (damping on θ1' − θ2'); they are told apart by physical bounds: the motors' back-EMF count·Kt·Ke/R (Kt for a Ke of 0) = {:.3} N·m·s/rad of the parameter file within ×{}…×{} ({:.3}…{:.3}), viscous friction up to {:.3} N·m·s/rad",
-                motor_back_emf(params),
-                BACK_EMF_RANGE[0],
-                BACK_EMF_RANGE[1],
-                BACK_EMF_RANGE[0] * motor_back_emf(params),
-                BACK_EMF_RANGE[1] * motor_back_emf(params),
-                BACK_EMF_RANGE[0] * motor_back_emf(params),
-            ),
-            "95 % intervals: sandwich estimate on the projected identification cost, one cluster per identification block (Student's t)".into(),
-            if lib.iter().any(|c| c.kind == EffectKind::Backlash) {
-                String::new()
-            } else {
-                format!(
-                    "backlash was not tried: its assumed rotor inertia {} kg·m² cannot be split off this parameter file's mass matrix (at most {:.4})",
-                    effects::BACKLASH_ROTOR_INERTIA,
-                    twip_model::effects::max_rotor_inertia(params)
-                )
-            }])
-            .collect(),
+        notes: notes(unit_warnings, params, &lib),
     })
+}
+
+/// The ranking: the accepted effects first, then those not at a bound, each by held-out gain.
+fn rank(effects: &mut [EffectResult]) {
+    effects.sort_by(|a, b| {
+        b.accepted
+            .cmp(&a.accepted)
+            .then(a.at_bound.cmp(&b.at_bound))
+            .then(b.heldout_gain.total_cmp(&a.heldout_gain))
+    });
+    for (k, e) in effects.iter_mut().enumerate() {
+        e.rank = k + 1;
+    }
+}
+
+/// A log the diagnosis cannot use: no excitation, or a signal that never moves.
+fn check_signals(d: &Prepared) -> Result<(), String> {
+    let v_std = {
+        let mean = d.v.iter().sum::<f64>() / d.len() as f64;
+        (d.v.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / d.len() as f64).sqrt()
+    };
+    if v_std < 1e-6 {
+        return Err("the log has no excitation: the voltage is constant, so no effect can be identified (add an identification signal: [controller.excitation])".into());
+    }
+    for (name, sd) in ["tilt", "tilt_rate", "encoder_angle"].iter().zip(d.raw_std) {
+        if sd < 1e-9 {
+            return Err(format!(
+                "column `{name}` is constant over the whole log (a stuck or disconnected sensor?): nothing can be compared with the model"
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// The report's notes: the units' warnings, how the dampings are told apart, the intervals'
+/// method, and why backlash was not tried if it was not.
+fn notes(unit_warnings: Vec<String>, params: &Params, lib: &[effects::Candidate]) -> Vec<String> {
+    unit_warnings
+        .into_iter()
+        .chain([format!(
+            "back_emf and viscous_friction are the same regressor (damping on θ1' − θ2'); they are told apart by physical bounds: the motors' back-EMF count·Kt·Ke/R (Kt for a Ke of 0) = {:.3} N·m·s/rad of the parameter file within ×{}…×{} ({:.3}…{:.3}), viscous friction up to {:.3} N·m·s/rad",
+            motor_back_emf(params),
+            BACK_EMF_RANGE[0],
+            BACK_EMF_RANGE[1],
+            BACK_EMF_RANGE[0] * motor_back_emf(params),
+            BACK_EMF_RANGE[1] * motor_back_emf(params),
+            BACK_EMF_RANGE[0] * motor_back_emf(params),
+        ),
+        "95 % intervals: sandwich estimate on the projected identification cost, one cluster per identification block (Student's t)".into(),
+        if lib.iter().any(|c| c.kind == EffectKind::Backlash) {
+            String::new()
+        } else {
+            format!(
+                "backlash was not tried: its assumed rotor inertia {} kg·m² cannot be split off this parameter file's mass matrix (at most {:.4})",
+                effects::BACKLASH_ROTOR_INERTIA,
+                twip_model::effects::max_rotor_inertia(params)
+            )
+        }])
+        .collect()
 }
 
 #[cfg(test)]

@@ -281,38 +281,7 @@ pub fn markdown(r: &Report) -> String {
         }
         s.push('\n');
     }
-    s.push_str("| rank | effect | accepted | parameter | 95 % interval | held-out gain | significant |\n|---|---|---|---|---|---|---|\n");
-    for e in &r.effects {
-        let (p, v, unit, ci) = e.main();
-        let shape = e.shape_text();
-        s.push_str(&format!(
-            "| {} | {}{} | {} | {p} = {v:.5} {unit}{} | [{:.5}, {:.5}] | {:+.4} | {}{} |\n",
-            e.rank,
-            e.name,
-            if e.class == crate::effects::Class::ParameterFile {
-                " (parameter file)"
-            } else {
-                ""
-            },
-            if e.accepted {
-                "**yes**"
-            } else if r.stand_ins.contains(&e.name) {
-                "no (stand-in)"
-            } else {
-                "no"
-            },
-            if shape.is_empty() {
-                String::new()
-            } else {
-                format!(" ({shape})")
-            },
-            ci[0],
-            ci[1],
-            e.heldout_gain,
-            if e.significant { "yes" } else { "no" },
-            if e.at_bound { " (at its bound)" } else { "" }
-        ));
-    }
+    s.push_str(&effects_table(r));
     s.push_str(&format!(
         "\n**{}**: {}\n",
         if r.unexplained {
@@ -348,6 +317,60 @@ pub fn markdown(r: &Report) -> String {
         RESIDUAL_LAGS,
     ));
     }
+    s.push_str(&where_the_gap_lies(r));
+    if !r.dropped.is_empty() {
+        s.push_str("\nDropped rows:\n\n");
+        for d in &r.dropped {
+            s.push_str(&format!("- {d}\n"));
+        }
+    }
+    for n in r.notes.iter().filter(|n| !n.is_empty()) {
+        s.push_str(&format!("\n_{n}_\n"));
+    }
+    s
+}
+
+/// The table of every candidate: rank, acceptance, value, interval, gain, significance.
+fn effects_table(r: &Report) -> String {
+    let mut s = String::new();
+    s.push_str("| rank | effect | accepted | parameter | 95 % interval | held-out gain | significant |\n|---|---|---|---|---|---|---|\n");
+    for e in &r.effects {
+        let (p, v, unit, ci) = e.main();
+        let shape = e.shape_text();
+        s.push_str(&format!(
+            "| {} | {}{} | {} | {p} = {v:.5} {unit}{} | [{:.5}, {:.5}] | {:+.4} | {}{} |\n",
+            e.rank,
+            e.name,
+            if e.class == crate::effects::Class::ParameterFile {
+                " (parameter file)"
+            } else {
+                ""
+            },
+            if e.accepted {
+                "**yes**"
+            } else if r.stand_ins.contains(&e.name) {
+                "no (stand-in)"
+            } else {
+                "no"
+            },
+            if shape.is_empty() {
+                String::new()
+            } else {
+                format!(" ({shape})")
+            },
+            ci[0],
+            ci[1],
+            e.heldout_gain,
+            if e.significant { "yes" } else { "no" },
+            if e.at_bound { " (at its bound)" } else { "" }
+        ));
+    }
+    s
+}
+
+/// Where the nominal gap lies: disturbances, regimes, bands, the worst windows.
+fn where_the_gap_lies(r: &Report) -> String {
+    let mut s = String::new();
     s.push_str("\nWhere the nominal gap lies:\n\n");
     for d in &r.disturbances {
         s.push_str(&format!(
@@ -374,15 +397,6 @@ pub fn markdown(r: &Report) -> String {
             "- worst window {:.3}–{:.3} s: NRMSE {:.4}\n",
             w.start_s, w.end_s, w.nrmse_total
         ));
-    }
-    if !r.dropped.is_empty() {
-        s.push_str("\nDropped rows:\n\n");
-        for d in &r.dropped {
-            s.push_str(&format!("- {d}\n"));
-        }
-    }
-    for n in r.notes.iter().filter(|n| !n.is_empty()) {
-        s.push_str(&format!("\n_{n}_\n"));
     }
     s
 }

@@ -247,14 +247,19 @@ impl<'a> Stepwise<'a> {
     ) -> Selection {
         let lib = self.lib;
         let total_fits = self.total_fits;
-        let mut accepted = start;
-        let mut kinds: Vec<EffectKind> = start_kinds;
-        let mut current = if kinds.is_empty() {
+        let current = if start_kinds.is_empty() {
             self.nominal.clone()
         } else {
-            self.held(&accepted)
+            self.held(&start)
         };
-        let mut results: BTreeMap<EffectKind, (EffectResult, EffectParams)> = BTreeMap::new();
+        let mut sel = Selection {
+            accepted: start,
+            kinds: start_kinds,
+            current,
+            results: BTreeMap::new(),
+            stand_ins: vec![],
+            stand_ins_removed: 0.0,
+        };
         // Candidates with a significant gain in some round: the only ones worth a swap.
         let mut ever_significant: BTreeSet<EffectKind> = BTreeSet::new();
         let mut dead: BTreeSet<EffectKind> = BTreeSet::new();
@@ -268,8 +273,8 @@ impl<'a> Stepwise<'a> {
             let mut tried: Vec<Fitted> = vec![];
             for c in lib {
                 // Same regressor: once one damping is accepted, the other is not tried.
-                if kinds.contains(&c.kind)
-                    || (c.kind.is_damping() && kinds.iter().any(|k| k.is_damping()))
+                if sel.kinds.contains(&c.kind)
+                    || (c.kind.is_damping() && sel.kinds.iter().any(|k| k.is_damping()))
                 {
                     continue;
                 }
@@ -281,7 +286,7 @@ impl<'a> Stepwise<'a> {
                 }
                 progress(self.fits_done.min(total_fits), total_fits, c.name());
                 self.fits_done += 1;
-                let mut e = self.fitter.fit(c, &accepted);
+                let mut e = self.fitter.fit(c, &sel.accepted);
                 // Damping and Coulomb friction explain the same misfit (both oppose the
                 // wheel's motion): once a damping is in, it has taken the friction's share,
                 // and the friction fitted on top of it alone gains little. Fitted jointly
@@ -294,8 +299,8 @@ impl<'a> Stepwise<'a> {
                 let competes =
                     |k: EffectKind| c.kind == EffectKind::CoulombFriction && k.is_damping();
                 let found_some = ((c.get)(&e) - c.no_effect_value()).abs() > 1e-3 * (c.hi - c.lo);
-                if found_some && kinds.iter().any(|&k| competes(k)) {
-                    let mut joint_kinds = kinds.clone();
+                if found_some && sel.kinds.iter().any(|&k| competes(k)) {
+                    let mut joint_kinds = sel.kinds.clone();
                     joint_kinds.push(c.kind);
                     let mut joint = e;
                     self.fitter.refit(&mut joint_kinds, &mut joint, 2);
@@ -325,48 +330,67 @@ impl<'a> Stepwise<'a> {
             // correction for the candidates tried, 1 − 0.01/m, was measured and not kept:
             // on seed 1 it lost a true viscous friction and still accepted a deadzone for
             // cogging.)
-            let accept = self.significant(&current, h0) && !c0.at_bound((c0.get)(e0)) && {
+            let accept = self.significant(&sel.current, h0) && !c0.at_bound((c0.get)(e0)) && {
                 let ci = crate::assess::confidence(self.fitter.proj, self.pred, self.split, c0, e0);
                 let none = (c0.get)(&EffectParams::default());
                 !(ci[0] <= none && none <= ci[1])
             };
             for (k, (c, e, h)) in tried.iter().enumerate() {
-                let sig = self.significant(&current, h);
+                let sig = self.significant(&sel.current, h);
                 if sig {
                     ever_significant.insert(c.kind);
                     significant_value.entry(c.kind).or_insert((c.get)(e));
                 }
                 let none = (c.get)(&EffectParams::default());
-                if ((c.get)(e) - none).abs() < 1e-3 * (c.hi - c.lo) && current.0 - h.0 <= 0.0 {
+                if ((c.get)(e) - none).abs() < 1e-3 * (c.hi - c.lo) && sel.current.0 - h.0 <= 0.0 {
                     dead.insert(c.kind);
                 }
-                let r = self.result(c, e, current.0 - h.0, sig, accept && k == 0);
-                results.insert(c.kind, (r, *e));
+                let r = self.result(c, e, sel.current.0 - h.0, sig, accept && k == 0);
+                sel.results.insert(c.kind, (r, *e));
             }
             if !accept {
                 break;
             }
-            accepted = *e0;
-            kinds.push(c0.kind);
-            current = h0.clone();
-            if kinds.len() > 1 {
-                self.fitter.refit(&mut kinds, &mut accepted, 2);
-                current = self.held(&accepted);
+            sel.accepted = *e0;
+            sel.kinds.push(c0.kind);
+            sel.current = h0.clone();
+            if sel.kinds.len() > 1 {
+                self.fitter.refit(&mut sel.kinds, &mut sel.accepted, 2);
+                sel.current = self.held(&sel.accepted);
             }
         }
-        // Swaps: an effect accepted early may stand in for one found later (backlash's rotor for
-        // an input delay, say). Each accepted effect is replaced by each other candidate, fitted
-        // on top of the rest; a replacement is kept if it is a significant held-out gain.
-        if !kinds.is_empty() {
+        self.swaps(&mut sel, &ever_significant, &significant_value, progress);
+        self.backward(&mut sel);
+        sel
+    }
+
+    /// Swaps: an effect accepted early may stand in for one found later (backlash's rotor
+    /// for an input delay, say). Each accepted effect is replaced by each other candidate that
+    /// was ever significant, fitted on top of the rest; a replacement is kept if it is a
+    /// significant held-out gain.
+    fn swaps(
+        &mut self,
+        sel: &mut Selection,
+        ever_significant: &BTreeSet<EffectKind>,
+        significant_value: &BTreeMap<EffectKind, f64>,
+        progress: &mut dyn FnMut(usize, usize, &str),
+    ) {
+        let lib = self.lib;
+        let total_fits = self.total_fits;
+        if !sel.kinds.is_empty() {
             progress(self.fits_done.min(total_fits), total_fits, "swaps");
             let mut k = 0;
-            while k < kinds.len() {
-                let out = self.fitter.candidate(kinds[k]);
-                let mut rest = accepted;
+            while k < sel.kinds.len() {
+                let out = self.fitter.candidate(sel.kinds[k]);
+                let mut rest = sel.accepted;
                 unset(out, &mut rest);
-                let current_cost = self.fitter.cost(&accepted);
-                let others: Vec<EffectKind> =
-                    kinds.iter().copied().filter(|n| *n != out.kind).collect();
+                let current_cost = self.fitter.cost(&sel.accepted);
+                let others: Vec<EffectKind> = sel
+                    .kinds
+                    .iter()
+                    .copied()
+                    .filter(|n| *n != out.kind)
+                    .collect();
                 let mut best: Option<Fitted> = None;
                 for c in lib {
                     if c.kind == out.kind
@@ -390,30 +414,39 @@ impl<'a> Stepwise<'a> {
                         continue;
                     }
                     let h = self.held(&e);
-                    if self.significant(&current, &h) && best.as_ref().is_none_or(|b| h.0 < b.2.0) {
+                    if self.significant(&sel.current, &h)
+                        && best.as_ref().is_none_or(|b| h.0 < b.2.0)
+                    {
                         best = Some((c, e, h));
                     }
                 }
                 if let Some((c, e, _)) = best {
-                    kinds[k] = c.kind;
-                    accepted = e;
-                    self.fitter.refit(&mut kinds, &mut accepted, 2);
-                    current = self.held(&accepted);
-                    if let Some(r) = results.get_mut(&out.kind) {
+                    sel.kinds[k] = c.kind;
+                    sel.accepted = e;
+                    self.fitter.refit(&mut sel.kinds, &mut sel.accepted, 2);
+                    sel.current = self.held(&sel.accepted);
+                    if let Some(r) = sel.results.get_mut(&out.kind) {
                         r.0.accepted = false;
                     }
                 }
                 k += 1;
             }
         }
-        // Backward elimination: an accepted effect whose removal (the others re-fitted) is no
-        // significant held-out loss is dropped.
+    }
+
+    /// Backward elimination: an accepted effect whose removal (the others re-fitted) is no
+    /// significant held-out loss is dropped.
+    fn backward(&mut self, sel: &mut Selection) {
         let mut k = 0;
-        while kinds.len() > 1 && k < kinds.len() {
-            let out = self.fitter.candidate(kinds[k]);
-            let mut rest: Vec<EffectKind> =
-                kinds.iter().copied().filter(|n| *n != out.kind).collect();
-            let mut e = accepted;
+        while sel.kinds.len() > 1 && k < sel.kinds.len() {
+            let out = self.fitter.candidate(sel.kinds[k]);
+            let mut rest: Vec<EffectKind> = sel
+                .kinds
+                .iter()
+                .copied()
+                .filter(|n| *n != out.kind)
+                .collect();
+            let mut e = sel.accepted;
             unset(out, &mut e);
             self.fitter.refit(&mut rest, &mut e, 1);
             let mut h = self.held(&e);
@@ -421,32 +454,24 @@ impl<'a> Stepwise<'a> {
             // the effect taken out (a lag taken out for an input delay: one pass left the
             // back-EMF at 0.605 for a truth of 0.8 and kept the lag); worth it only when the
             // loss is small already.
-            if self.significant(&h, &current) && h.0 < BACKWARD_SECOND_PASS * current.0 {
+            if self.significant(&h, &sel.current) && h.0 < BACKWARD_SECOND_PASS * sel.current.0 {
                 self.fitter.refit(&mut rest, &mut e, 1);
                 h = self.held(&e);
             }
-            if !self.significant(&h, &current) {
+            if !self.significant(&h, &sel.current) {
                 // Dropped: the rest re-fitted once more (effects that stood in for the one
                 // dropped move back along their shared valley: with a lag dropped for an
                 // input delay, a back-EMF of 0.757 went on to the truth's 0.8).
-                kinds = rest;
-                self.fitter.refit(&mut kinds, &mut e, 2);
-                accepted = e;
-                current = self.held(&e);
-                if let Some(r) = results.get_mut(&out.kind) {
+                sel.kinds = rest;
+                self.fitter.refit(&mut sel.kinds, &mut e, 2);
+                sel.accepted = e;
+                sel.current = self.held(&e);
+                if let Some(r) = sel.results.get_mut(&out.kind) {
                     r.0.accepted = false;
                 }
             } else {
                 k += 1;
             }
-        }
-        Selection {
-            accepted,
-            kinds,
-            current,
-            results,
-            stand_ins: vec![],
-            stand_ins_removed: 0.0,
         }
     }
 }

@@ -326,6 +326,78 @@ pub fn report(r: &Report, p: &PlotData, log_name: &str) -> Res {
         r.horizon_s * 1e3,
         r.noise_floor_total
     ));
+    body.push_str(&result_tables(r));
+    let ranking: Vec<(String, f64)> = r
+        .effects
+        .iter()
+        .map(|x| (x.name.clone(), x.heldout_gain))
+        .collect();
+    body.push_str(&bars(
+        "Held-out NRMSE removed by each candidate",
+        "held-out gain (NRMSE)",
+        &ranking,
+    )?);
+    body.push_str(&worst_windows(&p.windows, "tilt rate", "θ2' (rad/s)")?);
+    body.push_str("<h2>Residual over time</h2>");
+    body.push_str(&xy(
+        "Tilt-rate prediction error halfway through the horizon",
+        "time (s)",
+        "residual (rad/s)",
+        &[
+            ("nominal model", red, &p.residual_before),
+            ("with accepted effects", blue, &p.residual_after),
+        ],
+        Style::Lines,
+    )?);
+    body.push_str("<h2>Residual spectrum per band (nominal model)</h2>");
+    let bands: Vec<(String, f64)> = r
+        .bands
+        .iter()
+        .map(|b| {
+            (
+                format!("{:.1}–{:.1} Hz", b.band_hz[0], b.band_hz[1]),
+                100.0 * b.power_share,
+            )
+        })
+        .collect();
+    body.push_str(&bars(
+        "Share of the tilt-rate residual's power",
+        "share of power (%)",
+        &bands,
+    )?);
+    body.push_str("<h2>Residual vs wheel-relative speed</h2>");
+    body.push_str(&xy(
+        "Window NRMSE against |θ1' − θ2'| at the window start",
+        "|θ1' − θ2'| (rad/s)",
+        "window NRMSE",
+        &[
+            ("nominal model", red, &p.speed_before),
+            ("with accepted effects", green, &p.speed_after),
+        ],
+        Style::Points,
+    )?);
+    body.push_str(&disturbances(r, p)?);
+    body.push_str("<h2>Regimes</h2><ul>");
+    for g in &r.regimes {
+        body.push_str(&format!(
+            "<li>{}: NRMSE {:.4} ({} windows)</li>",
+            esc(&g.regime),
+            g.nrmse_total,
+            g.windows
+        ));
+    }
+    body.push_str("</ul>");
+    body.push_str(&dropped_rows(&r.dropped));
+    for n in r.notes.iter().filter(|n| !n.is_empty()) {
+        body.push_str(&format!("<p><i>{}</i></p>", esc(n)));
+    }
+    Ok(page(&body))
+}
+
+/// The parameter file's values that are off, the ranking of every candidate and the residual
+/// tests, as tables.
+fn result_tables(r: &Report) -> String {
+    let mut body = String::new();
     // The file's values that are off first: what a user fixes before anything else.
     if !r.parameter_file.is_empty() {
         body.push_str("<h2>Your parameter file is off</h2><p>Not unmodelled effects: the model has these, at other values.</p><table><tr><th>key</th><th>in the file</th><th>the log says</th><th>95 % interval</th><th>change</th></tr>");
@@ -392,55 +464,13 @@ pub fn report(r: &Report, p: &PlotData, log_name: &str) -> Res {
         ));
     }
     body.push_str("</table>");
-    let ranking: Vec<(String, f64)> = r
-        .effects
-        .iter()
-        .map(|x| (x.name.clone(), x.heldout_gain))
-        .collect();
-    body.push_str(&bars(
-        "Held-out NRMSE removed by each candidate",
-        "held-out gain (NRMSE)",
-        &ranking,
-    )?);
-    body.push_str(&worst_windows(&p.windows, "tilt rate", "θ2' (rad/s)")?);
-    body.push_str("<h2>Residual over time</h2>");
-    body.push_str(&xy(
-        "Tilt-rate prediction error halfway through the horizon",
-        "time (s)",
-        "residual (rad/s)",
-        &[
-            ("nominal model", red, &p.residual_before),
-            ("with accepted effects", blue, &p.residual_after),
-        ],
-        Style::Lines,
-    )?);
-    body.push_str("<h2>Residual spectrum per band (nominal model)</h2>");
-    let bands: Vec<(String, f64)> = r
-        .bands
-        .iter()
-        .map(|b| {
-            (
-                format!("{:.1}–{:.1} Hz", b.band_hz[0], b.band_hz[1]),
-                100.0 * b.power_share,
-            )
-        })
-        .collect();
-    body.push_str(&bars(
-        "Share of the tilt-rate residual's power",
-        "share of power (%)",
-        &bands,
-    )?);
-    body.push_str("<h2>Residual vs wheel-relative speed</h2>");
-    body.push_str(&xy(
-        "Window NRMSE against |θ1' − θ2'| at the window start",
-        "|θ1' − θ2'| (rad/s)",
-        "window NRMSE",
-        &[
-            ("nominal model", red, &p.speed_before),
-            ("with accepted effects", green, &p.speed_after),
-        ],
-        Style::Points,
-    )?);
+    body
+}
+
+/// The external generalised force with the disturbances found on it, and their list.
+fn disturbances(r: &Report, p: &PlotData) -> Res {
+    let red = RGBColor(200, 40, 40);
+    let mut body = String::new();
     body.push_str("<h2>Disturbances</h2>");
     // Each disturbance as a pulse of its peak's height over its span, on a zero line.
     let found: Vec<(f64, f64)> = r
@@ -478,19 +508,5 @@ pub fn report(r: &Report, p: &PlotData, log_name: &str) -> Res {
         }
         body.push_str("</ul>");
     }
-    body.push_str("<h2>Regimes</h2><ul>");
-    for g in &r.regimes {
-        body.push_str(&format!(
-            "<li>{}: NRMSE {:.4} ({} windows)</li>",
-            esc(&g.regime),
-            g.nrmse_total,
-            g.windows
-        ));
-    }
-    body.push_str("</ul>");
-    body.push_str(&dropped_rows(&r.dropped));
-    for n in r.notes.iter().filter(|n| !n.is_empty()) {
-        body.push_str(&format!("<p><i>{}</i></p>", esc(n)));
-    }
-    Ok(page(&body))
+    Ok(body)
 }

@@ -57,7 +57,18 @@ pub fn draw(path: &Path, f: &TransportFigures) -> Result<(), String> {
     root.fill(&WHITE).map_err(|x| e(&x))?;
     let (left, right) = root.split_horizontally(620);
 
-    // Left: end-to-end latency distributions, log latency against the quantile's nines.
+    draw_latency(&left, path, f)?;
+    draw_sweep(&right, path, f)?;
+    root.present().map_err(|x| e(&x))?;
+    Ok(())
+}
+
+/// The drawing area of one panel.
+type Panel<'a> = DrawingArea<SVGBackend<'a>, plotters::coord::Shift>;
+
+/// Left: end-to-end latency distributions, log latency against the quantile's nines.
+fn draw_latency(left: &Panel, path: &Path, f: &TransportFigures) -> Result<(), String> {
+    let e = |e: &dyn std::fmt::Display| format!("{}: {e}", path.display());
     let mut lo = f64::MAX;
     let mut hi: f64 = 1.0;
     let mut curves: Vec<Curve> = vec![];
@@ -97,7 +108,7 @@ pub fn draw(path: &Path, f: &TransportFigures) -> Result<(), String> {
     if lo == f64::MAX {
         lo = 1.0;
     }
-    let mut chart = ChartBuilder::on(&left)
+    let mut chart = ChartBuilder::on(left)
         .caption(
             "sensor wake-up → motor: latency distribution",
             ("sans-serif", 18),
@@ -139,7 +150,12 @@ pub fn draw(path: &Path, f: &TransportFigures) -> Result<(), String> {
         .draw()
         .map_err(|x| e(&x))?;
 
-    // Right: the payload sweep, p50 against size, log-log.
+    Ok(())
+}
+
+/// Right: the payload sweep, p50 against size, log-log.
+fn draw_sweep(right: &Panel, path: &Path, f: &TransportFigures) -> Result<(), String> {
+    let e = |e: &dyn std::fmt::Display| format!("{}: {e}", path.display());
     let points: Vec<(Transport, f64, f64)> = f
         .sweep
         .iter()
@@ -160,7 +176,7 @@ pub fn draw(path: &Path, f: &TransportFigures) -> Result<(), String> {
         let (y0, y1) = points
             .iter()
             .fold((f64::MAX, 0f64), |(a, b), p| (a.min(p.2), b.max(p.2)));
-        let mut chart = ChartBuilder::on(&right)
+        let mut chart = ChartBuilder::on(right)
             .caption("payload sweep: one hop, p50", ("sans-serif", 18))
             .margin(12)
             .x_label_area_size(45)
@@ -210,7 +226,6 @@ pub fn draw(path: &Path, f: &TransportFigures) -> Result<(), String> {
             .draw()
             .map_err(|x| e(&x))?;
     }
-    root.present().map_err(|x| e(&x))?;
     Ok(())
 }
 

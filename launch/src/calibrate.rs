@@ -72,6 +72,62 @@ pub fn sensors(
     eprintln!(
         "calibrate: hold the robot upright and still; reading {n} samples over {seconds} s at {rate} Hz"
     );
+    let (samples, read_errors) = read_still(&mut devices, &plan, n, seconds)?;
+    let window = ((0.1 * rate).round() as usize).max(2);
+    let step = plan.params.sensors.adc_resolution_v;
+    let c = calibrate(&samples, rate, window, step).map_err(|e| e.to_string())?;
+
+    println!(
+        "calibrated from {:.1} s still of {:.1} s ({} of {} windows; left out: {} faulty, {} wheel turning, {} moving)\n",
+        c.still_s,
+        c.windows as f64 * window as f64 / rate,
+        c.still_windows,
+        c.windows,
+        c.rejected.0,
+        c.rejected.1,
+        c.rejected.2
+    );
+    print_channels(&c, &plan, &imu);
+    let note = format!(
+        "twip calibrate sensors: {:.1} s still, {}",
+        c.still_s,
+        file.display()
+    );
+    let text = with_sensor_values(
+        &base_text,
+        &[
+            ("accel_x_neutral_v", c.mean_v[0]),
+            ("accel_y_at_rest_v", c.mean_v[1]),
+            ("gyro_neutral_v", c.mean_v[2]),
+            ("gyro_noise_v", c.noise_v[2]),
+            ("accel_noise_v", 0.5 * (c.noise_v[0] + c.noise_v[1])),
+        ],
+        &note,
+    )
+    .map_err(|e| format!("{base_name}: {e}"))?;
+    // What is written must load as it is.
+    twip_model::params::Params::from_toml_str(&text, &out.display().to_string())
+        .map_err(|e| format!("the calibrated parameters do not load: {e}"))?;
+    std::fs::write(out, text).map_err(|e| format!("{}: {e}", out.display()))?;
+    println!(
+        "\nwrote {} ({base_name} with these values); name it in the launch file's `[run] params` (relative to the launch file)",
+        out.display()
+    );
+    if read_errors > 0 {
+        eprintln!("calibrate: {read_errors} readings failed (left out as faulty)");
+    }
+    Ok(())
+}
+
+/// Reads `n` samples at the launch's rate, with progress; a launch whose devices these are
+/// that ends meanwhile is an error (its files stay, frozen).
+fn read_still(
+    devices: &mut IioImuCounterEncoders,
+    plan: &twip_components::plan::Plan,
+    n: usize,
+    seconds: f64,
+) -> Result<(Vec<CalibrationSample>, u64), String> {
+    let rate = plan.launch.run.rate_hz;
     let tty = std::io::stderr().is_terminal();
     let mut samples = Vec::with_capacity(n);
     let mut schedule = PeriodicSchedule::start(plan.period_ns());
@@ -111,20 +167,16 @@ pub fn sensors(
     if tty {
         eprintln!();
     }
-    let window = ((0.1 * rate).round() as usize).max(2);
-    let step = plan.params.sensors.adc_resolution_v;
-    let c = calibrate(&samples, rate, window, step).map_err(|e| e.to_string())?;
+    Ok((samples, read_errors))
+}
 
-    println!(
-        "calibrated from {:.1} s still of {:.1} s ({} of {} windows; left out: {} faulty, {} wheel turning, {} moving)\n",
-        c.still_s,
-        c.windows as f64 * window as f64 / rate,
-        c.still_windows,
-        c.windows,
-        c.rejected.0,
-        c.rejected.1,
-        c.rejected.2
-    );
+/// The table of each channel's mean and noise against the parameter file's value, and a
+/// warning for a channel far from it.
+fn print_channels(
+    c: &twip_components::sensor::calibration::Calibration,
+    plan: &twip_components::plan::Plan,
+    imu: &twip_components::sensor::iio::IioImuConfig,
+) {
     let s = &plan.params.sensors;
     let was = [s.accel_x_neutral_v, s.accel_y_at_rest_v, s.gyro_neutral_v];
     println!("| channel | mean V | noise mV | parameter | was |");
@@ -157,35 +209,6 @@ pub fn sensors(
             );
         }
     }
-    let note = format!(
-        "twip calibrate sensors: {:.1} s still, {}",
-        c.still_s,
-        file.display()
-    );
-    let text = with_sensor_values(
-        &base_text,
-        &[
-            ("accel_x_neutral_v", c.mean_v[0]),
-            ("accel_y_at_rest_v", c.mean_v[1]),
-            ("gyro_neutral_v", c.mean_v[2]),
-            ("gyro_noise_v", c.noise_v[2]),
-            ("accel_noise_v", 0.5 * (c.noise_v[0] + c.noise_v[1])),
-        ],
-        &note,
-    )
-    .map_err(|e| format!("{base_name}: {e}"))?;
-    // What is written must load as it is.
-    twip_model::params::Params::from_toml_str(&text, &out.display().to_string())
-        .map_err(|e| format!("the calibrated parameters do not load: {e}"))?;
-    std::fs::write(out, text).map_err(|e| format!("{}: {e}", out.display()))?;
-    println!(
-        "\nwrote {} ({base_name} with these values); name it in the launch file's `[run] params` (relative to the launch file)",
-        out.display()
-    );
-    if read_errors > 0 {
-        eprintln!("calibrate: {read_errors} readings failed (left out as faulty)");
-    }
-    Ok(())
 }
 
 /// The run directory of the running launch of `file` whose devices a "$RUN_DIR" launch file

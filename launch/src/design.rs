@@ -164,6 +164,15 @@ pub fn design(file: Option<&Path>, law: Option<&str>, json: bool) -> Result<(), 
         );
         return Ok(());
     }
+    print_plant(&report);
+    for c in &report.controllers {
+        print_controller(c, report.control_rate_hz);
+    }
+    Ok(())
+}
+
+/// The plant's constants, transfer functions and state models.
+fn print_plant(report: &DesignReport) {
     let r = &report;
     println!("twip design — {}", r.source);
     println!(
@@ -203,68 +212,69 @@ pub fn design(file: Option<&Path>, law: Option<&str>, json: bool) -> Result<(), 
             if s.controllable { "yes" } else { "NO" }
         );
     }
-    for c in &r.controllers {
-        println!("  controller `{}` at {} Hz", c.law, r.control_rate_hz);
-        if let Some(k) = c.gains {
-            println!(
-                "    τ = −K·x on the {} state, K = [{}]",
-                c.state.as_deref().unwrap_or("?"),
-                k.iter()
-                    .map(|v| format_sig(*v))
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            );
-        }
-        if let Some(t) = &c.compensator {
-            println!("    τ = C(s)·θ2, C(s) = {t}");
-        }
-        let yes = |b: bool| if b { "stable" } else { "UNSTABLE" };
+}
+
+/// One controller: its gains or compensator, its closed-loop poles and margins.
+fn print_controller(c: &LawAnalysis, rate_hz: f64) {
+    println!("  controller `{}` at {} Hz", c.law, rate_hz);
+    if let Some(k) = c.gains {
         println!(
-            "    closed loop, design model: {} ({})",
-            fmt_poles(&c.closed_loop_poles),
-            yes(c.stable)
+            "    τ = −K·x on the {} state, K = [{}]",
+            c.state.as_deref().unwrap_or("?"),
+            k.iter()
+                .map(|v| format_sig(*v))
+                .collect::<Vec<_>>()
+                .join(", ")
         );
-        println!(
-            "    closed loop, discretised:  {} ({})",
-            fmt_poles(&c.closed_loop_poles_discrete),
-            yes(c.stable_discrete)
-        );
-        println!(
-            "    closed loop, with back-EMF: {} ({})",
-            fmt_poles(&c.closed_loop_poles_with_back_emf),
-            yes(c.stable_with_back_emf)
-        );
-        let m = &c.margins;
-        let pm: Vec<String> = m
-            .gain_crossovers
-            .iter()
-            .map(|x| format!("{:.1}° at {} rad/s", x.margin, format_sig(x.omega_rad_s)))
-            .collect();
-        let gm: Vec<String> = m
-            .phase_crossovers
-            .iter()
-            .map(|x| format!("{:+.1} dB at {} rad/s", x.margin, format_sig(x.omega_rad_s)))
-            .collect();
-        println!(
-            "    margins at the plant input: phase {}; gain {}",
-            if pm.is_empty() {
-                "—".into()
-            } else {
-                pm.join(", ")
-            },
-            if gm.is_empty() {
-                "—".into()
-            } else {
-                gm.join(", ")
-            }
-        );
-        if m.open_loop_unstable_poles > 0 {
-            println!(
-                "    ({} open-loop pole(s) in the right half-plane: margins are distances to −1, not a \
-                 stability test; the closed-loop poles above are)",
-                m.open_loop_unstable_poles
-            );
-        }
     }
-    Ok(())
+    if let Some(t) = &c.compensator {
+        println!("    τ = C(s)·θ2, C(s) = {t}");
+    }
+    let yes = |b: bool| if b { "stable" } else { "UNSTABLE" };
+    println!(
+        "    closed loop, design model: {} ({})",
+        fmt_poles(&c.closed_loop_poles),
+        yes(c.stable)
+    );
+    println!(
+        "    closed loop, discretised:  {} ({})",
+        fmt_poles(&c.closed_loop_poles_discrete),
+        yes(c.stable_discrete)
+    );
+    println!(
+        "    closed loop, with back-EMF: {} ({})",
+        fmt_poles(&c.closed_loop_poles_with_back_emf),
+        yes(c.stable_with_back_emf)
+    );
+    let m = &c.margins;
+    let pm: Vec<String> = m
+        .gain_crossovers
+        .iter()
+        .map(|x| format!("{:.1}° at {} rad/s", x.margin, format_sig(x.omega_rad_s)))
+        .collect();
+    let gm: Vec<String> = m
+        .phase_crossovers
+        .iter()
+        .map(|x| format!("{:+.1} dB at {} rad/s", x.margin, format_sig(x.omega_rad_s)))
+        .collect();
+    println!(
+        "    margins at the plant input: phase {}; gain {}",
+        if pm.is_empty() {
+            "—".into()
+        } else {
+            pm.join(", ")
+        },
+        if gm.is_empty() {
+            "—".into()
+        } else {
+            gm.join(", ")
+        }
+    );
+    if m.open_loop_unstable_poles > 0 {
+        println!(
+            "    ({} open-loop pole(s) in the right half-plane: margins are distances to −1, not a \
+             stability test; the closed-loop poles above are)",
+            m.open_loop_unstable_poles
+        );
+    }
 }

@@ -294,105 +294,113 @@ fn print_tables(f: &TransportFigures) {
         );
     }
     if !f.chains.is_empty() {
-        println!(
-            "  per hop, p50 / p99 (hop: the sender's stamp to the receipt, wake-up included):"
-        );
-        for c in &f.chains {
-            let hops: Vec<String> = c
-                .hops
-                .iter()
-                .enumerate()
-                .map(|(i, h)| {
-                    format!(
-                        "{} {} / {}",
-                        HOP_NAMES.get(i).copied().unwrap_or("hop"),
-                        fmt_ns(h.summary.p50_ns),
-                        fmt_ns(h.summary.p99_ns)
-                    )
-                })
-                .collect();
-            println!("    {:<24} {}", chain_name(c), hops.join(", "));
-        }
-        // The machine's share of missed deadlines: a chain without twip's code whose source
-        // woke more than a period late.
-        println!(
-            "  source woke more than a period late (no twip code in it): {}",
-            f.chains
-                .iter()
-                .map(|c| format!(
-                    "{} {}",
-                    chain_name(c),
-                    c.stages.first().map_or(0, |s| s.late_wakeups)
-                ))
-                .collect::<Vec<_>>()
-                .join(", ")
-        );
-        for c in &f.chains {
-            if c.lost > 0 || c.corrupt > 0 {
-                println!(
-                    "    {}: {} of {} samples lost ({}), {} corrupt",
-                    chain_name(c),
-                    c.lost,
-                    c.sent,
-                    c.spec.transport.loss_mechanism(),
-                    c.corrupt
-                );
-            }
-        }
+        print_hops(f);
     }
     if !f.sweep.is_empty() {
-        println!(
-            "  payload sweep, one hop at {} Hz for {} s: p50 / p99 of the sender's stamp to the receipt",
-            SWEEP_RATE_HZ.min(f.rate_hz),
-            SWEEP_SECONDS.min(f.seconds)
-        );
-        let transports: Vec<Transport> = {
-            let mut v = vec![];
-            for p in &f.sweep {
-                if !v.contains(&p.transport) {
-                    v.push(p.transport);
-                }
-            }
-            v
-        };
-        print!("    {:>9}", "payload");
-        for t in &transports {
-            print!("  {:>21}", t.name());
-        }
-        println!();
-        let mut sizes: Vec<usize> = f.sweep.iter().map(|p| p.payload_bytes).collect();
-        sizes.dedup();
-        for s in sizes {
-            print!("    {:>9}", fmt_size(s));
-            for t in &transports {
-                let cell = f
-                    .sweep
-                    .iter()
-                    .find(|p| p.payload_bytes == s && p.transport == *t)
-                    .map(|p| match (&p.result, &p.not_possible) {
-                        (Some(r), _) => {
-                            let h = r.hops.first().map(|h| h.summary).unwrap_or_default();
-                            let lost = if r.lost > 0 {
-                                format!(" ({} lost)", r.lost)
-                            } else {
-                                String::new()
-                            };
-                            format!("{} / {}{lost}", fmt_ns(h.p50_ns), fmt_ns(h.p99_ns))
-                        }
-                        (None, Some(_)) => "too large".to_string(),
-                        (None, None) => "—".to_string(),
-                    })
-                    .unwrap_or_else(|| "—".into());
-                print!("  {cell:>21}");
-            }
-            println!();
-        }
-        if f.sweep.iter().any(|p| p.not_possible.is_some()) {
+        print_sweep(f);
+    }
+}
+
+/// Per chain: each hop's latency, the source's late wake-ups, what was lost.
+fn print_hops(f: &TransportFigures) {
+    println!("  per hop, p50 / p99 (hop: the sender's stamp to the receipt, wake-up included):");
+    for c in &f.chains {
+        let hops: Vec<String> = c
+            .hops
+            .iter()
+            .enumerate()
+            .map(|(i, h)| {
+                format!(
+                    "{} {} / {}",
+                    HOP_NAMES.get(i).copied().unwrap_or("hop"),
+                    fmt_ns(h.summary.p50_ns),
+                    fmt_ns(h.summary.p99_ns)
+                )
+            })
+            .collect();
+        println!("    {:<24} {}", chain_name(c), hops.join(", "));
+    }
+    // The machine's share of missed deadlines: a chain without twip's code whose source
+    // woke more than a period late.
+    println!(
+        "  source woke more than a period late (no twip code in it): {}",
+        f.chains
+            .iter()
+            .map(|c| format!(
+                "{} {}",
+                chain_name(c),
+                c.stages.first().map_or(0, |s| s.late_wakeups)
+            ))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    for c in &f.chains {
+        if c.lost > 0 || c.corrupt > 0 {
             println!(
-                "    too large: a UDP datagram carries at most {} B",
-                twip_bench::link::UDP_MAX_PAYLOAD
+                "    {}: {} of {} samples lost ({}), {} corrupt",
+                chain_name(c),
+                c.lost,
+                c.sent,
+                c.spec.transport.loss_mechanism(),
+                c.corrupt
             );
         }
+    }
+}
+
+/// The payload sweep: one hop per transport and size.
+fn print_sweep(f: &TransportFigures) {
+    println!(
+        "  payload sweep, one hop at {} Hz for {} s: p50 / p99 of the sender's stamp to the receipt",
+        SWEEP_RATE_HZ.min(f.rate_hz),
+        SWEEP_SECONDS.min(f.seconds)
+    );
+    let transports: Vec<Transport> = {
+        let mut v = vec![];
+        for p in &f.sweep {
+            if !v.contains(&p.transport) {
+                v.push(p.transport);
+            }
+        }
+        v
+    };
+    print!("    {:>9}", "payload");
+    for t in &transports {
+        print!("  {:>21}", t.name());
+    }
+    println!();
+    let mut sizes: Vec<usize> = f.sweep.iter().map(|p| p.payload_bytes).collect();
+    sizes.dedup();
+    for s in sizes {
+        print!("    {:>9}", fmt_size(s));
+        for t in &transports {
+            let cell = f
+                .sweep
+                .iter()
+                .find(|p| p.payload_bytes == s && p.transport == *t)
+                .map(|p| match (&p.result, &p.not_possible) {
+                    (Some(r), _) => {
+                        let h = r.hops.first().map(|h| h.summary).unwrap_or_default();
+                        let lost = if r.lost > 0 {
+                            format!(" ({} lost)", r.lost)
+                        } else {
+                            String::new()
+                        };
+                        format!("{} / {}{lost}", fmt_ns(h.p50_ns), fmt_ns(h.p99_ns))
+                    }
+                    (None, Some(_)) => "too large".to_string(),
+                    (None, None) => "—".to_string(),
+                })
+                .unwrap_or_else(|| "—".into());
+            print!("  {cell:>21}");
+        }
+        println!();
+    }
+    if f.sweep.iter().any(|p| p.not_possible.is_some()) {
+        println!(
+            "    too large: a UDP datagram carries at most {} B",
+            twip_bench::link::UDP_MAX_PAYLOAD
+        );
     }
 }
 

@@ -467,17 +467,7 @@ impl Summary {
             clock: plan.clock().name().into(),
             rate_hz: plan.launch.run.rate_hz,
             on_robot: !plan.has_role(Role::Plant),
-            silent_encoders: match mf.map(|m| &m.motor_driver) {
-                Some(d) if d.driver != "mock" && !d.dry_run && d.max_duty_ns > 0 => {
-                    of_role(Role::Sensor)
-                        .filter_map(|r| r.figures_as::<twip_components::sensor::SensorFigures>())
-                        .flat_map(|s| s.encoders)
-                        .filter(|(_, counted)| !counted)
-                        .map(|(name, _)| name)
-                        .collect()
-                }
-                _ => vec![],
-            },
+            silent_encoders: silent_encoders(mf, of_role(Role::Sensor)),
             cycles: p
                 .map(|p| p.steps)
                 .or_else(|| of_role(Role::Sensor).map(|r| r.cycles).max()),
@@ -1006,5 +996,22 @@ fn went_safe(finals: &[(Role, u32, FinalReport)], period: f64) -> (Option<f64>, 
     match safe {
         Some((k, ch)) => (Some(k as f64 * period), ch),
         None => (None, vec![]),
+    }
+}
+
+/// Encoders that never counted while a real driver drove the motors (none with the mock or a
+/// dry run: nothing turned).
+fn silent_encoders<'a>(
+    motor: Option<&twip_components::motor::MotorFigures>,
+    sensors: impl Iterator<Item = &'a FinalReport>,
+) -> Vec<String> {
+    match motor.map(|m| &m.motor_driver) {
+        Some(d) if d.driver != "mock" && !d.dry_run && d.max_duty_ns > 0 => sensors
+            .filter_map(|r| r.figures_as::<twip_components::sensor::SensorFigures>())
+            .flat_map(|s| s.encoders)
+            .filter(|(_, counted)| !counted)
+            .map(|(name, _)| name)
+            .collect(),
+        _ => vec![],
     }
 }

@@ -236,6 +236,54 @@ pub struct Table {
     pub byte_order_mark: bool,
 }
 
+/// A CSV reader of `text` with delimiter `d`: no header row of its own, ragged rows allowed,
+/// cells trimmed.
+fn csv_reader(text: &str, d: u8) -> csv::Reader<&[u8]> {
+    csv::ReaderBuilder::new()
+        .has_headers(false)
+        .flexible(true)
+        .delimiter(d)
+        .trim(csv::Trim::All)
+        .from_reader(text.as_bytes())
+}
+
+/// The header: the first non-empty row, split by whichever delimiter finds the most of the
+/// required columns; with its delimiter and line.
+fn find_header(
+    text: &str,
+    required: &[&str],
+    lines: &LineIndex,
+) -> Result<(u8, Vec<String>, u64), LogError> {
+    let header_of = |d: u8| -> Option<(Vec<String>, u64)> {
+        let mut r = csv_reader(text, d);
+        let mut rec = csv::StringRecord::new();
+        while r.read_record(&mut rec).ok()? {
+            if rec.iter().any(|c| !c.is_empty()) {
+                let line = rec.position().map_or(1, |p| lines.line_at(p.byte()));
+                return Some((rec.iter().map(str::to_string).collect(), line));
+            }
+        }
+        None
+    };
+    let found = |names: &[String]| {
+        required
+            .iter()
+            .filter(|r| names.iter().any(|n| n == *r))
+            .count()
+    };
+    let mut best: Option<(u8, Vec<String>, u64)> = None;
+    for d in DELIMITERS {
+        if let Some((names, line)) = header_of(d)
+            && best
+                .as_ref()
+                .is_none_or(|(_, b, _)| found(&names) > found(b))
+        {
+            best = Some((d, names, line));
+        }
+    }
+    best.ok_or(LogError::Empty)
+}
+
 impl Table {
     /// Parses `text` with the columns `required` (the first is the time, which must
     /// increase) and `optional`, named as in the file; `min_rows` usable rows are required.
@@ -252,45 +300,9 @@ impl Table {
         if text.trim().is_empty() {
             return Err(LogError::Empty);
         }
-        let reader = |d: u8| {
-            csv::ReaderBuilder::new()
-                .has_headers(false)
-                .flexible(true)
-                .delimiter(d)
-                .trim(csv::Trim::All)
-                .from_reader(text.as_bytes())
-        };
         let lines = LineIndex::new(text);
-        let header_of = |d: u8| -> Option<(Vec<String>, u64)> {
-            let mut r = reader(d);
-            let mut rec = csv::StringRecord::new();
-            while r.read_record(&mut rec).ok()? {
-                if rec.iter().any(|c| !c.is_empty()) {
-                    let line = rec.position().map_or(1, |p| lines.line_at(p.byte()));
-                    return Some((rec.iter().map(str::to_string).collect(), line));
-                }
-            }
-            None
-        };
-        let found = |names: &[String]| {
-            required
-                .iter()
-                .filter(|r| names.iter().any(|n| n == *r))
-                .count()
-        };
-        let mut best: Option<(u8, Vec<String>, u64)> = None;
-        for d in DELIMITERS {
-            if let Some((names, line)) = header_of(d)
-                && best
-                    .as_ref()
-                    .is_none_or(|(_, b, _)| found(&names) > found(b))
-            {
-                best = Some((d, names, line));
-            }
-        }
-        let Some((delimiter, names, header_line)) = best else {
-            return Err(LogError::Empty);
-        };
+        let (delimiter, names, header_line) = find_header(text, &required, &lines)?;
+        let reader = |d: u8| csv_reader(text, d);
         let col = |n: &str| names.iter().position(|c| c == n);
         let mut req = vec![];
         for name in &required {

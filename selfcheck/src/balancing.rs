@@ -83,6 +83,28 @@ fn case_effects(name: &str, rng: &mut Rng) -> CaseTruth {
     let mut e = Effects::default();
     let mut t = Truth::default();
     let mut u = |lo: f64, hi: f64| lo + (hi - lo) * rng.uniform();
+    if let Some(truths) = combined_effects(name, &mut e, &mut t, &mut u) {
+        return (e, t, truths);
+    }
+    let Some((param, v)) = single_effect(name, &mut e, &mut t, &mut u) else {
+        return (e, t, vec![]);
+    };
+    let effect = if name == "back_emf_real_motor" {
+        "back_emf"
+    } else {
+        name
+    };
+    (e, t, vec![(effect.into(), param.into(), v)])
+}
+
+/// A case of one withheld effect: it is set in both forms, and its parameter and size
+/// returned. None for a case of several effects or none.
+fn single_effect(
+    name: &str,
+    e: &mut Effects,
+    t: &mut Truth,
+    u: &mut dyn FnMut(f64, f64) -> f64,
+) -> Option<(&'static str, f64)> {
     let (param, v) = match name {
         "back_emf_real_motor" => {
             e.back_emf = Some(effects::Damping { damping: 0.94 });
@@ -152,35 +174,6 @@ fn case_effects(name: &str, rng: &mut Rng) -> CaseTruth {
             t.voltage_gain = v;
             ("gain", v)
         }
-        "back_emf+input_delay" => {
-            let (a, b) = (u(0.6, 1.2), (u(0.005, 0.012) * 1000.0).round() / 1000.0);
-            e.back_emf = Some(effects::Damping { damping: a });
-            e.input_delay = Some(effects::InputDelay { delay: b });
-            (t.back_emf, t.delay) = (a, b);
-            return (
-                e,
-                t,
-                vec![
-                    ("back_emf".into(), "damping".into(), a),
-                    ("input_delay".into(), "delay".into(), b),
-                ],
-            );
-        }
-        "back_emf+backlash" => {
-            // Effects that only show together: the gap's rotor flies damped by back-EMF.
-            let (a, b) = (u(0.6, 1.2), u(0.015, 0.04));
-            e.back_emf = Some(effects::Damping { damping: a });
-            e.backlash = Some(gear_gap(b));
-            (t.back_emf, t.gear) = (a, Some(independent_gear(b)));
-            return (
-                e,
-                t,
-                vec![
-                    ("back_emf".into(), "damping".into(), a),
-                    ("backlash".into(), "width".into(), b),
-                ],
-            );
-        }
         // The parameter file is off: the robot is not what the file says (the controller and
         // the log's conversions keep the file's values).
         "body_mass" | "com_distance" | "gyro_scale" => {
@@ -202,6 +195,41 @@ fn case_effects(name: &str, rng: &mut Rng) -> CaseTruth {
             t.accel_height_m = Some(height);
             ("offset", v)
         }
+        _ => return None,
+    };
+    Some((param, v))
+}
+
+/// A case of several withheld effects (or one outside the library): each as (effect,
+/// parameter, size).
+fn combined_effects(
+    name: &str,
+    e: &mut Effects,
+    t: &mut Truth,
+    u: &mut dyn FnMut(f64, f64) -> f64,
+) -> Option<Vec<(String, String, f64)>> {
+    match name {
+        "back_emf+input_delay" => {
+            let (a, b) = (u(0.6, 1.2), (u(0.005, 0.012) * 1000.0).round() / 1000.0);
+            e.back_emf = Some(effects::Damping { damping: a });
+            e.input_delay = Some(effects::InputDelay { delay: b });
+            (t.back_emf, t.delay) = (a, b);
+            Some(vec![
+                ("back_emf".into(), "damping".into(), a),
+                ("input_delay".into(), "delay".into(), b),
+            ])
+        }
+        "back_emf+backlash" => {
+            // Effects that only show together: the gap's rotor flies damped by back-EMF.
+            let (a, b) = (u(0.6, 1.2), u(0.015, 0.04));
+            e.back_emf = Some(effects::Damping { damping: a });
+            e.backlash = Some(gear_gap(b));
+            (t.back_emf, t.gear) = (a, Some(independent_gear(b)));
+            Some(vec![
+                ("back_emf".into(), "damping".into(), a),
+                ("backlash".into(), "width".into(), b),
+            ])
+        }
         "back_emf+coulomb_friction" => {
             let (a, b) = (u(0.6, 1.2), u(0.08, 0.2));
             e.back_emf = Some(effects::Damping { damping: a });
@@ -210,14 +238,10 @@ fn case_effects(name: &str, rng: &mut Rng) -> CaseTruth {
                 stiction_torque: None,
             });
             (t.back_emf, t.coulomb) = (a, b);
-            return (
-                e,
-                t,
-                vec![
-                    ("back_emf".into(), "damping".into(), a),
-                    ("coulomb_friction".into(), "torque".into(), b),
-                ],
-            );
+            Some(vec![
+                ("back_emf".into(), "damping".into(), a),
+                ("coulomb_friction".into(), "torque".into(), b),
+            ])
         }
         "out_of_library:cogging" => {
             let a = u(0.15, 0.3);
@@ -226,16 +250,10 @@ fn case_effects(name: &str, rng: &mut Rng) -> CaseTruth {
                 period: 0.1,
             });
             t.cogging = Some((a, 0.1));
-            return (e, t, vec![("cogging".into(), "amplitude".into(), a)]);
+            Some(vec![("cogging".into(), "amplitude".into(), a)])
         }
-        _ => return (e, t, vec![]),
-    };
-    let effect = if name == "back_emf_real_motor" {
-        "back_emf"
-    } else {
-        name
-    };
-    (e, t, vec![(effect.into(), param.into(), v)])
+        _ => None,
+    }
 }
 
 /// A truth log of the built-in identification launch, `duration` s long, with effects `fx`.
@@ -470,140 +488,152 @@ pub fn self_check(
                 keep(generator, case, &log)?;
                 (diagnose_log(&log, options)?, pushes)
             };
-            let mut identified = vec![];
-            let mut in_ci = vec![];
-            let mut why = vec![];
-            let mut pass = true;
-            let file_corrections: Vec<String> = r
-                .parameter_file
-                .iter()
-                .map(|c| c.candidate.clone())
-                .collect();
-            let lib = twip_diagnosis::library(&Params::thesis());
-            let mut file_case = false;
-            for (effect, param, v) in &truth {
-                // A value of the parameter file is sized by how far it is off: a body mass
-                // ×1.1 found as ×1.09 is 10 % off, not 1 %.
-                let kind = twip_diagnosis::EffectKind::from_name(effect);
-                let scale = match lib.iter().find(|c| Some(c.kind) == kind) {
-                    Some(c) if c.kind.class() == twip_diagnosis::effects::Class::ParameterFile => {
-                        file_case = true;
-                        (v - c.no_effect_value()).abs()
-                    }
-                    _ => v.abs(),
-                };
-                match r.effects.iter().find(|e| &e.name == effect) {
-                    Some(e) if case != "out_of_library:cogging" => {
-                        let got = e.parameters.get(param).copied().unwrap_or(f64::NAN);
-                        let err = (got - v) / scale;
-                        identified.push((effect.clone(), got, err));
-                        let ci = e.ci95.get(param).copied().unwrap_or([f64::NAN; 2]);
-                        in_ci.push(ci[0] <= *v && *v <= ci[1]);
-                        if !e.accepted {
-                            pass = false;
-                            why.push(format!("{effect} not accepted"));
-                        }
-                        // A gear gap's width trades off against its contact's compliance.
-                        let tolerance = if effect == "backlash" { 0.15 } else { 0.10 };
-                        if err.abs() > tolerance {
-                            pass = false;
-                            why.push(format!("{effect}.{param} off by {:+.0} %", 100.0 * err));
-                        }
-                    }
-                    _ => {}
-                }
-            }
-            // The held-out gap above the log's own noise floor, with each window's initial
-            // state corrected (the raw k-step error also carries the re-initialisation's,
-            // which no effect removes).
-            let excess_before = r.gap_before_corrected.total - r.noise_floor_total;
-            let excess_after = r.gap_after_corrected.total - r.noise_floor_total;
-            let shrink = if excess_before > 0.0 {
-                1.0 - excess_after / excess_before
-            } else {
-                f64::NAN
-            };
-            // A value of the parameter file that is off is not an unmodelled effect.
-            if file_case && !r.accepted.is_empty() {
-                pass = false;
-                why.push(format!(
-                    "reported {:?} as unmodelled effects for a parameter-file error",
-                    r.accepted
-                ));
-            }
-            if !file_case
-                && !file_corrections.is_empty()
-                && matches!(case, "null" | "out_of_library:cogging")
-            {
-                pass = false;
-                why.push(format!(
-                    "said the parameter file is off ({file_corrections:?}) when it is not"
-                ));
-            }
-            match case {
-                "null" => {
-                    if !r.accepted.is_empty() {
-                        pass = false;
-                        why.push(format!("accepted {:?} on the nominal truth", r.accepted));
-                    }
-                }
-                "out_of_library:cogging" => {
-                    if !r.unexplained {
-                        pass = false;
-                        why.push("did not report the gap as unexplained".into());
-                    }
-                    // No effect of the library is on this robot: one accepted is a false
-                    // name.
-                    if !r.accepted.is_empty() {
-                        pass = false;
-                        why.push(format!(
-                            "accepted {:?} for an effect outside the library",
-                            r.accepted
-                        ));
-                    }
-                }
-                _ => {
-                    let n = truth.len();
-                    let firsts: Vec<&str> =
-                        r.effects.iter().take(n).map(|e| e.name.as_str()).collect();
-                    for (effect, _, _) in &truth {
-                        if !firsts.contains(&effect.as_str()) {
-                            pass = false;
-                            why.push(format!("{effect} not ranked first"));
-                        }
-                    }
-                    // NaN: no gap above the noise floor once each window's initial state
-                    // is corrected (a gyro bias is mostly absorbed by the initial rate),
-                    // so nothing to close; the effect must still be named and sized.
-                    if shrink < 0.8 {
-                        pass = false;
-                        why.push(format!(
-                            "excess gap shrank by {:.0} % (< 80 %)",
-                            100.0 * shrink
-                        ));
-                    }
-                }
-            }
-            out.push(CaseResult {
-                generator,
-                case: case.into(),
-                pushes,
-                disturbances_found: r.disturbances.len(),
-                truth: truth.clone(),
-                accepted: r.accepted.clone(),
-                file_corrections,
-                identified,
-                truth_in_ci95: in_ci,
-                gap_before: r.gap_before.total,
-                gap_after: r.gap_after.total,
-                excess_shrink: shrink.is_finite().then_some(shrink),
-                unexplained: r.unexplained,
-                pass,
-                why: why.join("; "),
-            });
+            out.push(judge(generator, case, &truth, &r, pushes));
         }
     }
     Ok(out)
+}
+
+/// A case's verdict: each withheld effect accepted and sized within its tolerance, ranked
+/// first, the gap closed by 80 %; nothing accepted on the nominal truth or outside the
+/// library; a parameter file that is off told apart from an unmodelled effect.
+fn judge(
+    generator: Generator,
+    case: &str,
+    truth: &[(String, String, f64)],
+    r: &twip_diagnosis::report::Report,
+    pushes: usize,
+) -> CaseResult {
+    let mut identified = vec![];
+    let mut in_ci = vec![];
+    let mut why = vec![];
+    let mut pass = true;
+    let file_corrections: Vec<String> = r
+        .parameter_file
+        .iter()
+        .map(|c| c.candidate.clone())
+        .collect();
+    let lib = twip_diagnosis::library(&Params::thesis());
+    let mut file_case = false;
+    for (effect, param, v) in truth {
+        // A value of the parameter file is sized by how far it is off: a body mass
+        // ×1.1 found as ×1.09 is 10 % off, not 1 %.
+        let kind = twip_diagnosis::EffectKind::from_name(effect);
+        let scale = match lib.iter().find(|c| Some(c.kind) == kind) {
+            Some(c) if c.kind.class() == twip_diagnosis::effects::Class::ParameterFile => {
+                file_case = true;
+                (v - c.no_effect_value()).abs()
+            }
+            _ => v.abs(),
+        };
+        match r.effects.iter().find(|e| &e.name == effect) {
+            Some(e) if case != "out_of_library:cogging" => {
+                let got = e.parameters.get(param).copied().unwrap_or(f64::NAN);
+                let err = (got - v) / scale;
+                identified.push((effect.clone(), got, err));
+                let ci = e.ci95.get(param).copied().unwrap_or([f64::NAN; 2]);
+                in_ci.push(ci[0] <= *v && *v <= ci[1]);
+                if !e.accepted {
+                    pass = false;
+                    why.push(format!("{effect} not accepted"));
+                }
+                // A gear gap's width trades off against its contact's compliance.
+                let tolerance = if effect == "backlash" { 0.15 } else { 0.10 };
+                if err.abs() > tolerance {
+                    pass = false;
+                    why.push(format!("{effect}.{param} off by {:+.0} %", 100.0 * err));
+                }
+            }
+            _ => {}
+        }
+    }
+    // The held-out gap above the log's own noise floor, with each window's initial
+    // state corrected (the raw k-step error also carries the re-initialisation's,
+    // which no effect removes).
+    let excess_before = r.gap_before_corrected.total - r.noise_floor_total;
+    let excess_after = r.gap_after_corrected.total - r.noise_floor_total;
+    let shrink = if excess_before > 0.0 {
+        1.0 - excess_after / excess_before
+    } else {
+        f64::NAN
+    };
+    // A value of the parameter file that is off is not an unmodelled effect.
+    if file_case && !r.accepted.is_empty() {
+        pass = false;
+        why.push(format!(
+            "reported {:?} as unmodelled effects for a parameter-file error",
+            r.accepted
+        ));
+    }
+    if !file_case
+        && !file_corrections.is_empty()
+        && matches!(case, "null" | "out_of_library:cogging")
+    {
+        pass = false;
+        why.push(format!(
+            "said the parameter file is off ({file_corrections:?}) when it is not"
+        ));
+    }
+    match case {
+        "null" => {
+            if !r.accepted.is_empty() {
+                pass = false;
+                why.push(format!("accepted {:?} on the nominal truth", r.accepted));
+            }
+        }
+        "out_of_library:cogging" => {
+            if !r.unexplained {
+                pass = false;
+                why.push("did not report the gap as unexplained".into());
+            }
+            // No effect of the library is on this robot: one accepted is a false
+            // name.
+            if !r.accepted.is_empty() {
+                pass = false;
+                why.push(format!(
+                    "accepted {:?} for an effect outside the library",
+                    r.accepted
+                ));
+            }
+        }
+        _ => {
+            let n = truth.len();
+            let firsts: Vec<&str> = r.effects.iter().take(n).map(|e| e.name.as_str()).collect();
+            for (effect, _, _) in truth {
+                if !firsts.contains(&effect.as_str()) {
+                    pass = false;
+                    why.push(format!("{effect} not ranked first"));
+                }
+            }
+            // NaN: no gap above the noise floor once each window's initial state
+            // is corrected (a gyro bias is mostly absorbed by the initial rate),
+            // so nothing to close; the effect must still be named and sized.
+            if shrink < 0.8 {
+                pass = false;
+                why.push(format!(
+                    "excess gap shrank by {:.0} % (< 80 %)",
+                    100.0 * shrink
+                ));
+            }
+        }
+    }
+    CaseResult {
+        generator,
+        case: case.into(),
+        pushes,
+        disturbances_found: r.disturbances.len(),
+        truth: truth.to_vec(),
+        accepted: r.accepted.clone(),
+        file_corrections,
+        identified,
+        truth_in_ci95: in_ci,
+        gap_before: r.gap_before.total,
+        gap_after: r.gap_after.total,
+        excess_shrink: shrink.is_finite().then_some(shrink),
+        unexplained: r.unexplained,
+        pass,
+        why: why.join("; "),
+    }
 }
 
 pub fn table(results: &[CaseResult], seed: u64, duration: f64) -> String {

@@ -315,6 +315,27 @@ impl Robot {
     }
 }
 
+/// The plant over [t, t + dt) under `(earlier, newer)` applied commands: a delay of whole
+/// periods applies the newer one throughout; with a fraction `frac` of a period the earlier
+/// one holds until t + (1 − frac)·dt.
+fn step_plant(
+    robot: &Robot,
+    x: &mut State,
+    h: &mut f64,
+    (earlier, newer): (f64, f64),
+    frac: f64,
+    push_at: &dyn Fn(f64) -> f64,
+    t: f64,
+) {
+    if frac > 1e-12 {
+        let switch = t + (1.0 - frac) * DT;
+        integrate(robot, x, earlier, push_at, t, switch, h);
+        integrate(robot, x, newer, push_at, switch, t + DT, h);
+    } else {
+        integrate(robot, x, newer, push_at, t, t + DT, h);
+    }
+}
+
 /// Dormand–Prince 5(4) with step control from `t0` to `t1`, the input held; `h` is the step
 /// to try first (updated).
 fn integrate(
@@ -472,20 +493,11 @@ pub fn generate(p: &Params, truth: &Truth, run: &Run) -> Generated {
     let steps = (run.duration_s / DT).round() as usize;
 
     // Pushes, drawn up front.
-    let mut pushes = vec![];
-    if run.pushes {
-        let mut t = 1.5 + rng.between(0.0, PUSH_MEAN_SPACING_S);
-        while t < run.duration_s - 0.5 {
-            let force = rng.sign() * rng.between(1.5, 5.0);
-            pushes.push(Push {
-                at_s: t,
-                duration_s: rng.between(0.05, 0.3),
-                peak_force_n: force,
-                peak_body_torque_nm: force * robot.com,
-            });
-            t += 0.5 - PUSH_MEAN_SPACING_S * rng.uniform().max(1e-12).ln();
-        }
-    }
+    let pushes = if run.pushes {
+        draw_pushes(&mut rng, run.duration_s, robot.com)
+    } else {
+        vec![]
+    };
     let push_at = |t: f64| -> f64 {
         pushes
             .iter()
@@ -514,18 +526,16 @@ pub fn generate(p: &Params, truth: &Truth, run: &Run) -> Generated {
     let beta = DT / (SPEED_FILTER_S + DT);
     let mut tilt_est = f64::NAN;
     let (mut wheel_prev, mut wheel_speed) = (f64::NAN, 0.0);
-    let (mut ref_pos, mut ref_speed, mut target) = (0.0, 0.0, 0.0);
-    let mut next_move = rng.between(1.0, 3.0);
-    let mut dither = 0.0;
-    let mut next_switch = 0.0;
-    let height = truth.accel_height_m.unwrap_or(s.accel_mount_height_m);
-    let counts_per_rad = 4.0 * s.encoder_pulses_per_rev as f64 / (2.0 * PI);
-    let quantise = |v: f64| {
-        if s.adc_resolution_v > 0.0 {
-            (v / s.adc_resolution_v).round() * s.adc_resolution_v
-        } else {
-            v
-        }
+    let mut exc = Excitation {
+        next_move: rng.between(1.0, 3.0),
+        ..Default::default()
+    };
+    let sensors = Sensors {
+        s,
+        truth,
+        gravity: p.body.gravity_m_s2,
+        height: truth.accel_height_m.unwrap_or(s.accel_mount_height_m),
+        counts_per_rad: 4.0 * s.encoder_pulses_per_rev as f64 / (2.0 * PI),
     };
 
     let mut rows = Vec::with_capacity(steps);
@@ -540,25 +550,15 @@ pub fn generate(p: &Params, truth: &Truth, run: &Run) -> Generated {
             None => 0.0,
         };
         let (_, (a1, a2)) = robot.derivatives(&x, u_now, push_at(t));
-        let (sn, cs) = x[2].sin_cos();
-        let g = p.body.gravity_m_s2;
-        let ax = robot.radius * a1 + height * (cs * a2 - sn * x[3] * x[3]);
-        let az = height * (-sn * a2 - cs * x[3] * x[3]) + g;
-        let (fx, fy) = ((-ax * cs + az * sn) / g, (ax * sn + az * cs) / g);
-        let sens = s.accel_sensitivity_v_g;
-        let vx = quantise(s.accel_x_neutral_v + sens * fx + s.accel_noise_v * noise.normal());
-        let vy =
-            quantise(s.accel_y_at_rest_v - sens + sens * fy + s.accel_noise_v * noise.normal());
-        let tilt =
-            ((vx - s.accel_x_neutral_v) / sens).atan2((vy - s.accel_y_at_rest_v + sens) / sens);
-        let gyro_v = quantise(
-            s.gyro_neutral_v
-                - s.gyro_sensitivity_v_rad_s * (truth.gyro_scale * x[3] + truth.gyro_bias)
-                + s.gyro_noise_v * noise.normal(),
-        );
-        let tilt_rate = -(gyro_v - s.gyro_neutral_v) / s.gyro_sensitivity_v_rad_s;
-        let count = ((x[0] - x[2]) * counts_per_rad).floor();
-        let encoder = count / counts_per_rad;
+        let Measured {
+            vx,
+            vy,
+            gyro_v,
+            tilt,
+            tilt_rate,
+            count,
+            encoder,
+        } = sensors.measure(&x, robot.radius, (a1, a2), &mut noise);
 
         // Estimator.
         tilt_est = if tilt_est.is_nan() {
@@ -572,29 +572,14 @@ pub fn generate(p: &Params, truth: &Truth, run: &Run) -> Generated {
         }
         wheel_prev = wheel;
 
-        // Set point: drive to a speed and back, ramped at 4 rad/s².
-        if t >= next_move {
-            target = if target == 0.0 {
-                rng.sign() * rng.between(0.5, 2.0)
-            } else {
-                0.0
-            };
-            next_move = t + rng.between(1.0, 3.5);
-        }
-        ref_speed += (target - ref_speed).clamp(-4.0 * DT, 4.0 * DT);
-        ref_pos += ref_speed * DT;
-        // Dither: a random telegraph torque, new level at each switch.
-        if t >= next_switch {
-            dither = rng.sign() * rng.between(0.4, 1.0);
-            next_switch = t + (0.005 - 0.035 * rng.uniform().max(1e-12).ln()).min(0.2);
-        }
+        exc.advance(t, &mut rng);
         let xs = Vector4::new(
-            wheel - ref_pos,
-            wheel_speed - ref_speed,
+            wheel - exc.ref_pos,
+            wheel_speed - exc.ref_speed,
             tilt_est,
             tilt_rate,
         );
-        let torque = (dither - k.dot(&xs)).clamp(-supply * drive, supply * drive);
+        let torque = (exc.dither - k.dot(&xs)).clamp(-supply * drive, supply * drive);
         let command = (torque / drive).clamp(-supply, supply);
         sent.push(command);
         raw.push(RawSample {
@@ -623,29 +608,8 @@ pub fn generate(p: &Params, truth: &Truth, run: &Run) -> Generated {
             Some(i) => applied_of(sent[i]),
             None => 0.0,
         };
-        if frac > 1e-12 {
-            let switch = t + (1.0 - frac) * DT;
-            integrate(
-                &robot,
-                &mut x,
-                applied(whole + 1),
-                &push_at,
-                t,
-                switch,
-                &mut h,
-            );
-            integrate(
-                &robot,
-                &mut x,
-                applied(whole),
-                &push_at,
-                switch,
-                t + DT,
-                &mut h,
-            );
-        } else {
-            integrate(&robot, &mut x, applied(whole), &push_at, t, t + DT, &mut h);
-        }
+        let commands = (applied(whole + 1), applied(whole));
+        step_plant(&robot, &mut x, &mut h, commands, frac, &push_at, t);
         if !x.iter().all(|v| v.is_finite()) || x[2].abs() > 1.2 {
             break;
         }
@@ -660,6 +624,125 @@ pub fn generate(p: &Params, truth: &Truth, run: &Run) -> Generated {
         },
         pushes,
         raw,
+    }
+}
+
+/// Pushes at random times (one every PUSH_MEAN_SPACING_S on average, none in the first
+/// 1.5 s or the last 0.5 s), each a half-sine force of random sign, size and length.
+fn draw_pushes(rng: &mut Random, duration_s: f64, com: f64) -> Vec<Push> {
+    let mut pushes = vec![];
+    let mut t = 1.5 + rng.between(0.0, PUSH_MEAN_SPACING_S);
+    while t < duration_s - 0.5 {
+        let force = rng.sign() * rng.between(1.5, 5.0);
+        pushes.push(Push {
+            at_s: t,
+            duration_s: rng.between(0.05, 0.3),
+            peak_force_n: force,
+            peak_body_torque_nm: force * com,
+        });
+        t += 0.5 - PUSH_MEAN_SPACING_S * rng.uniform().max(1e-12).ln();
+    }
+    pushes
+}
+
+/// The generator's excitation: a set point that drives to a random speed and back (ramped
+/// at 4 rad/s²), and a dither torque that is a random telegraph signal.
+#[derive(Default)]
+struct Excitation {
+    ref_pos: f64,
+    ref_speed: f64,
+    target: f64,
+    next_move: f64,
+    dither: f64,
+    next_switch: f64,
+}
+
+impl Excitation {
+    fn advance(&mut self, t: f64, rng: &mut Random) {
+        if t >= self.next_move {
+            self.target = if self.target == 0.0 {
+                rng.sign() * rng.between(0.5, 2.0)
+            } else {
+                0.0
+            };
+            self.next_move = t + rng.between(1.0, 3.5);
+        }
+        self.ref_speed += (self.target - self.ref_speed).clamp(-4.0 * DT, 4.0 * DT);
+        self.ref_pos += self.ref_speed * DT;
+        // A new dither level at each switch.
+        if t >= self.next_switch {
+            self.dither = rng.sign() * rng.between(0.4, 1.0);
+            self.next_switch = t + (0.005 - 0.035 * rng.uniform().max(1e-12).ln()).min(0.2);
+        }
+    }
+}
+
+/// The sensors of the generator: accelerometer and gyro through their datasheet's
+/// sensitivities, noise and ADC steps, the encoder's counts.
+struct Sensors<'a> {
+    s: &'a twip_model::params::SensorParams,
+    truth: &'a Truth,
+    gravity: f64,
+    height: f64,
+    counts_per_rad: f64,
+}
+
+/// One sample of the sensors, and what the generator's estimator reads from it.
+struct Measured {
+    vx: f64,
+    vy: f64,
+    gyro_v: f64,
+    tilt: f64,
+    tilt_rate: f64,
+    count: f64,
+    encoder: f64,
+}
+
+impl Sensors<'_> {
+    fn quantise(&self, v: f64) -> f64 {
+        if self.s.adc_resolution_v > 0.0 {
+            (v / self.s.adc_resolution_v).round() * self.s.adc_resolution_v
+        } else {
+            v
+        }
+    }
+
+    /// The sensors at state `x` with the wheel's and the body's accelerations `(a1, a2)`
+    /// (the current is a state, so the torque, and with it the acceleration, is continuous).
+    fn measure(
+        &self,
+        x: &State,
+        radius: f64,
+        (a1, a2): (f64, f64),
+        noise: &mut Random,
+    ) -> Measured {
+        let (s, truth, height, g) = (self.s, self.truth, self.height, self.gravity);
+        let (sn, cs) = x[2].sin_cos();
+        let ax = radius * a1 + height * (cs * a2 - sn * x[3] * x[3]);
+        let az = height * (-sn * a2 - cs * x[3] * x[3]) + g;
+        let (fx, fy) = ((-ax * cs + az * sn) / g, (ax * sn + az * cs) / g);
+        let sens = s.accel_sensitivity_v_g;
+        let vx = self.quantise(s.accel_x_neutral_v + sens * fx + s.accel_noise_v * noise.normal());
+        let vy = self
+            .quantise(s.accel_y_at_rest_v - sens + sens * fy + s.accel_noise_v * noise.normal());
+        let tilt =
+            ((vx - s.accel_x_neutral_v) / sens).atan2((vy - s.accel_y_at_rest_v + sens) / sens);
+        let gyro_v = self.quantise(
+            s.gyro_neutral_v
+                - s.gyro_sensitivity_v_rad_s * (truth.gyro_scale * x[3] + truth.gyro_bias)
+                + s.gyro_noise_v * noise.normal(),
+        );
+        let tilt_rate = -(gyro_v - s.gyro_neutral_v) / s.gyro_sensitivity_v_rad_s;
+        let count = ((x[0] - x[2]) * self.counts_per_rad).floor();
+        Measured {
+            vx,
+            vy,
+            gyro_v,
+            tilt,
+            tilt_rate,
+            count,
+            encoder: count / self.counts_per_rad,
+        }
     }
 }
 

@@ -15,16 +15,16 @@
 //! sign the thesis's PID and lead-lag close an unstable loop (test in `design`).
 
 mod excitation;
+mod mock;
 pub mod node;
 mod safety;
-mod script;
 mod stage;
 mod state_feedback;
 mod tf_law;
 
 pub use excitation::Excitation;
+pub use mock::ScriptedTorque;
 pub use safety::{SafetyEnvelope, SafetyOutcome};
-pub use script::ScriptedTorque;
 pub use stage::{ControllerStage, build_law};
 pub use state_feedback::{FeedbackDesign, StateFeedbackLaw, design_model};
 pub use tf_law::{TransferFunctionLaw, lead_lag_tf, pid_tf};
