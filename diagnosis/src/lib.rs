@@ -36,6 +36,7 @@ pub mod assess;
 pub mod disturbance;
 pub mod drive;
 pub mod effects;
+pub mod error;
 pub mod fit;
 pub mod gear;
 pub mod plausible;
@@ -47,6 +48,8 @@ pub mod rigid;
 pub mod select;
 pub mod significance;
 pub mod split;
+
+pub use error::DiagnoseError;
 
 pub use effects::{
     BACK_EMF_RANGE, Candidate, EffectKind, EffectParams, Shape, library, motor_back_emf,
@@ -110,7 +113,7 @@ pub fn diagnose(
     params: &Params,
     o: &Options,
     progress: &mut dyn FnMut(usize, usize, &str),
-) -> Result<Report, String> {
+) -> Result<Report, DiagnoseError> {
     // Units and rate first: a slip there would be fitted as an effect.
     let unit_warnings = plausible::check(log, params, o)?;
     let mut d = Prepared::new(log, params);
@@ -122,7 +125,7 @@ pub fn diagnose(
     let sp = split::split(&d, o, horizon, o.stride);
     pred.set_blocks(sp.block_len, sp.block_len.saturating_sub(horizon));
     if sp.id.len() < 20 || sp.heldout_blocks.len() < 3 {
-        return Err(split::too_short(&d, o, &sp));
+        return Err(DiagnoseError::TooShort(split::too_short(&d, o, &sp)));
     }
     check_signals(&d)?;
     // The nominal model: the parameter file's, with the effects known from elsewhere.
@@ -265,19 +268,19 @@ fn rank(effects: &mut [EffectResult]) {
 }
 
 /// A log the diagnosis cannot use: no excitation, or a signal that never moves.
-fn check_signals(d: &Prepared) -> Result<(), String> {
+fn check_signals(d: &Prepared) -> Result<(), DiagnoseError> {
     let v_std = {
         let mean = d.v.iter().sum::<f64>() / d.len() as f64;
         (d.v.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / d.len() as f64).sqrt()
     };
     if v_std < 1e-6 {
-        return Err("the log has no excitation: the voltage is constant, so no effect can be identified (add an identification signal: [controller.excitation])".into());
+        return Err(DiagnoseError::NothingToIdentify("the log has no excitation: the voltage is constant, so no effect can be identified (add an identification signal: [controller.excitation])".into()));
     }
     for (name, sd) in ["tilt", "tilt_rate", "encoder_angle"].iter().zip(d.raw_std) {
         if sd < 1e-9 {
-            return Err(format!(
+            return Err(DiagnoseError::NothingToIdentify(format!(
                 "column `{name}` is constant over the whole log (a stuck or disconnected sensor?): nothing can be compared with the model"
-            ));
+            )));
         }
     }
     Ok(())

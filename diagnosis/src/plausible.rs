@@ -7,8 +7,8 @@
 //! A refusal names the column, what it holds, and the likely unit slip; a warning (the log is
 //! diagnosed) names what looks odd but can be real.
 
-use crate::Options;
 use crate::prepared::INIT_HALF_WIDTH;
+use crate::{DiagnoseError, Options};
 use twip_model::Params;
 use twip_model::runlog::RunLog;
 
@@ -56,7 +56,7 @@ pub fn median_step(t: &[f64]) -> f64 {
 
 /// Refuses a time column whose median step is no control loop's (milliseconds read as
 /// seconds, most often).
-pub fn check_time_base(t: &[f64]) -> Result<(), String> {
+pub fn check_time_base(t: &[f64]) -> Result<(), DiagnoseError> {
     let dt = median_step(t);
     if !(dt.is_finite() && dt > 0.0) || 1.0 / dt >= MIN_PLAUSIBLE_RATE_HZ {
         return Ok(());
@@ -72,15 +72,15 @@ pub fn check_time_base(t: &[f64]) -> Result<(), String> {
     } else {
         String::new()
     };
-    Err(format!(
+    Err(DiagnoseError::TimeBase(format!(
         "column `t` steps by {dt} at the median ({:.3} rows per second): a balancing loop logs at {MIN_PLAUSIBLE_RATE_HZ:.0} Hz or more, and twip reads `t` in seconds.{as_ms}",
         1.0 / dt
-    ))
+    )))
 }
 
 /// The units of every column and the log's rate, before the diagnosis: `Err` with every
 /// refusal (one line each), or the warnings to print beside the report.
-pub fn check(log: &RunLog, params: &Params, o: &Options) -> Result<Vec<String>, String> {
+pub fn check(log: &RunLog, params: &Params, o: &Options) -> Result<Vec<String>, DiagnoseError> {
     let t: Vec<f64> = log.rows.iter().map(|r| r.t).collect();
     check_time_base(&t)?;
     let mut refused = vec![];
@@ -191,7 +191,7 @@ pub fn check(log: &RunLog, params: &Params, o: &Options) -> Result<Vec<String>, 
         ));
     }
     if !refused.is_empty() {
-        return Err(refused.join("\n"));
+        return Err(DiagnoseError::Units(refused.join("\n")));
     }
     if let Some(why) = too_slow(log.rows.len(), dt, o) {
         return Err(why);
@@ -229,8 +229,9 @@ pub fn clean_window_counts(n: usize, dt: f64, o: &Options) -> (usize, usize) {
 
 /// Whether a log of `n` rows at step `dt` is too slow or too short for the diagnosis even
 /// without gaps or disturbances, and what would do: the rate a log this long needs, or how
-/// long a log at this rate must be.
-pub fn too_slow(n: usize, dt: f64, o: &Options) -> Option<String> {
+/// long a log at this rate must be: [`DiagnoseError::TooSlow`] when a faster log of the same
+/// span would do, else [`DiagnoseError::TooShort`].
+pub fn too_slow(n: usize, dt: f64, o: &Options) -> Option<DiagnoseError> {
     if !(dt.is_finite() && dt > 0.0) {
         return None;
     }
@@ -277,7 +278,7 @@ pub fn too_slow(n: usize, dt: f64, o: &Options) -> Option<String> {
     } else {
         String::new()
     };
-    Some(format!(
+    let message = format!(
         "{short}at {rate:.1} Hz (a row every {:.1} ms) a prediction window takes {window_s:.2} s ({horizon} rows of the {:.2} s horizon plus 2 × {INIT_HALF_WIDTH} rows of initial-state fits), one starting every {} rows: the log's {span_s:.1} s make {id} identification windows and {held} held-out blocks, where at least 20 and 3 are needed. {}",
         dt * 1e3,
         o.horizon_s,
@@ -287,7 +288,12 @@ pub fn too_slow(n: usize, dt: f64, o: &Options) -> Option<String> {
         } else {
             format!("To diagnose it: {}", what.join(", or "))
         }
-    ))
+    );
+    Some(if rate_needed.is_some() {
+        DiagnoseError::TooSlow(message)
+    } else {
+        DiagnoseError::TooShort(message)
+    })
 }
 
 #[cfg(test)]
@@ -320,12 +326,33 @@ mod tests {
     }
 
     fn check_log(l: &RunLog) -> Result<Vec<String>, String> {
-        check(l, &Params::thesis(), &Options::default())
+        check(l, &Params::thesis(), &Options::default()).map_err(String::from)
     }
 
     #[test]
     fn a_plausible_log_passes() {
         assert_eq!(check_log(&log(1000.0, 20.0)), Ok(vec![]));
+    }
+
+    /// A caller can tell the refusals apart by kind (convert a column, log faster, log
+    /// longer), each with the message users see.
+    #[test]
+    fn each_refusal_has_its_kind() {
+        let kind = |l: &RunLog| check(l, &Params::thesis(), &Options::default()).unwrap_err();
+        let mut ms = log(1000.0, 20.0);
+        for r in &mut ms.rows {
+            r.t *= 1000.0;
+        }
+        assert!(matches!(kind(&ms), DiagnoseError::TimeBase(_)));
+        let mut counts = log(1000.0, 20.0);
+        for r in &mut counts.rows {
+            r.encoder_angle = (r.encoder_angle * 1000.0 / std::f64::consts::TAU).round();
+        }
+        assert!(matches!(kind(&counts), DiagnoseError::Units(_)));
+        assert!(matches!(kind(&log(100.0, 20.0)), DiagnoseError::TooSlow(_)));
+        let short = kind(&log(1000.0, 5.0));
+        assert!(matches!(short, DiagnoseError::TooShort(_)), "{short:?}");
+        assert_eq!(String::from(short.clone()), short.to_string());
     }
 
     /// Time in milliseconds: refused as such, with what the log would be in seconds (it was

@@ -384,7 +384,7 @@ fn case_log(
 }
 
 fn diagnose_log(log: &RunLog, options: &Options) -> Result<Report, String> {
-    diagnose(log, &Params::thesis(), options, &mut |_, _, _| {})
+    diagnose(log, &Params::thesis(), options, &mut |_, _, _| {}).map_err(String::from)
 }
 
 /// Cases run only when asked for by name (`--case`): not yet passing on every seed (see

@@ -17,10 +17,12 @@ pub(crate) struct Data {
 }
 
 impl Data {
-    pub(crate) fn new(log: &DriveLog) -> Result<Data, String> {
+    pub(crate) fn new(log: &DriveLog) -> Result<Data, DiagnoseError> {
         let n = log.len();
         if n < 2 * INIT_HALF_WIDTH + 10 {
-            return Err(format!("only {n} usable rows: a drive log needs many more"));
+            return Err(DiagnoseError::TooShort(format!(
+                "only {n} usable rows: a drive log needs many more"
+            )));
         }
         let mut steps: Vec<f64> = log.t.windows(2).map(|w| w[1] - w[0]).collect();
         steps.sort_by(f64::total_cmp);
@@ -41,7 +43,7 @@ impl Data {
                 .take(3)
                 .map(|x| x.to_string())
                 .collect();
-            return Err(format!(
+            return Err(DiagnoseError::TimeBase(format!(
                 "the log's time step is not even: {:.6} s from line {a} to line {b}, where most are {dt:.6} s{} (the drive diagnosis needs one contiguous, evenly sampled log: cut it there, or fill the gap)",
                 log.t[k + 1] - log.t[k],
                 if dropped.is_empty() {
@@ -49,14 +51,14 @@ impl Data {
                 } else {
                     format!("; dropped between them: {}", dropped.join("; "))
                 }
-            ));
+            )));
         }
         if dt > DRIVE_MAX_DT_S {
-            return Err(format!(
+            return Err(DiagnoseError::TooSlow(format!(
                 "the log is sampled every {:.1} ms; the drive diagnosis needs {:.0} Hz or more (each window's initial state comes from a fit of ±{INIT_HALF_WIDTH} samples, and its horizon and spacing are counted in samples too; on the EMPS log decimated to 200 Hz the viscous friction came out twice the benchmark's)",
                 dt * 1e3,
                 1.0 / DRIVE_MAX_DT_S
-            ));
+            )));
         }
         let q = log.position.clone();
         // Local quadratic fits: q ≈ a + b·s + c·s², s in samples.
@@ -124,7 +126,9 @@ impl Data {
             .max(1e-12);
         let u_max = log.voltage.iter().fold(0.0f64, |a, v| a.max(v.abs()));
         if u_max < 1e-9 {
-            return Err("the command is 0 throughout: nothing drives the axis, so nothing can be identified".into());
+            return Err(DiagnoseError::NothingToIdentify(
+                "the command is 0 throughout: nothing drives the axis, so nothing can be identified".into(),
+            ));
         }
         let v_typ = {
             let mut v: Vec<f64> = x0

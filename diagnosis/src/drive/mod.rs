@@ -27,6 +27,7 @@
 //!
 //! Pure library code: a log and parameters in, a report out.
 
+use crate::DiagnoseError;
 use crate::effects::Class;
 use crate::significance::student_t_quantile;
 use serde::{Deserialize, Serialize};

@@ -365,27 +365,29 @@ pub fn diagnose_drive(
     p: &DriveParams,
     o: &DriveOptions,
     progress: &mut dyn FnMut(usize, usize, &str),
-) -> Result<DriveReport, String> {
+) -> Result<DriveReport, DiagnoseError> {
     crate::plausible::check_time_base(&log.t)?;
     let d = Data::new(log)?;
     let horizon = ((o.horizon_s / d.dt).round() as usize).max(2);
     let length_s = d.q.len() as f64 * d.dt;
     if length_s < DRIVE_MIN_LOG_S {
-        return Err(format!(
+        return Err(DiagnoseError::TooShort(format!(
             "the log is {length_s:.1} s long; the drive diagnosis needs at least {DRIVE_MIN_LOG_S} s (alternating {} s blocks identify and hold out)",
             o.block_s
-        ));
+        )));
     }
     let sp = split(&d, o, horizon);
     if sp.id_blocks.len() < 3 || sp.heldout_blocks.len() < 3 {
-        return Err("too few identification and held-out blocks in this log".into());
+        return Err(DiagnoseError::TooShort(
+            "too few identification and held-out blocks in this log".into(),
+        ));
     }
     let q_std = {
         let mean = d.q.iter().sum::<f64>() / d.q.len() as f64;
         (d.q.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / d.q.len() as f64).sqrt()
     };
     if q_std < 10.0 * d.noise {
-        return Err("the position hardly moves (its spread is within ten times the encoder's noise): a stuck or disconnected encoder?".into());
+        return Err(DiagnoseError::NothingToIdentify("the position hardly moves (its spread is within ten times the encoder's noise): a stuck or disconnected encoder?".into()));
     }
     let mut diag = Diagnosis {
         model: Model { d: &d, p, horizon },

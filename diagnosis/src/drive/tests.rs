@@ -189,6 +189,8 @@ fn a_short_or_still_log_is_refused_with_why() {
         &mut |_, _, _| {},
     )
     .unwrap_err();
+    assert!(matches!(e, crate::DiagnoseError::TooShort(_)), "{e:?}");
+    let e = e.to_string();
     assert!(e.contains("at least 12 s"), "{e}");
     let mut still = drive_log(10.0, 1.0, 0.0, 50.0, 16.0);
     still.position.iter_mut().for_each(|q| *q = 0.1);
@@ -199,6 +201,11 @@ fn a_short_or_still_log_is_refused_with_why() {
         &mut |_, _, _| {},
     )
     .unwrap_err();
+    assert!(
+        matches!(e, crate::DiagnoseError::NothingToIdentify(_)),
+        "{e:?}"
+    );
+    let e = e.to_string();
     assert!(e.contains("hardly moves"), "{e}");
     // A gap in time names its lines; a slow log is refused with the rate it needs.
     let mut gap = drive_log(10.0, 1.0, 0.0, 50.0, 16.0);
@@ -207,6 +214,8 @@ fn a_short_or_still_log_is_refused_with_why() {
     gap.position.remove(5000);
     let e =
         diagnose_drive(&gap, &params(), &DriveOptions::default(), &mut |_, _, _| {}).unwrap_err();
+    assert!(matches!(e, crate::DiagnoseError::TimeBase(_)), "{e:?}");
+    let e = e.to_string();
     assert!(
         e.contains("not even") && e.contains("line 5001 to line 5002"),
         "{e}"
@@ -225,5 +234,7 @@ fn a_short_or_still_log_is_refused_with_why() {
         &mut |_, _, _| {},
     )
     .unwrap_err();
+    assert!(matches!(e, crate::DiagnoseError::TooSlow(_)), "{e:?}");
+    let e = e.to_string();
     assert!(e.contains("500 Hz or more"), "{e}");
 }
