@@ -32,8 +32,10 @@ pub fn check(plan: &Plan) -> Result<()> {
             plan.launch_file
         )));
     }
+    // The observers (the recorder) aside: a headless run writes its own log.
     if graph::GRAPH
         .iter()
+        .filter(|n| !n.observer)
         .any(|n| plan.section(n.role).executable().is_some())
     {
         return Err(Error::Config(format!(

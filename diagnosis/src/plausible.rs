@@ -229,8 +229,8 @@ pub fn clean_window_counts(n: usize, dt: f64, o: &Options) -> (usize, usize) {
 
 /// Whether a log of `n` rows at step `dt` is too slow or too short for the diagnosis even
 /// without gaps or disturbances, and what would do: the rate a log this long needs, or how
-/// long a log at this rate must be: [`DiagnoseError::TooSlow`] when a faster log of the same
-/// span would do, else [`DiagnoseError::TooShort`].
+/// long a log at this rate must be: [`DiagnoseError::TooShort`] when only a longer log would
+/// do, else [`DiagnoseError::TooSlow`].
 pub fn too_slow(n: usize, dt: f64, o: &Options) -> Option<DiagnoseError> {
     if !(dt.is_finite() && dt > 0.0) {
         return None;
@@ -289,10 +289,14 @@ pub fn too_slow(n: usize, dt: f64, o: &Options) -> Option<DiagnoseError> {
             format!("To diagnose it: {}", what.join(", or "))
         }
     );
-    Some(if rate_needed.is_some() {
-        DiagnoseError::TooSlow(message)
-    } else {
+    // Too short when only a longer log would do; too slow when a faster one would, or
+    // nothing short of a faster loop.
+    let only_longer =
+        rate_needed.is_none() && (length_needed.is_some() || span_s < crate::split::min_log_s(o));
+    Some(if only_longer {
         DiagnoseError::TooShort(message)
+    } else {
+        DiagnoseError::TooSlow(message)
     })
 }
 

@@ -245,7 +245,13 @@ fn launch_command(command: Command) -> Result<ExitCode, Failure> {
         quiet,
         component_exe: None,
     };
-    let summary = twip_launcher::launch(&file, &opts).map_err(Failure::bad_input)?;
+    let summary = twip_launcher::launch(&file, &opts).map_err(|e| {
+        if e.is_bad_input() {
+            Failure::bad_input(e.to_string())
+        } else {
+            Failure::failed(e.to_string())
+        }
+    })?;
     summary.print();
     if let Some(path) = &summary_json {
         let json = serde_json::to_string_pretty(&summary).expect("summaries serialise");

@@ -12,10 +12,12 @@
 
 mod child;
 pub mod control;
+pub mod error;
 pub mod introspect;
 pub mod launch;
 pub mod stale;
 pub mod summary;
 
+pub use error::LaunchError;
 pub use launch::{Options, launch};
 pub use summary::{Outcome, Summary};

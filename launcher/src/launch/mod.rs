@@ -214,7 +214,8 @@ struct Launch {
 
 /// Runs a launch file to its end (its duration, Ctrl-C, or a failure) and returns its
 /// summary; an error is bad input, found before anything started.
-pub fn launch(file: &Path, opts: &Options) -> Result<Summary, String> {
+pub fn launch(file: &Path, opts: &Options) -> Result<Summary, crate::LaunchError> {
+    use crate::LaunchError;
     let removed = stale::clean_dead_launches();
     if removed > 0 {
         tracing::info!("removed the leftover resources of {removed} dead launch(es)");
@@ -227,22 +228,25 @@ pub fn launch(file: &Path, opts: &Options) -> Result<Summary, String> {
     };
     let mut plan = Plan::resolve(file, &overrides, &prefix)?;
     if let Some(fx) = &opts.effects {
-        plan.effects = twip_model::effects::Effects::load(fx).map_err(|e| e.to_string())?;
+        plan.effects = twip_model::effects::Effects::load(fx)
+            .map_err(|e| LaunchError::Effects(e.to_string()))?;
         plan.effects
-            .check_against(&plan.params, &fx.display().to_string())?;
+            .check_against(&plan.params, &fx.display().to_string())
+            .map_err(LaunchError::Effects)?;
     }
     if let Some(rec) = &opts.record {
         let abs = std::env::current_dir()
             .map(|d| d.join(rec))
-            .map_err(|e| e.to_string())?;
+            .map_err(|e| LaunchError::io(rec, e))?;
         plan.launch.recorder.file = Some(abs);
     }
     let run_dir = RunDir(stale::run_dir_for(pid));
-    std::fs::create_dir_all(&run_dir.0).map_err(|e| format!("{}: {e}", run_dir.0.display()))?;
+    std::fs::create_dir_all(&run_dir.0).map_err(|e| LaunchError::io(&run_dir.0, e))?;
     plan.run_dir = Some(run_dir.0.clone());
     if plan.launch.plant.emulate_devices {
         // Before any driver opens a device: the files the drivers find at start.
-        twip_components::plant::devices::create_tree(&plan).map_err(|e| e.to_string())?;
+        twip_components::plant::devices::create_tree(&plan)
+            .map_err(|e| LaunchError::Devices(e.to_string()))?;
         tracing::info!(
             "the plant emulates the robot's devices: the real sensor and motor output run on its files"
         );
@@ -257,17 +261,19 @@ pub fn launch(file: &Path, opts: &Options) -> Result<Summary, String> {
         );
     }
     let plan_path = run_dir.0.join("plan.json");
-    plan.write(&plan_path).map_err(|e| e.to_string())?;
-    stale::write_launch_info(&run_dir.0, &plan)
-        .map_err(|e| format!("{}: {e}", run_dir.0.display()))?;
+    plan.write(&plan_path)
+        .map_err(|e| LaunchError::io(&plan_path, e))?;
+    stale::write_launch_info(&run_dir.0, &plan).map_err(|e| LaunchError::io(&run_dir.0, e))?;
     tracing::debug!("plan: {}", plan_path.display());
 
     let (tx, rx) = mpsc::channel();
     let component_exe = match &opts.component_exe {
         Some(exe) => exe.clone(),
-        None => std::env::current_exe().map_err(|e| format!("finding the twip binary: {e}"))?,
+        None => std::env::current_exe()
+            .map_err(|e| LaunchError::Executable(format!("finding the twip binary: {e}")))?,
     };
-    let mut l = Launch::new(plan, run_dir.0.clone(), tx, component_exe, !opts.quiet)?;
+    let mut l = Launch::new(plan, run_dir.0.clone(), tx, component_exe, !opts.quiet)
+        .map_err(LaunchError::Ipc)?;
     let outcome = l.start_all().map(|()| l.supervise());
     let outcome = match outcome {
         Ok(o) => o,
