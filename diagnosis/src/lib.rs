@@ -197,7 +197,7 @@ pub fn diagnose(
             r
         })
         .collect();
-    rank(&mut effects);
+    significance::rank(&mut effects);
     let (regimes, worst, bands) = assess::where_it_lies(&pred, &nominal, horizon);
     let parameter_file = effects
         .iter()
@@ -252,19 +252,6 @@ pub fn diagnose(
         residuals_nominal,
         notes: notes(unit_warnings, params, &lib),
     })
-}
-
-/// The ranking: the accepted effects first, then those not at a bound, each by held-out gain.
-fn rank(effects: &mut [EffectResult]) {
-    effects.sort_by(|a, b| {
-        b.accepted
-            .cmp(&a.accepted)
-            .then(a.at_bound.cmp(&b.at_bound))
-            .then(b.heldout_gain.total_cmp(&a.heldout_gain))
-    });
-    for (k, e) in effects.iter_mut().enumerate() {
-        e.rank = k + 1;
-    }
 }
 
 /// A log the diagnosis cannot use: no excitation, or a signal that never moves.

@@ -107,6 +107,52 @@ pub fn signed_rank_p(diffs: &[f64]) -> f64 {
     ways[observed..].iter().sum::<f64>() / all
 }
 
+/// A candidate's result as the ranking sees it (both diagnoses' reports rank alike).
+pub trait Ranked {
+    fn accepted(&self) -> bool;
+    fn at_bound(&self) -> bool;
+    fn heldout_gain(&self) -> f64;
+    fn set_rank(&mut self, rank: usize);
+}
+
+/// The ranking: the accepted effects first, then those not at a bound, each by held-out gain;
+/// ranks from 1.
+pub fn rank<T: Ranked>(effects: &mut [T]) {
+    effects.sort_by(|a, b| {
+        b.accepted()
+            .cmp(&a.accepted())
+            .then(a.at_bound().cmp(&b.at_bound()))
+            .then(b.heldout_gain().total_cmp(&a.heldout_gain()))
+    });
+    for (k, e) in effects.iter_mut().enumerate() {
+        e.set_rank(k + 1);
+    }
+}
+
+/// Implements [`Ranked`] for a result type with the fields `accepted`, `at_bound`,
+/// `heldout_gain` and `rank`.
+macro_rules! ranked {
+    ($t:ty) => {
+        impl $crate::significance::Ranked for $t {
+            fn accepted(&self) -> bool {
+                self.accepted
+            }
+            fn at_bound(&self) -> bool {
+                self.at_bound
+            }
+            fn heldout_gain(&self) -> f64 {
+                self.heldout_gain
+            }
+            fn set_rank(&mut self, rank: usize) {
+                self.rank = rank;
+            }
+        }
+    };
+}
+
+ranked!(crate::report::EffectResult);
+ranked!(crate::drive::DriveEffectResult);
+
 #[cfg(test)]
 mod tests {
     use super::*;

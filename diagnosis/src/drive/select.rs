@@ -711,15 +711,7 @@ impl Diagnosis<'_> {
                     .collect(),
             });
         }
-        effects.sort_by(|a, b| {
-            b.accepted
-                .cmp(&a.accepted)
-                .then(a.at_bound.cmp(&b.at_bound))
-                .then(b.heldout_gain.total_cmp(&a.heldout_gain))
-        });
-        for (k, e) in effects.iter_mut().enumerate() {
-            e.rank = k + 1;
-        }
+        crate::significance::rank(&mut effects);
         effects
     }
 
