@@ -31,6 +31,8 @@ impl Gap {
     }
 }
 
+crate::significance::ranked!(EffectResult);
+
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct EffectResult {
     pub name: String,

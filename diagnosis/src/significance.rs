@@ -150,8 +150,7 @@ macro_rules! ranked {
     };
 }
 
-ranked!(crate::report::EffectResult);
-ranked!(crate::drive::DriveEffectResult);
+pub(crate) use ranked;
 
 #[cfg(test)]
 mod tests {

@@ -244,6 +244,8 @@ pub const DRIVE_MAX_DT_S: f64 = 0.002;
 /// Half-width of the local quadratic fits that give each window's initial state, samples.
 pub(crate) const INIT_HALF_WIDTH: usize = 20;
 
+crate::significance::ranked!(DriveEffectResult);
+
 /// One candidate's line in the report.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct DriveEffectResult {
