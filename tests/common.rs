@@ -241,3 +241,26 @@ pub fn leftovers(launcher: u32) -> Vec<String> {
     }
     found
 }
+
+/// `twip diagnose LOG ARGS… --json DIR/STEM.json`, which must succeed: its report and its
+/// Markdown.
+pub fn diagnose_report(dir: &Path, log: &Path, args: &[&str]) -> (twip_diagnosis::Report, String) {
+    let json = dir.join(format!(
+        "{}.json",
+        log.file_stem().unwrap().to_string_lossy()
+    ));
+    let out = twip()
+        .arg("diagnose")
+        .arg(log)
+        .arg("--json")
+        .arg(&json)
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+    let md = String::from_utf8_lossy(&out.stdout).into_owned();
+    let text = std::fs::read_to_string(&json).unwrap();
+    let report =
+        serde_json::from_str(&text).unwrap_or_else(|e| panic!("not a report: {e}\n{text}"));
+    (report, md)
+}

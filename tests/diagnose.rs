@@ -27,23 +27,9 @@ fn diagnose(dir: &Path, log: &Path) -> Report {
 }
 
 fn diagnose_with(dir: &Path, log: &Path, extra: &[&str]) -> Report {
-    let json = dir.join(format!(
-        "{}.json",
-        log.file_stem().unwrap().to_string_lossy()
-    ));
-    let out = twip()
-        .arg("diagnose")
-        .arg(log)
-        .arg("--json")
-        .arg(&json)
-        .args(extra)
-        .output()
-        .unwrap();
-    assert!(out.status.success(), "{}", text(&out));
-    let md = String::from_utf8_lossy(&out.stdout);
+    let (report, md) = diagnose_report(dir, log, extra);
     assert!(md.contains("held-out NRMSE"), "{md}");
-    let text = std::fs::read_to_string(&json).unwrap();
-    serde_json::from_str(&text).unwrap_or_else(|e| panic!("not a report: {e}\n{text}"))
+    report
 }
 
 #[test]
@@ -185,16 +171,28 @@ fn bad_logs_are_named_by_row_and_column_and_usable_rows_kept() {
         "{}",
         text(&out)
     );
-    // Long enough, but a row missing every 0.2 s: no prediction window fits between two
-    // gaps. The error says so rather than calling a 20 s log short.
-    let holey: String = text_in
-        .lines()
-        .enumerate()
-        .filter(|(k, _)| *k == 0 || k % 200 != 0)
-        .map(|(_, l)| format!("{l}\n"))
-        .collect();
+    // A row missing every 0.2 s: filled in (the command held), and the log diagnosed.
+    let holey = |gap: usize| -> String {
+        text_in
+            .lines()
+            .enumerate()
+            .filter(|(k, _)| *k == 0 || k % 200 >= gap)
+            .map(|(_, l)| format!("{l}\n"))
+            .collect()
+    };
+    let f = dir.join("holey1.csv");
+    std::fs::write(&f, holey(1)).unwrap();
+    let r = diagnose(&dir, &f);
+    assert_eq!(
+        r.time_base.as_ref().map(|b| b.filled_rows),
+        Some(99),
+        "{r:#?}"
+    );
+    // Long enough, but 10 rows missing every 0.2 s (more than a few rows: a gap): no
+    // prediction window fits between two gaps. The error says so rather than calling a
+    // 20 s log short.
     let f = dir.join("holey.csv");
-    std::fs::write(&f, holey).unwrap();
+    std::fs::write(&f, holey(10)).unwrap();
     let out = twip().arg("diagnose").arg(&f).output().unwrap();
     assert_eq!(out.status.code(), Some(2));
     let err = String::from_utf8_lossy(&out.stderr);
@@ -585,7 +583,7 @@ fn a_drive_log_with_a_wrong_column_map_names_the_column_it_wanted() {
         err.contains("emps_estimation.csv") && err.contains("`pos`") && err.contains("found"),
         "{err}"
     );
-    // A column map without a drive parameter file is refused.
+    // A drive log's column map without a drive parameter file is refused, saying why.
     let out = twip()
         .arg("diagnose")
         .arg("tests/data/emps_estimation.csv")
@@ -709,4 +707,46 @@ fn a_drive_report_starts_the_balancing_diagnosis_from_what_the_drive_showed() {
         "{}",
         text(&out)
     );
+}
+
+/// A real logger's time base: stamps taken up to ±0.3 ms off a 1 kHz loop's samples, and 5 %
+/// of the rows lost at random. Both were refused as hundreds of "gaps in time"; read on the
+/// period's grid, with the missing rows filled (the command held), the back-EMF is found as
+/// on the clean log, and the report says what it did.
+#[test]
+fn a_log_whose_stamps_jitter_and_rows_go_missing_is_read_on_its_grid() {
+    let dir = scratch("diag_timebase");
+    let emf = simulate(&dir, "emf", Some("[back_emf]\ndamping = 0.94\n"));
+    let text = std::fs::read_to_string(&emf).unwrap();
+    let mut lines = text.lines();
+    let mut out = format!("{}\n", lines.next().unwrap());
+    // splitmix64: independent, reproducible draws in [0, 1).
+    let draw = |k: u64| {
+        let mut z = k.wrapping_add(1).wrapping_mul(0x9E3779B97F4A7C15);
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58476D1CE4E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D049BB133111EB);
+        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+    };
+    for (k, l) in lines.enumerate() {
+        if draw(2 * k as u64) < 0.05 {
+            continue;
+        }
+        let (t, rest) = l.split_once(',').unwrap();
+        let t: f64 = t.parse().unwrap();
+        let jitter = 3e-4 * (2.0 * draw(2 * k as u64 + 1) - 1.0);
+        out.push_str(&format!("{},{rest}\n", t + jitter));
+    }
+    let log = dir.join("jittered.csv");
+    std::fs::write(&log, out).unwrap();
+    let r = diagnose(&dir, &log);
+    let base = r.time_base.as_ref().expect("the time base read");
+    assert!(
+        base.jitter_rms_s > 1e-4 && base.jitter_max_s < 4e-4,
+        "{base:?}"
+    );
+    let share = base.filled_rows as f64 / (base.rows + base.filled_rows) as f64;
+    assert!((share - 0.05).abs() < 0.01, "{base:?}");
+    assert_eq!(r.accepted, ["back_emf"], "{:?}", r.accepted);
+    let d = r.effects[0].parameters["damping"];
+    assert!((d - 0.94).abs() < 0.03, "{d}");
 }

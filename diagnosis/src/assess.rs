@@ -252,7 +252,13 @@ pub(crate) fn where_it_lies(
     }
     // Bands of the tilt-rate residual (sampled every `stride` samples).
     let fs = 1.0 / (d.dt * stride as f64);
-    let edges = [0.0, 0.5, 2.0, 5.0, 20.0, fs / 2.0];
+    // The bands up to the series' Nyquist frequency: a slow log's series has no 5–20 Hz.
+    let nyquist = fs / 2.0;
+    let edges: Vec<f64> = [0.0, 0.5, 2.0, 5.0, 20.0]
+        .into_iter()
+        .filter(|&f| f < nyquist)
+        .chain([nyquist])
+        .collect();
     let n = series.len();
     let mean = series.iter().sum::<f64>() / n.max(1) as f64;
     let mut power = vec![0.0; edges.len() - 1];

@@ -164,6 +164,9 @@ pub fn motor_back_emf(p: &Params) -> f64 {
     m.count as f64 * m.torque_constant_nm_a * ke / m.resistance_ohm
 }
 
+/// The widest deadzone searched, as a share of the parameter file's supply.
+pub const DEADZONE_SHARE_OF_SUPPLY: f64 = 0.25;
+
 /// Reflected rotor inertia (both motors, at the wheel) the backlash candidate assumes,
 /// kg·m²: inside the gap the motor torque accelerates only this. A motor datasheet value in
 /// practice (rotor inertia × gear ratio²); the simulator's default.
@@ -290,6 +293,9 @@ pub struct Candidate {
     pub(crate) set: fn(&mut EffectParams, f64),
     pub(crate) get: fn(&EffectParams) -> f64,
     pub shape: &'static [Shape],
+    /// The value that means "as the nominal model has it": 0 (1 for a gain or a scale), or
+    /// the parameter file's back-EMF where the nominal model holds it.
+    pub none: f64,
     /// It acts on the motor's torque or its input (back-EMF, delay, lag, deadzone, supply),
     /// so on the backlash rotor's flight: the gap's observer sees it.
     pub drives_rotor: bool,
@@ -342,9 +348,10 @@ impl Candidate {
         self.kind.name()
     }
 
-    /// The parameter's value without the effect (0, or 1 for a gain or a scale).
+    /// The parameter's value without the effect (0, or 1 for a gain or a scale; the file's
+    /// back-EMF where the nominal model holds it): [`Candidate::none`].
     pub fn no_effect_value(&self) -> f64 {
-        (self.get)(&EffectParams::default())
+        self.none
     }
 
     /// The value sits on a bound of the physical range (within 0.1 % of the span).
@@ -367,7 +374,23 @@ pub fn library(p: &Params) -> Vec<Candidate> {
 fn library_all(p: &Params) -> Vec<Candidate> {
     let mut lib = unmodelled_candidates(p);
     lib.extend(parameter_file_candidates());
+    let nominal = nominal_effects(p, &EffectParams::default());
+    for c in &mut lib {
+        c.none = (c.get)(&nominal);
+    }
     lib
+}
+
+/// The nominal model's effects for parameter file `p` with the effects `known` before the
+/// log: those, and the file's back-EMF (count·Kt·Ke/R) where the file says the nominal
+/// model holds it ([`twip_model::params::MotorParams::model_back_emf`]) and no damping is
+/// known.
+pub fn nominal_effects(p: &Params, known: &EffectParams) -> EffectParams {
+    let mut e = *known;
+    if p.motor.model_back_emf && known.back_emf == 0.0 && known.viscous == 0.0 {
+        e.back_emf = p.back_emf_damping_nms();
+    }
+    e
 }
 
 /// The unmodelled effects' candidates (class UnmodelledEffect).
@@ -384,6 +407,7 @@ fn unmodelled_candidates(p: &Params) -> Vec<Candidate> {
             set: |e, v| e.back_emf = v,
             get: |e| e.back_emf,
             shape: &[],
+            none: 0.0,
             drives_rotor: true,
         },
         Candidate {
@@ -395,6 +419,7 @@ fn unmodelled_candidates(p: &Params) -> Vec<Candidate> {
             set: |e, v| e.viscous = v,
             get: |e| e.viscous,
             shape: &[],
+            none: 0.0,
             drives_rotor: false,
         },
         Candidate {
@@ -406,6 +431,7 @@ fn unmodelled_candidates(p: &Params) -> Vec<Candidate> {
             set: |e, v| e.coulomb = v,
             get: |e| e.coulomb,
             shape: &[],
+            none: 0.0,
             drives_rotor: false,
         },
         Candidate {
@@ -413,10 +439,13 @@ fn unmodelled_candidates(p: &Params) -> Vec<Candidate> {
             parameter: "width",
             unit: "V",
             lo: 0.0,
-            hi: 3.0,
+            // A quarter of the supply (3 V of the thesis's 12 V): a motor driver's deadzone
+            // is a fraction of a volt; a wider one is a gain or a damping in disguise.
+            hi: DEADZONE_SHARE_OF_SUPPLY * p.motor.supply_voltage_v,
             set: |e, v| e.deadzone = v,
             get: |e| e.deadzone,
             shape: &[],
+            none: 0.0,
             drives_rotor: true,
         },
         Candidate {
@@ -428,6 +457,7 @@ fn unmodelled_candidates(p: &Params) -> Vec<Candidate> {
             set: |e, v| e.delay = v,
             get: |e| e.delay,
             shape: &[],
+            none: 0.0,
             drives_rotor: true,
         },
         Candidate {
@@ -439,6 +469,7 @@ fn unmodelled_candidates(p: &Params) -> Vec<Candidate> {
             set: |e, v| e.lag = v,
             get: |e| e.lag,
             shape: &[],
+            none: 0.0,
             drives_rotor: true,
         },
         Candidate {
@@ -450,6 +481,7 @@ fn unmodelled_candidates(p: &Params) -> Vec<Candidate> {
             set: |e, v| e.backlash = v,
             get: |e| e.backlash,
             shape: &GEAR_SHAPE,
+            none: 0.0,
             drives_rotor: false,
         },
         Candidate {
@@ -461,6 +493,7 @@ fn unmodelled_candidates(p: &Params) -> Vec<Candidate> {
             set: |e, v| e.gyro_bias = v,
             get: |e| e.gyro_bias,
             shape: &[],
+            none: 0.0,
             drives_rotor: false,
         },
         Candidate {
@@ -472,6 +505,7 @@ fn unmodelled_candidates(p: &Params) -> Vec<Candidate> {
             set: |e, v| e.tilt_offset = v,
             get: |e| e.tilt_offset,
             shape: &[],
+            none: 0.0,
             drives_rotor: false,
         },
         Candidate {
@@ -483,6 +517,7 @@ fn unmodelled_candidates(p: &Params) -> Vec<Candidate> {
             set: |e, v| e.voltage_gain = v,
             get: |e| e.voltage_gain,
             shape: &[],
+            none: 0.0,
             drives_rotor: true,
         },
     ]
@@ -500,6 +535,7 @@ fn parameter_file_candidates() -> Vec<Candidate> {
             set: |e, v| e.body_mass_scale = v,
             get: |e| e.body_mass_scale,
             shape: &[],
+            none: 0.0,
             drives_rotor: false,
         },
         Candidate {
@@ -511,6 +547,7 @@ fn parameter_file_candidates() -> Vec<Candidate> {
             set: |e, v| e.com_distance_scale = v,
             get: |e| e.com_distance_scale,
             shape: &[],
+            none: 0.0,
             drives_rotor: false,
         },
         Candidate {
@@ -522,6 +559,7 @@ fn parameter_file_candidates() -> Vec<Candidate> {
             set: |e, v| e.accel_height_offset = v,
             get: |e| e.accel_height_offset,
             shape: &[],
+            none: 0.0,
             drives_rotor: false,
         },
         Candidate {
@@ -533,6 +571,7 @@ fn parameter_file_candidates() -> Vec<Candidate> {
             set: |e, v| e.gyro_scale = v,
             get: |e| e.gyro_scale,
             shape: &[],
+            none: 0.0,
             drives_rotor: false,
         },
     ]

@@ -33,6 +33,20 @@ impl DiagnoseError {
     }
 }
 
+impl DiagnoseError {
+    /// The same kind, its message preceded by `context` (what was done to the log first).
+    pub fn with_context(self, context: &str) -> DiagnoseError {
+        let m = |m: String| format!("{context}; then: {m}");
+        match self {
+            DiagnoseError::TimeBase(s) => DiagnoseError::TimeBase(m(s)),
+            DiagnoseError::Units(s) => DiagnoseError::Units(m(s)),
+            DiagnoseError::TooSlow(s) => DiagnoseError::TooSlow(m(s)),
+            DiagnoseError::TooShort(s) => DiagnoseError::TooShort(m(s)),
+            DiagnoseError::NothingToIdentify(s) => DiagnoseError::NothingToIdentify(m(s)),
+        }
+    }
+}
+
 impl fmt::Display for DiagnoseError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.write_str(self.message())

@@ -395,7 +395,7 @@ impl<'a> Fitter<'a> {
             // Held at `base`, the observer lacked this effect; one it sees (back-EMF damps the
             // rotor's flight, an input delay shifts it) and that explains something (1 % of
             // the cost) is fitted again around its value with the observer at that value.
-            let none = (c.get)(&EffectParams::default());
+            let none = c.no_effect_value();
             if base.backlash > 0.0
                 && c.drives_rotor
                 && (x - none).abs() > 1e-3 * (c.hi - c.lo)
@@ -507,7 +507,7 @@ impl<'a> Fitter<'a> {
 
 /// `e` without candidate `c`'s effect.
 pub(crate) fn unset(c: &Candidate, e: &mut EffectParams) {
-    (c.set)(e, (c.get)(&EffectParams::default()));
+    (c.set)(e, c.no_effect_value());
 }
 
 #[cfg(test)]

@@ -33,12 +33,14 @@
 //! tests, intervals, where the gap lies, verdict) → [`report`].
 
 pub mod assess;
+pub mod carry;
 pub mod disturbance;
 pub mod drive;
 pub mod effects;
 pub mod error;
 pub mod fit;
 pub mod gear;
+pub mod physical;
 pub mod plausible;
 pub mod predictor;
 pub mod prepared;
@@ -48,6 +50,7 @@ pub mod rigid;
 pub mod select;
 pub mod significance;
 pub mod split;
+pub mod usable;
 
 pub use error::DiagnoseError;
 
@@ -81,8 +84,9 @@ pub struct Options {
     pub horizon_s: f64,
     /// Length of the alternating identification / held-out blocks, s.
     pub block_s: f64,
-    /// Window starts every this many samples while fitting.
-    pub stride: usize,
+    /// Window starts this often while fitting, s (50 samples at 1 kHz; see
+    /// [`Options::stride`]).
+    pub stride_s: f64,
     /// Stop after accepting this many effects.
     pub max_effects: usize,
     /// Keep the windows that overlap a disturbance in the fit and the tests (they are still
@@ -91,6 +95,12 @@ pub struct Options {
     /// Effects known before this log (a drive diagnosis found them, `--drive`): part of the
     /// nominal model, no longer candidates. Default: none.
     pub known: EffectParams,
+    /// A tilt past this is a fall, rad: the log is cut where it began ([`usable::cut_fall`]).
+    /// The controller's default cut-off.
+    pub fall_cutoff_rad: f64,
+    /// Fit the parameter file's physical values first when the nominal model is far off
+    /// ([`physical`]). Default: yes.
+    pub fit_physical: bool,
 }
 
 impl Default for Options {
@@ -98,11 +108,20 @@ impl Default for Options {
         Options {
             horizon_s: 0.25,
             block_s: 1.0,
-            stride: 50,
+            stride_s: 0.05,
             max_effects: 3,
             keep_disturbances: false,
             known: EffectParams::default(),
+            fall_cutoff_rad: 0.6,
+            fit_physical: true,
         }
+    }
+}
+
+impl Options {
+    /// Window starts every this many samples at step `dt`: [`Options::stride_s`], at least 1.
+    pub fn stride(&self, dt: f64) -> usize {
+        ((self.stride_s / dt).round() as usize).max(1)
     }
 }
 
@@ -114,22 +133,108 @@ pub fn diagnose(
     o: &Options,
     progress: &mut dyn FnMut(usize, usize, &str),
 ) -> Result<Report, DiagnoseError> {
-    // Units and rate first: a slip there would be fitted as an effect.
-    let unit_warnings = plausible::check(log, params, o)?;
+    // Stamps on the period's grid, missing rows filled.
+    let (regular, time_base) = usable::regular(log);
+    // Units and rate first, on the whole log (a tilt in degrees passes a fall's cut-off at
+    // once): a slip there would be fitted as an effect.
+    let mut unit_warnings = plausible::check(&regular, params, o)?;
+    // A fall is no gap: the log ends where it began (and the warnings are of what is left:
+    // the fall's saturated commands are cut with it).
+    let (log, fall) = usable::cut_fall(&regular, o.fall_cutoff_rad);
+    let log = &*log;
+    if fall.is_some()
+        && let Ok(w) = plausible::check(log, params, o)
+    {
+        unit_warnings = w;
+    }
+    let with_fall = |e: DiagnoseError| match &fall {
+        Some(f) => e.with_context(&f.describe()),
+        None => e,
+    };
+    let mut report =
+        diagnose_as_given(log, params, o, unit_warnings.clone(), progress).map_err(with_fall)?;
+    report.fall = fall.clone();
+    report.time_base = time_base.clone();
+    let floor = report.noise_floor_total;
+    if !(o.fit_physical && report.gap_before_corrected.total > physical::GROSS_GAP_RATIO * floor) {
+        return Ok(report);
+    }
+    // A gross parameter-file error named first: the file's physical values fitted, and the
+    // diagnosis again from them, kept when its final model is materially better (a tenth
+    // of what the file's leaves above the noise floor): an unmodelled effect the file's
+    // diagnosis found is then no parameter-file error.
+    let (fitted, values) = physical_values(log, params, o)?;
+    if values.is_empty() {
+        // No value the held-out blocks ask to change: the file's diagnosis stands.
+        return Ok(report);
+    }
+    let mut again = diagnose_as_given(log, &fitted, o, unit_warnings, progress)?;
+    again.fall = fall;
+    again.time_base = time_base;
+    let excess = (report.gap_after_corrected.total - floor).max(0.0);
+    let accepted =
+        again.gap_after_corrected.total < report.gap_after_corrected.total - 0.1 * excess;
+    let gaps = [
+        report.gap_before_corrected.total,
+        again.gap_before_corrected.total,
+        report.gap_after_corrected.total,
+        again.gap_after_corrected.total,
+    ];
+    let mut out = if accepted { again } else { report };
+    out.physical = values;
+    out.physical_accepted = accepted;
+    out.physical_gaps = gaps.to_vec();
+    Ok(out)
+}
+
+/// The parameter file's physical values fitted to the log ([`physical`]).
+fn physical_values(
+    log: &RunLog,
+    params: &Params,
+    o: &Options,
+) -> Result<(Params, Vec<physical::PhysicalValue>), DiagnoseError> {
+    let mut d = Prepared::new(log, params);
+    if o.keep_disturbances {
+        d.keep_disturbances();
+    }
+    let horizon = ((o.horizon_s / d.dt).round() as usize).max(2);
+    let sp = split::split(&d, o, horizon, o.stride(d.dt));
+    let fit = physical::PhysicalFit {
+        d: &d,
+        params,
+        known: &o.known,
+        horizon,
+        weights: [0, 1, 2].map(|i| 1.0 / d.noise[i].powi(2).max(1e-18)),
+        id: &sp.id,
+        heldout_blocks: &sp.heldout_blocks,
+        block_len: sp.block_len,
+    };
+    Ok(fit.fit())
+}
+
+/// The diagnosis against the parameter file as it is.
+fn diagnose_as_given(
+    log: &RunLog,
+    params: &Params,
+    o: &Options,
+    mut unit_warnings: Vec<String>,
+    progress: &mut dyn FnMut(usize, usize, &str),
+) -> Result<Report, DiagnoseError> {
     let mut d = Prepared::new(log, params);
     if o.keep_disturbances {
         d.keep_disturbances();
     }
     let pred = Predictor::new(&d, params);
     let horizon = ((o.horizon_s / d.dt).round() as usize).max(2);
-    let sp = split::split(&d, o, horizon, o.stride);
+    let sp = split::split(&d, o, horizon, o.stride(d.dt));
     pred.set_blocks(sp.block_len, sp.block_len.saturating_sub(horizon));
     if sp.id.len() < 20 || sp.heldout_blocks.len() < 3 {
         return Err(DiagnoseError::TooShort(split::too_short(&d, o, &sp)));
     }
     check_signals(&d)?;
-    // The nominal model: the parameter file's, with the effects known from elsewhere.
-    let nominal = o.known;
+    // The nominal model: the parameter file's (with its back-EMF where it says so), with the
+    // effects known from elsewhere.
+    let nominal = effects::nominal_effects(params, &o.known);
 
     // Noise floor: each signal's measurement noise, model-free (second differences), as
     // NRMSE. The weights of the fit's cost are its inverse variances.
@@ -139,18 +244,10 @@ pub fn diagnose(
     let projection = projection::InitProjection::new(params, &d, horizon, weights, X0_STD);
     let (before_sums, _) = split::heldout_sums(&pred, &nominal, &sp, horizon);
     let gap_before = Gap::of(&before_sums, &d.std);
-    // A known effect is no candidate; a known damping takes both dampings out (they are the
-    // same regressor).
-    let known_damping = o.known.back_emf != 0.0 || o.known.viscous != 0.0;
-    let lib: Vec<_> = library(params)
-        .into_iter()
-        .filter(|c| {
-            (c.get)(&o.known) == c.no_effect_value() && !(known_damping && c.kind.is_damping())
-        })
-        .collect();
+    let lib = candidates(params, &nominal, &o.known);
     let fitter = fit::Fitter::new(&pred, &projection, &lib, &sp.id);
     let mut stepwise =
-        select::Stepwise::new(fitter, &pred, &lib, &sp, floor, o.max_effects, o.known);
+        select::Stepwise::new(fitter, &pred, &lib, &sp, floor, o.max_effects, nominal);
     let sel = stepwise.run(params, progress);
     let accepted = sel.accepted;
     let (after_sums, _) = split::heldout_sums(&pred, &accepted, &sp, horizon);
@@ -204,7 +301,15 @@ pub fn diagnose(
         .filter(|e| e.accepted && e.class == effects::Class::ParameterFile)
         .filter_map(|e| report::FileCorrection::of(e, params))
         .collect();
+    unit_warnings.extend(clipped_note(&d, log, params));
     Ok(Report {
+        fall: None,
+        physical: vec![],
+        physical_accepted: false,
+        physical_gaps: vec![],
+        carried_over: None,
+        time_base: None,
+        supply_v: params.motor.supply_voltage_v,
         rows_used: d.len(),
         rows_dropped: log.dropped.len(),
         dropped: log.dropped.iter().take(20).map(|x| x.to_string()).collect(),
@@ -233,7 +338,7 @@ pub fn diagnose(
         parameter_file,
         known: effects::library(params)
             .iter()
-            .filter(|c| (c.get)(&o.known) != c.no_effect_value())
+            .filter(|c| (c.get)(&o.known) != (c.get)(&EffectParams::default()))
             .map(|c| {
                 (
                     c.name().to_string(),
@@ -251,6 +356,38 @@ pub fn diagnose(
         residuals,
         residuals_nominal,
         notes: notes(unit_warnings, params, &lib),
+    })
+}
+
+/// The candidates: the library less the effects known before the log; a known damping takes
+/// both dampings out (they are the same regressor).
+fn candidates(
+    params: &Params,
+    nominal: &EffectParams,
+    known: &EffectParams,
+) -> Vec<effects::Candidate> {
+    let known_damping = known.back_emf != 0.0 || known.viscous != 0.0;
+    library(params)
+        .into_iter()
+        .filter(|c| {
+            (c.get)(nominal) == c.no_effect_value() && !(known_damping && c.kind.is_damping())
+        })
+        .collect()
+}
+
+/// The note on commands beyond the supply, clipped in the prediction.
+fn clipped_note(d: &Prepared, log: &RunLog, params: &Params) -> Option<String> {
+    (d.clipped_rows > 0).then(|| {
+        format!(
+            "{} rows ({:.1} %) command more than the supply ({}); the prediction clips them there, as the motor driver does",
+            d.clipped_rows,
+            100.0 * d.clipped_rows as f64 / d.len() as f64,
+            if log.has_battery_voltage {
+                "the row's battery_voltage".to_string()
+            } else {
+                format!("motor.supply_voltage_v = {} V", params.motor.supply_voltage_v)
+            }
+        )
     })
 }
 
@@ -411,6 +548,64 @@ mod tests {
         let c_right = proj.cost(&pred, &EffectParams::default(), &starts);
         let c_bad = proj.cost(&pred, &wrong, &starts);
         assert!(c_bad > 2.0 * c_right, "projected cost {c_bad} vs {c_right}");
+    }
+
+    /// A parameter file whose torque constant is 3× the robot's (one written at the wrong
+    /// shaft) is named first: the physical stage finds the robot's within a few per cent,
+    /// and no effect stands in for it.
+    #[test]
+    fn a_torque_constant_that_is_off_is_named_first() {
+        let log = nominal_log(12.0);
+        let mut wrong = Params::thesis();
+        wrong.motor.torque_constant_nm_a *= 3.0;
+        let r = diagnose(&log, &wrong, &Options::default(), &mut |_, _, _| {}).unwrap();
+        assert!(r.physical_accepted, "{}", markdown(&r));
+        let kt = r
+            .physical
+            .iter()
+            .find(|v| v.key == "motor.torque_constant_nm_a")
+            .expect("the torque constant");
+        let truth = Params::thesis().motor.torque_constant_nm_a;
+        assert!(
+            (kt.fitted / truth - 1.0).abs() < 0.05 && kt.identifiable,
+            "{kt:?}"
+        );
+        assert!(
+            kt.ci95[0] <= truth * 1.05 && kt.ci95[1] >= truth * 0.95,
+            "{kt:?}"
+        );
+        assert!(
+            !r.accepted
+                .iter()
+                .any(|e| e == "deadzone" || e == "voltage_gain"),
+            "{}",
+            markdown(&r)
+        );
+        // The right file: no physical stage.
+        let right = diagnose(
+            &log,
+            &Params::thesis(),
+            &Options::default(),
+            &mut |_, _, _| {},
+        );
+        assert!(right.unwrap().physical.is_empty());
+    }
+
+    /// A tilt in degrees passes the fall's cut-off at once: the units are checked on the whole
+    /// log first, so it is refused as degrees, not cut to one row.
+    #[test]
+    fn a_tilt_in_degrees_is_a_unit_slip_not_a_fall() {
+        let mut log = nominal_log(8.0);
+        for r in &mut log.rows {
+            r.tilt = r.tilt.to_degrees() + 2.0;
+        }
+        let e = diagnose(
+            &log,
+            &Params::thesis(),
+            &Options::default(),
+            &mut |_, _, _| {},
+        );
+        assert!(matches!(e, Err(DiagnoseError::Units(_))), "{e:?}");
     }
 
     #[test]

@@ -7,7 +7,7 @@
 //! A refusal names the column, what it holds, and the likely unit slip; a warning (the log is
 //! diagnosed) names what looks odd but can be real.
 
-use crate::prepared::INIT_HALF_WIDTH;
+use crate::prepared::init_half_width;
 use crate::{DiagnoseError, Options};
 use twip_model::Params;
 use twip_model::runlog::RunLog;
@@ -181,7 +181,15 @@ pub fn check(log: &RunLog, params: &Params, o: &Options) -> Result<Vec<String>, 
         )
     };
     let v_max = log.rows.iter().map(|r| r.voltage.abs()).fold(0.0, f64::max);
-    if v_max > 3.0 * limit {
+    // Units are off when the log commands far beyond the supply in more than a moment of it
+    // (a saturated controller's few rows are clipped in the prediction, as the driver clips
+    // them).
+    let far = log
+        .rows
+        .iter()
+        .filter(|r| r.voltage.abs() > 3.0 * limit)
+        .count();
+    if far * 100 > log.rows.len() {
         refused.push(format!(
             "column `voltage`: it reaches {v_max:.1}, beyond {limit_what}; in millivolts, or a PWM duty? (twip reads the volts across each motor)"
         ));
@@ -199,6 +207,11 @@ pub fn check(log: &RunLog, params: &Params, o: &Options) -> Result<Vec<String>, 
     Ok(warnings)
 }
 
+/// The slowest log the balancing diagnosis reads, Hz: its 0.25 s horizon then holds 12 rows
+/// and each window's initial-state fits ±8 (0.16 s); a real robot's loop logs at 50–100 Hz
+/// (the Balboa 32U4 at 100 Hz, the REGBOT at 67 Hz).
+pub const MIN_RATE_HZ: f64 = 50.0;
+
 /// The fastest rate [`too_slow`] suggests, Hz.
 pub const MAX_SEARCHED_RATE_HZ: f64 = 20_000.0;
 
@@ -206,15 +219,16 @@ pub const MAX_SEARCHED_RATE_HZ: f64 = 20_000.0;
 /// `n` rows at step `dt` gives, as the split makes them.
 pub fn clean_window_counts(n: usize, dt: f64, o: &Options) -> (usize, usize) {
     let horizon = ((o.horizon_s / dt).round() as usize).max(2);
-    let block_len = ((o.block_s / dt).round() as usize).max(horizon + 2 * INIT_HALF_WIDTH + 1);
+    let half = init_half_width(dt);
+    let block_len = ((o.block_s / dt).round() as usize).max(horizon + 2 * half + 1);
     let (mut id, mut held) = (0, 0);
     let mut from = 0;
     let mut b = 0;
     while from < n {
         let to = (from + block_len).min(n);
         let starts = (from..to)
-            .step_by(o.stride.max(1))
-            .filter(|&i| i >= INIT_HALF_WIDTH && i + horizon < n && i + horizon <= to)
+            .step_by(o.stride(dt))
+            .filter(|&i| i >= half && i + horizon < n && i + horizon <= to)
             .count();
         if b % 2 == 0 {
             id += starts;
@@ -239,12 +253,20 @@ pub fn too_slow(n: usize, dt: f64, o: &Options) -> Option<DiagnoseError> {
         let (id, held) = clean_window_counts(n, dt, o);
         id >= 20 && held >= 3
     };
+    let span_s = n as f64 * dt;
+    let rate = 1.0 / dt;
+    if rate < MIN_RATE_HZ * (1.0 - 1e-9) {
+        return Some(DiagnoseError::TooSlow(format!(
+            "at {rate:.1} Hz (a row every {:.1} ms) the log is too slow: the balancing diagnosis reads logs at {MIN_RATE_HZ:.0} Hz or more (its {:.2} s prediction horizon would hold {} rows). To diagnose it: log at {MIN_RATE_HZ:.0} Hz or more",
+            dt * 1e3,
+            o.horizon_s,
+            (o.horizon_s / dt).round()
+        )));
+    }
     if enough(n, dt) {
         return None;
     }
     let (id, held) = clean_window_counts(n, dt, o);
-    let span_s = n as f64 * dt;
-    let rate = 1.0 / dt;
     // The same span at a higher rate (none helps a span under the six blocks the split
     // needs; and no faster than a loop of [`MAX_SEARCHED_RATE_HZ`]), and the same rate for
     // longer.
@@ -261,7 +283,8 @@ pub fn too_slow(n: usize, dt: f64, o: &Options) -> Option<DiagnoseError> {
         .find(|&m| enough(m, dt))
         .map(|m| m as f64 * dt);
     let horizon = ((o.horizon_s / dt).round() as usize).max(2);
-    let window_s = (horizon + 2 * INIT_HALF_WIDTH) as f64 * dt;
+    let half = init_half_width(dt);
+    let window_s = (horizon + 2 * half) as f64 * dt;
     let mut what = vec![];
     if let Some(r) = rate_needed {
         what.push(format!("log at {:.0} Hz or more", r.ceil()));
@@ -279,10 +302,10 @@ pub fn too_slow(n: usize, dt: f64, o: &Options) -> Option<DiagnoseError> {
         String::new()
     };
     let message = format!(
-        "{short}at {rate:.1} Hz (a row every {:.1} ms) a prediction window takes {window_s:.2} s ({horizon} rows of the {:.2} s horizon plus 2 × {INIT_HALF_WIDTH} rows of initial-state fits), one starting every {} rows: the log's {span_s:.1} s make {id} identification windows and {held} held-out blocks, where at least 20 and 3 are needed. {}",
+        "{short}at {rate:.1} Hz (a row every {:.1} ms) a prediction window takes {window_s:.2} s ({horizon} rows of the {:.2} s horizon plus 2 × {half} rows of initial-state fits), one starting every {} rows: the log's {span_s:.1} s make {id} identification windows and {held} held-out blocks, where at least 20 and 3 are needed. {}",
         dt * 1e3,
         o.horizon_s,
-        o.stride,
+        o.stride(dt),
         if what.is_empty() {
             "The diagnosis of balancing logs needs a faster loop's log".to_string()
         } else {
@@ -353,7 +376,7 @@ mod tests {
             r.encoder_angle = (r.encoder_angle * 1000.0 / std::f64::consts::TAU).round();
         }
         assert!(matches!(kind(&counts), DiagnoseError::Units(_)));
-        assert!(matches!(kind(&log(100.0, 20.0)), DiagnoseError::TooSlow(_)));
+        assert!(matches!(kind(&log(40.0, 20.0)), DiagnoseError::TooSlow(_)));
         let short = kind(&log(1000.0, 5.0));
         assert!(matches!(short, DiagnoseError::TooShort(_)), "{short:?}");
         assert_eq!(String::from(short.clone()), short.to_string());
@@ -444,27 +467,18 @@ mod tests {
         assert!(e.contains("faster than 300 rad/s"), "{e}");
     }
 
-    /// A 20 s log at 100 Hz is refused for its rate, with what would do, not as "too short …
-    /// at least 6 s".
+    /// A log under 50 Hz is refused for its rate, with what would do; 50 and 100 Hz logs are
+    /// read (windows, fits and blocks follow the log's rate).
     #[test]
     fn a_slow_log_is_refused_for_its_rate_with_what_would_do() {
-        let e = check_log(&log(100.0, 20.0)).unwrap_err();
+        let e = check_log(&log(40.0, 20.0)).unwrap_err();
         assert!(
-            e.contains("at 100.0 Hz (a row every 10.0 ms)")
-                && e.contains("identification windows")
-                && e.contains("Hz or more")
-                && e.contains("s at 100 Hz"),
+            e.contains("at 40.0 Hz (a row every 25.0 ms)") && e.contains("log at 50 Hz or more"),
             "{e}"
         );
-        // What it names is enough, and a bit less is not.
-        let rate: f64 = e
-            .split("log at ")
-            .nth(1)
-            .and_then(|s| s.split(" Hz or more").next())
-            .and_then(|s| s.parse().ok())
-            .unwrap();
-        assert!(check_log(&log(rate, 20.0)).is_ok(), "{rate} Hz");
-        assert!(check_log(&log(rate * 0.8, 20.0)).is_err(), "{rate} Hz");
+        for rate in [50.0, 66.7, 100.0, 1000.0] {
+            assert!(check_log(&log(rate, 20.0)).is_ok(), "{rate} Hz");
+        }
         assert!(check_log(&log(1000.0, 6.5)).is_ok());
     }
 
@@ -483,31 +497,29 @@ mod tests {
         assert!(started.elapsed() < std::time::Duration::from_secs(5));
     }
 
-    /// The documentation's table of the rate a log needs (docs/diagnosis.md): at the rate it
-    /// names a clean log is diagnosed, 5 % below it not.
+    /// The documentation's rule (docs/diagnosis.md): from 50 Hz up, a clean log of 6 s or
+    /// more is diagnosed, one of 5 s not, whatever its rate.
     #[test]
     fn the_documented_minimum_rates_hold() {
         let o = Options::default();
-        for (span, rate) in [
-            (6.0, 400.0),
-            (10.0, 270.0),
-            (20.0, 133.0),
-            (30.0, 66.0),
-            (60.0, 30.0),
-        ] {
-            // At the rate and every faster one (the windows' rounding makes the bound jagged
-            // right at it: 10 s at 266 Hz fails, 265.5 Hz passes).
-            for r in (0..50).map(|k| rate * (1.0 + 0.02 * k as f64)) {
+        for rate in [50.0, 66.7, 100.0, 200.0, 500.0, 1000.0, 2000.0] {
+            for span in [6.0, 10.0, 60.0] {
                 assert!(
-                    too_slow((span * r) as usize, 1.0 / r, &o).is_none(),
-                    "{span} s at {r} Hz"
+                    too_slow((span * rate) as usize, 1.0 / rate, &o).is_none(),
+                    "{span} s at {rate} Hz"
                 );
             }
-            let slower = 0.95 * rate;
             assert!(
-                too_slow((span * slower) as usize, 1.0 / slower, &o).is_some(),
-                "{span} s at {slower} Hz"
+                matches!(
+                    too_slow((5.0 * rate) as usize, 1.0 / rate, &o),
+                    Some(DiagnoseError::TooShort(_))
+                ),
+                "5 s at {rate} Hz"
             );
         }
+        assert!(matches!(
+            too_slow(2000, 1.0 / 45.0, &o),
+            Some(DiagnoseError::TooSlow(_))
+        ));
     }
 }

@@ -6,13 +6,29 @@ use crate::effects::EffectParams;
 use twip_model::Params;
 use twip_model::runlog::RunLog;
 
-/// Half-width of the local regressions that initialise each window, samples.
-pub const INIT_HALF_WIDTH: usize = 40;
+/// Half-width of the local regressions that initialise each window, s: 40 samples at the
+/// 1 kHz the diagnosis was built on.
+pub const INIT_HALF_WIDTH_S: f64 = 0.04;
+
+/// The same in samples at step `dt`: [`INIT_HALF_WIDTH_S`], at least 8 samples (a local
+/// quadratic fit of a signal printed with two decimals needs that many to average its steps)
+/// and at most 40 (a faster log's fits stay as many samples wide, shorter in time).
+pub fn init_half_width(dt: f64) -> usize {
+    if !(dt.is_finite() && dt > 0.0) {
+        return 40;
+    }
+    ((INIT_HALF_WIDTH_S / dt).round() as usize).clamp(8, 40)
+}
 
 /// A log prepared for prediction.
 #[derive(Debug, Clone)]
 pub struct Prepared {
     pub dt: f64,
+    /// The initial-state fits' half-width at this log's rate, samples
+    /// ([`init_half_width`]).
+    pub half_width: usize,
+    /// Rows whose command was beyond the supply, clipped in [`Prepared::v`].
+    pub clipped_rows: usize,
     pub t: Vec<f64>,
     pub v: Vec<f64>,
     /// Measurements [θ2, θ2', θ1 − θ2] per sample.
@@ -152,9 +168,10 @@ fn initial_states(
     let theta2: Vec<f64> = fwd.iter().zip(&bwd).map(|(a, b)| 0.5 * (a + b)).collect();
     let phi1: Vec<f64> = y.iter().zip(&theta2).map(|(r, th)| r[2] + th).collect();
     let mut x0 = vec![[0.0; 4]; n];
+    let half = init_half_width(dt);
     for k in 0..n {
-        let lo = k.saturating_sub(INIT_HALF_WIDTH).max(seg_start[k]);
-        let hi = (k + INIT_HALF_WIDTH + 1).min(seg_end[k]);
+        let lo = k.saturating_sub(half).max(seg_start[k]);
+        let hi = (k + half + 1).min(seg_end[k]);
         let (p1, w1) = local_fit(&t[lo..hi], &phi1[lo..hi], t[k]);
         x0[k] = [p1, w1, theta2[k], y[k][1]];
     }
@@ -190,7 +207,21 @@ impl Prepared {
             .iter()
             .map(|r| [r.tilt, r.tilt_rate, r.encoder_angle])
             .collect();
-        let v: Vec<f64> = log.rows.iter().map(|r| r.voltage).collect();
+        // Clipped at the supply, as the motor driver clips it: the row's battery where the log
+        // has one, else the parameter file's.
+        let supply = params.motor.supply_voltage_v;
+        let mut clipped_rows = 0;
+        let v: Vec<f64> = log
+            .rows
+            .iter()
+            .map(|r| {
+                let limit = r.battery_voltage.filter(|b| *b > 0.0).unwrap_or(supply);
+                if r.voltage.abs() > limit {
+                    clipped_rows += 1;
+                }
+                r.voltage.clamp(-limit, limit)
+            })
+            .collect();
         let x0 = initial_states(&t, &y, &seg_start, &seg_end, dt, params);
         // The parts of x0 a gyro scale and an accelerometer height change (x0 is linear in
         // the gyro's reading and, through the reference, in the height): x0 less its gyro part,
@@ -260,6 +291,8 @@ impl Prepared {
             }
         }
         Prepared {
+            clipped_rows,
+            half_width: init_half_width(dt),
             dt,
             t,
             v,
@@ -337,10 +370,10 @@ pub fn window_starts(
     (from..to.min(d.len()))
         .step_by(stride.max(1))
         .filter(|&i| {
-            i >= d.seg_start[i] + INIT_HALF_WIDTH
+            i >= d.seg_start[i] + d.half_width
                 && i + horizon < d.seg_end[i]
                 && i + horizon <= to
-                && d.undisturbed(i - INIT_HALF_WIDTH, i + horizon + 1)
+                && d.undisturbed(i - d.half_width, i + horizon + 1)
         })
         .collect()
 }

@@ -152,6 +152,31 @@ pub struct Band {
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Report {
+    /// The fall the log ended in, cut off before the diagnosis ([`crate::usable`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fall: Option<crate::usable::Fall>,
+    /// The parameter file's physical values fitted first, when the nominal model was far off
+    /// ([`crate::physical`]); empty otherwise.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub physical: Vec<crate::physical::PhysicalValue>,
+    /// The diagnosis is of the file with those values (its final model was materially
+    /// better than the file's own).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub physical_accepted: bool,
+    /// Corrected held-out NRMSE: the file's nominal, the fitted file's nominal, the file's
+    /// final model, the fitted file's final model.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub physical_gaps: Vec<f64>,
+    /// How the log's time stamps were read: jitter put on the grid, missing rows filled
+    /// ([`crate::usable::regular`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub time_base: Option<crate::usable::TimeBase>,
+    /// Another run's model on this log (`--given`): (its report's path, what it does).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub carried_over: Option<(String, CarriedOver)>,
+    /// The parameter file's supply, V (what a deadzone is judged against).
+    #[serde(default, skip_serializing)]
+    pub supply_v: f64,
     pub rows_used: usize,
     pub rows_dropped: usize,
     pub dropped: Vec<String>,
@@ -204,6 +229,39 @@ pub struct Report {
     pub notes: Vec<String>,
 }
 
+/// Cross-run validation ([`crate::carry`]): what another run's model does on this log's held-out blocks.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CarriedOver {
+    /// What was carried: `key = value` of the physical values, `effect.parameter = value` of
+    /// the accepted effects and corrections.
+    pub carried: Vec<String>,
+    /// Corrected held-out NRMSE of this log: the parameter file's nominal model, the other
+    /// run's model, and the noise floor.
+    pub gap_nominal: f64,
+    pub gap_given: f64,
+    pub noise_floor: f64,
+    /// The share of this log's gap above the noise floor the other run's model removes
+    /// (negative: it makes this log worse).
+    pub removed: f64,
+}
+
+impl CarriedOver {
+    pub fn describe(&self, from: &str) -> String {
+        format!(
+            "the model of {from} ({}) on this log's held-out blocks: corrected NRMSE {:.4} against the parameter file's {:.4} (noise floor {:.4}): it removes {:.0} % of this log's gap above the noise floor",
+            if self.carried.is_empty() {
+                "nothing accepted".to_string()
+            } else {
+                self.carried.join(", ")
+            },
+            self.gap_given,
+            self.gap_nominal,
+            self.noise_floor,
+            100.0 * self.removed
+        )
+    }
+}
+
 /// Is what remains noise? Residual: the tilt-rate prediction error halfway through the
 /// horizon after the window's initial-state correction, one per window, a window every
 /// fifth of a horizon. A model that has captured the dynamics leaves measurement noise:
@@ -247,6 +305,16 @@ pub fn markdown(r: &Report) -> String {
         r.horizon_s * 1e3,
         r.split
     ));
+    if let Some(b) = &r.time_base {
+        s.push_str(&format!("**Time base**: {}.\n\n", b.describe(r.dt_s)));
+    }
+    if let Some(f) = &r.fall {
+        s.push_str(&format!("**Fall**: {}.\n\n", f.describe()));
+    }
+    s.push_str(&physical_section(r));
+    if let Some((from, c)) = &r.carried_over {
+        s.push_str(&format!("**Carried over**: {}.\n\n", c.describe(from)));
+    }
     if !r.known.is_empty() {
         s.push_str(&format!(
             "Known before this log (the drive report's effects, in the nominal model and not candidates): {}.\n\n",
@@ -332,6 +400,37 @@ pub fn markdown(r: &Report) -> String {
     s
 }
 
+/// The parameter file's physical values fitted first, when they were.
+fn physical_section(r: &Report) -> String {
+    let mut s = String::new();
+    if r.physical.is_empty() {
+        return s;
+    }
+    let g = |k: usize| r.physical_gaps.get(k).copied().unwrap_or(f64::NAN);
+    s.push_str(&format!(
+        "**The parameter file is far off** (the nominal model's corrected held-out NRMSE {:.4} is over {:.0}× the noise floor {:.4}): its physical values, fitted first (those the held-out blocks ask to change), make it {:.4}; with the effects below, {:.4} against {:.4} from the file as written. {}\n\n",
+        g(0),
+        crate::physical::GROSS_GAP_RATIO,
+        r.noise_floor_total,
+        g(1),
+        g(3),
+        g(2),
+        if r.physical_accepted {
+            "The diagnosis below is of the file with these values."
+        } else {
+            "Not kept (no material gain over the file's own diagnosis): the diagnosis below is of the file as written."
+        }
+    ));
+    for line in crate::physical::describe(&r.physical) {
+        s.push_str(&format!("- {line}\n"));
+    }
+    s.push('\n');
+    s
+}
+
+/// A deadzone accepted beyond this share of the supply is named implausible.
+pub const IMPLAUSIBLE_DEADZONE_SHARE: f64 = 0.1;
+
 /// The table of every candidate: rank, acceptance, value, interval, gain, significance.
 fn effects_table(r: &Report) -> String {
     let mut s = String::new();
@@ -365,6 +464,28 @@ fn effects_table(r: &Report) -> String {
             e.heldout_gain,
             if e.significant { "yes" } else { "no" },
             if e.at_bound { " (at its bound)" } else { "" }
+        ));
+    }
+    for e in r
+        .effects
+        .iter()
+        .filter(|e| e.accepted && e.name == "deadzone")
+    {
+        let v = e.parameters.get(&e.parameter).copied().unwrap_or(0.0);
+        let supply = r.supply_v;
+        if supply > 0.0 && v > IMPLAUSIBLE_DEADZONE_SHARE * supply {
+            s.push_str(&format!(
+                "\n**Implausible**: a deadzone of {v:.2} V is {:.0} % of the {supply:.1} V supply, where a motor driver's is a fraction of a volt: at this robot's wheel speeds a torque constant that is off, back-EMF or the gearbox's friction reads like one. Check the parameter file's motor constants first (a stall test gives Kt and R, a free-running test Ke).\n",
+                100.0 * v / supply
+            ));
+        }
+    }
+    for e in r.effects.iter().filter(|e| e.accepted && e.at_bound) {
+        let v = e.parameters.get(&e.parameter).copied().unwrap_or(f64::NAN);
+        s.push_str(&format!(
+            "\n**At a bound**: `{}` = {v:.5} {} sits at an end of the range searched: the log asks for more than that effect can physically be, so it most likely stands in for something the model lacks (or the parameter file is off); its interval is no measurement of it.\n",
+            e.name,
+            e.units.get(&e.parameter).map(String::as_str).unwrap_or(""),
         ));
     }
     s
@@ -449,12 +570,26 @@ pub fn known_params(r: &Report, p: &Params) -> EffectParams {
             (c.set)(&mut e, *v);
         }
     }
-    e
+    crate::effects::nominal_effects(p, &e)
+}
+
+impl Report {
+    /// The parameter file `p` its effects were fitted against: with the physical values put
+    /// in where the diagnosis kept them ([`crate::physical`]), else `p`.
+    pub fn fitted_params(&self, p: &Params) -> Params {
+        if self.physical_accepted {
+            crate::physical::applied(&self.physical, p)
+        } else {
+            p.clone()
+        }
+    }
 }
 
 /// Recomputes the series of the figures for a diagnosed log.
 pub fn plot_data(log: &RunLog, params: &Params, o: &Options, r: &Report) -> PlotData {
-    let mut d = Prepared::new(log, params);
+    let params = &r.fitted_params(params);
+    let (log, _, _) = crate::usable::usable(log, o.fall_cutoff_rad);
+    let mut d = Prepared::new(&log, params);
     if o.keep_disturbances {
         d.keep_disturbances();
     }

@@ -332,7 +332,7 @@ impl<'a> Stepwise<'a> {
             // cogging.)
             let accept = self.significant(&sel.current, h0) && !c0.at_bound((c0.get)(e0)) && {
                 let ci = crate::assess::confidence(self.fitter.proj, self.pred, self.split, c0, e0);
-                let none = (c0.get)(&EffectParams::default());
+                let none = c0.no_effect_value();
                 !(ci[0] <= none && none <= ci[1])
             };
             for (k, (c, e, h)) in tried.iter().enumerate() {
@@ -341,7 +341,7 @@ impl<'a> Stepwise<'a> {
                     ever_significant.insert(c.kind);
                     significant_value.entry(c.kind).or_insert((c.get)(e));
                 }
-                let none = (c.get)(&EffectParams::default());
+                let none = c.no_effect_value();
                 if ((c.get)(e) - none).abs() < 1e-3 * (c.hi - c.lo) && sel.current.0 - h.0 <= 0.0 {
                     dead.insert(c.kind);
                 }

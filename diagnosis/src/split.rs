@@ -4,7 +4,7 @@
 use crate::Options;
 use crate::effects::EffectParams;
 use crate::predictor::Predictor;
-use crate::prepared::{INIT_HALF_WIDTH, Prepared, window_starts};
+use crate::prepared::{Prepared, window_starts};
 use crate::rigid::ErrorSums;
 
 /// The window starts that identify, those held out (per block), and the block length.
@@ -16,7 +16,7 @@ pub(crate) struct Split {
 }
 
 pub(crate) fn split(d: &Prepared, o: &Options, horizon: usize, stride: usize) -> Split {
-    let block_len = ((o.block_s / d.dt).round() as usize).max(horizon + 2 * INIT_HALF_WIDTH + 1);
+    let block_len = ((o.block_s / d.dt).round() as usize).max(horizon + 2 * d.half_width + 1);
     let mut id: Vec<Vec<usize>> = vec![];
     let mut held = vec![];
     let mut b = 0;
@@ -137,7 +137,7 @@ pub(crate) fn too_short(d: &Prepared, o: &Options, sp: &Split) -> String {
              are needed",
             pieces.len() - 1,
             pieces.len(),
-            o.horizon_s + 2.0 * INIT_HALF_WIDTH as f64 * d.dt,
+            o.horizon_s + 2.0 * d.half_width as f64 * d.dt,
             min_log_s(o)
         )
     } else {

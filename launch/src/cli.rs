@@ -214,9 +214,13 @@ pub enum Command {
         /// docs/drives.md). Not with --self-check.
         #[arg(long, value_name = "PARAMS", conflicts_with = "self_check")]
         model: Option<PathBuf>,
-        /// Drive logs: which column of the file is which, and its factor to SI units, as
-        /// NAME=COLUMN or NAME=COLUMN*FACTOR pairs (`t=time_ms*0.001,voltage=u,position=qm`).
-        /// Only with a drive parameter file.
+        /// Another logger's file: which column is which, and its factor to SI units, as
+        /// NAME=COLUMN or NAME=COLUMN*FACTOR pairs (`t=time_ms*0.001,voltage=u,position=qm`);
+        /// a file without a header row names its columns by position, #1 the first
+        /// (`t=#1*0.001,voltage=#6,tilt=#3,tilt_rate=#5,encoder_angle=#2`). Lines starting
+        /// with `%` are comments; a whitespace-separated file is read too. NAME: a run log's
+        /// columns (t, voltage, tilt, tilt_rate, encoder_angle, torque_cmd, battery_voltage),
+        /// or a drive log's (t, voltage, position, reference) with a drive parameter file.
         #[arg(long, value_name = "MAP", conflicts_with = "self_check")]
         columns: Option<String>,
         /// A balancing log's diagnosis starting from a drive report's findings (the JSON of
@@ -224,6 +228,13 @@ pub enum Command {
         /// the nominal model and no longer candidates, so what remains is what balancing adds.
         #[arg(long, value_name = "DRIVE_REPORT", conflicts_with = "self_check")]
         drive: Option<PathBuf>,
+        /// Cross-run validation: the model another run's diagnosis found (its report's JSON,
+        /// `--json`, against the same parameter file: its physical values, accepted effects
+        /// and corrections) applied to this log, and how much of this log's gap it removes.
+        /// A real effect carries over between runs of a robot; a stand-in fitted to one
+        /// run's quirks does not.
+        #[arg(long, value_name = "REPORT", conflicts_with = "self_check")]
+        given: Option<PathBuf>,
         /// Keep the windows that overlap a disturbance (a push, a bump) in the fit and the
         /// tests; they are still found and listed. By default they are left out.
         #[arg(long)]

@@ -5,33 +5,60 @@ use crate::Failure;
 use std::path::Path;
 use twip_selfcheck::balancing as selfcheck;
 
-pub fn diagnose(
-    log: &Path,
-    model: Option<&Path>,
-    columns: Option<&str>,
-    drive: Option<&Path>,
-    json: Option<&Path>,
-    html_out: Option<&Path>,
-    keep_disturbances: bool,
-) -> Result<(), String> {
+/// What `twip diagnose LOG` was asked.
+pub struct LogDiagnosis<'a> {
+    pub log: &'a Path,
+    pub model: Option<&'a Path>,
+    pub columns: Option<&'a str>,
+    pub drive: Option<&'a Path>,
+    pub given: Option<&'a Path>,
+    pub json: Option<&'a Path>,
+    pub html: Option<&'a Path>,
+    pub keep_disturbances: bool,
+}
+
+pub fn diagnose(a: &LogDiagnosis) -> Result<(), String> {
+    let LogDiagnosis {
+        log,
+        model,
+        columns,
+        drive,
+        given,
+        json,
+        html: html_out,
+        keep_disturbances,
+    } = *a;
     use std::io::IsTerminal;
     if let Some(m) = model {
         let text = std::fs::read_to_string(m).map_err(|e| format!("{}: {e}", m.display()))?;
         if twip_model::drive::DriveParams::is_drive_file(&text) {
-            if keep_disturbances || drive.is_some() {
+            if keep_disturbances || drive.is_some() || given.is_some() {
                 return Err(
-                    "--keep-disturbances and --drive are not for a drive log (--drive starts a balancing log's diagnosis from a drive report)".into(),
+                    "--keep-disturbances, --drive and --given are not for a drive log (--drive starts a balancing log's diagnosis from a drive report)".into(),
                 );
             }
             return diagnose_drive(log, m, &text, columns, json, html_out);
         }
     }
-    if columns.is_some() {
-        return Err("--columns maps a drive log's columns: it needs a drive parameter file (--model with a [drive] table); a balancing log has fixed column names (docs/diagnosis.md, \"Run logs\")".into());
-    }
+    use twip_model::runlog::{COLUMNS, ColumnMap, RunLog, column_map};
+    let map = match columns {
+        Some(c) => column_map(c).map_err(|e| {
+            // A drive log's map given for a balancing log: the parameter file decides which.
+            if twip_model::drivelog::column_map(c).is_ok() {
+                format!("--columns: {e}; a drive log's columns need a drive parameter file (--model with a [drive] table)")
+            } else {
+                format!("--columns: {e}")
+            }
+        })?,
+        None => ColumnMap::identity(COLUMNS),
+    };
     let text = std::fs::read_to_string(log).map_err(|e| format!("{}: {e}", log.display()))?;
-    let parsed = twip_model::runlog::RunLog::parse(&text, 2)
-        .map_err(|e| format!("{}: {e}", log.display()))?;
+    let parsed =
+        RunLog::parse_mapped(&text, &map, 2).map_err(|e| format!("{}: {e}", log.display()))?;
+    let mapped = map.describe();
+    if !mapped.is_empty() {
+        eprintln!("{}: columns {mapped}", log.display());
+    }
     if let Some(note) = parsed.format_note() {
         eprintln!("{}: read as {note}", log.display());
     }
@@ -62,7 +89,18 @@ pub fn diagnose(
         known,
         ..Default::default()
     };
-    let report = twip_diagnosis::diagnose(&parsed, &params, &options, &mut progress)?;
+    let mut report = twip_diagnosis::diagnose(&parsed, &params, &options, &mut progress)?;
+    if let Some(path) = given {
+        let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+        let other: twip_diagnosis::Report = serde_json::from_str(&text).map_err(|e| {
+            format!(
+                "{}: not a balancing diagnosis report (the JSON of `twip diagnose LOG --json PATH`): {e}",
+                path.display()
+            )
+        })?;
+        let c = twip_diagnosis::carry::carry_over(&parsed, &params, &other, &options)?;
+        report.carried_over = Some((path.display().to_string(), c));
+    }
     if std::io::stderr().is_terminal() {
         eprintln!();
     }
@@ -93,9 +131,9 @@ fn diagnose_drive(
     let params =
         twip_model::drive::DriveParams::from_toml_str(model_text, &model.display().to_string())
             .map_err(|e| e.to_string())?;
-    let map: twip_model::drivelog::ColumnMap = match columns {
-        Some(c) => c.parse().map_err(|e| format!("--columns: {e}"))?,
-        None => Default::default(),
+    let map = match columns {
+        Some(c) => twip_model::drivelog::column_map(c).map_err(|e| format!("--columns: {e}"))?,
+        None => twip_model::drivelog::ColumnMap::identity(twip_model::drivelog::COLUMNS),
     };
     let text = std::fs::read_to_string(log).map_err(|e| format!("{}: {e}", log.display()))?;
     let parsed = twip_model::drivelog::DriveLog::parse(&text, &map, 2)

@@ -269,6 +269,7 @@ fn diagnose_command(command: Command) -> Result<ExitCode, Failure> {
         self_check,
         drive_cases,
         drive,
+        given,
         seed,
         duration,
         case,
@@ -338,15 +339,16 @@ fn diagnose_command(command: Command) -> Result<ExitCode, Failure> {
         );
     }
     let log = log.expect("clap requires LOG without --self-check");
-    bad_input(diagnose::diagnose(
-        &log,
-        model.as_deref(),
-        columns.as_deref(),
-        drive.as_deref(),
-        json.as_deref(),
-        html.as_deref(),
+    bad_input(diagnose::diagnose(&diagnose::LogDiagnosis {
+        log: &log,
+        model: model.as_deref(),
+        columns: columns.as_deref(),
+        drive: drive.as_deref(),
+        given: given.as_deref(),
+        json: json.as_deref(),
+        html: html.as_deref(),
         keep_disturbances,
-    ))
+    }))
 }
 
 /// `twip bench`: which benchmark the flags choose.

@@ -12,101 +12,22 @@
 //! Other names and units: a [`ColumnMap`] (`t=time,voltage=u,position=qm*0.001`) says
 //! which column of the file is which, and by what factor it becomes the SI value.
 
+pub use crate::columns::{ColumnMap, ColumnSet};
 use crate::runlog::{Dropped, LogError, Table};
 
 pub const REQUIRED: [&str; 3] = ["t", "voltage", "position"];
 pub const OPTIONAL: [&str; 1] = ["reference"];
 
-/// Which column of a file holds each of the log's columns, and the factor to its unit.
-#[derive(Debug, Clone, PartialEq)]
-pub struct ColumnMap {
-    /// (the log's column, the file's column, factor), one per column of [`REQUIRED`] and
-    /// [`OPTIONAL`] in that order.
-    entries: Vec<(&'static str, String, f64)>,
-}
+/// The drive log's columns, for a [`ColumnMap`].
+pub const COLUMNS: ColumnSet = ColumnSet {
+    kind: "drive log",
+    required: &REQUIRED,
+    optional: &OPTIONAL,
+};
 
-impl Default for ColumnMap {
-    /// The file's columns have the log's names and units.
-    fn default() -> Self {
-        ColumnMap {
-            entries: REQUIRED
-                .iter()
-                .chain(&OPTIONAL)
-                .map(|c| (*c, c.to_string(), 1.0))
-                .collect(),
-        }
-    }
-}
-
-impl std::str::FromStr for ColumnMap {
-    type Err = String;
-
-    /// `name=column[*factor]`, comma-separated, for any of the log's columns (the others
-    /// keep their own names): `t=time_ms*0.001,position=qm`.
-    fn from_str(s: &str) -> Result<Self, String> {
-        let mut map = ColumnMap::default();
-        let mut seen: Vec<&str> = vec![];
-        for part in s.split(',').map(str::trim).filter(|p| !p.is_empty()) {
-            let Some((name, rest)) = part.split_once('=') else {
-                return Err(format!(
-                    "`{part}`: expected NAME=COLUMN or NAME=COLUMN*FACTOR (NAME one of {})",
-                    map.names().join(", ")
-                ));
-            };
-            let name = name.trim();
-            let (column, factor) = match rest.split_once('*') {
-                Some((c, f)) => {
-                    let f: f64 = f.trim().parse().map_err(|_| {
-                        format!("`{part}`: the factor `{}` is not a number", f.trim())
-                    })?;
-                    if !(f.is_finite() && f != 0.0) {
-                        return Err(format!("`{part}`: the factor must be finite and not 0"));
-                    }
-                    (c.trim(), f)
-                }
-                None => (rest.trim(), 1.0),
-            };
-            if column.is_empty() {
-                return Err(format!("`{part}`: no column name after `=`"));
-            }
-            if seen.contains(&name) {
-                return Err(format!("`{part}`: `{name}` is mapped twice"));
-            }
-            seen.push(name);
-            let names = map.names();
-            let Some(entry) = map.entries.iter_mut().find(|e| e.0 == name) else {
-                return Err(format!(
-                    "`{part}`: `{name}` is not a column of a drive log (one of {})",
-                    names.join(", ")
-                ));
-            };
-            entry.1 = column.to_string();
-            entry.2 = factor;
-        }
-        Ok(map)
-    }
-}
-
-impl ColumnMap {
-    fn names(&self) -> Vec<&'static str> {
-        self.entries.iter().map(|e| e.0).collect()
-    }
-
-    /// What the map changes, for a report (`position = qm × 0.001`); empty when nothing.
-    pub fn describe(&self) -> String {
-        self.entries
-            .iter()
-            .filter(|(n, c, f)| c != n || *f != 1.0)
-            .map(|(n, c, f)| {
-                if *f == 1.0 {
-                    format!("{n} = `{c}`")
-                } else {
-                    format!("{n} = `{c}` × {f}")
-                }
-            })
-            .collect::<Vec<_>>()
-            .join(", ")
-    }
+/// The map `s` (`t=time_ms*0.001,position=qm`) of a drive log's columns.
+pub fn column_map(s: &str) -> Result<ColumnMap, String> {
+    ColumnMap::parse(COLUMNS, s)
 }
 
 /// A drive log: time, command, position (and set-point) per sample.
@@ -127,26 +48,31 @@ pub struct DriveLog {
 impl DriveLog {
     /// Parses drive-log text whose columns `map` names; `min_rows` usable rows are required.
     pub fn parse(text: &str, map: &ColumnMap, min_rows: usize) -> Result<DriveLog, LogError> {
-        let n = REQUIRED.len();
-        let files: Vec<&str> = map.entries.iter().map(|e| e.1.as_str()).collect();
-        let table = Table::parse(text, &files[..n], &files[n..], min_rows)?;
-        let f: Vec<f64> = map.entries.iter().map(|e| e.2).collect();
-        let col =
-            |i: usize| -> Vec<f64> { table.rows.iter().map(|r| r.required[i] * f[i]).collect() };
+        let mut table = Table::parse(text, &map.required_files(), &map.optional_files(), min_rows)?;
+        for r in &mut table.rows {
+            (r.required, r.optional) = map.combine(&r.required, &r.optional);
+        }
+        let has_reference = map.present(&table.has_optional)[0];
+        let col = |i: usize| -> Vec<f64> { table.rows.iter().map(|r| r.required[i]).collect() };
+        let t = col(0);
+        let derived = |i: usize| {
+            let mut x = col(i);
+            map.derive(i, &t, &mut x);
+            x
+        };
         // The set-point only when every kept row has it.
-        let reference = (table.has_optional[0]
-            && table.rows.iter().all(|r| r.optional[0].is_some()))
-        .then(|| {
-            table
-                .rows
-                .iter()
-                .map(|r| r.optional[0].unwrap_or(0.0) * f[n])
-                .collect()
-        });
+        let reference =
+            (has_reference && table.rows.iter().all(|r| r.optional[0].is_some())).then(|| {
+                table
+                    .rows
+                    .iter()
+                    .map(|r| r.optional[0].unwrap_or(0.0))
+                    .collect()
+            });
         Ok(DriveLog {
-            t: col(0),
-            voltage: col(1),
-            position: col(2),
+            voltage: derived(1),
+            position: derived(2),
+            t,
             reference,
             line: table.rows.iter().map(|r| r.line).collect(),
             dropped: table.dropped,
@@ -171,9 +97,7 @@ mod tests {
     #[test]
     fn a_column_map_renames_and_scales_columns() {
         let text = "time_ms;u;qm_mm\n0;1.5;10\n1;-2;20\n2;0;30\n";
-        let map: ColumnMap = "t=time_ms*0.001, voltage=u, position=qm_mm*1e-3"
-            .parse()
-            .unwrap();
+        let map = column_map("t=time_ms*0.001, voltage=u, position=qm_mm*1e-3").unwrap();
         let log = DriveLog::parse(text, &map, 3).unwrap();
         assert_eq!(log.t, vec![0.0, 0.001, 0.002]);
         assert_eq!(log.voltage, vec![1.5, -2.0, 0.0]);
@@ -188,7 +112,7 @@ mod tests {
 
     #[test]
     fn a_missing_column_names_the_files_column_and_what_it_found() {
-        let map: ColumnMap = "position=qm".parse().unwrap();
+        let map = column_map("position=qm").unwrap();
         let e = DriveLog::parse("t,voltage,position\n0,0,0\n", &map, 1)
             .unwrap_err()
             .to_string();
@@ -208,14 +132,14 @@ mod tests {
             ("position=", "no column name"),
             ("position=a,position=b", "mapped twice"),
         ] {
-            let e = s.parse::<ColumnMap>().unwrap_err();
+            let e = column_map(s).unwrap_err();
             assert!(e.contains(want), "{s}: {e}");
         }
     }
 
     #[test]
     fn the_reference_is_kept_only_when_every_row_has_it() {
-        let m = ColumnMap::default();
+        let m = ColumnMap::identity(COLUMNS);
         let full = DriveLog::parse("t,voltage,position,reference\n0,1,2,3\n1,1,2,4\n", &m, 2);
         assert_eq!(full.unwrap().reference, Some(vec![3.0, 4.0]));
         let part = DriveLog::parse("t,voltage,position,reference\n0,1,2,3\n1,1,2,\n", &m, 2);

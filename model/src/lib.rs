@@ -10,6 +10,7 @@
 #[doc = include_str!("../THESIS.md")]
 pub mod thesis {}
 
+pub mod columns;
 pub mod drive;
 pub mod drivelog;
 pub mod dynamics;

@@ -50,6 +50,16 @@ pub struct MotorParams {
     pub resistance_ohm: f64,
     /// Supply limit, V.
     pub supply_voltage_v: f64,
+    /// The sim-to-real diagnosis's nominal model holds the motors' back-EMF, the damping
+    /// count·Kt·Ke/R this file states (default). `false`: it neglects it, as the thesis's
+    /// model does (§3.1), and back-EMF is one of its candidates. The plant simulator has the
+    /// back-EMF either way.
+    #[serde(default = "model_back_emf_default")]
+    pub model_back_emf: bool,
+}
+
+fn model_back_emf_default() -> bool {
+    true
 }
 
 /// Sensor calibration and the desktop sensor model's noise.

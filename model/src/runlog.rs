@@ -16,10 +16,23 @@
 //! is dropped and reported with its line and column; a missing required column or too few
 //! usable rows is an error.
 
+pub use crate::columns::{ColumnMap, ColumnSet};
 use std::fmt::Write as _;
 
 pub const REQUIRED: [&str; 5] = ["t", "voltage", "tilt", "tilt_rate", "encoder_angle"];
 pub const OPTIONAL: [&str; 2] = ["torque_cmd", "battery_voltage"];
+
+/// The run log's columns, for a [`ColumnMap`].
+pub const COLUMNS: ColumnSet = ColumnSet {
+    kind: "run log",
+    required: &REQUIRED,
+    optional: &OPTIONAL,
+};
+
+/// The map `s` (`t=#1*0.001,voltage=#6,…`) of another logger's columns to a run log's.
+pub fn column_map(s: &str) -> Result<ColumnMap, String> {
+    ColumnMap::parse(COLUMNS, s)
+}
 
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct LogRow {
@@ -58,7 +71,7 @@ pub struct RunLog {
     pub dropped: Vec<Dropped>,
     pub has_torque_cmd: bool,
     pub has_battery_voltage: bool,
-    /// The column separator found: ',' (written by twip), ';' or a tab.
+    /// The column separator found: ',' (written by twip), ';', a tab, or ' ' for whitespace.
     pub delimiter: char,
     /// The text started with a UTF-8 byte-order mark (removed).
     pub byte_order_mark: bool,
@@ -164,7 +177,23 @@ fn delimiter_name(d: u8) -> &'static str {
     match d {
         b';' => "semicolon",
         b'\t' => "tab",
+        b' ' => "whitespace",
         _ => "comma",
+    }
+}
+
+/// The required columns `map` derives in time (`d(…)`, `int(…)`), made over the rows kept.
+fn derive_columns(table: &mut Table, map: &ColumnMap) {
+    let t: Vec<f64> = table.rows.iter().map(|r| r.required[0]).collect();
+    for k in 1..map.set.required.len() {
+        if map.derivation(k) == crate::columns::Derive::None {
+            continue;
+        }
+        let mut x: Vec<f64> = table.rows.iter().map(|r| r.required[k]).collect();
+        map.derive(k, &t, &mut x);
+        for (r, v) in table.rows.iter_mut().zip(x) {
+            r.required[k] = v;
+        }
     }
 }
 
@@ -189,7 +218,18 @@ impl RunLog {
     /// cells (`"t","voltage",…`) and a semicolon or tab delimiter are accepted, as exported by
     /// spreadsheets and other robots' loggers; [`RunLog::delimiter`] says which was found.
     pub fn parse(text: &str, min_rows: usize) -> Result<RunLog, LogError> {
-        let table = Table::parse(text, &REQUIRED, &OPTIONAL, min_rows)?;
+        Self::parse_mapped(text, &ColumnMap::identity(COLUMNS), min_rows)
+    }
+
+    /// Parses another logger's text whose columns `map` names (`--columns`), each scaled by
+    /// its factor to the run log's unit.
+    pub fn parse_mapped(text: &str, map: &ColumnMap, min_rows: usize) -> Result<RunLog, LogError> {
+        let mut table = Table::parse(text, &map.required_files(), &map.optional_files(), min_rows)?;
+        for r in &mut table.rows {
+            (r.required, r.optional) = map.combine(&r.required, &r.optional);
+        }
+        table.has_optional = map.present(&table.has_optional);
+        derive_columns(&mut table, map);
         Ok(RunLog {
             rows: table
                 .rows
@@ -284,6 +324,50 @@ fn find_header(
     best.ok_or(LogError::Empty)
 }
 
+/// The text as the CSV reader takes it: comment lines (a first character `%`, as MATLAB and
+/// a REGBOT write their header) blanked, and a whitespace-separated text (no comma,
+/// semicolon or tab on any line) turned tab-separated. Line numbers are kept.
+fn normalised(text: &str) -> (std::borrow::Cow<'_, str>, bool) {
+    let comment = |l: &str| l.trim_start().starts_with('%');
+    let has_comments = text.lines().any(comment);
+    let data = || text.lines().filter(|l| !comment(l));
+    let whitespace_separated = !data().any(|l| l.contains([',', ';', '\t']))
+        && data().any(|l| l.split_whitespace().count() > 1);
+    if !has_comments && !whitespace_separated {
+        return (std::borrow::Cow::Borrowed(text), false);
+    }
+    let mut out = String::with_capacity(text.len());
+    for line in text.split_inclusive('\n') {
+        let (body, end) = match line.strip_suffix('\n') {
+            Some(b) => (b, "\n"),
+            None => (line, ""),
+        };
+        if !comment(body) {
+            if whitespace_separated {
+                out.push_str(&body.split_whitespace().collect::<Vec<_>>().join("\t"));
+            } else {
+                out.push_str(body);
+            }
+        }
+        out.push_str(end);
+    }
+    (std::borrow::Cow::Owned(out), whitespace_separated)
+}
+
+/// A file without a header row, its columns named `#1`, `#2`, … by position: the delimiter
+/// that splits its first row into the most cells, and as many names as that row has cells.
+fn positional_columns(text: &str) -> Result<(u8, Vec<String>, u64), LogError> {
+    let first = text
+        .lines()
+        .find(|l| !l.trim().is_empty())
+        .ok_or(LogError::Empty)?;
+    let (d, cells) = DELIMITERS
+        .iter()
+        .map(|&d| (d, first.split(d as char).count()))
+        .fold((b',', 0), |best, x| if x.1 > best.1 { x } else { best });
+    Ok((d, (1..=cells).map(|k| format!("#{k}")).collect(), 0))
+}
+
 impl Table {
     /// Parses `text` with the columns `required` (the first is the time, which must
     /// increase) and `optional`, named as in the file; `min_rows` usable rows are required.
@@ -297,11 +381,18 @@ impl Table {
         let optional: Vec<&str> = optional.iter().map(AsRef::as_ref).collect();
         let bom = text.starts_with('\u{feff}');
         let text = text.strip_prefix('\u{feff}').unwrap_or(text);
+        let (text, spaced) = normalised(text);
+        let text = &*text;
         if text.trim().is_empty() {
             return Err(LogError::Empty);
         }
         let lines = LineIndex::new(text);
-        let (delimiter, names, header_line) = find_header(text, &required, &lines)?;
+        let positional = !required.is_empty() && required.iter().all(|c| c.starts_with('#'));
+        let (delimiter, names, header_line) = if positional {
+            positional_columns(text)?
+        } else {
+            find_header(text, &required, &lines)?
+        };
         let reader = |d: u8| csv_reader(text, d);
         let col = |n: &str| names.iter().position(|c| c == n);
         let mut req = vec![];
@@ -311,7 +402,7 @@ impl Table {
                 required: required.iter().map(|r| r.to_string()).collect(),
                 found: names.clone(),
                 line: header_line as usize,
-                delimiter: delimiter_name(delimiter),
+                delimiter: delimiter_name(if spaced { b' ' } else { delimiter }),
             })?);
         }
         let opt: Vec<Option<usize>> = optional.iter().map(|n| col(n)).collect();
@@ -320,7 +411,7 @@ impl Table {
             rows: vec![],
             dropped: vec![],
             has_optional: opt.iter().map(Option::is_some).collect(),
-            delimiter: delimiter as char,
+            delimiter: if spaced { ' ' } else { delimiter as char },
             byte_order_mark: bom,
         };
         let mut last_t = f64::NEG_INFINITY;
@@ -564,6 +655,38 @@ mod tests {
         assert!(log.dropped.is_empty() && log.has_torque_cmd && !log.has_battery_voltage);
         assert_eq!(log.rows[3].t, 0.003);
         assert_eq!(log.rows[3].torque_cmd, Some(0.05));
+    }
+
+    #[test]
+    fn other_loggers_files_read_by_position_with_comments_and_whitespace() {
+        // A header-less CSV (the Balboa 32U4's): ms clock, columns by position.
+        let map =
+            column_map("t=#1*0.001,voltage=#6,tilt=#3,tilt_rate=#5,encoder_angle=#2").unwrap();
+        let csv = "24659,0.00,0.07,0.00,-0.26,0.72,0.00,2.00\n24669,0.10,0.06,0.00,-0.24,0.71,0.00,2.00\n";
+        let log = RunLog::parse_mapped(csv, &map, 2).unwrap();
+        assert_eq!(log.rows[1].t, 24.669);
+        assert_eq!(log.rows[1].encoder_angle, 0.1);
+        assert_eq!(log.rows[0].voltage, 0.72);
+        // A `%`-commented, whitespace-separated text (a REGBOT's), per-wheel columns
+        // averaged, a rate and an angle derived.
+        let map = column_map(
+            "t=#1,voltage=#2+#3*0.5,tilt=#4,tilt_rate=d(#4),encoder_angle=int(#5)*10,battery_voltage=#6",
+        )
+        .unwrap();
+        let txt = "%% logfile\n%  1 time, 2 3 voltage left, right\n0.0  1.0 3.0  0.00 0.1 7.9\n0.5  2.0 2.0  0.01 0.3 7.8\n1.0 -1.0 -3.0 0.03 0.1 7.8\n";
+        let log = RunLog::parse_mapped(txt, &map, 3).unwrap();
+        assert_eq!(log.delimiter, ' ');
+        assert_eq!(log.format_note().as_deref(), Some("whitespace-separated"));
+        let v: Vec<f64> = log.rows.iter().map(|r| r.voltage).collect();
+        assert_eq!(v, vec![2.0, 2.0, -2.0]);
+        assert!((log.rows[1].tilt_rate - 0.03).abs() < 1e-12);
+        assert!((log.rows[2].encoder_angle - 2.0).abs() < 1e-12);
+        assert!(log.has_battery_voltage);
+        assert_eq!(log.rows[0].battery_voltage, Some(7.9));
+        // A bad row's line is the file's own, comments counted.
+        let bad = txt.replace("0.5  2.0", "0.5  x");
+        let log = RunLog::parse_mapped(&bad, &map, 2).unwrap();
+        assert_eq!(log.dropped[0].line, 4, "{:?}", log.dropped);
     }
 
     #[test]
