@@ -287,6 +287,14 @@ fn self_check_cases_pass_on_withheld_effects() {
         } else {
             assert!(r.pass, "{:?} {}: {}", r.generator, r.case, r.why);
         }
+        // A battery that sags is a drift, and nothing else drifts (a constant supply gain
+        // included).
+        let drifting: &[&str] = if r.case == "voltage_gain_drift" {
+            &["voltage_gain"]
+        } else {
+            &[]
+        };
+        assert_eq!(r.drifting, drifting, "{:?} {}", r.generator, r.case);
     }
 }
 
@@ -294,6 +302,42 @@ fn self_check_cases_pass_on_withheld_effects() {
 /// docs/diagnosis.md): a case that starts passing should leave this list. None since the backlash
 /// cases' rotor start is corrected in the assessment and their contact found by a simplex.
 const KNOWN_SHORTFALLS: [(Generator, &str); 0] = [];
+
+#[test]
+fn a_sagging_battery_is_reported_as_a_drift_with_its_plot() {
+    let dir = scratch("diag_drift");
+    // A supply that sags from full by 0.8 % a second: 16 % over the 20 s log.
+    let log = simulate(
+        &dir,
+        "sag",
+        Some("[voltage_gain]\ngain = 1.0\ndrift_per_s = -0.008\n"),
+    );
+    let html = dir.join("sag.html");
+    let (r, md) = diagnose_report(&dir, &log, &["--html", html.to_str().unwrap()]);
+    let d = r
+        .drift
+        .iter()
+        .find(|d| d.accepted)
+        .unwrap_or_else(|| panic!("no drift accepted: {md}"));
+    assert_eq!(
+        (d.name.as_str(), d.parameter.as_str()),
+        ("voltage_gain", "gain")
+    );
+    for t in d.span_s {
+        let truth = 1.0 - 0.008 * t;
+        assert!((d.value_at(t) - truth).abs() < 0.02, "{t} s: {md}");
+    }
+    assert!(
+        d.slope_ci95[0] < -0.008 && -0.008 < d.slope_ci95[1],
+        "{:?}",
+        d.slope_ci95
+    );
+    assert!(d.heldout_drifting < d.heldout_constant, "{md}");
+    assert!(md.contains("**Drift**: `voltage_gain.gain` drifts"), "{md}");
+    let page = std::fs::read_to_string(&html).unwrap();
+    assert!(page.contains("Drift: <code>voltage_gain.gain</code> over the run"));
+    assert!(page.contains("per block") && page.contains("trend"));
+}
 
 #[test]
 fn html_report_is_one_self_contained_file_with_figures() {

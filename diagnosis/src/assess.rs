@@ -18,15 +18,29 @@ pub(crate) fn residual_tests(
     e: &EffectParams,
     h: usize,
 ) -> ResidualTests {
+    residual_tests_by(proj, p, &|_| *e, h)
+}
+
+/// [`residual_tests`] with the parameters `at(window start)` (a drifting effect's value at
+/// the window's time). Prefetches the gear gap's track of the first window's parameters
+/// only: a drift is not looked for with a gap.
+pub(crate) fn residual_tests_by(
+    proj: &InitProjection,
+    p: &Predictor,
+    at: &dyn Fn(usize) -> EffectParams,
+    h: usize,
+) -> ResidualTests {
     let d = p.d;
     let spacing = (h / 5).max(1);
     let starts = window_starts(d, 0, d.len(), spacing, h);
-    p.prefetch(e, &starts);
+    if let Some(&first) = starts.first() {
+        p.prefetch(&at(first), &starts);
+    }
     let mut buf = Vec::with_capacity(h);
     let mut r = vec![];
     let mut u = vec![];
     for &i in &starts {
-        proj.corrected_residuals(p, e, i, &mut buf);
+        proj.corrected_residuals(p, &at(i), i, &mut buf);
         if let Some(x) = buf.get(h / 2) {
             r.push(x[1]);
             u.push(d.v[i]);

@@ -17,9 +17,9 @@ const SHAPE_GAIN: f64 = 0.05;
 
 /// Intervals of the first grid over the range of a candidate whose cost is smooth in its
 /// size (see `EffectKind::cost_is_smooth`); 10 for the others.
-const SMOOTH_GRID: usize = 4;
+pub(crate) const SMOOTH_GRID: usize = 4;
 /// Golden-section steps of such a fit before its parabolic step (12 for the others).
-const SMOOTH_STEPS: usize = 8;
+pub(crate) const SMOOTH_STEPS: usize = 8;
 /// Evaluations of each simplex search over a candidate's form and size.
 const SIMPLEX_EVALS: usize = 30;
 /// Simplex searches at most, each from the last one's best point with a fresh simplex.

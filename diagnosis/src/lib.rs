@@ -29,12 +29,14 @@
 //! (the nominal model and the input chain) → [`gear`] (the gap's form and its observer) →
 //! [`predictor`] (prediction windows; owns the observer's cache) → [`projection`] (the
 //! initial-state correction: the fit's cost) → [`split`] (identification and held-out
-//! blocks) → [`fit`] → [`select`] (stepwise selection) → [`assess`] (significance, residual
+//! blocks) → [`fit`] → [`select`] (stepwise selection) → [`drift`] (an effect whose value
+//! trends over the run, on top of the selection's model) → [`assess`] (significance, residual
 //! tests, intervals, where the gap lies, verdict) → [`report`].
 
 pub mod assess;
 pub mod carry;
 pub mod disturbance;
+pub mod drift;
 pub mod drive;
 pub mod effects;
 pub mod error;
@@ -156,7 +158,11 @@ pub fn diagnose(
     report.fall = fall.clone();
     report.time_base = time_base.clone();
     let floor = report.noise_floor_total;
-    if !(o.fit_physical && report.gap_before_corrected.total > physical::GROSS_GAP_RATIO * floor) {
+    // Only a gross gap that the effects leave unexplained: one they explain is no parameter
+    // file error (back-EMF of 0.94 N·m·s/rad on the thesis's file makes 10× the floor, and
+    // the physical stage then cost 5 s of a 60 s log's 7 s to be discarded).
+    let gross = report.gap_before_corrected.total > physical::GROSS_GAP_RATIO * floor;
+    if !(o.fit_physical && gross && report.unexplained) {
         return Ok(report);
     }
     // A gross parameter-file error named first: the file's physical values fitted, and the
@@ -250,7 +256,21 @@ fn diagnose_as_given(
         select::Stepwise::new(fitter, &pred, &lib, &sp, floor, o.max_effects, nominal);
     let sel = stepwise.run(params, progress);
     let accepted = sel.accepted;
-    let (after_sums, _) = split::heldout_sums(&pred, &accepted, &sp, horizon);
+    // An effect that drifts over the run, on top of the final model (see [`drift`]).
+    let drift_search = drift::DriftSearch {
+        proj: &projection,
+        pred: &pred,
+        split: &sp,
+        horizon,
+        floor,
+    };
+    let (drift, trend) = drift_search.run(&lib, &accepted, progress);
+    // The final model's parameters for the windows `w` (their time, with a drift).
+    let model_at = |w: &[usize]| match &trend {
+        Some(t) => t.params(&accepted, drift_search.time_of(w)),
+        None => accepted,
+    };
+    let (after_sums, _) = split::heldout_sums_by(&pred, &model_at, &sp, horizon);
     let gap_after = Gap::of(&after_sums, &d.std);
     // The verdict compares like with like: the held-out error with each window's initial
     // state corrected (what a right model leaves is then measurement noise) against the
@@ -264,13 +284,22 @@ fn diagnose_as_given(
     let corrected =
         |e: &EffectParams| Gap::of(&assessment.cost_and_sums(&pred, e, &all_heldout).1, &d.std);
     let gap_before_corrected = corrected(&nominal);
-    let gap_after_corrected = corrected(&accepted);
+    let gap_after_corrected = match trend {
+        // Each held-out block with the drifting value at its time.
+        Some(_) => corrected_by(&assessment, &pred, &sp, &model_at),
+        None => corrected(&accepted),
+    };
     // The residual tests keep the observer's rotor start: they look at windows every
     // 50 ms over the whole log, and correcting each one's rotor took 2.3 s of a 60 s
     // backlash log's diagnosis. Their whiteness then still sees the misplaced rotor's
     // impacts, which can call a gap fit unexplained when its corrected gap is within
     // 5–20 % above the floor (see `assess::verdict`).
-    let residuals = assess::residual_tests(&projection, &pred, &accepted, horizon);
+    let residuals = assess::residual_tests_by(
+        &projection,
+        &pred,
+        &|i| model_at(std::slice::from_ref(&i)),
+        horizon,
+    );
     let residuals_nominal = assess::residual_tests(&projection, &pred, &nominal, horizon);
     let floors: [f64; 3] = [0, 1, 2].map(|i| d.noise[i] / d.std[i]);
     let (unexplained, unexplained_reason) = assess::verdict(
@@ -282,19 +311,7 @@ fn diagnose_as_given(
         &sel.kinds,
         (&sel.stand_ins, sel.stand_ins_removed),
     );
-    let mut effects: Vec<EffectResult> = sel
-        .results
-        .into_iter()
-        .map(|(kind, (mut r, e))| {
-            let c = stepwise.fitter.candidate(kind);
-            r.ci95.insert(
-                c.parameter.to_string(),
-                assess::confidence(&projection, &pred, &sp, c, &e),
-            );
-            r
-        })
-        .collect();
-    significance::rank(&mut effects);
+    let effects = ranked_results(sel.results, &stepwise.fitter, &projection, &pred, &sp);
     let (regimes, worst, bands) = assess::where_it_lies(&pred, &nominal, horizon);
     let parameter_file = effects
         .iter()
@@ -309,6 +326,7 @@ fn diagnose_as_given(
         physical_gaps: vec![],
         carried_over: None,
         time_base: None,
+        drift,
         supply_v: params.motor.supply_voltage_v,
         rows_used: d.len(),
         rows_dropped: log.dropped.len(),
@@ -336,17 +354,7 @@ fn diagnose_as_given(
             .map(|k| k.name().to_string())
             .collect(),
         parameter_file,
-        known: effects::library(params)
-            .iter()
-            .filter(|c| (c.get)(&o.known) != (c.get)(&EffectParams::default()))
-            .map(|c| {
-                (
-                    c.name().to_string(),
-                    c.parameter.to_string(),
-                    (c.get)(&o.known),
-                )
-            })
-            .collect(),
+        known: known_list(params, &o.known),
         stand_ins: sel.stand_ins.iter().map(|k| k.name().to_string()).collect(),
         disturbances: disturbance::describe(&d.t, &d.external_torque, d.dt, &d.disturbances),
         disturbances_left_out: !o.keep_disturbances,
@@ -357,6 +365,60 @@ fn diagnose_as_given(
         residuals_nominal,
         notes: notes(unit_warnings, params, &lib),
     })
+}
+
+/// Every candidate's result with its 95 % interval (for the model it was last fitted with),
+/// ranked.
+fn ranked_results(
+    results: std::collections::BTreeMap<EffectKind, (EffectResult, EffectParams)>,
+    fitter: &fit::Fitter,
+    projection: &projection::InitProjection,
+    pred: &Predictor,
+    sp: &split::Split,
+) -> Vec<EffectResult> {
+    let mut effects: Vec<EffectResult> = results
+        .into_iter()
+        .map(|(kind, (mut r, e))| {
+            let c = fitter.candidate(kind);
+            r.ci95.insert(
+                c.parameter.to_string(),
+                assess::confidence(projection, pred, sp, c, &e),
+            );
+            r
+        })
+        .collect();
+    significance::rank(&mut effects);
+    effects
+}
+
+/// The effects known before the log as (effect, parameter, value).
+fn known_list(params: &Params, known: &EffectParams) -> Vec<(String, String, f64)> {
+    effects::library(params)
+        .iter()
+        .filter(|c| (c.get)(known) != (c.get)(&EffectParams::default()))
+        .map(|c| {
+            (
+                c.name().to_string(),
+                c.parameter.to_string(),
+                (c.get)(known),
+            )
+        })
+        .collect()
+}
+
+/// The held-out gap with each window's initial state corrected, each held-out block with
+/// the parameters `at(its windows)` (a drifting effect's value at its time).
+fn corrected_by(
+    assessment: &projection::InitProjection,
+    pred: &Predictor,
+    sp: &split::Split,
+    at: &dyn Fn(&[usize]) -> EffectParams,
+) -> Gap {
+    let mut sums = rigid::ErrorSums::default();
+    for b in &sp.heldout_blocks {
+        sums.add(&assessment.cost_and_sums(pred, &at(b), b).1);
+    }
+    Gap::of(&sums, &pred.d.std)
 }
 
 /// The candidates: the library less the effects known before the log; a known damping takes

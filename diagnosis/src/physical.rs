@@ -1,5 +1,6 @@
 //! A gross parameter-file error, named first. When the nominal model is far off (its held-out
-//! error with initial states corrected over [`GROSS_GAP_RATIO`] times the noise floor), the
+//! error with initial states corrected over [`GROSS_GAP_RATIO`] times the noise floor) and
+//! the effects of the library leave the gap unexplained, the
 //! physical values of the parameter file the log can identify are fitted jointly before any
 //! effect: the motors' torque constant (with it the back-EMF count·Kt·Ke/R the nominal holds),
 //! the centre of mass's distance from the axle, the body's inertia and the wheel radius, each

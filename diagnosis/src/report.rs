@@ -174,6 +174,10 @@ pub struct Report {
     /// Another run's model on this log (`--given`): (its report's path, what it does).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub carried_over: Option<(String, CarriedOver)>,
+    /// Effects whose value trends over the run ([`crate::drift`]): every significant trend,
+    /// the accepted one (at most one) part of the final model and its gaps.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub drift: Vec<crate::drift::Drift>,
     /// The parameter file's supply, V (what a deadzone is judged against).
     #[serde(default, skip_serializing)]
     pub supply_v: f64,
@@ -352,6 +356,7 @@ pub fn markdown(r: &Report) -> String {
         s.push('\n');
     }
     s.push_str(&effects_table(r));
+    s.push_str(&drift_section(r));
     s.push_str(&format!(
         "\n**{}**: {}\n",
         if r.unexplained {
@@ -396,6 +401,31 @@ pub fn markdown(r: &Report) -> String {
     }
     for n in r.notes.iter().filter(|n| !n.is_empty()) {
         s.push_str(&format!("\n_{n}_\n"));
+    }
+    s
+}
+
+/// The effects that drift over the run, when a trend was found.
+fn drift_section(r: &Report) -> String {
+    let mut s = String::new();
+    for d in &r.drift {
+        if d.accepted {
+            s.push_str(&format!(
+                "\n**Drift**: {}. The final model has it drifting (the gaps above are with it); a constant value is no measurement of this effect. Values per identification block: {}.\n",
+                d.describe(),
+                d.blocks
+                    .iter()
+                    .map(|(t, v)| format!("{v:.4} at {t:.1} s"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ));
+        } else {
+            s.push_str(&format!(
+                "\n**A trend, not accepted**: {}: {}.\n",
+                d.describe(),
+                d.why_not
+            ));
+        }
     }
     s
 }
@@ -582,6 +612,15 @@ impl Report {
         } else {
             p.clone()
         }
+    }
+
+    /// The names of the effects that drift in the final model (at most one).
+    pub fn drifting(&self) -> Vec<String> {
+        self.drift
+            .iter()
+            .filter(|d| d.accepted)
+            .map(|d| d.name.clone())
+            .collect()
     }
 }
 

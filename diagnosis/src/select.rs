@@ -120,8 +120,7 @@ impl<'a> Stepwise<'a> {
     /// with fewer than [`SIGNED_RANK_MIN_BLOCKS`](crate::significance::SIGNED_RANK_MIN_BLOCKS) blocks (a log under 14 s) it cannot reach
     /// 99 %, and Student's t (blocks − 1 degrees of freedom) decides.
     pub(crate) fn significant(&self, cur: &Held, new: &Held) -> bool {
-        let test = crate::significance::blocks_improve(&cur.1, &new.1, 0.99);
-        test && cur.0 - new.0 > 0.02 * (cur.0 - self.floor).max(1e-6)
+        crate::significance::significant_gain(cur, new, self.floor)
     }
 
     /// The report's entry for candidate `c` fitted to `e`.

@@ -64,6 +64,13 @@ pub fn blocks_improve(cur: &[f64], new: &[f64], level: f64) -> bool {
     }
 }
 
+/// Is going from `cur` to `new` (each a held-out total and its value per held-out block) a
+/// significant held-out gain? [`blocks_improve`] at 99 %, and a gain of at least 2 % of the
+/// excess of `cur` over the noise `floor` (see `select::Stepwise::significant`).
+pub fn significant_gain(cur: &(f64, Vec<f64>), new: &(f64, Vec<f64>), floor: f64) -> bool {
+    blocks_improve(&cur.1, &new.1, 0.99) && cur.0 - new.0 > 0.02 * (cur.0 - floor).max(1e-6)
+}
+
 /// One-sided p-value of Wilcoxon's signed-rank test that `diffs` are centred above zero:
 /// the chance, with each difference's sign a fair coin, of a sum of the positive ones' ranks
 /// at least as large as observed. Exact (the ranks' sums counted), zeros dropped, ties given

@@ -96,10 +96,21 @@ pub(crate) fn heldout_sums(
     s: &Split,
     h: usize,
 ) -> (ErrorSums, Vec<f64>) {
+    heldout_sums_by(p, &|_| *e, s, h)
+}
+
+/// [`heldout_sums`] with each held-out block's parameters `at(its windows)` (a drifting
+/// effect's value at the block's time).
+pub(crate) fn heldout_sums_by(
+    p: &Predictor,
+    at: &dyn Fn(&[usize]) -> EffectParams,
+    s: &Split,
+    h: usize,
+) -> (ErrorSums, Vec<f64>) {
     let mut total = ErrorSums::default();
     let mut per_block = vec![];
     for b in &s.heldout_blocks {
-        let sums = p.windows(e, b, h);
+        let sums = p.windows(&at(b), b, h);
         per_block.push(sums.total(&p.d.std));
         total.add(&sums);
     }

@@ -31,12 +31,18 @@ enum Style {
 
 /// Named, coloured series on one x–y chart, as lines or as points.
 fn xy(title: &str, x: &str, y: &str, series: &[Points], style: Style) -> Res {
+    let styled: Vec<(Points, Style)> = series.iter().map(|&s| (s, style)).collect();
+    xy_styled(title, x, y, &styled)
+}
+
+/// [`xy`] with each series drawn its own way (points with a line through them).
+fn xy_styled(title: &str, x: &str, y: &str, series: &[(Points, Style)]) -> Res {
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (760, 320)).into_drawing_area();
         root.fill(&WHITE).map_err(e)?;
-        let (x0, x1) = range(series.iter().flat_map(|s| s.2.iter().map(|p| p.0)));
-        let (y0, y1) = range(series.iter().flat_map(|s| s.2.iter().map(|p| p.1)));
+        let (x0, x1) = range(series.iter().flat_map(|s| s.0.2.iter().map(|p| p.0)));
+        let (y0, y1) = range(series.iter().flat_map(|s| s.0.2.iter().map(|p| p.1)));
         let mut c = ChartBuilder::on(&root)
             .caption(title, ("sans-serif", 16))
             .margin(10)
@@ -45,7 +51,7 @@ fn xy(title: &str, x: &str, y: &str, series: &[Points], style: Style) -> Res {
             .build_cartesian_2d(x0..x1, y0..y1)
             .map_err(e)?;
         c.configure_mesh().x_desc(x).y_desc(y).draw().map_err(e)?;
-        for &(name, col, pts) in series {
+        for &((name, col, pts), style) in series {
             match style {
                 Style::Lines => c
                     .draw_series(LineSeries::new(pts.iter().copied(), col.stroke_width(2)))
@@ -337,6 +343,7 @@ pub fn report(r: &Report, p: &PlotData, log_name: &str) -> Res {
         "held-out gain (NRMSE)",
         &ranking,
     )?);
+    body.push_str(&drift(r)?);
     body.push_str(&worst_windows(&p.windows, "tilt rate", "θ2' (rad/s)")?);
     body.push_str("<h2>Residual over time</h2>");
     body.push_str(&xy(
@@ -465,6 +472,55 @@ fn result_tables(r: &Report) -> String {
     }
     body.push_str("</table>");
     body
+}
+
+/// Each drifting effect's values per identification block against time, with its trend.
+fn drift(r: &Report) -> Res {
+    let mut body = String::new();
+    for d in &r.drift {
+        body.push_str(&format!(
+            "<h2>{}: <code>{}.{}</code> over the run</h2><p>{}{}</p>",
+            if d.accepted {
+                "Drift"
+            } else {
+                "A trend, not accepted"
+            },
+            esc(&d.name),
+            esc(&d.parameter),
+            esc(&d.describe().replace('`', "")),
+            if d.accepted {
+                String::new()
+            } else {
+                format!(": {}", esc(&d.why_not))
+            }
+        ));
+        let line: Vec<(f64, f64)> = (0..=20)
+            .map(|k| {
+                let t = d.span_s[0] + (d.span_s[1] - d.span_s[0]) * k as f64 / 20.0;
+                (t, d.value_at(t))
+            })
+            .collect();
+        body.push_str(&xy_styled(
+            &format!(
+                "{}.{}, fitted on each identification block alone",
+                d.name, d.parameter
+            ),
+            "time (s)",
+            &format!(
+                "{} ({})",
+                d.parameter,
+                if d.unit.is_empty() { "1" } else { &d.unit }
+            ),
+            &[
+                (
+                    ("per block", RGBColor(30, 90, 200), &d.blocks),
+                    Style::Points,
+                ),
+                (("trend", RGBColor(200, 40, 40), &line), Style::Lines),
+            ],
+        )?);
+    }
+    Ok(body)
 }
 
 /// The external generalised force with the disturbances found on it, and their list.

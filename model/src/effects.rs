@@ -150,11 +150,15 @@ pub struct TiltOffset {
     pub angle: f64,
 }
 
-/// Actual over assumed supply voltage (a sagging battery: < 1).
+/// Actual over assumed supply voltage (a sagging battery: < 1), `gain` at the start of the
+/// run, changing by `drift_per_s` each second of it (a battery that sags as it discharges:
+/// < 0). The gain never goes below 0.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct VoltageGain {
     pub gain: f64,
+    #[serde(default)]
+    pub drift_per_s: f64,
 }
 
 impl Effects {
@@ -315,6 +319,14 @@ impl Effects {
         {
             return Err((vec!["voltage_gain", "gain"], "must be > 0".into()));
         }
+        if let Some(g) = self.voltage_gain
+            && !(g.drift_per_s.is_finite() && g.drift_per_s.abs() < 1.0)
+        {
+            return Err((
+                vec!["voltage_gain", "drift_per_s"],
+                "must be within ±1 per second".into(),
+            ));
+        }
         if let Some(c) = self.cogging {
             nonneg("cogging", "amplitude", c.amplitude)?;
             if !(c.period.is_finite() && c.period > 0.0) {
@@ -355,6 +367,9 @@ pub struct ActuatorChain {
     delay_steps: usize,
     deadzone: f64,
     gain: f64,
+    gain_drift_per_s: f64,
+    /// Time since the first command, s: the drifting gain's clock.
+    elapsed_s: f64,
     lag_tau: f64,
     lagged: [f64; 2],
 }
@@ -370,6 +385,8 @@ impl ActuatorChain {
             delay_steps,
             deadzone: e.deadzone.map(|d| d.width).unwrap_or(0.0),
             gain: e.voltage_gain.map(|g| g.gain).unwrap_or(1.0),
+            gain_drift_per_s: e.voltage_gain.map(|g| g.drift_per_s).unwrap_or(0.0),
+            elapsed_s: 0.0,
             lag_tau: e.actuator_lag.map(|l| l.time_constant).unwrap_or(0.0),
             lagged: [0.0; 2],
         }
@@ -383,13 +400,20 @@ impl ActuatorChain {
         } else {
             v
         };
+        // A constant gain stays the exact product it always was.
+        let gain = if self.gain_drift_per_s == 0.0 {
+            self.gain
+        } else {
+            (self.gain + self.gain_drift_per_s * self.elapsed_s).max(0.0)
+        };
+        self.elapsed_s += dt;
         let shaped = delayed.map(|x| {
             let dz = if x.abs() <= self.deadzone {
                 0.0
             } else {
                 x - self.deadzone * x.signum()
             };
-            dz * self.gain
+            dz * gain
         });
         if self.lag_tau > 0.0 {
             // Exact discretisation of τ·v' = u − v over dt.
@@ -629,7 +653,10 @@ mod tests {
         assert_eq!(out, vec![0.0, 0.0, 0.0, 1.0, 1.0]);
         let e = Effects {
             deadzone: Some(Deadzone { width: 0.5 }),
-            voltage_gain: Some(VoltageGain { gain: 0.8 }),
+            voltage_gain: Some(VoltageGain {
+                gain: 0.8,
+                drift_per_s: 0.0,
+            }),
             ..Default::default()
         };
         let mut c = ActuatorChain::new(&e, dt);
@@ -649,6 +676,39 @@ mod tests {
         }
         // After one time constant: 1 − e⁻¹.
         assert!((last - (1.0 - (-1.0f64).exp())).abs() < 1e-9, "{last}");
+    }
+
+    #[test]
+    fn a_drifting_gain_follows_the_run_clock() {
+        let dt = 0.01;
+        let e = Effects {
+            voltage_gain: Some(VoltageGain {
+                gain: 1.0,
+                drift_per_s: -0.1,
+            }),
+            ..Default::default()
+        };
+        let mut c = ActuatorChain::new(&e, dt);
+        // The first command meets the start's gain; after 2 s of commands, 0.8.
+        assert_eq!(c.apply([2.0, 2.0], dt), [2.0, 2.0]);
+        for _ in 1..200 {
+            c.apply([2.0, 2.0], dt);
+        }
+        let v = c.apply([2.0, -2.0], dt);
+        assert!(
+            (v[0] - 1.6).abs() < 1e-9 && (v[1] + 1.6).abs() < 1e-9,
+            "{v:?}"
+        );
+        // It never turns the command around.
+        for _ in 0..2000 {
+            c.apply([1.0, 1.0], dt);
+        }
+        assert_eq!(c.apply([1.0, 1.0], dt), [0.0, 0.0]);
+        let bad = "[voltage_gain]\ngain = 1.0\ndrift_per_s = 2.0\n";
+        let err = Effects::from_toml_str(bad, "fx.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("drift_per_s"), "{err}");
     }
 
     #[test]

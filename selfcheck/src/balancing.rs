@@ -42,6 +42,9 @@ pub struct CaseResult {
     /// the log has no gap above the null case's.
     pub excess_shrink: Option<f64>,
     pub unexplained: bool,
+    /// The effects the diagnosis said drift over the run (their names).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub drifting: Vec<String>,
     pub pass: bool,
     pub why: String,
 }
@@ -79,11 +82,14 @@ fn independent_gear(v: f64) -> twip_truthgen::Gear {
 /// same sizes in its own forms), and as (effect, parameter, size) for the judgement.
 type CaseTruth = (Effects, Truth, Vec<(String, String, f64)>);
 
-fn case_effects(name: &str, rng: &mut Rng) -> CaseTruth {
+fn case_effects(name: &str, rng: &mut Rng, duration: f64) -> CaseTruth {
     let mut e = Effects::default();
     let mut t = Truth::default();
     let mut u = |lo: f64, hi: f64| lo + (hi - lo) * rng.uniform();
     if let Some(truths) = combined_effects(name, &mut e, &mut t, &mut u) {
+        return (e, t, truths);
+    }
+    if let Some(truths) = drift_effects(name, &mut e, &mut t, &mut u, duration) {
         return (e, t, truths);
     }
     let Some((param, v)) = single_effect(name, &mut e, &mut t, &mut u) else {
@@ -170,7 +176,10 @@ fn single_effect(
         }
         "voltage_gain" => {
             let v = u(0.8, 0.92);
-            e.voltage_gain = Some(effects::VoltageGain { gain: v });
+            e.voltage_gain = Some(effects::VoltageGain {
+                gain: v,
+                drift_per_s: 0.0,
+            });
             t.voltage_gain = v;
             ("gain", v)
         }
@@ -254,6 +263,92 @@ fn combined_effects(
         }
         _ => None,
     }
+}
+
+/// The cases of an effect that drifts over the run (`EFFECT_drift`), whose truths are the
+/// drift's change over the run and its value at the log's middle.
+const DRIFT_SUFFIX: &str = "_drift";
+
+/// A case of an effect that drifts: its change over the `duration` s of the run and its
+/// value at the run's middle, as (`EFFECT_drift`, `change` | `at_middle`, value).
+fn drift_effects(
+    name: &str,
+    e: &mut Effects,
+    t: &mut Truth,
+    u: &mut dyn FnMut(f64, f64) -> f64,
+    duration: f64,
+) -> Option<Vec<(String, String, f64)>> {
+    match name {
+        "voltage_gain_drift" => {
+            // A battery that sags by a tenth to a fifth over the run, from about full.
+            let (start, fall) = (u(0.97, 1.05), u(0.10, 0.20));
+            let per_s = -fall / duration;
+            e.voltage_gain = Some(effects::VoltageGain {
+                gain: start,
+                drift_per_s: per_s,
+            });
+            (t.voltage_gain, t.voltage_gain_drift_per_s) = (start, per_s);
+            Some(vec![
+                (name.into(), "change".into(), -fall),
+                (name.into(), "at_middle".into(), start - 0.5 * fall),
+            ])
+        }
+        _ => None,
+    }
+}
+
+/// A drift case's verdict: the drift accepted, its change over the run and its level within
+/// a quarter of the change, the gap above the floor closed by 80 %; (identified, in 95 %
+/// interval) of both.
+fn judge_drift(
+    case: &str,
+    truth: &[(String, String, f64)],
+    r: &Report,
+    shrink: f64,
+    why: &mut Vec<String>,
+) -> Vec<((String, f64, f64), bool)> {
+    if shrink.is_nan() || shrink < 0.8 {
+        why.push(format!(
+            "excess gap shrank by {:.0} % (< 80 %)",
+            100.0 * shrink
+        ));
+    }
+    let effect = case.trim_end_matches(DRIFT_SUFFIX);
+    let get = |p: &str| {
+        truth
+            .iter()
+            .find(|(_, q, _)| q == p)
+            .map(|x| x.2)
+            .unwrap_or(f64::NAN)
+    };
+    let (change, middle) = (get("change"), get("at_middle"));
+    let Some(d) = r.drift.iter().find(|d| d.name == effect) else {
+        why.push(format!("no trend of {effect} found"));
+        return vec![];
+    };
+    if !d.accepted {
+        why.push(format!("the trend of {effect} not accepted: {}", d.why_not));
+    }
+    let span = d.span_s[1] - d.span_s[0];
+    let got_change = d.change();
+    let got_middle = d.value_at(0.5 * (d.span_s[0] + d.span_s[1]));
+    let err_change = (got_change - change) / change.abs();
+    let err_middle = (got_middle - middle) / change.abs();
+    for (what, err) in [("change", err_change), ("level", err_middle)] {
+        if err.is_nan() || err.abs() > 0.25 {
+            why.push(format!(
+                "{effect}'s {what} off by {:+.0} % of the drift",
+                100.0 * err
+            ));
+        }
+    }
+    vec![
+        (
+            (format!("{case}.change"), got_change, err_change),
+            d.slope_ci95[0] * span <= change && change <= d.slope_ci95[1] * span,
+        ),
+        ((format!("{case}.at_middle"), got_middle, err_middle), false),
+    ]
 }
 
 /// A truth log of the built-in identification launch, `duration` s long, with effects `fx`.
@@ -393,7 +488,7 @@ pub const EXTRA_CASES: [&str; 0] = [];
 
 /// Every case, in the order their sizes are drawn (and their pushes seeded), which is also
 /// the order they run and are listed in: a case's sizes do not depend on which others run.
-pub const ALL_CASES: [&str; 20] = [
+pub const ALL_CASES: [&str; 21] = [
     "null",
     "back_emf_real_motor",
     "back_emf",
@@ -414,6 +509,7 @@ pub const ALL_CASES: [&str; 20] = [
     "accel_mount_height",
     "gyro_scale",
     "back_emf+backlash",
+    "voltage_gain_drift",
 ];
 
 /// The cases a self-check runs by default, in order: all but [`EXTRA_CASES`].
@@ -473,7 +569,7 @@ pub fn self_check(
         for (k, &case) in ALL_CASES.iter().enumerate() {
             // Every case draws its sizes in order, whether or not it is run, so a case's sizes
             // do not depend on which others were selected.
-            let (fx, truth_fx, truth) = case_effects(case, &mut rng);
+            let (fx, truth_fx, truth) = case_effects(case, &mut rng, duration);
             if !selected(case) {
                 continue;
             }
@@ -497,6 +593,19 @@ pub fn self_check(
 /// A case's verdict: each withheld effect accepted and sized within its tolerance, ranked
 /// first, the gap closed by 80 %; nothing accepted on the nominal truth or outside the
 /// library; a parameter file that is off told apart from an unmodelled effect.
+/// The share of the held-out gap above the log's own noise floor the final model closed,
+/// with each window's initial state corrected (the raw k-step error also carries the
+/// re-initialisation's, which no effect removes); NaN without a gap above the floor.
+fn excess_shrink(r: &Report) -> f64 {
+    let excess_before = r.gap_before_corrected.total - r.noise_floor_total;
+    let excess_after = r.gap_after_corrected.total - r.noise_floor_total;
+    if excess_before > 0.0 {
+        1.0 - excess_after / excess_before
+    } else {
+        f64::NAN
+    }
+}
+
 fn judge(
     generator: Generator,
     case: &str,
@@ -547,16 +656,7 @@ fn judge(
             _ => {}
         }
     }
-    // The held-out gap above the log's own noise floor, with each window's initial
-    // state corrected (the raw k-step error also carries the re-initialisation's,
-    // which no effect removes).
-    let excess_before = r.gap_before_corrected.total - r.noise_floor_total;
-    let excess_after = r.gap_after_corrected.total - r.noise_floor_total;
-    let shrink = if excess_before > 0.0 {
-        1.0 - excess_after / excess_before
-    } else {
-        f64::NAN
-    };
+    let shrink = excess_shrink(r);
     // A value of the parameter file that is off is not an unmodelled effect.
     if file_case && !r.accepted.is_empty() {
         pass = false;
@@ -574,7 +674,20 @@ fn judge(
             "said the parameter file is off ({file_corrections:?}) when it is not"
         ));
     }
+    let drifting = r.drifting();
+    if !case.ends_with(DRIFT_SUFFIX) && !drifting.is_empty() {
+        pass = false;
+        why.push(format!("said {drifting:?} drifts when nothing does"));
+    }
     match case {
+        c if c.ends_with(DRIFT_SUFFIX) => {
+            let before = why.len();
+            for (id, inside) in judge_drift(case, truth, r, shrink, &mut why) {
+                identified.push(id);
+                in_ci.push(inside);
+            }
+            pass &= why.len() == before;
+        }
         "null" => {
             if !r.accepted.is_empty() {
                 pass = false;
@@ -631,6 +744,7 @@ fn judge(
         gap_after: r.gap_after.total,
         excess_shrink: shrink.is_finite().then_some(shrink),
         unexplained: r.unexplained,
+        drifting,
         pass,
         why: why.join("; "),
     }
@@ -700,6 +814,7 @@ fn table_rows(s: &mut String, results: &[&CaseResult]) {
                     .iter()
                     .cloned()
                     .chain(r.file_corrections.iter().map(|c| format!("{c} (file)")))
+                    .chain(r.drifting.iter().map(|c| format!("{c} (drifting)")))
                     .collect();
                 if all.is_empty() {
                     "none".into()

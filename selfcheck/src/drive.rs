@@ -113,7 +113,10 @@ fn wheels_up_truth(case: &str, rng: &mut Rng) -> (Effects, Vec<(String, f64)>) {
         "voltage_gain" => {
             // The supply ×g: the drive's torque per volt ×g, read as the inertia ×1/g and the
             // damping in the file's torque units (÷g).
-            e.voltage_gain = Some(effects::VoltageGain { gain });
+            e.voltage_gain = Some(effects::VoltageGain {
+                gain,
+                drift_per_s: 0.0,
+            });
             named[0].1 /= gain;
             named.push(("inertia".to_string(), 1.0 / gain));
         }

@@ -54,8 +54,11 @@ pub struct Truth {
     pub gyro_bias: f64,
     /// The centre of mass sits this far forward of the IMU's upright, rad.
     pub tilt_offset: f64,
-    /// Actual over assumed supply voltage.
+    /// Actual over assumed supply voltage at the start of the run.
     pub voltage_gain: f64,
+    /// Its change per second of the run (a battery that sags: < 0), applied to each command
+    /// at the time it was sent.
+    pub voltage_gain_drift_per_s: f64,
     /// Outside the diagnosis's library: a torque ripple amplitude·sin(2π·(θ1 − θ2)/period),
     /// (N·m, rad).
     pub cogging: Option<(f64, f64)>,
@@ -82,6 +85,7 @@ impl Default for Truth {
             gyro_bias: 0.0,
             tilt_offset: 0.0,
             voltage_gain: 1.0,
+            voltage_gain_drift_per_s: 0.0,
             cogging: None,
             body_mass_scale: 1.0,
             com_distance_scale: 1.0,
@@ -510,13 +514,19 @@ pub fn generate(p: &Params, truth: &Truth, run: &Run) -> Generated {
     let mut h = 1e-4;
     // Commands sent, for the transport delay.
     let mut sent: Vec<f64> = Vec::with_capacity(steps);
-    let applied_of = |v: f64| -> f64 {
+    // The command sent at step `sent_at` as the motor gets it.
+    let applied_of = |v: f64, sent_at: usize| -> f64 {
         let shaped = if v.abs() <= truth.deadzone {
             0.0
         } else {
             v - truth.deadzone * v.signum()
         };
-        truth.voltage_gain * shaped
+        let gain = if truth.voltage_gain_drift_per_s == 0.0 {
+            truth.voltage_gain
+        } else {
+            (truth.voltage_gain + truth.voltage_gain_drift_per_s * sent_at as f64 * DT).max(0.0)
+        };
+        gain * shaped
     };
     let delay_steps = truth.delay / DT;
     let (whole, frac) = (delay_steps.floor() as usize, delay_steps.fract());
@@ -546,7 +556,7 @@ pub fn generate(p: &Params, truth: &Truth, run: &Run) -> Generated {
         // Sensors at t: the accelerations from the state (the current is a state, so the
         // torque, and with it the acceleration, is continuous).
         let u_now = match sent.len().checked_sub(whole + 1) {
-            Some(i) => applied_of(sent[i]),
+            Some(i) => applied_of(sent[i], i),
             None => 0.0,
         };
         let (_, (a1, a2)) = robot.derivatives(&x, u_now, push_at(t));
@@ -605,7 +615,7 @@ pub fn generate(p: &Params, truth: &Truth, run: &Run) -> Generated {
         // The plant over [t, t + dt): the applied command is the one sent `delay` earlier,
         // switching at t + (1 − frac)·dt when the delay is not whole periods.
         let applied = |back: usize| match sent.len().checked_sub(back + 1) {
-            Some(i) => applied_of(sent[i]),
+            Some(i) => applied_of(sent[i], i),
             None => 0.0,
         };
         let commands = (applied(whole + 1), applied(whole));
