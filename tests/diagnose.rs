@@ -304,6 +304,41 @@ fn self_check_cases_pass_on_withheld_effects() {
 const KNOWN_SHORTFALLS: [(Generator, &str); 0] = [];
 
 #[test]
+fn a_delay_and_a_lag_the_log_cannot_split_are_said_to_be_confounded() {
+    let dir = scratch("diag_confound");
+    let log = simulate(
+        &dir,
+        "delay_lag",
+        Some("[input_delay]\ndelay = 0.012\n[actuator_lag]\ntime_constant = 0.004\n"),
+    );
+    let (r, md) = diagnose_report(&dir, &log, &[]);
+    // Both named; the pair confounded, each truth inside its joint range, and the effects'
+    // intervals spanning those ranges (never one of them alone with a tight interval).
+    for name in ["input_delay", "actuator_lag"] {
+        assert!(r.accepted.iter().any(|a| a == name), "{name}: {md}");
+    }
+    let c = r
+        .confounded
+        .iter()
+        .find(|c| c.first.0 == "input_delay" && c.second.0 == "actuator_lag")
+        .unwrap_or_else(|| panic!("not confounded: {md}"));
+    for ((name, _, _, range), truth) in [(&c.first, 0.012), (&c.second, 0.004)] {
+        assert!(range[0] <= truth && truth <= range[1], "{name} {range:?}");
+        let e = r.effects.iter().find(|e| &e.name == name).unwrap();
+        let ci = e.main().3;
+        assert!(
+            ci[0] <= range[0] && range[1] <= ci[1],
+            "{name}: {ci:?} vs {range:?}"
+        );
+    }
+    assert!(c.profile.len() >= 8);
+    assert!(
+        md.contains("**Confounded**: `input_delay` and `actuator_lag`"),
+        "{md}"
+    );
+}
+
+#[test]
 fn a_sagging_battery_is_reported_as_a_drift_with_its_plot() {
     let dir = scratch("diag_drift");
     // A supply that sags from full by 0.8 % a second: 16 % over the 20 s log.

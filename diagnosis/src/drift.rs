@@ -23,9 +23,8 @@ use crate::effects::{Candidate, EffectKind, EffectParams};
 use crate::fit::{SMOOTH_GRID, SMOOTH_STEPS, minimise_with};
 use crate::predictor::Predictor;
 use crate::projection::InitProjection;
-use crate::rigid::ErrorSums;
 use crate::significance::{significant_gain, student_t_975, student_t_quantile};
-use crate::split::Split;
+use crate::split::{Split, held_by};
 use serde::{Deserialize, Serialize};
 
 /// The effects whose drift is looked for: what changes while a robot runs (the supply, the
@@ -173,7 +172,23 @@ fn line(points: &[(f64, f64)]) -> Option<(f64, f64, f64, f64)> {
     Some((tm, vm, slope, se))
 }
 
-impl DriftSearch<'_> {
+impl<'a> DriftSearch<'a> {
+    pub(crate) fn new(
+        proj: &'a InitProjection,
+        pred: &'a Predictor<'a>,
+        split: &'a Split,
+        horizon: usize,
+        floor: f64,
+    ) -> Self {
+        DriftSearch {
+            proj,
+            pred,
+            split,
+            horizon,
+            floor,
+        }
+    }
+
     /// The time a window set stands for: its windows' middle, on average.
     pub(crate) fn time_of(&self, windows: &[usize]) -> f64 {
         let d = self.pred.d;
@@ -201,19 +216,7 @@ impl DriftSearch<'_> {
     /// The corrected held-out error (total and per block) with each held-out block's
     /// parameters `at(its time)`.
     pub(crate) fn held(&self, at: &dyn Fn(f64) -> EffectParams) -> (f64, Vec<f64>) {
-        let std = &self.pred.d.std;
-        let mut total = ErrorSums::default();
-        let mut blocks = vec![];
-        for b in &self.split.heldout_blocks {
-            let e = at(self.time_of(b));
-            let mut s = ErrorSums::default();
-            for w in self.proj.window_sums(self.pred, &e, b) {
-                s.add(&w);
-            }
-            blocks.push(s.total(std));
-            total.add(&s);
-        }
-        (total.total(std), blocks)
+        held_by(self.proj, self.pred, self.split, &|w| at(self.time_of(w)))
     }
 
     /// The drifts found on top of `model` (every trend, accepted or not) and the accepted

@@ -29,12 +29,14 @@
 //! (the nominal model and the input chain) → [`gear`] (the gap's form and its observer) →
 //! [`predictor`] (prediction windows; owns the observer's cache) → [`projection`] (the
 //! initial-state correction: the fit's cost) → [`split`] (identification and held-out
-//! blocks) → [`fit`] → [`select`] (stepwise selection) → [`drift`] (an effect whose value
+//! blocks) → [`fit`] → [`select`] (stepwise selection) → [`confound`] (joint fits of the
+//! pairs whose signatures overlap) → [`drift`] (an effect whose value
 //! trends over the run, on top of the selection's model) → [`assess`] (significance, residual
 //! tests, intervals, where the gap lies, verdict) → [`report`].
 
 pub mod assess;
 pub mod carry;
+pub mod confound;
 pub mod disturbance;
 pub mod drift;
 pub mod drive;
@@ -49,6 +51,7 @@ pub mod prepared;
 pub mod projection;
 pub mod report;
 pub mod rigid;
+pub mod sandwich;
 pub mod select;
 pub mod significance;
 pub mod split;
@@ -254,16 +257,13 @@ fn diagnose_as_given(
     let fitter = fit::Fitter::new(&pred, &projection, &lib, &sp.id);
     let mut stepwise =
         select::Stepwise::new(fitter, &pred, &lib, &sp, floor, o.max_effects, nominal);
-    let sel = stepwise.run(params, progress);
+    let mut sel = stepwise.run(params, progress);
+    // Joint fits of the pairs whose signatures overlap (see [`confound`]).
+    let mut check = confound::Check::new(&projection, &pred, &sp, &mut stepwise.fitter, floor);
+    let confounded = check.pairs(&lib, &mut sel.kinds, &mut sel.accepted, &mut sel.results);
     let accepted = sel.accepted;
     // An effect that drifts over the run, on top of the final model (see [`drift`]).
-    let drift_search = drift::DriftSearch {
-        proj: &projection,
-        pred: &pred,
-        split: &sp,
-        horizon,
-        floor,
-    };
+    let drift_search = drift::DriftSearch::new(&projection, &pred, &sp, horizon, floor);
     let (drift, trend) = drift_search.run(&lib, &accepted, progress);
     // The final model's parameters for the windows `w` (their time, with a drift).
     let model_at = |w: &[usize]| match &trend {
@@ -311,7 +311,12 @@ fn diagnose_as_given(
         &sel.kinds,
         (&sel.stand_ins, sel.stand_ins_removed),
     );
-    let effects = ranked_results(sel.results, &stepwise.fitter, &projection, &pred, &sp);
+    let effects = ranked_results(
+        sel.results,
+        check,
+        (&lib, &sel.kinds, &accepted),
+        &confounded,
+    );
     let (regimes, worst, bands) = assess::where_it_lies(&pred, &nominal, horizon);
     let parameter_file = effects
         .iter()
@@ -327,6 +332,7 @@ fn diagnose_as_given(
         carried_over: None,
         time_base: None,
         drift,
+        confounded,
         supply_v: params.motor.supply_voltage_v,
         rows_used: d.len(),
         rows_dropped: log.dropped.len(),
@@ -368,25 +374,27 @@ fn diagnose_as_given(
 }
 
 /// Every candidate's result with its 95 % interval (for the model it was last fitted with),
-/// ranked.
+/// ranked; the accepted effects' intervals joint and spanning the ranges of the pairs the
+/// log cannot tell apart ([`confound`]) of the final model (`lib`, its kinds, its
+/// parameters).
 fn ranked_results(
     results: std::collections::BTreeMap<EffectKind, (EffectResult, EffectParams)>,
-    fitter: &fit::Fitter,
-    projection: &projection::InitProjection,
-    pred: &Predictor,
-    sp: &split::Split,
+    check: confound::Check,
+    (lib, kinds, accepted): (&[effects::Candidate], &[EffectKind], &EffectParams),
+    confounded: &[report::Confounded],
 ) -> Vec<EffectResult> {
     let mut effects: Vec<EffectResult> = results
         .into_iter()
         .map(|(kind, (mut r, e))| {
-            let c = fitter.candidate(kind);
+            let c = check.fitter.candidate(kind);
             r.ci95.insert(
                 c.parameter.to_string(),
-                assess::confidence(projection, pred, sp, c, &e),
+                assess::confidence(check.proj, check.pred, check.split, c, &e),
             );
             r
         })
         .collect();
+    check.intervals(lib, kinds, accepted, confounded, &mut effects);
     significance::rank(&mut effects);
     effects
 }

@@ -21,7 +21,6 @@ use crate::prepared::Prepared;
 use crate::projection::InitProjection;
 use crate::significance::student_t_quantile;
 use serde::{Deserialize, Serialize};
-use std::collections::BTreeMap;
 use twip_model::Params;
 
 /// The nominal model's corrected held-out error over the noise floor above which the file's
@@ -248,7 +247,6 @@ impl PhysicalFit<'_> {
     /// differences); infinite where the cost is flat.
     fn half_widths(&self, z: &[f64], free: &[usize]) -> Vec<f64> {
         let n = free.len();
-        let h = 0.02;
         let at = |dz: &[(usize, f64)]| {
             let mut x = z.to_vec();
             for &(k, v) in dz {
@@ -256,60 +254,13 @@ impl PhysicalFit<'_> {
             }
             self.window_costs(&x)
         };
-        let sum = |v: &[f64]| v.iter().sum::<f64>();
-        let mid = at(&[]);
-        let plus: Vec<Vec<f64>> = (0..n).map(|k| at(&[(k, h)])).collect();
-        let minus: Vec<Vec<f64>> = (0..n).map(|k| at(&[(k, -h)])).collect();
-        let mut hess = nalgebra::DMatrix::<f64>::zeros(n, n);
-        for a in 0..n {
-            hess[(a, a)] = (sum(&plus[a]) - 2.0 * sum(&mid) + sum(&minus[a])) / (h * h);
-            for b in a + 1..n {
-                let pp = sum(&at(&[(a, h), (b, h)]));
-                let pm = sum(&at(&[(a, h), (b, -h)]));
-                let mp = sum(&at(&[(a, -h), (b, h)]));
-                let mm = sum(&at(&[(a, -h), (b, -h)]));
-                let v = (pp - pm - mp + mm) / (4.0 * h * h);
-                hess[(a, b)] = v;
-                hess[(b, a)] = v;
-            }
-        }
-        let mut slopes: BTreeMap<usize, nalgebra::DVector<f64>> = BTreeMap::new();
-        for (w, &i) in self.id.iter().enumerate() {
-            let g = slopes
-                .entry(i / self.block_len.max(1))
-                .or_insert_with(|| nalgebra::DVector::zeros(n));
-            for k in 0..n {
-                g[k] += (plus[k][w] - minus[k][w]) / (2.0 * h);
-            }
-        }
-        let nb = slopes.len();
-        let infinite = vec![f64::INFINITY; n];
-        let Some(inv) = hess.clone().try_inverse() else {
-            return infinite;
+        let Some(s) = crate::sandwich::sandwich(&at, &vec![0.02; n], self.id, self.block_len)
+        else {
+            return vec![f64::INFINITY; n];
         };
-        if nb < 2 {
-            return infinite;
-        }
-        let mean = slopes
-            .values()
-            .fold(nalgebra::DVector::zeros(n), |a, g| a + g)
-            / nb as f64;
-        let mut meat = nalgebra::DMatrix::<f64>::zeros(n, n);
-        for g in slopes.values() {
-            let c = g - &mean;
-            meat += &c * c.transpose();
-        }
-        let cov = &inv * meat * &inv * (nb as f64 / (nb as f64 - 1.0));
-        let t = student_t_quantile(0.975, nb - 1);
+        let t = student_t_quantile(0.975, s.blocks - 1);
         (0..n)
-            .map(|k| {
-                let v = cov[(k, k)];
-                if v.is_finite() && v >= 0.0 && hess[(k, k)] > 0.0 {
-                    t * v.sqrt()
-                } else {
-                    f64::INFINITY
-                }
-            })
+            .map(|k| s.se(k).map_or(f64::INFINITY, |se| t * se))
             .collect()
     }
 }

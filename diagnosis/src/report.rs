@@ -178,6 +178,9 @@ pub struct Report {
     /// the accepted one (at most one) part of the final model and its gaps.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub drift: Vec<crate::drift::Drift>,
+    /// Pairs of effects the log cannot tell apart ([`crate::confound`]).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub confounded: Vec<Confounded>,
     /// The parameter file's supply, V (what a deadzone is judged against).
     #[serde(default, skip_serializing)]
     pub supply_v: f64,
@@ -231,6 +234,40 @@ pub struct Report {
     pub residuals: ResidualTests,
     pub residuals_nominal: ResidualTests,
     pub notes: Vec<String>,
+}
+
+/// Two effects the log cannot tell apart ([`crate::confound`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Confounded {
+    /// (effect, parameter, value at the best profile point, the range of the values the
+    /// held-out blocks do not reject), the first one accepted.
+    pub first: (String, String, f64, [f64; 2]),
+    pub second: (String, String, f64, [f64; 2]),
+    /// The profile: (first's value re-fitted, second's value held, held-out NRMSE).
+    pub profile: Vec<(f64, f64, f64)>,
+    /// Both are in the final model (else the second was fitted only for this check).
+    pub both_accepted: bool,
+}
+
+impl Confounded {
+    pub fn describe(&self) -> String {
+        let (a, ap, av, ac) = &self.first;
+        let (b, bp, bv, bc) = &self.second;
+        format!(
+            "`{a}` and `{b}` are confounded on this log: with {b}.{bp} held anywhere in [{:.5}, {:.5}] and {a} re-fitted ({a}.{ap} then in [{:.5}, {:.5}]), the held-out blocks cannot tell the pair from the best one ({a}.{ap} = {av:.5}, {b}.{bp} = {bv:.5}); {}",
+            bc[0],
+            bc[1],
+            ac[0],
+            ac[1],
+            if self.both_accepted {
+                "both are in the final model, their intervals span these ranges".to_string()
+            } else {
+                format!(
+                    "the selection took {a} alone, and its interval spans that range: what is {a} here may be partly {b}"
+                )
+            }
+        )
+    }
 }
 
 /// Cross-run validation ([`crate::carry`]): what another run's model does on this log's held-out blocks.
@@ -357,6 +394,9 @@ pub fn markdown(r: &Report) -> String {
     }
     s.push_str(&effects_table(r));
     s.push_str(&drift_section(r));
+    for c in &r.confounded {
+        s.push_str(&format!("\n**Confounded**: {}.\n", c.describe()));
+    }
     s.push_str(&format!(
         "\n**{}**: {}\n",
         if r.unexplained {

@@ -117,6 +117,28 @@ pub(crate) fn heldout_sums_by(
     (total, per_block)
 }
 
+/// The held-out error with each window's initial state corrected (the selection's), total
+/// and per held-out block, each block's parameters `at(its windows)`.
+pub(crate) fn held_by(
+    proj: &crate::projection::InitProjection,
+    p: &Predictor,
+    s: &Split,
+    at: &dyn Fn(&[usize]) -> EffectParams,
+) -> (f64, Vec<f64>) {
+    let std = &p.d.std;
+    let mut total = ErrorSums::default();
+    let mut blocks = vec![];
+    for b in &s.heldout_blocks {
+        let mut sums = ErrorSums::default();
+        for w in proj.window_sums(p, &at(b), b) {
+            sums.add(&w);
+        }
+        blocks.push(sums.total(std));
+        total.add(&sums);
+    }
+    (total.total(std), blocks)
+}
+
 /// The shortest log the diagnosis accepts, s: three identification and three held-out blocks.
 pub fn min_log_s(o: &Options) -> f64 {
     6.0 * o.block_s

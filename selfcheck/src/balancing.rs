@@ -252,6 +252,41 @@ fn combined_effects(
                 ("coulomb_friction".into(), "torque".into(), b),
             ])
         }
+        // Pairs whose signatures overlap, each at two size ratios: named and sized, or said
+        // to be confounded with both truths inside the joint ranges.
+        "input_delay+actuator_lag" | "actuator_lag+input_delay" => {
+            let (delay, lag) = if name.starts_with("input_delay") {
+                (u(0.008, 0.014), u(0.002, 0.006))
+            } else {
+                (u(0.004, 0.008), u(0.008, 0.012))
+            };
+            let delay = (delay * 1000.0).round() / 1000.0;
+            e.input_delay = Some(effects::InputDelay { delay });
+            e.actuator_lag = Some(effects::ActuatorLag { time_constant: lag });
+            (t.delay, t.lag) = (delay, lag);
+            Some(vec![
+                ("input_delay".into(), "delay".into(), delay),
+                ("actuator_lag".into(), "time_constant".into(), lag),
+            ])
+        }
+        "deadzone+voltage_gain" | "voltage_gain+deadzone" => {
+            let (width, gain) = if name.starts_with("deadzone") {
+                // Larger together topple the simulated robot under its pushes.
+                (u(0.25, 0.5), u(0.85, 0.93))
+            } else {
+                (u(0.1, 0.25), u(0.85, 0.95))
+            };
+            e.deadzone = Some(effects::Deadzone { width });
+            e.voltage_gain = Some(effects::VoltageGain {
+                gain,
+                drift_per_s: 0.0,
+            });
+            (t.deadzone, t.voltage_gain) = (width, gain);
+            Some(vec![
+                ("deadzone".into(), "width".into(), width),
+                ("voltage_gain".into(), "gain".into(), gain),
+            ])
+        }
         "out_of_library:cogging" => {
             let a = u(0.15, 0.3);
             e.cogging = Some(effects::Cogging {
@@ -483,12 +518,14 @@ fn diagnose_log(log: &RunLog, options: &Options) -> Result<Report, String> {
 }
 
 /// Cases run only when asked for by name (`--case`): not yet passing on every seed (see
-/// docs/diagnosis.md). None since `back_emf+backlash` passes on every seed of both generators.
-pub const EXTRA_CASES: [&str; 0] = [];
+/// docs/diagnosis.md, "Effects that mask each other"): a delay with a lag is named and sized
+/// on 6 of 12 logs (3 seeds, both generators, both ratios); on the others the pair's split is
+/// off by up to 48 % with intervals that do not say so.
+pub const EXTRA_CASES: [&str; 2] = ["input_delay+actuator_lag", "actuator_lag+input_delay"];
 
 /// Every case, in the order their sizes are drawn (and their pushes seeded), which is also
 /// the order they run and are listed in: a case's sizes do not depend on which others run.
-pub const ALL_CASES: [&str; 21] = [
+pub const ALL_CASES: [&str; 25] = [
     "null",
     "back_emf_real_motor",
     "back_emf",
@@ -510,6 +547,10 @@ pub const ALL_CASES: [&str; 21] = [
     "gyro_scale",
     "back_emf+backlash",
     "voltage_gain_drift",
+    "input_delay+actuator_lag",
+    "actuator_lag+input_delay",
+    "deadzone+voltage_gain",
+    "voltage_gain+deadzone",
 ];
 
 /// The cases a self-check runs by default, in order: all but [`EXTRA_CASES`].
@@ -593,6 +634,16 @@ pub fn self_check(
 /// A case's verdict: each withheld effect accepted and sized within its tolerance, ranked
 /// first, the gap closed by 80 %; nothing accepted on the nominal truth or outside the
 /// library; a parameter file that is off told apart from an unmodelled effect.
+/// `effect` is one of a pair the diagnosis said it cannot tell apart, with `v` inside the
+/// joint range it gave.
+fn in_confounded_range(r: &Report, effect: &str, v: f64) -> bool {
+    r.confounded.iter().any(|c| {
+        [&c.first, &c.second]
+            .iter()
+            .any(|(name, _, _, range)| name == effect && range[0] <= v && v <= range[1])
+    })
+}
+
 /// The share of the held-out gap above the log's own noise floor the final model closed,
 /// with each window's initial state corrected (the raw k-step error also carries the
 /// re-initialisation's, which no effect removes); NaN without a gap above the floor.
@@ -648,7 +699,7 @@ fn judge(
                 }
                 // A gear gap's width trades off against its contact's compliance.
                 let tolerance = if effect == "backlash" { 0.15 } else { 0.10 };
-                if err.abs() > tolerance {
+                if err.abs() > tolerance && !in_confounded_range(r, effect, *v) {
                     pass = false;
                     why.push(format!("{effect}.{param} off by {:+.0} %", 100.0 * err));
                 }
