@@ -303,8 +303,47 @@ fn self_check_cases_pass_on_withheld_effects() {
 /// cases' rotor start is corrected in the assessment and their contact found by a simplex.
 const KNOWN_SHORTFALLS: [(Generator, &str); 0] = [];
 
+/// A lag with a delay whose joint fit first lands further along their ridge, beside a supply
+/// gain that stood in for the lag fitted alone (seed 1's simulator log of the self-check: 6.0
+/// ms with 10.6 ms read 3.2 ms with 14.1 ms and a gain of 1.034): the gain is dropped once
+/// the pair is in, and both are sized within the self-check's 10 %.
 #[test]
-fn a_delay_and_a_lag_the_log_cannot_split_are_said_to_be_confounded() {
+fn a_stand_in_beside_a_delay_and_a_lag_is_dropped_and_both_are_sized() {
+    let dir = scratch("diag_ridge");
+    let json = dir.join("case.json");
+    let out = twip()
+        .args(["diagnose", "--self-check", "--seed", "1"])
+        .args([
+            "--case",
+            "actuator_lag+input_delay",
+            "--generator",
+            "simulator",
+        ])
+        .arg("--json")
+        .arg(&json)
+        .output()
+        .unwrap();
+    assert!(
+        matches!(out.status.code(), Some(0) | Some(1)),
+        "{}",
+        text(&out)
+    );
+    let results: Vec<CaseResult> =
+        serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap();
+    let [r] = results.as_slice() else {
+        panic!("one case: {results:?}");
+    };
+    assert_eq!(r.accepted, ["actuator_lag", "input_delay"], "{}", r.why);
+    assert!(r.pass, "{}", r.why);
+}
+
+/// A delay of 12 ms with a lag of 4 ms: forward selection takes the delay alone (13.4 ms), and
+/// the pair's joint fit with its steps along the ridge they share splits them: both named,
+/// each within 15 % and inside its 95 % interval (which spans the profile's points the
+/// held-out blocks do not reject). Before the ridge steps this log read 13.4 ms and 2.4 ms,
+/// said to be confounded.
+#[test]
+fn a_delay_and_a_lag_are_split_along_their_ridge_with_intervals_that_hold_them() {
     let dir = scratch("diag_confound");
     let log = simulate(
         &dir,
@@ -312,30 +351,16 @@ fn a_delay_and_a_lag_the_log_cannot_split_are_said_to_be_confounded() {
         Some("[input_delay]\ndelay = 0.012\n[actuator_lag]\ntime_constant = 0.004\n"),
     );
     let (r, md) = diagnose_report(&dir, &log, &[]);
-    // Both named; the pair confounded, each truth inside its joint range, and the effects'
-    // intervals spanning those ranges (never one of them alone with a tight interval).
-    for name in ["input_delay", "actuator_lag"] {
-        assert!(r.accepted.iter().any(|a| a == name), "{name}: {md}");
+    for (name, truth) in [("input_delay", 0.012), ("actuator_lag", 0.004)] {
+        let e = r
+            .effects
+            .iter()
+            .find(|e| e.name == name && e.accepted)
+            .unwrap_or_else(|| panic!("{name} not accepted: {md}"));
+        let (_, value, _, ci) = e.main();
+        assert!((value / truth - 1.0).abs() < 0.15, "{name} {value}: {md}");
+        assert!(ci[0] <= truth && truth <= ci[1], "{name} {ci:?}: {md}");
     }
-    let c = r
-        .confounded
-        .iter()
-        .find(|c| c.first.0 == "input_delay" && c.second.0 == "actuator_lag")
-        .unwrap_or_else(|| panic!("not confounded: {md}"));
-    for ((name, _, _, range), truth) in [(&c.first, 0.012), (&c.second, 0.004)] {
-        assert!(range[0] <= truth && truth <= range[1], "{name} {range:?}");
-        let e = r.effects.iter().find(|e| &e.name == name).unwrap();
-        let ci = e.main().3;
-        assert!(
-            ci[0] <= range[0] && range[1] <= ci[1],
-            "{name}: {ci:?} vs {range:?}"
-        );
-    }
-    assert!(c.profile.len() >= 8);
-    assert!(
-        md.contains("**Confounded**: `input_delay` and `actuator_lag`"),
-        "{md}"
-    );
 }
 
 #[test]
@@ -372,6 +397,71 @@ fn a_sagging_battery_is_reported_as_a_drift_with_its_plot() {
     let page = std::fs::read_to_string(&html).unwrap();
     assert!(page.contains("Drift: <code>voltage_gain.gain</code> over the run"));
     assert!(page.contains("per block") && page.contains("trend"));
+}
+
+#[test]
+fn a_truth_log_that_falls_fails_its_case_and_the_self_check_goes_on() {
+    // Seed 5's back-EMF + Coulomb sizes and pushes topple the simulated robot at 17.17 s:
+    // that case is failed with the reason (it stopped the whole self-check before), exit 1.
+    let dir = scratch("selfcheck_fell");
+    let json = dir.join("fell.json");
+    let out = twip()
+        .args([
+            "diagnose",
+            "--self-check",
+            "--seed",
+            "5",
+            "--generator",
+            "simulator",
+        ])
+        .args(["--case", "back_emf+coulomb_friction", "--json"])
+        .arg(&json)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1), "{}", text(&out));
+    let results: Vec<CaseResult> =
+        serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap();
+    assert_eq!(results.len(), 1);
+    let r = &results[0];
+    assert!(!r.pass && r.why.contains("fell at 17.17 s"), "{}", r.why);
+    assert!(
+        String::from_utf8_lossy(&out.stdout).contains("not judged"),
+        "{}",
+        text(&out)
+    );
+}
+
+#[test]
+fn a_gearbox_that_warms_is_reported_as_a_drifting_friction() {
+    let dir = scratch("diag_friction_drift");
+    // Dry friction falling from 0.16 to 0.08 N·m over the 20 s log.
+    let log = simulate(
+        &dir,
+        "warm",
+        Some("[coulomb_friction]\ntorque = 0.16\ndrift_per_s = -0.004\n"),
+    );
+    let (r, md) = diagnose_report(&dir, &log, &[]);
+    let d = r
+        .drift
+        .iter()
+        .find(|d| d.accepted)
+        .unwrap_or_else(|| panic!("no drift accepted: {md}"));
+    assert_eq!(
+        (d.name.as_str(), d.parameter.as_str()),
+        ("coulomb_friction", "torque")
+    );
+    assert!(
+        d.slope_ci95[0] < -0.004 && -0.004 < d.slope_ci95[1],
+        "{:?}",
+        d.slope_ci95
+    );
+    let middle = 0.5 * (d.span_s[0] + d.span_s[1]);
+    assert!(
+        (d.value_at(middle) - (0.16 - 0.004 * middle)).abs() < 0.01,
+        "{md}"
+    );
+    // Only one drift is modelled, and the others the friction's leaks into are not taken.
+    assert_eq!(r.drift.iter().filter(|d| d.accepted).count(), 1, "{md}");
 }
 
 #[test]

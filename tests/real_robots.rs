@@ -83,6 +83,28 @@ fn the_balboa_log_is_diagnosed_with_its_fall_cut_and_its_files_back_emf() {
         "{md}"
     );
     assert!(!r.accepted.iter().any(|e| e == "deadzone"), "{md}");
+    // The actuator answers late, and the log cannot say how much of it is a delay and how
+    // much a lag: both in the model, said to be confounded, each interval spanning its joint
+    // range (docs/real-robots.md).
+    let c = r
+        .confounded
+        .iter()
+        .find(|c| c.both_accepted)
+        .unwrap_or_else(|| panic!("no confounded pair: {md}"));
+    let names = [c.first.0.as_str(), c.second.0.as_str()];
+    assert!(
+        names.contains(&"input_delay") && names.contains(&"actuator_lag"),
+        "{names:?}"
+    );
+    for (name, _, _, range) in [&c.first, &c.second] {
+        let ci = r.effects.iter().find(|e| &e.name == name).unwrap().main().3;
+        assert!(range[1] - range[0] > 0.004, "{name} {range:?}");
+        assert!(
+            ci[0] <= range[0] && range[1] <= ci[1],
+            "{name}: {ci:?} vs {range:?}"
+        );
+    }
+    assert!(md.contains("**Confounded**"), "{md}");
 }
 
 #[test]

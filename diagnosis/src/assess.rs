@@ -6,10 +6,10 @@ use crate::predictor::Predictor;
 use crate::prepared::window_starts;
 use crate::projection::InitProjection;
 use crate::report::{Band, Gap, RESIDUAL_LAGS, Regime, ResidualTests, Window};
-use crate::significance::{chi2_99, student_t_975};
+use crate::sandwich::{Curvature, Ranged, joint_intervals};
+use crate::significance::chi2_99;
 use crate::split::Split;
 use crate::{UNEXPLAINED_EXCESS, UNEXPLAINED_EXCESS_STRUCTURED};
-use std::collections::BTreeMap;
 
 /// The residual tests of model `e` (see [`ResidualTests`]).
 pub(crate) fn residual_tests(
@@ -118,9 +118,13 @@ pub(crate) fn residual_tests_by(
 
 /// 95 % interval of a fitted parameter: the sandwich (cluster-robust) estimate on the
 /// projected identification cost the fit minimised, with each identification block as one
-/// cluster. The windows of a block overlap and their errors are correlated; blocks are
-/// nearly independent. var(x̂) ≈ Σ_b g_b² / H², with g_b the cost's slope summed over block
-/// b's windows and H the total curvature; Student's t with (blocks − 1) degrees of freedom.
+/// cluster ([`joint_intervals`] with one parameter). The windows of a block overlap and their
+/// errors are correlated; blocks are nearly independent. var(x̂) ≈ Σ_b g_b² / H², with g_b
+/// the cost's slope summed over block b's windows and H the total curvature; Student's t
+/// with (blocks − 1) degrees of freedom. The step of 2 % of the value (at least 0.1 % of the
+/// range) averages the curvature over the small steps that event-driven effects (backlash
+/// contacts, deadzone crossings) put into the cost. A flat or one-sided cost (a fit on its
+/// bound, an effect the data do not see) gives no interval: the whole physical range.
 pub(crate) fn confidence(
     proj: &InitProjection,
     p: &Predictor,
@@ -128,56 +132,22 @@ pub(crate) fn confidence(
     c: &Candidate,
     e: &EffectParams,
 ) -> [f64; 2] {
-    let x = (c.get)(e);
-    // A step of 2 % of the value (at least 0.1 % of the range) averages the curvature over
-    // the small steps that event-driven effects (backlash contacts, deadzone crossings) put
-    // into the cost.
-    let step = ((c.hi - c.lo) * 1e-3).max(0.02 * x.abs());
-    // Central differences, shifted inside the physical range at a bound.
-    let centre = x.clamp(c.lo + step, c.hi - step);
     // On top of a gear gap, another effect's cost is the one its fit minimised: with the
     // gap's observer held at the fitted values (see `Fitter::fit`), which the small steps
     // here would change by next to nothing, at the price of an observer run each.
     let _observer = (c.shape.is_empty() && e.backlash > 0.0).then(|| p.pin(e));
-    let costs = |v: f64| {
+    let costs_at = |at: &[f64]| {
         let mut ee = *e;
-        (c.set)(&mut ee, v);
+        (c.set)(&mut ee, at[0]);
         proj.window_costs(p, &ee, &sp.id)
     };
-    let (lo, mid, hi) = (costs(centre - step), costs(centre), costs(centre + step));
-    let curvature: f64 = (0..sp.id.len())
-        .map(|k| (hi[k] - 2.0 * mid[k] + lo[k]) / (step * step))
-        .sum();
-    let mut slopes: BTreeMap<usize, f64> = BTreeMap::new();
-    for (k, &i) in sp.id.iter().enumerate() {
-        *slopes.entry(i / sp.block_len).or_default() += (hi[k] - lo[k]) / (2.0 * step);
-    }
-    let nb = slopes.len();
-    // A flat or one-sided cost (a fit on its bound, an effect the data do not see) gives no
-    // interval: the whole physical range is reported.
-    let whole = [c.lo, c.hi];
-    if curvature <= 0.0 || nb < 2 {
-        return whole;
-    }
-    let mean = slopes.values().sum::<f64>() / nb as f64;
-    // Centred: at the exact optimum the slopes sum to zero.
-    let spread: f64 =
-        slopes.values().map(|g| (g - mean).powi(2)).sum::<f64>() * nb as f64 / (nb as f64 - 1.0);
-    let se = spread.sqrt() / curvature;
-    if !(se.is_finite() && se > 0.0) {
-        return whole;
-    }
-    let t = student_t_975(nb - 1);
-    // Clipped to the physical range; a fit on a bound keeps that bound as its end.
-    let (mut lo, mut hi) = ((x - t * se).max(c.lo), (x + t * se).min(c.hi));
-    if c.at_bound(x) {
-        if (x - c.lo).abs() < (c.hi - x).abs() {
-            lo = c.lo;
-        } else {
-            hi = c.hi;
-        }
-    }
-    [lo, hi]
+    joint_intervals(
+        &[Ranged::of(c, (c.get)(e))],
+        Curvature::OfCosts(&costs_at),
+        &sp.id,
+        sp.block_len,
+    )
+    .map_or([c.lo, c.hi], |ci| ci[0])
 }
 
 /// Where the gap of model `e` lies: its error by regime (speed, voltage, reversals,

@@ -24,8 +24,8 @@ use crate::fit::Fitter;
 use crate::predictor::Predictor;
 use crate::projection::InitProjection;
 use crate::report::{Confounded, EffectResult};
-use crate::sandwich::sandwich;
-use crate::significance::{significant_gain, student_t_975};
+use crate::sandwich::{Curvature, Ranged, joint_intervals};
+use crate::significance::significant_gain;
 use crate::split::Split;
 use crate::split::held_by;
 use std::collections::BTreeMap;
@@ -44,21 +44,6 @@ pub const PROFILE_STEPS: usize = 6;
 /// of its range from the best one's, makes the pair confounded.
 pub const PROFILE_SPREAD: f64 = 0.1;
 
-/// The 95 % interval of a value `x` of candidate `c` with standard error `se` (Student's t
-/// with `dof`), clipped to the physical range; a value on a bound keeps that bound as its end.
-pub(crate) fn interval(c: &Candidate, x: f64, se: f64, dof: usize) -> [f64; 2] {
-    let t = student_t_975(dof);
-    let (mut lo, mut hi) = ((x - t * se).max(c.lo), (x + t * se).min(c.hi));
-    if c.at_bound(x) {
-        if (x - c.lo).abs() < (c.hi - x).abs() {
-            lo = c.lo;
-        } else {
-            hi = c.hi;
-        }
-    }
-    [lo, hi]
-}
-
 /// What the check uses: the fit's cost and its fitter, the predictor and the split.
 pub(crate) struct Check<'a, 'f> {
     pub(crate) proj: &'a InitProjection,
@@ -66,6 +51,9 @@ pub(crate) struct Check<'a, 'f> {
     pub(crate) split: &'a Split,
     pub(crate) fitter: &'f mut Fitter<'a>,
     pub(crate) floor: f64,
+    /// For each pair with both in the model: (effect, parameter, the range of its values at
+    /// the profile's points the held-out blocks do not reject). The intervals span them.
+    ranges: Vec<(String, String, [f64; 2])>,
 }
 
 impl<'a, 'f> Check<'a, 'f> {
@@ -82,39 +70,27 @@ impl<'a, 'f> Check<'a, 'f> {
             split,
             fitter,
             floor,
+            ranges: vec![],
         }
     }
 
     /// The joint sandwich of candidates `cands` at `e` (each at its difference step, shifted
     /// inside its range as the single intervals are), and each one's interval.
     fn joint(&self, cands: &[&Candidate], e: &EffectParams) -> Option<Vec<[f64; 2]>> {
-        let x: Vec<f64> = cands.iter().map(|c| (c.get)(e)).collect();
-        let steps: Vec<f64> = cands
-            .iter()
-            .zip(&x)
-            .map(|(c, x)| ((c.hi - c.lo) * 1e-3).max(0.02 * x.abs()))
-            .collect();
-        let centres: Vec<f64> = cands
-            .iter()
-            .zip(x.iter().zip(&steps))
-            .map(|(c, (x, s))| x.clamp(c.lo + s, c.hi - s))
-            .collect();
-        let costs = |shifts: &[(usize, f64)]| {
+        let params: Vec<Ranged> = cands.iter().map(|c| Ranged::of(c, (c.get)(e))).collect();
+        let costs_at = |at: &[f64]| {
             let mut ee = *e;
-            for (k, c) in cands.iter().enumerate() {
-                let v = centres[k] + shifts.iter().filter(|s| s.0 == k).map(|s| s.1).sum::<f64>();
-                (c.set)(&mut ee, v);
+            for (c, v) in cands.iter().zip(at) {
+                (c.set)(&mut ee, *v);
             }
             self.proj.window_costs(self.pred, &ee, &self.split.id)
         };
-        let s = sandwich(&costs, &steps, &self.split.id, self.split.block_len)?;
-        let ci = (0..cands.len())
-            .map(|k| match s.se(k) {
-                Some(se) => interval(cands[k], x[k], se, s.blocks - 1),
-                None => [cands[k].lo, cands[k].hi],
-            })
-            .collect();
-        Some(ci)
+        joint_intervals(
+            &params,
+            Curvature::OfCosts(&costs_at),
+            &self.split.id,
+            self.split.block_len,
+        )
     }
 
     /// Joint fits of the overlapping pairs of the selection's model: for each pair of
@@ -170,11 +146,17 @@ impl<'a, 'f> Check<'a, 'f> {
                 // stand in for something else).
                 let inside = !(a.at_bound((a.get)(&e)) || b.at_bound((b.get)(&e)));
                 if inside && significant_gain(&points[own].1, &held, self.floor) {
+                    let (mut e, mut held) = (e, held);
+                    for k in self.drop_stand_ins(lib, (a, b), &mut all, &mut e, &mut held) {
+                        if let Some((r, _)) = results.get_mut(&k) {
+                            r.accepted = false;
+                        }
+                    }
                     let gain = points[own].1.0 - held.0;
                     *model = e;
-                    if !kinds.contains(&b.kind) {
-                        kinds.push(b.kind);
-                    }
+                    // The model's effects: the pair's and those it kept (re-labelled, as a
+                    // damping can be, by the re-fit).
+                    kinds.clone_from(&all);
                     for c in all.iter().filter_map(|&k| cand(k)) {
                         if let Some((r, fitted)) = results.get_mut(&c.kind) {
                             r.parameters.insert(c.parameter.to_string(), (c.get)(&e));
@@ -188,6 +170,20 @@ impl<'a, 'f> Check<'a, 'f> {
                         }
                     }
                     points.push((e, held));
+                }
+            }
+            // Around the model's value of the profiled effect, when it has one: the grid's
+            // points are a quarter of the range apart at its middle, too far apart to see a
+            // ridge along which both move by a few milliseconds (a delay of 3.2 ms with a lag
+            // of 14.1 ms where the log had 6.0 ms and 10.6 ms, the truth's held-out error
+            // 0.4 % above the fit's: not rejected, but between two grid points that were).
+            points.extend(self.along_ridge(a, b, kinds, model, results));
+            if kinds.contains(&a.kind) && kinds.contains(&b.kind) {
+                for c in [a, b] {
+                    if let Some(range) = kept_range(c, &points, self.floor) {
+                        self.ranges
+                            .push((c.name().to_string(), c.parameter.to_string(), range));
+                    }
                 }
             }
             if let Some(c) = confounded(a, b, &points, self.floor, kinds.contains(&b.kind)) {
@@ -230,12 +226,128 @@ impl<'a, 'f> Check<'a, 'f> {
                 set(c.name(), c.parameter, ci[k], false);
             }
         }
+        // A pair's joint interval: the sandwich's is local (a quadratic at the fit), the
+        // ridge along which the pair trades off is not; the profile's points the held-out
+        // blocks do not reject are the interval's floor. (Measured on the self-check's
+        // delay-and-lag cases, seeds 1-3 on both generators: the sandwich's intervals held the
+        // truth for 7 of 24 values, with the profile's ranges 12 of 24.)
+        for (name, parameter, range) in &self.ranges {
+            set(name, parameter, *range, true);
+        }
         for c in confounded {
             set(&c.first.0, &c.first.1, c.first.3, true);
             if c.both_accepted {
                 set(&c.second.0, &c.second.1, c.second.3, true);
             }
         }
+    }
+
+    /// [`Check::around`] the model's value of `b`; with both of the pair in the model, the
+    /// model then moves to the point of least identification cost among them, `results`
+    /// updated, and the points around it are fitted again (twice at most). Coordinate passes
+    /// stall on the ridge along which a delay and a lag trade off: a delay of 10.2 ms with a
+    /// lag of 1.9 ms was re-fitted where the points at a lag of 2.8 and 3.8 ms had a lower
+    /// cost and held-out error, the log's being 9.0 ms and 3.1 ms. Returns every point fitted.
+    fn along_ridge(
+        &mut self,
+        a: &Candidate,
+        b: &Candidate,
+        kinds: &[EffectKind],
+        model: &mut EffectParams,
+        results: &mut BTreeMap<EffectKind, (EffectResult, EffectParams)>,
+    ) -> Vec<(EffectParams, (f64, Vec<f64>))> {
+        let both = kinds.contains(&a.kind) && kinds.contains(&b.kind);
+        let mut all = vec![];
+        for _ in 0..RIDGE_STEPS {
+            let near = self.around(a, b, model);
+            let own = self.proj.cost(self.pred, model, &self.split.id);
+            let best = near
+                .iter()
+                .map(|p| (self.proj.cost(self.pred, &p.0, &self.split.id), p.0))
+                .min_by(|x, y| x.0.total_cmp(&y.0));
+            all.extend(near);
+            let Some((cost, e)) = best.filter(|(c, _)| both && *c < own) else {
+                break;
+            };
+            if a.at_bound((a.get)(&e)) || b.at_bound((b.get)(&e)) || cost >= own {
+                break;
+            }
+            *model = e;
+            for c in [a, b] {
+                if let Some((r, fitted)) = results.get_mut(&c.kind) {
+                    r.parameters.insert(c.parameter.to_string(), (c.get)(&e));
+                    r.at_bound = false;
+                    *fitted = e;
+                }
+            }
+        }
+        all
+    }
+
+    /// Effects other than the pair `(a, b)` among `all`, at the pair's joint fit `e` (held-out
+    /// error `held`), that the joint fit made unnecessary: each taken out in turn, the rest
+    /// re-fitted, the one whose removal is the least held-out loss dropped if that loss is not
+    /// significant; again until none is. A supply gain of 1.034 that stood in for a lag
+    /// fitted alone (17.6 ms) kept the pair on its ridge at 3.2 ms and 14.1 ms; taken out, the
+    /// pair went to 5.7 ms and 10.9 ms (the log's 6.0 ms and 10.6 ms) and the held-out error
+    /// fell. Returns the dropped effects; `all`, `e` and `held` are the model without them.
+    fn drop_stand_ins(
+        &mut self,
+        lib: &[Candidate],
+        (a, b): (&Candidate, &Candidate),
+        all: &mut Vec<EffectKind>,
+        e: &mut EffectParams,
+        held: &mut (f64, Vec<f64>),
+    ) -> Vec<EffectKind> {
+        let mut dropped = vec![];
+        loop {
+            type Drop = (EffectKind, Vec<EffectKind>, EffectParams, (f64, Vec<f64>));
+            let mut best: Option<Drop> = None;
+            for &k in all.iter().filter(|&&k| k != a.kind && k != b.kind) {
+                let Some(c) = lib.iter().find(|c| c.kind == k) else {
+                    continue;
+                };
+                let mut without = *e;
+                crate::fit::unset(c, &mut without);
+                let mut rest: Vec<EffectKind> = all.iter().copied().filter(|&x| x != k).collect();
+                self.fitter.refit(&mut rest, &mut without, 2);
+                let h = held_by(self.proj, self.pred, self.split, &|_| without);
+                if !significant_gain(&h, held, self.floor)
+                    && best.as_ref().is_none_or(|d| h.0 < d.3.0)
+                {
+                    best = Some((k, rest, without, h));
+                }
+            }
+            let Some((k, rest, without, h)) = best else {
+                return dropped;
+            };
+            (*all, *e, *held) = (rest, without, h);
+            dropped.push(k);
+        }
+    }
+
+    /// Effect `b` held at [`AROUND`] times its value in `model` (when it has one, and inside
+    /// its range), `a` re-fitted at each: each point's parameters and held-out error.
+    fn around(
+        &mut self,
+        a: &Candidate,
+        b: &Candidate,
+        model: &EffectParams,
+    ) -> Vec<(EffectParams, (f64, Vec<f64>))> {
+        let (v, none) = ((b.get)(model), b.no_effect_value());
+        if (v - none).abs() <= 1e-3 * (b.hi - b.lo) {
+            return vec![];
+        }
+        AROUND
+            .iter()
+            .map(|f| none + f * (v - none))
+            .filter(|x| (b.lo..=b.hi).contains(x))
+            .map(|bv| {
+                let e = self.fitter.fit(a, &with(model, b, bv));
+                let held = held_by(self.proj, self.pred, self.split, &|_| e);
+                (e, held)
+            })
+            .collect()
     }
 
     /// Effect `b` held at each of [`PROFILE_STEPS`] + 1 values across its range, `a`
@@ -263,9 +375,34 @@ impl<'a, 'f> Check<'a, 'f> {
     }
 }
 
+/// Moves along a pair's ridge at most ([`Check::along_ridge`]).
+pub(crate) const RIDGE_STEPS: usize = 2;
+
+/// Factors of the profiled effect's value at which [`Check::around`] fits the other: to a
+/// factor of two either way, the [`confounded`] test's reach.
+pub(crate) const AROUND: [f64; 5] = [0.5, 0.75, 1.25, 1.5, 2.0];
+
 /// The point of least held-out error.
 fn argmin(points: &[(EffectParams, (f64, Vec<f64>))]) -> Option<usize> {
     (0..points.len()).min_by(|&i, &j| points[i].1.0.total_cmp(&points[j].1.0))
+}
+
+/// The range of candidate `c`'s values over the points the held-out blocks do not reject
+/// against the best one (the selection's test).
+fn kept_range(
+    c: &Candidate,
+    points: &[(EffectParams, (f64, Vec<f64>))],
+    floor: f64,
+) -> Option<[f64; 2]> {
+    let best = &points[argmin(points)?];
+    Some(
+        points
+            .iter()
+            .filter(|p| !significant_gain(&p.1, &best.1, floor))
+            .fold([f64::INFINITY, f64::NEG_INFINITY], |r, p| {
+                [r[0].min((c.get)(&p.0)), r[1].max((c.get)(&p.0))]
+            }),
+    )
 }
 
 /// The pair is confounded when the held-out blocks cannot reject (the selection's test) a

@@ -221,6 +221,48 @@ pub struct EffectParams {
 }
 
 impl EffectParams {
+    /// Every parameter's bits, in the fields' order: a key that tells -0.0 from 0.0 and that
+    /// two evaluations of the same parameters share (a field added to the struct must be
+    /// added here: the pattern below is exhaustive).
+    pub(crate) fn bits(&self) -> [u64; 16] {
+        let EffectParams {
+            back_emf,
+            viscous,
+            coulomb,
+            deadzone,
+            delay,
+            lag,
+            gyro_bias,
+            tilt_offset,
+            voltage_gain,
+            backlash,
+            backlash_stiffness,
+            backlash_damping_ratio,
+            body_mass_scale,
+            com_distance_scale,
+            accel_height_offset,
+            gyro_scale,
+        } = *self;
+        [
+            back_emf.to_bits(),
+            viscous.to_bits(),
+            coulomb.to_bits(),
+            deadzone.to_bits(),
+            delay.to_bits(),
+            lag.to_bits(),
+            gyro_bias.to_bits(),
+            tilt_offset.to_bits(),
+            voltage_gain.to_bits(),
+            backlash.to_bits(),
+            backlash_stiffness.to_bits(),
+            backlash_damping_ratio.to_bits(),
+            body_mass_scale.to_bits(),
+            com_distance_scale.to_bits(),
+            accel_height_offset.to_bits(),
+            gyro_scale.to_bits(),
+        ]
+    }
+
     /// The body's tilt rate for a gyro reading (as the log converts it with the file's
     /// sensitivity), rad/s.
     #[inline]

@@ -18,7 +18,8 @@ const SHAPE_GAIN: f64 = 0.05;
 /// Intervals of the first grid over the range of a candidate whose cost is smooth in its
 /// size (see `EffectKind::cost_is_smooth`); 10 for the others.
 pub(crate) const SMOOTH_GRID: usize = 4;
-/// Golden-section steps of such a fit before its parabolic step (12 for the others).
+/// The budget of such a fit's steps in its best grid cell (12 for the others; see
+/// [`minimise_with`]).
 pub(crate) const SMOOTH_STEPS: usize = 8;
 /// Evaluations of each simplex search over a candidate's form and size.
 const SIMPLEX_EVALS: usize = 30;
@@ -27,12 +28,25 @@ const SIMPLEX_RESTARTS: usize = 4;
 /// The relative cost reduction a simplex search must find for another to start.
 const SIMPLEX_GAIN: f64 = 0.01;
 
-/// Bounded 1-D minimisation: a grid, then golden section around the best grid point.
+/// Bounded 1-D minimisation: a grid, then Brent's method around the best grid point.
 pub(crate) fn minimise(f: &mut dyn FnMut(f64) -> f64, lo: f64, hi: f64) -> (f64, f64) {
     minimise_with(f, lo, hi, 10, 12)
 }
 
-/// [`minimise`] with a grid of `n` intervals and `steps` golden-section steps.
+/// The bracket's width, as a share of the searched range, at which Brent's method stops: for
+/// a delay searched over 0–50 ms, 5 µs, a twentieth of the 0.1 ms width of its 95 % interval
+/// on a 60 s log.
+const BRENT_XTOL: f64 = 1e-4;
+
+/// [`minimise`] with a grid of `n` intervals, then at most `steps` + 4 evaluations of Brent's
+/// method in the two grid cells around the best grid point.
+///
+/// Brent's method (parabolic steps through the three best points, golden-section steps
+/// where a parabola is not to be trusted) replaced a fixed `steps` golden-section steps and
+/// one parabolic step: on the smooth valley that the grid's best cell holds it reaches the
+/// same width in fewer evaluations, and stops there (measured on a 60 s back-EMF + delay
+/// log: the first round of the selection, 14 candidates, took 285 evaluations of the cost
+/// and now takes 167).
 pub(crate) fn minimise_with(
     f: &mut dyn FnMut(f64) -> f64,
     lo: f64,
@@ -47,50 +61,100 @@ pub(crate) fn minimise_with(
     let best = (0..=n)
         .min_by(|&a, &b| vals[a].total_cmp(&vals[b]))
         .unwrap_or(0);
-    let (mut a, mut b) = (grid[best.saturating_sub(1)], grid[(best + 1).min(n)]);
-    let g = 0.618_033_988_75;
-    let mut c = b - g * (b - a);
-    let mut dd = a + g * (b - a);
-    let (mut fc, mut fd) = (f(c), f(dd));
-    for _ in 0..steps {
-        if fc < fd {
-            b = dd;
-            dd = c;
-            fd = fc;
-            c = b - g * (b - a);
-            fc = f(c);
-        } else {
-            a = c;
-            c = dd;
-            fc = fd;
-            dd = a + g * (b - a);
-            fd = f(dd);
-        }
-    }
-    let (mut x, mut fx) = if fc < fd { (c, fc) } else { (dd, fd) };
-    // One parabolic step through the two inner golden-section points and the bracket's
-    // midpoint refines a smooth minimum (kept only if it is lower).
-    let mid = 0.5 * (a + b);
-    let fm = f(mid);
-    let pts = [(c, fc), (mid, fm), (dd, fd)];
-    let (x0, f0, x1, f1, x2, f2) = (pts[0].0, pts[0].1, pts[1].0, pts[1].1, pts[2].0, pts[2].1);
-    let num = (x1 - x0).powi(2) * (f1 - f2) - (x1 - x2).powi(2) * (f1 - f0);
-    let den = (x1 - x0) * (f1 - f2) - (x1 - x2) * (f1 - f0);
-    if fm < fx {
-        (x, fx) = (mid, fm);
-    }
-    if den.abs() > 1e-300 {
-        let xp = (x1 - 0.5 * num / den).clamp(a, b);
-        let fp = f(xp);
-        if fp < fx {
-            (x, fx) = (xp, fp);
-        }
-    }
-    if vals[best] < fx {
-        (grid[best], vals[best])
+    let (left, right) = (best.saturating_sub(1), (best + 1).min(n));
+    brent(
+        f,
+        [grid[left], grid[right]],
+        (grid[best], vals[best]),
+        [(grid[left], vals[left]), (grid[right], vals[right])],
+        BRENT_XTOL * (hi - lo).abs(),
+        steps + 4,
+    )
+}
+
+/// Brent's minimisation of `f` in `bracket`, from its best known point `x` and two others
+/// already evaluated (`known`, the bracket's ends from the grid), until the bracket is within
+/// `xtol` of its midpoint or after `max_evals` evaluations. Never returns worse than `x`. A
+/// value that is not a number counts as no improvement.
+fn brent(
+    f: &mut dyn FnMut(f64) -> f64,
+    bracket: [f64; 2],
+    x: (f64, f64),
+    known: [(f64, f64); 2],
+    xtol: f64,
+    max_evals: usize,
+) -> (f64, f64) {
+    const GOLDEN: f64 = 0.381_966_011_250_105;
+    let [mut a, mut b] = bracket;
+    let (mut x, mut fx) = x;
+    // w: the second best point, v: the third (the parabola's points); from the grid's
+    // neighbours, so the first step can already be parabolic.
+    let (mut w, mut fw, mut v, mut fv) = if known[0].1 <= known[1].1 {
+        (known[0].0, known[0].1, known[1].0, known[1].1)
     } else {
-        (x, fx)
+        (known[1].0, known[1].1, known[0].0, known[0].1)
+    };
+    let tol = xtol.max(1e-300);
+    // The step before last (a parabolic step must be under half of it) and the last one.
+    let (mut e, mut d) = (b - a, 0.0f64);
+    for _ in 0..max_evals {
+        let mid = 0.5 * (a + b);
+        if (x - mid).abs() <= 2.0 * tol - 0.5 * (b - a) {
+            break;
+        }
+        let mut parabolic = false;
+        if e.abs() > tol && w != x && v != x && v != w {
+            let r = (x - w) * (fx - fv);
+            let mut q = (x - v) * (fx - fw);
+            let mut p = (x - v) * q - (x - w) * r;
+            q = 2.0 * (q - r);
+            if q > 0.0 {
+                p = -p;
+            } else {
+                q = -q;
+            }
+            if p.abs() < (0.5 * q * e).abs() && p > q * (a - x) && p < q * (b - x) {
+                e = d;
+                d = p / q;
+                let u = x + d;
+                // Not within `tol` of the bracket's ends.
+                if u - a < 2.0 * tol || b - u < 2.0 * tol {
+                    d = tol.copysign(mid - x);
+                }
+                parabolic = true;
+            }
+        }
+        if !parabolic {
+            e = if x >= mid { a - x } else { b - x };
+            d = GOLDEN * e;
+        }
+        let u = if d.abs() >= tol {
+            x + d
+        } else {
+            x + tol.copysign(d)
+        };
+        let fu = f(u);
+        if fu <= fx {
+            if u >= x {
+                a = x;
+            } else {
+                b = x;
+            }
+            (v, fv, w, fw, x, fx) = (w, fw, x, fx, u, fu);
+        } else {
+            if u < x {
+                a = u;
+            } else {
+                b = u;
+            }
+            if fu <= fw || w == x {
+                (v, fv, w, fw) = (w, fw, u, fu);
+            } else if fu <= fv || v == x || v == w {
+                (v, fv) = (u, fu);
+            }
+        }
     }
+    (x, fx)
 }
 
 /// Nelder–Mead's simplex search from `x0` (initial simplex: `x0` and one step `steps[i]`
@@ -226,8 +290,8 @@ impl<'a> Fitter<'a> {
     }
 
     /// The best value over [lo, hi] (in `map`'s coordinate) of the parameter that `set`
-    /// writes, the rest of `e` held, and its cost: a grid of `n` intervals, then `steps`
-    /// golden-section steps.
+    /// writes, the rest of `e` held, and its cost: a grid of `n` intervals, then at most
+    /// `steps` + 4 steps of Brent's method ([`minimise_with`]).
     fn search(
         &self,
         set: fn(&mut EffectParams, f64),
@@ -510,9 +574,106 @@ pub(crate) fn unset(c: &Candidate, e: &mut EffectParams) {
     (c.set)(e, c.no_effect_value());
 }
 
+/// Levenberg–Marquardt on the unit box: the `z` in [0, 1]^p from `z` that minimises the sum
+/// of squares of `residuals(z, out)` (which fills `out`, cleared). Forward differences
+/// (inward at the upper bound), steps clipped to the box, at most 40 iterations; stops when an
+/// iteration gains less than 1e-10 of the cost. The drive diagnosis fits with it: its
+/// effects are few and its residuals cheap, where the balancing's line searches
+/// ([`minimise_with`]) suit costs with local minima and kinks.
+pub(crate) fn least_squares_in_unit_box(
+    mut z: Vec<f64>,
+    residuals: &dyn Fn(&[f64], &mut Vec<f64>),
+) -> Vec<f64> {
+    let p = z.len();
+    let mut r = vec![];
+    residuals(&z, &mut r);
+    let mut cost: f64 = r.iter().map(|v| v * v).sum();
+    let mut lambda = 1e-3;
+    let mut jac = vec![vec![]; p];
+    for _iter in 0..40 {
+        // Forward differences, inward at an upper bound.
+        for j in 0..p {
+            let h = if z[j] > 1.0 - 1e-4 { -1e-5 } else { 1e-5 };
+            let mut zz = z.clone();
+            zz[j] += h;
+            let mut rj = vec![];
+            residuals(&zz, &mut rj);
+            jac[j] = rj.iter().zip(&r).map(|(a, b)| (a - b) / h).collect();
+        }
+        let mut jtj = nalgebra::DMatrix::<f64>::zeros(p, p);
+        let mut jtr = nalgebra::DVector::<f64>::zeros(p);
+        for a in 0..p {
+            jtr[a] = jac[a].iter().zip(&r).map(|(x, y)| x * y).sum();
+            for b in a..p {
+                let v: f64 = jac[a].iter().zip(&jac[b]).map(|(x, y)| x * y).sum();
+                jtj[(a, b)] = v;
+                jtj[(b, a)] = v;
+            }
+        }
+        let mut improved = false;
+        for _try in 0..12 {
+            let mut m = jtj.clone();
+            for a in 0..p {
+                m[(a, a)] += lambda * (jtj[(a, a)] + 1e-12);
+            }
+            let Some(step) = m.lu().solve(&(-&jtr)) else {
+                lambda *= 10.0;
+                continue;
+            };
+            let zn: Vec<f64> = z
+                .iter()
+                .zip(step.iter())
+                .map(|(a, s)| (a + s).clamp(0.0, 1.0))
+                .collect();
+            let mut rn = vec![];
+            residuals(&zn, &mut rn);
+            let cn: f64 = rn.iter().map(|v| v * v).sum();
+            if cn < cost {
+                let rel = (cost - cn) / cost.max(1e-300);
+                z = zn;
+                r = rn;
+                cost = cn;
+                lambda = (lambda * 0.3).max(1e-9);
+                improved = rel > 1e-10;
+                break;
+            }
+            lambda *= 10.0;
+        }
+        if !improved {
+            break;
+        }
+    }
+    z
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn least_squares_fits_inside_the_box_and_stops_on_its_bound() {
+        // y = a·t + b·t² on 20 points, a = 0.3 and b = 0.7 inside the box: found.
+        let t: Vec<f64> = (0..20).map(|k| k as f64 / 19.0).collect();
+        let t = &t;
+        let resid = |a: f64, b: f64| {
+            move |z: &[f64], out: &mut Vec<f64>| {
+                out.clear();
+                out.extend(
+                    t.iter()
+                        .map(|t| z[0] * t + z[1] * t * t - (a * t + b * t * t)),
+                );
+            }
+        };
+        let z = least_squares_in_unit_box(vec![0.5, 0.5], &resid(0.3, 0.7));
+        assert!(
+            (z[0] - 0.3).abs() < 1e-6 && (z[1] - 0.7).abs() < 1e-6,
+            "{z:?}"
+        );
+        // b = 1.5 lies outside: b stops on its bound and a takes what it can of the rest.
+        let z = least_squares_in_unit_box(vec![0.5, 0.5], &resid(0.3, 1.5));
+        assert_eq!(z[1], 1.0, "{z:?}");
+        assert!(z[0] > 0.3 && z[0] <= 1.0, "{z:?}");
+    }
 
     #[test]
     fn the_simplex_follows_a_narrow_valley_across_the_coordinates() {
@@ -544,5 +705,43 @@ mod tests {
         assert!((x - 0.3).abs() < 1e-3, "{x}");
         let (x, _) = minimise(&mut |x| x, 0.0, 1.0);
         assert_eq!(x, 0.0, "minimum on the bound");
+    }
+
+    #[test]
+    fn brents_method_stops_early_on_a_smooth_valley_and_still_finds_a_kink() {
+        // A smooth valley: within the tolerance in fewer evaluations than the budget (the
+        // golden section it replaced took all 12 + 4).
+        let mut evals = 0;
+        let (x, _) = minimise_with(
+            &mut |x| {
+                evals += 1;
+                (x - 0.0123).powi(2) + 0.5 * (x - 0.0123).powi(4)
+            },
+            0.0,
+            0.05,
+            10,
+            12,
+        );
+        assert!((x - 0.0123).abs() < 2.0 * BRENT_XTOL * 0.05, "{x}");
+        assert!(evals < 11 + 12 + 4, "{evals} evaluations");
+        // A kink (a deadzone's or a friction's cost can have one): golden-section steps take
+        // over where parabolas fail, and the minimum is still found.
+        let (x, _) = minimise_with(&mut |x| (x - 0.37).abs(), 0.0, 1.0, 10, 12);
+        assert!((x - 0.37).abs() < 0.01, "{x}");
+        // A value that is not a number never wins.
+        let (x, fx) = minimise_with(
+            &mut |x| {
+                if x > 0.2 && x < 0.3 {
+                    f64::NAN
+                } else {
+                    (x - 0.25).powi(2)
+                }
+            },
+            0.0,
+            1.0,
+            10,
+            12,
+        );
+        assert!(fx.is_finite() && (x - 0.25).abs() < 0.06, "{x} {fx}");
     }
 }

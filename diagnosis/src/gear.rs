@@ -28,7 +28,7 @@
 //! values compares their physics and not two draws between far-apart values. Near each
 //! other, the resampling's discrete picks still make the cost jitter (by up to about 2 %
 //! for a relative change of 1e-6): the line searches' grids see the valley, their last
-//! golden-section steps partly the jitter.
+//! steps in the best cell partly the jitter.
 
 use crate::effects::EffectParams;
 pub use crate::effects::{
@@ -845,6 +845,43 @@ mod tests {
             proj.window_costs(&pred, &none, &starts),
             corrected.window_costs(&pred, &none, &starts)
         );
+    }
+
+    #[test]
+    fn a_remembered_cost_is_the_one_computed_for_those_parameters_and_windows() {
+        // The projection remembers its costs: asked again, the same numbers; asked for other
+        // windows or other parameters (a gap 1e-12 wider, a -0.0 for a 0.0), what a projection
+        // that remembers nothing computes for them.
+        let (log, _) = gapped_log(0.03, 1500.0, 0.3);
+        let p = Params::thesis();
+        let d = Prepared::new(&log, &p);
+        let pred = crate::predictor::Predictor::new(&d, &p);
+        let weights = [0, 1, 2].map(|i| 1.0 / d.noise[i].powi(2).max(1e-18));
+        let proj = crate::projection::InitProjection::new(&p, &d, 250, weights, crate::X0_STD);
+        let (a, b): (Vec<usize>, Vec<usize>) = (
+            (1500..7500).step_by(150).collect(),
+            (1500..7500).step_by(300).collect(),
+        );
+        let e = EffectParams {
+            backlash: 0.03,
+            backlash_stiffness: 1500.0,
+            backlash_damping_ratio: 0.3,
+            ..Default::default()
+        };
+        let wider = EffectParams {
+            backlash: 0.03 + 1e-12,
+            ..e
+        };
+        let signed = EffectParams { delay: -0.0, ..e };
+        let first = proj.cost_and_sums(&pred, &e, &a);
+        for (params, windows) in [(&e, &a), (&e, &b), (&wider, &a), (&signed, &a)] {
+            let fresh = proj.clone().cost_and_sums(&pred, params, windows);
+            let got = proj.cost_and_sums(&pred, params, windows);
+            assert_eq!(got.0.to_bits(), fresh.0.to_bits());
+            assert_eq!(got.1.sq, fresh.1.sq);
+        }
+        assert_ne!(proj.cost_and_sums(&pred, &e, &b).0, first.0);
+        assert_ne!(proj.cost_and_sums(&pred, &wider, &a).0, first.0);
     }
 
     #[test]

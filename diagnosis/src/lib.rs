@@ -10,7 +10,7 @@
 //! - Split by time: alternating blocks of [`Options::block_s`]; even blocks identify, odd blocks
 //!   are held out. Every window lies inside one block.
 //! - Candidates: each effect of the library is fitted alone (bounded, physical parameter; grid
-//!   then golden-section search on the identification windows), on top of the effects
+//!   then Brent's method on the identification windows), on top of the effects
 //!   accepted so far. The fit's cost weights each signal by its noise (the one-step error)
 //!   and projects out the part of each window's error that a better initial state would
 //!   remove ([`projection::InitProjection`]): without it, the noise of the re-initialised states

@@ -26,6 +26,55 @@ pub struct InitProjection {
     /// The matrices for the nominal damping.
     nominal: Sensitivity,
     rotor: RotorStart,
+    /// The costs computed so far (see [`CostMemo`]).
+    memo: CostMemo,
+}
+
+/// The projected costs already computed, by parameters and windows. The fits ask for the same
+/// point again and again: a coordinate pass starts where the last one ended, a re-fit's grid
+/// meets the selection's, the profile of a pair ends at the model's own point (measured: 8 % of
+/// a 60 s log's evaluations repeat one already made). A hit returns the very numbers the
+/// evaluation gave, so nothing downstream changes. Behind a lock: the drift search fits blocks
+/// from two threads.
+#[derive(Default)]
+struct CostMemo(std::sync::Mutex<Vec<MemoEntry>>);
+
+/// A memo entry: the parameters' bits, the windows, and the cost with its error sums.
+type MemoEntry = ([u64; 16], Vec<usize>, (f64, ErrorSums));
+
+/// Entries kept (the oldest dropped first): a fit's repeats lie within a few dozen
+/// evaluations of each other.
+const MEMO_ENTRIES: usize = 256;
+
+impl CostMemo {
+    fn get(&self, key: &[u64; 16], starts: &[usize]) -> Option<(f64, ErrorSums)> {
+        let memo = self.0.lock().unwrap_or_else(|p| p.into_inner());
+        memo.iter()
+            .rev()
+            .find(|(k, s, _)| k == key && s.as_slice() == starts)
+            .map(|(_, _, v)| *v)
+    }
+
+    fn put(&self, key: [u64; 16], starts: &[usize], value: (f64, ErrorSums)) {
+        let mut memo = self.0.lock().unwrap_or_else(|p| p.into_inner());
+        if memo.len() == MEMO_ENTRIES {
+            memo.remove(0);
+        }
+        memo.push((key, starts.to_vec(), value));
+    }
+}
+
+impl Clone for CostMemo {
+    /// A clone starts empty (a projection with another rotor start has other costs).
+    fn clone(&self) -> Self {
+        CostMemo::default()
+    }
+}
+
+impl std::fmt::Debug for CostMemo {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("CostMemo")
+    }
 }
 
 /// Where a gear gap's rotor starts each window.
@@ -84,6 +133,7 @@ impl InitProjection {
                 m_inv: nalgebra::Matrix4::zeros(),
             },
             rotor: RotorStart::Observer,
+            memo: CostMemo::default(),
         };
         p.nominal = p.sensitivity(&EffectParams::default());
         p
@@ -266,6 +316,10 @@ impl InitProjection {
         e: &EffectParams,
         starts: &[usize],
     ) -> (f64, ErrorSums) {
+        let key = e.bits();
+        if let Some(hit) = self.memo.get(&key, starts) {
+            return hit;
+        }
         p.prefetch(e, starts);
         let sens = self.sens_for(e);
         let run = |part: &[usize]| {
@@ -287,7 +341,9 @@ impl InitProjection {
             })
         };
         sa.add(&sb);
-        ((ca + cb) / sa.n.max(1) as f64, sa)
+        let value = ((ca + cb) / sa.n.max(1) as f64, sa);
+        self.memo.put(key, starts, value);
+        value
     }
 
     /// Each window's corrected error sums (two threads).

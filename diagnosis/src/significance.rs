@@ -64,11 +64,59 @@ pub fn blocks_improve(cur: &[f64], new: &[f64], level: f64) -> bool {
     }
 }
 
+/// A held-out error: in all, and per held-out block (what both diagnoses' gains are judged on).
+pub trait HeldOut {
+    fn total(&self) -> f64;
+    fn blocks(&self) -> &[f64];
+}
+
+impl HeldOut for (f64, Vec<f64>) {
+    fn total(&self) -> f64 {
+        self.0
+    }
+    fn blocks(&self) -> &[f64] {
+        &self.1
+    }
+}
+
+/// When a held-out gain counts, in both diagnoses: [`blocks_improve`] at `level`, and a
+/// material size, at least 2 % of the current error's excess over the noise `floor` (the
+/// excess taken as no less than `min_excess`) and at least `least`, so that fitting noise is
+/// not taken for an effect.
+#[derive(Debug, Clone, Copy)]
+pub struct GainRule {
+    pub floor: f64,
+    /// One-sided level of the paired test (0.99 for an effect to enter).
+    pub level: f64,
+    /// The smallest excess 2 % is taken of: 1e-6 for the balancing's normalised errors.
+    pub min_excess: f64,
+    /// The least gain whatever the excess (a drive asks 1 % of its nominal model's excess).
+    pub least: f64,
+}
+
+impl GainRule {
+    /// The balancing diagnosis's rule at 99 % over noise `floor`.
+    pub fn balancing(floor: f64) -> Self {
+        GainRule {
+            floor,
+            level: 0.99,
+            min_excess: 1e-6,
+            least: 0.0,
+        }
+    }
+
+    /// Is going from `cur` to `new` a significant, material held-out gain?
+    pub fn significant(&self, cur: &impl HeldOut, new: &impl HeldOut) -> bool {
+        let material = (0.02 * (cur.total() - self.floor).max(self.min_excess)).max(self.least);
+        blocks_improve(cur.blocks(), new.blocks(), self.level)
+            && cur.total() - new.total() > material
+    }
+}
+
 /// Is going from `cur` to `new` (each a held-out total and its value per held-out block) a
-/// significant held-out gain? [`blocks_improve`] at 99 %, and a gain of at least 2 % of the
-/// excess of `cur` over the noise `floor` (see `select::Stepwise::significant`).
+/// significant held-out gain? [`GainRule::balancing`] (see `select::Stepwise::significant`).
 pub fn significant_gain(cur: &(f64, Vec<f64>), new: &(f64, Vec<f64>), floor: f64) -> bool {
-    blocks_improve(&cur.1, &new.1, 0.99) && cur.0 - new.0 > 0.02 * (cur.0 - floor).max(1e-6)
+    GainRule::balancing(floor).significant(cur, new)
 }
 
 /// One-sided p-value of Wilcoxon's signed-rank test that `diffs` are centred above zero:
@@ -162,6 +210,24 @@ pub(crate) use ranked;
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_gain_counts_when_the_blocks_agree_and_it_is_material() {
+        // Eight blocks all 10 % better: the signed-rank test passes (p = 1/256).
+        let cur = (1.0, vec![1.0; 8]);
+        let new = (0.9, vec![0.9; 8]);
+        let rule = GainRule::balancing(0.5);
+        assert!(rule.significant(&cur, &new));
+        // 2 % of the excess over the floor: 0.02 · (1 − 0.5) = 0.01; a gain of 0.005 is not
+        // material though every block improves.
+        assert!(!rule.significant(&cur, &(0.995, vec![0.995; 8])));
+        // The least gain asked whatever the excess (a drive's 1 % of its nominal gap).
+        let strict = GainRule { least: 0.2, ..rule };
+        assert!(!strict.significant(&cur, &new));
+        // One block worse of eight, the others better: not significant at 99 %.
+        let mixed = (0.9, [vec![0.9; 7], vec![1.2]].concat());
+        assert!(!rule.significant(&cur, &mixed));
+    }
 
     #[test]
     fn signed_rank_p_values_are_exact() {

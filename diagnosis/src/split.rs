@@ -17,23 +17,9 @@ pub(crate) struct Split {
 
 pub(crate) fn split(d: &Prepared, o: &Options, horizon: usize, stride: usize) -> Split {
     let block_len = ((o.block_s / d.dt).round() as usize).max(horizon + 2 * d.half_width + 1);
-    let mut id: Vec<Vec<usize>> = vec![];
-    let mut held = vec![];
-    let mut b = 0;
-    let mut from = 0;
-    while from < d.len() {
-        let to = (from + block_len).min(d.len());
-        let starts = window_starts(d, from, to, stride, horizon);
-        if b % 2 == 0 {
-            if !starts.is_empty() {
-                id.push(starts);
-            }
-        } else if !starts.is_empty() {
-            held.push(starts);
-        }
-        b += 1;
-        from = to;
-    }
+    let (id, held) = alternating_blocks(d.len(), block_len, &|from, to| {
+        window_starts(d, from, to, stride, horizon)
+    });
     // Windows beyond these counts add little information (they overlap) and only cost time:
     // keep the fit's cost independent of the log's length.
     Split {
@@ -44,6 +30,31 @@ pub(crate) fn split(d: &Prepared, o: &Options, horizon: usize, stride: usize) ->
             .collect(),
         block_len,
     }
+}
+
+/// The blocks of a log of `n` samples, `block_len` each from sample 0, alternately
+/// identifying (even blocks) and held out (odd ones), each as the window starts
+/// `starts(from, to)` it holds. Both diagnoses split so. A block without windows is left out;
+/// its parity still counts, so a block's role depends only on its time, and the block of a
+/// window start i is i / `block_len`.
+pub(crate) fn alternating_blocks(
+    n: usize,
+    block_len: usize,
+    starts: &dyn Fn(usize, usize) -> Vec<usize>,
+) -> (Vec<Vec<usize>>, Vec<Vec<usize>>) {
+    let (mut id, mut held) = (vec![], vec![]);
+    for (b, from) in (0..n).step_by(block_len.max(1)).enumerate() {
+        let w = starts(from, (from + block_len).min(n));
+        if w.is_empty() {
+            continue;
+        }
+        if b % 2 == 0 {
+            id.push(w);
+        } else {
+            held.push(w);
+        }
+    }
+    (id, held)
 }
 
 const MAX_ID_WINDOWS: usize = 160;
@@ -186,6 +197,23 @@ pub(crate) fn too_short(d: &Prepared, o: &Options, sp: &Split) -> String {
 #[cfg(test)]
 mod tests {
     use super::{thin, thin_blocks};
+
+    #[test]
+    fn blocks_alternate_by_time_and_an_empty_one_keeps_its_parity() {
+        // 35 samples in blocks of 10: [0, 10) identifies, [10, 20) holds out, [20, 30)
+        // identifies, [30, 35) holds out. Block [10, 20) has no windows: left out, and
+        // [20, 30) still identifies.
+        let starts = |from: usize, to: usize| -> Vec<usize> {
+            if from == 10 {
+                vec![]
+            } else {
+                (from..to).step_by(3).collect()
+            }
+        };
+        let (id, held) = super::alternating_blocks(35, 10, &starts);
+        assert_eq!(id, vec![vec![0, 3, 6, 9], vec![20, 23, 26, 29]]);
+        assert_eq!(held, vec![vec![30, 33]]);
+    }
 
     #[test]
     fn thinning_keeps_every_kth() {

@@ -72,13 +72,18 @@ pub struct Damping {
 }
 
 /// Dry friction on the wheel-to-body rotation: `torque` while sliding; sticks while the torque
-/// that would start it moving stays below `stiction_torque` (default 1.3 × torque).
+/// that would start it moving stays below `stiction_torque` (default 1.3 × torque). The
+/// sliding level changes by `drift_per_s` each second of the run (a gearbox whose grease
+/// thins as it warms: < 0), never below 0, the breakaway keeping its ratio to it.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CoulombFriction {
     pub torque: f64,
     #[serde(default)]
     pub stiction_torque: Option<f64>,
+    /// N·m per second of the sliding level.
+    #[serde(default)]
+    pub drift_per_s: f64,
 }
 
 /// H-bridge deadzone: |V| below `width` (V, half-width) gives 0 V; above, V − width·sign(V).
@@ -276,6 +281,18 @@ impl Effects {
                     ));
                 }
             }
+            // A drift is of the sliding level, with the breakaway in proportion: it needs a
+            // level to start from, and more than the whole level per second is no drift.
+            let d = c.drift_per_s;
+            if d != 0.0 && !(d.is_finite() && c.torque > 0.0 && d.abs() <= c.torque) {
+                return Err((
+                    vec!["coulomb_friction", "drift_per_s"],
+                    format!(
+                        "must be within ±torque ({}) N·m per second, with a torque above 0; got {d}",
+                        c.torque
+                    ),
+                ));
+            }
         }
         if let Some(d) = self.deadzone {
             nonneg("deadzone", "width", d.width)?;
@@ -438,6 +455,10 @@ pub struct TruePlant {
     back_emf: f64,
     viscous: f64,
     coulomb: Option<(f64, f64)>,
+    /// The sliding level's change per second and the levels at the start (a drift only).
+    coulomb_drift: Option<(f64, (f64, f64))>,
+    /// Time since the run's start, s: the drifting friction's clock.
+    elapsed_s: f64,
     com_offset: f64,
     backlash: Option<Backlash>,
     /// The rotor's reflected inertia J, split off the nominal mass matrix with a gear gap:
@@ -456,17 +477,35 @@ impl TruePlant {
     pub fn new(base: PlantModel, e: &Effects) -> Self {
         let m = base.motor.expect("the true plant is driven by voltage");
         let nominal_emf = m.count as f64 * m.kt * m.ke / m.resistance;
+        let coulomb = e
+            .coulomb_friction
+            .map(|c| (c.torque, c.stiction_torque.unwrap_or(1.3 * c.torque)));
         TruePlant {
             back_emf: e.back_emf.map(|d| d.damping).unwrap_or(nominal_emf),
             viscous: e.viscous_friction.map(|d| d.damping).unwrap_or(0.0),
-            coulomb: e
+            coulomb,
+            coulomb_drift: e
                 .coulomb_friction
-                .map(|c| (c.torque, c.stiction_torque.unwrap_or(1.3 * c.torque))),
+                .filter(|c| c.drift_per_s != 0.0)
+                .zip(coulomb)
+                .map(|(c, start)| (c.drift_per_s, start)),
+            elapsed_s: 0.0,
             com_offset: e.tilt_offset.map(|t| t.angle).unwrap_or(0.0),
             backlash: e.backlash,
             rotor_split: e.backlash.map(|b| b.rotor_inertia_kgm2).unwrap_or(0.0),
             cogging: e.cogging,
             base,
+        }
+    }
+
+    /// The run's clock moves on by `dt` (a control period): a drifting friction takes its
+    /// level at the new time, held over the period. Nothing else changes with time.
+    pub fn advance(&mut self, dt: f64) {
+        self.elapsed_s += dt;
+        // Validation keeps a drifting friction's starting level above 0.
+        if let Some((per_s, (tc0, ts0))) = self.coulomb_drift {
+            let tc = (tc0 + per_s * self.elapsed_s).max(0.0);
+            self.coulomb = Some((tc, ts0 * tc / tc0));
         }
     }
 
@@ -712,9 +751,52 @@ mod tests {
     }
 
     #[test]
+    fn a_drifting_friction_falls_with_the_runs_clock_and_stops_at_zero() {
+        let fx = Effects::from_toml_str(
+            "[coulomb_friction]\ntorque = 0.2\nstiction_torque = 0.3\ndrift_per_s = -0.01\n",
+            "fx.toml",
+        )
+        .unwrap();
+        let mut p = plant(&fx);
+        assert_eq!(p.coulomb, Some((0.2, 0.3)));
+        for _ in 0..1000 {
+            p.advance(1e-2);
+        }
+        // 10 s: the sliding level 0.1, the breakaway keeping its ratio 1.5.
+        let (tc, ts) = p.coulomb.unwrap();
+        assert!(
+            (tc - 0.1).abs() < 1e-9 && (ts - 0.15).abs() < 1e-9,
+            "{tc} {ts}"
+        );
+        for _ in 0..2000 {
+            p.advance(1e-2);
+        }
+        assert_eq!(p.coulomb, Some((0.0, 0.0)));
+        // A constant friction never moves; a drift beyond its level per second is refused.
+        let mut q =
+            plant(&Effects::from_toml_str("[coulomb_friction]\ntorque = 0.2\n", "f").unwrap());
+        q.advance(5.0);
+        assert_eq!(q.coulomb, Some((0.2, 0.2 * 1.3)));
+        let err = Effects::from_toml_str(
+            "[coulomb_friction]\ntorque = 0.2\ndrift_per_s = -0.5\n",
+            "fx.toml",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            err.contains("drift_per_s") && err.contains("fx.toml") && err.contains("-0.5"),
+            "{err}"
+        );
+        // Nothing to drift from: a stiction-only friction cannot drift.
+        let zero = "[coulomb_friction]\ntorque = 0.0\nstiction_torque = 0.1\ndrift_per_s = 0.001\n";
+        assert!(Effects::from_toml_str(zero, "fx.toml").is_err());
+    }
+
+    #[test]
     fn stiction_holds_below_breakaway_and_slides_above() {
         let e = Effects {
             coulomb_friction: Some(CoulombFriction {
+                drift_per_s: 0.0,
                 torque: 0.3,
                 stiction_torque: Some(0.4),
             }),

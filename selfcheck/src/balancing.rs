@@ -132,6 +132,7 @@ fn single_effect(
         "coulomb_friction" => {
             let v = u(0.05, 0.2);
             e.coulomb_friction = Some(effects::CoulombFriction {
+                drift_per_s: 0.0,
                 torque: v,
                 stiction_torque: None,
             });
@@ -243,6 +244,7 @@ fn combined_effects(
             let (a, b) = (u(0.6, 1.2), u(0.08, 0.2));
             e.back_emf = Some(effects::Damping { damping: a });
             e.coulomb_friction = Some(effects::CoulombFriction {
+                drift_per_s: 0.0,
                 torque: b,
                 stiction_torque: None,
             });
@@ -326,6 +328,22 @@ fn drift_effects(
             Some(vec![
                 (name.into(), "change".into(), -fall),
                 (name.into(), "at_middle".into(), start - 0.5 * fall),
+            ])
+        }
+        "coulomb_friction_drift" => {
+            // A gearbox's dry friction falling as it warms, by a third to a half over the
+            // run (within minutes of a cold start; here compressed into one log).
+            let (start, fall) = (u(0.12, 0.2), u(0.33, 0.5));
+            let per_s = -fall * start / duration;
+            e.coulomb_friction = Some(effects::CoulombFriction {
+                torque: start,
+                stiction_torque: None,
+                drift_per_s: per_s,
+            });
+            (t.coulomb, t.coulomb_drift_per_s) = (start, per_s);
+            Some(vec![
+                (name.into(), "change".into(), -fall * start),
+                (name.into(), "at_middle".into(), start * (1.0 - 0.5 * fall)),
             ])
         }
         _ => None,
@@ -469,6 +487,57 @@ fn simulator_pushes(seed: u64, duration: f64) -> Vec<Disturbance> {
     out
 }
 
+/// Why a case has no truth log.
+enum NoTruthLog {
+    /// The drawn sizes and pushes toppled the generator's robot: that case cannot be judged,
+    /// the others still can.
+    Fell(String),
+    /// Anything else (the launch file, the simulation): the self-check stops.
+    Failed(String),
+}
+
+impl From<String> for NoTruthLog {
+    fn from(e: String) -> Self {
+        NoTruthLog::Failed(e)
+    }
+}
+
+impl From<NoTruthLog> for String {
+    fn from(e: NoTruthLog) -> Self {
+        match e {
+            NoTruthLog::Fell(m) | NoTruthLog::Failed(m) => m,
+        }
+    }
+}
+
+/// The result of a case whose truth log could not be made (`why`): failed, with nothing
+/// identified, so the table says which case and why while the others are judged.
+fn unjudged(
+    generator: Generator,
+    case: &str,
+    truth: Vec<(String, String, f64)>,
+    why: String,
+) -> CaseResult {
+    CaseResult {
+        generator,
+        case: case.to_string(),
+        pushes: 0,
+        disturbances_found: 0,
+        truth,
+        accepted: vec![],
+        file_corrections: vec![],
+        identified: vec![],
+        truth_in_ci95: vec![],
+        gap_before: 0.0,
+        gap_after: 0.0,
+        excess_shrink: None,
+        unexplained: false,
+        drifting: vec![],
+        pass: false,
+        why: format!("not judged: {why}; this seed's sizes and pushes topple the robot"),
+    }
+}
+
 /// A case's truth log from `generator`, pushes seeded by `push_seed`.
 fn case_log(
     generator: Generator,
@@ -476,7 +545,7 @@ fn case_log(
     fx: Effects,
     truth: &Truth,
     push_seed: u64,
-) -> Result<(RunLog, usize), String> {
+) -> Result<(RunLog, usize), NoTruthLog> {
     let duration = launch.run.duration_s.unwrap_or(20.0);
     match generator {
         Generator::Simulator => {
@@ -485,10 +554,10 @@ fn case_log(
             let pushes = launch.plant.disturbance.len();
             let log = simulate_log(&launch, fx)?;
             if let Some(r) = log.rows.iter().find(|r| r.tilt.abs() > 0.6) {
-                return Err(format!(
+                return Err(NoTruthLog::Fell(format!(
                     "the simulated robot fell at {:.2} s (a truth log must balance)",
                     r.t
-                ));
+                )));
             }
             Ok((log, pushes))
         }
@@ -503,10 +572,10 @@ fn case_log(
                 },
             );
             if g.log.rows.len() + 1 < (duration / twip_truthgen::DT) as usize {
-                return Err(format!(
+                return Err(NoTruthLog::Fell(format!(
                     "the independent generator's robot fell after {:.2} s",
                     g.log.rows.len() as f64 * twip_truthgen::DT
-                ));
+                )));
             }
             Ok((g.log, g.pushes.len()))
         }
@@ -519,13 +588,19 @@ fn diagnose_log(log: &RunLog, options: &Options) -> Result<Report, String> {
 
 /// Cases run only when asked for by name (`--case`): not yet passing on every seed (see
 /// docs/diagnosis.md, "Effects that mask each other"): a delay with a lag is named and sized
-/// on 6 of 12 logs (3 seeds, both generators, both ratios); on the others the pair's split is
-/// off by up to 48 % with intervals that do not say so.
-pub const EXTRA_CASES: [&str; 2] = ["input_delay+actuator_lag", "actuator_lag+input_delay"];
+/// within 10 % on 9 of 12 logs (3 seeds, both generators, both ratios), the others within
+/// 12.3 %; their intervals hold the truth for half the values only. A gearbox's friction
+/// that falls as it warms is found, sized and confirmed on 5 of 6 logs (seeds 1-3, both
+/// generators); on seed 3's simulator log no trend reaches the test.
+pub const EXTRA_CASES: [&str; 3] = [
+    "input_delay+actuator_lag",
+    "actuator_lag+input_delay",
+    "coulomb_friction_drift",
+];
 
 /// Every case, in the order their sizes are drawn (and their pushes seeded), which is also
 /// the order they run and are listed in: a case's sizes do not depend on which others run.
-pub const ALL_CASES: [&str; 25] = [
+pub const ALL_CASES: [&str; 26] = [
     "null",
     "back_emf_real_motor",
     "back_emf",
@@ -551,6 +626,8 @@ pub const ALL_CASES: [&str; 25] = [
     "actuator_lag+input_delay",
     "deadzone+voltage_gain",
     "voltage_gain+deadzone",
+    // Last: a case added later draws its sizes after the others', which keep theirs.
+    "coulomb_friction_drift",
 ];
 
 /// The cases a self-check runs by default, in order: all but [`EXTRA_CASES`].
@@ -621,7 +698,15 @@ pub fn self_check(
             let (r, pushes) = if case == "null" {
                 (null.clone(), null_pushes)
             } else {
-                let (log, pushes) = case_log(generator, &launch, fx, &truth_fx, push_seed(k))?;
+                let (log, pushes) = match case_log(generator, &launch, fx, &truth_fx, push_seed(k))
+                {
+                    Ok(made) => made,
+                    Err(NoTruthLog::Fell(why)) => {
+                        out.push(unjudged(generator, case, truth, why));
+                        continue;
+                    }
+                    Err(e) => return Err(e.into()),
+                };
                 keep(generator, case, &log)?;
                 (diagnose_log(&log, options)?, pushes)
             };

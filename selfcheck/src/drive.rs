@@ -93,6 +93,7 @@ fn wheels_up_truth(case: &str, rng: &mut Rng) -> (Effects, Vec<(String, f64)>) {
             // found, the error after Coulomb at the floor, Coulomb +1 to +12 %). The
             // independent drive's case `coulomb_friction+static_friction` checks it.
             e.coulomb_friction = Some(effects::CoulombFriction {
+                drift_per_s: 0.0,
                 torque: coulomb,
                 stiction_torque: Some(coulomb),
             });

@@ -41,8 +41,12 @@ pub struct Truth {
     pub back_emf: f64,
     /// Viscous friction on the wheel-to-body rotation, N·m·s/rad.
     pub viscous: f64,
-    /// Dry friction's Coulomb (sliding) level, N·m; it breaks away at 1.3 × this (Stribeck).
+    /// Dry friction's Coulomb (sliding) level at the start of the run, N·m; it breaks away at
+    /// 1.3 × this (Stribeck).
     pub coulomb: f64,
+    /// Its change per second of the run (a gearbox warming: < 0), never below 0; the level
+    /// is held over each control period.
+    pub coulomb_drift_per_s: f64,
     /// H-bridge deadzone half-width, V.
     pub deadzone: f64,
     /// Transport delay of the motor command, s.
@@ -78,6 +82,7 @@ impl Default for Truth {
             back_emf: 0.0,
             viscous: 0.0,
             coulomb: 0.0,
+            coulomb_drift_per_s: 0.0,
             deadzone: 0.0,
             delay: 0.0,
             lag: 0.0,
@@ -485,9 +490,25 @@ fn lqr_gains(p: &Params) -> Vector4<f64> {
     k.transpose()
 }
 
+/// The command `v` sent at step `sent_at` as the motor gets it: through the deadzone and
+/// the supply's gain at the time it was sent.
+fn applied(truth: &Truth, v: f64, sent_at: usize) -> f64 {
+    let shaped = if v.abs() <= truth.deadzone {
+        0.0
+    } else {
+        v - truth.deadzone * v.signum()
+    };
+    let gain = if truth.voltage_gain_drift_per_s == 0.0 {
+        truth.voltage_gain
+    } else {
+        (truth.voltage_gain + truth.voltage_gain_drift_per_s * sent_at as f64 * DT).max(0.0)
+    };
+    gain * shaped
+}
+
 /// Generates a closed-loop log of the robot with `truth`'s effects.
 pub fn generate(p: &Params, truth: &Truth, run: &Run) -> Generated {
-    let robot = Robot::new(p, truth);
+    let mut robot = Robot::new(p, truth);
     let mut rng = Random(run.seed ^ 0x7457_6970_7472_7574);
     let mut noise = Random(run.seed.wrapping_mul(0x2545_F491_4F6C_DD1D) ^ 0x006e_6f69_7365);
     let s = &p.sensors;
@@ -514,20 +535,6 @@ pub fn generate(p: &Params, truth: &Truth, run: &Run) -> Generated {
     let mut h = 1e-4;
     // Commands sent, for the transport delay.
     let mut sent: Vec<f64> = Vec::with_capacity(steps);
-    // The command sent at step `sent_at` as the motor gets it.
-    let applied_of = |v: f64, sent_at: usize| -> f64 {
-        let shaped = if v.abs() <= truth.deadzone {
-            0.0
-        } else {
-            v - truth.deadzone * v.signum()
-        };
-        let gain = if truth.voltage_gain_drift_per_s == 0.0 {
-            truth.voltage_gain
-        } else {
-            (truth.voltage_gain + truth.voltage_gain_drift_per_s * sent_at as f64 * DT).max(0.0)
-        };
-        gain * shaped
-    };
     let delay_steps = truth.delay / DT;
     let (whole, frac) = (delay_steps.floor() as usize, delay_steps.fract());
 
@@ -553,10 +560,13 @@ pub fn generate(p: &Params, truth: &Truth, run: &Run) -> Generated {
     let mut previous_torque = 0.0;
     for step in 0..steps {
         let t = step as f64 * DT;
+        if truth.coulomb_drift_per_s != 0.0 {
+            robot.truth.coulomb = (truth.coulomb + truth.coulomb_drift_per_s * t).max(0.0);
+        }
         // Sensors at t: the accelerations from the state (the current is a state, so the
         // torque, and with it the acceleration, is continuous).
         let u_now = match sent.len().checked_sub(whole + 1) {
-            Some(i) => applied_of(sent[i], i),
+            Some(i) => applied(truth, sent[i], i),
             None => 0.0,
         };
         let (_, (a1, a2)) = robot.derivatives(&x, u_now, push_at(t));
@@ -615,7 +625,7 @@ pub fn generate(p: &Params, truth: &Truth, run: &Run) -> Generated {
         // The plant over [t, t + dt): the applied command is the one sent `delay` earlier,
         // switching at t + (1 − frac)·dt when the delay is not whole periods.
         let applied = |back: usize| match sent.len().checked_sub(back + 1) {
-            Some(i) => applied_of(sent[i], i),
+            Some(i) => applied(truth, sent[i], i),
             None => 0.0,
         };
         let commands = (applied(whole + 1), applied(whole));

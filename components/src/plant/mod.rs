@@ -253,6 +253,9 @@ impl PlantSimulator {
             }
             self.last_inputs = u;
         }
+        if let Some(t) = self.truth.as_mut() {
+            t.plant.advance(self.dt);
+        }
         self.step += 1;
         self.observe();
     }

@@ -17,19 +17,19 @@
 //!   does, is not needed.
 //! - **Held out**: alternating blocks identify and hold out; every effect's gain is judged on
 //!   the held-out blocks (Wilcoxon's signed-rank test, 99 %, on each block's log error ratio;
-//!   Student's t below 7 blocks), its 95 % interval (sandwich, one cluster per identification
-//!   block) must exclude the no-effect value, and its value must be inside its physical
-//!   range.
-//! - **Fit**: Levenberg–Marquardt on the projected residuals, all accepted effects jointly,
-//!   each new candidate started from the best of a small grid (a delay's cost has local
-//!   minima).
+//!   Student's t below 7 blocks), its 95 % interval (the balancing diagnosis's joint
+//!   cluster sandwich, `sandwich::joint_intervals`, with Gauss–Newton's curvature of the
+//!   projected residuals, one cluster per identification block) must exclude the no-effect
+//!   value, and its value must be inside its physical range.
+//! - **Fit**: Levenberg–Marquardt (`fit::least_squares_in_unit_box`) on the projected
+//!   residuals, all accepted effects jointly, each new candidate started from the best of a
+//!   small grid (a delay's cost has local minima).
 //! - **Stepwise**: forward rounds, then backward elimination.
 //!
 //! Pure library code: a log and parameters in, a report out.
 
 use crate::DiagnoseError;
 use crate::effects::Class;
-use crate::significance::student_t_quantile;
 use serde::{Deserialize, Serialize};
 use twip_model::drive::{DriveParams, Motion};
 use twip_model::drivelog::DriveLog;
@@ -242,6 +242,9 @@ pub const DRIVE_MIN_LOG_S: f64 = 12.0;
 /// The longest sample period the drive diagnosis takes, s (500 Hz).
 pub const DRIVE_MAX_DT_S: f64 = 0.002;
 /// Half-width of the local quadratic fits that give each window's initial state, samples.
+/// Narrower than the balancing diagnosis's 0.04 s (±40 at 1 kHz), which has a gyro's noise
+/// to average: on EMPS ±40 moved viscous and Coulomb friction further from the benchmark's
+/// (−1.2 % and +1.5 % against −0.3 % and +0.4 %) and doubled the noise floor.
 pub(crate) const INIT_HALF_WIDTH: usize = 20;
 
 crate::significance::ranked!(DriveEffectResult);

@@ -2,6 +2,8 @@
 //! candidate and the stepwise selection ([`diagnose_drive`]).
 
 use super::*;
+use crate::sandwich::{Curvature, Ranged, joint_intervals};
+use crate::significance::{GainRule, HeldOut};
 
 /// Window starts of each block: identification blocks first, then held-out ones.
 pub(crate) struct Split {
@@ -13,32 +15,23 @@ pub(crate) struct Split {
 pub(crate) fn split(d: &Data, o: &DriveOptions, horizon: usize) -> Split {
     let n = d.q.len();
     let block_len = ((o.block_s / d.dt).round() as usize).max(horizon + 1);
-    let mut sp = Split {
-        id_blocks: vec![],
-        heldout_blocks: vec![],
+    let (id_blocks, heldout_blocks) =
+        crate::split::alternating_blocks(n, block_len, &|start, end| {
+            (start..end)
+                .step_by(o.stride.max(1))
+                .filter(|&i| {
+                    i >= INIT_HALF_WIDTH
+                        && i + INIT_HALF_WIDTH < n
+                        && i + horizon < end
+                        && d.x0[i][0].is_finite()
+                })
+                .collect()
+        });
+    Split {
+        id_blocks,
+        heldout_blocks,
         block_len,
-    };
-    for (b, start) in (0..n).step_by(block_len).enumerate() {
-        let end = (start + block_len).min(n);
-        let starts: Vec<usize> = (start..end)
-            .step_by(o.stride.max(1))
-            .filter(|&i| {
-                i >= INIT_HALF_WIDTH
-                    && i + INIT_HALF_WIDTH < n
-                    && i + horizon < end
-                    && d.x0[i][0].is_finite()
-            })
-            .collect();
-        if starts.is_empty() {
-            continue;
-        }
-        if b % 2 == 0 {
-            sp.id_blocks.push(starts);
-        } else {
-            sp.heldout_blocks.push(starts);
-        }
     }
-    sp
 }
 
 /// Held-out RMS error per block and in all (projected), and the raw one in all.
@@ -47,6 +40,15 @@ pub(crate) struct Held {
     pub(crate) total: f64,
     pub(crate) raw: f64,
     pub(crate) blocks: Vec<f64>,
+}
+
+impl HeldOut for Held {
+    fn total(&self) -> f64 {
+        self.total
+    }
+    fn blocks(&self) -> &[f64] {
+        &self.blocks
+    }
 }
 
 pub(crate) struct Diagnosis<'a> {
@@ -93,15 +95,15 @@ impl Diagnosis<'_> {
         k.range(self.model.p, self.model.d.u_max, self.model.d.v_typ)
     }
 
-    /// Levenberg–Marquardt over `kinds` (the others fixed at `start`'s values) on the
-    /// windows `starts`; bounded by each effect's range.
+    /// Levenberg–Marquardt ([`crate::fit::least_squares_in_unit_box`]) over `kinds` (the
+    /// others fixed at `start`'s values) on the windows `starts`, each effect's range mapped
+    /// to [0, 1].
     pub(crate) fn fit(
         &self,
         kinds: &[DriveEffect],
         start: &DriveEffects,
         starts: &[usize],
     ) -> DriveEffects {
-        let p = kinds.len();
         let ranges: Vec<(f64, f64)> = kinds.iter().map(|k| self.range(*k)).collect();
         let to_e = |z: &[f64]| {
             let mut e = *start;
@@ -110,69 +112,14 @@ impl Diagnosis<'_> {
             }
             e
         };
-        let mut z: Vec<f64> = kinds
+        let z: Vec<f64> = kinds
             .iter()
             .zip(&ranges)
             .map(|(k, (lo, hi))| ((start.get(*k) - lo) / (hi - lo)).clamp(0.0, 1.0))
             .collect();
-        let mut r = vec![];
-        self.residuals(&to_e(&z), starts, &mut r);
-        let mut cost: f64 = r.iter().map(|v| v * v).sum();
-        let mut lambda = 1e-3;
-        let mut jac = vec![vec![]; p];
-        for _iter in 0..40 {
-            // Forward differences, inward at an upper bound.
-            for j in 0..p {
-                let h = if z[j] > 1.0 - 1e-4 { -1e-5 } else { 1e-5 };
-                let mut zz = z.clone();
-                zz[j] += h;
-                let mut rj = vec![];
-                self.residuals(&to_e(&zz), starts, &mut rj);
-                jac[j] = rj.iter().zip(&r).map(|(a, b)| (a - b) / h).collect();
-            }
-            let mut jtj = nalgebra::DMatrix::<f64>::zeros(p, p);
-            let mut jtr = nalgebra::DVector::<f64>::zeros(p);
-            for a in 0..p {
-                jtr[a] = jac[a].iter().zip(&r).map(|(x, y)| x * y).sum();
-                for b in a..p {
-                    let v: f64 = jac[a].iter().zip(&jac[b]).map(|(x, y)| x * y).sum();
-                    jtj[(a, b)] = v;
-                    jtj[(b, a)] = v;
-                }
-            }
-            let mut improved = false;
-            for _try in 0..12 {
-                let mut m = jtj.clone();
-                for a in 0..p {
-                    m[(a, a)] += lambda * (jtj[(a, a)] + 1e-12);
-                }
-                let Some(step) = m.lu().solve(&(-&jtr)) else {
-                    lambda *= 10.0;
-                    continue;
-                };
-                let zn: Vec<f64> = z
-                    .iter()
-                    .zip(step.iter())
-                    .map(|(a, s)| (a + s).clamp(0.0, 1.0))
-                    .collect();
-                let mut rn = vec![];
-                self.residuals(&to_e(&zn), starts, &mut rn);
-                let cn: f64 = rn.iter().map(|v| v * v).sum();
-                if cn < cost {
-                    let rel = (cost - cn) / cost.max(1e-300);
-                    z = zn;
-                    r = rn;
-                    cost = cn;
-                    lambda = (lambda * 0.3).max(1e-9);
-                    improved = rel > 1e-10;
-                    break;
-                }
-                lambda *= 10.0;
-            }
-            if !improved {
-                break;
-            }
-        }
+        let z = crate::fit::least_squares_in_unit_box(z, &|z, out| {
+            self.residuals(&to_e(z), starts, out)
+        });
         to_e(&z)
     }
 
@@ -232,20 +179,22 @@ impl Diagnosis<'_> {
     }
 
     pub(crate) fn significant_at(&self, cur: &Held, new: &Held, level: f64) -> bool {
-        let test = crate::significance::blocks_improve(&cur.blocks, &new.blocks, level);
         // Material: 2 % of what is left above the noise, and 1 % of the nominal model's gap
         // (on truth logs of an exact drive with Coulomb friction, an inertia 0.2 % off and a
         // viscous friction of 0.5 % of the drive's force passed the test of consistency
         // by fitting what remains of the friction's form).
         let gap = (self.nominal_total - self.floor).max(0.0);
-        test && cur.total - new.total
-            > (0.02 * (cur.total - self.floor))
-                .max(0.01 * gap)
-                .max(1e-300)
+        let rule = GainRule {
+            floor: self.floor,
+            level,
+            min_excess: 0.0,
+            least: (0.01 * gap).max(1e-300),
+        };
+        rule.significant(cur, new)
     }
 
-    /// 95 % interval of `k` at `e` (the others of `kinds` fitted with it): sandwich on the
-    /// identification residuals, one cluster per identification block.
+    /// 95 % interval of `k` at `e` (the others of `kinds` fitted with it) on the
+    /// identification blocks ([`Diagnosis::confidence_on`]).
     pub(crate) fn confidence(
         &self,
         k: DriveEffect,
@@ -255,7 +204,12 @@ impl Diagnosis<'_> {
         self.confidence_on(k, kinds, e, &self.sp.id_blocks)
     }
 
-    /// The same on the windows of `blocks` (one cluster each).
+    /// The same on the windows of `blocks`: the joint interval of both diagnoses
+    /// ([`joint_intervals`]: the cluster sandwich of the projected windows, one cluster per
+    /// block) over `k`, its companions and `kinds`, with Gauss–Newton's curvature (see
+    /// [`Curvature::GaussNewton`] for why) and the drive's own bound rule.
+    /// Where the data do not bound a value (a lag at 0 has no slope) the interval is the
+    /// whole range.
     pub(crate) fn confidence_on(
         &self,
         k: DriveEffect,
@@ -269,66 +223,45 @@ impl Diagnosis<'_> {
                 all.push(c);
             }
         }
-        let p = all.len();
-        let ranges: Vec<(f64, f64)> = all.iter().map(|a| self.range(*a)).collect();
-        let mut r0 = vec![];
+        let params: Vec<Ranged> = all
+            .iter()
+            .map(|&a| {
+                let (lo, hi) = self.range(a);
+                let x = e.get(a);
+                Ranged {
+                    x,
+                    lo,
+                    hi,
+                    at_bound: self.at_bound(a, x),
+                }
+            })
+            .collect();
         let starts: Vec<usize> = blocks.iter().flatten().copied().collect();
-        self.residuals(e, &starts, &mut r0);
-        let mut jac = vec![];
-        for (a, (lo, hi)) in all.iter().zip(&ranges) {
-            let h = 1e-5 * (hi - lo);
-            let mut ea = *e;
-            let v = e.get(*a);
-            let h = if v + h > *hi { -h } else { h };
-            ea.set(*a, v + h);
-            let mut ra = vec![];
-            self.residuals(&ea, &starts, &mut ra);
-            jac.push(
-                ra.iter()
-                    .zip(&r0)
-                    .map(|(x, y)| (x - y) / h)
-                    .collect::<Vec<_>>(),
-            );
-        }
-        let mut jtj = nalgebra::DMatrix::<f64>::zeros(p, p);
-        for a in 0..p {
-            for b in 0..p {
-                jtj[(a, b)] = jac[a].iter().zip(&jac[b]).map(|(x, y)| x * y).sum();
+        let residuals_at = |at: &[f64]| {
+            let mut ee = *e;
+            for (a, v) in all.iter().zip(at) {
+                ee.set(*a, *v);
             }
-        }
-        // Within the physical range: where the data do not bound a value (a lag at 0 has no
-        // slope), the interval is the whole range.
-        let (lo, hi) = self.range(k);
-        let Some(inv) = jtj.try_inverse() else {
-            return [lo, hi];
+            starts
+                .iter()
+                .map(|&i| {
+                    let mut r = vec![];
+                    self.model.window(&ee, i, Some(&mut r));
+                    r
+                })
+                .collect()
         };
-        let mut meat = nalgebra::DMatrix::<f64>::zeros(p, p);
-        let h = self.model.horizon;
-        let mut at = 0;
-        let nb = blocks.len();
-        for b in blocks {
-            let len = b.len() * h;
-            let g = nalgebra::DVector::from_iterator(
-                p,
-                (0..p).map(|a| {
-                    jac[a][at..at + len]
-                        .iter()
-                        .zip(&r0[at..at + len])
-                        .map(|(x, y)| x * y)
-                        .sum::<f64>()
-                }),
-            );
-            meat += &g * g.transpose();
-            at += len;
-        }
-        let cov = &inv * meat * &inv * (nb as f64 / (nb as f64 - 1.0).max(1.0));
+        // Windows of block b start in [b, b + 1) · block_len (see `split`), so the block of
+        // start i is i / block_len whichever blocks are given.
+        let (lo, hi) = self.range(k);
         let ia = all.iter().position(|a| *a == k).unwrap_or(0);
-        let half = student_t_quantile(0.975, nb.saturating_sub(1)) * cov[(ia, ia)].max(0.0).sqrt();
-        let v = e.get(k);
-        if !half.is_finite() {
-            return [lo, hi];
-        }
-        [(v - half).max(lo), (v + half).min(hi)]
+        joint_intervals(
+            &params,
+            Curvature::GaussNewton(&residuals_at),
+            &starts,
+            self.sp.block_len,
+        )
+        .map_or([lo, hi], |ci| ci[ia])
     }
 
     /// Is adding `new` (fitted to `e`, held-out `h`) to `kinds` (held-out `cur`) accepted:
