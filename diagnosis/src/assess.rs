@@ -305,22 +305,18 @@ pub(crate) fn verdict(
         || (excess > UNEXPLAINED_EXCESS_STRUCTURED * floor
             && !(residuals.white && residuals.independent_of_input));
     let unexplained_reason = if unexplained {
-        let removed = (gap_before_corrected.total - gap_after_corrected.total)
-            / (gap_before_corrected.total - floor).max(1e-12);
+        let removed = crate::verdict::Remaining {
+            nominal: gap_before_corrected.total,
+            after: gap_after_corrected.total,
+            floor,
+        }
+        .removed();
         format!(
             "held-out NRMSE with the initial states corrected {:.4} remains {:.2}× the noise floor {:.4} after the accepted effects ({}){}; {}",
             gap_after_corrected.total,
             gap_after_corrected.total / floor.max(1e-12),
             floor,
-            if accepted.is_empty() {
-                "none".to_string()
-            } else {
-                accepted
-                    .iter()
-                    .map(|k| k.name())
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            },
+            crate::verdict::effect_list(accepted.iter().map(|k| k.name())),
             if residuals.white && residuals.independent_of_input {
                 String::new()
             } else {

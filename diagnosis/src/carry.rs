@@ -61,6 +61,11 @@ pub fn carry_over(
         gap_nominal,
         gap_given,
         noise_floor: floor,
-        removed: (gap_nominal - gap_given) / (gap_nominal - floor).max(1e-12),
+        removed: crate::verdict::Remaining {
+            nominal: gap_nominal,
+            after: gap_given,
+            floor,
+        }
+        .removed(),
     })
 }

@@ -55,7 +55,9 @@ pub mod sandwich;
 pub mod select;
 pub mod significance;
 pub mod split;
+pub(crate) mod stepwise;
 pub mod usable;
+pub(crate) mod verdict;
 
 pub use error::DiagnoseError;
 
@@ -256,7 +258,7 @@ fn diagnose_as_given(
     let lib = candidates(params, &nominal, &o.known);
     let fitter = fit::Fitter::new(&pred, &projection, &lib, &sp.id);
     let mut stepwise =
-        select::Stepwise::new(fitter, &pred, &lib, &sp, floor, o.max_effects, nominal);
+        select::Balancing::new(fitter, &pred, &lib, &sp, floor, o.max_effects, nominal);
     let mut sel = stepwise.run(params, progress);
     // Joint fits of the pairs whose signatures overlap (see [`confound`]).
     let mut check = confound::Check::new(&projection, &pred, &sp, &mut stepwise.fitter, floor);

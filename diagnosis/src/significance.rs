@@ -114,7 +114,7 @@ impl GainRule {
 }
 
 /// Is going from `cur` to `new` (each a held-out total and its value per held-out block) a
-/// significant held-out gain? [`GainRule::balancing`] (see `select::Stepwise::significant`).
+/// significant held-out gain? [`GainRule::balancing`] (see `select::Balancing::significant`).
 pub fn significant_gain(cur: &(f64, Vec<f64>), new: &(f64, Vec<f64>), floor: f64) -> bool {
     GainRule::balancing(floor).significant(cur, new)
 }

@@ -4,6 +4,7 @@
 use super::*;
 use crate::sandwich::{Curvature, Ranged, joint_intervals};
 use crate::significance::{GainRule, HeldOut};
+use crate::stepwise::{self, Job, Progress, Round};
 
 /// Window starts of each block: identification blocks first, then held-out ones.
 pub(crate) struct Split {
@@ -264,27 +265,6 @@ impl Diagnosis<'_> {
         .map_or([lo, hi], |ci| ci[ia])
     }
 
-    /// Is adding `new` (fitted to `e`, held-out `h`) to `kinds` (held-out `cur`) accepted:
-    /// a significant held-out gain, and each new effect inside its range with a 95 %
-    /// interval that excludes its no-effect value?
-    pub(crate) fn acceptable(
-        &self,
-        cur: &Held,
-        kinds: &[DriveEffect],
-        new: &[DriveEffect],
-        e: &DriveEffects,
-        h: &Held,
-    ) -> bool {
-        let mut all = kinds.to_vec();
-        all.extend(new.iter().flat_map(|c| c.with_companions()));
-        self.significant(cur, h)
-            && new.iter().all(|&c| {
-                let ci = self.confidence(c, &all, e);
-                let excludes_none = c.none() < ci[0] || ci[1] < c.none();
-                excludes_none && !self.at_bound(c, e.get(c))
-            })
-    }
-
     pub(crate) fn at_bound(&self, k: DriveEffect, v: f64) -> bool {
         let (lo, hi) = self.range(k);
         let tol = 1e-3 * (hi - lo);
@@ -334,22 +314,19 @@ pub fn diagnose_drive(
     diag.nominal_total = held_nominal.total;
     let diag = diag;
     let id = diag.id_starts();
-    let total = diag.lib.len() * (o.max_effects + 1);
-    let mut done = 0;
-    let mut sel = Selection {
-        kinds: vec![],
-        accepted: nominal,
-        current: held_nominal.clone(),
-        results: Default::default(),
+    let mut stepwise = DriveStepwise {
+        diag: &diag,
+        id: &id,
+        done: 0,
+        total: diag.lib.len() * (o.max_effects + 1),
     };
-    diag.forward(o, &id, &mut sel, progress, &mut done, total);
-    // Backward elimination: an effect stays if its removal is a significant loss at 95 %,
-    // a looser test than the 99 % it entered by (the usual hysteresis of stepwise
-    // selection): effects that entered together are not split by a borderline test. On the
-    // EMPS log the force offset entered with Coulomb friction (significant against viscous
-    // friction alone) and its own removal has p = 0.012: improving 9 of 12 held-out blocks,
-    // the three of travel in +x slightly worse.
-    diag.backward(&id, &mut sel);
+    let sel = stepwise::select(
+        &mut stepwise,
+        stepwise::Selection::start(vec![], nominal, held_nominal.clone()),
+        o.max_effects,
+        progress,
+    );
+    let total = stepwise.total;
     // The values reported: the accepted effects fitted again on the whole log (identifying
     // and held-out blocks). The held-out blocks chose the effects; once chosen, their sizes
     // are best estimated from all the data (on the EMPS log the identifying half alone gave
@@ -433,133 +410,173 @@ pub fn diagnose_drive(
     })
 }
 
-/// The effects chosen so far and what the held-out blocks said of every candidate.
-pub(crate) struct Selection {
-    pub(crate) kinds: Vec<DriveEffect>,
-    pub(crate) accepted: DriveEffects,
-    /// The held-out error with the accepted effects.
-    pub(crate) current: Held,
-    /// Per candidate tried: its fit, its held-out error, whether it was significant.
-    pub(crate) results: std::collections::BTreeMap<DriveEffect, (DriveEffects, Held, bool)>,
+/// The effects chosen and what the held-out blocks said of every candidate tried: its fit,
+/// its held-out error, whether it was significant.
+pub(crate) type Selection<'d, 'a> = stepwise::Selection<DriveStepwise<'d, 'a>>;
+
+/// The drive's model of the stepwise selection ([`stepwise::select`]): each candidate fitted
+/// jointly with the accepted effects on the identification windows `id`, two at a time.
+pub(crate) struct DriveStepwise<'d, 'a> {
+    pub(crate) diag: &'d Diagnosis<'a>,
+    pub(crate) id: &'d [usize],
+    pub(crate) done: usize,
+    pub(crate) total: usize,
+}
+
+impl stepwise::Model for DriveStepwise<'_, '_> {
+    type Kind = DriveEffect;
+    type Values = DriveEffects;
+    type Held = Held;
+    type Record = (DriveEffects, Held, bool);
+
+    fn candidates(&self) -> &[DriveEffect] {
+        &self.diag.lib
+    }
+
+    /// The static friction's Stribeck velocity is fitted with it.
+    fn members(&self, c: DriveEffect) -> Vec<DriveEffect> {
+        c.with_companions().collect()
+    }
+
+    fn fit_round(
+        &mut self,
+        round: Round,
+        jobs: &[Job<DriveEffect, DriveEffects>],
+        progress: &mut Progress,
+    ) -> Vec<(DriveEffects, Held)> {
+        match round {
+            Round::Candidates => {
+                stepwise::Model::progress(self, "candidates", jobs.len(), progress)
+            }
+            Round::Pairs => stepwise::Model::progress(self, "pairs", 0, progress),
+        }
+        let (diag, id) = (self.diag, self.id);
+        par_map(jobs, |j| {
+            let e = diag.fit_candidate(j.candidate, &j.kinds, &j.base, id);
+            let h = diag.held(&e, &diag.sp.heldout_blocks);
+            (e, h)
+        })
+    }
+
+    fn fit_one(
+        &mut self,
+        c: DriveEffect,
+        kinds: &[DriveEffect],
+        base: &DriveEffects,
+    ) -> DriveEffects {
+        self.diag.fit_candidate(c, kinds, base, self.id)
+    }
+
+    /// Levenberg–Marquardt goes round by itself: `passes` is not needed.
+    fn refit(&mut self, kinds: &mut Vec<DriveEffect>, v: &mut DriveEffects, _passes: usize) {
+        *v = self.diag.fit(kinds, v, self.id);
+    }
+
+    fn without(
+        &mut self,
+        out: DriveEffect,
+        rest: &mut Vec<DriveEffect>,
+        v: &DriveEffects,
+        _with: &Held,
+    ) -> (DriveEffects, Held) {
+        let mut e = *v;
+        stepwise::Model::remove(self, out, &mut e);
+        let e = self.diag.fit(rest, &e, self.id);
+        let h = self.diag.held(&e, &self.diag.sp.heldout_blocks);
+        (e, h)
+    }
+
+    fn held(&self, v: &DriveEffects) -> Held {
+        self.diag.held(v, &self.diag.sp.heldout_blocks)
+    }
+
+    fn value(&self, c: DriveEffect, v: &DriveEffects) -> f64 {
+        v.get(c)
+    }
+
+    fn set_value(&self, c: DriveEffect, v: &mut DriveEffects, x: f64) {
+        v.set(c, x);
+    }
+
+    fn remove(&self, c: DriveEffect, v: &mut DriveEffects) {
+        for k in c.with_companions() {
+            v.set(k, k.none());
+        }
+    }
+
+    fn at_bound(&self, c: DriveEffect, x: f64) -> bool {
+        self.diag.at_bound(c, x)
+    }
+
+    fn is_no_effect(&self, c: DriveEffect, x: f64) -> bool {
+        let (lo, hi) = self.diag.range(c);
+        (x - c.none()).abs() < 1e-3 * (hi - lo)
+    }
+
+    fn interval_excludes_no_effect(
+        &self,
+        c: DriveEffect,
+        kinds: &[DriveEffect],
+        v: &DriveEffects,
+    ) -> bool {
+        let ci = self.diag.confidence(c, kinds, v);
+        c.none() < ci[0] || ci[1] < c.none()
+    }
+
+    fn enters(&self, cur: &Held, new: &Held) -> bool {
+        self.diag.significant(cur, new)
+    }
+
+    /// An effect stays if its removal is a significant loss at 95 %, a looser test than the
+    /// 99 % it entered by (the usual hysteresis of stepwise selection): effects that entered
+    /// together are not split by a borderline test. On the EMPS log the force offset entered
+    /// with Coulomb friction (significant against viscous friction alone) and its own removal
+    /// has p = 0.012: improving 9 of 12 held-out blocks, the three of travel in +x slightly
+    /// worse.
+    fn stays(&self, without: &Held, with: &Held) -> bool {
+        self.diag.significant_at(without, with, 0.95)
+    }
+
+    fn id_cost(&self, v: &DriveEffects) -> f64 {
+        let mut r = vec![];
+        self.diag.residuals(v, self.id, &mut r);
+        r.iter().map(|x| x * x).sum()
+    }
+
+    fn record(
+        &self,
+        _c: DriveEffect,
+        v: &DriveEffects,
+        held: &Held,
+        _gain: f64,
+        significant: bool,
+    ) -> (DriveEffects, Held, bool) {
+        (*v, held.clone(), significant)
+    }
+
+    /// The drive's fits are cheap, and an effect can show only once another is in: an input
+    /// delay fitted at 0 with no gain before the viscous friction was in was found after it
+    /// (the simulator's input-delay case of the drive self-check, seed 1, lost it when it was
+    /// left out).
+    fn skips_dead(&self) -> bool {
+        false
+    }
+
+    /// Effects that only show together: Coulomb friction and a constant force offset on a
+    /// closed-loop axis (each alone fits the drive's two directions of travel with one
+    /// force, which is right in neither; on the EMPS log Coulomb friction alone made the
+    /// blocks of steady travel in −x four times worse).
+    fn tries_pairs(&self) -> bool {
+        true
+    }
+
+    fn progress(&mut self, what: &str, fits: usize, progress: &mut Progress) {
+        progress(self.done.min(self.total), self.total, what);
+        self.done += fits;
+    }
 }
 
 impl Diagnosis<'_> {
-    /// Forward rounds: the best candidate on top of the accepted ones enters if acceptable;
-    /// when none does, pairs of candidates that only show together.
-    pub(crate) fn forward(
-        &self,
-        o: &DriveOptions,
-        id: &[usize],
-        sel: &mut Selection,
-        progress: &mut dyn FnMut(usize, usize, &str),
-        progress_done: &mut usize,
-        total: usize,
-    ) {
-        for _round in 0..o.max_effects {
-            let todo: Vec<DriveEffect> = self
-                .lib
-                .iter()
-                .copied()
-                .filter(|c| !sel.kinds.contains(c))
-                .collect();
-            progress((*progress_done).min(total), total, "candidates");
-            *progress_done += todo.len();
-            let mut tried: Vec<(DriveEffect, DriveEffects, Held)> = par_map(&todo, |&c| {
-                let e = self.fit_candidate(c, &sel.kinds, &sel.accepted, id);
-                let h = self.held(&e, &self.sp.heldout_blocks);
-                (c, e, h)
-            });
-            if tried.is_empty() {
-                break;
-            }
-            tried.sort_by(|a, b| {
-                self.at_bound(a.0, a.1.get(a.0))
-                    .cmp(&self.at_bound(b.0, b.1.get(b.0)))
-                    .then(a.2.total.total_cmp(&b.2.total))
-            });
-            for (c, e, h) in &tried {
-                let sig = self.significant(&sel.current, h);
-                sel.results.insert(*c, (*e, h.clone(), sig));
-            }
-            let (c0, e0, h0) = &tried[0];
-            if self.acceptable(&sel.current, &sel.kinds, &[*c0], e0, h0) {
-                sel.kinds.extend(c0.with_companions());
-                sel.accepted = *e0;
-                sel.current = h0.clone();
-                continue;
-            }
-            // Effects that only show together: Coulomb friction and a constant force offset on
-            // a closed-loop axis (each alone fits the drive's two directions of travel with one
-            // force, which is right in neither; on the EMPS log Coulomb friction alone made the
-            // blocks of steady travel in −x four times worse). When no single candidate is
-            // accepted, the best three are each tried with every other candidate, fitted jointly.
-            if sel.kinds.len() + 2 > o.max_effects {
-                break;
-            }
-            let mut jobs: Vec<(DriveEffect, DriveEffects, DriveEffect)> = vec![];
-            for (c1, e1, _) in tried.iter().take(3) {
-                for &c2 in &self.lib {
-                    let seen = jobs.iter().any(|(a, _, b)| *a == c2 && *b == *c1);
-                    if c2 != *c1 && !sel.kinds.contains(&c2) && !seen {
-                        jobs.push((*c1, *e1, c2));
-                    }
-                }
-            }
-            progress((*progress_done).min(total), total, "pairs");
-            let pairs = par_map(&jobs, |(c1, e1, c2)| {
-                let mut with: Vec<DriveEffect> = sel.kinds.clone();
-                with.extend(c1.with_companions());
-                let e = self.fit_candidate(*c2, &with, e1, id);
-                let h = self.held(&e, &self.sp.heldout_blocks);
-                ([*c1, *c2], e, h)
-            });
-            let best_pair = pairs
-                .into_iter()
-                .min_by(|a, b| a.2.total.total_cmp(&b.2.total));
-            match best_pair {
-                Some((pair, e, h)) if self.acceptable(&sel.current, &sel.kinds, &pair, &e, &h) => {
-                    for c in pair {
-                        sel.results.insert(c, (e, h.clone(), true));
-                    }
-                    sel.kinds
-                        .extend(pair.iter().flat_map(|c| c.with_companions()));
-                    sel.accepted = e;
-                    sel.current = h;
-                }
-                _ => break,
-            }
-        }
-    }
-
-    /// Backward elimination (see [`diagnose_drive`]).
-    pub(crate) fn backward(&self, id: &[usize], sel: &mut Selection) {
-        let mut k = 0;
-        let primaries = |kinds: &[DriveEffect]| -> Vec<DriveEffect> {
-            kinds
-                .iter()
-                .copied()
-                .filter(|c| DRIVE_EFFECTS.contains(c))
-                .collect()
-        };
-        while primaries(&sel.kinds).len() > 1 && k < primaries(&sel.kinds).len() {
-            let out = primaries(&sel.kinds)[k];
-            let rest = without(&sel.kinds, out);
-            let mut e = sel.accepted;
-            for c in out.with_companions() {
-                e.set(c, c.none());
-            }
-            let e = self.fit(&rest, &e, id);
-            let h = self.held(&e, &self.sp.heldout_blocks);
-            if !self.significant_at(&h, &sel.current, 0.95) {
-                sel.kinds = rest;
-                sel.accepted = e;
-                sel.current = h;
-            } else {
-                k += 1;
-            }
-        }
-    }
-
     /// Every candidate's result: the accepted ones' values fitted on the whole log and what
     /// removing each loses; the others' gain on top of the accepted effects.
     pub(crate) fn effect_results(
@@ -584,7 +601,8 @@ impl Diagnosis<'_> {
                     self.fit(&rest, &less, id)
                 };
                 let h = self.held(&less, &self.sp.heldout_blocks);
-                // An accepted effect's test is the one it stays by (95 %, see above).
+                // An accepted effect's test is the one it stays by (95 %, see
+                // `DriveStepwise::stays`).
                 (
                     sel.accepted,
                     h.total - sel.current.total,
@@ -697,25 +715,19 @@ impl Diagnosis<'_> {
         held_nominal: &Held,
         units: &twip_model::drive::DriveUnits,
     ) -> String {
-        let excess = sel.current.total - self.floor;
-        let removed = (held_nominal.total - sel.current.total)
-            / (held_nominal.total - self.floor).max(1e-300);
-        if excess > 0.2 * self.floor {
+        let gap = crate::verdict::Remaining {
+            nominal: held_nominal.total,
+            after: sel.current.total,
+            floor: self.floor,
+        };
+        if gap.excess() > 0.2 * self.floor {
             format!(
                 "held-out RMS error with the initial states corrected {:.4e} {pos} remains {:.1}× the noise floor {:.2e} {pos} after the accepted effects ({}); they remove {:.0} % of the nominal model's gap above it",
                 sel.current.total,
                 sel.current.total / self.floor,
                 self.floor,
-                if sel.kinds.is_empty() {
-                    "none".to_string()
-                } else {
-                    sel.kinds
-                        .iter()
-                        .map(|k| k.name())
-                        .collect::<Vec<_>>()
-                        .join(", ")
-                },
-                100.0 * removed,
+                crate::verdict::effect_list(sel.kinds.iter().map(|k| k.name())),
+                100.0 * gap.removed(),
                 pos = units.position,
             )
         } else {
