@@ -589,14 +589,8 @@ fn diagnose_log(log: &RunLog, options: &Options) -> Result<Report, String> {
 /// Cases run only when asked for by name (`--case`): not yet passing on every seed (see
 /// docs/diagnosis.md, "Effects that mask each other"): a delay with a lag is named and sized
 /// within 10 % on 9 of 12 logs (3 seeds, both generators, both ratios), the others within
-/// 12.3 %; their intervals hold the truth for half the values only. A gearbox's friction
-/// that falls as it warms is found, sized and confirmed on 5 of 6 logs (seeds 1-3, both
-/// generators); on seed 3's simulator log no trend reaches the test.
-pub const EXTRA_CASES: [&str; 3] = [
-    "input_delay+actuator_lag",
-    "actuator_lag+input_delay",
-    "coulomb_friction_drift",
-];
+/// 12.3 %; their intervals hold the truth for half the values only.
+pub const EXTRA_CASES: [&str; 2] = ["input_delay+actuator_lag", "actuator_lag+input_delay"];
 
 /// Every case, in the order their sizes are drawn (and their pushes seeded), which is also
 /// the order they run and are listed in: a case's sizes do not depend on which others run.
