@@ -23,6 +23,7 @@ pub mod rng;
 pub mod runlog;
 pub mod sensors;
 pub mod tf;
+pub mod turning;
 
 pub use dynamics::{PlantModel, State};
 pub use params::Params;

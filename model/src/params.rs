@@ -14,6 +14,11 @@ pub struct Params {
     pub body: BodyParams,
     pub motor: MotorParams,
     pub sensors: SensorParams,
+    /// What turning adds (the wheels' track, the yaw inertias, [`crate::turning`]); absent,
+    /// the thesis's robot as assumed ([`Params::turning_geometry`]). Left out of a plan
+    /// when absent, so a file without it gives the plan it always gave.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub turning: Option<crate::turning::Geometry>,
 }
 
 /// Rigid-body parameters of the two-wheeled robot (both wheels as one unit).
@@ -92,6 +97,14 @@ impl Params {
     pub fn thesis() -> Params {
         Self::from_toml_str(THESIS_PARAMS_TOML, "launch/params/thesis.toml")
             .expect("the built-in parameter file is valid")
+    }
+
+    /// The file's `[turning]` section, or the thesis's robot as assumed
+    /// ([`Geometry::thesis_assumed`](crate::turning::Geometry::thesis_assumed): the thesis
+    /// gives no track width).
+    pub fn turning_geometry(&self) -> crate::turning::Geometry {
+        self.turning
+            .unwrap_or_else(crate::turning::Geometry::thesis_assumed)
     }
 
     /// Reads and validates a parameter file.
@@ -188,6 +201,10 @@ impl Params {
             if !v.is_finite() {
                 return Err((vec!["sensors", field], format!("must be finite, got {v}")));
             }
+        }
+        if let Some(g) = &self.turning {
+            g.check()
+                .map_err(|(field, why)| (vec!["turning", field], why))?;
         }
         if self.motor.count == 0 {
             return Err((vec!["motor", "count"], "must be at least 1".into()));
