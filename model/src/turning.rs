@@ -210,6 +210,33 @@ impl TurningModel {
     }
 }
 
+/// The heading's own dynamics about upright and straight-line motion, linearised: the tilt
+/// and forward pair does not enter it there (every coupling term carries sinθ2 or ψ'), so a
+/// yaw-rate loop can be designed alone. Under a voltage difference ΔV = V_R − V_L:
+/// Iψ(0)·ψ'' = k·(Kt/R)·ΔV − k²·(2·Kt·Ke/R + b)·ψ', a first-order lag of the yaw rate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct YawLinear {
+    /// Yaw rate per volt of difference in steady state, rad/s per V.
+    pub gain_rad_s_per_v: f64,
+    /// The yaw rate's time constant, s.
+    pub time_constant_s: f64,
+}
+
+impl TurningModel {
+    /// The linear yaw-rate response of a voltage-driven robot ([`YawLinear`]), or None when
+    /// its motors are not modelled (then a torque difference drives it and only b damps).
+    pub fn yaw_linear(&self) -> Option<YawLinear> {
+        let m = self.planar.motor.as_ref()?;
+        let drive = self.k * m.kt / m.resistance;
+        let damping =
+            self.k * self.k * (2.0 * m.kt * m.ke / m.resistance + self.planar.bearing_damping);
+        Some(YawLinear {
+            gain_rad_s_per_v: drive / damping,
+            time_constant_s: self.yaw_inertia_upright / damping,
+        })
+    }
+}
+
 /// One motor's torque on its wheel at `voltage_v` (clamped at the supply) and the wheel's
 /// rate against the body `rel_rate`, as the planar model's [`VoltageDrive::torque`] has it
 /// per motor.
@@ -315,6 +342,44 @@ mod tests {
         };
         let x = (0..500).fold(State3::zeros(), |x, _| m.rk4_step(&x, &u, 1e-3));
         assert!(x[5] > 0.0, "{x:?}");
+    }
+
+    #[test]
+    fn the_linear_yaw_lag_is_what_the_nonlinear_robot_does_upright() {
+        // Upright, a voltage difference of ±0.5 V and none in common: the nonlinear model's
+        // yaw rate follows the linear lag (its value at one time constant, 63 %, and at
+        // five, 99 %) with no tilt and no forward motion.
+        let p = Params::thesis();
+        let m = thesis(PlantModel::with_motors(&p));
+        let lin = m.yaw_linear().unwrap();
+        // The thesis's robot as assumed: 0.21 rad/s per volt, a lag of about 0.35 s (its
+        // geared wheels' 0.32 kg·m² dominate the yaw inertia).
+        assert!((lin.gain_rad_s_per_v - 0.2055).abs() < 1e-3, "{lin:?}");
+        assert!((lin.time_constant_s - 0.352).abs() < 5e-3, "{lin:?}");
+        let u = Inputs3 {
+            voltage_v: [-0.5, 0.5],
+            ..Default::default()
+        };
+        let dt = 1e-4;
+        let mut x = State3::zeros();
+        let mut t = 0.0;
+        for (at, share) in [(1.0, 1.0 - (-1.0f64).exp()), (5.0, 1.0 - (-5.0f64).exp())] {
+            while t < at * lin.time_constant_s - 1e-12 {
+                x = m.rk4_step(&x, &u, dt);
+                t += dt;
+            }
+            let expected = share * lin.gain_rad_s_per_v * 1.0;
+            let lin_at_t = (1.0 - (-t / lin.time_constant_s).exp()) * lin.gain_rad_s_per_v;
+            assert!((x[5] - lin_at_t).abs() < 1e-9, "{} vs {lin_at_t}", x[5]);
+            assert!(
+                (x[5] - expected).abs() < 1e-3 * expected,
+                "{} vs {expected}",
+                x[5]
+            );
+        }
+        assert_eq!((x[1], x[2]), (0.0, 0.0));
+        // Without motors there is no voltage response.
+        assert!(thesis(PlantModel::design(&p)).yaw_linear().is_none());
     }
 
     #[test]
