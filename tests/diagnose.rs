@@ -287,13 +287,9 @@ fn self_check_cases_pass_on_withheld_effects() {
         } else {
             assert!(r.pass, "{:?} {}: {}", r.generator, r.case, r.why);
         }
-        // A battery that sags is a drift, and nothing else drifts (a constant supply gain
-        // included).
-        let drifting: &[&str] = if r.case == "voltage_gain_drift" {
-            &["voltage_gain"]
-        } else {
-            &[]
-        };
+        // A battery that sags and a gearbox that warms are drifts (of the effect the case
+        // names), and nothing else drifts (a constant supply gain included).
+        let drifting: Vec<&str> = r.case.strip_suffix("_drift").into_iter().collect();
         assert_eq!(r.drifting, drifting, "{:?} {}", r.generator, r.case);
     }
 }
