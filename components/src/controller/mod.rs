@@ -21,6 +21,7 @@ mod safety;
 mod stage;
 mod state_feedback;
 mod tf_law;
+mod tracking;
 
 pub use excitation::Excitation;
 pub use mock::ScriptedTorque;
@@ -28,6 +29,7 @@ pub use safety::{SafetyEnvelope, SafetyOutcome};
 pub use stage::{ControllerStage, build_law};
 pub use state_feedback::{FeedbackDesign, StateFeedbackLaw, design_model};
 pub use tf_law::{TransferFunctionLaw, lead_lag_tf, pid_tf};
+pub use tracking::{DriveError, DriveLimits, Feedforward, RateShaper, Reference, TrackingLaw};
 
 use crate::plan::{ControllerConfig, LawKind};
 
