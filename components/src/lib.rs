@@ -23,6 +23,7 @@ pub mod plant;
 pub mod recorder;
 pub mod runtime;
 pub mod sensor;
+pub mod setpoint;
 pub mod simulate;
 #[cfg(test)]
 mod testing;
@@ -140,6 +141,7 @@ pub fn run_component(role: Role, instance: u32, plan: plan::Plan, plan_path: &Pa
         Role::Motor => print(motor::node::run(ctx), rt),
         Role::Plant => print(plant::node::run(ctx), rt),
         Role::Recorder => print(recorder::run(ctx), rt),
+        Role::Setpoint => print(setpoint::node::run(ctx), rt),
     }?;
     // The launcher gone (killed: this process got SIGTERM from PR_SET_PDEATHSIG, or saw its
     // pidfd), the last component out removes the launch's leftovers.

@@ -1,6 +1,7 @@
 //! Headless truth simulation (`twip simulate`): a launch's roles run in one process in the
-//! lockstep order of the pipeline — plant (with the plan's unmodelled effects) → sensor →
-//! estimator → control law (+ excitation) → motor output → plant — using the same pure role
+//! lockstep order of the pipeline — plant (with the plan's unmodelled effects) → set-point
+//! (when the launch has one) → sensor → estimator → control law (+ excitation) → motor
+//! output → plant — using the same pure role
 //! implementations the component processes run, and every cycle becomes a run-log row.
 //! In one process there is nothing to lose and no wake-up to wait for: a 60 s log takes well
 //! under a second, which the diagnosis self-check needs for its many cases.
@@ -12,9 +13,11 @@ use crate::plan::Plan;
 use crate::plant::PlantSimulator;
 use crate::recorder::log_row;
 use crate::sensor::SensorStage;
+use crate::setpoint::ScriptedPath;
 use crate::{Error, Result};
 use twip_interfaces::{
-    MotorVoltage, PlantState, Role, SensorReading, StateEstimate, TorqueCommand, graph,
+    MotorVoltage, PlantState, Role, SensorReading, StateEstimate, TorqueCommand, VelocityCommand,
+    graph,
 };
 use twip_model::runlog::LogRow;
 
@@ -69,8 +72,9 @@ pub struct Cycle<'a> {
 /// The order one cycle runs the roles in, which must be the graph's pipeline order (the
 /// observers, which only read the loop, aside: the caller's `each` is the recorder); a test
 /// holds it.
-pub const CYCLE_ORDER: [Role; 5] = [
+pub const CYCLE_ORDER: [Role; 6] = [
     Role::Plant,
+    Role::Setpoint,
     Role::Sensor,
     Role::Estimator,
     Role::Controller,
@@ -89,12 +93,26 @@ pub fn simulate_with(plan: &Plan, mut each: impl FnMut(&Cycle)) -> Result<()> {
     let mut estimator = EstimatorStage::from_plan(plan);
     let mut controller = ControllerStage::from_plan(plan)?;
     let mut motor = MotorStage::from_plan(plan)?;
+    let path = plan
+        .has_role(Role::Setpoint)
+        .then(|| ScriptedPath::new(&plan.launch.setpoint));
+    // The newest command published (the process's Latest): its age decides the dead-man rule.
+    let mut newest_setpoint: Option<VelocityCommand> = None;
     let mut last_torque = 0.0;
     for k in 0..steps {
         // Each sample starts as the harness makes it: default, with the cycle of its input.
         let mut truth = PlantState::default();
         plant.fill(&mut truth);
         truth.header.cycle = k;
+        if let Some(path) = &path {
+            let mut sp = VelocityCommand::default();
+            sp.header.cycle = k;
+            if path.fill(k as f64 * dt, &mut sp) {
+                newest_setpoint = Some(sp);
+            }
+            let aged = newest_setpoint.map(|c| (c, (k - c.header.cycle) as f64 * dt));
+            controller.set_point(k, aged.as_ref().map(|(c, age)| (c, *age)));
+        }
         let mut reading = SensorReading::default();
         reading.header.cycle = k;
         let gyro_bias = sensor.0.gyro_bias();
@@ -143,10 +161,15 @@ mod tests {
             .map(|n| n.role)
             .collect();
         assert_eq!(pipeline, CYCLE_ORDER);
-        // And each woken role's input is written by the role before it.
-        for w in CYCLE_ORDER.windows(2) {
-            let input = graph::node(w[1]).wake.input().unwrap();
-            assert!(graph::node(w[0]).publishes(input.name), "{:?}", w);
+        // And each woken role's input is written by a role before it.
+        for (i, r) in CYCLE_ORDER.iter().enumerate().skip(1) {
+            let input = graph::node(*r).wake.input().unwrap();
+            assert!(
+                CYCLE_ORDER[..i]
+                    .iter()
+                    .any(|w| graph::node(*w).publishes(input.name)),
+                "{r:?}"
+            );
         }
     }
 }

@@ -92,9 +92,10 @@ const STATE_ESTIMATE: Port = topics::STATE_ESTIMATE.port();
 const TORQUE_COMMAND: Port = topics::TORQUE_COMMAND.port();
 const MOTOR_VOLTAGE: Port = topics::MOTOR_VOLTAGE.port();
 const RECORD_ACK: Port = topics::RECORD_ACK.port();
+const SETPOINT: Port = topics::SETPOINT.port();
 
 /// The loop, in pipeline order (the order a cycle flows through it).
-pub const GRAPH: [RoleNode; 6] = [
+pub const GRAPH: [RoleNode; 7] = [
     RoleNode {
         role: Role::Plant,
         name: "plant",
@@ -113,6 +114,22 @@ pub const GRAPH: [RoleNode; 6] = [
         may_be_ignored: false,
         observer: false,
         presence: Presence::Simulation,
+    },
+    RoleNode {
+        role: Role::Setpoint,
+        name: "setpoint",
+        // The scripted path runs on the simulator's clock (its time is the plant's cycle);
+        // a teleop on its own.
+        wake: Wake::InputOrClock(PLANT_STATE),
+        reads: &[],
+        watches: &[],
+        writes: &[SETPOINT],
+        not_swappable: None,
+        not_restartable: None,
+        // Without it the controller's dead-man rule stops the robot, which keeps balancing.
+        may_be_ignored: true,
+        observer: false,
+        presence: Presence::WhenAsked,
     },
     RoleNode {
         role: Role::Sensor,
@@ -145,7 +162,8 @@ pub const GRAPH: [RoleNode; 6] = [
         role: Role::Controller,
         name: "controller",
         wake: Wake::Input(STATE_ESTIMATE),
-        reads: &[],
+        // The velocity to drive at, when the launch has a set-point.
+        reads: &[SETPOINT],
         watches: &[],
         writes: &[TORQUE_COMMAND],
         not_swappable: None,
@@ -221,10 +239,17 @@ pub fn start_order() -> Vec<Role> {
 
 /// The stop order: the start order with the observers moved to the end, so the first role to
 /// stop is the one nearest the actuators (the motors at 0 V before anything else stops) and
-/// the observers see everything.
+/// the observers see everything; before them the roles whose output wakes no role (a side
+/// input only, the set-point): their readers stop first.
 pub fn stop_order() -> Vec<Role> {
     let mut order = start_order();
-    order.sort_by_key(|r| node(*r).observer);
+    let wakes_nobody = |r: Role| {
+        let out = output(r);
+        !GRAPH
+            .iter()
+            .any(|n| n.wake.input().is_some_and(|p| p.name == out.name))
+    };
+    order.sort_by_key(|r| (node(*r).observer, wakes_nobody(*r)));
     order
 }
 
@@ -303,10 +328,11 @@ mod tests {
     #[test]
     fn the_orders_follow_from_the_data_flow() {
         // Downstream first, the plant (the clock) last; the recorder first as it is woken by
-        // the last stage's output.
+        // the last stage's output, and the set-point, which wakes no one, before it.
         assert_eq!(
             start_order(),
             [
+                Role::Setpoint,
                 Role::Recorder,
                 Role::Motor,
                 Role::Controller,
@@ -315,7 +341,8 @@ mod tests {
                 Role::Plant
             ]
         );
-        // The motor output first (0 V before anything else stops), the recorder last.
+        // The motor output first (0 V before anything else stops), the set-point after its
+        // reader, the recorder last.
         assert_eq!(
             stop_order(),
             [
@@ -324,6 +351,7 @@ mod tests {
                 Role::Estimator,
                 Role::Sensor,
                 Role::Plant,
+                Role::Setpoint,
                 Role::Recorder
             ]
         );
@@ -358,8 +386,9 @@ mod tests {
             }
             assert_ne!(output(n.role).id, 0);
         }
-        let ids: Vec<u32> = arbitrated_topics().collect();
-        assert_eq!(ids, [1, 2, 3, 4, 5, 6]);
+        let mut ids: Vec<u32> = arbitrated_topics().collect();
+        ids.sort();
+        assert_eq!(ids, [1, 2, 3, 4, 5, 6, 7]);
         assert_eq!(
             describe_topic(topics::TORQUE_COMMAND.name),
             "controller → estimator, motor, recorder"

@@ -184,6 +184,24 @@ pub struct MotorVoltage {
 }
 wire_sample!(MotorVoltage);
 
+/// Where the robot is told to go: a velocity command with its validity (the dead-man rule:
+/// a command older than `valid_for_ns` means stop, and the robot comes to rest and balances).
+/// Published by the set-point role (a scripted path, or a teleop).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize)]
+#[type_name("twip::VelocityCommand")]
+pub struct VelocityCommand {
+    pub header: Header,
+    /// Forward speed over the ground, m/s (positive: the way a forward lean falls).
+    pub forward_m_s: f64,
+    /// Yaw rate, rad/s (positive: counter-clockwise seen from above).
+    pub yaw_rate_rad_s: f64,
+    /// How long after it was published this command holds, ns (in lockstep: simulated
+    /// time, counted in cycles).
+    pub valid_for_ns: u64,
+}
+wire_sample!(VelocityCommand);
+
 /// The recorder has written the row of `header.cycle`. In lockstep the plant waits for it, so
 /// a recorded lockstep run loses no cycle however loaded the machine is.
 #[repr(C)]
@@ -273,6 +291,8 @@ const _: () = {
     // header, [f64; 2], 2 × u32.
     layout!(MotorVoltage, 40 + 16 + 8, 8);
     layout!(RecordAck, 40, 8);
+    // header, 2 × f64, u64.
+    layout!(VelocityCommand, 40 + 3 * 8, 8);
     // header, role, pid: u32; 7 × u64; 3 × f64; instance, active: u32; intruder_samples: u64;
     // intruder_source, _reserved: u32; last_cycle: u64.
     layout!(ComponentStatus, 40 + 8 + 7 * 8 + 3 * 8 + 8 + 8 + 8 + 8, 8);
@@ -286,6 +306,7 @@ const _: () = {
     assert!(offset_of!(TorqueCommand, header) == 0);
     assert!(offset_of!(MotorVoltage, header) == 0);
     assert!(offset_of!(RecordAck, header) == 0);
+    assert!(offset_of!(VelocityCommand, header) == 0);
     assert!(offset_of!(ComponentStatus, header) == 0);
     assert!(offset_of!(TorqueCommand, torque_nm) == 40);
     assert!(offset_of!(MotorVoltage, voltage_v) == 40);
@@ -303,6 +324,9 @@ pub enum Role {
     Plant = 5,
     /// Writes every control cycle to a run log (present only when asked for).
     Recorder = 6,
+    /// Where the robot is told to go (present only when asked for). The last role number a
+    /// source id's three bits hold: another role needs a wider field (a wire change).
+    Setpoint = 7,
 }
 
 impl Role {
@@ -441,6 +465,8 @@ topic_registry! {
     MOTOR_VOLTAGE: MotorVoltage = ("twip/motor/voltage", 5);
     /// The recorder's ack of each row written (the lockstep plant's pacing).
     RECORD_ACK: RecordAck = ("twip/recorder/ack", 6);
+    /// The velocity the robot is told to drive at.
+    SETPOINT: VelocityCommand = ("twip/setpoint/velocity", 7);
     /// Every component's status (not arbitrated: the launcher hears everyone).
     STATUS: ComponentStatus = ("twip/status", 0);
 }
@@ -603,7 +629,7 @@ mod tests {
             .iter()
             .flat_map(|r| [r.source_id(0), r.source_id(1)])
             .collect();
-        assert_eq!(ids.len(), 12);
+        assert_eq!(ids.len(), 14);
         // Instance 0 is the role number (the ready EventId external executables send).
         assert_eq!(Role::Controller.source_id(0), 2);
         assert_eq!(source_name(Role::Controller.source_id(3)), "controller#3");
@@ -641,7 +667,9 @@ mod tests {
         assert_eq!(ids.0.len(), topics::NAMES.len());
         let arbitrated: Vec<u32> = ids.0.iter().map(|t| t.0).filter(|&i| i != 0).collect();
         // Every topic but the status is a role's output, arbitrated by its id.
-        assert_eq!(arbitrated, graph::arbitrated_topics().collect::<Vec<_>>());
+        let mut of_roles: Vec<u32> = graph::arbitrated_topics().collect();
+        of_roles.sort();
+        assert_eq!(arbitrated, of_roles);
         let mut one = Ids(vec![]);
         assert!(with_topic("twip/control/torque", &mut one));
         assert_eq!(one.0, vec![(4, "twip/control/torque")]);

@@ -42,7 +42,8 @@ pub fn fmt_ns(ns: u64) -> String {
 
 /// Latest status per role, rendered as one line (≈10 Hz on a terminal, every 2 s otherwise).
 pub struct LiveStatus {
-    latest: [Option<ComponentStatus>; 7],
+    /// By role number (1 up to the graph's size).
+    latest: [Option<ComponentStatus>; twip_interfaces::graph::GRAPH.len() + 1],
     enabled: bool,
     tty: bool,
     last_render: Option<Instant>,
@@ -57,7 +58,7 @@ impl LiveStatus {
     pub fn new(plan: &Plan, enabled: bool) -> Self {
         LiveStatus {
             period_hz: plan.launch.run.rate_hz,
-            latest: [None; 7],
+            latest: [None; twip_interfaces::graph::GRAPH.len() + 1],
             enabled,
             tty: std::io::stderr().is_terminal(),
             last_render: None,
@@ -310,6 +311,12 @@ pub struct Summary {
     /// max (what a swap's torque step compares with).
     pub torque_steps_nm: Option<[f64; 3]>,
     pub trajectory_digest: Option<String>,
+    /// Where the simulated robot ended, m from its start (the wheels' rolling distance).
+    #[serde(default)]
+    pub final_position_m: Option<f64>,
+    /// Driving (a launch with a set-point): the controllers' dead-man stops and speeds.
+    #[serde(default)]
+    pub drive: Option<twip_components::controller::DriveFigures>,
     /// Recovery from every push that has ended.
     pub pushes: Vec<twip_components::plant::PushRecovery>,
     /// Samples of sources nobody made active (a component started by hand), ignored.
@@ -494,6 +501,8 @@ impl Summary {
             latency_sensor_to_motor: motor.map(|f| f.latency),
             torque_steps_nm: mf.map(|m| m.torque_steps_nm),
             trajectory_digest: p.map(|p| p.trajectory_digest.clone()),
+            final_position_m: p.map(|p| p.final_position_m),
+            drive: drive_figures(of_role(Role::Controller)),
             pushes: p.map(|p| p.pushes.clone()).unwrap_or_default(),
             intruders,
             swaps,
@@ -617,6 +626,23 @@ impl Summary {
             println!(
                 "  push      at {:.2} s: max |θ2| {:.4} rad, {settle}",
                 p.at_s, p.max_abs_tilt_rad
+            );
+        }
+        if let Some(d) = &self.drive {
+            let stops = match (d.deadman_stops, d.first_deadman_stop_s) {
+                (0, _) => "no dead-man stop".to_string(),
+                (n, Some(t)) => format!(
+                    "dead-man stops {n} (the first at {t:.2} s: the set-point went stale, the robot stopped)"
+                ),
+                (n, None) => format!("dead-man stops {n}"),
+            };
+            let at = self
+                .final_position_m
+                .map(|x| format!("ended {x:.3} m from its start, "))
+                .unwrap_or_default();
+            println!(
+                "  drive     {at}reference up to {:.3} m/s; {stops}",
+                d.max_reference_speed_m_s
             );
         }
         let opt = |v: Option<f64>, d: usize| v.map(|v| format!("{v:.d$}")).unwrap_or_else(na);
@@ -1014,4 +1040,26 @@ fn silent_encoders<'a>(
             .collect(),
         _ => vec![],
     }
+}
+
+/// Every controller instance's driving figures as one: dead-man stops and stale cycles
+/// summed, the first stop the earliest, the fastest reference the fastest (none when no
+/// controller drove).
+fn drive_figures<'a>(
+    controllers: impl Iterator<Item = &'a FinalReport>,
+) -> Option<twip_components::controller::DriveFigures> {
+    controllers
+        .filter_map(|r| {
+            r.figures_as::<twip_components::controller::ControllerFigures>()
+                .and_then(|f| f.drive)
+        })
+        .reduce(|a, b| twip_components::controller::DriveFigures {
+            deadman_stops: a.deadman_stops + b.deadman_stops,
+            first_deadman_stop_s: match (a.first_deadman_stop_s, b.first_deadman_stop_s) {
+                (Some(x), Some(y)) => Some(x.min(y)),
+                (x, y) => x.or(y),
+            },
+            stale_cycles: a.stale_cycles + b.stale_cycles,
+            max_reference_speed_m_s: a.max_reference_speed_m_s.max(b.max_reference_speed_m_s),
+        })
 }

@@ -26,10 +26,10 @@ mod tracking;
 pub use excitation::Excitation;
 pub use mock::ScriptedTorque;
 pub use safety::{SafetyEnvelope, SafetyOutcome};
-pub use stage::{ControllerStage, build_law};
+pub use stage::{ControllerStage, build_law, drive_law};
 pub use state_feedback::{FeedbackDesign, StateFeedbackLaw, design_model};
 pub use tf_law::{TransferFunctionLaw, lead_lag_tf, pid_tf};
-pub use tracking::{DriveError, DriveLimits, Feedforward, RateShaper, Reference, TrackingLaw};
+pub use tracking::{DriveError, Feedforward, RateShaper, Reference, TrackingLaw};
 
 use crate::plan::{ControllerConfig, LawKind};
 
@@ -44,6 +44,24 @@ pub struct ControllerFigures {
     /// The bumpless-transfer offset its takeover started with, N·m.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub takeover_offset_nm: Option<f64>,
+    /// Driving (a launch with a set-point): how it went.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub drive: Option<DriveFigures>,
+}
+
+/// A driving controller's figures.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct DriveFigures {
+    /// Times the set-point went stale (older than its validity, or never came) after a
+    /// valid one: the dead-man rule stopped the robot.
+    pub deadman_stops: u64,
+    /// When the first of them happened, s.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub first_deadman_stop_s: Option<f64>,
+    /// Cycles driven without a valid set-point (standing by the dead-man rule).
+    pub stale_cycles: u64,
+    /// The fastest the shaped reference went, m/s.
+    pub max_reference_speed_m_s: f64,
 }
 
 pub trait ControlLaw {
@@ -54,6 +72,11 @@ pub trait ControlLaw {
     /// One line for the log: the gains or the transfer function.
     fn describe(&self) -> String {
         String::new()
+    }
+    /// Its gains K on [θ1, θ1', θ2, θ2'] if it is state feedback τ = −K·x: what a law
+    /// needs to drive (it then tracks a reference, see [`TrackingLaw`]).
+    fn state_gains(&self) -> Option<[f64; 4]> {
+        None
     }
 }
 
@@ -67,6 +90,9 @@ impl<L: ControlLaw + ?Sized> ControlLaw for Box<L> {
     fn describe(&self) -> String {
         (**self).describe()
     }
+    fn state_gains(&self) -> Option<[f64; 4]> {
+        (**self).state_gains()
+    }
 }
 
 impl<L: ControlLaw + ?Sized> ControlLaw for &mut L {
@@ -78,6 +104,9 @@ impl<L: ControlLaw + ?Sized> ControlLaw for &mut L {
     }
     fn describe(&self) -> String {
         (**self).describe()
+    }
+    fn state_gains(&self) -> Option<[f64; 4]> {
+        (**self).state_gains()
     }
 }
 
@@ -116,7 +145,7 @@ pub fn real_law(
 /// whose law cannot be designed (uncontrollable model, bad poles, bad CSV profile) before
 /// anything starts. Errors name the launch file and the law's section.
 pub fn preflight(plan: &crate::plan::Plan) -> crate::Result<()> {
-    build_law(plan).map(|_| ()).map_err(|e| match e {
+    let law = build_law(plan).map_err(|e| match e {
         crate::Error::Model(m) => crate::Error::Config(format!(
             "{}: [controller.{}]: {m}{}",
             plan.launch_file,
@@ -124,7 +153,8 @@ pub fn preflight(plan: &crate::plan::Plan) -> crate::Result<()> {
             rate_note(plan).unwrap_or_default()
         )),
         other => other,
-    })
+    })?;
+    drive_law(plan, law.as_ref()).map(|_| ())
 }
 
 /// The control rate the thesis's loop runs at, where every built-in law designs.

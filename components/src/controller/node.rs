@@ -1,47 +1,98 @@
 //! Control-law process: wakes on each state estimate of the active estimator, publishes the
-//! torque command.
+//! torque command; with a set-point, drives toward the newest valid velocity command.
 
 use super::{ControllerFigures, ControllerStage};
 use crate::Result;
-use crate::runtime::{Context, Emit, FinalReport, Reactor, run_reactor};
+use crate::plan::Clock;
+use crate::runtime::{
+    Context, Emit, FinalReport, InputStats, LOCKSTEP_SIDE_WAIT, Latest, Reactor, run_reactor,
+};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::SynchronousMultiplexing;
 use iceoryx2::service::Service;
-use twip_interfaces::{ComponentStatus, StateEstimate, TorqueCommand, topics};
+use twip_interfaces::{
+    ComponentStatus, Role, StateEstimate, TorqueCommand, VelocityCommand, WireSample, topics,
+};
 
-struct ControllerNode(ControllerStage);
+struct ControllerNode<S: Service> {
+    stage: ControllerStage,
+    /// The set-point's commands, when the launch has one.
+    setpoints: Option<Latest<S, VelocityCommand>>,
+    lockstep: bool,
+}
 
-impl Reactor for ControllerNode {
+impl<S: Service> ControllerNode<S> {
+    /// The newest set-point and its age at cycle k. Lockstep: the command of cycle k (the
+    /// set-point answers the same plant state as the sensor), waited for while the source
+    /// published the cycle before, so a silent source (a lost link) costs one wait, not one
+    /// per cycle; the age in simulated time. Realtime: the newest arrived, aged by the clock.
+    fn set_point(&mut self, est: &StateEstimate) {
+        let Some(sp) = &mut self.setpoints else {
+            return;
+        };
+        let k = est.header.cycle;
+        let newest = if self.lockstep {
+            let alive = sp.newest().is_some_and(|c| c.header.cycle + 1 >= k);
+            if alive {
+                sp.for_cycle_waiting(k, LOCKSTEP_SIDE_WAIT);
+            } else {
+                sp.for_cycle(k);
+            }
+            let period = self.stage.period_s();
+            sp.newest()
+                .map(|c| (*c, k.saturating_sub(c.header.cycle) as f64 * period))
+        } else {
+            sp.update().map(|c| {
+                let age = est.header.origin_ns.saturating_sub(c.header().stamp_ns);
+                (*c, age as f64 * 1e-9)
+            })
+        };
+        self.stage
+            .set_point(k, newest.as_ref().map(|(c, age)| (c, *age)));
+    }
+}
+
+impl<S: Service> Reactor for ControllerNode<S> {
     type In = StateEstimate;
     type Out = TorqueCommand;
     type Figures = ControllerFigures;
     const TAKES_OVER: bool = true;
 
     fn process(&mut self, est: &StateEstimate, out: &mut TorqueCommand) -> Emit {
-        self.0.command(est, out);
+        self.set_point(est);
+        self.stage.command(est, out);
         Emit::Publish
+    }
+
+    fn side_inputs(&self) -> InputStats {
+        self.setpoints
+            .as_ref()
+            .map(|s| s.stats())
+            .unwrap_or_default()
     }
 
     fn on_activate(&mut self, cycle: u64, previous: Option<&TorqueCommand>) {
         if let Some(p) = previous {
-            self.0.take_over(cycle, p);
+            self.stage.take_over(cycle, p);
         }
     }
 
     fn status(&self, s: &mut ComponentStatus) {
-        s.torque_nm = self.0.last_torque;
+        s.torque_nm = self.stage.last_torque;
     }
 
     fn figures(&self) -> ControllerFigures {
+        let s = &self.stage;
         ControllerFigures {
-            max_abs_torque_nm: self.0.max_abs_torque,
-            disarm_events: self.0.disarm_events(),
-            takeover_offset_nm: self.0.takeover_offset_nm,
+            max_abs_torque_nm: s.max_abs_torque,
+            disarm_events: s.disarm_events(),
+            takeover_offset_nm: s.takeover_offset_nm,
+            drive: s.tracking().map(|_| s.drive),
         }
     }
 
     fn faults(&self) -> u64 {
-        self.0.faults
+        self.stage.faults
     }
 }
 
@@ -54,10 +105,20 @@ where
     if !what.is_empty() {
         tracing::info!("{}: {what}", ctx.plan.launch.controller.law.name());
     }
+    let setpoints = if ctx.plan.has_role(Role::Setpoint) {
+        Some(ctx.latest(topics::SETPOINT)?)
+    } else {
+        None
+    };
+    let node = ControllerNode {
+        stage,
+        setpoints,
+        lockstep: ctx.plan.clock() == Clock::Lockstep,
+    };
     run_reactor(
         ctx,
         topics::STATE_ESTIMATE,
         Some(topics::TORQUE_COMMAND),
-        ControllerNode(stage),
+        node,
     )
 }

@@ -1,7 +1,9 @@
-use super::{ControlLaw, Excitation, SafetyEnvelope, ScriptedTorque, real_law};
+use super::{
+    ControlLaw, DriveFigures, Excitation, SafetyEnvelope, ScriptedTorque, TrackingLaw, real_law,
+};
 use crate::plan::{ControllerConfig, Implementation, Plan};
 use crate::{Error, Result};
-use twip_interfaces::{FLAG_FAULT, StateEstimate, TorqueCommand};
+use twip_interfaces::{FLAG_FAULT, Role, StateEstimate, TorqueCommand, VelocityCommand};
 
 /// The control-law role, as every executor runs it (the process node, `twip simulate`, the
 /// reproduction): the law of the launch file plus its excitation, inside the safety envelope,
@@ -25,6 +27,12 @@ pub struct ControllerStage<L: ControlLaw = Box<dyn ControlLaw>> {
     /// The source of the last estimate and this stage's last command (cycle, torque, usable).
     last_input_source: Option<u32>,
     last_command: Option<(u64, f64, bool)>,
+    /// Driving (a launch with a set-point): the law tracking the shaped speed.
+    tracking: Option<TrackingLaw>,
+    /// The speed the commands drive toward: the set-point's while it is valid, else 0.
+    speed_m_s: f64,
+    setpoint_valid: bool,
+    pub drive: DriveFigures,
 }
 
 impl ControllerStage {
@@ -36,8 +44,35 @@ impl ControllerStage {
             .excitation
             .as_ref()
             .map(|x| Excitation::new(x, plan.launch.run.seed));
-        Ok(ControllerStage::new(law, cfg, excitation, plan.period_s()))
+        let tracking = drive_law(plan, law.as_ref())?;
+        Ok(ControllerStage::new(law, cfg, excitation, plan.period_s()).driving(tracking))
     }
+}
+
+/// The law that drives, when the launch has a set-point: the state feedback's gains
+/// tracking a reference. A law that cannot drive is refused, naming why.
+pub fn drive_law(plan: &Plan, law: &dyn ControlLaw) -> Result<Option<TrackingLaw>> {
+    if !plan.has_role(Role::Setpoint) {
+        return Ok(None);
+    }
+    let cfg = &plan.launch.controller;
+    let Some(k) = law.state_gains() else {
+        return Err(Error::Config(format!(
+            "{}: [setpoint] asks the robot to drive, and [controller] law = \"{}\"{} cannot: \
+             driving tracks a reference of the whole state (the wheel angle, its rate, the lean, \
+             its rate), which only state feedback (lqr, pole_placement, manual) acts on",
+            plan.launch_file,
+            cfg.law.name(),
+            if cfg.implementation == Implementation::Mock {
+                " (the scripted mock)"
+            } else {
+                ""
+            }
+        )));
+    };
+    TrackingLaw::new(k, &plan.params, &cfg.drive, cfg.torque_limit_nm)
+        .map(Some)
+        .map_err(|e| Error::Config(format!("{}: [controller]: {e}", plan.launch_file)))
 }
 
 impl<L: ControlLaw> ControllerStage<L> {
@@ -65,7 +100,48 @@ impl<L: ControlLaw> ControllerStage<L> {
             takeover_offset_nm: None,
             last_input_source: None,
             last_command: None,
+            tracking: None,
+            speed_m_s: 0.0,
+            setpoint_valid: false,
+            drive: DriveFigures::default(),
         }
+    }
+
+    /// The same controller driving with `tracking` (none: balancing in place).
+    pub fn driving(mut self, tracking: Option<TrackingLaw>) -> Self {
+        self.tracking = tracking;
+        self
+    }
+
+    pub fn tracking(&self) -> Option<&TrackingLaw> {
+        self.tracking.as_ref()
+    }
+
+    /// The set-point for cycle `cycle`: the newest command received and its age, s (in
+    /// lockstep simulated time), or none if none has come. A command older than its
+    /// validity, faulty or not finite means stop (the dead-man rule): the shaped speed goes
+    /// to 0 and the robot holds where its reference comes to rest.
+    pub fn set_point(&mut self, cycle: u64, newest: Option<(&VelocityCommand, f64)>) {
+        let valid = newest.filter(|(c, age)| {
+            *age <= c.valid_for_ns as f64 * 1e-9
+                && c.header.flags & FLAG_FAULT == 0
+                && c.forward_m_s.is_finite()
+        });
+        self.speed_m_s = valid.map(|(c, _)| c.forward_m_s).unwrap_or(0.0);
+        if self.setpoint_valid && valid.is_none() {
+            self.drive.deadman_stops += 1;
+            if self.drive.first_deadman_stop_s.is_none() {
+                self.drive.first_deadman_stop_s = Some(cycle as f64 * self.period_s);
+            }
+        }
+        if valid.is_none() {
+            self.drive.stale_cycles += 1;
+        }
+        self.setpoint_valid = valid.is_some();
+    }
+
+    pub fn period_s(&self) -> f64 {
+        self.period_s
     }
 
     pub fn law(&self) -> &L {
@@ -94,11 +170,15 @@ impl<L: ControlLaw> ControllerStage<L> {
         let t = cycle as f64 * self.period_s;
         let faulty = est.header.flags & FLAG_FAULT != 0;
         let law = &mut self.law;
+        let (tracking, speed, dt) = (&mut self.tracking, self.speed_m_s, self.period_s);
         let exc = self.excitation.as_ref().map(|e| e.at(t)).unwrap_or(0.0);
         let (offset, pending) = (&mut self.offset, self.pending_takeover.take());
         let mut raw = 0.0;
         let (o, rearmed) = self.envelope.apply(&est.x, faulty, || {
-            raw = law.torque(t, &est.x) + exc;
+            raw = match tracking {
+                Some(tr) => tr.torque(speed, dt, &est.x),
+                None => law.torque(t, &est.x),
+            } + exc;
             if let Some(previous) = pending {
                 *offset = previous - raw;
             }
@@ -117,7 +197,14 @@ impl<L: ControlLaw> ControllerStage<L> {
         }
         if rearmed {
             self.law.reset();
+            if let Some(tr) = &mut self.tracking {
+                tr.reset();
+            }
             self.offset = 0.0;
+        }
+        if let Some(tr) = &self.tracking {
+            let v = tr.shaper().rate.abs();
+            self.drive.max_reference_speed_m_s = self.drive.max_reference_speed_m_s.max(v);
         }
         if o.fault {
             self.faults += 1;
@@ -267,5 +354,74 @@ mod tests {
         c.command(&estimate(101), &mut out);
         assert_eq!(out.torque_nm, 1.0);
         assert!(c.takeover_offset_nm.is_none());
+    }
+
+    #[test]
+    fn a_stale_set_point_stops_the_robot_and_is_counted_once() {
+        let p = twip_model::Params::thesis();
+        let law = crate::controller::StateFeedbackLaw::lqr(&p, &Default::default(), 1e-3).unwrap();
+        let cfg = ControllerConfig::default();
+        let tracking = TrackingLaw::new(law.k, &p, &cfg.drive, cfg.torque_limit_nm).unwrap();
+        let mut c = ControllerStage::new(law, &cfg, None, 1e-3).driving(Some(tracking));
+        let sp = VelocityCommand {
+            forward_m_s: 0.05,
+            valid_for_ns: 500_000_000,
+            ..Default::default()
+        };
+        let mut out = TorqueCommand::default();
+        // Nothing has come yet: standing, and no stop counted (nothing was valid).
+        c.set_point(0, None);
+        assert_eq!(c.speed_m_s, 0.0);
+        for k in 1..1000 {
+            c.set_point(k, Some((&sp, 0.1)));
+            c.command(&estimate(k), &mut out);
+        }
+        assert_eq!(c.speed_m_s, 0.05);
+        assert!(c.tracking().unwrap().shaper().rate > 0.0);
+        // Older than its validity: stop, counted once however long it stays stale.
+        c.set_point(1000, Some((&sp, 0.5001)));
+        c.set_point(1001, Some((&sp, 0.6)));
+        assert_eq!(c.speed_m_s, 0.0);
+        assert_eq!(c.drive.deadman_stops, 1);
+        assert_eq!(c.drive.first_deadman_stop_s, Some(1.0));
+        assert_eq!(c.drive.stale_cycles, 3);
+        // A faulty or non-finite command is no command.
+        let faulty = VelocityCommand {
+            header: twip_interfaces::Header {
+                flags: FLAG_FAULT,
+                ..Default::default()
+            },
+            ..sp
+        };
+        c.set_point(1002, Some((&sp, 0.0)));
+        c.set_point(1003, Some((&faulty, 0.0)));
+        let nan = VelocityCommand {
+            forward_m_s: f64::NAN,
+            ..sp
+        };
+        c.set_point(1004, Some((&sp, 0.0)));
+        c.set_point(1005, Some((&nan, 0.0)));
+        assert_eq!((c.speed_m_s, c.drive.deadman_stops), (0.0, 3));
+    }
+
+    #[test]
+    fn a_controller_taking_over_while_driving_starts_its_reference_where_the_robot_is() {
+        let p = twip_model::Params::thesis();
+        let law = crate::controller::StateFeedbackLaw::lqr(&p, &Default::default(), 1e-3).unwrap();
+        let cfg = ControllerConfig::default();
+        let mut tracking = TrackingLaw::new(law.k, &p, &cfg.drive, cfg.torque_limit_nm).unwrap();
+        // The robot 2 m along (32.8 rad of wheel) at 0.05 m/s, told to keep going: the
+        // torque is the cruise's, not a drive back to the origin.
+        let r = p.body.wheel_radius_m;
+        let x = [2.0 / r, 0.05 / r, 0.0, 0.0];
+        let tau = tracking.torque(0.05, 1e-3, &x);
+        let cruise = tracking.reference().torque_nm;
+        assert!((tau - cruise).abs() < 1e-6, "{tau} vs {cruise}");
+        assert!((tracking.shaper().position - 2.0).abs() < 1e-3);
+        // After a reset (a fall) it starts again from where the robot then is.
+        tracking.reset();
+        let x = [1.0 / r, 0.0, 0.0, 0.0];
+        tracking.torque(0.0, 1e-3, &x);
+        assert!((tracking.shaper().position - 1.0).abs() < 1e-9);
     }
 }

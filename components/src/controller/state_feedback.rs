@@ -179,6 +179,10 @@ impl ControlLaw for StateFeedbackLaw {
     fn describe(&self) -> String {
         format!("state feedback τ = −K·x, K = {:.4?}", self.k)
     }
+
+    fn state_gains(&self) -> Option<[f64; 4]> {
+        Some(self.k)
+    }
 }
 
 #[cfg(test)]

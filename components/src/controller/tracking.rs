@@ -12,49 +12,11 @@
 //! A state-feedback law then acts on the error, τ = τ_ref − K·(x − x_ref) ([`TrackingLaw`]);
 //! with a zero command the reference is the origin and the law is the balancing law itself.
 
-use super::StateFeedbackLaw;
-use serde::{Deserialize, Serialize};
+use crate::plan::DriveLimits;
 use twip_model::ModelError;
 use twip_model::dynamics::PlantModel;
 use twip_model::linear::LinearModel;
 use twip_model::params::Params;
-
-/// The limits a driving set-point is shaped by (`[controller.drive]`).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct DriveLimits {
-    /// Top forward speed, m/s; none: the speed at which the motors' back-EMF leaves
-    /// `balance_torque_share` of the torque limit for balancing.
-    pub max_speed_m_s: Option<f64>,
-    /// Forward acceleration limit, m/s² (also limited by `max_lean_rad`).
-    pub max_accel_m_s2: f64,
-    /// Forward jerk limit, m/s³ (also limited by `max_lean_rate_rad_s`).
-    pub max_jerk_m_s3: f64,
-    /// The largest steady lean the reference may ask for, rad: the acceleration limit is at
-    /// most the one whose lean this is.
-    pub max_lean_rad: f64,
-    /// How fast the reference's lean may change, rad/s: the jerk limit is at most the one
-    /// whose lean changes this fast. A lean the body is asked to take faster than it can (it
-    /// must first roll back to tip forward) kicks the torque far past its limit.
-    pub max_lean_rate_rad_s: f64,
-    /// The share of the torque limit kept for balancing at top speed (when the top speed
-    /// is derived).
-    pub balance_torque_share: f64,
-}
-
-impl Default for DriveLimits {
-    fn default() -> Self {
-        DriveLimits {
-            max_speed_m_s: None,
-            max_accel_m_s2: 0.5,
-            max_jerk_m_s3: 1.0,
-            // A tenth of the envelope's default re-arm band's tilt range: recoverable by far.
-            max_lean_rad: 0.05,
-            max_lean_rate_rad_s: 0.2,
-            balance_torque_share: 0.5,
-        }
-    }
-}
 
 /// A jerk- and acceleration-limited follower of a commanded rate (a speed, or later a yaw
 /// rate): it reaches the command without overshoot, its acceleration ramping at the jerk
@@ -212,6 +174,11 @@ impl Smoothing {
     pub fn reset(&mut self) {
         self.stages = [[0.0; 2]; 4];
     }
+
+    /// At rest at these values (the output is `values` until the input moves).
+    pub fn hold(&mut self, values: [f64; 4]) {
+        self.stages = values.map(|v| [v, v]);
+    }
 }
 
 /// Why a law cannot drive.
@@ -258,6 +225,10 @@ pub struct Reference {
 #[derive(Debug, Clone)]
 pub struct TrackingLaw {
     k: [f64; 4],
+    /// Whether the reference has started from the robot's state: at the first command,
+    /// after a fall, and in a controller that takes over, it starts where the robot is (at
+    /// its speed), not at the origin it would otherwise drive back to.
+    started: bool,
     feedforward: Feedforward,
     wheel_radius_m: f64,
     shaper: RateShaper,
@@ -266,15 +237,15 @@ pub struct TrackingLaw {
 }
 
 impl TrackingLaw {
-    /// The law `law` driving the robot `params` within `limits`, with a torque limit of
-    /// `torque_limit_nm` (the envelope's) for the derived top speed.
+    /// The state feedback with gains `k` driving the robot `params` within `limits`, with
+    /// a torque limit of `torque_limit_nm` (the envelope's) for the derived top speed.
     pub fn new(
-        law: &StateFeedbackLaw,
+        k: [f64; 4],
         params: &Params,
         limits: &DriveLimits,
         torque_limit_nm: f64,
     ) -> Result<Self, DriveError> {
-        if law.k[0] == 0.0 {
+        if k[0] == 0.0 {
             return Err(DriveError::NoPositionGain);
         }
         let positive = |v: f64, name| {
@@ -311,7 +282,8 @@ impl TrackingLaw {
             }
         };
         Ok(TrackingLaw {
-            k: law.k,
+            k,
+            started: false,
             feedforward,
             wheel_radius_m: r,
             shaper: RateShaper::new(speed, accel, jerk),
@@ -333,6 +305,9 @@ impl TrackingLaw {
     /// One period dt: the shaped reference towards `speed_m_s`, then the torque for the
     /// state x.
     pub fn torque(&mut self, speed_m_s: f64, dt: f64, x: &[f64; 4]) -> f64 {
+        if !self.started {
+            self.start_at(x);
+        }
         let accel_before = self.shaper.accel;
         self.shaper.step(speed_m_s, dt);
         let s = &self.shaper;
@@ -347,8 +322,24 @@ impl TrackingLaw {
             - (self.k[0] * e[0] + self.k[1] * e[1] + self.k[2] * e[2] + self.k[3] * e[3])
     }
 
+    /// The reference at rest in acceleration at the robot's place and speed.
+    fn start_at(&mut self, x: &[f64; 4]) {
+        let r = self.wheel_radius_m;
+        let (position, rate) = (x[0] * r, x[1] * r);
+        self.shaper.reset();
+        self.shaper.position = position;
+        self.shaper.rate = if rate.is_finite() {
+            rate.clamp(-self.shaper.max_rate, self.shaper.max_rate)
+        } else {
+            0.0
+        };
+        self.smoothing.hold([position, self.shaper.rate, 0.0, 0.0]);
+        self.started = true;
+    }
+
     /// A fall: the reference starts again where the robot is picked up.
     pub fn reset(&mut self) {
+        self.started = false;
         self.shaper.reset();
         self.smoothing.reset();
         self.reference = Reference::default();
@@ -358,7 +349,7 @@ impl TrackingLaw {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::controller::ControlLaw;
+    use crate::controller::{ControlLaw, StateFeedbackLaw};
     use crate::motor::TorqueToVoltage;
     use crate::plan::{LqrConfig, PlantConfig};
     use crate::plant::PlantSimulator;
@@ -430,14 +421,14 @@ mod tests {
             ..Default::default()
         };
         let law = StateFeedbackLaw::lqr(&p, &cfg, 1e-3).unwrap();
-        let err = TrackingLaw::new(&law, &p, &DriveLimits::default(), 2.5).unwrap_err();
+        let err = TrackingLaw::new(law.k, &p, &DriveLimits::default(), 2.5).unwrap_err();
         assert_eq!(err, DriveError::NoPositionGain);
         let law = StateFeedbackLaw::lqr(&p, &LqrConfig::default(), 1e-3).unwrap();
         let bad = DriveLimits {
             max_jerk_m_s3: -1.0,
             ..Default::default()
         };
-        let err = TrackingLaw::new(&law, &p, &bad, 2.5).unwrap_err();
+        let err = TrackingLaw::new(law.k, &p, &bad, 2.5).unwrap_err();
         assert!(err.to_string().contains("max_jerk_m_s3"), "{err}");
     }
 
@@ -448,7 +439,7 @@ mod tests {
         let dt = 1e-3;
         let law = StateFeedbackLaw::lqr(&p, &LqrConfig::default(), dt).unwrap();
         let mut balance = law.clone();
-        let mut tracking = TrackingLaw::new(&law, &p, &DriveLimits::default(), 2.5).unwrap();
+        let mut tracking = TrackingLaw::new(law.k, &p, &DriveLimits::default(), 2.5).unwrap();
         if !feedforward {
             // Only the wheel angle and rate to track: the law finds its own lean.
             tracking.feedforward = Feedforward {

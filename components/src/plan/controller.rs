@@ -282,6 +282,8 @@ pub struct ControllerConfig {
     pub script: ScriptConfig,
     /// An identification signal added to the command of any law (none by default).
     pub excitation: Option<ExcitationConfig>,
+    /// How a law that drives shapes the set-point's speed (with a `[setpoint]` only).
+    pub drive: DriveLimits,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -353,7 +355,45 @@ impl Default for ControllerConfig {
             transfer_function: TransferFunctionConfig::default(),
             script: ScriptConfig::default(),
             excitation: None,
+            drive: DriveLimits::default(),
         }
     }
 }
 role_section!(ControllerConfig);
+
+/// The limits a driving set-point is shaped by (`[controller.drive]`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DriveLimits {
+    /// Top forward speed, m/s; none: the speed at which the motors' back-EMF leaves
+    /// `balance_torque_share` of the torque limit for balancing.
+    pub max_speed_m_s: Option<f64>,
+    /// Forward acceleration limit, m/s² (also limited by `max_lean_rad`).
+    pub max_accel_m_s2: f64,
+    /// Forward jerk limit, m/s³ (also limited by `max_lean_rate_rad_s`).
+    pub max_jerk_m_s3: f64,
+    /// The largest steady lean the reference may ask for, rad: the acceleration limit is at
+    /// most the one whose lean this is.
+    pub max_lean_rad: f64,
+    /// How fast the reference's lean may change, rad/s: the jerk limit is at most the one
+    /// whose lean changes this fast. A lean the body is asked to take faster than it can (it
+    /// must first roll back to tip forward) kicks the torque far past its limit.
+    pub max_lean_rate_rad_s: f64,
+    /// The share of the torque limit kept for balancing at top speed (when the top speed
+    /// is derived).
+    pub balance_torque_share: f64,
+}
+
+impl Default for DriveLimits {
+    fn default() -> Self {
+        DriveLimits {
+            max_speed_m_s: None,
+            max_accel_m_s2: 0.5,
+            max_jerk_m_s3: 1.0,
+            // A tenth of the envelope's default re-arm band's tilt range: recoverable by far.
+            max_lean_rad: 0.05,
+            max_lean_rate_rad_s: 0.2,
+            balance_torque_share: 0.5,
+        }
+    }
+}

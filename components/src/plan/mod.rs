@@ -75,6 +75,9 @@ pub struct LaunchFile {
     pub plant: PlantConfig,
     #[serde(default)]
     pub recorder: RecorderConfig,
+    /// Where the robot is told to go (none by default: it balances in place).
+    #[serde(default)]
+    pub setpoint: SetpointConfig,
     /// Swaps at fixed simulated times (`[[swap]]`), in time order.
     #[serde(default)]
     pub swap: Vec<SwapConfig>,
@@ -90,7 +93,36 @@ impl LaunchFile {
             Role::Motor => &self.motor,
             Role::Plant => &self.plant,
             Role::Recorder => &self.recorder,
+            Role::Setpoint => &self.setpoint,
         }
+    }
+
+    /// The section of `role` as a TOML table (what a swap's `--set` edits).
+    pub fn section_table(&self, role: Role) -> toml::Table {
+        match role {
+            Role::Sensor => section_table(&self.sensor),
+            Role::Estimator => section_table(&self.estimator),
+            Role::Controller => section_table(&self.controller),
+            Role::Motor => section_table(&self.motor),
+            Role::Plant => section_table(&self.plant),
+            Role::Recorder => section_table(&self.recorder),
+            Role::Setpoint => section_table(&self.setpoint),
+        }
+    }
+
+    /// Replaces the section of `role` by a table (a swap's new instance); the error names
+    /// the section and the field.
+    pub fn set_section(&mut self, role: Role, t: toml::Table) -> std::result::Result<(), String> {
+        match role {
+            Role::Sensor => self.sensor = from_table(role, t)?,
+            Role::Estimator => self.estimator = from_table(role, t)?,
+            Role::Controller => self.controller = from_table(role, t)?,
+            Role::Motor => self.motor = from_table(role, t)?,
+            Role::Plant => self.plant = from_table(role, t)?,
+            Role::Recorder => self.recorder = from_table(role, t)?,
+            Role::Setpoint => self.setpoint = from_table(role, t)?,
+        }
+        Ok(())
     }
 }
 

@@ -1,4 +1,4 @@
-//! The sections of the sensor, estimator, motor, plant and recorder.
+//! The sections of the sensor, estimator, motor, plant, recorder and set-point.
 
 use super::*;
 
@@ -496,3 +496,105 @@ impl Default for PlantConfig {
 }
 role_section!(PlantConfig);
 role_section!(RecorderConfig, asked: |s: &RecorderConfig| s.file.is_some());
+
+/// `[setpoint]`: which set-point source, and how long a command holds.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SetpointConfig {
+    /// `mock`: the scripted path of `script`; `real`: a teleop (not built yet).
+    pub implementation: Implementation,
+    pub executable: Option<PathBuf>,
+    pub args: Vec<String>,
+    /// What happens when this component exits unexpectedly.
+    pub supervision: SupervisionConfig,
+    /// Real-time settings of its process.
+    pub rt: RtConfig,
+    /// `[t_s, forward_m_s, yaw_rate_rad_s]` rows in time order, each held until the next;
+    /// before the first row the robot stands. Empty: no set-point role in the launch.
+    pub script: Vec<[f64; 3]>,
+    /// How long each command holds after it is published, s: an older one means stop.
+    pub valid_for_s: f64,
+    /// The scripted source falls silent from this time on, s (a lost link: the dead-man
+    /// rule's test); none: it publishes to the end.
+    pub silent_after_s: Option<f64>,
+}
+
+impl Default for SetpointConfig {
+    fn default() -> Self {
+        SetpointConfig {
+            implementation: Implementation::Mock,
+            executable: None,
+            args: vec![],
+            supervision: SupervisionConfig::default(),
+            rt: RtConfig::default(),
+            script: vec![],
+            valid_for_s: 0.5,
+            silent_after_s: None,
+        }
+    }
+}
+
+// A launch has a set-point role when it scripts a path or asks for a teleop.
+role_section!(SetpointConfig, asked: |s: &SetpointConfig| {
+    !s.script.is_empty() || s.implementation == Implementation::Real || s.executable.is_some()
+});
+
+impl SetpointConfig {
+    /// Every problem of the section, with its field.
+    pub fn problems(&self) -> Vec<Problem> {
+        let mut out = vec![];
+        if self.implementation == Implementation::Real && self.executable.is_none() {
+            out.push(Problem::at(
+                vec!["setpoint", "implementation"],
+                "the teleop set-point (keyboard, gamepad) is not built yet; use \
+                 implementation = \"mock\" with a script"
+                    .into(),
+            ));
+        }
+        if !(self.valid_for_s.is_finite() && self.valid_for_s > 0.0) {
+            out.push(Problem::at(
+                vec!["setpoint", "valid_for_s"],
+                format!(
+                    "must be a positive number of seconds, got {}",
+                    self.valid_for_s
+                ),
+            ));
+        }
+        let mut last = f64::NEG_INFINITY;
+        for (i, row) in self.script.iter().enumerate() {
+            let index = i.to_string();
+            let at = || vec!["setpoint", "script", index.as_str()];
+            if row.iter().any(|v| !v.is_finite()) {
+                out.push(Problem::at(at(), "every value must be finite".into()));
+            } else if row[0] < 0.0 || row[0] <= last {
+                out.push(Problem::at(
+                    at(),
+                    format!(
+                        "times must be at or after 0 s and increasing, got {} after {last}",
+                        row[0]
+                    ),
+                ));
+            }
+            if row[2] != 0.0 {
+                out.push(Problem::at(
+                    at(),
+                    format!(
+                        "a yaw rate of {} rad/s: turning needs the turning plant and a \
+                         controller per wheel, not built yet; the robot drives straight only",
+                        row[2]
+                    ),
+                ));
+            }
+            last = row[0];
+        }
+        if let Some(t) = self.silent_after_s
+            && !(t.is_finite() && t >= 0.0)
+        {
+            out.push(Problem::at(
+                vec!["setpoint", "silent_after_s"],
+                format!("must be a time at or after 0 s, got {t}"),
+            ));
+        }
+        out
+    }
+}

@@ -98,11 +98,11 @@ pub fn parse_set(arg: &str) -> std::result::Result<toml::Table, String> {
     Ok(t)
 }
 
-fn section_table<T: Serialize>(section: &T) -> toml::Table {
+pub(crate) fn section_table<T: Serialize>(section: &T) -> toml::Table {
     toml::Table::try_from(section).expect("a role section always serialises")
 }
 
-fn from_table<T: serde::de::DeserializeOwned>(
+pub(crate) fn from_table<T: serde::de::DeserializeOwned>(
     role: Role,
     t: toml::Table,
 ) -> std::result::Result<T, String> {
@@ -123,11 +123,7 @@ impl Plan {
         if let Some(refusal) = not_swappable(sw.role) {
             return Err(refusal);
         }
-        let mut t = match sw.role {
-            Role::Sensor => section_table(&self.launch.sensor),
-            Role::Estimator => section_table(&self.launch.estimator),
-            _ => section_table(&self.launch.controller),
-        };
+        let mut t = self.launch.section_table(sw.role);
         if let Some(i) = sw.implementation {
             t.insert("implementation".into(), i.name().into());
         }
@@ -161,11 +157,7 @@ impl Plan {
         }
         merge_table(&mut t, &sw.set);
         let mut plan = self.clone();
-        match sw.role {
-            Role::Sensor => plan.launch.sensor = from_table(sw.role, t)?,
-            Role::Estimator => plan.launch.estimator = from_table(sw.role, t)?,
-            _ => plan.launch.controller = from_table(sw.role, t)?,
-        }
+        plan.launch.set_section(sw.role, t)?;
         // A key the new instance would not read changes nothing: refused, so that a user
         // who set `lqr.max_state` on a pole-placement controller learns it did nothing.
         for key in sw.set.keys() {
@@ -336,9 +328,15 @@ impl SwapConfig {
         warmup_s: f64,
     ) -> std::result::Result<SwapConfig, String> {
         let role = Role::from_name(role).ok_or_else(|| {
+            let swappable: Vec<&str> = graph::GRAPH
+                .iter()
+                .filter(|n| n.not_swappable.is_none())
+                .map(|n| n.name)
+                .collect();
             format!(
-                "unknown role `{}`; swappable: sensor, estimator, controller",
-                role
+                "unknown role `{}`; swappable: {}",
+                role,
+                swappable.join(", ")
             )
         })?;
         let (implementation, executable) = match implementation {

@@ -455,6 +455,7 @@ impl LaunchFile {
             ));
         }
         self.check_plant(&mut bad);
+        bad.extend(self.setpoint.problems());
         self.check_supervision(&mut bad);
         self.check_swaps(&mut bad);
         if bad.is_empty() { Ok(()) } else { Err(bad) }

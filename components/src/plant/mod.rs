@@ -44,6 +44,9 @@ pub struct PlantReport {
     pub fell_at_s: Option<f64>,
     /// FNV-1a over the bits of every state: equal digests, identical trajectories.
     pub trajectory_digest: String,
+    /// Where the robot is at the end: the wheels' rolling distance from the start, m.
+    #[serde(default)]
+    pub final_position_m: f64,
 }
 
 /// How many late cycles a plant report lists.
@@ -72,6 +75,8 @@ pub struct PlantSimulator {
     stats: Stats,
     /// The robot's unmodelled effects, when a truth simulation asks for them.
     truth: Option<Truth>,
+    /// r, m: the wheel angle as a distance.
+    wheel_radius_m: f64,
 }
 
 /// The plant with effects: its own model, actuator chain and rotor state (backlash).
@@ -178,6 +183,7 @@ impl PlantSimulator {
                 ..Default::default()
             },
             truth: None,
+            wheel_radius_m: params.body.wheel_radius_m,
         };
         if !effects.is_empty() {
             let plant = TruePlant::new(sim.model.clone(), effects);
@@ -362,6 +368,7 @@ impl PlantSimulator {
             pushes,
             fell_at_s: s.fell_at,
             trajectory_digest: format!("{:016x}", s.digest),
+            final_position_m: self.x[0] * self.wheel_radius_m,
         }
     }
 }

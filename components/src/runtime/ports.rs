@@ -278,6 +278,11 @@ impl<S: IoxService, T: WireSample> Latest<S, T> {
         self.value.as_ref()
     }
 
+    /// The newest sample read so far (without reading the queue).
+    pub fn newest(&self) -> Option<&T> {
+        self.value.as_ref()
+    }
+
     /// Drains the queue up to the sample of `cycle` (later samples stay queued), returning
     /// it if present.
     pub fn for_cycle(&mut self, cycle: u64) -> Option<&T> {

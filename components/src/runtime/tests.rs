@@ -127,14 +127,12 @@ impl Harness {
         let board = BoardWriter::create(
             &node,
             |id| {
-                let role = [
-                    Role::Plant,
-                    Role::Sensor,
-                    Role::Estimator,
-                    Role::Controller,
-                    Role::Motor,
-                    Role::Recorder,
-                ][id as usize - 1];
+                // The role whose output the entry arbitrates.
+                let role = twip_interfaces::graph::GRAPH
+                    .iter()
+                    .find(|n| twip_interfaces::graph::output(n.role).id == id)
+                    .expect("every board entry is a role's output")
+                    .role;
                 ActiveSource::only(role.source_id(0))
             },
             u64::MAX,
