@@ -4,7 +4,23 @@
 mod common;
 
 use common::*;
-use std::path::Path;
+use std::path::{Path, PathBuf};
+
+/// A lockstep launch of `duration_s` whose robot starts upright at rest and is told to drive
+/// at 5 cm/s from the start, with `setpoint` more lines of its `[setpoint]`.
+fn standing_at_5_cm_s(dir: &Path, name: &str, duration_s: f64, setpoint: &str) -> PathBuf {
+    let file = dir.join(name);
+    std::fs::write(
+        &file,
+        format!(
+            "[run]\nclock = \"lockstep\"\nduration_s = {duration_s}\n\
+             [plant]\ninitial_state = [0.0, 0.0, 0.0, 0.0]\n\
+             [setpoint]\nscript = [[0.0, 0.05, 0.0]]\n{setpoint}"
+        ),
+    )
+    .unwrap();
+    file
+}
 
 #[test]
 fn the_robot_drives_its_scripted_path_repeatably_and_as_the_headless_run_does() {
@@ -50,14 +66,12 @@ fn the_robot_drives_its_scripted_path_repeatably_and_as_the_headless_run_does() 
 #[test]
 fn a_set_point_that_falls_silent_stops_the_robot_and_the_summary_says_when() {
     let dir = scratch("deadman");
-    let file = dir.join("silent.toml");
-    std::fs::write(
-        &file,
-        "[run]\nclock = \"lockstep\"\nduration_s = 9.0\n\
-         [plant]\ninitial_state = [0.0, 0.0, 0.0, 0.0]\n\
-         [setpoint]\nscript = [[0.0, 0.05, 0.0]]\nvalid_for_s = 0.5\nsilent_after_s = 4.0\n",
-    )
-    .unwrap();
+    let file = standing_at_5_cm_s(
+        &dir,
+        "silent.toml",
+        9.0,
+        "valid_for_s = 0.5\nsilent_after_s = 4.0\n",
+    );
     let (out, s) = launch(&file, &[], &dir, "silent");
     // Stopping by the dead-man rule is the robot doing its job: the run completes.
     assert!(out.status.success(), "{}", text(&out));
@@ -149,4 +163,35 @@ fn swaps_while_driving_are_bumpless_and_a_new_set_point_takes_over() {
     let end = s.final_position_m.unwrap();
     assert!(end > 0.43 && end < 0.47, "ended {end} m from its start");
     assert_eq!(s.drive.unwrap().deadman_stops, 0);
+}
+
+#[test]
+fn a_killed_set_point_stops_the_robot_and_the_run_goes_on() {
+    let dir = scratch("drive_killed");
+    let file = standing_at_5_cm_s(&dir, "killed.toml", 30.0, "");
+    let run = Running::start(&file, &[], &dir, "killed");
+    // All six running: the set-point among them.
+    run.wait_running(6);
+    kill9(run.active_pid("setpoint"));
+    let (out, s) = run.finish();
+    // By default the set-point's death is ignored: the loop is safe without it.
+    assert!(out.status.success(), "{}", text(&out));
+    assert_eq!(s.outcome, Outcome::Completed, "{s:#?}");
+    assert_eq!(s.cycles, Some(30_000));
+    assert!(s.restarts.is_empty(), "{s:#?}");
+    let d = s.drive.expect("the controller drove");
+    assert_eq!(d.deadman_stops, 1, "{d:?}");
+    // It stopped within a ramp of the stop (0.05 m/s for at most the 0.5 s validity and
+    // the ramp down), not at the 1.5 m of 30 s at 5 cm/s.
+    let at = d.first_deadman_stop_s.unwrap();
+    let end = s.final_position_m.unwrap();
+    assert!(at < 29.0, "stopped at {at} s");
+    assert!(
+        end < 0.05 * at + 0.05,
+        "ended {end} m from its start, stopped at {at} s"
+    );
+    assert!(
+        s.fell_at_s.is_none() && s.max_abs_tilt_rad.unwrap() < 0.06,
+        "{s:#?}"
+    );
 }

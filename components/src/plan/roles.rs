@@ -505,7 +505,9 @@ pub struct SetpointConfig {
     pub implementation: Implementation,
     pub executable: Option<PathBuf>,
     pub args: Vec<String>,
-    /// What happens when this component exits unexpectedly.
+    /// What happens when this component exits unexpectedly: by default the run goes on
+    /// without it, and the dead-man rule stops the robot, which keeps balancing (a lost
+    /// set-point is a lost link, not a fault of the loop).
     pub supervision: SupervisionConfig,
     /// Real-time settings of its process.
     pub rt: RtConfig,
@@ -525,7 +527,10 @@ impl Default for SetpointConfig {
             implementation: Implementation::Mock,
             executable: None,
             args: vec![],
-            supervision: SupervisionConfig::default(),
+            supervision: SupervisionConfig {
+                on_failure: FailurePolicy::Ignore,
+                ..Default::default()
+            },
             rt: RtConfig::default(),
             script: vec![],
             valid_for_s: 0.5,
