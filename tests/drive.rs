@@ -133,7 +133,15 @@ fn a_launch_that_cannot_drive_is_refused_with_why() {
             err.contains(f.file_name().unwrap().to_str().unwrap()),
             "{err}"
         );
-    }
+    } // Faster than the robot can go: it runs, and says at what speed it holds.
+    let fast = write("fast.toml", "[setpoint]\nscript = [[0.0, 0.3, 0.0]]\n");
+    let out = twip().arg("launch").arg(&fast).output().unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("asks for 0.3 m/s") && err.contains("the speed is held at 0.081 m/s"),
+        "{err}"
+    );
 }
 
 #[test]

@@ -154,7 +154,24 @@ pub fn preflight(plan: &crate::plan::Plan) -> crate::Result<()> {
         )),
         other => other,
     })?;
-    drive_law(plan, law.as_ref()).map(|_| ())
+    if let Some(tracking) = drive_law(plan, law.as_ref())? {
+        let top = tracking.shaper().max_rate;
+        let asked = plan
+            .launch
+            .setpoint
+            .script
+            .iter()
+            .map(|r| r[1].abs())
+            .fold(0.0, f64::max);
+        if asked > top {
+            tracing::warn!(
+                "{}: [setpoint] asks for {asked} m/s, and this robot {}: the speed is held at {top:.3} m/s",
+                plan.launch_file,
+                tracking.describe()
+            );
+        }
+    }
+    Ok(())
 }
 
 /// The control rate the thesis's loop runs at, where every built-in law designs.

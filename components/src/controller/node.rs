@@ -19,12 +19,16 @@ struct ControllerNode<S: Service> {
     /// The set-point's commands, when the launch has one.
     setpoints: Option<Latest<S, VelocityCommand>>,
     lockstep: bool,
+    /// Lockstep: whether the set-point's command of the last cycle came (so this cycle's is
+    /// waited for); true at the start, when its first command is of the first cycle.
+    setpoint_alive: bool,
 }
 
 impl<S: Service> ControllerNode<S> {
     /// The newest set-point and its age at cycle k. Lockstep: the command of cycle k (the
-    /// set-point answers the same plant state as the sensor), waited for while the source
-    /// published the cycle before, so a silent source (a lost link) costs one wait, not one
+    /// set-point answers the same plant state as the sensor), waited for from the first
+    /// cycle on and as long as each came, so the trajectory never depends on which process
+    /// ran first, and a source gone silent (a lost link, a death) costs one wait, not one
     /// per cycle; the age in simulated time. Realtime: the newest arrived, aged by the clock.
     fn set_point(&mut self, est: &StateEstimate) {
         let Some(sp) = &mut self.setpoints else {
@@ -32,11 +36,11 @@ impl<S: Service> ControllerNode<S> {
         };
         let k = est.header.cycle;
         let newest = if self.lockstep {
-            let alive = sp.newest().is_some_and(|c| c.header.cycle + 1 >= k);
-            if alive {
-                sp.for_cycle_waiting(k, LOCKSTEP_SIDE_WAIT);
+            if self.setpoint_alive {
+                // Gone quiet (silent, dead): no more waiting until it speaks again.
+                self.setpoint_alive = sp.for_cycle_waiting(k, LOCKSTEP_SIDE_WAIT).is_some();
             } else {
-                sp.for_cycle(k);
+                self.setpoint_alive = sp.for_cycle(k).is_some();
             }
             let period = self.stage.period_s();
             sp.newest()
@@ -105,6 +109,9 @@ where
     if !what.is_empty() {
         tracing::info!("{}: {what}", ctx.plan.launch.controller.law.name());
     }
+    if let Some(t) = stage.tracking() {
+        tracing::info!("controller: {}", t.describe());
+    }
     let setpoints = if ctx.plan.has_role(Role::Setpoint) {
         Some(ctx.latest(topics::SETPOINT)?)
     } else {
@@ -114,6 +121,7 @@ where
         stage,
         setpoints,
         lockstep: ctx.plan.clock() == Clock::Lockstep,
+        setpoint_alive: true,
     };
     run_reactor(
         ctx,

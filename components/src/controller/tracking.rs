@@ -297,6 +297,15 @@ impl TrackingLaw {
         &self.shaper
     }
 
+    /// One line for the log: the limits the robot drives within.
+    pub fn describe(&self) -> String {
+        let s = &self.shaper;
+        format!(
+            "drives at most {:.3} m/s, {:.3} m/s², jerk {:.2} m/s³ (the limits of [controller.drive] after the lean, its rate and the motors' back-EMF had their say)",
+            s.max_rate, s.max_accel, s.max_jerk
+        )
+    }
+
     /// The reference of the last period.
     pub fn reference(&self) -> &Reference {
         &self.reference
