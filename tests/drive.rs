@@ -117,13 +117,26 @@ fn a_launch_that_cannot_drive_is_refused_with_why() {
     );
     // Turning needs the turning plant.
     let yaw = write("yaw.toml", "[setpoint]\nscript = [[0.0, 0.05, 0.4]]\n");
-    // The teleop is not built yet.
-    let teleop = write("teleop.toml", "[setpoint]\nimplementation = \"real\"\n");
+    // The relay of the teleop plays no script.
+    let teleop = write(
+        "teleop.toml",
+        "[setpoint]\nimplementation = \"real\"\nscript = [[0.0, 0.05, 0.0]]\n",
+    );
+    // A swap to a law that cannot drive, refused before anything starts (not by a
+    // controller that exits at its start-up when the swap comes).
+    let swap_pp = write(
+        "swap_pp.toml",
+        "[setpoint]\nscript = [[0.0, 0.05, 0.0]]\n\
+         [[swap]]\nat_s = 0.5\nrole = \"controller\"\nlaw = \"pole_placement\"\n",
+    );
     for (f, want) in [
         (&pid, "law = \"pid\" cannot"),
+        (&swap_pp, "[[swap]] #1"),
+        (&swap_pp, "cannot drive"),
         (&yaw, "setpoint.script[0]"),
         (&yaw, "turning"),
-        (&teleop, "not built yet"),
+        (&teleop, "setpoint.script"),
+        (&teleop, "choose one"),
     ] {
         let out = twip().arg("launch").arg(f).output().unwrap();
         assert!(!out.status.success());
@@ -201,5 +214,160 @@ fn a_killed_set_point_stops_the_robot_and_the_run_goes_on() {
     assert!(
         s.fell_at_s.is_none() && s.max_abs_tilt_rad.unwrap() < 0.06,
         "{s:#?}"
+    );
+}
+
+/// A pseudo-terminal whose slave end is a child's terminal (what a person's terminal is to
+/// `twip teleop`): keys are written to the master, the screen read from it.
+struct Pty {
+    master: std::fs::File,
+    screen: String,
+}
+
+impl Pty {
+    fn open() -> (Pty, std::fs::File) {
+        use std::os::fd::FromRawFd;
+        let (mut master, mut slave) = (0, 0);
+        // SAFETY: openpty(3) fills two descriptors this test then owns.
+        let r = unsafe {
+            libc::openpty(
+                &mut master,
+                &mut slave,
+                std::ptr::null_mut(),
+                std::ptr::null(),
+                std::ptr::null(),
+            )
+        };
+        assert_eq!(r, 0, "openpty: {}", std::io::Error::last_os_error());
+        // SAFETY: fresh descriptors, each owned once.
+        let (master, slave) = unsafe {
+            (
+                std::fs::File::from_raw_fd(master),
+                std::fs::File::from_raw_fd(slave),
+            )
+        };
+        (
+            Pty {
+                master,
+                screen: String::new(),
+            },
+            slave,
+        )
+    }
+
+    fn keys(&mut self, keys: &str) {
+        use std::io::Write;
+        self.master.write_all(keys.as_bytes()).unwrap();
+    }
+
+    /// Reads the screen until it shows `what` (at most 20 s).
+    fn wait_for(&mut self, what: &str) {
+        use std::io::Read;
+        use std::os::fd::AsRawFd;
+        let until = std::time::Instant::now() + std::time::Duration::from_secs(20);
+        while !self.screen.contains(what) {
+            assert!(
+                std::time::Instant::now() < until,
+                "the teleop never showed {what:?}: {}",
+                self.screen
+            );
+            let mut fd = libc::pollfd {
+                fd: self.master.as_raw_fd(),
+                events: libc::POLLIN,
+                revents: 0,
+            };
+            // SAFETY: poll(2) on one descriptor this test owns.
+            if unsafe { libc::poll(&mut fd, 1, 100) } > 0 {
+                let mut buf = [0u8; 4096];
+                match self.master.read(&mut buf) {
+                    Ok(n) if n > 0 => self.screen.push_str(&String::from_utf8_lossy(&buf[..n])),
+                    _ => std::thread::sleep(std::time::Duration::from_millis(10)),
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn the_keyboard_teleop_drives_the_robot_and_stopping_it_stops_the_robot() {
+    let dir = scratch("drive_teleop");
+    // Lockstep, long enough for the steps below on a loaded machine; ended by SIGINT. The
+    // teleop lives in real time (the relay ages its commands by the wall clock), so what is
+    // asserted holds for any timing: it drove, it stopped once, it never fell.
+    let file = dir.join("teleop.toml");
+    std::fs::write(
+        &file,
+        "[run]\nclock = \"lockstep\"\nduration_s = 3000.0\n\
+         [plant]\ninitial_state = [0.0, 0.0, 0.0, 0.0]\n\
+         [setpoint]\nimplementation = \"real\"\n",
+    )
+    .unwrap();
+    let run = Running::start(&file, &[], &dir, "teleop");
+    run.wait_running(6);
+    let (mut pty, slave) = Pty::open();
+    let mut teleop = twip()
+        .args(["teleop", "--launch", &run.pid().to_string()])
+        .stdin(slave.try_clone().unwrap())
+        .stdout(slave.try_clone().unwrap())
+        .stderr(slave)
+        .spawn()
+        .unwrap();
+    pty.wait_for("space stop");
+    pty.keys("ww");
+    pty.wait_for("forward +0.040 m/s");
+    // A key that does nothing says what the keys are, and changes nothing.
+    pty.keys("x");
+    pty.wait_for("unknown key 'x'; the keys are");
+    // Driving for a while (about 1 s of wall time, several of simulated time), then the
+    // teleop dies: its last command expires 0.5 s later and the robot stops.
+    std::thread::sleep(std::time::Duration::from_millis(1000));
+    kill9(teleop.id());
+    teleop.wait().unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(1500));
+    // SAFETY: kill(2) on this test's launcher: Ctrl-C.
+    unsafe { libc::kill(run.pid() as i32, libc::SIGINT) };
+    let (out, s) = run.finish();
+    assert!(out.status.success(), "{}", text(&out));
+    assert_eq!(s.outcome, Outcome::Interrupted, "{s:#?}");
+    let sp = s.setpoint.expect("the set-point reported");
+    assert!(sp.received_from_outside >= 10, "{sp:?}");
+    assert_eq!(sp.link_losses, 1, "{sp:?}");
+    assert!((sp.max_abs_forward_m_s - 0.04).abs() < 1e-12, "{sp:?}");
+    let d = s.drive.expect("the controller drove");
+    assert_eq!(d.deadman_stops, 1, "{d:?}");
+    assert!(d.first_deadman_stop_s.is_some(), "{d:?}");
+    let end = s.final_position_m.unwrap();
+    assert!(end > 0.01, "ended {end} m from its start: it never drove");
+    assert!(
+        s.fell_at_s.is_none() && s.max_abs_tilt_rad.unwrap() < 0.06,
+        "{s:#?}"
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("link lost 1 time"), "{stdout}");
+}
+
+#[test]
+fn the_teleop_refuses_a_pipe_for_a_terminal_and_options_that_would_stop_the_robot() {
+    let out = twip()
+        .arg("teleop")
+        .stdin(std::process::Stdio::null())
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out));
+    assert!(
+        text(&out).contains("reads keys from a terminal"),
+        "{}",
+        text(&out)
+    );
+    let out = twip()
+        .args(["teleop", "--rate", "1"])
+        .stdin(std::process::Stdio::null())
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out));
+    assert!(
+        text(&out).contains("fewer than two commands"),
+        "{}",
+        text(&out)
     );
 }

@@ -22,6 +22,10 @@ const NOT_RUN: &[(&str, &str)] = &[
         "the test command itself: .ci/run runs it",
     ),
     (
+        "twip teleop",
+        "reads keys from a terminal; tests/drive.rs drives it through a pseudo-terminal",
+    ),
+    (
         "cargo install cargo-fuzz",
         "installs a tool; the fuzz targets need a nightly toolchain, which CI does not have",
     ),
@@ -69,6 +73,9 @@ fn readme_commands() -> Vec<(String, String, Vec<String>)> {
             let at = format!("{doc} line {}", i + 1);
             // A trailing comment starts after two spaces.
             let cmd = cmd.split("  #").next().unwrap().trim();
+            if NOT_RUN.iter().any(|(c, _)| *c == cmd) {
+                continue;
+            }
             let args = if let Some(rest) = cmd.strip_prefix("cargo run --release -- ") {
                 rest
             } else if cmd == "cargo run --release --" {
@@ -76,11 +83,7 @@ fn readme_commands() -> Vec<(String, String, Vec<String>)> {
             } else if let Some(rest) = cmd.strip_prefix("twip ") {
                 rest
             } else if cmd.starts_with("cargo ") {
-                assert!(
-                    NOT_RUN.iter().any(|(c, _)| *c == cmd),
-                    "{at}: `{cmd}` is neither run by this test nor listed in NOT_RUN"
-                );
-                continue;
+                panic!("{at}: `{cmd}` is neither run by this test nor listed in NOT_RUN");
             } else {
                 continue;
             };
@@ -206,6 +209,22 @@ fn stop(launch: Background) {
     );
 }
 
+/// Whether `twip launch ARGS` runs until Ctrl-C: no `--duration`, and a launch file (the
+/// desktop's by default) whose `[run]` has no `duration_s`.
+fn runs_until_ctrl_c(args: &[String]) -> bool {
+    if args.iter().any(|a| a == "--duration") {
+        return false;
+    }
+    let file = args
+        .get(1)
+        .filter(|a| !a.starts_with('-'))
+        .map_or("launch/desktop.toml", String::as_str);
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let text = std::fs::read_to_string(root.join(file)).unwrap_or_default();
+    let v: toml::Table = toml::from_str(&text).unwrap_or_default();
+    v.get("run").and_then(|r| r.get("duration_s")).is_none()
+}
+
 /// Waits until `twip ps` (in this TMPDIR) shows every role of the desktop launch running.
 fn wait_running(dir: &Path) {
     let deadline = Instant::now() + Duration::from_secs(60);
@@ -251,7 +270,7 @@ fn every_readme_command_runs_as_written() {
             continue;
         }
         let first = args.first().map(String::as_str).unwrap_or("");
-        let until_ctrl_c = (first == "launch" && args.len() == 1) || first == "hz";
+        let until_ctrl_c = (first == "launch" && runs_until_ctrl_c(args)) || first == "hz";
         if !live.contains(&first)
             && let Some(l) = launch.take()
         {
@@ -260,7 +279,8 @@ fn every_readme_command_runs_as_written() {
         if first == "launch" && until_ctrl_c {
             launch = Some(Background(Some(spawn(&dir, args))));
             wait_running(&dir);
-            desktop = Some(args.clone());
+            // The live commands of the docs run against the README's first launch.
+            desktop.get_or_insert_with(|| args.clone());
             ran += 1;
             continue;
         }

@@ -8,4 +8,5 @@
 //!   model and on the nonlinear robot, and the data of its figures.
 
 pub mod analysis;
+pub mod report;
 pub mod thesis;

@@ -69,6 +69,9 @@ pub struct RoleNode {
     pub wake: Wake,
     /// Inputs read when a cycle starts (their latest sample), never waited for.
     pub reads: &'static [Port],
+    /// Topics published from outside the launch (a teleop in a terminal, a station) that it
+    /// reads: not arbitrated, so the role itself is the gate that checks them.
+    pub from_outside: &'static [Port],
     /// Stages' outputs it watches without acting on their samples (who is active, when the
     /// first one comes).
     pub watches: &'static [Port],
@@ -93,6 +96,7 @@ const TORQUE_COMMAND: Port = topics::TORQUE_COMMAND.port();
 const MOTOR_VOLTAGE: Port = topics::MOTOR_VOLTAGE.port();
 const RECORD_ACK: Port = topics::RECORD_ACK.port();
 const SETPOINT: Port = topics::SETPOINT.port();
+const TELEOP: Port = topics::TELEOP.port();
 
 /// The loop, in pipeline order (the order a cycle flows through it).
 pub const GRAPH: [RoleNode; 7] = [
@@ -103,6 +107,7 @@ pub const GRAPH: [RoleNode; 7] = [
         // The voltages it applies; in lockstep with a recorder, the recorder's ack of each
         // row.
         reads: &[MOTOR_VOLTAGE, RECORD_ACK],
+        from_outside: &[],
         // Its warm-up barrier waits for every stage's active source, and a push that waits
         // for a stage's output watches that topic's samples.
         watches: &[SENSOR_READING, STATE_ESTIMATE, TORQUE_COMMAND],
@@ -119,9 +124,10 @@ pub const GRAPH: [RoleNode; 7] = [
         role: Role::Setpoint,
         name: "setpoint",
         // The scripted path runs on the simulator's clock (its time is the plant's cycle);
-        // a teleop on its own.
+        // on the robot its own period. The real one relays `twip teleop`'s commands.
         wake: Wake::InputOrClock(PLANT_STATE),
         reads: &[],
+        from_outside: &[TELEOP],
         watches: &[],
         writes: &[SETPOINT],
         not_swappable: None,
@@ -136,6 +142,7 @@ pub const GRAPH: [RoleNode; 7] = [
         name: "sensor",
         wake: Wake::InputOrClock(PLANT_STATE),
         reads: &[],
+        from_outside: &[],
         watches: &[],
         writes: &[SENSOR_READING],
         not_swappable: None,
@@ -150,6 +157,7 @@ pub const GRAPH: [RoleNode; 7] = [
         wake: Wake::Input(SENSOR_READING),
         // The torque commanded (its prediction's input); the plant's truth for the mock.
         reads: &[TORQUE_COMMAND, PLANT_STATE],
+        from_outside: &[],
         watches: &[],
         writes: &[STATE_ESTIMATE],
         not_swappable: None,
@@ -164,6 +172,7 @@ pub const GRAPH: [RoleNode; 7] = [
         wake: Wake::Input(STATE_ESTIMATE),
         // The velocity to drive at, when the launch has a set-point.
         reads: &[SETPOINT],
+        from_outside: &[],
         watches: &[],
         writes: &[TORQUE_COMMAND],
         not_swappable: None,
@@ -177,6 +186,7 @@ pub const GRAPH: [RoleNode; 7] = [
         name: "motor",
         wake: Wake::Input(TORQUE_COMMAND),
         reads: &[],
+        from_outside: &[],
         // Its watchdog gives a stage being swapped its warm-up.
         watches: &[SENSOR_READING, STATE_ESTIMATE, TORQUE_COMMAND],
         writes: &[MOTOR_VOLTAGE],
@@ -193,6 +203,7 @@ pub const GRAPH: [RoleNode; 7] = [
         name: "recorder",
         wake: Wake::Input(MOTOR_VOLTAGE),
         reads: &[SENSOR_READING, TORQUE_COMMAND],
+        from_outside: &[],
         watches: &[],
         writes: &[RECORD_ACK],
         not_swappable: Some("the recorder writes one log per launch; it is not swapped"),
@@ -275,6 +286,7 @@ impl RoleNode {
     pub fn uses(&self, name: &str) -> bool {
         self.wake.input().is_some_and(|p| p.name == name)
             || self.reads.iter().any(|p| p.name == name)
+            || self.from_outside.iter().any(|p| p.name == name)
     }
     /// Whether its process may subscribe to the topic `name`: to act on it, to watch it, or
     /// (its own output) to read the output of the instance it takes over from at a swap.
@@ -300,9 +312,16 @@ pub fn describe_topic(name: &str) -> String {
     let names = |it: &mut dyn Iterator<Item = &'static RoleNode>| {
         it.map(|n| n.name).collect::<Vec<_>>().join(", ")
     };
+    let outside = GRAPH
+        .iter()
+        .any(|n| n.from_outside.iter().any(|p| p.name == name));
     format!(
         "{} → {}",
-        names(&mut publishers(name)),
+        if outside {
+            "twip teleop, a station (outside the launch)".to_string()
+        } else {
+            names(&mut publishers(name))
+        },
         names(&mut readers(name))
     )
 }
@@ -392,6 +411,18 @@ mod tests {
         assert_eq!(
             describe_topic(topics::TORQUE_COMMAND.name),
             "controller → estimator, motor, recorder"
+        );
+        // What comes from outside the launch is published by no role and read by one gate.
+        for n in &GRAPH {
+            for p in n.from_outside {
+                assert_eq!(publishers(p.name).count(), 0, "{}", p.name);
+                assert_eq!(readers(p.name).count(), 1, "{}", p.name);
+                assert_eq!(p.id, 0, "{} is not arbitrated", p.name);
+            }
+        }
+        assert_eq!(
+            describe_topic(topics::TELEOP.name),
+            "twip teleop, a station (outside the launch) → setpoint"
         );
     }
 }

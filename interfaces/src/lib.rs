@@ -186,7 +186,8 @@ wire_sample!(MotorVoltage);
 
 /// Where the robot is told to go: a velocity command with its validity (the dead-man rule:
 /// a command older than `valid_for_ns` means stop, and the robot comes to rest and balances).
-/// Published by the set-point role (a scripted path, or a teleop).
+/// Published by the set-point role (a scripted path, or the relay of `twip teleop`'s
+/// commands), and by `twip teleop` on [`topics::TELEOP`].
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize)]
 #[type_name("twip::VelocityCommand")]
@@ -257,6 +258,10 @@ pub struct ComponentStatus {
     pub _reserved: u32,
     /// Newest control cycle this instance processed.
     pub last_cycle: u64,
+    /// Forward speed over the ground, m/s (plant: true; set-point: commanded).
+    pub speed_m_s: f64,
+    /// Yaw rate, rad/s (set-point: commanded; NaN where it does not apply).
+    pub yaw_rate_rad_s: f64,
 }
 wire_sample!(ComponentStatus);
 
@@ -295,7 +300,11 @@ const _: () = {
     layout!(VelocityCommand, 40 + 3 * 8, 8);
     // header, role, pid: u32; 7 × u64; 3 × f64; instance, active: u32; intruder_samples: u64;
     // intruder_source, _reserved: u32; last_cycle: u64.
-    layout!(ComponentStatus, 40 + 8 + 7 * 8 + 3 * 8 + 8 + 8 + 8 + 8, 8);
+    layout!(
+        ComponentStatus,
+        40 + 8 + 7 * 8 + 3 * 8 + 8 + 8 + 8 + 8 + 2 * 8,
+        8
+    );
     // switch_cycle: u64; before, after: u32; generation: u64; retired, _pad: u32.
     layout!(ActiveSource, 8 + 8 + 8 + 8, 8);
     layout!(ControlMessage, 8 + CONTROL_MESSAGE_BYTES, 4);
@@ -467,6 +476,10 @@ topic_registry! {
     RECORD_ACK: RecordAck = ("twip/recorder/ack", 6);
     /// The velocity the robot is told to drive at.
     SETPOINT: VelocityCommand = ("twip/setpoint/velocity", 7);
+    /// Velocity commands from outside the launch (`twip teleop` in a terminal, a station),
+    /// which the real set-point checks and relays (not arbitrated: any sender counts, and
+    /// only the set-point reads it).
+    TELEOP: VelocityCommand = ("twip/setpoint/teleop", 0);
     /// Every component's status (not arbitrated: the launcher hears everyone).
     STATUS: ComponentStatus = ("twip/status", 0);
 }

@@ -45,6 +45,75 @@ pub enum GeneratorArg {
     Both,
 }
 
+/// `twip teleop`'s options.
+#[derive(clap::Args)]
+pub struct TeleopArgs {
+    /// The launch (its launcher's PID, see `twip ps`); default: the only one running.
+    #[arg(allow_negative_numbers = true, long, value_name = "PID")]
+    pub launch: Option<u32>,
+    /// Forward speed added or taken by one key press, m/s.
+    #[arg(
+        allow_negative_numbers = true,
+        long,
+        value_name = "M/S",
+        default_value_t = 0.02
+    )]
+    pub speed_step: f64,
+    /// Yaw rate added or taken by one key press, rad/s.
+    #[arg(
+        allow_negative_numbers = true,
+        long,
+        value_name = "RAD/S",
+        default_value_t = 0.2
+    )]
+    pub yaw_step: f64,
+    /// The largest forward speed either way, m/s.
+    #[arg(
+        allow_negative_numbers = true,
+        long,
+        value_name = "M/S",
+        default_value_t = 0.5
+    )]
+    pub max_speed: f64,
+    /// The largest yaw rate either way, rad/s.
+    #[arg(
+        allow_negative_numbers = true,
+        long,
+        value_name = "RAD/S",
+        default_value_t = 2.0
+    )]
+    pub max_yaw_rate: f64,
+    /// How long each command holds, s: the robot stops this long after the last one.
+    #[arg(
+        allow_negative_numbers = true,
+        long,
+        value_name = "SECONDS",
+        default_value_t = 0.5
+    )]
+    pub valid_for: f64,
+    /// Commands sent per second.
+    #[arg(
+        allow_negative_numbers = true,
+        long,
+        value_name = "HZ",
+        default_value_t = 20.0
+    )]
+    pub rate: f64,
+}
+
+impl TeleopArgs {
+    pub fn config(&self) -> twip_components::setpoint::TeleopConfig {
+        twip_components::setpoint::TeleopConfig {
+            speed_step_m_s: self.speed_step,
+            yaw_step_rad_s: self.yaw_step,
+            max_speed_m_s: self.max_speed,
+            max_yaw_rate_rad_s: self.max_yaw_rate,
+            valid_for_s: self.valid_for,
+            rate_hz: self.rate,
+        }
+    }
+}
+
 #[derive(Subcommand)]
 pub enum Command {
     /// Start every component of a launch file, show a live status line, print a summary.
@@ -376,6 +445,24 @@ pub enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Drive a running launch from the keyboard: w/↑ faster, s/↓ slower (and back), a/← and
+    /// d/→ turn, space stop, q (or Esc, Ctrl-C) quit.
+    ///
+    /// Sends a velocity command `--rate` times a second, each holding `--valid-for` seconds:
+    /// when the teleop quits, freezes or loses the launch, the robot stops and keeps
+    /// balancing (the dead-man rule; the summary says when). The launch must relay it:
+    /// `[setpoint] implementation = "real"` (launch/teleop.toml), or swap a running one to it:
+    /// `twip swap setpoint --impl real --set 'script=[]'`. A key steps the command (terminals send presses,
+    /// not releases); the controller drives at most at its own top speed.
+    ///
+    /// Example: in one terminal
+    ///
+    ///   twip launch launch/teleop.toml
+    ///
+    /// and in another
+    ///
+    ///   twip teleop
+    Teleop(TeleopArgs),
     /// List running launches and their components: role, instance, implementation, PID,
     /// state, active or standby, rate, missed deadlines, restarts, intruders.
     Ps {
@@ -476,6 +563,7 @@ impl Command {
             Command::BenchHop { .. } => "bench-hop".into(),
             Command::Swap { .. } => "swap".into(),
             Command::Ps { .. } => "ps".into(),
+            Command::Teleop(_) => "teleop".into(),
             Command::Topics { .. } => "topics".into(),
             Command::Echo { .. } => "echo".into(),
             Command::Hz { .. } => "hz".into(),

@@ -1,80 +1,12 @@
 //! `twip design`: the plant's constants, transfer functions, poles and zeros, controllability,
 //! and the chosen control law's gains, closed-loop poles and margins.
 
-use serde::Serialize;
 use std::path::Path;
-use twip_components::plan::{ControllerConfig, LawKind, Plan};
-use twip_design::analysis::{LawAnalysis, Pole, analyse};
+use twip_components::plan::{ControllerConfig, Plan};
+use twip_design::analysis::{LawAnalysis, Pole};
+use twip_design::report::{DesignReport, design_report};
 use twip_model::Params;
-use twip_model::dynamics::PlantModel;
-use twip_model::feedback::{Model, StateSet};
-use twip_model::linear::LinearModel;
 use twip_model::poly::format_sig;
-use twip_model::tf::{TransferFunction, thesis};
-
-#[derive(Debug, Serialize)]
-struct Tf {
-    num: Vec<f64>,
-    den: Vec<f64>,
-    text: String,
-    poles: Vec<Pole>,
-    zeros: Vec<Pole>,
-}
-
-impl Tf {
-    fn of(t: &TransferFunction) -> Tf {
-        let p = |v: Vec<nalgebra::Complex<f64>>| v.iter().map(|c| [c.re, c.im]).collect();
-        Tf {
-            num: t.num.0.iter().rev().copied().collect(),
-            den: t.den.0.iter().rev().copied().collect(),
-            text: t.display(),
-            poles: p(t.poles()),
-            zeros: p(t.zeros()),
-        }
-    }
-}
-
-#[derive(Debug, Serialize)]
-struct StateModel {
-    state: &'static str,
-    poles: Vec<Pole>,
-    controllable: bool,
-}
-
-#[derive(Debug, Serialize)]
-struct DesignReport {
-    source: String,
-    h1_kgm2: f64,
-    h2_kgm2: f64,
-    h3_kgm2: f64,
-    a_nm: f64,
-    d_kg2m4: f64,
-    bearing_damping_nms: f64,
-    back_emf_damping_nms: f64,
-    control_rate_hz: f64,
-    /// θ2/τ without losses, with the bearing loss b (the thesis's "modified" plant), and with
-    /// the motors' back-EMF added (the robot as built).
-    lossless: Tf,
-    lossy: Tf,
-    with_back_emf: Tf,
-    state_models: Vec<StateModel>,
-    controllers: Vec<LawAnalysis>,
-}
-
-fn state_model(params: &Params, set: StateSet, name: &'static str) -> StateModel {
-    let m = Model::from_linear(&LinearModel::upright(&PlantModel::design(params)), set);
-    let mut poles: Vec<Pole> =
-        m.a.complex_eigenvalues()
-            .iter()
-            .map(|c| [c.re, c.im])
-            .collect();
-    poles.sort_by(|a, b| b[0].total_cmp(&a[0]));
-    StateModel {
-        state: name,
-        poles,
-        controllable: m.is_controllable(),
-    }
-}
 
 fn fmt_poles(p: &[Pole]) -> String {
     p.iter()
@@ -95,7 +27,7 @@ fn fmt_poles(p: &[Pole]) -> String {
 }
 
 pub fn design(file: Option<&Path>, law: Option<&str>, json: bool) -> Result<(), String> {
-    let (source, params, mut controller, rate) = match file {
+    let (source, params, controller, rate) = match file {
         Some(f) => {
             let plan = Plan::resolve(f, &Default::default(), "twipdesign_")?;
             (
@@ -112,51 +44,7 @@ pub fn design(file: Option<&Path>, law: Option<&str>, json: bool) -> Result<(), 
             1000.0,
         ),
     };
-    let laws: Vec<LawKind> = match law {
-        None => vec![controller.law],
-        Some("all") => LawKind::ALL
-            .into_iter()
-            .filter(|l| {
-                *l != LawKind::TransferFunction || !controller.transfer_function.num.is_empty()
-            })
-            .collect(),
-        Some(n) => vec![LawKind::from_name(n).ok_or_else(|| {
-            format!(
-                "unknown control law `{n}`; allowed: all, {}",
-                LawKind::ALL.map(|l| l.name()).join(", ")
-            )
-        })?],
-    };
-    let mut controllers = vec![];
-    for l in laws {
-        controller.law = l;
-        controllers.push(
-            analyse(&params, &controller, 1.0 / rate).map_err(|e| format!("{}: {e}", l.name()))?,
-        );
-    }
-    let back_emf = params.back_emf_damping_nms();
-    let report = DesignReport {
-        source,
-        h1_kgm2: params.h1(),
-        h2_kgm2: params.h2(),
-        h3_kgm2: params.h3(),
-        a_nm: params.a(),
-        d_kg2m4: params.d(),
-        bearing_damping_nms: params.body.bearing_damping_nms,
-        back_emf_damping_nms: back_emf,
-        control_rate_hz: rate,
-        lossless: Tf::of(&thesis::lossless(&params)),
-        lossy: Tf::of(&thesis::lossy(&params)),
-        with_back_emf: Tf::of(&thesis::lossy_with(
-            &params,
-            params.body.bearing_damping_nms + back_emf,
-        )),
-        state_models: vec![
-            state_model(&params, StateSet::Full, "[θ1, θ1', θ2, θ2']"),
-            state_model(&params, StateSet::Balance, "[θ1', θ2, θ2']"),
-        ],
-        controllers,
-    };
+    let report = design_report(source, &params, &controller, rate, law)?;
     if json {
         println!(
             "{}",

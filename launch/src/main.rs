@@ -162,6 +162,13 @@ fn run(command: Command) -> Result<ExitCode, Failure> {
                 false => Ok(ExitCode::FAILURE),
             }
         }
+        Command::Teleop(a) => {
+            quiet_iceoryx();
+            bad_input(twip_launcher::teleop::drive_from_keyboard(
+                a.launch,
+                a.config(),
+            ))
+        }
         Command::Ps { launch, json } => {
             quiet_iceoryx();
             bad_input(introspect::ps(launch, json))

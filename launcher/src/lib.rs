@@ -8,7 +8,8 @@
 //! - [`control`]: the control service (`twip swap`, `twip ps` ask the running launcher);
 //! - [`introspect`]: a running launch seen from outside (its topics, samples, rates);
 //! - [`summary`]: the live status line and the end-of-run summary, its exit code;
-//! - [`stale`]: run directories, launch prefixes, and what dead launches left behind.
+//! - [`stale`]: run directories, launch prefixes, and what dead launches left behind;
+//! - [`teleop`]: a sender of velocity commands into a running launch (`twip teleop`).
 
 mod child;
 pub mod control;
@@ -17,6 +18,7 @@ pub mod introspect;
 pub mod launch;
 pub mod stale;
 pub mod summary;
+pub mod teleop;
 
 pub use error::LaunchError;
 pub use launch::{Options, launch};

@@ -102,6 +102,20 @@ impl LiveStatus {
         if let Some(c) = get(Role::Controller).filter(|c| c.torque_nm.is_finite()) {
             parts.push(format!("torque {:+.3} N·m", c.torque_nm));
         }
+        // Driving: how fast it goes, and what it is told (nothing: it stands).
+        if let Some(sp) = get(Role::Setpoint) {
+            if let Some(p) = get(Role::Plant).filter(|p| p.speed_m_s.is_finite()) {
+                parts.push(format!("speed {:+.3} m/s", p.speed_m_s));
+            }
+            parts.push(if sp.speed_m_s.is_finite() {
+                format!(
+                    "asked {:+.3} m/s yaw rate {:+.2} rad/s",
+                    sp.speed_m_s, sp.yaw_rate_rad_s
+                )
+            } else {
+                "asked nothing (stands)".into()
+            });
+        }
         if self.rate_hz.is_finite() {
             parts.push(format!("loop {:.0} Hz", self.rate_hz));
         }
@@ -317,6 +331,10 @@ pub struct Summary {
     /// Driving (a launch with a set-point): the controllers' dead-man stops and speeds.
     #[serde(default)]
     pub drive: Option<twip_components::controller::DriveFigures>,
+    /// The set-point's figures, every instance summed (commands published; for the relay of
+    /// `twip teleop`, commands received from outside and link losses).
+    #[serde(default)]
+    pub setpoint: Option<twip_components::setpoint::SetpointFigures>,
     /// Recovery from every push that has ended.
     pub pushes: Vec<twip_components::plant::PushRecovery>,
     /// Samples of sources nobody made active (a component started by hand), ignored.
@@ -503,6 +521,7 @@ impl Summary {
             trajectory_digest: p.map(|p| p.trajectory_digest.clone()),
             final_position_m: p.map(|p| p.final_position_m),
             drive: drive_figures(of_role(Role::Controller)),
+            setpoint: setpoint_figures(of_role(Role::Setpoint)),
             pushes: p.map(|p| p.pushes.clone()).unwrap_or_default(),
             intruders,
             swaps,
@@ -640,8 +659,25 @@ impl Summary {
                 .final_position_m
                 .map(|x| format!("ended {x:.3} m from its start, "))
                 .unwrap_or_default();
+            let outside = self
+                .setpoint
+                .filter(|s| s.received_from_outside > 0 || s.link_losses > 0)
+                .map(|s| {
+                    format!(
+                        "; from outside the launch {} commands, link lost {} time{}{}",
+                        s.received_from_outside,
+                        s.link_losses,
+                        if s.link_losses == 1 { "" } else { "s" },
+                        if s.yaw_ignored > 0 {
+                            format!(", {} yaw rates set to 0 (no turning yet)", s.yaw_ignored)
+                        } else {
+                            String::new()
+                        }
+                    )
+                })
+                .unwrap_or_default();
             println!(
-                "  drive     {at}reference up to {:.3} m/s; {stops}",
+                "  drive     {at}reference up to {:.3} m/s; {stops}{outside}",
                 d.max_reference_speed_m_s
             );
         }
@@ -1040,6 +1076,21 @@ fn silent_encoders<'a>(
             .collect(),
         _ => vec![],
     }
+}
+
+/// Every set-point instance's figures summed, the fastest command the fastest.
+fn setpoint_figures<'a>(
+    setpoints: impl Iterator<Item = &'a FinalReport>,
+) -> Option<twip_components::setpoint::SetpointFigures> {
+    setpoints
+        .filter_map(|r| r.figures_as::<twip_components::setpoint::SetpointFigures>())
+        .reduce(|a, b| twip_components::setpoint::SetpointFigures {
+            commands: a.commands + b.commands,
+            max_abs_forward_m_s: a.max_abs_forward_m_s.max(b.max_abs_forward_m_s),
+            received_from_outside: a.received_from_outside + b.received_from_outside,
+            link_losses: a.link_losses + b.link_losses,
+            yaw_ignored: a.yaw_ignored + b.yaw_ignored,
+        })
 }
 
 /// Every controller instance's driving figures as one: dead-man stops and stale cycles

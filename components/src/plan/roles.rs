@@ -501,7 +501,8 @@ role_section!(RecorderConfig, asked: |s: &RecorderConfig| s.file.is_some());
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SetpointConfig {
-    /// `mock`: the scripted path of `script`; `real`: a teleop (not built yet).
+    /// `mock`: the scripted path of `script`; `real`: the relay of the commands that
+    /// `twip teleop` sends from a terminal (each holds for the teleop's own `--valid-for`).
     pub implementation: Implementation,
     pub executable: Option<PathBuf>,
     pub args: Vec<String>,
@@ -514,7 +515,8 @@ pub struct SetpointConfig {
     /// `[t_s, forward_m_s, yaw_rate_rad_s]` rows in time order, each held until the next;
     /// before the first row the robot stands. Empty: no set-point role in the launch.
     pub script: Vec<[f64; 3]>,
-    /// How long each command holds after it is published, s: an older one means stop.
+    /// How long each scripted command holds after it is published, s: an older one means
+    /// stop (a relayed command holds for what its sender gave it).
     pub valid_for_s: f64,
     /// The scripted source falls silent from this time on, s (a lost link: the dead-man
     /// rule's test); none: it publishes to the end.
@@ -548,11 +550,19 @@ impl SetpointConfig {
     /// Every problem of the section, with its field.
     pub fn problems(&self) -> Vec<Problem> {
         let mut out = vec![];
-        if self.implementation == Implementation::Real && self.executable.is_none() {
+        if self.implementation == Implementation::Real && !self.script.is_empty() {
             out.push(Problem::at(
-                vec!["setpoint", "implementation"],
-                "the teleop set-point (keyboard, gamepad) is not built yet; use \
-                 implementation = \"mock\" with a script"
+                vec!["setpoint", "script"],
+                "implementation = \"real\" relays the commands of `twip teleop`; a script \
+                 is played by implementation = \"mock\": choose one"
+                    .into(),
+            ));
+        }
+        if self.implementation == Implementation::Real && self.silent_after_s.is_some() {
+            out.push(Problem::at(
+                vec!["setpoint", "silent_after_s"],
+                "is the scripted path's lost link; with implementation = \"real\" stop the \
+                 teleop to lose the link"
                     .into(),
             ));
         }

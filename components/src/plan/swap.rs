@@ -179,7 +179,7 @@ impl Plan {
             }
         }
         if sw.role == Role::Controller && plan.launch.controller.executable.is_none() {
-            crate::controller::build_law(&plan).map_err(|e| match e {
+            let law = crate::controller::build_law(&plan).map_err(|e| match e {
                 Error::Model(m) => format!(
                     "[controller.{}]: {m}{}",
                     plan.launch.controller.law.name(),
@@ -187,6 +187,9 @@ impl Plan {
                 ),
                 other => other.to_string(),
             })?;
+            // While the robot drives, the new law must drive too (refused here, with why,
+            // not by a component that exits during start-up).
+            crate::controller::drive_law(&plan, law.as_ref()).map_err(|e| e.to_string())?;
         }
         Ok(plan)
     }

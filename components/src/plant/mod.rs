@@ -309,6 +309,11 @@ impl PlantSimulator {
     }
 
     /// Fills the wire sample of the current state (header left to the harness).
+    /// Forward speed over the ground, m/s (the wheels' rolling speed).
+    pub fn ground_speed_m_s(&self) -> f64 {
+        self.x[1] * self.wheel_radius_m
+    }
+
     pub fn fill(&self, out: &mut PlantState) {
         let (q1, q2, tau) = self.accelerations_and_torque();
         out.sim_time_ns = (self.time_s() * 1e9).round() as u64;

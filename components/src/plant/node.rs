@@ -111,6 +111,7 @@ impl<S: Service> Loop<S> {
         st.sim_time_s = self.sim.time_s();
         st.tilt_rad = s.theta2_rad;
         st.torque_nm = s.motor_torque_nm;
+        st.speed_m_s = self.sim.ground_speed_m_s();
         st.active = 1;
         ctx.publish_status(&mut st);
     }

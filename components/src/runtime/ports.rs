@@ -391,6 +391,29 @@ pub(crate) fn make_output<S: IoxService, T: WireSample>(
     })
 }
 
+/// A publisher for a process outside the launch (`twip teleop`, a station's bridge) on a
+/// topic the graph lets come from outside ([`graph::RoleNode::from_outside`]); any other topic
+/// is refused: what drives the loop is published by its roles. `source` names the sender in
+/// the readers' counts ([`twip_interfaces::UNMANAGED_INSTANCE_BASE`] and up for a process
+/// started by hand).
+pub fn outside_output<S: IoxService, T: WireSample>(
+    node: &Node<S>,
+    topic: Topic<T>,
+    source: u32,
+) -> Result<Output<S, T>> {
+    if !twip_interfaces::graph::GRAPH
+        .iter()
+        .any(|n| n.from_outside.iter().any(|p| p.name == topic.name))
+    {
+        return Err(crate::Error::Undeclared {
+            role: twip_interfaces::Role::Setpoint,
+            port: "a publisher from outside the launch",
+            topic: topic.name,
+        });
+    }
+    make_output(node, topic, source)
+}
+
 pub(crate) fn merged(a: &InputStats, b: &InputStats) -> InputStats {
     let mut m = *a;
     m.merge(b);

@@ -108,6 +108,8 @@ pub fn status_template(role: Role) -> ComponentStatus {
         sim_time_s: f64::NAN,
         tilt_rad: f64::NAN,
         torque_nm: f64::NAN,
+        speed_m_s: f64::NAN,
+        yaw_rate_rad_s: f64::NAN,
         ..Default::default()
     }
 }

@@ -86,7 +86,12 @@ mod tests {
             implementation: Implementation::Real,
             ..Default::default()
         };
+        // The relay of the teleop: asked for, and it plays no script nor falls silent.
         assert!(c.asked());
-        assert!(c.problems()[0].message.contains("not built yet"));
+        assert!(c.problems().is_empty());
+        c.script = vec![[0.0, 0.05, 0.0]];
+        c.silent_after_s = Some(1.0);
+        let fields: Vec<String> = c.problems().iter().map(|p| p.field()).collect();
+        assert_eq!(fields, ["setpoint.script", "setpoint.silent_after_s"]);
     }
 }
