@@ -216,3 +216,72 @@ fn the_balboa_halves_models_carry_over_to_each_other() {
         );
     }
 }
+
+/// The turning model against the REGBOT driving its square (issue 30): the heading from the
+/// two wheel speeds over the published track against the robot's own heading, and the yaw
+/// lag that `launch/robots/regbot.toml` implies (its motor constants, track and estimated
+/// yaw inertia) against the yaw rate, with the lag fitted on each half checked on the other.
+/// The figures are in docs/real-robots.md ("Turning").
+#[test]
+fn the_regbot_square_turns_as_its_parameter_file_says_within_its_fitted_halves() {
+    use twip_diagnosis::yaw::{YawSample, compare_yaw};
+    use twip_model::dynamics::PlantModel;
+    use twip_model::turning::TurningModel;
+    let Some(log) = real("regbot", "regbot_square_0.8ms.txt") else {
+        return;
+    };
+    // Whitespace columns, `%` header lines: time #1, voltages #8 #9, wheel speeds #10 #11,
+    // heading #16.
+    let text = std::fs::read_to_string(&log).unwrap();
+    let samples: Vec<YawSample> = text
+        .lines()
+        .filter(|l| !l.trim().is_empty() && !l.starts_with('%'))
+        .map(|l| {
+            let c: Vec<&str> = l.split_whitespace().collect();
+            let f = |i: usize| c[i - 1].parse::<f64>().unwrap();
+            YawSample {
+                t_s: f(1),
+                voltage_v: [f(8), f(9)],
+                wheel_speed_m_s: [f(10), f(11)],
+                heading_rad: f(16),
+            }
+        })
+        .collect();
+    let params = twip_model::Params::load(Path::new("launch/robots/regbot.toml")).unwrap();
+    let geometry = params.turning.expect("the file has [turning]");
+    let model = TurningModel::new(&params, &geometry, PlantModel::with_motors(&params))
+        .unwrap()
+        .yaw_linear()
+        .unwrap();
+    // The file's lag: gain 1.75 rad/s per V (back-EMF and rotor friction), 0.10 s.
+    assert!((model.gain_rad_s_per_v - 1.75).abs() < 0.02, "{model:?}");
+    assert!((model.time_constant_s - 0.10).abs() < 0.01, "{model:?}");
+    let c = compare_yaw(&samples, model, geometry.wheel_track_m).unwrap();
+    eprintln!("{c:#?}");
+    assert_eq!(c.rows, 824);
+    // Four quarter turns; the wheel speeds' heading within 5 % of the robot's own.
+    let h = c.heading;
+    assert!(h.turned_rad > 4.5 && h.turned_rad < 5.0, "{h:?}");
+    assert!(h.final_error_rad.abs() < 0.05 * h.turned_rad, "{h:?}");
+    // The file's lag predicts the yaw rate on both halves, far better than nothing.
+    for half in 0..2 {
+        assert!(
+            c.model.rms_rad_s[half] < 0.75 * c.rms_yaw_rate_rad_s[half],
+            "half {half}: {c:?}"
+        );
+    }
+    // Each half's fit, carried to the other half, does no better there than the file's
+    // model by more than 10 %: what is left is not a wrong gain or inertia.
+    for (fit, other) in [(0, 1), (1, 0)] {
+        let f = c.fitted[fit];
+        assert!(
+            f.rms_rad_s[other] > 0.9 * c.model.rms_rad_s[other],
+            "the fit of half {fit} on half {other}: {c:?}"
+        );
+        // And the two halves' gains bracket the file's within ±25 %.
+        assert!(
+            (f.gain_rad_s_per_v / model.gain_rad_s_per_v - 1.0).abs() < 0.25,
+            "{f:?}"
+        );
+    }
+}

@@ -33,6 +33,9 @@
 //! pairs whose signatures overlap) → [`drift`] (an effect whose value
 //! trends over the run, on top of the selection's model) → [`assess`] (significance, residual
 //! tests, intervals, where the gap lies, verdict) → [`report`].
+//!
+//! Beside it, [`yaw`]: a driving log's heading and yaw rate against the turning model
+//! (kinematics from the wheel speeds, the yaw lag from the voltage difference).
 
 pub mod assess;
 pub mod carry;
@@ -58,6 +61,7 @@ pub mod split;
 pub(crate) mod stepwise;
 pub mod usable;
 pub(crate) mod verdict;
+pub mod yaw;
 
 pub use error::DiagnoseError;
 
