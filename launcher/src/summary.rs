@@ -676,8 +676,15 @@ impl Summary {
                     )
                 })
                 .unwrap_or_default();
+            let refused = match d.refused_commands {
+                0 => String::new(),
+                n => format!(
+                    "; set-point refused {n} time{} (faulty, not finite or out of range: the robot stopped)",
+                    if n == 1 { "" } else { "s" }
+                ),
+            };
             println!(
-                "  drive     {at}reference up to {:.3} m/s; {stops}{outside}",
+                "  drive     {at}reference up to {:.3} m/s; {stops}{refused}{outside}",
                 d.max_reference_speed_m_s
             );
         }
@@ -815,7 +822,7 @@ impl Summary {
             match &sw.refused {
                 Some(why) => println!("  swap      {} REFUSED: {why}", sw.role),
                 None => println!(
-                    "  swap      {} → {} at cycle {}: ready {} ms, {}, torque step {} N·m (max {} over 20 cycles){}",
+                    "  swap      {} → {} at cycle {}: ready {} ms, {}{}{}",
                     sw.from,
                     sw.to,
                     optu(sw.switch_cycle),
@@ -824,8 +831,16 @@ impl Summary {
                         Some(ms) => format!("switched {ms:.0} ms after the request"),
                         None => "the loop held meanwhile".into(),
                     },
-                    opt(sw.torque_step_nm, 4),
-                    opt(sw.max_torque_step_after_nm, 4),
+                    // Measured where the motor output watches the swapped role's output;
+                    // a set-point's step is the controller's shaped reference, not a torque.
+                    match (sw.torque_step_nm, sw.max_torque_step_after_nm) {
+                        (None, None) => String::new(),
+                        (step, max) => format!(
+                            ", torque step {} N·m (max {} over 20 cycles)",
+                            opt(step, 4),
+                            opt(max, 4)
+                        ),
+                    },
                     match sw.switch_cycle_late {
                         Some(true) => ", switch cycle LATE",
                         Some(false) => ", switch cycle on time",
@@ -1112,5 +1127,6 @@ fn drive_figures<'a>(
             },
             stale_cycles: a.stale_cycles + b.stale_cycles,
             max_reference_speed_m_s: a.max_reference_speed_m_s.max(b.max_reference_speed_m_s),
+            refused_commands: a.refused_commands + b.refused_commands,
         })
 }

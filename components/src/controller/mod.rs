@@ -52,7 +52,7 @@ pub struct ControllerFigures {
 /// A driving controller's figures.
 #[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct DriveFigures {
-    /// Times the set-point went stale (older than its validity, or never came) after a
+    /// Times the set-point went stale (older than its validity, never came, or refused) after a
     /// valid one: the dead-man rule stopped the robot.
     pub deadman_stops: u64,
     /// When the first of them happened, s.
@@ -62,6 +62,10 @@ pub struct DriveFigures {
     pub stale_cycles: u64,
     /// The fastest the shaped reference went, m/s.
     pub max_reference_speed_m_s: f64,
+    /// Runs of fresh commands refused (flagged faulty, not finite, or beyond
+    /// ±`MAX_COMMAND_SPEED_M_S` / ±`MAX_COMMAND_YAW_RATE_RAD_S`): each stops the robot.
+    #[serde(default)]
+    pub refused_commands: u64,
 }
 
 pub trait ControlLaw {

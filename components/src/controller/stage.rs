@@ -32,8 +32,17 @@ pub struct ControllerStage<L: ControlLaw = Box<dyn ControlLaw>> {
     /// The speed the commands drive toward: the set-point's while it is valid, else 0.
     speed_m_s: f64,
     setpoint_valid: bool,
+    /// Whether the last cycle's fresh command was refused: a run of refused commands (a
+    /// relay republishes the same bad command every cycle) counts once.
+    refusing: bool,
     pub drive: DriveFigures,
 }
+
+/// Beyond these a command is not a velocity any balancing robot drives at, but a broken
+/// sender's (a unit slip, an uninitialised value): refused, counted, the robot stops. A
+/// command within them but above the robot's own top speed is driven at its top speed.
+pub const MAX_COMMAND_SPEED_M_S: f64 = 10.0;
+pub const MAX_COMMAND_YAW_RATE_RAD_S: f64 = 20.0;
 
 impl ControllerStage {
     /// The controller a plan asks for: the real law, or the scripted mock.
@@ -103,6 +112,7 @@ impl<L: ControlLaw> ControllerStage<L> {
             tracking: None,
             speed_m_s: 0.0,
             setpoint_valid: false,
+            refusing: false,
             drive: DriveFigures::default(),
         }
     }
@@ -122,11 +132,31 @@ impl<L: ControlLaw> ControllerStage<L> {
     /// validity, faulty or not finite means stop (the dead-man rule): the shaped speed goes
     /// to 0 and the robot holds where its reference comes to rest.
     pub fn set_point(&mut self, cycle: u64, newest: Option<(&VelocityCommand, f64)>) {
-        let valid = newest.filter(|(c, age)| {
-            *age <= c.valid_for_ns as f64 * 1e-9
-                && c.header.flags & FLAG_FAULT == 0
-                && c.forward_m_s.is_finite()
+        let fresh = newest.filter(|(c, age)| *age <= c.valid_for_ns as f64 * 1e-9);
+        let valid = fresh.filter(|(c, _)| {
+            let ok = c.header.flags & FLAG_FAULT == 0
+                && c.forward_m_s.abs() <= MAX_COMMAND_SPEED_M_S
+                && c.yaw_rate_rad_s.abs() <= MAX_COMMAND_YAW_RATE_RAD_S;
+            if !ok && !self.refusing {
+                self.drive.refused_commands += 1;
+                if self.drive.refused_commands == 1 {
+                    tracing::warn!(
+                        "controller: refused a set-point of {} m/s, {} rad/s{} (within \
+                         ±{MAX_COMMAND_SPEED_M_S} m/s and ±{MAX_COMMAND_YAW_RATE_RAD_S} \
+                         rad/s, finite and not flagged faulty is a command): the robot stops",
+                        c.forward_m_s,
+                        c.yaw_rate_rad_s,
+                        if c.header.flags & FLAG_FAULT != 0 {
+                            ", flagged faulty"
+                        } else {
+                            ""
+                        }
+                    );
+                }
+            }
+            ok
         });
+        self.refusing = fresh.is_some() && valid.is_none();
         self.speed_m_s = valid.map(|(c, _)| c.forward_m_s).unwrap_or(0.0);
         if self.setpoint_valid && valid.is_none() {
             self.drive.deadman_stops += 1;
@@ -397,11 +427,45 @@ mod tests {
         c.set_point(1003, Some((&faulty, 0.0)));
         let nan = VelocityCommand {
             forward_m_s: f64::NAN,
+            header: twip_interfaces::Header {
+                seq: 76,
+                ..Default::default()
+            },
             ..sp
         };
         c.set_point(1004, Some((&sp, 0.0)));
         c.set_point(1005, Some((&nan, 0.0)));
         assert_eq!((c.speed_m_s, c.drive.deadman_stops), (0.0, 3));
+        // Out of range (a unit slip: mm/s sent as m/s; a NaN yaw); a run of refused commands
+        // counts once however many cycles it lasts.
+        let absurd = VelocityCommand {
+            forward_m_s: 50.0,
+            header: twip_interfaces::Header {
+                seq: 77,
+                ..Default::default()
+            },
+            ..sp
+        };
+        let nan_yaw = VelocityCommand {
+            yaw_rate_rad_s: f64::NAN,
+            header: twip_interfaces::Header {
+                seq: 78,
+                ..Default::default()
+            },
+            ..sp
+        };
+        c.set_point(1006, Some((&sp, 0.0)));
+        c.set_point(1007, Some((&absurd, 0.0)));
+        c.set_point(1008, Some((&absurd, 0.001)));
+        assert_eq!((c.speed_m_s, c.drive.deadman_stops), (0.0, 4));
+        c.set_point(1009, Some((&nan_yaw, 0.0)));
+        // faulty, NaN, and 50 m/s followed by a NaN yaw: three runs of refused commands.
+        assert_eq!(c.drive.refused_commands, 3);
+        // A stale command is not refused: it is old.
+        c.set_point(1010, Some((&absurd, 9.0)));
+        assert_eq!(c.drive.refused_commands, 3);
+        c.set_point(1011, Some((&absurd, 0.0)));
+        assert_eq!(c.drive.refused_commands, 4, "a new run after a stale cycle");
     }
 
     #[test]
