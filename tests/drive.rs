@@ -348,26 +348,16 @@ fn the_keyboard_teleop_drives_the_robot_and_stopping_it_stops_the_robot() {
 
 #[test]
 fn the_teleop_refuses_a_pipe_for_a_terminal_and_options_that_would_stop_the_robot() {
-    let out = twip()
-        .arg("teleop")
-        .stdin(std::process::Stdio::null())
-        .output()
-        .unwrap();
-    assert_eq!(out.status.code(), Some(2), "{}", text(&out));
-    assert!(
-        text(&out).contains("reads keys from a terminal"),
-        "{}",
-        text(&out)
-    );
-    let out = twip()
-        .args(["teleop", "--rate", "1"])
-        .stdin(std::process::Stdio::null())
-        .output()
-        .unwrap();
-    assert_eq!(out.status.code(), Some(2), "{}", text(&out));
-    assert!(
-        text(&out).contains("fewer than two commands"),
-        "{}",
-        text(&out)
-    );
+    for (args, want) in [
+        (&["teleop"][..], "reads keys from a terminal"),
+        (&["teleop", "--rate", "1"][..], "fewer than two commands"),
+    ] {
+        let out = twip()
+            .args(args)
+            .stdin(std::process::Stdio::null())
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(2), "{}", text(&out));
+        assert!(text(&out).contains(want), "{}", text(&out));
+    }
 }

@@ -187,7 +187,11 @@ fn fit_lag(t: &[f64], dv: &[f64], rate: &[f64], rows: std::ops::Range<usize>) ->
     let rate = &rate[rows];
     let cost = |tau: f64| {
         let unit = lag_response(t, dv, 0.0, 1.0, tau);
-        let free = lag_response(t, &vec![0.0; t.len()], rate[0], 0.0, tau);
+        // The initial rate's own decay, which the gain does not scale.
+        let free: Vec<f64> = t
+            .iter()
+            .map(|tk| rate[0] * (-(tk - t[0]) / tau).exp())
+            .collect();
         let (mut num, mut den) = (0.0, 0.0);
         for k in 0..t.len() {
             num += unit[k] * (rate[k] - free[k]);
@@ -202,11 +206,9 @@ fn fit_lag(t: &[f64], dv: &[f64], rate: &[f64], rows: std::ops::Range<usize>) ->
     let grid: Vec<f64> = (0..=60)
         .map(|i| 0.005 * 1000f64.powf(i as f64 / 60.0))
         .collect();
-    let best = grid
-        .iter()
-        .enumerate()
-        .min_by(|a, b| cost(*a.1).0.total_cmp(&cost(*b.1).0))
-        .map(|(i, _)| i)
+    let costs: Vec<f64> = grid.iter().map(|tau| cost(*tau).0).collect();
+    let best = (0..grid.len())
+        .min_by(|a, b| costs[*a].total_cmp(&costs[*b]))
         .expect("a grid");
     // Golden section on the log of τ between the best point's neighbours.
     let (mut lo, mut hi) = (

@@ -427,10 +427,6 @@ mod tests {
         c.set_point(1003, Some((&faulty, 0.0)));
         let nan = VelocityCommand {
             forward_m_s: f64::NAN,
-            header: twip_interfaces::Header {
-                seq: 76,
-                ..Default::default()
-            },
             ..sp
         };
         c.set_point(1004, Some((&sp, 0.0)));
@@ -440,18 +436,10 @@ mod tests {
         // counts once however many cycles it lasts.
         let absurd = VelocityCommand {
             forward_m_s: 50.0,
-            header: twip_interfaces::Header {
-                seq: 77,
-                ..Default::default()
-            },
             ..sp
         };
         let nan_yaw = VelocityCommand {
             yaw_rate_rad_s: f64::NAN,
-            header: twip_interfaces::Header {
-                seq: 78,
-                ..Default::default()
-            },
             ..sp
         };
         c.set_point(1006, Some((&sp, 0.0)));
