@@ -42,7 +42,12 @@ fn the_robot_drives_its_scripted_path_repeatably_and_as_the_headless_run_does() 
     assert!(a.max_abs_torque_nm.unwrap() < 2.5, "{a:#?}");
     assert_eq!((a.seq_gaps, a.faults), (0, 0));
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(stdout.contains("drive     ended 0.18"), "{stdout}");
+    assert!(stdout.contains("0.181 m from its start"), "{stdout}");
+    // Straight: the heading loop holds the heading at 0 (the two encoders agree).
+    let t = a.tracking.expect("the tracking figures");
+    let end = t.end.clone().expect("the plant turns when it drives");
+    assert_eq!((end.heading_rad, end.position_m[1]), (0.0, 0.0), "{end:?}");
+    assert!(t.rms_speed_error_m_s.unwrap() < 0.005, "{t:?}");
     // The same file again: the same trajectory (the set-point is on the plant's clock).
     let (out, b) = launch(file, &[], &dir, "b");
     assert!(out.status.success(), "{}", text(&out));
@@ -115,8 +120,13 @@ fn a_launch_that_cannot_drive_is_refused_with_why() {
         "pid.toml",
         "[controller]\nlaw = \"pid\"\n[setpoint]\nscript = [[0.0, 0.05, 0.0]]\n",
     );
-    // Turning needs the turning plant.
-    let yaw = write("yaw.toml", "[setpoint]\nscript = [[0.0, 0.05, 0.4]]\n");
+    // A robot on a stand goes nowhere.
+    let stand = write(
+        "stand.toml",
+        "[plant]\nwheels_up = true\n[setpoint]\nscript = [[0.0, 0.05, 0.4]]\n",
+    );
+    // Unequal motors are the turning plant's.
+    let unequal = write("unequal.toml", "[plant]\nmotor_scale = [1.0, 0.9]\n");
     // The relay of the teleop plays no script.
     let teleop = write(
         "teleop.toml",
@@ -133,8 +143,9 @@ fn a_launch_that_cannot_drive_is_refused_with_why() {
         (&pid, "law = \"pid\" cannot"),
         (&swap_pp, "[[swap]] #1"),
         (&swap_pp, "cannot drive"),
-        (&yaw, "setpoint.script[0]"),
-        (&yaw, "turning"),
+        (&stand, "plant.wheels_up"),
+        (&stand, "goes nowhere"),
+        (&unequal, "plant.motor_scale"),
         (&teleop, "setpoint.script"),
         (&teleop, "choose one"),
     ] {
@@ -360,4 +371,57 @@ fn the_teleop_refuses_a_pipe_for_a_terminal_and_options_that_would_stop_the_robo
         assert_eq!(out.status.code(), Some(2), "{}", text(&out));
         assert!(text(&out).contains(want), "{}", text(&out));
     }
+}
+
+#[test]
+fn the_robot_drives_a_figure_eight_and_ends_where_it_started() {
+    let dir = scratch("figure_eight");
+    let (out, s) = launch(Path::new("launch/figure_eight.toml"), &[], &dir, "eight");
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(
+        s.fell_at_s.is_none() && s.max_abs_tilt_rad.unwrap() < 0.06,
+        "{s:#?}"
+    );
+    let d = s.drive.expect("the controller drove");
+    assert!((d.max_reference_yaw_rate_rad_s - 0.3).abs() < 1e-9, "{d:?}");
+    let t = s.tracking.expect("the tracking figures");
+    // On its reference all along: heading within 2 cm of arc at the 0.2 m radius.
+    assert!(t.max_heading_error_rad < 0.02, "{t:?}");
+    assert!(t.rms_yaw_rate_error_rad_s.unwrap() < 0.02, "{t:?}");
+    assert!(t.rms_speed_error_m_s.unwrap() < 0.005, "{t:?}");
+    // Two circles of 0.2 m each way: the path closes where it started, within 2 cm, having
+    // gone 0.4 m to each side of it.
+    let end = t.end.clone().expect("the plant turns");
+    assert!(end.distance_from_start_m < 0.02, "{end:?}");
+    let path = s.path.expect("the path");
+    let widest = path
+        .path_m
+        .iter()
+        .map(|p| p[1])
+        .fold(0.0f64, |m, y| m.max(y.abs()));
+    assert!(widest > 0.35 && widest < 0.45, "{widest}");
+    // A point every 50 ms over the 48 s.
+    assert_eq!(path.path_m.len(), 961);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("tracking  RMS error"), "{stdout}");
+}
+
+#[test]
+fn spinning_on_the_spot_turns_in_place_though_one_motor_is_weaker() {
+    let dir = scratch("spin");
+    let file = dir.join("spin.toml");
+    std::fs::write(
+        &file,
+        "[run]\nclock = \"lockstep\"\nduration_s = 8.0\n\
+         [plant]\ninitial_state = [0.0, 0.0, 0.0, 0.0]\nmotor_scale = [1.0, 0.8]\n\
+         [setpoint]\nscript = [[0.5, 0.0, 0.3], [5.5, 0.0, 0.0]]\n",
+    )
+    .unwrap();
+    let (out, s) = launch(&file, &[], &dir, "spin");
+    assert!(out.status.success(), "{}", text(&out));
+    let end = s.tracking.unwrap().end.unwrap();
+    // 5 s at 0.3 rad/s, shaped: about 1.5 rad, and nowhere else than where it stood: the
+    // heading loop makes up for the right motor's fifth less torque.
+    assert!((end.heading_rad - 1.5).abs() < 0.1, "{end:?}");
+    assert!(end.distance_from_start_m < 0.005, "{end:?}");
 }

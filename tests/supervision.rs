@@ -401,7 +401,7 @@ fn a_swap_by_hand_and_the_introspection_commands_on_a_realtime_launch() {
         .find(|t| t["topic"] == "twip/control/torque")
         .unwrap();
     assert_eq!(t["type"], "twip::TorqueCommand");
-    assert_eq!(t["bytes"], 64);
+    assert_eq!(t["bytes"], 72);
     assert!(t["publishers"].as_u64().unwrap() >= 1);
     assert!(t["rate_hz"].as_f64().unwrap() > 0.0, "{t:#}");
 

@@ -87,8 +87,7 @@ pub fn simulate_with(plan: &Plan, mut each: impl FnMut(&Cycle)) -> Result<()> {
     let dt = plan.period_s();
     let steps =
         (plan.launch.run.duration_s.unwrap_or(0.0) * plan.launch.run.rate_hz).round() as u64;
-    let mut plant =
-        PlantSimulator::with_effects(&plan.params, &plan.launch.plant, dt, &plan.effects);
+    let mut plant = PlantSimulator::for_plan(plan)?;
     let mut sensor = SensorStage::from_plan(plan)?;
     let mut estimator = EstimatorStage::from_plan(plan);
     let mut controller = ControllerStage::from_plan(plan)?;

@@ -91,6 +91,13 @@ pub struct PlantState {
     pub motor_torque_nm: f64,
     /// External disturbance torque on the body during that step, N·m.
     pub disturbance_torque_nm: f64,
+    /// Heading ψ, rad (positive counter-clockwise seen from above), and its rate, rad/s:
+    /// 0 on a planar plant.
+    pub yaw_rad: f64,
+    pub yaw_rate_rad_s: f64,
+    /// Where the axle's midpoint is over the ground, m: x along the starting heading, y to
+    /// its left (the wheels' rolling integrated along the heading).
+    pub position_m: [f64; 2],
 }
 wire_sample!(PlantState);
 
@@ -142,6 +149,10 @@ pub struct StateEstimate {
     pub faulty_sensors: u32,
     /// Measurements used in this cycle's update (for the degrees of freedom of `nis`).
     pub measurements_used: u32,
+    /// Heading ψ from the two encoders' difference, rad, and its rate, rad/s (NaN: both
+    /// encoders are needed and one is faulty).
+    pub yaw_rad: f64,
+    pub yaw_rate_rad_s: f64,
 }
 
 /// Sensor channels, as bits of [`StateEstimate::faulty_sensors`].
@@ -162,6 +173,9 @@ pub struct TorqueCommand {
     pub torque_nm: f64,
     /// Torque before the limit was applied, N·m.
     pub unlimited_torque_nm: f64,
+    /// The turning torque: the right wheel's torque less the left's, N·m (each wheel gets
+    /// (torque_nm ± yaw_torque_nm)/2; 0 for a robot that does not turn).
+    pub yaw_torque_nm: f64,
     /// 1 while the controller is armed; 0 after a fall cutoff until it re-arms.
     pub armed: u32,
     /// 1 when the torque limit clipped this command.
@@ -285,14 +299,14 @@ const _: () = {
     }
     // seq, cycle, stamp_ns, origin_ns: u64; source, flags: u32.
     layout!(Header, 4 * 8 + 2 * 4, 8);
-    // header, sim_time_ns, 6 × f64, [f64; 2], 2 × f64.
-    layout!(PlantState, 40 + 8 + 6 * 8 + 16 + 2 * 8, 8);
+    // header, sim_time_ns, 6 × f64, [f64; 2], 4 × f64, [f64; 2].
+    layout!(PlantState, 40 + 8 + 6 * 8 + 16 + 4 * 8 + 16, 8);
     // header, 3 × f64, [i64; 2].
     layout!(SensorReading, 40 + 3 * 8 + 16, 8);
-    // header, [f64; 4], [f64; 4], 4 × f64, [f64; 3], f64, u64, 2 × u32.
-    layout!(StateEstimate, 40 + 32 + 32 + 4 * 8 + 24 + 8 + 8 + 8, 8);
-    // header, 2 × f64, 2 × u32.
-    layout!(TorqueCommand, 40 + 16 + 8, 8);
+    // header, [f64; 4], [f64; 4], 4 × f64, [f64; 3], f64, u64, 2 × u32, 2 × f64.
+    layout!(StateEstimate, 40 + 32 + 32 + 4 * 8 + 24 + 8 + 8 + 8 + 16, 8);
+    // header, 3 × f64, 2 × u32.
+    layout!(TorqueCommand, 40 + 24 + 8, 8);
     // header, [f64; 2], 2 × u32.
     layout!(MotorVoltage, 40 + 16 + 8, 8);
     layout!(RecordAck, 40, 8);

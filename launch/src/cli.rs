@@ -138,6 +138,10 @@ pub enum Command {
         /// Also write the summary as JSON to this file.
         #[arg(long, value_name = "PATH")]
         summary_json: Option<PathBuf>,
+        /// A driving run: draw its top view to this SVG, the path the scripted set-point
+        /// planned against the one the simulated robot drove.
+        #[arg(long, value_name = "SVG")]
+        path_svg: Option<PathBuf>,
         /// Simulate unmodelled effects (backlash, friction, delay, …) from this TOML file in the
         /// plant and sensor (see docs/diagnosis.md, "Effects files").
         #[arg(long, value_name = "FILE")]

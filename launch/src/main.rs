@@ -220,6 +220,7 @@ fn launch_command(command: Command) -> Result<ExitCode, Failure> {
         duration,
         clock,
         summary_json,
+        path_svg,
         effects,
         record,
         quiet,
@@ -234,7 +235,11 @@ fn launch_command(command: Command) -> Result<ExitCode, Failure> {
         unsafe { std::env::set_var("RUST_LOG", "warn") };
     }
     // Outputs first: a run of minutes must not end in a summary it cannot write.
-    for (flag, path) in [("--summary-json", &summary_json), ("--record", &record)] {
+    for (flag, path) in [
+        ("--summary-json", &summary_json),
+        ("--record", &record),
+        ("--path-svg", &path_svg),
+    ] {
         if let Some(p) = path {
             args::check_output(flag, p).map_err(Failure::bad_input)?;
         }
@@ -266,7 +271,40 @@ fn launch_command(command: Command) -> Result<ExitCode, Failure> {
             Failure::failed(format!("writing the summary to {}: {e}", path.display()))
         })?;
     }
+    if let Some(path) = &path_svg {
+        write_top_view(path, &summary).map_err(Failure::failed)?;
+        println!("  path      top view → {}", path.display());
+    }
     Ok(ExitCode::from(summary.exit_code))
+}
+
+/// `--path-svg`: the run's top view, or why there is none.
+fn write_top_view(
+    path: &std::path::Path,
+    s: &twip_launcher::summary::Summary,
+) -> Result<(), String> {
+    let Some(driven) = &s.path else {
+        return Err(format!(
+            "--path-svg {}: this run has no path to draw (a launch with [setpoint] on the \
+             simulated plant has one)",
+            path.display()
+        ));
+    };
+    let title = match s.tracking.as_ref().and_then(|t| t.end.as_ref()) {
+        Some(e) => format!(
+            "{}: ended {:.3} m from its start, heading {:+.3} rad",
+            s.launch_file, e.distance_from_start_m, e.heading_rad
+        ),
+        None => s.launch_file.clone(),
+    };
+    twip_figures::drive::write_svg(
+        path,
+        &twip_figures::drive::TopView {
+            title: &title,
+            planned: s.planned_path_m.as_deref().unwrap_or(&[]),
+            driven: &driven.path_m,
+        },
+    )
 }
 
 /// `twip diagnose`: a log's diagnosis, or the self-checks.

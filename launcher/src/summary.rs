@@ -9,6 +9,8 @@ use twip_components::runtime::FinalReport;
 use twip_interfaces::{ComponentStatus, Role};
 use twip_rt::latency::LatencySummary;
 
+mod drive;
+
 /// One live status line on stderr: rewritten in place on a terminal, a line each otherwise.
 pub fn status_line(tty: bool, line: &str) {
     use std::io::Write as _;
@@ -105,7 +107,10 @@ impl LiveStatus {
         // Driving: how fast it goes, and what it is told (nothing: it stands).
         if let Some(sp) = get(Role::Setpoint) {
             if let Some(p) = get(Role::Plant).filter(|p| p.speed_m_s.is_finite()) {
-                parts.push(format!("speed {:+.3} m/s", p.speed_m_s));
+                parts.push(format!(
+                    "speed {:+.3} m/s yaw rate {:+.2} rad/s",
+                    p.speed_m_s, p.yaw_rate_rad_s
+                ));
             }
             parts.push(if sp.speed_m_s.is_finite() {
                 format!(
@@ -331,6 +336,15 @@ pub struct Summary {
     /// Driving (a launch with a set-point): the controllers' dead-man stops and speeds.
     #[serde(default)]
     pub drive: Option<twip_components::controller::DriveFigures>,
+    /// Driving: how well the robot followed its reference, and where it went.
+    #[serde(default)]
+    pub tracking: Option<drive::DriveTracking>,
+    /// A plant that turns: its path over the ground (top view).
+    #[serde(default)]
+    pub path: Option<twip_components::plant::TurningReport>,
+    /// The scripted set-point's plan over the same time, as given (unshaped), m.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub planned_path_m: Option<Vec<[f64; 2]>>,
     /// The set-point's figures, every instance summed (commands published; for the relay of
     /// `twip teleop`, commands received from outside and link losses).
     #[serde(default)]
@@ -482,6 +496,8 @@ impl Summary {
         };
         let (went_safe_at_s, went_safe_channels) = went_safe(finals, period);
         let exit_code = exit_code_of(&outcome, fell_at_s, went_safe_at_s);
+        let (drive, tracking, path, planned_path_m) =
+            drive::figures(plan, p, of_role(Role::Controller));
         Summary {
             launch_file: plan.launch_file.clone(),
             outcome,
@@ -520,8 +536,11 @@ impl Summary {
             torque_steps_nm: mf.map(|m| m.torque_steps_nm),
             trajectory_digest: p.map(|p| p.trajectory_digest.clone()),
             final_position_m: p.map(|p| p.final_position_m),
-            drive: drive_figures(of_role(Role::Controller)),
-            setpoint: setpoint_figures(of_role(Role::Setpoint)),
+            drive,
+            tracking,
+            path,
+            planned_path_m,
+            setpoint: drive::setpoint_figures(of_role(Role::Setpoint)),
             pushes: p.map(|p| p.pushes.clone()).unwrap_or_default(),
             intruders,
             swaps,
@@ -647,47 +666,7 @@ impl Summary {
                 p.at_s, p.max_abs_tilt_rad
             );
         }
-        if let Some(d) = &self.drive {
-            let stops = match (d.deadman_stops, d.first_deadman_stop_s) {
-                (0, _) => "no dead-man stop".to_string(),
-                (n, Some(t)) => format!(
-                    "dead-man stops {n} (the first at {t:.2} s: the set-point went stale, the robot stopped)"
-                ),
-                (n, None) => format!("dead-man stops {n}"),
-            };
-            let at = self
-                .final_position_m
-                .map(|x| format!("ended {x:.3} m from its start, "))
-                .unwrap_or_default();
-            let outside = self
-                .setpoint
-                .filter(|s| s.received_from_outside > 0 || s.link_losses > 0)
-                .map(|s| {
-                    format!(
-                        "; from outside the launch {} commands, link lost {} time{}{}",
-                        s.received_from_outside,
-                        s.link_losses,
-                        if s.link_losses == 1 { "" } else { "s" },
-                        if s.yaw_ignored > 0 {
-                            format!(", {} yaw rates set to 0 (no turning yet)", s.yaw_ignored)
-                        } else {
-                            String::new()
-                        }
-                    )
-                })
-                .unwrap_or_default();
-            let refused = match d.refused_commands {
-                0 => String::new(),
-                n => format!(
-                    "; set-point refused {n} time{} (faulty, not finite or out of range: the robot stopped)",
-                    if n == 1 { "" } else { "s" }
-                ),
-            };
-            println!(
-                "  drive     {at}reference up to {:.3} m/s; {stops}{refused}{outside}",
-                d.max_reference_speed_m_s
-            );
-        }
+        self.print_drive();
         let opt = |v: Option<f64>, d: usize| v.map(|v| format!("{v:.d$}")).unwrap_or_else(na);
         println!(
             "  torque    max |τ| commanded {} N·m   at the wheels {} N·m   fall cut-offs {}",
@@ -1091,42 +1070,4 @@ fn silent_encoders<'a>(
             .collect(),
         _ => vec![],
     }
-}
-
-/// Every set-point instance's figures summed, the fastest command the fastest.
-fn setpoint_figures<'a>(
-    setpoints: impl Iterator<Item = &'a FinalReport>,
-) -> Option<twip_components::setpoint::SetpointFigures> {
-    setpoints
-        .filter_map(|r| r.figures_as::<twip_components::setpoint::SetpointFigures>())
-        .reduce(|a, b| twip_components::setpoint::SetpointFigures {
-            commands: a.commands + b.commands,
-            max_abs_forward_m_s: a.max_abs_forward_m_s.max(b.max_abs_forward_m_s),
-            received_from_outside: a.received_from_outside + b.received_from_outside,
-            link_losses: a.link_losses + b.link_losses,
-            yaw_ignored: a.yaw_ignored + b.yaw_ignored,
-        })
-}
-
-/// Every controller instance's driving figures as one: dead-man stops and stale cycles
-/// summed, the first stop the earliest, the fastest reference the fastest (none when no
-/// controller drove).
-fn drive_figures<'a>(
-    controllers: impl Iterator<Item = &'a FinalReport>,
-) -> Option<twip_components::controller::DriveFigures> {
-    controllers
-        .filter_map(|r| {
-            r.figures_as::<twip_components::controller::ControllerFigures>()
-                .and_then(|f| f.drive)
-        })
-        .reduce(|a, b| twip_components::controller::DriveFigures {
-            deadman_stops: a.deadman_stops + b.deadman_stops,
-            first_deadman_stop_s: match (a.first_deadman_stop_s, b.first_deadman_stop_s) {
-                (Some(x), Some(y)) => Some(x.min(y)),
-                (x, y) => x.or(y),
-            },
-            stale_cycles: a.stale_cycles + b.stale_cycles,
-            max_reference_speed_m_s: a.max_reference_speed_m_s.max(b.max_reference_speed_m_s),
-            refused_commands: a.refused_commands + b.refused_commands,
-        })
 }

@@ -90,15 +90,10 @@ fn key_of(code: KeyCode, modifiers: KeyModifiers) -> TeleopKey {
 
 /// The status line, redrawn in place.
 fn draw(state: &TeleopState, sent: u64, message: &str) {
-    let turning = if state.yaw_rate_rad_s != 0.0 {
-        "  (this version drives straight: the robot sets yaw to 0)"
-    } else {
-        ""
-    };
     let mut out = std::io::stdout();
     let _ = write!(
         out,
-        "\r\x1b[2Kforward {:+.3} m/s  yaw rate {:+.2} rad/s  sent {sent}{turning}{}{message}",
+        "\r\x1b[2Kforward {:+.3} m/s  yaw rate {:+.2} rad/s  sent {sent}{}{message}",
         state.forward_m_s,
         state.yaw_rate_rad_s,
         if message.is_empty() { "" } else { "  " }

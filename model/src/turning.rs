@@ -113,6 +113,9 @@ pub struct TurningModel {
     pub q: f64,
     /// The yaw inertia upright, kg·m² (Iψ(0)).
     pub yaw_inertia_upright: f64,
+    /// Each motor (left, right) as built against the parameter file: its torque and
+    /// back-EMF constants scaled (1: as the file says; 0.9: a tenth weaker).
+    pub motor_scale: [f64; 2],
 }
 
 impl TurningModel {
@@ -140,6 +143,7 @@ impl TurningModel {
             k,
             q,
             yaw_inertia_upright,
+            motor_scale: [1.0; 2],
         })
     }
 
@@ -153,9 +157,10 @@ impl TurningModel {
         match &self.planar.motor {
             Some(m) => {
                 let [l, r] = self.wheel_rates(x);
+                let [sl, sr] = self.motor_scale;
                 [
-                    motor_torque(m, u.voltage_v[0], l - x[3]),
-                    motor_torque(m, u.voltage_v[1], r - x[3]),
+                    motor_torque(m, sl, u.voltage_v[0], l - x[3]),
+                    motor_torque(m, sr, u.voltage_v[1], r - x[3]),
                 ]
             }
             None => u.wheel_torque_nm,
@@ -239,10 +244,13 @@ impl TurningModel {
 
 /// One motor's torque on its wheel at `voltage_v` (clamped at the supply) and the wheel's
 /// rate against the body `rel_rate`, as the planar model's [`VoltageDrive::torque`] has it
-/// per motor.
-fn motor_torque(m: &VoltageDrive, voltage_v: f64, rel_rate: f64) -> f64 {
+/// per motor, its constants scaled by `scale` (exactly the planar model's at 1).
+fn motor_torque(m: &VoltageDrive, scale: f64, voltage_v: f64, rel_rate: f64) -> f64 {
     let v = voltage_v.clamp(-m.supply_v, m.supply_v);
-    m.kt / m.resistance * (v - m.ke * rel_rate)
+    if scale == 1.0 {
+        return m.kt / m.resistance * (v - m.ke * rel_rate);
+    }
+    scale * m.kt / m.resistance * (v - scale * m.ke * rel_rate)
 }
 
 #[cfg(test)]

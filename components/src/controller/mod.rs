@@ -22,6 +22,7 @@ mod stage;
 mod state_feedback;
 mod tf_law;
 mod tracking;
+mod yaw;
 
 pub use excitation::Excitation;
 pub use mock::ScriptedTorque;
@@ -30,6 +31,7 @@ pub use stage::{ControllerStage, build_law, drive_law};
 pub use state_feedback::{FeedbackDesign, StateFeedbackLaw, design_model};
 pub use tf_law::{TransferFunctionLaw, lead_lag_tf, pid_tf};
 pub use tracking::{DriveError, Feedforward, RateShaper, Reference, TrackingLaw};
+pub use yaw::{YawTracking, yield_to_balance};
 
 use crate::plan::{ControllerConfig, LawKind};
 
@@ -66,6 +68,65 @@ pub struct DriveFigures {
     /// ±`MAX_COMMAND_SPEED_M_S` / ±`MAX_COMMAND_YAW_RATE_RAD_S`): each stops the robot.
     #[serde(default)]
     pub refused_commands: u64,
+    /// Tracking: cycles driven armed on a usable estimate, and the sums of the squared
+    /// errors against the shaped reference over them (the estimate's speed, m/s; its yaw
+    /// rate, rad/s), so runs of several controllers (a swap) add up.
+    #[serde(default)]
+    pub tracked_cycles: u64,
+    #[serde(default)]
+    pub speed_error_sq_sum: f64,
+    #[serde(default)]
+    pub yaw_rate_error_sq_sum: f64,
+    /// The largest heading error against the reference, rad.
+    #[serde(default)]
+    pub max_heading_error_rad: f64,
+    /// The fastest the shaped yaw rate went, rad/s.
+    #[serde(default)]
+    pub max_reference_yaw_rate_rad_s: f64,
+    /// From the first dead-man stop until the robot stood still (estimated speed under
+    /// 5 mm/s and yaw rate under 0.02 rad/s), s.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub standstill_after_deadman_s: Option<f64>,
+}
+
+impl DriveFigures {
+    /// RMS speed error against the shaped reference, m/s.
+    pub fn rms_speed_error_m_s(&self) -> Option<f64> {
+        (self.tracked_cycles > 0)
+            .then(|| (self.speed_error_sq_sum / self.tracked_cycles as f64).sqrt())
+    }
+
+    /// RMS yaw-rate error against the shaped reference, rad/s.
+    pub fn rms_yaw_rate_error_rad_s(&self) -> Option<f64> {
+        (self.tracked_cycles > 0)
+            .then(|| (self.yaw_rate_error_sq_sum / self.tracked_cycles as f64).sqrt())
+    }
+
+    /// Two controllers' figures as one run's (a swap: each drove part of it).
+    pub fn merge(a: DriveFigures, b: DriveFigures) -> DriveFigures {
+        let first = |x: Option<f64>, y: Option<f64>| match (x, y) {
+            (Some(x), Some(y)) => Some(x.min(y)),
+            (x, y) => x.or(y),
+        };
+        DriveFigures {
+            deadman_stops: a.deadman_stops + b.deadman_stops,
+            first_deadman_stop_s: first(a.first_deadman_stop_s, b.first_deadman_stop_s),
+            stale_cycles: a.stale_cycles + b.stale_cycles,
+            max_reference_speed_m_s: a.max_reference_speed_m_s.max(b.max_reference_speed_m_s),
+            refused_commands: a.refused_commands + b.refused_commands,
+            tracked_cycles: a.tracked_cycles + b.tracked_cycles,
+            speed_error_sq_sum: a.speed_error_sq_sum + b.speed_error_sq_sum,
+            yaw_rate_error_sq_sum: a.yaw_rate_error_sq_sum + b.yaw_rate_error_sq_sum,
+            max_heading_error_rad: a.max_heading_error_rad.max(b.max_heading_error_rad),
+            max_reference_yaw_rate_rad_s: a
+                .max_reference_yaw_rate_rad_s
+                .max(b.max_reference_yaw_rate_rad_s),
+            standstill_after_deadman_s: first(
+                a.standstill_after_deadman_s,
+                b.standstill_after_deadman_s,
+            ),
+        }
+    }
 }
 
 pub trait ControlLaw {

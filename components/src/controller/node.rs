@@ -112,6 +112,9 @@ where
     if let Some(t) = stage.tracking() {
         tracing::info!("controller: {}", t.describe());
     }
+    if let Some(y) = stage.yaw_tracking() {
+        tracing::info!("controller: {}", y.describe());
+    }
     let setpoints = if ctx.plan.has_role(Role::Setpoint) {
         Some(ctx.latest(topics::SETPOINT)?)
     } else {

@@ -35,6 +35,11 @@ impl SafetyEnvelope {
         self.armed
     }
 
+    /// The torque limit of the wheel pair, N·m.
+    pub fn torque_limit_nm(&self) -> f64 {
+        self.limit
+    }
+
     /// Gates one command. `law` is only evaluated when the envelope is armed and the state is
     /// usable; returns (outcome, re-armed this cycle).
     pub fn apply(

@@ -1,5 +1,6 @@
 use super::{
-    ControlLaw, DriveFigures, Excitation, SafetyEnvelope, ScriptedTorque, TrackingLaw, real_law,
+    ControlLaw, DriveFigures, Excitation, SafetyEnvelope, ScriptedTorque, TrackingLaw, YawTracking,
+    real_law, yield_to_balance,
 };
 use crate::plan::{ControllerConfig, Implementation, Plan};
 use crate::{Error, Result};
@@ -29,8 +30,12 @@ pub struct ControllerStage<L: ControlLaw = Box<dyn ControlLaw>> {
     last_command: Option<(u64, f64, bool)>,
     /// Driving (a launch with a set-point): the law tracking the shaped speed.
     tracking: Option<TrackingLaw>,
-    /// The speed the commands drive toward: the set-point's while it is valid, else 0.
+    /// Turning (a launch with a set-point): the heading loop.
+    yaw: Option<YawTracking>,
+    /// The speed and yaw rate the commands drive toward: the set-point's while it is valid,
+    /// else 0.
     speed_m_s: f64,
+    yaw_rate_rad_s: f64,
     setpoint_valid: bool,
     /// Whether the last cycle's fresh command was refused: a run of refused commands (a
     /// relay republishes the same bad command every cycle) counts once.
@@ -44,6 +49,10 @@ pub struct ControllerStage<L: ControlLaw = Box<dyn ControlLaw>> {
 pub const MAX_COMMAND_SPEED_M_S: f64 = 10.0;
 pub const MAX_COMMAND_YAW_RATE_RAD_S: f64 = 20.0;
 
+/// Standing still, for the time from a dead-man stop: under these (the estimate's).
+pub const STANDSTILL_SPEED_M_S: f64 = 0.005;
+pub const STANDSTILL_YAW_RATE_RAD_S: f64 = 0.02;
+
 impl ControllerStage {
     /// The controller a plan asks for: the real law, or the scripted mock.
     pub fn from_plan(plan: &Plan) -> Result<Self> {
@@ -54,8 +63,22 @@ impl ControllerStage {
             .as_ref()
             .map(|x| Excitation::new(x, plan.launch.run.seed));
         let tracking = drive_law(plan, law.as_ref())?;
-        Ok(ControllerStage::new(law, cfg, excitation, plan.period_s()).driving(tracking))
+        let yaw = turn_law(plan)?;
+        Ok(ControllerStage::new(law, cfg, excitation, plan.period_s())
+            .driving(tracking)
+            .turning(yaw))
     }
+}
+
+/// The heading loop, when the launch has a set-point (every law that drives turns).
+pub fn turn_law(plan: &Plan) -> Result<Option<YawTracking>> {
+    if !plan.has_role(Role::Setpoint) {
+        return Ok(None);
+    }
+    let cfg = &plan.launch.controller;
+    YawTracking::new(&plan.params, &cfg.drive, cfg.torque_limit_nm)
+        .map(Some)
+        .map_err(|e| Error::Config(format!("{}: [controller]: {e}", plan.launch_file)))
 }
 
 /// The law that drives, when the launch has a set-point: the state feedback's gains
@@ -110,7 +133,9 @@ impl<L: ControlLaw> ControllerStage<L> {
             last_input_source: None,
             last_command: None,
             tracking: None,
+            yaw: None,
             speed_m_s: 0.0,
+            yaw_rate_rad_s: 0.0,
             setpoint_valid: false,
             refusing: false,
             drive: DriveFigures::default(),
@@ -121,6 +146,16 @@ impl<L: ControlLaw> ControllerStage<L> {
     pub fn driving(mut self, tracking: Option<TrackingLaw>) -> Self {
         self.tracking = tracking;
         self
+    }
+
+    /// The same controller turning with `yaw` (none: a torque difference of 0).
+    pub fn turning(mut self, yaw: Option<YawTracking>) -> Self {
+        self.yaw = yaw;
+        self
+    }
+
+    pub fn yaw_tracking(&self) -> Option<&YawTracking> {
+        self.yaw.as_ref()
     }
 
     pub fn tracking(&self) -> Option<&TrackingLaw> {
@@ -158,6 +193,7 @@ impl<L: ControlLaw> ControllerStage<L> {
         });
         self.refusing = fresh.is_some() && valid.is_none();
         self.speed_m_s = valid.map(|(c, _)| c.forward_m_s).unwrap_or(0.0);
+        self.yaw_rate_rad_s = valid.map(|(c, _)| c.yaw_rate_rad_s).unwrap_or(0.0);
         if self.setpoint_valid && valid.is_none() {
             self.drive.deadman_stops += 1;
             if self.drive.first_deadman_stop_s.is_none() {
@@ -230,11 +266,25 @@ impl<L: ControlLaw> ControllerStage<L> {
             if let Some(tr) = &mut self.tracking {
                 tr.reset();
             }
+            if let Some(y) = &mut self.yaw {
+                y.reset();
+            }
             self.offset = 0.0;
         }
+        // The turn, only on a command the motors act on; it yields to balancing.
+        out.yaw_torque_nm = match &mut self.yaw {
+            Some(y) if o.armed && !o.fault => {
+                let d = y.torque(self.yaw_rate_rad_s, dt, est.yaw_rad, est.yaw_rate_rad_s);
+                yield_to_balance(d, o.torque_nm, self.envelope.torque_limit_nm())
+            }
+            _ => 0.0,
+        };
         if let Some(tr) = &self.tracking {
             let v = tr.shaper().rate.abs();
             self.drive.max_reference_speed_m_s = self.drive.max_reference_speed_m_s.max(v);
+            if o.armed && !o.fault {
+                self.track(est, cycle);
+            }
         }
         if o.fault {
             self.faults += 1;
@@ -247,6 +297,38 @@ impl<L: ControlLaw> ControllerStage<L> {
         out.saturated = o.saturated as u32;
         self.max_abs_torque = self.max_abs_torque.max(o.torque_nm.abs());
         self.last_torque = o.torque_nm;
+    }
+
+    /// The tracking figures of one armed cycle on a usable estimate.
+    fn track(&mut self, est: &StateEstimate, cycle: u64) {
+        let (Some(tr), d) = (&self.tracking, &mut self.drive) else {
+            return;
+        };
+        let r = tr.wheel_radius_m();
+        let speed = est.x[1] * r;
+        let e = (tr.reference().state[1] - est.x[1]) * r;
+        d.tracked_cycles += 1;
+        d.speed_error_sq_sum += e * e;
+        let mut yaw_rate = 0.0;
+        if let Some(y) = &self.yaw
+            && est.yaw_rad.is_finite()
+            && est.yaw_rate_rad_s.is_finite()
+        {
+            let [psi, rate] = y.reference;
+            let e = rate - est.yaw_rate_rad_s;
+            d.yaw_rate_error_sq_sum += e * e;
+            d.max_heading_error_rad = d.max_heading_error_rad.max((psi - est.yaw_rad).abs());
+            d.max_reference_yaw_rate_rad_s = d.max_reference_yaw_rate_rad_s.max(rate.abs());
+            yaw_rate = est.yaw_rate_rad_s;
+        }
+        if let Some(stop) = d.first_deadman_stop_s
+            && d.standstill_after_deadman_s.is_none()
+            && speed.abs() < STANDSTILL_SPEED_M_S
+            && yaw_rate.abs() < STANDSTILL_YAW_RATE_RAD_S
+            && tr.shaper().rate == 0.0
+        {
+            d.standstill_after_deadman_s = Some(cycle as f64 * self.period_s - stop);
+        }
     }
 
     /// Bumpless transfer: this controller replaces one whose last command was `previous`

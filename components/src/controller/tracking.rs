@@ -306,6 +306,11 @@ impl TrackingLaw {
         )
     }
 
+    /// r, m.
+    pub fn wheel_radius_m(&self) -> f64 {
+        self.wheel_radius_m
+    }
+
     /// The reference of the last period.
     pub fn reference(&self) -> &Reference {
         &self.reference

@@ -16,6 +16,7 @@ pub mod butterworth;
 pub mod compare;
 mod complementary;
 pub mod faults;
+mod heading;
 mod kalman;
 pub mod measured;
 mod mock;
@@ -28,6 +29,7 @@ use crate::plan::{
 };
 pub use complementary::ComplementaryFilter;
 pub use faults::{FaultLimits, SensorFaultDetector};
+pub use heading::HeadingTracker;
 pub use kalman::{FullStateKalmanFilter, FullStateNoise};
 pub use measured::{MeasuredEstimator, Measurement, ThesisSignalPath, WheelOdometry};
 pub use mock::TruthPassthrough;

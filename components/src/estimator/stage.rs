@@ -25,6 +25,7 @@ pub struct EstimatorStage {
     went_safe: Option<(u64, u32)>,
     /// Σ NIS, Σ measurements used, cycles with a NIS, cycles within the 95 % bound.
     nis: (f64, f64, u64, u64),
+    heading: HeadingTracker,
 }
 
 impl EstimatorStage {
@@ -73,6 +74,7 @@ impl EstimatorStage {
             faulty_per_channel: [0; 5],
             went_safe: None,
             nis: (0.0, 0.0, 0, 0),
+            heading: HeadingTracker::new(&plan.params, dt),
         }
     }
 
@@ -184,6 +186,23 @@ impl EstimatorStage {
             out.header.flags |= FLAG_SAFE_STOP;
         }
         self.last_tilt = out.x[2];
+        let encoder = |i: usize, bit: u32| {
+            if faulty & bit == 0 {
+                twip_model::sensors::angle_from_counts(&self.sensors, reading.encoder_counts[i])
+            } else {
+                f64::NAN
+            }
+        };
+        let (left, right) = (
+            encoder(0, twip_interfaces::SENSOR_ENCODER_LEFT),
+            encoder(1, twip_interfaces::SENSOR_ENCODER_RIGHT),
+        );
+        let (yaw, rate) = self.heading.update(left, right);
+        // The truth's heading for a perfect estimator, as its state is the truth's.
+        (out.yaw_rad, out.yaw_rate_rad_s) = match truth {
+            Some(t) if self.estimator.needs_truth() => (t.yaw_rad, t.yaw_rate_rad_s),
+            _ => (yaw, rate),
+        };
     }
 
     /// Continue from the replaced estimator's estimate, if it is of the cycle just before
@@ -199,6 +218,8 @@ impl EstimatorStage {
         if previous.header.cycle + 1 == cycle && usable {
             self.estimator.take_over(previous);
             self.last_good = previous.x;
+            self.heading
+                .take_over(previous.yaw_rad, previous.yaw_rate_rad_s);
         }
     }
 }

@@ -147,8 +147,8 @@ impl<D: MotorDriver> MotorStage<D> {
         out.header.flags |= FLAG_FAULT;
     }
 
-    /// One command: the voltages, or 0 V (flagged) for a non-finite torque, a faulty command
-    /// or a disarmed controller (fallen robot).
+    /// One command: the voltages, or 0 V (flagged) for a non-finite torque or turn, a faulty
+    /// command or a disarmed controller (fallen robot).
     pub fn command(&mut self, cmd: &TorqueCommand, out: &mut MotorVoltage) {
         self.watchdog.feed();
         let h = &cmd.header;
@@ -166,19 +166,30 @@ impl<D: MotorDriver> MotorStage<D> {
         }
         self.last = Some((h.source, h.cycle, cmd.torque_nm));
         self.taken.observe(cmd);
-        let (v, clamped, bad) = self.convert.convert(cmd.torque_nm);
+        // Each wheel (τ ∓ Δτ)/2: the pair's conversion of τ ∓ Δτ (Δτ = 0: both τ's).
+        let turn = cmd.yaw_torque_nm;
+        let (l, r) = if turn == 0.0 {
+            let v = self.convert.convert(cmd.torque_nm);
+            (v, v)
+        } else {
+            (
+                self.convert.convert(cmd.torque_nm - turn),
+                self.convert.convert(cmd.torque_nm + turn),
+            )
+        };
+        let bad = l.2 || r.2;
         if bad || h.flags & FLAG_FAULT != 0 || cmd.armed == 0 {
             if bad {
                 self.faults += 1;
             }
             out.header.flags |= FLAG_FAULT;
             self.zero(out);
-        } else if let Err(e) = self.driver.apply([v, v]) {
+        } else if let Err(e) = self.driver.apply([l.0, r.0]) {
             self.driver_error(&e, out);
             self.zero(out);
         } else {
-            out.voltage_v = [v, v];
-            out.clamped = clamped as u32;
+            out.voltage_v = [l.0, r.0];
+            out.clamped = (l.1 || r.1) as u32;
         }
     }
 

@@ -382,6 +382,17 @@ pub struct DriveLimits {
     /// The share of the torque limit kept for balancing at top speed (when the top speed
     /// is derived).
     pub balance_torque_share: f64,
+    /// Top yaw rate, rad/s; none: the rate at which the motors' back-EMF takes
+    /// `yaw_torque_share` of the torque limit as turning torque.
+    pub max_yaw_rate_rad_s: Option<f64>,
+    /// The share of the torque limit a steady turn at the derived top yaw rate takes.
+    pub yaw_torque_share: f64,
+    /// Yaw acceleration and jerk limits, rad/s², rad/s³.
+    pub max_yaw_accel_rad_s2: f64,
+    pub max_yaw_jerk_rad_s3: f64,
+    /// The heading loop's bandwidth, rad/s (critically damped, on the yaw model with its
+    /// motors).
+    pub yaw_bandwidth_rad_s: f64,
 }
 
 impl Default for DriveLimits {
@@ -394,6 +405,14 @@ impl Default for DriveLimits {
             max_lean_rad: 0.05,
             max_lean_rate_rad_s: 0.2,
             balance_torque_share: 0.5,
+            max_yaw_rate_rad_s: None,
+            // Forward at top speed takes half, a turn at top yaw rate a quarter: a quarter is
+            // left for balancing, and balancing comes first (a turn yields its torque).
+            yaw_torque_share: 0.25,
+            max_yaw_accel_rad_s2: 1.0,
+            max_yaw_jerk_rad_s3: 5.0,
+            // A fifth of the tracker's 40 rad/s, and a few times the yaw's own 1/0.35 s.
+            yaw_bandwidth_rad_s: 8.0,
         }
     }
 }

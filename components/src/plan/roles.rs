@@ -474,6 +474,10 @@ pub struct PlantConfig {
     /// |θ2| below which the robot counts as settled after a push, rad.
     pub settle_band_rad: f64,
     pub disturbance: Vec<Disturbance>,
+    /// A robot that turns (a launch with `[setpoint]`): each motor (left, right) as built,
+    /// its torque and back-EMF constants against the parameter file's (0.9: a tenth weaker).
+    /// The heading loop is what keeps such a robot straight.
+    pub motor_scale: [f64; 2],
 }
 
 impl Default for PlantConfig {
@@ -491,6 +495,7 @@ impl Default for PlantConfig {
             emulate_devices: false,
             settle_band_rad: 0.01,
             disturbance: vec![],
+            motor_scale: [1.0, 1.0],
         }
     }
 }
@@ -587,16 +592,6 @@ impl SetpointConfig {
                     format!(
                         "times must be at or after 0 s and increasing, got {} after {last}",
                         row[0]
-                    ),
-                ));
-            }
-            if row[2] != 0.0 {
-                out.push(Problem::at(
-                    at(),
-                    format!(
-                        "a yaw rate of {} rad/s: turning needs the turning plant and a \
-                         controller per wheel, not built yet; the robot drives straight only",
-                        row[2]
                     ),
                 ));
             }

@@ -581,6 +581,27 @@ impl LaunchFile {
     /// The plant simulator: initial state, substeps, pushes.
     fn check_plant(&self, bad: &mut Vec<Problem>) {
         let p = &self.plant;
+        if p.motor_scale.iter().any(|s| !(s.is_finite() && *s > 0.0)) {
+            bad.push(Problem::at(
+                vec!["plant", "motor_scale"],
+                format!(
+                    "each motor's scale must be a number > 0, got {:?}",
+                    p.motor_scale
+                ),
+            ));
+        } else if p.motor_scale != [1.0, 1.0] && !self.setpoint.asked() {
+            bad.push(Problem::at(
+                vec!["plant", "motor_scale"],
+                "unequal motors are the turning plant's, which runs with a [setpoint]".into(),
+            ));
+        }
+        if p.wheels_up && self.setpoint.asked() {
+            bad.push(Problem::at(
+                vec!["plant", "wheels_up"],
+                "a robot on a stand goes nowhere: leave out [setpoint] (or wheels_up) to drive"
+                    .into(),
+            ));
+        }
         if p.initial_state.iter().any(|v| !v.is_finite()) {
             bad.push(Problem::at(
                 vec!["plant", "initial_state"],

@@ -10,6 +10,7 @@ use twip_interfaces::PlantState;
 use twip_model::dynamics::{Inputs, PlantModel, State};
 use twip_model::effects::{ActuatorChain, Effects, TruePlant};
 use twip_model::params::Params;
+use twip_model::turning::{Inputs3, State3, TurningModel};
 
 /// The plant simulator's own figures in its final report.
 #[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -47,7 +48,33 @@ pub struct PlantReport {
     /// Where the robot is at the end: the wheels' rolling distance from the start, m.
     #[serde(default)]
     pub final_position_m: f64,
+    /// A plant that turns: where it went over the ground.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub turning: Option<TurningReport>,
 }
+
+/// Where a turning plant went: top view, x along the starting heading, y to its left.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct TurningReport {
+    pub start_position_m: [f64; 2],
+    pub final_position_m: [f64; 2],
+    pub final_heading_rad: f64,
+    /// The axle's midpoint every [`PATH_EVERY_S`] (at most [`MAX_PATH_POINTS`]), m.
+    pub path_m: Vec<[f64; 2]>,
+}
+
+impl TurningReport {
+    /// How far from its start the robot ended, m.
+    pub fn distance_from_start_m(&self) -> f64 {
+        let [a, b] = self.start_position_m;
+        let [x, y] = self.final_position_m;
+        (x - a).hypot(y - b)
+    }
+}
+
+/// The path's sampling, s, and its length: 0.05 s, so 10 minutes of driving.
+pub const PATH_EVERY_S: f64 = 0.05;
+pub const MAX_PATH_POINTS: usize = 12_000;
 
 /// How many late cycles a plant report lists.
 pub const MAX_LATE_CYCLES: usize = 4096;
@@ -77,6 +104,24 @@ pub struct PlantSimulator {
     truth: Option<Truth>,
     /// r, m: the wheel angle as a distance.
     wheel_radius_m: f64,
+    /// The heading and the path over the ground, when the robot turns (a launch that drives).
+    turning: Option<Turning>,
+    /// `[plant] motor_scale`, for the turning model.
+    motor_scale: [f64; 2],
+}
+
+/// What a plant that turns adds: its model, the heading and the path over the ground.
+#[derive(Debug, Clone)]
+struct Turning {
+    model: TurningModel,
+    /// [ψ, ψ'].
+    yaw: [f64; 2],
+    /// The axle's midpoint over the ground, m.
+    position: [f64; 2],
+    start: [f64; 2],
+    /// Sampled every `path_every` steps, its capacity reserved (no allocation in a cycle).
+    path: Vec<[f64; 2]>,
+    path_every: u64,
 }
 
 /// The plant with effects: its own model, actuator chain and rotor state (backlash).
@@ -184,6 +229,8 @@ impl PlantSimulator {
             },
             truth: None,
             wheel_radius_m: params.body.wheel_radius_m,
+            turning: None,
+            motor_scale: cfg.motor_scale,
         };
         if !effects.is_empty() {
             let plant = TruePlant::new(sim.model.clone(), effects);
@@ -199,6 +246,58 @@ impl PlantSimulator {
         }
         sim.observe();
         sim
+    }
+
+    /// The plant of a plan: the robot with the plan's effects, marked fallen past the
+    /// controller's cut-off, and turning when the plan drives (a set-point). A turning plant
+    /// with effects is refused: the effects' model (friction, backlash per rotor) is planar.
+    pub fn for_plan(plan: &crate::plan::Plan) -> crate::Result<Self> {
+        let sim = PlantSimulator::with_effects(
+            &plan.params,
+            &plan.launch.plant,
+            plan.period_s(),
+            &plan.effects,
+        )
+        .with_fall_tilt(plan.launch.controller.fall_cutoff_rad);
+        if !plan.has_role(twip_interfaces::Role::Setpoint) {
+            return Ok(sim);
+        }
+        if !plan.effects.is_empty() {
+            return Err(crate::Error::Config(format!(
+                "{}: [setpoint] drives a robot that turns, and the effects' model is planar \
+                 (friction and backlash per rotor of one wheel axis): simulate effects without \
+                 [setpoint]",
+                plan.launch_file
+            )));
+        }
+        sim.turning(&plan.params)
+            .map_err(|e| crate::Error::Config(format!("{}: {e}", plan.launch_file)))
+    }
+
+    /// The same robot able to turn: its heading and its path over the ground are simulated
+    /// (the parameter file's `[turning]` geometry, or the thesis's as assumed), starting at
+    /// heading 0 at the origin. With equal voltages its planar state is the planar plant's
+    /// to the bit.
+    pub fn turning(mut self, params: &Params) -> Result<Self, String> {
+        if self.truth.is_some() {
+            return Err("a plant with effects does not turn (their model is planar)".into());
+        }
+        let mut model = TurningModel::new(params, &params.turning_geometry(), self.model.clone())?;
+        model.motor_scale = self.motor_scale;
+        let start = [self.x[0] * self.wheel_radius_m, 0.0];
+        self.turning = Some(Turning {
+            model,
+            yaw: [0.0; 2],
+            position: start,
+            start,
+            path: Vec::with_capacity(MAX_PATH_POINTS),
+            path_every: ((PATH_EVERY_S / self.dt).round() as u64).max(1),
+        });
+        // The path's first point.
+        if let Some(t) = self.turning.as_mut() {
+            t.path.push(t.position);
+        }
+        Ok(self)
     }
 
     /// Marks the robot fallen once |θ2| goes beyond `rad` (the controller's fall cut-off;
@@ -247,9 +346,27 @@ impl PlantSimulator {
                 wheel_torque_nm: 0.0,
                 disturbance_nm: self.disturbance_at(t0 + i as f64 * h),
             };
-            match self.truth.as_mut() {
-                None => self.x = self.model.rk4_step(&self.x, &u, h),
-                Some(t) => {
+            match (self.truth.as_mut(), self.turning.as_mut()) {
+                (None, Some(tu)) => {
+                    let x = self.x;
+                    let x6 = State3::new(x[0], x[1], x[2], x[3], tu.yaw[0], tu.yaw[1]);
+                    let u3 = Inputs3 {
+                        voltage_v: u.voltage_v,
+                        wheel_torque_nm: [0.0; 2],
+                        disturbance_nm: u.disturbance_nm,
+                    };
+                    let n = tu.model.rk4_step(&x6, &u3, h);
+                    // The rolling along the mean heading of the substep (second order, as
+                    // the heading changes little in one).
+                    let (s, c) = (0.5 * (x6[4] + n[4])).sin_cos();
+                    let ds = (n[0] - x6[0]) * self.wheel_radius_m;
+                    tu.position[0] += ds * c;
+                    tu.position[1] += ds * s;
+                    self.x = State::new(n[0], n[1], n[2], n[3]);
+                    tu.yaw = [n[4], n[5]];
+                }
+                (None, None) => self.x = self.model.rk4_step(&self.x, &u, h),
+                (Some(t), _) => {
                     let x = self.x;
                     let x6 = [x[0], x[1], x[2], x[3], t.rotor[0], t.rotor[1]];
                     let n = t.plant.rk4_step(&x6, &u, h);
@@ -268,6 +385,18 @@ impl PlantSimulator {
 
     /// (θ1'', θ2'') and the torque on the wheels in the current state.
     fn accelerations_and_torque(&self) -> (f64, f64, f64) {
+        if let (None, Some(tu)) = (&self.truth, &self.turning) {
+            let x = self.x;
+            let x6 = State3::new(x[0], x[1], x[2], x[3], tu.yaw[0], tu.yaw[1]);
+            let u3 = Inputs3 {
+                voltage_v: self.last_inputs.voltage_v,
+                wheel_torque_nm: [0.0; 2],
+                disturbance_nm: self.last_inputs.disturbance_nm,
+            };
+            let (q1, q2, _) = tu.model.accelerations(&x6, &u3);
+            let [l, r] = tu.model.wheel_torques(&x6, &u3);
+            return (q1, q2, l + r);
+        }
         match &self.truth {
             None => {
                 let (q1, q2) = self.model.accelerations(&self.x, &self.last_inputs);
@@ -294,6 +423,16 @@ impl PlantSimulator {
         s.sum_sq_tilt += tilt * tilt;
         s.samples += 1;
         s.max_abs_torque = s.max_abs_torque.max(tau.abs());
+        if let Some(t) = self.turning.as_mut()
+            && self.step.is_multiple_of(t.path_every)
+            && self.step > 0
+            && t.path.len() < t.path.capacity()
+        {
+            t.path.push(t.position);
+        }
+        // Over the planar state only, turning or not: a turn changes it (the heading's rate
+        // enters the forward and tilt equations), and a drive without one keeps the digest
+        // it had on the planar plant.
         for v in self.x.iter() {
             for b in v.to_bits().to_le_bytes() {
                 s.digest = (s.digest ^ b as u64).wrapping_mul(FNV_PRIME);
@@ -326,6 +465,19 @@ impl PlantSimulator {
         out.applied_voltage_v = self.last_inputs.voltage_v;
         out.motor_torque_nm = tau;
         out.disturbance_torque_nm = self.last_inputs.disturbance_nm;
+        let (yaw, position) = self.heading_and_position();
+        out.yaw_rad = yaw[0];
+        out.yaw_rate_rad_s = yaw[1];
+        out.position_m = position;
+    }
+
+    /// [ψ, ψ'] and where the axle's midpoint is over the ground, m (a planar plant: heading 0,
+    /// straight along x).
+    pub fn heading_and_position(&self) -> ([f64; 2], [f64; 2]) {
+        match &self.turning {
+            Some(t) => (t.yaw, t.position),
+            None => ([0.0; 2], [self.x[0] * self.wheel_radius_m, 0.0]),
+        }
     }
 
     pub fn report(&self) -> PlantReport {
@@ -374,6 +526,12 @@ impl PlantSimulator {
             fell_at_s: s.fell_at,
             trajectory_digest: format!("{:016x}", s.digest),
             final_position_m: self.x[0] * self.wheel_radius_m,
+            turning: self.turning.as_ref().map(|t| TurningReport {
+                start_position_m: t.start,
+                final_position_m: t.position,
+                final_heading_rad: t.yaw[0],
+                path_m: t.path.clone(),
+            }),
         }
     }
 }

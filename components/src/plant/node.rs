@@ -112,6 +112,7 @@ impl<S: Service> Loop<S> {
         st.tilt_rad = s.theta2_rad;
         st.torque_nm = s.motor_torque_nm;
         st.speed_m_s = self.sim.ground_speed_m_s();
+        st.yaw_rate_rad_s = self.sim.heading_and_position().0[1];
         st.active = 1;
         ctx.publish_status(&mut st);
     }
@@ -310,13 +311,7 @@ where
         rx: volt_in,
     } = ctx.subscriber(topics::MOTOR_VOLTAGE)?;
     let mut lp = Loop {
-        sim: PlantSimulator::with_effects(
-            &plan.params,
-            &plan.launch.plant,
-            plan.period_s(),
-            &plan.effects,
-        )
-        .with_fall_tilt(plan.launch.controller.fall_cutoff_rad),
+        sim: PlantSimulator::for_plan(&plan)?,
         state_out: ctx.publisher(topics::PLANT_STATE)?,
         volt_in,
         voltage: [0.0, 0.0],

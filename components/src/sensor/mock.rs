@@ -21,6 +21,8 @@ pub struct SimulatedImuEncoder {
     gyro_bias_walk: f64,
     period_s: f64,
     faults: Vec<ActiveFault>,
+    /// k = track / (2·radius): a wheel's angle per radian of heading.
+    wheel_per_heading: f64,
 }
 
 /// An injected fault and, for a frozen channel, the value it holds.
@@ -32,7 +34,10 @@ struct ActiveFault {
 
 impl SimulatedImuEncoder {
     pub fn new(params: Params, seed: u64, noise_scale: f64) -> Self {
+        let wheel_per_heading =
+            params.turning_geometry().wheel_track_m / (2.0 * params.body.wheel_radius_m);
         SimulatedImuEncoder {
+            wheel_per_heading,
             params,
             rng: Rng::new(seed ^ 0x5E45_0000),
             drift: Rng::new(seed ^ 0xD41F_7000),
@@ -136,8 +141,17 @@ impl SensorAcquisition for SimulatedImuEncoder {
         out.accel_y_v = sensors::quantize(s, rails(vy + k * s.accel_noise_v * self.rng.gaussian()));
         let g = sensors::gyro_volts(s, t.theta2_rate_rad_s + self.gyro_bias);
         out.gyro_v = sensors::quantize(s, rails(g + k * s.gyro_noise_v * self.rng.gaussian()));
-        let counts = sensors::encoder_counts(s, t.theta1_rad - t.theta2_rad);
-        out.encoder_counts = [counts, counts];
+        // Each wheel against the body: φ = θ1 ∓ k·ψ (k = track / 2r), so a turn shows as the
+        // encoders' difference (ψ = 0 on a planar plant: both read θ1 − θ2).
+        let turn = if t.yaw_rad == 0.0 {
+            0.0
+        } else {
+            self.wheel_per_heading * t.yaw_rad
+        };
+        out.encoder_counts = [
+            sensors::encoder_counts(s, t.theta1_rad - turn - t.theta2_rad),
+            sensors::encoder_counts(s, t.theta1_rad + turn - t.theta2_rad),
+        ];
         if self.gyro_bias_walk > 0.0 {
             self.gyro_bias += self.gyro_bias_walk * self.period_s.sqrt() * self.drift.gaussian();
         }

@@ -29,6 +29,36 @@ impl ScriptedPath {
         Some(row.map(|r| (r[1], r[2])).unwrap_or((0.0, 0.0)))
     }
 
+    /// The path the script plans, as given (unshaped), from heading 0 at `start` over
+    /// `duration_s`: a point every `every_s`, integrated exactly per step (an arc for a
+    /// command that turns), m. A silent script plans a stop.
+    pub fn planned(&self, start: [f64; 2], duration_s: f64, every_s: f64) -> Vec<[f64; 2]> {
+        const STEPS_PER_POINT: usize = 10;
+        let h = every_s / STEPS_PER_POINT as f64;
+        let n = (duration_s / every_s).round().max(0.0) as usize;
+        let (mut p, mut psi) = (start, 0.0f64);
+        let mut out = Vec::with_capacity(n + 1);
+        out.push(p);
+        for k in 0..n {
+            for i in 0..STEPS_PER_POINT {
+                let t = (k * STEPS_PER_POINT + i) as f64 * h;
+                let (v, w) = self.at(t).unwrap_or((0.0, 0.0));
+                let turn = w * h;
+                // The chord of the arc of this step: its length 2·(v/w)·sin(wh/2).
+                let chord = if turn.abs() > 1e-12 {
+                    2.0 * v / w * (0.5 * turn).sin()
+                } else {
+                    v * h
+                };
+                let mid = psi + 0.5 * turn;
+                p = [p[0] + chord * mid.cos(), p[1] + chord * mid.sin()];
+                psi += turn;
+            }
+            out.push(p);
+        }
+        out
+    }
+
     /// Fills a command for time t; false when silent.
     pub fn fill(&self, t: f64, out: &mut twip_interfaces::VelocityCommand) -> bool {
         let Some((forward, yaw)) = self.at(t) else {
@@ -44,6 +74,28 @@ impl ScriptedPath {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_planned_circle_closes_and_a_straight_line_is_its_length() {
+        use std::f64::consts::TAU;
+        let cfg = SetpointConfig {
+            script: vec![
+                [0.0, 0.1, 0.5],
+                [TAU / 0.5, 0.1, 0.0],
+                [TAU / 0.5 + 2.0, 0.0, 0.0],
+            ],
+            ..Default::default()
+        };
+        let p = ScriptedPath::new(&cfg).planned([0.0; 2], TAU / 0.5 + 3.0, 0.05);
+        // One circle of radius 0.2 m, leftward (its top at y = 0.4 m), then 0.2 m straight.
+        let top = p.iter().map(|q| q[1]).fold(0.0f64, f64::max);
+        assert!((top - 0.4).abs() < 1e-3, "{top}");
+        let end = p.last().unwrap();
+        assert!(
+            (end[0] - 0.2).abs() < 1e-3 && end[1].abs() < 1e-3,
+            "{end:?}"
+        );
+    }
     use crate::plan::{Implementation, RoleSection};
 
     fn cfg(script: Vec<[f64; 3]>) -> SetpointConfig {
@@ -69,7 +121,11 @@ mod tests {
 
     #[test]
     fn a_bad_script_names_its_row_and_field() {
-        let mut c = cfg(vec![[1.0, 0.05, 0.0], [0.5, 0.0, 0.0], [2.0, 0.0, 0.3]]);
+        let mut c = cfg(vec![
+            [1.0, 0.05, 0.0],
+            [0.5, 0.0, 0.0],
+            [2.0, 0.0, f64::NAN],
+        ]);
         c.valid_for_s = 0.0;
         let p = c.problems();
         let fields: Vec<String> = p.iter().map(|p| p.field()).collect();
@@ -81,7 +137,7 @@ mod tests {
                 "setpoint.script[2]"
             ]
         );
-        assert!(p[2].message.contains("turning"), "{}", p[2].message);
+        assert!(p[2].message.contains("finite"), "{}", p[2].message);
         c = SetpointConfig {
             implementation: Implementation::Real,
             ..Default::default()

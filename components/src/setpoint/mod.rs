@@ -32,7 +32,4 @@ pub struct SetpointFigures {
     /// its link).
     #[serde(default)]
     pub link_losses: u64,
-    /// The relay: commands whose yaw rate was set to 0 (this version does not turn).
-    #[serde(default)]
-    pub yaw_ignored: u64,
 }

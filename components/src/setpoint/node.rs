@@ -45,7 +45,6 @@ impl<S: Service> SetpointNode<S> {
                 let c = relay.counts;
                 self.figures.received_from_outside = c.received;
                 self.figures.link_losses = c.link_losses;
-                self.figures.yaw_ignored = c.yaw_ignored;
                 holds
             }
         };

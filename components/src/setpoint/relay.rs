@@ -12,8 +12,6 @@ pub struct RelayCounts {
     pub received: u64,
     /// Times the outside commands stopped holding (the sender quit, froze or lost its link).
     pub link_losses: u64,
-    /// Commands whose yaw rate was set to 0: this version does not turn.
-    pub yaw_ignored: u64,
 }
 
 /// Relays the newest outside command while it holds.
@@ -32,19 +30,7 @@ impl TeleopRelay {
     /// machine the two differ by the transport's microseconds.
     pub fn receive(&mut self, cmd: &VelocityCommand, now_ns: u64) {
         self.counts.received += 1;
-        let mut cmd = *cmd;
-        if cmd.yaw_rate_rad_s != 0.0 {
-            // Turning is not built yet: the controller drives straight. Said once in the log.
-            if self.counts.yaw_ignored == 0 {
-                tracing::warn!(
-                    "setpoint: a yaw rate of {} rad/s came from outside; this robot does not \
-                     turn yet, so yaw rates are set to 0 (forward speed is relayed)",
-                    cmd.yaw_rate_rad_s
-                );
-            }
-            self.counts.yaw_ignored += 1;
-            cmd.yaw_rate_rad_s = 0.0;
-        }
+        let cmd = *cmd;
         self.newest = Some((cmd, now_ns.saturating_add(cmd.valid_for_ns)));
     }
 
@@ -108,14 +94,13 @@ mod tests {
     }
 
     #[test]
-    fn the_newest_command_wins_and_a_yaw_rate_is_set_to_zero_and_counted() {
+    fn the_newest_command_wins_with_its_yaw_rate() {
         let mut r = TeleopRelay::default();
         let mut out = VelocityCommand::default();
         r.receive(&cmd(0.01, 0.0, 500), 0);
         r.receive(&cmd(0.03, 0.4, 500), 10 * MS);
         assert!(r.fill(20 * MS, &mut out));
-        assert_eq!((out.forward_m_s, out.yaw_rate_rad_s), (0.03, 0.0));
-        assert_eq!(r.counts.yaw_ignored, 1);
+        assert_eq!((out.forward_m_s, out.yaw_rate_rad_s), (0.03, 0.4));
         // A NaN is relayed for the controller to refuse (it counts it and stops the robot).
         r.receive(&cmd(f64::NAN, 0.0, 500), 30 * MS);
         assert!(r.fill(40 * MS, &mut out));
