@@ -47,6 +47,9 @@ fn the_robot_drives_its_scripted_path_repeatably_and_as_the_headless_run_does() 
     let t = a.tracking.expect("the tracking figures");
     let end = t.end.clone().expect("the plant turns when it drives");
     assert_eq!((end.heading_rad, end.position_m[1]), (0.0, 0.0), "{end:?}");
+    // Twins: the heading loop needed no torque difference to go straight.
+    assert_eq!(t.twin_imbalance, Some(0.0), "{t:?}");
+    assert!(!stdout.contains("wheels disagree"), "{stdout}");
     assert!(t.rms_speed_error_m_s.unwrap() < 0.005, "{t:?}");
     // The same file again: the same trajectory (the set-point is on the plant's clock).
     let (out, b) = launch(file, &[], &dir, "b");
@@ -424,4 +427,33 @@ fn spinning_on_the_spot_turns_in_place_though_one_motor_is_weaker() {
     // heading loop makes up for the right motor's fifth less torque.
     assert!((end.heading_rad - 1.5).abs() < 0.1, "{end:?}");
     assert!(end.distance_from_start_m < 0.005, "{end:?}");
+}
+
+#[test]
+fn wheels_that_disagree_going_straight_are_named() {
+    let dir = scratch("twins");
+    let file = dir.join("twins.toml");
+    let base = std::fs::read_to_string("launch/drive.toml").unwrap();
+    // The right motor's constants a fifth below the file's.
+    let base = base.replace(
+        "initial_state = [0.0, 0.0, 0.0, 0.0]",
+        "initial_state = [0.0, 0.0, 0.0, 0.0]\nmotor_scale = [1.0, 0.8]",
+    );
+    std::fs::write(&file, base).unwrap();
+    let (out, s) = launch(&file, &[], &dir, "twins");
+    assert!(out.status.success(), "{}", text(&out));
+    let t = s.tracking.unwrap();
+    // Kept straight by the heading loop, at the price of a torque difference, named.
+    let end = t.end.clone().unwrap();
+    assert!(
+        end.position_m[1].abs() < 0.005 && end.heading_rad.abs() < 0.01,
+        "{end:?}"
+    );
+    let rho = t.twin_imbalance.unwrap();
+    assert!(rho.abs() > 0.05, "{t:?}");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        stdout.contains("the wheels disagree going straight"),
+        "{stdout}"
+    );
 }

@@ -87,7 +87,22 @@ pub struct DriveFigures {
     /// 5 mm/s and yaw rate under 0.02 rad/s), s.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub standstill_after_deadman_s: Option<f64>,
+    /// The twins' check: time driven straight (the yaw reference at rest) with the wheels
+    /// pushing (|τ| at least a tenth of the limit), s, and over it Σ|τ| and Σ Δτ·sign(τ): the
+    /// torque difference the heading loop needed to keep such a robot straight.
+    #[serde(default)]
+    pub straight_s: f64,
+    #[serde(default)]
+    pub straight_abs_torque_sum: f64,
+    #[serde(default)]
+    pub straight_turn_torque_sum: f64,
 }
+
+/// The wheels disagree beyond this Δτ/τ (one wheel needing 10 % of a wheel's mean torque
+/// more than its twin to go straight) over at least [`TWIN_CHECK_MIN_S`] of straight
+/// driving: named.
+pub const TWIN_IMBALANCE_BOUND: f64 = 0.05;
+pub const TWIN_CHECK_MIN_S: f64 = 1.0;
 
 impl DriveFigures {
     /// RMS speed error against the shaped reference, m/s.
@@ -100,6 +115,17 @@ impl DriveFigures {
     pub fn rms_yaw_rate_error_rad_s(&self) -> Option<f64> {
         (self.tracked_cycles > 0)
             .then(|| (self.yaw_rate_error_sq_sum / self.tracked_cycles as f64).sqrt())
+    }
+
+    /// Going straight, the torque difference the heading loop needed per torque, Δτ/τ
+    /// (positive: the right wheel needed more); none before [`TWIN_CHECK_MIN_S`] of it. On
+    /// twins 0. Motors of other constants, an encoder that miscounts, a wheel larger than
+    /// its twin all show here. Its sign does not say which motor is the weaker: under
+    /// voltage drive a motor with a fifth less Kt and Ke has a fifth less back-EMF too, and
+    /// at cruise, where the torque mostly pays the back-EMF, it pushes harder than its twin.
+    pub fn twin_imbalance(&self) -> Option<f64> {
+        (self.straight_s >= TWIN_CHECK_MIN_S && self.straight_abs_torque_sum > 0.0)
+            .then(|| self.straight_turn_torque_sum / self.straight_abs_torque_sum)
     }
 
     /// Two controllers' figures as one run's (a swap: each drove part of it).
@@ -125,6 +151,9 @@ impl DriveFigures {
                 a.standstill_after_deadman_s,
                 b.standstill_after_deadman_s,
             ),
+            straight_s: a.straight_s + b.straight_s,
+            straight_abs_torque_sum: a.straight_abs_torque_sum + b.straight_abs_torque_sum,
+            straight_turn_torque_sum: a.straight_turn_torque_sum + b.straight_turn_torque_sum,
         }
     }
 }

@@ -272,10 +272,19 @@ impl<L: ControlLaw> ControllerStage<L> {
             self.offset = 0.0;
         }
         // The turn, only on a command the motors act on; it yields to balancing.
+        let limit = self.envelope.torque_limit_nm();
         out.yaw_torque_nm = match &mut self.yaw {
             Some(y) if o.armed && !o.fault => {
                 let d = y.torque(self.yaw_rate_rad_s, dt, est.yaw_rad, est.yaw_rate_rad_s);
-                yield_to_balance(d, o.torque_nm, self.envelope.torque_limit_nm())
+                let d = yield_to_balance(d, o.torque_nm, limit);
+                // The twins' check: going straight, pushing.
+                let s = y.shaper();
+                if s.rate == 0.0 && s.accel == 0.0 && o.torque_nm.abs() >= 0.1 * limit {
+                    self.drive.straight_s += dt;
+                    self.drive.straight_abs_torque_sum += o.torque_nm.abs();
+                    self.drive.straight_turn_torque_sum += d * o.torque_nm.signum();
+                }
+                d
             }
             _ => 0.0,
         };

@@ -17,6 +17,10 @@ pub struct DriveTracking {
     pub standstill_after_deadman_s: Option<f64>,
     /// Where a turning plant ended (none on the robot, or a planar plant).
     pub end: Option<PathEnd>,
+    /// Going straight, Δτ/τ: the torque difference the heading loop needed (positive: the
+    /// right wheel needed more); none before a second of straight driving.
+    #[serde(default)]
+    pub twin_imbalance: Option<f64>,
 }
 
 /// Where the robot ended over the ground.
@@ -34,6 +38,7 @@ impl DriveTracking {
             rms_yaw_rate_error_rad_s: d.rms_yaw_rate_error_rad_s(),
             max_heading_error_rad: d.max_heading_error_rad,
             standstill_after_deadman_s: d.standstill_after_deadman_s,
+            twin_imbalance: d.twin_imbalance(),
             end: path.map(|p| PathEnd {
                 position_m: p.final_position_m,
                 heading_rad: p.final_heading_rad,
@@ -146,6 +151,21 @@ impl Summary {
                     opt(t.rms_yaw_rate_error_rad_s, "rad/s"),
                     t.max_heading_error_rad
                 );
+                if let Some(rho) = t
+                    .twin_imbalance
+                    .filter(|r| r.abs() > twip_components::controller::TWIN_IMBALANCE_BOUND)
+                {
+                    let (more, less) = if rho > 0.0 {
+                        ("right", "left")
+                    } else {
+                        ("left", "right")
+                    };
+                    println!(
+                        "  WARNING   the wheels disagree going straight: the heading loop gave the {more} wheel {:.0} % of a wheel's mean torque more than the {less} ({:.1} s straight, Δτ/τ = {rho:+.3}): the two sides differ (motors of other constants, an encoder that miscounts, wheels of different sizes)",
+                        200.0 * rho.abs(),
+                        d.straight_s
+                    );
+                }
             }
         }
     }
