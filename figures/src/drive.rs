@@ -24,18 +24,32 @@ pub fn write_svg(path: &std::path::Path, v: &TopView) -> Result<(), String> {
     if !(lo[0].is_finite() && lo[1].is_finite()) {
         return Err(format!("{}: no path to draw", path.display()));
     }
-    // A square window round both paths, 10 % margin, at least 10 cm.
-    let span = (hi[0] - lo[0]).max(hi[1] - lo[1]).max(0.1) * 1.1;
-    let centre = [0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1])];
-    let x = (centre[0] - 0.5 * span)..(centre[0] + 0.5 * span);
-    let y = (centre[1] - 0.5 * span)..(centre[1] + 0.5 * span);
+    const MARGIN: u32 = 20;
+    const X_LABELS: u32 = 40;
+    const Y_LABELS: u32 = 60;
     let root = SVGBackend::new(path, (900, 960)).into_drawing_area();
     root.fill(&WHITE).map_err(|x| e(&x))?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(v.title, ("sans-serif", 20))
-        .margin(20)
-        .x_label_area_size(40)
-        .y_label_area_size(60)
+    let area = root
+        .titled(v.title, ("sans-serif", 20))
+        .map_err(|x| e(&x))?;
+    // Metres per pixel the same both ways (a circle looks round): the plot's pixels
+    // decide the window's aspect, the paths (10 % margin, at least 10 cm) its size.
+    let (w, h) = area.dim_in_pixel();
+    let plot_w = f64::from(w.saturating_sub(2 * MARGIN + Y_LABELS).max(1));
+    let plot_h = f64::from(h.saturating_sub(2 * MARGIN + X_LABELS).max(1));
+    let need = [
+        (hi[0] - lo[0]).max(0.1) * 1.1,
+        (hi[1] - lo[1]).max(0.1) * 1.1,
+    ];
+    let per_px = (need[0] / plot_w).max(need[1] / plot_h);
+    let span = [per_px * plot_w, per_px * plot_h];
+    let centre = [0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1])];
+    let x = (centre[0] - 0.5 * span[0])..(centre[0] + 0.5 * span[0]);
+    let y = (centre[1] - 0.5 * span[1])..(centre[1] + 0.5 * span[1]);
+    let mut chart = ChartBuilder::on(&area)
+        .margin(MARGIN)
+        .x_label_area_size(X_LABELS)
+        .y_label_area_size(Y_LABELS)
         .build_cartesian_2d(x, y)
         .map_err(|x| e(&x))?;
     chart

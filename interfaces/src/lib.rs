@@ -149,8 +149,8 @@ pub struct StateEstimate {
     pub faulty_sensors: u32,
     /// Measurements used in this cycle's update (for the degrees of freedom of `nis`).
     pub measurements_used: u32,
-    /// Heading ψ from the two encoders' difference, rad, and its rate, rad/s (NaN: both
-    /// encoders are needed and one is faulty).
+    /// Heading ψ from the two encoders' difference, rad, and its rate, rad/s (NaN before a
+    /// first reading of both; through a faulty encoder, the heading goes on at its last rate).
     pub yaw_rad: f64,
     pub yaw_rate_rad_s: f64,
 }

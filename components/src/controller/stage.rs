@@ -23,6 +23,9 @@ pub struct ControllerStage<L: ControlLaw = Box<dyn ControlLaw>> {
     decay: f64,
     /// The replaced controller's last torque, to be matched by the next command.
     pending_takeover: Option<f64>,
+    /// The same for the torque difference (turning), and its decaying offset.
+    pending_yaw_takeover: Option<f64>,
+    yaw_offset: f64,
     /// The offset a takeover started with, N·m (for the report).
     pub takeover_offset_nm: Option<f64>,
     /// The source of the last estimate and this stage's last command (cycle, torque, usable).
@@ -129,6 +132,8 @@ impl<L: ControlLaw> ControllerStage<L> {
             offset: 0.0,
             decay: (-period_s / cfg.takeover_s).exp(),
             pending_takeover: None,
+            pending_yaw_takeover: None,
+            yaw_offset: 0.0,
             takeover_offset_nm: None,
             last_input_source: None,
             last_command: None,
@@ -270,12 +275,25 @@ impl<L: ControlLaw> ControllerStage<L> {
                 y.reset();
             }
             self.offset = 0.0;
+            self.yaw_offset = 0.0;
         }
         // The turn, only on a command the motors act on; it yields to balancing.
         let limit = self.envelope.torque_limit_nm();
         out.yaw_torque_nm = match &mut self.yaw {
             Some(y) if o.armed && !o.fault => {
-                let d = y.torque(self.yaw_rate_rad_s, dt, est.yaw_rad, est.yaw_rate_rad_s);
+                let mut d = y.torque(self.yaw_rate_rad_s, dt, est.yaw_rad, est.yaw_rate_rad_s);
+                // Bumpless as the torque is: the replaced controller's Δτ, then the
+                // difference decays.
+                if let Some(previous) = self.pending_yaw_takeover.take() {
+                    self.yaw_offset = previous - d;
+                }
+                if self.yaw_offset != 0.0 {
+                    d += self.yaw_offset;
+                    self.yaw_offset *= self.decay;
+                    if self.yaw_offset.abs() < 1e-9 {
+                        self.yaw_offset = 0.0;
+                    }
+                }
                 let d = yield_to_balance(d, o.torque_nm, limit);
                 // The twins' check: going straight, pushing.
                 let s = y.shaper();
@@ -351,6 +369,14 @@ impl<L: ControlLaw> ControllerStage<L> {
             && previous.torque_nm.is_finite();
         if continuous && usable {
             self.pending_takeover = Some(previous.torque_nm);
+            // A warm standby's heading reference started where the robot was when the
+            // standby did: it starts again where the robot is now.
+            if let Some(y) = &mut self.yaw {
+                y.reset();
+                if previous.yaw_torque_nm.is_finite() {
+                    self.pending_yaw_takeover = Some(previous.yaw_torque_nm);
+                }
+            }
         }
     }
 }

@@ -9,7 +9,7 @@ use twip_model::params::Params;
 /// The heading and its rate: the encoders' difference through a critically damped
 /// alpha-beta tracker (the fading-memory filter of a constant-rate motion, discount
 /// θ = e^(−ω·dt): α = 1 − θ², β = (1 − θ)²), so the rate is the difference's derivative
-/// without its quantisation steps. Holds its prediction through a faulty encoder.
+/// without its quantisation steps. Through a faulty encoder it goes on at its last rate.
 #[derive(Debug, Clone)]
 pub struct HeadingTracker {
     /// k = track / (2·radius).
@@ -62,6 +62,16 @@ impl HeadingTracker {
         self.yaw = predicted + self.alpha * residual;
         self.rate += self.beta / self.dt * residual;
         (self.yaw, self.rate)
+    }
+
+    /// k·ψ: how far each wheel's angle is from the mean wheel's (the left behind by it, the
+    /// right ahead), rad; 0 before a first reading.
+    pub fn wheel_offset_rad(&self) -> f64 {
+        if self.started && self.yaw != 0.0 {
+            self.wheel_per_heading * self.yaw
+        } else {
+            0.0
+        }
     }
 
     /// Continues from a replaced estimator's heading rate (a swap: the heading itself is

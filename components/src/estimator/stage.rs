@@ -2,6 +2,7 @@
 //! sensor fault checks, the per-state toggles and the go-safe rule.
 
 use super::*;
+use twip_interfaces::{SENSOR_ENCODER_LEFT, SENSOR_ENCODER_RIGHT};
 
 /// The estimator role, as every executor runs it. Pure.
 pub struct EstimatorStage {
@@ -122,7 +123,25 @@ impl EstimatorStage {
         // holds the last good values) does not say which channel: none is believed.
         let flagged = reading.header.flags & FLAG_FAULT != 0;
         let faulty = self.detector.check(reading) | if flagged { ALL_CHANNELS } else { 0 };
-        let m = Measurement::convert(&self.sensors, reading, faulty);
+        let (yaw, rate) = self.heading.update(
+            encoder_angle(&self.sensors, reading, faulty, 0),
+            encoder_angle(&self.sensors, reading, faulty, 1),
+        );
+        let mut m = Measurement::convert(&self.sensors, reading, faulty);
+        // One encoder alone reads its own wheel, θ1 ∓ k·ψ − θ2: the mean wheel is that
+        // wheel plus the heading's share (0 on a robot that has not turned).
+        let offset = self.heading.wheel_offset_rad();
+        if offset != 0.0 {
+            let (left, right) = (
+                faulty & SENSOR_ENCODER_LEFT == 0,
+                faulty & SENSOR_ENCODER_RIGHT == 0,
+            );
+            match (left, right) {
+                (true, false) => m.relative_rad += offset,
+                (false, true) => m.relative_rad -= offset,
+                _ => {}
+            }
+        }
         let measured = self.path.update(&m);
         let mut e = Estimate::EMPTY;
         let made = self.estimator.estimate(&m, applied_torque, truth, &mut e);
@@ -186,18 +205,6 @@ impl EstimatorStage {
             out.header.flags |= FLAG_SAFE_STOP;
         }
         self.last_tilt = out.x[2];
-        let encoder = |i: usize, bit: u32| {
-            if faulty & bit == 0 {
-                twip_model::sensors::angle_from_counts(&self.sensors, reading.encoder_counts[i])
-            } else {
-                f64::NAN
-            }
-        };
-        let (left, right) = (
-            encoder(0, twip_interfaces::SENSOR_ENCODER_LEFT),
-            encoder(1, twip_interfaces::SENSOR_ENCODER_RIGHT),
-        );
-        let (yaw, rate) = self.heading.update(left, right);
         // The truth's heading for a perfect estimator, as its state is the truth's.
         (out.yaw_rad, out.yaw_rate_rad_s) = match truth {
             Some(t) if self.estimator.needs_truth() => (t.yaw_rad, t.yaw_rate_rad_s),
@@ -221,5 +228,15 @@ impl EstimatorStage {
             self.heading
                 .take_over(previous.yaw_rad, previous.yaw_rate_rad_s);
         }
+    }
+}
+
+/// Encoder `i`'s angle against the body, rad; NaN when its channel is faulty.
+fn encoder_angle(s: &SensorParams, r: &SensorReading, faulty: u32, i: usize) -> f64 {
+    let bit = [SENSOR_ENCODER_LEFT, SENSOR_ENCODER_RIGHT][i];
+    if faulty & bit == 0 {
+        twip_model::sensors::angle_from_counts(s, r.encoder_counts[i])
+    } else {
+        f64::NAN
     }
 }
