@@ -5,7 +5,8 @@
 //! shared memory), the role's stage (`ControllerStage`, `EstimatorStage`, `SensorStage`,
 //! `MotorStage`: how the role is put together from its config, the one type every executor
 //! runs — the process, `twip simulate`, the reproduction), and `node.rs`, the thin glue that
-//! runs it as a process over [`runtime`].
+//! runs it as a process over [`runtime`]. Its `RUNNER` (in its `mod.rs`, listed in
+//! [`RUNNERS`]) is what `twip component` and the in-process executor ([`simulate`]) run.
 //!
 //! | role | real | mock |
 //! |---|---|---|
@@ -105,6 +106,46 @@ impl From<twip_model::ModelError> for Error {
 
 pub type Result<T> = std::result::Result<T, Error>;
 
+/// What this crate runs for a role of the graph: its process, and its step when the loop runs
+/// in one process (`twip simulate`). Each role's folder declares its own (`RUNNER` in its
+/// `mod.rs`); adding a role is its folder, its entry in the graph, its launch-file section,
+/// and its line in [`RUNNERS`].
+pub struct RoleRunner {
+    pub role: Role,
+    /// The role's process: runs until the launch stops it and prints its final report (with
+    /// what the real-time settings did, applied before any port existed).
+    pub process: fn(
+        runtime::Context<iceoryx2::prelude::ipc::Service>,
+        Option<runtime::RtInEffect>,
+    ) -> Result<()>,
+    /// The role inside one process; None for an observer (the recorder: a headless run writes
+    /// its own log).
+    pub in_process: Option<BuildInProcess>,
+}
+
+/// Builds a role's step in one process from the plan.
+pub type BuildInProcess = fn(&plan::Plan) -> Result<Box<dyn simulate::InProcess>>;
+
+/// Every role's runner (any order: [`runner`] finds a role's; a test holds that every role of
+/// the graph has one).
+pub const RUNNERS: [RoleRunner; twip_interfaces::graph::GRAPH.len()] = [
+    plant::RUNNER,
+    setpoint::RUNNER,
+    sensor::RUNNER,
+    estimator::RUNNER,
+    controller::RUNNER,
+    motor::RUNNER,
+    recorder::RUNNER,
+];
+
+/// A role's runner.
+pub fn runner(role: Role) -> &'static RoleRunner {
+    RUNNERS
+        .iter()
+        .find(|r| r.role == role)
+        .expect("every role of the graph has a runner (a test holds it)")
+}
+
 /// Entry point of a built-in component process (`twip component ROLE --plan FILE`): runs
 /// the role as instance `instance` of the plan's launch and prints its final report.
 pub fn run_component(role: Role, instance: u32, plan: plan::Plan, plan_path: &Path) -> Result<()> {
@@ -124,25 +165,7 @@ pub fn run_component(role: Role, instance: u32, plan: plan::Plan, plan_path: &Pa
         plan.section(role).rt(),
     );
     let ctx = runtime::Context::<iceoryx2::prelude::ipc::Service>::new(plan, role, instance)?;
-    // The harness's figures with what the settings did, the role's own beside them.
-    fn print<F: serde::Serialize>(
-        report: Result<runtime::FinalReport<F>>,
-        rt: Option<runtime::RtInEffect>,
-    ) -> Result<()> {
-        let mut report = report?;
-        report.rt = rt;
-        runtime::print_final(&report);
-        Ok(())
-    }
-    match role {
-        Role::Sensor => print(sensor::node::run(ctx), rt),
-        Role::Estimator => print(estimator::node::run(ctx), rt),
-        Role::Controller => print(controller::node::run(ctx), rt),
-        Role::Motor => print(motor::node::run(ctx), rt),
-        Role::Plant => print(plant::node::run(ctx), rt),
-        Role::Recorder => print(recorder::run(ctx), rt),
-        Role::Setpoint => print(setpoint::node::run(ctx), rt),
-    }?;
+    (runner(role).process)(ctx, rt)?;
     // The launcher gone (killed: this process got SIGTERM from PR_SET_PDEATHSIG, or saw its
     // pidfd), the last component out removes the launch's leftovers.
     if twip_rt::resources::launcher_of(&prefix)

@@ -139,6 +139,13 @@ pub struct RecorderFigures {
     pub recorded_rows: u64,
 }
 
+/// The recorder as this crate runs it: a process only (a headless run writes its own log).
+pub const RUNNER: crate::RoleRunner = crate::RoleRunner {
+    role: twip_interfaces::Role::Recorder,
+    process: |ctx, rt| crate::runtime::finish(run(ctx), rt),
+    in_process: None,
+};
+
 pub fn run<S: Service>(ctx: Context<S>) -> Result<FinalReport<RecorderFigures>>
 where
     Listener<S>: SynchronousMultiplexing,

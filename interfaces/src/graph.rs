@@ -5,7 +5,8 @@
 //! from it. The start and stop orders are derived from the data flow, not written down.
 //!
 //! Adding a role: a [`Role`] variant, its entry in [`GRAPH`], its folder under
-//! `components/src/`, and its section of the launch file.
+//! `components/src/` (with its `RUNNER`, listed in `twip_components::RUNNERS`), and its
+//! section of the launch file.
 
 use crate::{Role, topics};
 

@@ -27,7 +27,14 @@ mod yaw;
 pub use excitation::Excitation;
 pub use mock::ScriptedTorque;
 pub use safety::{SafetyEnvelope, SafetyOutcome};
-pub use stage::{ControllerStage, build_law, drive_law};
+pub use stage::{ControllerInProcess, ControllerStage, build_law, drive_law};
+
+/// The control law as this crate runs it.
+pub const RUNNER: crate::RoleRunner = crate::RoleRunner {
+    role: twip_interfaces::Role::Controller,
+    process: |ctx, rt| crate::runtime::finish(node::run(ctx), rt),
+    in_process: Some(|plan| Ok(Box::new(ControllerInProcess::from_plan(plan)?))),
+};
 pub use state_feedback::{FeedbackDesign, StateFeedbackLaw, design_model};
 pub use tf_law::{TransferFunctionLaw, lead_lag_tf, pid_tf};
 pub use tracking::{DriveError, Feedforward, RateShaper, Reference, TrackingLaw};

@@ -3,8 +3,9 @@ use super::{
     real_law, yield_to_balance,
 };
 use crate::plan::{ControllerConfig, Implementation, Plan};
+use crate::simulate::{Board, InProcess, Tick};
 use crate::{Error, Result};
-use twip_interfaces::{FLAG_FAULT, Role, StateEstimate, TorqueCommand, VelocityCommand};
+use twip_interfaces::{FLAG_FAULT, Role, StateEstimate, TorqueCommand, VelocityCommand, topics};
 
 /// The control-law role, as every executor runs it (the process node, `twip simulate`, the
 /// reproduction): the law of the launch file plus its excitation, inside the safety envelope,
@@ -396,6 +397,41 @@ pub fn build_law(plan: &Plan) -> Result<Box<dyn ControlLaw>> {
         }
     };
     Ok(law)
+}
+
+/// The control law in one process: the estimate of the cycle and, with a set-point, its newest
+/// command aged in simulated time (the dead-man rule's clock in lockstep).
+pub struct ControllerInProcess {
+    stage: ControllerStage,
+    setpoint: bool,
+}
+
+impl ControllerInProcess {
+    pub fn from_plan(plan: &Plan) -> Result<Self> {
+        Ok(ControllerInProcess {
+            stage: ControllerStage::from_plan(plan)?,
+            setpoint: plan.has_role(Role::Setpoint),
+        })
+    }
+}
+
+impl InProcess for ControllerInProcess {
+    fn cycle(&mut self, tick: Tick, board: &mut Board) {
+        if self.setpoint {
+            let aged = board.get(topics::SETPOINT).map(|c| {
+                let age = (tick.cycle - c.header.cycle) as f64 * tick.period_s;
+                (*c, age)
+            });
+            self.stage
+                .set_point(tick.cycle, aged.as_ref().map(|(c, age)| (c, *age)));
+        }
+        let Some(est) = board.get(topics::STATE_ESTIMATE).copied() else {
+            return;
+        };
+        let mut cmd: TorqueCommand = tick.sample();
+        self.stage.command(&est, &mut cmd);
+        board.put(topics::TORQUE_COMMAND, cmd);
+    }
 }
 
 #[cfg(test)]

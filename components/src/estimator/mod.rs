@@ -34,6 +34,13 @@ pub use kalman::{FullStateKalmanFilter, FullStateNoise};
 pub use measured::{MeasuredEstimator, Measurement, ThesisSignalPath, WheelOdometry};
 pub use mock::TruthPassthrough;
 pub use stage::EstimatorStage;
+
+/// The estimator as this crate runs it.
+pub const RUNNER: crate::RoleRunner = crate::RoleRunner {
+    role: twip_interfaces::Role::Estimator,
+    process: |ctx, rt| crate::runtime::finish(node::run(ctx), rt),
+    in_process: Some(|plan| Ok(Box::new(EstimatorStage::from_plan(plan)))),
+};
 pub use tilt_bias::{TiltBiasKalmanFilter, TiltBiasNoise};
 use twip_interfaces::{FLAG_FAULT, FLAG_SAFE_STOP, PlantState, SensorReading, StateEstimate};
 use twip_model::params::{Params, SensorParams};

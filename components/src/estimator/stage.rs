@@ -2,7 +2,8 @@
 //! sensor fault checks, the per-state toggles and the go-safe rule.
 
 use super::*;
-use twip_interfaces::{SENSOR_ENCODER_LEFT, SENSOR_ENCODER_RIGHT};
+use crate::simulate::{Board, InProcess, Tick};
+use twip_interfaces::{SENSOR_ENCODER_LEFT, SENSOR_ENCODER_RIGHT, topics};
 
 /// The estimator role, as every executor runs it. Pure.
 pub struct EstimatorStage {
@@ -238,5 +239,22 @@ fn encoder_angle(s: &SensorParams, r: &SensorReading, faulty: u32, i: usize) -> 
         twip_model::sensors::angle_from_counts(s, r.encoder_counts[i])
     } else {
         f64::NAN
+    }
+}
+
+/// The estimator in one process: the reading of the cycle, the torque of the cycle before (the
+/// one the wheels got while it was read), and the plant's state for the truth pass-through.
+impl InProcess for EstimatorStage {
+    fn cycle(&mut self, tick: Tick, board: &mut Board) {
+        let Some(reading) = board.get(topics::SENSOR_READING).copied() else {
+            return;
+        };
+        let applied = board
+            .get(topics::TORQUE_COMMAND)
+            .map_or(0.0, |c| c.torque_nm);
+        let truth = board.get(topics::PLANT_STATE).copied();
+        let mut est: StateEstimate = tick.sample();
+        self.estimate(&reading, applied, truth.as_ref(), &mut est);
+        board.put(topics::STATE_ESTIMATE, est);
     }
 }

@@ -17,6 +17,13 @@ mod stage;
 pub use mock::SimulatedMotorDriver;
 pub use stage::*;
 
+/// The motor output as this crate runs it.
+pub const RUNNER: crate::RoleRunner = crate::RoleRunner {
+    role: twip_interfaces::Role::Motor,
+    process: |ctx, rt| crate::runtime::finish(node::run(ctx), rt),
+    in_process: Some(|plan| Ok(Box::new(MotorStage::from_plan(plan)?))),
+};
+
 use crate::plan::{Implementation, MotorDriverKind, Plan};
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};

@@ -2,6 +2,8 @@
 //! watchdog, the figures of the commands it took.
 
 use super::*;
+use crate::simulate::{Board, InProcess, Tick};
+use twip_interfaces::topics;
 
 /// The motor output role, as every executor runs it (the process node, `twip simulate`, the
 /// reproduction): torque command → voltages with the fault/disarm rule, the watchdog, and
@@ -203,5 +205,18 @@ impl<D: MotorDriver> MotorStage<D> {
     /// Stopping: 0 V.
     pub fn stop(&mut self, out: &mut MotorVoltage) {
         self.zero(out);
+    }
+}
+
+/// The motor output in one process: the cycle's torque command to the voltages the plant
+/// steps through.
+impl InProcess for MotorStage {
+    fn cycle(&mut self, tick: Tick, board: &mut Board) {
+        let Some(cmd) = board.get(topics::TORQUE_COMMAND).copied() else {
+            return;
+        };
+        let mut volt: MotorVoltage = tick.sample();
+        self.command(&cmd, &mut volt);
+        board.put(topics::MOTOR_VOLTAGE, volt);
     }
 }

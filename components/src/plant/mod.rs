@@ -3,6 +3,14 @@
 
 pub mod devices;
 pub mod node;
+mod stage;
+
+/// The plant simulator as this crate runs it.
+pub const RUNNER: crate::RoleRunner = crate::RoleRunner {
+    role: twip_interfaces::Role::Plant,
+    process: |ctx, rt| crate::runtime::finish(node::run(ctx), rt),
+    in_process: Some(|plan| Ok(Box::new(PlantSimulator::for_plan(plan)?))),
+};
 
 use crate::plan::{Disturbance, PlantConfig};
 use serde::{Deserialize, Serialize};

@@ -99,3 +99,15 @@ pub fn print_final<F: Serialize>(report: &FinalReport<F>) {
     let _ = writeln!(out, "{FINAL_PREFIX}{line}");
     let _ = out.flush();
 }
+
+/// A role process's end: its final report, with what the real-time settings did, printed for
+/// the launcher.
+pub fn finish<F: Serialize>(
+    report: crate::Result<FinalReport<F>>,
+    rt: Option<RtInEffect>,
+) -> crate::Result<()> {
+    let mut report = report?;
+    report.rt = rt;
+    print_final(&report);
+    Ok(())
+}

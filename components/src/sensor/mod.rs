@@ -14,7 +14,14 @@ pub mod node;
 mod stage;
 
 pub use mock::SimulatedImuEncoder;
-pub use stage::SensorStage;
+pub use stage::{SensorInProcess, SensorStage};
+
+/// The sensor as this crate runs it.
+pub const RUNNER: crate::RoleRunner = crate::RoleRunner {
+    role: twip_interfaces::Role::Sensor,
+    process: |ctx, rt| crate::runtime::finish(node::run(ctx), rt),
+    in_process: Some(|plan| Ok(Box::new(SensorInProcess::from_plan(plan)?))),
+};
 use twip_interfaces::{PlantState, SensorReading};
 
 /// The sensor's own figures in its final report.

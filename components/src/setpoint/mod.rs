@@ -11,6 +11,14 @@
 mod mock;
 pub mod node;
 mod relay;
+mod stage;
+
+/// The set-point as this crate runs it.
+pub const RUNNER: crate::RoleRunner = crate::RoleRunner {
+    role: twip_interfaces::Role::Setpoint,
+    process: |ctx, rt| crate::runtime::finish(node::run(ctx), rt),
+    in_process: Some(|plan| Ok(Box::new(ScriptedPath::new(&plan.launch.setpoint)))),
+};
 mod teleop;
 
 pub use mock::ScriptedPath;
