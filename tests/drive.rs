@@ -130,6 +130,7 @@ fn a_launch_that_cannot_drive_is_refused_with_why() {
     );
     // Unequal motors are the turning plant's.
     let unequal = write("unequal.toml", "[plant]\nmotor_scale = [1.0, 0.9]\n");
+    let crossed = write("crossed.toml", "[plant]\ncrossed_motors = true\n");
     // The relay of the teleop plays no script.
     let teleop = write(
         "teleop.toml",
@@ -149,6 +150,7 @@ fn a_launch_that_cannot_drive_is_refused_with_why() {
         (&stand, "plant.wheels_up"),
         (&stand, "goes nowhere"),
         (&unequal, "plant.motor_scale"),
+        (&crossed, "plant.crossed_motors"),
         (&teleop, "setpoint.script"),
         (&teleop, "choose one"),
     ] {
@@ -455,5 +457,40 @@ fn wheels_that_disagree_going_straight_are_named() {
     assert!(
         stdout.contains("the wheels disagree going straight"),
         "{stdout}"
+    );
+}
+
+/// A robot whose motors' leads are crossed (the left driver on the right motor): its heading
+/// loop is positive feedback. The sign check names it before half a turn, the robot stops
+/// turning and driving and balances on, and the run exits 5; wired right, the same script
+/// exits 0 (the spin test above).
+#[test]
+fn crossed_motors_are_caught_and_the_robot_stops_and_balances() {
+    let dir = scratch("crossed");
+    let file = dir.join("crossed.toml");
+    std::fs::write(
+        &file,
+        "[run]\nclock = \"lockstep\"\nduration_s = 8.0\n\
+         [plant]\ninitial_state = [0.0, 0.0, 0.0, 0.0]\ncrossed_motors = true\n\
+         [setpoint]\nscript = [[0.5, 0.03, 0.3], [5.5, 0.0, 0.0]]\n",
+    )
+    .unwrap();
+    let (out, s) = launch(&file, &[], &dir, "crossed");
+    assert_eq!(out.status.code(), Some(5), "{}", text(&out));
+    assert_eq!(s.exit_code, 5);
+    let at = s.heading_ran_away_at_s.expect("the sign check fired");
+    assert!(at > 0.5 && at < 2.0, "{at}");
+    assert!(s.fell_at_s.is_none(), "it balanced on: {s:?}");
+    let end = s.tracking.as_ref().unwrap().end.clone().unwrap();
+    // Caught within half a turn of its start, and it stopped there (the 5 s at 0.3 rad/s
+    // would have turned it 1.5 rad, the 5 s at 3 cm/s taken it 15 cm).
+    assert!(end.heading_rad.abs() < 0.8, "{end:?}");
+    assert!(end.distance_from_start_m < 0.05, "{end:?}");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("HEADING RAN AWAY at"), "{stdout}");
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("left and right are crossed"),
+        "{}",
+        text(&out)
     );
 }

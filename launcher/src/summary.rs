@@ -280,6 +280,11 @@ pub struct Summary {
     pub went_safe_at_s: Option<f64>,
     #[serde(default)]
     pub went_safe_channels: Vec<String>,
+    /// When the heading loop's sign check fired (the robot turned far against the torque
+    /// difference pushing it back: left and right crossed), s; it stopped turning and driving
+    /// and kept balancing.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub heading_ran_away_at_s: Option<f64>,
     /// The launcher's exit code for this run (see [`Summary::exit_code`]).
     #[serde(default)]
     pub exit_code: u8,
@@ -462,20 +467,7 @@ impl Summary {
             plant_report.as_ref(),
         );
         let mut restarts = restarts;
-        if let Some(m) = &motor_figures {
-            let period = plan.period_s();
-            for r in restarts.iter_mut() {
-                // The outage the death caused: the long one nearest the death (its cycle is
-                // the launcher's estimate, from 10 Hz status samples).
-                let k = (r.at_s / period).round() as i64;
-                r.zero_volts_after_periods = m
-                    .long_outages
-                    .iter()
-                    .min_by_key(|o| (o.last_cycle as i64 - k).abs())
-                    .filter(|o| (o.last_cycle as i64 - k).abs() <= (1.0 / period) as i64)
-                    .map(|o| o.zero_volts_after_periods);
-            }
-        }
+        annotate_restarts(&mut restarts, plan, motor_figures.as_ref());
         let sum = |f: fn(&FinalReport) -> u64| finals.iter().map(|(_, _, r)| f(r)).sum::<u64>();
         let wall_s = wall.as_secs_f64();
         let p = plant_report.as_ref();
@@ -495,15 +487,17 @@ impl Summary {
                 .map(|k| k as f64 * period),
         };
         let (went_safe_at_s, went_safe_channels) = went_safe(finals, period);
-        let exit_code = exit_code_of(&outcome, fell_at_s, went_safe_at_s);
         let (drive, tracking, path, planned_path_m) =
             drive::figures(plan, p, of_role(Role::Controller));
+        let ran_away = drive.as_ref().and_then(|d| d.heading_runaway_at_s);
+        let exit_code = exit_code_of(&outcome, fell_at_s, went_safe_at_s, ran_away);
         Summary {
             launch_file: plan.launch_file.clone(),
             outcome,
             fell_at_s,
             went_safe_at_s,
             went_safe_channels,
+            heading_ran_away_at_s: ran_away,
             exit_code,
             clock: plan.clock().name().into(),
             rate_hz: plan.launch.run.rate_hz,
@@ -614,6 +608,14 @@ impl Summary {
                 format!(
                     "WENT SAFE at {t:.3} s ({} failing: every estimate since faulty, 0 V)",
                     self.went_safe_channels.join(", ")
+                ),
+            ));
+        }
+        if let Some(t) = self.heading_ran_away_at_s {
+            events.push((
+                t,
+                format!(
+                    "HEADING RAN AWAY at {t:.3} s (left and right crossed: it stopped turning and driving, and balanced on)"
                 ),
             ));
         }
@@ -880,27 +882,64 @@ impl Summary {
     }
 }
 
-/// Exit codes of `twip launch` (the README's table "Exit codes"): 0 the run completed or was
-/// stopped with the robot up and the loop never safe; 1 it failed (a component died beyond
-/// its supervision, a report or the motor output was lost); 3 the robot fell; 4 the loop
-/// went safe (sensor faults: 0 V from then on). A failure outranks both; of a fall and going
-/// safe, the first names the code (a fall saturates the gyro, and the loop then goes safe;
-/// a loop gone safe puts 0 V on the motors, and the robot then falls). 2 is bad input:
-/// nothing started.
-pub fn exit_code_of(outcome: &Outcome, fell_at_s: Option<f64>, went_safe_at_s: Option<f64>) -> u8 {
-    match (outcome, fell_at_s, went_safe_at_s) {
-        (Outcome::Failed(_), _, _) => EXIT_FAILED,
-        (_, Some(fell), Some(safe)) if fell <= safe => EXIT_FELL,
-        (_, _, Some(_)) => EXIT_WENT_SAFE,
-        (_, Some(_), _) => EXIT_FELL,
-        _ => 0,
+/// Each restart's outage: the long one nearest the death (its cycle is the launcher's
+/// estimate, from 10 Hz status samples).
+fn annotate_restarts(
+    restarts: &mut [RestartRecord],
+    plan: &Plan,
+    motor_figures: Option<&twip_components::motor::MotorFigures>,
+) {
+    if let Some(m) = motor_figures {
+        let period = plan.period_s();
+        for r in restarts.iter_mut() {
+            // The outage the death caused: the long one nearest the death (its cycle is
+            // the launcher's estimate, from 10 Hz status samples).
+            let k = (r.at_s / period).round() as i64;
+            r.zero_volts_after_periods = m
+                .long_outages
+                .iter()
+                .min_by_key(|o| (o.last_cycle as i64 - k).abs())
+                .filter(|o| (o.last_cycle as i64 - k).abs() <= (1.0 / period) as i64)
+                .map(|o| o.zero_volts_after_periods);
+        }
     }
+}
+
+/// Exit codes of `twip launch` (the README's table "Exit codes"): 0 the run completed or was
+/// stopped with the robot up, the loop never safe and the heading loop never run away; 1 it
+/// failed (a component died beyond its supervision, a report or the motor output was lost);
+/// 3 the robot fell; 4 the loop went safe (sensor faults: 0 V from then on); 5 the heading
+/// loop ran away (left and right crossed: no more turning or driving). A failure outranks the
+/// others; of the rest, the first names the code (a fall saturates the gyro, and the loop then
+/// goes safe; a loop gone safe puts 0 V on the motors, and the robot then falls). 2 is bad
+/// input: nothing started.
+pub fn exit_code_of(
+    outcome: &Outcome,
+    fell_at_s: Option<f64>,
+    went_safe_at_s: Option<f64>,
+    heading_ran_away_at_s: Option<f64>,
+) -> u8 {
+    if let Outcome::Failed(_) = outcome {
+        return EXIT_FAILED;
+    }
+    // The first of what happened to the robot names the code; a fall at the same instant
+    // as another wins (it is listed first).
+    [
+        (fell_at_s, EXIT_FELL),
+        (went_safe_at_s, EXIT_WENT_SAFE),
+        (heading_ran_away_at_s, EXIT_HEADING_RAN_AWAY),
+    ]
+    .into_iter()
+    .filter_map(|(t, code)| t.map(|t| (t, code)))
+    .min_by(|a, b| a.0.total_cmp(&b.0))
+    .map_or(0, |(_, code)| code)
 }
 
 pub const EXIT_FAILED: u8 = 1;
 pub const EXIT_BAD_INPUT: u8 = 2;
 pub const EXIT_FELL: u8 = 3;
 pub const EXIT_WENT_SAFE: u8 = 4;
+pub const EXIT_HEADING_RAN_AWAY: u8 = 5;
 
 /// Finds the service name of a topic id in the registry.
 struct TopicName<'a>(u32, &'a mut Option<&'static str>);
@@ -1069,5 +1108,31 @@ fn silent_encoders<'a>(
             .map(|(name, _)| name)
             .collect(),
         _ => vec![],
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_first_of_what_happened_to_the_robot_names_the_exit_code() {
+        let done = Outcome::Completed;
+        assert_eq!(exit_code_of(&done, None, None, None), 0);
+        assert_eq!(
+            exit_code_of(&done, Some(2.0), Some(1.0), None),
+            EXIT_WENT_SAFE
+        );
+        assert_eq!(exit_code_of(&done, Some(1.0), Some(1.0), None), EXIT_FELL);
+        assert_eq!(
+            exit_code_of(&done, Some(3.0), None, Some(1.5)),
+            EXIT_HEADING_RAN_AWAY
+        );
+        assert_eq!(exit_code_of(&done, Some(1.0), None, Some(1.5)), EXIT_FELL);
+        let failed = Outcome::Failed("the motor output died".into());
+        assert_eq!(
+            exit_code_of(&failed, Some(1.0), None, Some(0.5)),
+            EXIT_FAILED
+        );
     }
 }

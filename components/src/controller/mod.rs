@@ -38,7 +38,10 @@ pub const RUNNER: crate::RoleRunner = crate::RoleRunner {
 pub use state_feedback::{FeedbackDesign, StateFeedbackLaw, design_model};
 pub use tf_law::{TransferFunctionLaw, lead_lag_tf, pid_tf};
 pub use tracking::{DriveError, Feedforward, RateShaper, Reference, TrackingLaw};
-pub use yaw::{YawTracking, yield_to_balance};
+pub use yaw::{
+    RUNAWAY_ERROR_RAD, RUNAWAY_MIN_PUSH, RUNAWAY_TURN_RAD, RunawayWatch, YawTracking,
+    yield_to_balance,
+};
 
 use crate::plan::{ControllerConfig, LawKind};
 
@@ -103,6 +106,10 @@ pub struct DriveFigures {
     pub straight_abs_torque_sum: f64,
     #[serde(default)]
     pub straight_turn_torque_sum: f64,
+    /// When the heading loop's sign check fired (the robot turned far against the torque
+    /// difference pushing it back: left and right crossed), s; it stopped turning and driving.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub heading_runaway_at_s: Option<f64>,
 }
 
 /// The wheels disagree beyond this Δτ/τ (one wheel needing 10 % of a wheel's mean torque
@@ -161,6 +168,7 @@ impl DriveFigures {
             straight_s: a.straight_s + b.straight_s,
             straight_abs_torque_sum: a.straight_abs_torque_sum + b.straight_abs_torque_sum,
             straight_turn_torque_sum: a.straight_turn_torque_sum + b.straight_turn_torque_sum,
+            heading_runaway_at_s: first(a.heading_runaway_at_s, b.heading_runaway_at_s),
         }
     }
 }

@@ -1,6 +1,6 @@
 use super::{
-    ControlLaw, DriveFigures, Excitation, SafetyEnvelope, ScriptedTorque, TrackingLaw, YawTracking,
-    real_law, yield_to_balance,
+    ControlLaw, DriveFigures, Excitation, RunawayWatch, SafetyEnvelope, ScriptedTorque,
+    TrackingLaw, YawTracking, real_law, yield_to_balance,
 };
 use crate::plan::{ControllerConfig, Implementation, Plan};
 use crate::simulate::{Board, InProcess, Tick};
@@ -44,6 +44,9 @@ pub struct ControllerStage<L: ControlLaw = Box<dyn ControlLaw>> {
     /// Whether the last cycle's fresh command was refused: a run of refused commands (a
     /// relay republishes the same bad command every cycle) counts once.
     refusing: bool,
+    /// The heading loop's sign check; once it fired, the robot no longer turns or drives
+    /// (it stops and keeps balancing) for the rest of the run.
+    runaway: RunawayWatch,
     pub drive: DriveFigures,
 }
 
@@ -144,6 +147,7 @@ impl<L: ControlLaw> ControllerStage<L> {
             yaw_rate_rad_s: 0.0,
             setpoint_valid: false,
             refusing: false,
+            runaway: RunawayWatch::default(),
             drive: DriveFigures::default(),
         }
     }
@@ -240,6 +244,11 @@ impl<L: ControlLaw> ControllerStage<L> {
         }
         self.last_input_source = Some(source);
         let t = cycle as f64 * self.period_s;
+        if self.drive.heading_runaway_at_s.is_some() {
+            // Crossed wiring turns every command into a spin: stop and stand.
+            self.speed_m_s = 0.0;
+            self.yaw_rate_rad_s = 0.0;
+        }
         let faulty = est.header.flags & FLAG_FAULT != 0;
         let law = &mut self.law;
         let (tracking, speed, dt) = (&mut self.tracking, self.speed_m_s, self.period_s);
@@ -281,7 +290,7 @@ impl<L: ControlLaw> ControllerStage<L> {
         // The turn, only on a command the motors act on; it yields to balancing.
         let limit = self.envelope.torque_limit_nm();
         out.yaw_torque_nm = match &mut self.yaw {
-            Some(y) if o.armed && !o.fault => {
+            Some(y) if o.armed && !o.fault && self.drive.heading_runaway_at_s.is_none() => {
                 let mut d = y.torque(self.yaw_rate_rad_s, dt, est.yaw_rad, est.yaw_rate_rad_s);
                 // Bumpless as the torque is: the replaced controller's Δτ, then the
                 // difference decays.
@@ -296,6 +305,21 @@ impl<L: ControlLaw> ControllerStage<L> {
                     }
                 }
                 let d = yield_to_balance(d, o.torque_nm, limit);
+                let error = y.reference[0] - est.yaw_rad;
+                if self
+                    .runaway
+                    .update(error, d, super::yaw::RUNAWAY_MIN_PUSH * limit, est.yaw_rad)
+                {
+                    self.drive.heading_runaway_at_s = Some(t);
+                    tracing::error!(
+                        "controller: the heading loop runs away at {t:.2} s: the robot turned at least \
+                         {:.2} rad against the torque difference pushing it back (heading error \
+                         {error:.2} rad): left and right are crossed (the motors' leads or the \
+                         encoders' channels; see the wiring table). It no longer turns or \
+                         drives: it stops and keeps balancing",
+                        super::yaw::RUNAWAY_TURN_RAD
+                    );
+                }
                 // The twins' check: going straight, pushing.
                 let s = y.shaper();
                 if s.rate == 0.0 && s.accel == 0.0 && o.torque_nm.abs() >= 0.1 * limit {

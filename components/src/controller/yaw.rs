@@ -135,6 +135,49 @@ impl YawTracking {
     }
 }
 
+/// A heading error this large with the torque difference pushing it back starts a watch.
+pub const RUNAWAY_ERROR_RAD: f64 = 0.2;
+/// The robot turning this far against the push it is given is a heading loop of the wrong
+/// sign.
+pub const RUNAWAY_TURN_RAD: f64 = 0.2;
+/// A push counts from this share of the torque limit on.
+pub const RUNAWAY_MIN_PUSH: f64 = 0.05;
+
+/// The heading loop's sign check. A torque difference that pushes the heading towards its
+/// reference turns a robot that way within a few hundredths of a second (the yaw's inertia
+/// is small against the wheels' torque); a robot that keeps turning the other way, far, has
+/// its left and right crossed (the motors' leads or the encoders' channels): its heading loop
+/// is positive feedback and spins it up. Only a hand twisting the robot could do the same.
+#[derive(Debug, Clone, Default)]
+pub struct RunawayWatch {
+    /// The heading when the present push began, and the push's sign.
+    push: Option<(f64, f64)>,
+}
+
+impl RunawayWatch {
+    /// One cycle of the heading loop: `error` = reference − heading, rad; the torque
+    /// difference applied, N·m; the least that counts as a push, N·m; the heading, rad.
+    /// True when the robot has turned [`RUNAWAY_TURN_RAD`] against one push.
+    pub fn update(&mut self, error: f64, yaw_torque_nm: f64, min_push_nm: f64, yaw: f64) -> bool {
+        let pushing = error.abs() >= RUNAWAY_ERROR_RAD
+            && yaw_torque_nm.abs() >= min_push_nm
+            && error * yaw_torque_nm > 0.0
+            && yaw.is_finite();
+        if !pushing {
+            self.push = None;
+            return false;
+        }
+        let sign = yaw_torque_nm.signum();
+        match self.push {
+            Some((start, s)) if s == sign => (yaw - start) * sign <= -RUNAWAY_TURN_RAD,
+            _ => {
+                self.push = Some((yaw, sign));
+                false
+            }
+        }
+    }
+}
+
 /// The torque difference a wheel pair can take beside `torque_nm` within the pair's
 /// `limit_nm` (each wheel at most half of it): balancing comes first.
 pub fn yield_to_balance(yaw_torque_nm: f64, torque_nm: f64, limit_nm: f64) -> f64 {
@@ -195,6 +238,60 @@ mod tests {
         let turned = yaw.reference[0];
         assert!(turned > 0.3 * 3.5 && turned < 0.3 * 4.0, "{turned}");
         assert!(max_torque < 2.5, "{max_torque}");
+    }
+
+    /// On the turning model: the same loop with its left and right crossed spins the robot
+    /// up and the watch names it within half a turn; wired right, the watch never fires,
+    /// whatever the command (a held step of heading error included).
+    #[test]
+    fn a_heading_loop_of_the_wrong_sign_is_caught() {
+        let p = Params::thesis();
+        let model =
+            TurningModel::new(&p, &p.turning_geometry(), PlantModel::with_motors(&p)).unwrap();
+        let m = model.planar.motor.unwrap();
+        let per_nm = m.resistance / m.kt;
+        let dt = 0.01;
+        let run = |crossed: bool, command: f64| {
+            let mut yaw = YawTracking::new(&p, &DriveLimits::default(), 2.5).unwrap();
+            let mut watch = RunawayWatch::default();
+            let mut x = State3::zeros();
+            x[5] = 1e-3;
+            for i in 0..1000 {
+                let d = yield_to_balance(yaw.torque(command, dt, x[4], x[5]), 0.0, 2.5);
+                let e = yaw.reference[0] - x[4];
+                if watch.update(e, d, RUNAWAY_MIN_PUSH * 2.5, x[4]) {
+                    return Some((i as f64 * dt, x[4]));
+                }
+                let half = 0.5 * d * per_nm;
+                let v = if crossed {
+                    [half, -half]
+                } else {
+                    [-half, half]
+                };
+                let u = Inputs3 {
+                    voltage_v: v,
+                    ..Default::default()
+                };
+                x = model.rk4_step(&x, &u, dt);
+            }
+            None
+        };
+        for command in [0.0, 0.3, -0.3] {
+            assert_eq!(run(false, command), None, "wired right, {command} rad/s");
+            let (at, heading) = run(true, command).expect("crossed: caught");
+            assert!(
+                at < 1.5 && heading.abs() < 0.6,
+                "{command}: {at} s, {heading} rad"
+            );
+        }
+        // A robot twisted back by a hand is the only other way: turned against the push.
+        let mut w = RunawayWatch::default();
+        assert!(!w.update(0.3, 0.5, 0.1, 0.0));
+        assert!(!w.update(0.35, 0.5, 0.1, -0.1));
+        assert!(w.update(0.45, 0.5, 0.1, -0.2));
+        // A push that changes sign starts again; none below the push threshold counts.
+        assert!(!w.update(-0.45, -0.5, 0.1, -0.2));
+        assert!(!w.update(0.5, 0.05, 0.1, -0.9));
     }
 
     #[test]

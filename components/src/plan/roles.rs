@@ -478,6 +478,9 @@ pub struct PlantConfig {
     /// its torque and back-EMF constants against the parameter file's (0.9: a tenth weaker).
     /// The heading loop is what keeps such a robot straight.
     pub motor_scale: [f64; 2],
+    /// A robot that turns, wired wrong: the left driver's leads on the right motor and the
+    /// right's on the left (to see the heading loop's sign check name it).
+    pub crossed_motors: bool,
 }
 
 impl Default for PlantConfig {
@@ -496,6 +499,7 @@ impl Default for PlantConfig {
             settle_band_rad: 0.01,
             disturbance: vec![],
             motor_scale: [1.0, 1.0],
+            crossed_motors: false,
         }
     }
 }

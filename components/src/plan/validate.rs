@@ -595,6 +595,14 @@ impl LaunchFile {
                 "unequal motors are the turning plant's, which runs with a [setpoint]".into(),
             ));
         }
+        if p.crossed_motors && !self.setpoint.asked() {
+            bad.push(Problem::at(
+                vec!["plant", "crossed_motors"],
+                "crossed motors are the turning plant's, which runs with a [setpoint] (balancing \
+                 alone drives both motors alike)"
+                    .into(),
+            ));
+        }
         if p.wheels_up && self.setpoint.asked() {
             bad.push(Problem::at(
                 vec!["plant", "wheels_up"],

@@ -116,6 +116,8 @@ pub struct PlantSimulator {
     turning: Option<Turning>,
     /// `[plant] motor_scale`, for the turning model.
     motor_scale: [f64; 2],
+    /// `[plant] crossed_motors`, for the turning model.
+    crossed_motors: bool,
 }
 
 /// What a plant that turns adds: its model, the heading and the path over the ground.
@@ -239,6 +241,7 @@ impl PlantSimulator {
             wheel_radius_m: params.body.wheel_radius_m,
             turning: None,
             motor_scale: cfg.motor_scale,
+            crossed_motors: cfg.crossed_motors,
         };
         if !effects.is_empty() {
             let plant = TruePlant::new(sim.model.clone(), effects);
@@ -358,8 +361,14 @@ impl PlantSimulator {
                 (None, Some(tu)) => {
                     let x = self.x;
                     let x6 = State3::new(x[0], x[1], x[2], x[3], tu.yaw[0], tu.yaw[1]);
+                    // Crossed leads: each driver's voltage reaches the other side's motor.
+                    let v = if self.crossed_motors {
+                        [u.voltage_v[1], u.voltage_v[0]]
+                    } else {
+                        u.voltage_v
+                    };
                     let u3 = Inputs3 {
-                        voltage_v: u.voltage_v,
+                        voltage_v: v,
                         wheel_torque_nm: [0.0; 2],
                         disturbance_nm: u.disturbance_nm,
                     };
