@@ -397,8 +397,10 @@ fn a_sagging_battery_is_reported_as_a_drift_with_its_plot() {
 
 #[test]
 fn a_truth_log_that_falls_fails_its_case_and_the_self_check_goes_on() {
-    // Seed 5's back-EMF + Coulomb sizes and pushes topple the simulated robot at 17.17 s:
+    // Seed 5's back-EMF + Coulomb sizes and pushes topple the simulated robot at 16.35 s:
     // that case is failed with the reason (it stopped the whole self-check before), exit 1.
+    // (17.17 s without the pick-up check: chasing its fall upright, the robot raced its
+    // wheels under a still body, and the check cut them 0.8 s before the fall came.)
     let dir = scratch("selfcheck_fell");
     let json = dir.join("fell.json");
     let out = twip()
@@ -419,7 +421,7 @@ fn a_truth_log_that_falls_fails_its_case_and_the_self_check_goes_on() {
         serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap();
     assert_eq!(results.len(), 1);
     let r = &results[0];
-    assert!(!r.pass && r.why.contains("fell at 17.17 s"), "{}", r.why);
+    assert!(!r.pass && r.why.contains("fell at 16.35 s"), "{}", r.why);
     assert!(
         String::from_utf8_lossy(&out.stdout).contains("not judged"),
         "{}",

@@ -494,3 +494,40 @@ fn crossed_motors_are_caught_and_the_robot_stops_and_balances() {
         text(&out)
     );
 }
+
+/// Picked up (issue 30, item 5): a hand holds the balancing robot off the ground from 3 s to
+/// 6 s. The law's wheel-speed feedback races the wheels under the still body; the pick-up
+/// check cuts them to 0 V, re-arms once they are still with the body upright, and the robot
+/// set down balances on. Without the check the robot is set down with its wheels racing and
+/// falls.
+#[test]
+fn a_robot_picked_up_stops_its_wheels_and_balances_when_set_down() {
+    let dir = scratch("picked_up");
+    let write = |name: &str, check: bool| {
+        let f = dir.join(name);
+        std::fs::write(
+            &f,
+            format!(
+                "[run]\nclock = \"lockstep\"\nduration_s = 10.0\n\
+                 [controller]\npick_up_check = {check}\n\
+                 [plant]\ninitial_state = [0.0, 0.0, 0.02, 0.0]\n\
+                 [[plant.pick_up]]\nat_s = 3.0\nduration_s = 3.0\n"
+            ),
+        )
+        .unwrap();
+        f
+    };
+    let (out, s) = launch(&write("checked.toml", true), &[], &dir, "checked");
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(s.fell_at_s.is_none(), "{s:?}");
+    let p = s.pick_up.expect("a balancing law has the check");
+    assert_eq!(p.events, 1, "{p:?}");
+    let at = p.first_at_s.unwrap();
+    assert!(at > 3.0 && at < 5.0, "{at}");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("picked up 1 time(s)"), "{stdout}");
+    let (out, s) = launch(&write("unchecked.toml", false), &[], &dir, "unchecked");
+    assert_eq!(out.status.code(), Some(3), "{}", text(&out));
+    assert!(s.fell_at_s.unwrap() > 6.0, "{s:?}");
+    assert!(s.pick_up.is_none());
+}

@@ -344,6 +344,9 @@ pub struct Summary {
     /// Driving: how well the robot followed its reference, and where it went.
     #[serde(default)]
     pub tracking: Option<drive::DriveTracking>,
+    /// The controllers' pick-up check: pick-ups and the margin of the run.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pick_up: Option<twip_components::controller::PickUpFigures>,
     /// A plant that turns: its path over the ground (top view).
     #[serde(default)]
     pub path: Option<twip_components::plant::TurningReport>,
@@ -526,6 +529,7 @@ impl Summary {
             watchdog_trips_late: mf.map(|m| m.watchdog_periods.map(|w| w.late).unwrap_or(0)),
             motor_driver: mf.map(|m| m.motor_driver.clone()),
             disarm_events,
+            pick_up: drive::pick_up_figures(of_role(Role::Controller)),
             latency_sensor_to_motor: motor.map(|f| f.latency),
             torque_steps_nm: mf.map(|m| m.torque_steps_nm),
             trajectory_digest: p.map(|p| p.trajectory_digest.clone()),
@@ -676,6 +680,14 @@ impl Summary {
             opt(self.max_abs_motor_torque_nm, 3),
             self.disarm_events.map(|d| d.to_string()).unwrap_or_else(na)
         );
+        if let Some(p) = self.pick_up.filter(|p| p.events > 0) {
+            println!(
+                "  picked up {} time(s), first at {:.2} s: the wheels spun free with the body still; 0 V until it stood upright and still for {} s",
+                p.events,
+                p.first_at_s.unwrap_or(f64::NAN),
+                twip_components::controller::PICKUP_REARM_S
+            );
+        }
         let optu = |v: Option<u64>| v.map(|v| v.to_string()).unwrap_or_else(na);
         println!(
             "  cycles    {}   missed deadlines {}   late commands {}   overruns {}   seq gaps {}   faults {}   watchdog trips {}",

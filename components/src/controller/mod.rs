@@ -26,7 +26,9 @@ mod yaw;
 
 pub use excitation::Excitation;
 pub use mock::ScriptedTorque;
-pub use safety::{SafetyEnvelope, SafetyOutcome};
+pub use safety::{
+    PICKUP_HOLD_S, PICKUP_REARM_S, PICKUP_SPEED_SHARE, PickUpWatch, SafetyEnvelope, SafetyOutcome,
+};
 pub use stage::{ControllerInProcess, ControllerStage, build_law, drive_law};
 
 /// The control law as this crate runs it.
@@ -59,6 +61,38 @@ pub struct ControllerFigures {
     /// Driving (a launch with a set-point): how it went.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub drive: Option<DriveFigures>,
+    /// The pick-up check's (none without it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pick_up: Option<PickUpFigures>,
+}
+
+/// What the pick-up check saw.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct PickUpFigures {
+    /// Times it found the robot held off the ground (0 V until it stood upright and still).
+    pub events: u64,
+    /// When first, s.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub first_at_s: Option<f64>,
+    /// The largest wheel-speed error with the body still while on the ground, rad/s, and the
+    /// error past which it fires: the run's margin.
+    pub max_error_rad_s: f64,
+    pub threshold_rad_s: f64,
+}
+
+impl PickUpFigures {
+    /// Two controllers' figures (a swap) as one run's.
+    pub fn merge(a: PickUpFigures, b: PickUpFigures) -> PickUpFigures {
+        PickUpFigures {
+            events: a.events + b.events,
+            first_at_s: match (a.first_at_s, b.first_at_s) {
+                (Some(x), Some(y)) => Some(x.min(y)),
+                (x, y) => x.or(y),
+            },
+            max_error_rad_s: a.max_error_rad_s.max(b.max_error_rad_s),
+            threshold_rad_s: a.threshold_rad_s.min(b.threshold_rad_s),
+        }
+    }
 }
 
 /// A driving controller's figures.

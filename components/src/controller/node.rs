@@ -92,6 +92,12 @@ impl<S: Service> Reactor for ControllerNode<S> {
             disarm_events: s.disarm_events(),
             takeover_offset_nm: s.takeover_offset_nm,
             drive: s.tracking().map(|_| s.drive),
+            pick_up: s.pick_up().map(|w| super::PickUpFigures {
+                events: w.events,
+                first_at_s: s.first_pick_up_s,
+                max_error_rad_s: w.peak_error_rad_s,
+                threshold_rad_s: w.threshold_rad_s(),
+            }),
         }
     }
 

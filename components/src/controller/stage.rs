@@ -1,6 +1,6 @@
 use super::{
-    ControlLaw, DriveFigures, Excitation, RunawayWatch, SafetyEnvelope, ScriptedTorque,
-    TrackingLaw, YawTracking, real_law, yield_to_balance,
+    ControlLaw, DriveFigures, Excitation, PICKUP_REARM_S, PickUpWatch, RunawayWatch,
+    SafetyEnvelope, ScriptedTorque, TrackingLaw, YawTracking, real_law, yield_to_balance,
 };
 use crate::plan::{ControllerConfig, Implementation, Plan};
 use crate::simulate::{Board, InProcess, Tick};
@@ -47,6 +47,10 @@ pub struct ControllerStage<L: ControlLaw = Box<dyn ControlLaw>> {
     /// The heading loop's sign check; once it fired, the robot no longer turns or drives
     /// (it stops and keeps balancing) for the rest of the run.
     runaway: RunawayWatch,
+    /// The pick-up check (a balancing law's: none for the scripted mock, which drives robots
+    /// on stands), and when it first fired, s.
+    pick_up: Option<PickUpWatch>,
+    pub first_pick_up_s: Option<f64>,
     pub drive: DriveFigures,
 }
 
@@ -71,9 +75,13 @@ impl ControllerStage {
             .map(|x| Excitation::new(x, plan.launch.run.seed));
         let tracking = drive_law(plan, law.as_ref())?;
         let yaw = turn_law(plan)?;
+        // The scripted mock drives robots on stands (the wheels-up runs): no pick-up check.
+        let pick_up = (cfg.implementation == Implementation::Real && cfg.pick_up_check)
+            .then(|| PickUpWatch::new(&plan.params, cfg.torque_limit_nm, plan.period_s()));
         Ok(ControllerStage::new(law, cfg, excitation, plan.period_s())
             .driving(tracking)
-            .turning(yaw))
+            .turning(yaw)
+            .watching_pick_ups(pick_up))
     }
 }
 
@@ -148,6 +156,8 @@ impl<L: ControlLaw> ControllerStage<L> {
             setpoint_valid: false,
             refusing: false,
             runaway: RunawayWatch::default(),
+            pick_up: None,
+            first_pick_up_s: None,
             drive: DriveFigures::default(),
         }
     }
@@ -162,6 +172,16 @@ impl<L: ControlLaw> ControllerStage<L> {
     pub fn turning(mut self, yaw: Option<YawTracking>) -> Self {
         self.yaw = yaw;
         self
+    }
+
+    /// With the pick-up check `watch` (none: no check).
+    pub fn watching_pick_ups(mut self, watch: Option<PickUpWatch>) -> Self {
+        self.pick_up = watch;
+        self
+    }
+
+    pub fn pick_up(&self) -> Option<&PickUpWatch> {
+        self.pick_up.as_ref()
     }
 
     pub fn yaw_tracking(&self) -> Option<&YawTracking> {
@@ -269,6 +289,7 @@ impl<L: ControlLaw> ControllerStage<L> {
             }
             raw
         });
+        let (o, set_down) = self.watch_pick_up(&est.x, o, t);
         if pending.is_some() && o.armed && !o.fault {
             self.takeover_offset_nm = Some(self.offset);
         }
@@ -276,7 +297,7 @@ impl<L: ControlLaw> ControllerStage<L> {
         if self.offset.abs() < 1e-9 {
             self.offset = 0.0;
         }
-        if rearmed {
+        if rearmed || set_down {
             self.law.reset();
             if let Some(tr) = &mut self.tracking {
                 tr.reset();
@@ -349,6 +370,46 @@ impl<L: ControlLaw> ControllerStage<L> {
         out.saturated = o.saturated as u32;
         self.max_abs_torque = self.max_abs_torque.max(o.torque_nm.abs());
         self.last_torque = o.torque_nm;
+    }
+
+    /// The pick-up check on the envelope's outcome `o` at time `t`: held off the ground, the
+    /// command is 0 N·m (still armed: a pick-up is not a fall); returns the command and
+    /// whether the robot was set down this cycle (the law starts again).
+    fn watch_pick_up(
+        &mut self,
+        x: &[f64; 4],
+        mut o: super::SafetyOutcome,
+        t: f64,
+    ) -> (super::SafetyOutcome, bool) {
+        let rearm = self.envelope.rearm_below_rad();
+        let Some(w) = &mut self.pick_up else {
+            return (o, false);
+        };
+        if o.fault || !o.armed {
+            w.forget();
+            return (o, false);
+        }
+        let was_held = w.held();
+        let reference = self
+            .tracking
+            .as_ref()
+            .map_or(0.0, |t| t.reference().state[1]);
+        let (held, set_down) = w.update(x, reference, rearm);
+        if held {
+            if !was_held {
+                self.first_pick_up_s.get_or_insert(t);
+                tracing::warn!(
+                    "controller: picked up at {t:.2} s (the wheels spun up with the body \
+                     still): 0 V until it stands upright with the wheels still for \
+                     {PICKUP_REARM_S} s"
+                );
+            }
+            o.torque_nm = 0.0;
+            o.saturated = false;
+        } else if set_down {
+            tracing::info!("controller: set down at {t:.2} s: balancing again");
+        }
+        (o, set_down)
     }
 
     /// The tracking figures of one armed cycle on a usable estimate.

@@ -269,6 +269,9 @@ pub struct ControllerConfig {
     pub fall_cutoff_rad: f64,
     /// Re-arm once |θ2| is back below this, rad (hysteresis).
     pub rearm_below_rad: f64,
+    /// The pick-up check (a balancing law's): wheels that spin up with the body still mean
+    /// the robot is held off the ground: 0 V until it stands upright and still.
+    pub pick_up_check: bool,
     /// Bumpless transfer when this controller takes over from another (a swap): its first
     /// command continues the previous one, and the difference decays with this time
     /// constant, s.
@@ -346,6 +349,7 @@ impl Default for ControllerConfig {
             torque_limit_nm: 2.5,
             fall_cutoff_rad: 0.6,
             rearm_below_rad: 0.05,
+            pick_up_check: true,
             takeover_s: 0.05,
             lqr: LqrConfig::default(),
             pole_placement: PolePlacementConfig::default(),

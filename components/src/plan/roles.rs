@@ -440,6 +440,15 @@ pub struct Disturbance {
     pub torque_nm: f64,
 }
 
+/// The robot picked up: from `at_s` for `duration_s` a hand holds the body where it is (at
+/// rest) with the wheels off the ground; then it is set down as it is.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PickUp {
+    pub at_s: f64,
+    pub duration_s: f64,
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PlantConfig {
@@ -474,6 +483,8 @@ pub struct PlantConfig {
     /// |θ2| below which the robot counts as settled after a push, rad.
     pub settle_band_rad: f64,
     pub disturbance: Vec<Disturbance>,
+    /// Times a hand picks the robot up (the controller's pick-up check should cut the motors).
+    pub pick_up: Vec<PickUp>,
     /// A robot that turns (a launch with `[setpoint]`): each motor (left, right) as built,
     /// its torque and back-EMF constants against the parameter file's (0.9: a tenth weaker).
     /// The heading loop is what keeps such a robot straight.
@@ -498,6 +509,7 @@ impl Default for PlantConfig {
             emulate_devices: false,
             settle_band_rad: 0.01,
             disturbance: vec![],
+            pick_up: vec![],
             motor_scale: [1.0, 1.0],
             crossed_motors: false,
         }

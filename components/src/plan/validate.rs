@@ -306,6 +306,12 @@ impl LaunchFile {
                 "pushes are the simulator's: push the robot by hand",
             );
         }
+        if !p.pick_up.is_empty() {
+            no(
+                vec!["plant", "pick_up"],
+                "a pick-up is the simulator's: pick the robot up by hand",
+            );
+        }
         if p.wheels_up {
             no(
                 vec!["plant", "wheels_up"],
@@ -455,6 +461,7 @@ impl LaunchFile {
             ));
         }
         self.check_plant(&mut bad);
+        self.check_pick_ups(&mut bad);
         bad.extend(self.setpoint.problems());
         self.check_supervision(&mut bad);
         self.check_swaps(&mut bad);
@@ -643,6 +650,38 @@ impl LaunchFile {
                     ));
                 }
             }
+        }
+    }
+
+    /// The simulator's pick-ups: where they are and what they may be combined with.
+    fn check_pick_ups(&self, bad: &mut Vec<Problem>) {
+        let p = &self.plant;
+        for (i, u) in p.pick_up.iter().enumerate() {
+            let idx = i.to_string();
+            for (f, v, ok) in [
+                ("at_s", u.at_s, u.at_s.is_finite() && u.at_s >= 0.0),
+                (
+                    "duration_s",
+                    u.duration_s,
+                    u.duration_s.is_finite() && u.duration_s > 0.0,
+                ),
+            ] {
+                if !ok {
+                    bad.push(Problem::at(
+                        vec!["plant", "pick_up", &idx, f],
+                        format!(
+                            "pick-up {} of [[plant.pick_up]] needs at_s ≥ 0 and duration_s > 0; {f} is {v}",
+                            i + 1
+                        ),
+                    ));
+                }
+            }
+        }
+        if !p.pick_up.is_empty() && p.wheels_up {
+            bad.push(Problem::at(
+                vec!["plant", "pick_up"],
+                "a robot on a stand has its wheels off the ground already (wheels_up)".into(),
+            ));
         }
     }
 

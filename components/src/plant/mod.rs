@@ -118,6 +118,10 @@ pub struct PlantSimulator {
     motor_scale: [f64; 2],
     /// `[plant] crossed_motors`, for the turning model.
     crossed_motors: bool,
+    /// `[[plant.pick_up]]`: the windows a hand holds the robot (start, end, s), and the robot
+    /// then (the body held, the wheels in the air: [`wheels_up`]'s model).
+    pick_ups: Vec<(f64, f64)>,
+    held: PlantModel,
 }
 
 /// What a plant that turns adds: its model, the heading and the path over the ground.
@@ -198,16 +202,18 @@ impl PlantSimulator {
             actual = wheels_up(&actual);
         }
         let params = &actual;
-        let model = if cfg.back_emf {
-            PlantModel::with_motors(params)
-        } else {
-            // Voltage drive without back-EMF: zero Ke.
+        let build = |params: &Params| {
             let mut m = PlantModel::with_motors(params);
-            if let Some(d) = m.motor.as_mut() {
-                d.ke = 0.0;
+            if !cfg.back_emf {
+                // Voltage drive without back-EMF: zero Ke.
+                if let Some(d) = m.motor.as_mut() {
+                    d.ke = 0.0;
+                }
             }
             m
         };
+        let model = build(params);
+        let held = build(&wheels_up(params));
         let mut windows: Vec<(f64, f64)> = cfg
             .disturbance
             .iter()
@@ -242,6 +248,12 @@ impl PlantSimulator {
             turning: None,
             motor_scale: cfg.motor_scale,
             crossed_motors: cfg.crossed_motors,
+            pick_ups: cfg
+                .pick_up
+                .iter()
+                .map(|u| (u.at_s, u.at_s + u.duration_s))
+                .collect(),
+            held,
         };
         if !effects.is_empty() {
             let plant = TruePlant::new(sim.model.clone(), effects);
@@ -270,6 +282,13 @@ impl PlantSimulator {
             &plan.effects,
         )
         .with_fall_tilt(plan.launch.controller.fall_cutoff_rad);
+        if !plan.effects.is_empty() && !plan.launch.plant.pick_up.is_empty() {
+            return Err(crate::Error::Config(format!(
+                "{}: [[plant.pick_up]] holds the nominal robot; the effects' model (friction and \
+                 backlash per rotor) has no hand to hold it: simulate effects without pick-ups",
+                plan.launch_file
+            )));
+        }
         if !plan.has_role(twip_interfaces::Role::Setpoint) {
             return Ok(sim);
         }
@@ -357,7 +376,18 @@ impl PlantSimulator {
                 wheel_torque_nm: 0.0,
                 disturbance_nm: self.disturbance_at(t0 + i as f64 * h),
             };
+            let held = self.held_at(t0 + i as f64 * h);
             match (self.truth.as_mut(), self.turning.as_mut()) {
+                // Held by a hand: the body at rest where it is, the wheels turning in the
+                // air (both alike: their difference is not simulated), the robot's heading
+                // and place over the ground kept.
+                (None, turning) if held => {
+                    self.x[3] = 0.0;
+                    self.x = self.held.rk4_step(&self.x, &u, h);
+                    if let Some(tu) = turning {
+                        tu.yaw[1] = 0.0;
+                    }
+                }
                 (None, Some(tu)) => {
                     let x = self.x;
                     let x6 = State3::new(x[0], x[1], x[2], x[3], tu.yaw[0], tu.yaw[1]);
@@ -400,8 +430,17 @@ impl PlantSimulator {
         self.observe();
     }
 
+    /// Whether a hand holds the robot at time t, s.
+    fn held_at(&self, t: f64) -> bool {
+        self.pick_ups.iter().any(|&(a, b)| t >= a && t < b)
+    }
+
     /// (θ1'', θ2'') and the torque on the wheels in the current state.
     fn accelerations_and_torque(&self) -> (f64, f64, f64) {
+        if self.truth.is_none() && self.held_at(self.time_s()) {
+            let (q1, _) = self.held.accelerations(&self.x, &self.last_inputs);
+            return (q1, 0.0, self.held.wheel_torque(&self.x, &self.last_inputs));
+        }
         if let (None, Some(tu)) = (&self.truth, &self.turning) {
             let x = self.x;
             let x6 = State3::new(x[0], x[1], x[2], x[3], tu.yaw[0], tu.yaw[1]);

@@ -198,3 +198,15 @@ fn drive_figures<'a>(
         })
         .reduce(twip_components::controller::DriveFigures::merge)
 }
+
+/// Every controller's pick-up figures merged (none when no controller had the check).
+pub(super) fn pick_up_figures<'a>(
+    controllers: impl Iterator<Item = &'a FinalReport>,
+) -> Option<twip_components::controller::PickUpFigures> {
+    controllers
+        .filter_map(|r| {
+            r.figures_as::<twip_components::controller::ControllerFigures>()
+                .and_then(|f| f.pick_up)
+        })
+        .reduce(twip_components::controller::PickUpFigures::merge)
+}
