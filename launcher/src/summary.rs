@@ -619,7 +619,7 @@ impl Summary {
             events.push((
                 t,
                 format!(
-                    "HEADING RAN AWAY at {t:.3} s (left and right crossed: it stopped turning and driving, and balanced on)"
+                    "HEADING RAN AWAY at {t:.3} s (left and right crossed, or a wheel blocked: it stopped turning and driving, and balanced on)"
                 ),
             ));
         }
@@ -681,10 +681,13 @@ impl Summary {
             self.disarm_events.map(|d| d.to_string()).unwrap_or_else(na)
         );
         if let Some(p) = self.pick_up.filter(|p| p.events > 0) {
+            let first = p
+                .first_at_s
+                .map(|t| format!(", first at {t:.2} s"))
+                .unwrap_or_default();
             println!(
-                "  picked up {} time(s), first at {:.2} s: the wheels spun free with the body still; 0 V until it stood upright and still for {} s",
+                "  picked up {} time(s){first}: the wheels spun free under a still, upright body; 0 V until the wheels were still and the body upright for {} s (still held then, it races them again and is found again)",
                 p.events,
-                p.first_at_s.unwrap_or(f64::NAN),
                 twip_components::controller::PICKUP_REARM_S
             );
         }

@@ -135,6 +135,7 @@ impl PickUpWatch {
     /// For `params`'s robot within `torque_limit_nm`, at the control period `dt`.
     pub fn new(params: &twip_model::params::Params, torque_limit_nm: f64, dt: f64) -> Self {
         let m = &params.motor;
+        // The pair's losses between wheel and body, as the drive's feedforward has them.
         let damping = m.count as f64 * m.torque_constant_nm_a * m.back_emf_constant_vs
             / m.resistance_ohm
             + params.body.bearing_damping_nms;
@@ -198,9 +199,10 @@ impl PickUpWatch {
         (true, false)
     }
 
-    /// A fault or a fall: the spinning count starts again.
+    /// A fault or a fall: the spinning and the stillness counts start again.
     pub fn forget(&mut self) {
         self.spinning_s = 0.0;
+        self.still_s = 0.0;
     }
 }
 

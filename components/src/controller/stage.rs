@@ -310,8 +310,13 @@ impl<L: ControlLaw> ControllerStage<L> {
         }
         // The turn, only on a command the motors act on; it yields to balancing.
         let limit = self.envelope.torque_limit_nm();
+        // Held off the ground no torque at all: the heading loop would spin the lifted wheels
+        // against each other.
+        let held = self.pick_up.as_ref().is_some_and(|w| w.held());
         out.yaw_torque_nm = match &mut self.yaw {
-            Some(y) if o.armed && !o.fault && self.drive.heading_runaway_at_s.is_none() => {
+            Some(y)
+                if o.armed && !o.fault && !held && self.drive.heading_runaway_at_s.is_none() =>
+            {
                 let mut d = y.torque(self.yaw_rate_rad_s, dt, est.yaw_rad, est.yaw_rate_rad_s);
                 // Bumpless as the torque is: the replaced controller's Δτ, then the
                 // difference decays.
@@ -336,8 +341,8 @@ impl<L: ControlLaw> ControllerStage<L> {
                         "controller: the heading loop runs away at {t:.2} s: the robot turned at least \
                          {:.2} rad against the torque difference pushing it back (heading error \
                          {error:.2} rad): left and right are crossed (the motors' leads or the \
-                         encoders' channels; see the wiring table). It no longer turns or \
-                         drives: it stops and keeps balancing",
+                         encoders' channels; see the wiring table), or a wheel is blocked. It \
+                         no longer turns or drives: it stops and keeps balancing",
                         super::yaw::RUNAWAY_TURN_RAD
                     );
                 }
@@ -350,7 +355,11 @@ impl<L: ControlLaw> ControllerStage<L> {
                 }
                 d
             }
-            _ => 0.0,
+            _ => {
+                // A push the sign check watches is one the loop acted on all along.
+                self.runaway = RunawayWatch::default();
+                0.0
+            }
         };
         if let Some(tr) = &self.tracking {
             let v = tr.shaper().rate.abs();
@@ -399,9 +408,9 @@ impl<L: ControlLaw> ControllerStage<L> {
             if !was_held {
                 self.first_pick_up_s.get_or_insert(t);
                 tracing::warn!(
-                    "controller: picked up at {t:.2} s (the wheels spun up with the body \
-                     still): 0 V until it stands upright with the wheels still for \
-                     {PICKUP_REARM_S} s"
+                    "controller: picked up at {t:.2} s (the wheels spun up under a still, upright \
+                     body): 0 V, no turning, until the wheels are still and the body upright \
+                     for {PICKUP_REARM_S} s (held on, it races them again and is found again)"
                 );
             }
             o.torque_nm = 0.0;
@@ -534,6 +543,48 @@ mod tests {
         let mut e = StateEstimate::default();
         e.header.cycle = cycle;
         e
+    }
+
+    /// A driving robot held off the ground: once the pick-up check fires, neither the
+    /// balancing torque nor the heading loop's difference reaches the wheels (a heading error
+    /// would otherwise spin the lifted wheels against each other), whatever is asked.
+    #[test]
+    fn a_held_robot_gets_no_torque_and_no_turn() {
+        let plan = Plan::resolve_text(
+            "[run]\nclock = \"lockstep\"\nduration_s = 1.0\n\
+             [setpoint]\nscript = [[0.0, 0.05, 0.3]]\n",
+            "held.toml",
+            std::path::Path::new("."),
+            &Default::default(),
+            "t",
+        )
+        .unwrap();
+        let mut c = ControllerStage::from_plan(&plan).unwrap();
+        let command = VelocityCommand {
+            forward_m_s: 0.05,
+            yaw_rate_rad_s: 0.3,
+            valid_for_ns: 1_000_000_000,
+            ..Default::default()
+        };
+        let mut last = TorqueCommand::default();
+        for k in 0..1000 {
+            c.set_point(k, Some((&command, 0.0)));
+            // Wheels racing at 3 rad/s under a body held still and upright; the heading
+            // left behind its reference.
+            let mut e = estimate(k);
+            e.x = [0.003 * k as f64, 3.0, 0.0, 0.0];
+            e.yaw_rad = 0.0;
+            e.yaw_rate_rad_s = 0.0;
+            let mut out = TorqueCommand::default();
+            c.command(&e, &mut out);
+            last = out;
+        }
+        // Without the balancing torque the heading loop would have the whole limit for its
+        // error of a second at 0.3 rad/s.
+        assert_eq!(c.pick_up().unwrap().events, 1);
+        assert!(c.first_pick_up_s.unwrap() < 0.3, "{:?}", c.first_pick_up_s);
+        assert_eq!((last.torque_nm, last.yaw_torque_nm), (0.0, 0.0), "{last:?}");
+        assert_eq!(last.armed, 1, "a pick-up is not a fall");
     }
 
     #[test]

@@ -241,8 +241,8 @@ mod tests {
     }
 
     /// On the turning model: the same loop with its left and right crossed spins the robot
-    /// up and the watch names it within half a turn; wired right, the watch never fires,
-    /// whatever the command (a held step of heading error included).
+    /// up and the watch names it within half a turn; wired right, the same commands never
+    /// fire it (their heading errors stay far under its 0.2 rad).
     #[test]
     fn a_heading_loop_of_the_wrong_sign_is_caught() {
         let p = Params::thesis();
