@@ -179,6 +179,10 @@ impl<'a, 'f> Check<'a, 'f> {
             // 0.4 % above the fit's: not rejected, but between two grid points that were).
             points.extend(self.along_ridge(a, b, kinds, model, results));
             if kinds.contains(&a.kind) && kinds.contains(&b.kind) {
+                let edges = self.edges(a, b, model, &points);
+                points.extend(edges);
+            }
+            if kinds.contains(&a.kind) && kinds.contains(&b.kind) {
                 for c in [a, b] {
                     if let Some(range) = kept_range(c, &points, self.floor) {
                         self.ranges
@@ -326,6 +330,63 @@ impl<'a, 'f> Check<'a, 'f> {
         }
     }
 
+    /// The edges of the profile's kept range, found by bisection: on each side, between the
+    /// outermost point of `points` the held-out blocks do not reject against the best one and
+    /// the nearest one beyond it that they do, `b` held halfway and `a` re-fitted,
+    /// [`EDGE_STEPS`] times. The points are a grid and factors of the model's value; a range
+    /// drawn through them alone ends at the last kept one, short of where the test would
+    /// reject: on a narrow ridge it shrank to the best point (a lag of 3.53 ms kept, 2.65 ms
+    /// rejected, the log's 3.1 ms outside an interval of ±0.2 ms). Returns the points fitted.
+    fn edges(
+        &mut self,
+        a: &Candidate,
+        b: &Candidate,
+        model: &EffectParams,
+        points: &[(EffectParams, (f64, Vec<f64>))],
+    ) -> Vec<(EffectParams, (f64, Vec<f64>))> {
+        let Some(best) = argmin(points).map(|i| points[i].1.clone()) else {
+            return vec![];
+        };
+        let kept = |p: &(EffectParams, (f64, Vec<f64>))| !significant_gain(&p.1, &best, self.floor);
+        let bv = |p: &(EffectParams, (f64, Vec<f64>))| (b.get)(&p.0);
+        let inner = points.iter().filter(|p| kept(p)).map(bv);
+        let (lo, hi) = inner.fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| {
+            (l.min(v), h.max(v))
+        });
+        if !lo.is_finite() {
+            return vec![];
+        }
+        let below = points
+            .iter()
+            .filter(|p| !kept(p) && bv(p) < lo)
+            .map(bv)
+            .fold(f64::NEG_INFINITY, f64::max);
+        let above = points
+            .iter()
+            .filter(|p| !kept(p) && bv(p) > hi)
+            .map(bv)
+            .fold(f64::INFINITY, f64::min);
+        let mut out = vec![];
+        for (mut inside, mut outside) in [(lo, below), (hi, above)] {
+            if !outside.is_finite() {
+                continue;
+            }
+            for _ in 0..EDGE_STEPS {
+                let mid = 0.5 * (inside + outside);
+                let e = self.fitter.fit(a, &with(model, b, mid));
+                let held = held_by(self.proj, self.pred, self.split, &|_| e);
+                let point = (e, held);
+                if kept(&point) {
+                    inside = mid;
+                } else {
+                    outside = mid;
+                }
+                out.push(point);
+            }
+        }
+        out
+    }
+
     /// Effect `b` held at [`AROUND`] times its value in `model` (when it has one, and inside
     /// its range), `a` re-fitted at each: each point's parameters and held-out error.
     fn around(
@@ -377,6 +438,10 @@ impl<'a, 'f> Check<'a, 'f> {
 
 /// Moves along a pair's ridge at most ([`Check::along_ridge`]).
 pub(crate) const RIDGE_STEPS: usize = 2;
+
+/// Bisections of each edge of a pair's kept range ([`Check::edges`]): an eighth of the gap
+/// between the last kept and the first rejected point.
+pub(crate) const EDGE_STEPS: usize = 3;
 
 /// Factors of the profiled effect's value at which [`Check::around`] fits the other: to a
 /// factor of two either way, the [`confounded`] test's reach.

@@ -129,6 +129,43 @@ impl Drift {
     }
 }
 
+/// Why a drift of candidate `c` stands in for something else, if it does: a block's fit
+/// (`values`: time, value) at a bound of the candidate's range, or the `line` beyond the
+/// range at an end of the log's `span_s`. The selection accepts no effect at a bound; a drift
+/// that needs more than the range is no measurement of the effect either (on the Balboa's
+/// second half, a tilt offset from −0.086 rad to +0.121 rad over 21 s, two blocks at the
+/// range's 0.1 rad: the robot's own tilt estimate, not a sensor that turns on the body).
+fn at_bound(
+    c: &Candidate,
+    values: &[(f64, f64)],
+    line: impl Fn(f64) -> f64,
+    span_s: [f64; 2],
+) -> Option<String> {
+    let blocks = values.iter().filter(|(_, v)| c.at_bound(*v)).count();
+    let ends = span_s.map(&line);
+    let beyond = ends.iter().any(|v| *v < c.lo || *v > c.hi);
+    (blocks > 0 || beyond).then(|| {
+        let mut parts = vec![];
+        if blocks > 0 {
+            parts.push(format!("{blocks} of its {} blocks' values on it", values.len()));
+        }
+        if beyond {
+            let end = if ends[0] < c.lo || ends[0] > c.hi {
+                "start"
+            } else {
+                "end"
+            };
+            parts.push(format!("its line outside it at the log's {end}"));
+        }
+        format!(
+            "at a bound of its range [{}, {}]: {}; it stands in for something else, as an effect at its bound does",
+            c.lo,
+            c.hi,
+            parts.join(", and ")
+        )
+    })
+}
+
 /// A candidate's value along a line in time: how a drifting effect enters a prediction.
 #[derive(Clone, Copy)]
 pub(crate) struct Trend {
@@ -305,6 +342,18 @@ impl<'a> DriftSearch<'a> {
             let beats_model = confirm.significant(&heldout_model, &drifting);
             let beats_constant = confirm.significant(&constant, &drifting);
             let half = student_t_975(dof) * se;
+            let bound = at_bound(c, &values, |t| at_mid + slope * (t - mid_s), span_s);
+            let mut why_not: Vec<String> = match (beats_model, beats_constant) {
+                (true, true) => vec![],
+                (false, _) => {
+                    vec!["drifting, it is no significant held-out gain over the final model".into()]
+                }
+                (true, false) => vec![
+                    "drifting, it is no significant held-out gain over the effect held constant"
+                        .into(),
+                ],
+            };
+            why_not.extend(bound);
             let drift = Drift {
                 name: c.name().into(),
                 parameter: c.parameter.into(),
@@ -320,17 +369,8 @@ impl<'a> DriftSearch<'a> {
                 heldout_model: heldout_model.0,
                 heldout_constant: constant.0,
                 heldout_drifting: drifting.0,
-                accepted: beats_model && beats_constant,
-                why_not: match (beats_model, beats_constant) {
-                    (true, true) => String::new(),
-                    (false, _) => {
-                        "drifting, it is no significant held-out gain over the final model".into()
-                    }
-                    (true, false) => {
-                        "drifting, it is no significant held-out gain over the effect held constant"
-                            .into()
-                    }
-                },
+                accepted: why_not.is_empty(),
+                why_not: why_not.join("; "),
             };
             found.push((drift, trend, drifting));
         }
@@ -362,7 +402,31 @@ impl<'a> DriftSearch<'a> {
 
 #[cfg(test)]
 mod tests {
-    use super::line;
+    use super::{at_bound, line};
+    use crate::effects::{EffectKind, library};
+
+    #[test]
+    fn a_drift_at_a_bound_of_its_range_is_a_stand_in() {
+        let lib = library(&twip_model::Params::thesis());
+        let c = lib
+            .iter()
+            .find(|c| c.kind == EffectKind::TiltOffset)
+            .unwrap();
+        let inside: Vec<(f64, f64)> = (0..6).map(|k| (k as f64, 0.01 * k as f64)).collect();
+        let line = |t: f64| 0.01 * t;
+        assert_eq!(at_bound(c, &inside, line, [0.0, 5.0]), None);
+        // The line leaves the range by the end though every block is inside.
+        let why = at_bound(c, &inside, |t| 0.03 * t, [0.0, 5.0]).unwrap();
+        assert!(
+            why.contains("its line outside it at the log's end"),
+            "{why}"
+        );
+        // A block's fit on the bound.
+        let mut at = inside.clone();
+        at[5].1 = c.hi;
+        let why = at_bound(c, &at, line, [0.0, 5.0]).unwrap();
+        assert!(why.contains("1 of its 6 blocks"), "{why}");
+    }
 
     #[test]
     fn the_line_recovers_a_slope_and_its_error() {
