@@ -359,6 +359,67 @@ fn a_delay_and_a_lag_are_split_along_their_ridge_with_intervals_that_hold_them()
     }
 }
 
+/// A gear gap whose rotors are a quarter of the inertia the backlash candidate assumes: the
+/// log fixes the width times the rotors' inertia, so without the parameter file's value the
+/// width comes out a quarter (and the report says what it rests on); with it, the width.
+#[test]
+fn a_gear_gaps_width_is_found_with_the_rotor_inertia_the_parameter_file_states() {
+    let dir = scratch("diag_rotor");
+    let log = simulate(
+        &dir,
+        "light_rotor",
+        Some("[backlash]\nwidth = 0.03\nrotor_inertia_kgm2 = 0.005\n"),
+    );
+    let width = |r: &Report, md: &str| {
+        let e = r
+            .effects
+            .iter()
+            .find(|e| e.name == "backlash" && e.accepted)
+            .unwrap_or_else(|| panic!("backlash not accepted: {md}"));
+        e.main().1
+    };
+    let (r, md) = diagnose_report(&dir, &log, &[]);
+    let assumed = width(&r, &md);
+    assert!((assumed / 0.0075 - 1.0).abs() < 0.1, "{assumed}: {md}");
+    assert!(
+        md.contains("states no `[motor] reflected_rotor_inertia_kgm2`"),
+        "{md}"
+    );
+    let params = std::fs::read_to_string("launch/params/thesis.toml").unwrap();
+    let stated = params.replacen(
+        "[motor]\n",
+        "[motor]\nreflected_rotor_inertia_kgm2 = 0.005\n",
+        1,
+    );
+    assert_ne!(stated, params, "no [motor] section in thesis.toml");
+    let file = dir.join("stated.toml");
+    std::fs::write(&file, stated).unwrap();
+    let (r, md) = diagnose_report(&dir, &log, &["--model", file.to_str().unwrap()]);
+    let found = width(&r, &md);
+    assert!((found / 0.03 - 1.0).abs() < 0.1, "{found}: {md}");
+    assert!(md.contains("With the parameter file's 0.005 kg·m²"), "{md}");
+}
+
+/// A log long enough whose windows are mostly left out as disturbances (a stiff gear gap's
+/// impacts, half the log) is refused saying so, not as "too short".
+#[test]
+fn a_log_left_with_too_few_windows_by_its_disturbances_says_so() {
+    let dir = scratch("diag_disturbed");
+    let log = simulate(
+        &dir,
+        "stiff_gap",
+        Some(
+            "[backlash]\nwidth = 0.03\ncontact_stiffness_nm_rad = 20000\ncontact_damping_nms = 20\n",
+        ),
+    );
+    let out = twip().arg("diagnose").arg(&log).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{}", text(&out));
+    assert!(err.contains("disturbances found"), "{err}");
+    assert!(err.contains("--keep-disturbances"), "{err}");
+    assert!(!err.contains("too short"), "{err}");
+}
+
 #[test]
 fn a_sagging_battery_is_reported_as_a_drift_with_its_plot() {
     let dir = scratch("diag_drift");

@@ -403,11 +403,27 @@ impl Candidate {
     }
 }
 
+/// The rotors' inertia at the wheel the backlash candidate has, kg·m²: parameter file `p`'s
+/// `[motor] reflected_rotor_inertia_kgm2`, else [`BACKLASH_ROTOR_INERTIA`].
+pub fn rotor_inertia(p: &Params) -> f64 {
+    p.motor
+        .reflected_rotor_inertia_kgm2
+        .unwrap_or(BACKLASH_ROTOR_INERTIA)
+}
+
+/// [`rotor_inertia`], and whether parameter file `p` states it (else it is assumed).
+pub fn rotor_inertia_stated(p: &Params) -> (f64, bool) {
+    (
+        rotor_inertia(p),
+        p.motor.reflected_rotor_inertia_kgm2.is_some(),
+    )
+}
+
 /// The candidate effects, with the damping bounds of parameter file `p`. Backlash is left out
-/// when its assumed rotor inertia cannot be split off `p`'s mass matrix (a light wheel).
+/// when its rotor inertia cannot be split off `p`'s mass matrix (a light wheel).
 pub fn library(p: &Params) -> Vec<Candidate> {
     let mut lib = library_all(p);
-    if BACKLASH_ROTOR_INERTIA >= twip_model::effects::max_rotor_inertia(p) {
+    if rotor_inertia(p) >= twip_model::effects::max_rotor_inertia(p) {
         lib.retain(|c| c.kind != EffectKind::Backlash);
     }
     lib

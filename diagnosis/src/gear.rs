@@ -1,7 +1,7 @@
 //! The backlash candidate in its physical form, and the observer it needs.
 //!
 //! A gear gap between the motor rotor and the wheel: the rotor (reflected inertia
-//! [`BACKLASH_ROTOR_INERTIA`]) has its own state, flies freely inside the gap under the motor
+//! [`BACKLASH_ROTOR_INERTIA`] unless the parameter file states it) has its own state, flies freely inside the gap under the motor
 //! torque, and drives the wheel through a spring–damper contact at either end. The contact
 //! is compliant because a real gear mesh is: after each impact the rotor rings against the
 //! bodies (tens of Hz), and that ringing is much of what an accelerometer sees of a gap. A
@@ -67,7 +67,7 @@ pub(crate) struct GearContact {
 impl GearContact {
     pub(crate) fn new(m: &Nominal, e: &EffectParams) -> Self {
         // Damping from the ratio against the rotor in series with the bodies at upright.
-        let j = BACKLASH_ROTOR_INERTIA;
+        let j = m.rotor_inertia;
         let t = m.terms(e);
         let (h1, h2, h3) = (t.h1 - j, t.h2 - j, t.h3 + j);
         let g = (h1 + h2 + 2.0 * h3) / (h1 * h2 - h3 * h3);
@@ -127,7 +127,7 @@ fn derivatives(
     let w = x[1] - x[3];
     let tc = gear.torque(x[4], x[5]);
     let a = body.acc_held(mass, x, tc + Bodies::losses(e, m, w, 0.0));
-    let rotor = (m.drive * u - e.back_emf * (x[5] + w) - tc) / BACKLASH_ROTOR_INERTIA;
+    let rotor = (m.drive * u - e.back_emf * (x[5] + w) - tc) / m.rotor_inertia;
     [x[1], a.0, x[3], a.1, x[5], rotor - (a.0 - a.1)]
 }
 
@@ -149,7 +149,7 @@ pub(crate) fn predict_window(
     let x0 = d.x0_for(e, i);
     let [g, gr] = rotor;
     let mut x = [x0[0], x0[1], x0[2], x0[3], g, gr];
-    let body = Bodies::new(m, BACKLASH_ROTOR_INERTIA, e);
+    let body = Bodies::new(m, m.rotor_inertia, e);
     let gear = GearContact::new(m, e);
     let h = d.dt / PREDICT_SUBSTEPS as f64;
     let mut sums = ErrorSums::default();
@@ -441,7 +441,7 @@ pub(crate) struct Response {
 
 impl Response {
     fn new(d: &Prepared, m: &Nominal, e: &EffectParams) -> Self {
-        let body = Bodies::new(m, BACKLASH_ROTOR_INERTIA, e);
+        let body = Bodies::new(m, m.rotor_inertia, e);
         let (rel, reading) = (0..d.len())
             .map(|k| {
                 let x = &d.x0_for(e, k);
@@ -484,7 +484,7 @@ fn filter(
     let mut out = vec![[0.0; 2]; to - report];
     let gear = GearContact::new(m, e);
     let h = d.dt / OBSERVER_SUBSTEPS as f64;
-    let jr = BACKLASH_ROTOR_INERTIA;
+    let jr = m.rotor_inertia;
     let noise = Noise::new();
     let mut gap = [0.0; PARTICLES];
     let mut rate = [0.0; PARTICLES];

@@ -340,17 +340,13 @@ fn diagnose_as_given(
         drift,
         confounded,
         supply_v: params.motor.supply_voltage_v,
+        rotor_inertia: effects::rotor_inertia_stated(params),
         rows_used: d.len(),
         rows_dropped: log.dropped.len(),
         dropped: log.dropped.iter().take(20).map(|x| x.to_string()).collect(),
         dt_s: d.dt,
         horizon_s: horizon as f64 * d.dt,
-        split: format!(
-            "alternating {:.1} s blocks: even blocks identify ({} windows), odd blocks are held out ({} blocks)",
-            o.block_s,
-            sp.id.len(),
-            sp.heldout_blocks.len()
-        ),
+        split: sp.describe(o.block_s),
         gap_before,
         gap_after,
         gap_before_corrected,
@@ -505,8 +501,13 @@ fn notes(unit_warnings: Vec<String>, params: &Params, lib: &[effects::Candidate]
             String::new()
         } else {
             format!(
-                "backlash was not tried: its assumed rotor inertia {} kg·m² cannot be split off this parameter file's mass matrix (at most {:.4})",
-                effects::BACKLASH_ROTOR_INERTIA,
+                "backlash was not tried: its rotor inertia {} kg·m² ({}) cannot be split off this parameter file's mass matrix (at most {:.4})",
+                effects::rotor_inertia(params),
+                if params.motor.reflected_rotor_inertia_kgm2.is_some() {
+                    "the file's `[motor] reflected_rotor_inertia_kgm2`"
+                } else {
+                    "assumed: state your motors' as `[motor] reflected_rotor_inertia_kgm2`"
+                },
                 twip_model::effects::max_rotor_inertia(params)
             )
         }])

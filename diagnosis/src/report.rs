@@ -184,6 +184,10 @@ pub struct Report {
     /// The parameter file's supply, V (what a deadzone is judged against).
     #[serde(default, skip_serializing)]
     pub supply_v: f64,
+    /// The rotors' inertia at the wheel the backlash candidate had, kg·m², and whether the
+    /// parameter file stated it (else it was assumed): what a gap's width rests on.
+    #[serde(default, skip_serializing)]
+    pub rotor_inertia: (f64, bool),
     pub rows_used: usize,
     pub rows_dropped: usize,
     pub dropped: Vec<String>,
@@ -550,6 +554,13 @@ fn effects_table(r: &Report) -> String {
             ));
         }
     }
+    for e in r
+        .effects
+        .iter()
+        .filter(|e| e.accepted && e.name == "backlash")
+    {
+        s.push_str(&gap_width_rests_on_the_rotor(e, r.rotor_inertia));
+    }
     for e in r.effects.iter().filter(|e| e.accepted && e.at_bound) {
         let v = e.parameters.get(&e.parameter).copied().unwrap_or(f64::NAN);
         s.push_str(&format!(
@@ -559,6 +570,31 @@ fn effects_table(r: &Report) -> String {
         ));
     }
     s
+}
+
+/// An accepted gear gap's caveat: inside the gap the motor torque moves only the rotors, and
+/// the log fixes the width times their inertia `j` (the momentum they bring to each contact),
+/// not either alone (the self-check's `backlash_lighter_rotor`: rotors of 0.3–0.6 × the
+/// assumed inertia, the width found × that share within 9 % on both generators).
+fn gap_width_rests_on_the_rotor(e: &EffectResult, (j, stated): (f64, bool)) -> String {
+    let w = e.parameters.get(&e.parameter).copied().unwrap_or(f64::NAN);
+    let ci = e.ci95.get(&e.parameter).copied().unwrap_or([f64::NAN; 2]);
+    let which = if stated {
+        format!(
+            "With the parameter file's {j} kg·m² (`[motor] reflected_rotor_inertia_kgm2`) the width is {w:.5} rad."
+        )
+    } else {
+        format!(
+            "The parameter file states no `[motor] reflected_rotor_inertia_kgm2`: the width above assumes {j} kg·m². With your motors' value J (each rotor's inertia × the gear ratio², both motors) the width is {:.3e} / J rad; state J in the file to have it fitted with it.",
+            w * j
+        )
+    };
+    format!(
+        "\n**A gear gap's width rests on the rotors' inertia**: inside the gap the motor torque moves only the rotors, and the log fixes the width times their inertia at the wheel, {:.3e} rad·kg·m² (95 % {:.3e}…{:.3e}), not either alone. {which}\n",
+        w * j,
+        ci[0] * j,
+        ci[1] * j,
+    )
 }
 
 /// Where the nominal gap lies: disturbances, regimes, bands, the worst windows.

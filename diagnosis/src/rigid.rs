@@ -22,6 +22,9 @@ pub struct Nominal {
     i2: f64,
     /// The accelerometer's height of the parameter file, m.
     accel_height: f64,
+    /// The rotors' inertia at the wheel a gear gap's rotor has, kg·m²: the parameter file's
+    /// when it states one, else [`crate::effects::BACKLASH_ROTOR_INERTIA`].
+    pub(crate) rotor_inertia: f64,
 }
 
 /// The mass-matrix terms (H1, H2, H3, a) of a robot.
@@ -45,6 +48,7 @@ impl Nominal {
             m2_r2: p.body.body_mass_kg * p.body.wheel_radius_m.powi(2),
             i2: p.body.body_inertia_kgm2,
             accel_height: p.sensors.accel_mount_height_m,
+            rotor_inertia: crate::effects::rotor_inertia(p),
         }
     }
 

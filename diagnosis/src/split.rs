@@ -15,6 +15,17 @@ pub(crate) struct Split {
     pub(crate) block_len: usize,
 }
 
+impl Split {
+    /// One line for a report: how the log is split into blocks of `block_s` seconds.
+    pub(crate) fn describe(&self, block_s: f64) -> String {
+        format!(
+            "alternating {block_s:.1} s blocks: even blocks identify ({} windows), odd blocks are held out ({} blocks)",
+            self.id.len(),
+            self.heldout_blocks.len()
+        )
+    }
+}
+
 pub(crate) fn split(d: &Prepared, o: &Options, horizon: usize, stride: usize) -> Split {
     let block_len = ((o.block_s / d.dt).round() as usize).max(horizon + 2 * d.half_width + 1);
     let (id, held) = alternating_blocks(d.len(), block_len, &|from, to| {
@@ -183,6 +194,18 @@ pub(crate) fn too_short(d: &Prepared, o: &Options, sp: &Split) -> String {
             pieces.len(),
             o.horizon_s + 2.0 * d.half_width as f64 * d.dt,
             min_log_s(o)
+        )
+    } else if span_s >= min_log_s(o) && !d.disturbances.is_empty() {
+        // Long enough, but the windows that would have been are left out as disturbances:
+        // "too short" alone would send the user looking for the wrong thing.
+        let disturbed: usize = d.disturbances.iter().map(|(a, b)| b - a).sum();
+        format!(
+            "too few prediction windows are left to diagnose: {} disturbances found ({:.0} % of \
+             the log's {span_s:.1} s: pushes, impacts, or motion the model cannot follow) are \
+             left out of the fit and the tests, and the rest make only {counts}. Look at the \
+             log's tilt for what moves it; `--keep-disturbances` diagnoses it with them in",
+            d.disturbances.len(),
+            100.0 * disturbed as f64 / n.max(1) as f64,
         )
     } else {
         format!(

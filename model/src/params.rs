@@ -61,6 +61,13 @@ pub struct MotorParams {
     /// back-EMF either way.
     #[serde(default = "model_back_emf_default")]
     pub model_back_emf: bool,
+    /// Both motors' rotors' inertia reflected to the wheel (each rotor's inertia × the gear
+    /// ratio², summed), kg·m²: what moves inside a gear gap. Only the sim-to-real diagnosis's
+    /// backlash candidate uses it (the mass matrix already lumps the rotors in); without it
+    /// that candidate assumes a value and says so, because a log fixes the gap's width times
+    /// this inertia, not the width alone.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reflected_rotor_inertia_kgm2: Option<f64>,
 }
 
 fn model_back_emf_default() -> bool {
@@ -161,7 +168,11 @@ impl Params {
             ),
             ("sensors", "supply_v", self.sensors.supply_v),
         ];
-        for (section, field, v) in positive {
+        let stated = self
+            .motor
+            .reflected_rotor_inertia_kgm2
+            .map(|j| ("motor", "reflected_rotor_inertia_kgm2", j));
+        for (section, field, v) in positive.into_iter().chain(stated) {
             if !(v.is_finite() && v > 0.0) {
                 return Err((
                     vec![section, field],

@@ -95,10 +95,10 @@ fn case_effects(name: &str, rng: &mut Rng, duration: f64) -> CaseTruth {
     let Some((param, v)) = single_effect(name, &mut e, &mut t, &mut u) else {
         return (e, t, vec![]);
     };
-    let effect = if name == "back_emf_real_motor" {
-        "back_emf"
-    } else {
-        name
+    let effect = match name {
+        "back_emf_real_motor" => "back_emf",
+        "backlash_lighter_rotor" => "backlash",
+        _ => name,
     };
     (e, t, vec![(effect.into(), param.into(), v)])
 }
@@ -162,6 +162,21 @@ fn single_effect(
             e.backlash = Some(gear_gap(v));
             t.gear = Some(independent_gear(v));
             ("width", v)
+        }
+        // A rotor lighter than the diagnosis assumes: inside the gap the motor torque moves
+        // only the rotor, and the log fixes the gap's width times the rotor's inertia
+        // (the momentum the rotor brings to each contact), not either alone. The truth is the
+        // width the diagnosis's assumed rotor implies, which the report says is what it found.
+        "backlash_lighter_rotor" => {
+            let (v, share) = (u(0.02, 0.05), u(0.3, 0.6));
+            let j = share * twip_diagnosis::gear::BACKLASH_ROTOR_INERTIA;
+            let mut gap = gear_gap(v);
+            gap.rotor_inertia_kgm2 = j;
+            e.backlash = Some(gap);
+            let mut gear = independent_gear(v);
+            gear.rotor_inertia = j;
+            t.gear = Some(gear);
+            ("width", v * share)
         }
         "gyro_bias" => {
             let v = u(0.01, 0.04) * if u(0.0, 1.0) < 0.5 { -1.0 } else { 1.0 };
@@ -587,13 +602,15 @@ fn diagnose_log(log: &RunLog, options: &Options) -> Result<Report, String> {
 }
 
 /// Cases run only when asked for by name (`--case`), while they do not pass on every seed
-/// (none now: the delay-and-lag pairs joined the default run once their intervals held the
-/// truth, docs/diagnosis.md "Effects that mask each other").
-pub const EXTRA_CASES: [&str; 0] = [];
+/// (docs/diagnosis.md, the self-check): a gear gap with rotors lighter than the diagnosis
+/// assumes is sized (the width its assumed rotor implies, within 9 %) on all 6 logs of seeds
+/// 1-3 but closes 71-73 % of the gap above the floor on 2 of the independent generator's.
+/// (The delay-and-lag pairs joined the default run once their intervals held the truth.)
+pub const EXTRA_CASES: [&str; 1] = ["backlash_lighter_rotor"];
 
 /// Every case, in the order their sizes are drawn (and their pushes seeded), which is also
 /// the order they run and are listed in: a case's sizes do not depend on which others run.
-pub const ALL_CASES: [&str; 26] = [
+pub const ALL_CASES: [&str; 27] = [
     "null",
     "back_emf_real_motor",
     "back_emf",
@@ -621,6 +638,7 @@ pub const ALL_CASES: [&str; 26] = [
     "voltage_gain+deadzone",
     // Last: a case added later draws its sizes after the others', which keep theirs.
     "coulomb_friction_drift",
+    "backlash_lighter_rotor",
 ];
 
 /// The cases a self-check runs by default, in order: all but [`EXTRA_CASES`].
