@@ -195,9 +195,43 @@ pub fn simulate_with(plan: &Plan, mut each: impl FnMut(&Cycle)) -> Result<()> {
             board.get(topics::TORQUE_COMMAND),
             board.get::<MotorVoltage>(topics::MOTOR_VOLTAGE),
         ) else {
-            return Err(Error::Config(format!(
-                "{}: a role of the loop wrote nothing in cycle {cycle}",
-                plan.launch_file
+            // Not the user's: the graph gives every one of these topics a writer among the
+            // loop's roles, so a missing one is a fault of the executor or a role's step.
+            let missing: Vec<&str> = [
+                (
+                    topics::PLANT_STATE.name,
+                    board.get(topics::PLANT_STATE).is_some(),
+                ),
+                (
+                    topics::SENSOR_READING.name,
+                    board.get(topics::SENSOR_READING).is_some(),
+                ),
+                (
+                    topics::STATE_ESTIMATE.name,
+                    board.get(topics::STATE_ESTIMATE).is_some(),
+                ),
+                (
+                    topics::TORQUE_COMMAND.name,
+                    board.get(topics::TORQUE_COMMAND).is_some(),
+                ),
+                (
+                    topics::MOTOR_VOLTAGE.name,
+                    board.get(topics::MOTOR_VOLTAGE).is_some(),
+                ),
+            ]
+            .into_iter()
+            .filter(|(_, has)| !has)
+            .map(|(name, _)| name)
+            .collect();
+            return Err(Error::Runtime(format!(
+                "{}: internal fault of the headless executor: no role wrote {} in cycle {cycle} (roles run: {}); please report it",
+                plan.launch_file,
+                missing.join(", "),
+                roles
+                    .iter()
+                    .map(|r| graph::node(*r).name)
+                    .collect::<Vec<_>>()
+                    .join(", ")
             )));
         };
         let row = log_row(

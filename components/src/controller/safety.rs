@@ -134,11 +134,10 @@ pub struct PickUpWatch {
 impl PickUpWatch {
     /// For `params`'s robot within `torque_limit_nm`, at the control period `dt`.
     pub fn new(params: &twip_model::params::Params, torque_limit_nm: f64, dt: f64) -> Self {
-        let m = &params.motor;
-        // The pair's losses between wheel and body, as the drive's feedforward has them.
-        let damping = m.count as f64 * m.torque_constant_nm_a * m.back_emf_constant_vs
-            / m.resistance_ohm
-            + params.body.bearing_damping_nms;
+        // The pair's losses between wheel and body, as the drive's feedforward has them. A
+        // robot the feedforward refuses (no weight: validation refuses it first) gets no
+        // damping, so a threshold no wheel reaches: no pick-up check rather than a false one.
+        let damping = super::Feedforward::new(params).map_or(0.0, |f| f.damping);
         PickUpWatch {
             threshold_rad_s: PICKUP_SPEED_SHARE * torque_limit_nm / damping.max(1e-9),
             dt,
