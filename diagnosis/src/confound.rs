@@ -344,10 +344,16 @@ impl<'a, 'f> Check<'a, 'f> {
         model: &EffectParams,
         points: &[(EffectParams, (f64, Vec<f64>))],
     ) -> Vec<(EffectParams, (f64, Vec<f64>))> {
-        let Some(best) = argmin(points).map(|i| points[i].1.clone()) else {
+        let Some(mut best) = argmin(points).map(|i| points[i].1.clone()) else {
             return vec![];
         };
-        let kept = |p: &(EffectParams, (f64, Vec<f64>))| !significant_gain(&p.1, &best, self.floor);
+        // A point whose prediction failed (a non-finite error) is rejected, never kept: kept,
+        // it would move the edge outward without end.
+        let floor = self.floor;
+        let kept_by = |best: &(f64, Vec<f64>), p: &(EffectParams, (f64, Vec<f64>))| {
+            p.1.0.is_finite() && !significant_gain(&p.1, best, floor)
+        };
+        let kept = |p: &(EffectParams, (f64, Vec<f64>))| kept_by(&best, p);
         let bv = |p: &(EffectParams, (f64, Vec<f64>))| (b.get)(&p.0);
         let inner = points.iter().filter(|p| kept(p)).map(bv);
         let (lo, hi) = inner.fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| {
@@ -376,7 +382,12 @@ impl<'a, 'f> Check<'a, 'f> {
                 let e = self.fitter.fit(a, &with(model, b, mid));
                 let held = held_by(self.proj, self.pred, self.split, &|_| e);
                 let point = (e, held);
-                if kept(&point) {
+                // A better point than the best is the best from here on (the ranges are
+                // drawn against the final best).
+                if point.1.0 < best.0 {
+                    best = point.1.clone();
+                }
+                if kept_by(&best, &point) {
                     inside = mid;
                 } else {
                     outside = mid;

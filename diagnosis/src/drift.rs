@@ -150,10 +150,11 @@ fn at_bound(
             parts.push(format!("{blocks} of its {} blocks' values on it", values.len()));
         }
         if beyond {
-            let end = if ends[0] < c.lo || ends[0] > c.hi {
-                "start"
-            } else {
-                "end"
+            let out = |v: f64| v < c.lo || v > c.hi;
+            let end = match (out(ends[0]), out(ends[1])) {
+                (true, true) => "start and end",
+                (true, false) => "start",
+                _ => "end",
             };
             parts.push(format!("its line outside it at the log's {end}"));
         }

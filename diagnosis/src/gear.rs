@@ -1,8 +1,9 @@
 //! The backlash candidate in its physical form, and the observer it needs.
 //!
 //! A gear gap between the motor rotor and the wheel: the rotor (reflected inertia
-//! [`BACKLASH_ROTOR_INERTIA`] unless the parameter file states it) has its own state, flies freely inside the gap under the motor
-//! torque, and drives the wheel through a spring–damper contact at either end. The contact
+//! [`BACKLASH_ROTOR_INERTIA`] unless the parameter file states it) has its own state, flies
+//! freely inside the gap under the motor torque, and drives the wheel through a
+//! spring–damper contact at either end. The contact
 //! is compliant because a real gear mesh is: after each impact the rotor rings against the
 //! bodies (tens of Hz), and that ringing is much of what an accelerometer sees of a gap. A
 //! rigid lock with plastic impacts left three quarters of a gap's prediction error in place.

@@ -166,6 +166,15 @@ pub fn min_log_s(o: &Options) -> f64 {
     6.0 * o.block_s
 }
 
+/// The share of the log's rows inside the disturbances found, when they are left out of the
+/// fit (not with `--keep-disturbances`) and are a fifth of the log or more: enough to be why
+/// too few windows remain.
+fn disturbed_share(d: &Prepared, o: &Options) -> Option<f64> {
+    let rows: usize = d.disturbances.iter().map(|(a, b)| b - a).sum();
+    let share = rows as f64 / d.len().max(1) as f64;
+    (!o.keep_disturbances && share >= 0.2).then_some(share)
+}
+
 /// Why a log has too few windows: too short overall, or cut into pieces too short for a
 /// prediction window by gaps in time (dropped rows).
 pub(crate) fn too_short(d: &Prepared, o: &Options, sp: &Split) -> String {
@@ -195,17 +204,16 @@ pub(crate) fn too_short(d: &Prepared, o: &Options, sp: &Split) -> String {
             o.horizon_s + 2.0 * d.half_width as f64 * d.dt,
             min_log_s(o)
         )
-    } else if span_s >= min_log_s(o) && !d.disturbances.is_empty() {
+    } else if let Some(disturbed) = disturbed_share(d, o).filter(|_| span_s >= min_log_s(o)) {
         // Long enough, but the windows that would have been are left out as disturbances:
         // "too short" alone would send the user looking for the wrong thing.
-        let disturbed: usize = d.disturbances.iter().map(|(a, b)| b - a).sum();
         format!(
             "too few prediction windows are left to diagnose: {} disturbances found ({:.0} % of \
              the log's {span_s:.1} s: pushes, impacts, or motion the model cannot follow) are \
              left out of the fit and the tests, and the rest make only {counts}. Look at the \
              log's tilt for what moves it; `--keep-disturbances` diagnoses it with them in",
             d.disturbances.len(),
-            100.0 * disturbed as f64 / n.max(1) as f64,
+            100.0 * disturbed,
         )
     } else {
         format!(

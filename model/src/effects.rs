@@ -199,6 +199,17 @@ impl Effects {
                 max_rotor_inertia(p)
             ));
         }
+        // One robot, one rotor: the parameter file's (what the diagnosis fits a gap with) and
+        // the simulated gap's must agree, or a simulated log diagnosed with that file reads a
+        // gap of the wrong width (the log fixes width × inertia).
+        if let (Some(b), Some(j)) = (self.backlash, p.motor.reflected_rotor_inertia_kgm2)
+            && (b.rotor_inertia_kgm2 - j).abs() > 1e-9 * j
+        {
+            return Err(format!(
+                "{file}: backlash.rotor_inertia_kgm2 = {} (its default when not given) differs from the parameter file's motor.reflected_rotor_inertia_kgm2 = {j}: the robot has one rotor; set backlash.rotor_inertia_kgm2 = {j}",
+                b.rotor_inertia_kgm2
+            ));
+        }
         Ok(())
     }
 
@@ -819,6 +830,27 @@ mod tests {
         // 1 N·m: breaks away.
         let d = t.derivatives(&x, &drive(1.0));
         assert!(d[1] - d[3] > 0.1);
+    }
+
+    #[test]
+    fn a_simulated_gap_has_the_rotor_the_parameter_file_states() {
+        let mut p = crate::Params::thesis();
+        let fx = |j: f64| Effects {
+            backlash: Some(Backlash {
+                width: 0.02,
+                rotor_inertia_kgm2: j,
+                contact_stiffness_nm_rad: 2000.0,
+                contact_damping_nms: 5.0,
+            }),
+            ..Default::default()
+        };
+        p.motor.reflected_rotor_inertia_kgm2 = Some(0.005);
+        assert!(fx(0.005).check_against(&p, "fx.toml").is_ok());
+        let err = fx(0.02).check_against(&p, "fx.toml").unwrap_err();
+        assert!(
+            err.contains("fx.toml") && err.contains("set backlash.rotor_inertia_kgm2 = 0.005"),
+            "{err}"
+        );
     }
 
     #[test]

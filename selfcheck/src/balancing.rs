@@ -746,12 +746,23 @@ fn in_confounded_range(r: &Report, effect: &str, v: f64) -> bool {
 /// only so far, the diagnosis says how far, and the truth is where it says. (A delay of 8 ms
 /// with a lag of 9.6 ms read 7.0 ms and 10.7 ms, each 12 % off, the intervals 6.8–10.1 ms and
 /// 7.3–11.0 ms: the held-out blocks cannot tell the points between apart.)
-fn sized_on_its_ridge(r: &Report, effect: &str, ci: [f64; 2], v: f64) -> bool {
-    let in_model = |k: twip_diagnosis::EffectKind| r.accepted.iter().any(|a| a == k.name());
+/// Both of the pair must be withheld (`truth`): a single effect beside a stand-in partner is
+/// judged by ±10 % alone; and the value itself must be within ±[`RIDGE_HALF_WIDTH`].
+fn sized_on_its_ridge(
+    r: &Report,
+    truth: &[(String, String, f64)],
+    effect: &str,
+    (got, ci): (f64, [f64; 2]),
+    v: f64,
+) -> bool {
+    let withheld = |k: twip_diagnosis::EffectKind| {
+        r.accepted.iter().any(|a| a == k.name()) && truth.iter().any(|t| t.0 == k.name())
+    };
     let paired = twip_diagnosis::confound::CONFUSABLE
         .iter()
-        .any(|&(x, y)| (x.name() == effect || y.name() == effect) && in_model(x) && in_model(y));
-    paired && ci[0] <= v && v <= ci[1] && (ci[1] - ci[0]) / 2.0 <= RIDGE_HALF_WIDTH * v.abs()
+        .any(|&(x, y)| (x.name() == effect || y.name() == effect) && withheld(x) && withheld(y));
+    let half = RIDGE_HALF_WIDTH * v.abs();
+    paired && ci[0] <= v && v <= ci[1] && (ci[1] - ci[0]) / 2.0 <= half && (got - v).abs() <= half
 }
 
 /// The widest joint interval, as a share of the truth either way, that sizes one of a pair on
@@ -815,7 +826,7 @@ fn judge(
                 let tolerance = if effect == "backlash" { 0.15 } else { 0.10 };
                 if err.abs() > tolerance
                     && !in_confounded_range(r, effect, *v)
-                    && !sized_on_its_ridge(r, effect, ci, *v)
+                    && !sized_on_its_ridge(r, truth, effect, (got, ci), *v)
                 {
                     pass = false;
                     why.push(format!("{effect}.{param} off by {:+.0} %", 100.0 * err));
