@@ -181,8 +181,6 @@ impl<'a, 'f> Check<'a, 'f> {
             if kinds.contains(&a.kind) && kinds.contains(&b.kind) {
                 let edges = self.edges(a, b, model, &points);
                 points.extend(edges);
-            }
-            if kinds.contains(&a.kind) && kinds.contains(&b.kind) {
                 for c in [a, b] {
                     if let Some(range) = kept_range(c, &points, self.floor) {
                         self.ranges

@@ -143,14 +143,14 @@ fn at_bound(
 ) -> Option<String> {
     let blocks = values.iter().filter(|(_, v)| c.at_bound(*v)).count();
     let ends = span_s.map(&line);
-    let beyond = ends.iter().any(|v| *v < c.lo || *v > c.hi);
+    let out = |v: f64| v < c.lo || v > c.hi;
+    let beyond = out(ends[0]) || out(ends[1]);
     (blocks > 0 || beyond).then(|| {
         let mut parts = vec![];
         if blocks > 0 {
             parts.push(format!("{blocks} of its {} blocks' values on it", values.len()));
         }
         if beyond {
-            let out = |v: f64| v < c.lo || v > c.hi;
             let end = match (out(ends[0]), out(ends[1])) {
                 (true, true) => "start and end",
                 (true, false) => "start",
