@@ -16,8 +16,9 @@ pub struct DiagnosisFigure {
 }
 
 /// `twip bench --diagnosis`: the time to diagnose logs of the built-in identification launch
-/// (null, back-EMF at the real motors' size, back-EMF and an input delay together, a gear
-/// gap: the slowest candidate, whose observer runs over the log for every trial value).
+/// (null, back-EMF at the real motors' size, back-EMF and an input delay together, a delay
+/// with a lag and a sagging supply, a gear gap: the slowest candidate, whose observer runs
+/// over the log for every trial value).
 /// `on_case(name)` is called as a case starts, `done(figure)` when it is measured.
 pub fn measure(
     seconds: f64,
@@ -40,6 +41,22 @@ pub fn measure(
             Effects {
                 back_emf: Some(effects::Damping { damping: 0.8 }),
                 input_delay: Some(effects::InputDelay { delay: 0.008 }),
+                ..Default::default()
+            },
+        ),
+        (
+            // Three effects, two of them a pair that masks each other, and a drift: the
+            // most work a log makes (the pair check and the drift search both run).
+            "input_delay 8 ms + actuator_lag 4 ms + voltage_gain 0.90 sagging 0.002/s",
+            Effects {
+                input_delay: Some(effects::InputDelay { delay: 0.008 }),
+                actuator_lag: Some(effects::ActuatorLag {
+                    time_constant: 0.004,
+                }),
+                voltage_gain: Some(effects::VoltageGain {
+                    gain: 0.9,
+                    drift_per_s: -0.002,
+                }),
                 ..Default::default()
             },
         ),

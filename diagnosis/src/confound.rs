@@ -312,8 +312,20 @@ impl<'a, 'f> Check<'a, 'f> {
                 let mut without = *e;
                 crate::fit::unset(c, &mut without);
                 let mut rest: Vec<EffectKind> = all.iter().copied().filter(|&x| x != k).collect();
-                self.fitter.refit(&mut rest, &mut without, 2);
-                let h = held_by(self.proj, self.pred, self.split, &|_| without);
+                // Two passes, as the selection's backward step takes them: the second only
+                // when the first leaves the loss not significant or within 5 % (it can
+                // only move the rest further along the valley they share with `k`). A
+                // supply gain that is the robot's own (0.84 with a delay and a lag) costs
+                // far more than that taken out, and its second pass was a sixth of a 60 s
+                // log's diagnosis.
+                self.fitter.refit(&mut rest, &mut without, 1);
+                let mut h = held_by(self.proj, self.pred, self.split, &|_| without);
+                if !significant_gain(&h, held, self.floor)
+                    || h.0 < crate::select::BACKWARD_SECOND_PASS * held.0
+                {
+                    self.fitter.refit(&mut rest, &mut without, 1);
+                    h = held_by(self.proj, self.pred, self.split, &|_| without);
+                }
                 if !significant_gain(&h, held, self.floor)
                     && best.as_ref().is_none_or(|d| h.0 < d.3.0)
                 {

@@ -268,7 +268,7 @@ impl<'a> DriftSearch<'a> {
 
     /// The corrected held-out error (total and per block) with each held-out block's
     /// parameters `at(its time)`.
-    pub(crate) fn held(&self, at: &dyn Fn(f64) -> EffectParams) -> (f64, Vec<f64>) {
+    pub(crate) fn held(&self, at: &(dyn Fn(f64) -> EffectParams + Sync)) -> (f64, Vec<f64>) {
         held_by(self.proj, self.pred, self.split, &|w| at(self.time_of(w)))
     }
 

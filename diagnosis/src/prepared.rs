@@ -222,15 +222,25 @@ impl Prepared {
                 r.voltage.clamp(-limit, limit)
             })
             .collect();
-        let x0 = initial_states(&t, &y, &seg_start, &seg_end, dt, params);
         // The parts of x0 a gyro scale and an accelerometer height change (x0 is linear in
         // the gyro's reading and, through the reference, in the height): x0 less its gyro part,
-        // and the gyro part's change per metre of height.
+        // and the gyro part's change per metre of height. The three are independent: each on
+        // its own thread (they were a twentieth of a 60 s log's diagnosis, on one core).
         let no_gyro: Vec<[f64; 3]> = y.iter().map(|v| [v[0], 0.0, v[2]]).collect();
-        let x0_accel = initial_states(&t, &no_gyro, &seg_start, &seg_end, dt, params);
         let mut higher = params.clone();
         higher.sensors.accel_mount_height_m += 1.0;
-        let x0_height: Vec<[f64; 4]> = initial_states(&t, &y, &seg_start, &seg_end, dt, &higher)
+        let states =
+            |y: &[[f64; 3]], p: &Params| initial_states(&t, y, &seg_start, &seg_end, dt, p);
+        let (x0, x0_accel, x0_higher) = std::thread::scope(|sc| {
+            let accel = sc.spawn(|| states(&no_gyro, params));
+            let higher = sc.spawn(|| states(&y, &higher));
+            let x0 = states(&y, params);
+            let join = |h: std::thread::ScopedJoinHandle<'_, Vec<[f64; 4]>>| {
+                h.join().expect("initial-state thread")
+            };
+            (x0, join(accel), join(higher))
+        });
+        let x0_height: Vec<[f64; 4]> = x0_higher
             .iter()
             .zip(&x0)
             .map(|(a, b)| [0, 1, 2, 3].map(|j| a[j] - b[j]))

@@ -50,7 +50,7 @@ pub(crate) struct Balancing<'a> {
 
 /// Backward elimination re-fits the rest a second time when taking an effect out raised the
 /// held-out error by less than this factor.
-const BACKWARD_SECOND_PASS: f64 = 1.05;
+pub(crate) const BACKWARD_SECOND_PASS: f64 = 1.05;
 
 impl<'a> Balancing<'a> {
     #[allow(clippy::too_many_arguments)]

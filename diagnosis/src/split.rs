@@ -125,18 +125,49 @@ pub(crate) fn heldout_sums(
 /// effect's value at the block's time).
 pub(crate) fn heldout_sums_by(
     p: &Predictor,
-    at: &dyn Fn(&[usize]) -> EffectParams,
+    at: &(dyn Fn(&[usize]) -> EffectParams + Sync),
     s: &Split,
     h: usize,
 ) -> (ErrorSums, Vec<f64>) {
     let mut total = ErrorSums::default();
     let mut per_block = vec![];
-    for b in &s.heldout_blocks {
-        let sums = p.windows(&at(b), b, h);
+    for sums in each_block(&s.heldout_blocks, &|b| p.windows(&at(b), b, h)) {
         per_block.push(sums.total(&p.d.std));
         total.add(&sums);
     }
     (total, per_block)
+}
+
+/// `f` of each block, in order, the blocks split over two threads (this machine's cores)
+/// when they hold 64 windows or more: a held-out block has a few windows, too few to split
+/// one block's evaluation, and the held-out errors were evaluated on one core (a fifth of
+/// a 60 s log's diagnosis). Each block's value is the one `f` gives alone.
+pub(crate) fn each_block<T: Send>(
+    blocks: &[Vec<usize>],
+    f: &(dyn Fn(&[usize]) -> T + Sync),
+) -> Vec<T> {
+    let windows: usize = blocks.iter().map(Vec::len).sum();
+    let run = |part: &[Vec<usize>]| part.iter().map(|b| f(b)).collect::<Vec<T>>();
+    if windows < 64 || blocks.len() < 2 {
+        return run(blocks);
+    }
+    // Halved by windows, not blocks: the blocks' window counts differ (disturbances).
+    let mut seen = 0;
+    let cut = blocks
+        .iter()
+        .position(|b| {
+            seen += b.len();
+            2 * seen >= windows
+        })
+        .map_or(blocks.len(), |k| k + 1)
+        .min(blocks.len() - 1);
+    let (a, b) = blocks.split_at(cut);
+    std::thread::scope(|sc| {
+        let h = sc.spawn(|| run(b));
+        let mut out = run(a);
+        out.extend(h.join().expect("held-out thread"));
+        out
+    })
 }
 
 /// The held-out error with each window's initial state corrected (the selection's), total
@@ -145,16 +176,19 @@ pub(crate) fn held_by(
     proj: &crate::projection::InitProjection,
     p: &Predictor,
     s: &Split,
-    at: &dyn Fn(&[usize]) -> EffectParams,
+    at: &(dyn Fn(&[usize]) -> EffectParams + Sync),
 ) -> (f64, Vec<f64>) {
     let std = &p.d.std;
     let mut total = ErrorSums::default();
     let mut blocks = vec![];
-    for b in &s.heldout_blocks {
+    let block_sums = each_block(&s.heldout_blocks, &|b| {
         let mut sums = ErrorSums::default();
         for w in proj.window_sums(p, &at(b), b) {
             sums.add(&w);
         }
+        sums
+    });
+    for sums in block_sums {
         blocks.push(sums.total(std));
         total.add(&sums);
     }
@@ -244,6 +278,20 @@ mod tests {
         let (id, held) = super::alternating_blocks(35, 10, &starts);
         assert_eq!(id, vec![vec![0, 3, 6, 9], vec![20, 23, 26, 29]]);
         assert_eq!(held, vec![vec![30, 33]]);
+    }
+
+    #[test]
+    fn blocks_split_over_two_threads_give_each_blocks_value_in_order() {
+        // Uneven blocks, enough windows to be split: the values are the serial ones, in
+        // the blocks' order (the held-out tests read them per block).
+        let blocks: Vec<Vec<usize>> = (0..9)
+            .map(|b| (0..3 + 5 * (b % 3)).map(|i| 100 * b + i).collect())
+            .collect();
+        assert!(blocks.iter().map(Vec::len).sum::<usize>() >= 64);
+        let f = |b: &[usize]| (b[0], b.iter().map(|&i| (i as f64).sqrt()).sum::<f64>());
+        let serial: Vec<(usize, f64)> = blocks.iter().map(|b| f(b)).collect();
+        assert_eq!(super::each_block(&blocks, &f), serial);
+        assert_eq!(super::each_block(&blocks[..1], &f), serial[..1]);
     }
 
     #[test]
