@@ -6,6 +6,7 @@
 //! began and the cut is reported.
 
 use serde::{Deserialize, Serialize};
+use twip_model::drivelog::DriveLog;
 use twip_model::runlog::{LogRow, RunLog};
 
 /// A fall: |θ2| past [`crate::Options::fall_cutoff_rad`], and where the log was cut.
@@ -121,8 +122,8 @@ impl TimeBase {
 /// the grid follows the stamps slowly (a logger's clock may run a little off). A stamp no
 /// period or more than [`MAX_FILLED_RUN`] + 1 periods ahead starts a new stretch: a gap.
 /// (grid times, grid indices, stretch starts, rows missing.)
-fn places(rows: &[LogRow], dt: f64) -> (Vec<f64>, Vec<usize>, Vec<usize>, usize) {
-    let n = rows.len();
+fn places(t: &[f64], dt: f64) -> (Vec<f64>, Vec<usize>, Vec<usize>, usize) {
+    let n = t.len();
     let mut grid_t = vec![0.0; n];
     let mut index = vec![0usize; n];
     let mut starts = vec![0usize];
@@ -131,17 +132,17 @@ fn places(rows: &[LogRow], dt: f64) -> (Vec<f64>, Vec<usize>, Vec<usize>, usize)
     let anchor = |k0: usize| {
         let m = (n - k0).min(32);
         (k0..k0 + m)
-            .map(|j| rows[j].t - ((rows[j].t - rows[k0].t) / dt).round() * dt)
+            .map(|j| t[j] - ((t[j] - t[k0]) / dt).round() * dt)
             .sum::<f64>()
             / m as f64
     };
     grid_t[0] = anchor(0);
     let mut filled = 0usize;
     for k in 1..n {
-        let whole = ((rows[k].t - grid_t[k - 1]) / dt).round();
+        let whole = ((t[k] - grid_t[k - 1]) / dt).round();
         if whole >= 1.0 && whole <= (MAX_FILLED_RUN + 1) as f64 {
             let place = grid_t[k - 1] + whole * dt;
-            grid_t[k] = place + 0.05 * (rows[k].t - place);
+            grid_t[k] = place + 0.05 * (t[k] - place);
             index[k] = index[k - 1] + whole as usize;
             filled += whole as usize - 1;
         } else {
@@ -155,9 +156,9 @@ fn places(rows: &[LogRow], dt: f64) -> (Vec<f64>, Vec<usize>, Vec<usize>, usize)
 
 /// The period the stamps say: the least-squares slope of stamp against grid index, pooled
 /// over the stretches (each about its own means); None with too few rows.
-fn period(rows: &[LogRow], index: &[usize], starts: &[usize]) -> Option<f64> {
+fn period(t: &[f64], index: &[usize], starts: &[usize]) -> Option<f64> {
     let mut bounds = starts.to_vec();
-    bounds.push(rows.len());
+    bounds.push(t.len());
     let (mut sxy, mut sxx) = (0.0, 0.0);
     for w in bounds.windows(2) {
         let (a, b) = (w[0], w[1]);
@@ -166,14 +167,78 @@ fn period(rows: &[LogRow], index: &[usize], starts: &[usize]) -> Option<f64> {
         }
         let m = (b - a) as f64;
         let mi = (a..b).map(|k| index[k] as f64).sum::<f64>() / m;
-        let mt = (a..b).map(|k| rows[k].t).sum::<f64>() / m;
+        let mt = (a..b).map(|k| t[k]).sum::<f64>() / m;
         for k in a..b {
             let x = index[k] as f64 - mi;
-            sxy += x * (rows[k].t - mt);
+            sxy += x * (t[k] - mt);
             sxx += x * x;
         }
     }
     (sxx > 0.0).then(|| sxy / sxx).filter(|p| *p > 0.0)
+}
+
+/// Where a log's stamps go on its period's grid ([`grid`]).
+struct Grid {
+    /// Each row's time on the grid, s.
+    grid_t: Vec<f64>,
+    /// Each row's place on the grid (a step of more than one is rows missing).
+    index: Vec<usize>,
+    /// The period, s.
+    dt: f64,
+    /// Rows missing, to be filled in.
+    filled: usize,
+    /// RMS and largest distance of the stamps from their places, s.
+    rms: f64,
+    max: f64,
+}
+
+/// The grid of stamps `t` (see [`regular`]); None when they need none (within 1 % of a
+/// period of it, no row missing) or have no period.
+fn grid(t: &[f64]) -> Option<Grid> {
+    let n = t.len();
+    if n < 3 {
+        return None;
+    }
+    let mut steps: Vec<f64> = t.windows(2).map(|w| w[1] - w[0]).collect();
+    steps.sort_by(f64::total_cmp);
+    let median = steps[steps.len() / 2];
+    if median.is_nan() || median <= 0.0 {
+        return None;
+    }
+    // The grid at the median step, then again at the period the stamps say (the slope of
+    // stamp against place over each stretch: a jittered log's median step is one of its
+    // jittered steps, 3 % off on a ±0.3-period jitter, and a grid at it runs away).
+    let (mut grid_t, mut index, mut starts, mut filled) = places(t, median);
+    let dt = period(t, &index, &starts).unwrap_or(median);
+    if dt != median {
+        (grid_t, index, starts, filled) = places(t, dt);
+    }
+    // Each stretch's grid shifted onto its stamps' mean (it started from its first stamp,
+    // which is as far off its place as any), and the stamps' distances from it.
+    starts.push(n);
+    let (mut sq, mut max) = (0.0f64, 0.0f64);
+    for w in starts.windows(2) {
+        let (a, b) = (w[0], w[1]);
+        let shift = (a..b).map(|k| t[k] - grid_t[k]).sum::<f64>() / (b - a) as f64;
+        for k in a..b {
+            grid_t[k] += shift;
+            let off = t[k] - grid_t[k];
+            sq += off * off;
+            max = max.max(off.abs());
+        }
+    }
+    let rms = (sq / n as f64).sqrt();
+    if max <= 0.01 * dt && filled == 0 {
+        return None;
+    }
+    Some(Grid {
+        grid_t,
+        index,
+        dt,
+        filled,
+        rms,
+        max,
+    })
 }
 
 /// The log on its period's grid: within each stretch whose steps are 1 to
@@ -184,79 +249,115 @@ fn period(rows: &[LogRow], index: &[usize], starts: &[usize]) -> Option<f64> {
 pub fn regular(log: &RunLog) -> (std::borrow::Cow<'_, RunLog>, Option<TimeBase>) {
     let rows = &log.rows;
     let n = rows.len();
-    if n < 3 {
+    let t: Vec<f64> = rows.iter().map(|r| r.t).collect();
+    let Some(g) = grid(&t) else {
         return (std::borrow::Cow::Borrowed(log), None);
-    }
-    let mut steps: Vec<f64> = rows.windows(2).map(|w| w[1].t - w[0].t).collect();
-    steps.sort_by(f64::total_cmp);
-    let median = steps[steps.len() / 2];
-    if median.is_nan() || median <= 0.0 {
-        return (std::borrow::Cow::Borrowed(log), None);
-    }
-    // The grid at the median step, then again at the period the stamps say (the slope of
-    // stamp against place over each stretch: a jittered log's median step is one of its
-    // jittered steps, 3 % off on a ±0.3-period jitter, and a grid at it runs away).
-    let (mut grid_t, mut index, mut starts, mut filled) = places(rows, median);
-    let dt = period(rows, &index, &starts).unwrap_or(median);
-    if dt != median {
-        (grid_t, index, starts, filled) = places(rows, dt);
-    }
-    // Each stretch's grid shifted onto its stamps' mean (it started from its first stamp,
-    // which is as far off its place as any), and the stamps' distances from it.
-    starts.push(n);
-    let (mut sq, mut max) = (0.0f64, 0.0f64);
-    for w in starts.windows(2) {
-        let (a, b) = (w[0], w[1]);
-        let shift = (a..b).map(|k| rows[k].t - grid_t[k]).sum::<f64>() / (b - a) as f64;
-        for k in a..b {
-            grid_t[k] += shift;
-            let off = rows[k].t - grid_t[k];
-            sq += off * off;
-            max = max.max(off.abs());
-        }
-    }
-    let rms = (sq / n as f64).sqrt();
-    if max <= 0.01 * dt && filled == 0 {
-        return (std::borrow::Cow::Borrowed(log), None);
-    }
-    let mut out = log.clone();
-    out.rows = Vec::with_capacity(n + filled);
-    for k in 0..n {
-        let on_grid = k > 0 && (grid_t[k] - rows[k].t).abs() < 0.5 * dt;
-        if on_grid && index[k] > index[k - 1] + 1 {
-            let (p, q) = (&rows[k - 1], &rows[k]);
-            let gap = (index[k] - index[k - 1]) as f64;
-            for j in 1..index[k] - index[k - 1] {
-                let f = j as f64 / gap;
-                let lerp = |a: f64, b: f64| a + f * (b - a);
-                out.rows.push(LogRow {
-                    t: lerp(grid_t[k - 1], grid_t[k]),
-                    voltage: p.voltage,
-                    tilt: lerp(p.tilt, q.tilt),
-                    tilt_rate: lerp(p.tilt_rate, q.tilt_rate),
-                    encoder_angle: lerp(p.encoder_angle, q.encoder_angle),
-                    torque_cmd: p.torque_cmd,
-                    battery_voltage: p.battery_voltage,
-                });
-            }
-        }
-        out.rows.push(LogRow {
-            t: grid_t[k],
-            ..rows[k]
-        });
-    }
-    // Stamps so far off that the grid cannot place them (jitter of nearly half a period
-    // either side): the log as it is, its gaps as gaps.
-    if out.rows.windows(2).any(|w| w[1].t - w[0].t < 0.5 * dt) {
-        return (std::borrow::Cow::Borrowed(log), None);
-    }
-    let base = TimeBase {
-        jitter_rms_s: if max > 0.01 * dt { rms } else { 0.0 },
-        jitter_max_s: max,
-        filled_rows: out.rows.len() - n,
-        rows: n,
     };
-    (std::borrow::Cow::Owned(out), Some(base))
+    let mut out = log.clone();
+    out.rows = Vec::with_capacity(n + g.filled);
+    g.fill(&t, &mut |k, missing, t| {
+        let Some(f) = missing else {
+            out.rows.push(LogRow { t, ..rows[k] });
+            return;
+        };
+        let (p, q) = (&rows[k - 1], &rows[k]);
+        let lerp = |a: f64, b: f64| a + f * (b - a);
+        out.rows.push(LogRow {
+            t,
+            voltage: p.voltage,
+            tilt: lerp(p.tilt, q.tilt),
+            tilt_rate: lerp(p.tilt_rate, q.tilt_rate),
+            encoder_angle: lerp(p.encoder_angle, q.encoder_angle),
+            torque_cmd: p.torque_cmd,
+            battery_voltage: p.battery_voltage,
+        });
+    });
+    let stamps: Vec<f64> = out.rows.iter().map(|r| r.t).collect();
+    match g.base(&stamps, n) {
+        Some(base) => (std::borrow::Cow::Owned(out), Some(base)),
+        None => (std::borrow::Cow::Borrowed(log), None),
+    }
+}
+
+/// [`regular`] for a drive log: stamps on the period's grid, missing rows filled (the
+/// command held, the position and the reference interpolated; a filled row's line is the
+/// row's before it). A longer gap stays one, and the drive diagnosis refuses it.
+pub fn regular_drive(log: &DriveLog) -> (std::borrow::Cow<'_, DriveLog>, Option<TimeBase>) {
+    let n = log.t.len();
+    let Some(g) = grid(&log.t) else {
+        return (std::borrow::Cow::Borrowed(log), None);
+    };
+    let mut out = DriveLog {
+        t: Vec::with_capacity(n + g.filled),
+        voltage: Vec::with_capacity(n + g.filled),
+        position: Vec::with_capacity(n + g.filled),
+        reference: log
+            .reference
+            .as_ref()
+            .map(|_| Vec::with_capacity(n + g.filled)),
+        line: Vec::with_capacity(n + g.filled),
+        dropped: log.dropped.clone(),
+        delimiter: log.delimiter,
+        byte_order_mark: log.byte_order_mark,
+    };
+    let line = |k: usize| log.line.get(k).copied().unwrap_or(k + 2);
+    g.fill(&log.t, &mut |k, missing, t| {
+        // A missing row: the command held from the row before, the rest interpolated.
+        let held = if missing.is_some() { k - 1 } else { k };
+        let value = |a: &[f64]| match missing {
+            None => a[k],
+            Some(f) => a[k - 1] + f * (a[k] - a[k - 1]),
+        };
+        out.t.push(t);
+        out.voltage.push(log.voltage[held]);
+        out.position.push(value(&log.position));
+        if let (Some(r), Some(src)) = (out.reference.as_mut(), log.reference.as_ref()) {
+            r.push(value(src));
+        }
+        out.line.push(line(held));
+    });
+    match g.base(&out.t, n) {
+        Some(base) => (std::borrow::Cow::Owned(out), Some(base)),
+        None => (std::borrow::Cow::Borrowed(log), None),
+    }
+}
+
+impl Grid {
+    /// Each row `k` of stamps `t` in order at its grid time (`each(k, None, t)`), the rows
+    /// missing before it first (`each(k, Some(f), t)`: `f` of the way from row k − 1 to k).
+    fn fill(&self, t: &[f64], each: &mut dyn FnMut(usize, Option<f64>, f64)) {
+        let (grid_t, index) = (&self.grid_t, &self.index);
+        for k in 0..t.len() {
+            let on_grid = k > 0 && (grid_t[k] - t[k]).abs() < 0.5 * self.dt;
+            if on_grid && index[k] > index[k - 1] + 1 {
+                let gap = (index[k] - index[k - 1]) as f64;
+                for j in 1..index[k] - index[k - 1] {
+                    let f = j as f64 / gap;
+                    each(k, Some(f), grid_t[k - 1] + f * (grid_t[k] - grid_t[k - 1]));
+                }
+            }
+            each(k, None, grid_t[k]);
+        }
+    }
+
+    /// The time base of a log of `rows` rows put on the grid, its stamps now `stamps`;
+    /// None when its stamps are so far off that the grid cannot place them (jitter of nearly
+    /// half a period either side): the log is then read as it is, its gaps as gaps.
+    fn base(&self, stamps: &[f64], rows: usize) -> Option<TimeBase> {
+        if stamps.windows(2).any(|w| w[1] - w[0] < 0.5 * self.dt) {
+            return None;
+        }
+        Some(TimeBase {
+            jitter_rms_s: if self.max > 0.01 * self.dt {
+                self.rms
+            } else {
+                0.0
+            },
+            jitter_max_s: self.max,
+            filled_rows: stamps.len() - rows,
+            rows,
+        })
+    }
 }
 
 #[cfg(test)]

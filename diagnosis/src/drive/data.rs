@@ -6,6 +6,8 @@ use super::*;
 /// A drive log prepared for prediction.
 pub(crate) struct Data {
     pub(crate) dt: f64,
+    /// How the log's time base was read (None: as it is).
+    pub(crate) time_base: Option<crate::usable::TimeBase>,
     pub(crate) u: Vec<f64>,
     pub(crate) q: Vec<f64>,
     /// Model-free (position, velocity, acceleration) at each sample.
@@ -18,6 +20,10 @@ pub(crate) struct Data {
 
 impl Data {
     pub(crate) fn new(log: &DriveLog) -> Result<Data, DiagnoseError> {
+        // Stamps on the period's grid and short runs of missing rows filled, as for a
+        // balancing log: a real logger's stamps jitter and it loses a row now and then.
+        let (log, time_base) = crate::usable::regular_drive(log);
+        let log = &*log;
         let n = log.len();
         if n < 2 * INIT_HALF_WIDTH + 10 {
             return Err(DiagnoseError::TooShort(format!(
@@ -44,13 +50,14 @@ impl Data {
                 .map(|x| x.to_string())
                 .collect();
             return Err(DiagnoseError::TimeBase(format!(
-                "the log's time step is not even: {:.6} s from line {a} to line {b}, where most are {dt:.6} s{} (the drive diagnosis needs one contiguous, evenly sampled log: cut it there, or fill the gap)",
+                "the log's time step is not even: {:.6} s from line {a} to line {b}, where most are {dt:.6} s{} (the drive diagnosis needs one contiguous log: stamps a few tenths of a period off and runs of up to {} missing rows are read on the period's grid, a longer gap is not; cut the log there, or fill the gap)",
                 log.t[k + 1] - log.t[k],
                 if dropped.is_empty() {
                     String::new()
                 } else {
                     format!("; dropped between them: {}", dropped.join("; "))
-                }
+                },
+                crate::usable::MAX_FILLED_RUN
             )));
         }
         if dt > DRIVE_MAX_DT_S {
@@ -141,6 +148,7 @@ impl Data {
         };
         Ok(Data {
             dt,
+            time_base,
             v_typ,
             u: log.voltage.clone(),
             q,

@@ -291,6 +291,10 @@ pub struct DriveReport {
     #[serde(default)]
     pub dropped: Vec<String>,
     pub dt_s: f64,
+    /// How the log's stamps were read: jitter around the period, rows filled in
+    /// ([`crate::usable::regular_drive`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub time_base: Option<crate::usable::TimeBase>,
     pub horizon_s: f64,
     pub motion: Motion,
     pub position_unit: String,

@@ -137,6 +137,9 @@ pub fn drive_markdown(r: &DriveReport) -> String {
         r.horizon_s * 1e3,
         r.split
     );
+    if let Some(b) = &r.time_base {
+        let _ = writeln!(s, "**Time base**: {}.\n", b.describe(r.dt_s));
+    }
     if !r.dropped.is_empty() {
         let _ = writeln!(s, "Dropped rows (first {}):\n", r.dropped.len());
         for d in &r.dropped {

@@ -377,6 +377,7 @@ pub fn diagnose_drive(
             .map(|x| x.to_string())
             .collect(),
         dt_s: d.dt,
+        time_base: d.time_base.clone(),
         horizon_s: horizon as f64 * d.dt,
         motion: p.motion,
         position_unit: units.position.into(),

@@ -92,6 +92,57 @@ fn friction_and_an_offset_of_an_independently_simulated_drive_are_named_and_size
 }
 
 #[test]
+fn a_loggers_jittered_stamps_and_lost_rows_are_read_on_the_grid_and_find_the_same_drive() {
+    // Stamps ±0.3 of a period off their sample and 2 % of the rows lost (runs of one or
+    // two): the clean log's effects, sized within 2 % of its values, and the report says
+    // how the time base was read. Without the grid, every jittered step was "not even".
+    let clean = drive_log(150.0, 15.0, 2.0, 50.0, 16.0);
+    let mut rng = twip_model::rng::Rng::new(11);
+    let mut log = DriveLog {
+        delimiter: ',',
+        ..Default::default()
+    };
+    let mut k = 0;
+    while k < clean.t.len() {
+        // A run of one or two rows lost, the next one kept.
+        if k > 100 && rng.uniform() < 0.015 {
+            k += 1 + (rng.uniform() * 2.0) as usize;
+        }
+        if k >= clean.t.len() {
+            break;
+        }
+        log.t.push(clean.t[k] + (rng.uniform() - 0.5) * 0.6e-3);
+        log.voltage.push(clean.voltage[k]);
+        log.position.push(clean.position[k]);
+        k += 1;
+    }
+    let lost = clean.t.len() - log.t.len();
+    assert!(lost > 300, "{lost}");
+    let run = |log: &DriveLog| {
+        diagnose_drive(log, &params(), &DriveOptions::default(), &mut |_, _, _| {}).unwrap()
+    };
+    let (a, b) = (run(&clean), run(&log));
+    assert_eq!(a.accepted, b.accepted, "{}", drive_markdown(&b));
+    for name in ["viscous_friction", "coulomb_friction", "force_offset"] {
+        let (va, vb) = (value(&a, name), value(&b, name));
+        assert!((vb / va - 1.0).abs() < 0.02, "{name}: {vb} vs {va}");
+    }
+    let base = b.time_base.clone().expect("a time base read on the grid");
+    assert_eq!(base.filled_rows, lost);
+    // Uniform within ±0.3 ms: 0.173 ms RMS.
+    assert!(
+        (base.jitter_rms_s / 0.173e-3 - 1.0).abs() < 0.1 && base.jitter_max_s < 0.4e-3,
+        "{base:?}"
+    );
+    assert!(a.time_base.is_none());
+    let text = drive_markdown(&b);
+    assert!(
+        text.contains("jitter") && text.contains("missing"),
+        "{text}"
+    );
+}
+
+#[test]
 fn a_drive_without_losses_accepts_nothing_and_a_heavier_one_is_a_parameter_file_error() {
     let none = drive_log(0.0, 0.0, 0.0, 50.0, 16.0);
     let r = diagnose_drive(
@@ -207,11 +258,13 @@ fn a_short_or_still_log_is_refused_with_why() {
     );
     let e = e.to_string();
     assert!(e.contains("hardly moves"), "{e}");
-    // A gap in time names its lines; a slow log is refused with the rate it needs.
+    // A gap in time longer than the rows filled in names its lines; a slow log is refused
+    // with the rate it needs.
     let mut gap = drive_log(10.0, 1.0, 0.0, 50.0, 16.0);
-    gap.t.remove(5000);
-    gap.voltage.remove(5000);
-    gap.position.remove(5000);
+    let rows = 5000..5000 + crate::usable::MAX_FILLED_RUN + 1;
+    gap.t.drain(rows.clone());
+    gap.voltage.drain(rows.clone());
+    gap.position.drain(rows);
     let e =
         diagnose_drive(&gap, &params(), &DriveOptions::default(), &mut |_, _, _| {}).unwrap_err();
     assert!(matches!(e, crate::DiagnoseError::TimeBase(_)), "{e:?}");
