@@ -395,6 +395,16 @@ fn an_interrupted_bench_stops_and_says_what_was_cut() {
     assert!(ran > 0.0 && ran < 60.0, "{figures}");
     assert_eq!(figures["lockstep_runs"], 0);
     assert_eq!(figures["interrupted"].as_array().unwrap().len(), 2);
+    // The machine's own probe ran alone before the run (5 s at 1 kHz: a wake-up per
+    // deadline at most), and the one beside it stopped with the run, not after 60 s.
+    let alone = &figures["probe_alone"];
+    let n = alone["wakeup"]["count"].as_u64().unwrap();
+    assert!(
+        (1..=5000).contains(&n) && alone["period_ns"] == 1_000_000,
+        "{figures}"
+    );
+    let beside = figures["probe_beside"]["seconds"].as_f64().unwrap();
+    assert!(beside > 0.0 && beside < 60.0, "{figures}");
 }
 
 /// `[ROLE.rt]`: what is permitted is applied and recorded, what is not is a warning naming the

@@ -8,6 +8,7 @@ use serde::Serialize;
 use std::path::Path;
 use twip_launcher::summary::Outcome;
 use twip_rt::latency::LatencySummary;
+use twip_rt::probe::ProbeFigures;
 
 #[derive(Debug, Serialize)]
 pub struct StageLatency {
@@ -37,6 +38,10 @@ pub struct PipelineFigures {
     /// Sorted.
     pub lockstep_real_time_factor: Vec<f64>,
     pub lockstep_cycles_per_s_median: f64,
+    /// The machine's own wake-up jitter at the loop's rate ([`twip_rt::probe`]): a bare
+    /// thread alone before the realtime run, and the same beside it (for the run's seconds).
+    pub probe_alone: ProbeFigures,
+    pub probe_beside: ProbeFigures,
 }
 
 /// A figure the benchmark needs, or an error naming it and the run (never a silent 0).
@@ -67,16 +72,35 @@ pub fn measure(
 ) -> Result<PipelineFigures, String> {
     let stop_requested = twip_rt::signals::termination_requested;
     let secs = format!("{seconds}");
+    // The machine's own jitter at the loop's rate, alone first and then beside the run.
+    let period_ns = launch_period_ns(realtime_file)?;
+    let probe_s = seconds.min(PROBE_ALONE_S);
     step(&format!(
-        "realtime: {seconds} s of {} …",
+        "probe: a bare thread waking every {:.3} ms for {probe_s} s …",
+        period_ns as f64 * 1e-6
+    ));
+    let probe_alone = twip_rt::probe::probe(period_ns, probe_s, &stop_requested);
+    if stop_requested() {
+        return Err(format!(
+            "stopped during the machine's probe ({:.1} s of {probe_s} s), before the realtime run: nothing else ran",
+            probe_alone.seconds
+        ));
+    }
+    step(&format!(
+        "realtime: {seconds} s of {} (the probe beside it) …",
         realtime_file.display()
     ));
-    let rt = run_launch(
-        exe,
-        realtime_file,
-        &["--duration", &secs, "--clock", "realtime"],
-        &dir.join("rt.json"),
-    )?;
+    let (rt, probe_beside) = std::thread::scope(|sc| {
+        let beside = sc.spawn(|| twip_rt::probe::probe(period_ns, seconds, &stop_requested));
+        let rt = run_launch(
+            exe,
+            realtime_file,
+            &["--duration", &secs, "--clock", "realtime"],
+            &dir.join("rt.json"),
+        );
+        (rt, beside.join().expect("probe thread"))
+    });
+    let rt = rt?;
     // What actually ran: the plant's simulated time (the nominal duration only if it got there).
     let rt_seconds = rt.sim_time_s.unwrap_or(0.0);
     let mut cut = vec![];
@@ -146,5 +170,41 @@ pub fn measure(
         lockstep_runs: factors.len(),
         lockstep_real_time_factor: factors,
         lockstep_cycles_per_s_median: median(&cps),
+        probe_alone,
+        probe_beside,
     })
+}
+
+/// The probes' lines of the bench's report: what a thread that does nothing but wake up
+/// meets on this machine, alone and beside the run.
+pub fn probe_lines(f: &PipelineFigures) -> Vec<String> {
+    use twip_launcher::summary::fmt_ns;
+    [("alone", &f.probe_alone), ("beside", &f.probe_beside)]
+        .into_iter()
+        .map(|(when, p)| {
+            format!(
+                "this machine, a bare thread waking every {:.3} ms, {when} ({:.1} s): wake-up p50 {}  p99 {}  p99.9 {}  max {}  (n = {}); over half a period {}, a period skipped {}",
+                p.period_ns as f64 * 1e-6,
+                p.seconds,
+                fmt_ns(p.wakeup.p50_ns),
+                fmt_ns(p.wakeup.p99_ns),
+                fmt_ns(p.wakeup.p999_ns),
+                fmt_ns(p.wakeup.max_ns),
+                p.wakeup.count,
+                p.late_half_period,
+                p.overruns
+            )
+        })
+        .collect()
+}
+
+/// Seconds the probe runs alone before the realtime run (at most: no longer than the run).
+pub const PROBE_ALONE_S: f64 = 5.0;
+
+/// The period of the launch file at `path`, ns (its `[run] rate_hz`).
+fn launch_period_ns(path: &Path) -> Result<u64, String> {
+    let shown = path.display().to_string();
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{shown}: {e}"))?;
+    let lf = twip_components::plan::LaunchFile::parse(&text, &shown).map_err(|e| e.to_string())?;
+    Ok((1e9 / lf.run.rate_hz).round() as u64)
 }

@@ -124,6 +124,9 @@ fn print_pipeline(f: &PipelineFigures) {
         "    overruns {}  late commands {}  missed deadlines {}",
         f.realtime_overruns, f.realtime_late_commands, f.realtime_missed_deadlines
     );
+    for line in twip_bench::pipeline::probe_lines(f) {
+        println!("  {line}");
+    }
     let factors = &f.lockstep_real_time_factor;
     if factors.is_empty() {
         println!("  lockstep: no run completed");

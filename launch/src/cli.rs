@@ -338,7 +338,8 @@ pub enum Command {
         instance: Option<u32>,
     },
     /// Measure the pipeline on this machine: sensor→motor latency percentiles in realtime,
-    /// and lockstep speed as a multiple of real time.
+    /// lockstep speed as a multiple of real time, and the machine's own wake-up jitter (a
+    /// bare thread on the loop's schedule, 5 s alone before the run and again beside it).
     Bench {
         /// Launch file of the realtime measurement.
         #[arg(long, default_value = "launch/desktop.toml")]

@@ -33,13 +33,20 @@ pub struct PeriodicSchedule {
 }
 
 impl PeriodicSchedule {
-    /// The first deadline one period from now.
+    /// The first deadline one period from now. The calling thread's timer slack is set to
+    /// 1 ns first (see [`set_timer_slack_ns`]): the thread that keeps this schedule sleeps on it.
     pub fn start(period_ns: u64) -> Self {
+        set_timer_slack_ns(1);
         PeriodicSchedule {
             next_ns: monotonic_ns() + period_ns,
             period_ns,
             overruns: 0,
         }
+    }
+
+    /// The next deadline, CLOCK_MONOTONIC ns.
+    pub fn deadline_ns(&self) -> u64 {
+        self.next_ns
     }
 
     /// Sleeps until the next deadline.
@@ -56,6 +63,23 @@ impl PeriodicSchedule {
             self.next_ns = now + self.period_ns;
         }
     }
+}
+
+/// Sets the calling thread's timer slack (how late the kernel may fire its timers, to group
+/// wake-ups), ns. A normal thread's default is 50 µs, and every `clock_nanosleep` then woke
+/// 50 µs after its deadline on top of the machine's own latency: measured with the bench's
+/// probe on this 2-core VM, 3 000 wake-ups at 1 kHz, p50 71 µs / p99 101 µs / max 499 µs at
+/// the default against 20 / 46 / 74 µs at 1 ns. (A SCHED_FIFO thread has none.) Returns
+/// whether the kernel took it.
+pub fn set_timer_slack_ns(ns: u64) -> bool {
+    // SAFETY: PR_SET_TIMERSLACK takes a value and changes only this thread's slack.
+    unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, ns as libc::c_ulong, 0, 0, 0) == 0 }
+}
+
+/// The calling thread's timer slack, ns.
+pub fn timer_slack_ns() -> u64 {
+    // SAFETY: PR_GET_TIMERSLACK reads this thread's slack.
+    unsafe { libc::prctl(libc::PR_GET_TIMERSLACK, 0, 0, 0, 0) as u64 }
 }
 
 /// Sleeps until the absolute CLOCK_MONOTONIC time `deadline_ns`.

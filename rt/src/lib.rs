@@ -5,6 +5,7 @@
 //! - [`clock`]: CLOCK_MONOTONIC (the clock of every stamp), process CPU time, the
 //!   absolute-deadline schedule of periodic loops;
 //! - [`latency`]: a fixed-size latency histogram that allocates nothing once made;
+//! - [`probe`]: the machine's own wake-up jitter on the loop's schedule (cyclictest's idea);
 //! - [`signals`]: SIGINT/SIGTERM as a flag set once and never cleared;
 //! - [`waiter`]: one `ppoll` over a few descriptors, a pidfd, a bounded spin;
 //! - [`allocations`]: the counting global allocator;
@@ -13,6 +14,7 @@
 pub mod allocations;
 pub mod clock;
 pub mod latency;
+pub mod probe;
 pub mod resources;
 pub mod signals;
 pub mod waiter;
