@@ -338,20 +338,26 @@ fn effects_change_the_simulated_robot() {
     );
 }
 
+/// `twip bench --seconds S --runs N --json JSON` started with its scratch files in `dir`,
+/// its output piped.
+fn spawn_bench(dir: &Path, json: &Path, seconds: &str, runs: &str) -> std::process::Child {
+    twip()
+        .args(["bench", "--seconds", seconds, "--runs", runs, "--json"])
+        .arg(json)
+        .env("TMPDIR", dir)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
 /// Ctrl-C during `twip bench` stops the whole bench, not only the launch going on, and the
 /// report says what was cut and gives the seconds that ran, not the nominal ones.
 #[test]
 fn an_interrupted_bench_stops_and_says_what_was_cut() {
     let dir = scratch("bench_stop");
     let json = dir.join("bench.json");
-    let child = twip()
-        .args(["bench", "--seconds", "60", "--runs", "3", "--json"])
-        .arg(&json)
-        .env("TMPDIR", &*dir)
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
+    let child = spawn_bench(&dir, &json, "60", "3");
     // Once the realtime launch's plant is stepping (as `twip ps` sees it), Ctrl-C the
     // bench alone.
     let mut stepping = false;
@@ -405,6 +411,42 @@ fn an_interrupted_bench_stops_and_says_what_was_cut() {
     );
     let beside = figures["probe_beside"]["seconds"].as_f64().unwrap();
     assert!(beside > 0.0 && beside < 60.0, "{figures}");
+}
+
+/// Ctrl-C while `twip bench` measures the machine alone (before any launch): the probe's
+/// figures are reported, the runs are named as not run, and the exit is clean.
+#[test]
+fn a_bench_stopped_during_its_machine_probe_reports_the_probe() {
+    use std::io::BufRead;
+    let dir = scratch("bench_probe_stop");
+    let json = dir.join("bench.json");
+    let mut child = spawn_bench(&dir, &json, "20", "2");
+    // The bench says when its probe starts (on stderr): Ctrl-C then, not at a guessed time.
+    let mut stderr = std::io::BufReader::new(child.stderr.take().unwrap());
+    let mut line = String::new();
+    while stderr.read_line(&mut line).unwrap() > 0 && !line.contains("probe:") {
+        line.clear();
+    }
+    assert!(line.contains("probe:"), "no probe line: {line}");
+    // SAFETY: kill(2) on this test's child.
+    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+    let out = child.wait_with_output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}");
+    assert!(
+        stdout.contains("INTERRUPTED: stopped during the machine's probe")
+            && stdout.contains("the realtime run and 2 lockstep runs not run")
+            && stdout.contains("realtime: not run")
+            && stdout.contains("beside: not run"),
+        "{stdout}"
+    );
+    let figures: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert!(
+        figures["probe_alone"]["seconds"].as_f64().unwrap() < 5.0,
+        "{figures}"
+    );
+    assert_eq!(figures["lockstep_runs"], 0);
 }
 
 /// `[ROLE.rt]`: what is permitted is applied and recorded, what is not is a warning naming the

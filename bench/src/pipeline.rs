@@ -39,7 +39,8 @@ pub struct PipelineFigures {
     pub lockstep_real_time_factor: Vec<f64>,
     pub lockstep_cycles_per_s_median: f64,
     /// The machine's own wake-up jitter at the loop's rate ([`twip_rt::probe`]): a bare
-    /// thread alone before the realtime run, and the same beside it (for the run's seconds).
+    /// thread alone before the realtime run, and the same beside it (from the launch's start
+    /// to its end; not run when a Ctrl-C came during the first).
     pub probe_alone: ProbeFigures,
     pub probe_beside: ProbeFigures,
 }
@@ -79,25 +80,53 @@ pub fn measure(
         "probe: a bare thread waking every {:.3} ms for {probe_s} s …",
         period_ns as f64 * 1e-6
     ));
-    let probe_alone = twip_rt::probe::probe(period_ns, probe_s, &stop_requested);
+    // On a thread of its own: the probe sets its thread's timer slack to 1 ns, and the
+    // launches below are children of this thread, which would inherit it (a shipped launch
+    // keeps the default in every thread but its periodic ones).
+    let probe_alone = std::thread::scope(|sc| {
+        sc.spawn(|| twip_rt::probe::probe(period_ns, probe_s, &stop_requested))
+            .join()
+            .expect("probe thread")
+    });
     if stop_requested() {
-        return Err(format!(
-            "stopped during the machine's probe ({:.1} s of {probe_s} s), before the realtime run: nothing else ran",
-            probe_alone.seconds
-        ));
+        return Ok(PipelineFigures {
+            interrupted: vec![format!(
+                "stopped during the machine's probe at {:.1} s of {probe_s} s: the realtime run and {runs} lockstep runs not run",
+                probe_alone.seconds
+            )],
+            realtime_seconds: 0.0,
+            realtime_rate_hz: 1e9 / period_ns as f64,
+            realtime_sensor_to_motor: LatencySummary::default(),
+            realtime_per_stage: vec![],
+            realtime_overruns: 0,
+            realtime_late_commands: 0,
+            realtime_missed_deadlines: 0,
+            lockstep_runs: 0,
+            lockstep_real_time_factor: vec![],
+            lockstep_cycles_per_s_median: f64::NAN,
+            probe_alone,
+            probe_beside: ProbeFigures::default(),
+        });
     }
     step(&format!(
         "realtime: {seconds} s of {} (the probe beside it) …",
         realtime_file.display()
     ));
+    // Beside the launch from its start (its processes' start-up included) to its end.
+    let launch_ended = std::sync::atomic::AtomicBool::new(false);
     let (rt, probe_beside) = std::thread::scope(|sc| {
-        let beside = sc.spawn(|| twip_rt::probe::probe(period_ns, seconds, &stop_requested));
+        let beside = sc.spawn(|| {
+            let stop =
+                || stop_requested() || launch_ended.load(std::sync::atomic::Ordering::Relaxed);
+            twip_rt::probe::probe(period_ns, seconds + PROBE_START_UP_S, &stop)
+        });
         let rt = run_launch(
             exe,
             realtime_file,
             &["--duration", &secs, "--clock", "realtime"],
             &dir.join("rt.json"),
         );
+        launch_ended.store(true, std::sync::atomic::Ordering::Relaxed);
         (rt, beside.join().expect("probe thread"))
     });
     let rt = rt?;
@@ -182,6 +211,9 @@ pub fn probe_lines(f: &PipelineFigures) -> Vec<String> {
     [("alone", &f.probe_alone), ("beside", &f.probe_beside)]
         .into_iter()
         .map(|(when, p)| {
+            if p.period_ns == 0 {
+                return format!("this machine, a bare thread {when}: not run");
+            }
             format!(
                 "this machine, a bare thread waking every {:.3} ms, {when} ({:.1} s): wake-up p50 {}  p99 {}  p99.9 {}  max {}  (n = {}); over half a period {}, a period skipped {}",
                 p.period_ns as f64 * 1e-6,
@@ -200,6 +232,10 @@ pub fn probe_lines(f: &PipelineFigures) -> Vec<String> {
 
 /// Seconds the probe runs alone before the realtime run (at most: no longer than the run).
 pub const PROBE_ALONE_S: f64 = 5.0;
+
+/// Seconds the probe beside the realtime run may run beyond the run's own, for the launch's
+/// start-up and end (it stops when the launch ends).
+const PROBE_START_UP_S: f64 = 30.0;
 
 /// The period of the launch file at `path`, ns (its `[run] rate_hz`).
 fn launch_period_ns(path: &Path) -> Result<u64, String> {

@@ -312,12 +312,14 @@ impl<'a, 'f> Check<'a, 'f> {
                 let mut without = *e;
                 crate::fit::unset(c, &mut without);
                 let mut rest: Vec<EffectKind> = all.iter().copied().filter(|&x| x != k).collect();
-                // Two passes, as the selection's backward step takes them: the second only
-                // when the first leaves the loss not significant or within 5 % (it can
-                // only move the rest further along the valley they share with `k`). A
-                // supply gain that is the robot's own (0.84 with a delay and a lag) costs
-                // far more than that taken out, and its second pass was a sixth of a 60 s
-                // log's diagnosis.
+                // The second pass only when the first leaves the loss not significant (the
+                // drop path then as before: two passes) or within 5 % (as the selection's
+                // backward step takes a second pass). A loss larger than that after one pass
+                // is taken as final: a second pass moves the rest further along the valley
+                // they share with `k` and could, in principle, still bring it under the
+                // test (not seen on the self-check's seeds 1-3). A supply gain that is the
+                // robot's own (0.84 with a delay and a lag) costs far more than that taken
+                // out, and its second pass was a sixth of a 60 s log's diagnosis.
                 self.fitter.refit(&mut rest, &mut without, 1);
                 let mut h = held_by(self.proj, self.pred, self.split, &|_| without);
                 if !significant_gain(&h, held, self.floor)

@@ -98,6 +98,30 @@ fn print_pipeline(f: &PipelineFigures) {
             f.interrupted.join("; ")
         );
     }
+    if f.realtime_sensor_to_motor.count == 0 {
+        println!("  realtime: not run");
+    } else {
+        print_realtime(f);
+    }
+    for line in twip_bench::pipeline::probe_lines(f) {
+        println!("  {line}");
+    }
+    let factors = &f.lockstep_real_time_factor;
+    if factors.is_empty() {
+        println!("  lockstep: no run completed");
+    } else {
+        println!(
+            "  lockstep × real time over {} runs: min {:.1}  median {:.1}  max {:.1}  ({:.0} cycles/s median)",
+            factors.len(),
+            factors.first().copied().unwrap_or(f64::NAN),
+            median(factors),
+            factors.last().copied().unwrap_or(f64::NAN),
+            f.lockstep_cycles_per_s_median
+        );
+    }
+}
+
+fn print_realtime(f: &PipelineFigures) {
     println!(
         "  realtime {:.1} s at {} Hz: sensor→motor p50 {}  p99 {}  p99.9 {}  max {}  (n = {})",
         f.realtime_seconds,
@@ -124,28 +148,10 @@ fn print_pipeline(f: &PipelineFigures) {
         "    overruns {}  late commands {}  missed deadlines {}",
         f.realtime_overruns, f.realtime_late_commands, f.realtime_missed_deadlines
     );
-    for line in twip_bench::pipeline::probe_lines(f) {
-        println!("  {line}");
-    }
-    let factors = &f.lockstep_real_time_factor;
-    if factors.is_empty() {
-        println!("  lockstep: no run completed");
-    } else {
-        println!(
-            "  lockstep × real time over {} runs: min {:.1}  median {:.1}  max {:.1}  ({:.0} cycles/s median)",
-            factors.len(),
-            factors.first().copied().unwrap_or(f64::NAN),
-            median(factors),
-            factors.last().copied().unwrap_or(f64::NAN),
-            f.lockstep_cycles_per_s_median
-        );
-    }
 }
 
 /// `twip bench --diagnosis`: the time to diagnose logs of the built-in identification launch
-/// (null, back-EMF at the real motors' size, back-EMF and an input delay together, a gear
-/// gap: the slowest candidate, whose observer runs over the log for every trial value) and
-/// of the independent generator.
+/// (see `twip_bench::diagnosis::measure`) and of the independent generator.
 pub fn bench_diagnosis(seconds: f64, runs: usize, json: Option<&PathBuf>) -> Result<(), String> {
     println!(
         "twip bench --diagnosis ({} cores, {seconds} s logs at 1 kHz, {runs} runs each)",

@@ -67,10 +67,11 @@ impl PeriodicSchedule {
 
 /// Sets the calling thread's timer slack (how late the kernel may fire its timers, to group
 /// wake-ups), ns. A normal thread's default is 50 µs, and every `clock_nanosleep` then woke
-/// 50 µs after its deadline on top of the machine's own latency: measured with the bench's
-/// probe on this 2-core VM, 3 000 wake-ups at 1 kHz, p50 71 µs / p99 101 µs / max 499 µs at
-/// the default against 20 / 46 / 74 µs at 1 ns. (A SCHED_FIFO thread has none.) Returns
-/// whether the kernel took it.
+/// 50 µs after its deadline on top of the machine's own latency: measured on this 2-core VM,
+/// a C loop of 3 000 absolute-deadline wake-ups at 1 kHz read p50 71 µs / p99 101 µs / max
+/// 499 µs at the default against 20 / 46 / 74 µs at 1 ns, and the bench's probe p50 71 µs
+/// against 22 µs. (A SCHED_FIFO thread has none.) A child process inherits its parent
+/// thread's slack. Returns whether the kernel took it.
 pub fn set_timer_slack_ns(ns: u64) -> bool {
     // SAFETY: PR_SET_TIMERSLACK takes a value and changes only this thread's slack.
     unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, ns as libc::c_ulong, 0, 0, 0) == 0 }

@@ -35,7 +35,12 @@ pub fn probe(period_ns: u64, seconds: f64, stop: &dyn Fn() -> bool) -> ProbeFigu
     let mut schedule = PeriodicSchedule::start(period_ns);
     while schedule.deadline_ns() <= end && !stop() {
         schedule.sleep();
-        let late = monotonic_ns().saturating_sub(schedule.deadline_ns());
+        let now = monotonic_ns();
+        if now < schedule.deadline_ns() {
+            // Woken early by a signal (EINTR): no wake-up to count; sleep again.
+            continue;
+        }
+        let late = now - schedule.deadline_ns();
         hist.record(late);
         if 2 * late > period_ns {
             late_half_period += 1;
